@@ -1,0 +1,1 @@
+"""mjspace: cooperative manipulation by free-floating multi-arm space robots."""

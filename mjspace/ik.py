@@ -1,0 +1,116 @@
+"""Initial grasp configuration: the joint vector of minimum norm that grasps the target.
+
+The paper: "the initial configuration is given by minimizing a quadratic function of joint
+angles". We solve, for a target pose and the base at rest at the origin,
+
+    min ||theta||^2  s.t.  T_ei(theta) = T_t tTe_i  for every arm i.
+
+With the base fixed the arms decouple, so each arm is solved alone: a 7-DOF arm on a 6-D
+pose has a one-dimensional self-motion manifold, and the minimum-norm point on it is found
+from many seeds at once (batched), each iterated with the linearised min-norm update
+theta <- J^+ (J theta + e(theta)) (the exact minimiser of ||theta||^2 on the linearised
+constraint), then polished by Newton steps to a pose residual below 1e-10.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import UnreachableError
+from .grasp import desired_ee_poses
+from .kinematics import ChainModel
+from .lie import check_unit_quat, quat_to_mat, so3_log
+
+__all__ = ["grasp_configuration", "RESIDUAL_TOL"]
+
+RESIDUAL_TOL = 1e-10  # pose residual required of a grasp: |dp| [m] + |drot| [rad]
+
+
+def _arm_errors(chain: ChainModel, theta: np.ndarray, p_des: np.ndarray, R_des: np.ndarray, arm: int):
+    """Pose errors e (S, 6) and the arm's Jacobians (S, 6, 7) for S seeds of one arm."""
+    S = theta.shape[0]
+    full = np.zeros((S, chain.n))
+    full[:, chain.slices[arm]] = theta
+    kin = chain.fk(np.zeros((S, 3)), np.broadcast_to(np.eye(3), (S, 3, 3)), full)
+    _, Jm = chain.jacobians(kin)
+    J = Jm[:, 6 * arm : 6 * arm + 6, chain.slices[arm]]
+    p, R = kin.ee_p[:, arm], kin.ee_R[:, arm]
+    e = np.empty((S, 6))
+    e[:, :3] = p_des - p
+    Rerr = R_des[None] @ np.swapaxes(R, -1, -2)
+    e[:, 3:] = np.stack([so3_log(r) for r in Rerr])
+    return e, J
+
+
+def _residual(e: np.ndarray) -> np.ndarray:
+    return np.linalg.norm(e[:, :3], axis=1) + np.linalg.norm(e[:, 3:], axis=1)
+
+
+def _solve_arm(chain, p_des, R_des, arm, rng, n_seeds, iters):
+    nj = chain.nj
+    theta = rng.uniform(-np.pi, np.pi, size=(n_seeds, nj))
+    theta[0] = 0.0
+    # Phase 1: reach the pose (damped least squares, step-limited).
+    for _ in range(iters):
+        e, J = _arm_errors(chain, theta, p_des, R_des, arm)
+        lam = 1e-4 + 1e-2 * np.minimum(_residual(e), 1.0)[:, None, None]
+        JJt = J @ np.swapaxes(J, -1, -2) + lam * np.eye(6)
+        dq = np.swapaxes(J, -1, -2) @ np.linalg.solve(JJt, e[..., None])
+        dq = dq[..., 0]
+        scale = np.minimum(1.0, 0.5 / np.maximum(np.abs(dq).max(axis=1), 1e-12))[:, None]
+        theta = theta + scale * dq
+    # Phase 2: slide along the self-motion manifold to the minimum norm.
+    for _ in range(iters):
+        e, J = _arm_errors(chain, theta, p_des, R_des, arm)
+        Jp = np.linalg.pinv(J)
+        target = (Jp @ (J @ theta[..., None] + e[..., None]))[..., 0]
+        step = target - theta
+        scale = np.minimum(1.0, 0.2 / np.maximum(np.abs(step).max(axis=1), 1e-12))[:, None]
+        theta = theta + scale * step
+    # Phase 3: Newton polish of the pose.
+    for _ in range(5):
+        e, J = _arm_errors(chain, theta, p_des, R_des, arm)
+        theta = theta + (np.linalg.pinv(J) @ e[..., None])[..., 0]
+    e, J = _arm_errors(chain, theta, p_des, R_des, arm)
+    res = _residual(e)
+    ok = res <= RESIDUAL_TOL
+    if not ok.any():
+        raise UnreachableError(
+            f"arm {chain.robot.arms[arm].name!r} cannot reach its grasp frame: best pose residual "
+            f"{res.min():.3g} (needs <= {RESIDUAL_TOL:g}) over {n_seeds} seeds; grasp frame at "
+            f"{np.round(p_des, 4).tolist()} m in the base frame (valid: target poses whose grasp "
+            "frames lie inside both arms' workspaces)"
+        )
+    norms = np.where(ok, np.linalg.norm(theta, axis=1), np.inf)
+    best = int(np.argmin(norms))
+    return theta[best], float(res[best])
+
+
+def grasp_configuration(
+    chain: ChainModel,
+    target_pos,
+    target_quat=(1.0, 0.0, 0.0, 0.0),
+    n_seeds: int = 48,
+    iters: int = 150,
+    seed: int = 0,
+) -> tuple[np.ndarray, float]:
+    """Minimum-norm joint vector (n,) [rad] that grasps the target; base at the origin.
+
+    target_pos [m], target_quat [w, x, y, z] in the inertial (= base) frame. Returns the
+    joint vector and the largest pose residual of the arms. Raises UnreachableError when
+    an arm cannot reach its grasp frame, QuaternionError for a non-unit quaternion.
+    Deterministic for a given seed.
+    """
+    q = check_unit_quat(target_quat, "target_quat")
+    target_pos = np.asarray(target_pos, dtype=float)
+    if target_pos.shape != (3,) or not np.all(np.isfinite(target_pos)):
+        raise ValueError(f"target_pos must be 3 finite numbers [m], got {target_pos}")
+    p_des, R_des = desired_ee_poses(target_pos, quat_to_mat(q), chain.grasp)
+    rng = np.random.default_rng(seed)
+    theta = np.zeros(chain.n)
+    worst = 0.0
+    for arm in range(chain.n_arms):
+        th, res = _solve_arm(chain, p_des[arm], R_des[arm], arm, rng, n_seeds, iters)
+        theta[chain.slices[arm]] = th
+        worst = max(worst, res)
+    return theta, worst

@@ -1,0 +1,177 @@
+"""Rotations and rigid transforms, batched over leading axes.
+
+Conventions (stated once for the whole package):
+- Quaternions are scalar first, [w, x, y, z] (MuJoCo's order); Rerun's xyzw appears only
+  in the Rerun recorder.
+- A rotation matrix R maps body-frame coordinates to inertial-frame coordinates.
+- Angular velocities are inertial-frame vectors unless a name says otherwise.
+- Homogeneous transforms are 4x4, T = [[R, p], [0, 1]].
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import QuaternionError
+
+__all__ = [
+    "skew",
+    "rot_x",
+    "rot_z",
+    "quat_to_mat",
+    "mat_to_quat",
+    "check_unit_quat",
+    "so3_exp",
+    "so3_log",
+    "rotation_error",
+    "quat_rate_matrix",
+    "make_transform",
+    "invert_transform",
+]
+
+UNIT_QUAT_TOL = 1e-6  # |1 - |q|| allowed before a quaternion is refused
+
+
+def skew(v: np.ndarray) -> np.ndarray:
+    """[v]x for v of shape (..., 3): skew(a) @ b == cross(a, b)."""
+    v = np.asarray(v, dtype=float)
+    out = np.zeros(v.shape[:-1] + (3, 3))
+    out[..., 0, 1] = -v[..., 2]
+    out[..., 0, 2] = v[..., 1]
+    out[..., 1, 0] = v[..., 2]
+    out[..., 1, 2] = -v[..., 0]
+    out[..., 2, 0] = -v[..., 1]
+    out[..., 2, 1] = v[..., 0]
+    return out
+
+
+def rot_x(a: float) -> np.ndarray:
+    """Rotation about x by a [rad]."""
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def rot_z(a: float) -> np.ndarray:
+    """Rotation about z by a [rad]."""
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def check_unit_quat(q: np.ndarray, name: str = "quaternion") -> np.ndarray:
+    """Return q as a float array, or raise QuaternionError if it is not a finite unit quaternion."""
+    q = np.asarray(q, dtype=float)
+    if q.shape[-1] != 4:
+        raise QuaternionError(f"{name}: expected 4 components [w, x, y, z], got shape {q.shape}")
+    if not np.all(np.isfinite(q)):
+        raise QuaternionError(f"{name}: not finite: {q}")
+    n = np.linalg.norm(q, axis=-1)
+    if np.any(np.abs(n - 1.0) > UNIT_QUAT_TOL):
+        raise QuaternionError(
+            f"{name}: norm {n} is not 1 (valid: unit quaternions [w, x, y, z], |1-|q|| <= {UNIT_QUAT_TOL})"
+        )
+    return q
+
+
+def quat_to_mat(q: np.ndarray) -> np.ndarray:
+    """Rotation matrix of a unit quaternion [w, x, y, z], batched over leading axes."""
+    q = np.asarray(q, dtype=float)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    R = np.empty(q.shape[:-1] + (3, 3))
+    R[..., 0, 0] = 1 - 2 * (y * y + z * z)
+    R[..., 0, 1] = 2 * (x * y - w * z)
+    R[..., 0, 2] = 2 * (x * z + w * y)
+    R[..., 1, 0] = 2 * (x * y + w * z)
+    R[..., 1, 1] = 1 - 2 * (x * x + z * z)
+    R[..., 1, 2] = 2 * (y * z - w * x)
+    R[..., 2, 0] = 2 * (x * z - w * y)
+    R[..., 2, 1] = 2 * (y * z + w * x)
+    R[..., 2, 2] = 1 - 2 * (x * x + y * y)
+    return R
+
+
+def mat_to_quat(R: np.ndarray) -> np.ndarray:
+    """Unit quaternion [w, x, y, z] with w >= 0 of a rotation matrix (Shepperd's method)."""
+    R = np.asarray(R, dtype=float)
+    if R.ndim > 2:
+        return np.stack([mat_to_quat(r) for r in R.reshape(-1, 3, 3)]).reshape(R.shape[:-2] + (4,))
+    tr = np.trace(R)
+    if tr > 0:
+        s = 2.0 * np.sqrt(1.0 + tr)
+        q = np.array([0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s])
+    else:
+        i = int(np.argmax(np.diag(R)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * np.sqrt(1.0 + R[i, i] - R[j, j] - R[k, k])
+        q = np.empty(4)
+        q[0] = (R[k, j] - R[j, k]) / s
+        q[1 + i] = 0.25 * s
+        q[1 + j] = (R[j, i] + R[i, j]) / s
+        q[1 + k] = (R[k, i] + R[i, k]) / s
+    if q[0] < 0:
+        q = -q
+    return q / np.linalg.norm(q)
+
+
+def so3_exp(w: np.ndarray) -> np.ndarray:
+    """exp([w]x): rotation by |w| [rad] about w/|w|, batched (Rodrigues)."""
+    w = np.asarray(w, dtype=float)
+    th = np.linalg.norm(w, axis=-1)[..., None, None]
+    K = skew(w)
+    small = th < 1e-8
+    th_safe = np.where(small, 1.0, th)
+    a = np.where(small, 1.0 - th**2 / 6.0, np.sin(th_safe) / th_safe)
+    b = np.where(small, 0.5 - th**2 / 24.0, (1.0 - np.cos(th_safe)) / th_safe**2)
+    return np.eye(3) + a * K + b * (K @ K)
+
+
+def so3_log(R: np.ndarray) -> np.ndarray:
+    """Rotation vector w with exp([w]x) = R, |w| <= pi, for a single 3x3 rotation matrix."""
+    R = np.asarray(R, dtype=float)
+    c = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)
+    th = np.arccos(c)
+    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    if th < 1e-6:
+        return 0.5 * v * (1.0 + th**2 / 6.0)
+    if np.pi - th < 1e-4:
+        # Near pi the antisymmetric part vanishes: read the axis off the symmetric part.
+        B = (R + np.eye(3)) / 2.0
+        i = int(np.argmax(np.diag(B)))
+        axis = B[:, i] / np.sqrt(max(B[i, i], 1e-300))
+        if np.dot(axis, v) < 0:
+            axis = -axis
+        return th * axis / np.linalg.norm(axis)
+    return th / (2.0 * np.sin(th)) * v
+
+
+def rotation_error(R_des: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """Orientation error as the inertial-frame rotation vector of R_des R^T [rad].
+
+    This is the rotation that carries the actual attitude R onto R_des, so an angular
+    velocity along it reduces the error (the paper's Eq. 17 leaves this part undefined).
+    """
+    return so3_log(R_des @ R.T)
+
+
+def quat_rate_matrix(q: np.ndarray) -> np.ndarray:
+    """Q(q) with qdot = 1/2 Q(q) w for q = [eta, e] and w in the INERTIAL frame.
+
+    Q = [[-e^T], [eta I - [e]x]]. The paper's Sec. 3.3 prints "eta I - q q^T": a skew
+    matrix is meant (READING.md); tests check this against finite differences.
+    """
+    q = np.asarray(q, dtype=float)
+    eta, e = q[0], q[1:]
+    return np.vstack([-e[None, :], eta * np.eye(3) - skew(e)])
+
+
+def make_transform(R: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """4x4 homogeneous transform from rotation R and translation p [m]."""
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = p
+    return T
+
+
+def invert_transform(T: np.ndarray) -> np.ndarray:
+    """Inverse of a rigid 4x4 transform."""
+    R, p = T[:3, :3], T[:3, 3]
+    return make_transform(R.T, -R.T @ p)
