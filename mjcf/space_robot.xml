@@ -11,7 +11,7 @@
 
   <!-- Zero gravity, no contacts (the paper models none). Integrator, step, servo gains and weld
        stiffness were chosen by measuring momentum drift and weld violation (README). -->
-  <option timestep="0.001" integrator="RK4" gravity="0 0 0">
+  <option timestep="0.0001" integrator="RK4" gravity="0 0 0">
     <flag contact="disable"/>
   </option>
 
@@ -22,14 +22,8 @@
       <default class="link_visual"><geom type="capsule" size="0.05" material="link"/></default>
       <default class="joint_visual"><geom type="cylinder" size="0.07" material="joint"/></default>
     </default>
-    <default class="j1"><joint type="hinge" axis="0 0 1"/><velocity kv="100"/></default>
-    <default class="j2"><joint type="hinge" axis="0 0 1"/><velocity kv="100"/></default>
-    <default class="j3"><joint type="hinge" axis="0 0 1"/><velocity kv="40"/></default>
-    <default class="j4"><joint type="hinge" axis="0 0 1"/><velocity kv="40"/></default>
-    <default class="j5"><joint type="hinge" axis="0 0 1"/><velocity kv="10"/></default>
-    <default class="j6"><joint type="hinge" axis="0 0 1"/><velocity kv="10"/></default>
-    <default class="j7"><joint type="hinge" axis="0 0 1"/><velocity kv="4"/></default>
-    <equality solref="0.005 1" solimp="0.99 0.999 0.001"/>
+    <joint type="hinge" axis="0 0 1"/>
+    <equality solref="0.001 1" solimp="0.9999 0.9999 0.001"/>
     <site type="sphere" size="0.03" group="3"/>
     <default class="ee"><site rgba="1 0.5 0 1"/></default>
     <default class="grasp"><site rgba="0 0.6 1 1"/></default>
@@ -52,37 +46,37 @@
       <geom class="link_visual" fromto="0.8 0 0 0.8 -0.856 0"/>
       <body name="left/link1" pos="0.8 0.856 0" quat="0.707106781186548 -0.707106781186547 0 0">
         <inertial pos="0 0 0" mass="3" diaginertia="0.005 0.005 0.0096"/>
-        <joint name="left/joint1" class="j1"/>
+        <joint name="left/joint1"/>
         <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
         <geom class="link_visual" fromto="0 0 0 0 0.168 0"/>
         <body name="left/link2" pos="0 0.168 0" quat="0.707106781186548 -0.707106781186547 0 0">
           <inertial pos="0 -0.725 0" mass="8" diaginertia="1.3824 0.0256 1.3824"/>
-          <joint name="left/joint2" class="j2"/>
+          <joint name="left/joint2"/>
           <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
           <geom class="link_visual" fromto="0 0 0 0 -1.45 0"/>
           <body name="left/link3" pos="0 -1.45 0" quat="0.707106781186548 0.707106781186547 0 0">
             <inertial pos="0 0 0" mass="2" diaginertia="0.0047 0.0064 0.0047"/>
-            <joint name="left/joint3" class="j3"/>
+            <joint name="left/joint3"/>
             <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
             <geom class="link_visual" fromto="0 0 0 0 -0.168 0"/>
             <body name="left/link4" pos="0 -0.168 0" quat="0.707106781186548 0.707106781186547 0 0">
               <inertial pos="0 -0.645 0" mass="6" diaginertia="0.8712 0.0192 0.8712"/>
-              <joint name="left/joint4" class="j4"/>
+              <joint name="left/joint4"/>
               <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
               <geom class="link_visual" fromto="0 0 0 0 -1.29 0"/>
               <body name="left/link5" pos="0 -1.29 0" quat="0.5 0.5 0.5 -0.5">
                 <inertial pos="0 0 0" mass="2" diaginertia="0.0047 0.0064 0.0047"/>
-                <joint name="left/joint5" class="j5"/>
+                <joint name="left/joint5"/>
                 <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
                 <geom class="link_visual" fromto="0 0 0 0 0.168 0"/>
                 <body name="left/link6" pos="0 0.168 0" quat="0.5 -0.5 -0.5 -0.5">
                   <inertial pos="0 0 0" mass="2" diaginertia="0.0047 0.0047 0.0064"/>
-                  <joint name="left/joint6" class="j6"/>
+                  <joint name="left/joint6"/>
                   <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
                   <geom class="link_visual" fromto="0 0 0 0 -0.084 0"/>
                   <body name="left/link7" pos="0 -0.084 0" quat="0.707106781186548 0.707106781186547 0 0">
                     <inertial pos="0 0 0" mass="4" diaginertia="0.0645 0.0645 0.0128"/>
-                    <joint name="left/joint7" class="j7"/>
+                    <joint name="left/joint7"/>
                     <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
                     <geom class="link_visual" fromto="0 0 -0.084 0 0 0"/>
                     <site name="left/ee" class="ee"/>
@@ -95,37 +89,37 @@
       </body>
       <body name="right/link1" pos="0.8 -0.856 0" quat="0.707106781186548 0.707106781186547 0 0">
         <inertial pos="0 0 0" mass="3" diaginertia="0.005 0.005 0.0096"/>
-        <joint name="right/joint1" class="j1"/>
+        <joint name="right/joint1"/>
         <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
         <geom class="link_visual" fromto="0 0 0 0 -0.168 0"/>
         <body name="right/link2" pos="0 -0.168 0" quat="0.707106781186548 0.707106781186547 0 0">
           <inertial pos="0 0.725 0" mass="8" diaginertia="1.3824 0.0256 1.3824"/>
-          <joint name="right/joint2" class="j2"/>
+          <joint name="right/joint2"/>
           <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
           <geom class="link_visual" fromto="0 0 0 0 1.45 0"/>
           <body name="right/link3" pos="0 1.45 0" quat="0.707106781186548 -0.707106781186547 0 0">
             <inertial pos="0 0 0" mass="2" diaginertia="0.0047 0.0064 0.0047"/>
-            <joint name="right/joint3" class="j3"/>
+            <joint name="right/joint3"/>
             <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
             <geom class="link_visual" fromto="0 0 0 0 0.168 0"/>
             <body name="right/link4" pos="0 0.168 0" quat="0.707106781186548 -0.707106781186547 0 0">
               <inertial pos="0 0.645 0" mass="6" diaginertia="0.8712 0.0192 0.8712"/>
-              <joint name="right/joint4" class="j4"/>
+              <joint name="right/joint4"/>
               <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
               <geom class="link_visual" fromto="0 0 0 0 1.29 0"/>
               <body name="right/link5" pos="0 1.29 0" quat="0.5 -0.5 -0.5 -0.5">
                 <inertial pos="0 0 0" mass="2" diaginertia="0.0047 0.0064 0.0047"/>
-                <joint name="right/joint5" class="j5"/>
+                <joint name="right/joint5"/>
                 <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
                 <geom class="link_visual" fromto="0 0 0 0 -0.168 0"/>
                 <body name="right/link6" pos="0 -0.168 0" quat="0.5 0.5 0.5 -0.5">
                   <inertial pos="0 0 0" mass="2" diaginertia="0.0047 0.0047 0.0064"/>
-                  <joint name="right/joint6" class="j6"/>
+                  <joint name="right/joint6"/>
                   <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
                   <geom class="link_visual" fromto="0 0 0 0 0.084 0"/>
                   <body name="right/link7" pos="0 0.084 0" quat="0.707106781186548 -0.707106781186547 0 0">
                     <inertial pos="0 0 0" mass="4" diaginertia="0.0645 0.0645 0.0128"/>
-                    <joint name="right/joint7" class="j7"/>
+                    <joint name="right/joint7"/>
                     <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
                     <geom class="link_visual" fromto="0 0 -0.084 0 0 0"/>
                     <site name="right/ee" class="ee"/>
@@ -152,22 +146,23 @@
     <weld name="right/grasp" site1="right/ee" site2="target/grasp_right"/>
   </equality>
 
-  <!-- Joint-rate servos: torque = kv (ctrl - qdot) [N m], ctrl in rad/s. -->
+  <!-- Joint-rate servos: torque = kv (ctrl - qdot) [N m], ctrl in rad/s;
+       kv = apparent joint inertia at the grasp keyframe / 0.02 s. -->
   <actuator>
-    <velocity name="left/joint1" joint="left/joint1" class="j1"/>
-    <velocity name="left/joint2" joint="left/joint2" class="j2"/>
-    <velocity name="left/joint3" joint="left/joint3" class="j3"/>
-    <velocity name="left/joint4" joint="left/joint4" class="j4"/>
-    <velocity name="left/joint5" joint="left/joint5" class="j5"/>
-    <velocity name="left/joint6" joint="left/joint6" class="j6"/>
-    <velocity name="left/joint7" joint="left/joint7" class="j7"/>
-    <velocity name="right/joint1" joint="right/joint1" class="j1"/>
-    <velocity name="right/joint2" joint="right/joint2" class="j2"/>
-    <velocity name="right/joint3" joint="right/joint3" class="j3"/>
-    <velocity name="right/joint4" joint="right/joint4" class="j4"/>
-    <velocity name="right/joint5" joint="right/joint5" class="j5"/>
-    <velocity name="right/joint6" joint="right/joint6" class="j6"/>
-    <velocity name="right/joint7" joint="right/joint7" class="j7"/>
+    <velocity name="left/joint1" joint="left/joint1" kv="958.1"/>
+    <velocity name="left/joint2" joint="left/joint2" kv="1261"/>
+    <velocity name="left/joint3" joint="left/joint3" kv="470.5"/>
+    <velocity name="left/joint4" joint="left/joint4" kv="806.2"/>
+    <velocity name="left/joint5" joint="left/joint5" kv="13.36"/>
+    <velocity name="left/joint6" joint="left/joint6" kv="4.901"/>
+    <velocity name="left/joint7" joint="left/joint7" kv="0.64"/>
+    <velocity name="right/joint1" joint="right/joint1" kv="923.1"/>
+    <velocity name="right/joint2" joint="right/joint2" kv="1241"/>
+    <velocity name="right/joint3" joint="right/joint3" kv="472.4"/>
+    <velocity name="right/joint4" joint="right/joint4" kv="809.7"/>
+    <velocity name="right/joint5" joint="right/joint5" kv="13.39"/>
+    <velocity name="right/joint6" joint="right/joint6" kv="4.9"/>
+    <velocity name="right/joint7" joint="right/joint7" kv="0.64"/>
   </actuator>
 
   <!-- Minimum-norm grasp of the target at 2.5 0 0 m, base at rest at the origin. -->

@@ -30,15 +30,17 @@ SCENE_FILE = "scene.xml"
 class PlantSettings:
     """Plant choices written into the MJCF (measured in README 'Choosing the plant').
 
-    timestep [s]; integrator (MuJoCo name, case-sensitive); kv [N m s/rad] of the
-    joint-rate servos per joint of an arm (the same for every arm); weld solref/solimp.
+    timestep [s]; integrator (MuJoCo name, case-sensitive); servo_time_constant [s]: each
+    joint-rate servo's gain is kv_j = I_j / tau, with I_j the joint's apparent inertia
+    (free base, target not attached) at the grasp keyframe, so that every joint answers a
+    step in its rate command with the same time constant; weld solref/solimp.
     """
 
-    timestep: float = 0.001
+    timestep: float = 0.0001
     integrator: str = "RK4"
-    kv: tuple[float, ...] = (100.0, 100.0, 40.0, 40.0, 10.0, 10.0, 4.0)
-    weld_solref: tuple[float, float] = (0.005, 1.0)
-    weld_solimp: tuple[float, float, float] = (0.99, 0.999, 0.001)
+    servo_time_constant: float = 0.02
+    weld_solref: tuple[float, float] = (0.001, 1.0)
+    weld_solimp: tuple[float, float, float] = (0.9999, 0.9999, 0.001)
 
 
 def _f(x: float) -> str:
@@ -61,7 +63,19 @@ def _link_origin(row_alpha: float, row_a: float, row_d: float, row_offset: float
     return p, mat_to_quat(R)
 
 
-def _arm_xml(arm: Arm, kv_class: str, indent: str) -> list[str]:
+def servo_gains(robot: Robot, theta: np.ndarray | None, tau: float) -> np.ndarray:
+    """kv_j = I_j / tau [N m s/rad], I_j the diagonal of the free-base joint inertia at theta."""
+    from .kinematics import ChainModel
+    from .momentum import MomentumModel
+
+    chain = ChainModel(robot)
+    theta = np.zeros(chain.n) if theta is None else np.asarray(theta, float)
+    kin = chain.fk1(np.zeros(3), np.eye(3), theta)
+    I = np.diagonal(MomentumModel(chain, include_target=False).joint_inertia_free_base(kin)[0])
+    return I / tau
+
+
+def _arm_xml(arm: Arm, indent: str) -> list[str]:
     lines = []
     n = arm.n_joints
     ind = indent
@@ -72,7 +86,7 @@ def _arm_xml(arm: Arm, kv_class: str, indent: str) -> list[str]:
         lines.append(
             f'{ind2}<inertial pos="{_v(link.com)}" mass="{_f(link.mass)}" diaginertia="{_v(link.inertia)}"/>'
         )
-        lines.append(f'{ind2}<joint name="{arm.name}/joint{i + 1}" class="{kv_class}"/>')
+        lines.append(f'{ind2}<joint name="{arm.name}/joint{i + 1}"/>')
         lines.append(f'{ind2}<geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>')
         if i + 1 < n:
             nxt = arm.dh[i + 1]
@@ -92,8 +106,7 @@ def _arm_xml(arm: Arm, kv_class: str, indent: str) -> list[str]:
 def robot_xml(robot: Robot, settings: PlantSettings = PlantSettings(), keyframe: np.ndarray | None = None,
               target_pos=(2.5, 0.0, 0.0)) -> str:
     """The robot file: base, arms, target, welds, joint-rate servos, grasp keyframe."""
-    if len(settings.kv) != robot.arms[0].n_joints:
-        raise ValueError(f"settings.kv needs one gain per joint of an arm ({robot.arms[0].n_joints})")
+    kv = servo_gains(robot, keyframe, settings.servo_time_constant)
     b, t = robot.base, robot.target
     L = []
     L.append('<mujoco model="dual_arm_space_robot">')
@@ -120,8 +133,7 @@ def robot_xml(robot: Robot, settings: PlantSettings = PlantSettings(), keyframe:
     L.append('      <default class="link_visual"><geom type="capsule" size="0.05" material="link"/></default>')
     L.append('      <default class="joint_visual"><geom type="cylinder" size="0.07" material="joint"/></default>')
     L.append("    </default>")
-    for j, kv in enumerate(settings.kv):
-        L.append(f'    <default class="j{j + 1}"><joint type="hinge" axis="0 0 1"/><velocity kv="{_f(kv)}"/></default>')
+    L.append('    <joint type="hinge" axis="0 0 1"/>')
     L.append(f'    <equality solref="{_v(settings.weld_solref)}" solimp="{_v(settings.weld_solimp)}"/>')
     L.append('    <site type="sphere" size="0.03" group="3"/>')
     L.append('    <default class="ee"><site rgba="1 0.5 0 1"/></default>')
@@ -146,7 +158,7 @@ def robot_xml(robot: Robot, settings: PlantSettings = PlantSettings(), keyframe:
         sh = np.array([row.a, 0.0, 0.0]) + rot_x(row.alpha) @ np.array([0.0, 0.0, row.d])
         L.append(f'      <geom class="link_visual" fromto="{_v([row.a, 0, 0])} {_v(sh)}"/>')
     for arm in robot.arms:
-        L.extend(_arm_xml(arm, "", "      "))
+        L.extend(_arm_xml(arm, "      "))
     L.append("    </body>")
     L.append(f'    <body name="target" pos="{_v(target_pos)}">')
     L.append('      <freejoint name="target"/>')
@@ -166,11 +178,14 @@ def robot_xml(robot: Robot, settings: PlantSettings = PlantSettings(), keyframe:
         L.append(f'    <weld name="{arm.name}/grasp" site1="{arm.name}/ee" site2="target/grasp_{arm.name}"/>')
     L.append("  </equality>")
     L.append("")
-    L.append("  <!-- Joint-rate servos: torque = kv (ctrl - qdot) [N m], ctrl in rad/s. -->")
+    L.append("  <!-- Joint-rate servos: torque = kv (ctrl - qdot) [N m], ctrl in rad/s;")
+    L.append(f"       kv = apparent joint inertia at the grasp keyframe / {_f(settings.servo_time_constant)} s. -->")
     L.append("  <actuator>")
+    k = 0
     for arm in robot.arms:
         for j in range(arm.n_joints):
-            L.append(f'    <velocity name="{arm.name}/joint{j + 1}" joint="{arm.name}/joint{j + 1}" class="j{j + 1}"/>')
+            L.append(f'    <velocity name="{arm.name}/joint{j + 1}" joint="{arm.name}/joint{j + 1}" kv="{kv[k]:.4g}"/>')
+            k += 1
     L.append("  </actuator>")
     if keyframe is not None:
         L.append("")
@@ -180,14 +195,7 @@ def robot_xml(robot: Robot, settings: PlantSettings = PlantSettings(), keyframe:
         L.append(f'    <key name="grasp" qpos="{_v(qpos)}"/>')
         L.append("  </keyframe>")
     L.append("</mujoco>")
-    # joint classes: fill in per-joint class names
-    out = []
-    for line in L:
-        if '<joint name="' in line and 'class=""' in line:
-            j = line.split("/joint")[1].split('"')[0]
-            line = line.replace('class=""', f'class="j{j}"')
-        out.append(line)
-    return "\n".join(out) + "\n"
+    return "\n".join(L) + "\n"
 
 
 def scene_xml() -> str:

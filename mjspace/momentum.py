@@ -121,6 +121,21 @@ class MomentumModel:
         com = (self.mass[None, :, None] * c).sum(axis=1) / self.total_mass
         return Momentum(H_b=H[..., :6], H_m=H[..., 6:], com=com, point=o)
 
+    def mass_matrix(self, kin: Kinematics) -> np.ndarray:
+        """Generalized inertia (B, 6 + n, 6 + n) in the coordinates [v_b; w_b; theta]."""
+        Jv, Jw, R, _ = self.body_jacobians(kin)
+        Iw = R @ self.inertia[None] @ np.swapaxes(R, -1, -2)
+        m = self.mass[None, :, None, None]
+        Mv = (m * np.swapaxes(Jv, -1, -2) @ Jv).sum(axis=1)
+        Mw = (np.swapaxes(Jw, -1, -2) @ Iw @ Jw).sum(axis=1)
+        return Mv + Mw
+
+    def joint_inertia_free_base(self, kin: Kinematics) -> np.ndarray:
+        """Joint-space inertia with the base free (B, n, n): the Schur complement of the base block."""
+        M = self.mass_matrix(kin)
+        Mbb, Mbj, Mjj = M[:, :6, :6], M[:, :6, 6:], M[:, 6:, 6:]
+        return Mjj - np.swapaxes(Mbj, -1, -2) @ np.linalg.solve(Mbb, Mbj)
+
     def momentum(self, kin: Kinematics, xdot_b: np.ndarray, thetadot: np.ndarray, point=None) -> np.ndarray:
         """Total [P; L] (B, 6) for base twist (B, 6) and joint rates (B, n)."""
         mm = self.matrices(kin, point)

@@ -1,0 +1,155 @@
+"""What every controller shares: the closed-chain task terms built from the measured state.
+
+From the measured base pose and joint angles (nothing else from the plant) and the
+reference, :class:`TaskModel` builds the pieces of the paper's Eqs. 17-22:
+
+    J        task Jacobian (12 x n): the generalized Jacobian (inertial reference), or J_m
+             (reference in the base frame: only the motion relative to the base is asked for)
+    G        grasp matrix at the desired target attitude
+    rhs      G^T xdot_t^d + Lambda e, with e the end-effector pose error (position [m],
+             rotation vector [rad]) towards the desired end-effector poses T_t^d tTe_i
+    grad     the index's total rate gradient dm/dtheta - dm/dx_b H_bc^-1 H_mc (Eq. 21)
+
+Controllers turn them into a joint-rate command. Near a singularity (smallest singular
+value of J below `damping_threshold`) J J^T is damped by lambda^2 = threshold^2 - sigma^2,
+and the damping is recorded.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..grasp import desired_ee_poses, ee_pose_error, grasp_matrix, grasp_points
+from ..kinematics import ChainModel
+from ..lie import mat_to_quat
+from ..manipulability import ManipulabilityModel, index_s, index_w, manipulability_matrix, reference_gradient
+from ..momentum import MomentumModel, generalized_jacobian
+from ..scenario import ControllerSettings
+
+__all__ = ["TaskModel", "TaskTerms", "Command"]
+
+
+@dataclass
+class TaskTerms:
+    J: np.ndarray  # (6N, n) task Jacobian
+    G: np.ndarray  # (6, 6N)
+    rhs: np.ndarray  # (6N,) G^T xdot_d + Lambda e
+    e: np.ndarray  # (6N,) end-effector pose error
+    twist_des: np.ndarray  # (6,) desired target twist (inertial frame)
+    M: np.ndarray  # (6, 6) manipulability matrix at the state
+    mw: float
+    ms: float
+    m: float  # the controller's index value
+    grad: np.ndarray | None  # (n,) total rate gradient of the index (None if not asked for)
+    sigma_min: float  # smallest singular value of J
+    damping: float  # lambda^2 added to J J^T in pseudoinverses (0: none)
+    free_rotation: bool  # True when only the target position is tracked
+    Hb: np.ndarray = field(repr=False, default=None)
+    Hm: np.ndarray = field(repr=False, default=None)
+
+
+@dataclass
+class Command:
+    thetadot: np.ndarray  # (n,) [rad/s]
+    status: str  # "solved" | "relaxed" | "fallback" | "pinv"
+    iterations: int = 0
+    equality_miss: float = 0.0  # |J thetadot - rhs|
+    relaxed: bool = False
+    slack: np.ndarray | None = None  # target-twist slack of the QP
+
+
+class TaskModel:
+    """Analytical closed-chain model the controllers see: built once, evaluated per step."""
+
+    def __init__(self, chain: ChainModel, settings: ControllerSettings, include_target: bool = True,
+                 frame: str = "inertial", pose: str = "full"):
+        self.chain = chain
+        self.settings = settings
+        self.frame = frame
+        self.free_rotation = pose == "position"
+        self.momentum = MomentumModel(chain, include_target=include_target)
+        self.rate_limit = np.full(chain.n, float(settings.rate_limit))
+        self.manip = ManipulabilityModel(chain, self.momentum, self.rate_limit)
+        self.w_diag = self.manip.w_diag
+        self.gain = float(settings.feedback_gain)
+        self._u = None
+
+    def direction(self, twist_des: np.ndarray) -> np.ndarray:
+        """Task direction u for m^s: the desired target twist, normalised (kept when it vanishes)."""
+        nrm = np.linalg.norm(twist_des)
+        if nrm > 1e-12:
+            self._u = twist_des / nrm
+        if self._u is None:
+            self._u = np.array([1.0, 0, 0, 0, 0, 0])
+        return self._u
+
+    def terms(self, base_pos, base_R, theta, ref_pos, ref_R, ref_twist, need_gradient: bool = True) -> TaskTerms:
+        """All task terms at the measured state for a reference pose/twist (in the scenario's frame)."""
+        s = self.settings
+        kin = self.chain.fk1(base_pos, base_R, theta)
+        Jb, Jm = self.chain.jacobians(kin)
+        mm = self.momentum.matrices(kin)
+        Jgen = generalized_jacobian(Jb, Jm, mm)[0]
+        if self.frame == "base":
+            # Reference relative to the base: map it through the current base pose; the
+            # relative motion of the end effectors is J_m thetadot.
+            ref_pos = base_pos + base_R @ ref_pos
+            ref_R = base_R @ ref_R
+            ref_twist = np.concatenate([base_R @ ref_twist[:3], base_R @ ref_twist[3:]])
+            J = Jm[0]
+        else:
+            J = Jgen
+        R_goal = kin.target_R[0] if self.free_rotation else ref_R
+        p_des, R_des = desired_ee_poses(ref_pos, R_goal, self.chain.grasp)
+        e = ee_pose_error(p_des, R_des, kin.ee_p[0], kin.ee_R[0])
+        G = grasp_matrix(grasp_points(R_goal[None], self.chain.grasp))[0]
+        rhs = G.T @ ref_twist + self.gain * e
+        G_state = grasp_matrix(grasp_points(kin.target_R, self.chain.grasp))
+        M = manipulability_matrix(Jgen[None], G_state, self.w_diag)
+        mw = float(index_w(M)[0])
+        u = self.direction(ref_twist)
+        ms = float(index_s(M, u)[0])
+        m = mw if s.index == "mw" else ms
+        grad = None
+        if need_gradient:
+            grad = self.rate_gradient(base_pos, base_R, theta, mm.H_b[0], mm.H_m[0], u)
+            if s.normalize_gradient and m > 0:
+                grad = grad / m
+        sv = np.linalg.svd(J, compute_uv=False)
+        sigma_min = float(sv[-1])
+        thr = float(s.damping_threshold)
+        damping = thr**2 - sigma_min**2 if sigma_min < thr else 0.0
+        return TaskTerms(J=J, G=G, rhs=rhs, e=e, twist_des=ref_twist, M=M[0], mw=mw, ms=ms, m=m, grad=grad,
+                         sigma_min=sigma_min, damping=damping, free_rotation=self.free_rotation,
+                         Hb=mm.H_b[0], Hm=mm.H_m[0])
+
+    def rate_gradient(self, base_pos, base_R, theta, Hb, Hm, u) -> np.ndarray:
+        """dm/dtheta - dm/dx_b H_bc^-1 H_mc (n,), by the configured gradient method."""
+        s = self.settings
+        if s.gradient == "reference":
+            _, g_xb, g_th = reference_gradient(self.manip, base_pos, mat_to_quat(base_R), theta, s.index, u,
+                                               s.gradient_step)
+        else:
+            _, g_xb, g_th = self.manip.gradient(base_pos, base_R, theta, s.index, u, s.gradient_step)
+        return g_th - g_xb @ np.linalg.solve(Hb, Hm)
+
+    def pinv(self, terms: TaskTerms) -> np.ndarray:
+        """Damped right pseudoinverse of J (n, 6N), honouring a free target rotation."""
+        J = terms.J
+        if terms.free_rotation:
+            J = self._project_free_rotation(terms) @ J
+            U, S, Vt = np.linalg.svd(J, full_matrices=False)
+            keep = S > 1e-9 * S[0]
+            Sinv = np.where(keep, S / (S**2 + terms.damping), 0.0)
+            return (Vt.T * Sinv) @ U.T @ self._project_free_rotation(terms)
+        JJt = J @ J.T + terms.damping * np.eye(J.shape[0])
+        return J.T @ np.linalg.inv(JJt)
+
+    @staticmethod
+    def _project_free_rotation(terms: TaskTerms) -> np.ndarray:
+        """Projector onto the complement of the end-effector motions a target rotation causes."""
+        Gw = terms.G[3:, :]  # rows of G for the target's angular velocity: G^T w part is Gw^T
+        B = Gw.T  # (6N, 3)
+        return np.eye(B.shape[0]) - B @ np.linalg.solve(B.T @ B, B.T)

@@ -1,0 +1,280 @@
+"""The closed loop: plant state -> controller -> joint-rate command -> plant steps -> records.
+
+One :class:`StepRecord` per control step feeds every recorder; the loop also keeps
+compact per-step arrays (:class:`Trace`) from which the summary and the validation are
+computed. Whatever ends the run (the end of the reference, a fault, Ctrl-C or SIGTERM),
+the recorders are closed in a ``finally`` and the summary says how and where it stopped.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import time as _time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .controllers import TaskModel, make_controller
+from .errors import ConfigError, SimulationFault
+from .ik import grasp_configuration
+from .kinematics import ChainModel
+from .lie import quat_to_mat, rotation_error
+from .momentum import MomentumModel, base_twist_from_joint_rates
+from .plant import DEFAULT_MODEL, Plant
+from .record import Recorder, RunContext, StepRecord
+from .robot import paper_robot
+from .scenario import Scenario
+from .trajectories import make_reference
+
+__all__ = ["Simulation", "Trace", "RunResult", "run_scenario"]
+
+DIVERGENCE_RATE = 50.0  # |thetadot| [rad/s] beyond which the plant is declared diverging
+
+
+@dataclass
+class Trace:
+    """Per-control-step arrays of a run (rows appended as the run goes)."""
+
+    rows: dict[str, list] = field(default_factory=dict)
+
+    def add(self, **kw) -> None:
+        for k, v in kw.items():
+            self.rows.setdefault(k, []).append(v)
+
+    def array(self, key: str) -> np.ndarray:
+        return np.asarray(self.rows.get(key, []))
+
+    def __len__(self) -> int:
+        return len(self.rows.get("time", []))
+
+    def save(self, path: Path) -> None:
+        np.savez_compressed(path, **{k: np.asarray(v) for k, v in self.rows.items() if k != "status"},
+                            status=np.asarray(self.rows.get("status", []), dtype=str))
+
+
+@dataclass
+class RunResult:
+    scenario: Scenario
+    trace: Trace
+    ended: str  # "completed" | "fault" | "interrupted"
+    fault: SimulationFault | None
+    wall_time: float
+    sim_time: float
+    steps: int
+    plant: Plant
+    params: dict
+
+
+class _Terminate(Exception):
+    """SIGTERM turned into an exception so the finally blocks run."""
+
+
+class Simulation:
+    """Everything a run needs, built from a scenario (and nothing from the CLI)."""
+
+    def __init__(self, scenario: Scenario, model_path: str | Path = DEFAULT_MODEL):
+        self.scenario = scenario
+        sc = scenario
+        self.robot = paper_robot()
+        self.chain = ChainModel(self.robot)
+        self.plant = Plant(self.robot, model_path, sc.plant.integrator, sc.plant.timestep)
+        dt = float(self.plant.model.opt.timestep)
+        ratio = sc.controller.control_period / dt
+        self.substeps = int(round(ratio))
+        if self.substeps < 1 or abs(ratio - self.substeps) > 1e-9:
+            raise ConfigError("controller.control_period", f"{sc.controller.control_period} s is not a multiple of "
+                              f"the plant timestep {dt} s", f"k * {dt} s for an integer k >= 1")
+        self.reference = make_reference(sc.trajectory)
+        self.task = TaskModel(self.chain, sc.controller, include_target=sc.model.include_target,
+                              frame=sc.trajectory.frame, pose=sc.trajectory.pose)
+        self.controller = make_controller(self.task)
+        # The plant's momentum is judged by an analytical model that always has the target.
+        self.judge = MomentumModel(self.chain, include_target=True)
+        self.judge_robot_only = MomentumModel(self.chain, include_target=False)
+        p0 = self.reference.position(0.0)
+        self.theta0, self.grasp_residual = grasp_configuration(self.chain, p0, self.reference.quat)
+        self.n_steps = int(round(sc.trajectory.duration / sc.controller.control_period))
+
+    def reset(self) -> None:
+        """Start on the reference: at the minimum-norm grasp, already moving with the reference's
+        initial twist (minimum-norm joint rates, zero total momentum), so no start-up transient
+        is mistaken for a tracking error."""
+        p0, q0 = self.reference.position(0.0), self.reference.quat
+        R0 = quat_to_mat(q0)
+        base_p, base_R = np.zeros(3), np.eye(3)
+        terms = self.task.terms(base_p, base_R, self.theta0, p0, R0, self.reference.twist(0.0), need_gradient=False)
+        thetadot0 = self.task.pinv(terms) @ (terms.G.T @ terms.twist_des)
+        kin = self.chain.fk1(base_p, base_R, self.theta0)
+        xb = base_twist_from_joint_rates(self.judge.matrices(kin), thetadot0[None])[0]
+        Jb, Jm = self.chain.jacobians(kin)
+        ee0 = Jb[0, :6] @ xb + Jm[0, :6] @ thetadot0
+        v_t = ee0[:3] + np.cross(ee0[3:], p0 - kin.ee_p[0, 0])
+        self.plant.reset(self.theta0, p0, q0, thetadot=thetadot0, base_twist=xb,
+                         target_twist=np.concatenate([v_t, ee0[3:]]))
+
+    # ------------------------------------------------------------------ one step
+    def _reference_at(self, t: float):
+        T = self.scenario.controller.control_period
+        pos = self.reference.position(t)
+        R = quat_to_mat(self.reference.quat)
+        # Zero-order hold: the command holds over [t, t + T]; feed forward the mid-interval twist.
+        twist = self.reference.twist(t + 0.5 * T)
+        return pos, R, twist
+
+    def model_momentum(self, st):
+        """Analytical [P; L] at the plant's state (target with its own measured twist), about the COM."""
+        kin = self.chain.fk1(st.base_pos, st.base_R, st.theta)
+        mm = self.judge_robot_only.matrices(kin)
+        m_t = self.robot.target.mass
+        I_t = st.target_R @ np.diag(self.robot.target.inertia) @ st.target_R.T
+        com = (self.judge_robot_only.total_mass * mm.com[0] + m_t * st.target_pos) / (self.judge_robot_only.total_mass + m_t)
+        mm = self.judge_robot_only.matrices(kin, point=com[None])
+        h = mm.H_b[0] @ st.base_twist + mm.H_m[0] @ st.thetadot
+        v, w = st.target_twist[:3], st.target_twist[3:]
+        h = h + np.concatenate([m_t * v, I_t @ w + m_t * np.cross(st.target_pos - com, v)])
+        # Closed-chain prediction of the base twist (Eq. 4, zero momentum), the target rigid with arm 0.
+        mmc = self.judge.matrices(kin)
+        pred = base_twist_from_joint_rates(mmc, st.thetadot[None])[0]
+        return h, pred, com
+
+    def run(self, recorders: list[Recorder] = (), ctx: RunContext | None = None, progress: bool = False) -> RunResult:
+        sc = self.scenario
+        plant, trace = self.plant, Trace()
+        self.reset()
+        ended, fault = "completed", None
+        old_term = None
+        try:
+            old_term = signal.signal(signal.SIGTERM, _raise_terminate)
+        except ValueError:  # not the main thread
+            pass
+        opened = []
+        wall0 = _time.perf_counter()
+        k = 0
+        try:
+            for r in recorders:
+                r.open(ctx)
+                opened.append(r)
+            tear_p, tear_r = sc.plant.weld_tear_pos, sc.plant.weld_tear_rot
+            for k in range(self.n_steps + 1):
+                st = plant.state()
+                t = k * sc.controller.control_period
+                pos, R, twist = self._reference_at(t)
+                last = k == self.n_steps
+                t0 = _time.perf_counter()
+                terms = self.task.terms(st.base_pos, st.base_R, st.theta, pos, R, twist,
+                                        need_gradient=self.controller.needs_gradient and not last)
+                cmd = self.controller(terms) if not last else None
+                ctrl_time = _time.perf_counter() - t0
+                thetadot_cmd = cmd.thetadot if cmd is not None else np.zeros(self.chain.n)
+                rec = self._record(k, st, pos, R, twist, terms, cmd, thetadot_cmd, ctrl_time)
+                for r in opened:
+                    r.record(rec)
+                self._trace(trace, rec, cmd)
+                cause = self._fault(st, thetadot_cmd, rec, tear_p, tear_r)
+                if cause:
+                    raise SimulationFault(k, st.time, cause)
+                if last:
+                    break
+                if progress and k % max(1, self.n_steps // 20) == 0:
+                    _progress(k, self.n_steps, st.time, rec)
+                plant.command(thetadot_cmd)
+                plant.step(self.substeps)
+        except SimulationFault as exc:
+            ended, fault = "fault", exc
+        except (KeyboardInterrupt, _Terminate):
+            ended = "interrupted"
+        finally:
+            if old_term is not None:
+                signal.signal(signal.SIGTERM, old_term)
+            wall = _time.perf_counter() - wall0
+            if progress:
+                sys.stderr.write("\n" if sys.stderr.isatty() else "")
+        return RunResult(scenario=sc, trace=trace, ended=ended, fault=fault, wall_time=wall,
+                         sim_time=float(plant.data.time), steps=len(trace), plant=plant,
+                         params={"substeps": self.substeps, "timestep": float(plant.model.opt.timestep),
+                                 "integrator": _integrator_name(plant), "grasp_residual": self.grasp_residual,
+                                 "theta0": self.theta0.tolist()})
+
+    def _record(self, k, st, pos, R, twist, terms, cmd, thetadot_cmd, ctrl_time) -> StepRecord:
+        d = self.plant.data
+        h_plant, _ = self.plant.momentum()
+        h_model, pred, _ = self.model_momentum(st)
+        ep, er = self.plant.weld_violation()
+        if self.scenario.trajectory.frame == "base":
+            # tracking is judged relative to the base: the reference is the target pose in the base frame
+            Rb = st.base_R
+            rel_p = Rb.T @ (st.target_pos - st.base_pos)
+            rel_R = Rb.T @ st.target_R
+            track_p = float(np.linalg.norm(rel_p - pos))
+            track_r = float(np.linalg.norm(rotation_error(R, rel_R)))
+        else:
+            track_p = float(np.linalg.norm(st.target_pos - pos))
+            track_r = float(np.linalg.norm(rotation_error(R, st.target_R)))
+        if self.scenario.trajectory.pose == "position":
+            track_r = float("nan")  # attitude is free by choice
+        return StepRecord(
+            step=k, time=st.time, qpos=d.qpos.copy(), qvel=d.qvel.copy(), body_pos=d.xpos.copy(),
+            body_quat=d.xquat.copy(), base_pos=st.base_pos, base_quat=st.base_quat, base_twist=st.base_twist,
+            theta=st.theta, thetadot=st.thetadot, target_pos=st.target_pos, target_quat=st.target_quat,
+            target_twist=st.target_twist, target_pos_des=np.asarray(pos, float), target_quat_des=self.reference.quat,
+            target_twist_des=np.asarray(twist, float), command=thetadot_cmd,
+            controller=self.scenario.controller.method, solver_status=cmd.status if cmd else "end",
+            solver_iterations=cmd.iterations if cmd else 0, equality_miss=cmd.equality_miss if cmd else 0.0,
+            relaxed=bool(cmd.relaxed) if cmd else False, damping=terms.damping, control_time=ctrl_time,
+            mw=terms.mw, ms=terms.ms, manip_matrix=terms.M, track_err_pos=track_p, track_err_rot=track_r,
+            weld_err_pos=ep, weld_err_rot=er, momentum_plant=h_plant, momentum_model=h_model,
+            base_twist_pred=pred, extra={"sigma_min": terms.sigma_min},
+        )
+
+    @staticmethod
+    def _trace(trace: Trace, rec: StepRecord, cmd) -> None:
+        trace.add(time=rec.time, mw=rec.mw, ms=rec.ms, track_err_pos=rec.track_err_pos,
+                  track_err_rot=rec.track_err_rot, command=rec.command, thetadot=rec.thetadot, theta=rec.theta,
+                  base_pos=rec.base_pos, base_quat=rec.base_quat, base_twist=rec.base_twist,
+                  base_twist_pred=rec.base_twist_pred, target_pos=rec.target_pos, target_pos_des=rec.target_pos_des,
+                  weld_err_pos=rec.weld_err_pos, weld_err_rot=rec.weld_err_rot, momentum_plant=rec.momentum_plant,
+                  momentum_model=rec.momentum_model, equality_miss=rec.equality_miss, relaxed=rec.relaxed,
+                  status=rec.solver_status, control_time=rec.control_time, damping=rec.damping,
+                  sigma_min=rec.extra["sigma_min"], iterations=rec.solver_iterations, active=cmd is not None)
+
+    def _fault(self, st, thetadot_cmd, rec, tear_p, tear_r) -> str | None:
+        vecs = {"joint angles": st.theta, "joint rates": st.thetadot, "base twist": st.base_twist,
+                "command": thetadot_cmd, "target pose": st.target_pos}
+        for name, v in vecs.items():
+            if not np.all(np.isfinite(v)):
+                return f"non-finite {name}"
+        if not (np.isfinite(rec.mw) and np.isfinite(rec.ms)):
+            return "non-finite manipulability"
+        if np.max(np.abs(st.thetadot)) > DIVERGENCE_RATE:
+            return f"simulation diverging: |thetadot| = {np.max(np.abs(st.thetadot)):.3g} rad/s > {DIVERGENCE_RATE}"
+        if rec.weld_err_pos > tear_p or rec.weld_err_rot > tear_r:
+            return (f"weld torn: violation {rec.weld_err_pos:.3g} m / {rec.weld_err_rot:.3g} rad beyond "
+                    f"{tear_p} m / {tear_r} rad")
+        return None
+
+
+def _raise_terminate(signum, frame):
+    raise _Terminate()
+
+
+def _integrator_name(plant: Plant) -> str:
+    import mujoco
+
+    return mujoco.mjtIntegrator(plant.model.opt.integrator).name.replace("mjINT_", "")
+
+
+def _progress(k, n, t, rec) -> None:
+    msg = (f"step {k:5d}/{n}  t={t:6.2f} s  m^w={rec.mw:.3e}  m^s={rec.ms:.3e}  "
+           f"err={rec.track_err_pos * 1e3:7.3f} mm  {rec.solver_status}")
+    if sys.stderr.isatty():
+        sys.stderr.write("\r" + msg)
+    else:
+        sys.stderr.write(msg + "\n")
+    sys.stderr.flush()
+
+
+def run_scenario(scenario: Scenario, recorders=(), ctx=None, progress=False, model_path=DEFAULT_MODEL) -> RunResult:
+    sim = Simulation(scenario, model_path)
+    return sim.run(recorders, ctx, progress)

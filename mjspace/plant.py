@@ -1,0 +1,202 @@
+"""The MuJoCo plant: load the model, reset to a grasp, apply joint-rate commands, read state.
+
+This is the only module that turns MuJoCo's conventions into mjspace's: the free joint's
+angular velocity is stored by MuJoCo in the BODY frame and is returned here in the
+inertial frame. The controllers never see MjData.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from .errors import ModelError
+from .lie import quat_to_mat, rotation_error
+from .mjcf import MJCF_DIR, ROBOT_FILE, SCENE_FILE
+from .robot import Robot
+
+__all__ = ["Plant", "PlantState", "DEFAULT_MODEL"]
+
+DEFAULT_MODEL = MJCF_DIR / SCENE_FILE
+INTEGRATORS = {"Euler": mujoco.mjtIntegrator.mjINT_EULER, "RK4": mujoco.mjtIntegrator.mjINT_RK4,
+               "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
+               "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST}
+
+
+@dataclass
+class PlantState:
+    """The measured state, inertial frame, SI units, quaternions [w, x, y, z]."""
+
+    time: float
+    base_pos: np.ndarray
+    base_quat: np.ndarray
+    base_twist: np.ndarray  # [v; w], w inertial
+    theta: np.ndarray
+    thetadot: np.ndarray
+    target_pos: np.ndarray
+    target_quat: np.ndarray
+    target_twist: np.ndarray  # [v; w], w inertial
+
+    @property
+    def base_R(self) -> np.ndarray:
+        return quat_to_mat(self.base_quat)
+
+    @property
+    def target_R(self) -> np.ndarray:
+        return quat_to_mat(self.target_quat)
+
+
+class Plant:
+    """A MuJoCo simulation of the robot in `robot`, checked for every name the code needs."""
+
+    def __init__(self, robot: Robot, model_path: str | Path = DEFAULT_MODEL,
+                 integrator: str | None = None, timestep: float | None = None):
+        model_path = Path(model_path)
+        if not model_path.exists():
+            raise ModelError(f"model file {model_path} does not exist (the default is {DEFAULT_MODEL})")
+        try:
+            self.model = mujoco.MjModel.from_xml_path(str(model_path))
+        except ValueError as exc:
+            raise ModelError(f"MuJoCo could not load {model_path}: {exc}") from None
+        self.model_path = model_path
+        self.robot = robot
+        m = self.model
+        if integrator is not None:
+            if integrator not in INTEGRATORS:
+                raise ModelError(f"unknown integrator {integrator!r} (valid: {', '.join(INTEGRATORS)})")
+            m.opt.integrator = INTEGRATORS[integrator]
+        if timestep is not None:
+            m.opt.timestep = timestep
+        self.data = mujoco.MjData(m)
+        self._resolve_names()
+
+    # ------------------------------------------------------------------ names
+    def _id(self, kind: mujoco.mjtObj, name: str, what: str) -> int:
+        i = mujoco.mj_name2id(self.model, kind, name)
+        if i < 0:
+            count = {mujoco.mjtObj.mjOBJ_BODY: self.model.nbody, mujoco.mjtObj.mjOBJ_JOINT: self.model.njnt,
+                     mujoco.mjtObj.mjOBJ_SITE: self.model.nsite, mujoco.mjtObj.mjOBJ_ACTUATOR: self.model.nu,
+                     mujoco.mjtObj.mjOBJ_EQUALITY: self.model.neq}[kind]
+            names = [mujoco.mj_id2name(self.model, kind, k) for k in range(count)]
+            raise ModelError(
+                f"{self.model_path.name}: no {what} named {name!r} (the model has: {', '.join(map(str, names))})"
+            )
+        return i
+
+    def _resolve_names(self) -> None:
+        m, J = self.model, mujoco.mjtObj
+        self.base_body = self._id(J.mjOBJ_BODY, "base", "body")
+        self.target_body = self._id(J.mjOBJ_BODY, "target", "body")
+        base_jnt = self._id(J.mjOBJ_JOINT, "base", "joint")
+        target_jnt = self._id(J.mjOBJ_JOINT, "target", "joint")
+        for j, name in ((base_jnt, "base"), (target_jnt, "target")):
+            if m.jnt_type[j] != mujoco.mjtJoint.mjJNT_FREE:
+                raise ModelError(f"joint {name!r} must be a free joint")
+        self.base_qpos = m.jnt_qposadr[base_jnt]
+        self.base_dof = m.jnt_dofadr[base_jnt]
+        self.target_qpos = m.jnt_qposadr[target_jnt]
+        self.target_dof = m.jnt_dofadr[target_jnt]
+        names = self.robot.joint_names()
+        jids = [self._id(J.mjOBJ_JOINT, n, "joint") for n in names]
+        self.joint_qpos = np.array([m.jnt_qposadr[j] for j in jids])
+        self.joint_dof = np.array([m.jnt_dofadr[j] for j in jids])
+        self.actuators = np.array([self._id(J.mjOBJ_ACTUATOR, n, "actuator") for n in names])
+        self.ee_sites = [self._id(J.mjOBJ_SITE, f"{a.name}/ee", "site") for a in self.robot.arms]
+        self.grasp_sites = [self._id(J.mjOBJ_SITE, f"target/grasp_{a.name}", "site") for a in self.robot.arms]
+        self.welds = [self._id(J.mjOBJ_EQUALITY, f"{a.name}/grasp", "equality") for a in self.robot.arms]
+        self.total_mass = float(m.body_subtreemass[0])
+
+    @property
+    def model_hash(self) -> str:
+        """sha256 of the robot MJCF text (first 16 hex digits)."""
+        path = self.model_path
+        if path.name == SCENE_FILE:
+            path = path.parent / ROBOT_FILE
+        return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+
+    # ------------------------------------------------------------------ state
+    def reset(self, theta: np.ndarray, target_pos, target_quat=(1.0, 0.0, 0.0, 0.0),
+              base_pos=(0.0, 0.0, 0.0), base_quat=(1.0, 0.0, 0.0, 0.0), thetadot=None, base_twist=None,
+              target_twist=None) -> None:
+        """Place the system: base pose, joint angles [rad], target pose; at rest unless the
+        joint rates [rad/s] and base and target twists (inertial frame) are given, in which
+        case the servos are also set to hold those rates."""
+        d = self.data
+        mujoco.mj_resetData(self.model, d)
+        d.qpos[self.base_qpos : self.base_qpos + 3] = base_pos
+        d.qpos[self.base_qpos + 3 : self.base_qpos + 7] = base_quat
+        d.qpos[self.joint_qpos] = theta
+        d.qpos[self.target_qpos : self.target_qpos + 3] = target_pos
+        d.qpos[self.target_qpos + 3 : self.target_qpos + 7] = target_quat
+        d.ctrl[:] = 0.0
+        if thetadot is not None:
+            Rb, Rt = quat_to_mat(np.asarray(base_quat, float)), quat_to_mat(np.asarray(target_quat, float))
+            d.qvel[self.base_dof : self.base_dof + 3] = base_twist[:3]
+            d.qvel[self.base_dof + 3 : self.base_dof + 6] = Rb.T @ base_twist[3:]  # inertial -> body
+            d.qvel[self.joint_dof] = thetadot
+            d.qvel[self.target_dof : self.target_dof + 3] = target_twist[:3]
+            d.qvel[self.target_dof + 3 : self.target_dof + 6] = Rt.T @ target_twist[3:]
+            d.ctrl[self.actuators] = thetadot
+        mujoco.mj_forward(self.model, d)
+
+    def command(self, thetadot_cmd: np.ndarray) -> None:
+        """Set the joint-rate servo set-points [rad/s]."""
+        self.data.ctrl[self.actuators] = thetadot_cmd
+
+    def step(self, n: int = 1) -> None:
+        """Advance n physics steps and refresh derived quantities (so state reads are consistent)."""
+        m, d = self.model, self.data
+        for _ in range(n):
+            mujoco.mj_step(m, d)
+        mujoco.mj_forward(m, d)
+
+    def state(self) -> PlantState:
+        d = self.data
+        qp, qv = d.qpos, d.qvel
+        bq = qp[self.base_qpos + 3 : self.base_qpos + 7].copy()
+        tq = qp[self.target_qpos + 3 : self.target_qpos + 7].copy()
+        bv = qv[self.base_dof : self.base_dof + 6].copy()
+        tv = qv[self.target_dof : self.target_dof + 6].copy()
+        bv[3:] = quat_to_mat(bq) @ bv[3:]  # body -> inertial angular velocity
+        tv[3:] = quat_to_mat(tq) @ tv[3:]
+        return PlantState(
+            time=float(d.time),
+            base_pos=qp[self.base_qpos : self.base_qpos + 3].copy(),
+            base_quat=bq,
+            base_twist=bv,
+            theta=qp[self.joint_qpos].copy(),
+            thetadot=qv[self.joint_dof].copy(),
+            target_pos=qp[self.target_qpos : self.target_qpos + 3].copy(),
+            target_quat=tq,
+            target_twist=tv,
+        )
+
+    def momentum(self) -> tuple[np.ndarray, np.ndarray]:
+        """Total [P; L] (6,) of the plant, L about the system's centre of mass, and that centre [m]."""
+        m, d = self.model, self.data
+        mujoco.mj_subtreeVel(m, d)
+        P = self.total_mass * d.subtree_linvel[0]
+        return np.concatenate([P, d.subtree_angmom[0]]), d.subtree_com[0].copy()
+
+    def weld_violation(self) -> tuple[float, float]:
+        """Largest end-effector-to-grasp-site error over the welds: position [m], rotation [rad]."""
+        d = self.data
+        ep, er = 0.0, 0.0
+        for s1, s2 in zip(self.ee_sites, self.grasp_sites):
+            ep = max(ep, float(np.linalg.norm(d.site_xpos[s1] - d.site_xpos[s2])))
+            R1, R2 = d.site_xmat[s1].reshape(3, 3), d.site_xmat[s2].reshape(3, 3)
+            er = max(er, float(np.linalg.norm(rotation_error(R2, R1))))
+        return ep, er
+
+    def warnings(self) -> dict[str, int]:
+        """MuJoCo warnings raised so far, by name (empty when none)."""
+        out = {}
+        for i in range(int(mujoco.mjtWarning.mjNWARNING)):
+            k = int(self.data.warning[i].number)
+            if k:
+                out[mujoco.mjtWarning(i).name] = k
+        return out

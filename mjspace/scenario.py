@@ -1,0 +1,95 @@
+"""Scenarios as data: what a run simulates, with which controller and which settings.
+
+A scenario is a TOML file with the tables below; every field has a default, so a file
+names only what differs. The paper's experiments ship as ``mjspace/scenarios/*.toml``.
+
+    name = "circle"
+    description = "..."
+
+    [trajectory]
+    kind = "circle"          # "hold" | "circle" | "sine"
+    duration = 10.0          # [s] > 0
+    frame = "inertial"       # "inertial" | "base": frame the reference is given in
+    pose = "full"            # "full": position and attitude tracked; "position": attitude free
+
+    [controller]
+    method = "qp"            # "qp" | "pi" (pseudoinverse) | "gp" (gradient projection)
+    index = "ms"             # "mw" | "ms"
+    alpha = 35.0             # QP weight of the manipulability gradient (>= 0)
+    ...
+
+    [model]
+    include_target = true    # target's mass in the controller's momentum model
+
+    [plant]
+    integrator = "RK4"       # overrides the MJCF's option (MuJoCo names)
+    timestep = 0.001
+
+The loader and its validation live in :mod:`mjspace.scenario_io`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+__all__ = ["Trajectory", "ControllerSettings", "ModelSettings", "PlantOverrides", "Scenario"]
+
+
+@dataclass
+class Trajectory:
+    kind: str = "hold"  # "hold" | "circle" | "sine"
+    duration: float = 10.0  # [s]
+    frame: str = "inertial"  # "inertial" | "base"
+    pose: str = "full"  # "full" | "position"
+    # hold: target stays at `position`
+    position: tuple[float, float, float] = (2.5, 0.0, 0.0)  # [m]
+    # circle: center + radius (cos w t, sin w t, 0), w = 2 pi / period
+    center: tuple[float, float, float] = (1.7, 0.0, 0.0)  # [m]
+    radius: float = 0.3  # [m]
+    # sine: start + (speed t, amplitude sin(2 pi t / period), 0)
+    start: tuple[float, float, float] = (1.5, 0.0, 0.0)  # [m]
+    speed: float = 1.0 / 12.0  # [m/s]
+    amplitude: float = 0.5  # [m]
+    period: float = 10.0  # [s] circle: 10 (pi/5 rad/s); sine: 12 (pi/6 rad/s)
+
+
+@dataclass
+class ControllerSettings:
+    method: str = "qp"  # "qp" | "pi" | "gp"
+    index: str = "mw"  # "mw" | "ms"
+    alpha: float = 35.0  # QP gradient weight (Eq. 22a) [-], >= 0
+    gp_gain: float = 1.0  # gradient-projection null-space gain k [-], >= 0
+    normalize_gradient: bool = False  # scale grad m by 1/m (i.e. grad log m)
+    feedback_gain: float = 5.0  # Lambda = gain * I [1/s], > 0
+    rate_limit: float = 0.5  # |thetadot| <= rate_limit [rad/s], > 0
+    control_period: float = 0.01  # [s], a multiple of the plant timestep
+    gradient: str = "fast"  # "fast" (batched) | "reference" (the paper's 42 sequential evaluations)
+    gradient_step: float = 1e-6  # central-difference step [rad]
+    solver: str = "osqp"  # "osqp" | "daqp"
+    eps: float = 1e-7  # OSQP eps_abs = eps_rel
+    slack_weight: float = 1e6  # QP weight rho of the target-twist slack (Eq. 22 relaxed)
+    damping_threshold: float = 1e-3  # sigma_min(J) below which J J^T is damped
+    feasibility_lp: bool = False  # per-step smallest max joint rate that meets the equality
+
+
+@dataclass
+class ModelSettings:
+    include_target: bool = True  # target's mass and inertia in the controller's momentum model
+
+
+@dataclass
+class PlantOverrides:
+    integrator: str | None = None  # None: the MJCF's
+    timestep: float | None = None  # [s]; None: the MJCF's
+    weld_tear_pos: float = 0.01  # weld violation [m] beyond which the run is invalid
+    weld_tear_rot: float = 0.01  # [rad]
+
+
+@dataclass
+class Scenario:
+    name: str = "custom"
+    description: str = ""
+    trajectory: Trajectory = field(default_factory=Trajectory)
+    controller: ControllerSettings = field(default_factory=ControllerSettings)
+    model: ModelSettings = field(default_factory=ModelSettings)
+    plant: PlantOverrides = field(default_factory=PlantOverrides)
