@@ -15,6 +15,7 @@ constraint), then polished by Newton steps to a pose residual below 1e-10.
 from __future__ import annotations
 
 import numpy as np
+from scipy.stats import qmc
 
 from .errors import UnreachableError
 from .grasp import desired_ee_poses
@@ -23,7 +24,9 @@ from .lie import check_unit_quat, quat_to_mat, so3_log
 
 __all__ = ["grasp_configuration", "RESIDUAL_TOL"]
 
+_CACHE: dict = {}
 RESIDUAL_TOL = 1e-10  # pose residual required of a grasp: |dp| [m] + |drot| [rad]
+KKT_TOL = 1e-9  # |(I - J^+ J) theta| [rad] at an accepted minimum-norm point
 
 
 def _arm_errors(chain: ChainModel, theta: np.ndarray, p_des: np.ndarray, R_des: np.ndarray, arm: int):
@@ -38,7 +41,7 @@ def _arm_errors(chain: ChainModel, theta: np.ndarray, p_des: np.ndarray, R_des: 
     e = np.empty((S, 6))
     e[:, :3] = p_des - p
     Rerr = R_des[None] @ np.swapaxes(R, -1, -2)
-    e[:, 3:] = np.stack([so3_log(r) for r in Rerr])
+    e[:, 3:] = so3_log(Rerr)
     return e, J
 
 
@@ -48,8 +51,12 @@ def _residual(e: np.ndarray) -> np.ndarray:
 
 def _solve_arm(chain, p_des, R_des, arm, rng, n_seeds, iters):
     nj = chain.nj
-    theta = rng.uniform(-np.pi, np.pi, size=(n_seeds, nj))
-    theta[0] = 0.0
+    # Starts: theta = 0, a fixed low-discrepancy (Halton) cover of [-pi, pi]^7, and as many
+    # seeded random starts again: the self-motion manifold has several local minima of the
+    # norm and a dense, deterministic cover finds the global one reliably.
+    halton = qmc.Halton(d=nj, scramble=False).random(n_seeds + 1)[1:]
+    theta = np.vstack([np.zeros((1, nj)), (2 * halton - 1) * np.pi, rng.uniform(-np.pi, np.pi, size=(n_seeds, nj))])
+    n_seeds = theta.shape[0]
     # Phase 1: reach the pose (damped least squares, step-limited).
     for _ in range(iters):
         e, J = _arm_errors(chain, theta, p_des, R_des, arm)
@@ -59,22 +66,35 @@ def _solve_arm(chain, p_des, R_des, arm, rng, n_seeds, iters):
         dq = dq[..., 0]
         scale = np.minimum(1.0, 0.5 / np.maximum(np.abs(dq).max(axis=1), 1e-12))[:, None]
         theta = theta + scale * dq
-    # Phase 2: slide along the self-motion manifold to the minimum norm.
-    for _ in range(iters):
+    # Phase 2: slide along the self-motion manifold to the minimum norm. The linearised
+    # update ignores curvature and can oscillate: a seed whose step grows has its gain halved.
+    gain = np.ones(n_seeds)
+    prev = np.full(n_seeds, np.inf)
+    for _ in range(2 * iters):
         e, J = _arm_errors(chain, theta, p_des, R_des, arm)
         Jp = np.linalg.pinv(J)
-        target = (Jp @ (J @ theta[..., None] + e[..., None]))[..., 0]
-        step = target - theta
-        scale = np.minimum(1.0, 0.2 / np.maximum(np.abs(step).max(axis=1), 1e-12))[:, None]
-        theta = theta + scale * step
+        step = (Jp @ (J @ theta[..., None] + e[..., None]))[..., 0] - theta
+        nrm = np.abs(step).max(axis=1)
+        gain = np.where(nrm > 1.01 * prev, 0.5 * gain, np.minimum(1.2 * gain, 1.0))
+        prev = nrm
+        theta = theta + (gain * np.minimum(1.0, 0.2 / np.maximum(nrm, 1e-12)))[:, None] * step
     # Phase 3: Newton polish of the pose.
     for _ in range(5):
         e, J = _arm_errors(chain, theta, p_des, R_des, arm)
         theta = theta + (np.linalg.pinv(J) @ e[..., None])[..., 0]
     e, J = _arm_errors(chain, theta, p_des, R_des, arm)
     res = _residual(e)
-    ok = res <= RESIDUAL_TOL
+    # Accept only true minimum-norm points: on the grasp AND stationary on the manifold (KKT).
+    Jp = np.linalg.pinv(J)
+    kkt = np.linalg.norm(theta - (Jp @ (J @ theta[..., None]))[..., 0], axis=1)
+    ok = (res <= RESIDUAL_TOL) & (kkt <= KKT_TOL)
     if not ok.any():
+        if (res <= RESIDUAL_TOL).any():
+            raise UnreachableError(
+                f"arm {chain.robot.arms[arm].name!r}: the grasp frame is reachable but no seed converged to a "
+                f"minimum-norm point (best stationarity residual {kkt.min():.3g}, needs <= {KKT_TOL:g}); "
+                "try more seeds (n_seeds) or iterations"
+            )
         raise UnreachableError(
             f"arm {chain.robot.arms[arm].name!r} cannot reach its grasp frame: best pose residual "
             f"{res.min():.3g} (needs <= {RESIDUAL_TOL:g}) over {n_seeds} seeds; grasp frame at "
@@ -90,7 +110,7 @@ def grasp_configuration(
     chain: ChainModel,
     target_pos,
     target_quat=(1.0, 0.0, 0.0, 0.0),
-    n_seeds: int = 48,
+    n_seeds: int = 64,
     iters: int = 150,
     seed: int = 0,
 ) -> tuple[np.ndarray, float]:
@@ -99,8 +119,13 @@ def grasp_configuration(
     target_pos [m], target_quat [w, x, y, z] in the inertial (= base) frame. Returns the
     joint vector and the largest pose residual of the arms. Raises UnreachableError when
     an arm cannot reach its grasp frame, QuaternionError for a non-unit quaternion.
-    Deterministic for a given seed.
+    Deterministic for a given seed; results are cached per (robot, pose, settings).
     """
+    key = (id(chain.robot), tuple(np.asarray(target_pos, float).round(15)), tuple(np.asarray(target_quat, float)),
+           n_seeds, iters, seed)
+    if key in _CACHE:
+        theta, worst = _CACHE[key]
+        return theta.copy(), worst
     q = check_unit_quat(target_quat, "target_quat")
     target_pos = np.asarray(target_pos, dtype=float)
     if target_pos.shape != (3,) or not np.all(np.isfinite(target_pos)):
@@ -113,4 +138,5 @@ def grasp_configuration(
         th, res = _solve_arm(chain, p_des[arm], R_des[arm], arm, rng, n_seeds, iters)
         theta[chain.slices[arm]] = th
         worst = max(worst, res)
+    _CACHE[key] = (theta.copy(), worst)
     return theta, worst

@@ -23,6 +23,7 @@ __all__ = [
     "check_unit_quat",
     "so3_exp",
     "so3_log",
+    "mat_to_quat_batch",
     "rotation_error",
     "quat_rate_matrix",
     "make_transform",
@@ -125,22 +126,47 @@ def so3_exp(w: np.ndarray) -> np.ndarray:
 
 
 def so3_log(R: np.ndarray) -> np.ndarray:
-    """Rotation vector w with exp([w]x) = R, |w| <= pi, for a single 3x3 rotation matrix."""
+    """Rotation vector w with exp([w]x) = R, |w| <= pi, batched over leading axes.
+
+    Goes through the unit quaternion (Shepperd), w = 2 atan2(|v|, eta) v / |v|, which is
+    accurate to round-off at every angle, pi included (acos-based formulas lose digits
+    near 0 and pi).
+    """
     R = np.asarray(R, dtype=float)
-    c = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)
-    th = np.arccos(c)
-    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    if th < 1e-6:
-        return 0.5 * v * (1.0 + th**2 / 6.0)
-    if np.pi - th < 1e-4:
-        # Near pi the antisymmetric part vanishes: read the axis off the symmetric part.
-        B = (R + np.eye(3)) / 2.0
-        i = int(np.argmax(np.diag(B)))
-        axis = B[:, i] / np.sqrt(max(B[i, i], 1e-300))
-        if np.dot(axis, v) < 0:
-            axis = -axis
-        return th * axis / np.linalg.norm(axis)
-    return th / (2.0 * np.sin(th)) * v
+    q = mat_to_quat_batch(R)
+    v = q[..., 1:]
+    s = np.linalg.norm(v, axis=-1)
+    th = 2.0 * np.arctan2(s, q[..., 0])
+    small = s < 1e-12
+    k = np.where(small, 2.0 / np.maximum(q[..., 0], 1e-300), th / np.where(small, 1.0, s))
+    return k[..., None] * v
+
+
+def mat_to_quat_batch(R: np.ndarray) -> np.ndarray:
+    """Unit quaternions [w, x, y, z] (w >= 0) of rotation matrices (..., 3, 3), vectorised Shepperd."""
+    R = np.asarray(R, dtype=float)
+    shape = R.shape[:-2]
+    R = R.reshape(-1, 3, 3)
+    m = R.shape[0]
+    d = np.stack([R[:, 0, 0], R[:, 1, 1], R[:, 2, 2]], axis=1)
+    tr = d.sum(axis=1)
+    # Candidate 4 q_i^2 for i = w, x, y, z; pick the largest for numerical safety.
+    cand = np.stack([1 + tr, 1 + 2 * d[:, 0] - tr, 1 + 2 * d[:, 1] - tr, 1 + 2 * d[:, 2] - tr], axis=1)
+    i = np.argmax(cand, axis=1)
+    q = np.empty((m, 4))
+    r = np.sqrt(np.maximum(cand[np.arange(m), i], 1e-300))  # = 2 |q_i|
+    a21, a12 = R[:, 2, 1], R[:, 1, 2]
+    a02, a20 = R[:, 0, 2], R[:, 2, 0]
+    a10, a01 = R[:, 1, 0], R[:, 0, 1]
+    # i == 0 (w largest)
+    qw = np.stack([0.5 * r, (a21 - a12) / (2 * r), (a02 - a20) / (2 * r), (a10 - a01) / (2 * r)], axis=1)
+    qx = np.stack([(a21 - a12) / (2 * r), 0.5 * r, (a01 + a10) / (2 * r), (a02 + a20) / (2 * r)], axis=1)
+    qy = np.stack([(a02 - a20) / (2 * r), (a01 + a10) / (2 * r), 0.5 * r, (a12 + a21) / (2 * r)], axis=1)
+    qz = np.stack([(a10 - a01) / (2 * r), (a02 + a20) / (2 * r), (a12 + a21) / (2 * r), 0.5 * r], axis=1)
+    q = np.choose(i[:, None], [qw, qx, qy, qz])
+    q = np.where(q[:, :1] < 0, -q, q)
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    return q.reshape(shape + (4,))
 
 
 def rotation_error(R_des: np.ndarray, R: np.ndarray) -> np.ndarray:
