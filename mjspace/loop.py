@@ -124,7 +124,8 @@ class Simulation:
         return pos, R, twist
 
     def model_momentum(self, st):
-        """Analytical [P; L] at the plant's state (target with its own measured twist), about the COM."""
+        """Analytical [P; L] at the plant's state (target with its own measured twist), about the COM,
+        the base twist Eq. 4 predicts, and |H_bc xdot_b| (the scale for relative comparisons)."""
         kin = self.chain.fk1(st.base_pos, st.base_R, st.theta)
         mm = self.judge_robot_only.matrices(kin)
         m_t = self.robot.target.mass
@@ -137,7 +138,8 @@ class Simulation:
         # Closed-chain prediction of the base twist (Eq. 4, zero momentum), the target rigid with arm 0.
         mmc = self.judge.matrices(kin)
         pred = base_twist_from_joint_rates(mmc, st.thetadot[None])[0]
-        return h, pred, com
+        scale = float(np.linalg.norm(mmc.H_b[0] @ st.base_twist))  # momentum the base twist carries
+        return h, pred, scale
 
     def run(self, recorders: list[Recorder] = (), ctx: RunContext | None = None, progress: bool = False) -> RunResult:
         sc = self.scenario
@@ -200,7 +202,7 @@ class Simulation:
     def _record(self, k, st, pos, R, twist, terms, cmd, thetadot_cmd, ctrl_time) -> StepRecord:
         d = self.plant.data
         h_plant, _ = self.plant.momentum()
-        h_model, pred, _ = self.model_momentum(st)
+        h_model, pred, scale = self.model_momentum(st)
         ep, er = self.plant.weld_violation()
         if self.scenario.trajectory.frame == "base":
             # tracking is judged relative to the base: the reference is the target pose in the base frame
@@ -225,7 +227,7 @@ class Simulation:
             relaxed=bool(cmd.relaxed) if cmd else False, damping=terms.damping, control_time=ctrl_time,
             mw=terms.mw, ms=terms.ms, manip_matrix=terms.M, track_err_pos=track_p, track_err_rot=track_r,
             weld_err_pos=ep, weld_err_rot=er, momentum_plant=h_plant, momentum_model=h_model,
-            base_twist_pred=pred, extra={"sigma_min": terms.sigma_min},
+            base_twist_pred=pred, extra={"sigma_min": terms.sigma_min, "momentum_scale": scale},
         )
 
     @staticmethod
@@ -237,7 +239,7 @@ class Simulation:
                   weld_err_pos=rec.weld_err_pos, weld_err_rot=rec.weld_err_rot, momentum_plant=rec.momentum_plant,
                   momentum_model=rec.momentum_model, equality_miss=rec.equality_miss, relaxed=rec.relaxed,
                   status=rec.solver_status, control_time=rec.control_time, damping=rec.damping,
-                  sigma_min=rec.extra["sigma_min"], iterations=rec.solver_iterations, active=cmd is not None)
+                  sigma_min=rec.extra["sigma_min"], momentum_scale=rec.extra["momentum_scale"], iterations=rec.solver_iterations, active=cmd is not None)
 
     def _fault(self, st, thetadot_cmd, rec, tear_p, tear_r) -> str | None:
         vecs = {"joint angles": st.theta, "joint rates": st.thetadot, "base twist": st.base_twist,

@@ -1,0 +1,540 @@
+"""Rerun recorder: one ``run.rrd`` per run (Rerun SDK 0.41).
+
+Entities (timelines ``sim_time`` (duration) and ``step`` (sequence); no wall-clock
+``log_time``, so the same run gives the same data):
+
+- ``world/robot/<body>/geom_<k>``  static Boxes3D / Capsules3D / Cylinders3D / Ellipsoids3D /
+  Mesh3D from the MuJoCo geoms, in the body frame (body names are escaped, so a ``/``
+  in a MuJoCo name does not nest the transforms);
+- ``world/robot/<body>``           Transform3D (MuJoCo xpos and xquat) every step;
+- ``world/target_path/desired``    static LineStrips3D of ``ctx.reference_path``;
+- ``world/target_path/actual``     LineStrips3D of the target positions so far, once per batch;
+- ``world/manipulability/linear_velocity``  the linear part of the target-velocity
+  ellipsoid at the target, scaled by a stated factor (``docs/manipulability``);
+- ``plots/...``                    Scalars: mw, ms, joint rates with their limits, momentum
+  norms, tracking and weld errors;
+- ``docs/run``                     static TextDocument: metadata, units; ``docs/summary`` at close.
+
+Cost: a per-step ``log`` call costs tens of microseconds and there are about 40 entities,
+so each step is only copied into numpy buffers; every ``batch_steps`` steps the buffers
+go out with one ``send_columns`` per entity (arrow arrays built straight from numpy) and
+the stream is flushed. A killed process loses at most the last batch; the file stays
+readable (``rerun.chunk.RrdReader``), only its footer is missing.
+
+Quaternions: mjspace uses [w, x, y, z]; Rerun wants [x, y, z, w]; converted here only.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import MjspaceError
+from ..record import Recorder, RunContext, StepRecord
+from .mcap_recorder import GeomShape, _clean, _quat_rotate, body_names, model_shapes
+
+__all__ = ["RerunRecorder", "linear_velocity_ellipsoid", "RRD_FILENAME", "body_entity", "joint_entity"]
+
+RRD_FILENAME = "run.rrd"
+ELLIPSOID_ENTITY = "world/manipulability/linear_velocity"
+ELLIPSOID_TARGET_SIZE = 1.5  # [m] the auto scale draws the largest half axis at most this long
+#   (0.6 to 1.5 m after 1-2-5 rounding: outside the 1 m target box, so it stays visible)
+ELLIPSOID_MAX_DRAWN = 20.0  # [m] half axes beyond this (near-singular directions) are clipped
+
+# plots/<name>: (entity, series names), one Scalars row per step, columns of _sc buffer
+_SCALAR_PLOTS = [
+    ("plots/manipulability/mw", ["m^w"]),
+    ("plots/manipulability/ms", ["m^s"]),
+    ("plots/tracking/position", ["|r_t - r_t^d| [m]"]),
+    ("plots/tracking/rotation", ["|log(R_t^d R_t^T)| [rad]"]),
+    ("plots/weld/position", ["max weld position error [m]"]),
+    ("plots/weld/rotation", ["max weld rotation error [rad]"]),
+    ("plots/momentum/linear", ["|P| plant [kg m/s]", "|P| model", "|P plant - P model|"]),
+    ("plots/momentum/angular", ["|L| plant [N m s]", "|L| model", "|L plant - L model|"]),
+]
+
+
+def _wxyz_to_xyzw(q: np.ndarray) -> np.ndarray:
+    return q[..., [1, 2, 3, 0]]
+
+
+def _rgba8(rgba) -> list[int]:
+    return [int(round(255 * min(max(float(c), 0.0), 1.0))) for c in rgba]
+
+
+def _escape_path(name: str, split: bool) -> str:
+    import rerun as rr
+
+    if not split:
+        return rr.escape_entity_path_part(name)
+    return "/".join(rr.escape_entity_path_part(p) for p in name.split("/") if p)
+
+
+def body_entity(name: str) -> str:
+    """Entity path of a body's transform: ``world/robot/<escaped body name>``."""
+    return "world/robot/" + _escape_path(name, split=False)
+
+
+def joint_entity(name: str) -> str:
+    """Entity path of a joint's rate plot: ``plots/joint_rates/<joint name>`` (``/`` nests)."""
+    return "plots/joint_rates/" + _escape_path(name, split=True)
+
+
+def linear_velocity_ellipsoid(M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Linear-velocity part of the ellipsoid x^T M x <= 1, x = [v; w] (batched over leading axes).
+
+    With w free, the set of reachable v is the projection (shadow) of the 6-D ellipsoid:
+    v^T S v <= 1 with S = M_vv - M_vw M_ww^-1 M_wv (the Schur complement; S^-1 is the
+    vv block of M^-1). Returns (half sizes (..., 3) = 1/sqrt(eig S) for ascending eigenvalues;
+    inf where an eigenvalue is <= 0), and the rotation (..., 3, 3) whose columns are the axes, det +1.
+    """
+    M = np.asarray(M, dtype=float)
+    Mvv, Mvw, Mwv, Mww = M[..., :3, :3], M[..., :3, 3:], M[..., 3:, :3], M[..., 3:, 3:]
+    try:
+        X = np.linalg.solve(Mww, Mwv)
+    except np.linalg.LinAlgError:
+        X = np.linalg.pinv(Mww) @ Mwv
+    S = Mvv - Mvw @ X
+    S = 0.5 * (S + np.swapaxes(S, -1, -2))
+    eig, V = np.linalg.eigh(S)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        half = np.where(eig > 0, 1.0 / np.sqrt(np.where(eig > 0, eig, 1.0)), np.inf)
+    sign = np.sign(np.linalg.det(V))
+    sign = np.where(sign == 0, 1.0, sign)
+    V = V.copy()
+    V[..., :, 2] *= sign[..., None]
+    return half, V
+
+
+def _mat_to_xyzw(R: np.ndarray) -> np.ndarray:
+    """Unit quaternions [x, y, z, w] of rotation matrices (N, 3, 3), vectorised (Shepperd)."""
+    R = np.asarray(R, dtype=float)
+    m00, m11, m22 = R[:, 0, 0], R[:, 1, 1], R[:, 2, 2]
+    d21, d02, d10 = R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]
+    s01, s02, s12 = R[:, 0, 1] + R[:, 1, 0], R[:, 0, 2] + R[:, 2, 0], R[:, 1, 2] + R[:, 2, 1]
+    case = np.argmax(np.stack([m00 + m11 + m22, m00, m11, m22], axis=1), axis=1)
+    t = np.choose(case, [1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 + m11 - m00 - m22, 1 + m22 - m00 - m11])
+    s = 2.0 * np.sqrt(np.maximum(t, 1e-300))  # = 4 * the largest component
+    q = np.empty((len(R), 4))  # x, y, z, w
+    q[:, 3] = np.choose(case, [s / 4, d21 / s, d02 / s, d10 / s])
+    q[:, 0] = np.choose(case, [d21 / s, s / 4, s01 / s, s02 / s])
+    q[:, 1] = np.choose(case, [d02 / s, s01 / s, s / 4, s12 / s])
+    q[:, 2] = np.choose(case, [d10 / s, s02 / s, s12 / s, s / 4])
+    return q / np.linalg.norm(q, axis=1, keepdims=True)
+
+
+def _nice_scale(x: float) -> float:
+    """Largest value of the 1-2-5 series not above x (x > 0)."""
+    e = math.floor(math.log10(x))
+    for m in (5.0, 2.0, 1.0):
+        if m * 10.0**e <= x:
+            return m * 10.0**e
+    return 10.0**e
+
+
+class _Batch:
+    """A ComponentBatchLike around a ready arrow array."""
+
+    __slots__ = ("_a",)
+
+    def __init__(self, a):
+        self._a = a
+
+    def as_arrow_array(self):
+        return self._a
+
+
+class _FastColumns:
+    """Component columns from numpy arrays, skipping the archetypes' per-call conversions.
+
+    The descriptor and arrow type of each (archetype, field) are read once from the
+    archetype's own ``columns()``; tests check the result equals the archetype's column.
+    """
+
+    def __init__(self):
+        self._proto: dict = {}
+
+    def _lookup(self, arch, field: str, width: int):
+        key = (arch.__name__, field, width)
+        if key not in self._proto:
+            sample = np.zeros((1, width)) if width else np.zeros(1)
+            if field in ("quaternion", "quaternions"):
+                sample = np.array([[0.0, 0.0, 0.0, 1.0]])
+            col = next(iter(arch.columns(**{field: sample})))
+            list_type = col.as_arrow_array().type
+            self._proto[key] = (col.component_descriptor(), list_type.value_type)
+        return self._proto[key]
+
+    def column(self, arch, field: str, data: np.ndarray):
+        """A column of len(data) rows; data (n, w): one w-vector per row (one instance),
+        or for Scalars (n, w): w scalars per row."""
+        import pyarrow as pa
+        import rerun as rr
+
+        data = np.asarray(data)
+        n = data.shape[0]
+        w = data.shape[1] if data.ndim > 1 else 1
+        desc, vtype = self._lookup(arch, field, w)
+        if pa.types.is_fixed_size_list(vtype):
+            flat = pa.array(np.ascontiguousarray(data, dtype=np.float32).ravel(), type=vtype.value_type)
+            values = pa.FixedSizeListArray.from_arrays(flat, type=vtype)
+            offsets = np.arange(n + 1, dtype=np.int32)
+        else:  # a primitive per instance (Scalars: w instances per row)
+            values = pa.array(np.ascontiguousarray(data, dtype=np.float64).ravel(), type=vtype)
+            offsets = np.arange(0, n * w + 1, w, dtype=np.int32)
+        return rr.ComponentColumn(desc, _Batch(values), offsets=offsets)
+
+
+class RerunRecorder(Recorder):
+    """Writes ``run.rrd`` for the Rerun viewer.
+
+    Parameters
+    ----------
+    path:
+        File to write; ``None`` (default) means ``<ctx.out_dir>/run.rrd``; a relative path is
+        taken relative to ``ctx.out_dir``.
+    batch_steps:
+        Steps buffered before they are sent and the file flushed (> 0). A killed process
+        loses at most this many steps. Default 100 (1 s at a 10 ms control period).
+    recording_id:
+        Rerun recording id. ``None``: ``ctx.metadata["run_name"]`` (or ``"run"``,
+        ``"name"``), else the output folder's name: the same run gets the same id.
+    ellipsoid_scale:
+        Drawn length [m] of 1 m/s in the velocity ellipsoid. ``None``: chosen at the first
+        step from the 1-2-5 series so the largest half axis is at most 1.5 m; the factor is
+        written in ``docs/manipulability`` and in the ellipsoid's label.
+    application_id:
+        Rerun application id (default ``"mjspace"``).
+    """
+
+    def __init__(self, path: str | Path | None = None, batch_steps: int = 100, recording_id: str | None = None,
+                 ellipsoid_scale: float | None = None, application_id: str = "mjspace"):
+        if int(batch_steps) < 1:
+            raise MjspaceError(f"RerunRecorder: batch_steps must be >= 1 step, got {batch_steps}")
+        if ellipsoid_scale is not None and not (ellipsoid_scale > 0 and math.isfinite(ellipsoid_scale)):
+            raise MjspaceError(f"RerunRecorder: ellipsoid_scale must be a finite number > 0 [m per m/s], "
+                               f"got {ellipsoid_scale}")
+        self.path_arg = None if path is None else Path(path)
+        self.batch_steps = int(batch_steps)
+        self.recording_id = recording_id
+        self.ellipsoid_scale = ellipsoid_scale
+        self.application_id = application_id
+        self.path: Path | None = None
+        self._rec = None
+        self._closed = False
+        self.n_records = 0
+        self.scale_used: float | None = None  # the ellipsoid scale of the current run [m per m/s]
+
+    # -- open ------------------------------------------------------------------------------
+
+    def open(self, ctx: RunContext) -> None:
+        import rerun as rr
+
+        out_dir = Path(ctx.out_dir)
+        if self.path_arg is None:
+            self.path = out_dir / RRD_FILENAME
+        else:
+            self.path = self.path_arg if self.path_arg.is_absolute() else out_dir / self.path_arg
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise MjspaceError(f"cannot create {self.path.parent}: {exc.strerror or exc}") from exc
+
+        meta = ctx.metadata or {}
+        run_name = meta.get("run_name") or meta.get("run") or meta.get("name") or out_dir.name or "mjspace-run"
+        self.run_name = str(run_name)
+        rid = self.recording_id or self.run_name
+        model = ctx.model
+        self._model = model
+        self._names = body_names(model)
+        self._shapes = model_shapes(model)
+        self._joint_names = list(ctx.joint_names)
+        self._rate_limit = np.broadcast_to(np.asarray(ctx.rate_limit, dtype=float), (len(self._joint_names),)).copy()
+
+        # send_properties=False: the default properties carry the wall-clock start time.
+        rec = rr.RecordingStream(self.application_id, recording_id=rid, send_properties=False)
+        if hasattr(rec, "set_log_time_enabled"):
+            rec.set_log_time_enabled(False)
+        try:
+            rec.save(self.path, default_blueprint=self._blueprint())
+        except Exception as exc:  # the bindings raise plain exceptions for I/O problems
+            raise MjspaceError(f"cannot create {self.path}: {exc}") from exc
+        self._rec = rec
+        self._closed = False
+        rec.send_recording_name(self.run_name)
+
+        rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        self._log_robot(rec)
+        if ctx.reference_path is not None and len(ctx.reference_path) > 1:
+            rec.log("world/target_path/desired",
+                    rr.LineStrips3D([np.asarray(ctx.reference_path, dtype=float)], radii=0.006,
+                                    colors=[[80, 200, 120, 255]], labels=["desired target path"]),
+                    static=True)
+        for path, names in _SCALAR_PLOTS:
+            rec.log(path, rr.SeriesLines(names=names), static=True)
+        for name in self._joint_names:
+            rec.log(joint_entity(name),
+                    rr.SeriesLines(names=[f"{name} rate", f"{name} command", "+limit", "-limit"],
+                                   colors=[[31, 119, 180], [255, 127, 14], [200, 0, 0], [200, 0, 0]],
+                                   widths=[1.5, 1.0, 1.0, 1.0]),
+                    static=True)
+        rec.log("docs/run", rr.TextDocument(self._doc(ctx), media_type=rr.MediaType.MARKDOWN), static=True)
+        self.scale_used = self.ellipsoid_scale  # None: chosen at the first step
+        if self.scale_used is not None:
+            self._log_ellipsoid_static(self.scale_used)
+
+        # buffers
+        B, n = self.batch_steps, len(self._joint_names)
+        self._cols = _FastColumns()
+        self._i = 0
+        self._t = np.zeros(B)
+        self._stepbuf = np.zeros(B, dtype=np.int64)
+        self._pos = np.zeros((B, len(self._moving), 3))
+        self._quat = np.zeros((B, len(self._moving), 4))
+        self._sc = np.zeros((B, 6))  # mw, ms, track p, track r, weld p, weld r
+        self._mom = np.zeros((B, 2, 6))  # plant, model
+        self._rates = np.zeros((B, n))
+        self._cmd = np.zeros((B, n))
+        self._M = np.zeros((B, 6, 6))
+        self._tpos = np.zeros((B, 3))
+        self._trail = np.zeros((1024, 3))
+        self._ntrail = 0
+        self.n_records = 0
+        rec.flush()
+
+    def _blueprint(self):
+        import rerun.blueprint as rrb
+
+        groups: list[str] = []
+        for name in self._joint_names:
+            g = name.rsplit("/", 1)[0] if "/" in name else ""
+            if g not in groups:
+                groups.append(g)
+        joint_views = [
+            rrb.TimeSeriesView(origin=("plots/joint_rates/" + _escape_path(g, split=True)) if g else "plots/joint_rates",
+                               name=f"joint rates {g}".strip() + " [rad/s]")
+            for g in groups
+        ]
+
+        def ts(origin, name):
+            return rrb.TimeSeriesView(origin=origin, name=name)
+
+        rows = [
+            rrb.Tabs(ts("plots/manipulability/mw", "m^w"), ts("plots/manipulability/ms", "m^s")),
+            rrb.Tabs(ts("plots/tracking/position", "tracking error [m]"),
+                     ts("plots/tracking/rotation", "tracking error [rad]")),
+        ]
+        if joint_views:
+            rows.append(rrb.Tabs(*joint_views))
+        rows.append(rrb.Tabs(ts("plots/momentum/linear", "|P|"), ts("plots/momentum/angular", "|L|"),
+                             ts("plots/weld/position", "weld [m]"), ts("plots/weld/rotation", "weld [rad]")))
+        plots = rrb.Vertical(*rows)
+        return rrb.Blueprint(
+            rrb.Horizontal(
+                rrb.Vertical(rrb.Spatial3DView(origin="world", name="robot"),
+                             rrb.TextDocumentView(origin="docs", name="run"), row_shares=[5, 1]),
+                plots,
+                column_shares=[3, 2],
+            ),
+            rrb.TimePanel(timeline="sim_time"),
+            rrb.SelectionPanel(state="collapsed"),
+            collapse_panels=False,
+        )
+
+    def _log_robot(self, rec) -> None:
+        import rerun as rr
+
+        solid = rr.components.FillMode.Solid
+        moving = []
+        for s in self._shapes:
+            if s.body_id != 0 and s.body_id not in moving:
+                moving.append(s.body_id)
+        self._moving = moving  # bodies that carry geoms get a transform each step
+        for s in self._shapes:
+            path = f"{body_entity(self._names[s.body_id])}/geom_{s.geom_id}"
+            rec.log(path, _rerun_shape(s, solid), static=True)
+
+    def _doc(self, ctx: RunContext) -> str:
+        lines = [f"# mjspace run `{self.run_name}`", "",
+                 "Quaternions in the MCAP/JSON are [w, x, y, z]; Rerun's are [x, y, z, w]. "
+                 "Timelines: `sim_time` (simulation time), `step` (control step).", "",
+                 "| key | value |", "|---|---|"]
+        for k, v in (ctx.metadata or {}).items():
+            lines.append(f"| {k} | {str(v).replace('|', '/')} |")
+        return "\n".join(lines)
+
+    # -- record ----------------------------------------------------------------------------
+
+    def record(self, rec: StepRecord) -> None:
+        if self._rec is None or self._closed:
+            raise MjspaceError("RerunRecorder.record() called before open() or after close()")
+        i = self._i
+        self._t[i] = rec.time
+        self._stepbuf[i] = rec.step
+        bp = np.asarray(rec.body_pos)
+        bq = np.asarray(rec.body_quat)
+        self._pos[i] = bp[self._moving]
+        self._quat[i] = bq[self._moving]
+        sc = self._sc[i]
+        sc[0], sc[1], sc[2], sc[3], sc[4], sc[5] = (rec.mw, rec.ms, rec.track_err_pos, rec.track_err_rot,
+                                                    rec.weld_err_pos, rec.weld_err_rot)
+        self._mom[i, 0] = rec.momentum_plant
+        self._mom[i, 1] = rec.momentum_model
+        self._rates[i] = rec.thetadot
+        self._cmd[i] = rec.command
+        self._M[i] = rec.manip_matrix
+        self._tpos[i] = rec.target_pos
+        if self._ntrail == len(self._trail):
+            self._trail = np.concatenate([self._trail, np.zeros_like(self._trail)])
+        self._trail[self._ntrail] = rec.target_pos
+        self._ntrail += 1
+        if self.scale_used is None:
+            self.scale_used = self._auto_scale(rec.manip_matrix)
+        self._i = i + 1
+        self.n_records += 1
+        if self._i == self.batch_steps:
+            self._send()
+
+    def _auto_scale(self, M) -> float:
+        try:
+            half, _ = linear_velocity_ellipsoid(M)
+            h = float(np.max(half[np.isfinite(half)])) if np.any(np.isfinite(half)) else 0.0
+        except (np.linalg.LinAlgError, ValueError):
+            h = 0.0
+        scale = _nice_scale(ELLIPSOID_TARGET_SIZE / h) if h > 0 and math.isfinite(h) else 1.0
+        self._log_ellipsoid_static(scale)
+        return scale
+
+    def _log_ellipsoid_static(self, scale: float) -> None:
+        import rerun as rr
+
+        label = f"v-ellipsoid: 1 m/s drawn as {scale:g} m"
+        self._rec.log(ELLIPSOID_ENTITY,
+                      rr.Ellipsoids3D.from_fields(colors=[[255, 170, 0, 255]], labels=[label],
+                                                  fill_mode=rr.components.FillMode.MajorWireframe,
+                                                  line_radii=[0.004]),
+                      static=True)
+        self._rec.log("docs/manipulability", rr.TextDocument(
+            "Linear-velocity manipulability ellipsoid of the target, drawn at the target position.\n\n"
+            "With M the 6x6 matrix of the target-velocity ellipsoid x^T M x <= 1 (x = [v; w], inertial "
+            "frame) and the angular velocity left free, the reachable linear velocities satisfy "
+            "v^T S v <= 1 with S = M_vv - M_vw M_ww^-1 M_wv. Half axes 1/sqrt(eig S) [m/s], axes = "
+            f"eigenvectors of S.\n\n**Scale: 1 m/s is drawn as {scale:g} m** (half axes clipped at "
+            f"{ELLIPSOID_MAX_DRAWN:g} m).", media_type=rr.MediaType.MARKDOWN), static=True)
+
+    def _send(self) -> None:
+        import rerun as rr
+
+        n = self._i
+        if n == 0:
+            return
+        rec, cols = self._rec, self._cols
+        ns = np.round(self._t[:n] * 1e9).astype(np.int64)
+        idx = [rr.TimeColumn("step", sequence=self._stepbuf[:n].copy()),
+               rr.TimeColumn("sim_time", duration=ns.astype("timedelta64[ns]"))]
+        T3, S, E = rr.Transform3D, rr.Scalars, rr.Ellipsoids3D
+
+        for j, bid in enumerate(self._moving):
+            rec.send_columns(body_entity(self._names[bid]), indexes=idx, columns=[
+                cols.column(T3, "translation", self._pos[:n, j]),
+                cols.column(T3, "quaternion", _wxyz_to_xyzw(self._quat[:n, j])),
+            ])
+
+        sc = self._sc[:n]
+        for c, (path, _names) in enumerate(_SCALAR_PLOTS[:6]):
+            rec.send_columns(path, indexes=idx, columns=[cols.column(S, "scalars", sc[:, c : c + 1])])
+        mp, mm = self._mom[:n, 0], self._mom[:n, 1]
+        for path, sl in ((_SCALAR_PLOTS[6][0], slice(0, 3)), (_SCALAR_PLOTS[7][0], slice(3, 6))):
+            vals = np.stack([np.linalg.norm(mp[:, sl], axis=1), np.linalg.norm(mm[:, sl], axis=1),
+                             np.linalg.norm(mp[:, sl] - mm[:, sl], axis=1)], axis=1)
+            rec.send_columns(path, indexes=idx, columns=[cols.column(S, "scalars", vals)])
+
+        lim = self._rate_limit
+        for j, name in enumerate(self._joint_names):
+            vals = np.empty((n, 4))
+            vals[:, 0] = self._rates[:n, j]
+            vals[:, 1] = self._cmd[:n, j]
+            vals[:, 2] = lim[j]
+            vals[:, 3] = -lim[j]
+            rec.send_columns(joint_entity(name), indexes=idx, columns=[cols.column(S, "scalars", vals)])
+
+        half, R = self._ellipsoids(self._M[:n])
+        rec.send_columns(ELLIPSOID_ENTITY, indexes=idx, columns=[
+            cols.column(E, "half_sizes", half),
+            cols.column(E, "centers", self._tpos[:n]),
+            cols.column(E, "quaternions", _mat_to_xyzw(R)),
+        ])
+
+        rec.set_time("step", sequence=int(self._stepbuf[n - 1]))
+        rec.set_time("sim_time", duration=np.timedelta64(int(ns[-1]), "ns"))
+        rec.log("world/target_path/actual",
+                rr.LineStrips3D([self._trail[: self._ntrail]], radii=0.006, colors=[[220, 60, 60, 255]],
+                                labels=["actual target path"]))
+        self._i = 0
+        rec.flush()
+
+    def _ellipsoids(self, M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Drawn half sizes [m] and rotations for a batch of M; bad M gives a zero ellipsoid."""
+        ok = np.all(np.isfinite(M), axis=(1, 2))
+        Ms = np.where(ok[:, None, None], M, np.eye(6))
+        try:
+            half, R = linear_velocity_ellipsoid(Ms)
+        except np.linalg.LinAlgError:
+            half, R = np.ones((len(M), 3)), np.broadcast_to(np.eye(3), (len(M), 3, 3)).copy()
+            ok[:] = False
+        drawn = np.minimum(np.nan_to_num(half * self.scale_used, nan=0.0, posinf=ELLIPSOID_MAX_DRAWN),
+                           ELLIPSOID_MAX_DRAWN)
+        drawn[~ok] = 0.0
+        R[~ok] = np.eye(3)
+        return drawn, R
+
+    # -- close -----------------------------------------------------------------------------
+
+    def close(self, summary: dict | None) -> None:
+        """Send the last partial batch, the summary (``docs/summary``), flush and close the file."""
+        import rerun as rr
+
+        rec = self._rec
+        if rec is None or self._closed:
+            return
+        self._closed = True
+        try:
+            try:
+                self._send()
+                if summary is not None:
+                    text = "```json\n" + json.dumps(_clean(summary), indent=2, allow_nan=False) + "\n```"
+                    rec.log("docs/summary", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
+            finally:
+                rec.flush()
+        finally:
+            rec.disconnect()  # closes the file sink: writes the footer
+            self._rec = None
+
+
+def _rerun_shape(s: GeomShape, fill_mode):
+    """The Rerun archetype drawing one geom in its body frame."""
+    import rerun as rr
+
+    color = [_rgba8(s.rgba)]
+    q = [_wxyz_to_xyzw(s.quat)]
+    sz = s.size
+    if s.kind == "box":
+        return rr.Boxes3D(half_sizes=[sz], centers=[s.pos], quaternions=q, colors=color, fill_mode=fill_mode)
+    if s.kind in ("sphere", "ellipsoid"):
+        half = [sz[0], sz[0], sz[0]] if s.kind == "sphere" else sz
+        return rr.Ellipsoids3D(half_sizes=[half], centers=[s.pos], quaternions=q, colors=color, fill_mode=fill_mode)
+    if s.kind == "cylinder":
+        return rr.Cylinders3D(lengths=[2 * sz[1]], radii=[sz[0]], centers=[s.pos], quaternions=q, colors=color,
+                              fill_mode=fill_mode)
+    if s.kind == "capsule":
+        # Rerun's capsule runs from its origin along +z; MuJoCo's is centred on the geom origin.
+        start = s.pos - _quat_rotate(s.quat, np.array([0.0, 0.0, sz[1]]))
+        return rr.Capsules3D(lengths=[2 * sz[1]], radii=[sz[0]], translations=[start], quaternions=q, colors=color,
+                             fill_mode=fill_mode)
+    if s.kind == "mesh":
+        verts = np.array([s.pos + _quat_rotate(s.quat, v) for v in s.vertices])
+        return rr.Mesh3D(vertex_positions=verts, triangle_indices=s.faces, albedo_factor=color[0])
+    raise MjspaceError(f"cannot draw geom {s.geom_id} of kind {s.kind!r}")

@@ -1,0 +1,108 @@
+"""A run as users see it: a folder with summary.json, timeseries.npz, scenario.toml and the logs.
+
+Whatever ends the run, the recorders are closed and summary.json is written; a run that
+stopped early says where and why.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+
+from .loop import Simulation
+from .plant import DEFAULT_MODEL
+from .record import RunContext
+from .scenario import Scenario
+from .scenario_io import scenario_to_dict, scenario_to_toml
+from .summary import build_summary, package_versions
+
+__all__ = ["execute", "default_run_dir", "RunOutcome"]
+
+
+class RunOutcome:
+    def __init__(self, out_dir: Path, summary: dict, result, sim: Simulation):
+        self.out_dir = out_dir
+        self.summary = summary
+        self.result = result
+        self.sim = sim
+
+
+def default_run_dir(scenario: Scenario, root: Path | None = None) -> Path:
+    stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S%fZ")
+    root = Path("runs") if root is None else root
+    return root / f"{scenario.name}-{scenario.controller.method}-{stamp}"
+
+
+def _recorders(mcap: bool, rerun: bool, flush_every: int):
+    recs = []
+    if mcap:
+        from .recorders import McapRecorder
+
+        recs.append(McapRecorder(flush_every=flush_every))
+    if rerun:
+        from .recorders import RerunRecorder
+
+        recs.append(RerunRecorder(batch_steps=max(flush_every, 100)))
+    return recs
+
+
+def execute(scenario: Scenario, out_dir: Path | None = None, mcap: bool = True, rerun: bool = True,
+            progress: bool = False, model_path: str | Path = DEFAULT_MODEL, flush_every: int = 50,
+            setup=None) -> RunOutcome:
+    """Run a scenario into `out_dir` (default: runs/<scenario>-<controller>-<UTC time>/).
+
+    `setup(sim)`, if given, is called after the simulation is built (tests use it to apply
+    an external wrench, for example).
+    """
+    t0 = time.perf_counter()
+    sim = Simulation(scenario, model_path)
+    if setup is not None:
+        setup(sim)
+    setup_time = time.perf_counter() - t0
+    out_dir = default_run_dir(scenario) if out_dir is None else Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    toml = scenario_to_toml(scenario)
+    (out_dir / "scenario.toml").write_text(toml)
+    sdict = scenario_to_dict(scenario)
+    robot_file = sim.plant.model_path
+    if robot_file.name == "scene.xml":
+        robot_file = robot_file.parent / "space_robot.xml"
+    meta = {"run_name": out_dir.name, "scenario": scenario.name, "controller": scenario.controller.method,
+            "model_hash": sim.plant.model_hash, **{f"version.{k}": v for k, v in package_versions().items()},
+            "parameters": json.dumps(sdict, sort_keys=True)}
+    ref_t = np.linspace(0.0, scenario.trajectory.duration, 400)
+    ctx = RunContext(out_dir=out_dir, model=sim.plant.model, mjcf_xml=robot_file.read_text(), scenario_toml=toml,
+                     metadata=meta, joint_names=sim.robot.joint_names(), rate_limit=sim.task.rate_limit,
+                     reference_path=_reference_path(sim, ref_t))
+    recorders = _recorders(mcap, rerun, flush_every)
+    summary, result = None, None
+    try:
+        result = sim.run(recorders, ctx, progress=progress)
+        result.trace.save(out_dir / "timeseries.npz")
+        summary = build_summary(result, sim, sdict, setup_time)
+    except BaseException as exc:
+        summary = {"scenario": scenario.name, "controller": scenario.controller.method, "ended": "error",
+                   "valid": False, "invalid_reason": f"{type(exc).__name__}: {exc}", "parameters": sdict}
+        raise
+    finally:
+        errors = []
+        for r in recorders:
+            try:
+                r.close(summary)
+            except Exception as exc:  # a failing sink must not hide the run's own outcome
+                errors.append(f"{type(r).__name__}: {exc}")
+        if summary is not None:
+            if errors:
+                summary["recorder_errors"] = errors
+            (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=False) + "\n")
+    return RunOutcome(out_dir, summary, result, sim)
+
+
+def _reference_path(sim: Simulation, t: np.ndarray) -> np.ndarray:
+    """Desired target positions (K, 3) in the inertial frame for drawing (base-frame references
+    are drawn relative to the initial base pose, the origin)."""
+    return sim.reference.position(t)

@@ -1,0 +1,125 @@
+"""summary.json: how well a run went, computed from its per-step trace."""
+
+from __future__ import annotations
+
+import math
+import platform
+from importlib import metadata
+
+import numpy as np
+
+from .validation import validate_trace
+
+__all__ = ["build_summary", "package_versions", "SUMMARY_VERSION"]
+
+SUMMARY_VERSION = 1
+PACKAGES = ("mjspace", "mujoco", "numpy", "scipy", "osqp", "mcap", "rerun-sdk", "daqp")
+
+
+def package_versions() -> dict[str, str]:
+    out = {"python": platform.python_version()}
+    for p in PACKAGES:
+        try:
+            out[p] = metadata.version(p)
+        except metadata.PackageNotFoundError:
+            out[p] = "not installed"
+    return out
+
+
+def _f(x) -> float | None:
+    """JSON-safe float (NaN and inf become None)."""
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def _stats(x: np.ndarray) -> dict:
+    x = np.asarray(x, dtype=float)
+    if x.size == 0:
+        return {}
+    return {"initial": _f(x[0]), "final": _f(x[-1]), "min": _f(np.nanmin(x)), "max": _f(np.nanmax(x)),
+            "mean": _f(np.nanmean(x)), "final_over_initial": _f(x[-1] / x[0]) if x[0] else None}
+
+
+def _err(x: np.ndarray) -> dict:
+    x = np.asarray(x, dtype=float)
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        return {"max": None, "rms": None}
+    return {"max": _f(x.max()), "rms": _f(np.sqrt(np.mean(x**2)))}
+
+
+def build_summary(result, sim, scenario_dict: dict, wall_setup: float = 0.0) -> dict:
+    """The summary of a finished (or stopped) run. `result` is a loop.RunResult."""
+    sc = result.scenario
+    tr = result.trace.rows
+    a = lambda k: np.asarray(tr.get(k, []), dtype=float)  # noqa: E731
+    active = np.asarray(tr.get("active", []), dtype=bool)
+    status = np.asarray(tr.get("status", []), dtype=str)
+    cmd = a("command").reshape(-1, sim.chain.n) if len(active) else np.zeros((0, sim.chain.n))
+    act = a("thetadot").reshape(-1, sim.chain.n) if len(active) else np.zeros((0, sim.chain.n))
+    limit = float(sc.controller.rate_limit)
+    viol_tol = 1e-9 * limit  # numerical slack on the bound
+    relaxed = np.asarray(tr.get("relaxed", []), dtype=bool)
+    tp, trot = a("track_err_pos"), a("track_err_rot")
+    weld_p, weld_r = a("weld_err_pos"), a("weld_err_rot")
+    torn = bool(len(weld_p) and (weld_p.max() > sc.plant.weld_tear_pos or weld_r.max() > sc.plant.weld_tear_rot))
+    checks = validate_trace({k: np.asarray(v) for k, v in tr.items() if k != "status"}) if len(active) else []
+    hp = a("momentum_plant").reshape(-1, 6) if len(active) else np.zeros((0, 6))
+    ctl = a("control_time")[active] if len(active) else np.zeros(0)
+    index = sc.controller.index
+    m_key = "mw" if index == "mw" else "ms"
+    valid = result.ended == "completed" and not torn and not (result.fault is not None)
+    summary = {
+        "summary_version": SUMMARY_VERSION,
+        "scenario": sc.name,
+        "controller": sc.controller.method,
+        "index": index,
+        "ended": result.ended,
+        "valid": valid,
+        "invalid_reason": None if valid else (
+            "weld torn" if torn else (result.fault.cause if result.fault else result.ended)),
+        "stopped_at": None if result.ended == "completed" else {
+            "step": result.fault.step if result.fault else result.steps - 1,
+            "time": result.fault.time if result.fault else result.sim_time,
+            "cause": result.fault.cause if result.fault else "interrupted (Ctrl-C or SIGTERM)"},
+        "parameters": scenario_dict,
+        "plant": {**result.params, "model_hash": sim.plant.model_hash, "model_path": str(sim.plant.model_path)},
+        "versions": package_versions(),
+        "steps": result.steps,
+        "sim_time": _f(result.sim_time),
+        "manipulability": {"index": m_key, **_stats(a(m_key)), "mw": _stats(a("mw")), "ms": _stats(a("ms"))},
+        "tracking": {"position_m": _err(tp), "orientation_rad": _err(trot),
+                     "position_on_relaxed_steps_m": _err(tp[relaxed]) if relaxed.any() else {"max": None, "rms": None},
+                     "position_on_solved_steps_m": _err(tp[~relaxed]) if len(tp) else {"max": None, "rms": None}},
+        "joint_rates": {
+            "limit": limit,
+            "max_commanded": _f(np.abs(cmd[active]).max()) if active.any() else None,
+            "max_actual": _f(np.abs(act).max()) if len(act) else None,
+            "commanded_limit_violations": int((np.abs(cmd[active]) > limit + viol_tol).any(axis=1).sum()),
+            "actual_limit_violations": int((np.abs(act) > limit * 1.01).any(axis=1).sum()),
+        },
+        "solver": {
+            "status_counts": {str(s): int((status == s).sum()) for s in sorted(set(status.tolist()))},
+            "relaxed_steps": int(relaxed.sum()),
+            "max_equality_miss": _f(a("equality_miss").max()) if len(active) else None,
+            "min_sigma": _f(a("sigma_min").min()) if len(active) else None,
+            "damped_steps": int((a("damping") > 0).sum()),
+        },
+        "welds": {"max_position_m": _f(weld_p.max()) if len(weld_p) else None,
+                  "max_rotation_rad": _f(weld_r.max()) if len(weld_r) else None,
+                  "tear_bound_m": sc.plant.weld_tear_pos, "tear_bound_rad": sc.plant.weld_tear_rot, "torn": torn},
+        "momentum": {"max_abs_P": _f(np.linalg.norm(hp[:, :3], axis=1).max()) if len(hp) else None,
+                     "max_abs_L": _f(np.linalg.norm(hp[:, 3:], axis=1).max()) if len(hp) else None,
+                     "L_about": "system centre of mass"},
+        "validation": {"passed": bool(checks) and all(c.passed for c in checks),
+                       "checks": [{k: (_f(v) if isinstance(v, float) else v) for k, v in c.to_dict().items()}
+                                  for c in checks]},
+        "timing": {
+            "wall_time_s": _f(result.wall_time),
+            "setup_time_s": _f(wall_setup),
+            "real_time_factor": _f(result.sim_time / result.wall_time) if result.wall_time > 0 else None,
+            "control_step_median_us": _f(np.median(ctl) * 1e6) if len(ctl) else None,
+            "control_step_p95_us": _f(np.percentile(ctl, 95) * 1e6) if len(ctl) else None,
+        },
+    }
+    return summary
