@@ -38,7 +38,7 @@ def _build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", parser_class=_Parser)
 
     m = sub.add_parser("model", help="check the MJCF against the analytical model; --write regenerates mjcf/")
-    m.add_argument("--write", action="store_true", help="regenerate mjcf/space_robot.xml and scene.xml")
+    m.add_argument("-w", "--write", action="store_true", help="regenerate mjcf/space_robot.xml and scene.xml")
     m.add_argument("--model", type=Path, default=None, help="MJCF file (default: mjcf/scene.xml)")
 
     r = sub.add_parser("run", help="simulate a scenario and write a run folder",

@@ -182,7 +182,9 @@ class Simulation:
                 if progress and k % max(1, self.n_steps // 20) == 0:
                     _progress(k, self.n_steps, st.time, rec)
                 plant.command(thetadot_cmd)
-                plant.step(self.substeps)
+                diverged = plant.step(self.substeps)
+                if diverged:
+                    raise SimulationFault(k + 1, st.time + sc.controller.control_period, diverged)
         except SimulationFault as exc:
             ended, fault = "fault", exc
         except (KeyboardInterrupt, _Terminate):

@@ -147,12 +147,22 @@ class Plant:
         """Set the joint-rate servo set-points [rad/s]."""
         self.data.ctrl[self.actuators] = thetadot_cmd
 
-    def step(self, n: int = 1) -> None:
-        """Advance n physics steps and refresh derived quantities (so state reads are consistent)."""
+    def step(self, n: int = 1) -> str | None:
+        """Advance n physics steps and refresh derived quantities (so state reads are consistent).
+
+        Returns None, or the cause when MuJoCo found the state unstable (it then resets the
+        data on its own, which must not pass for a valid state).
+        """
         m, d = self.model, self.data
+        bad = int(mujoco.mjtWarning.mjWARN_BADQACC)
+        before = int(d.warning[bad].number)
+        t0 = float(d.time)
         for _ in range(n):
             mujoco.mj_step(m, d)
+            if d.warning[bad].number != before:
+                return f"MuJoCo found the accelerations non-finite or huge after t = {t0:.4f} s (simulation diverged)"
         mujoco.mj_forward(m, d)
+        return None
 
     def state(self) -> PlantState:
         d = self.data

@@ -1,0 +1,25 @@
+"""Shared fixtures: closed-loop runs are expensive, so each distinct run is made once per session."""
+
+from __future__ import annotations
+
+import pytest
+
+from mjspace.runner import execute
+from mjspace.scenario_io import load_scenario, with_overrides
+
+_RUNS: dict = {}
+
+
+@pytest.fixture(scope="session")
+def run_cached(tmp_path_factory):
+    """run_cached(name, **dotted_overrides) -> RunOutcome, made once per distinct argument set."""
+
+    def _run(name: str, **over):
+        key = (name, tuple(sorted(over.items())))
+        if key not in _RUNS:
+            sc = with_overrides(load_scenario(name), **over) if over else load_scenario(name)
+            out = tmp_path_factory.mktemp("run")
+            _RUNS[key] = execute(sc, out, mcap=False, rerun=False)
+        return _RUNS[key]
+
+    return _run

@@ -1,0 +1,88 @@
+"""The committed MJCF is generated from the robot data and carries Table 1 (with our stated choices)."""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+
+import mujoco
+import numpy as np
+import pytest
+
+from mjspace.errors import ModelError
+from mjspace.mjcf import MJCF_DIR, ROBOT_FILE, SCENE_FILE, PlantSettings, robot_xml, scene_xml, write_mjcf
+from mjspace.plant import Plant
+from mjspace.robot import LINK1_INERTIA_TABLE1, paper_robot
+
+
+def test_regenerating_changes_nothing(tmp_path):
+    write_mjcf(tmp_path)
+    for name in (ROBOT_FILE, SCENE_FILE):
+        assert (tmp_path / name).read_text() == (MJCF_DIR / name).read_text(), f"{name}: run `mjspace model --write`"
+
+
+def _bodies():
+    root = ET.parse(MJCF_DIR / ROBOT_FILE).getroot()
+    return {b.get("name"): b for b in root.iter("body")}
+
+
+def test_table1_values_in_the_file():
+    bodies = _bodies()
+    masses = [3, 8, 2, 6, 2, 2, 4]
+    for arm in ("left", "right"):
+        for i, mass in enumerate(masses):
+            inertial = bodies[f"{arm}/link{i + 1}"].find("inertial")
+            assert float(inertial.get("mass")) == mass
+    base = bodies["base"].find("inertial")
+    assert float(base.get("mass")) == 400 and [float(x) for x in base.get("diaginertia").split()] == [128, 340, 340]
+    target = bodies["target"].find("inertial")
+    assert float(target.get("mass")) == 100 and [float(x) for x in target.get("diaginertia").split()] == [10, 20, 20]
+    link2 = [float(x) for x in bodies["left/link2"].find("inertial").get("diaginertia").split()]
+    assert link2 == [1.3824, 0.0256, 1.3824]
+
+
+def test_link1_inertia_is_the_stated_physical_correction():
+    I = [float(x) for x in _bodies()["left/link1"].find("inertial").get("diaginertia").split()]
+    a, b, c = LINK1_INERTIA_TABLE1
+    assert a + b < c  # Table 1 as printed is not a rigid body
+    assert I == [0.005, 0.005, 0.0096]
+    assert I[0] + I[1] >= I[2] and I[0] + I[2] >= I[1]
+
+
+def test_rod_links_have_midpoint_centres_of_mass():
+    # link 2 spans d3 = 1.450 m along -y of its frame (left arm, alpha_2 = +90 deg)
+    com = [float(x) for x in _bodies()["left/link2"].find("inertial").get("pos").split()]
+    np.testing.assert_allclose(com, [0, -0.725, 0], atol=1e-12)
+    com = [float(x) for x in _bodies()["right/link4"].find("inertial").get("pos").split()]
+    np.testing.assert_allclose(com, [0, 0.645, 0], atol=1e-12)
+
+
+def test_model_compiles_and_steps_without_warnings():
+    m = mujoco.MjModel.from_xml_path(str(MJCF_DIR / SCENE_FILE))
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, 0)
+    for _ in range(200):
+        mujoco.mj_step(m, d)
+    assert all(d.warning[i].number == 0 for i in range(int(mujoco.mjtWarning.mjNWARNING)))
+    assert m.opt.gravity.tolist() == [0, 0, 0]
+
+
+def test_missing_names_give_clear_errors(tmp_path):
+    robot = paper_robot()
+    text = robot_xml(robot, PlantSettings()).replace('velocity name="right/joint7"', 'velocity name="right/j7"')
+    (tmp_path / "bad.xml").write_text(text)
+    with pytest.raises(ModelError, match=r"no actuator named 'right/joint7'.*right/j7"):
+        Plant(robot, tmp_path / "bad.xml")
+    text = robot_xml(robot, PlantSettings()).replace('joint name="left/joint3"', 'joint name="left/j3"')
+    text = text.replace('joint="left/joint3"', 'joint="left/j3"')
+    (tmp_path / "bad2.xml").write_text(text)
+    with pytest.raises(ModelError, match=r"no joint named 'left/joint3'"):
+        Plant(robot, tmp_path / "bad2.xml")
+    with pytest.raises(ModelError, match="does not exist"):
+        Plant(robot, tmp_path / "nowhere.xml")
+    (tmp_path / "broken.xml").write_text("<mujoco><worldbody><body></mujoco>")
+    with pytest.raises(ModelError, match="could not load"):
+        Plant(robot, tmp_path / "broken.xml")
+
+
+def test_scene_includes_robot():
+    assert f'<include file="{ROBOT_FILE}"/>' in scene_xml()
