@@ -26,6 +26,7 @@ __all__ = ["grasp_configuration", "RESIDUAL_TOL"]
 
 _CACHE: dict = {}
 RESIDUAL_TOL = 1e-10  # pose residual required of a grasp: |dp| [m] + |drot| [rad]
+BRANCH_TOL = 1e-4  # [rad] two accepted minima closer than this are the same branch
 KKT_TOL = 1e-9  # |(I - J^+ J) theta| [rad] at an accepted minimum-norm point
 
 
@@ -101,9 +102,14 @@ def _solve_arm(chain, p_des, R_des, arm, rng, n_seeds, iters):
             f"{np.round(p_des, 4).tolist()} m in the base frame (valid: target poses whose grasp "
             "frames lie inside both arms' workspaces)"
         )
-    norms = np.where(ok, np.linalg.norm(theta, axis=1), np.inf)
-    best = int(np.argmin(norms))
-    return theta[best], float(res[best])
+    # Distinct local minima of the norm, smallest first (branch 0 is the global minimum).
+    idx = np.flatnonzero(ok)
+    idx = idx[np.argsort(np.linalg.norm(theta[idx], axis=1))]
+    minima = []
+    for i in idx:
+        if all(np.abs(theta[i] - t).max() > BRANCH_TOL for t, _ in minima):
+            minima.append((theta[i].copy(), float(res[i])))
+    return minima
 
 
 def grasp_configuration(
@@ -113,15 +119,22 @@ def grasp_configuration(
     n_seeds: int = 64,
     iters: int = 150,
     seed: int = 0,
+    branch: tuple[int, ...] | int = 0,
 ) -> tuple[np.ndarray, float]:
     """Minimum-norm joint vector (n,) [rad] that grasps the target; base at the origin.
 
     target_pos [m], target_quat [w, x, y, z] in the inertial (= base) frame. Returns the
     joint vector and the largest pose residual of the arms. Raises UnreachableError when
     an arm cannot reach its grasp frame, QuaternionError for a non-unit quaternion.
+    branch: which local minimum of the norm each arm takes (0: the global minimum; k: the
+    k-th next larger). The self-motion manifold has several, and the closed-loop behaviour
+    depends on the choice (README: the starting grasp).
     Deterministic for a given seed; results are cached per (robot, pose, settings).
     """
-    key = (id(chain.robot), tuple(np.asarray(target_pos, float).round(15)), tuple(np.asarray(target_quat, float)),
+    branches = (branch,) * chain.n_arms if isinstance(branch, int) else tuple(branch)
+    if len(branches) != chain.n_arms or any(b < 0 for b in branches):
+        raise ValueError(f"branch must be a non-negative int or one per arm ({chain.n_arms}), got {branch!r}")
+    key = (branches, id(chain.robot), tuple(np.asarray(target_pos, float).round(15)), tuple(np.asarray(target_quat, float)),
            n_seeds, iters, seed)
     if key in _CACHE:
         theta, worst = _CACHE[key]
@@ -135,7 +148,13 @@ def grasp_configuration(
     theta = np.zeros(chain.n)
     worst = 0.0
     for arm in range(chain.n_arms):
-        th, res = _solve_arm(chain, p_des[arm], R_des[arm], arm, rng, n_seeds, iters)
+        minima = _solve_arm(chain, p_des[arm], R_des[arm], arm, rng, n_seeds, iters)
+        b = branches[arm]
+        if b >= len(minima):
+            raise UnreachableError(
+                f"arm {chain.robot.arms[arm].name!r}: grasp branch {b} requested, but only {len(minima)} "
+                f"minimum-norm branches were found (valid: 0 to {len(minima) - 1})")
+        th, res = minima[b]
         theta[chain.slices[arm]] = th
         worst = max(worst, res)
     _CACHE[key] = (theta.copy(), worst)

@@ -94,10 +94,15 @@ class Simulation:
         self.judge = MomentumModel(self.chain, include_target=True)
         self.judge_robot_only = MomentumModel(self.chain, include_target=False)
         p0 = self.reference.position(0.0)
-        self.theta0, self.grasp_residual = grasp_configuration(self.chain, p0, self.reference.quat)
+        self.theta0, self.grasp_residual = grasp_configuration(self.chain, p0, self.reference.quat,
+                                                               branch=sc.model.grasp_branch)
         self.n_steps = int(round(sc.trajectory.duration / sc.controller.control_period))
 
     def reset(self) -> None:
+        self._m0 = None
+        self._reset_state()
+
+    def _reset_state(self) -> None:
         """Start on the reference: at the minimum-norm grasp, already moving with the reference's
         initial twist (minimum-norm joint rates, zero total momentum), so no start-up transient
         is mistaken for a tracking error."""
@@ -256,6 +261,16 @@ class Simulation:
         if rec.weld_err_pos > tear_p or rec.weld_err_rot > tear_r:
             return (f"weld torn: violation {rec.weld_err_pos:.3g} m / {rec.weld_err_rot:.3g} rad beyond "
                     f"{tear_p} m / {tear_r} rad")
+        pl = self.scenario.plant
+        if rec.track_err_pos > pl.abort_tracking_error:
+            return (f"reference left the workspace: target {rec.track_err_pos:.3g} m from the reference "
+                    f"(abort_tracking_error = {pl.abort_tracking_error} m)")
+        m = rec.mw if self.scenario.controller.index == "mw" else rec.ms
+        if self._m0 is None:
+            self._m0 = m
+        elif m < pl.abort_index_ratio * self._m0:
+            return (f"reference left the workspace: manipulability collapsed to {m / self._m0:.3g} of its initial "
+                    f"value (abort_index_ratio = {pl.abort_index_ratio})")
         return None
 
 

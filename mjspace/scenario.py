@@ -75,6 +75,7 @@ class ControllerSettings:
 @dataclass
 class ModelSettings:
     include_target: bool = True  # target's mass and inertia in the controller's momentum model
+    grasp_branch: int = 0  # starting grasp: 0 = global minimum-norm grasp, k = each arm's k-th next local minimum
 
 
 @dataclass
@@ -83,6 +84,10 @@ class PlantOverrides:
     timestep: float | None = None  # [s]; None: the MJCF's
     weld_tear_pos: float = 0.01  # weld violation [m] beyond which the run is invalid
     weld_tear_rot: float = 0.01  # [rad]
+    # The reference has left the workspace (stop the run, do not follow it silently) when
+    # the target is this far from it [m], or the index falls below this fraction of its start.
+    abort_tracking_error: float = 0.1
+    abort_index_ratio: float = 1e-3
 
 
 @dataclass

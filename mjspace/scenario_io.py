@@ -84,6 +84,8 @@ class _Spec:
                     text = name + f" {'<' if self.hi_open else '<='} {_num(self.hi)}{unit}"
                     if self.lo is not None:
                         text = f"{_num(self.lo)} {'<' if self.lo_open else '<='} " + text
+        elif self.kind == "int":
+            text = f"a whole number {_num(self.lo)} <= {name} <= {_num(self.hi)}"
         elif self.kind == "bool":
             text = "true or false"
         elif self.kind == "str":
@@ -158,6 +160,7 @@ _TABLES: dict[str, tuple[type, dict[str, _Spec]]] = {
         ModelSettings,
         {
             "include_target": _BOOL,
+            "grasp_branch": _Spec("int", lo=0, hi=20),
         },
     ),
     "plant": (
@@ -167,6 +170,8 @@ _TABLES: dict[str, tuple[type, dict[str, _Spec]]] = {
             "timestep": _f(0, 0.1, lo_open=True, unit="s", optional=True),
             "weld_tear_pos": _f(0, lo_open=True, unit="m"),
             "weld_tear_rot": _f(0, lo_open=True, unit="rad"),
+            "abort_tracking_error": _f(0, lo_open=True, unit="m"),
+            "abort_index_ratio": _f(0, 1),
         },
     ),
 }
@@ -238,6 +243,12 @@ def _check_value(v: Any, field: str, spec: _Spec, source: str) -> Any:
         if not ok:
             raise ConfigError(field, f"{x!r} is out of range{_where(source)}", spec.valid(name))
         return x
+    if spec.kind == "int":
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise ConfigError(field, f"expected a whole number, got {_given(v)}{_where(source)}", spec.valid(name))
+        if not spec.lo <= v <= spec.hi:
+            raise ConfigError(field, f"{v!r} is out of range{_where(source)}", spec.valid(name))
+        return int(v)
     if spec.kind == "bool":
         if not isinstance(v, bool):
             raise ConfigError(field, f"expected a boolean, got {_given(v)}{_where(source)}", spec.valid(name))

@@ -382,6 +382,8 @@ def _value(spec: scenario_io._Spec) -> st.SearchStrategy:
         return _num(spec)
     if spec.kind == "bool":
         return st.booleans()
+    if spec.kind == "int":
+        return st.integers(min_value=int(spec.lo), max_value=int(spec.hi))
     if spec.kind == "enum":
         return st.sampled_from(spec.choices)
     if spec.kind == "str":
