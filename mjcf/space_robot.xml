@@ -147,22 +147,22 @@
   </equality>
 
   <!-- Joint-rate servos: torque = kv (ctrl - qdot) [N m], ctrl in rad/s;
-       kv = apparent joint inertia at the grasp keyframe / 0.01 s. -->
+       kv = apparent joint inertia at the grasp keyframe / 0.02 s. -->
   <actuator>
-    <velocity name="left/joint1" joint="left/joint1" kv="1916"/>
-    <velocity name="left/joint2" joint="left/joint2" kv="2521"/>
-    <velocity name="left/joint3" joint="left/joint3" kv="941"/>
-    <velocity name="left/joint4" joint="left/joint4" kv="1612"/>
-    <velocity name="left/joint5" joint="left/joint5" kv="26.73"/>
-    <velocity name="left/joint6" joint="left/joint6" kv="9.802"/>
-    <velocity name="left/joint7" joint="left/joint7" kv="1.28"/>
-    <velocity name="right/joint1" joint="right/joint1" kv="1846"/>
-    <velocity name="right/joint2" joint="right/joint2" kv="2483"/>
-    <velocity name="right/joint3" joint="right/joint3" kv="944.9"/>
-    <velocity name="right/joint4" joint="right/joint4" kv="1619"/>
-    <velocity name="right/joint5" joint="right/joint5" kv="26.78"/>
-    <velocity name="right/joint6" joint="right/joint6" kv="9.8"/>
-    <velocity name="right/joint7" joint="right/joint7" kv="1.28"/>
+    <velocity name="left/joint1" joint="left/joint1" kv="418.4"/>
+    <velocity name="left/joint2" joint="left/joint2" kv="1933"/>
+    <velocity name="left/joint3" joint="left/joint3" kv="309.4"/>
+    <velocity name="left/joint4" joint="left/joint4" kv="3785"/>
+    <velocity name="left/joint5" joint="left/joint5" kv="538.8"/>
+    <velocity name="left/joint6" joint="left/joint6" kv="492.1"/>
+    <velocity name="left/joint7" joint="left/joint7" kv="206.2"/>
+    <velocity name="right/joint1" joint="right/joint1" kv="371.7"/>
+    <velocity name="right/joint2" joint="right/joint2" kv="2040"/>
+    <velocity name="right/joint3" joint="right/joint3" kv="272.8"/>
+    <velocity name="right/joint4" joint="right/joint4" kv="3358"/>
+    <velocity name="right/joint5" joint="right/joint5" kv="524.8"/>
+    <velocity name="right/joint6" joint="right/joint6" kv="498.1"/>
+    <velocity name="right/joint7" joint="right/joint7" kv="206.4"/>
   </actuator>
 
   <!-- Minimum-norm grasp of the target at 2.5 0 0 m, base at rest at the origin. -->

@@ -38,7 +38,7 @@ class PlantSettings:
 
     timestep: float = 0.0001
     integrator: str = "RK4"
-    servo_time_constant: float = 0.01
+    servo_time_constant: float = 0.02
     weld_solref: tuple[float, float] = (0.001, 1.0)
     weld_solimp: tuple[float, float, float] = (0.9999, 0.9999, 0.001)
 
@@ -63,16 +63,26 @@ def _link_origin(row_alpha: float, row_a: float, row_d: float, row_offset: float
     return p, mat_to_quat(R)
 
 
-def servo_gains(robot: Robot, theta: np.ndarray | None, tau: float) -> np.ndarray:
-    """kv_j = I_j / tau [N m s/rad], I_j the diagonal of the free-base joint inertia at theta."""
+def servo_gains(robot: Robot, theta: np.ndarray | None, tau: float, with_target: bool = True) -> np.ndarray:
+    """kv_j = I_j / tau [N m s/rad] per joint, I_j = 1 / (M^-1)_jj the apparent inertia of joint j.
+
+    M is the free-base joint-space inertia at theta with the target rigidly attached to the
+    joint's own arm (in the closed chain every wrist carries the target: without it the
+    wrist servos were 1000 times too soft and the target's attitude wandered). 1/(M^-1)_jj
+    is the inertia joint j feels when every other joint is free.
+    """
     from .kinematics import ChainModel
     from .momentum import MomentumModel
 
     chain = ChainModel(robot)
     theta = np.zeros(chain.n) if theta is None else np.asarray(theta, float)
     kin = chain.fk1(np.zeros(3), np.eye(3), theta)
-    I = np.diagonal(MomentumModel(chain, include_target=False).joint_inertia_free_base(kin)[0])
-    return I / tau
+    kv = np.empty(chain.n)
+    for k, sl in enumerate(chain.slices):
+        mom = MomentumModel(chain, include_target=with_target, target_arm=k)
+        M = mom.joint_inertia_free_base(kin)[0]
+        kv[sl] = (1.0 / np.diagonal(np.linalg.inv(M)))[sl] / tau
+    return kv
 
 
 def _arm_xml(arm: Arm, indent: str) -> list[str]:

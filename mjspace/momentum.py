@@ -37,7 +37,7 @@ class Momentum:
 class MomentumModel:
     """Mass properties of a Robot laid out for batched momentum computation."""
 
-    def __init__(self, chain: ChainModel, include_target: bool = True):
+    def __init__(self, chain: ChainModel, include_target: bool = True, target_arm: int = 0):
         self.chain = chain
         self.include_target = include_target
         robot = chain.robot
@@ -64,7 +64,7 @@ class MomentumModel:
             coms.append(np.zeros(3))
             frame.append(-2)  # the target frame
             anc = np.zeros(n, dtype=bool)
-            anc[:nj] = True  # rigid with arm 0's end effector
+            anc[target_arm * nj : (target_arm + 1) * nj] = True  # rigid with that arm's end effector (default 0)
             ancestors.append(anc)
         self.mass = np.array(masses)
         self.inertia = np.array(inertias)  # (nb, 3, 3) in body frames

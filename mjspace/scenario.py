@@ -60,7 +60,7 @@ class ControllerSettings:
     alpha: float = 35.0  # QP gradient weight (Eq. 22a) [-], >= 0
     gp_gain: float = 1.0  # gradient-projection null-space gain k [-], >= 0
     normalize_gradient: bool = False  # scale grad m by 1/m (i.e. grad log m)
-    feedback_gain: float = 20.0  # Lambda = gain * I [1/s], > 0
+    feedback_gain: float = 40.0  # Lambda = gain * I [1/s], > 0
     rate_limit: float = 0.5  # |thetadot| <= rate_limit [rad/s], > 0
     control_period: float = 0.01  # [s], a multiple of the plant timestep
     gradient: str = "fast"  # "fast" (batched) | "reference" (the paper's 42 sequential evaluations)
