@@ -1,0 +1,85 @@
+"""Closed-loop behaviour on the real plant (MuJoCo) with real OSQP: the paper's scenarios.
+
+Full-length runs are marked slow (they still run in CI); each distinct run is made once
+per session (conftest.run_cached).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mjspace.runner import execute
+from mjspace.scenario_io import load_scenario, with_overrides
+
+# The circle is feasible for all three controllers from the second minimum-norm grasp
+# branch: the pseudoinverse then needs at most 2.16 rad/s (measured), so 3 rad/s leaves
+# margin. From the global minimum-norm grasp the pseudoinverse runs into an elbow
+# singularity of the right arm (sigma_min(J) = 0.006, 22 rad/s): README "Starting grasp".
+FEASIBLE = {"controller.rate_limit": 3.0, "model.grasp_branch": 1}
+# Tracking budget from the measured servo lag: the 20 ms joint-rate servos and the 40/s
+# pose feedback leave 1.27 mm and 2.9e-3 rad (pseudoinverse, worst step) while the base
+# tumbles at up to 0.2 rad/s; 10 ms servos at a 0.05 ms step gave 0.51 mm / 1.8e-3 rad.
+TRACK_POS = 1.5e-3  # [m]
+TRACK_ROT = 3.5e-3  # [rad]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method", ["pi", "gp", "qp"])
+def test_every_controller_tracks_the_circle_when_feasible(run_cached, method):
+    s = run_cached("circle", **FEASIBLE, **{"controller.method": method}).summary
+    assert s["ended"] == "completed" and s["valid"]
+    assert s["tracking"]["position_m"]["max"] <= TRACK_POS
+    assert s["tracking"]["orientation_rad"]["max"] <= TRACK_ROT
+    assert s["solver"]["relaxed_steps"] == 0
+    assert s["validation"]["passed"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["circle", "sine"])
+def test_qp_at_default_limit_respects_it_and_reports_relaxation(run_cached, name):
+    """At 0.5 rad/s the equality cannot always be met: the QP relaxes, never exceeds the limit."""
+    out = run_cached(name)
+    s = out.summary
+    assert s["ended"] == "completed"
+    assert s["controller"] == "qp" and s["joint_rates"]["limit"] == 0.5
+    assert s["joint_rates"]["max_commanded"] <= 0.5 + 1e-9
+    assert s["joint_rates"]["commanded_limit_violations"] == 0
+    cmd = np.asarray(out.result.trace.rows["command"])
+    assert np.abs(cmd).max() <= 0.5 + 1e-9
+    assert s["solver"]["relaxed_steps"] > 0  # infeasible at 0.5 rad/s on part of the path
+    assert s["tracking"]["position_on_relaxed_steps_m"]["max"] is not None
+    assert s["solver"]["max_equality_miss"] > 0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["circle", "sine"])
+def test_manipulability_term_raises_mean_task_compatibility(run_cached, name):
+    with_term = run_cached(name).summary["manipulability"]["ms"]["mean"]
+    without = run_cached(name, **{"controller.alpha": 0.0}).summary["manipulability"]["ms"]["mean"]
+    assert with_term > without
+
+
+@pytest.mark.slow
+def test_self_motion_raises_mw(run_cached):
+    s = run_cached("self_motion").summary
+    assert s["ended"] == "completed" and s["valid"]
+    assert s["manipulability"]["mw"]["final_over_initial"] > 1.0
+    # the target is held while the arms move
+    assert s["tracking"]["position_m"]["max"] < 1e-3
+
+
+def test_torn_welds_mark_the_run_invalid(tmp_path):
+    """Soft welds and a brisk motion stretch the grasp beyond the bound: the run is invalid."""
+    sc = with_overrides(load_scenario("sine"), **{"trajectory.duration": 1.0, "plant.weld_tear_pos": 0.005})
+
+    def soften(sim):
+        # a 0.2 s weld time constant and impedance 0.5-0.6: a rubber band, not a grasp
+        sim.plant.model.eq_solref[:, 0] = 0.2
+        sim.plant.model.eq_solimp[:, :2] = [0.5, 0.6]
+
+    out = execute(sc, tmp_path / "torn", mcap=False, rerun=False, setup=soften)
+    s = out.summary
+    assert not s["valid"]
+    assert s["welds"]["torn"] or "weld torn" in (s["invalid_reason"] or "")
+    assert s["ended"] == "fault" and "weld torn" in s["stopped_at"]["cause"]

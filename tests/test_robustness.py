@@ -1,0 +1,79 @@
+"""Faults at run time: whatever happens, a clear cause, a finished log and a summary that says where."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from mjspace.controllers import Command
+from mjspace.loop import Simulation
+from mjspace.runner import execute
+from mjspace.scenario_io import load_scenario, with_overrides
+
+
+def _short(name, **over):
+    return with_overrides(load_scenario(name), **{"trajectory.duration": 0.5, **over})
+
+
+def test_nan_command_stops_the_run_with_the_step_and_cause(tmp_path):
+    def poison(sim: Simulation):
+        real = sim.controller
+
+        class Poisoned:
+            needs_gradient = real.needs_gradient
+
+            def __call__(self, terms):
+                cmd = real(terms)
+                if self.calls == 7:
+                    cmd = Command(thetadot=np.full_like(cmd.thetadot, np.nan), status="solved")
+                self.calls += 1
+                return cmd
+
+            calls = 0
+
+        sim.controller = Poisoned()
+
+    out = execute(_short("circle"), tmp_path / "nan", mcap=True, rerun=True, setup=poison)
+    s = out.summary
+    assert s["ended"] == "fault" and not s["valid"]
+    assert s["stopped_at"]["step"] == 7 and "non-finite command" in s["stopped_at"]["cause"]
+    # the logs are finished and hold every step up to the fault
+    with open(tmp_path / "nan" / "run.mcap", "rb") as f:
+        summary = make_reader(f).get_summary()
+    counts = {summary.channels[k].topic: v for k, v in summary.statistics.channel_message_counts.items()}
+    assert counts["/mjspace/command"] == 8
+    assert json.loads((tmp_path / "nan" / "summary.json").read_text())["ended"] == "fault"
+
+
+def test_reference_leaving_the_workspace_is_detected(tmp_path):
+    """A sine running out at 1 m/s leaves the arms' reach: the run stops instead of following."""
+    sc = with_overrides(load_scenario("sine"), **{"trajectory.speed": 1.0, "trajectory.duration": 4.0})
+    s = execute(sc, tmp_path / "away", mcap=False, rerun=False).summary
+    assert s["ended"] == "fault"
+    assert "left the workspace" in s["stopped_at"]["cause"]
+    assert s["stopped_at"]["time"] < 4.0
+
+
+def test_near_singular_jacobian_is_damped():
+    sim = Simulation(_short("self_motion"))
+    theta = np.zeros(sim.chain.n)  # joints 1 and 3 (and 5, 7) aligned: J loses rank
+    terms = sim.task.terms(np.zeros(3), np.eye(3), theta, np.array([2.5, 0, 0]), np.eye(3), np.zeros(6),
+                           need_gradient=False)
+    thr = sim.scenario.controller.damping_threshold
+    assert terms.sigma_min < thr
+    assert terms.damping == pytest.approx(thr**2 - terms.sigma_min**2)
+    Jp = sim.task.pinv(terms)
+    assert np.all(np.isfinite(Jp))
+    # damped least squares: the gain of the pseudoinverse is bounded by 1 / (2 threshold)
+    assert np.linalg.norm(Jp, 2) <= 1.0 / (2 * np.sqrt(terms.damping)) * (1 + 1e-9)
+
+
+def test_infeasible_limit_relaxes_and_carries_on(tmp_path):
+    s = execute(_short("circle", **{"controller.rate_limit": 0.05}), tmp_path / "tight", mcap=False,
+                rerun=False).summary
+    assert s["ended"] == "completed"
+    assert s["solver"]["relaxed_steps"] >= s["steps"] - 2
+    assert s["joint_rates"]["max_commanded"] <= 0.05 + 1e-9

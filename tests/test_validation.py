@@ -1,0 +1,94 @@
+"""Momentum conservation and model-vs-plant agreement, checked on real MuJoCo runs.
+
+Budgets are the defaults of mjspace.validation.Budgets; the measured figures they come from
+are in the README ("Validation").
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mjspace.loop import Simulation
+from mjspace.runner import execute
+from mjspace.scenario_io import load_scenario, with_overrides
+from mjspace.validation import Budgets, validate_trace
+
+
+def _checks(outcome):
+    return {c.name: c for c in validate_trace(outcome.result.trace.rows)}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["circle", "sine"])
+def test_conservation_over_full_runs(run_cached, name):
+    """Whole paper trajectories with the default plant and controller: every budget holds."""
+    out = run_cached(name)
+    assert out.summary["ended"] == "completed"
+    failed = [f"{c.name}: {c.value:.3e} > {c.budget:.1e}" for c in _checks(out).values() if not c.passed]
+    assert not failed, failed
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["circle", "sine"])
+def test_model_matches_plant_at_every_step(run_cached, name):
+    rows = run_cached(name).result.trace.rows
+    hp, hm = np.asarray(rows["momentum_plant"]), np.asarray(rows["momentum_model"])
+    scale = np.asarray(rows["momentum_scale"])
+    moving = scale > 1e-9
+    assert moving.mean() > 0.9  # the base really moves on these trajectories
+    rel = np.linalg.norm(hp - hm, axis=1)[moving] / scale[moving]
+    assert rel.max() <= Budgets().model_vs_plant
+
+
+def test_external_force_is_reported_as_a_violation(tmp_path):
+    """The check can fail: a 1 N push on the base breaks conservation and the verdict says so."""
+    sc = with_overrides(load_scenario("self_motion"), **{"trajectory.duration": 0.3})
+
+    def push(sim: Simulation):
+        original = sim.plant.reset
+
+        def reset_and_push(*a, **k):
+            original(*a, **k)
+            sim.plant.data.xfrc_applied[sim.plant.base_body, :3] = [1.0, 0.0, 0.0]  # [N], world frame
+
+        sim.plant.reset = reset_and_push
+
+    out = execute(sc, tmp_path / "pushed", mcap=False, rerun=False, setup=push)
+    checks = _checks(out)
+    P = checks["linear momentum |P| (plant)"]
+    assert not P.passed
+    # impulse of 1 N over 0.3 s; the check reports what MuJoCo integrated
+    assert P.value == pytest.approx(0.3, rel=0.05)
+    assert not out.summary["validation"]["passed"]
+    # the same run without the push passes
+    clean = execute(sc, tmp_path / "clean", mcap=False, rerun=False)
+    assert _checks(clean)["linear momentum |P| (plant)"].passed
+
+
+def _drift_for_step(dt: float, duration: float = 0.2) -> float:
+    """Momentum drift of a fixed self-motion command integrated with RK4 at step dt."""
+    sc = with_overrides(load_scenario("self_motion"), **{"plant.timestep": dt, "controller.control_period": 0.01})
+    sim = Simulation(sc)
+    sim.reset()
+    st = sim.plant.state()
+    pos, R, tw = sim._reference_at(0.0)
+    terms = sim.task.terms(st.base_pos, st.base_R, st.theta, pos, R, tw)
+    # a brisk self-motion: the null-space direction of the gradient, 0.4 rad/s peak
+    null = np.eye(terms.J.shape[1]) - sim.task.pinv(terms) @ terms.J
+    cmd = null @ terms.grad
+    cmd *= 0.4 / np.abs(cmd).max()
+    sim.plant.command(cmd)
+    sim.plant.step(int(round(duration / dt)))
+    h, _ = sim.plant.momentum()
+    return float(np.linalg.norm(h))
+
+
+def test_drift_converges_at_rk4_order():
+    """Drift against time step for RK4: halving the step divides the drift by ~2^4."""
+    steps = [4e-4, 2e-4, 1e-4]
+    drift = [_drift_for_step(dt) for dt in steps]
+    ratios = [drift[i] / drift[i + 1] for i in range(len(drift) - 1)]
+    orders = np.log2(ratios)
+    # measured orders (README): about 4; at 1e-4 s the drift is still above the round-off floor
+    assert all(o > 3.0 for o in orders), (drift, orders)
