@@ -18,6 +18,7 @@ import numpy as np
 
 from .controllers import TaskModel, make_controller
 from .errors import ConfigError, SimulationFault
+from .feasibility import min_max_rate
 from .ik import grasp_configuration
 from .kinematics import ChainModel
 from .lie import quat_to_mat, rotation_error
@@ -174,8 +175,10 @@ class Simulation:
                                         need_gradient=self.controller.needs_gradient and not last)
                 cmd = self.controller(terms) if not last else None
                 ctrl_time = _time.perf_counter() - t0
+                r_star = min_max_rate(terms.J, terms.rhs) if sc.controller.feasibility_lp else float("nan")
                 thetadot_cmd = cmd.thetadot if cmd is not None else np.zeros(self.chain.n)
                 rec = self._record(k, st, pos, R, twist, terms, cmd, thetadot_cmd, ctrl_time)
+                rec.extra["min_max_rate"] = r_star
                 for r in opened:
                     r.record(rec)
                 self._trace(trace, rec, cmd)
@@ -246,7 +249,8 @@ class Simulation:
                   weld_err_pos=rec.weld_err_pos, weld_err_rot=rec.weld_err_rot, momentum_plant=rec.momentum_plant,
                   momentum_model=rec.momentum_model, equality_miss=rec.equality_miss, relaxed=rec.relaxed,
                   status=rec.solver_status, control_time=rec.control_time, damping=rec.damping,
-                  sigma_min=rec.extra["sigma_min"], momentum_scale=rec.extra["momentum_scale"], iterations=rec.solver_iterations, active=cmd is not None)
+                  sigma_min=rec.extra["sigma_min"], momentum_scale=rec.extra["momentum_scale"],
+                  min_max_rate=rec.extra.get("min_max_rate", float("nan")), iterations=rec.solver_iterations, active=cmd is not None)
 
     def _fault(self, st, thetadot_cmd, rec, tear_p, tear_r) -> str | None:
         vecs = {"joint angles": st.theta, "joint rates": st.thetadot, "base twist": st.base_twist,

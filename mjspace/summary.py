@@ -48,6 +48,15 @@ def _err(x: np.ndarray) -> dict:
     return {"max": _f(x.max()), "rms": _f(np.sqrt(np.mean(x**2)))}
 
 
+def _feasibility(r: np.ndarray, limit: float) -> dict | None:
+    """Smallest rate limit meeting the equality, per step (only with controller.feasibility_lp)."""
+    r = r[np.isfinite(r)] if r.size else r
+    if r.size == 0:
+        return None
+    return {"min_max_rate_median": _f(np.median(r)), "min_max_rate_max": _f(r.max()),
+            "fraction_infeasible_at_limit": _f(np.mean(r > limit))}
+
+
 def build_summary(result, sim, scenario_dict: dict, wall_setup: float = 0.0) -> dict:
     """The summary of a finished (or stopped) run. `result` is a loop.RunResult."""
     sc = result.scenario
@@ -104,6 +113,7 @@ def build_summary(result, sim, scenario_dict: dict, wall_setup: float = 0.0) -> 
             "max_equality_miss": _f(a("equality_miss").max()) if len(active) else None,
             "min_sigma": _f(a("sigma_min").min()) if len(active) else None,
             "damped_steps": int((a("damping") > 0).sum()),
+            "feasibility": _feasibility(a("min_max_rate"), limit),
         },
         "welds": {"max_position_m": _f(weld_p.max()) if len(weld_p) else None,
                   "max_rotation_rad": _f(weld_r.max()) if len(weld_r) else None,
