@@ -11,7 +11,7 @@
 
   <!-- Zero gravity, no contacts (the paper models none). Integrator, step, servo gains and weld
        stiffness were chosen by measuring momentum drift and weld violation (README). -->
-  <option timestep="0.0001" integrator="RK4" gravity="0 0 0">
+  <option timestep="5e-05" integrator="RK4" gravity="0 0 0">
     <flag contact="disable"/>
   </option>
 
@@ -146,23 +146,25 @@
     <weld name="right/grasp" site1="right/ee" site2="target/grasp_right"/>
   </equality>
 
-  <!-- Joint-rate servos: torque = kv (ctrl - qdot) [N m], ctrl in rad/s;
-       kv = apparent joint inertia at the grasp keyframe / 0.02 s. -->
+  <!-- Joint-rate servos: torque = kv (act - qdot) [N m], with act the rate set-point ctrl [rad/s]
+       through a first-order filter of 0.005 s (a drive's command shaping: without it
+       each 10 ms command step hit the joints with kv x (step) and RK4 lost momentum at every step);
+       kv = apparent joint inertia (target attached) at the grasp keyframe / 0.01 s. -->
   <actuator>
-    <velocity name="left/joint1" joint="left/joint1" kv="418.4"/>
-    <velocity name="left/joint2" joint="left/joint2" kv="1933"/>
-    <velocity name="left/joint3" joint="left/joint3" kv="309.4"/>
-    <velocity name="left/joint4" joint="left/joint4" kv="3785"/>
-    <velocity name="left/joint5" joint="left/joint5" kv="538.8"/>
-    <velocity name="left/joint6" joint="left/joint6" kv="492.1"/>
-    <velocity name="left/joint7" joint="left/joint7" kv="206.2"/>
-    <velocity name="right/joint1" joint="right/joint1" kv="371.7"/>
-    <velocity name="right/joint2" joint="right/joint2" kv="2040"/>
-    <velocity name="right/joint3" joint="right/joint3" kv="272.8"/>
-    <velocity name="right/joint4" joint="right/joint4" kv="3358"/>
-    <velocity name="right/joint5" joint="right/joint5" kv="524.8"/>
-    <velocity name="right/joint6" joint="right/joint6" kv="498.1"/>
-    <velocity name="right/joint7" joint="right/joint7" kv="206.4"/>
+    <general name="left/joint1" joint="left/joint1" dyntype="filter" dynprm="0.005" gainprm="836.8" biastype="affine" biasprm="0 0 -836.8"/>
+    <general name="left/joint2" joint="left/joint2" dyntype="filter" dynprm="0.005" gainprm="3866" biastype="affine" biasprm="0 0 -3866"/>
+    <general name="left/joint3" joint="left/joint3" dyntype="filter" dynprm="0.005" gainprm="618.8" biastype="affine" biasprm="0 0 -618.8"/>
+    <general name="left/joint4" joint="left/joint4" dyntype="filter" dynprm="0.005" gainprm="7569" biastype="affine" biasprm="0 0 -7569"/>
+    <general name="left/joint5" joint="left/joint5" dyntype="filter" dynprm="0.005" gainprm="1078" biastype="affine" biasprm="0 0 -1078"/>
+    <general name="left/joint6" joint="left/joint6" dyntype="filter" dynprm="0.005" gainprm="984.2" biastype="affine" biasprm="0 0 -984.2"/>
+    <general name="left/joint7" joint="left/joint7" dyntype="filter" dynprm="0.005" gainprm="412.3" biastype="affine" biasprm="0 0 -412.3"/>
+    <general name="right/joint1" joint="right/joint1" dyntype="filter" dynprm="0.005" gainprm="743.3" biastype="affine" biasprm="0 0 -743.3"/>
+    <general name="right/joint2" joint="right/joint2" dyntype="filter" dynprm="0.005" gainprm="4081" biastype="affine" biasprm="0 0 -4081"/>
+    <general name="right/joint3" joint="right/joint3" dyntype="filter" dynprm="0.005" gainprm="545.6" biastype="affine" biasprm="0 0 -545.6"/>
+    <general name="right/joint4" joint="right/joint4" dyntype="filter" dynprm="0.005" gainprm="6717" biastype="affine" biasprm="0 0 -6717"/>
+    <general name="right/joint5" joint="right/joint5" dyntype="filter" dynprm="0.005" gainprm="1050" biastype="affine" biasprm="0 0 -1050"/>
+    <general name="right/joint6" joint="right/joint6" dyntype="filter" dynprm="0.005" gainprm="996.1" biastype="affine" biasprm="0 0 -996.1"/>
+    <general name="right/joint7" joint="right/joint7" dyntype="filter" dynprm="0.005" gainprm="412.8" biastype="affine" biasprm="0 0 -412.8"/>
   </actuator>
 
   <!-- Minimum-norm grasp of the target at 2.5 0 0 m, base at rest at the origin. -->

@@ -36,9 +36,10 @@ class PlantSettings:
     step in its rate command with the same time constant; weld solref/solimp.
     """
 
-    timestep: float = 0.0001
+    timestep: float = 0.00005
     integrator: str = "RK4"
-    servo_time_constant: float = 0.02
+    servo_time_constant: float = 0.01
+    command_filter: float = 0.005  # [s] first-order filter on each servo's rate set-point
     weld_solref: tuple[float, float] = (0.001, 1.0)
     weld_solimp: tuple[float, float, float] = (0.9999, 0.9999, 0.001)
 
@@ -188,13 +189,17 @@ def robot_xml(robot: Robot, settings: PlantSettings = PlantSettings(), keyframe:
         L.append(f'    <weld name="{arm.name}/grasp" site1="{arm.name}/ee" site2="target/grasp_{arm.name}"/>')
     L.append("  </equality>")
     L.append("")
-    L.append("  <!-- Joint-rate servos: torque = kv (ctrl - qdot) [N m], ctrl in rad/s;")
-    L.append(f"       kv = apparent joint inertia at the grasp keyframe / {_f(settings.servo_time_constant)} s. -->")
+    L.append("  <!-- Joint-rate servos: torque = kv (act - qdot) [N m], with act the rate set-point ctrl [rad/s]")
+    L.append(f"       through a first-order filter of {_f(settings.command_filter)} s (a drive's command shaping: without it")
+    L.append("       each 10 ms command step hit the joints with kv x (step) and RK4 lost momentum at every step);")
+    L.append(f"       kv = apparent joint inertia (target attached) at the grasp keyframe / {_f(settings.servo_time_constant)} s. -->")
     L.append("  <actuator>")
     k = 0
     for arm in robot.arms:
         for j in range(arm.n_joints):
-            L.append(f'    <velocity name="{arm.name}/joint{j + 1}" joint="{arm.name}/joint{j + 1}" kv="{kv[k]:.4g}"/>')
+            g = f"{kv[k]:.4g}"
+            L.append(f'    <general name="{arm.name}/joint{j + 1}" joint="{arm.name}/joint{j + 1}" dyntype="filter" '
+                     f'dynprm="{_f(settings.command_filter)}" gainprm="{g}" biastype="affine" biasprm="0 0 -{g}"/>')
             k += 1
     L.append("  </actuator>")
     if keyframe is not None:

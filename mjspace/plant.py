@@ -141,6 +141,8 @@ class Plant:
             d.qvel[self.target_dof : self.target_dof + 3] = target_twist[:3]
             d.qvel[self.target_dof + 3 : self.target_dof + 6] = Rt.T @ target_twist[3:]
             d.ctrl[self.actuators] = thetadot
+            if self.model.na:  # servo command filters start settled on the initial rates
+                d.act[self.model.actuator_actadr[self.actuators]] = thetadot
         mujoco.mj_forward(self.model, d)
 
     def command(self, thetadot_cmd: np.ndarray) -> None:

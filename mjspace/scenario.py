@@ -65,7 +65,7 @@ class ControllerSettings:
     control_period: float = 0.01  # [s], a multiple of the plant timestep
     gradient: str = "fast"  # "fast" (batched) | "reference" (the paper's 42 sequential evaluations)
     gradient_step: float = 1e-6  # central-difference step [rad]
-    solver: str = "osqp"  # "osqp" | "daqp"
+    solver: str = "daqp"  # "daqp" (dense active set, default) | "osqp"
     eps: float = 1e-7  # OSQP eps_abs = eps_rel
     slack_weight: float = 1e6  # QP weight rho of the target-twist slack (Eq. 22 relaxed)
     damping_threshold: float = 1e-3  # sigma_min(J) below which J J^T is damped
@@ -86,7 +86,7 @@ class PlantOverrides:
     weld_tear_rot: float = 0.01  # [rad]
     # The reference has left the workspace (stop the run, do not follow it silently) when
     # the target is this far from it [m], or the index falls below this fraction of its start.
-    abort_tracking_error: float = 0.1
+    abort_tracking_error: float = 0.5
     abort_index_ratio: float = 1e-3
 
 

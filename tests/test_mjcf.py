@@ -68,7 +68,7 @@ def test_model_compiles_and_steps_without_warnings():
 
 def test_missing_names_give_clear_errors(tmp_path):
     robot = paper_robot()
-    text = robot_xml(robot, PlantSettings()).replace('velocity name="right/joint7"', 'velocity name="right/j7"')
+    text = robot_xml(robot, PlantSettings()).replace('general name="right/joint7"', 'general name="right/j7"')
     (tmp_path / "bad.xml").write_text(text)
     with pytest.raises(ModelError, match=r"no actuator named 'right/joint7'.*right/j7"):
         Plant(robot, tmp_path / "bad.xml")
