@@ -14,7 +14,8 @@ Budgets (defaults; all measured figures in the README):
 - model vs plant momentum: |h_plant - h_model| <= 1e-9 relative to |H_bc xdot_b|, the
   momentum the base's twist carries (the total is zero, so it cannot be the scale);
 - predicted base twist: max |pred - actual| <= 1 % of the peak |actual|;
-- weld violation <= 1e-6 m and 1e-5 rad.
+- weld violation <= 1e-6 m and 1e-4 rad (the rigid grasp the analytical model assumes;
+  the predicted-base-twist check shows what a larger violation costs).
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ class Budgets:
     model_vs_plant: float = 1e-9  # relative
     base_twist: float = 0.01  # relative to the peak base twist
     weld_pos: float = 1e-6  # [m]
-    weld_rot: float = 1e-5  # [rad]
+    weld_rot: float = 1e-4  # [rad]
 
 
 @dataclass

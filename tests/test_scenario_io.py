@@ -58,7 +58,7 @@ def test_self_motion_values():
     assert s.controller.method == "qp"
     assert s.controller.index == "mw"
     assert s.controller.normalize_gradient is True
-    assert s.controller.alpha == 1.0
+    assert s.controller.alpha == 30.0  # chosen by measured convergence (self_motion.toml)
 
 
 def test_circle_values():
