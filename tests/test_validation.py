@@ -68,11 +68,11 @@ def test_external_force_is_reported_as_a_violation(tmp_path):
 
 def _drift_for_step(dt: float, duration: float = 0.2) -> float:
     """Momentum drift of a fixed self-motion command integrated with RK4 at step dt."""
-    sc = with_overrides(load_scenario("self_motion"), **{"plant.timestep": dt, "controller.control_period": 0.008})
+    sc = with_overrides(load_scenario("self_motion"), **{"plant.timestep": dt, "controller.control_period": 0.0064})
     sim = Simulation(sc)
-    # One model for every step: a 5 ms weld time constant is above MuJoCo's 2 dt floor at
+    # One model for every step: a 10 ms weld time constant is above MuJoCo's 2 dt floor at
     # every step studied, so MuJoCo does not quietly soften it at the larger steps.
-    sim.plant.model.eq_solref[:, 0] = 0.005
+    sim.plant.model.eq_solref[:, 0] = 0.01
     sim.reset()
     st = sim.plant.state()
     pos, R, tw = sim._reference_at(0.0)
@@ -89,11 +89,11 @@ def _drift_for_step(dt: float, duration: float = 0.2) -> float:
 
 def test_drift_converges_at_rk4_order():
     """Drift against time step for RK4: halving the step divides the drift by ~2^4."""
-    steps = [1.6e-3, 8e-4, 4e-4]
+    steps = [3.2e-3, 1.6e-3, 8e-4]
     drift = [_drift_for_step(dt) for dt in steps]
     ratios = [drift[i] / drift[i + 1] for i in range(len(drift) - 1)]
     orders = np.log2(ratios)
-    # measured (README): |h| 1.35e-6, 7.8e-8, 5.7e-9 after 0.2 s, orders 4.1 and 3.8; below
-    # 4e-4 s this 5 ms weld meets a floor of ~4e-9 (constraint-solver tolerance), which the
-    # default 1 ms weld at 1e-4 s keeps below 1e-9 (README "Validation")
-    assert all(o > 3.0 for o in orders), (drift, orders)
+    # measured (README): |h| 5.2e-5, 6.7e-7, 2.1e-8 kg m/s after 0.2 s, orders 6.3 and 5.0
+    # (pre-asymptotic, above RK4's 4). Below these steps the drift meets a floor of ~5e-9
+    # that depends neither on the step nor on MuJoCo's solver tolerance.
+    assert all(o > 3.5 for o in orders), (drift, orders)
