@@ -13,22 +13,30 @@ reference, :class:`TaskModel` builds the pieces of the paper's Eqs. 17-22:
 Controllers turn them into a joint-rate command. Near a singularity (smallest singular
 value of J below `damping_threshold`) J J^T is damped by lambda^2 = threshold^2 - sigma^2,
 and the damping is recorded.
+
+Online path: every term comes from one :class:`~mjspace.manipulability.ChainEvaluator`
+pass (kinematics, momentum and J once per step, shared with the gradient), and
+``settings.gradient == "fast"`` takes the exact analytic gradient; ``"reference"`` keeps
+the paper's 42 sequential central differences. sigma_min is sqrt(lambda_min(J J^T)).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.linalg import lapack
 
-from ..grasp import desired_ee_poses, ee_pose_error, grasp_matrix, grasp_points
 from ..kinematics import ChainModel
 from ..lie import mat_to_quat
-from ..manipulability import ManipulabilityModel, index_s, index_w, manipulability_matrix, reference_gradient
-from ..momentum import MomentumModel, generalized_jacobian
+from ..manipulability import ChainEvaluator, ManipulabilityModel, reference_gradient, rotation_vectors
+from ..momentum import MomentumModel
 from ..scenario import ControllerSettings
 
 __all__ = ["TaskModel", "TaskTerms", "Command"]
+
+_dpotrf, _dpotrs = lapack.dpotrf, lapack.dpotrs
 
 
 @dataclass
@@ -74,11 +82,14 @@ class TaskModel:
         self.manip = ManipulabilityModel(chain, self.momentum, self.rate_limit)
         self.w_diag = self.manip.w_diag
         self.gain = float(settings.feedback_gain)
+        self.eval = ChainEvaluator(chain, self.momentum, self.rate_limit)
         self._u = None
+        self._G_key = None  # the last goal attitude, and its G
+        self.last_state = None  # the ChainState of the last terms() call
 
     def direction(self, twist_des: np.ndarray) -> np.ndarray:
         """Task direction u for m^s: the desired target twist, normalised (kept when it vanishes)."""
-        nrm = np.linalg.norm(twist_des)
+        nrm = math.sqrt(float(twist_des @ twist_des))
         if nrm > 1e-12:
             self._u = twist_des / nrm
         if self._u is None:
@@ -88,42 +99,58 @@ class TaskModel:
     def terms(self, base_pos, base_R, theta, ref_pos, ref_R, ref_twist, need_gradient: bool = True) -> TaskTerms:
         """All task terms at the measured state for a reference pose/twist (in the scenario's frame)."""
         s = self.settings
-        kin = self.chain.fk1(base_pos, base_R, theta)
-        Jb, Jm = self.chain.jacobians(kin)
-        mm = self.momentum.matrices(kin)
-        Jgen = generalized_jacobian(Jb, Jm, mm)[0]
+        ev = self.eval
+        base_pos = np.asarray(base_pos, dtype=float)
+        base_R = np.asarray(base_R, dtype=float)
+        st = ev.state(base_pos, base_R, np.asarray(theta, dtype=float))
+        self.last_state = st
+        ref_twist = np.asarray(ref_twist, dtype=float)
         if self.frame == "base":
             # Reference relative to the base: map it through the current base pose; the
             # relative motion of the end effectors is J_m thetadot.
             ref_pos = base_pos + base_R @ ref_pos
             ref_R = base_R @ ref_R
             ref_twist = np.concatenate([base_R @ ref_twist[:3], base_R @ ref_twist[3:]])
-            J = Jm[0]
+            J = ev.joint_jacobian(st)
         else:
-            J = Jgen
-        R_goal = kin.target_R[0] if self.free_rotation else ref_R
-        p_des, R_des = desired_ee_poses(ref_pos, R_goal, self.chain.grasp)
-        e = ee_pose_error(p_des, R_des, kin.ee_p[0], kin.ee_R[0])
-        G = grasp_matrix(grasp_points(R_goal[None], self.chain.grasp))[0]
+            J = st.J
+        R_goal = st.target_R if self.free_rotation else np.asarray(ref_R, dtype=float)
+        p_des, R_des = ev.desired_ee(ref_pos, R_goal)
+        e = np.empty((ev.N, 6))
+        e[:, :3] = p_des - st.ee_p
+        e[:, 3:] = rotation_vectors(R_des @ np.swapaxes(st.ee_R, 1, 2))
+        e = e.reshape(-1)
+        G = self._goal_grasp(R_goal)
         rhs = G.T @ ref_twist + self.gain * e
-        G_state = grasp_matrix(grasp_points(kin.target_R, self.chain.grasp))
-        M = manipulability_matrix(Jgen[None], G_state, self.w_diag)
-        mw = float(index_w(M)[0])
+        M = ev.manipulability(st)
+        mw = ev.index_w(M)
         u = self.direction(ref_twist)
-        ms = float(index_s(M, u)[0])
+        ms = ev.index_s(M, u)
         m = mw if s.index == "mw" else ms
+        Hb, Hm = ev.momentum_matrices(st)
         grad = None
         if need_gradient:
-            grad = self.rate_gradient(base_pos, base_R, theta, mm.H_b[0], mm.H_m[0], u)
+            if s.gradient == "reference":
+                grad = self.rate_gradient(base_pos, base_R, theta, Hb, Hm, u)
+            else:
+                grad = ev.rate_gradient(st, s.index, u)[1]
             if s.normalize_gradient and m > 0:
                 grad = grad / m
-        sv = np.linalg.svd(J, compute_uv=False)
-        sigma_min = float(sv[-1])
+        lam = ev.sigma_min_sq(st.JJt if J is st.J else J @ J.T)
+        sigma_min = float(np.sqrt(lam))
         thr = float(s.damping_threshold)
-        damping = thr**2 - sigma_min**2 if sigma_min < thr else 0.0
-        return TaskTerms(J=J, G=G, rhs=rhs, e=e, twist_des=ref_twist, M=M[0], mw=mw, ms=ms, m=m, grad=grad,
-                         sigma_min=sigma_min, damping=damping, free_rotation=self.free_rotation,
-                         Hb=mm.H_b[0], Hm=mm.H_m[0])
+        damping = thr**2 - lam if sigma_min < thr else 0.0
+        return TaskTerms(J=J, G=G, rhs=rhs, e=e, twist_des=ref_twist, M=M, mw=mw, ms=ms, m=m, grad=grad,
+                         sigma_min=sigma_min, damping=damping, free_rotation=self.free_rotation, Hb=Hb, Hm=Hm)
+
+    def _goal_grasp(self, R_goal: np.ndarray) -> np.ndarray:
+        """G (6, 6N) at the goal attitude, cached while the goal attitude does not change."""
+        key = R_goal.tobytes()
+        if key != self._G_key:
+            self._G = np.ascontiguousarray(self.eval.grasp_transpose(R_goal).T)
+            self._G.flags.writeable = False
+            self._G_key = key
+        return self._G
 
     def rate_gradient(self, base_pos, base_R, theta, Hb, Hm, u) -> np.ndarray:
         """dm/dtheta - dm/dx_b H_bc^-1 H_mc (n,), by the configured gradient method."""
@@ -132,7 +159,8 @@ class TaskModel:
             _, g_xb, g_th = reference_gradient(self.manip, base_pos, mat_to_quat(base_R), theta, s.index, u,
                                                s.gradient_step)
         else:
-            _, g_xb, g_th = self.manip.gradient(base_pos, base_R, theta, s.index, u, s.gradient_step)
+            st = self.eval.state(np.asarray(base_pos, float), np.asarray(base_R, float), np.asarray(theta, float))
+            _, g_xb, g_th = self.eval.gradient(st, s.index, u)
         return g_th - g_xb @ np.linalg.solve(Hb, Hm)
 
     def pinv(self, terms: TaskTerms) -> np.ndarray:
@@ -144,8 +172,13 @@ class TaskModel:
             keep = S > 1e-9 * S[0]
             Sinv = np.where(keep, S / (S**2 + terms.damping), 0.0)
             return (Vt.T * Sinv) @ U.T @ self._project_free_rotation(terms)
-        JJt = J @ J.T + terms.damping * np.eye(J.shape[0])
-        return J.T @ np.linalg.inv(JJt)
+        JJt = J @ J.T
+        if terms.damping:
+            JJt[np.diag_indices_from(JJt)] += terms.damping
+        L, info = _dpotrf(JJt, lower=1)
+        if info:
+            return J.T @ np.linalg.inv(JJt)
+        return _dpotrs(L, J, lower=1)[0].T  # J^T (J J^T)^-1
 
     @staticmethod
     def _project_free_rotation(terms: TaskTerms) -> np.ndarray:

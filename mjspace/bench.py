@@ -1,0 +1,415 @@
+"""``mjspace bench``: how fast the controller is, in one run, on this machine.
+
+Measured, with time.perf_counter_ns, over the states of a short closed-loop run of the
+paper's circle (QP, m^s): each number is a median (and p95) over many samples, because
+the machine is shared and noisy; compare ratios, not absolute numbers, across machines.
+
+- control step: measured state -> joint-rate command (TaskModel.terms + controller), split
+  into the model (kinematics, momentum, J, G, pose error, M: terms without the gradient),
+  the exact gradient, and the QP (build + solve); with the default solver and with DAQP.
+- reference step: the same step with the paper's 42 sequential central differences
+  (``gradient = "reference"``); ``speedup`` = reference / fast, same solver.
+- OSQP and DAQP solve times on the same sequence of QPs, each warm-started along it.
+- ``mj_step`` of the plant (the scenario's RK4 on mjcf/scene.xml): the floor.
+- closed-loop real-time factor (sim time / wall time) with the logs off and on (MCAP + Rerun).
+- a peer: one mink differential-IK step (two FrameTasks, a PostureTask, a 0.5 rad/s
+  VelocityLimit, daqp through qpsolvers) on the same model, if mink is installed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["main", "run_bench"]
+
+_ns = time.perf_counter_ns
+
+
+def _stats(ns: list[int] | np.ndarray) -> dict:
+    a = np.asarray(ns, dtype=float) / 1e3
+    return {"median_us": float(np.median(a)), "p95_us": float(np.percentile(a, 95)), "n": int(a.size)}
+
+
+def _scenario(duration: float, **controller):
+    from .scenario_io import load_scenario
+
+    sc = load_scenario("circle")
+    sc = dataclasses.replace(sc, trajectory=dataclasses.replace(sc.trajectory, duration=duration))
+    if controller:
+        sc = dataclasses.replace(sc, controller=dataclasses.replace(sc.controller, **controller))
+    return sc
+
+
+def _closed_loop(duration: float, record_states: bool):
+    """One closed-loop run with the logs off; returns (rtf, states seen by the controller, summary)."""
+    from .loop import Simulation
+
+    sim = Simulation(_scenario(duration))
+    states = []
+    if record_states:
+        terms = sim.task.terms
+
+        def recording(*a, **k):  # one tuple append per step: negligible next to the step
+            states.append(tuple(np.array(x, copy=True) if isinstance(x, np.ndarray) else x for x in a[:6]))
+            return terms(*a, **k)
+
+        sim.task.terms = recording
+    res = sim.run()
+    status = res.trace.rows.get("status", [])
+    ct = res.trace.array("control_time")[:-1] * 1e9  # the last row has no command
+    info = {"ended": res.ended, "sim_time_s": res.sim_time, "wall_s": res.wall_time,
+            "steps_relaxed": int(sum(s == "relaxed" for s in status)),
+            "steps_fallback": int(sum(s == "fallback" for s in status)), "steps": len(status),
+            "solver": sim.task.settings.solver, "control_time": _stats(ct)}
+    return res.sim_time / res.wall_time, states, info
+
+
+def _logs_on(duration: float):
+    """Closed loop with MCAP and Rerun logging; (rtf, reason if unavailable)."""
+    try:
+        from .recorders import McapRecorder, RerunRecorder  # noqa: F401
+        from .runner import execute
+    except Exception as exc:  # another engineer's module: report, do not fail the bench
+        return None, f"recorders unavailable: {type(exc).__name__}: {exc}"
+    with tempfile.TemporaryDirectory(prefix="mjspace-bench-") as tmp:
+        try:
+            out = execute(_scenario(duration), Path(tmp) / "run", mcap=True, rerun=True)
+        except Exception as exc:
+            return None, f"logged run failed: {type(exc).__name__}: {exc}"
+        return out.result.sim_time / out.result.wall_time, None
+
+
+def _time_sequence(fn, items, repeats: int, warm: int = 20) -> list[int]:
+    for it in items[:warm]:
+        fn(it)
+    out = []
+    for _ in range(repeats):
+        for it in items:
+            t0 = _ns()
+            fn(it)
+            out.append(_ns() - t0)
+    return out
+
+
+def _steps(states, repeats, **controller):  # noqa: C901
+    """Per-part timings of the control step over the recorded states, for one controller config."""
+    from .controllers import make_controller
+    from .loop import Simulation
+
+    sim = Simulation(_scenario(1.0, **controller))
+    task, ctrl = sim.task, make_controller(sim.task)
+    ev = task.eval
+    index = task.settings.index
+
+    def full(s):
+        ctrl(task.terms(*s, True))
+
+    def model(s):
+        task.terms(*s, False)
+
+    out = {"step": _stats(_time_sequence(full, states, repeats)), "model": _stats(_time_sequence(model, states, repeats))}
+
+    grads = []
+    for _ in range(repeats):
+        for s in states:
+            task.terms(*s, False)
+            st, u = task.last_state, task.direction(np.asarray(s[5], float))
+            t0 = _ns()
+            ev.rate_gradient(st, index, u)
+            grads.append(_ns() - t0)
+    out["gradient"] = _stats(grads)
+    terms = [task.terms(*s, True) for s in states]
+    ctrl2 = make_controller(task)  # a fresh warm start along the sequence
+    out["qp"] = _stats(_time_sequence(ctrl2, terms, repeats))
+    # a finer profile of the model part
+    prof = {}
+    prof["kinematics_momentum_J"] = _stats(_time_sequence(lambda s: ev.state(s[0], s[1], s[2]), states, repeats))
+    sts = [ev.state(s[0], s[1], s[2]) for s in states]
+
+    def manip(st):
+        st.M = None
+        M = ev.manipulability(st)
+        ev.index_w(M)
+
+    prof["manipulability_M_mw_ms"] = _stats(_time_sequence(manip, sts, repeats))
+    prof["sigma_min"] = _stats(_time_sequence(lambda st: ev.sigma_min_sq(st.JJt), sts, repeats))
+    prof["qp_build"] = _stats(_time_sequence(ctrl2.problem, terms, repeats))
+    qps = [ctrl2.problem(t) for t in terms]
+    prof["qp_solve"] = _stats(_time_sequence(ctrl2.backend.solve, qps, repeats))
+    out["profile"] = prof
+    return out
+
+
+def _solvers(states, repeats):
+    """OSQP and DAQP on the same QPs (built once from the recorded states), each warm-started."""
+    from .controllers import qp as qpmod
+    from .loop import Simulation
+
+    sim = Simulation(_scenario(1.0))
+    task = sim.task
+    s = task.settings
+    terms = [task.terms(*st, True) for st in states]
+    build = qpmod._Builder(task.w_diag, task.rate_limit, float(s.alpha), float(s.slack_weight))
+    qps = [build(t) for t in terms]
+    res = {}
+    sols = {}
+    for name, backend in (("osqp", qpmod._Osqp(float(s.eps))), ("daqp", qpmod._Daqp())):
+        xs, iters = [], []
+        for q in qps:
+            x, _, it = backend.solve(q)
+            xs.append(None if x is None else x.copy())
+            iters.append(it)
+        t = _time_sequence(backend.solve, qps, repeats, warm=0)
+        res[name] = {**_stats(t), "iterations_median": float(np.median(iters)), "iterations_max": int(max(iters)),
+                     "failed": int(sum(x is None for x in xs))}
+        sols[name] = xs
+    n = qps[0].n
+    both = [(a, b) for a, b in zip(sols["osqp"], sols["daqp"]) if a is not None and b is not None]
+    d = [float(np.abs(a[:n] - b[:n]).max()) for a, b in both]
+    res["agreement_max_abs_rad_s"] = max(d) if d else None
+    res["agreement_median_abs_rad_s"] = float(np.median(d)) if d else None
+    eq = [float(np.abs(q.A_eq @ x - q.b_eq).max()) for q, x in zip(qps, sols["daqp"]) if x is not None]
+    res["daqp_equality_max"] = max(eq) if eq else None
+    return res
+
+
+def _reference(states, n_ref: int):
+    from .controllers import make_controller
+    from .loop import Simulation
+
+    sim = Simulation(_scenario(1.0, gradient="reference"))
+    task, ctrl = sim.task, make_controller(sim.task)
+    picks = states[:: max(1, len(states) // n_ref)][:n_ref]
+    ctrl(task.terms(*picks[0], True))  # warm the solver
+    t = []
+    for s in picks:
+        t0 = _ns()
+        ctrl(task.terms(*s, True))
+        t.append(_ns() - t0)
+    return _stats(t)
+
+
+def _mj_step(n: int):
+    import mujoco
+
+    from .loop import Simulation
+
+    sim = Simulation(_scenario(1.0))
+    sim.reset()
+    m = sim.plant.model
+    d = mujoco.MjData(m)
+    d.qpos[:] = sim.plant.data.qpos
+    d.qvel[:] = sim.plant.data.qvel
+    d.ctrl[:] = sim.plant.data.ctrl
+    for _ in range(50):
+        mujoco.mj_step(m, d)
+    t = []
+    for _ in range(n):
+        t0 = _ns()
+        mujoco.mj_step(m, d)
+        t.append(_ns() - t0)
+    integ = mujoco.mjtIntegrator(m.opt.integrator).name.replace("mjINT_", "")
+    return {**_stats(t), "integrator": integ, "timestep_s": float(m.opt.timestep), "substeps": sim.substeps}
+
+
+def _mink(n: int):
+    """One mink differential-IK step on the same model; (stats, None) or (None, reason)."""
+    try:
+        import mink
+    except Exception as exc:
+        return None, f"mink not installed ({type(exc).__name__}: {exc}); pip install 'mjspace[peer]'"
+    try:
+        import mujoco
+
+        from .loop import Simulation
+        from .plant import DEFAULT_MODEL
+
+        m = mujoco.MjModel.from_xml_path(str(DEFAULT_MODEL))
+        sim = Simulation(_scenario(1.0))
+        sim.reset()
+        q = sim.plant.data.qpos.copy()
+        cfg = mink.Configuration(m)
+        cfg.update(q)
+        tasks = [mink.FrameTask(f"{a}/ee", "site", position_cost=1.0, orientation_cost=1.0) for a in ("left", "right")]
+        for tk, a in zip(tasks, ("left", "right")):
+            tk.set_target(cfg.get_transform_frame_to_world(f"{a}/ee", "site"))
+        posture = mink.PostureTask(m, cost=1e-2)
+        posture.set_target_from_configuration(cfg)
+        limit = mink.VelocityLimit(m, {name: 0.5 for name in sim.robot.joint_names()})
+        import qpsolvers
+
+        solver = "daqp" if "daqp" in qpsolvers.available_solvers else qpsolvers.available_solvers[0]
+
+        def step():
+            cfg.update(q)  # measured state in, like our step
+            return mink.solve_ik(cfg, [*tasks, posture], 0.01, solver, limits=[limit])
+
+        for _ in range(30):
+            step()
+        t = []
+        for _ in range(n):
+            t0 = _ns()
+            step()
+            t.append(_ns() - t0)
+        return {**_stats(t), "solver": solver, "version": getattr(mink, "__version__", None)}, None
+    except Exception as exc:
+        return None, f"mink step failed: {type(exc).__name__}: {exc}"
+
+
+def run_bench(repeats: int | None = None, quick: bool = False, progress=None) -> dict:
+    """Every measurement, as one flat-ish dict (see the module docstring)."""
+    from .scenario_io import load_scenario
+
+    say = progress or (lambda msg: None)
+    repeats = repeats or (2 if quick else 5)
+    dur = 1.0 if quick else 2.0
+    s0 = load_scenario("circle").controller
+    other = "osqp" if s0.solver == "daqp" else "daqp"
+    say(f"closed loop, logs off ({dur} s of sim)")
+    rtf_off, states, loop_info = _closed_loop(dur, record_states=True)
+    say(f"control step ({s0.solver}, the default)")
+    default = _steps(states, repeats)
+    say(f"control step ({other})")
+    alt = _steps(states, 1, solver=other)  # OSQP can take 20000 iterations a step: one pass
+    say("reference step")
+    ref = _reference(states, 3 if quick else 10)
+    say("osqp vs daqp")
+    solvers = _solvers(states, 1 if quick else 2)
+    say("mj_step")
+    mj = _mj_step(2000 if quick else 10000)
+    say("closed loop, logs on")
+    rtf_on, logs_reason = _logs_on(dur)
+    say("mink")
+    mk, mink_reason = _mink(200 if quick else 1000)
+    step_med = default["step"]["median_us"]
+    by = {s0.solver: default, other: alt}
+    out = {
+        "solver": s0.solver,
+        "gradient": s0.gradient,
+        "index": s0.index,
+        "states": len(states),
+        "repeats": repeats,
+        "control_step_median_us": step_med,
+        "control_step_p95_us": default["step"]["p95_us"],
+        "model_median_us": default["model"]["median_us"],
+        "gradient_median_us": default["gradient"]["median_us"],
+        "qp_median_us": default["qp"]["median_us"],
+        "reference_step_median_us": ref["median_us"],
+        "speedup": ref["median_us"] / step_med,
+        "speedup_model_gradient": (ref["median_us"] - default["qp"]["median_us"])
+        / (default["model"]["median_us"] + default["gradient"]["median_us"]),
+        "closed_loop_control_step_median_us": loop_info["control_time"]["median_us"],
+        "closed_loop_control_step_p95_us": loop_info["control_time"]["p95_us"],
+        "control_step_daqp_median_us": by["daqp"]["step"]["median_us"],
+        "control_step_daqp_p95_us": by["daqp"]["step"]["p95_us"],
+        "control_step_osqp_median_us": by["osqp"]["step"]["median_us"],
+        "control_step_osqp_p95_us": by["osqp"]["step"]["p95_us"],
+        "osqp_solve_median_us": solvers["osqp"]["median_us"],
+        "osqp_solve_p95_us": solvers["osqp"]["p95_us"],
+        "osqp_iterations_median": solvers["osqp"]["iterations_median"],
+        "osqp_failed": solvers["osqp"]["failed"],
+        "daqp_solve_median_us": solvers["daqp"]["median_us"],
+        "daqp_solve_p95_us": solvers["daqp"]["p95_us"],
+        "daqp_iterations_median": solvers["daqp"]["iterations_median"],
+        "daqp_failed": solvers["daqp"]["failed"],
+        "osqp_daqp_max_abs_diff": solvers["agreement_max_abs_rad_s"],
+        "osqp_daqp_median_abs_diff": solvers["agreement_median_abs_rad_s"],
+        "mj_step_median_us": mj["median_us"],
+        "mj_step_integrator": mj["integrator"],
+        "plant_substeps_per_control_step": mj["substeps"],
+        "plant_per_control_step_us": mj["median_us"] * mj["substeps"],
+        "rtf_logs_off": rtf_off,
+        "rtf_logs_on": rtf_on,
+        "logging_cost_ratio": (rtf_off / rtf_on) if rtf_on else None,
+        "logs_on_reason": logs_reason,
+        "mink_step_median_us": mk["median_us"] if mk else None,
+        "ratio_to_mink": (step_med / mk["median_us"]) if mk else None,
+        "mink_reason": mink_reason,
+        "closed_loop": {k: v for k, v in loop_info.items() if k != "control_time"},
+        "profile_us": _profile(default),
+    }
+    return out
+
+
+def _profile(d: dict) -> dict:
+    """Where the step goes (medians, us): the parts timed alone, and the remainders by difference."""
+    p = {k: v["median_us"] for k, v in d["profile"].items()}
+    model, qp = d["model"]["median_us"], d["qp"]["median_us"]
+    return {
+        "kinematics_momentum_J": p["kinematics_momentum_J"],
+        "manipulability_M_mw_ms": p["manipulability_M_mw_ms"],
+        "sigma_min": p["sigma_min"],
+        "terms_rest_pose_error_G_rhs_H": model - p["kinematics_momentum_J"] - p["manipulability_M_mw_ms"]
+        - p["sigma_min"],
+        "gradient_exact": d["gradient"]["median_us"],
+        "qp_build": p["qp_build"],
+        "qp_solve": p["qp_solve"],
+        "command_split_clip_miss": qp - p["qp_build"] - p["qp_solve"],
+    }
+
+
+def _table(r: dict) -> str:
+    def f(x, unit=" us"):
+        return "n/a" if x is None else (f"{x:10.1f}{unit}" if isinstance(x, float) else f"{x!s:>10}")
+
+    rows = [
+        (f"control step ({r['solver']}, {r['index']}, {r['gradient']} gradient)", f(r["control_step_median_us"]),
+         f(r["control_step_p95_us"])),
+        ("  model (FK, J, momentum, G, e, M)", f(r["model_median_us"]), ""),
+        ("  gradient (exact)", f(r["gradient_median_us"]), ""),
+        ("  QP (build + solve)", f(r["qp_median_us"]), ""),
+        ("control step, in the closed loop (trace)", f(r["closed_loop_control_step_median_us"]),
+         f(r["closed_loop_control_step_p95_us"])),
+        ("control step, daqp", f(r["control_step_daqp_median_us"]), f(r["control_step_daqp_p95_us"])),
+        ("control step, osqp", f(r["control_step_osqp_median_us"]), f(r["control_step_osqp_p95_us"])),
+        ("reference step (42 evaluations)", f(r["reference_step_median_us"]), ""),
+        ("speedup (reference / fast, same solver)", f(r["speedup"], "x"), ""),
+        ("speedup of model + gradient alone", f(r["speedup_model_gradient"], "x"), ""),
+        ("OSQP solve", f(r["osqp_solve_median_us"]), f(r["osqp_solve_p95_us"])),
+        ("  OSQP iterations (median), failed solves", f(r["osqp_iterations_median"], ""), f(r["osqp_failed"], "")),
+        ("  DAQP iterations (median), failed solves", f(r["daqp_iterations_median"], ""), f(r["daqp_failed"], "")),
+        ("DAQP solve", f(r["daqp_solve_median_us"]), f(r["daqp_solve_p95_us"])),
+        ("  |thetadot_osqp - thetadot_daqp| max [rad/s]", f"{r['osqp_daqp_max_abs_diff']!s:>13}", ""),
+        (f"mj_step ({r['mj_step_integrator']})", f(r["mj_step_median_us"]), ""),
+        (f"  plant per control step ({r['plant_substeps_per_control_step']} mj_step)",
+         f(r["plant_per_control_step_us"]), ""),
+        ("closed-loop RTF, logs off", f(r["rtf_logs_off"], "x"), ""),
+        ("closed-loop RTF, logs on", f(r["rtf_logs_on"], "x"), r["logs_on_reason"] or ""),
+        ("logging cost (rtf off / on)", f(r["logging_cost_ratio"], "x"), ""),
+        ("mink step", f(r["mink_step_median_us"]), r["mink_reason"] or ""),
+        ("our step / mink step", f(r["ratio_to_mink"], "x"), ""),
+    ]
+    w = max(len(a) for a, _, _ in rows)
+    lines = [f"{'':{w}}  {'median':>13}  {'p95':>13}"]
+    lines += [f"{a:{w}}  {b:>13}  {c}" for a, b, c in rows]
+    lines.append("profile (median us): " + ", ".join(f"{k} {v:.1f}" for k, v in r["profile_us"].items()))
+    cl = r["closed_loop"]
+    lines.append(f"closed loop ({cl['solver']}): {cl['steps']} steps, {cl['steps_relaxed']} relaxed, "
+                 f"{cl['steps_fallback']} fallback, ended {cl['ended']}")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="mjspace bench", description=__doc__.split("\n\n")[0])
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+    p.add_argument("--repeats", type=int, default=None, help="passes over the recorded states (default 5, quick 2)")
+    p.add_argument("--quick", action="store_true", help="1 s of closed loop and fewer samples")
+    args = p.parse_args(argv)
+    if args.repeats is not None and args.repeats < 1:
+        p.error("--repeats must be >= 1")
+    say = None if args.json else (lambda msg: print(f"... {msg}", file=sys.stderr, flush=True))
+    r = run_bench(args.repeats, args.quick, say)
+    print(json.dumps(r, indent=None if args.json else 2) if args.json else _table(r))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
