@@ -1,0 +1,212 @@
+"""`mjspace paper`: the tables are functions of the summaries, failed runs are reported, and the
+report is produced end to end (short runs)."""
+
+from __future__ import annotations
+
+import copy
+import json
+
+import numpy as np
+import pytest
+
+from mjspace import report
+from mjspace.experiments import READINGS, RunSpec, plan, run_spec
+from mjspace.report import ablation_table, claims_table, markdown_table, runs_table
+
+
+# --------------------------------------------------------------------------------------
+# synthetic summaries (the shape of summary.json; only the keys the tables read)
+# --------------------------------------------------------------------------------------
+
+def _summary(scenario, method, *, ms_mean=1.0, mw_final=1.0, max_cmd=0.4, err=1e-4, ended="completed",
+             valid=True, reason=None, alpha=35.0, relaxed=0, violations=0, passed=True):
+    return {
+        "scenario": scenario, "controller": method, "ended": ended, "valid": valid, "invalid_reason": reason,
+        "stopped_at": None if ended == "completed" else {"step": 3, "time": 0.03, "cause": reason},
+        "parameters": {"controller": {"alpha": alpha, "normalize_gradient": True}, "trajectory": {"duration": 2.0}},
+        "steps": 100,
+        "manipulability": {"ms": {"initial": 2.0, "mean": 2.0 * ms_mean, "final_over_initial": ms_mean},
+                           "mw": {"initial": 1.0, "mean": mw_final, "final_over_initial": mw_final}},
+        "tracking": {"position_m": {"max": err, "rms": err / 2}},
+        "joint_rates": {"limit": 0.5, "max_commanded": max_cmd, "max_actual": max_cmd,
+                        "commanded_limit_violations": violations, "actual_limit_violations": 0},
+        "solver": {"relaxed_steps": relaxed},
+        "validation": {"passed": passed, "checks": [
+            {"name": "predicted base twist (relative to its peak)", "value": 1e-4 if passed else 0.5,
+             "budget": 0.01, "passed": passed}]},
+    }
+
+
+def _paper_like() -> dict:
+    """Summaries where every claim of the paper holds."""
+    s = {"baseline-self_motion-qp": _summary("self_motion", "qp", mw_final=1.7676)}
+    for sc in ("circle", "sine"):
+        s[f"baseline-{sc}-pi"] = _summary(sc, "pi", ms_mean=0.95, max_cmd=0.9, violations=40)
+        s[f"baseline-{sc}-gp"] = _summary(sc, "gp", ms_mean=1.00, max_cmd=0.8, violations=30)
+        s[f"baseline-{sc}-qp"] = _summary(sc, "qp", ms_mean=1.10, max_cmd=0.5)
+    for a, v in ((0.0, 0.96), (20.0, 1.09), (50.0, 1.11)):
+        s[f"baseline-circle-qp-alpha={a:g}"] = _summary("circle", "qp", ms_mean=v, alpha=a)
+    return s
+
+
+def _row(rows, rid):
+    return next(r for r in rows if r["id"] == rid)
+
+
+def test_claims_table_agrees_with_paper_like_summaries():
+    rows = claims_table(_paper_like())
+    for rid in ("self_motion", "alpha", "rates_circle", "rates_sine", "manip_circle", "manip_sine", "track"):
+        assert _row(rows, rid)["agree"] == "yes", _row(rows, rid)
+    assert "+76.76 %" in _row(rows, "self_motion")["ours"]
+    assert _row(rows, "fig3")["agree"] == "undecided"  # no sweep given
+
+
+def test_claims_table_changes_with_the_summaries():
+    a = _paper_like()
+    b = copy.deepcopy(a)
+    b["baseline-circle-qp"]["manipulability"]["ms"]["mean"] = 2.0 * 0.9  # QP now below pi and gp
+    b["baseline-self_motion-qp"]["manipulability"]["mw"]["final_over_initial"] = 1.05
+    b["baseline-sine-qp"]["joint_rates"].update(max_commanded=0.7, commanded_limit_violations=5)
+    ra, rb = claims_table(a), claims_table(b)
+    assert ra != rb
+    assert _row(rb, "manip_circle")["agree"] == "no"
+    assert "0.9000" in _row(rb, "manip_circle")["ours"] and "1.1000" in _row(ra, "manip_circle")["ours"]
+    assert _row(rb, "self_motion")["agree"] == "partly" and "+5.00 %" in _row(rb, "self_motion")["ours"]
+    assert _row(rb, "rates_sine")["agree"] == "no"
+    # pi within the limit: the QP cannot be shown to do better there
+    c = copy.deepcopy(a)
+    c["baseline-circle-pi"]["joint_rates"]["max_commanded"] = 0.4
+    assert _row(claims_table(c), "rates_circle")["agree"] == "partly"
+
+
+def test_failed_and_missing_runs_are_reported_not_hidden():
+    s = _paper_like()
+    s["baseline-sine-gp"] = _summary("sine", "gp", ended="fault", valid=False, reason="weld torn", err=0.2)
+    del s["baseline-self_motion-qp"]
+    rows = claims_table(s)
+    assert _row(rows, "self_motion")["agree"] == "undecided"
+    assert "not run" in _row(rows, "self_motion")["why"]
+    track = _row(rows, "track")
+    assert track["agree"] == "partly" and "weld torn" in track["why"] and "fault" in track["why"]
+    assert "(runs invalid)" in _row(rows, "manip_sine")["agree"]
+    rt = {r["run"]: r for r in runs_table(s)}
+    assert rt["baseline-sine-gp"]["valid"] == "no: weld torn"
+    assert rt["baseline-sine-gp"]["ended"].startswith("fault")
+    s["baseline-circle-qp"]["validation"] = {"passed": False, "checks": [
+        {"name": "weld violation, position", "value": 1e-3, "budget": 1e-6, "passed": False}]}
+    assert "FAIL: weld violation" in {r["run"]: r for r in runs_table(s)}["baseline-circle-qp"]["validation"]
+
+
+def test_runs_that_stopped_early_are_compared_over_the_common_window():
+    s = _paper_like()
+    s["baseline-circle-qp"].update(ended="fault", valid=False, invalid_reason="weld torn",
+                                   stopped_at={"step": 100, "time": 1.0, "cause": "weld torn"})
+    t_long, t_short = np.linspace(0, 10, 1001), np.linspace(0, 1, 101)
+    traces = {"baseline-circle-pi": {"time": t_long, "ms": np.where(t_long <= 1, 2.0, 0.2)},
+              "baseline-circle-gp": {"time": t_long, "ms": np.where(t_long <= 1, 2.0, 0.2)},
+              "baseline-circle-qp": {"time": t_short, "ms": np.full(101, 1.8)}}
+    # Over each run's own length the QP (0.9 of its start) beats pi and gp (dragged down after t = 1 s);
+    # over the first second, which all three cover, it does not.
+    s["baseline-circle-qp"]["manipulability"]["ms"].update(mean=1.8, initial=2.0)
+    s["baseline-circle-pi"]["manipulability"]["ms"].update(mean=0.36, initial=2.0)
+    s["baseline-circle-gp"]["manipulability"]["ms"].update(mean=0.36, initial=2.0)
+    assert _row(claims_table(s), "manip_circle")["agree"].startswith("yes")
+    row = _row(claims_table(s, traces=traces), "manip_circle")
+    assert row["agree"].startswith("no") and "over the first 1.00 s" in row["ours"]
+
+
+def test_fig3_claim_uses_the_sweep():
+    x = np.linspace(1.5, 4.1, 50)
+    m = np.sin(np.pi * (x - 1.4) / 2.7).clip(0)
+    sweep = {"ok": True, "data": {"continuation": {"x": x.tolist(), "mw": m.tolist(), "ms": m.tolist()},
+                                  "min_norm": {"x": x.tolist(), "mw": m.tolist(), "ms": m.tolist()},
+                                  "reach_limit": {"last_reachable": 4.1}}}
+    assert _row(claims_table({}, sweep=sweep), "fig3")["agree"] == "yes"
+    flat = copy.deepcopy(sweep)
+    flat["data"]["continuation"]["mw"] = np.ones_like(x).tolist()
+    assert _row(claims_table({}, sweep=flat), "fig3")["agree"] == "no"
+
+
+def test_ablation_table_has_every_reading_and_follows_the_summaries():
+    s = _paper_like()
+    for r in READINGS[1:]:
+        for k, v in list(s.items()):
+            if k.startswith("baseline-") and "alpha" not in k and "-gp" not in k:
+                s[k.replace("baseline-", r.name + "-", 1)] = copy.deepcopy(v)
+    extras = {"no-target-circle-qp": {"base_twist_err_controller_model": 0.8, "base_twist_err_judge": 1e-4}}
+    rows = ablation_table(s, extras)
+    assert all(set(r) == {"claim"} | {x.name for x in READINGS} for r in rows)
+    gain = next(r for r in rows if r["claim"].startswith("self-motion"))
+    assert gain["no-target"] == "+76.76 %"
+    s2 = copy.deepcopy(s)
+    s2["no-target-self_motion-qp"]["manipulability"]["mw"]["final_over_initial"] = 1.2
+    gain2 = next(r for r in ablation_table(s2, extras) if r["claim"].startswith("self-motion"))
+    assert gain2["no-target"] == "+20.00 %" and gain2["baseline"] == "+76.76 %"
+    bt = next(r for r in rows if r["claim"].startswith("base twist: controller"))
+    assert bt["no-target"].startswith("max 0.8") and bt["baseline"] == "n/a"
+    assert markdown_table(rows).count("\n") == len(rows) + 2
+
+
+def test_plan_covers_the_paper_and_the_ablation():
+    full, quick = plan(), plan(quick=True)
+    keys = [s.key for s in full]
+    assert len(keys) == len(set(keys))
+    for k in ("baseline-self_motion-qp", "baseline-circle-pi", "baseline-circle-gp", "baseline-circle-qp",
+              "baseline-sine-pi", "baseline-sine-gp", "baseline-sine-qp", "baseline-circle-qp-alpha=0",
+              "no-target-circle-qp", "second-grasp-sine-pi", "base-frame-self_motion-qp"):
+        assert k in keys
+    assert len([s for s in quick if s.group == "alpha"]) < len([s for s in full if s.group == "alpha"])
+    d = {s.key: s.override_dict() for s in full}
+    assert d["baseline-sine-qp"]["trajectory.duration"] == 12.0
+    assert d["no-target-circle-pi"]["model.include_target"] is False
+    assert all(s.override_dict()["trajectory.duration"] == 0.5 for s in plan(quick=True, duration_scale=0.25))
+
+
+def test_run_spec_reports_a_fault_and_an_exception(tmp_path):
+    # A weld tear bound no weld can meet: the run stops at once on a fault.
+    torn = run_spec(RunSpec("torn", "circle", (("trajectory.duration", 0.05), ("controller.method", "pi"),
+                                               ("plant.weld_tear_pos", 1e-15))), tmp_path)
+    assert torn["summary"]["ended"] == "fault" and torn["summary"]["valid"] is False
+    assert "weld" in torn["summary"]["invalid_reason"]
+    bad = run_spec(RunSpec("bad", "circle", (("controller.method", "nope"),)), tmp_path)
+    assert bad["summary"]["ended"] == "error" and bad["error"]
+    settings = {"quick": True, "jobs": 1, "wall_s": 1.0, "durations": {}, "alphas": [], "argv": []}
+    path = report.write_report(tmp_path, {"torn": torn, "bad": bad}, None, settings)
+    text = path.read_text()
+    assert "did not complete validly" in text and "`torn` fault" in text and "raised an exception" in text
+    assert (tmp_path / "figures" / "fig6_circle.png").exists()
+
+
+def test_main_rejects_bad_usage(capsys):
+    assert report.main(["--jobs", "0"]) == 2
+    assert report.main(["--frobnicate"]) == 2
+    assert "error" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_reproduce_end_to_end(tmp_path):
+    """The whole pipeline on very short runs (0.2 s each), three readings, two alphas."""
+    out = tmp_path / "paper"
+    path = report.reproduce(out, quick=True, jobs=2, duration_scale=0.1, alphas=(0.0, 35.0),
+                            readings=(READINGS[0], READINGS[1], READINGS[4]))
+    assert path == out / "report.md" and path.exists()
+    rep = json.loads((out / "report.json").read_text())
+    assert not rep["exceptions"], rep["exceptions"]
+    for name, (fname, _) in report.FIGURES.items():
+        assert (out / "figures" / fname).stat().st_size > 1000, name
+    text = path.read_text()
+    for needle in ("## The paper's claims", "## Ablation", "## Every run", "Wall time of the whole reproduction",
+                   "76.76", "figures/fig3_stretch.png"):
+        assert needle in text
+    assert len(rep["claims"]) == 8 and rep["settings"]["wall_s"] > 0
+    assert rep["sweep"]["reach_limit"]["last_reachable"] > 3.0
+    # the controller's own model without the target mispredicts the base twist; with it, it does not
+    ex = {r["run"]: r for r in rep["runs"]}
+    no_t = float(ex["no-target-circle-qp"]["base twist err (judge / controller model)"].split(" / ")[1])
+    base = float(ex["baseline-circle-qp"]["base twist err (judge / controller model)"].split(" / ")[1])
+    assert no_t > 0.05 and base < 0.01
+    (out / "report.md").unlink()
+    assert report.rerender(out) == path and "## The paper's claims" in path.read_text()
+    assert json.loads((out / "report.json").read_text())["claims"] == rep["claims"]
+    sec = report.readme_section(out, repo_root=tmp_path)
+    assert "(paper/figures/fig6_circle.png)" in sec and "| claim |" in sec
