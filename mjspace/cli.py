@@ -204,6 +204,15 @@ def main(argv: list[str] | None = None) -> int:
     debug = "--debug" in argv
     argv = [a for a in argv if a != "--debug"]
     try:
+        # bench and paper own their options: hand everything after the word straight over
+        if argv[:1] == ["bench"]:
+            from .bench import main as bench_main
+
+            return bench_main(argv[1:])
+        if argv[:1] == ["paper"]:
+            from .report import main as paper_main
+
+            return paper_main(argv[1:])
         parser = _build_parser()
         args = parser.parse_args(argv)
         if args.command is None:

@@ -112,6 +112,10 @@ class Simulation:
         base_p, base_R = np.zeros(3), np.eye(3)
         terms = self.task.terms(base_p, base_R, self.theta0, p0, R0, self.reference.twist(0.0), need_gradient=False)
         thetadot0 = self.task.pinv(terms) @ (terms.G.T @ terms.twist_des)
+        # Within the rate limit: where the reference's initial twist needs more, start slower.
+        peak = np.max(np.abs(thetadot0) / self.task.rate_limit)
+        if peak > 1.0:
+            thetadot0 = thetadot0 / peak
         kin = self.chain.fk1(base_p, base_R, self.theta0)
         xb = base_twist_from_joint_rates(self.judge.matrices(kin), thetadot0[None])[0]
         Jb, Jm = self.chain.jacobians(kin)
@@ -121,6 +125,13 @@ class Simulation:
                          target_twist=np.concatenate([v_t, ee0[3:]]))
 
     # ------------------------------------------------------------------ one step
+    def _feasibility(self, terms) -> float:
+        """Smallest rate limit meeting the equality (free target rotation projected out)."""
+        if terms.free_rotation:
+            P = self.task._project_free_rotation(terms)
+            return min_max_rate(P @ terms.J, P @ terms.rhs)
+        return min_max_rate(terms.J, terms.rhs)
+
     def _reference_at(self, t: float):
         T = self.scenario.controller.control_period
         pos = self.reference.position(t)
@@ -145,7 +156,11 @@ class Simulation:
         mmc = self.judge.matrices(kin)
         pred = base_twist_from_joint_rates(mmc, st.thetadot[None])[0]
         scale = float(np.linalg.norm(mmc.H_b[0] @ st.base_twist))  # momentum the base twist carries
-        return h, pred, scale
+        if self.task.momentum.include_target:
+            pred_ctl = pred
+        else:  # the controller's own reading of Eq. 4 (target left out): what it believes the base does
+            pred_ctl = base_twist_from_joint_rates(self.task.momentum.matrices(kin), st.thetadot[None])[0]
+        return h, pred, scale, pred_ctl
 
     def run(self, recorders: list[Recorder] = (), ctx: RunContext | None = None, progress: bool = False) -> RunResult:
         sc = self.scenario
@@ -175,7 +190,7 @@ class Simulation:
                                         need_gradient=self.controller.needs_gradient and not last)
                 cmd = self.controller(terms) if not last else None
                 ctrl_time = _time.perf_counter() - t0
-                r_star = min_max_rate(terms.J, terms.rhs) if sc.controller.feasibility_lp else float("nan")
+                r_star = self._feasibility(terms) if sc.controller.feasibility_lp else float("nan")
                 thetadot_cmd = cmd.thetadot if cmd is not None else np.zeros(self.chain.n)
                 rec = self._record(k, st, pos, R, twist, terms, cmd, thetadot_cmd, ctrl_time)
                 rec.extra["min_max_rate"] = r_star
@@ -212,7 +227,7 @@ class Simulation:
     def _record(self, k, st, pos, R, twist, terms, cmd, thetadot_cmd, ctrl_time) -> StepRecord:
         d = self.plant.data
         h_plant, _ = self.plant.momentum()
-        h_model, pred, scale = self.model_momentum(st)
+        h_model, pred, scale, pred_ctl = self.model_momentum(st)
         ep, er = self.plant.weld_violation()
         if self.scenario.trajectory.frame == "base":
             # tracking is judged relative to the base: the reference is the target pose in the base frame
@@ -237,7 +252,8 @@ class Simulation:
             relaxed=bool(cmd.relaxed) if cmd else False, damping=terms.damping, control_time=ctrl_time,
             mw=terms.mw, ms=terms.ms, manip_matrix=terms.M, track_err_pos=track_p, track_err_rot=track_r,
             weld_err_pos=ep, weld_err_rot=er, momentum_plant=h_plant, momentum_model=h_model,
-            base_twist_pred=pred, extra={"sigma_min": terms.sigma_min, "momentum_scale": scale},
+            base_twist_pred=pred, extra={"sigma_min": terms.sigma_min, "momentum_scale": scale,
+                                             "base_twist_pred_controller": pred_ctl},
         )
 
     @staticmethod
@@ -250,7 +266,8 @@ class Simulation:
                   momentum_model=rec.momentum_model, equality_miss=rec.equality_miss, relaxed=rec.relaxed,
                   status=rec.solver_status, control_time=rec.control_time, damping=rec.damping,
                   sigma_min=rec.extra["sigma_min"], momentum_scale=rec.extra["momentum_scale"],
-                  min_max_rate=rec.extra.get("min_max_rate", float("nan")), iterations=rec.solver_iterations, active=cmd is not None)
+                  min_max_rate=rec.extra.get("min_max_rate", float("nan")),
+                  base_twist_pred_controller=rec.extra["base_twist_pred_controller"], iterations=rec.solver_iterations, active=cmd is not None)
 
     def _fault(self, st, thetadot_cmd, rec, tear_p, tear_r) -> str | None:
         vecs = {"joint angles": st.theta, "joint rates": st.thetadot, "base twist": st.base_twist,

@@ -80,6 +80,13 @@ def validate_trace(rows: dict[str, np.ndarray], budgets: Budgets = Budgets()) ->
     v, i = _worst(err / peak if peak > 0 else err * 0.0)
     checks.append(Check("predicted base twist (relative to its peak)", v, budgets.base_twist, "-",
                         v <= budgets.base_twist, f"step {i}"))
+    if "base_twist_pred_controller" in rows:
+        # The same prediction with the controller's own momentum model: it differs from the
+        # line above only when the controller's model leaves the target out.
+        err_c = np.linalg.norm(bt - g("base_twist_pred_controller"), axis=1)
+        v, i = _worst(err_c / peak if peak > 0 else err_c * 0.0)
+        checks.append(Check("controller model's predicted base twist (relative to peak)", v, budgets.base_twist, "-",
+                            v <= budgets.base_twist, f"step {i}"))
     v, i = _worst(g("weld_err_pos"))
     checks.append(Check("weld violation, position", v, budgets.weld_pos, "m", v <= budgets.weld_pos, f"step {i}"))
     v, i = _worst(g("weld_err_rot"))

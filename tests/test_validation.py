@@ -97,3 +97,12 @@ def test_drift_converges_at_rk4_order():
     # (pre-asymptotic, above RK4's 4). Below these steps the drift meets a floor of ~5e-9
     # that depends neither on the step nor on MuJoCo's solver tolerance.
     assert all(o > 3.5 for o in orders), (drift, orders)
+
+
+def test_a_controller_model_without_the_target_is_caught(tmp_path):
+    """The paper's Eq. 3 read without the target: the plant (which has it) shows the misprediction."""
+    sc = with_overrides(load_scenario("circle"), **{"trajectory.duration": 1.0, "model.include_target": False})
+    checks = _checks(execute(sc, tmp_path / "nt", mcap=False, rerun=False))
+    assert checks["predicted base twist (relative to its peak)"].passed  # the judge's model has the target
+    ctl = checks["controller model's predicted base twist (relative to peak)"]
+    assert not ctl.passed and ctl.value > 0.1  # measured 0.47
