@@ -73,18 +73,27 @@ def _closed_loop(duration: float, record_states: bool):
 
 
 def _logs_on(duration: float):
-    """Closed loop with MCAP and Rerun logging; (rtf, reason if unavailable)."""
+    """The same closed loop through the runner with MCAP and Rerun on, and with both off.
+
+    Returns (rtf with logs, rtf without, reason if unavailable). Both go through
+    runner.execute so that only the recorders differ; rerun is imported first so its
+    one-off import (about 0.5 s) is not billed to the run.
+    """
     try:
+        import rerun  # noqa: F401
+
         from .recorders import McapRecorder, RerunRecorder  # noqa: F401
         from .runner import execute
-    except Exception as exc:  # another engineer's module: report, do not fail the bench
-        return None, f"recorders unavailable: {type(exc).__name__}: {exc}"
+    except Exception as exc:
+        return None, None, f"recorders unavailable: {type(exc).__name__}: {exc}"
     with tempfile.TemporaryDirectory(prefix="mjspace-bench-") as tmp:
         try:
-            out = execute(_scenario(duration), Path(tmp) / "run", mcap=True, rerun=True)
+            on = execute(_scenario(duration), Path(tmp) / "on", mcap=True, rerun=True)
+            off = execute(_scenario(duration), Path(tmp) / "off", mcap=False, rerun=False)
         except Exception as exc:
-            return None, f"logged run failed: {type(exc).__name__}: {exc}"
-        return out.result.sim_time / out.result.wall_time, None
+            return None, None, f"logged run failed: {type(exc).__name__}: {exc}"
+        rtf = lambda o: o.result.sim_time / o.result.wall_time  # noqa: E731
+        return rtf(on), rtf(off), None
 
 
 def _time_sequence(fn, items, repeats: int, warm: int = 20) -> list[int]:
@@ -285,8 +294,8 @@ def run_bench(repeats: int | None = None, quick: bool = False, progress=None) ->
     solvers = _solvers(states, 1 if quick else 2)
     say("mj_step")
     mj = _mj_step(2000 if quick else 10000)
-    say("closed loop, logs on")
-    rtf_on, logs_reason = _logs_on(dur)
+    say(f"closed loop through the runner, logs on and off ({10.0 if not quick else dur} s of sim each)")
+    rtf_on, rtf_runner_off, logs_reason = _logs_on(10.0 if not quick else dur)
     say("mink")
     mk, mink_reason = _mink(200 if quick else 1000)
     step_med = default["step"]["median_us"]
@@ -326,9 +335,10 @@ def run_bench(repeats: int | None = None, quick: bool = False, progress=None) ->
         "mj_step_integrator": mj["integrator"],
         "plant_substeps_per_control_step": mj["substeps"],
         "plant_per_control_step_us": mj["median_us"] * mj["substeps"],
-        "rtf_logs_off": rtf_off,
+        "rtf_loop_only": rtf_off,
+        "rtf_logs_off": rtf_runner_off,
         "rtf_logs_on": rtf_on,
-        "logging_cost_ratio": (rtf_off / rtf_on) if rtf_on else None,
+        "logging_cost_ratio": (rtf_runner_off / rtf_on) if rtf_on and rtf_runner_off else None,
         "logs_on_reason": logs_reason,
         "mink_step_median_us": mk["median_us"] if mk else None,
         "ratio_to_mink": (step_med / mk["median_us"]) if mk else None,
