@@ -28,7 +28,7 @@ import numpy as np
 
 __all__ = [
     "RunSpec", "Reading", "READINGS", "PAPER_ALPHAS", "QUICK_ALPHAS", "plan", "run_spec", "run_all",
-    "stretch_sweep", "grasp_minima", "second_grasp", "controller_base_twist", "load_trace",
+    "stretch_sweep", "controller_base_twist", "load_trace",
 ]
 
 # --------------------------------------------------------------------------------------
@@ -116,76 +116,6 @@ def plan(quick: bool = False, durations: dict | None = None, alphas=None, readin
 # starting grasps
 # --------------------------------------------------------------------------------------
 
-def grasp_minima(chain, target_pos, target_quat=(1.0, 0.0, 0.0, 0.0), n_seeds: int = 64, iters: int = 150,
-                 seed: int = 0) -> list[list[np.ndarray]]:
-    """Every distinct local minimum of |theta_arm| on each arm's grasp (base at the origin), sorted by norm.
-
-    The same three phases and the same seeds as mjspace.ik (reach the pose, slide to the
-    minimum norm along the self-motion manifold, Newton polish), but every seed that ends
-    on a KKT point is kept instead of only the best; points closer than 1e-4 rad merge.
-    Element 0 of each arm's list is ik.grasp_configuration's choice.
-    """
-    from scipy.stats import qmc
-
-    from .grasp import desired_ee_poses
-    from .ik import KKT_TOL, RESIDUAL_TOL, _arm_errors, _residual
-    from .lie import quat_to_mat
-
-    p_all, R_all = desired_ee_poses(np.asarray(target_pos, float), quat_to_mat(np.asarray(target_quat, float)),
-                                    chain.grasp)
-    rng = np.random.default_rng(seed)
-    out = []
-    for arm in range(chain.n_arms):
-        p_des, R_des, nj = p_all[arm], R_all[arm], chain.nj
-        halton = qmc.Halton(d=nj, scramble=False).random(n_seeds + 1)[1:]
-        theta = np.vstack([np.zeros((1, nj)), (2 * halton - 1) * np.pi, rng.uniform(-np.pi, np.pi, (n_seeds, nj))])
-        S = theta.shape[0]
-        for _ in range(iters):
-            e, J = _arm_errors(chain, theta, p_des, R_des, arm)
-            lam = 1e-4 + 1e-2 * np.minimum(_residual(e), 1.0)[:, None, None]
-            JJt = J @ np.swapaxes(J, -1, -2) + lam * np.eye(6)
-            dq = (np.swapaxes(J, -1, -2) @ np.linalg.solve(JJt, e[..., None]))[..., 0]
-            theta = theta + np.minimum(1.0, 0.5 / np.maximum(np.abs(dq).max(axis=1), 1e-12))[:, None] * dq
-        gain, prev = np.ones(S), np.full(S, np.inf)
-        for _ in range(2 * iters):
-            e, J = _arm_errors(chain, theta, p_des, R_des, arm)
-            step = (np.linalg.pinv(J) @ (J @ theta[..., None] + e[..., None]))[..., 0] - theta
-            nrm = np.abs(step).max(axis=1)
-            gain = np.where(nrm > 1.01 * prev, 0.5 * gain, np.minimum(1.2 * gain, 1.0))
-            prev = nrm
-            theta = theta + (gain * np.minimum(1.0, 0.2 / np.maximum(nrm, 1e-12)))[:, None] * step
-        for _ in range(5):
-            e, J = _arm_errors(chain, theta, p_des, R_des, arm)
-            theta = theta + (np.linalg.pinv(J) @ e[..., None])[..., 0]
-        e, J = _arm_errors(chain, theta, p_des, R_des, arm)
-        Jp = np.linalg.pinv(J)
-        kkt = np.linalg.norm(theta - (Jp @ (J @ theta[..., None]))[..., 0], axis=1)
-        ok = (_residual(e) <= RESIDUAL_TOL) & (kkt <= KKT_TOL)
-        th = theta[ok]
-        found: list[np.ndarray] = []
-        for i in np.argsort(np.linalg.norm(th, axis=1)):
-            if all(np.linalg.norm(th[i] - q) > 1e-4 for q in found):
-                found.append(th[i].copy())
-        out.append(found)
-    return out
-
-
-def second_grasp(chain, target_pos, target_quat=(1.0, 0.0, 0.0, 0.0)) -> np.ndarray:
-    """Joint vector (n,) with each arm at its second-smallest local minimum of the norm.
-
-    Raises UnreachableError when an arm has only one minimum on its grasp.
-    """
-    from .errors import UnreachableError
-
-    minima = grasp_minima(chain, target_pos, target_quat)
-    theta = np.zeros(chain.n)
-    for arm, found in enumerate(minima):
-        if len(found) < 2:
-            raise UnreachableError(f"arm {arm}: only {len(found)} minimum-norm point(s) on the grasp; no second branch")
-        theta[chain.slices[arm]] = found[1]
-    return theta
-
-
 # --------------------------------------------------------------------------------------
 # one run (in a worker process)
 # --------------------------------------------------------------------------------------
@@ -230,14 +160,6 @@ def _trend(t: np.ndarray, m: np.ndarray) -> float | None:
     return float(np.polyfit(tt, mm, 1)[0])
 
 
-def _has_grasp_branch() -> bool:
-    import dataclasses
-
-    from .scenario import ModelSettings
-
-    return "grasp_branch" in {f.name for f in dataclasses.fields(ModelSettings)}
-
-
 def run_spec(spec: RunSpec, root: str | Path, model_path: str | Path | None = None) -> dict:
     """Run one spec into root/<key>/ and return its record (never raises).
 
@@ -258,19 +180,13 @@ def run_spec(spec: RunSpec, root: str | Path, model_path: str | Path | None = No
     sc = None
     try:
         over = spec.override_dict()
-        # The starting grasp: the scenario's model.grasp_branch where this mjspace has it,
-        # else this module's own second_grasp() put in place before the run starts.
-        use_field = spec.grasp == "second" and _has_grasp_branch()
-        if use_field:
+        # The starting grasp: each arm's second local minimum of the norm (model.grasp_branch = 1).
+        if spec.grasp == "second":
             over["model.grasp_branch"] = 1
         sc = with_overrides(load_scenario(spec.scenario), **over)
-        grasp_note = {"source": "min-norm" if spec.grasp != "second" else
-                      ("model.grasp_branch = 1" if use_field else "experiments.second_grasp")}
+        grasp_note = {"source": "min-norm" if spec.grasp != "second" else "model.grasp_branch = 1"}
 
         def setup(sim):
-            if spec.grasp == "second" and not use_field:
-                p0 = sim.reference.position(0.0)
-                sim.theta0 = second_grasp(sim.chain, p0, sim.reference.quat)
             grasp_note["min_norm"] = float(np.linalg.norm(sim.theta0 if spec.grasp != "second" else
                                                           grasp_configuration(sim.chain, sim.reference.position(0.0),
                                                                               sim.reference.quat)[0]))

@@ -41,7 +41,7 @@ class MomentumModel:
         self.chain = chain
         self.include_target = include_target
         robot = chain.robot
-        N, nj, n = chain.n_arms, chain.nj, chain.n
+        nj, n = chain.nj, chain.n
         masses, inertias, coms, frame, ancestors = [], [], [], [], []
         # base: frame index -1 (the base rotation), no ancestor joints
         masses.append(robot.base.mass)

@@ -187,11 +187,9 @@ class _Daqp:
 
     def __init__(self):
         try:
-            import daqp  # noqa: F401
+            import daqp
         except ImportError:
-            raise ConfigError("controller.solver", "daqp is not installed", "osqp, or pip install daqp")
-        import daqp
-
+            raise ConfigError("controller.solver", "daqp is not installed", "osqp, or pip install daqp") from None
         self.daqp = daqp
         self.model = None
 
