@@ -144,14 +144,15 @@ class Simulation:
         """Analytical [P; L] at the plant's state (target with its own measured twist), about the COM,
         the base twist Eq. 4 predicts, and |H_bc xdot_b| (the scale for relative comparisons)."""
         kin = self.chain.fk1(st.base_pos, st.base_R, st.theta)
-        mm = self.judge_robot_only.matrices(kin)
+        robot_only = self.judge_robot_only
+        mm = robot_only.matrices(kin)  # about the origin
         m_t = self.robot.target.mass
         I_t = st.target_R @ np.diag(self.robot.target.inertia) @ st.target_R.T
-        com = (self.judge_robot_only.total_mass * mm.com[0] + m_t * st.target_pos) / (self.judge_robot_only.total_mass + m_t)
-        mm = self.judge_robot_only.matrices(kin, point=com[None])
+        com = (robot_only.total_mass * mm.com[0] + m_t * st.target_pos) / (robot_only.total_mass + m_t)
         h = mm.H_b[0] @ st.base_twist + mm.H_m[0] @ st.thetadot
         v, w = st.target_twist[:3], st.target_twist[3:]
-        h = h + np.concatenate([m_t * v, I_t @ w + m_t * np.cross(st.target_pos - com, v)])
+        h = h + np.concatenate([m_t * v, I_t @ w + m_t * np.cross(st.target_pos, v)])
+        h[3:] -= np.cross(com, h[:3])  # L about the centre of mass: L_c = L_0 - c x P
         # Closed-chain prediction of the base twist (Eq. 4, zero momentum), the target rigid with arm 0.
         mmc = self.judge.matrices(kin)
         pred = base_twist_from_joint_rates(mmc, st.thetadot[None])[0]
