@@ -69,8 +69,8 @@ def servo_gains(robot: Robot, theta: np.ndarray | None, tau: float, with_target:
 
     M is the free-base joint-space inertia at theta with the target rigidly attached to the
     joint's own arm (in the closed chain every wrist carries the target: without it the
-    wrist servos were 1000 times too soft and the target's attitude wandered). 1/(M^-1)_jj
-    is the inertia joint j feels when every other joint is free.
+    wrist gains (joints 5-7) come out 70 to 320 times smaller). 1/(M^-1)_jj is the inertia joint j
+    feels when every other joint is free.
     """
     from .kinematics import ChainModel
     from .momentum import MomentumModel
