@@ -8,7 +8,6 @@ __all__ = [
     "ModelError",
     "UnreachableError",
     "QuaternionError",
-    "SolverError",
     "SimulationFault",
 ]
 
@@ -40,10 +39,6 @@ class UnreachableError(MjspaceError):
 
 class QuaternionError(MjspaceError, ValueError):
     """A quaternion is not unit length (or not finite)."""
-
-
-class SolverError(MjspaceError):
-    """A numerical solver failed in a way the caller cannot recover from."""
 
 
 class SimulationFault(MjspaceError):

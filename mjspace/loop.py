@@ -3,7 +3,8 @@
 One :class:`StepRecord` per control step feeds every recorder; the loop also keeps
 compact per-step arrays (:class:`Trace`) from which the summary and the validation are
 computed. Whatever ends the run (the end of the reference, a fault, Ctrl-C or SIGTERM),
-the recorders are closed in a ``finally`` and the summary says how and where it stopped.
+``run`` returns a RunResult saying how and where it stopped; the caller (runner.execute)
+closes the recorders it opened in a ``finally``, with the summary.
 """
 
 from __future__ import annotations

@@ -18,13 +18,13 @@ from .errors import ModelError
 from .lie import quat_to_mat, rotation_error
 from .mjcf import MJCF_DIR, ROBOT_FILE, SCENE_FILE
 from .robot import Robot
+from .scenario_io import INTEGRATORS as INTEGRATOR_NAMES
 
 __all__ = ["Plant", "PlantState", "DEFAULT_MODEL"]
 
 DEFAULT_MODEL = MJCF_DIR / SCENE_FILE
-INTEGRATORS = {"Euler": mujoco.mjtIntegrator.mjINT_EULER, "RK4": mujoco.mjtIntegrator.mjINT_RK4,
-               "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
-               "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST}
+# MuJoCo's integrator names (one list, in scenario_io) -> enum values
+INTEGRATORS = {name: getattr(mujoco.mjtIntegrator, f"mjINT_{name.upper()}") for name in INTEGRATOR_NAMES}
 
 
 @dataclass

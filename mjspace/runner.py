@@ -77,7 +77,8 @@ def execute(scenario: Scenario, out_dir: Path | None = None, mcap: bool = True, 
     ref_t = np.linspace(0.0, scenario.trajectory.duration, 400)
     ctx = RunContext(out_dir=out_dir, model=sim.plant.model, mjcf_xml=robot_file.read_text(), scenario_toml=toml,
                      metadata=meta, joint_names=sim.robot.joint_names(), rate_limit=sim.task.rate_limit,
-                     reference_path=_reference_path(sim, ref_t))
+                     # base-frame references are drawn relative to the initial base pose (the origin)
+                     reference_path=sim.reference.position(ref_t))
     recorders = _recorders(mcap, rerun, flush_every)
     summary, result = None, None
     try:
@@ -100,9 +101,3 @@ def execute(scenario: Scenario, out_dir: Path | None = None, mcap: bool = True, 
                 summary["recorder_errors"] = errors
             (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=False) + "\n")
     return RunOutcome(out_dir, summary, result, sim)
-
-
-def _reference_path(sim: Simulation, t: np.ndarray) -> np.ndarray:
-    """Desired target positions (K, 3) in the inertial frame for drawing (base-frame references
-    are drawn relative to the initial base pose, the origin)."""
-    return sim.reference.position(t)
