@@ -14,6 +14,9 @@ the machine is shared and noisy; compare ratios, not absolute numbers, across ma
 - closed-loop real-time factor (sim time / wall time) with the logs off and on (MCAP + Rerun).
 - a peer: one mink differential-IK step (two FrameTasks, a PostureTask, a 0.5 rad/s
   VelocityLimit, daqp through qpsolvers) on the same model, if mink is installed.
+
+``mjspace bench --throughput`` measures instead the sweep's runs per minute on 1 and 2
+workers, process pool and Ray, side by side (:mod:`mjspace.sweep.throughput`).
 """
 
 from __future__ import annotations
@@ -412,10 +415,22 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     p.add_argument("--repeats", type=int, default=None, help="passes over the recorded states (default 5, quick 2)")
     p.add_argument("--quick", action="store_true", help="1 s of closed loop and fewer samples")
+    p.add_argument("--throughput", action="store_true",
+                   help="instead: sweep runs per minute on 1 and 2 workers, pool and Ray, side by side")
+    p.add_argument("--runs", type=int, default=4, help="with --throughput: runs per configuration (default 4)")
+    p.add_argument("--duration", type=float, default=2.0, help="with --throughput: each run's length [s] (default 2)")
     args = p.parse_args(argv)
     if args.repeats is not None and args.repeats < 1:
         p.error("--repeats must be >= 1")
     say = None if args.json else (lambda msg: print(f"... {msg}", file=sys.stderr, flush=True))
+    if args.throughput:
+        from .sweep.throughput import format_throughput, measure_throughput
+
+        if args.runs < 1 or not args.duration > 0:
+            p.error("--runs must be >= 1 and --duration > 0")
+        t = measure_throughput(points=args.runs, duration=args.duration, say=say)
+        print(json.dumps(t) if args.json else format_throughput(t))
+        return 0
     r = run_bench(args.repeats, args.quick, say)
     print(json.dumps(r, indent=None if args.json else 2) if args.json else _table(r))
     return 0

@@ -74,6 +74,10 @@ def _build_parser() -> argparse.ArgumentParser:
 
     pa = sub.add_parser("paper", help="reproduce the paper's experiments into a report", add_help=False)
     pa.add_argument("rest", nargs=argparse.REMAINDER)
+
+    sw = sub.add_parser("sweep", help="run a sweep file on a process pool or Ray; `sweep report DIR` draws it",
+                        add_help=False)
+    sw.add_argument("rest", nargs=argparse.REMAINDER)
     return p
 
 
@@ -213,6 +217,10 @@ def main(argv: list[str] | None = None) -> int:
             from .report import main as paper_main
 
             return paper_main(argv[1:])
+        if argv[:1] == ["sweep"]:
+            from .sweep.cli import main as sweep_main
+
+            return sweep_main(argv[1:])
         parser = _build_parser()
         args = parser.parse_args(argv)
         if args.command is None:
@@ -237,7 +245,7 @@ def main(argv: list[str] | None = None) -> int:
             from .report import main as paper_main
 
             return paper_main(args.rest)
-        raise ConfigError("command", f"unknown command {args.command!r}", "model, run, validate, inspect, bench, paper")
+        raise ConfigError("command", f"unknown command {args.command!r}", "model, run, validate, inspect, bench, paper, sweep")
     except (ConfigError, ModelError, UnreachableError, QuaternionError) as exc:
         if debug:
             raise

@@ -6,9 +6,11 @@ Everything here produces data; nothing here draws or judges. A reproduction is
   target moves along +x from 1.5 m to the reach limit;
 - a list of closed-loop runs (:func:`plan`), each a :class:`RunSpec`: a packaged scenario,
   dotted-key overrides, a "reading" of what the paper leaves open, and the starting grasp;
-- :func:`run_all`, which spreads the runs and the sweep over processes. Each run writes
-  its own folder (summary.json, timeseries.npz, scenario.toml, and report_extra.json with
-  the quantities the report needs that the summary does not carry).
+- :func:`run_all`, which runs them as the points of one sweep (:mod:`mjspace.sweep`: its
+  process pool, its Parquet table, its resume) with the Fig. 3 sweep beside them. Each run
+  writes its own folder (summary.json, timeseries.npz, scenario.toml, and report_extra.json
+  with the quantities the report needs that the summary does not carry, computed in the
+  worker by :func:`paper_post`).
 
 A run that faults, tears its welds or raises still yields a record: the report says what
 failed instead of silently leaving it out.
@@ -17,18 +19,18 @@ failed instead of silently leaving it out.
 from __future__ import annotations
 
 import json
-import os
 import time
 import traceback
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
+from .sweep.point import code_version
+
 __all__ = [
     "RunSpec", "Reading", "READINGS", "PAPER_ALPHAS", "QUICK_ALPHAS", "plan", "run_spec", "run_all",
-    "stretch_sweep", "controller_base_twist", "load_trace",
+    "stretch_sweep", "controller_base_twist", "load_trace", "load_record", "paper_post",
 ]
 
 # --------------------------------------------------------------------------------------
@@ -160,66 +162,54 @@ def _trend(t: np.ndarray, m: np.ndarray) -> float | None:
     return float(np.polyfit(tt, mm, 1)[0])
 
 
+def _point(spec: RunSpec, index: int):
+    """The sweep point of a spec (its starting grasp as model.grasp_branch = 1 when 'second')."""
+    from .scenario_io import load_scenario, with_overrides
+    from .sweep import SweepPoint
+
+    over = spec.override_dict()
+    if spec.grasp == "second":  # each arm's second local minimum of the norm
+        over["model.grasp_branch"] = 1
+    return SweepPoint(index=index, repeat=0, values=over, scenario=with_overrides(load_scenario(spec.scenario), **over))
+
+
+def _record_of(spec: RunSpec, out_dir: Path, summary: dict | None, error: str | None, wall: float | None,
+               extra: dict | None = None) -> dict:
+    return {"key": spec.key, "spec": asdict(spec), "out_dir": str(out_dir), "summary": summary, "extra": extra or {},
+            "wall_s": wall, "error": error}
+
+
+def paper_post(task, outcome, error: str | None, wall: float) -> None:
+    """The sweep's post-run hook for the paper's points (runs in the worker, beside the run):
+    report_extra.json (the record without the summary: spec, wall time, traceback, and the
+    trace-derived quantities of :func:`_extra`) and report_extra.npz."""
+    spec = RunSpec(**{k: tuple(tuple(x) for x in v) if k == "overrides" else v for k, v in task.meta["spec"].items()})
+    out_dir = Path(task.out_root) / task.run_dir
+    out_dir.mkdir(parents=True, exist_ok=True)
+    rec = _record_of(spec, out_dir, None, error if outcome is None or error else None, wall)
+    if outcome is not None and outcome.result is not None:
+        extra = _extra(outcome.sim, outcome.result.trace.rows, outcome.summary)
+        extra["grasp_source"] = "min-norm" if spec.grasp != "second" else "model.grasp_branch = 1"
+        np.savez_compressed(out_dir / "report_extra.npz", base_twist_ctrl=extra.pop("_pred"),
+                            feas_time=extra.pop("_feas_t"), feas_rate=extra.pop("_feas_rate"))
+        rec["extra"] = extra
+    (out_dir / "report_extra.json").write_text(json.dumps({k: v for k, v in rec.items() if k != "summary"},
+                                                           indent=2, default=str) + "\n")
+
+
 def run_spec(spec: RunSpec, root: str | Path, model_path: str | Path | None = None) -> dict:
-    """Run one spec into root/<key>/ and return its record (never raises).
+    """Run one spec into root/<key>/ in this process and return its record (never raises).
 
     Record: key, spec (dict), out_dir, summary (the run's summary.json content, or a
     stand-in with ended = "error" when the run could not start), extra (report_extra.json:
     controller-model base-twist error, the index's trend at the end, relaxed fractions),
-    wall_s (the process's wall time for the whole run, setup included), error (traceback or None).
+    wall_s (the run's wall time, setup included), error (traceback or None).
     `model_path`: the MJCF scene (default: the package's mjcf/scene.xml).
     """
-    from .ik import grasp_configuration
-    from .runner import execute
-    from .scenario_io import load_scenario, scenario_to_dict, with_overrides
+    from .sweep import InlineExecutor
 
-    t0 = time.perf_counter()
-    out_dir = Path(root) / spec.key
-    rec = {"key": spec.key, "spec": asdict(spec), "out_dir": str(out_dir), "summary": None, "extra": {},
-           "wall_s": None, "error": None}
-    sc = None
-    try:
-        over = spec.override_dict()
-        # The starting grasp: each arm's second local minimum of the norm (model.grasp_branch = 1).
-        if spec.grasp == "second":
-            over["model.grasp_branch"] = 1
-        sc = with_overrides(load_scenario(spec.scenario), **over)
-        grasp_note = {"source": "min-norm" if spec.grasp != "second" else "model.grasp_branch = 1"}
-
-        def setup(sim):
-            grasp_note["min_norm"] = float(np.linalg.norm(sim.theta0 if spec.grasp != "second" else
-                                                          grasp_configuration(sim.chain, sim.reference.position(0.0),
-                                                                              sim.reference.quat)[0]))
-
-        from .plant import DEFAULT_MODEL
-
-        outcome = execute(sc, out_dir, mcap=False, rerun=False, progress=False, setup=setup,
-                          model_path=model_path or DEFAULT_MODEL)
-        rec["summary"] = outcome.summary
-        rows = outcome.result.trace.rows
-        extra = _extra(outcome.sim, rows, outcome.summary)
-        extra.update({f"grasp_{k}": v for k, v in grasp_note.items()})
-        np.savez_compressed(out_dir / "report_extra.npz", base_twist_ctrl=extra.pop("_pred"),
-                            feas_time=extra.pop("_feas_t"), feas_rate=extra.pop("_feas_rate"))
-        rec["extra"] = extra
-    except BaseException as exc:  # noqa: BLE001 - a failed run is reported, not raised
-        if isinstance(exc, KeyboardInterrupt):
-            rec["error"] = "interrupted"
-        else:
-            rec["error"] = traceback.format_exc()
-        summ = out_dir / "summary.json"
-        if summ.exists():
-            rec["summary"] = json.loads(summ.read_text())
-        else:
-            rec["summary"] = {"scenario": spec.scenario, "controller": dict(spec.overrides).get("controller.method"),
-                              "ended": "error", "valid": False,
-                              "invalid_reason": f"{type(exc).__name__}: {exc}",
-                              "parameters": scenario_to_dict(sc) if sc is not None else None}
-    rec["wall_s"] = time.perf_counter() - t0
-    out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "report_extra.json").write_text(json.dumps({k: v for k, v in rec.items() if k != "summary"},
-                                                           indent=2, default=str) + "\n")
-    return rec
+    records, _, _ = run_all([spec], root, jobs=1, sweep=False, model_path=model_path, executor=InlineExecutor())
+    return records[spec.key]
 
 
 def min_max_rate(sim, rows: dict, every: int = 10) -> tuple[np.ndarray, np.ndarray]:
@@ -287,7 +277,7 @@ def _extra(sim, rows: dict, summary: dict) -> dict:
         "min_max_rate_max": float(fr[good].max()) if good.any() else None,
         "infeasible_fraction": float((fr[good] > limit * (1 + 1e-6)).mean()) if good.any() else None,
         "fallback_steps": int(status.get("fallback", 0)),
-        "source_hash": SOURCE_HASH,
+        "source_hash": code_version(),
         "controller_model_includes_target": bool(sim.task.momentum.include_target),
         "base_twist_err_controller_model": _rel_err(bt, pred_ctrl),
         "base_twist_err_judge": _rel_err(bt, pred_judge),
@@ -466,33 +456,6 @@ def stretch_sweep(quick: bool = False, x_start: float = 1.5) -> dict:
 # everything, in parallel
 # --------------------------------------------------------------------------------------
 
-_THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
-
-
-def source_hash() -> str:
-    """sha256 (12 hex) of the mjspace sources and the MJCF files as they are on disk now."""
-    import hashlib
-
-    pkg = Path(__file__).resolve().parent
-    files = sorted(pkg.rglob("*.py")) + sorted(pkg.rglob("*.toml")) + sorted((pkg.parent / "mjcf").glob("*.xml"))
-    h = hashlib.sha256()
-    for f in files:
-        try:
-            h.update(str(f.relative_to(pkg.parent)).encode() + b"\0" + f.read_bytes())
-        except OSError:
-            pass
-    return h.hexdigest()[:12]
-
-
-SOURCE_HASH = source_hash()  # of the code this process imported (workers: at start-up)
-
-
-def _worker_init() -> None:
-    """Import the whole pipeline at worker start, so that every run of one reproduction uses the
-    code as it was when the pool started (not whatever is on disk when its first task arrives)."""
-    from . import controllers, loop, runner, summary, validation  # noqa: F401
-
-
 def _sweep_job(quick: bool) -> dict:
     try:
         return {"ok": True, "data": stretch_sweep(quick)}
@@ -501,84 +464,69 @@ def _sweep_job(quick: bool) -> dict:
 
 
 def run_all(specs: list[RunSpec], root: str | Path, jobs: int = 2, quick: bool = False, sweep: bool = True,
-            log=None, model_path: str | Path | None = None) -> tuple[dict, dict | None, bool]:
-    """Run the Fig. 3 sweep and every spec over `jobs` processes (1: in this process).
+            log=None, model_path: str | Path | None = None, executor=None) -> tuple[dict, dict | None, bool]:
+    """Run the Fig. 3 sweep and every spec as points of one sweep (mjspace.sweep) over `jobs`
+    processes (1: in this process), longest first; root/<key>/ holds each run, root/results.parquet
+    their table. A spec whose run folder already has a final row for the same code is not run again.
 
-    Returns ({key: record}, sweep result {"ok", "data"|"error"} or None, interrupted). Each
-    worker builds its own Simulation; BLAS is held to one thread per worker so that `jobs`
-    processes use `jobs` cores. On Ctrl-C the pending runs are cancelled and recorded as
-    not run; what finished is kept, and interrupted is True.
+    Returns ({key: record}, sweep result {"ok", "data"|"error"} or None, interrupted). On
+    Ctrl-C or SIGTERM the runs in flight are stopped and recorded as not run; what finished
+    is kept, and interrupted is True.
     """
+    from .errors import ConfigError
+    from .sweep import InlineExecutor, LocalPool, run_points, tasks_for
+
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
     log = log or (lambda msg: None)
     records: dict = {}
-    sweep_res = None
-    interrupted = False
-    if jobs <= 1:
+    points, by_index = [], {}
+    for s in specs:
         try:
-            if sweep:
-                sweep_res = _sweep_job(quick)
-                log("fig3 sweep " + ("done" if sweep_res.get("ok") else "FAILED"))
-            for s in specs:
-                records[s.key] = run_spec(s, root, model_path)
-                log(_line(records[s.key]))
-                if records[s.key].get("error") == "interrupted" or _get_ended(records[s.key]) == "interrupted":
-                    raise KeyboardInterrupt
-        except KeyboardInterrupt:
-            interrupted = True
-            for s in specs:
-                records.setdefault(s.key, _dead(s, root, "not run: interrupted"))
-        return records, sweep_res, interrupted
-    saved = {k: os.environ.get(k) for k in _THREAD_VARS}
-    for k in _THREAD_VARS:
-        os.environ.setdefault(k, "1")
-    import multiprocessing as mp
-
-    try:
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn"),
-                                 initializer=_worker_init) as pool:
-            futs = {}
-            if sweep:
-                futs[pool.submit(_sweep_job, quick)] = None
-            # longest first (qp, long scenarios) so the pool drains evenly
-            order = sorted(specs, key=lambda s: -_cost(s))
-            for s in order:
-                futs[pool.submit(run_spec, s, root, model_path)] = s
-            try:
-                for f in as_completed(futs):
-                    s = futs[f]
-                    try:
-                        res = f.result()
-                    except BaseException as exc:  # noqa: BLE001 - a dead worker
-                        if s is None:
-                            res = {"ok": False, "error": f"{type(exc).__name__}: {exc}"}
-                        else:
-                            res = _dead(s, root, f"worker failed: {type(exc).__name__}: {exc}")
-                    if s is None:
-                        sweep_res = res
-                        log("fig3 sweep " + ("done" if res.get("ok") else "FAILED"))
-                    else:
-                        records[s.key] = res
-                        log(_line(res))
-            except KeyboardInterrupt:
-                interrupted = True
-                for f in futs:
-                    f.cancel()
-                pool.shutdown(wait=False, cancel_futures=True)
-                for s in specs:
-                    records.setdefault(s.key, _dead(s, root, "not run: interrupted"))
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
-    return {s.key: records[s.key] for s in specs if s.key in records}, sweep_res, interrupted
+            points.append(_point(s, len(points)))
+            by_index[points[-1].index] = s
+        except ConfigError as exc:  # a spec that names no valid scenario is a record, not a crash
+            rec = records[s.key] = _record_of(s, root / s.key, {
+                "scenario": s.scenario, "controller": s.override_dict().get("controller.method"), "ended": "error",
+                "valid": False, "invalid_reason": f"ConfigError: {exc}", "parameters": None},
+                traceback.format_exc(), 0.0)
+            (root / s.key).mkdir(parents=True, exist_ok=True)
+            (root / s.key / "report_extra.json").write_text(
+                json.dumps({k: v for k, v in rec.items() if k != "summary"}, indent=2, default=str) + "\n")
+    mp = str(model_path) if model_path is not None else None
+    tasks = tasks_for(points, root, logs=False, model_path=mp, run_dirs=lambda p, key: by_index[p.index].key,
+                      post="mjspace.experiments:paper_post", meta=lambda p: {"spec": asdict(by_index[p.index])})
+    order = sorted(tasks, key=lambda t: -_cost(by_index[t.index]))  # longest first: the pool drains evenly
+    ex = executor or (InlineExecutor() if jobs <= 1 else LocalPool(jobs))
+    res = run_points(order, root, ex, side_jobs={"fig3": (_sweep_job, quick)} if sweep else None,
+                     log=log, on_row=lambda row: log(_line(by_index[row["point"]], row)))
+    for t in tasks:
+        s = by_index[t.index]
+        rec = load_record(root / s.key)
+        if rec is None:
+            rec = _dead(s, root, "not run: interrupted" if res.interrupted else "not run")
+        records[s.key] = rec
+    sweep_res = res.side.get("fig3") if sweep else None
+    if sweep:
+        log("fig3 sweep " + ("done" if (sweep_res or {}).get("ok") else "FAILED"))
+    return {s.key: records[s.key] for s in specs if s.key in records}, sweep_res, res.interrupted
 
 
-def _get_ended(rec: dict):
-    return (rec.get("summary") or {}).get("ended")
+def load_record(run_dir: str | Path) -> dict | None:
+    """A run's record from its folder (report_extra.json + summary.json), None if it never ran."""
+    d = Path(run_dir)
+    ex = d / "report_extra.json"
+    if not ex.exists():
+        return None
+    rec = json.loads(ex.read_text())
+    rec["out_dir"] = str(d)
+    sp = d / "summary.json"
+    spec = rec.get("spec") or {}
+    rec["summary"] = json.loads(sp.read_text()) if sp.exists() else {
+        "scenario": spec.get("scenario"), "controller": dict(spec.get("overrides") or ()).get("controller.method"),
+        "ended": "error", "valid": False,
+        "invalid_reason": (rec.get("error") or "no summary.json").strip().splitlines()[-1]}
+    return rec
 
 
 def _cost(s: RunSpec) -> float:
@@ -593,9 +541,8 @@ def _dead(s: RunSpec, root: Path, why: str) -> dict:
                                       "ended": "error", "valid": False, "invalid_reason": why}}
 
 
-def _line(rec: dict) -> str:
-    s = rec["summary"] or {}
-    w = rec.get("wall_s")
-    return (f"{rec['key']:<40} {s.get('ended', '?'):<10} valid={s.get('valid')}"
-            + (f" ({s.get('invalid_reason')})" if not s.get("valid") else "")
+def _line(spec: RunSpec, row: dict) -> str:
+    w = row.get("timing.point_wall_s")
+    return (f"{spec.key:<40} {row.get('outcome', '?'):<10} {row.get('verdict')}"
+            + (f" ({row.get('cause')})" if row.get("verdict") != "pass" else "")
             + (f"  {w:.1f} s" if w is not None else ""))

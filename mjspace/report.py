@@ -35,7 +35,7 @@ from typing import Mapping
 
 import numpy as np
 
-from .experiments import READINGS, RunSpec, load_trace, plan, run_all
+from .experiments import READINGS, RunSpec, load_record, load_trace, plan, run_all
 
 __all__ = ["main", "reproduce", "rerender", "load_records", "claims_table", "ablation_table", "runs_table",
            "markdown_table", "write_report",
@@ -1073,15 +1073,9 @@ def load_records(out: str | Path) -> dict:
     out = Path(out)
     records = {}
     for d in sorted((out / "runs").iterdir()) if (out / "runs").is_dir() else []:
-        ex = d / "report_extra.json"
-        if not ex.exists():
-            continue
-        rec = json.loads(ex.read_text())
-        rec["out_dir"] = str(d)
-        sp = d / "summary.json"
-        rec["summary"] = json.loads(sp.read_text()) if sp.exists() else {
-            "ended": "error", "valid": False, "invalid_reason": rec.get("error") or "no summary.json"}
-        records[rec.get("key", d.name)] = rec
+        rec = load_record(d) if d.is_dir() else None
+        if rec is not None:
+            records[rec.get("key", d.name)] = rec
     order = {k: i for i, k in enumerate(s.key for s in plan())}
     return dict(sorted(records.items(), key=lambda kv: order.get(kv[0], len(order))))
 

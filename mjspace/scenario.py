@@ -9,6 +9,7 @@ names only what differs. The paper's experiments ship as ``mjspace/scenarios/*.t
     [trajectory]
     kind = "circle"          # "hold" | "circle" | "sine"
     duration = 10.0          # [s] > 0
+    attitude = [0, 0, 0]     # [rad] the target's fixed attitude as a rotation vector
     frame = "inertial"       # "inertial" | "base": frame the reference is given in
     pose = "full"            # "full": position and attitude tracked; "position": attitude free
 
@@ -51,6 +52,9 @@ class Trajectory:
     speed: float = 1.0 / 12.0  # [m/s]
     amplitude: float = 0.5  # [m]
     period: float = 10.0  # [s] circle: 10 (pi/5 rad/s); sine: 12 (pi/6 rad/s)
+    # The target's desired (and initial) attitude, fixed over the run: a rotation vector
+    # (axis * angle) in the inertial frame [rad], |attitude| <= pi. (0, 0, 0) is the paper's q_t = [1, 0, 0, 0].
+    attitude: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [rad]
 
 
 @dataclass

@@ -134,6 +134,7 @@ _TABLES: dict[str, tuple[type, dict[str, _Spec]]] = {
             "speed": _f(unit="m/s"),
             "amplitude": _f(0, unit="m"),
             "period": _f(0, lo_open=True, unit="s"),
+            "attitude": _Spec("vec3", unit="rad"),
         },
     ),
     "controller": (
@@ -346,6 +347,13 @@ def scenario_from_dict(d: dict, source: str = "<dict>") -> Scenario:
 
 
 def _cross_check(s: Scenario, source: str) -> None:
+    angle = math.sqrt(sum(x * x for x in s.trajectory.attitude))
+    if angle > math.pi:
+        raise ConfigError(
+            "trajectory.attitude",
+            f"rotation vector {list(s.trajectory.attitude)!r} has angle {angle!r} rad > pi{_where(source)}",
+            "a rotation vector [rad] of length <= pi (axis * angle)",
+        )
     ts = s.plant.timestep
     if ts is not None:
         cp = s.controller.control_period

@@ -1,7 +1,7 @@
 """Target references with analytic twists (the paper's Sec. 4), vectorised over time.
 
-Each reference gives, at time t [s], the desired target position [m], attitude (identity:
-the paper fixes q_t = [1, 0, 0, 0]) and twist [v; w] [m/s, rad/s] in the frame the
+Each reference gives, at time t [s], the desired target position [m], attitude (fixed over
+the run: `trajectory.attitude`, by default the paper's q_t = [1, 0, 0, 0]) and twist [v; w] [m/s, rad/s] in the frame the
 scenario names (inertial by default; see controllers for the base-frame reading).
 """
 
@@ -62,7 +62,12 @@ class Reference:
 
     @property
     def quat(self) -> np.ndarray:
-        return np.array([1.0, 0.0, 0.0, 0.0])
+        """The target's fixed desired attitude [w, x, y, z], from the rotation vector `attitude` [rad]."""
+        w = np.asarray(self.traj.attitude, dtype=float)
+        angle = float(np.linalg.norm(w))
+        if angle == 0.0:  # exactly the paper's identity (the packaged scenarios)
+            return np.array([1.0, 0.0, 0.0, 0.0])
+        return np.concatenate([[np.cos(angle / 2)], np.sin(angle / 2) * w / angle])
 
 
 def make_reference(traj: Trajectory) -> Reference:
