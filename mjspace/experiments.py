@@ -508,7 +508,8 @@ def run_all(specs: list[RunSpec], root: str | Path, jobs: int = 2, quick: bool =
         records[s.key] = rec
     sweep_res = res.side.get("fig3") if sweep else None
     if sweep:
-        log("fig3 sweep " + ("done" if (sweep_res or {}).get("ok") else "FAILED"))
+        log("fig3 sweep " + ("done" if (sweep_res or {}).get("ok") else "not run (interrupted)" if sweep_res is None
+                             else "FAILED"))
     return {s.key: records[s.key] for s in specs if s.key in records}, sweep_res, res.interrupted
 
 

@@ -85,3 +85,23 @@ def test_torn_welds_mark_the_run_invalid(tmp_path):
     assert not s["valid"]
     assert s["welds"]["torn"] or "weld torn" in (s["invalid_reason"] or "")
     assert s["ended"] == "fault" and "weld torn" in s["stopped_at"]["cause"]
+
+
+def test_a_tilted_target_attitude_is_grasped_and_held(tmp_path):
+    """trajectory.attitude (a rotation vector): the plant starts with the target at that attitude,
+    the grasp is exact there, and the pseudoinverse holds it (same budget as the level circle)."""
+    from mjspace.lie import quat_to_mat, so3_exp
+    from mjspace.loop import Simulation
+
+    w = [0.1, -0.15, 0.2]  # [rad], 0.27 rad about a skew axis
+    sc = with_overrides(load_scenario("circle"), **FEASIBLE, **{"controller.method": "pi", "trajectory.duration": 0.3,
+                                                                "trajectory.attitude": w})
+    sim = Simulation(sc)
+    np.testing.assert_allclose(quat_to_mat(sim.reference.quat), so3_exp(np.array(w)), atol=1e-15)
+    assert sim.grasp_residual < 1e-10
+    sim.reset()
+    np.testing.assert_allclose(sim.plant.state().target_quat, sim.reference.quat, atol=1e-12)
+    s = execute(sc, tmp_path, mcap=False, rerun=False).summary
+    assert s["ended"] == "completed" and s["validation"]["passed"]
+    assert s["tracking"]["orientation_rad"]["max"] <= TRACK["pi"][1]
+    assert s["tracking"]["position_m"]["max"] <= TRACK["pi"][0]

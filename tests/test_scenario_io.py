@@ -410,6 +410,9 @@ def valid_dicts(draw) -> dict:
             if k == "control_period":
                 continue  # drawn below, consistent with plant.timestep
             if draw(st.booleans()):
+                if k == "attitude":  # a rotation vector of length <= pi: each element within +-1.8 rad
+                    t[k] = draw(st.lists(st.floats(-1.8, 1.8), min_size=3, max_size=3))
+                    continue
                 t[k] = draw(_value(spec))
         d[tname] = t
     ts = d["plant"].get("timestep")
