@@ -18,8 +18,8 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:  # mjspace is not installed in the venv; run from the checkout
     sys.path.insert(0, str(ROOT))
 
-from mjspace.lie import quat_to_mat  # noqa: E402
-from mjspace.record import RunContext, StepRecord  # noqa: E402
+from mjspace.model.lie import quat_to_mat  # noqa: E402
+from mjspace.recorders.record import RunContext, StepRecord  # noqa: E402
 
 SCENE_XML = ROOT / "mjcf" / "scene.xml"
 ROBOT_XML = ROOT / "mjcf" / "space_robot.xml"

@@ -24,10 +24,10 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:  # in case mjspace is not installed: import it from this checkout
     sys.path.insert(0, str(ROOT))
 
-from mjspace.kinematics import ChainModel  # noqa: E402
-from mjspace.lie import quat_to_mat, so3_exp, so3_log  # noqa: E402
-from mjspace.momentum import MomentumModel  # noqa: E402
-from mjspace.robot import paper_robot  # noqa: E402
+from mjspace.model.kinematics import ChainModel  # noqa: E402
+from mjspace.model.lie import quat_to_mat, so3_exp, so3_log  # noqa: E402
+from mjspace.model.momentum import MomentumModel  # noqa: E402
+from mjspace.robot.description import paper_robot  # noqa: E402
 
 ROBOT_XML = ROOT / "mjcf" / "space_robot.xml"
 SCENE_XML = ROOT / "mjcf" / "scene.xml"

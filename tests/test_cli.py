@@ -6,7 +6,6 @@ import json
 import signal
 import subprocess
 import sys
-import time
 
 import pytest
 
@@ -81,14 +80,15 @@ def test_run_inspect_validate_end_to_end(tmp_path, capsys):
 
 def test_sigterm_midway_finishes_logs_and_marks_the_summary(tmp_path):
     out = tmp_path / "killed"
-    proc = subprocess.Popen([*MJSPACE, "run", "circle", "--out", str(out), "--quiet"],
+    proc = subprocess.Popen([*MJSPACE, "run", "circle", "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.time() + 60
-    while time.time() < deadline and not (out / "run.mcap").exists():
-        time.sleep(0.2)
-    time.sleep(2.0)  # let it run a while
+    # midway, however loaded the machine: the progress line of step 50 (one line every 50
+    # steps when stderr is not a terminal) says the loop is running
+    for line in proc.stderr:
+        if line.startswith("step") and int(line.split()[1].split("/")[0]) >= 50:
+            break
     proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=60)
+    _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
     s = json.loads((out / "summary.json").read_text())
     assert s["ended"] == "interrupted" and not s["valid"]

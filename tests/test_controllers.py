@@ -10,14 +10,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mjspace.controllers import (GradientProjectionController, PseudoinverseController, QPController, TaskModel,
+from mjspace.control import (GradientProjectionController, PseudoinverseController, QPController, TaskModel,
                                  build_qp, make_controller)
-from mjspace.controllers.qp import INTERNAL_RATIO, RELAX_TOL, SLACK_QUAD, internal_basis
+from mjspace.control.qp import INTERNAL_RATIO, RELAX_TOL, SLACK_QUAD, internal_basis
 from mjspace.errors import ConfigError
-from mjspace.ik import grasp_configuration
-from mjspace.kinematics import ChainModel
-from mjspace.robot import paper_robot
-from mjspace.scenario import ControllerSettings
+from mjspace.model.ik import grasp_configuration
+from mjspace.model.kinematics import ChainModel
+from mjspace.robot.description import paper_robot
+from mjspace.scenario.settings import ControllerSettings
 
 EQ_TOL = 1e-6  # |J thetadot - rhs| at feasible states; measured 1e-15 (DAQP), 1e-8 (OSQP, eps 1e-7)
 SLACK_TOL = 1e-9  # target-twist slack at feasible states; measured < 1e-20 (DAQP), 1e-16 (OSQP, polished)
@@ -130,7 +130,7 @@ def test_osqp_at_default_weights_is_never_better_than_daqp(chain, theta0):
     """At the default weights OSQP runs out of iterations (the scaled-pinv fallback) or stops
     at a feasible but suboptimal point (measured: cost 0.072 against DAQP's -0.0088); the
     strictly convex QP has one optimum, and DAQP's cost is never above OSQP's."""
-    from mjspace.controllers.qp import _Daqp, _Osqp
+    from mjspace.control.qp import _Daqp, _Osqp
 
     task = _task(chain)
     s = task.settings

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from mjspace.feasibility import min_max_rate
+from mjspace.model.feasibility import min_max_rate
 
 
 def test_square_system_has_the_unique_solution_as_answer():

@@ -18,15 +18,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mjspace.controllers import TaskModel
-from mjspace.grasp import desired_ee_poses, ee_pose_error, grasp_matrix, grasp_points
-from mjspace.kinematics import ChainModel
-from mjspace.lie import mat_to_quat, so3_exp, so3_log
-from mjspace.manipulability import (ChainEvaluator, ManipulabilityModel, index_s, index_w, manipulability_matrix,
+from mjspace.control import TaskModel
+from mjspace.model.grasp import desired_ee_poses, ee_pose_error, grasp_matrix, grasp_points
+from mjspace.model.kinematics import ChainModel
+from mjspace.model.lie import mat_to_quat, so3_exp, so3_log
+from mjspace.model.manipulability import (ChainEvaluator, ManipulabilityModel, index_s, index_w, manipulability_matrix,
                                     reference_gradient, rotation_vectors)
-from mjspace.momentum import MomentumModel, generalized_jacobian
-from mjspace.robot import paper_robot
-from mjspace.scenario import ControllerSettings
+from mjspace.model.momentum import MomentumModel, generalized_jacobian
+from mjspace.robot.description import paper_robot
+from mjspace.scenario.settings import ControllerSettings
 
 REF_RTOL = 1e-6  # the brief's bar; measured max 2.3e-8 at the default step (table above)
 BEST_RTOL = 5e-8  # at step 1e-5, the bottom of the FD error; measured max 2.1e-9

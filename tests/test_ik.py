@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from helpers_model import chain, layout, load_model
-from mjspace.ik import RESIDUAL_TOL, grasp_configuration
-from mjspace.lie import so3_log
+from mjspace.model.ik import RESIDUAL_TOL, grasp_configuration
+from mjspace.model.lie import so3_log
 
 TARGETS = [(2.5, 0.0, 0.0), (2.0, 0.0, 0.0), (1.5, 0.0, 0.0)]
 SEEDS = [0, 1]

@@ -24,9 +24,9 @@ from helpers_model import (
     random_unit_quat,
     twist_step,
 )
-from mjspace.grasp import desired_ee_poses, grasp_matrix, grasp_points
-from mjspace.lie import mat_to_quat, quat_rate_matrix, quat_to_mat, skew, so3_exp, so3_log
-from mjspace.manipulability import DEFAULT_STEP, ManipulabilityModel, reference_gradient
+from mjspace.model.grasp import desired_ee_poses, grasp_matrix, grasp_points
+from mjspace.model.lie import mat_to_quat, quat_rate_matrix, quat_to_mat, skew, so3_exp, so3_log
+from mjspace.model.manipulability import DEFAULT_STEP, ManipulabilityModel, reference_gradient
 
 STATES = random_states(seed=201)
 IDX = list(range(N_STATES))
@@ -189,7 +189,7 @@ EPS = np.finfo(float).eps
 
 def _floor(s, m, step):
     """m eps cond(J)^2 / step: the roundoff floor of a central difference of m at this state."""
-    from mjspace.momentum import generalized_jacobian
+    from mjspace.model.momentum import generalized_jacobian
 
     kin = fk1(s)
     Jb, Jm = chain().jacobians(kin)

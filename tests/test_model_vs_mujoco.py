@@ -37,9 +37,9 @@ from helpers_model import (
     twist_step,
 )
 from mjspace.errors import QuaternionError, UnreachableError
-from mjspace.ik import grasp_configuration
-from mjspace.lie import check_unit_quat, so3_log
-from mjspace.momentum import base_twist_from_joint_rates, generalized_jacobian
+from mjspace.model.ik import grasp_configuration
+from mjspace.model.lie import check_unit_quat, so3_log
+from mjspace.model.momentum import base_twist_from_joint_rates, generalized_jacobian
 
 POSE_TOL = 1e-12  # [m] and [-]; measured max 5.8e-15 (positions), 3.9e-15 (rotation entries), 1.0e-14 (target)
 JAC_TOL = 1e-12  # measured max 7.7e-15 (base rotation block), 6.7e-15 (joint block), 0 (base translation)
@@ -154,7 +154,7 @@ def test_total_momentum_matches_mujoco(mj):
 
 def test_momentum_without_target_differs_from_plant(mj):
     """include_target=False really leaves the 100 kg target out: the plant disagrees by O(1)."""
-    from mjspace.momentum import MomentumModel
+    from mjspace.model.momentum import MomentumModel
 
     m, d, lay = mj
     mom_no = MomentumModel(chain(), include_target=False)
@@ -288,8 +288,8 @@ def test_mass_matrix_matches_mj_fullM(mj):
     target) the target's qvel from MuJoCo's own left-EE Jacobian: v_t = v_e + w_e x (p_t - p_e),
     w_t,body = R_t^T w_e. Without the target, S leaves the target's dofs at rest.
     """
-    from mjspace.lie import skew
-    from mjspace.momentum import MomentumModel
+    from mjspace.model.lie import skew
+    from mjspace.model.momentum import MomentumModel
 
     if not hasattr(MomentumModel, "mass_matrix"):
         pytest.skip("MomentumModel.mass_matrix not present")

@@ -33,7 +33,7 @@ from mcap.reader import make_reader  # noqa: E402
 from rerun.chunk import RrdReader  # noqa: E402
 
 from mjspace.errors import MjspaceError  # noqa: E402
-from mjspace.inspect_run import inspect  # noqa: E402
+from mjspace.recorders.inspect import inspect  # noqa: E402
 from mjspace.recorders import McapRecorder, RerunRecorder  # noqa: E402
 from mjspace.recorders.mcap_recorder import body_names, model_shapes, site_frames  # noqa: E402
 from mjspace.recorders.rerun_recorder import (  # noqa: E402
@@ -45,7 +45,7 @@ from mjspace.recorders.rerun_recorder import (  # noqa: E402
     joint_entity,
     linear_velocity_ellipsoid,
 )
-from mjspace.lie import mat_to_quat  # noqa: E402
+from mjspace.model.lie import mat_to_quat  # noqa: E402
 
 N_STEPS = 60
 JSON_TOPICS = ("/mjspace/state", "/mjspace/command", "/mjspace/metrics", "/mjspace/momentum")
@@ -521,7 +521,7 @@ OTHER_XML = """
 def _blank_records(m, n):
     import mujoco
 
-    from mjspace.record import StepRecord
+    from mjspace.recorders.record import StepRecord
 
     d = mujoco.MjData(m)
     out = []
@@ -548,7 +548,7 @@ def test_geometry_of_another_model(tmp_path):
     """Meshes, spheres, ellipsoids; planes, hidden groups and invisible geoms left out; '/' in names."""
     import mujoco
 
-    from mjspace.record import RunContext
+    from mjspace.recorders.record import RunContext
 
     m = mujoco.MjModel.from_xml_string(OTHER_XML)
     shapes = model_shapes(m)
@@ -583,7 +583,7 @@ def test_geometry_of_another_model(tmp_path):
     start = np.array(rb.column("Capsules3D:translations").to_pylist()[0][0])
     qx, qy, qz, qw = rb.column("Capsules3D:quaternions").to_pylist()[0][0]
     length = rb.column("Capsules3D:lengths").to_pylist()[0][0]
-    from mjspace.lie import quat_to_mat
+    from mjspace.model.lie import quat_to_mat
 
     end = start + quat_to_mat(np.array([qw, qx, qy, qz]))[:, 2] * length
     ends = sorted([start.tolist(), end.tolist()])

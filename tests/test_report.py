@@ -9,9 +9,9 @@ import json
 import numpy as np
 import pytest
 
-from mjspace import report
-from mjspace.experiments import READINGS, RunSpec, plan, run_spec
-from mjspace.report import ablation_table, claims_table, markdown_table, runs_table
+from mjspace.paper import report
+from mjspace.paper.experiments import READINGS, RunSpec, plan, run_spec
+from mjspace.paper.report import ablation_table, claims_table, markdown_table, runs_table
 
 
 # --------------------------------------------------------------------------------------

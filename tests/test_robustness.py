@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from mjspace.controllers import Command
-from mjspace.loop import Simulation
-from mjspace.runner import execute
-from mjspace.scenario_io import load_scenario, with_overrides
+from mjspace.control import Command
+from mjspace.sim.loop import Simulation
+from mjspace.sim.runner import execute
+from mjspace.scenario.toml_io import load_scenario, with_overrides
 
 
 def _short(name, **over):

@@ -11,10 +11,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from mjspace import scenario_io
+from mjspace.scenario import toml_io as scenario_io
 from mjspace.errors import ConfigError
-from mjspace.scenario import ControllerSettings, ModelSettings, PlantOverrides, Scenario, Trajectory
-from mjspace.scenario_io import (
+from mjspace.scenario.settings import ControllerSettings, ModelSettings, PlantOverrides, Scenario, Trajectory
+from mjspace.scenario.toml_io import (
     SCENARIO_DIR,
     load_scenario,
     scenario_from_dict,
@@ -45,7 +45,7 @@ def _load_text(text: str | bytes) -> Scenario:
 
 def test_scenario_names_and_dir():
     assert SCENARIO_DIR.is_dir()
-    assert SCENARIO_DIR == Path(scenario_io.__file__).resolve().parent / "scenarios"
+    assert SCENARIO_DIR == Path(scenario_io.__file__).resolve().parent / "packaged"
     assert scenario_names() == ["circle", "self_motion", "sine"]
 
 
@@ -568,6 +568,6 @@ def test_types_exported():
 def test_integrator_names_match_plant():
     """The loader's list of integrator names is the one the plant maps onto MuJoCo."""
     pytest.importorskip("mujoco")
-    from mjspace import plant
+    from mjspace.sim import plant
 
     assert set(scenario_io.INTEGRATORS) == set(plant.INTEGRATORS)

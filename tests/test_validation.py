@@ -9,10 +9,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mjspace.loop import Simulation
-from mjspace.runner import execute
-from mjspace.scenario_io import load_scenario, with_overrides
-from mjspace.validation import Budgets, validate_trace
+from mjspace.sim.loop import Simulation
+from mjspace.sim.runner import execute
+from mjspace.scenario.toml_io import load_scenario, with_overrides
+from mjspace.sim.validation import Budgets, validate_trace
 
 
 def _checks(outcome):

@@ -30,7 +30,7 @@ from typing import Any, BinaryIO
 import numpy as np
 
 from ..errors import MjspaceError
-from ..record import Recorder, RunContext, StepRecord
+from .record import Recorder, RunContext, StepRecord
 
 __all__ = ["McapRecorder", "GeomShape", "model_shapes", "body_names", "site_frames", "MCAP_FILENAME"]
 
@@ -286,12 +286,28 @@ def _len_field(tag: int, payload: bytes) -> bytes:
 
 # translation (field 4, Vector3 x=1 y=2 z=3) and rotation (field 5, Quaternion x=1 y=2 z=3 w=4),
 # every double written (explicit zeros are valid proto3), so each pose has a fixed 67-byte layout.
-_POSE_DTYPE = np.dtype([
-    ("t_tag", "u1"), ("t_len", "u1"), ("tx_tag", "u1"), ("tx", "<f8"), ("ty_tag", "u1"), ("ty", "<f8"),
-    ("tz_tag", "u1"), ("tz", "<f8"),
-    ("r_tag", "u1"), ("r_len", "u1"), ("rx_tag", "u1"), ("rx", "<f8"), ("ry_tag", "u1"), ("ry", "<f8"),
-    ("rz_tag", "u1"), ("rz", "<f8"), ("rw_tag", "u1"), ("rw", "<f8"),
-])
+_POSE_DTYPE = np.dtype(
+    [
+        ("t_tag", "u1"),
+        ("t_len", "u1"),
+        ("tx_tag", "u1"),
+        ("tx", "<f8"),
+        ("ty_tag", "u1"),
+        ("ty", "<f8"),
+        ("tz_tag", "u1"),
+        ("tz", "<f8"),
+        ("r_tag", "u1"),
+        ("r_len", "u1"),
+        ("rx_tag", "u1"),
+        ("rx", "<f8"),
+        ("ry_tag", "u1"),
+        ("ry", "<f8"),
+        ("rz_tag", "u1"),
+        ("rz", "<f8"),
+        ("rw_tag", "u1"),
+        ("rw", "<f8"),
+    ]
+)
 _POSE_BYTES = _POSE_DTYPE.itemsize  # 67
 
 
@@ -314,11 +330,17 @@ class _TfEncoder:
         ok &= all(ft[k].number == v for k, v in want.items())
         ok &= [(f.name, f.number) for f in ft["translation"].message_type.fields] == [("x", 1), ("y", 2), ("z", 3)]
         ok &= [(f.name, f.number) for f in ft["rotation"].message_type.fields] == [
-            ("x", 1), ("y", 2), ("z", 3), ("w", 4)]
+            ("x", 1),
+            ("y", 2),
+            ("z", 3),
+            ("w", 4),
+        ]
         ok &= [(f.name, f.number) for f in ft["timestamp"].message_type.fields] == [("seconds", 1), ("nanos", 2)]
         if not ok:
-            raise MjspaceError("foxglove.FrameTransform's field numbers differ from the ones this encoder writes; "
-                               "update mjspace/recorders/mcap_recorder.py:_TfEncoder")
+            raise MjspaceError(
+                "foxglove.FrameTransform's field numbers differ from the ones this encoder writes; "
+                "update mjspace/recorders/mcap_recorder.py:_TfEncoder"
+            )
         n = len(frames)
         self.n = n
         self.poses = p = np.zeros(n, dtype=_POSE_DTYPE)
@@ -335,7 +357,11 @@ class _TfEncoder:
         p = self.poses
         p["tx"][rows], p["ty"][rows], p["tz"][rows] = pos[:, 0], pos[:, 1], pos[:, 2]
         p["rw"][rows], p["rx"][rows], p["ry"][rows], p["rz"][rows] = (
-            quat_wxyz[:, 0], quat_wxyz[:, 1], quat_wxyz[:, 2], quat_wxyz[:, 3])
+            quat_wxyz[:, 0],
+            quat_wxyz[:, 1],
+            quat_wxyz[:, 2],
+            quat_wxyz[:, 3],
+        )
 
     def encode(self, ns: int) -> bytes:
         sec, nsec = divmod(int(ns), 1_000_000_000)
@@ -346,8 +372,9 @@ class _TfEncoder:
             heads = self._heads[len(ts)] = [b"\x0a" + _varint(len(ts) + k) for k in self.fixed_len]
         raw = self.poses.tobytes()
         B = _POSE_BYTES
-        return b"".join([b"".join((h, ts, nm, raw[i * B : i * B + B]))
-                         for i, (h, nm) in enumerate(zip(heads, self.names))])
+        return b"".join(
+            [b"".join((h, ts, nm, raw[i * B : i * B + B])) for i, (h, nm) in enumerate(zip(heads, self.names))]
+        )
 
 
 # ----------------------------------------------------------------------------------------
@@ -405,10 +432,16 @@ class McapRecorder(Recorder):
         model = ctx.model
 
         w.add_metadata("mjspace", {str(k): str(v) for k, v in ctx.metadata.items()})
-        w.add_attachment(create_time=0, log_time=0, name="space_robot.xml", media_type="application/xml",
-                         data=ctx.mjcf_xml.encode())
-        w.add_attachment(create_time=0, log_time=0, name="scenario.toml", media_type="application/toml",
-                         data=ctx.scenario_toml.encode())
+        w.add_attachment(
+            create_time=0, log_time=0, name="space_robot.xml", media_type="application/xml", data=ctx.mjcf_xml.encode()
+        )
+        w.add_attachment(
+            create_time=0,
+            log_time=0,
+            name="scenario.toml",
+            media_type="application/toml",
+            data=ctx.scenario_toml.encode(),
+        )
 
         self._setup_tf(model)
         self._channels = {}
@@ -425,11 +458,17 @@ class McapRecorder(Recorder):
 
         w = self._writer
         self._names = body_names(model)
-        tf_sid = w.register_schema(name="foxglove.FrameTransforms", encoding="protobuf",
-                                   data=build_file_descriptor_set(FrameTransforms).SerializeToString())
+        tf_sid = w.register_schema(
+            name="foxglove.FrameTransforms",
+            encoding="protobuf",
+            data=build_file_descriptor_set(FrameTransforms).SerializeToString(),
+        )
         self._tf_ch = w.register_channel("/tf", message_encoding="protobuf", schema_id=tf_sid)
-        sc_sid = w.register_schema(name="foxglove.SceneUpdate", encoding="protobuf",
-                                   data=build_file_descriptor_set(SceneUpdate).SerializeToString())
+        sc_sid = w.register_schema(
+            name="foxglove.SceneUpdate",
+            encoding="protobuf",
+            data=build_file_descriptor_set(SceneUpdate).SerializeToString(),
+        )
         self._scene_ch = w.register_channel("/scene", message_encoding="protobuf", schema_id=sc_sid)
 
         frames = [("world", self._names[i]) for i in range(1, model.nbody)]
@@ -473,37 +512,80 @@ class McapRecorder(Recorder):
 
         ch = self._channels
         base_twist = _l(rec.base_twist)
-        w.add_message(ch["/mjspace/state"], log_time=ns, publish_time=ns, sequence=seq, data=_dumps({
-            "step": step, "time": tl,
-            "qpos": _l(rec.qpos), "qvel": _l(rec.qvel),
-            "base_pos": _l(rec.base_pos), "base_quat": _l(rec.base_quat), "base_twist": base_twist,
-            "theta": _l(rec.theta), "thetadot": _l(rec.thetadot),
-            "target_pos": _l(rec.target_pos), "target_quat": _l(rec.target_quat),
-            "target_twist": _l(rec.target_twist),
-        }))
-        w.add_message(ch["/mjspace/command"], log_time=ns, publish_time=ns, sequence=seq, data=_dumps({
-            "step": step, "time": tl,
-            "command": _l(rec.command), "controller": str(rec.controller),
-            "solver_status": str(rec.solver_status), "solver_iterations": int(rec.solver_iterations),
-            "equality_miss": _f(rec.equality_miss), "relaxed": bool(rec.relaxed),
-            "damping": _f(rec.damping), "control_time": _f(rec.control_time),
-        }))
+        w.add_message(
+            ch["/mjspace/state"],
+            log_time=ns,
+            publish_time=ns,
+            sequence=seq,
+            data=_dumps(
+                {
+                    "step": step,
+                    "time": tl,
+                    "qpos": _l(rec.qpos),
+                    "qvel": _l(rec.qvel),
+                    "base_pos": _l(rec.base_pos),
+                    "base_quat": _l(rec.base_quat),
+                    "base_twist": base_twist,
+                    "theta": _l(rec.theta),
+                    "thetadot": _l(rec.thetadot),
+                    "target_pos": _l(rec.target_pos),
+                    "target_quat": _l(rec.target_quat),
+                    "target_twist": _l(rec.target_twist),
+                }
+            ),
+        )
+        w.add_message(
+            ch["/mjspace/command"],
+            log_time=ns,
+            publish_time=ns,
+            sequence=seq,
+            data=_dumps(
+                {
+                    "step": step,
+                    "time": tl,
+                    "command": _l(rec.command),
+                    "controller": str(rec.controller),
+                    "solver_status": str(rec.solver_status),
+                    "solver_iterations": int(rec.solver_iterations),
+                    "equality_miss": _f(rec.equality_miss),
+                    "relaxed": bool(rec.relaxed),
+                    "damping": _f(rec.damping),
+                    "control_time": _f(rec.control_time),
+                }
+            ),
+        )
         metrics = {
-            "step": step, "time": tl,
-            "mw": _f(rec.mw), "ms": _f(rec.ms),
-            "track_err_pos": _f(rec.track_err_pos), "track_err_rot": _f(rec.track_err_rot),
-            "weld_err_pos": _f(rec.weld_err_pos), "weld_err_rot": _f(rec.weld_err_rot),
-            "target_pos_des": _l(rec.target_pos_des), "target_quat_des": _l(rec.target_quat_des),
+            "step": step,
+            "time": tl,
+            "mw": _f(rec.mw),
+            "ms": _f(rec.ms),
+            "track_err_pos": _f(rec.track_err_pos),
+            "track_err_rot": _f(rec.track_err_rot),
+            "weld_err_pos": _f(rec.weld_err_pos),
+            "weld_err_rot": _f(rec.weld_err_rot),
+            "target_pos_des": _l(rec.target_pos_des),
+            "target_quat_des": _l(rec.target_quat_des),
             "target_twist_des": _l(rec.target_twist_des),
         }
         if rec.extra:
             metrics["extra"] = _clean(rec.extra)
         w.add_message(ch["/mjspace/metrics"], log_time=ns, publish_time=ns, sequence=seq, data=_dumps(metrics))
-        w.add_message(ch["/mjspace/momentum"], log_time=ns, publish_time=ns, sequence=seq, data=_dumps({
-            "step": step, "time": tl,
-            "momentum_plant": _l(rec.momentum_plant), "momentum_model": _l(rec.momentum_model),
-            "base_twist_pred": _l(rec.base_twist_pred), "base_twist": base_twist,
-        }))
+        w.add_message(
+            ch["/mjspace/momentum"],
+            log_time=ns,
+            publish_time=ns,
+            sequence=seq,
+            data=_dumps(
+                {
+                    "step": step,
+                    "time": tl,
+                    "momentum_plant": _l(rec.momentum_plant),
+                    "momentum_model": _l(rec.momentum_model),
+                    "base_twist_pred": _l(rec.base_twist_pred),
+                    "base_twist": base_twist,
+                }
+            ),
+        )
 
         self.n_records += 1
         self._since_flush += 1
@@ -526,8 +608,9 @@ class McapRecorder(Recorder):
             try:
                 if summary is not None:
                     data = json.dumps(_clean(summary), indent=2, allow_nan=False).encode()
-                    w.add_attachment(create_time=0, log_time=0, name="summary.json",
-                                     media_type="application/json", data=data)
+                    w.add_attachment(
+                        create_time=0, log_time=0, name="summary.json", media_type="application/json", data=data
+                    )
             finally:
                 try:
                     w.finish()

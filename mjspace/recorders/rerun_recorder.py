@@ -33,8 +33,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MjspaceError
-from ..record import Recorder, RunContext, StepRecord
 from .mcap_recorder import GeomShape, _clean, _quat_rotate, body_names, model_shapes
+from .record import Recorder, RunContext, StepRecord
 
 __all__ = ["RerunRecorder", "linear_velocity_ellipsoid", "RRD_FILENAME", "body_entity", "joint_entity"]
 
@@ -210,13 +210,20 @@ class RerunRecorder(Recorder):
         Rerun application id (default ``"mjspace"``).
     """
 
-    def __init__(self, path: str | Path | None = None, batch_steps: int = 100, recording_id: str | None = None,
-                 ellipsoid_scale: float | None = None, application_id: str = "mjspace"):
+    def __init__(
+        self,
+        path: str | Path | None = None,
+        batch_steps: int = 100,
+        recording_id: str | None = None,
+        ellipsoid_scale: float | None = None,
+        application_id: str = "mjspace",
+    ):
         if int(batch_steps) < 1:
             raise MjspaceError(f"RerunRecorder: batch_steps must be >= 1 step, got {batch_steps}")
         if ellipsoid_scale is not None and not (ellipsoid_scale > 0 and math.isfinite(ellipsoid_scale)):
-            raise MjspaceError(f"RerunRecorder: ellipsoid_scale must be a finite number > 0 [m per m/s], "
-                               f"got {ellipsoid_scale}")
+            raise MjspaceError(
+                f"RerunRecorder: ellipsoid_scale must be a finite number > 0 [m per m/s], got {ellipsoid_scale}"
+            )
         self.path_arg = None if path is None else Path(path)
         self.batch_steps = int(batch_steps)
         self.recording_id = recording_id
@@ -269,18 +276,28 @@ class RerunRecorder(Recorder):
         rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         self._log_robot(rec)
         if ctx.reference_path is not None and len(ctx.reference_path) > 1:
-            rec.log("world/target_path/desired",
-                    rr.LineStrips3D([np.asarray(ctx.reference_path, dtype=float)], radii=0.006,
-                                    colors=[[80, 200, 120, 255]], labels=["desired target path"]),
-                    static=True)
+            rec.log(
+                "world/target_path/desired",
+                rr.LineStrips3D(
+                    [np.asarray(ctx.reference_path, dtype=float)],
+                    radii=0.006,
+                    colors=[[80, 200, 120, 255]],
+                    labels=["desired target path"],
+                ),
+                static=True,
+            )
         for path, names in _SCALAR_PLOTS:
             rec.log(path, rr.SeriesLines(names=names), static=True)
         for name in self._joint_names:
-            rec.log(joint_entity(name),
-                    rr.SeriesLines(names=[f"{name} rate", f"{name} command", "+limit", "-limit"],
-                                   colors=[[31, 119, 180], [255, 127, 14], [200, 0, 0], [200, 0, 0]],
-                                   widths=[1.5, 1.0, 1.0, 1.0]),
-                    static=True)
+            rec.log(
+                joint_entity(name),
+                rr.SeriesLines(
+                    names=[f"{name} rate", f"{name} command", "+limit", "-limit"],
+                    colors=[[31, 119, 180], [255, 127, 14], [200, 0, 0], [200, 0, 0]],
+                    widths=[1.5, 1.0, 1.0, 1.0],
+                ),
+                static=True,
+            )
         rec.log("docs/run", rr.TextDocument(self._doc(ctx), media_type=rr.MediaType.MARKDOWN), static=True)
         self.scale_used = self.ellipsoid_scale  # None: chosen at the first step
         if self.scale_used is not None:
@@ -314,8 +331,10 @@ class RerunRecorder(Recorder):
             if g not in groups:
                 groups.append(g)
         joint_views = [
-            rrb.TimeSeriesView(origin=("plots/joint_rates/" + _escape_path(g, split=True)) if g else "plots/joint_rates",
-                               name=f"joint rates {g}".strip() + " [rad/s]")
+            rrb.TimeSeriesView(
+                origin=("plots/joint_rates/" + _escape_path(g, split=True)) if g else "plots/joint_rates",
+                name=f"joint rates {g}".strip() + " [rad/s]",
+            )
             for g in groups
         ]
 
@@ -324,18 +343,29 @@ class RerunRecorder(Recorder):
 
         rows = [
             rrb.Tabs(ts("plots/manipulability/mw", "m^w"), ts("plots/manipulability/ms", "m^s")),
-            rrb.Tabs(ts("plots/tracking/position", "tracking error [m]"),
-                     ts("plots/tracking/rotation", "tracking error [rad]")),
+            rrb.Tabs(
+                ts("plots/tracking/position", "tracking error [m]"),
+                ts("plots/tracking/rotation", "tracking error [rad]"),
+            ),
         ]
         if joint_views:
             rows.append(rrb.Tabs(*joint_views))
-        rows.append(rrb.Tabs(ts("plots/momentum/linear", "|P|"), ts("plots/momentum/angular", "|L|"),
-                             ts("plots/weld/position", "weld [m]"), ts("plots/weld/rotation", "weld [rad]")))
+        rows.append(
+            rrb.Tabs(
+                ts("plots/momentum/linear", "|P|"),
+                ts("plots/momentum/angular", "|L|"),
+                ts("plots/weld/position", "weld [m]"),
+                ts("plots/weld/rotation", "weld [rad]"),
+            )
+        )
         plots = rrb.Vertical(*rows)
         return rrb.Blueprint(
             rrb.Horizontal(
-                rrb.Vertical(rrb.Spatial3DView(origin="world", name="robot"),
-                             rrb.TextDocumentView(origin="docs", name="run"), row_shares=[5, 1]),
+                rrb.Vertical(
+                    rrb.Spatial3DView(origin="world", name="robot"),
+                    rrb.TextDocumentView(origin="docs", name="run"),
+                    row_shares=[5, 1],
+                ),
                 plots,
                 column_shares=[3, 2],
             ),
@@ -358,10 +388,15 @@ class RerunRecorder(Recorder):
             rec.log(path, _rerun_shape(s, solid), static=True)
 
     def _doc(self, ctx: RunContext) -> str:
-        lines = [f"# mjspace run `{self.run_name}`", "",
-                 "Quaternions in the MCAP/JSON are [w, x, y, z]; Rerun's are [x, y, z, w]. "
-                 "Timelines: `sim_time` (simulation time), `step` (control step).", "",
-                 "| key | value |", "|---|---|"]
+        lines = [
+            f"# mjspace run `{self.run_name}`",
+            "",
+            "Quaternions in the MCAP/JSON are [w, x, y, z]; Rerun's are [x, y, z, w]. "
+            "Timelines: `sim_time` (simulation time), `step` (control step).",
+            "",
+            "| key | value |",
+            "|---|---|",
+        ]
         for k, v in (ctx.metadata or {}).items():
             lines.append(f"| {k} | {str(v).replace('|', '/')} |")
         return "\n".join(lines)
@@ -379,8 +414,14 @@ class RerunRecorder(Recorder):
         self._pos[i] = bp[self._moving]
         self._quat[i] = bq[self._moving]
         sc = self._sc[i]
-        sc[0], sc[1], sc[2], sc[3], sc[4], sc[5] = (rec.mw, rec.ms, rec.track_err_pos, rec.track_err_rot,
-                                                    rec.weld_err_pos, rec.weld_err_rot)
+        sc[0], sc[1], sc[2], sc[3], sc[4], sc[5] = (
+            rec.mw,
+            rec.ms,
+            rec.track_err_pos,
+            rec.track_err_rot,
+            rec.weld_err_pos,
+            rec.weld_err_rot,
+        )
         self._mom[i, 0] = rec.momentum_plant
         self._mom[i, 1] = rec.momentum_model
         self._rates[i] = rec.thetadot
@@ -412,18 +453,29 @@ class RerunRecorder(Recorder):
         import rerun as rr
 
         label = f"v-ellipsoid: 1 m/s drawn as {scale:g} m"
-        self._rec.log(ELLIPSOID_ENTITY,
-                      rr.Ellipsoids3D.from_fields(colors=[[255, 170, 0, 255]], labels=[label],
-                                                  fill_mode=rr.components.FillMode.MajorWireframe,
-                                                  line_radii=[0.004]),
-                      static=True)
-        self._rec.log("docs/manipulability", rr.TextDocument(
-            "Linear-velocity manipulability ellipsoid of the target, drawn at the target position.\n\n"
-            "With M the 6x6 matrix of the target-velocity ellipsoid x^T M x <= 1 (x = [v; w], inertial "
-            "frame) and the angular velocity left free, the reachable linear velocities satisfy "
-            "v^T S v <= 1 with S = M_vv - M_vw M_ww^-1 M_wv. Half axes 1/sqrt(eig S) [m/s], axes = "
-            f"eigenvectors of S.\n\n**Scale: 1 m/s is drawn as {scale:g} m** (half axes clipped at "
-            f"{ELLIPSOID_MAX_DRAWN:g} m).", media_type=rr.MediaType.MARKDOWN), static=True)
+        self._rec.log(
+            ELLIPSOID_ENTITY,
+            rr.Ellipsoids3D.from_fields(
+                colors=[[255, 170, 0, 255]],
+                labels=[label],
+                fill_mode=rr.components.FillMode.MajorWireframe,
+                line_radii=[0.004],
+            ),
+            static=True,
+        )
+        self._rec.log(
+            "docs/manipulability",
+            rr.TextDocument(
+                "Linear-velocity manipulability ellipsoid of the target, drawn at the target position.\n\n"
+                "With M the 6x6 matrix of the target-velocity ellipsoid x^T M x <= 1 (x = [v; w], inertial "
+                "frame) and the angular velocity left free, the reachable linear velocities satisfy "
+                "v^T S v <= 1 with S = M_vv - M_vw M_ww^-1 M_wv. Half axes 1/sqrt(eig S) [m/s], axes = "
+                f"eigenvectors of S.\n\n**Scale: 1 m/s is drawn as {scale:g} m** (half axes clipped at "
+                f"{ELLIPSOID_MAX_DRAWN:g} m).",
+                media_type=rr.MediaType.MARKDOWN,
+            ),
+            static=True,
+        )
 
     def _send(self) -> None:
         import rerun as rr
@@ -433,23 +485,35 @@ class RerunRecorder(Recorder):
             return
         rec, cols = self._rec, self._cols
         ns = np.round(self._t[:n] * 1e9).astype(np.int64)
-        idx = [rr.TimeColumn("step", sequence=self._stepbuf[:n].copy()),
-               rr.TimeColumn("sim_time", duration=ns.astype("timedelta64[ns]"))]
+        idx = [
+            rr.TimeColumn("step", sequence=self._stepbuf[:n].copy()),
+            rr.TimeColumn("sim_time", duration=ns.astype("timedelta64[ns]")),
+        ]
         T3, S, E = rr.Transform3D, rr.Scalars, rr.Ellipsoids3D
 
         for j, bid in enumerate(self._moving):
-            rec.send_columns(body_entity(self._names[bid]), indexes=idx, columns=[
-                cols.column(T3, "translation", self._pos[:n, j]),
-                cols.column(T3, "quaternion", _wxyz_to_xyzw(self._quat[:n, j])),
-            ])
+            rec.send_columns(
+                body_entity(self._names[bid]),
+                indexes=idx,
+                columns=[
+                    cols.column(T3, "translation", self._pos[:n, j]),
+                    cols.column(T3, "quaternion", _wxyz_to_xyzw(self._quat[:n, j])),
+                ],
+            )
 
         sc = self._sc[:n]
         for c, (path, _names) in enumerate(_SCALAR_PLOTS[:6]):
             rec.send_columns(path, indexes=idx, columns=[cols.column(S, "scalars", sc[:, c : c + 1])])
         mp, mm = self._mom[:n, 0], self._mom[:n, 1]
         for path, sl in ((_SCALAR_PLOTS[6][0], slice(0, 3)), (_SCALAR_PLOTS[7][0], slice(3, 6))):
-            vals = np.stack([np.linalg.norm(mp[:, sl], axis=1), np.linalg.norm(mm[:, sl], axis=1),
-                             np.linalg.norm(mp[:, sl] - mm[:, sl], axis=1)], axis=1)
+            vals = np.stack(
+                [
+                    np.linalg.norm(mp[:, sl], axis=1),
+                    np.linalg.norm(mm[:, sl], axis=1),
+                    np.linalg.norm(mp[:, sl] - mm[:, sl], axis=1),
+                ],
+                axis=1,
+            )
             rec.send_columns(path, indexes=idx, columns=[cols.column(S, "scalars", vals)])
 
         lim = self._rate_limit
@@ -462,17 +526,24 @@ class RerunRecorder(Recorder):
             rec.send_columns(joint_entity(name), indexes=idx, columns=[cols.column(S, "scalars", vals)])
 
         half, R = self._ellipsoids(self._M[:n])
-        rec.send_columns(ELLIPSOID_ENTITY, indexes=idx, columns=[
-            cols.column(E, "half_sizes", half),
-            cols.column(E, "centers", self._tpos[:n]),
-            cols.column(E, "quaternions", _mat_to_xyzw(R)),
-        ])
+        rec.send_columns(
+            ELLIPSOID_ENTITY,
+            indexes=idx,
+            columns=[
+                cols.column(E, "half_sizes", half),
+                cols.column(E, "centers", self._tpos[:n]),
+                cols.column(E, "quaternions", _mat_to_xyzw(R)),
+            ],
+        )
 
         rec.set_time("step", sequence=int(self._stepbuf[n - 1]))
         rec.set_time("sim_time", duration=np.timedelta64(int(ns[-1]), "ns"))
-        rec.log("world/target_path/actual",
-                rr.LineStrips3D([self._trail[: self._ntrail]], radii=0.006, colors=[[220, 60, 60, 255]],
-                                labels=["actual target path"]))
+        rec.log(
+            "world/target_path/actual",
+            rr.LineStrips3D(
+                [self._trail[: self._ntrail]], radii=0.006, colors=[[220, 60, 60, 255]], labels=["actual target path"]
+            ),
+        )
         self._i = 0
         rec.flush()
 
@@ -485,8 +556,9 @@ class RerunRecorder(Recorder):
         except np.linalg.LinAlgError:
             half, R = np.ones((len(M), 3)), np.broadcast_to(np.eye(3), (len(M), 3, 3)).copy()
             ok[:] = False
-        drawn = np.minimum(np.nan_to_num(half * self.scale_used, nan=0.0, posinf=ELLIPSOID_MAX_DRAWN),
-                           ELLIPSOID_MAX_DRAWN)
+        drawn = np.minimum(
+            np.nan_to_num(half * self.scale_used, nan=0.0, posinf=ELLIPSOID_MAX_DRAWN), ELLIPSOID_MAX_DRAWN
+        )
         drawn[~ok] = 0.0
         R[~ok] = np.eye(3)
         return drawn, R
@@ -527,13 +599,15 @@ def _rerun_shape(s: GeomShape, fill_mode):
         half = [sz[0], sz[0], sz[0]] if s.kind == "sphere" else sz
         return rr.Ellipsoids3D(half_sizes=[half], centers=[s.pos], quaternions=q, colors=color, fill_mode=fill_mode)
     if s.kind == "cylinder":
-        return rr.Cylinders3D(lengths=[2 * sz[1]], radii=[sz[0]], centers=[s.pos], quaternions=q, colors=color,
-                              fill_mode=fill_mode)
+        return rr.Cylinders3D(
+            lengths=[2 * sz[1]], radii=[sz[0]], centers=[s.pos], quaternions=q, colors=color, fill_mode=fill_mode
+        )
     if s.kind == "capsule":
         # Rerun's capsule runs from its origin along +z; MuJoCo's is centred on the geom origin.
         start = s.pos - _quat_rotate(s.quat, np.array([0.0, 0.0, sz[1]]))
-        return rr.Capsules3D(lengths=[2 * sz[1]], radii=[sz[0]], translations=[start], quaternions=q, colors=color,
-                             fill_mode=fill_mode)
+        return rr.Capsules3D(
+            lengths=[2 * sz[1]], radii=[sz[0]], translations=[start], quaternions=q, colors=color, fill_mode=fill_mode
+        )
     if s.kind == "mesh":
         verts = np.array([s.pos + _quat_rotate(s.quat, v) for v in s.vertices])
         return rr.Mesh3D(vertex_positions=verts, triangle_indices=s.faces, albedo_factor=color[0])

@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.stats import qmc
 
-from .errors import UnreachableError
+from ..errors import UnreachableError
 from .grasp import desired_ee_poses
 from .kinematics import ChainModel
 from .lie import check_unit_quat, quat_to_mat, so3_log
@@ -134,8 +134,15 @@ def grasp_configuration(
     branches = (branch,) * chain.n_arms if isinstance(branch, int) else tuple(branch)
     if len(branches) != chain.n_arms or any(b < 0 for b in branches):
         raise ValueError(f"branch must be a non-negative int or one per arm ({chain.n_arms}), got {branch!r}")
-    key = (branches, id(chain.robot), tuple(np.asarray(target_pos, float).round(15)), tuple(np.asarray(target_quat, float)),
-           n_seeds, iters, seed)
+    key = (
+        branches,
+        id(chain.robot),
+        tuple(np.asarray(target_pos, float).round(15)),
+        tuple(np.asarray(target_quat, float)),
+        n_seeds,
+        iters,
+        seed,
+    )
     if key in _CACHE:
         theta, worst = _CACHE[key]
         return theta.copy(), worst
@@ -153,7 +160,8 @@ def grasp_configuration(
         if b >= len(minima):
             raise UnreachableError(
                 f"arm {chain.robot.arms[arm].name!r}: grasp branch {b} requested, but only {len(minima)} "
-                f"minimum-norm branches were found (valid: 0 to {len(minima) - 1})")
+                f"minimum-norm branches were found (valid: 0 to {len(minima) - 1})"
+            )
         th, res = minima[b]
         theta[chain.slices[arm]] = th
         worst = max(worst, res)

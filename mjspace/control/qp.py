@@ -31,7 +31,7 @@ import osqp
 import scipy.sparse as sp
 
 from ..errors import ConfigError
-from .base import Command, TaskModel, TaskTerms
+from .task import Command, TaskModel, TaskTerms
 
 __all__ = ["QPController", "QPProblem", "build_qp", "RELAX_TOL"]
 
@@ -69,8 +69,14 @@ def internal_basis(G: np.ndarray) -> np.ndarray:
     return Q[:, G.shape[0] :]
 
 
-def build_qp(terms: TaskTerms, w_diag: np.ndarray, rate_limit: np.ndarray, alpha: float, rho: float,
-             internal: np.ndarray | None = None) -> QPProblem:
+def build_qp(
+    terms: TaskTerms,
+    w_diag: np.ndarray,
+    rate_limit: np.ndarray,
+    alpha: float,
+    rho: float,
+    internal: np.ndarray | None = None,
+) -> QPProblem:
     """Compose the cost, the slacked equality and the bounds from the task terms.
 
     `internal` is internal_basis(terms.G) if the caller has it already (the controller caches it).
@@ -154,9 +160,19 @@ class _Osqp:
             self._u = np.concatenate([qp.b_eq, qp.ub])
             self.solver = osqp.OSQP()
             # Copies: OSQP 1.1 was seen writing into the arrays passed to setup (ECOSYSTEM.md).
-            self.solver.setup(P.copy(), qp.q.copy(), A.copy(), self._l.copy(), self._u.copy(), eps_abs=self.eps,
-                              eps_rel=self.eps, polishing=self.polishing, warm_starting=True, verbose=False,
-                              max_iter=20000)
+            self.solver.setup(
+                P.copy(),
+                qp.q.copy(),
+                A.copy(),
+                self._l.copy(),
+                self._u.copy(),
+                eps_abs=self.eps,
+                eps_rel=self.eps,
+                polishing=self.polishing,
+                warm_starting=True,
+                verbose=False,
+                max_iter=20000,
+            )
             self._P = qp.P_diag.copy()
         else:
             l, u = self._l, self._u
@@ -196,8 +212,12 @@ class _Daqp:
     def solve(self, qp: QPProblem):
         me, nv = qp.A_eq.shape[0], qp.nv
         A = np.ascontiguousarray(qp.A_eq)
-        if self.model is None or qp.A_eq.shape != self._shape or not np.array_equal(qp.P_diag, self._P) \
-                or not (np.array_equal(qp.lb, self._lb) and np.array_equal(qp.ub, self._ub)):
+        if (
+            self.model is None
+            or qp.A_eq.shape != self._shape
+            or not np.array_equal(qp.P_diag, self._P)
+            or not (np.array_equal(qp.lb, self._lb) and np.array_equal(qp.ub, self._ub))
+        ):
             big = self.BIG
             self._shape, self._P, self._lb, self._ub = qp.A_eq.shape, qp.P_diag.copy(), qp.lb.copy(), qp.ub.copy()
             self._bu = np.concatenate([np.minimum(qp.ub, big), qp.b_eq])
@@ -255,8 +275,7 @@ class QPController:
             if peak > 1.0:
                 thetadot = thetadot / peak
             miss = float(np.linalg.norm(terms.J @ thetadot - terms.rhs))
-            return Command(thetadot=thetadot, status="fallback", iterations=iters, equality_miss=miss,
-                           relaxed=True)
+            return Command(thetadot=thetadot, status="fallback", iterations=iters, equality_miss=miss, relaxed=True)
         thetadot, slack, s_n = qp.split(x)
         # solver tolerance may overshoot a bound by ~eps
         thetadot = np.minimum(np.maximum(thetadot, qp.lb[:n]), qp.ub[:n])
@@ -266,5 +285,11 @@ class QPController:
         r = qp.A_eq[:, n + 6 : n + 12] @ slack + qp.A_eq[:, n + 12 + ni :] @ s_n  # G^T s + U_n s_n
         miss = math.sqrt(float(r @ r))
         relaxed = miss > RELAX_TOL
-        return Command(thetadot=thetadot, status="relaxed" if relaxed else "solved", iterations=iters,
-                       equality_miss=miss, relaxed=relaxed, slack=slack)
+        return Command(
+            thetadot=thetadot,
+            status="relaxed" if relaxed else "solved",
+            iterations=iters,
+            equality_miss=miss,
+            relaxed=relaxed,
+            slack=slack,
+        )

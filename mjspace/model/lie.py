@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import QuaternionError
+from ..errors import QuaternionError
 
 __all__ = [
     "skew",

@@ -39,7 +39,7 @@ def _stats(ns: list[int] | np.ndarray) -> dict:
 
 
 def _scenario(duration: float, **controller):
-    from .scenario_io import load_scenario
+    from ..scenario.toml_io import load_scenario
 
     sc = load_scenario("circle")
     sc = dataclasses.replace(sc, trajectory=dataclasses.replace(sc.trajectory, duration=duration))
@@ -50,7 +50,7 @@ def _scenario(duration: float, **controller):
 
 def _closed_loop(duration: float, record_states: bool):
     """One closed-loop run with the logs off; returns (rtf, states seen by the controller, summary)."""
-    from .loop import Simulation
+    from ..sim.loop import Simulation
 
     sim = Simulation(_scenario(duration))
     states = []
@@ -65,10 +65,16 @@ def _closed_loop(duration: float, record_states: bool):
     res = sim.run()
     status = res.trace.rows.get("status", [])
     ct = res.trace.array("control_time")[:-1] * 1e9  # the last row has no command
-    info = {"ended": res.ended, "sim_time_s": res.sim_time, "wall_s": res.wall_time,
-            "steps_relaxed": int(sum(s == "relaxed" for s in status)),
-            "steps_fallback": int(sum(s == "fallback" for s in status)), "steps": len(status),
-            "solver": sim.task.settings.solver, "control_time": _stats(ct)}
+    info = {
+        "ended": res.ended,
+        "sim_time_s": res.sim_time,
+        "wall_s": res.wall_time,
+        "steps_relaxed": int(sum(s == "relaxed" for s in status)),
+        "steps_fallback": int(sum(s == "fallback" for s in status)),
+        "steps": len(status),
+        "solver": sim.task.settings.solver,
+        "control_time": _stats(ct),
+    }
     return res.sim_time / res.wall_time, states, info
 
 
@@ -82,8 +88,8 @@ def _logs_on(duration: float):
     try:
         import rerun  # noqa: F401
 
-        from .recorders import McapRecorder, RerunRecorder  # noqa: F401
-        from .runner import execute
+        from ..recorders import McapRecorder, RerunRecorder  # noqa: F401
+        from ..sim.runner import execute
     except Exception as exc:
         return None, None, f"recorders unavailable: {type(exc).__name__}: {exc}"
     with tempfile.TemporaryDirectory(prefix="mjspace-bench-") as tmp:
@@ -110,8 +116,8 @@ def _time_sequence(fn, items, repeats: int, warm: int = 20) -> list[int]:
 
 def _steps(states, repeats, **controller):  # noqa: C901
     """Per-part timings of the control step over the recorded states, for one controller config."""
-    from .controllers import make_controller
-    from .loop import Simulation
+    from ..control import make_controller
+    from ..sim.loop import Simulation
 
     sim = Simulation(_scenario(1.0, **controller))
     task, ctrl = sim.task, make_controller(sim.task)
@@ -124,7 +130,10 @@ def _steps(states, repeats, **controller):  # noqa: C901
     def model(s):
         task.terms(*s, False)
 
-    out = {"step": _stats(_time_sequence(full, states, repeats)), "model": _stats(_time_sequence(model, states, repeats))}
+    out = {
+        "step": _stats(_time_sequence(full, states, repeats)),
+        "model": _stats(_time_sequence(model, states, repeats)),
+    }
 
     grads = []
     for _ in range(repeats):
@@ -159,8 +168,8 @@ def _steps(states, repeats, **controller):  # noqa: C901
 
 def _solvers(states, repeats):
     """OSQP and DAQP on the same QPs (built once from the recorded states), each warm-started."""
-    from .controllers import qp as qpmod
-    from .loop import Simulation
+    from ..control import qp as qpmod
+    from ..sim.loop import Simulation
 
     sim = Simulation(_scenario(1.0))
     task = sim.task
@@ -177,8 +186,12 @@ def _solvers(states, repeats):
             xs.append(None if x is None else x.copy())
             iters.append(it)
         t = _time_sequence(backend.solve, qps, repeats, warm=0)
-        res[name] = {**_stats(t), "iterations_median": float(np.median(iters)), "iterations_max": int(max(iters)),
-                     "failed": int(sum(x is None for x in xs))}
+        res[name] = {
+            **_stats(t),
+            "iterations_median": float(np.median(iters)),
+            "iterations_max": int(max(iters)),
+            "failed": int(sum(x is None for x in xs)),
+        }
         sols[name] = xs
     n = qps[0].n
     both = [(a, b) for a, b in zip(sols["osqp"], sols["daqp"]) if a is not None and b is not None]
@@ -191,8 +204,8 @@ def _solvers(states, repeats):
 
 
 def _reference(states, n_ref: int):
-    from .controllers import make_controller
-    from .loop import Simulation
+    from ..control import make_controller
+    from ..sim.loop import Simulation
 
     sim = Simulation(_scenario(1.0, gradient="reference"))
     task, ctrl = sim.task, make_controller(sim.task)
@@ -209,7 +222,7 @@ def _reference(states, n_ref: int):
 def _mj_step(n: int):
     import mujoco
 
-    from .loop import Simulation
+    from ..sim.loop import Simulation
 
     sim = Simulation(_scenario(1.0))
     sim.reset()
@@ -238,8 +251,8 @@ def _mink(n: int):
     try:
         import mujoco
 
-        from .loop import Simulation
-        from .plant import DEFAULT_MODEL
+        from ..sim.loop import Simulation
+        from ..sim.plant import DEFAULT_MODEL
 
         m = mujoco.MjModel.from_xml_path(str(DEFAULT_MODEL))
         sim = Simulation(_scenario(1.0))
@@ -275,7 +288,7 @@ def _mink(n: int):
 
 def run_bench(repeats: int | None = None, quick: bool = False, progress=None) -> dict:
     """Every measurement, as one flat-ish dict (see the module docstring)."""
-    from .scenario_io import load_scenario
+    from ..scenario.toml_io import load_scenario
 
     say = progress or (lambda msg: None)
     repeats = repeats or (2 if quick else 5)
@@ -357,7 +370,9 @@ def _profile(d: dict) -> dict:
         "kinematics_momentum_J": p["kinematics_momentum_J"],
         "manipulability_M_mw_ms": p["manipulability_M_mw_ms"],
         "sigma_min": p["sigma_min"],
-        "terms_rest_pose_error_G_rhs_H": model - p["kinematics_momentum_J"] - p["manipulability_M_mw_ms"]
+        "terms_rest_pose_error_G_rhs_H": model
+        - p["kinematics_momentum_J"]
+        - p["manipulability_M_mw_ms"]
         - p["sigma_min"],
         "gradient_exact": d["gradient"]["median_us"],
         "qp_build": p["qp_build"],
@@ -371,13 +386,19 @@ def _table(r: dict) -> str:
         return "n/a" if x is None else (f"{x:10.1f}{unit}" if isinstance(x, float) else f"{x!s:>10}")
 
     rows = [
-        (f"control step ({r['solver']}, {r['index']}, {r['gradient']} gradient)", f(r["control_step_median_us"]),
-         f(r["control_step_p95_us"])),
+        (
+            f"control step ({r['solver']}, {r['index']}, {r['gradient']} gradient)",
+            f(r["control_step_median_us"]),
+            f(r["control_step_p95_us"]),
+        ),
         ("  model (FK, J, momentum, G, e, M)", f(r["model_median_us"]), ""),
         ("  gradient (exact)", f(r["gradient_median_us"]), ""),
         ("  QP (build + solve)", f(r["qp_median_us"]), ""),
-        ("control step, in the closed loop (trace)", f(r["closed_loop_control_step_median_us"]),
-         f(r["closed_loop_control_step_p95_us"])),
+        (
+            "control step, in the closed loop (trace)",
+            f(r["closed_loop_control_step_median_us"]),
+            f(r["closed_loop_control_step_p95_us"]),
+        ),
         ("control step, daqp", f(r["control_step_daqp_median_us"]), f(r["control_step_daqp_p95_us"])),
         ("control step, osqp", f(r["control_step_osqp_median_us"]), f(r["control_step_osqp_p95_us"])),
         ("reference step (42 evaluations)", f(r["reference_step_median_us"]), ""),
@@ -389,8 +410,11 @@ def _table(r: dict) -> str:
         ("DAQP solve", f(r["daqp_solve_median_us"]), f(r["daqp_solve_p95_us"])),
         ("  |thetadot_osqp - thetadot_daqp| max [rad/s]", f"{r['osqp_daqp_max_abs_diff']!s:>13}", ""),
         (f"mj_step ({r['mj_step_integrator']})", f(r["mj_step_median_us"]), ""),
-        (f"  plant per control step ({r['plant_substeps_per_control_step']} mj_step)",
-         f(r["plant_per_control_step_us"]), ""),
+        (
+            f"  plant per control step ({r['plant_substeps_per_control_step']} mj_step)",
+            f(r["plant_per_control_step_us"]),
+            "",
+        ),
         ("closed-loop RTF, logs off", f(r["rtf_logs_off"], "x"), ""),
         ("closed-loop RTF, logs on", f(r["rtf_logs_on"], "x"), r["logs_on_reason"] or ""),
         ("logging cost (rtf off / on)", f(r["logging_cost_ratio"], "x"), ""),
@@ -402,8 +426,10 @@ def _table(r: dict) -> str:
     lines += [f"{a:{w}}  {b:>13}  {c}" for a, b, c in rows]
     lines.append("profile (median us): " + ", ".join(f"{k} {v:.1f}" for k, v in r["profile_us"].items()))
     cl = r["closed_loop"]
-    lines.append(f"closed loop ({cl['solver']}): {cl['steps']} steps, {cl['steps_relaxed']} relaxed, "
-                 f"{cl['steps_fallback']} fallback, ended {cl['ended']}")
+    lines.append(
+        f"closed loop ({cl['solver']}): {cl['steps']} steps, {cl['steps_relaxed']} relaxed, "
+        f"{cl['steps_fallback']} fallback, ended {cl['ended']}"
+    )
     return "\n".join(lines)
 
 

@@ -36,8 +36,14 @@ def _stats(x: np.ndarray) -> dict:
     x = np.asarray(x, dtype=float)
     if x.size == 0:
         return {}
-    return {"initial": _f(x[0]), "final": _f(x[-1]), "min": _f(np.nanmin(x)), "max": _f(np.nanmax(x)),
-            "mean": _f(np.nanmean(x)), "final_over_initial": _f(x[-1] / x[0]) if x[0] else None}
+    return {
+        "initial": _f(x[0]),
+        "final": _f(x[-1]),
+        "min": _f(np.nanmin(x)),
+        "max": _f(np.nanmax(x)),
+        "mean": _f(np.nanmean(x)),
+        "final_over_initial": _f(x[-1] / x[0]) if x[0] else None,
+    }
 
 
 def _err(x: np.ndarray) -> dict:
@@ -53,8 +59,11 @@ def _feasibility(r: np.ndarray, limit: float) -> dict | None:
     r = r[np.isfinite(r)] if r.size else r
     if r.size == 0:
         return None
-    return {"min_max_rate_median": _f(np.median(r)), "min_max_rate_max": _f(r.max()),
-            "fraction_infeasible_at_limit": _f(np.mean(r > limit))}
+    return {
+        "min_max_rate_median": _f(np.median(r)),
+        "min_max_rate_max": _f(r.max()),
+        "fraction_infeasible_at_limit": _f(np.mean(r > limit)),
+    }
 
 
 def build_summary(result, sim, scenario_dict: dict, wall_setup: float = 0.0) -> dict:
@@ -85,21 +94,28 @@ def build_summary(result, sim, scenario_dict: dict, wall_setup: float = 0.0) -> 
         "index": index,
         "ended": result.ended,
         "valid": valid,
-        "invalid_reason": None if valid else (
-            "weld torn" if torn else (result.fault.cause if result.fault else result.ended)),
-        "stopped_at": None if result.ended == "completed" else {
+        "invalid_reason": None
+        if valid
+        else ("weld torn" if torn else (result.fault.cause if result.fault else result.ended)),
+        "stopped_at": None
+        if result.ended == "completed"
+        else {
             "step": result.fault.step if result.fault else result.steps - 1,
             "time": result.fault.time if result.fault else result.sim_time,
-            "cause": result.fault.cause if result.fault else "interrupted (Ctrl-C or SIGTERM)"},
+            "cause": result.fault.cause if result.fault else "interrupted (Ctrl-C or SIGTERM)",
+        },
         "parameters": scenario_dict,
         "plant": {**result.params, "model_hash": sim.plant.model_hash, "model_path": str(sim.plant.model_path)},
         "versions": package_versions(),
         "steps": result.steps,
         "sim_time": _f(result.sim_time),
         "manipulability": {"index": m_key, **_stats(a(m_key)), "mw": _stats(a("mw")), "ms": _stats(a("ms"))},
-        "tracking": {"position_m": _err(tp), "orientation_rad": _err(trot),
-                     "position_on_relaxed_steps_m": _err(tp[relaxed]) if relaxed.any() else {"max": None, "rms": None},
-                     "position_on_solved_steps_m": _err(tp[~relaxed]) if len(tp) else {"max": None, "rms": None}},
+        "tracking": {
+            "position_m": _err(tp),
+            "orientation_rad": _err(trot),
+            "position_on_relaxed_steps_m": _err(tp[relaxed]) if relaxed.any() else {"max": None, "rms": None},
+            "position_on_solved_steps_m": _err(tp[~relaxed]) if len(tp) else {"max": None, "rms": None},
+        },
         "joint_rates": {
             "limit": limit,
             "max_commanded": _f(np.abs(cmd[active]).max()) if active.any() else None,
@@ -115,15 +131,22 @@ def build_summary(result, sim, scenario_dict: dict, wall_setup: float = 0.0) -> 
             "damped_steps": int((a("damping") > 0).sum()),
             "feasibility": _feasibility(a("min_max_rate"), limit),
         },
-        "welds": {"max_position_m": _f(weld_p.max()) if len(weld_p) else None,
-                  "max_rotation_rad": _f(weld_r.max()) if len(weld_r) else None,
-                  "tear_bound_m": sc.plant.weld_tear_pos, "tear_bound_rad": sc.plant.weld_tear_rot, "torn": torn},
-        "momentum": {"max_abs_P": _f(np.linalg.norm(hp[:, :3], axis=1).max()) if len(hp) else None,
-                     "max_abs_L": _f(np.linalg.norm(hp[:, 3:], axis=1).max()) if len(hp) else None,
-                     "L_about": "system centre of mass"},
-        "validation": {"passed": bool(checks) and all(c.passed for c in checks),
-                       "checks": [{k: (_f(v) if isinstance(v, float) else v) for k, v in c.to_dict().items()}
-                                  for c in checks]},
+        "welds": {
+            "max_position_m": _f(weld_p.max()) if len(weld_p) else None,
+            "max_rotation_rad": _f(weld_r.max()) if len(weld_r) else None,
+            "tear_bound_m": sc.plant.weld_tear_pos,
+            "tear_bound_rad": sc.plant.weld_tear_rot,
+            "torn": torn,
+        },
+        "momentum": {
+            "max_abs_P": _f(np.linalg.norm(hp[:, :3], axis=1).max()) if len(hp) else None,
+            "max_abs_L": _f(np.linalg.norm(hp[:, 3:], axis=1).max()) if len(hp) else None,
+            "L_about": "system centre of mass",
+        },
+        "validation": {
+            "passed": bool(checks) and all(c.passed for c in checks),
+            "checks": [{k: (_f(v) if isinstance(v, float) else v) for k, v in c.to_dict().items()} for c in checks],
+        },
         "timing": {
             "wall_time_s": _f(result.wall_time),
             "setup_time_s": _f(wall_setup),

@@ -11,11 +11,11 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from .kinematics import ChainModel
-from .lie import quat_to_mat
-from .momentum import MomentumModel
+from ..model.kinematics import ChainModel
+from ..model.lie import quat_to_mat
+from ..model.momentum import MomentumModel
+from ..robot.description import paper_robot
 from .plant import DEFAULT_MODEL, Plant
-from .robot import paper_robot
 
 __all__ = ["model_report"]
 
@@ -43,8 +43,11 @@ def model_report(model_path: Path | None = None, n_states: int = 20, seed: int =
         st = plant.state()
         kin = chain.fk1(pb, quat_to_mat(q), th)
         for k, sid in enumerate(plant.ee_sites):
-            fk_err = max(fk_err, np.abs(d.site_xpos[sid] - kin.ee_p[0, k]).max(),
-                         np.abs(d.site_xmat[sid].reshape(3, 3) - kin.ee_R[0, k]).max())
+            fk_err = max(
+                fk_err,
+                np.abs(d.site_xpos[sid] - kin.ee_p[0, k]).max(),
+                np.abs(d.site_xmat[sid].reshape(3, 3) - kin.ee_R[0, k]).max(),
+            )
         # Robot without the (resting) target: compare with MuJoCo's base subtree about its COM.
         mujoco.mj_subtreeVel(m, d)
         b = plant.base_body

@@ -16,12 +16,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .lie import mat_to_quat, rot_x, rot_z
-from .robot import Arm, Robot
+from ..model.lie import mat_to_quat, rot_x, rot_z
+from ..robot.description import Arm, Robot
 
 __all__ = ["PlantSettings", "robot_xml", "scene_xml", "write_mjcf", "MJCF_DIR", "ROBOT_FILE", "SCENE_FILE"]
 
-MJCF_DIR = Path(__file__).resolve().parent.parent / "mjcf"
+MJCF_DIR = Path(__file__).resolve().parents[2] / "mjcf"  # the repository's mjcf/
 ROBOT_FILE = "space_robot.xml"
 SCENE_FILE = "scene.xml"
 
@@ -72,8 +72,8 @@ def servo_gains(robot: Robot, theta: np.ndarray | None, tau: float, with_target:
     wrist gains (joints 5-7) come out 70 to 320 times smaller). 1/(M^-1)_jj is the inertia joint j
     feels when every other joint is free.
     """
-    from .kinematics import ChainModel
-    from .momentum import MomentumModel
+    from ..model.kinematics import ChainModel
+    from ..model.momentum import MomentumModel
 
     chain = ChainModel(robot)
     theta = np.zeros(chain.n) if theta is None else np.asarray(theta, float)
@@ -94,9 +94,7 @@ def _arm_xml(arm: Arm, indent: str) -> list[str]:
         p, q = _link_origin(row.alpha, row.a, row.d, row.offset)
         lines.append(f'{ind}<body name="{arm.name}/link{i + 1}" pos="{_v(p)}" quat="{_v(q)}">')
         ind2 = ind + "  "
-        lines.append(
-            f'{ind2}<inertial pos="{_v(link.com)}" mass="{_f(link.mass)}" diaginertia="{_v(link.inertia)}"/>'
-        )
+        lines.append(f'{ind2}<inertial pos="{_v(link.com)}" mass="{_f(link.mass)}" diaginertia="{_v(link.inertia)}"/>')
         lines.append(f'{ind2}<joint name="{arm.name}/joint{i + 1}"/>')
         lines.append(f'{ind2}<geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>')
         if i + 1 < n:
@@ -108,14 +106,18 @@ def _arm_xml(arm: Arm, indent: str) -> list[str]:
             lines.append(f'{ind2}<geom class="link_visual" fromto="0 0 -0.084 0 0 0"/>')
             lines.append(f'{ind2}<site name="{arm.name}/ee" class="ee"/>')
         ind = ind2
-    for i in range(n):
+    for _ in range(n):
         ind = ind[:-2]
         lines.append(f"{ind}</body>")
     return lines
 
 
-def robot_xml(robot: Robot, settings: PlantSettings = PlantSettings(), keyframe: np.ndarray | None = None,
-              target_pos=(2.5, 0.0, 0.0)) -> str:
+def robot_xml(
+    robot: Robot,
+    settings: PlantSettings = PlantSettings(),
+    keyframe: np.ndarray | None = None,
+    target_pos=(2.5, 0.0, 0.0),
+) -> str:
     """The robot file: base, arms, target, welds, joint-rate servos, grasp keyframe."""
     kv = servo_gains(robot, keyframe, settings.servo_time_constant)
     b, t = robot.base, robot.target
@@ -178,7 +180,8 @@ def robot_xml(robot: Robot, settings: PlantSettings = PlantSettings(), keyframe:
     for arm in robot.arms:
         g = arm.grasp
         L.append(
-            f'      <site name="target/grasp_{arm.name}" class="grasp" pos="{_v(g[:3, 3])}" quat="{_v(mat_to_quat(g[:3, :3]))}"/>'
+            f'      <site name="target/grasp_{arm.name}" class="grasp" pos="{_v(g[:3, 3])}" '
+            f'quat="{_v(mat_to_quat(g[:3, :3]))}"/>'
         )
     L.append("    </body>")
     L.append("  </worldbody>")
@@ -190,16 +193,23 @@ def robot_xml(robot: Robot, settings: PlantSettings = PlantSettings(), keyframe:
     L.append("  </equality>")
     L.append("")
     L.append("  <!-- Joint-rate servos: torque = kv (act - qdot) [N m], with act the rate set-point ctrl [rad/s]")
-    L.append(f"       through a first-order filter of {_f(settings.command_filter)} s (a drive's command shaping: without it")
+    L.append(
+        f"       through a first-order filter of {_f(settings.command_filter)} s (a drive's command shaping: without it"
+    )
     L.append("       each 10 ms command step hit the joints with kv x (step) and RK4 lost momentum at every step);")
-    L.append(f"       kv = apparent joint inertia (target attached) at the grasp keyframe / {_f(settings.servo_time_constant)} s. -->")
+    L.append(
+        "       kv = apparent joint inertia (target attached) at the grasp keyframe / "
+        f"{_f(settings.servo_time_constant)} s. -->"
+    )
     L.append("  <actuator>")
     k = 0
     for arm in robot.arms:
         for j in range(arm.n_joints):
             g = f"{kv[k]:.4g}"
-            L.append(f'    <general name="{arm.name}/joint{j + 1}" joint="{arm.name}/joint{j + 1}" dyntype="filter" '
-                     f'dynprm="{_f(settings.command_filter)}" gainprm="{g}" biastype="affine" biasprm="0 0 -{g}"/>')
+            L.append(
+                f'    <general name="{arm.name}/joint{j + 1}" joint="{arm.name}/joint{j + 1}" dyntype="filter" '
+                f'dynprm="{_f(settings.command_filter)}" gainprm="{g}" biastype="affine" biasprm="0 0 -{g}"/>'
+            )
             k += 1
     L.append("  </actuator>")
     if keyframe is not None:
@@ -238,9 +248,9 @@ def scene_xml() -> str:
 
 def write_mjcf(directory: Path = MJCF_DIR, settings: PlantSettings = PlantSettings()) -> list[Path]:
     """Regenerate the committed MJCF files (keyframe from the minimum-norm grasp)."""
-    from .ik import grasp_configuration
-    from .kinematics import ChainModel
-    from .robot import paper_robot
+    from ..model.ik import grasp_configuration
+    from ..model.kinematics import ChainModel
+    from ..robot.description import paper_robot
 
     robot = paper_robot()
     theta, _ = grasp_configuration(ChainModel(robot), (2.5, 0.0, 0.0))

@@ -30,8 +30,15 @@ from .kinematics import ChainModel
 from .lie import quat_rate_matrix, quat_to_mat, so3_exp
 from .momentum import MomentumModel, generalized_jacobian
 
-__all__ = ["ManipulabilityModel", "manipulability_matrix", "index_w", "index_s", "INDICES", "ChainEvaluator",
-           "ChainState"]
+__all__ = [
+    "ManipulabilityModel",
+    "manipulability_matrix",
+    "index_w",
+    "index_s",
+    "INDICES",
+    "ChainEvaluator",
+    "ChainState",
+]
 
 INDICES = ("mw", "ms")
 DEFAULT_STEP = 1e-6  # central-difference step [rad] or [m]; error budget in tests/test_manipulability.py
@@ -296,8 +303,32 @@ class ChainState:
         J (6N, n) generalized Jacobian (point form), GT (6N, 6) = G^T at the state's target
     """
 
-    __slots__ = ("base_p", "base_R", "frames", "ee_p", "ee_R", "target_p", "target_R", "S", "Xi", "H", "LI", "K",
-                 "Js", "T6", "Te", "J", "r", "GT", "JJt", "L", "Z", "Y", "M", "_Jm")
+    __slots__ = (
+        "base_p",
+        "base_R",
+        "frames",
+        "ee_p",
+        "ee_R",
+        "target_p",
+        "target_R",
+        "S",
+        "Xi",
+        "H",
+        "LI",
+        "K",
+        "Js",
+        "T6",
+        "Te",
+        "J",
+        "r",
+        "GT",
+        "JJt",
+        "L",
+        "Z",
+        "Y",
+        "M",
+        "_Jm",
+    )
 
     def __init__(self):
         self.JJt = self.L = self.Z = self.Y = self.M = self._Jm = None
@@ -490,9 +521,13 @@ class ChainEvaluator:
             m = s**-0.5
             scale = -(s**-1.5)  # dm = -1/2 s^-3/2 dF, dF = 2 (...)
             a, b = u.tolist(), Mu.tolist()
-            g_xb[3:] = (-scale) * np.array([a[1] * b[2] - a[2] * b[1] + a[4] * b[5] - a[5] * b[4],
-                                            a[2] * b[0] - a[0] * b[2] + a[5] * b[3] - a[3] * b[5],
-                                            a[0] * b[1] - a[1] * b[0] + a[3] * b[4] - a[4] * b[3]])
+            g_xb[3:] = (-scale) * np.array(
+                [
+                    a[1] * b[2] - a[2] * b[1] + a[4] * b[5] - a[5] * b[4],
+                    a[2] * b[0] - a[0] * b[2] + a[5] * b[3] - a[3] * b[5],
+                    a[0] * b[1] - a[1] * b[0] + a[3] * b[4] - a[4] * b[3],
+                ]
+            )
             Gam = (self._w2 * (Y @ u))[:, None] * u[None, :]  # W^2 Y u u^T
         else:
             LM, info = _dpotrf(M, lower=1)

@@ -34,8 +34,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .errors import ConfigError
-from .scenario import ControllerSettings, ModelSettings, PlantOverrides, Scenario, Trajectory
+from ..errors import ConfigError
+from .settings import ControllerSettings, ModelSettings, PlantOverrides, Scenario, Trajectory
 
 __all__ = [
     "SCENARIO_DIR",
@@ -47,7 +47,7 @@ __all__ = [
     "with_overrides",
 ]
 
-SCENARIO_DIR: Path = Path(__file__).resolve().parent / "scenarios"
+SCENARIO_DIR: Path = Path(__file__).resolve().parent / "packaged"
 
 INTEGRATORS = ("Euler", "RK4", "implicit", "implicitfast")  # MuJoCo's names, case-sensitive
 
@@ -484,7 +484,7 @@ def scenario_to_toml(s: Scenario) -> str:
     """
     s = scenario_from_dict(scenario_to_dict(s), source="<Scenario>")
     d = scenario_to_dict(s)
-    lines = ["# mjspace scenario, written by mjspace.scenario_io.scenario_to_toml (all fields explicit)"]
+    lines = ["# mjspace scenario, written by mjspace.scenario.toml_io.scenario_to_toml (all fields explicit)"]
     for k in _TOP:
         lines.append(f"{k} = {_toml_value(d[k])}")
     for tname in _TABLES:

@@ -29,17 +29,28 @@ import os
 import subprocess
 import sys
 import time
-from datetime import datetime, timezone
+from collections.abc import Mapping
+from datetime import UTC, datetime
 from pathlib import Path
-from typing import Mapping
 
 import numpy as np
 
 from .experiments import READINGS, RunSpec, load_trace, plan, run_all
 
-__all__ = ["main", "reproduce", "rerender", "load_records", "claims_table", "ablation_table", "runs_table",
-           "markdown_table", "write_report",
-           "readme_section", "PAPER_SELF_MOTION_GAIN", "RULES"]
+__all__ = [
+    "main",
+    "reproduce",
+    "rerender",
+    "load_records",
+    "claims_table",
+    "ablation_table",
+    "runs_table",
+    "markdown_table",
+    "write_report",
+    "readme_section",
+    "PAPER_SELF_MOTION_GAIN",
+    "RULES",
+]
 
 PAPER_SELF_MOTION_GAIN = 0.7676  # Sec. 4.1: "m^w ... is increased by 76.76%"
 RATE_LIMIT = 0.5  # [rad/s] Sec. 4.2
@@ -53,22 +64,23 @@ TRACK_TOL = 0.01  # [m] "tracks": max target position error <= 1 cm over the run
 SINGULAR_TOL = 0.05  # Fig. 3 "falls to zero": index at the last reachable stretch <= 5 % of its maximum
 RULES = {
     "fig3": f"yes if both m^w and m^s at the last reachable stretch are <= {SINGULAR_TOL:.0%} of their maximum "
-            "and the maximum lies inside the sweep",
+    "and the maximum lies inside the sweep",
     "self_motion": f"yes if our gain is within a factor {GAIN_FACTOR} of +76.76 %; partly if positive but outside; "
-                   "no if <= 0",
+    "no if <= 0",
     "alpha": f"yes if the time-mean of m^s/m^s(0) varies by <= {ALPHA_SPREAD:.0%} (of alpha = 35's) over the "
-             "alphas > 0; no otherwise",
+    "alphas > 0; no otherwise",
     "rates": "yes if the QP commands no rate beyond 0.5 rad/s while pi and gp both command beyond it; partly if "
-             "the QP stays within but only one of pi, gp exceeds (the plant's actual rates are reported beside)",
+    "the QP stays within but only one of pi, gp exceeds (the plant's actual rates are reported beside)",
     "manip": "yes if the QP's time-mean of m^s/m^s(0) exceeds both pi's and gp's; partly if it exceeds one",
     "track": f"yes if all three methods complete validly with max target position error <= {TRACK_TOL * 100:g} cm; "
-             "partly if some do",
+    "partly if some do",
 }
 
 
 # ======================================================================================
 # reading the summaries
 # ======================================================================================
+
 
 def _get(d, *path, default=None):
     for p in path:
@@ -158,8 +170,14 @@ def _extra(extras: Mapping | None, key: str, name: str):
 # the tables (pure functions of the summaries)
 # ======================================================================================
 
-def claims_table(summaries: Mapping[str, Mapping], extras: Mapping[str, Mapping] | None = None,
-                 sweep: Mapping | None = None, reading: str = "baseline", traces: Mapping | None = None) -> list[dict]:
+
+def claims_table(
+    summaries: Mapping[str, Mapping],
+    extras: Mapping[str, Mapping] | None = None,
+    sweep: Mapping | None = None,
+    reading: str = "baseline",
+    traces: Mapping | None = None,
+) -> list[dict]:
     """The paper's claims against our runs of `reading`: a list of rows
     {id, claim, figure, ours, agree, why, rule}.
 
@@ -174,12 +192,19 @@ def claims_table(summaries: Mapping[str, Mapping], extras: Mapping[str, Mapping]
     rows = []
 
     # --- Fig. 3 ----------------------------------------------------------------------
-    row = {"id": "fig3", "claim": "m^w and m^s fall to zero as the arms stretch to the singular configuration",
-           "figure": "Fig. 3 (fig3_stretch.png)", "rule": RULES["fig3"]}
+    row = {
+        "id": "fig3",
+        "claim": "m^w and m^s fall to zero as the arms stretch to the singular configuration",
+        "figure": "Fig. 3 (fig3_stretch.png)",
+        "rule": RULES["fig3"],
+    }
     data = _get(sweep, "data") if _get(sweep, "ok") else None
     if data is None:
-        row.update(ours="sweep failed", agree="undecided",
-                   why=(str(_get(sweep, "error", default="not run")).strip().splitlines() or ["not run"])[-1])
+        row.update(
+            ours="sweep failed",
+            agree="undecided",
+            why=(str(_get(sweep, "error", default="not run")).strip().splitlines() or ["not run"])[-1],
+        )
     else:
         c = data["continuation"]
         mw, ms, x = np.asarray(c["mw"]), np.asarray(c["ms"]), np.asarray(c["x"])
@@ -187,10 +212,12 @@ def claims_table(summaries: Mapping[str, Mapping], extras: Mapping[str, Mapping]
         mn = data["min_norm"]
         mnw = np.asarray(mn["mw"])
         interior = mw.argmax() < len(mw) - 1 and ms.argmax() < len(ms) - 1
-        row["ours"] = (f"continuation from x = {x[0]:.2f} m to its reach limit x = {x[-1]:.4f} m: m^w/max = {lw:.2g}, "
-                       f"m^s/max = {ls:.2g} there (maxima at x = {x[mw.argmax()]:.2f}, {x[ms.argmax()]:.2f} m); "
-                       f"min-norm grasps reach x = {data['reach_limit']['last_reachable']:.4f} m "
-                       f"(m^w/max = {mnw[-1] / mnw.max():.2g})")
+        row["ours"] = (
+            f"continuation from x = {x[0]:.2f} m to its reach limit x = {x[-1]:.4f} m: m^w/max = {lw:.2g}, "
+            f"m^s/max = {ls:.2g} there (maxima at x = {x[mw.argmax()]:.2f}, {x[ms.argmax()]:.2f} m); "
+            f"min-norm grasps reach x = {data['reach_limit']['last_reachable']:.4f} m "
+            f"(m^w/max = {mnw[-1] / mnw.max():.2g})"
+        )
         ok = lw <= SINGULAR_TOL and ls <= SINGULAR_TOL and interior
         row["agree"] = "yes" if ok else "no"
         row["why"] = "" if ok else "the index does not fall to zero at the last reachable point"
@@ -199,8 +226,12 @@ def claims_table(summaries: Mapping[str, Mapping], extras: Mapping[str, Mapping]
     # --- Fig. 4: self-motion gain ----------------------------------------------------
     key = _k(reading, "self_motion", "qp")
     s = S("self_motion", "qp")
-    row = {"id": "self_motion", "claim": "self-motion raises m^w by 76.76 % over the min-norm initial configuration",
-           "figure": "Fig. 4 (fig4_self_motion.png)", "rule": RULES["self_motion"]}
+    row = {
+        "id": "self_motion",
+        "claim": "self-motion raises m^w by 76.76 % over the min-norm initial configuration",
+        "figure": "Fig. 4 (fig4_self_motion.png)",
+        "rule": RULES["self_motion"],
+    }
     foi = _norm_final(s, "mw")
     if foi is None:
         row.update(ours="no result", agree="undecided", why=_why(key, s) or "no m^w in the summary")
@@ -209,9 +240,11 @@ def claims_table(summaries: Mapping[str, Mapping], extras: Mapping[str, Mapping]
         dur = _get(s, "parameters", "trajectory", "duration")
         trend = _extra(extras, key, "index_trend_end_per_s")
         alpha = _get(s, "parameters", "controller", "alpha")
-        row["ours"] = (f"{_pct(gain, 2)} after {_f(dur, 'g')} s (alpha = {_f(alpha, 'g')}"
-                       f", grad log m^w: {_get(s, 'parameters', 'controller', 'normalize_gradient')}); "
-                       f"m^w/m^w(0) still changing at {_f(trend, '.3g')} /s at the end")
+        row["ours"] = (
+            f"{_pct(gain, 2)} after {_f(dur, 'g')} s (alpha = {_f(alpha, 'g')}"
+            f", grad log m^w: {_get(s, 'parameters', 'controller', 'normalize_gradient')}); "
+            f"m^w/m^w(0) still changing at {_f(trend, '.3g')} /s at the end"
+        )
         if gain <= 0:
             agree = "no"
         elif PAPER_SELF_MOTION_GAIN / GAIN_FACTOR <= gain <= PAPER_SELF_MOTION_GAIN * GAIN_FACTOR:
@@ -222,16 +255,22 @@ def claims_table(summaries: Mapping[str, Mapping], extras: Mapping[str, Mapping]
         if agree != "yes":
             why.append(f"ratio ours/paper = {gain / PAPER_SELF_MOTION_GAIN:.3g}")
             if trend is not None and trend > 1e-3:
-                why.append("m^w was still rising when the run ended (the gain depends on duration and alpha, "
-                           "which the paper does not give)")
+                why.append(
+                    "m^w was still rising when the run ended (the gain depends on duration and alpha, "
+                    "which the paper does not give)"
+                )
         if not _ok(s):
             why.append(_why(key, s))
         row.update(agree=agree if _ok(s) else f"{agree} (run invalid)", why="; ".join(why))
     rows.append(row)
 
     # --- Fig. 5: alpha -----------------------------------------------------------------
-    row = {"id": "alpha", "claim": "within an appropriate range alpha has little influence on m^s (circle)",
-           "figure": "Fig. 5 (fig5_alpha.png)", "rule": RULES["alpha"]}
+    row = {
+        "id": "alpha",
+        "claim": "within an appropriate range alpha has little influence on m^s (circle)",
+        "figure": "Fig. 5 (fig5_alpha.png)",
+        "rule": RULES["alpha"],
+    }
     runs = _alpha_runs(summaries, reading)
     vals = [(a, _norm_mean(summaries[k], "ms"), k) for a, k in runs]
     t_win = None
@@ -242,11 +281,15 @@ def claims_table(summaries: Mapping[str, Mapping], extras: Mapping[str, Mapping]
     bad = [_why(k, summaries[k]) for _, _, k in vals if not _ok(summaries[k])]
     pos = [(a, v) for a, v, _ in vals if a > 0 and v is not None]
     ref = next((v for a, v, _ in vals if a == 35.0), None)
-    row["ours"] = (", ".join(f"alpha {a:g}: {_f(v, '.4f')}" for a, v, _ in vals) + " (time-mean of m^s/m^s(0)"
-                   + (f" over the first {t_win:.2f} s, which every run covers)" if t_win is not None else ")"))
+    row["ours"] = (
+        ", ".join(f"alpha {a:g}: {_f(v, '.4f')}" for a, v, _ in vals)
+        + " (time-mean of m^s/m^s(0)"
+        + (f" over the first {t_win:.2f} s, which every run covers)" if t_win is not None else ")")
+    )
     if len(pos) < 2 or not ref:
-        row.update(agree="undecided",
-                   why="fewer than two alphas > 0 with results" + ("; " + "; ".join(bad) if bad else ""))
+        row.update(
+            agree="undecided", why="fewer than two alphas > 0 with results" + ("; " + "; ".join(bad) if bad else "")
+        )
     else:
         spread = (max(v for _, v in pos) - min(v for _, v in pos)) / ref
         a0 = next((v for a, v, _ in vals if a == 0.0), None)
@@ -256,8 +299,10 @@ def claims_table(summaries: Mapping[str, Mapping], extras: Mapping[str, Mapping]
         agree = "yes" if spread <= ALPHA_SPREAD else "no"
         why = [] if agree == "yes" else [f"spread {spread:.1%} > {ALPHA_SPREAD:.0%}"]
         if a0 is not None and abs(ref / a0 - 1) < 0.01:
-            why.append("alpha = 0 gives nearly the same m^s: the gradient term barely acts, so 'little influence' "
-                       "holds trivially")
+            why.append(
+                "alpha = 0 gives nearly the same m^s: the gradient term barely acts, so 'little influence' "
+                "holds trivially"
+            )
         if bad:
             agree += " (some runs invalid)"
             why += bad
@@ -266,8 +311,12 @@ def claims_table(summaries: Mapping[str, Mapping], extras: Mapping[str, Mapping]
 
     # --- Figs. 7, 9: joint rates -----------------------------------------------------------
     for sc, fig in (("circle", "Fig. 7 (fig7_circle_rates.png)"), ("sine", "Fig. 9 (fig9_sine_rates.png)")):
-        row = {"id": f"rates_{sc}", "claim": f"{sc}: the QP keeps |thetadot| <= 0.5 rad/s; pi and gp exceed it",
-               "figure": fig, "rule": RULES["rates"]}
+        row = {
+            "id": f"rates_{sc}",
+            "claim": f"{sc}: the QP keeps |thetadot| <= 0.5 rad/s; pi and gp exceed it",
+            "figure": fig,
+            "rule": RULES["rates"],
+        }
         mx = {m: _get(S(sc, m), "joint_rates", "max_commanded") for m in METHODS}
         act = {m: _get(S(sc, m), "joint_rates", "max_actual") for m in METHODS}
         qkey = _k(reading, sc, "qp")
@@ -276,18 +325,25 @@ def claims_table(summaries: Mapping[str, Mapping], extras: Mapping[str, Mapping]
         nfb = _get(S(sc, "qp"), "solver", "status_counts", "fallback", default=0)
         inf_q = _extra(extras, qkey, "infeasible_fraction")
         r0, rmax = _extra(extras, qkey, "min_max_rate_initial"), _extra(extras, qkey, "min_max_rate_max")
-        row["ours"] = ("max |commanded| " + ", ".join(f"{m} {_f(mx[m], '.3f')}" for m in METHODS)
-                       + " rad/s; max |actual| "
-                       + ", ".join(f"{m} {_f(act[m], '.3f')}" for m in METHODS)
-                       + f"; QP relaxed (equality missed) on {_f(nrel, 'd') if nrel is not None else 'n/a'} steps"
-                       + (f" ({relf:.1%})" if relf is not None else "")
-                       + (f", solver fallback on {nfb}" if nfb else "")
-                       + (f"; along the QP's path the task needs >= {_f(r0, '.3f')} rad/s at t = 0 and up to "
-                          f"{_f(rmax, '.3f')} rad/s (infeasible at 0.5 rad/s on {inf_q:.0%} of sampled states)"
-                          if inf_q is not None else ""))
+        row["ours"] = (
+            "max |commanded| "
+            + ", ".join(f"{m} {_f(mx[m], '.3f')}" for m in METHODS)
+            + " rad/s; max |actual| "
+            + ", ".join(f"{m} {_f(act[m], '.3f')}" for m in METHODS)
+            + f"; QP relaxed (equality missed) on {_f(nrel, 'd') if nrel is not None else 'n/a'} steps"
+            + (f" ({relf:.1%})" if relf is not None else "")
+            + (f", solver fallback on {nfb}" if nfb else "")
+            + (
+                f"; along the QP's path the task needs >= {_f(r0, '.3f')} rad/s at t = 0 and up to "
+                f"{_f(rmax, '.3f')} rad/s (infeasible at 0.5 rad/s on {inf_q:.0%} of sampled states)"
+                if inf_q is not None
+                else ""
+            )
+        )
         if any(mx[m] is None for m in METHODS):
-            row.update(agree="undecided", why="; ".join(_why(_k(reading, sc, m), S(sc, m)) for m in METHODS
-                                                        if mx[m] is None))
+            row.update(
+                agree="undecided", why="; ".join(_why(_k(reading, sc, m), S(sc, m)) for m in METHODS if mx[m] is None)
+            )
         else:
             lim = _get(S(sc, "qp"), "joint_rates", "limit", default=RATE_LIMIT)
             qp_in = _get(S(sc, "qp"), "joint_rates", "commanded_limit_violations") == 0
@@ -302,11 +358,15 @@ def claims_table(summaries: Mapping[str, Mapping], extras: Mapping[str, Mapping]
             if nrel:
                 why.append(f"the QP met the limits by relaxing the task on {nrel} steps")
             if act["qp"] is not None and act["qp"] > lim * 1.01:
-                why.append(f"the plant's joint rates under the QP reach {act['qp']:.3f} rad/s although the commands "
-                           f"stay within {lim}: the servos do not hold a command the closed chain cannot follow")
+                why.append(
+                    f"the plant's joint rates under the QP reach {act['qp']:.3f} rad/s although the commands "
+                    f"stay within {lim}: the servos do not hold a command the closed chain cannot follow"
+                )
             if inf_q:
-                why.append(f"no joint rates within {lim} rad/s meet the task on {inf_q:.0%} of the sampled states "
-                           "(linear program, experiments.min_max_rate)")
+                why.append(
+                    f"no joint rates within {lim} rad/s meet the task on {inf_q:.0%} of the sampled states "
+                    "(linear program, experiments.min_max_rate)"
+                )
             inval = [_why(_k(reading, sc, m), S(sc, m)) for m in METHODS if not _ok(S(sc, m))]
             if inval:
                 agree += " (runs invalid)"
@@ -316,8 +376,12 @@ def claims_table(summaries: Mapping[str, Mapping], extras: Mapping[str, Mapping]
 
     # --- Figs. 6b, 8b: manipulability ------------------------------------------------------
     for sc, fig in (("circle", "Fig. 6b (fig6_circle.png)"), ("sine", "Fig. 8b (fig8_sine.png)")):
-        row = {"id": f"manip_{sc}", "claim": f"{sc}: the QP keeps a higher m^s than pi and gp", "figure": fig,
-               "rule": RULES["manip"]}
+        row = {
+            "id": f"manip_{sc}",
+            "claim": f"{sc}: the QP keeps a higher m^s than pi and gp",
+            "figure": fig,
+            "rule": RULES["manip"],
+        }
         nm = {m: _norm_mean(S(sc, m), "ms") for m in METHODS}
         nf = {m: _norm_final(S(sc, m), "ms") for m in METHODS}
         t_win = None
@@ -326,21 +390,28 @@ def claims_table(summaries: Mapping[str, Mapping], extras: Mapping[str, Mapping]
             t_win, wm = _window_means(traces, keys, "ms")
             if t_win is not None:
                 nm = {m: wm[_k(reading, sc, m)] for m in METHODS}
-        row["ours"] = ("time-mean m^s/m^s(0)" + (f" over the first {t_win:.2f} s (a run stopped there)"
-                                                 if t_win is not None else "") + ": "
-                       + ", ".join(f"{m} {_f(nm[m], '.4f')}" for m in METHODS)
-                       + "; at each run's end: " + ", ".join(f"{m} {_f(nf[m], '.4f')}" for m in METHODS))
+        row["ours"] = (
+            "time-mean m^s/m^s(0)"
+            + (f" over the first {t_win:.2f} s (a run stopped there)" if t_win is not None else "")
+            + ": "
+            + ", ".join(f"{m} {_f(nm[m], '.4f')}" for m in METHODS)
+            + "; at each run's end: "
+            + ", ".join(f"{m} {_f(nf[m], '.4f')}" for m in METHODS)
+        )
         if any(nm[m] is None for m in METHODS):
-            row.update(agree="undecided", why="; ".join(_why(_k(reading, sc, m), S(sc, m)) for m in METHODS
-                                                        if nm[m] is None))
+            row.update(
+                agree="undecided", why="; ".join(_why(_k(reading, sc, m), S(sc, m)) for m in METHODS if nm[m] is None)
+            )
         else:
             beats = [m for m in ("pi", "gp") if nm["qp"] > nm[m]]
             agree = "yes" if len(beats) == 2 else ("partly" if beats else "no")
             why = [f"QP - {m} = {nm['qp'] - nm[m]:+.4f}" for m in ("pi", "gp")] if agree != "yes" else []
             eq = _get(S(sc, "qp"), "tracking", "position_m", "max")
             if eq is not None and eq > TRACK_TOL:
-                why.append(f"the QP's m^s is measured on a path that misses the reference by up to {eq * 1e3:.3g} mm "
-                           "(pi and gp follow it), so the three are not compared on the same task")
+                why.append(
+                    f"the QP's m^s is measured on a path that misses the reference by up to {eq * 1e3:.3g} mm "
+                    "(pi and gp follow it), so the three are not compared on the same task"
+                )
             inval = [_why(_k(reading, sc, m), S(sc, m)) for m in METHODS if not _ok(S(sc, m))]
             if inval:
                 agree += " (runs invalid)"
@@ -349,8 +420,12 @@ def claims_table(summaries: Mapping[str, Mapping], extras: Mapping[str, Mapping]
         rows.append(row)
 
     # --- tracking --------------------------------------------------------------------------
-    row = {"id": "track", "claim": "all three methods track the circle and the sine",
-           "figure": "Figs. 6a, 8a (fig6_circle.png, fig8_sine.png)", "rule": RULES["track"]}
+    row = {
+        "id": "track",
+        "claim": "all three methods track the circle and the sine",
+        "figure": "Figs. 6a, 8a (fig6_circle.png, fig8_sine.png)",
+        "rule": RULES["track"],
+    }
     parts, good, bad = [], 0, []
     for sc in ("circle", "sine"):
         for m in METHODS:
@@ -368,8 +443,12 @@ def claims_table(summaries: Mapping[str, Mapping], extras: Mapping[str, Mapping]
     return rows
 
 
-def ablation_table(summaries: Mapping[str, Mapping], extras: Mapping[str, Mapping] | None = None,
-                   readings=READINGS, traces: Mapping | None = None) -> list[dict]:
+def ablation_table(
+    summaries: Mapping[str, Mapping],
+    extras: Mapping[str, Mapping] | None = None,
+    readings=READINGS,
+    traces: Mapping | None = None,
+) -> list[dict]:
     """Each reading against each claim it can move: rows {claim, <reading name>: cell, ...}.
     `traces` as in :func:`claims_table` (common-window comparison when a run stopped early)."""
     names = [r.name for r in readings]
@@ -400,8 +479,12 @@ def ablation_table(summaries: Mapping[str, Mapping], extras: Mapping[str, Mappin
                     q, p, win = wm[_k(r, sc, "qp")], wm[_k(r, sc, "pi")], f" over the first {t_win:.2f} s"
             if q is None or p is None:
                 return "n/a" + status(r, sc, "qp") + status(r, sc, "pi")
-            return (f"{q - p:+.4f}{win} ({'QP higher' if q > p else 'QP not higher'})" + status(r, sc, "qp")
-                    + status(r, sc, "pi"))
+            return (
+                f"{q - p:+.4f}{win} ({'QP higher' if q > p else 'QP not higher'})"
+                + status(r, sc, "qp")
+                + status(r, sc, "pi")
+            )
+
         return f
 
     def feas(sc):
@@ -415,6 +498,7 @@ def ablation_table(summaries: Mapping[str, Mapping], extras: Mapping[str, Mappin
             frac = frac if frac is not None else (n / steps if steps else None)
             pct = _f(None if frac is None else 100 * frac, ".1f")
             return f"{n} relaxed ({pct} %), max {_f(mx, '.3f')} rad/s" + status(r, sc, "qp")
+
         return f
 
     def infeas(sc):
@@ -424,19 +508,27 @@ def ablation_table(summaries: Mapping[str, Mapping], extras: Mapping[str, Mappin
             if fr is None:
                 return "n/a" + status(r, sc, "qp")
             return f"{fr:.0%} of states; needs {_f(r0, '.3f')} rad/s at t = 0" + status(r, sc, "qp")
+
         return f
 
     def pi_over(sc):
         def f(r):
             mx = _get(S(r, sc, "pi"), "joint_rates", "max_commanded")
             return f"{_f(mx, '.3f')} rad/s" + status(r, sc, "pi")
+
         return f
 
     def track(sc):
         def f(r):
             e = [_get(S(r, sc, m), "tracking", "position_m", "max") for m in ("pi", "qp")]
-            return "pi " + _f(None if e[0] is None else 1e3 * e[0], ".3g") + " mm, qp " + _f(
-                None if e[1] is None else 1e3 * e[1], ".3g") + " mm"
+            return (
+                "pi "
+                + _f(None if e[0] is None else 1e3 * e[0], ".3g")
+                + " mm, qp "
+                + _f(None if e[1] is None else 1e3 * e[1], ".3g")
+                + " mm"
+            )
+
         return f
 
     def keys_of(r):
@@ -453,6 +545,7 @@ def ablation_table(summaries: Mapping[str, Mapping], extras: Mapping[str, Mappin
             v = [_extra(extras, k, which) for k in keys_of(r)]
             v = [x for x in v if x is not None]
             return "n/a" if not v else f"max {max(v):.3g} (budget 0.01)"
+
         return f
 
     claims = [
@@ -474,34 +567,57 @@ def ablation_table(summaries: Mapping[str, Mapping], extras: Mapping[str, Mappin
     return [{"claim": c, **{n: cell(n, fn) for n in names}} for c, fn in claims]
 
 
-def runs_table(summaries: Mapping[str, Mapping], extras: Mapping[str, Mapping] | None = None,
-               walls: Mapping[str, float] | None = None) -> list[dict]:
+def runs_table(
+    summaries: Mapping[str, Mapping],
+    extras: Mapping[str, Mapping] | None = None,
+    walls: Mapping[str, float] | None = None,
+) -> list[dict]:
     """One row per run: how it ended, validity, the momentum-validation verdict and which checks failed."""
     rows = []
     for key, s in summaries.items():
         checks = _get(s, "validation", "checks", default=[]) or []
-        failed = [f"{c['name']} ({_f(c.get('value'), '.2g')} > {_f(c.get('budget'), '.0e')})" for c in checks
-                  if not c.get("passed")]
+        failed = [
+            f"{c['name']} ({_f(c.get('value'), '.2g')} > {_f(c.get('budget'), '.0e')})"
+            for c in checks
+            if not c.get("passed")
+        ]
         stop = s.get("stopped_at") or {}
-        rows.append({
-            "run": key,
-            "ended": str(s.get("ended")) + (f" at t = {stop['time']:.3f} s" if stop.get("time") is not None else ""),
-            "valid": "yes" if s.get("valid") else f"no: {s.get('invalid_reason')}",
-            "validation": ("pass" if _get(s, "validation", "passed") else
-                           ("FAIL: " + "; ".join(failed) if failed else "n/a")),
-            "base twist err (judge / controller model)": (
-                f"{_f(_extra(extras, key, 'base_twist_err_judge'), '.2g')} / "
-                f"{_f(_extra(extras, key, 'base_twist_err_controller_model'), '.2g')}"),
-            "max err [mm]": _f(None if _get(s, "tracking", "position_m", "max") is None
-                               else 1e3 * _get(s, "tracking", "position_m", "max"), ".3g"),
-            "max rate [rad/s]": _f(_get(s, "joint_rates", "max_commanded"), ".3f"),
-            "relaxed / fallback steps": (f"{_get(s, 'solver', 'relaxed_steps')} / "
-                                         f"{_get(s, 'solver', 'status_counts', 'fallback', default=0)}"
-                                         if _get(s, "solver", "relaxed_steps") is not None else "n/a"),
-            "infeasible at limit": _f(None if _extra(extras, key, "infeasible_fraction") is None
-                                      else 100 * _extra(extras, key, "infeasible_fraction"), ".0f") + " %",
-            "wall [s]": _f((walls or {}).get(key), ".1f"),
-        })
+        rows.append(
+            {
+                "run": key,
+                "ended": str(s.get("ended"))
+                + (f" at t = {stop['time']:.3f} s" if stop.get("time") is not None else ""),
+                "valid": "yes" if s.get("valid") else f"no: {s.get('invalid_reason')}",
+                "validation": (
+                    "pass" if _get(s, "validation", "passed") else ("FAIL: " + "; ".join(failed) if failed else "n/a")
+                ),
+                "base twist err (judge / controller model)": (
+                    f"{_f(_extra(extras, key, 'base_twist_err_judge'), '.2g')} / "
+                    f"{_f(_extra(extras, key, 'base_twist_err_controller_model'), '.2g')}"
+                ),
+                "max err [mm]": _f(
+                    None
+                    if _get(s, "tracking", "position_m", "max") is None
+                    else 1e3 * _get(s, "tracking", "position_m", "max"),
+                    ".3g",
+                ),
+                "max rate [rad/s]": _f(_get(s, "joint_rates", "max_commanded"), ".3f"),
+                "relaxed / fallback steps": (
+                    f"{_get(s, 'solver', 'relaxed_steps')} / "
+                    f"{_get(s, 'solver', 'status_counts', 'fallback', default=0)}"
+                    if _get(s, "solver", "relaxed_steps") is not None
+                    else "n/a"
+                ),
+                "infeasible at limit": _f(
+                    None
+                    if _extra(extras, key, "infeasible_fraction") is None
+                    else 100 * _extra(extras, key, "infeasible_fraction"),
+                    ".0f",
+                )
+                + " %",
+                "wall [s]": _f((walls or {}).get(key), ".1f"),
+            }
+        )
     return rows
 
 
@@ -519,6 +635,7 @@ def markdown_table(rows: list[dict], columns: list[str] | None = None) -> str:
 # figures
 # ======================================================================================
 
+
 def _plt():
     import matplotlib
 
@@ -533,8 +650,9 @@ def _tag(s) -> str:
     if _ok(s):
         return ""
     stop = (s or {}).get("stopped_at") or {}
-    return f" [{(s or {}).get('ended', 'not run')}" + (f" at {stop['time']:.2f} s]" if stop.get("time") is not None
-                                                       else "]")
+    return f" [{(s or {}).get('ended', 'not run')}" + (
+        f" at {stop['time']:.2f} s]" if stop.get("time") is not None else "]"
+    )
 
 
 def _legend(ax, **kw):
@@ -543,8 +661,17 @@ def _legend(ax, **kw):
 
 
 def _note_missing(ax, key, s):
-    ax.text(0.5, 0.5, (_why(key, s) or f"{key}: no trace").replace(", invalid", "\ninvalid"), ha="center",
-            va="center", transform=ax.transAxes, fontsize=7, color="crimson", wrap=True)
+    ax.text(
+        0.5,
+        0.5,
+        (_why(key, s) or f"{key}: no trace").replace(", invalid", "\ninvalid"),
+        ha="center",
+        va="center",
+        transform=ax.transAxes,
+        fontsize=7,
+        color="crimson",
+        wrap=True,
+    )
 
 
 def _stop_marker(ax, s, tr):
@@ -558,14 +685,23 @@ def fig3(sweep: Mapping | None, path: Path) -> Path:
     data = _get(sweep, "data") if _get(sweep, "ok") else None
     if data is None:
         for ax in (a, b):
-            ax.text(0.5, 0.5, "Fig. 3 sweep failed:\n" + str(_get(sweep, "error", default="not run"))[-300:],
-                    ha="center", va="center", transform=ax.transAxes, fontsize=7, color="crimson")
+            ax.text(
+                0.5,
+                0.5,
+                "Fig. 3 sweep failed:\n" + str(_get(sweep, "error", default="not run"))[-300:],
+                ha="center",
+                va="center",
+                transform=ax.transAxes,
+                fontsize=7,
+                color="crimson",
+            )
     else:
         shapes = data.get("shapes") or []
         cols = plt.cm.viridis(np.linspace(0, 0.85, max(len(shapes), 1)))
         # one common scale: the largest semi-axis over all shown stretches is drawn 0.4 m long
-        longest = max([1.0 / np.sqrt(max(np.linalg.eigvalsh(np.asarray(sh["Mxy"])).min(), 1e-300))
-                       for sh in shapes] or [1.0])
+        longest = max(
+            [1.0 / np.sqrt(max(np.linalg.eigvalsh(np.asarray(sh["Mxy"])).min(), 1e-300)) for sh in shapes] or [1.0]
+        )
         scale = 0.4 / longest
         for sh, c in zip(shapes, cols):
             for arm in ("arm0", "arm1"):
@@ -666,8 +802,9 @@ def fig_paths(summaries, traces, scenario: str, title: str, path: Path, reading:
             _note_missing(axs[1], key, s)
             continue
         if i == 0:
-            axs[0].plot(tr["target_pos_des"][:, 0], tr["target_pos_des"][:, 1], "k--", lw=2.5, alpha=0.4,
-                        label="desired")
+            axs[0].plot(
+                tr["target_pos_des"][:, 0], tr["target_pos_des"][:, 1], "k--", lw=2.5, alpha=0.4, label="desired"
+            )
         axs[0].plot(tr["target_pos"][:, 0], tr["target_pos"][:, 1], lw=1, label=f"target, {m}")
         bp = tr["base_pos"]
         axs[1].plot(1e3 * bp[:, 0], 1e3 * bp[:, 1], lw=1, label=f"base, {m}")
@@ -753,8 +890,14 @@ def fig_ablation(summaries, traces, path: Path, readings=READINGS) -> Path:
                 tr = traces.get(key)
                 if tr is None:
                     continue
-                ax.plot(tr["time"], tr[idx] / tr[idx][0], color=f"C{j}", ls="-" if m == "qp" else ":", lw=1.2,
-                        label=f"{r.name}, {m}" + _tag(summaries.get(key)))
+                ax.plot(
+                    tr["time"],
+                    tr[idx] / tr[idx][0],
+                    color=f"C{j}",
+                    ls="-" if m == "qp" else ":",
+                    lw=1.2,
+                    label=f"{r.name}, {m}" + _tag(summaries.get(key)),
+                )
         ax.set_title(f"{sc}: {'m^w' if idx == 'mw' else 'm^s'} / initial (solid qp, dotted pi)", fontsize=9)
         ax.set_xlabel("t [s]")
         _legend(ax, fontsize=6)
@@ -780,16 +923,17 @@ def fig_base_twist(summaries, traces, extras, path: Path, scenario: str = "circl
         for i, c in enumerate("xyz"):
             ax.plot(t, tr["base_twist"][:, 3 + i], color=f"C{i}", lw=2, alpha=0.5, label=f"plant w_{c}")
             ax.plot(t, tr["base_twist_pred"][:, 3 + i], color=f"C{i}", ls="--", lw=1, label=f"judge (target in) w_{c}")
-            ax.plot(t, tr["base_twist_ctrl"][:, 3 + i], color=f"C{i}", ls=":", lw=1.5,
-                    label=f"controller model w_{c}")
+            ax.plot(t, tr["base_twist_ctrl"][:, 3 + i], color=f"C{i}", ls=":", lw=1.5, label=f"controller model w_{c}")
         ax.set_xlabel("t [s]")
         _legend(ax, fontsize=6, ncol=3)
         tw = tr["base_twist"]
         peak = np.max(np.linalg.norm(tw, axis=1)) or 1.0
-        axs[2].semilogy(t, np.linalg.norm(tw - tr["base_twist_ctrl"], axis=1) / peak + 1e-16,
-                        label=f"{r}: controller model")
-        axs[2].semilogy(t, np.linalg.norm(tw - tr["base_twist_pred"], axis=1) / peak + 1e-16, ls="--",
-                        label=f"{r}: judge")
+        axs[2].semilogy(
+            t, np.linalg.norm(tw - tr["base_twist_ctrl"], axis=1) / peak + 1e-16, label=f"{r}: controller model"
+        )
+        axs[2].semilogy(
+            t, np.linalg.norm(tw - tr["base_twist_pred"], axis=1) / peak + 1e-16, ls="--", label=f"{r}: judge"
+        )
     axs[2].axhline(0.01, color="k", ls=":", lw=1, label="budget 1 %")
     axs[2].set_title("|predicted - plant| / peak |plant| (base twist)", fontsize=9)
     axs[2].set_xlabel("t [s]")
@@ -823,8 +967,12 @@ def _figures(fig_dir: Path, summaries, traces, extras, sweep, readings=READINGS)
     made, errors = {}, {}
     jobs = {
         "fig3": lambda p: fig3(sweep, p),
-        "fig4": lambda p: fig4(summaries.get("baseline-self_motion-qp"), traces.get("baseline-self_motion-qp"),
-                               "baseline-self_motion-qp", p),
+        "fig4": lambda p: fig4(
+            summaries.get("baseline-self_motion-qp"),
+            traces.get("baseline-self_motion-qp"),
+            "baseline-self_motion-qp",
+            p,
+        ),
         "fig5": lambda p: fig5(summaries, traces, p),
         "fig6": lambda p: fig_paths(summaries, traces, "circle", "Fig. 6: circle", p),
         "fig7": lambda p: fig_rates(summaries, traces, "circle", "Fig. 7: circle, commanded joint rates", p),
@@ -845,12 +993,18 @@ def _figures(fig_dir: Path, summaries, traces, extras, sweep, readings=READINGS)
 
 
 def _git() -> str:
-    root = Path(__file__).resolve().parent.parent
+    root = Path(__file__).resolve().parents[2]  # the repository
     try:
-        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True,
-                             timeout=5).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
-                               capture_output=True, text=True, timeout=5).stdout.strip()
+        rev = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True, timeout=5
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=root,
+            capture_output=True,
+            text=True,
+            timeout=5,
+        ).stdout.strip()
         return (rev or "unknown") + (" (uncommitted changes)" if dirty else "")
     except (OSError, subprocess.SubprocessError):
         return "unknown"
@@ -881,29 +1035,42 @@ def write_report(out_dir: Path, records: Mapping[str, Mapping], sweep: Mapping |
     exceptions = {k: r["error"] for k, r in records.items() if r.get("error")}
 
     L = []
-    L.append("# Reproduction of Xu, Luo, Wang, \"Manipulability Optimization for Coordinated Motion Control of "
-             "Multi-arm Space Robots\"\n")
-    L.append(f"Generated {settings.get('finished')} by `mjspace paper {' '.join(settings.get('argv', []))}` "
-             f"(mjspace at {settings.get('git')}). Mode: **{'quick' if settings.get('quick') else 'full'}**; "
-             f"durations {settings.get('durations')} s; alphas {settings.get('alphas')}.\n")
+    L.append(
+        '# Reproduction of Xu, Luo, Wang, "Manipulability Optimization for Coordinated Motion Control of '
+        'Multi-arm Space Robots"\n'
+    )
+    L.append(
+        f"Generated {settings.get('finished')} by `mjspace paper {' '.join(settings.get('argv', []))}` "
+        f"(mjspace at {settings.get('git')}). Mode: **{'quick' if settings.get('quick') else 'full'}**; "
+        f"durations {settings.get('durations')} s; alphas {settings.get('alphas')}.\n"
+    )
     n_ok = sum(_ok(s) for s in summaries.values())
-    L.append(f"**Wall time of the whole reproduction: {settings.get('wall_s', float('nan')):.1f} s** on "
-             f"{settings.get('jobs')} worker process(es) ({os.cpu_count()} CPUs seen); {len(records)} closed-loop runs "
-             f"({n_ok} completed validly), the sum of their individual wall times "
-             f"{sum(w for w in walls.values() if w):.1f} s; Fig. 3 sweep {_f(_get(sweep, 'data', 'wall_s'), '.1f')} s; "
-             f"figures {fig_time:.1f} s. 1-min load average at start/end: "
-             f"{_f(_get(settings, 'load_average', 'start'), 'g')}/{_f(_get(settings, 'load_average', 'end'), 'g')} "
-             "(other processes on the machine inflate the wall times).\n")
+    L.append(
+        f"**Wall time of the whole reproduction: {settings.get('wall_s', float('nan')):.1f} s** on "
+        f"{settings.get('jobs')} worker process(es) ({os.cpu_count()} CPUs seen); {len(records)} closed-loop runs "
+        f"({n_ok} completed validly), the sum of their individual wall times "
+        f"{sum(w for w in walls.values() if w):.1f} s; Fig. 3 sweep {_f(_get(sweep, 'data', 'wall_s'), '.1f')} s; "
+        f"figures {fig_time:.1f} s. 1-min load average at start/end: "
+        f"{_f(_get(settings, 'load_average', 'start'), 'g')}/{_f(_get(settings, 'load_average', 'end'), 'g')} "
+        "(other processes on the machine inflate the wall times).\n"
+    )
     failed = [r for r in runs if not r["valid"].startswith("yes")]
     if failed:
-        L.append(f"**{len(failed)} run(s) did not complete validly** (see the runs table): "
-                 + "; ".join(f"`{r['run']}` {r['ended']}, {r['valid']}" for r in failed) + "\n")
+        L.append(
+            f"**{len(failed)} run(s) did not complete validly** (see the runs table): "
+            + "; ".join(f"`{r['run']}` {r['ended']}, {r['valid']}" for r in failed)
+            + "\n"
+        )
     if exceptions:
-        L.append("**Runs that raised an exception** (tracebacks in `runs/<key>/report_extra.json`): "
-                 + ", ".join(f"`{k}`" for k in exceptions) + "\n")
+        L.append(
+            "**Runs that raised an exception** (tracebacks in `runs/<key>/report_extra.json`): "
+            + ", ".join(f"`{k}`" for k in exceptions)
+            + "\n"
+        )
     hashes = sorted({str(e.get("source_hash")) for e in extras.values() if e.get("source_hash")})
-    models = sorted({str(_get(sm, "plant", "model_hash")) for sm in summaries.values()
-                     if _get(sm, "plant", "model_hash")})
+    models = sorted(
+        {str(_get(sm, "plant", "model_hash")) for sm in summaries.values() if _get(sm, "plant", "model_hash")}
+    )
     settings = {**settings, "source_hashes": hashes, "model_hashes": models}
     if len(hashes) > 1 or len(models) > 1:
         by = {}
@@ -911,16 +1078,23 @@ def write_report(out_dir: Path, records: Mapping[str, Mapping], sweep: Mapping |
             sig = (str(extras.get(k, {}).get("source_hash")), str(_get(sm, "plant", "model_hash")))
             by.setdefault(sig, []).append(k)
         groups = sorted(by.items(), key=lambda kv: -len(kv[1]))
-        L.append(f"**Warning: the runs did not all use the same code**: {len(hashes)} distinct source hash(es) "
-                 f"and {len(models)} distinct MJCF model hash(es) (files changed on disk during the reproduction). "
-                 + "; ".join(f"source {h}, model {m}: {len(v)} run(s)" + (f" ({', '.join(v)})" if len(v) <= 5 else "")
-                             for (h, m), v in groups) + ".\n")
+        L.append(
+            f"**Warning: the runs did not all use the same code**: {len(hashes)} distinct source hash(es) "
+            f"and {len(models)} distinct MJCF model hash(es) (files changed on disk during the reproduction). "
+            + "; ".join(
+                f"source {h}, model {m}: {len(v)} run(s)" + (f" ({', '.join(v)})" if len(v) <= 5 else "")
+                for (h, m), v in groups
+            )
+            + ".\n"
+        )
     if fig_errors:
         L.append("**Figures that could not be drawn:** " + "; ".join(f"{k}: {v}" for k, v in fig_errors.items()) + "\n")
 
     L.append("## The paper's claims\n")
-    L.append("Every number below is computed from the runs' `summary.json` (and `report_extra.json`); "
-             "'normalized' divides by the value at t = 0. The rules:\n")
+    L.append(
+        "Every number below is computed from the runs' `summary.json` (and `report_extra.json`); "
+        "'normalized' divides by the value at t = 0. The rules:\n"
+    )
     for k, v in RULES.items():
         L.append(f"- **{k}**: {v}")
     L.append("")
@@ -933,73 +1107,85 @@ def write_report(out_dir: Path, records: Mapping[str, Mapping], sweep: Mapping |
     L.append(_fig_notes(sweep))
 
     L.append("## Ablation: the paper's open readings\n")
-    L.append("Each column is one reading of a choice the paper leaves open, run on the same claims "
-             "(durations as above). Readings: " + "; ".join(f"**{r.name}**: {r.label}" for r in readings) + ".\n")
-    L.append("The summary's momentum check 'predicted base twist' is computed with the plant's judge, which always "
-             "has the target, so it cannot see a controller whose model leaves the target out. The last row "
-             "therefore recomputes the prediction with the controller's own momentum model "
-             "(-H_bc^-1 H_mc thetadot at each recorded base pose, joint angles and rates, zero momentum; "
-             "`experiments.controller_base_twist`) and compares it with the plant's base twist, relative to its "
-             "peak, as the summary's check does. See the predicted-base-twist figure. In the base-frame reading "
-             "the controller uses J_m and does not use its momentum model for the task, so the row shows what "
-             "the unused model would predict.\n")
+    L.append(
+        "Each column is one reading of a choice the paper leaves open, run on the same claims "
+        "(durations as above). Readings: " + "; ".join(f"**{r.name}**: {r.label}" for r in readings) + ".\n"
+    )
+    L.append(
+        "The summary's momentum check 'predicted base twist' is computed with the plant's judge, which always "
+        "has the target, so it cannot see a controller whose model leaves the target out. The last row "
+        "therefore recomputes the prediction with the controller's own momentum model "
+        "(-H_bc^-1 H_mc thetadot at each recorded base pose, joint angles and rates, zero momentum; "
+        "`experiments.controller_base_twist`) and compares it with the plant's base twist, relative to its "
+        "peak, as the summary's check does. See the predicted-base-twist figure. In the base-frame reading "
+        "the controller uses J_m and does not use its momentum model for the task, so the row shows what "
+        "the unused model would predict.\n"
+    )
     L.append(markdown_table(abl))
 
     L.append("## Every run\n")
-    L.append("`ended`/`valid` from summary.json (`ended`, `valid`, `invalid_reason`); `validation` is "
-             "summary[\"validation\"] (failed checks listed); base twist error as in the ablation.\n")
+    L.append(
+        "`ended`/`valid` from summary.json (`ended`, `valid`, `invalid_reason`); `validation` is "
+        'summary["validation"] (failed checks listed); base twist error as in the ablation.\n'
+    )
     L.append(markdown_table(runs))
-    L.append(f"Run folders: `runs/<run>/` under this directory. Package versions: "
-             f"{_get(next(iter(summaries.values()), {}), 'versions', default='n/a')}.\n")
+    L.append(
+        f"Run folders: `runs/<run>/` under this directory. Package versions: "
+        f"{_get(next(iter(summaries.values()), {}), 'versions', default='n/a')}.\n"
+    )
     text = "\n".join(L)
     (out_dir / "report.md").write_text(text)
-    (out_dir / "report.json").write_text(json.dumps(
-        {"settings": dict(settings), "claims": claims, "ablation": abl, "runs": runs, "figures": made,
-         "figure_errors": fig_errors, "exceptions": exceptions,
-         "sweep": {k: v for k, v in (_get(sweep, "data") or {}).items() if k not in ("shapes",)} or sweep},
-        indent=2, default=str) + "\n")
+    (out_dir / "report.json").write_text(
+        json.dumps(
+            {
+                "settings": dict(settings),
+                "claims": claims,
+                "ablation": abl,
+                "runs": runs,
+                "figures": made,
+                "figure_errors": fig_errors,
+                "exceptions": exceptions,
+                "sweep": {k: v for k, v in (_get(sweep, "data") or {}).items() if k not in ("shapes",)} or sweep,
+            },
+            indent=2,
+            default=str,
+        )
+        + "\n"
+    )
     return out_dir / "report.md"
 
 
 def _fig_notes(sweep) -> str:
-    notes = ["Notes on the figures:",
-             "- Fig. 3: m^s with u = +x (the stretching direction); base at the origin; W = diag(1/0.5). "
-             "'continuation' follows one branch from the min-norm grasp at x = 1.5 m with min-norm Newton steps "
-             "(continuous in x); 'min-norm per x' solves the paper's min |theta| grasp at each x and jumps between "
-             "branches. The reach limit is where grasp_configuration raises UnreachableError (bisected).",
-             "- Figs. 6, 8 (b) and Fig. 5 divide m^s by its value at t = 0; all methods start from the same grasp.",
-             "- Figs. 7, 9 show the commanded rates; the dashed lines are +-0.5 rad/s.",
-             "- A dotted red vertical line marks where a run stopped early."]
+    notes = [
+        "Notes on the figures:",
+        "- Fig. 3: m^s with u = +x (the stretching direction); base at the origin; W = diag(1/0.5). "
+        "'continuation' follows one branch from the min-norm grasp at x = 1.5 m with min-norm Newton steps "
+        "(continuous in x); 'min-norm per x' solves the paper's min |theta| grasp at each x and jumps between "
+        "branches. The reach limit is where grasp_configuration raises UnreachableError (bisected).",
+        "- Figs. 6, 8 (b) and Fig. 5 divide m^s by its value at t = 0; all methods start from the same grasp.",
+        "- Figs. 7, 9 show the commanded rates; the dashed lines are +-0.5 rad/s.",
+        "- A dotted red vertical line marks where a run stopped early.",
+    ]
     return "\n".join(notes) + "\n"
-
-
-def _cli_sep() -> str:
-    """'-- ' if the mjspace CLI needs it before `paper`'s options (its REMAINDER argument takes no
-    leading option), '' once it passes them through."""
-    try:
-        from .cli import _build_parser
-
-        _build_parser().parse_args(["paper", "--quick"])
-        return ""
-    except Exception:  # noqa: BLE001
-        return "-- "
 
 
 def readme_section(out_dir: str | Path, repo_root: str | Path | None = None) -> str:
     """Markdown for the README: the main figures (links relative to the repo root) and the claims table."""
     out_dir = Path(out_dir).resolve()
-    root = Path(repo_root).resolve() if repo_root else Path(__file__).resolve().parent.parent
+    root = Path(repo_root).resolve() if repo_root else Path(__file__).resolve().parents[2]
     try:
         rel = out_dir.relative_to(root).as_posix()
     except ValueError:
         rel = os.path.relpath(out_dir, root).replace(os.sep, "/")
     rep = json.loads((out_dir / "report.json").read_text())
     st = rep["settings"]
-    L = ["## Reproducing the paper\n",
-         f"`mjspace paper {_cli_sep()}--out {rel}{' --quick' if st.get('quick') else ''}` "
-         f"({'quick' if st.get('quick') else 'full'} mode, {st.get('jobs')} processes, "
-         f"{st.get('wall_s', 0):.0f} s wall) runs Figs. 3-9 and an ablation of the readings the paper leaves open, "
-         f"and writes [{rel}/report.md]({rel}/report.md).\n"]
+    L = [
+        "## Reproducing the paper\n",
+        f"`mjspace paper --out {rel}{' --quick' if st.get('quick') else ''}` "
+        f"({'quick' if st.get('quick') else 'full'} mode, {st.get('jobs')} processes, "
+        f"{st.get('wall_s', 0):.0f} s wall) runs Figs. 3-9 and an ablation of the readings the paper leaves open, "
+        f"and writes [{rel}/report.md]({rel}/report.md).\n",
+    ]
     for name in ("fig3", "fig4", "fig6", "fig7", "fig8", "fig9", "fig5"):
         if name in rep.get("figures", {}):
             fname, cap = FIGURES[name]
@@ -1013,12 +1199,13 @@ def readme_section(out_dir: str | Path, repo_root: str | Path | None = None) -> 
 # driver
 # ======================================================================================
 
+
 def _snapshot_mjcf(dest: Path) -> Path:
     """Copy the MJCF files to `dest` and return the scene there: every run of one reproduction
     then simulates the same plant even if mjcf/ changes on disk meanwhile."""
     import shutil
 
-    from .plant import DEFAULT_MODEL
+    from ..sim.plant import DEFAULT_MODEL
 
     dest.mkdir(parents=True, exist_ok=True)
     for f in Path(DEFAULT_MODEL).parent.glob("*.xml"):
@@ -1033,9 +1220,18 @@ def _loadavg() -> float | None:
         return None
 
 
-def reproduce(out: str | Path, quick: bool = False, jobs: int = 2, durations: dict | None = None,
-              duration_scale: float = 1.0, alphas=None, readings=READINGS, sweep: bool = True, log=None,
-              argv: list[str] | None = None) -> Path:
+def reproduce(
+    out: str | Path,
+    quick: bool = False,
+    jobs: int = 2,
+    durations: dict | None = None,
+    duration_scale: float = 1.0,
+    alphas=None,
+    readings=READINGS,
+    sweep: bool = True,
+    log=None,
+    argv: list[str] | None = None,
+) -> Path:
     """Run everything into `out` and write the report; returns the path of report.md.
 
     `durations` (scenario -> s) and `duration_scale` shorten runs (tests); `alphas` the Fig. 5
@@ -1048,19 +1244,34 @@ def reproduce(out: str | Path, quick: bool = False, jobs: int = 2, durations: di
     t0 = time.perf_counter()
     specs: list[RunSpec] = plan(quick, durations, alphas, readings, duration_scale)
     dur = {s.scenario: s.override_dict()["trajectory.duration"] for s in specs}
-    al = sorted({float(s.override_dict().get("controller.alpha", 35.0)) for s in specs
-                 if s.group == "alpha" or s.key == "baseline-circle-qp"})
+    al = sorted(
+        {
+            float(s.override_dict().get("controller.alpha", 35.0))
+            for s in specs
+            if s.group == "alpha" or s.key == "baseline-circle-qp"
+        }
+    )
     log(f"mjspace paper: {len(specs)} runs + Fig. 3 sweep on {jobs} process(es) into {out}")
     model = _snapshot_mjcf(out / "mjcf")
-    records, sw, interrupted = run_all(specs, out / "runs", jobs=jobs, quick=quick, sweep=sweep, log=log,
-                                       model_path=model)
+    records, sw, interrupted = run_all(
+        specs, out / "runs", jobs=jobs, quick=quick, sweep=sweep, log=log, model_path=model
+    )
     (out / "fig3_sweep.json").write_text(json.dumps(sw, default=str) + "\n")
     wall = time.perf_counter() - t0
-    settings = {"quick": quick, "jobs": jobs, "durations": dur, "alphas": al, "duration_scale": duration_scale,
-                "readings": [r.name for r in readings], "wall_s": wall, "interrupted": interrupted,
-                "load_average": {"start": load0, "end": _loadavg()},
-                "finished": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M:%S UTC"), "git": _git(),
-                "argv": list(argv or [])}
+    settings = {
+        "quick": quick,
+        "jobs": jobs,
+        "durations": dur,
+        "alphas": al,
+        "duration_scale": duration_scale,
+        "readings": [r.name for r in readings],
+        "wall_s": wall,
+        "interrupted": interrupted,
+        "load_average": {"start": load0, "end": _loadavg()},
+        "finished": datetime.now(UTC).strftime("%Y-%m-%d %H:%M:%S UTC"),
+        "git": _git(),
+        "argv": list(argv or []),
+    }
     path = write_report(out, records, sw, settings)
     log(f"wrote {path} (wall {wall:.1f} s)")
     if interrupted:
@@ -1079,8 +1290,11 @@ def load_records(out: str | Path) -> dict:
         rec = json.loads(ex.read_text())
         rec["out_dir"] = str(d)
         sp = d / "summary.json"
-        rec["summary"] = json.loads(sp.read_text()) if sp.exists() else {
-            "ended": "error", "valid": False, "invalid_reason": rec.get("error") or "no summary.json"}
+        rec["summary"] = (
+            json.loads(sp.read_text())
+            if sp.exists()
+            else {"ended": "error", "valid": False, "invalid_reason": rec.get("error") or "no summary.json"}
+        )
         records[rec.get("key", d.name)] = rec
     order = {k: i for i, k in enumerate(s.key for s in plan())}
     return dict(sorted(records.items(), key=lambda kv: order.get(kv[0], len(order))))
@@ -1096,13 +1310,13 @@ def rerender(out: str | Path) -> Path:
     if sw is None and "continuation" in (old.get("sweep") or {}):  # older folders kept it only in report.json
         sw = {"ok": True, "data": old["sweep"]}
     settings = dict(old.get("settings") or {"quick": None, "jobs": None, "wall_s": float("nan")})
-    settings["rerendered"] = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M:%S UTC")
+    settings["rerendered"] = datetime.now(UTC).strftime("%Y-%m-%d %H:%M:%S UTC")
     return write_report(out, load_records(out), sw, settings)
 
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message):
-        from .errors import ConfigError
+        from ..errors import ConfigError
 
         raise ConfigError("mjspace paper", message, "see `mjspace paper --help`")
 
@@ -1111,17 +1325,23 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["--"]:  # `mjspace paper -- --quick`: the CLI's REMAINDER passes the separator on
         argv = argv[1:]
-    p = _Parser(prog="mjspace paper", description="Reproduce the paper's experiments (Figs. 3-9) and an ablation "
-                "of its open readings into a report folder.")
+    p = _Parser(
+        prog="mjspace paper",
+        description="Reproduce the paper's experiments (Figs. 3-9) and an ablation "
+        "of its open readings into a report folder.",
+    )
     p.add_argument("--out", type=Path, default=None, help="report folder (default: runs/paper-<UTC time>)")
     p.add_argument("--quick", action="store_true", help="short runs (2 s each) and a 3-point alpha sweep")
     p.add_argument("--jobs", type=int, default=2, help="worker processes (default 2; 1 runs in this process)")
     p.add_argument("--duration-scale", type=float, default=1.0, help=argparse.SUPPRESS)
     p.add_argument("--no-ablation", action="store_true", help="only the paper's own runs")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
-    p.add_argument("--report-only", action="store_true",
-                   help="rewrite the report and figures of an existing --out folder from its runs (runs nothing)")
-    from .errors import ConfigError
+    p.add_argument(
+        "--report-only",
+        action="store_true",
+        help="rewrite the report and figures of an existing --out folder from its runs (runs nothing)",
+    )
+    from ..errors import ConfigError
 
     try:
         args = p.parse_args(argv)
@@ -1138,11 +1358,18 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         print(f"report: {rerender(args.out)}")
         return 0
-    out = args.out or Path("runs") / f"paper-{datetime.now(timezone.utc).strftime('%Y%m%dT%H%M%SZ')}"
+    out = args.out or Path("runs") / f"paper-{datetime.now(UTC).strftime('%Y%m%dT%H%M%SZ')}"
     log = (lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
     try:
-        path = reproduce(out, quick=args.quick, jobs=args.jobs, duration_scale=args.duration_scale,
-                         readings=READINGS[:1] if args.no_ablation else READINGS, log=log, argv=argv)
+        path = reproduce(
+            out,
+            quick=args.quick,
+            jobs=args.jobs,
+            duration_scale=args.duration_scale,
+            readings=READINGS[:1] if args.no_ablation else READINGS,
+            log=log,
+            argv=argv,
+        )
     except KeyboardInterrupt:
         print(f"mjspace paper: interrupted; the report of what finished is in {out}", file=sys.stderr)
         return 130

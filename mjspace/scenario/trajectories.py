@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .scenario import Trajectory
+from .settings import Trajectory
 
 __all__ = ["Reference", "make_reference"]
 

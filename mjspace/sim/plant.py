@@ -14,11 +14,11 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from .errors import ModelError
-from .lie import quat_to_mat, rotation_error
+from ..errors import ModelError
+from ..model.lie import quat_to_mat, rotation_error
+from ..robot.description import Robot
+from ..scenario.toml_io import INTEGRATORS as INTEGRATOR_NAMES
 from .mjcf import MJCF_DIR, ROBOT_FILE, SCENE_FILE
-from .robot import Robot
-from .scenario_io import INTEGRATORS as INTEGRATOR_NAMES
 
 __all__ = ["Plant", "PlantState", "DEFAULT_MODEL"]
 
@@ -53,8 +53,13 @@ class PlantState:
 class Plant:
     """A MuJoCo simulation of the robot in `robot`, checked for every name the code needs."""
 
-    def __init__(self, robot: Robot, model_path: str | Path = DEFAULT_MODEL,
-                 integrator: str | None = None, timestep: float | None = None):
+    def __init__(
+        self,
+        robot: Robot,
+        model_path: str | Path = DEFAULT_MODEL,
+        integrator: str | None = None,
+        timestep: float | None = None,
+    ):
         model_path = Path(model_path)
         if not model_path.exists():
             raise ModelError(f"model file {model_path} does not exist (the default is {DEFAULT_MODEL})")
@@ -78,9 +83,13 @@ class Plant:
     def _id(self, kind: mujoco.mjtObj, name: str, what: str) -> int:
         i = mujoco.mj_name2id(self.model, kind, name)
         if i < 0:
-            count = {mujoco.mjtObj.mjOBJ_BODY: self.model.nbody, mujoco.mjtObj.mjOBJ_JOINT: self.model.njnt,
-                     mujoco.mjtObj.mjOBJ_SITE: self.model.nsite, mujoco.mjtObj.mjOBJ_ACTUATOR: self.model.nu,
-                     mujoco.mjtObj.mjOBJ_EQUALITY: self.model.neq}[kind]
+            count = {
+                mujoco.mjtObj.mjOBJ_BODY: self.model.nbody,
+                mujoco.mjtObj.mjOBJ_JOINT: self.model.njnt,
+                mujoco.mjtObj.mjOBJ_SITE: self.model.nsite,
+                mujoco.mjtObj.mjOBJ_ACTUATOR: self.model.nu,
+                mujoco.mjtObj.mjOBJ_EQUALITY: self.model.neq,
+            }[kind]
             names = [mujoco.mj_id2name(self.model, kind, k) for k in range(count)]
             raise ModelError(
                 f"{self.model_path.name}: no {what} named {name!r} (the model has: {', '.join(map(str, names))})"
@@ -119,9 +128,17 @@ class Plant:
         return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
 
     # ------------------------------------------------------------------ state
-    def reset(self, theta: np.ndarray, target_pos, target_quat=(1.0, 0.0, 0.0, 0.0),
-              base_pos=(0.0, 0.0, 0.0), base_quat=(1.0, 0.0, 0.0, 0.0), thetadot=None, base_twist=None,
-              target_twist=None) -> None:
+    def reset(
+        self,
+        theta: np.ndarray,
+        target_pos,
+        target_quat=(1.0, 0.0, 0.0, 0.0),
+        base_pos=(0.0, 0.0, 0.0),
+        base_quat=(1.0, 0.0, 0.0, 0.0),
+        thetadot=None,
+        base_twist=None,
+        target_twist=None,
+    ) -> None:
         """Place the system: base pose, joint angles [rad], target pose; at rest unless the
         joint rates [rad/s] and base and target twists (inertial frame) are given, in which
         case the servos are also set to hold those rates."""

@@ -4,13 +4,22 @@ Each sees only the measured state (through :class:`TaskModel`) and returns a Com
 """
 
 from ..errors import ConfigError
-from .base import Command, TaskModel, TaskTerms
 from .gradient_projection import GradientProjectionController
 from .pseudoinverse import PseudoinverseController
 from .qp import QPController, build_qp
+from .task import Command, TaskModel, TaskTerms
 
-__all__ = ["Command", "TaskModel", "TaskTerms", "QPController", "PseudoinverseController",
-           "GradientProjectionController", "build_qp", "make_controller", "CONTROLLERS"]
+__all__ = [
+    "Command",
+    "TaskModel",
+    "TaskTerms",
+    "QPController",
+    "PseudoinverseController",
+    "GradientProjectionController",
+    "build_qp",
+    "make_controller",
+    "CONTROLLERS",
+]
 
 CONTROLLERS = {"qp": QPController, "pi": PseudoinverseController, "gp": GradientProjectionController}
 

@@ -67,26 +67,51 @@ def validate_trace(rows: dict[str, np.ndarray], budgets: Budgets = Budgets()) ->
     v, i = _worst(np.linalg.norm(hp[:, :3], axis=1))
     checks.append(Check("linear momentum |P| (plant)", v, budgets.P, "kg m/s", v <= budgets.P, f"step {i}"))
     v, i = _worst(np.linalg.norm(hp[:, 3:], axis=1))
-    checks.append(Check("angular momentum |L| about the COM (plant)", v, budgets.L, "N m s", v <= budgets.L,
-                        f"step {i}"))
+    checks.append(
+        Check("angular momentum |L| about the COM (plant)", v, budgets.L, "N m s", v <= budgets.L, f"step {i}")
+    )
     rel = np.linalg.norm(hp - hm, axis=1) / np.maximum(scale, 1e-12)
     moving = scale > 1e-9  # at rest both are ~0 and the ratio means nothing
     rel = np.where(moving, rel, 0.0)
     v, i = _worst(rel)
-    checks.append(Check("model vs plant momentum (relative to |H_bc xdot_b|)", v, budgets.model_vs_plant, "-",
-                        v <= budgets.model_vs_plant, f"step {i}"))
+    checks.append(
+        Check(
+            "model vs plant momentum (relative to |H_bc xdot_b|)",
+            v,
+            budgets.model_vs_plant,
+            "-",
+            v <= budgets.model_vs_plant,
+            f"step {i}",
+        )
+    )
     peak = float(np.max(np.linalg.norm(bt, axis=1))) if len(bt) else 0.0
     err = np.linalg.norm(bt - bp, axis=1)
     v, i = _worst(err / peak if peak > 0 else err * 0.0)
-    checks.append(Check("predicted base twist (relative to its peak)", v, budgets.base_twist, "-",
-                        v <= budgets.base_twist, f"step {i}"))
+    checks.append(
+        Check(
+            "predicted base twist (relative to its peak)",
+            v,
+            budgets.base_twist,
+            "-",
+            v <= budgets.base_twist,
+            f"step {i}",
+        )
+    )
     if "base_twist_pred_controller" in rows:
         # The same prediction with the controller's own momentum model: it differs from the
         # line above only when the controller's model leaves the target out.
         err_c = np.linalg.norm(bt - g("base_twist_pred_controller"), axis=1)
         v, i = _worst(err_c / peak if peak > 0 else err_c * 0.0)
-        checks.append(Check("controller model's predicted base twist (relative to peak)", v, budgets.base_twist, "-",
-                            v <= budgets.base_twist, f"step {i}"))
+        checks.append(
+            Check(
+                "controller model's predicted base twist (relative to peak)",
+                v,
+                budgets.base_twist,
+                "-",
+                v <= budgets.base_twist,
+                f"step {i}",
+            )
+        )
     v, i = _worst(g("weld_err_pos"))
     checks.append(Check("weld violation, position", v, budgets.weld_pos, "m", v <= budgets.weld_pos, f"step {i}"))
     v, i = _worst(g("weld_err_rot"))
@@ -98,6 +123,8 @@ def format_checks(checks: list[Check]) -> str:
     w = max(len(c.name) for c in checks)
     lines = [f"{'check':<{w}}  {'value':>11}  {'budget':>9}  unit     verdict  worst at"]
     for c in checks:
-        lines.append(f"{c.name:<{w}}  {c.value:11.3e}  {c.budget:9.1e}  {c.unit:<7}  "
-                     f"{'pass' if c.passed else 'FAIL':<7}  {c.where}")
+        lines.append(
+            f"{c.name:<{w}}  {c.value:11.3e}  {c.budget:9.1e}  {c.unit:<7}  "
+            f"{'pass' if c.passed else 'FAIL':<7}  {c.where}"
+        )
     return "\n".join(lines)

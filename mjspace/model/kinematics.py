@@ -21,8 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..robot.description import Robot
 from .lie import invert_transform, skew
-from .robot import Robot
 
 __all__ = ["ChainModel", "Kinematics"]
 

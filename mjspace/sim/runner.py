@@ -8,16 +8,16 @@ from __future__ import annotations
 
 import json
 import time
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
 
+from ..recorders.record import RunContext
+from ..scenario.settings import Scenario
+from ..scenario.toml_io import scenario_to_dict, scenario_to_toml
 from .loop import Simulation
 from .plant import DEFAULT_MODEL
-from .record import RunContext
-from .scenario import Scenario
-from .scenario_io import scenario_to_dict, scenario_to_toml
 from .summary import build_summary, package_versions
 
 __all__ = ["execute", "default_run_dir", "RunOutcome"]
@@ -32,7 +32,7 @@ class RunOutcome:
 
 
 def default_run_dir(scenario: Scenario, root: Path | None = None) -> Path:
-    stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S%fZ")
+    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S%fZ")
     root = Path("runs") if root is None else root
     return root / f"{scenario.name}-{scenario.controller.method}-{stamp}"
 
@@ -40,19 +40,26 @@ def default_run_dir(scenario: Scenario, root: Path | None = None) -> Path:
 def _recorders(mcap: bool, rerun: bool, flush_every: int):
     recs = []
     if mcap:
-        from .recorders import McapRecorder
+        from ..recorders import McapRecorder
 
         recs.append(McapRecorder(flush_every=flush_every))
     if rerun:
-        from .recorders import RerunRecorder
+        from ..recorders import RerunRecorder
 
         recs.append(RerunRecorder(batch_steps=max(flush_every, 100)))
     return recs
 
 
-def execute(scenario: Scenario, out_dir: Path | None = None, mcap: bool = True, rerun: bool = True,
-            progress: bool = False, model_path: str | Path = DEFAULT_MODEL, flush_every: int = 50,
-            setup=None) -> RunOutcome:
+def execute(
+    scenario: Scenario,
+    out_dir: Path | None = None,
+    mcap: bool = True,
+    rerun: bool = True,
+    progress: bool = False,
+    model_path: str | Path = DEFAULT_MODEL,
+    flush_every: int = 50,
+    setup=None,
+) -> RunOutcome:
     """Run a scenario into `out_dir` (default: runs/<scenario>-<controller>-<UTC time>/).
 
     `setup(sim)`, if given, is called after the simulation is built (tests use it to apply
@@ -71,14 +78,26 @@ def execute(scenario: Scenario, out_dir: Path | None = None, mcap: bool = True, 
     robot_file = sim.plant.model_path
     if robot_file.name == "scene.xml":
         robot_file = robot_file.parent / "space_robot.xml"
-    meta = {"run_name": out_dir.name, "scenario": scenario.name, "controller": scenario.controller.method,
-            "model_hash": sim.plant.model_hash, **{f"version.{k}": v for k, v in package_versions().items()},
-            "parameters": json.dumps(sdict, sort_keys=True)}
+    meta = {
+        "run_name": out_dir.name,
+        "scenario": scenario.name,
+        "controller": scenario.controller.method,
+        "model_hash": sim.plant.model_hash,
+        **{f"version.{k}": v for k, v in package_versions().items()},
+        "parameters": json.dumps(sdict, sort_keys=True),
+    }
     ref_t = np.linspace(0.0, scenario.trajectory.duration, 400)
-    ctx = RunContext(out_dir=out_dir, model=sim.plant.model, mjcf_xml=robot_file.read_text(), scenario_toml=toml,
-                     metadata=meta, joint_names=sim.robot.joint_names(), rate_limit=sim.task.rate_limit,
-                     # base-frame references are drawn relative to the initial base pose (the origin)
-                     reference_path=sim.reference.position(ref_t))
+    ctx = RunContext(
+        out_dir=out_dir,
+        model=sim.plant.model,
+        mjcf_xml=robot_file.read_text(),
+        scenario_toml=toml,
+        metadata=meta,
+        joint_names=sim.robot.joint_names(),
+        rate_limit=sim.task.rate_limit,
+        # base-frame references are drawn relative to the initial base pose (the origin)
+        reference_path=sim.reference.position(ref_t),
+    )
     recorders = _recorders(mcap, rerun, flush_every)
     summary, result = None, None
     try:
@@ -86,8 +105,14 @@ def execute(scenario: Scenario, out_dir: Path | None = None, mcap: bool = True, 
         result.trace.save(out_dir / "timeseries.npz")
         summary = build_summary(result, sim, sdict, setup_time)
     except BaseException as exc:
-        summary = {"scenario": scenario.name, "controller": scenario.controller.method, "ended": "error",
-                   "valid": False, "invalid_reason": f"{type(exc).__name__}: {exc}", "parameters": sdict}
+        summary = {
+            "scenario": scenario.name,
+            "controller": scenario.controller.method,
+            "ended": "error",
+            "valid": False,
+            "invalid_reason": f"{type(exc).__name__}: {exc}",
+            "parameters": sdict,
+        }
         raise
     finally:
         errors = []

@@ -14,7 +14,7 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
-from .errors import MjspaceError
+from ..errors import MjspaceError
 
 __all__ = ["inspect", "find_mcap"]
 
@@ -68,8 +68,17 @@ def _scan(path: Path) -> dict[str, Any]:
                     metadata.append((r.name, dict(r.metadata)))
         except (McapError, EOFError, ValueError):  # the end of a truncated file
             truncated = True
-    return {"schemas": schemas, "channels": channels, "counts": counts, "t_min": t_min, "t_max": t_max,
-            "attachments": attachments, "metadata": metadata, "complete": not truncated, "library": ""}
+    return {
+        "schemas": schemas,
+        "channels": channels,
+        "counts": counts,
+        "t_min": t_min,
+        "t_max": t_max,
+        "attachments": attachments,
+        "metadata": metadata,
+        "complete": not truncated,
+        "library": "",
+    }
 
 
 def _read_summary(path: Path) -> dict[str, Any] | None:
@@ -93,10 +102,17 @@ def _read_summary(path: Path) -> dict[str, Any] | None:
             metadata = [(m.name, dict(m.metadata)) for m in reader.iter_metadata()]
     except (McapError, EOFError, ValueError, OSError, KeyError, IndexError):
         return None
-    return {"schemas": summary.schemas, "channels": summary.channels,
-            "counts": Counter(st.channel_message_counts), "t_min": st.message_start_time if st.message_count else None,
-            "t_max": st.message_end_time if st.message_count else None, "attachments": attachments,
-            "metadata": metadata, "complete": True, "library": header.library}
+    return {
+        "schemas": summary.schemas,
+        "channels": summary.channels,
+        "counts": Counter(st.channel_message_counts),
+        "t_min": st.message_start_time if st.message_count else None,
+        "t_max": st.message_end_time if st.message_count else None,
+        "attachments": attachments,
+        "metadata": metadata,
+        "complete": True,
+        "library": header.library,
+    }
 
 
 def _figures(d: Any, prefix: str = "", out: list | None = None, depth: int = 0) -> list[tuple[str, Any]]:
@@ -153,8 +169,10 @@ def inspect(path: str | Path) -> str:
 
     lines = [f"{mcap_path}  ({_size(mcap_path.stat().st_size)})"]
     if not info["complete"]:
-        lines.append("  INCOMPLETE: no summary section (the writer did not finish, e.g. it was killed); "
-                     "counts below come from scanning the completed chunks")
+        lines.append(
+            "  INCOMPLETE: no summary section (the writer did not finish, e.g. it was killed); "
+            "counts below come from scanning the completed chunks"
+        )
     if info["library"]:
         lines.append(f"  written by: {info['library']}")
     t0, t1 = info["t_min"], info["t_max"]
@@ -162,7 +180,9 @@ def inspect(path: str | Path) -> str:
     if t0 is None:
         lines.append("  messages: 0")
     else:
-        lines.append(f"  messages: {total}   time {t0 / 1e9:.3f} .. {t1 / 1e9:.3f} s   duration {(t1 - t0) / 1e9:.3f} s")
+        lines.append(
+            f"  messages: {total}   time {t0 / 1e9:.3f} .. {t1 / 1e9:.3f} s   duration {(t1 - t0) / 1e9:.3f} s"
+        )
 
     chans = sorted(info["channels"].values(), key=lambda c: c.topic)
     if chans:
@@ -172,8 +192,10 @@ def inspect(path: str | Path) -> str:
         lines.append("  channels:")
         lines.append(f"    {'topic':<{w}}  {'schema':<{ws}}  {'encoding':<9}  messages")
         for c in chans:
-            lines.append(f"    {c.topic:<{w}}  {names.get(c.schema_id, '-'):<{ws}}  {c.message_encoding:<9}  "
-                         f"{info['counts'].get(c.id, 0)}")
+            lines.append(
+                f"    {c.topic:<{w}}  {names.get(c.schema_id, '-'):<{ws}}  {c.message_encoding:<9}  "
+                f"{info['counts'].get(c.id, 0)}"
+            )
     if info["attachments"]:
         lines.append("  attachments: " + ", ".join(f"{n} ({_size(s)})" for n, _m, s, _d in info["attachments"]))
     for name, md in info["metadata"]:

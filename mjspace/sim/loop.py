@@ -17,18 +17,18 @@ from pathlib import Path
 
 import numpy as np
 
-from .controllers import TaskModel, make_controller
-from .errors import ConfigError, SimulationFault
-from .feasibility import min_max_rate
-from .ik import grasp_configuration
-from .kinematics import ChainModel
-from .lie import quat_to_mat, rotation_error
-from .momentum import MomentumModel, base_twist_from_joint_rates
+from ..control import TaskModel, make_controller
+from ..errors import ConfigError, SimulationFault
+from ..model.feasibility import min_max_rate
+from ..model.ik import grasp_configuration
+from ..model.kinematics import ChainModel
+from ..model.lie import quat_to_mat, rotation_error
+from ..model.momentum import MomentumModel, base_twist_from_joint_rates
+from ..recorders.record import Recorder, RunContext, StepRecord
+from ..robot.description import paper_robot
+from ..scenario.settings import Scenario
+from ..scenario.trajectories import make_reference
 from .plant import DEFAULT_MODEL, Plant
-from .record import Recorder, RunContext, StepRecord
-from .robot import paper_robot
-from .scenario import Scenario
-from .trajectories import make_reference
 
 __all__ = ["Simulation", "Trace", "RunResult", "run_scenario"]
 
@@ -52,8 +52,11 @@ class Trace:
         return len(self.rows.get("time", []))
 
     def save(self, path: Path) -> None:
-        np.savez_compressed(path, **{k: np.asarray(v) for k, v in self.rows.items() if k != "status"},
-                            status=np.asarray(self.rows.get("status", []), dtype=str))
+        np.savez_compressed(
+            path,
+            **{k: np.asarray(v) for k, v in self.rows.items() if k != "status"},
+            status=np.asarray(self.rows.get("status", []), dtype=str),
+        )
 
 
 @dataclass
@@ -86,18 +89,27 @@ class Simulation:
         ratio = sc.controller.control_period / dt
         self.substeps = int(round(ratio))
         if self.substeps < 1 or abs(ratio - self.substeps) > 1e-9:
-            raise ConfigError("controller.control_period", f"{sc.controller.control_period} s is not a multiple of "
-                              f"the plant timestep {dt} s", f"k * {dt} s for an integer k >= 1")
+            raise ConfigError(
+                "controller.control_period",
+                f"{sc.controller.control_period} s is not a multiple of the plant timestep {dt} s",
+                f"k * {dt} s for an integer k >= 1",
+            )
         self.reference = make_reference(sc.trajectory)
-        self.task = TaskModel(self.chain, sc.controller, include_target=sc.model.include_target,
-                              frame=sc.trajectory.frame, pose=sc.trajectory.pose)
+        self.task = TaskModel(
+            self.chain,
+            sc.controller,
+            include_target=sc.model.include_target,
+            frame=sc.trajectory.frame,
+            pose=sc.trajectory.pose,
+        )
         self.controller = make_controller(self.task)
         # The plant's momentum is judged by an analytical model that always has the target.
         self.judge = MomentumModel(self.chain, include_target=True)
         self.judge_robot_only = MomentumModel(self.chain, include_target=False)
         p0 = self.reference.position(0.0)
-        self.theta0, self.grasp_residual = grasp_configuration(self.chain, p0, self.reference.quat,
-                                                               branch=sc.model.grasp_branch)
+        self.theta0, self.grasp_residual = grasp_configuration(
+            self.chain, p0, self.reference.quat, branch=sc.model.grasp_branch
+        )
         self.n_steps = int(round(sc.trajectory.duration / sc.controller.control_period))
 
     def reset(self) -> None:
@@ -122,8 +134,9 @@ class Simulation:
         Jb, Jm = self.chain.jacobians(kin)
         ee0 = Jb[0, :6] @ xb + Jm[0, :6] @ thetadot0
         v_t = ee0[:3] + np.cross(ee0[3:], p0 - kin.ee_p[0, 0])
-        self.plant.reset(self.theta0, p0, q0, thetadot=thetadot0, base_twist=xb,
-                         target_twist=np.concatenate([v_t, ee0[3:]]))
+        self.plant.reset(
+            self.theta0, p0, q0, thetadot=thetadot0, base_twist=xb, target_twist=np.concatenate([v_t, ee0[3:]])
+        )
 
     # ------------------------------------------------------------------ one step
     def _feasibility(self, terms) -> float:
@@ -188,8 +201,15 @@ class Simulation:
                 pos, R, twist = self._reference_at(t)
                 last = k == self.n_steps
                 t0 = _time.perf_counter()
-                terms = self.task.terms(st.base_pos, st.base_R, st.theta, pos, R, twist,
-                                        need_gradient=self.controller.needs_gradient and not last)
+                terms = self.task.terms(
+                    st.base_pos,
+                    st.base_R,
+                    st.theta,
+                    pos,
+                    R,
+                    twist,
+                    need_gradient=self.controller.needs_gradient and not last,
+                )
                 cmd = self.controller(terms) if not last else None
                 ctrl_time = _time.perf_counter() - t0
                 r_star = self._feasibility(terms) if sc.controller.feasibility_lp else float("nan")
@@ -220,11 +240,23 @@ class Simulation:
             wall = _time.perf_counter() - wall0
             if progress:
                 sys.stderr.write("\n" if sys.stderr.isatty() else "")
-        return RunResult(scenario=sc, trace=trace, ended=ended, fault=fault, wall_time=wall,
-                         sim_time=float(plant.data.time), steps=len(trace), plant=plant,
-                         params={"substeps": self.substeps, "timestep": float(plant.model.opt.timestep),
-                                 "integrator": _integrator_name(plant), "grasp_residual": self.grasp_residual,
-                                 "theta0": self.theta0.tolist()})
+        return RunResult(
+            scenario=sc,
+            trace=trace,
+            ended=ended,
+            fault=fault,
+            wall_time=wall,
+            sim_time=float(plant.data.time),
+            steps=len(trace),
+            plant=plant,
+            params={
+                "substeps": self.substeps,
+                "timestep": float(plant.model.opt.timestep),
+                "integrator": _integrator_name(plant),
+                "grasp_residual": self.grasp_residual,
+                "theta0": self.theta0.tolist(),
+            },
+        )
 
     def _record(self, k, st, pos, R, twist, terms, cmd, thetadot_cmd, ctrl_time) -> StepRecord:
         d = self.plant.data
@@ -244,36 +276,86 @@ class Simulation:
         if self.scenario.trajectory.pose == "position":
             track_r = float("nan")  # attitude is free by choice
         return StepRecord(
-            step=k, time=st.time, qpos=d.qpos.copy(), qvel=d.qvel.copy(), body_pos=d.xpos.copy(),
-            body_quat=d.xquat.copy(), base_pos=st.base_pos, base_quat=st.base_quat, base_twist=st.base_twist,
-            theta=st.theta, thetadot=st.thetadot, target_pos=st.target_pos, target_quat=st.target_quat,
-            target_twist=st.target_twist, target_pos_des=np.asarray(pos, float), target_quat_des=self.reference.quat,
-            target_twist_des=np.asarray(twist, float), command=thetadot_cmd,
-            controller=self.scenario.controller.method, solver_status=cmd.status if cmd else "end",
-            solver_iterations=cmd.iterations if cmd else 0, equality_miss=cmd.equality_miss if cmd else 0.0,
-            relaxed=bool(cmd.relaxed) if cmd else False, damping=terms.damping, control_time=ctrl_time,
-            mw=terms.mw, ms=terms.ms, manip_matrix=terms.M, track_err_pos=track_p, track_err_rot=track_r,
-            weld_err_pos=ep, weld_err_rot=er, momentum_plant=h_plant, momentum_model=h_model,
-            base_twist_pred=pred, extra={"sigma_min": terms.sigma_min, "momentum_scale": scale,
-                                             "base_twist_pred_controller": pred_ctl},
+            step=k,
+            time=st.time,
+            qpos=d.qpos.copy(),
+            qvel=d.qvel.copy(),
+            body_pos=d.xpos.copy(),
+            body_quat=d.xquat.copy(),
+            base_pos=st.base_pos,
+            base_quat=st.base_quat,
+            base_twist=st.base_twist,
+            theta=st.theta,
+            thetadot=st.thetadot,
+            target_pos=st.target_pos,
+            target_quat=st.target_quat,
+            target_twist=st.target_twist,
+            target_pos_des=np.asarray(pos, float),
+            target_quat_des=self.reference.quat,
+            target_twist_des=np.asarray(twist, float),
+            command=thetadot_cmd,
+            controller=self.scenario.controller.method,
+            solver_status=cmd.status if cmd else "end",
+            solver_iterations=cmd.iterations if cmd else 0,
+            equality_miss=cmd.equality_miss if cmd else 0.0,
+            relaxed=bool(cmd.relaxed) if cmd else False,
+            damping=terms.damping,
+            control_time=ctrl_time,
+            mw=terms.mw,
+            ms=terms.ms,
+            manip_matrix=terms.M,
+            track_err_pos=track_p,
+            track_err_rot=track_r,
+            weld_err_pos=ep,
+            weld_err_rot=er,
+            momentum_plant=h_plant,
+            momentum_model=h_model,
+            base_twist_pred=pred,
+            extra={"sigma_min": terms.sigma_min, "momentum_scale": scale, "base_twist_pred_controller": pred_ctl},
         )
 
     @staticmethod
     def _trace(trace: Trace, rec: StepRecord, cmd) -> None:
-        trace.add(time=rec.time, mw=rec.mw, ms=rec.ms, track_err_pos=rec.track_err_pos,
-                  track_err_rot=rec.track_err_rot, command=rec.command, thetadot=rec.thetadot, theta=rec.theta,
-                  base_pos=rec.base_pos, base_quat=rec.base_quat, base_twist=rec.base_twist,
-                  base_twist_pred=rec.base_twist_pred, target_pos=rec.target_pos, target_pos_des=rec.target_pos_des,
-                  weld_err_pos=rec.weld_err_pos, weld_err_rot=rec.weld_err_rot, momentum_plant=rec.momentum_plant,
-                  momentum_model=rec.momentum_model, equality_miss=rec.equality_miss, relaxed=rec.relaxed,
-                  status=rec.solver_status, control_time=rec.control_time, damping=rec.damping,
-                  sigma_min=rec.extra["sigma_min"], momentum_scale=rec.extra["momentum_scale"],
-                  min_max_rate=rec.extra.get("min_max_rate", float("nan")),
-                  base_twist_pred_controller=rec.extra["base_twist_pred_controller"], iterations=rec.solver_iterations, active=cmd is not None)
+        trace.add(
+            time=rec.time,
+            mw=rec.mw,
+            ms=rec.ms,
+            track_err_pos=rec.track_err_pos,
+            track_err_rot=rec.track_err_rot,
+            command=rec.command,
+            thetadot=rec.thetadot,
+            theta=rec.theta,
+            base_pos=rec.base_pos,
+            base_quat=rec.base_quat,
+            base_twist=rec.base_twist,
+            base_twist_pred=rec.base_twist_pred,
+            target_pos=rec.target_pos,
+            target_pos_des=rec.target_pos_des,
+            weld_err_pos=rec.weld_err_pos,
+            weld_err_rot=rec.weld_err_rot,
+            momentum_plant=rec.momentum_plant,
+            momentum_model=rec.momentum_model,
+            equality_miss=rec.equality_miss,
+            relaxed=rec.relaxed,
+            status=rec.solver_status,
+            control_time=rec.control_time,
+            damping=rec.damping,
+            sigma_min=rec.extra["sigma_min"],
+            momentum_scale=rec.extra["momentum_scale"],
+            min_max_rate=rec.extra.get("min_max_rate", float("nan")),
+            base_twist_pred_controller=rec.extra["base_twist_pred_controller"],
+            iterations=rec.solver_iterations,
+            active=cmd is not None,
+        )
 
     def _fault(self, st, thetadot_cmd, rec, tear_p, tear_r) -> str | None:
-        vecs = {"joint angles": st.theta, "joint rates": st.thetadot, "base twist": st.base_twist,
-                "command": thetadot_cmd, "target pose": st.target_pos}
+        vecs = {
+            "joint angles": st.theta,
+            "joint rates": st.thetadot,
+            "base twist": st.base_twist,
+            "command": thetadot_cmd,
+            "target pose": st.target_pos,
+        }
         for name, v in vecs.items():
             if not np.all(np.isfinite(v)):
                 return f"non-finite {name}"
@@ -282,18 +364,24 @@ class Simulation:
         if np.max(np.abs(st.thetadot)) > DIVERGENCE_RATE:
             return f"simulation diverging: |thetadot| = {np.max(np.abs(st.thetadot)):.3g} rad/s > {DIVERGENCE_RATE}"
         if rec.weld_err_pos > tear_p or rec.weld_err_rot > tear_r:
-            return (f"weld torn: violation {rec.weld_err_pos:.3g} m / {rec.weld_err_rot:.3g} rad beyond "
-                    f"{tear_p} m / {tear_r} rad")
+            return (
+                f"weld torn: violation {rec.weld_err_pos:.3g} m / {rec.weld_err_rot:.3g} rad beyond "
+                f"{tear_p} m / {tear_r} rad"
+            )
         pl = self.scenario.plant
         if rec.track_err_pos > pl.abort_tracking_error:
-            return (f"reference left the workspace: target {rec.track_err_pos:.3g} m from the reference "
-                    f"(abort_tracking_error = {pl.abort_tracking_error} m)")
+            return (
+                f"reference left the workspace: target {rec.track_err_pos:.3g} m from the reference "
+                f"(abort_tracking_error = {pl.abort_tracking_error} m)"
+            )
         m = rec.mw if self.scenario.controller.index == "mw" else rec.ms
         if self._m0 is None:
             self._m0 = m
         elif m < pl.abort_index_ratio * self._m0:
-            return (f"reference left the workspace: manipulability collapsed to {m / self._m0:.3g} of its initial "
-                    f"value (abort_index_ratio = {pl.abort_index_ratio})")
+            return (
+                f"reference left the workspace: manipulability collapsed to {m / self._m0:.3g} of its initial "
+                f"value (abort_index_ratio = {pl.abort_index_ratio})"
+            )
         return None
 
 
@@ -308,8 +396,10 @@ def _integrator_name(plant: Plant) -> str:
 
 
 def _progress(k, n, t, rec) -> None:
-    msg = (f"step {k:5d}/{n}  t={t:6.2f} s  m^w={rec.mw:.3e}  m^s={rec.ms:.3e}  "
-           f"err={rec.track_err_pos * 1e3:7.3f} mm  {rec.solver_status}")
+    msg = (
+        f"step {k:5d}/{n}  t={t:6.2f} s  m^w={rec.mw:.3e}  m^s={rec.ms:.3e}  "
+        f"err={rec.track_err_pos * 1e3:7.3f} mm  {rec.solver_status}"
+    )
     if sys.stderr.isatty():
         sys.stderr.write("\r" + msg)
     else:

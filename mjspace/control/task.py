@@ -28,11 +28,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.linalg import lapack
 
-from ..kinematics import ChainModel
-from ..lie import mat_to_quat
-from ..manipulability import ChainEvaluator, ManipulabilityModel, reference_gradient, rotation_vectors
-from ..momentum import MomentumModel
-from ..scenario import ControllerSettings
+from ..model.kinematics import ChainModel
+from ..model.lie import mat_to_quat
+from ..model.manipulability import ChainEvaluator, ManipulabilityModel, reference_gradient, rotation_vectors
+from ..model.momentum import MomentumModel
+from ..scenario.settings import ControllerSettings
 
 __all__ = ["TaskModel", "TaskTerms", "Command"]
 
@@ -71,8 +71,14 @@ class Command:
 class TaskModel:
     """Analytical closed-chain model the controllers see: built once, evaluated per step."""
 
-    def __init__(self, chain: ChainModel, settings: ControllerSettings, include_target: bool = True,
-                 frame: str = "inertial", pose: str = "full"):
+    def __init__(
+        self,
+        chain: ChainModel,
+        settings: ControllerSettings,
+        include_target: bool = True,
+        frame: str = "inertial",
+        pose: str = "full",
+    ):
         self.chain = chain
         self.settings = settings
         self.frame = frame
@@ -140,8 +146,23 @@ class TaskModel:
         sigma_min = float(np.sqrt(lam))
         thr = float(s.damping_threshold)
         damping = thr**2 - lam if sigma_min < thr else 0.0
-        return TaskTerms(J=J, G=G, rhs=rhs, e=e, twist_des=ref_twist, M=M, mw=mw, ms=ms, m=m, grad=grad,
-                         sigma_min=sigma_min, damping=damping, free_rotation=self.free_rotation, Hb=Hb, Hm=Hm)
+        return TaskTerms(
+            J=J,
+            G=G,
+            rhs=rhs,
+            e=e,
+            twist_des=ref_twist,
+            M=M,
+            mw=mw,
+            ms=ms,
+            m=m,
+            grad=grad,
+            sigma_min=sigma_min,
+            damping=damping,
+            free_rotation=self.free_rotation,
+            Hb=Hb,
+            Hm=Hm,
+        )
 
     def _goal_grasp(self, R_goal: np.ndarray) -> np.ndarray:
         """G (6, 6N) at the goal attitude, cached while the goal attitude does not change."""
@@ -156,8 +177,9 @@ class TaskModel:
         """dm/dtheta - dm/dx_b H_bc^-1 H_mc (n,), by the configured gradient method."""
         s = self.settings
         if s.gradient == "reference":
-            _, g_xb, g_th = reference_gradient(self.manip, base_pos, mat_to_quat(base_R), theta, s.index, u,
-                                               s.gradient_step)
+            _, g_xb, g_th = reference_gradient(
+                self.manip, base_pos, mat_to_quat(base_R), theta, s.index, u, s.gradient_step
+            )
         else:
             st = self.eval.state(np.asarray(base_pos, float), np.asarray(base_R, float), np.asarray(theta, float))
             _, g_xb, g_th = self.eval.gradient(st, s.index, u)

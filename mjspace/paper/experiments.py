@@ -27,8 +27,17 @@ from pathlib import Path
 import numpy as np
 
 __all__ = [
-    "RunSpec", "Reading", "READINGS", "PAPER_ALPHAS", "QUICK_ALPHAS", "plan", "run_spec", "run_all",
-    "stretch_sweep", "controller_base_twist", "load_trace",
+    "RunSpec",
+    "Reading",
+    "READINGS",
+    "PAPER_ALPHAS",
+    "QUICK_ALPHAS",
+    "plan",
+    "run_spec",
+    "run_all",
+    "stretch_sweep",
+    "controller_base_twist",
+    "load_trace",
 ]
 
 # --------------------------------------------------------------------------------------
@@ -53,8 +62,9 @@ class Reading:
 
 READINGS = (
     Reading("baseline", "as packaged: target in the model, full pose, inertial frame, min-norm grasp"),
-    Reading("no-target", "controller's momentum model leaves the 100 kg target out",
-            (("model.include_target", False),)),
+    Reading(
+        "no-target", "controller's momentum model leaves the 100 kg target out", (("model.include_target", False),)
+    ),
     Reading("position-only", "only the target position is tracked (attitude free)", (("trajectory.pose", "position"),)),
     Reading("base-frame", "the reference is given relative to the base", (("trajectory.frame", "base"),)),
     Reading("second-grasp", "start from each arm's second-smallest local minimum of |theta|", (), "second"),
@@ -74,8 +84,9 @@ class RunSpec:
         return dict(self.overrides)
 
 
-def plan(quick: bool = False, durations: dict | None = None, alphas=None, readings=READINGS,
-         duration_scale: float = 1.0) -> list[RunSpec]:
+def plan(
+    quick: bool = False, durations: dict | None = None, alphas=None, readings=READINGS, duration_scale: float = 1.0
+) -> list[RunSpec]:
     """The runs of a reproduction, in a stable order.
 
     Main (baseline reading): self_motion/qp; circle and sine with pi, gp, qp. Fig. 5:
@@ -120,6 +131,7 @@ def plan(quick: bool = False, durations: dict | None = None, alphas=None, readin
 # one run (in a worker process)
 # --------------------------------------------------------------------------------------
 
+
 def controller_base_twist(sim, rows: dict) -> np.ndarray:
     """The base twist (K, 6) that the CONTROLLER's momentum model predicts from the recorded
     joint rates, -H_bc^-1 H_mc thetadot at each recorded (base pose, theta), zero momentum.
@@ -129,8 +141,8 @@ def controller_base_twist(sim, rows: dict) -> np.ndarray:
     model.include_target = false), so comparing it with the recorded base twist shows
     what that model gets wrong.
     """
-    from .lie import quat_to_mat
-    from .momentum import base_twist_from_joint_rates
+    from ..model.lie import quat_to_mat
+    from ..model.momentum import base_twist_from_joint_rates
 
     theta = np.asarray(rows["theta"], float)
     if len(theta) == 0:
@@ -169,14 +181,21 @@ def run_spec(spec: RunSpec, root: str | Path, model_path: str | Path | None = No
     wall_s (the process's wall time for the whole run, setup included), error (traceback or None).
     `model_path`: the MJCF scene (default: the package's mjcf/scene.xml).
     """
-    from .ik import grasp_configuration
-    from .runner import execute
-    from .scenario_io import load_scenario, scenario_to_dict, with_overrides
+    from ..model.ik import grasp_configuration
+    from ..scenario.toml_io import load_scenario, scenario_to_dict, with_overrides
+    from ..sim.runner import execute
 
     t0 = time.perf_counter()
     out_dir = Path(root) / spec.key
-    rec = {"key": spec.key, "spec": asdict(spec), "out_dir": str(out_dir), "summary": None, "extra": {},
-           "wall_s": None, "error": None}
+    rec = {
+        "key": spec.key,
+        "spec": asdict(spec),
+        "out_dir": str(out_dir),
+        "summary": None,
+        "extra": {},
+        "wall_s": None,
+        "error": None,
+    }
     sc = None
     try:
         over = spec.override_dict()
@@ -187,20 +206,29 @@ def run_spec(spec: RunSpec, root: str | Path, model_path: str | Path | None = No
         grasp_note = {"source": "min-norm" if spec.grasp != "second" else "model.grasp_branch = 1"}
 
         def setup(sim):
-            grasp_note["min_norm"] = float(np.linalg.norm(sim.theta0 if spec.grasp != "second" else
-                                                          grasp_configuration(sim.chain, sim.reference.position(0.0),
-                                                                              sim.reference.quat)[0]))
+            grasp_note["min_norm"] = float(
+                np.linalg.norm(
+                    sim.theta0
+                    if spec.grasp != "second"
+                    else grasp_configuration(sim.chain, sim.reference.position(0.0), sim.reference.quat)[0]
+                )
+            )
 
-        from .plant import DEFAULT_MODEL
+        from ..sim.plant import DEFAULT_MODEL
 
-        outcome = execute(sc, out_dir, mcap=False, rerun=False, progress=False, setup=setup,
-                          model_path=model_path or DEFAULT_MODEL)
+        outcome = execute(
+            sc, out_dir, mcap=False, rerun=False, progress=False, setup=setup, model_path=model_path or DEFAULT_MODEL
+        )
         rec["summary"] = outcome.summary
         rows = outcome.result.trace.rows
         extra = _extra(outcome.sim, rows, outcome.summary)
         extra.update({f"grasp_{k}": v for k, v in grasp_note.items()})
-        np.savez_compressed(out_dir / "report_extra.npz", base_twist_ctrl=extra.pop("_pred"),
-                            feas_time=extra.pop("_feas_t"), feas_rate=extra.pop("_feas_rate"))
+        np.savez_compressed(
+            out_dir / "report_extra.npz",
+            base_twist_ctrl=extra.pop("_pred"),
+            feas_time=extra.pop("_feas_t"),
+            feas_rate=extra.pop("_feas_rate"),
+        )
         rec["extra"] = extra
     except BaseException as exc:  # noqa: BLE001 - a failed run is reported, not raised
         if isinstance(exc, KeyboardInterrupt):
@@ -211,14 +239,19 @@ def run_spec(spec: RunSpec, root: str | Path, model_path: str | Path | None = No
         if summ.exists():
             rec["summary"] = json.loads(summ.read_text())
         else:
-            rec["summary"] = {"scenario": spec.scenario, "controller": dict(spec.overrides).get("controller.method"),
-                              "ended": "error", "valid": False,
-                              "invalid_reason": f"{type(exc).__name__}: {exc}",
-                              "parameters": scenario_to_dict(sc) if sc is not None else None}
+            rec["summary"] = {
+                "scenario": spec.scenario,
+                "controller": dict(spec.overrides).get("controller.method"),
+                "ended": "error",
+                "valid": False,
+                "invalid_reason": f"{type(exc).__name__}: {exc}",
+                "parameters": scenario_to_dict(sc) if sc is not None else None,
+            }
     rec["wall_s"] = time.perf_counter() - t0
     out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "report_extra.json").write_text(json.dumps({k: v for k, v in rec.items() if k != "summary"},
-                                                           indent=2, default=str) + "\n")
+    (out_dir / "report_extra.json").write_text(
+        json.dumps({k: v for k, v in rec.items() if k != "summary"}, indent=2, default=str) + "\n"
+    )
     return rec
 
 
@@ -232,8 +265,8 @@ def min_max_rate(sim, rows: dict, every: int = 10) -> tuple[np.ndarray, np.ndarr
     """
     from scipy.optimize import linprog
 
-    from .controllers.base import TaskModel
-    from .lie import quat_to_mat
+    from ..control.task import TaskModel
+    from ..model.lie import quat_to_mat
 
     t_all = np.asarray(rows.get("time", []), float)
     idx = np.arange(0, len(t_all), max(int(every), 1))
@@ -246,14 +279,28 @@ def min_max_rate(sim, rows: dict, every: int = 10) -> tuple[np.ndarray, np.ndarr
     bounds = [(None, None)] * n + [(0, None)]
     for j, k in enumerate(idx):
         pos, R, twist = sim._reference_at(k * sim.scenario.controller.control_period)
-        terms = sim.task.terms(np.asarray(rows["base_pos"][k], float), quat_to_mat(np.asarray(rows["base_quat"][k])),
-                               np.asarray(rows["theta"][k], float), pos, R, twist, need_gradient=False)
+        terms = sim.task.terms(
+            np.asarray(rows["base_pos"][k], float),
+            quat_to_mat(np.asarray(rows["base_quat"][k])),
+            np.asarray(rows["theta"][k], float),
+            pos,
+            R,
+            twist,
+            need_gradient=False,
+        )
         J, rhs = terms.J, terms.rhs
         if terms.free_rotation:
             P = TaskModel._project_free_rotation(terms)
             J, rhs = P @ J, P @ rhs
-        res = linprog(c, A_ub=A_ub, b_ub=b_ub, A_eq=np.hstack([J, np.zeros((J.shape[0], 1))]), b_eq=rhs,
-                      bounds=bounds, method="highs")
+        res = linprog(
+            c,
+            A_ub=A_ub,
+            b_ub=b_ub,
+            A_eq=np.hstack([J, np.zeros((J.shape[0], 1))]),
+            b_eq=rhs,
+            bounds=bounds,
+            method="highs",
+        )
         if res.status == 0:
             out[j] = res.x[-1]
     return t_all[idx], out
@@ -317,10 +364,11 @@ def load_trace(out_dir: str | Path) -> dict | None:
 # Fig. 3: the stretch sweep (analytical model)
 # --------------------------------------------------------------------------------------
 
+
 def _reach_limit(chain, x_lo: float, x_hi: float, tol: float, log: list) -> tuple[float, float]:
     """Bisect on grasp_configuration's UnreachableError: (last reachable x, first unreachable x)."""
-    from .errors import UnreachableError
-    from .ik import grasp_configuration
+    from ..errors import UnreachableError
+    from ..model.ik import grasp_configuration
 
     while x_hi - x_lo > tol:
         x = 0.5 * (x_lo + x_hi)
@@ -333,13 +381,22 @@ def _reach_limit(chain, x_lo: float, x_hi: float, tol: float, log: list) -> tupl
     return x_lo, x_hi
 
 
-def _continuation(chain, manip, theta0: np.ndarray, x0: float, x_max: float, dx: float, u: np.ndarray,
-                  min_dx: float = 1e-5, record_every: float = 0.01):
+def _continuation(
+    chain,
+    manip,
+    theta0: np.ndarray,
+    x0: float,
+    x_max: float,
+    dx: float,
+    u: np.ndarray,
+    min_dx: float = 1e-5,
+    record_every: float = 0.01,
+):
     """Follow one branch of grasps from theta0 at x0 along +x with min-norm Newton steps,
     halving the step where Newton fails, until the step falls below min_dx (the reach limit
     of this branch). Returns x, theta, mw, ms, sigma_min arrays (recorded every `record_every`
     m, and densely over the last stretch)."""
-    from .grasp import desired_ee_poses
+    from ..model.grasp import desired_ee_poses
 
     I3 = np.eye(3)[None]
     z3 = np.zeros((1, 3))
@@ -349,8 +406,12 @@ def _continuation(chain, manip, theta0: np.ndarray, x0: float, x_max: float, dx:
         for _ in range(30):
             kin = chain.fk(z3, I3, theta[None])
             _, Jm = chain.jacobians(kin)
-            e = np.concatenate([np.concatenate([p_des[i] - kin.ee_p[0, i],
-                                                _rot_err(R_des[i], kin.ee_R[0, i])]) for i in range(chain.n_arms)])
+            e = np.concatenate(
+                [
+                    np.concatenate([p_des[i] - kin.ee_p[0, i], _rot_err(R_des[i], kin.ee_R[0, i])])
+                    for i in range(chain.n_arms)
+                ]
+            )
             if np.abs(e).max() < 1e-11:
                 return theta, True
             step = np.linalg.lstsq(Jm[0], e, rcond=None)[0]
@@ -373,7 +434,7 @@ def _continuation(chain, manip, theta0: np.ndarray, x0: float, x_max: float, dx:
     xs, ths = np.array(xs), np.array(ths)
     B = len(xs)
     M = manip.matrix(np.zeros((B, 3)), np.broadcast_to(np.eye(3), (B, 3, 3)), ths)
-    from .manipulability import index_s, index_w
+    from ..model.manipulability import index_s, index_w
 
     kin = chain.fk(np.zeros((B, 3)), np.broadcast_to(np.eye(3), (B, 3, 3)), ths)
     _, Jm = chain.jacobians(kin)
@@ -382,7 +443,7 @@ def _continuation(chain, manip, theta0: np.ndarray, x0: float, x_max: float, dx:
 
 
 def _rot_err(R_des, R):
-    from .lie import rotation_error
+    from ..model.lie import rotation_error
 
     return rotation_error(R_des, R)
 
@@ -398,12 +459,12 @@ def stretch_sweep(quick: bool = False, x_start: float = 1.5) -> dict:
     The reach limit is bisected on grasp_configuration's UnreachableError. Base at the
     origin, target attitude identity, rate limit 0.5 rad/s (W), target in the momentum model.
     """
-    from .errors import UnreachableError
-    from .ik import grasp_configuration
-    from .kinematics import ChainModel
-    from .manipulability import ManipulabilityModel
-    from .momentum import MomentumModel
-    from .robot import paper_robot
+    from ..errors import UnreachableError
+    from ..model.ik import grasp_configuration
+    from ..model.kinematics import ChainModel
+    from ..model.manipulability import ManipulabilityModel
+    from ..model.momentum import MomentumModel
+    from ..robot.description import paper_robot
 
     t0 = time.perf_counter()
     chain = ChainModel(paper_robot())
@@ -434,11 +495,12 @@ def stretch_sweep(quick: bool = False, x_start: float = 1.5) -> dict:
     B = len(X)
     eye = np.broadcast_to(np.eye(3), (B, 3, 3))
     M = manip.matrix(np.zeros((B, 3)), eye, TH)
-    from .manipulability import index_s, index_w
+    from ..model.manipulability import index_s, index_w
 
     mw_min, ms_min = index_w(M), index_s(M, u)
-    cx, cth, cmw, cms, csmin, c_fail = _continuation(chain, manip, TH[0], float(X[0]), x_hi + 0.5,
-                                                     0.02 if quick else 0.005, u)
+    cx, cth, cmw, cms, csmin, c_fail = _continuation(
+        chain, manip, TH[0], float(X[0]), x_hi + 0.5, 0.02 if quick else 0.005, u
+    )
     # Ellipses for Fig. 3(a): the target-linear-velocity ellipsoid's x-y section at a few stretches.
     pick = np.unique(np.clip(np.searchsorted(cx, np.linspace(cx[0], cx[-1], 4)), 0, len(cx) - 1))
     kin = chain.fk(np.zeros((len(pick), 3)), np.broadcast_to(np.eye(3), (len(pick), 3, 3)), cth[pick])
@@ -447,15 +509,34 @@ def stretch_sweep(quick: bool = False, x_start: float = 1.5) -> dict:
     for j, i in enumerate(pick):
         pts = np.vstack([np.zeros(3), kin.joint_p[j, :7]])
         pts2 = np.vstack([np.zeros(3), kin.joint_p[j, 7:]])
-        shapes.append({"x": float(cx[i]), "arm0": pts.tolist(), "arm1": pts2.tolist(),
-                       "target": kin.target_p[j].tolist(), "Mxy": Mp[j, :2, :2].tolist()})
+        shapes.append(
+            {
+                "x": float(cx[i]),
+                "arm0": pts.tolist(),
+                "arm1": pts2.tolist(),
+                "target": kin.target_p[j].tolist(),
+                "Mxy": Mp[j, :2, :2].tolist(),
+            }
+        )
     return {
-        "u": u.tolist(), "rate_limit": 0.5, "x_start": x_start,
+        "u": u.tolist(),
+        "rate_limit": 0.5,
+        "x_start": x_start,
         "reach_limit": {"last_reachable": x_lo, "first_unreachable": x_hi, "method": "bisection on UnreachableError"},
-        "min_norm": {"x": X.tolist(), "mw": mw_min.tolist(), "ms": ms_min.tolist(),
-                     "theta_norm": np.linalg.norm(TH, axis=1).tolist()},
-        "continuation": {"x": cx.tolist(), "mw": cmw.tolist(), "ms": cms.tolist(), "sigma_min_Jm": csmin.tolist(),
-                         "last_x": float(cx[-1]), "failed_at": float(c_fail)},
+        "min_norm": {
+            "x": X.tolist(),
+            "mw": mw_min.tolist(),
+            "ms": ms_min.tolist(),
+            "theta_norm": np.linalg.norm(TH, axis=1).tolist(),
+        },
+        "continuation": {
+            "x": cx.tolist(),
+            "mw": cmw.tolist(),
+            "ms": cms.tolist(),
+            "sigma_min_Jm": csmin.tolist(),
+            "last_x": float(cx[-1]),
+            "failed_at": float(c_fail),
+        },
         "shapes": shapes,
         "unreachable_log": log[-3:],
         "wall_s": time.perf_counter() - t0,
@@ -473,7 +554,7 @@ def source_hash() -> str:
     """sha256 (12 hex) of the mjspace sources and the MJCF files as they are on disk now."""
     import hashlib
 
-    pkg = Path(__file__).resolve().parent
+    pkg = Path(__file__).resolve().parents[1]  # mjspace/
     files = sorted(pkg.rglob("*.py")) + sorted(pkg.rglob("*.toml")) + sorted((pkg.parent / "mjcf").glob("*.xml"))
     h = hashlib.sha256()
     for f in files:
@@ -490,7 +571,8 @@ SOURCE_HASH = source_hash()  # of the code this process imported (workers: at st
 def _worker_init() -> None:
     """Import the whole pipeline at worker start, so that every run of one reproduction uses the
     code as it was when the pool started (not whatever is on disk when its first task arrives)."""
-    from . import controllers, loop, runner, summary, validation  # noqa: F401
+    from .. import control  # noqa: F401
+    from ..sim import loop, runner, summary, validation  # noqa: F401
 
 
 def _sweep_job(quick: bool) -> dict:
@@ -500,8 +582,15 @@ def _sweep_job(quick: bool) -> dict:
         return {"ok": False, "error": traceback.format_exc()}
 
 
-def run_all(specs: list[RunSpec], root: str | Path, jobs: int = 2, quick: bool = False, sweep: bool = True,
-            log=None, model_path: str | Path | None = None) -> tuple[dict, dict | None, bool]:
+def run_all(
+    specs: list[RunSpec],
+    root: str | Path,
+    jobs: int = 2,
+    quick: bool = False,
+    sweep: bool = True,
+    log=None,
+    model_path: str | Path | None = None,
+) -> tuple[dict, dict | None, bool]:
     """Run the Fig. 3 sweep and every spec over `jobs` processes (1: in this process).
 
     Returns ({key: record}, sweep result {"ok", "data"|"error"} or None, interrupted). Each
@@ -536,8 +625,9 @@ def run_all(specs: list[RunSpec], root: str | Path, jobs: int = 2, quick: bool =
     import multiprocessing as mp
 
     try:
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn"),
-                                 initializer=_worker_init) as pool:
+        with ProcessPoolExecutor(
+            max_workers=jobs, mp_context=mp.get_context("spawn"), initializer=_worker_init
+        ) as pool:
             futs = {}
             if sweep:
                 futs[pool.submit(_sweep_job, quick)] = None
@@ -588,14 +678,28 @@ def _cost(s: RunSpec) -> float:
 
 
 def _dead(s: RunSpec, root: Path, why: str) -> dict:
-    return {"key": s.key, "spec": asdict(s), "out_dir": str(Path(root) / s.key), "extra": {}, "wall_s": None,
-            "error": why, "summary": {"scenario": s.scenario, "controller": s.override_dict().get("controller.method"),
-                                      "ended": "error", "valid": False, "invalid_reason": why}}
+    return {
+        "key": s.key,
+        "spec": asdict(s),
+        "out_dir": str(Path(root) / s.key),
+        "extra": {},
+        "wall_s": None,
+        "error": why,
+        "summary": {
+            "scenario": s.scenario,
+            "controller": s.override_dict().get("controller.method"),
+            "ended": "error",
+            "valid": False,
+            "invalid_reason": why,
+        },
+    }
 
 
 def _line(rec: dict) -> str:
     s = rec["summary"] or {}
     w = rec.get("wall_s")
-    return (f"{rec['key']:<40} {s.get('ended', '?'):<10} valid={s.get('valid')}"
-            + (f" ({s.get('invalid_reason')})" if not s.get("valid") else "")
-            + (f"  {w:.1f} s" if w is not None else ""))
+    return (
+        f"{rec['key']:<40} {s.get('ended', '?'):<10} valid={s.get('valid')}"
+        + (f" ({s.get('invalid_reason')})" if not s.get("valid") else "")
+        + (f"  {w:.1f} s" if w is not None else "")
+    )

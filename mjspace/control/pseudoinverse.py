@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import Command, TaskModel, TaskTerms
+from .task import Command, TaskModel, TaskTerms
 
 __all__ = ["PseudoinverseController"]
 

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import Command, TaskModel, TaskTerms
 from .pseudoinverse import _miss
+from .task import Command, TaskModel, TaskTerms
 
 __all__ = ["GradientProjectionController"]
 

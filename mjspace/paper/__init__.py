@@ -1,0 +1,1 @@
+"""`mjspace paper`: the paper's experiments, their claims, figures and the report."""
