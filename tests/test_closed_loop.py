@@ -9,8 +9,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mjspace.runner import execute
-from mjspace.scenario_io import load_scenario, with_overrides
+from mjspace.sim.runner import execute
+from mjspace.scenario.toml_io import load_scenario, with_overrides
 
 # The circle is feasible for all three controllers from the second minimum-norm grasp
 # branch: the pseudoinverse then needs at most 2.16 rad/s (measured), so 3 rad/s leaves
@@ -90,8 +90,8 @@ def test_torn_welds_mark_the_run_invalid(tmp_path):
 def test_a_tilted_target_attitude_is_grasped_and_held(tmp_path):
     """trajectory.attitude (a rotation vector): the plant starts with the target at that attitude,
     the grasp is exact there, and the pseudoinverse holds it (same budget as the level circle)."""
-    from mjspace.lie import quat_to_mat, so3_exp
-    from mjspace.loop import Simulation
+    from mjspace.model.lie import quat_to_mat, so3_exp
+    from mjspace.sim.loop import Simulation
 
     w = [0.1, -0.15, 0.2]  # [rad], 0.27 rad about a skew axis
     sc = with_overrides(load_scenario("circle"), **FEASIBLE, **{"controller.method": "pi", "trajectory.duration": 0.3,

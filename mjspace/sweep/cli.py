@@ -27,16 +27,32 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _run_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="mjspace sweep", usage=USAGE, description="Run every point of a sweep file on a process pool "
-                "or a Ray cluster; one run folder and one Parquet row per point; rerun to resume.")
-    p.add_argument("file", help="the sweep TOML (base scenario, [axes], mode, repeats), or a packaged sweep's name "
-                   "(grasp_population)")
+    p = _Parser(
+        prog="mjspace sweep",
+        usage=USAGE,
+        description="Run every point of a sweep file on a process pool "
+        "or a Ray cluster; one run folder and one Parquet row per point; rerun to resume.",
+    )
+    p.add_argument(
+        "file",
+        help="the sweep TOML (base scenario, [axes], mode, repeats), or a packaged sweep's name (grasp_population)",
+    )
     p.add_argument("--out", type=Path, required=True, help="sweep folder (results.parquet, runs/, report)")
-    p.add_argument("--jobs", type=int, default=None,
-                   help="worker processes (default: the CPUs of this machine); with --ray: most points in flight")
-    p.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
-                   help="run on Ray: alone, a local Ray instance; or a cluster's address (auto, HOST:6379, "
-                        "ray://HOST:10001). Needs pip install -e \".[ray]\"")
+    p.add_argument(
+        "--jobs",
+        type=int,
+        default=None,
+        help="worker processes (default: the CPUs of this machine); with --ray: most points in flight",
+    )
+    p.add_argument(
+        "--ray",
+        nargs="?",
+        const="local",
+        default=None,
+        metavar="ADDRESS",
+        help="run on Ray: alone, a local Ray instance; or a cluster's address (auto, HOST:6379, "
+        'ray://HOST:10001). Needs pip install -e ".[ray]"',
+    )
     p.add_argument("--no-logs", action="store_true", help="no run.mcap / run.rrd in the run folders")
     p.add_argument("--limit", type=int, default=None, help="run only the first N points (file order)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
@@ -44,11 +60,17 @@ def _run_parser() -> argparse.ArgumentParser:
 
 
 def _report_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="mjspace sweep report", description="A markdown page and PNG figures from a sweep folder's "
-                "table: each swept field against the chosen figures, grouped by controller.")
+    p = _Parser(
+        prog="mjspace sweep report",
+        description="A markdown page and PNG figures from a sweep folder's "
+        "table: each swept field against the chosen figures, grouped by controller.",
+    )
     p.add_argument("dir", type=Path, help="a sweep folder (with results.parquet)")
-    p.add_argument("--figures", default=None,
-                   help="comma-separated table columns (default: the sweep file's [report] figures, or a standard set)")
+    p.add_argument(
+        "--figures",
+        default=None,
+        help="comma-separated table columns (default: the sweep file's [report] figures, or a standard set)",
+    )
     p.add_argument("--out", type=Path, default=None, help="where report.md and figures/ go (default: DIR)")
     return p
 
@@ -74,20 +96,45 @@ def _run(argv: list[str]) -> int:
     else:
         ex = RayExecutor(None if args.ray == "local" else args.ray, num_cpus=args.jobs, jobs=args.jobs)
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "sweep.json").write_text(json.dumps(
-        {"name": spec.name, "source": str(source), "axes": list(spec.axes), "mode": spec.mode,
-         "repeats": spec.repeats, "points": len(spec.points), "figures": spec.figures,
-         "thresholds": {k: list(v) for k, v in spec.thresholds.items()}}, indent=2) + "\n")
+    (args.out / "sweep.json").write_text(
+        json.dumps(
+            {
+                "name": spec.name,
+                "source": str(source),
+                "axes": list(spec.axes),
+                "mode": spec.mode,
+                "repeats": spec.repeats,
+                "points": len(spec.points),
+                "figures": spec.figures,
+                "thresholds": {k: list(v) for k, v in spec.thresholds.items()},
+            },
+            indent=2,
+        )
+        + "\n"
+    )
     n = min(len(spec.points), args.limit or len(spec.points))
-    print(f"sweep {spec.name}: {n} points" + (f" (first {n} of {len(spec.points)})" if n < len(spec.points) else "")
-          + f" on {ex.name} into {args.out}", file=sys.stderr)
+    print(
+        f"sweep {spec.name}: {n} points"
+        + (f" (first {n} of {len(spec.points)})" if n < len(spec.points) else "")
+        + f" on {ex.name} into {args.out}",
+        file=sys.stderr,
+    )
     prog = Progress(n, 0, enabled=None if not args.quiet else False)
-    res = run_sweep(spec, args.out, ex, logs=not args.no_logs, limit=args.limit, progress=prog,
-                    sweep_text=source.read_text(encoding="utf-8-sig"))
+    res = run_sweep(
+        spec,
+        args.out,
+        ex,
+        logs=not args.no_logs,
+        limit=args.limit,
+        progress=prog,
+        sweep_text=source.read_text(encoding="utf-8-sig"),
+    )
     rate = 60.0 * res.ran / (res.wall_s - res.start_s) if res.ran and res.wall_s > res.start_s else float("nan")
-    print(f"sweep {spec.name}: {res.skipped + res.ran}/{res.total} points done ({res.skipped} earlier, {res.ran} now: "
-          f"{res.passed} pass, {res.failed} not); {res.wall_s:.1f} s wall, {rate:.2f} runs/min; "
-          f"table {args.out / 'results.parquet'}")
+    print(
+        f"sweep {spec.name}: {res.skipped + res.ran}/{res.total} points done ({res.skipped} earlier, {res.ran} now: "
+        f"{res.passed} pass, {res.failed} not); {res.wall_s:.1f} s wall, {rate:.2f} runs/min; "
+        f"table {args.out / 'results.parquet'}"
+    )
     if res.interrupted:
         print("mjspace sweep: interrupted; rerun the same command to finish", file=sys.stderr)
         return 130

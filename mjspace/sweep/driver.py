@@ -20,13 +20,13 @@ import time
 from collections import deque
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from ..scenario_io import scenario_to_toml
+from ..scenario.toml_io import scenario_to_toml
 from .executors import Executor
-from .point import PointTask, scenario_method, code_version, point_key, run_point
+from .point import PointTask, code_version, point_key, run_point, scenario_method
 from .spec import SweepPoint, SweepSpec
 from .table import ResultsTable
 
@@ -72,8 +72,10 @@ class Progress:
         el = time.perf_counter() - self.t0
         left = self.total - self.skipped - ran
         eta = f"{_duration(el / ran * left)}" if ran else "?"
-        text = (f"sweep: {self.skipped + ran}/{self.total} done ({self.skipped} earlier), {failed} failed, "
-                f"{running} running, {_duration(el)} elapsed, ETA {eta}")
+        text = (
+            f"sweep: {self.skipped + ran}/{self.total} done ({self.skipped} earlier), {failed} failed, "
+            f"{running} running, {_duration(el)} elapsed, ETA {eta}"
+        )
         self.stream.write("\r" + text.ljust(self._width))
         self.stream.flush()
         self._width = len(text)
@@ -89,9 +91,15 @@ def _duration(s: float) -> str:
     return f"{s // 3600}h{s % 3600 // 60:02d}m" if s >= 3600 else (f"{s // 60}m{s % 60:02d}s" if s >= 60 else f"{s}s")
 
 
-def tasks_for(points: Iterable[SweepPoint], out: Path, logs: bool = True, model_path: str | None = None,
-              run_dirs: Callable[[SweepPoint, str], str] | None = None, post: str | None = None,
-              meta: Callable[[SweepPoint], dict] | None = None) -> list[PointTask]:
+def tasks_for(
+    points: Iterable[SweepPoint],
+    out: Path,
+    logs: bool = True,
+    model_path: str | None = None,
+    run_dirs: Callable[[SweepPoint, str], str] | None = None,
+    post: str | None = None,
+    meta: Callable[[SweepPoint], dict] | None = None,
+) -> list[PointTask]:
     """The worker tasks of `points`: resolved scenario, key, run folder (relative to `out`;
     default runs/<key>), the `post` hook and its `meta` data."""
     code = code_version()
@@ -101,23 +109,50 @@ def tasks_for(points: Iterable[SweepPoint], out: Path, logs: bool = True, model_
         toml = scenario_to_toml(p.scenario)
         copy = seen[(toml, p.repeat)] = seen.get((toml, p.repeat), -1) + 1
         key = point_key(toml, code, p.repeat, model_path, copy)
-        tasks.append(PointTask(key=key, run_dir=run_dirs(p, key) if run_dirs else f"runs/{key}", index=p.index,
-                               repeat=p.repeat,
-                               values=dict(p.values), scenario_toml=toml, out_root=str(out), logs=logs,
-                               model_path=model_path, code=code, post=post, meta=meta(p) if meta else {}))
+        tasks.append(
+            PointTask(
+                key=key,
+                run_dir=run_dirs(p, key) if run_dirs else f"runs/{key}",
+                index=p.index,
+                repeat=p.repeat,
+                values=dict(p.values),
+                scenario_toml=toml,
+                out_root=str(out),
+                logs=logs,
+                model_path=model_path,
+                code=code,
+                post=post,
+                meta=meta(p) if meta else {},
+            )
+        )
     return tasks
 
 
 def _lost_row(task: PointTask, why: str) -> dict[str, Any]:
-    return {"key": task.key, "point": task.index, "repeat": task.repeat,
-            "controller": scenario_method(task.scenario_toml), **task.values,
-            "outcome": "error", "verdict": "error", "failed_checks": [why], "cause": why,
-            "code_version": task.code, "run_dir": task.run_dir}
+    return {
+        "key": task.key,
+        "point": task.index,
+        "repeat": task.repeat,
+        "controller": scenario_method(task.scenario_toml),
+        **task.values,
+        "outcome": "error",
+        "verdict": "error",
+        "failed_checks": [why],
+        "cause": why,
+        "code_version": task.code,
+        "run_dir": task.run_dir,
+    }
 
 
-def run_points(tasks: list[PointTask], out: str | Path, executor: Executor, progress: Progress | None = None,
-               side_jobs: dict[str, tuple[Callable, Any]] | None = None, log=None,
-               on_row: Callable[[dict], None] | None = None) -> SweepRun:
+def run_points(
+    tasks: list[PointTask],
+    out: str | Path,
+    executor: Executor,
+    progress: Progress | None = None,
+    side_jobs: dict[str, tuple[Callable, Any]] | None = None,
+    log=None,
+    on_row: Callable[[dict], None] | None = None,
+) -> SweepRun:
     """Run every task without a final row in <out>'s table on `executor`; write each row as it comes.
 
     `side_jobs` (name -> (fn, arg)) run on the same executor, their results in `SweepRun.side`;
@@ -197,16 +232,31 @@ def _raise_stop(signum, frame):
 
 
 def _log_session(out: Path, executor: Executor, res: SweepRun) -> None:
-    entry = {"finished": datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"), **executor.describe(),
-             "points": res.total, "skipped": res.skipped, "ran": res.ran, "failed": res.failed,
-             "interrupted": res.interrupted, "wall_s": round(res.wall_s, 3), "start_s": round(res.start_s, 3),
-             "code_version": code_version()}
+    entry = {
+        "finished": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+        **executor.describe(),
+        "points": res.total,
+        "skipped": res.skipped,
+        "ran": res.ran,
+        "failed": res.failed,
+        "interrupted": res.interrupted,
+        "wall_s": round(res.wall_s, 3),
+        "start_s": round(res.start_s, 3),
+        "code_version": code_version(),
+    }
     with open(out / SESSIONS_FILE, "a") as f:
         f.write(json.dumps(entry) + "\n")
 
 
-def run_sweep(spec: SweepSpec, out: str | Path, executor: Executor, logs: bool = True, limit: int | None = None,
-              progress: Progress | None = None, sweep_text: str | None = None) -> SweepRun:
+def run_sweep(
+    spec: SweepSpec,
+    out: str | Path,
+    executor: Executor,
+    logs: bool = True,
+    limit: int | None = None,
+    progress: Progress | None = None,
+    sweep_text: str | None = None,
+) -> SweepRun:
     """Run a sweep (its first `limit` points, if given) into `out`."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -248,15 +248,21 @@ class RayExecutor(Executor):
             raise ConfigError("--ray", "Ray is not installed", 'pip install -e ".[ray]"') from None
         self._ray = ray
         if not ray.is_initialized():
-            kw: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
-                                  "runtime_env": {"env_vars": dict(THREAD_ENV)}}
+            kw: dict[str, Any] = {
+                "include_dashboard": False,
+                "log_to_driver": False,
+                "runtime_env": {"env_vars": dict(THREAD_ENV)},
+            }
             if self.address is None:
                 kw["num_cpus"] = self.num_cpus or os.cpu_count() or 1
             try:
                 ray.init(address=self.address, **kw)
             except (ConnectionError, ValueError, RuntimeError) as exc:
-                raise ConfigError("--ray", f"cannot connect to Ray at {self.address!r}: {exc}",
-                                  "a running cluster's address (auto, HOST:6379 or ray://HOST:10001)") from None
+                raise ConfigError(
+                    "--ray",
+                    f"cannot connect to Ray at {self.address!r}: {exc}",
+                    "a running cluster's address (auto, HOST:6379 or ray://HOST:10001)",
+                ) from None
             self._owned = True
         cpus = int(ray.cluster_resources().get("CPU", 1))
         self.capacity = max(1, min(cpus, self.jobs) if self.jobs else cpus)

@@ -29,8 +29,21 @@ __all__ = ["PointTask", "run_point", "point_key", "code_version", "verdict_of", 
 # a row is a function of the point and the code.
 VOLATILE_PREFIXES = ("timing.", "worker")
 # Summary sections that are not figures of the run (its inputs, versions, model paths).
-_NOT_FIGURES = ("parameters", "versions", "plant", "summary_version", "scenario", "controller", "index",
-                "ended", "valid", "invalid_reason", "stopped_at", "validation", "verdict")
+_NOT_FIGURES = (
+    "parameters",
+    "versions",
+    "plant",
+    "summary_version",
+    "scenario",
+    "controller",
+    "index",
+    "ended",
+    "valid",
+    "invalid_reason",
+    "stopped_at",
+    "validation",
+    "verdict",
+)
 
 
 @functools.cache
@@ -117,8 +130,9 @@ def summary_row(summary: Mapping | None) -> dict[str, Any]:
     man = summary.get("manipulability") or {}
     for idx in ("mw", "ms"):  # how far the index fell below its start (the population question)
         m = man.get(idx) or {}
-        row[f"manipulability.{idx}.min_over_initial"] = (m["min"] / m["initial"]) if m.get("min") is not None \
-            and m.get("initial") else None
+        row[f"manipulability.{idx}.min_over_initial"] = (
+            (m["min"] / m["initial"]) if m.get("min") is not None and m.get("initial") else None
+        )
     plant = summary.get("plant") or {}
     if plant.get("theta0") is not None:
         row["theta0_norm"] = float(sum(x * x for x in plant["theta0"]) ** 0.5)  # [rad] the starting grasp
@@ -171,9 +185,9 @@ def run_point(task: PointTask) -> dict[str, Any]:
     interrupted (SIGTERM, Ctrl-C) has outcome 'interrupted' and is run again on resume."""
     import tomllib
 
-    from ..plant import DEFAULT_MODEL
-    from ..runner import execute
-    from ..scenario_io import scenario_from_dict
+    from ..scenario.toml_io import scenario_from_dict
+    from ..sim.plant import DEFAULT_MODEL
+    from ..sim.runner import execute
 
     t0 = time.perf_counter()
     out_dir = Path(task.out_root) / task.run_dir
@@ -183,11 +197,14 @@ def run_point(task: PointTask) -> dict[str, Any]:
     try:
         here = code_version()
         if task.code and here != task.code:
-            raise RuntimeError(f"code version mismatch: this worker runs {here}, the sweep {task.code} "
-                               "(install the same mjspace on every node)")
+            raise RuntimeError(
+                f"code version mismatch: this worker runs {here}, the sweep {task.code} "
+                "(install the same mjspace on every node)"
+            )
         sc = scenario_from_dict(tomllib.loads(task.scenario_toml), source=f"point {task.index}")
-        outcome = execute(sc, out_dir, mcap=task.logs, rerun=task.logs, progress=False,
-                          model_path=task.model_path or DEFAULT_MODEL)
+        outcome = execute(
+            sc, out_dir, mcap=task.logs, rerun=task.logs, progress=False, model_path=task.model_path or DEFAULT_MODEL
+        )
         summary = outcome.summary
     except KeyboardInterrupt:
         summary = {"ended": "interrupted"}
@@ -210,12 +227,22 @@ def run_point(task: PointTask) -> dict[str, Any]:
         cause = summary["stopped_at"].get("cause")
     if cause is None and verdict != "pass":
         cause = "; ".join(failed)
-    row: dict[str, Any] = {"key": task.key, "point": task.index, "repeat": task.repeat,
-                           "controller": scenario_method(task.scenario_toml)}
+    row: dict[str, Any] = {
+        "key": task.key,
+        "point": task.index,
+        "repeat": task.repeat,
+        "controller": scenario_method(task.scenario_toml),
+    }
     row.update({f: v for f, v in task.values.items()})
     row.update({"outcome": outcome_word, "verdict": verdict, "failed_checks": failed, "cause": cause})
     row.update(summary_row(summary))
-    row.update({"code_version": task.code or code_version(), "run_dir": task.run_dir,
-                "timing.point_wall_s": wall, "timing.finished_unix": time.time(),
-                "worker": f"{socket.gethostname()}:{os.getpid()}"})
+    row.update(
+        {
+            "code_version": task.code or code_version(),
+            "run_dir": task.run_dir,
+            "timing.point_wall_s": wall,
+            "timing.finished_unix": time.time(),
+            "worker": f"{socket.gethostname()}:{os.getpid()}",
+        }
+    )
     return row

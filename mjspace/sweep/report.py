@@ -22,8 +22,13 @@ from .table import TABLE_FILE, read_table
 
 __all__ = ["write_sweep_report", "DEFAULT_FIGURES", "swept_fields"]
 
-DEFAULT_FIGURES = ("tracking.position_m.max", "manipulability.ms.min_over_initial",
-                   "manipulability.ms.final_over_initial", "joint_rates.max_actual", "solver.relaxed_steps")
+DEFAULT_FIGURES = (
+    "tracking.position_m.max",
+    "manipulability.ms.min_over_initial",
+    "manipulability.ms.final_over_initial",
+    "joint_rates.max_actual",
+    "solver.relaxed_steps",
+)
 _GROUP = "controller"
 _COLORS = {"qp": "tab:red", "pi": "tab:blue", "gp": "tab:green"}
 _OPS = {"<=": np.less_equal, ">=": np.greater_equal, "<": np.less, ">": np.greater}
@@ -75,15 +80,20 @@ def _groups(rows: list[dict]) -> list[str]:
 
 
 def _stats_table(rows, groups, figures) -> list[str]:
-    L = ["| figure | " + " | ".join(f"{g}: median [p10, p90] (n)" for g in groups) + " |",
-         "| --- |" + " --- |" * len(groups)]
+    L = [
+        "| figure | " + " | ".join(f"{g}: median [p10, p90] (n)" for g in groups) + " |",
+        "| --- |" + " --- |" * len(groups),
+    ]
     for f in figures:
         cells = []
         for g in groups:
             v = np.array([_num(r.get(f)) for r in rows if str(r.get(_GROUP)) == g and r.get("outcome") != "error"])
             v = v[np.isfinite(v)]
-            cells.append(f"{_fmt(np.median(v))} [{_fmt(np.percentile(v, 10))}, {_fmt(np.percentile(v, 90))}] ({len(v)})"
-                         if len(v) else "n/a (0)")
+            cells.append(
+                f"{_fmt(np.median(v))} [{_fmt(np.percentile(v, 10))}, {_fmt(np.percentile(v, 90))}] ({len(v)})"
+                if len(v)
+                else "n/a (0)"
+            )
         L.append(f"| `{f}` | " + " | ".join(cells) + " |")
     return L
 
@@ -131,8 +141,12 @@ def _plot_field(rows, groups, field: str, figures: list[str], path: Path) -> Pat
     nrows = math.ceil(n / cols)
     fig, axs = plt.subplots(nrows, cols, figsize=(4.6 * cols, 3.5 * nrows), squeeze=False)
     xs_all = [_value(r, field) for r in rows]
-    numeric = all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in xs_all if x is not None)
-    cats = sorted({json.dumps(x) for x in xs_all if x is not None}) if not numeric else []
+    nums = [x for x in xs_all if x is not None]
+    # a number axis, unless it is a few whole numbers (a grasp branch): those are categories
+    numeric = all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in nums) and (
+        any(isinstance(x, float) for x in nums) or len(set(nums)) > 6
+    )
+    cats = sorted({json.dumps(x) for x in nums}, key=lambda c: (len(c), c)) if not numeric else []
     rng = np.random.default_rng(0)  # jitter of categorical points (drawing only)
     for j, f in enumerate(figures):
         ax = axs[j // cols][j % cols]
@@ -154,7 +168,7 @@ def _plot_field(rows, groups, field: str, figures: list[str], path: Path) -> Pat
                 o = np.argsort(x[good])
                 xs, ys = x[good][o], y[good][o]
                 k = max(3, len(xs) // 8)
-                med = np.array([np.median(ys[max(0, i - k):i + k + 1]) for i in range(len(xs))])
+                med = np.array([np.median(ys[max(0, i - k) : i + k + 1]) for i in range(len(xs))])
                 ax.plot(xs, med, color=_COLORS.get(g), lw=1.5)
         pos = [v for v in allv if v > 0]
         if pos and len(pos) == len(allv) and max(pos) / min(pos) > 100:
@@ -199,8 +213,11 @@ def write_sweep_report(sweep_dir: str | Path, figures: list[str] | None = None, 
     """Write report.md and figures/*.png for a sweep folder; returns the path of report.md."""
     sweep_dir = Path(sweep_dir)
     if not (sweep_dir / TABLE_FILE).exists() and not (sweep_dir / "parts").is_dir():
-        raise ConfigError("sweep report", f"{str(sweep_dir)!r} has no {TABLE_FILE}",
-                          "a folder written by `mjspace sweep FILE --out DIR`")
+        raise ConfigError(
+            "sweep report",
+            f"{str(sweep_dir)!r} has no {TABLE_FILE}",
+            "a folder written by `mjspace sweep FILE --out DIR`",
+        )
     out = Path(out) if out is not None else sweep_dir
     meta_path = sweep_dir / "sweep.json"
     meta = json.loads(meta_path.read_text()) if meta_path.exists() else {}
@@ -209,8 +226,11 @@ def write_sweep_report(sweep_dir: str | Path, figures: list[str] | None = None, 
     figures = list(figures or meta.get("figures") or DEFAULT_FIGURES)
     unknown = [f for f in figures if f not in cols]
     if rows and unknown:
-        raise ConfigError("--figures", f"no column {unknown[0]!r} in the table",
-                          ", ".join(sorted(c for c in cols if not c.startswith(("timing.", "validation.")))))
+        raise ConfigError(
+            "--figures",
+            f"no column {unknown[0]!r} in the table",
+            ", ".join(sorted(c for c in cols if not c.startswith(("timing.", "validation.")))),
+        )
     thresholds = {k: (v[0], float(v[1])) for k, v in (meta.get("thresholds") or {}).items()}
     groups = _groups(rows)
     fields = swept_fields(rows, meta.get("axes") or [])
@@ -224,11 +244,17 @@ def write_sweep_report(sweep_dir: str | Path, figures: list[str] | None = None, 
         if not fields:
             pngs.append(("controller", _plot_controllers(rows, groups, figures, fig_dir / "by_controller.png")))
     L = [f"# Sweep `{meta.get('name', sweep_dir.name)}`", ""]
-    L.append(f"{len(rows)} points in the table (the sweep file has {meta.get('points', '?')}; "
-             f"mode {meta.get('mode', '?')}, axes: " + ", ".join(f"`{a}`" for a in meta.get("axes", [])) + ").")
+    L.append(
+        f"{len(rows)} points in the table (the sweep file has {meta.get('points', '?')}; "
+        f"mode {meta.get('mode', '?')}, axes: " + ", ".join(f"`{a}`" for a in meta.get("axes", [])) + ")."
+    )
     L.append("")
-    L += ["## Outcomes", "", "| controller | points | completed | fault | error | pass | fail |",
-          "| --- | --- | --- | --- | --- | --- | --- |"]
+    L += [
+        "## Outcomes",
+        "",
+        "| controller | points | completed | fault | error | pass | fail |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
     for g in groups:
         mine = [r for r in rows if str(r.get(_GROUP)) == g]
         c = {k: sum(1 for r in mine if r.get("outcome") == k) for k in ("completed", "fault", "error")}
@@ -242,19 +268,28 @@ def write_sweep_report(sweep_dir: str | Path, figures: list[str] | None = None, 
     if bad:
         L += ["| point | controller | outcome | cause |", "| --- | --- | --- | --- |"]
         for r in bad[:30]:
-            L.append(f"| {r.get('point')} | {r.get(_GROUP)} | {r.get('outcome')} | "
-                     f"{str(r.get('cause') or '').replace('|', '/')[:160]} |")
+            L.append(
+                f"| {r.get('point')} | {r.get(_GROUP)} | {r.get('outcome')} | "
+                f"{str(r.get('cause') or '').replace('|', '/')[:160]} |"
+            )
         if len(bad) > 30:
             L.append(f"| ... | | | {len(bad) - 30} more in the table |")
     sessions = _sessions(sweep_dir)
     if sessions:
-        L += ["", "## Wall time", "", "| finished | executor | workers | points run | wall [s] | start-up [s] | "
-              "runs/min |", "| --- | --- | --- | --- | --- | --- | --- |"]
+        L += [
+            "",
+            "## Wall time",
+            "",
+            "| finished | executor | workers | points run | wall [s] | start-up [s] | runs/min |",
+            "| --- | --- | --- | --- | --- | --- | --- |",
+        ]
         for s in sessions:
             busy = s["wall_s"] - s.get("start_s", 0.0)
             rate = 60.0 * s["ran"] / busy if s["ran"] and busy > 0 else math.nan
-            L.append(f"| {s['finished']} | {s['executor']} | {s['workers']} | {s['ran']} | {s['wall_s']:.1f} | "
-                     f"{s.get('start_s', 0.0):.1f} | {_fmt(rate)} |")
+            L.append(
+                f"| {s['finished']} | {s['executor']} | {s['workers']} | {s['ran']} | {s['wall_s']:.1f} | "
+                f"{s.get('start_s', 0.0):.1f} | {_fmt(rate)} |"
+            )
     L += ["", "## Figures", ""]
     for f, p in pngs:
         L.append(f"![{f}]({p.relative_to(out).as_posix()})")

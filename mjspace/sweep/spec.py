@@ -38,20 +38,24 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError
-from ..scenario import Scenario
-from ..scenario_io import load_scenario, scenario_names, with_overrides
+from ..scenario.settings import Scenario
+from ..scenario.toml_io import load_scenario, scenario_names, with_overrides
 
 __all__ = ["SweepSpec", "SweepPoint", "load_sweep", "sweep_from_dict", "sweep_names", "SWEEP_DIR", "MAX_POINTS"]
 
-SWEEP_DIR = Path(__file__).resolve().parent.parent / "sweeps"  # the packaged sweep files
+SWEEP_DIR = Path(__file__).resolve().parent / "packaged"  # the packaged sweep files
 
 MAX_POINTS = 1_000_000  # a grid beyond this is almost surely a typo
 _TOP_KEYS = ("name", "description", "base", "mode", "repeats", "set", "axes", "report")
 _RANDOM = ("uniform", "normal", "choice")
 _AXIS_KINDS = ("values", "range", *_RANDOM)
-_AXIS_KEYS = {"values": ("values", "group"), "range": ("range", "num", "step", "group"),
-              "uniform": ("uniform", "draws", "seed", "group"), "normal": ("normal", "draws", "seed", "group"),
-              "choice": ("choice", "draws", "seed", "group")}
+_AXIS_KEYS = {
+    "values": ("values", "group"),
+    "range": ("range", "num", "step", "group"),
+    "uniform": ("uniform", "draws", "seed", "group"),
+    "normal": ("normal", "draws", "seed", "group"),
+    "choice": ("choice", "draws", "seed", "group"),
+}
 
 
 @dataclass(frozen=True)
@@ -127,17 +131,26 @@ def _expand_axis(key: str, raw: Any) -> tuple[list[Any], str | None]:
             raise ConfigError(where, "an empty list of values", "at least one value")
         return list(raw), None
     if not isinstance(raw, dict):
-        raise ConfigError(where, f"expected a list of values or a table, got {_given(raw)}",
-                          "a list, or a table with one of " + ", ".join(_AXIS_KINDS))
+        raise ConfigError(
+            where,
+            f"expected a list of values or a table, got {_given(raw)}",
+            "a list, or a table with one of " + ", ".join(_AXIS_KINDS),
+        )
     kinds = [k for k in _AXIS_KINDS if k in raw]
     if len(kinds) != 1:
-        raise ConfigError(where, f"names {'no' if not kinds else ' and '.join(kinds)} kind of axis",
-                          "exactly one of " + ", ".join(_AXIS_KINDS))
+        raise ConfigError(
+            where,
+            f"names {'no' if not kinds else ' and '.join(kinds)} kind of axis",
+            "exactly one of " + ", ".join(_AXIS_KINDS),
+        )
     kind = kinds[0]
     for k in raw:
         if k not in _AXIS_KEYS[kind]:
-            raise ConfigError(f"{where}.{k}", f"unknown key {k!r} for a {kind} axis{_suggest(k, _AXIS_KEYS[kind])}",
-                              ", ".join(_AXIS_KEYS[kind]))
+            raise ConfigError(
+                f"{where}.{k}",
+                f"unknown key {k!r} for a {kind} axis{_suggest(k, _AXIS_KEYS[kind])}",
+                ", ".join(_AXIS_KEYS[kind]),
+            )
     group = raw.get("group")
     if group is not None and (not isinstance(group, str) or not group.strip()):
         raise ConfigError(f"{where}.group", f"expected a name, got {_given(group)}", "a non-empty string")
@@ -149,27 +162,35 @@ def _expand_axis(key: str, raw: Any) -> tuple[list[Any], str | None]:
             raise ConfigError(f"{where}.range", f"expected [low, high], got {_given(spec)}", "two numbers [low, high]")
         lo, hi = (_number(x, f"{where}.range") for x in spec)
         if ("num" in raw) == ("step" in raw):
-            raise ConfigError(where, "a range needs exactly one of num or step",
-                              "num = N (N values, both ends included) or step = S (low, low + S, ... <= high)")
+            raise ConfigError(
+                where,
+                "a range needs exactly one of num or step",
+                "num = N (N values, both ends included) or step = S (low, low + S, ... <= high)",
+            )
         if "num" in raw:
             vals = np.linspace(lo, hi, _int(raw["num"], f"{where}.num"))
         else:
             step = _number(raw["step"], f"{where}.step")
             if step <= 0 or hi < lo:
-                raise ConfigError(f"{where}.step", f"step {step!r} cannot go from {lo!r} to {hi!r}",
-                                  "step > 0 and low <= high")
+                raise ConfigError(
+                    f"{where}.step", f"step {step!r} cannot go from {lo!r} to {hi!r}", "step > 0 and low <= high"
+                )
             n = int(math.floor((hi - lo) / step + 1e-9)) + 1
             if n > MAX_POINTS:
                 raise ConfigError(f"{where}.step", f"{n} values", f"at most {MAX_POINTS}")
             vals = lo + step * np.arange(n)
-        ints = all(isinstance(x, int) and not isinstance(x, bool) for x in spec) and \
-            np.all(vals == np.round(vals)) and ("step" not in raw or isinstance(raw["step"], int))
+        ints = (
+            all(isinstance(x, int) and not isinstance(x, bool) for x in spec)
+            and np.all(vals == np.round(vals))
+            and ("step" not in raw or isinstance(raw["step"], int))
+        )
         return [int(round(v)) if ints else float(v) for v in vals], group
     # random draws: reproducible from their own seed
     draws = _int(raw.get("draws"), f"{where}.draws")
     if "seed" not in raw:
-        raise ConfigError(f"{where}.seed", "a random axis needs a seed (so that the sweep is reproducible)",
-                          "seed = an integer >= 0")
+        raise ConfigError(
+            f"{where}.seed", "a random axis needs a seed (so that the sweep is reproducible)", "seed = an integer >= 0"
+        )
     rng = np.random.default_rng(_int(raw["seed"], f"{where}.seed", lo=0))
     if kind == "choice":
         if not isinstance(spec, list) or not spec:
@@ -180,8 +201,11 @@ def _expand_axis(key: str, raw: Any) -> tuple[list[Any], str | None]:
         raise ConfigError(f"{where}.{kind}", f"expected {what}, got {_given(spec)}", what)
     a, b = (_bound(x, f"{where}.{kind}") for x in spec)
     if a.shape != b.shape and a.ndim and b.ndim:
-        raise ConfigError(f"{where}.{kind}", f"bounds of different lengths ({a.size} and {b.size})",
-                          "two scalars or two vectors of one length")
+        raise ConfigError(
+            f"{where}.{kind}",
+            f"bounds of different lengths ({a.size} and {b.size})",
+            "two scalars or two vectors of one length",
+        )
     shape = (draws,) + np.broadcast_shapes(a.shape, b.shape)
     if kind == "uniform":
         if np.any(b < a):
@@ -216,9 +240,11 @@ def _combine(axes: dict[str, list[Any]], groups: dict[str, str | None], mode: st
         lengths = {k: len(axes[k]) for k in unit}
         if len(set(lengths.values())) > 1:
             what = "zip mode" if mode == "zip" else f"group {groups[unit[0]]!r}"
-            raise ConfigError("axes", f"{what} needs axes of equal length, got "
-                              + ", ".join(f"{k}: {n}" for k, n in lengths.items()),
-                              "the same number of values (or draws) on every zipped axis")
+            raise ConfigError(
+                "axes",
+                f"{what} needs axes of equal length, got " + ", ".join(f"{k}: {n}" for k, n in lengths.items()),
+                "the same number of values (or draws) on every zipped axis",
+            )
     total = math.prod(len(axes[u[0]]) for u in units)
     if total > MAX_POINTS:
         raise ConfigError("axes", f"{total} points", f"at most {MAX_POINTS} (split the sweep)")
@@ -230,8 +256,11 @@ def _combine(axes: dict[str, list[Any]], groups: dict[str, str | None], mode: st
 
 def _base(base: Any, source_dir: Path | None) -> Scenario:
     if not isinstance(base, str) or not base.strip():
-        raise ConfigError("base", f"expected a scenario name or file, got {_given(base)}",
-                          ", ".join(scenario_names()) + ", or a .toml file")
+        raise ConfigError(
+            "base",
+            f"expected a scenario name or file, got {_given(base)}",
+            ", ".join(scenario_names()) + ", or a .toml file",
+        )
     path = Path(base)
     if base.lower().endswith(".toml") and source_dir is not None and not path.is_absolute():
         path = source_dir / path
@@ -270,9 +299,17 @@ def sweep_from_dict(d: dict, source: str = "<dict>", source_dir: Path | None = N
     for key, raw in d.get("axes", {}).items():
         axes[key], groups[key] = _expand_axis(key, raw)
         _overrides(base, {key: axes[key][0]}, "axes:")  # an unknown field fails here, before the others expand
-    spec = SweepSpec(name=str(d.get("name", Path(source).stem if source != "<dict>" else "sweep")),
-                     description=str(d.get("description", "")), base=d["base"], mode=mode, repeats=repeats,
-                     fixed=dict(d.get("set", {})), axes=axes, groups=groups, source=source)
+    spec = SweepSpec(
+        name=str(d.get("name", Path(source).stem if source != "<dict>" else "sweep")),
+        description=str(d.get("description", "")),
+        base=d["base"],
+        mode=mode,
+        repeats=repeats,
+        fixed=dict(d.get("set", {})),
+        axes=axes,
+        groups=groups,
+        source=source,
+    )
     combos = _combine(axes, groups, mode)
     if len(combos) * repeats > MAX_POINTS:
         raise ConfigError("repeats", f"{len(combos) * repeats} points", f"at most {MAX_POINTS}")
@@ -280,8 +317,11 @@ def sweep_from_dict(d: dict, source: str = "<dict>", source_dir: Path | None = N
         try:
             sc = with_overrides(base, **values)
         except ConfigError as exc:
-            raise ConfigError(f"axes: {exc.field}", f"at point {i} ({_point_text(values)}): "
-                              + exc.problem.replace(" (in overrides)", ""), exc.valid) from None
+            raise ConfigError(
+                f"axes: {exc.field}",
+                f"at point {i} ({_point_text(values)}): " + exc.problem.replace(" (in overrides)", ""),
+                exc.valid,
+            ) from None
         for r in range(repeats):
             spec.points.append(SweepPoint(index=len(spec.points), repeat=r, values=values, scenario=sc))
     _report_options(spec, d.get("report", {}))
@@ -295,25 +335,30 @@ def _point_text(values: dict[str, Any]) -> str:
 def _report_options(spec: SweepSpec, rep: dict) -> None:
     for k in rep:
         if k not in ("figures", "thresholds"):
-            raise ConfigError(f"report.{k}", f"unknown key {k!r}{_suggest(k, ('figures', 'thresholds'))}",
-                              "figures, thresholds")
+            raise ConfigError(
+                f"report.{k}", f"unknown key {k!r}{_suggest(k, ('figures', 'thresholds'))}", "figures, thresholds"
+            )
     figs = rep.get("figures", [])
     if not isinstance(figs, list) or not all(isinstance(f, str) for f in figs):
-        raise ConfigError("report.figures", f"expected a list of column names, got {_given(figs)}",
-                          'e.g. ["tracking.position_m.max"]')
+        raise ConfigError(
+            "report.figures", f"expected a list of column names, got {_given(figs)}", 'e.g. ["tracking.position_m.max"]'
+        )
     spec.figures = list(figs)
     th = rep.get("thresholds", {})
     if not isinstance(th, dict):
         raise ConfigError("report.thresholds", f"expected a table, got {_given(th)}", '{ "column" = ["<=", 0.01] }')
     for col, rule in th.items():
         if not (isinstance(rule, list) and len(rule) == 2 and rule[0] in ("<=", ">=", "<", ">")):
-            raise ConfigError(f"report.thresholds.{col}", f"expected [op, value], got {_given(rule)}",
-                              'op one of "<=", ">=", "<", ">", then a number')
+            raise ConfigError(
+                f"report.thresholds.{col}",
+                f"expected [op, value], got {_given(rule)}",
+                'op one of "<=", ">=", "<", ">", then a number',
+            )
         spec.thresholds[col] = (rule[0], _number(rule[1], f"report.thresholds.{col}"))
 
 
 def sweep_names() -> list[str]:
-    """Names of the packaged sweeps (mjspace/sweeps/*.toml)."""
+    """Names of the packaged sweeps (mjspace/sweep/packaged/*.toml)."""
     return sorted(p.stem for p in SWEEP_DIR.glob("*.toml")) if SWEEP_DIR.is_dir() else []
 
 
@@ -326,8 +371,11 @@ def load_sweep(path: str | Path) -> SweepSpec:
     try:
         text = path.read_text(encoding="utf-8-sig")
     except FileNotFoundError:
-        raise ConfigError("sweep", f"file not found: {str(path)!r}",
-                          "a sweep TOML file, or a packaged sweep: " + ", ".join(sweep_names())) from None
+        raise ConfigError(
+            "sweep",
+            f"file not found: {str(path)!r}",
+            "a sweep TOML file, or a packaged sweep: " + ", ".join(sweep_names()),
+        ) from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError("sweep", f"cannot read {str(path)!r}: {exc}", "a UTF-8 sweep TOML file") from None
     try:
