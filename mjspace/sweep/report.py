@@ -181,7 +181,7 @@ def _plot_field(rows, groups, field: str, figures: list[str], path: Path) -> Pat
         ax.legend(fontsize=7)
     for j in range(n, nrows * cols):
         axs[j // cols][j % cols].axis("off")
-    fig.suptitle(f"{field}: each point of the sweep, by controller (lines: running median)")
+    fig.suptitle(f"{field}: each point of the sweep, by controller" + (" (lines: running median)" if numeric else ""))
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
