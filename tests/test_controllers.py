@@ -1,4 +1,5 @@
-"""The three controllers on real task terms, with the real solvers (OSQP, DAQP), no mocks.
+"""The three controllers (compositions of pieces) on real task terms, with the real solvers
+(OSQP, DAQP), no mocks.
 
 States: the minimum-norm grasp of the circle's start (a closed chain, base at the origin),
 asked for the circle's initial target twist; a handful of nearby states along the minimum-
@@ -10,9 +11,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mjspace.control import (GradientProjectionController, PseudoinverseController, QPController, TaskModel,
-                                 build_qp, make_controller)
-from mjspace.control.qp import INTERNAL_RATIO, RELAX_TOL, SLACK_QUAD, internal_basis
+from mjspace.control import (ClosedFormController, DaqpSolver, OsqpSolver, QPController, TaskModel,
+                             make_controller, make_pieces)
+from mjspace.control.pieces.closed_chain import INTERNAL_RATIO, SLACK_QUAD, internal_basis
+from mjspace.control.qp import RELAX_TOL
 from mjspace.errors import ConfigError
 from mjspace.model.ik import grasp_configuration
 from mjspace.model.kinematics import ChainModel
@@ -57,11 +59,18 @@ def _path(task, theta0, k=6, dt=0.01):
     return out
 
 
-def test_build_qp_pieces_are_inspectable(chain, theta0):
+def _qp(task, t):
+    """The QP the default composition (the paper's Eq. 22) builds for terms t, from a fresh controller."""
+    return make_controller(task).problem(t)
+
+
+def test_qp_composition_is_eq_22_with_its_slacks(chain, theta0):
     task = _task(chain)
     t = _terms(task, theta0)
     s = task.settings
-    qp = build_qp(t, task.w_diag, task.rate_limit, s.alpha, s.slack_weight)
+    ctrl = make_controller(task)
+    assert [p.name for p in ctrl.pieces] == ["closed_chain", "manipulability", "rate_limit", "regularisation"]
+    qp = ctrl.problem(t)
     n, nv = chain.n, chain.n + 12 + 12  # thetadot, s+, s-, n+, n-
     assert qp.nv == nv and qp.n == n
     assert qp.A_eq.shape == (12, nv) and qp.b_eq.shape == (12,) and qp.q.shape == (nv,)
@@ -77,10 +86,10 @@ def test_build_qp_pieces_are_inspectable(chain, theta0):
     np.testing.assert_array_equal(qp.b_eq, t.rhs)
     np.testing.assert_array_equal(qp.lb, np.r_[-task.rate_limit, np.zeros(24)])
     np.testing.assert_array_equal(qp.ub, np.r_[task.rate_limit, np.full(24, np.inf)])
-    # the controller's incremental builder makes the very same problem, step after step
-    ctrl = QPController(task)
+    assert qp.A_in.shape == (0, nv)
+    # the controller's cached columns make the very same problem as a fresh one, step after step
     for tk in _path(task, theta0, 3):
-        a, b = ctrl.problem(tk), build_qp(tk, task.w_diag, task.rate_limit, s.alpha, s.slack_weight)
+        a, b = ctrl.problem(tk), _qp(task, tk)
         for f in ("P_diag", "q", "A_eq", "b_eq", "lb", "ub"):
             np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
 
@@ -88,10 +97,10 @@ def test_build_qp_pieces_are_inspectable(chain, theta0):
 def test_free_rotation_drops_the_angular_slack_penalty(chain, theta0):
     task = TaskModel(chain, ControllerSettings(index="ms"), pose="position")
     t = _terms(task, theta0)
-    qp = build_qp(t, task.w_diag, task.rate_limit, 35.0, 1e6)
+    qp = _qp(task, t)
     n = chain.n
     assert np.all(qp.q[n : n + 3] == 1e6) and np.all(qp.q[n + 3 : n + 6] == 0.0)
-    cmd = QPController(task)(t)
+    cmd = make_controller(task)(t)
     assert np.all(cmd.slack[3:] == 0.0)
 
 
@@ -130,13 +139,11 @@ def test_osqp_at_default_weights_is_never_better_than_daqp(chain, theta0):
     """At the default weights OSQP runs out of iterations (the scaled-pinv fallback) or stops
     at a feasible but suboptimal point (measured: cost 0.072 against DAQP's -0.0088); the
     strictly convex QP has one optimum, and DAQP's cost is never above OSQP's."""
-    from mjspace.control.qp import _Daqp, _Osqp
-
     task = _task(chain)
     s = task.settings
-    o, d = _Osqp(s.eps), _Daqp()
+    o, d = OsqpSolver(s.eps), DaqpSolver()
     for t in _path(task, theta0, 3):
-        qp = build_qp(t, task.w_diag, task.rate_limit, s.alpha, s.slack_weight)
+        qp = _qp(task, t)
         xd, _, _ = d.solve(qp)
         xo, _, _ = o.solve(qp)
         cost = lambda x: 0.5 * x @ (qp.P_diag * x) + qp.q @ x  # noqa: E731
@@ -168,7 +175,7 @@ def test_infeasible_rate_limit_relaxes_and_reports_the_slack(chain, theta0, solv
 def test_pseudoinverse_meets_the_equality(chain, theta0):
     task = _task(chain, method="pi")
     ctrl = make_controller(task)
-    assert isinstance(ctrl, PseudoinverseController)
+    assert isinstance(ctrl, ClosedFormController) and [p.name for p in ctrl.pieces] == ["closed_chain"]
     for t in _path(task, theta0, 3):
         cmd = ctrl(t)
         assert np.linalg.norm(t.J @ cmd.thetadot - t.rhs) <= 1e-12 * max(1.0, np.linalg.norm(t.rhs))
@@ -177,8 +184,8 @@ def test_pseudoinverse_meets_the_equality(chain, theta0):
 
 def test_gradient_projection_null_space_term_does_not_change_J_thetadot(chain, theta0):
     task = _task(chain, method="gp", gp_gain=5.0)
-    gp, pi = make_controller(task), PseudoinverseController(task)
-    assert isinstance(gp, GradientProjectionController)
+    gp, pi = make_controller(task), make_controller(_task(chain, method="pi", gp_gain=5.0))
+    assert [p.name for p in gp.pieces] == ["closed_chain", "null_space_gradient"]
     for t in _path(task, theta0, 3):
         a, b = gp(t), pi(t)
         d = a.thetadot - b.thetadot
@@ -200,5 +207,54 @@ def test_unknown_controller_and_solver_are_config_errors(chain):
     with pytest.raises(ConfigError):
         make_controller(_task(chain, method="nope"))
     with pytest.raises(ConfigError):
-        QPController(_task(chain, solver="nope"))
+        make_controller(_task(chain, solver="nope"))
     assert internal_basis(np.eye(6, 12)).shape == (12, 6)
+
+
+@pytest.mark.parametrize("method, pieces, needle", [
+    ("qp", ("closed_chain", "nope"), "unknown piece 'nope'"),
+    ("qp", ("closed_chain", "rate_limit"), "regularisation"),  # no cost on the joint rates: singular
+    ("qp", ("manipulability", "regularisation"), "task piece"),
+    ("pi", ("closed_chain", "rate_limit"), "no closed form"),
+    ("gp", ("null_space_gradient",), "no task piece"),
+])
+def test_compositions_that_cannot_work_are_config_errors(chain, method, pieces, needle):
+    with pytest.raises(ConfigError, match=needle) as e:
+        make_controller(_task(chain, method=method, pieces=pieces))
+    assert e.value.field == "controller.pieces"
+
+
+def test_pieces_list_replaces_the_methods_own(chain, theta0):
+    """The qp composition without the manipulability objective is the QP with alpha = 0."""
+    t = _terms(_task(chain), theta0)
+    a = make_controller(_task(chain, pieces=("closed_chain", "rate_limit", "regularisation")))
+    b = make_controller(_task(chain, alpha=0.0))
+    assert not a.needs_gradient and b.needs_gradient
+    qa, qb = a.problem(t), b.problem(t)
+    np.testing.assert_array_equal(qa.A_eq, qb.A_eq)
+    assert np.all(qa.q == qb.q)  # -0.0 * grad == 0.0
+    np.testing.assert_array_equal(a(t).thetadot, b(t).thetadot)
+
+
+def test_make_pieces_builds_them_in_order(chain):
+    names = ["regularisation", "closed_chain"]
+    assert [p.name for p in make_pieces(_task(chain), names)] == names
+
+
+def test_a_state_dependent_bound_updates_the_daqp_workspace_in_place(chain, theta0):
+    """A limit that changes every step (here: the rate limit scaled per step) must not rebuild
+    DAQP's workspace; the warm-started in-place solve equals a cold one."""
+    task = _task(chain, solver="daqp")
+    ctrl = make_controller(task)
+    assert isinstance(ctrl, QPController)
+    base = task.rate_limit.copy()
+    models = set()
+    for k, t in enumerate(_path(task, theta0, 4)):
+        task.rate_limit[:] = base * (1.0 + 0.1 * k)
+        warm = ctrl(t)
+        models.add(id(ctrl.backend.model))
+        cold = make_controller(task)(t)
+        assert np.abs(warm.thetadot - cold.thetadot).max() <= 1e-12
+        assert np.all(np.abs(warm.thetadot) <= task.rate_limit + 1e-15)
+    task.rate_limit[:] = base
+    assert len(models) == 1

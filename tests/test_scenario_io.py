@@ -392,6 +392,8 @@ def _value(spec: scenario_io._Spec) -> st.SearchStrategy:
     if spec.kind == "vec3":
         x = st.floats(allow_nan=False, allow_infinity=False) | st.integers(-(10**6), 10**6)
         return st.lists(x, min_size=3, max_size=3) | st.tuples(x, x, x)
+    if spec.kind == "names":
+        return st.lists(st.sampled_from(["closed_chain", "manipulability", "rate_limit", "x_2"]), unique=True)
     raise AssertionError(spec.kind)
 
 

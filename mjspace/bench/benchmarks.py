@@ -168,18 +168,18 @@ def _steps(states, repeats, **controller):  # noqa: C901
 
 def _solvers(states, repeats):
     """OSQP and DAQP on the same QPs (built once from the recorded states), each warm-started."""
-    from ..control import qp as qpmod
+    from ..control import DaqpSolver, OsqpSolver, make_controller
     from ..sim.loop import Simulation
 
     sim = Simulation(_scenario(1.0))
     task = sim.task
     s = task.settings
     terms = [task.terms(*st, True) for st in states]
-    build = qpmod._Builder(task.w_diag, task.rate_limit, float(s.alpha), float(s.slack_weight))
+    build = make_controller(task).problem
     qps = [build(t) for t in terms]
     res = {}
     sols = {}
-    for name, backend in (("osqp", qpmod._Osqp(float(s.eps))), ("daqp", qpmod._Daqp())):
+    for name, backend in (("osqp", OsqpSolver(float(s.eps))), ("daqp", DaqpSolver())):
         xs, iters = [], []
         for q in qps:
             x, _, it = backend.solve(q)

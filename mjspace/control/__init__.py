@@ -1,32 +1,35 @@
-"""Joint-rate controllers: pseudoinverse, gradient projection and the paper's QP.
+"""Joint-rate controllers composed of pieces: the paper's QP and the two classical baselines.
 
-Each sees only the measured state (through :class:`TaskModel`) and returns a Command.
+Each sees only the measured state (through :class:`TaskModel`) and returns a Command. A
+controller is a list of pieces (:mod:`.pieces`) plus a solver: a QP backend (:mod:`.solvers`)
+or the closed-form pseudoinverse; :mod:`.compositions` names today's three.
 """
 
-from ..errors import ConfigError
-from .gradient_projection import GradientProjectionController
-from .pseudoinverse import PseudoinverseController
-from .qp import QPController, build_qp
+from .closed_form import ClosedFormController
+from .compositions import COMPOSITIONS, Controller, make_controller, make_pieces
+from .pieces import PIECES, Piece
+from .problem import QPBuilder, QPProblem
+from .qp import RELAX_TOL, QPController
+from .solvers import SOLVERS, DaqpSolver, OsqpSolver, make_solver
 from .task import Command, TaskModel, TaskTerms
 
 __all__ = [
     "Command",
     "TaskModel",
     "TaskTerms",
+    "Piece",
+    "PIECES",
+    "QPProblem",
+    "QPBuilder",
     "QPController",
-    "PseudoinverseController",
-    "GradientProjectionController",
-    "build_qp",
+    "ClosedFormController",
+    "Controller",
+    "COMPOSITIONS",
     "make_controller",
-    "CONTROLLERS",
+    "make_pieces",
+    "SOLVERS",
+    "DaqpSolver",
+    "OsqpSolver",
+    "make_solver",
+    "RELAX_TOL",
 ]
-
-CONTROLLERS = {"qp": QPController, "pi": PseudoinverseController, "gp": GradientProjectionController}
-
-
-def make_controller(task: TaskModel):
-    """The controller named by task.settings.method."""
-    method = task.settings.method
-    if method not in CONTROLLERS:
-        raise ConfigError("controller.method", f"unknown controller {method!r}", ", ".join(CONTROLLERS))
-    return CONTROLLERS[method](task)

@@ -189,11 +189,11 @@ class TaskModel:
         """Damped right pseudoinverse of J (n, 6N), honouring a free target rotation."""
         J = terms.J
         if terms.free_rotation:
-            J = self._project_free_rotation(terms) @ J
+            J = self.free_rotation_projector(terms) @ J
             U, S, Vt = np.linalg.svd(J, full_matrices=False)
             keep = S > 1e-9 * S[0]
             Sinv = np.where(keep, S / (S**2 + terms.damping), 0.0)
-            return (Vt.T * Sinv) @ U.T @ self._project_free_rotation(terms)
+            return (Vt.T * Sinv) @ U.T @ self.free_rotation_projector(terms)
         JJt = J @ J.T
         if terms.damping:
             JJt[np.diag_indices_from(JJt)] += terms.damping
@@ -203,7 +203,7 @@ class TaskModel:
         return _dpotrs(L, J, lower=1)[0].T  # J^T (J J^T)^-1
 
     @staticmethod
-    def _project_free_rotation(terms: TaskTerms) -> np.ndarray:
+    def free_rotation_projector(terms: TaskTerms) -> np.ndarray:
         """Projector onto the complement of the end-effector motions a target rotation causes."""
         Gw = terms.G[3:, :]  # rows of G for the target's angular velocity: G^T w part is Gw^T
         B = Gw.T  # (6N, 3)

@@ -290,7 +290,7 @@ def min_max_rate(sim, rows: dict, every: int = 10) -> tuple[np.ndarray, np.ndarr
         )
         J, rhs = terms.J, terms.rhs
         if terms.free_rotation:
-            P = TaskModel._project_free_rotation(terms)
+            P = TaskModel.free_rotation_projector(terms)
             J, rhs = P @ J, P @ rhs
         res = linprog(
             c,

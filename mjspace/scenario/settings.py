@@ -70,6 +70,8 @@ class ControllerSettings:
     slack_weight: float = 1e6  # QP weight rho of the target-twist slack (Eq. 22 relaxed)
     damping_threshold: float = 1e-3  # sigma_min(J) below which J J^T is damped
     feasibility_lp: bool = False  # per-step smallest max joint rate that meets the equality
+    # the controller's pieces (mjspace.control.pieces), in order; empty: the method's own composition
+    pieces: tuple[str, ...] = ()
 
 
 @dataclass

@@ -27,6 +27,7 @@ import difflib
 import math
 import numbers
 import os
+import re
 import reprlib
 import tomllib
 from collections.abc import Mapping
@@ -59,7 +60,7 @@ INTEGRATORS = ("Euler", "RK4", "implicit", "implicitfast")  # MuJoCo's names, ca
 
 @dataclass(frozen=True)
 class _Spec:
-    """How one field is typed and bounded. ``kind``: float | bool | str | enum | vec3."""
+    """How one field is typed and bounded. ``kind``: float | bool | str | enum | vec3 | names."""
 
     kind: str
     lo: float | None = None
@@ -94,6 +95,8 @@ class _Spec:
             text = "one of " + ", ".join(repr(c) for c in self.choices)
         elif self.kind == "vec3":
             text = f"3 finite numbers [x, y, z]{unit}"
+        elif self.kind == "names":
+            text = "a list of distinct names (lower case, digits, _), or [] for the default"
         else:  # pragma: no cover - schema bug
             raise AssertionError(self.kind)
         if self.optional:
@@ -154,6 +157,7 @@ _TABLES: dict[str, tuple[type, dict[str, _Spec]]] = {
             "slack_weight": _f(0, lo_open=True),
             "damping_threshold": _f(0),
             "feasibility_lp": _BOOL,
+            "pieces": _Spec("names"),  # which names exist is the controller registry's to check
         },
     ),
     "model": (
@@ -296,7 +300,24 @@ def _check_value(v: Any, field: str, spec: _Spec, source: str) -> Any:
                 )
             out.append(_float(item, field, spec, source))
         return (out[0], out[1], out[2])
+    if spec.kind == "names":
+        return _names(v, field, spec, source)
     raise AssertionError(spec.kind)  # pragma: no cover - schema bug
+
+
+def _names(v: Any, field: str, spec: _Spec, source: str) -> tuple[str, ...]:
+    name = field.rsplit(".", 1)[-1]
+    if not isinstance(v, (list, tuple)):
+        raise ConfigError(field, f"expected a list of names, got {_given(v)}{_where(source)}", spec.valid(name))
+    for i, item in enumerate(v):
+        if not isinstance(item, str) or not _NAME.fullmatch(item):
+            raise ConfigError(field, f"element {i}: {_given(item)} is not a name{_where(source)}", spec.valid(name))
+    if len(set(v)) != len(v):
+        raise ConfigError(field, f"{_repr.repr(list(v))} names a piece twice{_where(source)}", spec.valid(name))
+    return tuple(v)
+
+
+_NAME = re.compile(r"[a-z][a-z0-9_]*")
 
 
 def _check_keys(d: Mapping, valid: tuple[str, ...], prefix: str, source: str) -> None:
@@ -440,7 +461,7 @@ def scenario_to_dict(s: Scenario) -> dict:
             v = getattr(obj, k)
             if v is None:
                 continue
-            t[k] = list(v) if spec.kind == "vec3" else v
+            t[k] = list(v) if spec.kind in ("vec3", "names") else v
         out[tname] = t
     return out
 
@@ -473,7 +494,7 @@ def _toml_value(v: Any) -> str:
             raise ValueError(f"cannot write non-finite float {v!r}")
         return repr(v)  # shortest repr: round-trips exactly, always valid TOML
     if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(float(x)) for x in v) + "]"
+        return "[" + ", ".join(_toml_value(x if isinstance(x, str) else float(x)) for x in v) + "]"
     raise TypeError(f"cannot write {type(v).__name__} to TOML")  # pragma: no cover - schema bug
 
 

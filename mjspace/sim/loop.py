@@ -142,7 +142,7 @@ class Simulation:
     def _feasibility(self, terms) -> float:
         """Smallest rate limit meeting the equality (free target rotation projected out)."""
         if terms.free_rotation:
-            P = self.task._project_free_rotation(terms)
+            P = self.task.free_rotation_projector(terms)
             return min_max_rate(P @ terms.J, P @ terms.rhs)
         return min_max_rate(terms.J, terms.rhs)
 

@@ -1,0 +1,34 @@
+"""Today's controllers, as compositions of pieces, command bit for bit what the controllers
+before the composition commanded (recorded with commit 813855b: the packaged scenarios'
+runs, the first 50 control steps of each: qp with DAQP and with OSQP, pi, gp).
+
+Bit for bit, not to a tolerance: the pieces stack the same numbers into the same QP and
+the solvers see the same data, so any difference is a change of behaviour.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mjspace.scenario.toml_io import scenario_from_dict, with_overrides
+from mjspace.sim.loop import Simulation
+
+DATA = np.load(Path(__file__).resolve().parent / "data" / "recorded_commands.npz")
+RUNS = sorted({k.split("/")[0] for k in DATA.files})
+STEPS = 50
+
+
+@pytest.mark.parametrize("run", RUNS)
+def test_commands_equal_the_recorded_run(run):
+    sc = scenario_from_dict(tomllib.loads(str(DATA[f"{run}/scenario_toml"])), source=run)
+    sc = with_overrides(sc, **{"trajectory.duration": STEPS * sc.controller.control_period})
+    res = Simulation(sc).run()
+    assert res.ended == "completed"
+    got = res.trace.array("command")[:STEPS]
+    want = DATA[f"{run}/command"][:STEPS]
+    assert got.shape == want.shape
+    assert np.array_equal(got, want), f"max difference {np.abs(got - want).max():.3g} rad/s"
