@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from mjspace.sim.runner import execute
 from mjspace.scenario.toml_io import load_scenario, with_overrides
+from mjspace.sim.runner import execute
 
 _RUNS: dict = {}
 

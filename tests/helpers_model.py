@@ -4,7 +4,7 @@ The MuJoCo side of every helper uses MuJoCo alone (its own site poses, its own s
 Jacobians, its own grasp-site placement in the target body), so that a comparison with the
 analytical model in mjspace is a comparison of two independent computations.
 
-Conventions at the MuJoCo edge (ECOSYSTEM.md): qpos of a free joint is [pos (3), quat wxyz
+Conventions at the MuJoCo edge: qpos of a free joint is [pos (3), quat wxyz
 (4)]; qvel of a free joint is [linear velocity of the body origin in the WORLD frame (3),
 angular velocity in the BODY frame (3)]. The analytical model uses inertial-frame angular
 velocities throughout, so w_body = R^T w_world at the edge.
@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import sys
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 import mujoco
@@ -29,24 +29,24 @@ from mjspace.model.lie import quat_to_mat, so3_exp, so3_log  # noqa: E402
 from mjspace.model.momentum import MomentumModel  # noqa: E402
 from mjspace.robot.description import paper_robot  # noqa: E402
 
-ROBOT_XML = ROOT / "mjcf" / "space_robot.xml"
-SCENE_XML = ROOT / "mjcf" / "scene.xml"
+ROBOT_XML = ROOT / "mjspace" / "robot" / "mjcf" / "space_robot.xml"
+SCENE_XML = ROOT / "mjspace" / "robot" / "mjcf" / "scene.xml"
 
 ARMS = ("left", "right")
 N_STATES = 24  # random states per check (the brief asks for 20+)
 
 
-@lru_cache(maxsize=None)
+@cache
 def robot():
     return paper_robot()
 
 
-@lru_cache(maxsize=None)
+@cache
 def chain() -> ChainModel:
     return ChainModel(robot())
 
 
-@lru_cache(maxsize=None)
+@cache
 def momentum_model() -> MomentumModel:
     return MomentumModel(chain(), include_target=True)
 

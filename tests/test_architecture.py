@@ -51,3 +51,36 @@ def test_model_does_not_import_mujoco():
     code = "import sys, mjspace.model, mjspace.robot, mjspace.scenario; print('mujoco' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_no_module_uses_another_modules_private_names():
+    """`from m import _x` and `obj._x` (obj not self or cls) are how one module reaches into
+    another's privates; a name another module needs is public."""
+    bad = []
+    for path in sorted(PKG.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom):
+                bad += [f"{path.name}:{node.lineno} imports {a.name}" for a in node.names if _private(a.name)]
+            elif isinstance(node, ast.Attribute) and _private(node.attr):
+                if not (isinstance(node.value, ast.Name) and node.value.id in ("self", "cls")):
+                    bad.append(f"{path.name}:{node.lineno} uses {ast.unparse(node)}")
+    assert not bad, "\n".join(bad)
+
+
+def _private(name: str) -> bool:
+    return name.startswith("_") and not name.startswith("__")
+
+
+def test_name_lists_match_their_registries():
+    """scenario.names holds the one list of each set of names; the registries implement them."""
+    from mjspace.control.compositions import COMPOSITIONS
+    from mjspace.control.solvers import SOLVERS
+    from mjspace.paper.report import METHODS
+    from mjspace.scenario import names
+    from mjspace.scenario.toml_io import _TABLES
+    from mjspace.scenario.trajectories import KINDS
+
+    assert set(COMPOSITIONS) == set(names.METHODS) == set(METHODS)
+    assert set(SOLVERS) == set(names.SOLVERS)
+    assert _TABLES["trajectory"][1]["kind"].choices == tuple(KINDS)
+    assert _TABLES["controller"][1]["method"].choices == names.METHODS

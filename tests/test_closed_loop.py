@@ -9,8 +9,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mjspace.sim.runner import execute
 from mjspace.scenario.toml_io import load_scenario, with_overrides
+from mjspace.sim.runner import execute
 
 # The circle is feasible for all three controllers from the second minimum-norm grasp
 # branch: the pseudoinverse then needs at most 2.16 rad/s (measured), so 3 rad/s leaves

@@ -11,8 +11,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mjspace.control import (ClosedFormController, DaqpSolver, OsqpSolver, QPController, TaskModel,
-                             make_controller, make_pieces)
+from mjspace.control import (
+    ClosedFormController,
+    DaqpSolver,
+    OsqpSolver,
+    QPController,
+    TaskModel,
+    make_controller,
+    make_pieces,
+)
 from mjspace.control.pieces.closed_chain import INTERNAL_RATIO, SLACK_QUAD, internal_basis
 from mjspace.control.qp import RELAX_TOL
 from mjspace.errors import ConfigError

@@ -22,8 +22,15 @@ from mjspace.control import TaskModel
 from mjspace.model.grasp import desired_ee_poses, ee_pose_error, grasp_matrix, grasp_points
 from mjspace.model.kinematics import ChainModel
 from mjspace.model.lie import mat_to_quat, so3_exp, so3_log
-from mjspace.model.manipulability import (ChainEvaluator, ManipulabilityModel, index_s, index_w, manipulability_matrix,
-                                    reference_gradient, rotation_vectors)
+from mjspace.model.manipulability import (
+    ChainEvaluator,
+    ManipulabilityModel,
+    index_s,
+    index_w,
+    manipulability_matrix,
+    reference_gradient,
+    rotation_vectors,
+)
 from mjspace.model.momentum import MomentumModel, generalized_jacobian
 from mjspace.robot.description import paper_robot
 from mjspace.scenario.settings import ControllerSettings
@@ -162,7 +169,7 @@ def test_task_terms_match_the_public_model():
         Jb, Jm = ch.jacobians(kin)
         J = generalized_jacobian(Jb, Jm, mom.matrices(kin))[0]
         p_des, R_des = desired_ee_poses(ref_p, ref_R, ch.grasp)
-        e = ee_pose_error(p_des, R_des, kin.ee_p[0], kin.ee_R[0])
+        e = ee_pose_error(p_des, R_des, kin.ee_p[0], kin.ee_R[0]).reshape(-1)
         G = grasp_matrix(grasp_points(ref_R[None], ch.grasp))[0]
         assert np.abs(t.J - J).max() <= 1e-13
         assert np.abs(t.e - e).max() <= 1e-13

@@ -1,6 +1,6 @@
 """The initial grasp configuration: min ||theta||^2 s.t. both end effectors on their grasp frames.
 
-Checked independently of mjspace.ik: the pose residual by the analytical FK and by MuJoCo's
+Checked independently of mjspace.model.ik: the pose residual by the analytical FK and by MuJoCo's
 own site poses; first-order optimality (KKT) on the self-motion manifold, per arm,
 (I - J^+ J) theta = 0; second-order (a local minimum) by walking along the manifold; and
 determinism for a fixed seed.
@@ -8,7 +8,7 @@ determinism for a fixed seed.
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 
 import mujoco
 import numpy as np
@@ -24,7 +24,7 @@ POSE_TOL = 1e-12  # [m] / [rad]; measured max 8.9e-16 (analytical FK), 4.8e-15 (
 KKT_TOL = 1e-12  # |(I - J^+ J) theta| [rad] per arm; measured max 2.1e-14 (seed 0, all targets)
 
 
-@lru_cache(maxsize=None)
+@cache
 def _solve(target, seed):
     theta, res = grasp_configuration(chain(), target, seed=seed)
     theta.setflags(write=False)

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from mjspace.errors import ModelError
+from mjspace.robot.description import LINK1_INERTIA_TABLE1, paper_robot
 from mjspace.sim.mjcf import MJCF_DIR, ROBOT_FILE, SCENE_FILE, PlantSettings, robot_xml, scene_xml, write_mjcf
 from mjspace.sim.plant import Plant
-from mjspace.robot.description import LINK1_INERTIA_TABLE1, paper_robot
 
 
 def test_regenerating_changes_nothing(tmp_path):

@@ -1,10 +1,10 @@
-"""The analytical model (mjspace.kinematics, mjspace.momentum) held against MuJoCo.
+"""The analytical model (mjspace.model.kinematics, mjspace.model.momentum) held against MuJoCo.
 
 MuJoCo is the plant; the numpy model is what the controller believes. Every check below
 puts both in the same random state (random base position, random unit quaternion, joints
 uniform in [-pi, pi], random rates and base twist; seeded) and compares.
 
-Frame conventions at the edge (ECOSYSTEM.md, and derived in each test): MuJoCo's free-joint
+Frame conventions at the edge (derived in each test): MuJoCo's free-joint
 qvel is [v (world), w (BODY)]; the model's base twist is [v_b; w_b] with w_b inertial, so
 w_world = R_b w_body and a MuJoCo Jacobian column block for the base rotation equals the
 model's block times R_b.

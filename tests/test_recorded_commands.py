@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from mjspace.scenario.toml_io import scenario_from_dict, with_overrides
-from mjspace.sim.loop import Simulation
+from mjspace.sim.factory import build_simulation
 
 DATA = np.load(Path(__file__).resolve().parent / "data" / "recorded_commands.npz")
 RUNS = sorted({k.split("/")[0] for k in DATA.files})
@@ -26,7 +26,7 @@ STEPS = 50
 def test_commands_equal_the_recorded_run(run):
     sc = scenario_from_dict(tomllib.loads(str(DATA[f"{run}/scenario_toml"])), source=run)
     sc = with_overrides(sc, **{"trajectory.duration": STEPS * sc.controller.control_period})
-    res = Simulation(sc).run()
+    res = build_simulation(sc).run()
     assert res.ended == "completed"
     got = res.trace.array("command")[:STEPS]
     want = DATA[f"{run}/command"][:STEPS]

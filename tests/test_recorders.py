@@ -24,28 +24,25 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _records import ROOT, make_context, make_records, model  # noqa: E402
-
 import mcap_protobuf.decoder  # noqa: E402
 import rerun as rr  # noqa: E402
 from mcap.exceptions import McapError  # noqa: E402
 from mcap.reader import make_reader  # noqa: E402
 from rerun.chunk import RrdReader  # noqa: E402
 
+from _records import ROOT, make_context, make_records, model  # noqa: E402
 from mjspace.errors import MjspaceError  # noqa: E402
-from mjspace.recorders.inspect import inspect  # noqa: E402
 from mjspace.recorders import McapRecorder, RerunRecorder  # noqa: E402
+from mjspace.recorders.inspect import inspect  # noqa: E402
 from mjspace.recorders.mcap_recorder import body_names, model_shapes, site_frames  # noqa: E402
 from mjspace.recorders.rerun_recorder import (  # noqa: E402
     ELLIPSOID_ENTITY,
     _FastColumns,
-    _mat_to_xyzw,
     _nice_scale,
     body_entity,
     joint_entity,
     linear_velocity_ellipsoid,
 )
-from mjspace.model.lie import mat_to_quat  # noqa: E402
 
 N_STEPS = 60
 JSON_TOPICS = ("/mjspace/state", "/mjspace/command", "/mjspace/metrics", "/mjspace/momentum")
@@ -327,11 +324,6 @@ def test_linear_velocity_ellipsoid():
             w = -np.linalg.solve(M[k][3:, 3:], M[k][3:, :3] @ v)
             x = np.concatenate([v, w])
             assert x @ M[k] @ x == pytest.approx(1.0)
-    # rotation matrices to xyzw quaternions, against mjspace.lie (up to sign)
-    q = _mat_to_xyzw(R)
-    for k in range(5):
-        ref = mat_to_quat(R[k])[[1, 2, 3, 0]]
-        assert min(np.abs(q[k] - ref).max(), np.abs(q[k] + ref).max()) < 1e-12
     # the drawing scale of the ellipsoid: the largest 1-2-5 value not above the ideal one
     assert [_nice_scale(x) for x in (1.96, 5.89, 0.031, 10.0, 0.5)] == pytest.approx([1, 5, 0.02, 10, 0.5])
     # singular M_ww: no exception, finite half sizes where S is positive

@@ -13,7 +13,6 @@ from mjspace.paper import report
 from mjspace.paper.experiments import READINGS, RunSpec, plan, run_spec
 from mjspace.paper.report import ablation_table, claims_table, markdown_table, runs_table
 
-
 # --------------------------------------------------------------------------------------
 # synthetic summaries (the shape of summary.json; only the keys the tables read)
 # --------------------------------------------------------------------------------------

@@ -9,9 +9,10 @@ import pytest
 from mcap.reader import make_reader
 
 from mjspace.control import Command
+from mjspace.scenario.toml_io import load_scenario, with_overrides
+from mjspace.sim.factory import build_simulation
 from mjspace.sim.loop import Simulation
 from mjspace.sim.runner import execute
-from mjspace.scenario.toml_io import load_scenario, with_overrides
 
 
 def _short(name, **over):
@@ -58,7 +59,7 @@ def test_reference_leaving_the_workspace_is_detected(tmp_path):
 
 
 def test_near_singular_jacobian_is_damped():
-    sim = Simulation(_short("self_motion"))
+    sim = build_simulation(_short("self_motion"))
     theta = np.zeros(sim.chain.n)  # joints 1 and 3 (and 5, 7) aligned: J loses rank
     terms = sim.task.terms(np.zeros(3), np.eye(3), theta, np.array([2.5, 0, 0]), np.eye(3), np.zeros(6),
                            need_gradient=False)

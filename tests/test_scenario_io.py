@@ -11,8 +11,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from mjspace.scenario import toml_io as scenario_io
 from mjspace.errors import ConfigError
+from mjspace.scenario import toml_io as scenario_io
 from mjspace.scenario.settings import ControllerSettings, ModelSettings, PlantOverrides, Scenario, Trajectory
 from mjspace.scenario.toml_io import (
     SCENARIO_DIR,

@@ -1,6 +1,6 @@
 """Momentum conservation and model-vs-plant agreement, checked on real MuJoCo runs.
 
-Budgets are the defaults of mjspace.validation.Budgets; the measured figures they come from
+Budgets are the defaults of mjspace.sim.validation.Budgets; the measured figures they come from
 are in the README ("Validation").
 """
 
@@ -9,9 +9,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from mjspace.scenario.toml_io import load_scenario, with_overrides
+from mjspace.sim.factory import build_simulation
 from mjspace.sim.loop import Simulation
 from mjspace.sim.runner import execute
-from mjspace.scenario.toml_io import load_scenario, with_overrides
 from mjspace.sim.validation import Budgets, validate_trace
 
 
@@ -69,13 +70,13 @@ def test_external_force_is_reported_as_a_violation(tmp_path):
 def _drift_for_step(dt: float, duration: float = 0.2) -> float:
     """Momentum drift of a fixed self-motion command integrated with RK4 at step dt."""
     sc = with_overrides(load_scenario("self_motion"), **{"plant.timestep": dt, "controller.control_period": 0.0064})
-    sim = Simulation(sc)
+    sim = build_simulation(sc)
     # One model for every step: a 10 ms weld time constant is above MuJoCo's 2 dt floor at
     # every step studied, so MuJoCo does not quietly soften it at the larger steps.
     sim.plant.model.eq_solref[:, 0] = 0.01
     sim.reset()
     st = sim.plant.state()
-    pos, R, tw = sim._reference_at(0.0)
+    pos, R, tw = sim.reference_at(0.0)
     terms = sim.task.terms(st.base_pos, st.base_R, st.theta, pos, R, tw)
     # a brisk self-motion: the null-space direction of the gradient, 0.4 rad/s peak
     null = np.eye(terms.J.shape[1]) - sim.task.pinv(terms) @ terms.J

@@ -10,7 +10,7 @@ the machine is shared and noisy; compare ratios, not absolute numbers, across ma
 - reference step: the same step with the paper's 42 sequential central differences
   (``gradient = "reference"``); ``speedup`` = reference / fast, same solver.
 - OSQP and DAQP solve times on the same sequence of QPs, each warm-started along it.
-- ``mj_step`` of the plant (the scenario's RK4 on mjcf/scene.xml): the floor.
+- ``mj_step`` of the plant (the scenario's RK4 on the packaged scene.xml): the floor.
 - closed-loop real-time factor (sim time / wall time) with the logs off and on (MCAP + Rerun).
 - a peer: one mink differential-IK step (two FrameTasks, a PostureTask, a 0.5 rad/s
   VelocityLimit, daqp through qpsolvers) on the same model, if mink is installed.
@@ -50,19 +50,15 @@ def _scenario(duration: float, **controller):
 
 def _closed_loop(duration: float, record_states: bool):
     """One closed-loop run with the logs off; returns (rtf, states seen by the controller, summary)."""
-    from ..sim.loop import Simulation
+    from ..sim.factory import build_simulation
 
-    sim = Simulation(_scenario(duration))
-    states = []
-    if record_states:
-        terms = sim.task.terms
+    sim = build_simulation(_scenario(duration))
+    states: list[tuple] = []
 
-        def recording(*a, **k):  # one tuple append per step: negligible next to the step
-            states.append(tuple(np.array(x, copy=True) if isinstance(x, np.ndarray) else x for x in a[:6]))
-            return terms(*a, **k)
+    def record(inputs: tuple) -> None:  # one tuple append per step: negligible next to the step
+        states.append(tuple(np.array(x, copy=True) for x in inputs))
 
-        sim.task.terms = recording
-    res = sim.run()
+    res = sim.run(on_step=record if record_states else None)
     status = res.trace.rows.get("status", [])
     ct = res.trace.array("control_time")[:-1] * 1e9  # the last row has no command
     info = {
@@ -117,9 +113,9 @@ def _time_sequence(fn, items, repeats: int, warm: int = 20) -> list[int]:
 def _steps(states, repeats, **controller):  # noqa: C901
     """Per-part timings of the control step over the recorded states, for one controller config."""
     from ..control import make_controller
-    from ..sim.loop import Simulation
+    from ..sim.factory import build_simulation
 
-    sim = Simulation(_scenario(1.0, **controller))
+    sim = build_simulation(_scenario(1.0, **controller))
     task, ctrl = sim.task, make_controller(sim.task)
     ev = task.eval
     index = task.settings.index
@@ -169,9 +165,9 @@ def _steps(states, repeats, **controller):  # noqa: C901
 def _solvers(states, repeats):
     """OSQP and DAQP on the same QPs (built once from the recorded states), each warm-started."""
     from ..control import DaqpSolver, OsqpSolver, make_controller
-    from ..sim.loop import Simulation
+    from ..sim.factory import build_simulation
 
-    sim = Simulation(_scenario(1.0))
+    sim = build_simulation(_scenario(1.0))
     task = sim.task
     s = task.settings
     terms = [task.terms(*st, True) for st in states]
@@ -205,9 +201,9 @@ def _solvers(states, repeats):
 
 def _reference(states, n_ref: int):
     from ..control import make_controller
-    from ..sim.loop import Simulation
+    from ..sim.factory import build_simulation
 
-    sim = Simulation(_scenario(1.0, gradient="reference"))
+    sim = build_simulation(_scenario(1.0, gradient="reference"))
     task, ctrl = sim.task, make_controller(sim.task)
     picks = states[:: max(1, len(states) // n_ref)][:n_ref]
     ctrl(task.terms(*picks[0], True))  # warm the solver
@@ -222,9 +218,9 @@ def _reference(states, n_ref: int):
 def _mj_step(n: int):
     import mujoco
 
-    from ..sim.loop import Simulation
+    from ..sim.factory import build_simulation
 
-    sim = Simulation(_scenario(1.0))
+    sim = build_simulation(_scenario(1.0))
     sim.reset()
     m = sim.plant.model
     d = mujoco.MjData(m)
@@ -251,11 +247,11 @@ def _mink(n: int):
     try:
         import mujoco
 
-        from ..sim.loop import Simulation
+        from ..sim.factory import build_simulation
         from ..sim.plant import DEFAULT_MODEL
 
         m = mujoco.MjModel.from_xml_path(str(DEFAULT_MODEL))
-        sim = Simulation(_scenario(1.0))
+        sim = build_simulation(_scenario(1.0))
         sim.reset()
         q = sim.plant.data.qpos.copy()
         cfg = mink.Configuration(m)

@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 from ..errors import ConfigError, MjspaceError, ModelError, QuaternionError, UnreachableError
+from ..recorders import run_folder
 from .parser import build_parser, parse_value
 
 __all__ = ["main"]
@@ -107,7 +108,7 @@ def _cmd_validate(args) -> int:
 
     target = Path(args.target)
     if target.is_dir():
-        ts = target / "timeseries.npz"
+        ts = target / run_folder.TIMESERIES
         if not ts.exists():
             raise ConfigError("target", f"{target} has no timeseries.npz", "a run folder written by `mjspace run`")
         rows = dict(np.load(ts))

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from ..errors import ConfigError
+from ..scenario import names
 
 __all__ = ["build_parser", "parse_value"]
 
@@ -28,9 +29,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--debug", action="store_true", help="show tracebacks")
     sub = p.add_subparsers(dest="command", parser_class=_Parser)
 
-    m = sub.add_parser("model", help="check the MJCF against the analytical model; --write regenerates mjcf/")
-    m.add_argument("-w", "--write", action="store_true", help="regenerate mjcf/space_robot.xml and scene.xml")
-    m.add_argument("--model", type=Path, default=None, help="MJCF file (default: mjcf/scene.xml)")
+    m = sub.add_parser("model", help="check the MJCF against the analytical model; --write regenerates it")
+    m.add_argument("-w", "--write", action="store_true", help="regenerate the packaged space_robot.xml and scene.xml")
+    m.add_argument("--model", type=Path, default=None, help="MJCF file (default: mjspace/robot/mjcf/scene.xml)")
 
     r = sub.add_parser(
         "run",
@@ -39,14 +40,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     r.add_argument("scenario", help=f"one of: {_scenario_help()}; or FILE.toml")
     r.add_argument(
-        "--controller", choices=["qp", "pi", "gp"], help="qp (paper's QP), pi (pseudoinverse), gp (gradient projection)"
+        "--controller", choices=names.METHODS, help="qp (paper's QP), pi (pseudoinverse), gp (gradient projection)"
     )
-    r.add_argument("--index", choices=["mw", "ms"], help="manipulability index")
+    r.add_argument("--index", choices=names.INDICES, help="manipulability index")
     r.add_argument("--duration", type=float, help="[s]")
     r.add_argument("--alpha", type=float, help="QP weight of the manipulability gradient")
     r.add_argument("--rate-limit", type=float, help="joint-rate limit [rad/s]")
-    r.add_argument("--frame", choices=["inertial", "base"], help="frame the reference is given in")
-    r.add_argument("--solver", choices=["osqp", "daqp"], help="QP solver")
+    r.add_argument("--frame", choices=names.FRAMES, help="frame the reference is given in")
+    r.add_argument("--solver", choices=names.SOLVERS, help="QP solver")
     r.add_argument(
         "--set",
         action="append",
@@ -57,13 +58,13 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", type=Path, help="run folder (default: runs/<scenario>-<controller>-<UTC time>)")
     r.add_argument("--no-mcap", action="store_true", help="do not write run.mcap")
     r.add_argument("--no-rerun", action="store_true", help="do not write run.rrd")
-    r.add_argument("--model", type=Path, default=None, help="MJCF file (default: mjcf/scene.xml)")
+    r.add_argument("--model", type=Path, default=None, help="MJCF file (default: mjspace/robot/mjcf/scene.xml)")
     r.add_argument("--quiet", action="store_true", help="no progress output")
 
     v = sub.add_parser("validate", help="momentum-conservation verdict for a run folder or a scenario")
     v.add_argument("target", help="a run folder (with timeseries.npz) or a scenario name / .toml file")
     v.add_argument("--duration", type=float, help="[s], when running a scenario")
-    v.add_argument("--controller", choices=["qp", "pi", "gp"])
+    v.add_argument("--controller", choices=names.METHODS)
     v.add_argument("--json", action="store_true", help="print the checks as JSON")
 
     i = sub.add_parser("inspect", help="channels, counts, duration and summary of a run folder or .mcap")

@@ -57,7 +57,7 @@ class OsqpSolver:
             self._l = np.concatenate([lo, qp.lb])
             self._u = np.concatenate([hi, qp.ub])
             self.solver = osqp.OSQP()
-            # Copies: OSQP 1.1 was seen writing into the arrays passed to setup (ECOSYSTEM.md).
+            # Copies: OSQP 1.1 was seen writing into the arrays passed to setup.
             self.solver.setup(
                 P.copy(),
                 qp.q.copy(),

@@ -14,7 +14,7 @@ Controllers turn them into a joint-rate command. Near a singularity (smallest si
 value of J below `damping_threshold`) J J^T is damped by lambda^2 = threshold^2 - sigma^2,
 and the damping is recorded.
 
-Online path: every term comes from one :class:`~mjspace.manipulability.ChainEvaluator`
+Online path: every term comes from one :class:`~mjspace.model.manipulability.ChainEvaluator`
 pass (kinematics, momentum and J once per step, shared with the gradient), and
 ``settings.gradient == "fast"`` takes the exact analytic gradient; ``"reference"`` keeps
 the paper's 42 sequential central differences. sigma_min is sqrt(lambda_min(J J^T)).
@@ -30,7 +30,7 @@ from scipy.linalg import lapack
 
 from ..model.kinematics import ChainModel
 from ..model.lie import mat_to_quat
-from ..model.manipulability import ChainEvaluator, ManipulabilityModel, reference_gradient, rotation_vectors
+from ..model.manipulability import ChainEvaluator, ManipulabilityModel, reference_gradient
 from ..model.momentum import MomentumModel
 from ..scenario.settings import ControllerSettings
 
@@ -122,10 +122,7 @@ class TaskModel:
             J = st.J
         R_goal = st.target_R if self.free_rotation else np.asarray(ref_R, dtype=float)
         p_des, R_des = ev.desired_ee(ref_pos, R_goal)
-        e = np.empty((ev.N, 6))
-        e[:, :3] = p_des - st.ee_p
-        e[:, 3:] = rotation_vectors(R_des @ np.swapaxes(st.ee_R, 1, 2))
-        e = e.reshape(-1)
+        e = ev.pose_error(st, p_des, R_des)
         G = self._goal_grasp(R_goal)
         rhs = G.T @ ref_twist + self.gain * e
         M = ev.manipulability(st)
@@ -137,7 +134,7 @@ class TaskModel:
         grad = None
         if need_gradient:
             if s.gradient == "reference":
-                grad = self.rate_gradient(base_pos, base_R, theta, Hb, Hm, u)
+                grad = self.reference_rate_gradient(base_pos, base_R, theta, Hb, Hm, u)
             else:
                 grad = ev.rate_gradient(st, s.index, u)[1]
             if s.normalize_gradient and m > 0:
@@ -173,16 +170,12 @@ class TaskModel:
             self._G_key = key
         return self._G
 
-    def rate_gradient(self, base_pos, base_R, theta, Hb, Hm, u) -> np.ndarray:
-        """dm/dtheta - dm/dx_b H_bc^-1 H_mc (n,), by the configured gradient method."""
+    def reference_rate_gradient(self, base_pos, base_R, theta, Hb, Hm, u) -> np.ndarray:
+        """dm/dtheta - dm/dx_b H_bc^-1 H_mc (n,) by the paper's 42 sequential central differences."""
         s = self.settings
-        if s.gradient == "reference":
-            _, g_xb, g_th = reference_gradient(
-                self.manip, base_pos, mat_to_quat(base_R), theta, s.index, u, s.gradient_step
-            )
-        else:
-            st = self.eval.state(np.asarray(base_pos, float), np.asarray(base_R, float), np.asarray(theta, float))
-            _, g_xb, g_th = self.eval.gradient(st, s.index, u)
+        _, g_xb, g_th = reference_gradient(
+            self.manip, base_pos, mat_to_quat(base_R), theta, s.index, u, s.gradient_step
+        )
         return g_th - g_xb @ np.linalg.solve(Hb, Hm)
 
     def pinv(self, terms: TaskTerms) -> np.ndarray:

@@ -12,7 +12,11 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import linprog
 
-__all__ = ["min_max_rate"]
+__all__ = ["min_max_rate", "LP_RTOL"]
+
+# r* counts as above a limit when r* > limit (1 + LP_RTOL): HiGHS meets its constraints to
+# about 1e-7, so closer than 1e-6 the LP cannot tell.
+LP_RTOL = 1e-6
 
 
 def min_max_rate(J: np.ndarray, rhs: np.ndarray) -> float:

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .lie import rotation_error, skew
+from .lie import skew, so3_log
 
 __all__ = ["grasp_matrix", "grasp_points", "desired_ee_poses", "ee_pose_error"]
 
@@ -44,14 +44,15 @@ def desired_ee_poses(target_p: np.ndarray, target_R: np.ndarray, grasp: np.ndarr
 
 
 def ee_pose_error(p_des: np.ndarray, R_des: np.ndarray, p: np.ndarray, R: np.ndarray) -> np.ndarray:
-    """Stacked pose error (6N,) for one configuration: [p_des - p; log(R_des R^T)] per end effector.
+    """Pose error (..., 6) = [p_des - p; log(R_des R^T)] of frames p (..., 3), R (..., 3, 3)
+    against p_des, R_des (broadcast), batched over leading axes.
 
     Position error [m] and rotation-vector error [rad], inertial frame, so that the
-    feedback term Lambda e of Eq. 17 is an end-effector twist that reduces the error.
+    feedback term Lambda e of Eq. 17 is an end-effector twist that reduces the error. The
+    controller's online path computes the same formula in ChainEvaluator.pose_error.
     """
-    N = p.shape[0]
-    e = np.empty((N, 6))
-    e[:, :3] = p_des - p
-    for i in range(N):
-        e[i, 3:] = rotation_error(R_des[i], R[i])
-    return e.reshape(-1)
+    p_des, p = np.asarray(p_des, float), np.asarray(p, float)
+    e = np.empty(np.broadcast_shapes(p_des.shape, p.shape)[:-1] + (6,))
+    e[..., :3] = p_des - p
+    e[..., 3:] = so3_log(np.asarray(R_des, float) @ np.swapaxes(R, -1, -2))
+    return e

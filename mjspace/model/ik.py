@@ -18,9 +18,9 @@ import numpy as np
 from scipy.stats import qmc
 
 from ..errors import UnreachableError
-from .grasp import desired_ee_poses
+from .grasp import desired_ee_poses, ee_pose_error
 from .kinematics import ChainModel
-from .lie import check_unit_quat, quat_to_mat, so3_log
+from .lie import check_unit_quat, quat_to_mat
 
 __all__ = ["grasp_configuration", "RESIDUAL_TOL"]
 
@@ -28,6 +28,12 @@ _CACHE: dict = {}
 RESIDUAL_TOL = 1e-10  # pose residual required of a grasp: |dp| [m] + |drot| [rad]
 BRANCH_TOL = 1e-4  # [rad] two accepted minima closer than this are the same branch
 KKT_TOL = 1e-9  # |(I - J^+ J) theta| [rad] at an accepted minimum-norm point
+
+
+def _robot_key(robot) -> tuple:
+    """A robot's value as a cache key: its fields (the grasp frames compare as bytes, since the
+    dataclass leaves them out of its equality). Not id(robot): Python reuses ids."""
+    return (robot, tuple(np.asarray(a.grasp, float).tobytes() for a in robot.arms))
 
 
 def _arm_errors(chain: ChainModel, theta: np.ndarray, p_des: np.ndarray, R_des: np.ndarray, arm: int):
@@ -38,12 +44,7 @@ def _arm_errors(chain: ChainModel, theta: np.ndarray, p_des: np.ndarray, R_des: 
     kin = chain.fk(np.zeros((S, 3)), np.broadcast_to(np.eye(3), (S, 3, 3)), full)
     _, Jm = chain.jacobians(kin)
     J = Jm[:, 6 * arm : 6 * arm + 6, chain.slices[arm]]
-    p, R = kin.ee_p[:, arm], kin.ee_R[:, arm]
-    e = np.empty((S, 6))
-    e[:, :3] = p_des - p
-    Rerr = R_des[None] @ np.swapaxes(R, -1, -2)
-    e[:, 3:] = so3_log(Rerr)
-    return e, J
+    return ee_pose_error(p_des, R_des[None], kin.ee_p[:, arm], kin.ee_R[:, arm]), J
 
 
 def _residual(e: np.ndarray) -> np.ndarray:
@@ -136,7 +137,7 @@ def grasp_configuration(
         raise ValueError(f"branch must be a non-negative int or one per arm ({chain.n_arms}), got {branch!r}")
     key = (
         branches,
-        id(chain.robot),
+        _robot_key(chain.robot),
         tuple(np.asarray(target_pos, float).round(15)),
         tuple(np.asarray(target_quat, float)),
         n_seeds,

@@ -7,7 +7,7 @@ Conventions:
 - Inertial frame: the world frame of the MJCF (zero gravity, no preferred axis).
 - Base pose: position r_b [m] of the base centre of mass and rotation R_b (base -> inertial).
 - Base twist xdot_b = [v_b; w_b], both INERTIAL-frame vectors [m/s, rad/s]. (MuJoCo's free
-  joint stores w in the base frame; :mod:`mjspace.plant` converts at the edge.)
+  joint stores w in the base frame; :mod:`mjspace.sim.plant` converts at the edge.)
 - Joint vector theta: the arms stacked in the order of ``Robot.arms`` (left, then right).
 - End-effector twists: 6 rows per end effector, linear velocity of the frame origin then
   angular velocity, inertial frame, end effectors stacked in arm order.

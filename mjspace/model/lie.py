@@ -23,7 +23,6 @@ __all__ = [
     "check_unit_quat",
     "so3_exp",
     "so3_log",
-    "mat_to_quat_batch",
     "rotation_error",
     "quat_rate_matrix",
     "make_transform",
@@ -90,29 +89,6 @@ def quat_to_mat(q: np.ndarray) -> np.ndarray:
     return R
 
 
-def mat_to_quat(R: np.ndarray) -> np.ndarray:
-    """Unit quaternion [w, x, y, z] with w >= 0 of a rotation matrix (Shepperd's method)."""
-    R = np.asarray(R, dtype=float)
-    if R.ndim > 2:
-        return np.stack([mat_to_quat(r) for r in R.reshape(-1, 3, 3)]).reshape(R.shape[:-2] + (4,))
-    tr = np.trace(R)
-    if tr > 0:
-        s = 2.0 * np.sqrt(1.0 + tr)
-        q = np.array([0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s])
-    else:
-        i = int(np.argmax(np.diag(R)))
-        j, k = (i + 1) % 3, (i + 2) % 3
-        s = 2.0 * np.sqrt(1.0 + R[i, i] - R[j, j] - R[k, k])
-        q = np.empty(4)
-        q[0] = (R[k, j] - R[j, k]) / s
-        q[1 + i] = 0.25 * s
-        q[1 + j] = (R[j, i] + R[i, j]) / s
-        q[1 + k] = (R[k, i] + R[i, k]) / s
-    if q[0] < 0:
-        q = -q
-    return q / np.linalg.norm(q)
-
-
 def so3_exp(w: np.ndarray) -> np.ndarray:
     """exp([w]x): rotation by |w| [rad] about w/|w|, batched (Rodrigues)."""
     w = np.asarray(w, dtype=float)
@@ -133,7 +109,7 @@ def so3_log(R: np.ndarray) -> np.ndarray:
     near 0 and pi).
     """
     R = np.asarray(R, dtype=float)
-    q = mat_to_quat_batch(R)
+    q = mat_to_quat(R)
     v = q[..., 1:]
     s = np.linalg.norm(v, axis=-1)
     th = 2.0 * np.arctan2(s, q[..., 0])
@@ -142,7 +118,7 @@ def so3_log(R: np.ndarray) -> np.ndarray:
     return k[..., None] * v
 
 
-def mat_to_quat_batch(R: np.ndarray) -> np.ndarray:
+def mat_to_quat(R: np.ndarray) -> np.ndarray:
     """Unit quaternions [w, x, y, z] (w >= 0) of rotation matrices (..., 3, 3), vectorised Shepperd."""
     R = np.asarray(R, dtype=float)
     shape = R.shape[:-2]
@@ -182,7 +158,7 @@ def quat_rate_matrix(q: np.ndarray) -> np.ndarray:
     """Q(q) with qdot = 1/2 Q(q) w for q = [eta, e] and w in the INERTIAL frame.
 
     Q = [[-e^T], [eta I - [e]x]]. The paper's Sec. 3.3 prints "eta I - q q^T": a skew
-    matrix is meant (READING.md); tests check this against finite differences.
+    matrix is meant; tests check this against finite differences.
     """
     q = np.asarray(q, dtype=float)
     eta, e = q[0], q[1:]

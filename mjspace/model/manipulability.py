@@ -1,7 +1,8 @@
 """Manipulability m^w (Eq. 12) and task compatibility m^s (Eq. 15), and their gradients.
 
-With A = W J^+ G^T (n x 6) the target-velocity ellipsoid (Eq. 11, first J^+ transposed as
-READING.md explains) is xdot_t^T (A^T A) xdot_t <= 1, so with M = A^T A:
+With A = W J^+ G^T (n x 6) the target-velocity ellipsoid is xdot_t^T (A^T A) xdot_t <= 1
+(Eqs. 11, 12, 14, 15 as printed need their first J^+ transposed to give this), so with
+M = A^T A:
     m^w = det(M)^(-1/2),        m^s = (u^T M u)^(-1/2),   |u| = 1, u in the inertial frame.
 W = diag(1 / thetadot_max) [s/rad]; m^w has units of the product of the ellipsoid's
 semi-axes (m/s)^3 (rad/s)^3, m^s those of the direction u.
@@ -35,13 +36,11 @@ __all__ = [
     "manipulability_matrix",
     "index_w",
     "index_s",
-    "INDICES",
     "ChainEvaluator",
     "ChainState",
 ]
 
-INDICES = ("mw", "ms")
-DEFAULT_STEP = 1e-6  # central-difference step [rad] or [m]; error budget in tests/test_manipulability.py
+DEFAULT_STEP = 1e-6  # central-difference step [rad] or [m]; error budget in tests/test_model_properties.py
 
 
 def manipulability_matrix(J: np.ndarray, G: np.ndarray, w_diag: np.ndarray) -> np.ndarray:
@@ -92,7 +91,7 @@ class ManipulabilityModel:
 
         Only coordinates the index depends on are perturbed: translation of the whole
         system changes nothing, so dm/dr_b = 0 for both indices; a rigid rotation leaves
-        det M unchanged, so dm/dw_b = 0 for m^w (READING.md). For m^s the base rotation is
+        det M unchanged, so dm/dw_b = 0 for m^w (M -> E M E^T with det E = 1). For m^s the base rotation is
         perturbed on SO(3).
         """
         base_p = np.asarray(base_p, float)
@@ -181,7 +180,7 @@ __all__ += ["reference_gradient", "DEFAULT_STEP"]
 # distal bodies by the twist xi_k, so every distal twist changes by ad(xi_k) xi_j, every
 # distal inertia by -(ad^T S + S ad), momenta by -ad^T h; contracting those with C in
 # reverse (adjoint) order gives all n partials from a handful of (6, 6, n) products. The
-# base rotation partial follows from invariance (READING.md): rotating the whole system by
+# base rotation partial follows from invariance: rotating the whole system by
 # exp(d [e]x) maps M to E M E^T, so dm^s/dw_b = s^-3/2 sum_blocks u_b x (M u)_b, dm^w/dw_b = 0,
 # dm/dr_b = 0. Matches the paper's central differences to their own error (tests/test_gradient.py).
 
@@ -327,11 +326,11 @@ class ChainState:
         "Z",
         "Y",
         "M",
-        "_Jm",
+        "Jm",
     )
 
     def __init__(self):
-        self.JJt = self.L = self.Z = self.Y = self.M = self._Jm = None
+        self.JJt = self.L = self.Z = self.Y = self.M = self.Jm = None
 
 
 class ChainEvaluator:
@@ -453,9 +452,9 @@ class ChainEvaluator:
 
     def joint_jacobian(self, st: ChainState) -> np.ndarray:
         """J_m (6N, n): end-effector twists per joint rate with the base held (point form)."""
-        if st._Jm is None:
-            st._Jm = (st.Te @ (self._chi[:, None, :] * st.Xi.T[None])).reshape(6 * self.N, self.n)
-        return st._Jm
+        if st.Jm is None:
+            st.Jm = (st.Te @ (self._chi[:, None, :] * st.Xi.T[None])).reshape(6 * self.N, self.n)
+        return st.Jm
 
     def momentum_matrices(self, st: ChainState) -> tuple[np.ndarray, np.ndarray]:
         """H_bc (6, 6), H_mc (6, n) about the inertial origin, base twist [v_b at r_b; w_b] (momentum.py)."""
@@ -471,6 +470,14 @@ class ChainEvaluator:
         """End-effector poses T_t tTe_i for a target pose: p (N, 3), R (N, 3, 3) (grasp.desired_ee_poses)."""
         target_R = np.asarray(target_R, float)
         return target_p + self._grasp_p @ target_R.T, target_R @ self._grasp_R
+
+    def pose_error(self, st: ChainState, p_des: np.ndarray, R_des: np.ndarray) -> np.ndarray:
+        """Stacked end-effector pose error (6N,): grasp.ee_pose_error's formula for the state's end
+        effectors, with the small-stack rotation log (agrees with it to round-off, tests)."""
+        e = np.empty((self.N, 6))
+        e[:, :3] = p_des - st.ee_p
+        e[:, 3:] = rotation_vectors(R_des @ np.swapaxes(st.ee_R, 1, 2))
+        return e.reshape(-1)
 
     # ------------------------------------------------------------------ manipulability
     def manipulability(self, st: ChainState) -> np.ndarray:

@@ -26,12 +26,12 @@ __all__ = ["MomentumModel", "Momentum"]
 
 @dataclass
 class Momentum:
-    """Momentum matrices for a batch: H_b (B, 6, 6) = H_bc, H_m (B, 6, n) = H_mc, about point o."""
+    """Momentum matrices for a batch: H_b (B, 6, 6) = H_bc, H_m (B, 6, n) = H_mc, about the point
+    passed to :meth:`MomentumModel.matrices`."""
 
     H_b: np.ndarray
     H_m: np.ndarray
     com: np.ndarray  # (B, 3) centre of mass of the whole system [m]
-    point: np.ndarray  # (B, 3) the point the angular momentum is taken about [m]
 
 
 class MomentumModel:
@@ -119,7 +119,7 @@ class MomentumModel:
         L = (Iw @ Jw).sum(axis=1) + (m * (skew(c - o[:, None]) @ Jv)).sum(axis=1)
         H = np.concatenate([P, L], axis=1)  # (B, 6, 6 + n)
         com = (self.mass[None, :, None] * c).sum(axis=1) / self.total_mass
-        return Momentum(H_b=H[..., :6], H_m=H[..., 6:], com=com, point=o)
+        return Momentum(H_b=H[..., :6], H_m=H[..., 6:], com=com)
 
     def mass_matrix(self, kin: Kinematics) -> np.ndarray:
         """Generalized inertia (B, 6 + n, 6 + n) in the coordinates [v_b; w_b; theta]."""

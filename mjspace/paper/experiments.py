@@ -26,6 +26,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ..control.pieces.rate_limit import beyond_limit
+from ..model.feasibility import LP_RTOL
+from ..recorders import run_folder
+from ..robot.description import Robot
+
 __all__ = [
     "RunSpec",
     "Reading",
@@ -46,7 +51,7 @@ __all__ = [
 
 PAPER_ALPHAS = (0.0, 10.0, 20.0, 35.0, 50.0)  # Fig. 5 sweep on the circle (35: the paper's choice)
 QUICK_ALPHAS = (0.0, 35.0, 50.0)
-FULL_DURATIONS = {"self_motion": 10.0, "circle": 10.0, "sine": 12.0}  # one period each (READING.md)
+FULL_DURATIONS = {"self_motion": 10.0, "circle": 10.0, "sine": 12.0}  # one period each (Sec. 4: circle 10 s, sine 12 s)
 QUICK_DURATIONS = {"self_motion": 2.0, "circle": 2.0, "sine": 2.0}
 
 
@@ -179,7 +184,7 @@ def run_spec(spec: RunSpec, root: str | Path, model_path: str | Path | None = No
     stand-in with ended = "error" when the run could not start), extra (report_extra.json:
     controller-model base-twist error, the index's trend at the end, relaxed fractions),
     wall_s (the process's wall time for the whole run, setup included), error (traceback or None).
-    `model_path`: the MJCF scene (default: the package's mjcf/scene.xml).
+    `model_path`: the MJCF scene (default: the package's robot/mjcf/scene.xml).
     """
     from ..model.ik import grasp_configuration
     from ..scenario.toml_io import load_scenario, scenario_to_dict, with_overrides
@@ -235,7 +240,7 @@ def run_spec(spec: RunSpec, root: str | Path, model_path: str | Path | None = No
             rec["error"] = "interrupted"
         else:
             rec["error"] = traceback.format_exc()
-        summ = out_dir / "summary.json"
+        summ = out_dir / run_folder.SUMMARY
         if summ.exists():
             rec["summary"] = json.loads(summ.read_text())
         else:
@@ -263,22 +268,13 @@ def min_max_rate(sim, rows: dict, every: int = 10) -> tuple[np.ndarray, np.ndarr
     keeps the limit must miss the task there. Returns (time (K,), rate (K,) [rad/s]; NaN where
     the LP failed).
     """
-    from scipy.optimize import linprog
-
-    from ..control.task import TaskModel
     from ..model.lie import quat_to_mat
 
     t_all = np.asarray(rows.get("time", []), float)
     idx = np.arange(0, len(t_all), max(int(every), 1))
-    n = sim.chain.n
     out = np.full(len(idx), np.nan)
-    c = np.zeros(n + 1)
-    c[-1] = 1.0
-    A_ub = np.vstack([np.hstack([np.eye(n), -np.ones((n, 1))]), np.hstack([-np.eye(n), -np.ones((n, 1))])])
-    b_ub = np.zeros(2 * n)
-    bounds = [(None, None)] * n + [(0, None)]
     for j, k in enumerate(idx):
-        pos, R, twist = sim._reference_at(k * sim.scenario.controller.control_period)
+        pos, R, twist = sim.reference_at(k * sim.scenario.controller.control_period)
         terms = sim.task.terms(
             np.asarray(rows["base_pos"][k], float),
             quat_to_mat(np.asarray(rows["base_quat"][k])),
@@ -288,21 +284,7 @@ def min_max_rate(sim, rows: dict, every: int = 10) -> tuple[np.ndarray, np.ndarr
             twist,
             need_gradient=False,
         )
-        J, rhs = terms.J, terms.rhs
-        if terms.free_rotation:
-            P = TaskModel.free_rotation_projector(terms)
-            J, rhs = P @ J, P @ rhs
-        res = linprog(
-            c,
-            A_ub=A_ub,
-            b_ub=b_ub,
-            A_eq=np.hstack([J, np.zeros((J.shape[0], 1))]),
-            b_eq=rhs,
-            bounds=bounds,
-            method="highs",
-        )
-        if res.status == 0:
-            out[j] = res.x[-1]
+        out[j] = sim.feasibility(terms)
     return t_all[idx], out
 
 
@@ -316,7 +298,7 @@ def _extra(sim, rows: dict, summary: dict) -> dict:
     cmd = a("command").reshape(-1, sim.chain.n)
     limit = float(sim.scenario.controller.rate_limit)
     n_act = int(active.sum())
-    over = (np.abs(cmd[active]) > limit * (1 + 1e-9)).any(axis=1) if n_act else np.zeros(0, bool)
+    over = beyond_limit(cmd[active], limit).any(axis=1) if n_act else np.zeros(0, bool)
     t = a("time")
     key = "mw" if sim.scenario.controller.index == "mw" else "ms"
     m = a(key)
@@ -332,7 +314,7 @@ def _extra(sim, rows: dict, summary: dict) -> dict:
         "_feas_rate": fr,
         "min_max_rate_initial": float(fr[0]) if len(fr) and good[0] else None,
         "min_max_rate_max": float(fr[good].max()) if good.any() else None,
-        "infeasible_fraction": float((fr[good] > limit * (1 + 1e-6)).mean()) if good.any() else None,
+        "infeasible_fraction": float((fr[good] > limit * (1 + LP_RTOL)).mean()) if good.any() else None,
         "fallback_steps": int(status.get("fallback", 0)),
         "source_hash": SOURCE_HASH,
         "controller_model_includes_target": bool(sim.task.momentum.include_target),
@@ -348,7 +330,7 @@ def _extra(sim, rows: dict, summary: dict) -> dict:
 def load_trace(out_dir: str | Path) -> dict | None:
     """timeseries.npz (+ report_extra.npz) of a run folder as a dict, or None if there is none."""
     out_dir = Path(out_dir)
-    ts = out_dir / "timeseries.npz"
+    ts = out_dir / run_folder.TIMESERIES
     if not ts.exists():
         return None
     with np.load(ts) as d:
@@ -396,7 +378,7 @@ def _continuation(
     halving the step where Newton fails, until the step falls below min_dx (the reach limit
     of this branch). Returns x, theta, mw, ms, sigma_min arrays (recorded every `record_every`
     m, and densely over the last stretch)."""
-    from ..model.grasp import desired_ee_poses
+    from ..model.grasp import desired_ee_poses, ee_pose_error
 
     I3 = np.eye(3)[None]
     z3 = np.zeros((1, 3))
@@ -406,12 +388,7 @@ def _continuation(
         for _ in range(30):
             kin = chain.fk(z3, I3, theta[None])
             _, Jm = chain.jacobians(kin)
-            e = np.concatenate(
-                [
-                    np.concatenate([p_des[i] - kin.ee_p[0, i], _rot_err(R_des[i], kin.ee_R[0, i])])
-                    for i in range(chain.n_arms)
-                ]
-            )
+            e = ee_pose_error(p_des, R_des, kin.ee_p[0], kin.ee_R[0]).reshape(-1)
             if np.abs(e).max() < 1e-11:
                 return theta, True
             step = np.linalg.lstsq(Jm[0], e, rcond=None)[0]
@@ -442,13 +419,7 @@ def _continuation(
     return xs, ths, index_w(M), index_s(M, u), smin, x + h
 
 
-def _rot_err(R_des, R):
-    from ..model.lie import rotation_error
-
-    return rotation_error(R_des, R)
-
-
-def stretch_sweep(quick: bool = False, x_start: float = 1.5) -> dict:
+def stretch_sweep(quick: bool = False, x_start: float = 1.5, robot: Robot | None = None) -> dict:
     """Fig. 3: m^w and m^s (u = +x, the stretching direction) with the target moved along +x.
 
     Two ways of choosing the joint vector for each x:
@@ -467,7 +438,7 @@ def stretch_sweep(quick: bool = False, x_start: float = 1.5) -> dict:
     from ..robot.description import paper_robot
 
     t0 = time.perf_counter()
-    chain = ChainModel(paper_robot())
+    chain = ChainModel(paper_robot() if robot is None else robot)
     manip = ManipulabilityModel(chain, MomentumModel(chain, include_target=True), np.full(chain.n, 0.5))
     u = np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0])
     coarse = 0.5 if quick else 0.1  # [m] min-norm grasps every `coarse` along x
@@ -555,7 +526,7 @@ def source_hash() -> str:
     import hashlib
 
     pkg = Path(__file__).resolve().parents[1]  # mjspace/
-    files = sorted(pkg.rglob("*.py")) + sorted(pkg.rglob("*.toml")) + sorted((pkg.parent / "mjcf").glob("*.xml"))
+    files = sorted(pkg.rglob("*.py")) + sorted(pkg.rglob("*.toml")) + sorted(pkg.rglob("*.xml"))
     h = hashlib.sha256()
     for f in files:
         try:

@@ -35,6 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..control.pieces.rate_limit import beyond_limit
+from ..recorders import run_folder
 from .experiments import READINGS, RunSpec, load_trace, plan, run_all
 
 __all__ = [
@@ -54,7 +56,7 @@ __all__ = [
 
 PAPER_SELF_MOTION_GAIN = 0.7676  # Sec. 4.1: "m^w ... is increased by 76.76%"
 RATE_LIMIT = 0.5  # [rad/s] Sec. 4.2
-METHODS = ("pi", "gp", "qp")
+METHODS = ("pi", "gp", "qp")  # scenario.names.METHODS in the paper's table order
 METHOD_NAMES = {"pi": "pseudoinverse", "gp": "gradient projection", "qp": "QP (paper)"}
 
 # The rules by which "agree?" is decided (printed in the report beside the table).
@@ -347,7 +349,7 @@ def claims_table(
         else:
             lim = _get(S(sc, "qp"), "joint_rates", "limit", default=RATE_LIMIT)
             qp_in = _get(S(sc, "qp"), "joint_rates", "commanded_limit_violations") == 0
-            exceed = [m for m in ("pi", "gp") if mx[m] > lim * (1 + 1e-9)]
+            exceed = [m for m in ("pi", "gp") if beyond_limit(mx[m], lim)]
             agree = "yes" if qp_in and len(exceed) == 2 else ("partly" if qp_in and exceed else "no")
             why = []
             if not qp_in:
@@ -1202,7 +1204,7 @@ def readme_section(out_dir: str | Path, repo_root: str | Path | None = None) -> 
 
 def _snapshot_mjcf(dest: Path) -> Path:
     """Copy the MJCF files to `dest` and return the scene there: every run of one reproduction
-    then simulates the same plant even if mjcf/ changes on disk meanwhile."""
+    then simulates the same plant even if the packaged MJCF changes on disk meanwhile."""
     import shutil
 
     from ..sim.plant import DEFAULT_MODEL
@@ -1289,7 +1291,7 @@ def load_records(out: str | Path) -> dict:
             continue
         rec = json.loads(ex.read_text())
         rec["out_dir"] = str(d)
-        sp = d / "summary.json"
+        sp = d / run_folder.SUMMARY
         rec["summary"] = (
             json.loads(sp.read_text())
             if sp.exists()

@@ -15,11 +15,10 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import MjspaceError
+from .run_folder import MCAP, SUMMARY
 
 __all__ = ["inspect", "find_mcap"]
 
-MCAP_NAME = "run.mcap"
-SUMMARY_NAME = "summary.json"
 _MAX_SUMMARY_LINES = 40
 
 
@@ -27,16 +26,16 @@ def find_mcap(path: str | Path) -> Path:
     """The MCAP file meant by a run folder or a file path, or MjspaceError."""
     p = Path(path)
     if not p.exists():
-        raise MjspaceError(f"{p}: no such file or directory (give a run folder holding {MCAP_NAME}, or an .mcap file)")
+        raise MjspaceError(f"{p}: no such file or directory (give a run folder holding {MCAP}, or an .mcap file)")
     if p.is_dir():
-        f = p / MCAP_NAME
+        f = p / MCAP
         if f.is_file():
             return f
         found = sorted(p.glob("*.mcap"))
         if len(found) == 1:
             return found[0]
         listing = ", ".join(sorted(x.name for x in p.iterdir())[:12]) or "empty"
-        raise MjspaceError(f"{p}: no {MCAP_NAME} in this folder (it holds: {listing})")
+        raise MjspaceError(f"{p}: no {MCAP} in this folder (it holds: {listing})")
     return p
 
 
@@ -206,7 +205,7 @@ def inspect(path: str | Path) -> str:
             lines.append(f"    ... {len(md) - 20} more")
 
     summary, source = None, None
-    beside = mcap_path.parent / SUMMARY_NAME
+    beside = mcap_path.parent / SUMMARY
     if beside.is_file():
         try:
             summary, source = json.loads(beside.read_text()), str(beside)
@@ -214,9 +213,9 @@ def inspect(path: str | Path) -> str:
             lines.append(f"  {beside}: unreadable ({exc})")
     if summary is None:
         for n, _m, _s, data in info["attachments"]:
-            if n == SUMMARY_NAME:
+            if n == SUMMARY:
                 try:
-                    summary, source = json.loads(data), f"{SUMMARY_NAME} attached to the MCAP"
+                    summary, source = json.loads(data), f"{SUMMARY} attached to the MCAP"
                 except ValueError:
                     pass
     if summary is not None:

@@ -30,11 +30,13 @@ from typing import Any, BinaryIO
 import numpy as np
 
 from ..errors import MjspaceError
+from ..model.lie import quat_to_mat
+from .jsonsafe import json_safe
 from .record import Recorder, RunContext, StepRecord
+from .run_folder import MCAP, ROBOT_ATTACHMENT, SCENARIO, SUMMARY
 
-__all__ = ["McapRecorder", "GeomShape", "model_shapes", "body_names", "site_frames", "MCAP_FILENAME"]
+__all__ = ["McapRecorder", "GeomShape", "model_shapes", "body_names", "site_frames"]
 
-MCAP_FILENAME = "run.mcap"
 VISIBLE_GEOM_GROUPS = (0, 1, 2)  # what MuJoCo's viewer shows by default
 
 # MuJoCo geom types (mjtGeom) drawn; planes, height fields and SDFs are skipped.
@@ -121,12 +123,6 @@ def model_shapes(model, groups=VISIBLE_GEOM_GROUPS) -> list[GeomShape]:
             )
         )
     return shapes
-
-
-def _quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Rotate v by the unit quaternion q = [w, x, y, z]."""
-    w, u = q[0], q[1:]
-    return v + 2.0 * np.cross(u, np.cross(u, v) + w * v)
 
 
 # ----------------------------------------------------------------------------------------
@@ -224,32 +220,12 @@ _SCHEMAS = {
 }
 
 
-def _clean(x: Any) -> Any:
-    """JSON-safe copy: numpy to lists, non-finite floats to None."""
-    if isinstance(x, dict):
-        return {str(k): _clean(v) for k, v in x.items()}
-    if isinstance(x, np.ndarray):
-        return _clean(x.tolist())
-    if isinstance(x, (list, tuple)):
-        return [_clean(v) for v in x]
-    if isinstance(x, (np.floating, float)):
-        x = float(x)
-        return x if math.isfinite(x) else None
-    if isinstance(x, (np.integer,)):
-        return int(x)
-    if isinstance(x, (np.bool_,)):
-        return bool(x)
-    if x is None or isinstance(x, (str, int, bool)):
-        return x
-    return str(x)
-
-
 def _dumps(obj: dict) -> bytes:
     """Exact (repr) floats; falls back to nulls for NaN/inf, which JSON cannot hold."""
     try:
         return json.dumps(obj, allow_nan=False, separators=(",", ":")).encode()
     except (ValueError, TypeError):
-        return json.dumps(_clean(obj), allow_nan=False, separators=(",", ":")).encode()
+        return json.dumps(json_safe(obj), allow_nan=False, separators=(",", ":")).encode()
 
 
 def _l(x) -> list:
@@ -417,7 +393,7 @@ class McapRecorder(Recorder):
 
         out_dir = Path(ctx.out_dir)
         if self.path_arg is None:
-            self.path = out_dir / MCAP_FILENAME
+            self.path = out_dir / MCAP
         else:
             self.path = self.path_arg if self.path_arg.is_absolute() else out_dir / self.path_arg
         try:
@@ -433,12 +409,12 @@ class McapRecorder(Recorder):
 
         w.add_metadata("mjspace", {str(k): str(v) for k, v in ctx.metadata.items()})
         w.add_attachment(
-            create_time=0, log_time=0, name="space_robot.xml", media_type="application/xml", data=ctx.mjcf_xml.encode()
+            create_time=0, log_time=0, name=ROBOT_ATTACHMENT, media_type="application/xml", data=ctx.mjcf_xml.encode()
         )
         w.add_attachment(
             create_time=0,
             log_time=0,
-            name="scenario.toml",
+            name=SCENARIO,
             media_type="application/toml",
             data=ctx.scenario_toml.encode(),
         )
@@ -568,7 +544,7 @@ class McapRecorder(Recorder):
             "target_twist_des": _l(rec.target_twist_des),
         }
         if rec.extra:
-            metrics["extra"] = _clean(rec.extra)
+            metrics["extra"] = json_safe(rec.extra)
         w.add_message(ch["/mjspace/metrics"], log_time=ns, publish_time=ns, sequence=seq, data=_dumps(metrics))
         w.add_message(
             ch["/mjspace/momentum"],
@@ -607,10 +583,8 @@ class McapRecorder(Recorder):
         try:
             try:
                 if summary is not None:
-                    data = json.dumps(_clean(summary), indent=2, allow_nan=False).encode()
-                    w.add_attachment(
-                        create_time=0, log_time=0, name="summary.json", media_type="application/json", data=data
-                    )
+                    data = json.dumps(json_safe(summary), indent=2, allow_nan=False).encode()
+                    w.add_attachment(create_time=0, log_time=0, name=SUMMARY, media_type="application/json", data=data)
             finally:
                 try:
                     w.finish()
@@ -658,7 +632,7 @@ def _add_primitive(ent, s: GeomShape) -> None:
         p.bottom_scale = 1.0  # proto3 default 0 would draw a cone of zero width
         p.top_scale = 1.0
         if s.kind == "capsule":
-            axis = _quat_rotate(s.quat, np.array([0.0, 0.0, half]))
+            axis = quat_to_mat(s.quat) @ np.array([0.0, 0.0, half])
             for sign in (1.0, -1.0):
                 e = ent.spheres.add()
                 put(e, s.pos + sign * axis, s.quat)

@@ -2,7 +2,7 @@
 
 All vectors are numpy arrays in SI units, inertial frame unless the name says otherwise;
 quaternions are [w, x, y, z]; twists are [linear; angular]. Momentum is [P; L] with L
-about the system's centre of mass (see mjspace.validation).
+about the system's centre of mass (see mjspace.sim.validation).
 """
 
 from __future__ import annotations

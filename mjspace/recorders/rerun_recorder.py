@@ -33,12 +33,14 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MjspaceError
-from .mcap_recorder import GeomShape, _clean, _quat_rotate, body_names, model_shapes
+from ..model.lie import mat_to_quat, quat_to_mat
+from .jsonsafe import json_safe
+from .mcap_recorder import GeomShape, body_names, model_shapes
 from .record import Recorder, RunContext, StepRecord
+from .run_folder import RRD
 
-__all__ = ["RerunRecorder", "linear_velocity_ellipsoid", "RRD_FILENAME", "body_entity", "joint_entity"]
+__all__ = ["RerunRecorder", "linear_velocity_ellipsoid", "body_entity", "joint_entity"]
 
-RRD_FILENAME = "run.rrd"
 ELLIPSOID_ENTITY = "world/manipulability/linear_velocity"
 ELLIPSOID_TARGET_SIZE = 1.5  # [m] the auto scale draws the largest half axis at most this long
 #   (0.6 to 1.5 m after 1-2-5 rounding: outside the 1 m target box, so it stays visible)
@@ -107,23 +109,6 @@ def linear_velocity_ellipsoid(M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     V = V.copy()
     V[..., :, 2] *= sign[..., None]
     return half, V
-
-
-def _mat_to_xyzw(R: np.ndarray) -> np.ndarray:
-    """Unit quaternions [x, y, z, w] of rotation matrices (N, 3, 3), vectorised (Shepperd)."""
-    R = np.asarray(R, dtype=float)
-    m00, m11, m22 = R[:, 0, 0], R[:, 1, 1], R[:, 2, 2]
-    d21, d02, d10 = R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]
-    s01, s02, s12 = R[:, 0, 1] + R[:, 1, 0], R[:, 0, 2] + R[:, 2, 0], R[:, 1, 2] + R[:, 2, 1]
-    case = np.argmax(np.stack([m00 + m11 + m22, m00, m11, m22], axis=1), axis=1)
-    t = np.choose(case, [1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 + m11 - m00 - m22, 1 + m22 - m00 - m11])
-    s = 2.0 * np.sqrt(np.maximum(t, 1e-300))  # = 4 * the largest component
-    q = np.empty((len(R), 4))  # x, y, z, w
-    q[:, 3] = np.choose(case, [s / 4, d21 / s, d02 / s, d10 / s])
-    q[:, 0] = np.choose(case, [d21 / s, s / 4, s01 / s, s02 / s])
-    q[:, 1] = np.choose(case, [d02 / s, s01 / s, s / 4, s12 / s])
-    q[:, 2] = np.choose(case, [d10 / s, s02 / s, s12 / s, s / 4])
-    return q / np.linalg.norm(q, axis=1, keepdims=True)
 
 
 def _nice_scale(x: float) -> float:
@@ -242,7 +227,7 @@ class RerunRecorder(Recorder):
 
         out_dir = Path(ctx.out_dir)
         if self.path_arg is None:
-            self.path = out_dir / RRD_FILENAME
+            self.path = out_dir / RRD
         else:
             self.path = self.path_arg if self.path_arg.is_absolute() else out_dir / self.path_arg
         try:
@@ -532,7 +517,7 @@ class RerunRecorder(Recorder):
             columns=[
                 cols.column(E, "half_sizes", half),
                 cols.column(E, "centers", self._tpos[:n]),
-                cols.column(E, "quaternions", _mat_to_xyzw(R)),
+                cols.column(E, "quaternions", mat_to_quat(R)[:, [1, 2, 3, 0]]),
             ],
         )
 
@@ -577,7 +562,7 @@ class RerunRecorder(Recorder):
             try:
                 self._send()
                 if summary is not None:
-                    text = "```json\n" + json.dumps(_clean(summary), indent=2, allow_nan=False) + "\n```"
+                    text = "```json\n" + json.dumps(json_safe(summary), indent=2, allow_nan=False) + "\n```"
                     rec.log("docs/summary", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
             finally:
                 rec.flush()
@@ -604,11 +589,11 @@ def _rerun_shape(s: GeomShape, fill_mode):
         )
     if s.kind == "capsule":
         # Rerun's capsule runs from its origin along +z; MuJoCo's is centred on the geom origin.
-        start = s.pos - _quat_rotate(s.quat, np.array([0.0, 0.0, sz[1]]))
+        start = s.pos - quat_to_mat(s.quat) @ np.array([0.0, 0.0, sz[1]])
         return rr.Capsules3D(
             lengths=[2 * sz[1]], radii=[sz[0]], translations=[start], quaternions=q, colors=color, fill_mode=fill_mode
         )
     if s.kind == "mesh":
-        verts = np.array([s.pos + _quat_rotate(s.quat, v) for v in s.vertices])
+        verts = np.array([s.pos + quat_to_mat(s.quat) @ v for v in s.vertices])
         return rr.Mesh3D(vertex_positions=verts, triangle_indices=s.faces, albedo_factor=color[0])
     raise MjspaceError(f"cannot draw geom {s.geom_id} of kind {s.kind!r}")

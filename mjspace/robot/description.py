@@ -1,6 +1,6 @@
 """The robot as data: Table 1 of Xu, Luo & Wang, in one place.
 
-Everything else (the MJCF in ``mjcf/``, the analytical model, the scenarios) is derived
+Everything else (the MJCF in ``mjspace/robot/mjcf/``, the analytical model, the scenarios) is derived
 from :func:`paper_robot`. The model is general in the number of arms: an arm is a list of
 modified-DH rows, link inertials and a grasp frame, so a third arm is a data change.
 
@@ -11,7 +11,7 @@ Modified (Craig) DH, per joint i:
 Frame 0 of every arm is the base frame. The end-effector frame is frame 7 (Table 1 gives
 no tool offset beyond d_7 = 0.084 m).
 
-Choices the paper leaves open (see ../shared/paper/READING.md), made here:
+Choices the paper leaves open, made here:
 - Link centres of mass. Links 2 and 4 are slender rods: sqrt(12 I / m) gives 1.44 m and
   1.32 m, matching the 1.450 m and 1.290 m offsets d_3 and d_5 that they span, and their
   small inertia is about the rod's axis. Their centres of mass sit at the midpoint of the
@@ -129,7 +129,7 @@ def _table1_arm(name: str, sign: float, grasp: np.ndarray) -> Arm:
     alphas = np.array([-90, -90, 90, 90, 90, -90, 90]) * deg * sign
     a = [0.8, 0, 0, 0, 0, 0, 0]
     d = [0.856, 0.168, 1.450, 0.168, 1.290, 0.168, 0.084]
-    offsets = np.array([0, 0, 0, 0, -90, -90, 0]) * deg  # not mirrored: READING.md
+    offsets = np.array([0, 0, 0, 0, -90, -90, 0]) * deg  # not mirrored: the paper gives one offset row for both arms
     dh = tuple(DHRow(float(al), float(aa), float(dd), float(off)) for al, aa, dd, off in zip(alphas, a, d, offsets))
     masses = [3, 8, 2, 6, 2, 2, 4]
     inertias = [

@@ -1,7 +1,7 @@
 """Scenarios as data: what a run simulates, with which controller and which settings.
 
 A scenario is a TOML file with the tables below; every field has a default, so a file
-names only what differs. The paper's experiments ship as ``mjspace/scenarios/*.toml``.
+names only what differs. The paper's experiments ship as ``mjspace/scenario/packaged/*.toml``.
 
     name = "circle"
     description = "..."
@@ -16,6 +16,7 @@ names only what differs. The paper's experiments ship as ``mjspace/scenarios/*.t
     method = "qp"            # "qp" | "pi" (pseudoinverse) | "gp" (gradient projection)
     index = "ms"             # "mw" | "ms"
     alpha = 35.0             # QP weight of the manipulability gradient (>= 0)
+    pieces = []              # the controller's pieces (mjspace.control.pieces); []: the method's
     ...
 
     [model]
@@ -25,7 +26,8 @@ names only what differs. The paper's experiments ship as ``mjspace/scenarios/*.t
     integrator = "RK4"       # overrides the MJCF's option (MuJoCo names)
     timestep = 0.001
 
-The loader and its validation live in :mod:`mjspace.scenario_io`.
+The loader and its validation live in :mod:`mjspace.scenario.toml_io`; the valid names
+in :mod:`mjspace.scenario.names`.
 """
 
 from __future__ import annotations
@@ -63,7 +65,7 @@ class ControllerSettings:
     feedback_gain: float = 40.0  # Lambda = gain * I [1/s], > 0
     rate_limit: float = 0.5  # |thetadot| <= rate_limit [rad/s], > 0
     control_period: float = 0.01  # [s], a multiple of the plant timestep
-    gradient: str = "fast"  # "fast" (batched) | "reference" (the paper's 42 sequential evaluations)
+    gradient: str = "fast"  # "fast" (exact adjoint gradient) | "reference" (the paper's 42 central differences)
     gradient_step: float = 1e-6  # central-difference step [rad]
     solver: str = "daqp"  # "daqp" (dense active set, default) | "osqp"
     eps: float = 1e-7  # OSQP eps_abs = eps_rel

@@ -1,4 +1,4 @@
-"""Load, validate, write and override scenarios (see :mod:`mjspace.scenario`).
+"""Load, validate, write and override scenarios (see :mod:`mjspace.scenario.settings`).
 
 Validation is strict: an unknown key, a value of the wrong type, a non-finite number or a
 value out of range raises :class:`~mjspace.errors.ConfigError` whose ``field`` is the
@@ -6,7 +6,7 @@ dotted TOML path (``"controller.rate_limit"``) and whose message says what was g
 what is valid. Nothing else escapes the public functions for bad *input*: malformed TOML,
 unreadable files and junk dicts all end up as ``ConfigError``.
 
-    >>> s = load_scenario("circle")                 # the packaged mjspace/scenarios/circle.toml
+    >>> s = load_scenario("circle")                 # the packaged mjspace/scenario/packaged/circle.toml
     >>> s = load_scenario("runs/my_case.toml")      # any file
     >>> s2 = with_overrides(s, **{"trajectory.duration": 2.0, "controller.method": "pi"})
     >>> text = scenario_to_toml(s2)                 # load_scenario of this text gives s2 back
@@ -36,7 +36,9 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import ConfigError
+from . import names
 from .settings import ControllerSettings, ModelSettings, PlantOverrides, Scenario, Trajectory
+from .trajectories import KINDS
 
 __all__ = [
     "SCENARIO_DIR",
@@ -50,7 +52,7 @@ __all__ = [
 
 SCENARIO_DIR: Path = Path(__file__).resolve().parent / "packaged"
 
-INTEGRATORS = ("Euler", "RK4", "implicit", "implicitfast")  # MuJoCo's names, case-sensitive
+INTEGRATORS = names.INTEGRATORS
 
 
 # --------------------------------------------------------------------------------------
@@ -126,10 +128,10 @@ _TABLES: dict[str, tuple[type, dict[str, _Spec]]] = {
     "trajectory": (
         Trajectory,
         {
-            "kind": _enum("hold", "circle", "sine"),
+            "kind": _enum(*KINDS),
             "duration": _f(0, 3600, lo_open=True, unit="s"),
-            "frame": _enum("inertial", "base"),
-            "pose": _enum("full", "position"),
+            "frame": _enum(*names.FRAMES),
+            "pose": _enum(*names.POSES),
             "position": _Spec("vec3", unit="m"),
             "center": _Spec("vec3", unit="m"),
             "radius": _f(0, unit="m"),
@@ -142,17 +144,17 @@ _TABLES: dict[str, tuple[type, dict[str, _Spec]]] = {
     "controller": (
         ControllerSettings,
         {
-            "method": _enum("qp", "pi", "gp"),
-            "index": _enum("mw", "ms"),
+            "method": _enum(*names.METHODS),
+            "index": _enum(*names.INDICES),
             "alpha": _f(0),
             "gp_gain": _f(0),
             "normalize_gradient": _BOOL,
             "feedback_gain": _f(0, lo_open=True, unit="1/s"),
             "rate_limit": _f(0, 100, lo_open=True, unit="rad/s"),
             "control_period": _f(0, 1, lo_open=True, unit="s"),
-            "gradient": _enum("fast", "reference"),
+            "gradient": _enum(*names.GRADIENTS),
             "gradient_step": _f(0, 1e-2, lo_open=True, unit="rad"),
-            "solver": _enum("osqp", "daqp"),
+            "solver": _enum(*names.SOLVERS),
             "eps": _f(0, 1e-2, lo_open=True),
             "slack_weight": _f(0, lo_open=True),
             "damping_threshold": _f(0),
@@ -372,7 +374,7 @@ def _cross_check(s: Scenario, source: str) -> None:
         cp = s.controller.control_period
         ratio = cp / ts  # may overflow to inf for a subnormal timestep
         n = round(ratio) if math.isfinite(ratio) else 0
-        if n < 1 or abs(ratio - n) > 1e-9:  # the same test as mjspace.loop applies to the MJCF's timestep
+        if n < 1 or abs(ratio - n) > 1e-9:  # the same test as mjspace.sim.loop applies to the MJCF's timestep
             raise ConfigError(
                 "controller.control_period",
                 f"{cp!r} s is not a whole multiple of plant.timestep = {ts!r} s{_where(source)}",

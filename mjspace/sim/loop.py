@@ -3,8 +3,9 @@
 One :class:`StepRecord` per control step feeds every recorder; the loop also keeps
 compact per-step arrays (:class:`Trace`) from which the summary and the validation are
 computed. Whatever ends the run (the end of the reference, a fault, Ctrl-C or SIGTERM),
-``run`` returns a RunResult saying how and where it stopped; the caller (runner.execute)
-closes the recorders it opened in a ``finally``, with the summary.
+``run`` returns a RunResult saying how and where it stopped. The loop only feeds the
+recorders: the runner (runner.execute) opens them before and closes them after, with the
+summary, in a ``finally``.
 """
 
 from __future__ import annotations
@@ -12,25 +13,25 @@ from __future__ import annotations
 import signal
 import sys
 import time as _time
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from ..control import TaskModel, make_controller
+from ..control import Controller, TaskModel, TaskTerms
 from ..errors import ConfigError, SimulationFault
 from ..model.feasibility import min_max_rate
-from ..model.ik import grasp_configuration
-from ..model.kinematics import ChainModel
 from ..model.lie import quat_to_mat, rotation_error
 from ..model.momentum import MomentumModel, base_twist_from_joint_rates
-from ..recorders.record import Recorder, RunContext, StepRecord
-from ..robot.description import paper_robot
+from ..recorders.record import Recorder, StepRecord
+from ..robot.description import Robot
 from ..scenario.settings import Scenario
-from ..scenario.trajectories import make_reference
-from .plant import DEFAULT_MODEL, Plant
+from ..scenario.trajectories import Reference
+from .plant import Plant
 
-__all__ = ["Simulation", "Trace", "RunResult", "run_scenario"]
+__all__ = ["Simulation", "Trace", "RunResult", "sigterm_interrupts", "Terminated"]
 
 DIVERGENCE_RATE = 50.0  # |thetadot| [rad/s] beyond which the plant is declared diverging
 
@@ -72,20 +73,57 @@ class RunResult:
     params: dict
 
 
-class _Terminate(Exception):
-    """SIGTERM turned into an exception so the finally blocks run."""
+class Terminated(KeyboardInterrupt):
+    """SIGTERM turned into an interrupt, so the finally blocks run (see sigterm_interrupts)."""
+
+
+@contextmanager
+def sigterm_interrupts() -> Iterator[None]:
+    """Within the block, SIGTERM raises :class:`Terminated` (a KeyboardInterrupt) in the main thread."""
+
+    def _raise(signum: int, frame: object) -> None:
+        raise Terminated()
+
+    try:
+        old = signal.signal(signal.SIGTERM, _raise)
+    except ValueError:  # not the main thread: leave signals alone
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
 
 
 class Simulation:
-    """Everything a run needs, built from a scenario (and nothing from the CLI)."""
+    """A run's parts, given (build them from a scenario with :func:`mjspace.sim.factory.build_simulation`).
 
-    def __init__(self, scenario: Scenario, model_path: str | Path = DEFAULT_MODEL):
-        self.scenario = scenario
-        sc = scenario
-        self.robot = paper_robot()
-        self.chain = ChainModel(self.robot)
-        self.plant = Plant(self.robot, model_path, sc.plant.integrator, sc.plant.timestep)
-        dt = float(self.plant.model.opt.timestep)
+    scenario: the settings the loop reads (control period, weld-tear and abort limits, frame,
+    pose); robot: its description; plant: MuJoCo; task: the controller's analytical model;
+    controller: pieces + solver; reference: the target's desired motion; theta0 (n,) [rad]:
+    the starting joint vector, grasp_residual [m + rad]: its pose residual.
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        robot: Robot,
+        plant: Plant,
+        task: TaskModel,
+        controller: Controller,
+        reference: Reference,
+        theta0: np.ndarray,
+        grasp_residual: float = 0.0,
+    ):
+        self.scenario = sc = scenario
+        self.robot = robot
+        self.chain = task.chain
+        self.plant = plant
+        self.task = task
+        self.controller = controller
+        self.reference = reference
+        self.theta0, self.grasp_residual = np.asarray(theta0, dtype=float), float(grasp_residual)
+        dt = float(plant.model.opt.timestep)
         ratio = sc.controller.control_period / dt
         self.substeps = int(round(ratio))
         if self.substeps < 1 or abs(ratio - self.substeps) > 1e-9:
@@ -94,22 +132,9 @@ class Simulation:
                 f"{sc.controller.control_period} s is not a multiple of the plant timestep {dt} s",
                 f"k * {dt} s for an integer k >= 1",
             )
-        self.reference = make_reference(sc.trajectory)
-        self.task = TaskModel(
-            self.chain,
-            sc.controller,
-            include_target=sc.model.include_target,
-            frame=sc.trajectory.frame,
-            pose=sc.trajectory.pose,
-        )
-        self.controller = make_controller(self.task)
         # The plant's momentum is judged by an analytical model that always has the target.
         self.judge = MomentumModel(self.chain, include_target=True)
         self.judge_robot_only = MomentumModel(self.chain, include_target=False)
-        p0 = self.reference.position(0.0)
-        self.theta0, self.grasp_residual = grasp_configuration(
-            self.chain, p0, self.reference.quat, branch=sc.model.grasp_branch
-        )
         self.n_steps = int(round(sc.trajectory.duration / sc.controller.control_period))
 
     def reset(self) -> None:
@@ -139,14 +164,16 @@ class Simulation:
         )
 
     # ------------------------------------------------------------------ one step
-    def _feasibility(self, terms) -> float:
-        """Smallest rate limit meeting the equality (free target rotation projected out)."""
+    def feasibility(self, terms: TaskTerms) -> float:
+        """Smallest rate limit [rad/s] meeting the equality at `terms` (free target rotation
+        projected out; model.feasibility.min_max_rate); NaN if the LP fails."""
         if terms.free_rotation:
             P = self.task.free_rotation_projector(terms)
             return min_max_rate(P @ terms.J, P @ terms.rhs)
         return min_max_rate(terms.J, terms.rhs)
 
-    def _reference_at(self, t: float):
+    def reference_at(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Desired target position [m], attitude (3, 3) and twist [m/s, rad/s] for the step at t [s]."""
         T = self.scenario.controller.control_period
         pos = self.reference.position(t)
         R = quat_to_mat(self.reference.quat)
@@ -177,66 +204,30 @@ class Simulation:
             pred_ctl = base_twist_from_joint_rates(self.task.momentum.matrices(kin), st.thetadot[None])[0]
         return h, pred, scale, pred_ctl
 
-    def run(self, recorders: list[Recorder] = (), ctx: RunContext | None = None, progress: bool = False) -> RunResult:
+    def run(
+        self, recorders: Sequence[Recorder] = (), progress: bool = False, on_step: Callable[[tuple], None] | None = None
+    ) -> RunResult:
+        """Run from the start to the end of the reference (or a fault, Ctrl-C, SIGTERM).
+
+        recorders: open sinks, fed one StepRecord per step (whoever opened them closes them);
+        on_step: called each step with the controller's inputs (base_pos, base_R, theta,
+        ref_pos, ref_R, ref_twist), e.g. to record the states for a benchmark.
+        """
         sc = self.scenario
         plant, trace = self.plant, Trace()
         self.reset()
         ended, fault = "completed", None
-        old_term = None
-        try:
-            old_term = signal.signal(signal.SIGTERM, _raise_terminate)
-        except ValueError:  # not the main thread
-            pass
-        opened = []
         wall0 = _time.perf_counter()
         k = 0
         try:
-            for r in recorders:
-                r.open(ctx)
-                opened.append(r)
-            tear_p, tear_r = sc.plant.weld_tear_pos, sc.plant.weld_tear_rot
-            for k in range(self.n_steps + 1):
-                st = plant.state()
-                t = k * sc.controller.control_period
-                pos, R, twist = self._reference_at(t)
-                last = k == self.n_steps
-                t0 = _time.perf_counter()
-                terms = self.task.terms(
-                    st.base_pos,
-                    st.base_R,
-                    st.theta,
-                    pos,
-                    R,
-                    twist,
-                    need_gradient=self.controller.needs_gradient and not last,
-                )
-                cmd = self.controller(terms) if not last else None
-                ctrl_time = _time.perf_counter() - t0
-                r_star = self._feasibility(terms) if sc.controller.feasibility_lp else float("nan")
-                thetadot_cmd = cmd.thetadot if cmd is not None else np.zeros(self.chain.n)
-                rec = self._record(k, st, pos, R, twist, terms, cmd, thetadot_cmd, ctrl_time)
-                rec.extra["min_max_rate"] = r_star
-                for r in opened:
-                    r.record(rec)
-                self._trace(trace, rec, cmd)
-                cause = self._fault(st, thetadot_cmd, rec, tear_p, tear_r)
-                if cause:
-                    raise SimulationFault(k, st.time, cause)
-                if last:
-                    break
-                if progress and k % max(1, self.n_steps // 20) == 0:
-                    _progress(k, self.n_steps, st.time, rec)
-                plant.command(thetadot_cmd)
-                diverged = plant.step(self.substeps)
-                if diverged:
-                    raise SimulationFault(k + 1, st.time + sc.controller.control_period, diverged)
+            with sigterm_interrupts():
+                for k in range(self.n_steps + 1):
+                    self._step(k, trace, recorders, progress, on_step)
         except SimulationFault as exc:
             ended, fault = "fault", exc
-        except (KeyboardInterrupt, _Terminate):
+        except KeyboardInterrupt:  # Ctrl-C, or SIGTERM (sigterm_interrupts)
             ended = "interrupted"
         finally:
-            if old_term is not None:
-                signal.signal(signal.SIGTERM, old_term)
             wall = _time.perf_counter() - wall0
             if progress:
                 sys.stderr.write("\n" if sys.stderr.isatty() else "")
@@ -257,6 +248,45 @@ class Simulation:
                 "theta0": self.theta0.tolist(),
             },
         )
+
+    def _step(
+        self,
+        k: int,
+        trace: Trace,
+        recorders: Sequence[Recorder],
+        progress: bool,
+        on_step: Callable[[tuple], None] | None,
+    ) -> None:
+        """Control step k: measure, command, record, check, then advance the plant one period."""
+        sc, plant = self.scenario, self.plant
+        st = plant.state()
+        pos, R, twist = self.reference_at(k * sc.controller.control_period)
+        last = k == self.n_steps
+        if on_step is not None:
+            on_step((st.base_pos, st.base_R, st.theta, pos, R, twist))
+        t0 = _time.perf_counter()
+        need_gradient = self.controller.needs_gradient and not last
+        terms = self.task.terms(st.base_pos, st.base_R, st.theta, pos, R, twist, need_gradient=need_gradient)
+        cmd = self.controller(terms) if not last else None
+        ctrl_time = _time.perf_counter() - t0
+        r_star = self.feasibility(terms) if sc.controller.feasibility_lp else float("nan")
+        thetadot_cmd = cmd.thetadot if cmd is not None else np.zeros(self.chain.n)
+        rec = self._record(k, st, pos, R, twist, terms, cmd, thetadot_cmd, ctrl_time)
+        rec.extra["min_max_rate"] = r_star
+        for r in recorders:
+            r.record(rec)
+        self._trace(trace, rec, cmd)
+        cause = self._fault(st, thetadot_cmd, rec, sc.plant.weld_tear_pos, sc.plant.weld_tear_rot)
+        if cause:
+            raise SimulationFault(k, st.time, cause)
+        if last:
+            return
+        if progress and k % max(1, self.n_steps // 20) == 0:
+            _progress(k, self.n_steps, st.time, rec)
+        plant.command(thetadot_cmd)
+        diverged = plant.step(self.substeps)
+        if diverged:
+            raise SimulationFault(k + 1, st.time + sc.controller.control_period, diverged)
 
     def _record(self, k, st, pos, R, twist, terms, cmd, thetadot_cmd, ctrl_time) -> StepRecord:
         d = self.plant.data
@@ -385,10 +415,6 @@ class Simulation:
         return None
 
 
-def _raise_terminate(signum, frame):
-    raise _Terminate()
-
-
 def _integrator_name(plant: Plant) -> str:
     import mujoco
 
@@ -405,8 +431,3 @@ def _progress(k, n, t, rec) -> None:
     else:
         sys.stderr.write(msg + "\n")
     sys.stderr.flush()
-
-
-def run_scenario(scenario: Scenario, recorders=(), ctx=None, progress=False, model_path=DEFAULT_MODEL) -> RunResult:
-    sim = Simulation(scenario, model_path)
-    return sim.run(recorders, ctx, progress)

@@ -14,7 +14,7 @@ import numpy as np
 from ..model.kinematics import ChainModel
 from ..model.lie import quat_to_mat
 from ..model.momentum import MomentumModel
-from ..robot.description import paper_robot
+from ..robot.description import Robot, paper_robot
 from .plant import DEFAULT_MODEL, Plant
 
 __all__ = ["model_report"]
@@ -23,8 +23,12 @@ FK_TOL = 1e-12  # [m], entries of rotation matrices
 MOMENTUM_TOL = 1e-9  # relative
 
 
-def model_report(model_path: Path | None = None, n_states: int = 20, seed: int = 0) -> tuple[str, bool]:
-    robot = paper_robot()
+def model_report(
+    model_path: Path | None = None, n_states: int = 20, seed: int = 0, robot: Robot | None = None
+) -> tuple[str, bool]:
+    """The MJCF at `model_path` held against `robot`'s analytical model (default: the paper's) at
+    n_states random states: the report text and whether every check passed."""
+    robot = paper_robot() if robot is None else robot
     plant = Plant(robot, model_path or DEFAULT_MODEL)
     chain = ChainModel(robot)
     mom = MomentumModel(chain, include_target=False)

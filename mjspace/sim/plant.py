@@ -17,7 +17,7 @@ import numpy as np
 from ..errors import ModelError
 from ..model.lie import quat_to_mat, rotation_error
 from ..robot.description import Robot
-from ..scenario.toml_io import INTEGRATORS as INTEGRATOR_NAMES
+from ..scenario.names import INTEGRATORS as INTEGRATOR_NAMES
 from .mjcf import MJCF_DIR, ROBOT_FILE, SCENE_FILE
 
 __all__ = ["Plant", "PlantState", "DEFAULT_MODEL"]
@@ -220,12 +220,3 @@ class Plant:
             R1, R2 = d.site_xmat[s1].reshape(3, 3), d.site_xmat[s2].reshape(3, 3)
             er = max(er, float(np.linalg.norm(rotation_error(R2, R1))))
         return ep, er
-
-    def warnings(self) -> dict[str, int]:
-        """MuJoCo warnings raised so far, by name (empty when none)."""
-        out = {}
-        for i in range(int(mujoco.mjtWarning.mjNWARNING)):
-            k = int(self.data.warning[i].number)
-            if k:
-                out[mujoco.mjtWarning(i).name] = k
-        return out

@@ -1,7 +1,9 @@
-"""A run as users see it: a folder with summary.json, timeseries.npz, scenario.toml and the logs.
+"""A run as users see it: a folder with summary.json, timeseries.npz, scenario.toml and the logs
+(the layout: :mod:`mjspace.recorders.run_folder`).
 
-Whatever ends the run, the recorders are closed and summary.json is written; a run that
-stopped early says where and why.
+The runner owns the recorders: it opens them, the loop feeds them, and whatever ends the
+run the runner closes every one it opened and writes summary.json; a run that stopped
+early says where and why.
 """
 
 from __future__ import annotations
@@ -13,10 +15,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ..recorders.record import RunContext
+from ..recorders import run_folder
+from ..recorders.record import Recorder, RunContext
 from ..scenario.settings import Scenario
 from ..scenario.toml_io import scenario_to_dict, scenario_to_toml
-from .loop import Simulation
+from .factory import build_simulation
+from .loop import Simulation, sigterm_interrupts
+from .mjcf import ROBOT_FILE, SCENE_FILE
 from .plant import DEFAULT_MODEL
 from .summary import build_summary, package_versions
 
@@ -37,8 +42,8 @@ def default_run_dir(scenario: Scenario, root: Path | None = None) -> Path:
     return root / f"{scenario.name}-{scenario.controller.method}-{stamp}"
 
 
-def _recorders(mcap: bool, rerun: bool, flush_every: int):
-    recs = []
+def _recorders(mcap: bool, rerun: bool, flush_every: int) -> list[Recorder]:
+    recs: list[Recorder] = []
     if mcap:
         from ..recorders import McapRecorder
 
@@ -66,18 +71,18 @@ def execute(
     an external wrench, for example).
     """
     t0 = time.perf_counter()
-    sim = Simulation(scenario, model_path)
+    sim = build_simulation(scenario, model_path)
     if setup is not None:
         setup(sim)
     setup_time = time.perf_counter() - t0
     out_dir = default_run_dir(scenario) if out_dir is None else Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     toml = scenario_to_toml(scenario)
-    (out_dir / "scenario.toml").write_text(toml)
+    (out_dir / run_folder.SCENARIO).write_text(toml)
     sdict = scenario_to_dict(scenario)
     robot_file = sim.plant.model_path
-    if robot_file.name == "scene.xml":
-        robot_file = robot_file.parent / "space_robot.xml"
+    if robot_file.name == SCENE_FILE:
+        robot_file = robot_file.parent / ROBOT_FILE
     meta = {
         "run_name": out_dir.name,
         "scenario": scenario.name,
@@ -99,10 +104,15 @@ def execute(
         reference_path=sim.reference.position(ref_t),
     )
     recorders = _recorders(mcap, rerun, flush_every)
+    opened: list[Recorder] = []  # the runner owns the recorders: opened here, closed below
     summary, result = None, None
     try:
-        result = sim.run(recorders, ctx, progress=progress)
-        result.trace.save(out_dir / "timeseries.npz")
+        with sigterm_interrupts():
+            for r in recorders:
+                r.open(ctx)
+                opened.append(r)
+            result = sim.run(opened, progress=progress)
+        result.trace.save(out_dir / run_folder.TIMESERIES)
         summary = build_summary(result, sim, sdict, setup_time)
     except BaseException as exc:
         summary = {
@@ -116,7 +126,7 @@ def execute(
         raise
     finally:
         errors = []
-        for r in recorders:
+        for r in opened:
             try:
                 r.close(summary)
             except Exception as exc:  # a failing sink must not hide the run's own outcome
@@ -124,5 +134,5 @@ def execute(
         if summary is not None:
             if errors:
                 summary["recorder_errors"] = errors
-            (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=False) + "\n")
+            (out_dir / run_folder.SUMMARY).write_text(json.dumps(summary, indent=2, sort_keys=False) + "\n")
     return RunOutcome(out_dir, summary, result, sim)

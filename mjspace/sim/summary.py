@@ -8,11 +8,16 @@ from importlib import metadata
 
 import numpy as np
 
+from ..control.pieces.rate_limit import beyond_limit
 from .validation import validate_trace
 
 __all__ = ["build_summary", "package_versions", "SUMMARY_VERSION"]
 
 SUMMARY_VERSION = 1
+# The plant's joint rates follow the commands through the servos (lag, overshoot): an actual
+# rate counts as beyond the limit 1 % past it, a figure apart from the commanded count.
+ACTUAL_MARGIN = 0.01
+
 PACKAGES = ("mjspace", "mujoco", "numpy", "scipy", "osqp", "mcap", "rerun-sdk", "daqp")
 
 
@@ -76,7 +81,6 @@ def build_summary(result, sim, scenario_dict: dict, wall_setup: float = 0.0) -> 
     cmd = a("command").reshape(-1, sim.chain.n) if len(active) else np.zeros((0, sim.chain.n))
     act = a("thetadot").reshape(-1, sim.chain.n) if len(active) else np.zeros((0, sim.chain.n))
     limit = float(sc.controller.rate_limit)
-    viol_tol = 1e-9 * limit  # numerical slack on the bound
     relaxed = np.asarray(tr.get("relaxed", []), dtype=bool)
     tp, trot = a("track_err_pos"), a("track_err_rot")
     weld_p, weld_r = a("weld_err_pos"), a("weld_err_rot")
@@ -120,8 +124,8 @@ def build_summary(result, sim, scenario_dict: dict, wall_setup: float = 0.0) -> 
             "limit": limit,
             "max_commanded": _f(np.abs(cmd[active]).max()) if active.any() else None,
             "max_actual": _f(np.abs(act).max()) if len(act) else None,
-            "commanded_limit_violations": int((np.abs(cmd[active]) > limit + viol_tol).any(axis=1).sum()),
-            "actual_limit_violations": int((np.abs(act) > limit * 1.01).any(axis=1).sum()),
+            "commanded_limit_violations": int(beyond_limit(cmd[active], limit).any(axis=1).sum()),
+            "actual_limit_violations": int((np.abs(act) > limit * (1 + ACTUAL_MARGIN)).any(axis=1).sum()),
         },
         "solver": {
             "status_counts": {str(s): int((status == s).sum()) for s in sorted(set(status.tolist()))},

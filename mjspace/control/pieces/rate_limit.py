@@ -4,13 +4,25 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from .base import THETADOT, Piece, register
 
 if TYPE_CHECKING:
     from ..problem import QPProblem
     from ..task import TaskTerms
 
-__all__ = ["JointRateLimit"]
+__all__ = ["JointRateLimit", "LIMIT_RTOL", "beyond_limit"]
+
+# A commanded rate is beyond the limit when |thetadot| > limit (1 + LIMIT_RTOL): the bound
+# itself, with room for the solvers' round-off on it. The one tolerance every count of
+# commands beyond the limit uses (summary, experiments, report).
+LIMIT_RTOL = 1e-9
+
+
+def beyond_limit(rates: np.ndarray, limit: float | np.ndarray) -> np.ndarray:
+    """Elementwise |rates| > limit (1 + LIMIT_RTOL): which rates [rad/s] exceed the limit [rad/s]."""
+    return np.abs(rates) > np.asarray(limit) * (1 + LIMIT_RTOL)
 
 
 @register
