@@ -1,4 +1,4 @@
-"""Load, validate, write and override scenarios (see :mod:`mjspace.scenario`).
+"""Load, validate, write and override scenarios (see :mod:`mjspace.scenario.settings`).
 
 Validation is strict: an unknown key, a value of the wrong type, a non-finite number or a
 value out of range raises :class:`~mjspace.errors.ConfigError` whose ``field`` is the
@@ -6,7 +6,7 @@ dotted TOML path (``"controller.rate_limit"``) and whose message says what was g
 what is valid. Nothing else escapes the public functions for bad *input*: malformed TOML,
 unreadable files and junk dicts all end up as ``ConfigError``.
 
-    >>> s = load_scenario("circle")                 # the packaged mjspace/scenarios/circle.toml
+    >>> s = load_scenario("circle")                 # the packaged mjspace/scenario/packaged/circle.toml
     >>> s = load_scenario("runs/my_case.toml")      # any file
     >>> s2 = with_overrides(s, **{"trajectory.duration": 2.0, "controller.method": "pi"})
     >>> text = scenario_to_toml(s2)                 # load_scenario of this text gives s2 back
@@ -27,6 +27,7 @@ import difflib
 import math
 import numbers
 import os
+import re
 import reprlib
 import tomllib
 from collections.abc import Mapping
@@ -35,7 +36,9 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import ConfigError
+from . import names
 from .settings import ControllerSettings, ModelSettings, PlantOverrides, Scenario, Trajectory
+from .trajectories import KINDS
 
 __all__ = [
     "SCENARIO_DIR",
@@ -49,7 +52,7 @@ __all__ = [
 
 SCENARIO_DIR: Path = Path(__file__).resolve().parent / "packaged"
 
-INTEGRATORS = ("Euler", "RK4", "implicit", "implicitfast")  # MuJoCo's names, case-sensitive
+INTEGRATORS = names.INTEGRATORS
 
 
 # --------------------------------------------------------------------------------------
@@ -59,7 +62,7 @@ INTEGRATORS = ("Euler", "RK4", "implicit", "implicitfast")  # MuJoCo's names, ca
 
 @dataclass(frozen=True)
 class _Spec:
-    """How one field is typed and bounded. ``kind``: float | bool | str | enum | vec3."""
+    """How one field is typed and bounded. ``kind``: float | bool | str | enum | vec3 | names."""
 
     kind: str
     lo: float | None = None
@@ -94,6 +97,8 @@ class _Spec:
             text = "one of " + ", ".join(repr(c) for c in self.choices)
         elif self.kind == "vec3":
             text = f"3 finite numbers [x, y, z]{unit}"
+        elif self.kind == "names":
+            text = "a list of distinct names (lower case, digits, _), or [] for the default"
         else:  # pragma: no cover - schema bug
             raise AssertionError(self.kind)
         if self.optional:
@@ -123,10 +128,10 @@ _TABLES: dict[str, tuple[type, dict[str, _Spec]]] = {
     "trajectory": (
         Trajectory,
         {
-            "kind": _enum("hold", "circle", "sine"),
+            "kind": _enum(*KINDS),
             "duration": _f(0, 3600, lo_open=True, unit="s"),
-            "frame": _enum("inertial", "base"),
-            "pose": _enum("full", "position"),
+            "frame": _enum(*names.FRAMES),
+            "pose": _enum(*names.POSES),
             "position": _Spec("vec3", unit="m"),
             "center": _Spec("vec3", unit="m"),
             "radius": _f(0, unit="m"),
@@ -140,21 +145,22 @@ _TABLES: dict[str, tuple[type, dict[str, _Spec]]] = {
     "controller": (
         ControllerSettings,
         {
-            "method": _enum("qp", "pi", "gp"),
-            "index": _enum("mw", "ms"),
+            "method": _enum(*names.METHODS),
+            "index": _enum(*names.INDICES),
             "alpha": _f(0),
             "gp_gain": _f(0),
             "normalize_gradient": _BOOL,
             "feedback_gain": _f(0, lo_open=True, unit="1/s"),
             "rate_limit": _f(0, 100, lo_open=True, unit="rad/s"),
             "control_period": _f(0, 1, lo_open=True, unit="s"),
-            "gradient": _enum("fast", "reference"),
+            "gradient": _enum(*names.GRADIENTS),
             "gradient_step": _f(0, 1e-2, lo_open=True, unit="rad"),
-            "solver": _enum("osqp", "daqp"),
+            "solver": _enum(*names.SOLVERS),
             "eps": _f(0, 1e-2, lo_open=True),
             "slack_weight": _f(0, lo_open=True),
             "damping_threshold": _f(0),
             "feasibility_lp": _BOOL,
+            "pieces": _Spec("names"),  # which names exist is the controller registry's to check
         },
     ),
     "model": (
@@ -297,7 +303,24 @@ def _check_value(v: Any, field: str, spec: _Spec, source: str) -> Any:
                 )
             out.append(_float(item, field, spec, source))
         return (out[0], out[1], out[2])
+    if spec.kind == "names":
+        return _names(v, field, spec, source)
     raise AssertionError(spec.kind)  # pragma: no cover - schema bug
+
+
+def _names(v: Any, field: str, spec: _Spec, source: str) -> tuple[str, ...]:
+    name = field.rsplit(".", 1)[-1]
+    if not isinstance(v, (list, tuple)):
+        raise ConfigError(field, f"expected a list of names, got {_given(v)}{_where(source)}", spec.valid(name))
+    for i, item in enumerate(v):
+        if not isinstance(item, str) or not _NAME.fullmatch(item):
+            raise ConfigError(field, f"element {i}: {_given(item)} is not a name{_where(source)}", spec.valid(name))
+    if len(set(v)) != len(v):
+        raise ConfigError(field, f"{_repr.repr(list(v))} names a piece twice{_where(source)}", spec.valid(name))
+    return tuple(v)
+
+
+_NAME = re.compile(r"[a-z][a-z0-9_]*")
 
 
 def _check_keys(d: Mapping, valid: tuple[str, ...], prefix: str, source: str) -> None:
@@ -359,7 +382,7 @@ def _cross_check(s: Scenario, source: str) -> None:
         cp = s.controller.control_period
         ratio = cp / ts  # may overflow to inf for a subnormal timestep
         n = round(ratio) if math.isfinite(ratio) else 0
-        if n < 1 or abs(ratio - n) > 1e-9:  # the same test as mjspace.loop applies to the MJCF's timestep
+        if n < 1 or abs(ratio - n) > 1e-9:  # the same test as mjspace.sim.loop applies to the MJCF's timestep
             raise ConfigError(
                 "controller.control_period",
                 f"{cp!r} s is not a whole multiple of plant.timestep = {ts!r} s{_where(source)}",
@@ -448,7 +471,7 @@ def scenario_to_dict(s: Scenario) -> dict:
             v = getattr(obj, k)
             if v is None:
                 continue
-            t[k] = list(v) if spec.kind == "vec3" else v
+            t[k] = list(v) if spec.kind in ("vec3", "names") else v
         out[tname] = t
     return out
 
@@ -481,7 +504,7 @@ def _toml_value(v: Any) -> str:
             raise ValueError(f"cannot write non-finite float {v!r}")
         return repr(v)  # shortest repr: round-trips exactly, always valid TOML
     if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(float(x)) for x in v) + "]"
+        return "[" + ", ".join(_toml_value(x if isinstance(x, str) else float(x)) for x in v) + "]"
     raise TypeError(f"cannot write {type(v).__name__} to TOML")  # pragma: no cover - schema bug
 
 

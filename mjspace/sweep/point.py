@@ -23,6 +23,8 @@ from importlib import import_module
 from pathlib import Path
 from typing import Any
 
+from ..recorders import run_folder
+
 __all__ = ["PointTask", "run_point", "point_key", "code_version", "verdict_of", "summary_row", "VOLATILE_PREFIXES"]
 
 # Columns that differ between two runs of one point (wall clock, where it ran): the rest of
@@ -50,8 +52,8 @@ _NOT_FIGURES = (
 def code_version() -> str:
     """sha256 (12 hex) of the mjspace sources and the MJCF files, read once per process (the code
     this process runs, not whatever is on disk when a later point arrives)."""
-    pkg = Path(__file__).resolve().parent.parent
-    files = sorted(pkg.rglob("*.py")) + sorted(pkg.rglob("*.toml")) + sorted((pkg.parent / "mjcf").glob("*.xml"))
+    pkg = Path(__file__).resolve().parent.parent  # mjspace/
+    files = sorted(pkg.rglob("*.py")) + sorted(pkg.rglob("*.toml")) + sorted(pkg.rglob("*.xml"))
     h = hashlib.sha256()
     for f in files:
         try:
@@ -211,7 +213,7 @@ def run_point(task: PointTask) -> dict[str, Any]:
     except BaseException as exc:  # noqa: BLE001 - a failed point is a row
         error = traceback.format_exc()
         cause = f"{type(exc).__name__}: {exc}"
-        sp = out_dir / "summary.json"
+        sp = out_dir / run_folder.SUMMARY
         summary = json.loads(sp.read_text()) if sp.exists() else None
     wall = time.perf_counter() - t0
     post_error = _call_post(task, outcome, error, wall)
