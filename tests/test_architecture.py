@@ -75,12 +75,46 @@ def test_name_lists_match_their_registries():
     """scenario.names holds the one list of each set of names; the registries implement them."""
     from mjspace.control.compositions import COMPOSITIONS
     from mjspace.control.solvers import SOLVERS
-    from mjspace.paper.report import METHODS
+    from mjspace.paper.claims import METHODS
     from mjspace.scenario import names
-    from mjspace.scenario.toml_io import _TABLES
+    from mjspace.scenario.schema import TABLES
     from mjspace.scenario.trajectories import KINDS
 
     assert set(COMPOSITIONS) == set(names.METHODS) == set(METHODS)
     assert set(SOLVERS) == set(names.SOLVERS)
-    assert _TABLES["trajectory"][1]["kind"].choices == tuple(KINDS)
-    assert _TABLES["controller"][1]["method"].choices == names.METHODS
+    assert TABLES["trajectory"][1]["kind"].choices == tuple(KINDS)
+    assert TABLES["controller"][1]["method"].choices == names.METHODS
+
+
+MAX_MODULE_LINES = 500
+MAX_FUNCTION_LINES = 80  # tables of data live in module-level constants, not in functions
+
+
+def test_modules_and_functions_stay_small():
+    bad = []
+    for path in sorted(PKG.rglob("*.py")):
+        src = path.read_text()
+        rel = path.relative_to(PKG.parent)
+        if src.count("\n") > MAX_MODULE_LINES:
+            bad.append(f"{rel}: {src.count(chr(10))} lines > {MAX_MODULE_LINES}")
+        for node in ast.walk(ast.parse(src)):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                n = node.end_lineno - node.lineno + 1
+                if n > MAX_FUNCTION_LINES:
+                    bad.append(f"{rel}:{node.lineno} {node.name}: {n} lines > {MAX_FUNCTION_LINES}")
+    assert not bad, "\n".join(bad)
+
+
+def test_public_functions_are_typed():
+    """Every public function and public method of a public class annotates its arguments and return."""
+    bad = []
+    for path in sorted(PKG.rglob("*.py")):
+        tree = ast.parse(path.read_text())
+        classes = [c for c in tree.body if isinstance(c, ast.ClassDef) and not c.name.startswith("_")]
+        for node in tree.body + [m for c in classes for m in c.body]:
+            if isinstance(node, ast.FunctionDef) and not node.name.startswith("_"):
+                args = [a for a in node.args.args + node.args.kwonlyargs if a.arg not in ("self", "cls")]
+                missing = [a.arg for a in args if a.annotation is None] + (["return"] if node.returns is None else [])
+                if missing:
+                    bad.append(f"{path.relative_to(PKG.parent)}:{node.lineno} {node.name}: {', '.join(missing)}")
+    assert not bad, "\n".join(bad)

@@ -24,6 +24,7 @@ import json
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -282,7 +283,7 @@ def _mink(n: int):
         return None, f"mink step failed: {type(exc).__name__}: {exc}"
 
 
-def run_bench(repeats: int | None = None, quick: bool = False, progress=None) -> dict:
+def run_bench(repeats: int | None = None, quick: bool = False, progress: Callable[[str], None] | None = None) -> dict:
     """Every measurement, as one flat-ish dict (see the module docstring)."""
     from ..scenario.toml_io import load_scenario
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Any
 
 from ..errors import ConfigError
 from ..scenario import names
@@ -78,7 +79,7 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def parse_value(text: str):
+def parse_value(text: str) -> Any:
     import tomllib
 
     try:

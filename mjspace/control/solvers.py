@@ -26,7 +26,7 @@ class OsqpSolver:
     Measured on the circle: at the default weights (rho 1e6, rho_n 1e8) OSQP's relative
     tolerances are relative to |q| ~ 1e8, ADMM needs thousands of iterations and often hits
     max_iter (the controller then falls back to the scaled pseudoinverse), and a "solved"
-    polish can stop at a feasible but suboptimal point (tests/test_controllers.py). DAQP
+    polish can stop at a feasible but suboptimal point (tests/control/test_controllers.py). DAQP
     solves the same QP exactly in 1-2 warm-started iterations."""
 
     name = "osqp"

@@ -14,7 +14,7 @@ Controllers turn them into a joint-rate command. Near a singularity (smallest si
 value of J below `damping_threshold`) J J^T is damped by lambda^2 = threshold^2 - sigma^2,
 and the damping is recorded.
 
-Online path: every term comes from one :class:`~mjspace.model.manipulability.ChainEvaluator`
+Online path: every term comes from one :class:`~mjspace.model.evaluator.ChainEvaluator`
 pass (kinematics, momentum and J once per step, shared with the gradient), and
 ``settings.gradient == "fast"`` takes the exact analytic gradient; ``"reference"`` keeps
 the paper's 42 sequential central differences. sigma_min is sqrt(lambda_min(J J^T)).
@@ -26,11 +26,13 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+import numpy.typing as npt
 from scipy.linalg import lapack
 
+from ..model.evaluator import ChainEvaluator
 from ..model.kinematics import ChainModel
 from ..model.lie import mat_to_quat
-from ..model.manipulability import ChainEvaluator, ManipulabilityModel, reference_gradient
+from ..model.manipulability import ManipulabilityModel, reference_gradient
 from ..model.momentum import MomentumModel
 from ..scenario.settings import ControllerSettings
 
@@ -102,7 +104,16 @@ class TaskModel:
             self._u = np.array([1.0, 0, 0, 0, 0, 0])
         return self._u
 
-    def terms(self, base_pos, base_R, theta, ref_pos, ref_R, ref_twist, need_gradient: bool = True) -> TaskTerms:
+    def terms(
+        self,
+        base_pos: npt.ArrayLike,
+        base_R: npt.ArrayLike,
+        theta: npt.ArrayLike,
+        ref_pos: npt.ArrayLike,
+        ref_R: npt.ArrayLike,
+        ref_twist: npt.ArrayLike,
+        need_gradient: bool = True,
+    ) -> TaskTerms:
         """All task terms at the measured state for a reference pose/twist (in the scenario's frame)."""
         s = self.settings
         ev = self.eval
@@ -170,7 +181,9 @@ class TaskModel:
             self._G_key = key
         return self._G
 
-    def reference_rate_gradient(self, base_pos, base_R, theta, Hb, Hm, u) -> np.ndarray:
+    def reference_rate_gradient(
+        self, base_pos: np.ndarray, base_R: np.ndarray, theta: np.ndarray, Hb: np.ndarray, Hm: np.ndarray, u: np.ndarray
+    ) -> np.ndarray:
         """dm/dtheta - dm/dx_b H_bc^-1 H_mc (n,) by the paper's 42 sequential central differences."""
         s = self.settings
         _, g_xb, g_th = reference_gradient(

@@ -13,6 +13,7 @@ pose alone, and the target pose is the one implied by end effector 0 (kinematics
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 
 from .lie import skew, so3_log
 
@@ -34,7 +35,9 @@ def grasp_matrix(r: np.ndarray) -> np.ndarray:
     return np.concatenate(list(np.moveaxis(G, 1, 0)), axis=-1)
 
 
-def desired_ee_poses(target_p: np.ndarray, target_R: np.ndarray, grasp: np.ndarray):
+def desired_ee_poses(
+    target_p: npt.ArrayLike, target_R: npt.ArrayLike, grasp: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """End-effector poses for a target pose: T_ei = T_t tTe_i. Returns p (..., N, 3), R (..., N, 3, 3)."""
     target_p = np.asarray(target_p, dtype=float)
     target_R = np.asarray(target_R, dtype=float)

@@ -15,6 +15,7 @@ constraint), then polished by Newton steps to a pose residual below 1e-10.
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 from scipy.stats import qmc
 
 from ..errors import UnreachableError
@@ -115,8 +116,8 @@ def _solve_arm(chain, p_des, R_des, arm, rng, n_seeds, iters):
 
 def grasp_configuration(
     chain: ChainModel,
-    target_pos,
-    target_quat=(1.0, 0.0, 0.0, 0.0),
+    target_pos: npt.ArrayLike,
+    target_quat: npt.ArrayLike = (1.0, 0.0, 0.0, 0.0),
     n_seeds: int = 64,
     iters: int = 150,
     seed: int = 0,

@@ -20,6 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from ..robot.description import Robot
 from .lie import invert_transform, skew
@@ -120,7 +121,7 @@ class ChainModel:
             target_R=target_R,
         )
 
-    def fk1(self, base_p, base_R, theta) -> Kinematics:
+    def fk1(self, base_p: npt.ArrayLike, base_R: npt.ArrayLike, theta: npt.ArrayLike) -> Kinematics:
         """Unbatched convenience wrapper: fk for one configuration (arrays keep B = 1)."""
         return self.fk(np.asarray(base_p)[None], np.asarray(base_R)[None], np.asarray(theta)[None])
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from .kinematics import ChainModel, Kinematics
 from .lie import skew
@@ -136,7 +137,9 @@ class MomentumModel:
         Mbb, Mbj, Mjj = M[:, :6, :6], M[:, :6, 6:], M[:, 6:, 6:]
         return Mjj - np.swapaxes(Mbj, -1, -2) @ np.linalg.solve(Mbb, Mbj)
 
-    def momentum(self, kin: Kinematics, xdot_b: np.ndarray, thetadot: np.ndarray, point=None) -> np.ndarray:
+    def momentum(
+        self, kin: Kinematics, xdot_b: np.ndarray, thetadot: np.ndarray, point: npt.ArrayLike | None = None
+    ) -> np.ndarray:
         """Total [P; L] (B, 6) for base twist (B, 6) and joint rates (B, n)."""
         mm = self.matrices(kin, point)
         return np.einsum("bij,bj->bi", mm.H_b, xdot_b) + np.einsum("bij,bj->bi", mm.H_m, thetadot)

@@ -20,16 +20,17 @@ import json
 import os
 import time
 import traceback
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
-from ..control.pieces.rate_limit import beyond_limit
-from ..model.feasibility import LP_RTOL
 from ..recorders import run_folder
-from ..robot.description import Robot
+from ..scenario.settings import Scenario
+from .diagnostics import SOURCE_HASH, controller_base_twist, min_max_rate, run_extras, source_hash
+from .stretch import stretch_sweep
 
 __all__ = [
     "RunSpec",
@@ -42,6 +43,9 @@ __all__ = [
     "run_all",
     "stretch_sweep",
     "controller_base_twist",
+    "min_max_rate",
+    "source_hash",
+    "SOURCE_HASH",
     "load_trace",
 ]
 
@@ -90,7 +94,11 @@ class RunSpec:
 
 
 def plan(
-    quick: bool = False, durations: dict | None = None, alphas=None, readings=READINGS, duration_scale: float = 1.0
+    quick: bool = False,
+    durations: dict | None = None,
+    alphas: tuple[float, ...] | None = None,
+    readings: tuple[Reading, ...] = READINGS,
+    duration_scale: float = 1.0,
 ) -> list[RunSpec]:
     """The runs of a reproduction, in a stable order.
 
@@ -137,44 +145,42 @@ def plan(
 # --------------------------------------------------------------------------------------
 
 
-def controller_base_twist(sim, rows: dict) -> np.ndarray:
-    """The base twist (K, 6) that the CONTROLLER's momentum model predicts from the recorded
-    joint rates, -H_bc^-1 H_mc thetadot at each recorded (base pose, theta), zero momentum.
+def _scenario_of(spec: RunSpec) -> Scenario:
+    from ..scenario.toml_io import load_scenario, with_overrides
 
-    The summary's "predicted base twist" check uses the plant's judge, which always has
-    the target; this is the controller's own model (without the target when
-    model.include_target = false), so comparing it with the recorded base twist shows
-    what that model gets wrong.
-    """
-    from ..model.lie import quat_to_mat
-    from ..model.momentum import base_twist_from_joint_rates
-
-    theta = np.asarray(rows["theta"], float)
-    if len(theta) == 0:
-        return np.zeros((0, 6))
-    kin = sim.chain.fk(np.asarray(rows["base_pos"], float), quat_to_mat(np.asarray(rows["base_quat"], float)), theta)
-    mm = sim.task.momentum.matrices(kin)
-    return base_twist_from_joint_rates(mm, np.asarray(rows["thetadot"], float))
+    over = spec.override_dict()
+    # The starting grasp: each arm's second local minimum of the norm (model.grasp_branch = 1).
+    if spec.grasp == "second":
+        over["model.grasp_branch"] = 1
+    return with_overrides(load_scenario(spec.scenario), **over)
 
 
-def _rel_err(actual: np.ndarray, pred: np.ndarray) -> float | None:
-    if len(actual) == 0:
-        return None
-    peak = float(np.max(np.linalg.norm(actual, axis=1)))
-    if peak <= 0 or not np.isfinite(peak):
-        return None
-    return float(np.max(np.linalg.norm(actual - pred, axis=1)) / peak)
+def _run_one(spec: RunSpec, sc: Scenario, out_dir: Path, model_path: str | Path | None) -> tuple[dict, dict]:
+    """Run `sc` into out_dir (no logs); its summary and report extras (arrays to report_extra.npz)."""
+    from ..model.ik import grasp_configuration
+    from ..sim.plant import DEFAULT_MODEL
+    from ..sim.runner import execute
 
+    grasp_note = {"source": "min-norm" if spec.grasp != "second" else "model.grasp_branch = 1"}
 
-def _trend(t: np.ndarray, m: np.ndarray) -> float | None:
-    """Slope of m/m0 over the last 20 % of the run [1/s] (is the index still rising?)."""
-    if len(t) < 10 or not m[0]:
-        return None
-    k = max(int(0.8 * len(t)), 0)
-    tt, mm = t[k:], m[k:] / m[0]
-    if len(tt) < 2 or tt[-1] <= tt[0]:
-        return None
-    return float(np.polyfit(tt, mm, 1)[0])
+    def setup(sim):
+        theta = sim.theta0
+        if spec.grasp == "second":
+            theta = grasp_configuration(sim.chain, sim.reference.position(0.0), sim.reference.quat)[0]
+        grasp_note["min_norm"] = float(np.linalg.norm(theta))
+
+    outcome = execute(
+        sc, out_dir, mcap=False, rerun=False, progress=False, setup=setup, model_path=model_path or DEFAULT_MODEL
+    )
+    extra = run_extras(outcome.sim, outcome.result.trace.rows, outcome.summary)
+    extra.update({f"grasp_{k}": v for k, v in grasp_note.items()})
+    np.savez_compressed(
+        out_dir / "report_extra.npz",
+        base_twist_ctrl=extra.pop("_pred"),
+        feas_time=extra.pop("_feas_t"),
+        feas_rate=extra.pop("_feas_rate"),
+    )
+    return outcome.summary, extra
 
 
 def run_spec(spec: RunSpec, root: str | Path, model_path: str | Path | None = None) -> dict:
@@ -186,9 +192,7 @@ def run_spec(spec: RunSpec, root: str | Path, model_path: str | Path | None = No
     wall_s (the process's wall time for the whole run, setup included), error (traceback or None).
     `model_path`: the MJCF scene (default: the package's robot/mjcf/scene.xml).
     """
-    from ..model.ik import grasp_configuration
-    from ..scenario.toml_io import load_scenario, scenario_to_dict, with_overrides
-    from ..sim.runner import execute
+    from ..scenario.toml_io import scenario_to_dict
 
     t0 = time.perf_counter()
     out_dir = Path(root) / spec.key
@@ -203,43 +207,10 @@ def run_spec(spec: RunSpec, root: str | Path, model_path: str | Path | None = No
     }
     sc = None
     try:
-        over = spec.override_dict()
-        # The starting grasp: each arm's second local minimum of the norm (model.grasp_branch = 1).
-        if spec.grasp == "second":
-            over["model.grasp_branch"] = 1
-        sc = with_overrides(load_scenario(spec.scenario), **over)
-        grasp_note = {"source": "min-norm" if spec.grasp != "second" else "model.grasp_branch = 1"}
-
-        def setup(sim):
-            grasp_note["min_norm"] = float(
-                np.linalg.norm(
-                    sim.theta0
-                    if spec.grasp != "second"
-                    else grasp_configuration(sim.chain, sim.reference.position(0.0), sim.reference.quat)[0]
-                )
-            )
-
-        from ..sim.plant import DEFAULT_MODEL
-
-        outcome = execute(
-            sc, out_dir, mcap=False, rerun=False, progress=False, setup=setup, model_path=model_path or DEFAULT_MODEL
-        )
-        rec["summary"] = outcome.summary
-        rows = outcome.result.trace.rows
-        extra = _extra(outcome.sim, rows, outcome.summary)
-        extra.update({f"grasp_{k}": v for k, v in grasp_note.items()})
-        np.savez_compressed(
-            out_dir / "report_extra.npz",
-            base_twist_ctrl=extra.pop("_pred"),
-            feas_time=extra.pop("_feas_t"),
-            feas_rate=extra.pop("_feas_rate"),
-        )
-        rec["extra"] = extra
+        sc = _scenario_of(spec)
+        rec["summary"], rec["extra"] = _run_one(spec, sc, out_dir, model_path)
     except BaseException as exc:  # noqa: BLE001 - a failed run is reported, not raised
-        if isinstance(exc, KeyboardInterrupt):
-            rec["error"] = "interrupted"
-        else:
-            rec["error"] = traceback.format_exc()
+        rec["error"] = "interrupted" if isinstance(exc, KeyboardInterrupt) else traceback.format_exc()
         summ = out_dir / run_folder.SUMMARY
         if summ.exists():
             rec["summary"] = json.loads(summ.read_text())
@@ -260,73 +231,6 @@ def run_spec(spec: RunSpec, root: str | Path, model_path: str | Path | None = No
     return rec
 
 
-def min_max_rate(sim, rows: dict, every: int = 10) -> tuple[np.ndarray, np.ndarray]:
-    """Smallest max |thetadot_i| that meets the task equality J thetadot = G^T xdot_t^d + Lambda e
-    at every `every`-th recorded state (the QP's Eq. 22b without its slack), by a linear program.
-
-    Above the rate limit the paper's QP has no solution at that state: any controller that
-    keeps the limit must miss the task there. Returns (time (K,), rate (K,) [rad/s]; NaN where
-    the LP failed).
-    """
-    from ..model.lie import quat_to_mat
-
-    t_all = np.asarray(rows.get("time", []), float)
-    idx = np.arange(0, len(t_all), max(int(every), 1))
-    out = np.full(len(idx), np.nan)
-    for j, k in enumerate(idx):
-        pos, R, twist = sim.reference_at(k * sim.scenario.controller.control_period)
-        terms = sim.task.terms(
-            np.asarray(rows["base_pos"][k], float),
-            quat_to_mat(np.asarray(rows["base_quat"][k])),
-            np.asarray(rows["theta"][k], float),
-            pos,
-            R,
-            twist,
-            need_gradient=False,
-        )
-        out[j] = sim.feasibility(terms)
-    return t_all[idx], out
-
-
-def _extra(sim, rows: dict, summary: dict) -> dict:
-    a = lambda k: np.asarray(rows.get(k, []), dtype=float)  # noqa: E731
-    bt = a("base_twist").reshape(-1, 6)
-    pred_ctrl = controller_base_twist(sim, rows)
-    pred_judge = a("base_twist_pred").reshape(-1, 6)
-    active = np.asarray(rows.get("active", []), dtype=bool)
-    relaxed = np.asarray(rows.get("relaxed", []), dtype=bool)
-    cmd = a("command").reshape(-1, sim.chain.n)
-    limit = float(sim.scenario.controller.rate_limit)
-    n_act = int(active.sum())
-    over = beyond_limit(cmd[active], limit).any(axis=1) if n_act else np.zeros(0, bool)
-    t = a("time")
-    key = "mw" if sim.scenario.controller.index == "mw" else "ms"
-    m = a(key)
-    try:
-        ft, fr = min_max_rate(sim, rows)
-    except Exception:  # noqa: BLE001 - a diagnostic, not the run
-        ft, fr = np.zeros(0), np.zeros(0)
-    good = np.isfinite(fr)
-    status = summary.get("solver", {}).get("status_counts", {}) if summary else {}
-    return {
-        "_pred": pred_ctrl,
-        "_feas_t": ft,
-        "_feas_rate": fr,
-        "min_max_rate_initial": float(fr[0]) if len(fr) and good[0] else None,
-        "min_max_rate_max": float(fr[good].max()) if good.any() else None,
-        "infeasible_fraction": float((fr[good] > limit * (1 + LP_RTOL)).mean()) if good.any() else None,
-        "fallback_steps": int(status.get("fallback", 0)),
-        "source_hash": SOURCE_HASH,
-        "controller_model_includes_target": bool(sim.task.momentum.include_target),
-        "base_twist_err_controller_model": _rel_err(bt, pred_ctrl),
-        "base_twist_err_judge": _rel_err(bt, pred_judge),
-        "relaxed_fraction": float(relaxed[active].mean()) if n_act else None,
-        "over_limit_fraction": float(over.mean()) if n_act else None,
-        "index_trend_end_per_s": _trend(t, m),
-        "theta0_norm": float(np.linalg.norm(sim.theta0)),
-    }
-
-
 def load_trace(out_dir: str | Path) -> dict | None:
     """timeseries.npz (+ report_extra.npz) of a run folder as a dict, or None if there is none."""
     out_dir = Path(out_dir)
@@ -343,200 +247,10 @@ def load_trace(out_dir: str | Path) -> dict | None:
 
 
 # --------------------------------------------------------------------------------------
-# Fig. 3: the stretch sweep (analytical model)
-# --------------------------------------------------------------------------------------
-
-
-def _reach_limit(chain, x_lo: float, x_hi: float, tol: float, log: list) -> tuple[float, float]:
-    """Bisect on grasp_configuration's UnreachableError: (last reachable x, first unreachable x)."""
-    from ..errors import UnreachableError
-    from ..model.ik import grasp_configuration
-
-    while x_hi - x_lo > tol:
-        x = 0.5 * (x_lo + x_hi)
-        try:
-            grasp_configuration(chain, [x, 0.0, 0.0])
-            x_lo = x
-        except UnreachableError as exc:
-            log.append({"x": x, "error": str(exc)})
-            x_hi = x
-    return x_lo, x_hi
-
-
-def _continuation(
-    chain,
-    manip,
-    theta0: np.ndarray,
-    x0: float,
-    x_max: float,
-    dx: float,
-    u: np.ndarray,
-    min_dx: float = 1e-5,
-    record_every: float = 0.01,
-):
-    """Follow one branch of grasps from theta0 at x0 along +x with min-norm Newton steps,
-    halving the step where Newton fails, until the step falls below min_dx (the reach limit
-    of this branch). Returns x, theta, mw, ms, sigma_min arrays (recorded every `record_every`
-    m, and densely over the last stretch)."""
-    from ..model.grasp import desired_ee_poses, ee_pose_error
-
-    I3 = np.eye(3)[None]
-    z3 = np.zeros((1, 3))
-
-    def newton(theta, x):
-        p_des, R_des = desired_ee_poses(np.array([x, 0.0, 0.0]), np.eye(3), chain.grasp)
-        for _ in range(30):
-            kin = chain.fk(z3, I3, theta[None])
-            _, Jm = chain.jacobians(kin)
-            e = ee_pose_error(p_des, R_des, kin.ee_p[0], kin.ee_R[0]).reshape(-1)
-            if np.abs(e).max() < 1e-11:
-                return theta, True
-            step = np.linalg.lstsq(Jm[0], e, rcond=None)[0]
-            if np.abs(step).max() > 0.2:
-                return theta, False
-            theta = theta + step
-        return theta, False
-
-    xs, ths = [x0], [theta0.copy()]
-    theta, x, h = theta0.copy(), x0, dx
-    while x < x_max and h >= min_dx:
-        new, ok = newton(theta, x + h)
-        if ok:
-            x, theta = x + h, new
-            xs.append(x)
-            ths.append(theta.copy())
-            h = min(dx, 1.5 * h)
-        else:
-            h *= 0.5
-    xs, ths = np.array(xs), np.array(ths)
-    B = len(xs)
-    M = manip.matrix(np.zeros((B, 3)), np.broadcast_to(np.eye(3), (B, 3, 3)), ths)
-    from ..model.manipulability import index_s, index_w
-
-    kin = chain.fk(np.zeros((B, 3)), np.broadcast_to(np.eye(3), (B, 3, 3)), ths)
-    _, Jm = chain.jacobians(kin)
-    smin = np.linalg.svd(Jm, compute_uv=False)[:, -1]
-    return xs, ths, index_w(M), index_s(M, u), smin, x + h
-
-
-def stretch_sweep(quick: bool = False, x_start: float = 1.5, robot: Robot | None = None) -> dict:
-    """Fig. 3: m^w and m^s (u = +x, the stretching direction) with the target moved along +x.
-
-    Two ways of choosing the joint vector for each x:
-    - "min-norm": ik.grasp_configuration at each x (the paper's initial-configuration rule
-      applied per point; it may jump between branches);
-    - "continuation": start from the min-norm grasp at x_start and follow that branch with
-      min-norm Newton steps (a continuous stretch, which is what "the arms stretching" means).
-    The reach limit is bisected on grasp_configuration's UnreachableError. Base at the
-    origin, target attitude identity, rate limit 0.5 rad/s (W), target in the momentum model.
-    """
-    from ..errors import UnreachableError
-    from ..model.ik import grasp_configuration
-    from ..model.kinematics import ChainModel
-    from ..model.manipulability import ManipulabilityModel
-    from ..model.momentum import MomentumModel
-    from ..robot.description import paper_robot
-
-    t0 = time.perf_counter()
-    chain = ChainModel(paper_robot() if robot is None else robot)
-    manip = ManipulabilityModel(chain, MomentumModel(chain, include_target=True), np.full(chain.n, 0.5))
-    u = np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0])
-    coarse = 0.5 if quick else 0.1  # [m] min-norm grasps every `coarse` along x
-    log: list = []
-    xs, ths = [], []
-    x = x_start
-    x_fail = None
-    while x < 8.0:
-        try:
-            th, _ = grasp_configuration(chain, [x, 0.0, 0.0])
-        except UnreachableError as exc:
-            log.append({"x": x, "error": str(exc)})
-            x_fail = x
-            break
-        xs.append(x)
-        ths.append(th)
-        x = round(x + coarse, 10)
-    if x_fail is None or not xs:
-        raise RuntimeError(f"no reach limit found along +x up to {x} m (sweep log: {log[-1:] or 'empty'})")
-    x_lo, x_hi = _reach_limit(chain, xs[-1], x_fail, 0.05 if quick else 0.002, log)
-    if x_lo > xs[-1]:
-        xs.append(x_lo)
-        ths.append(grasp_configuration(chain, [x_lo, 0.0, 0.0])[0])
-    X, TH = np.array(xs), np.array(ths)
-    B = len(X)
-    eye = np.broadcast_to(np.eye(3), (B, 3, 3))
-    M = manip.matrix(np.zeros((B, 3)), eye, TH)
-    from ..model.manipulability import index_s, index_w
-
-    mw_min, ms_min = index_w(M), index_s(M, u)
-    cx, cth, cmw, cms, csmin, c_fail = _continuation(
-        chain, manip, TH[0], float(X[0]), x_hi + 0.5, 0.02 if quick else 0.005, u
-    )
-    # Ellipses for Fig. 3(a): the target-linear-velocity ellipsoid's x-y section at a few stretches.
-    pick = np.unique(np.clip(np.searchsorted(cx, np.linspace(cx[0], cx[-1], 4)), 0, len(cx) - 1))
-    kin = chain.fk(np.zeros((len(pick), 3)), np.broadcast_to(np.eye(3), (len(pick), 3, 3)), cth[pick])
-    Mp = manip.matrix(np.zeros((len(pick), 3)), np.broadcast_to(np.eye(3), (len(pick), 3, 3)), cth[pick])
-    shapes = []
-    for j, i in enumerate(pick):
-        pts = np.vstack([np.zeros(3), kin.joint_p[j, :7]])
-        pts2 = np.vstack([np.zeros(3), kin.joint_p[j, 7:]])
-        shapes.append(
-            {
-                "x": float(cx[i]),
-                "arm0": pts.tolist(),
-                "arm1": pts2.tolist(),
-                "target": kin.target_p[j].tolist(),
-                "Mxy": Mp[j, :2, :2].tolist(),
-            }
-        )
-    return {
-        "u": u.tolist(),
-        "rate_limit": 0.5,
-        "x_start": x_start,
-        "reach_limit": {"last_reachable": x_lo, "first_unreachable": x_hi, "method": "bisection on UnreachableError"},
-        "min_norm": {
-            "x": X.tolist(),
-            "mw": mw_min.tolist(),
-            "ms": ms_min.tolist(),
-            "theta_norm": np.linalg.norm(TH, axis=1).tolist(),
-        },
-        "continuation": {
-            "x": cx.tolist(),
-            "mw": cmw.tolist(),
-            "ms": cms.tolist(),
-            "sigma_min_Jm": csmin.tolist(),
-            "last_x": float(cx[-1]),
-            "failed_at": float(c_fail),
-        },
-        "shapes": shapes,
-        "unreachable_log": log[-3:],
-        "wall_s": time.perf_counter() - t0,
-    }
-
-
-# --------------------------------------------------------------------------------------
 # everything, in parallel
 # --------------------------------------------------------------------------------------
 
 _THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
-
-
-def source_hash() -> str:
-    """sha256 (12 hex) of the mjspace sources and the MJCF files as they are on disk now."""
-    import hashlib
-
-    pkg = Path(__file__).resolve().parents[1]  # mjspace/
-    files = sorted(pkg.rglob("*.py")) + sorted(pkg.rglob("*.toml")) + sorted(pkg.rglob("*.xml"))
-    h = hashlib.sha256()
-    for f in files:
-        try:
-            h.update(str(f.relative_to(pkg.parent)).encode() + b"\0" + f.read_bytes())
-        except OSError:
-            pass
-    return h.hexdigest()[:12]
-
-
-SOURCE_HASH = source_hash()  # of the code this process imported (workers: at start-up)
 
 
 def _worker_init() -> None:
@@ -559,7 +273,7 @@ def run_all(
     jobs: int = 2,
     quick: bool = False,
     sweep: bool = True,
-    log=None,
+    log: Callable[[str], None] | None = None,
     model_path: str | Path | None = None,
 ) -> tuple[dict, dict | None, bool]:
     """Run the Fig. 3 sweep and every spec over `jobs` processes (1: in this process).
@@ -572,63 +286,13 @@ def run_all(
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
     log = log or (lambda msg: None)
-    records: dict = {}
-    sweep_res = None
-    interrupted = False
     if jobs <= 1:
-        try:
-            if sweep:
-                sweep_res = _sweep_job(quick)
-                log("fig3 sweep " + ("done" if sweep_res.get("ok") else "FAILED"))
-            for s in specs:
-                records[s.key] = run_spec(s, root, model_path)
-                log(_line(records[s.key]))
-                if records[s.key].get("error") == "interrupted" or _get_ended(records[s.key]) == "interrupted":
-                    raise KeyboardInterrupt
-        except KeyboardInterrupt:
-            interrupted = True
-            for s in specs:
-                records.setdefault(s.key, _dead(s, root, "not run: interrupted"))
-        return records, sweep_res, interrupted
+        return _run_here(specs, root, quick, sweep, log, model_path)
     saved = {k: os.environ.get(k) for k in _THREAD_VARS}
     for k in _THREAD_VARS:
         os.environ.setdefault(k, "1")
-    import multiprocessing as mp
-
     try:
-        with ProcessPoolExecutor(
-            max_workers=jobs, mp_context=mp.get_context("spawn"), initializer=_worker_init
-        ) as pool:
-            futs = {}
-            if sweep:
-                futs[pool.submit(_sweep_job, quick)] = None
-            # longest first (qp, long scenarios) so the pool drains evenly
-            order = sorted(specs, key=lambda s: -_cost(s))
-            for s in order:
-                futs[pool.submit(run_spec, s, root, model_path)] = s
-            try:
-                for f in as_completed(futs):
-                    s = futs[f]
-                    try:
-                        res = f.result()
-                    except BaseException as exc:  # noqa: BLE001 - a dead worker
-                        if s is None:
-                            res = {"ok": False, "error": f"{type(exc).__name__}: {exc}"}
-                        else:
-                            res = _dead(s, root, f"worker failed: {type(exc).__name__}: {exc}")
-                    if s is None:
-                        sweep_res = res
-                        log("fig3 sweep " + ("done" if res.get("ok") else "FAILED"))
-                    else:
-                        records[s.key] = res
-                        log(_line(res))
-            except KeyboardInterrupt:
-                interrupted = True
-                for f in futs:
-                    f.cancel()
-                pool.shutdown(wait=False, cancel_futures=True)
-                for s in specs:
-                    records.setdefault(s.key, _dead(s, root, "not run: interrupted"))
+        records, sweep_res, interrupted = _run_pool(specs, root, jobs, quick, sweep, log, model_path)
     finally:
         for k, v in saved.items():
             if v is None:
@@ -636,6 +300,65 @@ def run_all(
             else:
                 os.environ[k] = v
     return {s.key: records[s.key] for s in specs if s.key in records}, sweep_res, interrupted
+
+
+def _run_here(specs, root: Path, quick: bool, sweep: bool, log, model_path) -> tuple[dict, dict | None, bool]:
+    """run_all in this process, one run after the other."""
+    records: dict = {}
+    sweep_res = None
+    try:
+        if sweep:
+            sweep_res = _sweep_job(quick)
+            log("fig3 sweep " + ("done" if sweep_res.get("ok") else "FAILED"))
+        for s in specs:
+            records[s.key] = run_spec(s, root, model_path)
+            log(_line(records[s.key]))
+            if records[s.key].get("error") == "interrupted" or _get_ended(records[s.key]) == "interrupted":
+                raise KeyboardInterrupt
+    except KeyboardInterrupt:
+        for s in specs:
+            records.setdefault(s.key, _dead(s, root, "not run: interrupted"))
+        return records, sweep_res, True
+    return records, sweep_res, False
+
+
+def _run_pool(
+    specs, root: Path, jobs: int, quick: bool, sweep: bool, log, model_path
+) -> tuple[dict, dict | None, bool]:
+    """run_all over `jobs` spawned worker processes, longest runs first."""
+    import multiprocessing as mp
+
+    records: dict = {}
+    sweep_res, interrupted = None, False
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn"), initializer=_worker_init) as pool:
+        futs: dict = {}
+        if sweep:
+            futs[pool.submit(_sweep_job, quick)] = None
+        # longest first (qp, long scenarios) so the pool drains evenly
+        for s in sorted(specs, key=lambda s: -_cost(s)):
+            futs[pool.submit(run_spec, s, root, model_path)] = s
+        try:
+            for f in as_completed(futs):
+                s = futs[f]
+                try:
+                    res = f.result()
+                except BaseException as exc:  # noqa: BLE001 - a dead worker
+                    why = f"{type(exc).__name__}: {exc}"
+                    res = {"ok": False, "error": why} if s is None else _dead(s, root, f"worker failed: {why}")
+                if s is None:
+                    sweep_res = res
+                    log("fig3 sweep " + ("done" if res.get("ok") else "FAILED"))
+                else:
+                    records[s.key] = res
+                    log(_line(res))
+        except KeyboardInterrupt:
+            interrupted = True
+            for f in futs:
+                f.cancel()
+            pool.shutdown(wait=False, cancel_futures=True)
+            for s in specs:
+                records.setdefault(s.key, _dead(s, root, "not run: interrupted"))
+    return records, sweep_res, interrupted
 
 
 def _get_ended(rec: dict):

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, BinaryIO
 
@@ -34,96 +33,10 @@ from ..model.lie import quat_to_mat
 from .jsonsafe import json_safe
 from .record import Recorder, RunContext, StepRecord
 from .run_folder import MCAP, ROBOT_ATTACHMENT, SCENARIO, SUMMARY
+from .scene import GeomShape, body_names, model_shapes, site_frames
+from .tf_encoder import TfEncoder
 
-__all__ = ["McapRecorder", "GeomShape", "model_shapes", "body_names", "site_frames"]
-
-VISIBLE_GEOM_GROUPS = (0, 1, 2)  # what MuJoCo's viewer shows by default
-
-# MuJoCo geom types (mjtGeom) drawn; planes, height fields and SDFs are skipped.
-_GEOM_KIND = {2: "sphere", 3: "capsule", 4: "ellipsoid", 5: "cylinder", 6: "box", 7: "mesh"}
-
-
-# ----------------------------------------------------------------------------------------
-# Model geometry, shared with the Rerun recorder
-# ----------------------------------------------------------------------------------------
-
-
-@dataclass
-class GeomShape:
-    """One drawable MuJoCo geom, in its body's frame."""
-
-    geom_id: int
-    body_id: int
-    kind: str  # "box" | "sphere" | "ellipsoid" | "capsule" | "cylinder" | "mesh"
-    pos: np.ndarray  # (3,) geom origin in the body frame
-    quat: np.ndarray  # (4,) [w, x, y, z] geom orientation in the body frame
-    size: np.ndarray  # (3,) MuJoCo geom_size: box half sizes; capsule/cylinder (radius, half length)
-    rgba: np.ndarray  # (4,) in [0, 1]
-    vertices: np.ndarray | None = None  # mesh only: (V, 3) in the geom frame
-    faces: np.ndarray | None = None  # mesh only: (F, 3) vertex indices
-
-
-def body_names(model) -> list[str]:
-    """Body names in model order; unnamed bodies become ``body<i>``."""
-    import mujoco
-
-    out = []
-    for i in range(model.nbody):
-        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, i)
-        out.append(name if name else f"body{i}")
-    return out
-
-
-def site_frames(model) -> list[tuple[str, int, np.ndarray, np.ndarray]]:
-    """Named sites as (name, body id, pos in body frame, quat [w,x,y,z] in body frame)."""
-    import mujoco
-
-    out = []
-    for i in range(model.nsite):
-        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_SITE, i)
-        if name:
-            out.append((name, int(model.site_bodyid[i]), model.site_pos[i].copy(), model.site_quat[i].copy()))
-    return out
-
-
-def model_shapes(model, groups=VISIBLE_GEOM_GROUPS) -> list[GeomShape]:
-    """The model's drawable geoms (type, size, pose in body frame, colour), read from MjModel.
-
-    Colour: the material's rgba when the geom has a material, else geom_rgba. Geoms with
-    alpha 0, outside ``groups``, or of a type with no finite shape (plane, hfield, sdf)
-    are left out.
-    """
-    shapes = []
-    for g in range(model.ngeom):
-        kind = _GEOM_KIND.get(int(model.geom_type[g]))
-        if kind is None or int(model.geom_group[g]) not in groups:
-            continue
-        matid = int(model.geom_matid[g])
-        rgba = np.array(model.mat_rgba[matid] if matid >= 0 else model.geom_rgba[g], dtype=float)
-        if rgba[3] <= 0.0:
-            continue
-        verts = faces = None
-        if kind == "mesh":
-            mid = int(model.geom_dataid[g])
-            va, vn = int(model.mesh_vertadr[mid]), int(model.mesh_vertnum[mid])
-            fa, fn = int(model.mesh_faceadr[mid]), int(model.mesh_facenum[mid])
-            verts = np.array(model.mesh_vert[va : va + vn], dtype=float)
-            faces = np.array(model.mesh_face[fa : fa + fn], dtype=np.int64)
-        shapes.append(
-            GeomShape(
-                geom_id=g,
-                body_id=int(model.geom_bodyid[g]),
-                kind=kind,
-                pos=np.array(model.geom_pos[g], dtype=float),
-                quat=np.array(model.geom_quat[g], dtype=float),
-                size=np.array(model.geom_size[g], dtype=float),
-                rgba=rgba,
-                vertices=verts,
-                faces=faces,
-            )
-        )
-    return shapes
-
+__all__ = ["McapRecorder"]
 
 # ----------------------------------------------------------------------------------------
 # JSON
@@ -239,121 +152,6 @@ def _f(x) -> float | None:
 
 
 # ----------------------------------------------------------------------------------------
-# foxglove.FrameTransforms, serialised without building protobuf objects
-# ----------------------------------------------------------------------------------------
-
-
-def _varint(n: int) -> bytes:
-    n &= 0xFFFFFFFFFFFFFFFF  # int64 two's complement, as protobuf encodes negatives
-    out = bytearray()
-    while True:
-        b = n & 0x7F
-        n >>= 7
-        if n:
-            out.append(b | 0x80)
-        else:
-            out.append(b)
-            return bytes(out)
-
-
-def _len_field(tag: int, payload: bytes) -> bytes:
-    return bytes([tag]) + _varint(len(payload)) + payload
-
-
-# translation (field 4, Vector3 x=1 y=2 z=3) and rotation (field 5, Quaternion x=1 y=2 z=3 w=4),
-# every double written (explicit zeros are valid proto3), so each pose has a fixed 67-byte layout.
-_POSE_DTYPE = np.dtype(
-    [
-        ("t_tag", "u1"),
-        ("t_len", "u1"),
-        ("tx_tag", "u1"),
-        ("tx", "<f8"),
-        ("ty_tag", "u1"),
-        ("ty", "<f8"),
-        ("tz_tag", "u1"),
-        ("tz", "<f8"),
-        ("r_tag", "u1"),
-        ("r_len", "u1"),
-        ("rx_tag", "u1"),
-        ("rx", "<f8"),
-        ("ry_tag", "u1"),
-        ("ry", "<f8"),
-        ("rz_tag", "u1"),
-        ("rz", "<f8"),
-        ("rw_tag", "u1"),
-        ("rw", "<f8"),
-    ]
-)
-_POSE_BYTES = _POSE_DTYPE.itemsize  # 67
-
-
-class _TfEncoder:
-    """Wire-format encoder of one foxglove.FrameTransforms message per step.
-
-    Filling protobuf objects field by field costs about 35 us per step for 20 frames; this
-    writes the same bytes layout from a numpy record array (about a third of that). The
-    field numbers are checked against the installed schema at construction, and the
-    tests decode the bytes with the schema's own classes.
-    """
-
-    def __init__(self, frames: list[tuple[str, str]]):
-        from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
-        from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
-
-        ft = FrameTransform.DESCRIPTOR.fields_by_name
-        want = {"timestamp": 1, "parent_frame_id": 2, "child_frame_id": 3, "translation": 4, "rotation": 5}
-        ok = FrameTransforms.DESCRIPTOR.fields_by_name["transforms"].number == 1
-        ok &= all(ft[k].number == v for k, v in want.items())
-        ok &= [(f.name, f.number) for f in ft["translation"].message_type.fields] == [("x", 1), ("y", 2), ("z", 3)]
-        ok &= [(f.name, f.number) for f in ft["rotation"].message_type.fields] == [
-            ("x", 1),
-            ("y", 2),
-            ("z", 3),
-            ("w", 4),
-        ]
-        ok &= [(f.name, f.number) for f in ft["timestamp"].message_type.fields] == [("seconds", 1), ("nanos", 2)]
-        if not ok:
-            raise MjspaceError(
-                "foxglove.FrameTransform's field numbers differ from the ones this encoder writes; "
-                "update mjspace/recorders/mcap_recorder.py:_TfEncoder"
-            )
-        n = len(frames)
-        self.n = n
-        self.poses = p = np.zeros(n, dtype=_POSE_DTYPE)
-        p["t_tag"], p["t_len"] = 0x22, 27
-        p["tx_tag"], p["ty_tag"], p["tz_tag"] = 0x09, 0x11, 0x19
-        p["r_tag"], p["r_len"] = 0x2A, 36
-        p["rx_tag"], p["ry_tag"], p["rz_tag"], p["rw_tag"] = 0x09, 0x11, 0x19, 0x21
-        p["rw"] = 1.0
-        self.names = [_len_field(0x12, par.encode()) + _len_field(0x1A, ch.encode()) for par, ch in frames]
-        self.fixed_len = [len(nm) + _POSE_BYTES for nm in self.names]
-        self._heads: dict[int, list[bytes]] = {}
-
-    def set(self, rows, pos: np.ndarray, quat_wxyz: np.ndarray) -> None:
-        p = self.poses
-        p["tx"][rows], p["ty"][rows], p["tz"][rows] = pos[:, 0], pos[:, 1], pos[:, 2]
-        p["rw"][rows], p["rx"][rows], p["ry"][rows], p["rz"][rows] = (
-            quat_wxyz[:, 0],
-            quat_wxyz[:, 1],
-            quat_wxyz[:, 2],
-            quat_wxyz[:, 3],
-        )
-
-    def encode(self, ns: int) -> bytes:
-        sec, nsec = divmod(int(ns), 1_000_000_000)
-        ts = (b"\x08" + _varint(sec) if sec else b"") + (b"\x10" + _varint(nsec) if nsec else b"")
-        ts = b"\x0a" + _varint(len(ts)) + ts
-        heads = self._heads.get(len(ts))
-        if heads is None:  # one list per timestamp length (a handful of values per run)
-            heads = self._heads[len(ts)] = [b"\x0a" + _varint(len(ts) + k) for k in self.fixed_len]
-        raw = self.poses.tobytes()
-        B = _POSE_BYTES
-        return b"".join(
-            [b"".join((h, ts, nm, raw[i * B : i * B + B])) for i, (h, nm) in enumerate(zip(heads, self.names))]
-        )
-
-
-# ----------------------------------------------------------------------------------------
 # The recorder
 # ----------------------------------------------------------------------------------------
 
@@ -450,7 +248,7 @@ class McapRecorder(Recorder):
         frames = [("world", self._names[i]) for i in range(1, model.nbody)]
         sites = site_frames(model) if self.include_sites else []
         frames += [(self._names[bid], name) for name, bid, _p, _q in sites]
-        self._tf = _TfEncoder(frames)
+        self._tf = TfEncoder(frames)
         self._tf_bodies = slice(0, model.nbody - 1)
         if sites:  # constant poses in their bodies
             self._tf.set(slice(model.nbody - 1, None), np.array([x[2] for x in sites]), np.array([x[3] for x in sites]))
@@ -479,90 +277,10 @@ class McapRecorder(Recorder):
             raise MjspaceError("McapRecorder.record() called before open() or after close()")
         ns = int(round(rec.time * 1e9))
         seq = int(rec.step)
-        tl = float(rec.time)
-        step = seq
-
-        # /tf
         self._tf.set(self._tf_bodies, np.asarray(rec.body_pos)[1:], np.asarray(rec.body_quat)[1:])
         w.add_message(self._tf_ch, log_time=ns, publish_time=ns, sequence=seq, data=self._tf.encode(ns))
-
-        ch = self._channels
-        base_twist = _l(rec.base_twist)
-        w.add_message(
-            ch["/mjspace/state"],
-            log_time=ns,
-            publish_time=ns,
-            sequence=seq,
-            data=_dumps(
-                {
-                    "step": step,
-                    "time": tl,
-                    "qpos": _l(rec.qpos),
-                    "qvel": _l(rec.qvel),
-                    "base_pos": _l(rec.base_pos),
-                    "base_quat": _l(rec.base_quat),
-                    "base_twist": base_twist,
-                    "theta": _l(rec.theta),
-                    "thetadot": _l(rec.thetadot),
-                    "target_pos": _l(rec.target_pos),
-                    "target_quat": _l(rec.target_quat),
-                    "target_twist": _l(rec.target_twist),
-                }
-            ),
-        )
-        w.add_message(
-            ch["/mjspace/command"],
-            log_time=ns,
-            publish_time=ns,
-            sequence=seq,
-            data=_dumps(
-                {
-                    "step": step,
-                    "time": tl,
-                    "command": _l(rec.command),
-                    "controller": str(rec.controller),
-                    "solver_status": str(rec.solver_status),
-                    "solver_iterations": int(rec.solver_iterations),
-                    "equality_miss": _f(rec.equality_miss),
-                    "relaxed": bool(rec.relaxed),
-                    "damping": _f(rec.damping),
-                    "control_time": _f(rec.control_time),
-                }
-            ),
-        )
-        metrics = {
-            "step": step,
-            "time": tl,
-            "mw": _f(rec.mw),
-            "ms": _f(rec.ms),
-            "track_err_pos": _f(rec.track_err_pos),
-            "track_err_rot": _f(rec.track_err_rot),
-            "weld_err_pos": _f(rec.weld_err_pos),
-            "weld_err_rot": _f(rec.weld_err_rot),
-            "target_pos_des": _l(rec.target_pos_des),
-            "target_quat_des": _l(rec.target_quat_des),
-            "target_twist_des": _l(rec.target_twist_des),
-        }
-        if rec.extra:
-            metrics["extra"] = json_safe(rec.extra)
-        w.add_message(ch["/mjspace/metrics"], log_time=ns, publish_time=ns, sequence=seq, data=_dumps(metrics))
-        w.add_message(
-            ch["/mjspace/momentum"],
-            log_time=ns,
-            publish_time=ns,
-            sequence=seq,
-            data=_dumps(
-                {
-                    "step": step,
-                    "time": tl,
-                    "momentum_plant": _l(rec.momentum_plant),
-                    "momentum_model": _l(rec.momentum_model),
-                    "base_twist_pred": _l(rec.base_twist_pred),
-                    "base_twist": base_twist,
-                }
-            ),
-        )
-
+        for topic, msg in _messages(rec).items():
+            w.add_message(self._channels[topic], log_time=ns, publish_time=ns, sequence=seq, data=_dumps(msg))
         self.n_records += 1
         self._since_flush += 1
         if self._since_flush >= self.flush_every:
@@ -595,6 +313,64 @@ class McapRecorder(Recorder):
                 f.close()
             self._writer = None
             self._file = None
+
+
+def _messages(rec: StepRecord) -> dict[str, dict]:
+    """The JSON messages of one step, by topic (schemas in _SCHEMAS)."""
+    step, tl = int(rec.step), float(rec.time)
+    base_twist = _l(rec.base_twist)
+    metrics = {
+        "step": step,
+        "time": tl,
+        "mw": _f(rec.mw),
+        "ms": _f(rec.ms),
+        "track_err_pos": _f(rec.track_err_pos),
+        "track_err_rot": _f(rec.track_err_rot),
+        "weld_err_pos": _f(rec.weld_err_pos),
+        "weld_err_rot": _f(rec.weld_err_rot),
+        "target_pos_des": _l(rec.target_pos_des),
+        "target_quat_des": _l(rec.target_quat_des),
+        "target_twist_des": _l(rec.target_twist_des),
+    }
+    if rec.extra:
+        metrics["extra"] = json_safe(rec.extra)
+    return {
+        "/mjspace/state": {
+            "step": step,
+            "time": tl,
+            "qpos": _l(rec.qpos),
+            "qvel": _l(rec.qvel),
+            "base_pos": _l(rec.base_pos),
+            "base_quat": _l(rec.base_quat),
+            "base_twist": base_twist,
+            "theta": _l(rec.theta),
+            "thetadot": _l(rec.thetadot),
+            "target_pos": _l(rec.target_pos),
+            "target_quat": _l(rec.target_quat),
+            "target_twist": _l(rec.target_twist),
+        },
+        "/mjspace/command": {
+            "step": step,
+            "time": tl,
+            "command": _l(rec.command),
+            "controller": str(rec.controller),
+            "solver_status": str(rec.solver_status),
+            "solver_iterations": int(rec.solver_iterations),
+            "equality_miss": _f(rec.equality_miss),
+            "relaxed": bool(rec.relaxed),
+            "damping": _f(rec.damping),
+            "control_time": _f(rec.control_time),
+        },
+        "/mjspace/metrics": metrics,
+        "/mjspace/momentum": {
+            "step": step,
+            "time": tl,
+            "momentum_plant": _l(rec.momentum_plant),
+            "momentum_model": _l(rec.momentum_model),
+            "base_twist_pred": _l(rec.base_twist_pred),
+            "base_twist": base_twist,
+        },
+    }
 
 
 def _add_primitive(ent, s: GeomShape) -> None:

@@ -33,13 +33,14 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MjspaceError
-from ..model.lie import mat_to_quat, quat_to_mat
+from ..model.lie import mat_to_quat
 from .jsonsafe import json_safe
-from .mcap_recorder import GeomShape, body_names, model_shapes
 from .record import Recorder, RunContext, StepRecord
+from .rerun_columns import FastColumns, linear_velocity_ellipsoid, nice_scale, rerun_shape, wxyz_to_xyzw
 from .run_folder import RRD
+from .scene import body_names, model_shapes
 
-__all__ = ["RerunRecorder", "linear_velocity_ellipsoid", "body_entity", "joint_entity"]
+__all__ = ["RerunRecorder", "body_entity", "joint_entity"]
 
 ELLIPSOID_ENTITY = "world/manipulability/linear_velocity"
 ELLIPSOID_TARGET_SIZE = 1.5  # [m] the auto scale draws the largest half axis at most this long
@@ -59,14 +60,6 @@ _SCALAR_PLOTS = [
 ]
 
 
-def _wxyz_to_xyzw(q: np.ndarray) -> np.ndarray:
-    return q[..., [1, 2, 3, 0]]
-
-
-def _rgba8(rgba) -> list[int]:
-    return [int(round(255 * min(max(float(c), 0.0), 1.0))) for c in rgba]
-
-
 def _escape_path(name: str, split: bool) -> str:
     import rerun as rr
 
@@ -83,94 +76,6 @@ def body_entity(name: str) -> str:
 def joint_entity(name: str) -> str:
     """Entity path of a joint's rate plot: ``plots/joint_rates/<joint name>`` (``/`` nests)."""
     return "plots/joint_rates/" + _escape_path(name, split=True)
-
-
-def linear_velocity_ellipsoid(M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Linear-velocity part of the ellipsoid x^T M x <= 1, x = [v; w] (batched over leading axes).
-
-    With w free, the set of reachable v is the projection (shadow) of the 6-D ellipsoid:
-    v^T S v <= 1 with S = M_vv - M_vw M_ww^-1 M_wv (the Schur complement; S^-1 is the
-    vv block of M^-1). Returns (half sizes (..., 3) = 1/sqrt(eig S) for ascending eigenvalues;
-    inf where an eigenvalue is <= 0), and the rotation (..., 3, 3) whose columns are the axes, det +1.
-    """
-    M = np.asarray(M, dtype=float)
-    Mvv, Mvw, Mwv, Mww = M[..., :3, :3], M[..., :3, 3:], M[..., 3:, :3], M[..., 3:, 3:]
-    try:
-        X = np.linalg.solve(Mww, Mwv)
-    except np.linalg.LinAlgError:
-        X = np.linalg.pinv(Mww) @ Mwv
-    S = Mvv - Mvw @ X
-    S = 0.5 * (S + np.swapaxes(S, -1, -2))
-    eig, V = np.linalg.eigh(S)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        half = np.where(eig > 0, 1.0 / np.sqrt(np.where(eig > 0, eig, 1.0)), np.inf)
-    sign = np.sign(np.linalg.det(V))
-    sign = np.where(sign == 0, 1.0, sign)
-    V = V.copy()
-    V[..., :, 2] *= sign[..., None]
-    return half, V
-
-
-def _nice_scale(x: float) -> float:
-    """Largest value of the 1-2-5 series not above x (x > 0)."""
-    e = math.floor(math.log10(x))
-    for m in (5.0, 2.0, 1.0):
-        if m * 10.0**e <= x:
-            return m * 10.0**e
-    return 10.0**e
-
-
-class _Batch:
-    """A ComponentBatchLike around a ready arrow array."""
-
-    __slots__ = ("_a",)
-
-    def __init__(self, a):
-        self._a = a
-
-    def as_arrow_array(self):
-        return self._a
-
-
-class _FastColumns:
-    """Component columns from numpy arrays, skipping the archetypes' per-call conversions.
-
-    The descriptor and arrow type of each (archetype, field) are read once from the
-    archetype's own ``columns()``; tests check the result equals the archetype's column.
-    """
-
-    def __init__(self):
-        self._proto: dict = {}
-
-    def _lookup(self, arch, field: str, width: int):
-        key = (arch.__name__, field, width)
-        if key not in self._proto:
-            sample = np.zeros((1, width)) if width else np.zeros(1)
-            if field in ("quaternion", "quaternions"):
-                sample = np.array([[0.0, 0.0, 0.0, 1.0]])
-            col = next(iter(arch.columns(**{field: sample})))
-            list_type = col.as_arrow_array().type
-            self._proto[key] = (col.component_descriptor(), list_type.value_type)
-        return self._proto[key]
-
-    def column(self, arch, field: str, data: np.ndarray):
-        """A column of len(data) rows; data (n, w): one w-vector per row (one instance),
-        or for Scalars (n, w): w scalars per row."""
-        import pyarrow as pa
-        import rerun as rr
-
-        data = np.asarray(data)
-        n = data.shape[0]
-        w = data.shape[1] if data.ndim > 1 else 1
-        desc, vtype = self._lookup(arch, field, w)
-        if pa.types.is_fixed_size_list(vtype):
-            flat = pa.array(np.ascontiguousarray(data, dtype=np.float32).ravel(), type=vtype.value_type)
-            values = pa.FixedSizeListArray.from_arrays(flat, type=vtype)
-            offsets = np.arange(n + 1, dtype=np.int32)
-        else:  # a primitive per instance (Scalars: w instances per row)
-            values = pa.array(np.ascontiguousarray(data, dtype=np.float64).ravel(), type=vtype)
-            offsets = np.arange(0, n * w + 1, w, dtype=np.int32)
-        return rr.ComponentColumn(desc, _Batch(values), offsets=offsets)
 
 
 class RerunRecorder(Recorder):
@@ -258,6 +163,18 @@ class RerunRecorder(Recorder):
         self._closed = False
         rec.send_recording_name(self.run_name)
 
+        self._log_static(rec, ctx)
+        self.scale_used = self.ellipsoid_scale  # None: chosen at the first step
+        if self.scale_used is not None:
+            self._log_ellipsoid_static(self.scale_used)
+
+        self._allocate()
+        rec.flush()
+
+    def _log_static(self, rec, ctx: RunContext) -> None:
+        """What does not change over the run: axes, the robot's geometry, the desired path, plot styles, docs."""
+        import rerun as rr
+
         rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         self._log_robot(rec)
         if ctx.reference_path is not None and len(ctx.reference_path) > 1:
@@ -284,13 +201,11 @@ class RerunRecorder(Recorder):
                 static=True,
             )
         rec.log("docs/run", rr.TextDocument(self._doc(ctx), media_type=rr.MediaType.MARKDOWN), static=True)
-        self.scale_used = self.ellipsoid_scale  # None: chosen at the first step
-        if self.scale_used is not None:
-            self._log_ellipsoid_static(self.scale_used)
 
-        # buffers
+    def _allocate(self) -> None:
+        """The per-batch buffers, one row per buffered step."""
         B, n = self.batch_steps, len(self._joint_names)
-        self._cols = _FastColumns()
+        self._cols = FastColumns()
         self._i = 0
         self._t = np.zeros(B)
         self._stepbuf = np.zeros(B, dtype=np.int64)
@@ -305,7 +220,6 @@ class RerunRecorder(Recorder):
         self._trail = np.zeros((1024, 3))
         self._ntrail = 0
         self.n_records = 0
-        rec.flush()
 
     def _blueprint(self):
         import rerun.blueprint as rrb
@@ -370,7 +284,7 @@ class RerunRecorder(Recorder):
         self._moving = moving  # bodies that carry geoms get a transform each step
         for s in self._shapes:
             path = f"{body_entity(self._names[s.body_id])}/geom_{s.geom_id}"
-            rec.log(path, _rerun_shape(s, solid), static=True)
+            rec.log(path, rerun_shape(s, solid), static=True)
 
     def _doc(self, ctx: RunContext) -> str:
         lines = [
@@ -430,7 +344,7 @@ class RerunRecorder(Recorder):
             h = float(np.max(half[np.isfinite(half)])) if np.any(np.isfinite(half)) else 0.0
         except (np.linalg.LinAlgError, ValueError):
             h = 0.0
-        scale = _nice_scale(ELLIPSOID_TARGET_SIZE / h) if h > 0 and math.isfinite(h) else 1.0
+        scale = nice_scale(ELLIPSOID_TARGET_SIZE / h) if h > 0 and math.isfinite(h) else 1.0
         self._log_ellipsoid_static(scale)
         return scale
 
@@ -482,7 +396,7 @@ class RerunRecorder(Recorder):
                 indexes=idx,
                 columns=[
                     cols.column(T3, "translation", self._pos[:n, j]),
-                    cols.column(T3, "quaternion", _wxyz_to_xyzw(self._quat[:n, j])),
+                    cols.column(T3, "quaternion", wxyz_to_xyzw(self._quat[:n, j])),
                 ],
             )
 
@@ -569,31 +483,3 @@ class RerunRecorder(Recorder):
         finally:
             rec.disconnect()  # closes the file sink: writes the footer
             self._rec = None
-
-
-def _rerun_shape(s: GeomShape, fill_mode):
-    """The Rerun archetype drawing one geom in its body frame."""
-    import rerun as rr
-
-    color = [_rgba8(s.rgba)]
-    q = [_wxyz_to_xyzw(s.quat)]
-    sz = s.size
-    if s.kind == "box":
-        return rr.Boxes3D(half_sizes=[sz], centers=[s.pos], quaternions=q, colors=color, fill_mode=fill_mode)
-    if s.kind in ("sphere", "ellipsoid"):
-        half = [sz[0], sz[0], sz[0]] if s.kind == "sphere" else sz
-        return rr.Ellipsoids3D(half_sizes=[half], centers=[s.pos], quaternions=q, colors=color, fill_mode=fill_mode)
-    if s.kind == "cylinder":
-        return rr.Cylinders3D(
-            lengths=[2 * sz[1]], radii=[sz[0]], centers=[s.pos], quaternions=q, colors=color, fill_mode=fill_mode
-        )
-    if s.kind == "capsule":
-        # Rerun's capsule runs from its origin along +z; MuJoCo's is centred on the geom origin.
-        start = s.pos - quat_to_mat(s.quat) @ np.array([0.0, 0.0, sz[1]])
-        return rr.Capsules3D(
-            lengths=[2 * sz[1]], radii=[sz[0]], translations=[start], quaternions=q, colors=color, fill_mode=fill_mode
-        )
-    if s.kind == "mesh":
-        verts = np.array([s.pos + quat_to_mat(s.quat) @ v for v in s.vertices])
-        return rr.Mesh3D(vertex_positions=verts, triangle_indices=s.faces, albedo_factor=color[0])
-    raise MjspaceError(f"cannot draw geom {s.geom_id} of kind {s.kind!r}")

@@ -22,7 +22,6 @@ Rules beyond the per-field ranges:
 
 from __future__ import annotations
 
-import dataclasses
 import difflib
 import math
 import numbers
@@ -31,14 +30,12 @@ import re
 import reprlib
 import tomllib
 from collections.abc import Mapping
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from ..errors import ConfigError
-from . import names
-from .settings import ControllerSettings, ModelSettings, PlantOverrides, Scenario, Trajectory
-from .trajectories import KINDS
+from .schema import DOTTED_KEYS, TABLES, TOP, TOP_KEYS, Spec
+from .settings import Scenario
 
 __all__ = [
     "SCENARIO_DIR",
@@ -52,147 +49,11 @@ __all__ = [
 
 SCENARIO_DIR: Path = Path(__file__).resolve().parent / "packaged"
 
-INTEGRATORS = names.INTEGRATORS
-
-
-# --------------------------------------------------------------------------------------
-# schema
-# --------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class _Spec:
-    """How one field is typed and bounded. ``kind``: float | bool | str | enum | vec3 | names."""
-
-    kind: str
-    lo: float | None = None
-    lo_open: bool = False
-    hi: float | None = None
-    hi_open: bool = False
-    choices: tuple[str, ...] = ()
-    optional: bool = False  # None (absent) allowed
-    nonempty: bool = False  # str: must not be blank
-    unit: str = ""
-
-    def valid(self, name: str) -> str:
-        """Human-readable statement of what is valid, e.g. '0 < duration <= 3600 [s]'."""
-        unit = f" [{self.unit}]" if self.unit else ""
-        if self.kind == "float":
-            if self.lo is None and self.hi is None:
-                text = f"any finite number{unit}"
-            else:
-                if self.hi is None:  # only a lower bound: "alpha >= 0"
-                    text = f"{name} {'>' if self.lo_open else '>='} {_num(self.lo)}{unit}, finite"
-                else:
-                    text = name + f" {'<' if self.hi_open else '<='} {_num(self.hi)}{unit}"
-                    if self.lo is not None:
-                        text = f"{_num(self.lo)} {'<' if self.lo_open else '<='} " + text
-        elif self.kind == "int":
-            text = f"a whole number {_num(self.lo)} <= {name} <= {_num(self.hi)}"
-        elif self.kind == "bool":
-            text = "true or false"
-        elif self.kind == "str":
-            text = "a non-empty string" if self.nonempty else "a string"
-        elif self.kind == "enum":
-            text = "one of " + ", ".join(repr(c) for c in self.choices)
-        elif self.kind == "vec3":
-            text = f"3 finite numbers [x, y, z]{unit}"
-        elif self.kind == "names":
-            text = "a list of distinct names (lower case, digits, _), or [] for the default"
-        else:  # pragma: no cover - schema bug
-            raise AssertionError(self.kind)
-        if self.optional:
-            text += "; or leave the key out"
-            if self.kind == "enum" or self.kind == "float":
-                text += " for the MJCF's value"
-        return text
-
-
-def _f(lo=None, hi=None, *, lo_open=False, hi_open=False, unit="", optional=False) -> _Spec:
-    return _Spec("float", lo=lo, lo_open=lo_open, hi=hi, hi_open=hi_open, unit=unit, optional=optional)
-
-
-def _enum(*choices: str, optional: bool = False) -> _Spec:
-    return _Spec("enum", choices=choices, optional=optional)
-
-
-_BOOL = _Spec("bool")
-
-# Top-level scalars, then one table per dataclass. Order = order written to TOML.
-_TOP: dict[str, _Spec] = {
-    "name": _Spec("str", nonempty=True),
-    "description": _Spec("str"),
-}
-
-_TABLES: dict[str, tuple[type, dict[str, _Spec]]] = {
-    "trajectory": (
-        Trajectory,
-        {
-            "kind": _enum(*KINDS),
-            "duration": _f(0, 3600, lo_open=True, unit="s"),
-            "frame": _enum(*names.FRAMES),
-            "pose": _enum(*names.POSES),
-            "position": _Spec("vec3", unit="m"),
-            "center": _Spec("vec3", unit="m"),
-            "radius": _f(0, unit="m"),
-            "start": _Spec("vec3", unit="m"),
-            "speed": _f(unit="m/s"),
-            "amplitude": _f(0, unit="m"),
-            "period": _f(0, lo_open=True, unit="s"),
-        },
-    ),
-    "controller": (
-        ControllerSettings,
-        {
-            "method": _enum(*names.METHODS),
-            "index": _enum(*names.INDICES),
-            "alpha": _f(0),
-            "gp_gain": _f(0),
-            "normalize_gradient": _BOOL,
-            "feedback_gain": _f(0, lo_open=True, unit="1/s"),
-            "rate_limit": _f(0, 100, lo_open=True, unit="rad/s"),
-            "control_period": _f(0, 1, lo_open=True, unit="s"),
-            "gradient": _enum(*names.GRADIENTS),
-            "gradient_step": _f(0, 1e-2, lo_open=True, unit="rad"),
-            "solver": _enum(*names.SOLVERS),
-            "eps": _f(0, 1e-2, lo_open=True),
-            "slack_weight": _f(0, lo_open=True),
-            "damping_threshold": _f(0),
-            "feasibility_lp": _BOOL,
-            "pieces": _Spec("names"),  # which names exist is the controller registry's to check
-        },
-    ),
-    "model": (
-        ModelSettings,
-        {
-            "include_target": _BOOL,
-            "grasp_branch": _Spec("int", lo=0, hi=20),
-        },
-    ),
-    "plant": (
-        PlantOverrides,
-        {
-            "integrator": _enum(*INTEGRATORS, optional=True),
-            "timestep": _f(0, 0.1, lo_open=True, unit="s", optional=True),
-            "weld_tear_pos": _f(0, lo_open=True, unit="m"),
-            "weld_tear_rot": _f(0, lo_open=True, unit="rad"),
-            "abort_tracking_error": _f(0, lo_open=True, unit="m"),
-            "abort_index_ratio": _f(0, 1),
-        },
-    ),
-}
-
-_TOP_KEYS: tuple[str, ...] = (*_TOP, *_TABLES)
-_DOTTED_KEYS: tuple[str, ...] = (*_TOP, *(f"{t}.{k}" for t, (_, specs) in _TABLES.items() for k in specs))
 
 _repr = reprlib.Repr()
 _repr.maxstring = 60
 _repr.maxother = 60
 _repr.maxlevel = 3
-
-
-def _num(x: float) -> str:
-    return repr(int(x)) if float(x).is_integer() and abs(x) < 1e15 else repr(x)
 
 
 def _given(v: Any) -> str:
@@ -221,7 +82,7 @@ def _suggest(word: str, options: tuple[str, ...] | list[str]) -> str:
 # --------------------------------------------------------------------------------------
 
 
-def _float(v: Any, field: str, spec: _Spec, source: str, what: str = "a number") -> float:
+def _float(v: Any, field: str, spec: Spec, source: str, what: str = "a number") -> float:
     name = field.rsplit(".", 1)[-1]
     if isinstance(v, bool) or not isinstance(v, numbers.Real):
         extra = " (true/false is not a number)" if isinstance(v, bool) else ""
@@ -235,7 +96,7 @@ def _float(v: Any, field: str, spec: _Spec, source: str, what: str = "a number")
     return x
 
 
-def _check_value(v: Any, field: str, spec: _Spec, source: str) -> Any:
+def _check_value(v: Any, field: str, spec: Spec, source: str) -> Any:
     name = field.rsplit(".", 1)[-1]
     if v is None and spec.optional:
         return None
@@ -307,7 +168,7 @@ def _check_value(v: Any, field: str, spec: _Spec, source: str) -> Any:
     raise AssertionError(spec.kind)  # pragma: no cover - schema bug
 
 
-def _names(v: Any, field: str, spec: _Spec, source: str) -> tuple[str, ...]:
+def _names(v: Any, field: str, spec: Spec, source: str) -> tuple[str, ...]:
     name = field.rsplit(".", 1)[-1]
     if not isinstance(v, (list, tuple)):
         raise ConfigError(field, f"expected a list of names, got {_given(v)}{_where(source)}", spec.valid(name))
@@ -347,12 +208,12 @@ def scenario_from_dict(d: dict, source: str = "<dict>") -> Scenario:
     """
     if not isinstance(d, Mapping):
         raise ConfigError(
-            "scenario", f"expected a table of keys, got {_given(d)}{_where(source)}", "keys: " + ", ".join(_TOP_KEYS)
+            "scenario", f"expected a table of keys, got {_given(d)}{_where(source)}", "keys: " + ", ".join(TOP_KEYS)
         )
-    _check_keys(d, _TOP_KEYS, "", source)
-    top = {k: _check_value(d[k], k, spec, source) for k, spec in _TOP.items() if k in d}
+    _check_keys(d, TOP_KEYS, "", source)
+    top = {k: _check_value(d[k], k, spec, source) for k, spec in TOP.items() if k in d}
     tables: dict[str, Any] = {}
-    for tname, (cls, specs) in _TABLES.items():
+    for tname, (cls, specs) in TABLES.items():
         t = d.get(tname, {})
         if not isinstance(t, Mapping):
             raise ConfigError(
@@ -455,8 +316,8 @@ def scenario_to_dict(s: Scenario) -> dict:
 
     ``scenario_from_dict(scenario_to_dict(s)) == s`` for every valid ``s``.
     """
-    out: dict[str, Any] = {k: getattr(s, k) for k in _TOP}
-    for tname, (_, specs) in _TABLES.items():
+    out: dict[str, Any] = {k: getattr(s, k) for k in TOP}
+    for tname, (_, specs) in TABLES.items():
         obj = getattr(s, tname)
         t: dict[str, Any] = {}
         for k, spec in specs.items():
@@ -508,9 +369,9 @@ def scenario_to_toml(s: Scenario) -> str:
     s = scenario_from_dict(scenario_to_dict(s), source="<Scenario>")
     d = scenario_to_dict(s)
     lines = ["# mjspace scenario, written by mjspace.scenario.toml_io.scenario_to_toml (all fields explicit)"]
-    for k in _TOP:
+    for k in TOP:
         lines.append(f"{k} = {_toml_value(d[k])}")
-    for tname in _TABLES:
+    for tname in TABLES:
         lines.append("")
         lines.append(f"[{tname}]")
         for k, v in d[tname].items():
@@ -533,18 +394,18 @@ def with_overrides(s: Scenario, /, **kw: Any) -> Scenario:
     d = scenario_to_dict(s)
     for key, value in kw.items():
         parts = key.split(".")
-        if len(parts) == 1 and key in _TOP:
+        if len(parts) == 1 and key in TOP:
             d[key] = value
             continue
-        if len(parts) == 1 and key in _TABLES:
+        if len(parts) == 1 and key in TABLES:
             raise ConfigError(
                 key,
                 f"{key!r} is a table; override its fields one by one",
-                ", ".join(f"{key}.{k}" for k in _TABLES[key][1]),
+                ", ".join(f"{key}.{k}" for k in TABLES[key][1]),
             )
-        if len(parts) == 2 and parts[0] in _TABLES:
+        if len(parts) == 2 and parts[0] in TABLES:
             tname, k = parts
-            specs = _TABLES[tname][1]
+            specs = TABLES[tname][1]
             if k not in specs:
                 raise ConfigError(
                     key,
@@ -556,14 +417,5 @@ def with_overrides(s: Scenario, /, **kw: Any) -> Scenario:
             else:
                 d[tname][k] = value
             continue
-        raise ConfigError(key, f"unknown override key {key!r}{_suggest(key, _DOTTED_KEYS)}", ", ".join(_DOTTED_KEYS))
+        raise ConfigError(key, f"unknown override key {key!r}{_suggest(key, DOTTED_KEYS)}", ", ".join(DOTTED_KEYS))
     return scenario_from_dict(d, source="overrides")
-
-
-def _schema_fields() -> dict[str, set[str]]:
-    """Field names per table as the schema knows them (for the schema/dataclass sync test)."""
-    return {t: set(specs) for t, (_, specs) in _TABLES.items()}
-
-
-def _dataclass_fields() -> dict[str, set[str]]:
-    return {t: {f.name for f in dataclasses.fields(cls)} for t, (cls, _) in _TABLES.items()}

@@ -29,7 +29,7 @@ from ..recorders.record import Recorder, StepRecord
 from ..robot.description import Robot
 from ..scenario.settings import Scenario
 from ..scenario.trajectories import Reference
-from .plant import Plant
+from .plant import Plant, PlantState
 
 __all__ = ["Simulation", "Trace", "RunResult", "sigterm_interrupts", "Terminated"]
 
@@ -181,7 +181,7 @@ class Simulation:
         twist = self.reference.twist(t + 0.5 * T)
         return pos, R, twist
 
-    def model_momentum(self, st):
+    def model_momentum(self, st: PlantState) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
         """Analytical [P; L] at the plant's state (target with its own measured twist), about the COM,
         the base twist Eq. 4 predicts, and |H_bc xdot_b| (the scale for relative comparisons)."""
         kin = self.chain.fk1(st.base_pos, st.base_R, st.theta)

@@ -1,6 +1,6 @@
 """`mjspace model`: the MJCF and the analytical model held against each other, briefly.
 
-The full agreement study lives in tests/test_model_vs_mujoco.py; this is the quick check a
+The full agreement study lives in tests/model/test_model_vs_mujoco.py; this is the quick check a
 user runs after editing the robot data or loading another MJCF.
 """
 

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
+import numpy.typing as npt
 
 from ..errors import ModelError
 from ..model.lie import quat_to_mat, rotation_error
@@ -131,13 +132,13 @@ class Plant:
     def reset(
         self,
         theta: np.ndarray,
-        target_pos,
-        target_quat=(1.0, 0.0, 0.0, 0.0),
-        base_pos=(0.0, 0.0, 0.0),
-        base_quat=(1.0, 0.0, 0.0, 0.0),
-        thetadot=None,
-        base_twist=None,
-        target_twist=None,
+        target_pos: npt.ArrayLike,
+        target_quat: npt.ArrayLike = (1.0, 0.0, 0.0, 0.0),
+        base_pos: npt.ArrayLike = (0.0, 0.0, 0.0),
+        base_quat: npt.ArrayLike = (1.0, 0.0, 0.0, 0.0),
+        thetadot: npt.ArrayLike | None = None,
+        base_twist: npt.ArrayLike | None = None,
+        target_twist: npt.ArrayLike | None = None,
     ) -> None:
         """Place the system: base pose, joint angles [rad], target pose; at rest unless the
         joint rates [rad/s] and base and target twists (inertial frame) are given, in which

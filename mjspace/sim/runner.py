@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -55,31 +56,8 @@ def _recorders(mcap: bool, rerun: bool, flush_every: int) -> list[Recorder]:
     return recs
 
 
-def execute(
-    scenario: Scenario,
-    out_dir: Path | None = None,
-    mcap: bool = True,
-    rerun: bool = True,
-    progress: bool = False,
-    model_path: str | Path = DEFAULT_MODEL,
-    flush_every: int = 50,
-    setup=None,
-) -> RunOutcome:
-    """Run a scenario into `out_dir` (default: runs/<scenario>-<controller>-<UTC time>/).
-
-    `setup(sim)`, if given, is called after the simulation is built (tests use it to apply
-    an external wrench, for example).
-    """
-    t0 = time.perf_counter()
-    sim = build_simulation(scenario, model_path)
-    if setup is not None:
-        setup(sim)
-    setup_time = time.perf_counter() - t0
-    out_dir = default_run_dir(scenario) if out_dir is None else Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    toml = scenario_to_toml(scenario)
-    (out_dir / run_folder.SCENARIO).write_text(toml)
-    sdict = scenario_to_dict(scenario)
+def _context(scenario: Scenario, sim: Simulation, out_dir: Path, toml: str, sdict: dict) -> RunContext:
+    """What the recorders need to open their files: the model, its MJCF text, the scenario, metadata."""
     robot_file = sim.plant.model_path
     if robot_file.name == SCENE_FILE:
         robot_file = robot_file.parent / ROBOT_FILE
@@ -103,6 +81,35 @@ def execute(
         # base-frame references are drawn relative to the initial base pose (the origin)
         reference_path=sim.reference.position(ref_t),
     )
+    return ctx
+
+
+def execute(
+    scenario: Scenario,
+    out_dir: Path | None = None,
+    mcap: bool = True,
+    rerun: bool = True,
+    progress: bool = False,
+    model_path: str | Path = DEFAULT_MODEL,
+    flush_every: int = 50,
+    setup: Callable[[Simulation], None] | None = None,
+) -> RunOutcome:
+    """Run a scenario into `out_dir` (default: runs/<scenario>-<controller>-<UTC time>/).
+
+    `setup(sim)`, if given, is called after the simulation is built (tests use it to apply
+    an external wrench, for example).
+    """
+    t0 = time.perf_counter()
+    sim = build_simulation(scenario, model_path)
+    if setup is not None:
+        setup(sim)
+    setup_time = time.perf_counter() - t0
+    out_dir = default_run_dir(scenario) if out_dir is None else Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    toml = scenario_to_toml(scenario)
+    (out_dir / run_folder.SCENARIO).write_text(toml)
+    sdict = scenario_to_dict(scenario)
+    ctx = _context(scenario, sim, out_dir, toml, sdict)
     recorders = _recorders(mcap, rerun, flush_every)
     opened: list[Recorder] = []  # the runner owns the recorders: opened here, closed below
     summary, result = None, None

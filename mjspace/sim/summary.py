@@ -5,11 +5,15 @@ from __future__ import annotations
 import math
 import platform
 from importlib import metadata
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..control.pieces.rate_limit import beyond_limit
 from .validation import validate_trace
+
+if TYPE_CHECKING:
+    from .loop import RunResult, Simulation
 
 __all__ = ["build_summary", "package_versions", "SUMMARY_VERSION"]
 
@@ -71,7 +75,7 @@ def _feasibility(r: np.ndarray, limit: float) -> dict | None:
     }
 
 
-def build_summary(result, sim, scenario_dict: dict, wall_setup: float = 0.0) -> dict:
+def build_summary(result: RunResult, sim: Simulation, scenario_dict: dict, wall_setup: float = 0.0) -> dict:
     """The summary of a finished (or stopped) run. `result` is a loop.RunResult."""
     sc = result.scenario
     tr = result.trace.rows
@@ -90,24 +94,12 @@ def build_summary(result, sim, scenario_dict: dict, wall_setup: float = 0.0) -> 
     ctl = a("control_time")[active] if len(active) else np.zeros(0)
     index = sc.controller.index
     m_key = "mw" if index == "mw" else "ms"
-    valid = result.ended == "completed" and not torn and not (result.fault is not None)
     summary = {
         "summary_version": SUMMARY_VERSION,
         "scenario": sc.name,
         "controller": sc.controller.method,
         "index": index,
-        "ended": result.ended,
-        "valid": valid,
-        "invalid_reason": None
-        if valid
-        else ("weld torn" if torn else (result.fault.cause if result.fault else result.ended)),
-        "stopped_at": None
-        if result.ended == "completed"
-        else {
-            "step": result.fault.step if result.fault else result.steps - 1,
-            "time": result.fault.time if result.fault else result.sim_time,
-            "cause": result.fault.cause if result.fault else "interrupted (Ctrl-C or SIGTERM)",
-        },
+        **_outcome(result, torn),
         "parameters": scenario_dict,
         "plant": {**result.params, "model_hash": sim.plant.model_hash, "model_path": str(sim.plant.model_path)},
         "versions": package_versions(),
@@ -151,12 +143,35 @@ def build_summary(result, sim, scenario_dict: dict, wall_setup: float = 0.0) -> 
             "passed": bool(checks) and all(c.passed for c in checks),
             "checks": [{k: (_f(v) if isinstance(v, float) else v) for k, v in c.to_dict().items()} for c in checks],
         },
-        "timing": {
-            "wall_time_s": _f(result.wall_time),
-            "setup_time_s": _f(wall_setup),
-            "real_time_factor": _f(result.sim_time / result.wall_time) if result.wall_time > 0 else None,
-            "control_step_median_us": _f(np.median(ctl) * 1e6) if len(ctl) else None,
-            "control_step_p95_us": _f(np.percentile(ctl, 95) * 1e6) if len(ctl) else None,
-        },
+        "timing": _timing(result, wall_setup, ctl),
     }
     return summary
+
+
+def _outcome(result, torn: bool) -> dict:
+    """ended, valid, invalid_reason and stopped_at of a run."""
+    valid = result.ended == "completed" and not torn and not (result.fault is not None)
+    return {
+        "ended": result.ended,
+        "valid": valid,
+        "invalid_reason": None
+        if valid
+        else ("weld torn" if torn else (result.fault.cause if result.fault else result.ended)),
+        "stopped_at": None
+        if result.ended == "completed"
+        else {
+            "step": result.fault.step if result.fault else result.steps - 1,
+            "time": result.fault.time if result.fault else result.sim_time,
+            "cause": result.fault.cause if result.fault else "interrupted (Ctrl-C or SIGTERM)",
+        },
+    }
+
+
+def _timing(result, wall_setup: float, ctl: np.ndarray) -> dict:
+    return {
+        "wall_time_s": _f(result.wall_time),
+        "setup_time_s": _f(wall_setup),
+        "real_time_factor": _f(result.sim_time / result.wall_time) if result.wall_time > 0 else None,
+        "control_step_median_us": _f(np.median(ctl) * 1e6) if len(ctl) else None,
+        "control_step_p95_us": _f(np.percentile(ctl, 95) * 1e6) if len(ctl) else None,
+    }

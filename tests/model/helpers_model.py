@@ -20,7 +20,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 if str(ROOT) not in sys.path:  # in case mjspace is not installed: import it from this checkout
     sys.path.insert(0, str(ROOT))
 

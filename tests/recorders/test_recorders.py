@@ -34,15 +34,9 @@ from _records import ROOT, make_context, make_records, model  # noqa: E402
 from mjspace.errors import MjspaceError  # noqa: E402
 from mjspace.recorders import McapRecorder, RerunRecorder  # noqa: E402
 from mjspace.recorders.inspect import inspect  # noqa: E402
-from mjspace.recorders.mcap_recorder import body_names, model_shapes, site_frames  # noqa: E402
-from mjspace.recorders.rerun_recorder import (  # noqa: E402
-    ELLIPSOID_ENTITY,
-    _FastColumns,
-    _nice_scale,
-    body_entity,
-    joint_entity,
-    linear_velocity_ellipsoid,
-)
+from mjspace.recorders.scene import body_names, model_shapes, site_frames  # noqa: E402
+from mjspace.recorders.rerun_columns import FastColumns, linear_velocity_ellipsoid, nice_scale  # noqa: E402
+from mjspace.recorders.rerun_recorder import ELLIPSOID_ENTITY, body_entity, joint_entity  # noqa: E402
 
 N_STEPS = 60
 JSON_TOPICS = ("/mjspace/state", "/mjspace/command", "/mjspace/metrics", "/mjspace/momentum")
@@ -291,7 +285,7 @@ def test_rerun_values(run_dir, records):
 
 def test_fast_columns_equal_archetype_columns():
     rng = np.random.default_rng(1)
-    fc = _FastColumns()
+    fc = FastColumns()
     T, Q = rng.normal(size=(7, 3)), rng.normal(size=(7, 4))
     S = rng.normal(size=(7, 4))
     cases = [
@@ -325,7 +319,7 @@ def test_linear_velocity_ellipsoid():
             x = np.concatenate([v, w])
             assert x @ M[k] @ x == pytest.approx(1.0)
     # the drawing scale of the ellipsoid: the largest 1-2-5 value not above the ideal one
-    assert [_nice_scale(x) for x in (1.96, 5.89, 0.031, 10.0, 0.5)] == pytest.approx([1, 5, 0.02, 10, 0.5])
+    assert [nice_scale(x) for x in (1.96, 5.89, 0.031, 10.0, 0.5)] == pytest.approx([1, 5, 0.02, 10, 0.5])
     # singular M_ww: no exception, finite half sizes where S is positive
     Ms = np.diag([1.0, 2.0, 4.0, 0.0, 0.0, 0.0])
     h, _ = linear_velocity_ellipsoid(Ms)
@@ -618,11 +612,11 @@ def test_tf_encoder_matches_protobuf():
     """The hand-written wire format decodes, with the schema's own classes, to the same message."""
     from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 
-    from mjspace.recorders.mcap_recorder import _TfEncoder
+    from mjspace.recorders.tf_encoder import TfEncoder
 
     rng = np.random.default_rng(3)
     frames = [("world", "base"), ("world", "left/link1"), ("base", "ünïcode/ee"), ("world", "x" * 200)]
-    enc = _TfEncoder(frames)
+    enc = TfEncoder(frames)
     pos, quat = rng.normal(size=(4, 3)), rng.normal(size=(4, 4))
     pos[0] = 0.0  # explicit zeros are fine on the wire
     enc.set(slice(0, 4), pos, quat)

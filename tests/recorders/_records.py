@@ -14,7 +14,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 if str(ROOT) not in sys.path:  # mjspace is not installed in the venv; run from the checkout
     sys.path.insert(0, str(ROOT))
 

@@ -6,46 +6,18 @@ from __future__ import annotations
 import copy
 import json
 
+import claim_cases
 import numpy as np
 import pytest
 
 from mjspace.paper import report
+from mjspace.paper.figures import FIGURES
 from mjspace.paper.experiments import READINGS, RunSpec, plan, run_spec
-from mjspace.paper.report import ablation_table, claims_table, markdown_table, runs_table
+from mjspace.paper.claims import claims_table
+from mjspace.paper.tables import ablation_table, markdown_table, runs_table
 
-# --------------------------------------------------------------------------------------
-# synthetic summaries (the shape of summary.json; only the keys the tables read)
-# --------------------------------------------------------------------------------------
-
-def _summary(scenario, method, *, ms_mean=1.0, mw_final=1.0, max_cmd=0.4, err=1e-4, ended="completed",
-             valid=True, reason=None, alpha=35.0, relaxed=0, violations=0, passed=True):
-    return {
-        "scenario": scenario, "controller": method, "ended": ended, "valid": valid, "invalid_reason": reason,
-        "stopped_at": None if ended == "completed" else {"step": 3, "time": 0.03, "cause": reason},
-        "parameters": {"controller": {"alpha": alpha, "normalize_gradient": True}, "trajectory": {"duration": 2.0}},
-        "steps": 100,
-        "manipulability": {"ms": {"initial": 2.0, "mean": 2.0 * ms_mean, "final_over_initial": ms_mean},
-                           "mw": {"initial": 1.0, "mean": mw_final, "final_over_initial": mw_final}},
-        "tracking": {"position_m": {"max": err, "rms": err / 2}},
-        "joint_rates": {"limit": 0.5, "max_commanded": max_cmd, "max_actual": max_cmd,
-                        "commanded_limit_violations": violations, "actual_limit_violations": 0},
-        "solver": {"relaxed_steps": relaxed},
-        "validation": {"passed": passed, "checks": [
-            {"name": "predicted base twist (relative to its peak)", "value": 1e-4 if passed else 0.5,
-             "budget": 0.01, "passed": passed}]},
-    }
-
-
-def _paper_like() -> dict:
-    """Summaries where every claim of the paper holds."""
-    s = {"baseline-self_motion-qp": _summary("self_motion", "qp", mw_final=1.7676)}
-    for sc in ("circle", "sine"):
-        s[f"baseline-{sc}-pi"] = _summary(sc, "pi", ms_mean=0.95, max_cmd=0.9, violations=40)
-        s[f"baseline-{sc}-gp"] = _summary(sc, "gp", ms_mean=1.00, max_cmd=0.8, violations=30)
-        s[f"baseline-{sc}-qp"] = _summary(sc, "qp", ms_mean=1.10, max_cmd=0.5)
-    for a, v in ((0.0, 0.96), (20.0, 1.09), (50.0, 1.11)):
-        s[f"baseline-circle-qp-alpha={a:g}"] = _summary("circle", "qp", ms_mean=v, alpha=a)
-    return s
+# synthetic summaries: claim_cases.py (beside this file)
+_summary, _paper_like = claim_cases.summary, claim_cases.paper_like
 
 
 def _row(rows, rid):
@@ -191,7 +163,7 @@ def test_reproduce_end_to_end(tmp_path):
     assert path == out / "report.md" and path.exists()
     rep = json.loads((out / "report.json").read_text())
     assert not rep["exceptions"], rep["exceptions"]
-    for name, (fname, _) in report.FIGURES.items():
+    for name, (fname, _) in FIGURES.items():
         assert (out / "figures" / fname).stat().st_size > 1000, name
     text = path.read_text()
     for needle in ("## The paper's claims", "## Ablation", "## Every run", "Wall time of the whole reproduction",

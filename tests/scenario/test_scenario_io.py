@@ -12,6 +12,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from mjspace.errors import ConfigError
+from mjspace.scenario import schema
 from mjspace.scenario import toml_io as scenario_io
 from mjspace.scenario.settings import ControllerSettings, ModelSettings, PlantOverrides, Scenario, Trajectory
 from mjspace.scenario.toml_io import (
@@ -107,8 +108,8 @@ def test_packaged_round_trip(name):
 
 def test_schema_matches_dataclasses():
     """Every dataclass field has a validator and vice versa (catches a field added to one only)."""
-    assert scenario_io._schema_fields() == scenario_io._dataclass_fields()
-    assert set(scenario_io._TOP) | set(scenario_io._TABLES) == {f.name for f in dataclasses.fields(Scenario)}
+    assert schema.schema_fields() == schema.dataclass_fields()
+    assert set(schema.TOP) | set(schema.TABLES) == {f.name for f in dataclasses.fields(Scenario)}
 
 
 def test_defaults_are_valid():
@@ -360,7 +361,7 @@ def test_with_overrides_errors(kw, field, needle):
 # --------------------------------------------------------------------------------------
 
 
-def _num(spec: scenario_io._Spec) -> st.SearchStrategy[float | int]:
+def _num(spec: schema.Spec) -> st.SearchStrategy[float | int]:
     """Valid numbers for a float spec: floats in the range, and some ints."""
     floats = st.floats(
         min_value=spec.lo,
@@ -377,7 +378,7 @@ def _num(spec: scenario_io._Spec) -> st.SearchStrategy[float | int]:
     return floats | st.integers(min_value=lo, max_value=hi)
 
 
-def _value(spec: scenario_io._Spec) -> st.SearchStrategy:
+def _value(spec: schema.Spec) -> st.SearchStrategy:
     if spec.kind == "float":
         return _num(spec)
     if spec.kind == "bool":
@@ -401,10 +402,10 @@ def _value(spec: scenario_io._Spec) -> st.SearchStrategy:
 def valid_dicts(draw) -> dict:
     """A random valid scenario dict; each key present or absent (then the default)."""
     d: dict = {}
-    for k, spec in scenario_io._TOP.items():
+    for k, spec in schema.TOP.items():
         if draw(st.booleans()):
             d[k] = draw(_value(spec))
-    for tname, (_, specs) in scenario_io._TABLES.items():
+    for tname, (_, specs) in schema.TABLES.items():
         if not draw(st.booleans()) and tname != "plant":
             continue
         t = {}
@@ -423,7 +424,7 @@ def valid_dicts(draw) -> dict:
         else:
             d["plant"].pop("timestep")
     elif draw(st.booleans()):
-        d.setdefault("controller", {})["control_period"] = draw(_num(scenario_io._TABLES["controller"][1]["control_period"]))
+        d.setdefault("controller", {})["control_period"] = draw(_num(schema.TABLES["controller"][1]["control_period"]))
     return d
 
 
@@ -436,7 +437,7 @@ def test_random_valid_scenarios_round_trip(d):
     s2 = _load_text(text)
     assert s2 == s
     # exact, including the sign of zero
-    for tname in scenario_io._TABLES:
+    for tname in schema.TABLES:
         for f in dataclasses.fields(getattr(s, tname)):
             a, b = getattr(getattr(s, tname), f.name), getattr(getattr(s2, tname), f.name)
             assert repr(a) == repr(b)
@@ -459,7 +460,7 @@ junk = st.recursive(
     lambda c: st.lists(c, max_size=4) | st.tuples(c, c, c) | st.dictionaries(st.text(max_size=5), c, max_size=4),
     max_leaves=8,
 )
-_ALL_KEYS = list(scenario_io._TOP_KEYS) + [k for _, (_, specs) in scenario_io._TABLES.items() for k in specs]
+_ALL_KEYS = list(schema.TOP_KEYS) + [k for _, (_, specs) in schema.TABLES.items() for k in specs]
 keys = st.sampled_from(_ALL_KEYS) | st.text(max_size=8)
 
 
@@ -472,8 +473,8 @@ def junk_dicts(draw):
         return draw(st.dictionaries(keys, junk | st.dictionaries(keys, junk, max_size=5), max_size=6))
     if kind == 2:  # a valid dict with one field replaced by junk
         d = draw(valid_dicts())
-        tname = draw(st.sampled_from(list(scenario_io._TABLES)))
-        field = draw(st.sampled_from(list(scenario_io._TABLES[tname][1])))
+        tname = draw(st.sampled_from(list(schema.TABLES)))
+        field = draw(st.sampled_from(list(schema.TABLES[tname][1])))
         d.setdefault(tname, {})[field] = draw(junk)
         return d
     # a valid dict with a junk key or non-string key
@@ -482,7 +483,7 @@ def junk_dicts(draw):
     if draw(st.booleans()):
         d[key] = draw(junk)
     else:
-        d.setdefault(draw(st.sampled_from(list(scenario_io._TABLES))), {})[key] = draw(junk)
+        d.setdefault(draw(st.sampled_from(list(schema.TABLES))), {})[key] = draw(junk)
     return d
 
 
@@ -499,7 +500,7 @@ def test_junk_dicts_raise_only_config_error(d):
 
 
 @FAST
-@given(st.dictionaries(st.sampled_from(list(scenario_io._DOTTED_KEYS)) | st.text(max_size=20), junk, max_size=4))
+@given(st.dictionaries(st.sampled_from(list(schema.DOTTED_KEYS)) | st.text(max_size=20), junk, max_size=4))
 def test_junk_overrides_raise_only_config_error(kw):
     try:
         s = with_overrides(Scenario(), **kw)
@@ -572,4 +573,4 @@ def test_integrator_names_match_plant():
     pytest.importorskip("mujoco")
     from mjspace.sim import plant
 
-    assert set(scenario_io.INTEGRATORS) == set(plant.INTEGRATORS)
+    assert set(schema.INTEGRATORS) == set(plant.INTEGRATORS)

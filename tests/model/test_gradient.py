@@ -22,14 +22,13 @@ from mjspace.control import TaskModel
 from mjspace.model.grasp import desired_ee_poses, ee_pose_error, grasp_matrix, grasp_points
 from mjspace.model.kinematics import ChainModel
 from mjspace.model.lie import mat_to_quat, so3_exp, so3_log
+from mjspace.model.evaluator import ChainEvaluator, rotation_vectors
 from mjspace.model.manipulability import (
-    ChainEvaluator,
     ManipulabilityModel,
     index_s,
     index_w,
     manipulability_matrix,
     reference_gradient,
-    rotation_vectors,
 )
 from mjspace.model.momentum import MomentumModel, generalized_jacobian
 from mjspace.robot.description import paper_robot

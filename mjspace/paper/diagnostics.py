@@ -1,0 +1,143 @@
+"""What the report needs beyond a run's summary, computed from its trace (report_extra.json):
+the base twist the controller's own momentum model predicts, the per-state feasibility of the
+rate limit (linear program), the index's trend at the end, and the hash of the code that ran."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..control.pieces.rate_limit import beyond_limit
+from ..model.feasibility import LP_RTOL
+from ..sim.loop import Simulation
+
+__all__ = ["controller_base_twist", "min_max_rate", "run_extras", "source_hash", "SOURCE_HASH"]
+
+
+def controller_base_twist(sim: Simulation, rows: dict) -> np.ndarray:
+    """The base twist (K, 6) that the CONTROLLER's momentum model predicts from the recorded
+    joint rates, -H_bc^-1 H_mc thetadot at each recorded (base pose, theta), zero momentum.
+
+    The summary's "predicted base twist" check uses the plant's judge, which always has
+    the target; this is the controller's own model (without the target when
+    model.include_target = false), so comparing it with the recorded base twist shows
+    what that model gets wrong.
+    """
+    from ..model.lie import quat_to_mat
+    from ..model.momentum import base_twist_from_joint_rates
+
+    theta = np.asarray(rows["theta"], float)
+    if len(theta) == 0:
+        return np.zeros((0, 6))
+    kin = sim.chain.fk(np.asarray(rows["base_pos"], float), quat_to_mat(np.asarray(rows["base_quat"], float)), theta)
+    mm = sim.task.momentum.matrices(kin)
+    return base_twist_from_joint_rates(mm, np.asarray(rows["thetadot"], float))
+
+
+def _rel_err(actual: np.ndarray, pred: np.ndarray) -> float | None:
+    if len(actual) == 0:
+        return None
+    peak = float(np.max(np.linalg.norm(actual, axis=1)))
+    if peak <= 0 or not np.isfinite(peak):
+        return None
+    return float(np.max(np.linalg.norm(actual - pred, axis=1)) / peak)
+
+
+def _trend(t: np.ndarray, m: np.ndarray) -> float | None:
+    """Slope of m/m0 over the last 20 % of the run [1/s] (is the index still rising?)."""
+    if len(t) < 10 or not m[0]:
+        return None
+    k = max(int(0.8 * len(t)), 0)
+    tt, mm = t[k:], m[k:] / m[0]
+    if len(tt) < 2 or tt[-1] <= tt[0]:
+        return None
+    return float(np.polyfit(tt, mm, 1)[0])
+
+
+def min_max_rate(sim: Simulation, rows: dict, every: int = 10) -> tuple[np.ndarray, np.ndarray]:
+    """Smallest max |thetadot_i| that meets the task equality J thetadot = G^T xdot_t^d + Lambda e
+    at every `every`-th recorded state (the QP's Eq. 22b without its slack), by a linear program.
+
+    Above the rate limit the paper's QP has no solution at that state: any controller that
+    keeps the limit must miss the task there. Returns (time (K,), rate (K,) [rad/s]; NaN where
+    the LP failed).
+    """
+    from ..model.lie import quat_to_mat
+
+    t_all = np.asarray(rows.get("time", []), float)
+    idx = np.arange(0, len(t_all), max(int(every), 1))
+    out = np.full(len(idx), np.nan)
+    for j, k in enumerate(idx):
+        pos, R, twist = sim.reference_at(k * sim.scenario.controller.control_period)
+        terms = sim.task.terms(
+            np.asarray(rows["base_pos"][k], float),
+            quat_to_mat(np.asarray(rows["base_quat"][k])),
+            np.asarray(rows["theta"][k], float),
+            pos,
+            R,
+            twist,
+            need_gradient=False,
+        )
+        out[j] = sim.feasibility(terms)
+    return t_all[idx], out
+
+
+def run_extras(sim: Simulation, rows: dict, summary: dict | None) -> dict:
+    a = lambda k: np.asarray(rows.get(k, []), dtype=float)  # noqa: E731
+    bt = a("base_twist").reshape(-1, 6)
+    pred_ctrl = controller_base_twist(sim, rows)
+    pred_judge = a("base_twist_pred").reshape(-1, 6)
+    active = np.asarray(rows.get("active", []), dtype=bool)
+    relaxed = np.asarray(rows.get("relaxed", []), dtype=bool)
+    cmd = a("command").reshape(-1, sim.chain.n)
+    limit = float(sim.scenario.controller.rate_limit)
+    n_act = int(active.sum())
+    over = beyond_limit(cmd[active], limit).any(axis=1) if n_act else np.zeros(0, bool)
+    t = a("time")
+    key = "mw" if sim.scenario.controller.index == "mw" else "ms"
+    m = a(key)
+    try:
+        ft, fr = min_max_rate(sim, rows)
+    except Exception:  # noqa: BLE001 - a diagnostic, not the run
+        ft, fr = np.zeros(0), np.zeros(0)
+    good = np.isfinite(fr)
+    status = summary.get("solver", {}).get("status_counts", {}) if summary else {}
+    return {
+        "_pred": pred_ctrl,
+        "_feas_t": ft,
+        "_feas_rate": fr,
+        "min_max_rate_initial": float(fr[0]) if len(fr) and good[0] else None,
+        "min_max_rate_max": float(fr[good].max()) if good.any() else None,
+        "infeasible_fraction": float((fr[good] > limit * (1 + LP_RTOL)).mean()) if good.any() else None,
+        "fallback_steps": int(status.get("fallback", 0)),
+        "source_hash": SOURCE_HASH,
+        "controller_model_includes_target": bool(sim.task.momentum.include_target),
+        "base_twist_err_controller_model": _rel_err(bt, pred_ctrl),
+        "base_twist_err_judge": _rel_err(bt, pred_judge),
+        "relaxed_fraction": float(relaxed[active].mean()) if n_act else None,
+        "over_limit_fraction": float(over.mean()) if n_act else None,
+        "index_trend_end_per_s": _trend(t, m),
+        "theta0_norm": float(np.linalg.norm(sim.theta0)),
+    }
+
+
+def source_hash() -> str:
+    """sha256 (12 hex) of the mjspace sources and the MJCF files as they are on disk now."""
+    import hashlib
+
+    pkg = Path(__file__).resolve().parents[1]  # mjspace/
+    files = sorted(pkg.rglob("*.py")) + sorted(pkg.rglob("*.toml")) + sorted(pkg.rglob("*.xml"))
+    h = hashlib.sha256()
+    for f in files:
+        try:
+            h.update(str(f.relative_to(pkg.parent)).encode() + b"\0" + f.read_bytes())
+        except OSError:
+            pass
+    return h.hexdigest()[:12]
+
+
+SOURCE_HASH = source_hash()  # of the code this process imported (workers: at start-up)
+
+
+SOURCE_HASH = source_hash()  # of the code this process imported (workers: at start-up)

@@ -1,0 +1,123 @@
+"""foxglove.FrameTransforms messages written straight to Protobuf bytes, for the /tf topic.
+
+Every pose has a fixed byte layout, so a step fills a preallocated buffer instead of
+building protobuf objects (tests check the bytes decode to the same message as the
+official classes build)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import MjspaceError
+
+__all__ = ["TfEncoder"]
+
+
+def _varint(n: int) -> bytes:
+    n &= 0xFFFFFFFFFFFFFFFF  # int64 two's complement, as protobuf encodes negatives
+    out = bytearray()
+    while True:
+        b = n & 0x7F
+        n >>= 7
+        if n:
+            out.append(b | 0x80)
+        else:
+            out.append(b)
+            return bytes(out)
+
+
+def _len_field(tag: int, payload: bytes) -> bytes:
+    return bytes([tag]) + _varint(len(payload)) + payload
+
+
+# translation (field 4, Vector3 x=1 y=2 z=3) and rotation (field 5, Quaternion x=1 y=2 z=3 w=4),
+# every double written (explicit zeros are valid proto3), so each pose has a fixed 67-byte layout.
+_POSE_DTYPE = np.dtype(
+    [
+        ("t_tag", "u1"),
+        ("t_len", "u1"),
+        ("tx_tag", "u1"),
+        ("tx", "<f8"),
+        ("ty_tag", "u1"),
+        ("ty", "<f8"),
+        ("tz_tag", "u1"),
+        ("tz", "<f8"),
+        ("r_tag", "u1"),
+        ("r_len", "u1"),
+        ("rx_tag", "u1"),
+        ("rx", "<f8"),
+        ("ry_tag", "u1"),
+        ("ry", "<f8"),
+        ("rz_tag", "u1"),
+        ("rz", "<f8"),
+        ("rw_tag", "u1"),
+        ("rw", "<f8"),
+    ]
+)
+_POSE_BYTES = _POSE_DTYPE.itemsize  # 67
+
+
+class TfEncoder:
+    """Wire-format encoder of one foxglove.FrameTransforms message per step.
+
+    Filling protobuf objects field by field costs about 35 us per step for 20 frames; this
+    writes the same bytes layout from a numpy record array (about a third of that). The
+    field numbers are checked against the installed schema at construction, and the
+    tests decode the bytes with the schema's own classes.
+    """
+
+    def __init__(self, frames: list[tuple[str, str]]):
+        from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
+        from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
+
+        ft = FrameTransform.DESCRIPTOR.fields_by_name
+        want = {"timestamp": 1, "parent_frame_id": 2, "child_frame_id": 3, "translation": 4, "rotation": 5}
+        ok = FrameTransforms.DESCRIPTOR.fields_by_name["transforms"].number == 1
+        ok &= all(ft[k].number == v for k, v in want.items())
+        ok &= [(f.name, f.number) for f in ft["translation"].message_type.fields] == [("x", 1), ("y", 2), ("z", 3)]
+        ok &= [(f.name, f.number) for f in ft["rotation"].message_type.fields] == [
+            ("x", 1),
+            ("y", 2),
+            ("z", 3),
+            ("w", 4),
+        ]
+        ok &= [(f.name, f.number) for f in ft["timestamp"].message_type.fields] == [("seconds", 1), ("nanos", 2)]
+        if not ok:
+            raise MjspaceError(
+                "foxglove.FrameTransform's field numbers differ from the ones this encoder writes; "
+                "update mjspace/recorders/tf_encoder.py:TfEncoder"
+            )
+        n = len(frames)
+        self.n = n
+        self.poses = p = np.zeros(n, dtype=_POSE_DTYPE)
+        p["t_tag"], p["t_len"] = 0x22, 27
+        p["tx_tag"], p["ty_tag"], p["tz_tag"] = 0x09, 0x11, 0x19
+        p["r_tag"], p["r_len"] = 0x2A, 36
+        p["rx_tag"], p["ry_tag"], p["rz_tag"], p["rw_tag"] = 0x09, 0x11, 0x19, 0x21
+        p["rw"] = 1.0
+        self.names = [_len_field(0x12, par.encode()) + _len_field(0x1A, ch.encode()) for par, ch in frames]
+        self.fixed_len = [len(nm) + _POSE_BYTES for nm in self.names]
+        self._heads: dict[int, list[bytes]] = {}
+
+    def set(self, rows: slice | np.ndarray, pos: np.ndarray, quat_wxyz: np.ndarray) -> None:
+        p = self.poses
+        p["tx"][rows], p["ty"][rows], p["tz"][rows] = pos[:, 0], pos[:, 1], pos[:, 2]
+        p["rw"][rows], p["rx"][rows], p["ry"][rows], p["rz"][rows] = (
+            quat_wxyz[:, 0],
+            quat_wxyz[:, 1],
+            quat_wxyz[:, 2],
+            quat_wxyz[:, 3],
+        )
+
+    def encode(self, ns: int) -> bytes:
+        sec, nsec = divmod(int(ns), 1_000_000_000)
+        ts = (b"\x08" + _varint(sec) if sec else b"") + (b"\x10" + _varint(nsec) if nsec else b"")
+        ts = b"\x0a" + _varint(len(ts)) + ts
+        heads = self._heads.get(len(ts))
+        if heads is None:  # one list per timestamp length (a handful of values per run)
+            heads = self._heads[len(ts)] = [b"\x0a" + _varint(len(ts) + k) for k in self.fixed_len]
+        raw = self.poses.tobytes()
+        B = _POSE_BYTES
+        return b"".join(
+            [b"".join((h, ts, nm, raw[i * B : i * B + B])) for i, (h, nm) in enumerate(zip(heads, self.names))]
+        )

@@ -1,0 +1,175 @@
+"""The scenario schema: each TOML field's type, range and unit, table by table.
+
+The order of the fields here is the order scenario_to_toml writes them; the TOML checker
+(toml_io.py) validates against it, and a test keeps it in step with the dataclasses of
+settings.py."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+from . import names
+from .settings import ControllerSettings, ModelSettings, PlantOverrides, Trajectory
+from .trajectories import KINDS
+
+__all__ = [
+    "Spec",
+    "TOP",
+    "TABLES",
+    "TOP_KEYS",
+    "DOTTED_KEYS",
+    "INTEGRATORS",
+    "num",
+    "schema_fields",
+    "dataclass_fields",
+]
+
+INTEGRATORS = names.INTEGRATORS
+
+
+def num(x: float) -> str:
+    return repr(int(x)) if float(x).is_integer() and abs(x) < 1e15 else repr(x)
+
+
+@dataclass(frozen=True)
+class Spec:
+    """How one field is typed and bounded. ``kind``: float | bool | str | enum | vec3 | names."""
+
+    kind: str
+    lo: float | None = None
+    lo_open: bool = False
+    hi: float | None = None
+    hi_open: bool = False
+    choices: tuple[str, ...] = ()
+    optional: bool = False  # None (absent) allowed
+    nonempty: bool = False  # str: must not be blank
+    unit: str = ""
+
+    def valid(self, name: str) -> str:
+        """Human-readable statement of what is valid, e.g. '0 < duration <= 3600 [s]'."""
+        unit = f" [{self.unit}]" if self.unit else ""
+        if self.kind == "float":
+            if self.lo is None and self.hi is None:
+                text = f"any finite number{unit}"
+            else:
+                if self.hi is None:  # only a lower bound: "alpha >= 0"
+                    text = f"{name} {'>' if self.lo_open else '>='} {num(self.lo)}{unit}, finite"
+                else:
+                    text = name + f" {'<' if self.hi_open else '<='} {num(self.hi)}{unit}"
+                    if self.lo is not None:
+                        text = f"{num(self.lo)} {'<' if self.lo_open else '<='} " + text
+        elif self.kind == "int":
+            text = f"a whole number {num(self.lo)} <= {name} <= {num(self.hi)}"
+        elif self.kind == "bool":
+            text = "true or false"
+        elif self.kind == "str":
+            text = "a non-empty string" if self.nonempty else "a string"
+        elif self.kind == "enum":
+            text = "one of " + ", ".join(repr(c) for c in self.choices)
+        elif self.kind == "vec3":
+            text = f"3 finite numbers [x, y, z]{unit}"
+        elif self.kind == "names":
+            text = "a list of distinct names (lower case, digits, _), or [] for the default"
+        else:  # pragma: no cover - schema bug
+            raise AssertionError(self.kind)
+        if self.optional:
+            text += "; or leave the key out"
+            if self.kind == "enum" or self.kind == "float":
+                text += " for the MJCF's value"
+        return text
+
+
+def real(
+    lo: float | None = None,
+    hi: float | None = None,
+    *,
+    lo_open: bool = False,
+    hi_open: bool = False,
+    unit: str = "",
+    optional: bool = False,
+) -> Spec:
+    return Spec("float", lo=lo, lo_open=lo_open, hi=hi, hi_open=hi_open, unit=unit, optional=optional)
+
+
+def enum(*choices: str, optional: bool = False) -> Spec:
+    return Spec("enum", choices=choices, optional=optional)
+
+
+BOOL = Spec("bool")
+
+# Top-level scalars, then one table per dataclass. Order = order written to TOML.
+TOP: dict[str, Spec] = {
+    "name": Spec("str", nonempty=True),
+    "description": Spec("str"),
+}
+
+TABLES: dict[str, tuple[type, dict[str, Spec]]] = {
+    "trajectory": (
+        Trajectory,
+        {
+            "kind": enum(*KINDS),
+            "duration": real(0, 3600, lo_open=True, unit="s"),
+            "frame": enum(*names.FRAMES),
+            "pose": enum(*names.POSES),
+            "position": Spec("vec3", unit="m"),
+            "center": Spec("vec3", unit="m"),
+            "radius": real(0, unit="m"),
+            "start": Spec("vec3", unit="m"),
+            "speed": real(unit="m/s"),
+            "amplitude": real(0, unit="m"),
+            "period": real(0, lo_open=True, unit="s"),
+        },
+    ),
+    "controller": (
+        ControllerSettings,
+        {
+            "method": enum(*names.METHODS),
+            "index": enum(*names.INDICES),
+            "alpha": real(0),
+            "gp_gain": real(0),
+            "normalize_gradient": BOOL,
+            "feedback_gain": real(0, lo_open=True, unit="1/s"),
+            "rate_limit": real(0, 100, lo_open=True, unit="rad/s"),
+            "control_period": real(0, 1, lo_open=True, unit="s"),
+            "gradient": enum(*names.GRADIENTS),
+            "gradient_step": real(0, 1e-2, lo_open=True, unit="rad"),
+            "solver": enum(*names.SOLVERS),
+            "eps": real(0, 1e-2, lo_open=True),
+            "slack_weight": real(0, lo_open=True),
+            "damping_threshold": real(0),
+            "feasibility_lp": BOOL,
+            "pieces": Spec("names"),  # which names exist is the controller registry's to check
+        },
+    ),
+    "model": (
+        ModelSettings,
+        {
+            "include_target": BOOL,
+            "grasp_branch": Spec("int", lo=0, hi=20),
+        },
+    ),
+    "plant": (
+        PlantOverrides,
+        {
+            "integrator": enum(*INTEGRATORS, optional=True),
+            "timestep": real(0, 0.1, lo_open=True, unit="s", optional=True),
+            "weld_tear_pos": real(0, lo_open=True, unit="m"),
+            "weld_tear_rot": real(0, lo_open=True, unit="rad"),
+            "abort_tracking_error": real(0, lo_open=True, unit="m"),
+            "abort_index_ratio": real(0, 1),
+        },
+    ),
+}
+
+TOP_KEYS: tuple[str, ...] = (*TOP, *TABLES)
+DOTTED_KEYS: tuple[str, ...] = (*TOP, *(f"{t}.{k}" for t, (_, specs) in TABLES.items() for k in specs))
+
+
+def schema_fields() -> dict[str, set[str]]:
+    """Field names per table as the schema knows them (for the schema/dataclass sync test)."""
+    return {t: set(specs) for t, (_, specs) in TABLES.items()}
+
+
+def dataclass_fields() -> dict[str, set[str]]:
+    return {t: {f.name for f in dataclasses.fields(cls)} for t, (cls, _) in TABLES.items()}
