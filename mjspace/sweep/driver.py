@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from ..scenario.toml_io import scenario_to_toml
-from .executors import Executor
+from .executors import Completion, Executor
 from .point import PointTask, code_version, point_key, run_point, scenario_method
 from .spec import SweepPoint, SweepSpec
 from .table import ResultsTable
@@ -150,7 +150,7 @@ def run_points(
     executor: Executor,
     progress: Progress | None = None,
     side_jobs: dict[str, tuple[Callable, Any]] | None = None,
-    log=None,
+    log: Callable[[str], None] | None = None,
     on_row: Callable[[dict], None] | None = None,
 ) -> SweepRun:
     """Run every task without a final row in <out>'s table on `executor`; write each row as it comes.
@@ -191,18 +191,9 @@ def run_points(
                 if isinstance(c.tag, tuple) and c.tag[0] == "side":
                     res.side[c.tag[1]] = c.value if c.ok else {"ok": False, "error": c.error}
                     continue
-                task: PointTask = c.tag
-                row = c.value if c.ok else None
-                stopped = row is not None and row.get("outcome") == "interrupted"  # a signal ended the run
-                if stopped and executor.shares_signals:
-                    raise KeyboardInterrupt
-                if (c.died or stopped) and attempts.get(task.key, 0) + 1 < ATTEMPTS:
-                    attempts[task.key] = attempts.get(task.key, 0) + 1
-                    log(f"point {task.index}: {c.error or 'its worker was stopped'}; trying it again")
-                    todo.appendleft(task)
+                row = _final_row(c, executor, attempts, todo, log)
+                if row is None:  # to be tried again
                     continue
-                if row is None or stopped:
-                    row = _lost_row(task, c.error or "its worker was stopped twice")
                 table.append(row)
                 res.rows.append(row)
                 res.ran += 1
@@ -225,6 +216,24 @@ def run_points(
         res.wall_s = time.perf_counter() - t0
         _log_session(out, executor, res)
     return res
+
+
+def _final_row(c: Completion, executor: Executor, attempts: dict[str, int], todo: deque, log) -> dict | None:
+    """The row a completion gives, or None when its point goes back in the queue (its worker
+    died or was stopped: tried once more, then written as an error row)."""
+    task: PointTask = c.tag
+    row = c.value if c.ok else None
+    stopped = row is not None and row.get("outcome") == "interrupted"  # a signal ended the run
+    if stopped and executor.shares_signals:  # the signal was the driver's own
+        raise KeyboardInterrupt
+    if (c.died or stopped) and attempts.get(task.key, 0) + 1 < ATTEMPTS:
+        attempts[task.key] = attempts.get(task.key, 0) + 1
+        log(f"point {task.index}: {c.error or 'its worker was stopped'}; trying it again")
+        todo.appendleft(task)
+        return None
+    if row is None or stopped:
+        row = _lost_row(task, c.error or "its worker was stopped twice")
+    return row
 
 
 def _raise_stop(signum, frame):

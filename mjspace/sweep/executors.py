@@ -77,7 +77,7 @@ class InlineExecutor(Executor):
     def __init__(self) -> None:
         self._queue: list[tuple[Any, Callable, Any]] = []
 
-    def submit(self, tag, fn, arg) -> None:
+    def submit(self, tag: Any, fn: Callable[[Any], Any], arg: Any) -> None:
         self._queue.append((tag, fn, arg))
 
     def poll(self, timeout: float) -> list[Completion]:
@@ -155,7 +155,7 @@ class LocalPool(Executor):
         self._ctx = mp.get_context("spawn")
         self._workers = [self._spawn() for _ in range(self.capacity)]
 
-    def submit(self, tag, fn, arg) -> None:
+    def submit(self, tag: Any, fn: Callable[[Any], Any], arg: Any) -> None:
         i = next(i for i, w in enumerate(self._workers) if not w["busy"])
         try:
             self._workers[i]["conn"].send((fn, arg))
@@ -269,7 +269,7 @@ class RayExecutor(Executor):
         # max_retries=0: a lost worker is reported to the driver, which retries it like the pool's
         self._remote = ray.remote(num_cpus=1, max_retries=0)(_ray_call)
 
-    def submit(self, tag, fn, arg) -> None:
+    def submit(self, tag: Any, fn: Callable[[Any], Any], arg: Any) -> None:
         self._refs[self._remote.remote(fn, arg)] = tag
 
     @property

@@ -209,6 +209,53 @@ def _plot_controllers(rows, groups, figures: list[str], path: Path) -> Path:
     return path
 
 
+def _outcomes_table(rows, groups) -> list[str]:
+    L = [
+        "| controller | points | completed | fault | error | pass | fail |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for g in groups:
+        mine = [r for r in rows if str(r.get(_GROUP)) == g]
+        c = {k: sum(1 for r in mine if r.get("outcome") == k) for k in ("completed", "fault", "error")}
+        v = {k: sum(1 for r in mine if r.get("verdict") == k) for k in ("pass", "fail")}
+        L.append(f"| {g} | {len(mine)} | {c['completed']} | {c['fault']} | {c['error']} | {v['pass']} | {v['fail']} |")
+    return L
+
+
+def _not_passed(rows, most: int = 30) -> list[str]:
+    bad = [r for r in rows if r.get("verdict") != "pass"]
+    L = ["", f"## Points that did not pass ({len(bad)})", ""]
+    if bad:
+        L += ["| point | controller | outcome | cause |", "| --- | --- | --- | --- |"]
+        for r in bad[:most]:
+            cause = str(r.get("cause") or "").replace("|", "/")[:160]
+            L.append(f"| {r.get('point')} | {r.get(_GROUP)} | {r.get('outcome')} | {cause} |")
+        if len(bad) > most:
+            L.append(f"| ... | | | {len(bad) - most} more in the table |")
+    return L
+
+
+def _sessions_table(sessions: list[dict]) -> list[str]:
+    """Each invocation's wall time and runs/min (from the executor's start to its last row)."""
+    if not sessions:
+        return []
+    L = [
+        "",
+        "## Wall time",
+        "",
+        "| finished | executor | workers | points run | wall [s] | start-up [s] | runs/min |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for s in sessions:
+        busy = s["wall_s"] - s.get("start_s", 0.0)
+        rate = 60.0 * s["ran"] / busy if s["ran"] and busy > 0 else math.nan
+        L.append(
+            f"| {s['finished']} | {s['executor']} | {s['workers']} | {s['ran']} | {s['wall_s']:.1f} | "
+            f"{s.get('start_s', 0.0):.1f} | {_fmt(rate)} |"
+        )
+    return L
+
+
 def write_sweep_report(sweep_dir: str | Path, figures: list[str] | None = None, out: str | Path | None = None) -> Path:
     """Write report.md and figures/*.png for a sweep folder; returns the path of report.md."""
     sweep_dir = Path(sweep_dir)
@@ -249,47 +296,11 @@ def write_sweep_report(sweep_dir: str | Path, figures: list[str] | None = None, 
         f"mode {meta.get('mode', '?')}, axes: " + ", ".join(f"`{a}`" for a in meta.get("axes", [])) + ")."
     )
     L.append("")
-    L += [
-        "## Outcomes",
-        "",
-        "| controller | points | completed | fault | error | pass | fail |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
-    ]
-    for g in groups:
-        mine = [r for r in rows if str(r.get(_GROUP)) == g]
-        c = {k: sum(1 for r in mine if r.get("outcome") == k) for k in ("completed", "fault", "error")}
-        v = {k: sum(1 for r in mine if r.get("verdict") == k) for k in ("pass", "fail")}
-        L.append(f"| {g} | {len(mine)} | {c['completed']} | {c['fault']} | {c['error']} | {v['pass']} | {v['fail']} |")
+    L += ["## Outcomes", ""] + _outcomes_table(rows, groups)
     L += ["", "## Figures per controller", ""] + _stats_table(rows, groups, figures)
     if thresholds:
         L += ["", "## How often each controller meets the rules", ""] + _threshold_table(rows, groups, thresholds)
-    bad = [r for r in rows if r.get("verdict") != "pass"]
-    L += ["", f"## Points that did not pass ({len(bad)})", ""]
-    if bad:
-        L += ["| point | controller | outcome | cause |", "| --- | --- | --- | --- |"]
-        for r in bad[:30]:
-            L.append(
-                f"| {r.get('point')} | {r.get(_GROUP)} | {r.get('outcome')} | "
-                f"{str(r.get('cause') or '').replace('|', '/')[:160]} |"
-            )
-        if len(bad) > 30:
-            L.append(f"| ... | | | {len(bad) - 30} more in the table |")
-    sessions = _sessions(sweep_dir)
-    if sessions:
-        L += [
-            "",
-            "## Wall time",
-            "",
-            "| finished | executor | workers | points run | wall [s] | start-up [s] | runs/min |",
-            "| --- | --- | --- | --- | --- | --- | --- |",
-        ]
-        for s in sessions:
-            busy = s["wall_s"] - s.get("start_s", 0.0)
-            rate = 60.0 * s["ran"] / busy if s["ran"] and busy > 0 else math.nan
-            L.append(
-                f"| {s['finished']} | {s['executor']} | {s['workers']} | {s['ran']} | {s['wall_s']:.1f} | "
-                f"{s.get('start_s', 0.0):.1f} | {_fmt(rate)} |"
-            )
+    L += _not_passed(rows) + _sessions_table(_sessions(sweep_dir))
     L += ["", "## Figures", ""]
     for f, p in pngs:
         L.append(f"![{f}]({p.relative_to(out).as_posix()})")

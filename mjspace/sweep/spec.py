@@ -158,34 +158,43 @@ def _expand_axis(key: str, raw: Any) -> tuple[list[Any], str | None]:
     if kind == "values":
         return _expand_axis(key, spec)[0], group
     if kind == "range":
-        if not isinstance(spec, list) or len(spec) != 2:
-            raise ConfigError(f"{where}.range", f"expected [low, high], got {_given(spec)}", "two numbers [low, high]")
-        lo, hi = (_number(x, f"{where}.range") for x in spec)
-        if ("num" in raw) == ("step" in raw):
-            raise ConfigError(
-                where,
-                "a range needs exactly one of num or step",
-                "num = N (N values, both ends included) or step = S (low, low + S, ... <= high)",
-            )
-        if "num" in raw:
-            vals = np.linspace(lo, hi, _int(raw["num"], f"{where}.num"))
-        else:
-            step = _number(raw["step"], f"{where}.step")
-            if step <= 0 or hi < lo:
-                raise ConfigError(
-                    f"{where}.step", f"step {step!r} cannot go from {lo!r} to {hi!r}", "step > 0 and low <= high"
-                )
-            n = int(math.floor((hi - lo) / step + 1e-9)) + 1
-            if n > MAX_POINTS:
-                raise ConfigError(f"{where}.step", f"{n} values", f"at most {MAX_POINTS}")
-            vals = lo + step * np.arange(n)
-        ints = (
-            all(isinstance(x, int) and not isinstance(x, bool) for x in spec)
-            and np.all(vals == np.round(vals))
-            and ("step" not in raw or isinstance(raw["step"], int))
+        return _range_values(where, raw, spec), group
+    return _random_values(where, kind, raw, spec), group
+
+
+def _range_values(where: str, raw: dict, spec: Any) -> list[Any]:
+    """A range axis: num values with both ends, or low, low + step, ... <= high."""
+    if not isinstance(spec, list) or len(spec) != 2:
+        raise ConfigError(f"{where}.range", f"expected [low, high], got {_given(spec)}", "two numbers [low, high]")
+    lo, hi = (_number(x, f"{where}.range") for x in spec)
+    if ("num" in raw) == ("step" in raw):
+        raise ConfigError(
+            where,
+            "a range needs exactly one of num or step",
+            "num = N (N values, both ends included) or step = S (low, low + S, ... <= high)",
         )
-        return [int(round(v)) if ints else float(v) for v in vals], group
-    # random draws: reproducible from their own seed
+    if "num" in raw:
+        vals = np.linspace(lo, hi, _int(raw["num"], f"{where}.num"))
+    else:
+        step = _number(raw["step"], f"{where}.step")
+        if step <= 0 or hi < lo:
+            raise ConfigError(
+                f"{where}.step", f"step {step!r} cannot go from {lo!r} to {hi!r}", "step > 0 and low <= high"
+            )
+        n = int(math.floor((hi - lo) / step + 1e-9)) + 1
+        if n > MAX_POINTS:
+            raise ConfigError(f"{where}.step", f"{n} values", f"at most {MAX_POINTS}")
+        vals = lo + step * np.arange(n)
+    ints = (
+        all(isinstance(x, int) and not isinstance(x, bool) for x in spec)
+        and np.all(vals == np.round(vals))
+        and ("step" not in raw or isinstance(raw["step"], int))
+    )
+    return [int(round(v)) if ints else float(v) for v in vals]
+
+
+def _random_values(where: str, kind: str, raw: dict, spec: Any) -> list[Any]:
+    """Seeded random draws (numpy PCG64): reproducible from the axis's own seed."""
     draws = _int(raw.get("draws"), f"{where}.draws")
     if "seed" not in raw:
         raise ConfigError(
@@ -195,7 +204,7 @@ def _expand_axis(key: str, raw: Any) -> tuple[list[Any], str | None]:
     if kind == "choice":
         if not isinstance(spec, list) or not spec:
             raise ConfigError(f"{where}.choice", f"expected a non-empty list, got {_given(spec)}", "[a, b, ...]")
-        return [spec[int(i)] for i in rng.integers(0, len(spec), size=draws)], group
+        return [spec[int(i)] for i in rng.integers(0, len(spec), size=draws)]
     if not isinstance(spec, list) or len(spec) != 2:
         what = "[low, high]" if kind == "uniform" else "[mean, standard deviation]"
         raise ConfigError(f"{where}.{kind}", f"expected {what}, got {_given(spec)}", what)
@@ -215,7 +224,7 @@ def _expand_axis(key: str, raw: Any) -> tuple[list[Any], str | None]:
         if np.any(b < 0):
             raise ConfigError(f"{where}.normal", f"standard deviation {spec[1]!r} < 0", "a standard deviation >= 0")
         vals = rng.normal(a, b, size=shape)
-    return [_plain(v) for v in vals], group
+    return [_plain(v) for v in vals]
 
 
 def _combine(axes: dict[str, list[Any]], groups: dict[str, str | None], mode: str) -> list[dict[str, Any]]:

@@ -10,6 +10,7 @@ the executor's own start-up (Ray's ~5-10 s) is reported beside it.
 from __future__ import annotations
 
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +22,11 @@ __all__ = ["measure_throughput", "format_throughput"]
 
 
 def measure_throughput(
-    points: int = 4, duration: float = 1.0, workers: tuple[int, ...] = (1, 2), ray: bool = True, say=None
+    points: int = 4,
+    duration: float = 1.0,
+    workers: tuple[int, ...] = (1, 2),
+    ray: bool = True,
+    say: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     """{"config": {...}, "results": [{"executor", "workers", "runs", "busy_s", "start_s", "runs_per_min"}]}."""
     say = say or (lambda msg: None)
