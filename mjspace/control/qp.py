@@ -10,6 +10,7 @@ on a solver.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -38,7 +39,7 @@ class QPController:
                 f"{len(tasks)} task pieces in [{', '.join(p.name for p in self.pieces)}]",
                 "exactly one, e.g. 'closed_chain'",
             )
-        self.task_piece = tasks[0]
+        self.task_piece: Any = tasks[0]  # has relaxation(x, qp, terms) (ClosedChainTask)
         self.needs_gradient = any(p.needs_gradient for p in self.pieces)
         self.backend = backend
         self._build = QPBuilder(self.pieces, task.chain.n)

@@ -9,6 +9,7 @@ form; they agree to round-off (tests).
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -191,7 +192,32 @@ class ChainState:
         "Jm",
     )
 
-    def __init__(self):
+    base_p: np.ndarray
+    base_R: np.ndarray
+    frames: np.ndarray
+    ee_p: np.ndarray
+    ee_R: np.ndarray
+    target_p: np.ndarray
+    target_R: np.ndarray
+    S: np.ndarray
+    Xi: np.ndarray
+    H: np.ndarray
+    LI: np.ndarray
+    K: np.ndarray
+    Js: np.ndarray
+    T6: np.ndarray
+    Te: np.ndarray
+    J: np.ndarray
+    r: np.ndarray
+    GT: np.ndarray
+    JJt: Any  # None until filled on demand
+    L: Any  # None until filled on demand
+    Z: Any  # None until filled on demand
+    Y: Any  # None until filled on demand
+    M: Any  # None until filled on demand
+    Jm: Any  # None until filled on demand
+
+    def __init__(self) -> None:
         self.JJt = self.L = self.Z = self.Y = self.M = self.Jm = None
 
 

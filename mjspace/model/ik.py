@@ -148,7 +148,7 @@ def grasp_configuration(
     if key in _CACHE:
         theta, worst = _CACHE[key]
         return theta.copy(), worst
-    q = check_unit_quat(target_quat, "target_quat")
+    q = check_unit_quat(np.asarray(target_quat, dtype=float), "target_quat")
     target_pos = np.asarray(target_pos, dtype=float)
     if target_pos.shape != (3,) or not np.all(np.isfinite(target_pos)):
         raise ValueError(f"target_pos must be 3 finite numbers [m], got {target_pos}")

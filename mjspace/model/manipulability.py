@@ -65,7 +65,7 @@ class ManipulabilityModel:
 
     def matrix(self, base_p: npt.ArrayLike, base_R: npt.ArrayLike, theta: npt.ArrayLike) -> np.ndarray:
         """M (B, 6, 6) at a batch of configurations."""
-        kin = self.chain.fk(base_p, base_R, theta)
+        kin = self.chain.fk(np.asarray(base_p, float), np.asarray(base_R, float), np.asarray(theta, float))
         Jb, Jm = self.chain.jacobians(kin)
         mm = self.momentum.matrices(kin)
         J = generalized_jacobian(Jb, Jm, mm)
@@ -82,7 +82,10 @@ class ManipulabilityModel:
     ) -> np.ndarray:
         """The index (B,) at a batch of configurations."""
         M = self.matrix(base_p, base_R, theta)
-        return index_w(M) if index == "mw" else index_s(M, u)
+        if index == "mw":
+            return index_w(M)
+        assert u is not None, "m^s needs a direction u"
+        return index_s(M, u)
 
     def gradient(
         self,

@@ -141,7 +141,7 @@ class MomentumModel:
         self, kin: Kinematics, xdot_b: np.ndarray, thetadot: np.ndarray, point: npt.ArrayLike | None = None
     ) -> np.ndarray:
         """Total [P; L] (B, 6) for base twist (B, 6) and joint rates (B, n)."""
-        mm = self.matrices(kin, point)
+        mm = self.matrices(kin, None if point is None else np.asarray(point, dtype=float))
         return np.einsum("bij,bj->bi", mm.H_b, xdot_b) + np.einsum("bij,bj->bi", mm.H_m, thetadot)
 
 

@@ -24,6 +24,7 @@ from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -196,7 +197,7 @@ def run_spec(spec: RunSpec, root: str | Path, model_path: str | Path | None = No
 
     t0 = time.perf_counter()
     out_dir = Path(root) / spec.key
-    rec = {
+    rec: dict[str, Any] = {
         "key": spec.key,
         "spec": asdict(spec),
         "out_dir": str(out_dir),

@@ -50,7 +50,7 @@ def norm_final(s: Mapping | None, index: str) -> float | None:
 
 def is_ok(s: Mapping | None) -> bool:
     """The run completed and is valid."""
-    return bool(s) and s.get("ended") == "completed" and bool(s.get("valid"))
+    return s is not None and bool(s) and s.get("ended") == "completed" and bool(s.get("valid"))
 
 
 def why_not(key: str, s: Mapping | None) -> str:

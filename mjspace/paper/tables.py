@@ -140,7 +140,7 @@ def ablation_table(
 def runs_table(
     summaries: Mapping[str, Mapping],
     extras: Mapping[str, Mapping] | None = None,
-    walls: Mapping[str, float] | None = None,
+    walls: Mapping[str, float | None] | None = None,
 ) -> list[dict]:
     """One row per run: how it ended, validity, the momentum-validation verdict and which checks failed."""
     rows = []

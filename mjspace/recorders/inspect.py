@@ -45,7 +45,9 @@ def _scan(path: Path) -> dict[str, Any]:
     from mcap.records import Attachment, Channel, Message, Metadata, Schema
     from mcap.stream_reader import StreamReader
 
-    schemas, channels, counts = {}, {}, Counter()
+    schemas: dict = {}
+    channels: dict = {}
+    counts: Counter = Counter()
     t_min = t_max = None
     attachments, metadata = [], []
     truncated = False
@@ -138,7 +140,7 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
-def _size(n: int) -> str:
+def _size(n: float) -> str:
     for unit in ("B", "KB", "MB", "GB"):
         if n < 1024 or unit == "GB":
             return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"

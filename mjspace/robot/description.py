@@ -120,7 +120,8 @@ def _rod_com(next_row: DHRow) -> tuple[float, float, float]:
     """
     ca, sa = np.cos(next_row.alpha), np.sin(next_row.alpha)
     p = np.array([next_row.a, -sa * next_row.d, ca * next_row.d])
-    return tuple(float(x) for x in 0.5 * p)
+    x, y, z = (float(v) for v in 0.5 * p)
+    return x, y, z
 
 
 def _table1_arm(name: str, sign: float, grasp: np.ndarray) -> Arm:
@@ -144,7 +145,7 @@ def _table1_arm(name: str, sign: float, grasp: np.ndarray) -> Arm:
     coms = [(0.0, 0.0, 0.0)] * 7
     coms[1] = _rod_com(dh[2])  # link 2 spans d_3 = 1.450 m
     coms[3] = _rod_com(dh[4])  # link 4 spans d_5 = 1.290 m
-    links = tuple(Link(float(m), tuple(map(float, I)), c) for m, I, c in zip(masses, inertias, coms))
+    links = tuple(Link(float(m), (float(I[0]), float(I[1]), float(I[2])), c) for m, I, c in zip(masses, inertias, coms))
     return Arm(name=name, dh=dh, links=links, grasp=np.asarray(grasp, dtype=float))
 
 
@@ -157,7 +158,8 @@ def _box_size(mass: float, inertia: tuple[float, float, float]) -> tuple[float, 
     """Half extents of the uniform box with this mass and principal inertia [m]."""
     Ixx, Iyy, Izz = inertia
     sq = 6.0 / mass * np.array([Iyy + Izz - Ixx, Ixx + Izz - Iyy, Ixx + Iyy - Izz])
-    return tuple(float(x) for x in 0.5 * np.sqrt(sq))
+    x, y, z = (float(v) for v in 0.5 * np.sqrt(sq))
+    return x, y, z
 
 
 def paper_robot() -> Robot:

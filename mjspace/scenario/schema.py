@@ -28,7 +28,10 @@ __all__ = [
 INTEGRATORS = names.INTEGRATORS
 
 
-def num(x: float) -> str:
+def num(x: float | None) -> str:
+    """A bound as written in messages: integers without a decimal point."""
+    if x is None:
+        return "none"
     return repr(int(x)) if float(x).is_integer() and abs(x) < 1e15 else repr(x)
 
 

@@ -113,7 +113,7 @@ def _check_value(v: Any, field: str, spec: Spec, source: str) -> Any:
     if spec.kind == "int":
         if isinstance(v, bool) or not isinstance(v, int):
             raise ConfigError(field, f"expected a whole number, got {_given(v)}{_where(source)}", spec.valid(name))
-        if not spec.lo <= v <= spec.hi:
+        if spec.lo is None or spec.hi is None or not spec.lo <= v <= spec.hi:
             raise ConfigError(field, f"{v!r} is out of range{_where(source)}", spec.valid(name))
         return int(v)
     if spec.kind == "bool":

@@ -17,6 +17,7 @@ from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -53,11 +54,9 @@ class Trace:
         return len(self.rows.get("time", []))
 
     def save(self, path: Path) -> None:
-        np.savez_compressed(
-            path,
-            **{k: np.asarray(v) for k, v in self.rows.items() if k != "status"},
-            status=np.asarray(self.rows.get("status", []), dtype=str),
-        )
+        arrays: dict[str, Any] = {k: np.asarray(v) for k, v in self.rows.items() if k != "status"}
+        arrays["status"] = np.asarray(self.rows.get("status", []), dtype=str)
+        np.savez_compressed(path, **arrays)
 
 
 @dataclass

@@ -58,7 +58,7 @@ def model_report(
         h_mj = np.concatenate([m.body_subtreemass[b] * d.subtree_linvel[b], d.subtree_angmom[b]])
         mm = mom.matrices(kin, point=d.subtree_com[b][None])
         h = mm.H_b[0] @ st.base_twist + mm.H_m[0] @ st.thetadot
-        mom_err = max(mom_err, np.linalg.norm(h - h_mj) / np.linalg.norm(h_mj))
+        mom_err = max(mom_err, float(np.linalg.norm(h - h_mj) / np.linalg.norm(h_mj)))
     ok = fk_err <= FK_TOL and mom_err <= MOMENTUM_TOL
     lines = [
         f"model: {plant.model_path} (sha256 {plant.model_hash})",

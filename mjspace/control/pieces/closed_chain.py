@@ -56,6 +56,7 @@ class ClosedChainTask(Piece):
         self.m = 6 * task.eval.N  # equality rows
         self.ni = self.m - 6  # internal-motion directions
         self._G: np.ndarray | None = None  # the G the cached columns belong to
+        self._free: bool | None = None  # and the free-rotation flag
 
     def variables(self) -> dict[str, int]:
         return {"s+": 6, "s-": 6, "n+": self.ni, "n-": self.ni}
