@@ -23,6 +23,7 @@ import traceback
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -31,6 +32,7 @@ from ..scenario.settings import Scenario
 from ..sim.runner import RunOutcome
 from ..sweep.executors import Executor
 from ..sweep.point import PointTask
+from ..sweep.spec import SweepPoint
 from .diagnostics import controller_base_twist, min_max_rate, run_extras
 from .stretch import stretch_sweep
 
@@ -159,8 +161,6 @@ def _scenario_of(spec: RunSpec) -> Scenario:
 
 def _point(spec: RunSpec, index: int):
     """The sweep point of a spec."""
-    from ..sweep import SweepPoint
-
     sc = _scenario_of(spec)
     over = spec.override_dict()
     if spec.grasp == "second":
@@ -186,7 +186,9 @@ def paper_post(task: PointTask, outcome: RunOutcome | None, error: str | None, w
     """The sweep's post-run hook for the paper's points (runs in the worker, beside the run):
     report_extra.json (the record without the summary: spec, wall time, traceback, and the
     trace-derived quantities of :func:`_extra`) and report_extra.npz."""
-    spec = RunSpec(**{k: tuple(tuple(x) for x in v) if k == "overrides" else v for k, v in task.meta["spec"].items()})
+    meta: dict[str, Any] = dict(task.meta["spec"])
+    meta["overrides"] = tuple(tuple(x) for x in meta.get("overrides", ()))
+    spec = RunSpec(**meta)
     out_dir = Path(task.out_root) / task.run_dir
     out_dir.mkdir(parents=True, exist_ok=True)
     rec = _record_of(spec, out_dir, None, error if outcome is None or error else None, wall)
@@ -270,7 +272,8 @@ def run_all(
     root.mkdir(parents=True, exist_ok=True)
     log = log or (lambda msg: None)
     records: dict = {}
-    points, by_index = [], {}
+    points: list[SweepPoint] = []
+    by_index: dict[int, RunSpec] = {}
     for s in specs:
         try:
             points.append(_point(s, len(points)))

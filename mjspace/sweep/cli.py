@@ -79,7 +79,7 @@ def _run(argv: list[str]) -> int:
     import os
 
     from .driver import Progress, run_sweep
-    from .executors import LocalPool, RayExecutor
+    from .executors import Executor, LocalPool, RayExecutor
     from .spec import load_sweep
 
     args = _run_parser().parse_args(argv)
@@ -91,6 +91,7 @@ def _run(argv: list[str]) -> int:
     source = Path(spec.source)
     if args.out.exists() and not args.out.is_dir():
         raise ConfigError("--out", f"{str(args.out)!r} is not a folder", "a folder (created if missing)")
+    ex: Executor
     if args.ray is None:
         ex = LocalPool(args.jobs or os.cpu_count() or 1)
     else:

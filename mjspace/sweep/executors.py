@@ -112,7 +112,7 @@ def _worker_main(conn) -> None:
             return
         fn, arg = msg
         try:
-            out = (True, fn(arg), None)
+            out: tuple[bool, Any, str | None] = (True, fn(arg), None)
         except BaseException:  # noqa: BLE001 - sent back, the worker lives on
             out = (False, None, traceback.format_exc())
         try:
@@ -131,7 +131,7 @@ class LocalPool(Executor):
             raise ConfigError("--jobs", f"{jobs} is not a positive integer", ">= 1")
         self.capacity = int(jobs)
         self._workers: list[dict[str, Any]] = []
-        self._ctx = None
+        self._ctx: Any = None  # the spawn context, made in start()
 
     def _spawn(self) -> dict[str, Any]:
         parent, child = self._ctx.Pipe()
@@ -239,7 +239,7 @@ class RayExecutor(Executor):
         self.address, self.num_cpus, self.jobs = address, num_cpus, jobs
         self._refs: dict[Any, Any] = {}
         self._owned = False
-        self._ray = None
+        self._ray: Any = None  # the ray module, imported in start()
 
     def start(self) -> None:
         try:

@@ -55,7 +55,7 @@ def swept_fields(rows: list[dict], axes: list[str]) -> list[str]:
     for a in axes:
         if a == "controller.method":
             continue
-        vals = [r.get(a) for r in rows if r.get(a) is not None]
+        vals: list[Any] = [r.get(a) for r in rows if r.get(a) is not None]
         if vals and isinstance(vals[0], list):
             for i in range(len(vals[0])):
                 if len({round(_num(v[i]), 12) for v in vals}) > 1:

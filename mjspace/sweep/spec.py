@@ -173,6 +173,7 @@ def _range_values(where: str, raw: dict, spec: Any) -> list[Any]:
             "a range needs exactly one of num or step",
             "num = N (N values, both ends included) or step = S (low, low + S, ... <= high)",
         )
+    vals: np.ndarray
     if "num" in raw:
         vals = np.linspace(lo, hi, _int(raw["num"], f"{where}.num"))
     else:

@@ -39,7 +39,7 @@ def measure_throughput(
         }
     )
     n = len(spec.points)
-    results = []
+    results: list[dict[str, Any]] = []
     configs: list[tuple[str, int]] = [("pool", w) for w in workers]
     if ray:
         try:
