@@ -255,6 +255,10 @@ class RayExecutor(Executor):
             }
             if self.address is None:
                 kw["num_cpus"] = self.num_cpus or os.cpu_count() or 1
+                # Ray starts its workers 15 nicer than the driver by default; on a machine shared
+                # with other work that starves them (measured: a 1 s run took minutes at load 20),
+                # so a local instance runs them at the driver's priority, as the pool's workers are.
+                os.environ.setdefault("RAY_worker_niceness", "0")
             try:
                 ray.init(address=self.address, **kw)
             except (ConnectionError, ValueError, RuntimeError) as exc:
