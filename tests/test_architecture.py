@@ -118,3 +118,9 @@ def test_public_functions_are_typed():
                 if missing:
                     bad.append(f"{path.relative_to(PKG.parent)}:{node.lineno} {node.name}: {', '.join(missing)}")
     assert not bad, "\n".join(bad)
+
+
+def test_the_top_level_exports_resolve():
+    import mjspace
+
+    assert [n for n in mjspace.__all__ if getattr(mjspace, n, None) is None] == []

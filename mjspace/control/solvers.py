@@ -8,6 +8,8 @@ with the state never rebuild the workspace) and warm-starts from the previous so
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import osqp
 import scipy.sparse as sp
@@ -34,7 +36,9 @@ class OsqpSolver:
     def __init__(self, eps: float, polishing: bool = True):
         self.eps = eps  # eps_abs = eps_rel
         self.polishing = polishing
-        self.solver = None
+        self.solver: Any = None  # osqp.OSQP once set up
+        self._shape: tuple[int, ...] = ()  # the constraint matrix's shape at setup
+        self._P = np.zeros(0)
 
     def solve(self, qp: QPProblem) -> Solution:
         A_rows = np.vstack([qp.A_eq, qp.A_in]) if qp.A_in.shape[0] else qp.A_eq
@@ -106,7 +110,9 @@ class DaqpSolver:
         except ImportError:
             raise ConfigError("controller.solver", "daqp is not installed", "osqp, or pip install daqp") from None
         self.daqp = daqp
-        self.model = None
+        self.model: Any = None  # daqp.Model once set up
+        self._shape: tuple[int, ...] = ()
+        self._P = np.zeros(0)
 
     def solve(self, qp: QPProblem) -> Solution:
         me, mi, nv = qp.A_eq.shape[0], qp.A_in.shape[0], qp.nv

@@ -413,6 +413,7 @@ class ChainEvaluator:
         g_xb = np.zeros(6)
         J, Y, Z = st.J, st.Y, st.Z
         if index == "ms":
+            assert u is not None, "m^s needs a direction u"
             Mu = M @ u
             s = float(u @ Mu)
             m = s**-0.5

@@ -298,7 +298,7 @@ def reproduce(
     durations: dict | None = None,
     duration_scale: float = 1.0,
     alphas: tuple[float, ...] | None = None,
-    readings: tuple[str, ...] | tuple[Reading, ...] = READINGS,
+    readings: tuple[Reading, ...] = READINGS,
     sweep: bool = True,
     log: Callable[[str], None] | None = None,
     argv: list[str] | None = None,

@@ -72,15 +72,15 @@ def _continuation(
             h = min(dx, 1.5 * h)
         else:
             h *= 0.5
-    xs, ths = np.array(xs), np.array(ths)
-    B = len(xs)
-    M = manip.matrix(np.zeros((B, 3)), np.broadcast_to(np.eye(3), (B, 3, 3)), ths)
+    X, TH = np.array(xs), np.array(ths)
+    B = len(X)
+    M = manip.matrix(np.zeros((B, 3)), np.broadcast_to(np.eye(3), (B, 3, 3)), TH)
     from ..model.manipulability import index_s, index_w
 
-    kin = chain.fk(np.zeros((B, 3)), np.broadcast_to(np.eye(3), (B, 3, 3)), ths)
+    kin = chain.fk(np.zeros((B, 3)), np.broadcast_to(np.eye(3), (B, 3, 3)), TH)
     _, Jm = chain.jacobians(kin)
     smin = np.linalg.svd(Jm, compute_uv=False)[:, -1]
-    return xs, ths, index_w(M), index_s(M, u), smin, x + h
+    return X, TH, index_w(M), index_s(M, u), smin, x + h
 
 
 def _min_norm_sweep(chain, x_start: float, coarse: float, tol: float, log: list) -> tuple[list, list, float, float]:
@@ -89,7 +89,8 @@ def _min_norm_sweep(chain, x_start: float, coarse: float, tol: float, log: list)
     from ..errors import UnreachableError
     from ..model.ik import grasp_configuration
 
-    xs, ths = [], []
+    xs: list = []
+    ths: list = []
     x = x_start
     x_fail = None
     while x < 8.0:
