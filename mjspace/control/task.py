@@ -29,7 +29,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.linalg import lapack
 
-from ..model.evaluator import ChainEvaluator
+from ..model.evaluator import ChainEvaluator, ChainState
 from ..model.kinematics import ChainModel
 from ..model.lie import mat_to_quat
 from ..model.manipulability import ManipulabilityModel, reference_gradient
@@ -56,8 +56,8 @@ class TaskTerms:
     sigma_min: float  # smallest singular value of J
     damping: float  # lambda^2 added to J J^T in pseudoinverses (0: none)
     free_rotation: bool  # True when only the target position is tracked
-    Hb: np.ndarray = field(repr=False, default=None)
-    Hm: np.ndarray = field(repr=False, default=None)
+    Hb: np.ndarray | None = field(repr=False, default=None)
+    Hm: np.ndarray | None = field(repr=False, default=None)
 
 
 @dataclass
@@ -91,18 +91,20 @@ class TaskModel:
         self.w_diag = self.manip.w_diag
         self.gain = float(settings.feedback_gain)
         self.eval = ChainEvaluator(chain, self.momentum, self.rate_limit)
-        self._u = None
-        self._G_key = None  # the last goal attitude, and its G
-        self.last_state = None  # the ChainState of the last terms() call
+        self._u: np.ndarray | None = None  # the last task direction
+        self._G_key: bytes | None = None  # the last goal attitude, and its G
+        self.last_state: ChainState | None = None  # the ChainState of the last terms() call
 
     def direction(self, twist_des: np.ndarray) -> np.ndarray:
         """Task direction u for m^s: the desired target twist, normalised (kept when it vanishes)."""
         nrm = math.sqrt(float(twist_des @ twist_des))
+        u = self._u
         if nrm > 1e-12:
-            self._u = twist_des / nrm
-        if self._u is None:
-            self._u = np.array([1.0, 0, 0, 0, 0, 0])
-        return self._u
+            u = twist_des / nrm
+        if u is None:
+            u = np.array([1.0, 0, 0, 0, 0, 0])
+        self._u = u
+        return u
 
     def terms(
         self,
@@ -145,7 +147,7 @@ class TaskModel:
         grad = None
         if need_gradient:
             if s.gradient == "reference":
-                grad = self.reference_rate_gradient(base_pos, base_R, theta, Hb, Hm, u)
+                grad = self.reference_rate_gradient(base_pos, base_R, np.asarray(theta, dtype=float), Hb, Hm, u)
             else:
                 grad = ev.rate_gradient(st, s.index, u)[1]
             if s.normalize_gradient and m > 0:

@@ -153,6 +153,7 @@ class Plant:
         d.ctrl[:] = 0.0
         if thetadot is not None:
             Rb, Rt = quat_to_mat(np.asarray(base_quat, float)), quat_to_mat(np.asarray(target_quat, float))
+            base_twist, target_twist = np.asarray(base_twist, float), np.asarray(target_twist, float)
             d.qvel[self.base_dof : self.base_dof + 3] = base_twist[:3]
             d.qvel[self.base_dof + 3 : self.base_dof + 6] = Rb.T @ base_twist[3:]  # inertial -> body
             d.qvel[self.joint_dof] = thetadot
