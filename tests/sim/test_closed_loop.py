@@ -91,12 +91,12 @@ def test_a_tilted_target_attitude_is_grasped_and_held(tmp_path):
     """trajectory.attitude (a rotation vector): the plant starts with the target at that attitude,
     the grasp is exact there, and the pseudoinverse holds it (same budget as the level circle)."""
     from mjspace.model.lie import quat_to_mat, so3_exp
-    from mjspace.sim.loop import Simulation
+    from mjspace.sim.factory import build_simulation
 
     w = [0.1, -0.15, 0.2]  # [rad], 0.27 rad about a skew axis
     sc = with_overrides(load_scenario("circle"), **FEASIBLE, **{"controller.method": "pi", "trajectory.duration": 0.3,
                                                                 "trajectory.attitude": w})
-    sim = Simulation(sc)
+    sim = build_simulation(sc)
     np.testing.assert_allclose(quat_to_mat(sim.reference.quat), so3_exp(np.array(w)), atol=1e-15)
     assert sim.grasp_residual < 1e-10
     sim.reset()
