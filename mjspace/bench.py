@@ -10,7 +10,7 @@ the machine is shared and noisy; compare ratios, not absolute numbers, across ma
 - reference step: the same step with the paper's 42 sequential central differences
   (``gradient = "reference"``); ``speedup`` = reference / fast, same solver.
 - OSQP and DAQP solve times on the same sequence of QPs, each warm-started along it.
-- ``mj_step`` of the plant (the scenario's RK4 on mjcf/scene.xml): the floor.
+- ``mj_step`` of the plant (the scenario's RK4 on mjspace/assets/scene.xml): the floor.
 - closed-loop real-time factor (sim time / wall time) with the logs off and on (MCAP + Rerun).
 - a peer: one mink differential-IK step (two FrameTasks, a PostureTask, a 0.5 rad/s
   VelocityLimit, daqp through qpsolvers) on the same model, if mink is installed.

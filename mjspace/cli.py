@@ -1,8 +1,10 @@
 """The `mjspace` command.
 
-Exit status: 0 success; 1 the run stopped on a fault, tore its welds, or failed
-validation; 2 bad input (unknown scenario, malformed or out-of-range value, missing
-model); 130 interrupted. Errors print one paragraph and no traceback (`--debug` shows it).
+Exit status: 0 PASS; 1 FAIL: a run (or a validated run folder) that did not complete,
+faulted, tore its welds or failed a validation check, or a model that disagrees; 2 bad
+input (unknown scenario, malformed or out-of-range value, a model that is not the
+analytical model's robot, a missing, corrupt or truncated file, an unwritable --out);
+130 interrupted. Errors print one paragraph and no traceback (`--debug` shows it).
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ import json
 import sys
 from pathlib import Path
 
-from .errors import ConfigError, MjspaceError, ModelError, QuaternionError, UnreachableError
+from .errors import ConfigError, LogError, MjspaceError, ModelError, QuaternionError, UnreachableError
 
 __all__ = ["main"]
 
@@ -26,6 +28,26 @@ class _Parser(argparse.ArgumentParser):
         raise ConfigError("command line", message, f"see `{self.prog} --help`")
 
 
+def _version() -> str:
+    from importlib import metadata
+
+    try:
+        return metadata.version("mjspace")
+    except metadata.PackageNotFoundError:  # running from a source tree that was never installed
+        return "unknown (not installed)"
+
+
+def _quiet_stdout() -> None:
+    """Point stdout at /dev/null so the interpreter's final flush does not complain about the pipe."""
+    import os
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
+
+
 def _scenario_help() -> str:
     from .scenario_io import scenario_names
 
@@ -35,11 +57,12 @@ def _scenario_help() -> str:
 def _build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="mjspace", description="Cooperative manipulation by free-floating multi-arm space robots.")
     p.add_argument("--debug", action="store_true", help="show tracebacks")
+    p.add_argument("--version", action="version", version=f"mjspace {_version()}")
     sub = p.add_subparsers(dest="command", parser_class=_Parser)
 
-    m = sub.add_parser("model", help="check the MJCF against the analytical model; --write regenerates mjcf/")
-    m.add_argument("-w", "--write", action="store_true", help="regenerate mjcf/space_robot.xml and scene.xml")
-    m.add_argument("--model", type=Path, default=None, help="MJCF file (default: mjcf/scene.xml)")
+    m = sub.add_parser("model", help="check the MJCF against the analytical model; --write regenerates mjspace/assets/")
+    m.add_argument("-w", "--write", action="store_true", help="regenerate mjspace/assets/space_robot.xml and scene.xml")
+    m.add_argument("--model", type=Path, default=None, help="MJCF file (default: the packaged scene.xml)")
 
     r = sub.add_parser("run", help="simulate a scenario and write a run folder",
                        description=f"Simulate a scenario. Scenarios: {_scenario_help()}, or a path to a .toml file.")
@@ -55,13 +78,16 @@ def _build_parser() -> argparse.ArgumentParser:
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="any scenario field, e.g. --set controller.feedback_gain=8 (TOML value syntax)")
     r.add_argument("--out", type=Path, help="run folder (default: runs/<scenario>-<controller>-<UTC time>)")
+    r.add_argument("--overwrite", action="store_true", help="replace the run in --out if it holds one")
     r.add_argument("--no-mcap", action="store_true", help="do not write run.mcap")
     r.add_argument("--no-rerun", action="store_true", help="do not write run.rrd")
-    r.add_argument("--model", type=Path, default=None, help="MJCF file (default: mjcf/scene.xml)")
+    r.add_argument("--model", type=Path, default=None, help="MJCF file (default: the packaged scene.xml); it must "
+                   "describe the analytical model's robot (checked before the run)")
     r.add_argument("--quiet", action="store_true", help="no progress output")
 
-    v = sub.add_parser("validate", help="momentum-conservation verdict for a run folder or a scenario")
-    v.add_argument("target", help="a run folder (with timeseries.npz) or a scenario name / .toml file")
+    v = sub.add_parser("validate", help="recompute a run's momentum and welds from its logged states; the verdict")
+    v.add_argument("target", help="a run folder (timeseries.npz and/or run.mcap), a .mcap file, or a scenario "
+                   "name / .toml file to run and validate")
     v.add_argument("--duration", type=float, help="[s], when running a scenario")
     v.add_argument("--controller", choices=["qp", "pi", "gp"])
     v.add_argument("--json", action="store_true", help="print the checks as JSON")
@@ -108,25 +134,51 @@ def _scenario_from_args(args):
 
 def _cmd_run(args) -> int:
     from .plant import DEFAULT_MODEL
-    from .runner import execute
+    from .runner import execute, prepare_out_dir
 
     sc = _scenario_from_args(args)
-    outcome = execute(sc, args.out, mcap=not args.no_mcap, rerun=not args.no_rerun, progress=not args.quiet,
+    out_dir = prepare_out_dir(sc, args.out, overwrite=args.overwrite)
+    outcome = execute(sc, out_dir, mcap=not args.no_mcap, rerun=not args.no_rerun, progress=not args.quiet,
                       model_path=args.model or DEFAULT_MODEL)
     s = outcome.summary
     print(_run_report(outcome.out_dir, s))
-    if s["ended"] == "interrupted":
+    return _exit_code(s["ended"], s["verdict"])
+
+
+def _exit_code(ended: str, verdict: str) -> int:
+    if ended == "interrupted":
         return EXIT_INTERRUPTED
-    return EXIT_OK if s["valid"] else EXIT_FAIL
+    return EXIT_OK if verdict == "PASS" else EXIT_FAIL
+
+
+def _relaxed_line(s: dict) -> str | None:
+    """When the QP relaxed the task: what that means, with the feasibility figure and the max error."""
+    so, tr, jr = s["solver"], s["tracking"], s["joint_rates"]
+    n, steps = so["relaxed_steps"], max(s["steps"] - 1, 1)  # the last step commands nothing
+    if not n:
+        return None
+    feas = so.get("feasibility")
+    share = (f"{100 * feas['fraction_infeasible_at_limit']:.0f} % of the steps (linear program)" if feas else
+             f"{100 * n / steps:.0f} % of the steps ({n} of {steps} relaxed)")
+    task = "full-pose" if s["parameters"]["trajectory"]["pose"] == "full" else "position"
+    return (f"note: the {jr['limit']:g} rad/s rate limit cannot meet the {task} task on {share}, so the target "
+            f"was slowed there: max target position error {_mm(tr['position_m']['max'])} mm")
 
 
 def _run_report(out_dir: Path, s: dict) -> str:
     m, tr, jr, so, t = s["manipulability"], s["tracking"], s["joint_rates"], s["solver"], s["timing"]
+    stop = s.get("stopped_at")
     lines = [
+        f"ended: {s['ended']}" + (f" at step {stop['step']} (t = {stop['time']:.3f} s): {stop['cause']}"
+                                  if stop else ""),
+        f"verdict: {s['verdict']}",
+        *(f"  failed: {f}" for f in s["failed"]),
+    ]
+    relaxed = _relaxed_line(s)
+    if relaxed:
+        lines.append(relaxed)
+    lines += [
         f"run folder: {out_dir}",
-        f"ended: {s['ended']}" + (f" at step {s['stopped_at']['step']} (t = {s['stopped_at']['time']:.3f} s): "
-                                  f"{s['stopped_at']['cause']}" if s.get("stopped_at") else ""),
-        f"valid: {s['valid']}" + ("" if s["valid"] else f" ({s['invalid_reason']})"),
         f"{m['index']}: initial {m.get('initial', float('nan')):.4g}, final {m.get('final', float('nan')):.4g}, "
         f"mean {m.get('mean', float('nan')):.4g}, final/initial {m.get('final_over_initial') or float('nan'):.4f}",
         f"tracking error: position max {_mm(tr['position_m']['max'])} mm (rms {_mm(tr['position_m']['rms'])} mm), "
@@ -137,8 +189,9 @@ def _run_report(out_dir: Path, s: dict) -> str:
         f"{_num(so['max_equality_miss'])}",
         f"welds: max {_num(s['welds']['max_position_m'])} m, {_num(s['welds']['max_rotation_rad'])} rad; "
         f"momentum: max |P| {_num(s['momentum']['max_abs_P'])} kg m/s, max |L| {_num(s['momentum']['max_abs_L'])} N m s",
-        f"validation: {'pass' if s['validation']['passed'] else 'FAIL'}; wall {t['wall_time_s']:.2f} s, "
-        f"real-time factor {_num(t['real_time_factor'])}, control step median {_num(t['control_step_median_us'])} us",
+        f"validation: {'PASS' if s['validation']['passed'] else 'FAIL'} ({len(s['validation']['checks'])} checks); "
+        f"wall {t['wall_time_s']:.2f} s, real-time factor {_num(t['real_time_factor'])}, control step median "
+        f"{_num(t['control_step_median_us'])} us",
     ]
     return "\n".join(lines)
 
@@ -152,38 +205,34 @@ def _num(x):
 
 
 def _cmd_validate(args) -> int:
-    import numpy as np
-
-    from .validation import format_checks, validate_trace
+    from .replay import validate_run
 
     target = Path(args.target)
-    if target.is_dir():
-        ts = target / "timeseries.npz"
-        if not ts.exists():
-            raise ConfigError("target", f"{target} has no timeseries.npz", "a run folder written by `mjspace run`")
-        rows = dict(np.load(ts))
-        source = str(target)
+    if target.is_dir() or not _is_scenario(args.target):
+        result = validate_run(target)
+        ended = result.ended
     else:
+        import tempfile
+
         from .runner import execute
 
         args.scenario = args.target
         args.set = []
         sc = _scenario_from_args(args)
-        import tempfile
-
         with tempfile.TemporaryDirectory() as tmp:
             outcome = execute(sc, Path(tmp) / "run", mcap=False, rerun=False)
-        rows = outcome.result.trace.rows
-        source = f"scenario {sc.name} ({sc.controller.method}, {sc.trajectory.duration} s)"
-    checks = validate_trace(rows)
-    ok = all(c.passed for c in checks)
-    if args.json:
-        print(json.dumps({"source": source, "passed": ok, "checks": [c.to_dict() for c in checks]}, indent=2))
-    else:
-        print(f"validation of {source}")
-        print(format_checks(checks))
-        print(f"verdict: {'PASS' if ok else 'FAIL'}")
-    return EXIT_OK if ok else EXIT_FAIL
+            result = validate_run(outcome.out_dir)
+            result.run_dir = Path(f"scenario {sc.name} ({sc.controller.method}, {sc.trajectory.duration} s)")
+        ended = outcome.summary["ended"]
+    print(json.dumps(result.to_dict(), indent=2) if args.json else result.format())
+    return _exit_code(ended, result.verdict)
+
+
+def _is_scenario(text: str) -> bool:
+    """A validate target meant as a scenario: a packaged name or a .toml file (else: a run folder)."""
+    from .scenario_io import scenario_names
+
+    return text in scenario_names() or text.endswith(".toml")
 
 
 def _cmd_model(args) -> int:
@@ -196,7 +245,7 @@ def _cmd_model(args) -> int:
             print(f"wrote {path}")
     text, ok = model_report(args.model)
     print(text)
-    return EXIT_OK if ok else EXIT_FAIL
+    return EXIT_OK if ok else EXIT_FAIL  # the comparison is this command's check
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -228,6 +277,7 @@ def main(argv: list[str] | None = None) -> int:
             from .inspect_run import inspect
 
             print(inspect(args.path))
+            sys.stdout.flush()  # a closed pipe shows here, inside the handler below
             return EXIT_OK
         if args.command == "bench":
             from .bench import main as bench_main
@@ -238,7 +288,10 @@ def main(argv: list[str] | None = None) -> int:
 
             return paper_main(args.rest)
         raise ConfigError("command", f"unknown command {args.command!r}", "model, run, validate, inspect, bench, paper")
-    except (ConfigError, ModelError, UnreachableError, QuaternionError) as exc:
+    except BrokenPipeError:  # `mjspace inspect RUN | head -1`: the reader left; say nothing
+        _quiet_stdout()
+        return EXIT_OK
+    except (ConfigError, ModelError, UnreachableError, QuaternionError, LogError) as exc:
         if debug:
             raise
         print(f"mjspace: error: {exc}", file=sys.stderr)

@@ -9,6 +9,7 @@ __all__ = [
     "UnreachableError",
     "QuaternionError",
     "SimulationFault",
+    "LogError",
 ]
 
 
@@ -35,6 +36,10 @@ class ModelError(MjspaceError):
 
 class UnreachableError(MjspaceError):
     """No joint vector puts the end effectors on the requested grasp frames."""
+
+
+class LogError(MjspaceError):
+    """A run folder or log file is missing, corrupt or truncated (the message names the file)."""
 
 
 class QuaternionError(MjspaceError, ValueError):

@@ -26,6 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .validation import FAIL, PASS
+
 __all__ = [
     "RunSpec", "Reading", "READINGS", "PAPER_ALPHAS", "QUICK_ALPHAS", "plan", "run_spec", "run_all",
     "stretch_sweep", "controller_base_twist", "load_trace",
@@ -167,7 +169,7 @@ def run_spec(spec: RunSpec, root: str | Path, model_path: str | Path | None = No
     stand-in with ended = "error" when the run could not start), extra (report_extra.json:
     controller-model base-twist error, the index's trend at the end, relaxed fractions),
     wall_s (the process's wall time for the whole run, setup included), error (traceback or None).
-    `model_path`: the MJCF scene (default: the package's mjcf/scene.xml).
+    `model_path`: the MJCF scene (default: the package's assets/scene.xml).
     """
     from .ik import grasp_configuration
     from .runner import execute
@@ -212,8 +214,8 @@ def run_spec(spec: RunSpec, root: str | Path, model_path: str | Path | None = No
             rec["summary"] = json.loads(summ.read_text())
         else:
             rec["summary"] = {"scenario": spec.scenario, "controller": dict(spec.overrides).get("controller.method"),
-                              "ended": "error", "valid": False,
-                              "invalid_reason": f"{type(exc).__name__}: {exc}",
+                              "ended": "error", "verdict": FAIL,
+                              "failed": [f"{type(exc).__name__}: {exc}"],
                               "parameters": scenario_to_dict(sc) if sc is not None else None}
     rec["wall_s"] = time.perf_counter() - t0
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -474,7 +476,7 @@ def source_hash() -> str:
     import hashlib
 
     pkg = Path(__file__).resolve().parent
-    files = sorted(pkg.rglob("*.py")) + sorted(pkg.rglob("*.toml")) + sorted((pkg.parent / "mjcf").glob("*.xml"))
+    files = sorted(pkg.rglob("*.py")) + sorted(pkg.rglob("*.toml")) + sorted((pkg / "assets").glob("*.xml"))
     h = hashlib.sha256()
     for f in files:
         try:
@@ -590,12 +592,13 @@ def _cost(s: RunSpec) -> float:
 def _dead(s: RunSpec, root: Path, why: str) -> dict:
     return {"key": s.key, "spec": asdict(s), "out_dir": str(Path(root) / s.key), "extra": {}, "wall_s": None,
             "error": why, "summary": {"scenario": s.scenario, "controller": s.override_dict().get("controller.method"),
-                                      "ended": "error", "valid": False, "invalid_reason": why}}
+                                      "ended": "error", "verdict": FAIL, "failed": [why]}}
 
 
 def _line(rec: dict) -> str:
     s = rec["summary"] or {}
     w = rec.get("wall_s")
-    return (f"{rec['key']:<40} {s.get('ended', '?'):<10} valid={s.get('valid')}"
-            + (f" ({s.get('invalid_reason')})" if not s.get("valid") else "")
+    word = s.get("verdict", FAIL)
+    return (f"{rec['key']:<40} {s.get('ended', '?'):<10} {word}"
+            + (f" ({'; '.join(s.get('failed') or [])})" if word != PASS else "")
             + (f"  {w:.1f} s" if w is not None else ""))

@@ -14,7 +14,7 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
-from .errors import MjspaceError
+from .errors import LogError
 
 __all__ = ["inspect", "find_mcap"]
 
@@ -24,10 +24,10 @@ _MAX_SUMMARY_LINES = 40
 
 
 def find_mcap(path: str | Path) -> Path:
-    """The MCAP file meant by a run folder or a file path, or MjspaceError."""
+    """The MCAP file meant by a run folder or a file path, or LogError (exit 2)."""
     p = Path(path)
     if not p.exists():
-        raise MjspaceError(f"{p}: no such file or directory (give a run folder holding {MCAP_NAME}, or an .mcap file)")
+        raise LogError(f"{p}: no such run folder (give a run folder holding {MCAP_NAME}, or an .mcap file)")
     if p.is_dir():
         f = p / MCAP_NAME
         if f.is_file():
@@ -36,7 +36,7 @@ def find_mcap(path: str | Path) -> Path:
         if len(found) == 1:
             return found[0]
         listing = ", ".join(sorted(x.name for x in p.iterdir())[:12]) or "empty"
-        raise MjspaceError(f"{p}: no {MCAP_NAME} in this folder (it holds: {listing})")
+        raise LogError(f"{p}: no {MCAP_NAME} in this folder (it holds: {listing})")
     return p
 
 
@@ -132,15 +132,15 @@ def _size(n: int) -> str:
 
 
 def inspect(path: str | Path) -> str:
-    """A text report of a run's MCAP (and its summary.json); MjspaceError if unreadable."""
+    """A text report of a run's MCAP (and its summary.json); LogError if unreadable."""
     mcap_path = find_mcap(path)
     try:
         with open(mcap_path, "rb") as f:
             magic = f.read(8)
     except OSError as exc:
-        raise MjspaceError(f"{mcap_path}: cannot read: {exc.strerror or exc}") from exc
+        raise LogError(f"{mcap_path}: cannot read: {exc.strerror or exc}") from exc
     if magic != b"\x89MCAP0\r\n":
-        raise MjspaceError(f"{mcap_path}: not an MCAP file (it does not start with the MCAP magic bytes)")
+        raise LogError(f"{mcap_path}: not an MCAP file (it does not start with the MCAP magic bytes)")
 
     info = _read_summary(mcap_path)
     if info is None:

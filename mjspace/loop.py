@@ -23,7 +23,9 @@ from .feasibility import min_max_rate
 from .ik import grasp_configuration
 from .kinematics import ChainModel
 from .lie import quat_to_mat, rotation_error
-from .momentum import MomentumModel, base_twist_from_joint_rates
+from .modelcheck import check_plant
+from .judge import Judge
+from .momentum import base_twist_from_joint_rates
 from .plant import DEFAULT_MODEL, Plant
 from .record import Recorder, RunContext, StepRecord
 from .robot import paper_robot
@@ -51,9 +53,12 @@ class Trace:
     def __len__(self) -> int:
         return len(self.rows.get("time", []))
 
-    def save(self, path: Path) -> None:
+    def save(self, path: Path, mjcf_xml: str | None = None) -> None:
+        """timeseries.npz: every row, and the robot MJCF text (`mjcf_xml`) the plant ran, so the file
+        can be validated on its own (``mjspace validate``)."""
+        extra = {} if mjcf_xml is None else {"mjcf_xml": np.asarray(mjcf_xml)}
         np.savez_compressed(path, **{k: np.asarray(v) for k, v in self.rows.items() if k != "status"},
-                            status=np.asarray(self.rows.get("status", []), dtype=str))
+                            status=np.asarray(self.rows.get("status", []), dtype=str), **extra)
 
 
 @dataclass
@@ -82,6 +87,7 @@ class Simulation:
         self.robot = paper_robot()
         self.chain = ChainModel(self.robot)
         self.plant = Plant(self.robot, model_path, sc.plant.integrator, sc.plant.timestep)
+        check_plant(self.plant, self.robot)  # one robot per run: the plant's MJCF is the model's robot
         dt = float(self.plant.model.opt.timestep)
         ratio = sc.controller.control_period / dt
         self.substeps = int(round(ratio))
@@ -93,8 +99,7 @@ class Simulation:
                               frame=sc.trajectory.frame, pose=sc.trajectory.pose)
         self.controller = make_controller(self.task)
         # The plant's momentum is judged by an analytical model that always has the target.
-        self.judge = MomentumModel(self.chain, include_target=True)
-        self.judge_robot_only = MomentumModel(self.chain, include_target=False)
+        self.judge = Judge(self.chain, controller_has_target=sc.model.include_target)
         p0 = self.reference.position(0.0)
         self.theta0, self.grasp_residual = grasp_configuration(self.chain, p0, self.reference.quat,
                                                                branch=sc.model.grasp_branch)
@@ -118,7 +123,7 @@ class Simulation:
         if peak > 1.0:
             thetadot0 = thetadot0 / peak
         kin = self.chain.fk1(base_p, base_R, self.theta0)
-        xb = base_twist_from_joint_rates(self.judge.matrices(kin), thetadot0[None])[0]
+        xb = base_twist_from_joint_rates(self.judge.with_target.matrices(kin), thetadot0[None])[0]
         Jb, Jm = self.chain.jacobians(kin)
         ee0 = Jb[0, :6] @ xb + Jm[0, :6] @ thetadot0
         v_t = ee0[:3] + np.cross(ee0[3:], p0 - kin.ee_p[0, 0])
@@ -140,29 +145,6 @@ class Simulation:
         # Zero-order hold: the command holds over [t, t + T]; feed forward the mid-interval twist.
         twist = self.reference.twist(t + 0.5 * T)
         return pos, R, twist
-
-    def model_momentum(self, st):
-        """Analytical [P; L] at the plant's state (target with its own measured twist), about the COM,
-        the base twist Eq. 4 predicts, and |H_bc xdot_b| (the scale for relative comparisons)."""
-        kin = self.chain.fk1(st.base_pos, st.base_R, st.theta)
-        robot_only = self.judge_robot_only
-        mm = robot_only.matrices(kin)  # about the origin
-        m_t = self.robot.target.mass
-        I_t = st.target_R @ np.diag(self.robot.target.inertia) @ st.target_R.T
-        com = (robot_only.total_mass * mm.com[0] + m_t * st.target_pos) / (robot_only.total_mass + m_t)
-        h = mm.H_b[0] @ st.base_twist + mm.H_m[0] @ st.thetadot
-        v, w = st.target_twist[:3], st.target_twist[3:]
-        h = h + np.concatenate([m_t * v, I_t @ w + m_t * np.cross(st.target_pos, v)])
-        h[3:] -= np.cross(com, h[:3])  # L about the centre of mass: L_c = L_0 - c x P
-        # Closed-chain prediction of the base twist (Eq. 4, zero momentum), the target rigid with arm 0.
-        mmc = self.judge.matrices(kin)
-        pred = base_twist_from_joint_rates(mmc, st.thetadot[None])[0]
-        scale = float(np.linalg.norm(mmc.H_b[0] @ st.base_twist))  # momentum the base twist carries
-        if self.task.momentum.include_target:
-            pred_ctl = pred
-        else:  # the controller's own reading of Eq. 4 (target left out): what it believes the base does
-            pred_ctl = base_twist_from_joint_rates(self.task.momentum.matrices(kin), st.thetadot[None])[0]
-        return h, pred, scale, pred_ctl
 
     def run(self, recorders: list[Recorder] = (), ctx: RunContext | None = None, progress: bool = False) -> RunResult:
         sc = self.scenario
@@ -228,9 +210,7 @@ class Simulation:
 
     def _record(self, k, st, pos, R, twist, terms, cmd, thetadot_cmd, ctrl_time) -> StepRecord:
         d = self.plant.data
-        h_plant, _ = self.plant.momentum()
-        h_model, pred, scale, pred_ctl = self.model_momentum(st)
-        ep, er = self.plant.weld_violation()
+        fig = self.judge.figures(self.plant)
         if self.scenario.trajectory.frame == "base":
             # tracking is judged relative to the base: the reference is the target pose in the base frame
             Rb = st.base_R
@@ -253,14 +233,15 @@ class Simulation:
             solver_iterations=cmd.iterations if cmd else 0, equality_miss=cmd.equality_miss if cmd else 0.0,
             relaxed=bool(cmd.relaxed) if cmd else False, damping=terms.damping, control_time=ctrl_time,
             mw=terms.mw, ms=terms.ms, manip_matrix=terms.M, track_err_pos=track_p, track_err_rot=track_r,
-            weld_err_pos=ep, weld_err_rot=er, momentum_plant=h_plant, momentum_model=h_model,
-            base_twist_pred=pred, extra={"sigma_min": terms.sigma_min, "momentum_scale": scale,
-                                             "base_twist_pred_controller": pred_ctl},
+            weld_err_pos=fig.weld_err_pos, weld_err_rot=fig.weld_err_rot, momentum_plant=fig.momentum_plant,
+            momentum_model=fig.momentum_model, base_twist_pred=fig.base_twist_pred,
+            extra={"sigma_min": terms.sigma_min, "momentum_scale": fig.momentum_scale,
+                   "base_twist_pred_controller": fig.base_twist_pred_controller},
         )
 
     @staticmethod
     def _trace(trace: Trace, rec: StepRecord, cmd) -> None:
-        trace.add(time=rec.time, mw=rec.mw, ms=rec.ms, track_err_pos=rec.track_err_pos,
+        trace.add(time=rec.time, qpos=rec.qpos, qvel=rec.qvel, mw=rec.mw, ms=rec.ms, track_err_pos=rec.track_err_pos,
                   track_err_rot=rec.track_err_rot, command=rec.command, thetadot=rec.thetadot, theta=rec.theta,
                   base_pos=rec.base_pos, base_quat=rec.base_quat, base_twist=rec.base_twist,
                   base_twist_pred=rec.base_twist_pred, target_pos=rec.target_pos, target_pos_des=rec.target_pos_des,
@@ -307,11 +288,17 @@ def _integrator_name(plant: Plant) -> str:
     return mujoco.mjtIntegrator(plant.model.opt.integrator).name.replace("mjINT_", "")
 
 
+_LAST_PROGRESS = 0  # length of the last progress line written in place (a tty)
+
+
 def _progress(k, n, t, rec) -> None:
+    global _LAST_PROGRESS
     msg = (f"step {k:5d}/{n}  t={t:6.2f} s  m^w={rec.mw:.3e}  m^s={rec.ms:.3e}  "
            f"err={rec.track_err_pos * 1e3:7.3f} mm  {rec.solver_status}")
     if sys.stderr.isatty():
-        sys.stderr.write("\r" + msg)
+        # pad to the last line's length: "relaxed" then "solved" must not show as "solvedd"
+        sys.stderr.write("\r" + msg.ljust(_LAST_PROGRESS))
+        _LAST_PROGRESS = len(msg)
     else:
         sys.stderr.write(msg + "\n")
     sys.stderr.flush()

@@ -1,31 +1,160 @@
-"""`mjspace model`: the MJCF and the analytical model held against each other, briefly.
+"""One robot per run: the MJCF the plant loads held against the analytical model.
 
-The full agreement study lives in tests/test_model_vs_mujoco.py; this is the quick check a
-user runs after editing the robot data or loading another MJCF.
+:func:`compare_plant` lists every quantity in which the MuJoCo model and the robot data
+(:func:`mjspace.robot.paper_robot`, which the controllers and the judge use) disagree
+beyond round-off: zero gravity; every body's mass, centre of mass and inertia (base,
+links, target); every joint's type, anchor and axis; the link frames; the end-effector
+sites; the grasp sites on the target; the welds (site to site, end effector k to grasp
+site k, active); and the total mass (an extra body shows there). Positions, axes and
+inertias are compared in the inertial frame at a few configurations, so the result does
+not depend on how either side lays out its local frames.
+
+Every run calls :func:`check_plant` before its first step (a mismatch is a ModelError:
+exit 2, naming the quantity, both values and the body); ``mjspace model`` prints the same
+list. The full agreement study lives in tests/test_model_vs_mujoco.py.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import mujoco
 import numpy as np
 
+from .errors import ModelError
 from .kinematics import ChainModel
 from .lie import quat_to_mat
 from .momentum import MomentumModel
 from .plant import DEFAULT_MODEL, Plant
-from .robot import paper_robot
+from .robot import Robot, paper_robot
 
-__all__ = ["model_report"]
+__all__ = ["Mismatch", "compare_plant", "check_plant", "model_report", "ROUND_OFF"]
 
+ROUND_OFF = 1e-9  # relative (absolute [m] for positions, [-] for axes and rotations)
 FK_TOL = 1e-12  # [m], entries of rotation matrices
 MOMENTUM_TOL = 1e-9  # relative
 
 
+@dataclass
+class Mismatch:
+    quantity: str
+    body: str
+    mjcf: object
+    model: object
+    where: str = ""  # the configuration, when the quantity depends on it
+
+    def __str__(self) -> str:
+        at = f" ({self.where})" if self.where else ""
+        return (f"{self.quantity} of {self.body!r}: MJCF {_show(self.mjcf)}, analytical model {_show(self.model)}"
+                f"{at}")
+
+
+def _show(x) -> str:
+    a = np.asarray(x, dtype=float)
+    if a.ndim == 0:
+        return f"{float(a):.9g}"
+    return np.array2string(a, precision=6, suppress_small=True, separator=", ").replace("\n", "")
+
+
+def _differs(a, b, relative: bool) -> bool:
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    scale = max(float(np.abs(b).max()), 1.0) if relative else 1.0
+    return not np.all(np.isfinite(a)) or float(np.abs(a - b).max()) > ROUND_OFF * scale
+
+
+def _states(chain: ChainModel, n: int, seed: int):
+    """Configurations: all zero at the origin, then random base poses and joint angles."""
+    yield np.zeros(3), np.array([1.0, 0, 0, 0]), np.zeros(chain.n), np.array([2.5, 0, 0]), np.array([1.0, 0, 0, 0])
+    rng = np.random.default_rng(seed)
+    for _ in range(n - 1):
+        qb, qt = rng.normal(size=4), rng.normal(size=4)
+        yield (rng.normal(size=3), qb / np.linalg.norm(qb), rng.uniform(-np.pi, np.pi, chain.n), rng.normal(size=3),
+               qt / np.linalg.norm(qt))
+
+
+def _world_inertia(m: mujoco.MjModel, d: mujoco.MjData, b: int) -> np.ndarray:
+    R = d.ximat[b].reshape(3, 3)
+    return R @ np.diag(m.body_inertia[b]) @ R.T
+
+
+def compare_plant(plant: Plant, robot: Robot | None = None, n_states: int = 3, seed: int = 0) -> list[Mismatch]:
+    """Every quantity in which the plant's MJCF and `robot` disagree beyond round-off (first found each)."""
+    robot = paper_robot() if robot is None else robot
+    chain = ChainModel(robot)
+    m, d = plant.model, plant.data
+    out: dict[tuple[str, str], Mismatch] = {}
+
+    def note(quantity: str, body: str, mj, model, relative: bool, where: str = "") -> None:
+        if (quantity, body) not in out and _differs(mj, model, relative):
+            out[(quantity, body)] = Mismatch(quantity, body, mj, model, where)
+
+    name = lambda kind, i: mujoco.mj_id2name(m, kind, int(i)) or f"#{i}"  # noqa: E731
+    B, J, S = mujoco.mjtObj.mjOBJ_BODY, mujoco.mjtObj.mjOBJ_JOINT, mujoco.mjtObj.mjOBJ_SITE
+    note("gravity [m/s^2]", "world", m.opt.gravity, np.zeros(3), relative=False)
+    note("total mass [kg]", "world", plant.total_mass, robot.total_mass, relative=True)
+    # bodies of the analytical model: base, each arm's links (the bodies of its joints), target
+    jbody = [int(m.jnt_bodyid[mujoco.mj_name2id(m, J, n)]) for n in robot.joint_names()]
+    links = [l for a in robot.arms for l in a.links]
+    for b, spec in ((plant.base_body, robot.base), (plant.target_body, robot.target)):
+        note("mass [kg]", name(B, b), m.body_mass[b], spec.mass, relative=True)
+    for b, link in zip(jbody, links):
+        note("mass [kg]", name(B, b), m.body_mass[b], link.mass, relative=True)
+    for j, jn in enumerate(robot.joint_names()):
+        jid = mujoco.mj_name2id(m, J, jn)
+        note("joint type (3 = hinge)", name(B, jbody[j]), m.jnt_type[jid], int(mujoco.mjtJoint.mjJNT_HINGE), False)
+    for k, arm in enumerate(robot.arms):
+        s = plant.grasp_sites[k]
+        note("body of the grasp site", name(S, s), m.site_bodyid[s], plant.target_body, relative=False)
+        note("grasp site position in the target frame [m]", name(S, s), m.site_pos[s], arm.grasp[:3, 3], False)
+        note("grasp site rotation in the target frame", name(S, s), quat_to_mat(m.site_quat[s]), arm.grasp[:3, :3],
+             False)
+        e = plant.welds[k]
+        weld = (int(m.eq_type[e]), int(m.eq_objtype[e]), int(m.eq_obj1id[e]), int(m.eq_obj2id[e]), int(m.eq_active0[e]))
+        want = (int(mujoco.mjtEq.mjEQ_WELD), int(S), plant.ee_sites[k], s, 1)
+        note("weld (type, object type, site 1, site 2, active)", name(mujoco.mjtObj.mjOBJ_EQUALITY, e), weld, want,
+             relative=False)
+    for c, (pb, qb, th, pt, qt) in enumerate(_states(chain, n_states, seed)):
+        where = "all joints at 0, base at the origin" if c == 0 else f"random configuration {c} (seed {seed})"
+        plant.reset(th, pt, qt, base_pos=pb, base_quat=qb)
+        kin = chain.fk1(pb, quat_to_mat(qb), th)
+        Rb, Rt = quat_to_mat(qb), quat_to_mat(qt)
+        for b, spec, R, p in ((plant.base_body, robot.base, Rb, pb), (plant.target_body, robot.target, Rt, pt)):
+            note("centre of mass [m]", name(B, b), d.xipos[b], p, relative=False, where=where)
+            note("inertia [kg m^2] (inertial frame)", name(B, b), _world_inertia(m, d, b),
+                 R @ np.diag(spec.inertia) @ R.T, relative=True, where=where)
+        for j, (b, link) in enumerate(zip(jbody, links)):
+            Rj, pj = kin.joint_R[0, j], kin.joint_p[0, j]
+            jid = mujoco.mj_name2id(m, J, robot.joint_names()[j])
+            note("link frame origin [m]", name(B, b), d.xpos[b], pj, relative=False, where=where)
+            note("link frame rotation", name(B, b), d.xmat[b].reshape(3, 3), Rj, relative=False, where=where)
+            note("joint axis", name(J, jid), d.xaxis[jid], Rj[:, 2], relative=False, where=where)
+            note("joint anchor [m]", name(J, jid), d.xanchor[jid], pj, relative=False, where=where)
+            note("centre of mass [m]", name(B, b), d.xipos[b], pj + Rj @ np.asarray(link.com), relative=False,
+                 where=where)
+            note("inertia [kg m^2] (inertial frame)", name(B, b), _world_inertia(m, d, b),
+                 Rj @ np.diag(link.inertia) @ Rj.T, relative=True, where=where)
+        for k, s in enumerate(plant.ee_sites):
+            note("end-effector site position [m]", name(S, s), d.site_xpos[s], kin.ee_p[0, k], False, where)
+            note("end-effector site rotation", name(S, s), d.site_xmat[s].reshape(3, 3), kin.ee_R[0, k], False, where)
+    return list(out.values())
+
+
+def check_plant(plant: Plant, robot: Robot | None = None) -> None:
+    """ModelError naming every disagreement between the plant's MJCF and the analytical model."""
+    bad = compare_plant(plant, robot)
+    if bad:
+        lines = "; ".join(str(x) for x in bad[:6]) + (f"; and {len(bad) - 6} more" if len(bad) > 6 else "")
+        raise ModelError(f"{plant.model_path}: the MJCF disagrees with the analytical model the controller and the "
+                         f"validation use (one robot per run): {lines}. Edit mjspace/robot.py and regenerate with "
+                         "`mjspace model --write`, or fix the MJCF; `mjspace model --model FILE` lists every difference.")
+
+
 def model_report(model_path: Path | None = None, n_states: int = 20, seed: int = 0) -> tuple[str, bool]:
+    """`mjspace model`: the structural comparison above, then FK and momentum at random states."""
     robot = paper_robot()
     plant = Plant(robot, model_path or DEFAULT_MODEL)
+    mismatches = compare_plant(plant, robot)
     chain = ChainModel(robot)
     mom = MomentumModel(chain, include_target=False)
     m, d = plant.model, plant.data
@@ -52,12 +181,15 @@ def model_report(model_path: Path | None = None, n_states: int = 20, seed: int =
         mm = mom.matrices(kin, point=d.subtree_com[b][None])
         h = mm.H_b[0] @ st.base_twist + mm.H_m[0] @ st.thetadot
         mom_err = max(mom_err, np.linalg.norm(h - h_mj) / np.linalg.norm(h_mj))
-    ok = fk_err <= FK_TOL and mom_err <= MOMENTUM_TOL
+    ok = fk_err <= FK_TOL and mom_err <= MOMENTUM_TOL and not mismatches
     lines = [
         f"model: {plant.model_path} (sha256 {plant.model_hash})",
         f"bodies {m.nbody}, joints {m.njnt}, dofs {m.nv}, actuators {m.nu}, welds {m.neq}; "
         f"timestep {m.opt.timestep} s, integrator {mujoco.mjtIntegrator(m.opt.integrator).name}",
-        f"total mass {plant.total_mass:.6g} kg (robot data: {robot.total_mass:.6g} kg)",
+        f"total mass {plant.total_mass:.6g} kg (analytical model: {robot.total_mass:.6g} kg)",
+        "masses, inertias, centres of mass, joint axes, link frames, end-effector and grasp sites, target, welds, "
+        f"gravity: {len(mismatches)} mismatch(es) beyond round-off ({ROUND_OFF:g})",
+        *(f"  MISMATCH {x}" for x in mismatches),
         f"{n_states} random states: end-effector poses max error {fk_err:.2e} (budget {FK_TOL:g}); "
         f"momentum relative error {mom_err:.2e} (budget {MOMENTUM_TOL:g})",
         f"verdict: {'agree' if ok else 'DISAGREE'}",

@@ -36,6 +36,7 @@ from typing import Mapping
 import numpy as np
 
 from .experiments import READINGS, RunSpec, load_trace, plan, run_all
+from .validation import FAIL, PASS, Budgets
 
 __all__ = ["main", "reproduce", "rerender", "load_records", "claims_table", "ablation_table", "runs_table",
            "markdown_table", "write_report",
@@ -61,7 +62,7 @@ RULES = {
     "rates": "yes if the QP commands no rate beyond 0.5 rad/s while pi and gp both command beyond it; partly if "
              "the QP stays within but only one of pi, gp exceeds (the plant's actual rates are reported beside)",
     "manip": "yes if the QP's time-mean of m^s/m^s(0) exceeds both pi's and gp's; partly if it exceeds one",
-    "track": f"yes if all three methods complete validly with max target position error <= {TRACK_TOL * 100:g} cm; "
+    "track": f"yes if all three methods PASS with max target position error <= {TRACK_TOL * 100:g} cm; "
              "partly if some do",
 }
 
@@ -91,17 +92,23 @@ def _norm_final(s: Mapping | None, index: str) -> float | None:
 
 
 def _ok(s: Mapping | None) -> bool:
-    return bool(s) and s.get("ended") == "completed" and bool(s.get("valid"))
+    """The run's one verdict (summary.json "verdict"): PASS only if completed, welds held, no fault and
+    every validation check passed."""
+    return bool(s) and s.get("ended") == "completed" and s.get("verdict") == PASS
+
+
+def _failed(s: Mapping) -> str:
+    return "; ".join(s.get("failed") or []) or "no verdict"
 
 
 def _why(key: str, s: Mapping | None) -> str:
     if not s:
         return f"{key}: not run"
-    if s.get("ended") == "completed" and s.get("valid"):
+    if _ok(s):
         return ""
     stop = s.get("stopped_at") or {}
     where = f" at t = {stop['time']:.3f} s" if stop.get("time") is not None else ""
-    return f"{key}: ended {s.get('ended')!r}{where}, invalid ({s.get('invalid_reason')})"
+    return f"{key}: ended {s.get('ended')!r}{where}, FAIL ({_failed(s)})"
 
 
 def _pct(x, digits=1):
@@ -226,7 +233,7 @@ def claims_table(summaries: Mapping[str, Mapping], extras: Mapping[str, Mapping]
                            "which the paper does not give)")
         if not _ok(s):
             why.append(_why(key, s))
-        row.update(agree=agree if _ok(s) else f"{agree} (run invalid)", why="; ".join(why))
+        row.update(agree=agree if _ok(s) else f"{agree} (run FAIL)", why="; ".join(why))
     rows.append(row)
 
     # --- Fig. 5: alpha -----------------------------------------------------------------
@@ -259,7 +266,7 @@ def claims_table(summaries: Mapping[str, Mapping], extras: Mapping[str, Mapping]
             why.append("alpha = 0 gives nearly the same m^s: the gradient term barely acts, so 'little influence' "
                        "holds trivially")
         if bad:
-            agree += " (some runs invalid)"
+            agree += " (some runs FAIL)"
             why += bad
         row.update(agree=agree, why="; ".join(why))
     rows.append(row)
@@ -309,7 +316,7 @@ def claims_table(summaries: Mapping[str, Mapping], extras: Mapping[str, Mapping]
                            "(linear program, experiments.min_max_rate)")
             inval = [_why(_k(reading, sc, m), S(sc, m)) for m in METHODS if not _ok(S(sc, m))]
             if inval:
-                agree += " (runs invalid)"
+                agree += " (runs FAIL)"
                 why += inval
             row.update(agree=agree, why="; ".join(why))
         rows.append(row)
@@ -343,7 +350,7 @@ def claims_table(summaries: Mapping[str, Mapping], extras: Mapping[str, Mapping]
                            "(pi and gp follow it), so the three are not compared on the same task")
             inval = [_why(_k(reading, sc, m), S(sc, m)) for m in METHODS if not _ok(S(sc, m))]
             if inval:
-                agree += " (runs invalid)"
+                agree += " (runs FAIL)"
                 why += inval
             row.update(agree=agree, why="; ".join(why))
         rows.append(row)
@@ -446,13 +453,13 @@ def ablation_table(summaries: Mapping[str, Mapping], extras: Mapping[str, Mappin
         ks = keys_of(r)
         ok = sum(_ok(summaries[k]) for k in ks)
         val = sum(bool(_get(summaries[k], "validation", "passed")) for k in ks)
-        return f"{ok}/{len(ks)} valid, {val}/{len(ks)} pass momentum validation"
+        return f"{ok}/{len(ks)} PASS, {val}/{len(ks)} pass momentum validation"
 
     def bt_err(which):
         def f(r):
             v = [_extra(extras, k, which) for k in keys_of(r)]
             v = [x for x in v if x is not None]
-            return "n/a" if not v else f"max {max(v):.3g} (budget 0.01)"
+            return "n/a" if not v else f"max {max(v):.3g} (budget {Budgets().base_twist:.2g})"
         return f
 
     claims = [
@@ -467,7 +474,7 @@ def ablation_table(summaries: Mapping[str, Mapping], extras: Mapping[str, Mappin
         ("sine: pi max commanded rate", pi_over("sine")),
         ("circle: max position error", track("circle")),
         ("sine: max position error", track("sine")),
-        ("runs valid / momentum validation passed", valid),
+        ("runs PASS / momentum validation passed", valid),
         ("base twist: judge (target in) vs plant, relative", bt_err("base_twist_err_judge")),
         ("base twist: controller's own model vs plant, relative", bt_err("base_twist_err_controller_model")),
     ]
@@ -476,7 +483,7 @@ def ablation_table(summaries: Mapping[str, Mapping], extras: Mapping[str, Mappin
 
 def runs_table(summaries: Mapping[str, Mapping], extras: Mapping[str, Mapping] | None = None,
                walls: Mapping[str, float] | None = None) -> list[dict]:
-    """One row per run: how it ended, validity, the momentum-validation verdict and which checks failed."""
+    """One row per run: how it ended, its verdict, the momentum-validation result and which checks failed."""
     rows = []
     for key, s in summaries.items():
         checks = _get(s, "validation", "checks", default=[]) or []
@@ -486,7 +493,7 @@ def runs_table(summaries: Mapping[str, Mapping], extras: Mapping[str, Mapping] |
         rows.append({
             "run": key,
             "ended": str(s.get("ended")) + (f" at t = {stop['time']:.3f} s" if stop.get("time") is not None else ""),
-            "valid": "yes" if s.get("valid") else f"no: {s.get('invalid_reason')}",
+            "verdict": PASS if _ok(s) else f"FAIL: {_failed(s)}",
             "validation": ("pass" if _get(s, "validation", "passed") else
                            ("FAIL: " + "; ".join(failed) if failed else "n/a")),
             "base twist err (judge / controller model)": (
@@ -529,7 +536,7 @@ def _plt():
 
 
 def _tag(s) -> str:
-    """Short legend suffix for a run that did not complete validly."""
+    """Short legend suffix for a run that did not PASS."""
     if _ok(s):
         return ""
     stop = (s or {}).get("stopped_at") or {}
@@ -543,7 +550,7 @@ def _legend(ax, **kw):
 
 
 def _note_missing(ax, key, s):
-    ax.text(0.5, 0.5, (_why(key, s) or f"{key}: no trace").replace(", invalid", "\ninvalid"), ha="center",
+    ax.text(0.5, 0.5, (_why(key, s) or f"{key}: no trace").replace(", FAIL", "\nFAIL"), ha="center",
             va="center", transform=ax.transAxes, fontsize=7, color="crimson", wrap=True)
 
 
@@ -889,15 +896,15 @@ def write_report(out_dir: Path, records: Mapping[str, Mapping], sweep: Mapping |
     n_ok = sum(_ok(s) for s in summaries.values())
     L.append(f"**Wall time of the whole reproduction: {settings.get('wall_s', float('nan')):.1f} s** on "
              f"{settings.get('jobs')} worker process(es) ({os.cpu_count()} CPUs seen); {len(records)} closed-loop runs "
-             f"({n_ok} completed validly), the sum of their individual wall times "
+             f"({n_ok} PASS), the sum of their individual wall times "
              f"{sum(w for w in walls.values() if w):.1f} s; Fig. 3 sweep {_f(_get(sweep, 'data', 'wall_s'), '.1f')} s; "
              f"figures {fig_time:.1f} s. 1-min load average at start/end: "
              f"{_f(_get(settings, 'load_average', 'start'), 'g')}/{_f(_get(settings, 'load_average', 'end'), 'g')} "
              "(other processes on the machine inflate the wall times).\n")
-    failed = [r for r in runs if not r["valid"].startswith("yes")]
+    failed = [r for r in runs if r["verdict"] != PASS]
     if failed:
-        L.append(f"**{len(failed)} run(s) did not complete validly** (see the runs table): "
-                 + "; ".join(f"`{r['run']}` {r['ended']}, {r['valid']}" for r in failed) + "\n")
+        L.append(f"**{len(failed)} run(s) FAIL** (see the runs table): "
+                 + "; ".join(f"`{r['run']}` {r['ended']}, {r['verdict']}" for r in failed) + "\n")
     if exceptions:
         L.append("**Runs that raised an exception** (tracebacks in `runs/<key>/report_extra.json`): "
                  + ", ".join(f"`{k}`" for k in exceptions) + "\n")
@@ -946,7 +953,8 @@ def write_report(out_dir: Path, records: Mapping[str, Mapping], sweep: Mapping |
     L.append(markdown_table(abl))
 
     L.append("## Every run\n")
-    L.append("`ended`/`valid` from summary.json (`ended`, `valid`, `invalid_reason`); `validation` is "
+    L.append("`ended`/`verdict` from summary.json (`ended`, `verdict`, `failed`: PASS only if the run completed, "
+             "its welds held, no fault occurred and every validation check passed); `validation` is "
              "summary[\"validation\"] (failed checks listed); base twist error as in the ablation.\n")
     L.append(markdown_table(runs))
     L.append(f"Run folders: `runs/<run>/` under this directory. Package versions: "
@@ -1080,7 +1088,7 @@ def load_records(out: str | Path) -> dict:
         rec["out_dir"] = str(d)
         sp = d / "summary.json"
         rec["summary"] = json.loads(sp.read_text()) if sp.exists() else {
-            "ended": "error", "valid": False, "invalid_reason": rec.get("error") or "no summary.json"}
+            "ended": "error", "verdict": FAIL, "failed": [rec.get("error") or "no summary.json"]}
         records[rec.get("key", d.name)] = rec
     order = {k: i for i, k in enumerate(s.key for s in plan())}
     return dict(sorted(records.items(), key=lambda kv: order.get(kv[0], len(order))))
@@ -1139,6 +1147,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"report: {rerender(args.out)}")
         return 0
     out = args.out or Path("runs") / f"paper-{datetime.now(timezone.utc).strftime('%Y%m%dT%H%M%SZ')}"
+    from .runner import writable_dir
+
+    try:
+        writable_dir(out)
+    except ConfigError as exc:
+        print(f"mjspace: error: {exc}", file=sys.stderr)
+        return 2
     log = (lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
     try:
         path = reproduce(out, quick=args.quick, jobs=args.jobs, duration_scale=args.duration_scale,

@@ -1,6 +1,6 @@
 """The robot as data: Table 1 of Xu, Luo & Wang, in one place.
 
-Everything else (the MJCF in ``mjcf/``, the analytical model, the scenarios) is derived
+Everything else (the MJCF in ``mjspace/assets/``, the analytical model, the scenarios) is derived
 from :func:`paper_robot`. The model is general in the number of arms: an arm is a list of
 modified-DH rows, link inertials and a grasp frame, so a third arm is a data change.
 

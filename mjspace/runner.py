@@ -7,20 +7,26 @@ stopped early says where and why.
 from __future__ import annotations
 
 import json
+import os
 import time
 from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
 
+from .errors import ConfigError
 from .loop import Simulation
 from .plant import DEFAULT_MODEL
 from .record import RunContext
 from .scenario import Scenario
 from .scenario_io import scenario_to_dict, scenario_to_toml
 from .summary import build_summary, package_versions
+from .validation import FAIL
 
-__all__ = ["execute", "default_run_dir", "RunOutcome"]
+__all__ = ["execute", "default_run_dir", "prepare_out_dir", "writable_dir", "RunOutcome", "RUN_FILES"]
+
+# What a run writes into its folder (a folder holding any of them holds a run).
+RUN_FILES = ("summary.json", "timeseries.npz", "scenario.toml", "run.mcap", "run.rrd")
 
 
 class RunOutcome:
@@ -35,6 +41,45 @@ def default_run_dir(scenario: Scenario, root: Path | None = None) -> Path:
     stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S%fZ")
     root = Path("runs") if root is None else root
     return root / f"{scenario.name}-{scenario.controller.method}-{stamp}"
+
+
+def writable_dir(path: Path, flag: str = "--out") -> Path:
+    """Create `path` (and its parents) and make sure a file can be written in it, or ConfigError."""
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe = path / ".mjspace-write-test"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise ConfigError(flag, f"cannot write into {path}: {exc.strerror or exc}",
+                          "a folder you can create and write") from None
+    return path
+
+
+def prepare_out_dir(scenario: Scenario, out_dir: Path | None, overwrite: bool = False) -> Path:
+    """The run folder for the CLI: refuses one that already holds a run unless `overwrite`
+    (then that run's files are removed first), and checks it can be written."""
+    out_dir = default_run_dir(scenario) if out_dir is None else Path(out_dir)
+    old = [f for f in RUN_FILES if (out_dir / f).exists()] if out_dir.is_dir() else []
+    if old and not overwrite:
+        raise ConfigError("--out", f"{out_dir} already holds a run ({', '.join(old)})",
+                          "a new folder, or add --overwrite to replace that run")
+    for f in old:
+        try:
+            (out_dir / f).unlink()
+        except OSError as exc:
+            raise ConfigError("--out", f"cannot remove {out_dir / f}: {exc.strerror or exc}",
+                              "a folder you can write") from None
+    # nothing is created before the run starts (a bad scenario leaves no folder): check the
+    # nearest existing ancestor instead
+    base = out_dir
+    while not base.exists() and base != base.parent:
+        base = base.parent
+    if not base.is_dir() or not os.access(base, os.W_OK | os.X_OK):
+        why = "not a folder" if not base.is_dir() else "not writable"
+        raise ConfigError("--out", f"cannot write {out_dir}: {base} is {why}", "a folder you can create and write")
+    return out_dir
 
 
 def _recorders(mcap: bool, rerun: bool, flush_every: int):
@@ -63,8 +108,7 @@ def execute(scenario: Scenario, out_dir: Path | None = None, mcap: bool = True, 
     if setup is not None:
         setup(sim)
     setup_time = time.perf_counter() - t0
-    out_dir = default_run_dir(scenario) if out_dir is None else Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = writable_dir(default_run_dir(scenario) if out_dir is None else Path(out_dir))
     toml = scenario_to_toml(scenario)
     (out_dir / "scenario.toml").write_text(toml)
     sdict = scenario_to_dict(scenario)
@@ -83,11 +127,11 @@ def execute(scenario: Scenario, out_dir: Path | None = None, mcap: bool = True, 
     summary, result = None, None
     try:
         result = sim.run(recorders, ctx, progress=progress)
-        result.trace.save(out_dir / "timeseries.npz")
+        result.trace.save(out_dir / "timeseries.npz", mjcf_xml=ctx.mjcf_xml)
         summary = build_summary(result, sim, sdict, setup_time)
     except BaseException as exc:
         summary = {"scenario": scenario.name, "controller": scenario.controller.method, "ended": "error",
-                   "valid": False, "invalid_reason": f"{type(exc).__name__}: {exc}", "parameters": sdict}
+                   "verdict": FAIL, "failed": [f"not completed ({type(exc).__name__}: {exc})"], "parameters": sdict}
         raise
     finally:
         errors = []

@@ -93,7 +93,7 @@ class _Spec:
         elif self.kind == "enum":
             text = "one of " + ", ".join(repr(c) for c in self.choices)
         elif self.kind == "vec3":
-            text = f"3 finite numbers [x, y, z]{unit}"
+            text = f"3 numbers [x, y, z], each {_num(self.lo)} <= x <= {_num(self.hi)}{unit}"
         else:  # pragma: no cover - schema bug
             raise AssertionError(self.kind)
         if self.optional:
@@ -112,6 +112,10 @@ def _enum(*choices: str, optional: bool = False) -> _Spec:
 
 
 _BOOL = _Spec("bool")
+# Physical ranges. Every number has both bounds: a value outside is a typo, not an experiment.
+REACH = 5.0  # [m] beyond the arms' reach (4.1 m from the base at full stretch)
+MAX_SPEED = 5.0  # [m/s] a target this fast leaves the 4 m workspace within a second
+_VEC_M = _Spec("vec3", lo=-2 * REACH, hi=2 * REACH, unit="m")  # per coordinate
 
 # Top-level scalars, then one table per dataclass. Order = order written to TOML.
 _TOP: dict[str, _Spec] = {
@@ -127,13 +131,13 @@ _TABLES: dict[str, tuple[type, dict[str, _Spec]]] = {
             "duration": _f(0, 3600, lo_open=True, unit="s"),
             "frame": _enum("inertial", "base"),
             "pose": _enum("full", "position"),
-            "position": _Spec("vec3", unit="m"),
-            "center": _Spec("vec3", unit="m"),
-            "radius": _f(0, unit="m"),
-            "start": _Spec("vec3", unit="m"),
-            "speed": _f(unit="m/s"),
-            "amplitude": _f(0, unit="m"),
-            "period": _f(0, lo_open=True, unit="s"),
+            "position": _VEC_M,
+            "center": _VEC_M,
+            "radius": _f(0, REACH, unit="m"),
+            "start": _VEC_M,
+            "speed": _f(-MAX_SPEED, MAX_SPEED, unit="m/s"),
+            "amplitude": _f(0, REACH, unit="m"),
+            "period": _f(0.1, 3600, unit="s"),
         },
     ),
     "controller": (
@@ -141,18 +145,18 @@ _TABLES: dict[str, tuple[type, dict[str, _Spec]]] = {
         {
             "method": _enum("qp", "pi", "gp"),
             "index": _enum("mw", "ms"),
-            "alpha": _f(0),
-            "gp_gain": _f(0),
+            "alpha": _f(0, 1e4),
+            "gp_gain": _f(0, 1e4),
             "normalize_gradient": _BOOL,
-            "feedback_gain": _f(0, lo_open=True, unit="1/s"),
+            "feedback_gain": _f(0, 1000, lo_open=True, unit="1/s"),
             "rate_limit": _f(0, 100, lo_open=True, unit="rad/s"),
             "control_period": _f(0, 1, lo_open=True, unit="s"),
             "gradient": _enum("fast", "reference"),
             "gradient_step": _f(0, 1e-2, lo_open=True, unit="rad"),
             "solver": _enum("osqp", "daqp"),
             "eps": _f(0, 1e-2, lo_open=True),
-            "slack_weight": _f(0, lo_open=True),
-            "damping_threshold": _f(0),
+            "slack_weight": _f(0, 1e12, lo_open=True),
+            "damping_threshold": _f(0, 1),
             "feasibility_lp": _BOOL,
         },
     ),
@@ -168,9 +172,9 @@ _TABLES: dict[str, tuple[type, dict[str, _Spec]]] = {
         {
             "integrator": _enum(*INTEGRATORS, optional=True),
             "timestep": _f(0, 0.1, lo_open=True, unit="s", optional=True),
-            "weld_tear_pos": _f(0, lo_open=True, unit="m"),
-            "weld_tear_rot": _f(0, lo_open=True, unit="rad"),
-            "abort_tracking_error": _f(0, lo_open=True, unit="m"),
+            "weld_tear_pos": _f(0, 1, lo_open=True, unit="m"),
+            "weld_tear_rot": _f(0, math.pi, lo_open=True, unit="rad"),
+            "abort_tracking_error": _f(0, 2 * REACH, lo_open=True, unit="m"),
             "abort_index_ratio": _f(0, 1),
         },
     ),
@@ -294,7 +298,10 @@ def _check_value(v: Any, field: str, spec: _Spec, source: str) -> Any:
                     f"element {i}: expected a number, got {_given(item)}{_where(source)}",
                     spec.valid(name),
                 )
-            out.append(_float(item, field, spec, source))
+            x = _float(item, field, spec, source)
+            if not spec.lo <= x <= spec.hi:
+                raise ConfigError(field, f"element {i}: {x!r} is out of range{_where(source)}", spec.valid(name))
+            out.append(x)
         return (out[0], out[1], out[2])
     raise AssertionError(spec.kind)  # pragma: no cover - schema bug
 

@@ -8,7 +8,7 @@ from importlib import metadata
 
 import numpy as np
 
-from .validation import validate_trace
+from .validation import validate_trace, verdict
 
 __all__ = ["build_summary", "package_versions", "SUMMARY_VERSION"]
 
@@ -77,16 +77,16 @@ def build_summary(result, sim, scenario_dict: dict, wall_setup: float = 0.0) -> 
     ctl = a("control_time")[active] if len(active) else np.zeros(0)
     index = sc.controller.index
     m_key = "mw" if index == "mw" else "ms"
-    valid = result.ended == "completed" and not torn and not (result.fault is not None)
+    word, failed = verdict(result.ended, torn, result.fault.cause if result.fault else None, checks)
     summary = {
         "summary_version": SUMMARY_VERSION,
         "scenario": sc.name,
         "controller": sc.controller.method,
         "index": index,
         "ended": result.ended,
-        "valid": valid,
-        "invalid_reason": None if valid else (
-            "weld torn" if torn else (result.fault.cause if result.fault else result.ended)),
+        # PASS only if completed, welds held, no fault and every validation check passed
+        "verdict": word,
+        "failed": failed,
         "stopped_at": None if result.ended == "completed" else {
             "step": result.fault.step if result.fault else result.steps - 1,
             "time": result.fault.time if result.fault else result.sim_time,
@@ -122,8 +122,7 @@ def build_summary(result, sim, scenario_dict: dict, wall_setup: float = 0.0) -> 
                      "max_abs_L": _f(np.linalg.norm(hp[:, 3:], axis=1).max()) if len(hp) else None,
                      "L_about": "system centre of mass"},
         "validation": {"passed": bool(checks) and all(c.passed for c in checks),
-                       "checks": [{k: (_f(v) if isinstance(v, float) else v) for k, v in c.to_dict().items()}
-                                  for c in checks]},
+                       "checks": [c.to_dict() for c in checks]},
         "timing": {
             "wall_time_s": _f(result.wall_time),
             "setup_time_s": _f(wall_setup),

@@ -1,103 +1,194 @@
 """Momentum-conservation validation: MuJoCo (the plant) judged against the analytical model.
 
-Per control step the loop records (see loop.py):
+Per control step the loop (and ``mjspace validate``, replaying a log) computes with
+:class:`mjspace.judge.Judge`:
 - P, L of the whole system from MuJoCo (``mj_subtreeVel``: P = total mass x velocity of the
   centre of mass, L about the system's centre of mass), and the same from the analytical
   model at the plant's state (base twist, joint rates and the target's own measured twist);
 - the base twist predicted by Eq. 4, -H_bc^-1 H_mc thetadot (target rigid with arm 0,
-  zero momentum), beside the plant's base twist;
+  zero momentum), beside the plant's base twist, with the judge's model (target in) and
+  with the controller's own;
 - the weld violation.
 
-Budgets (defaults; all measured figures in the README):
-- |P| <= 1e-6 kg m/s and |L| <= 1e-5 N m s at every step of the run (the run starts with
-  zero momentum, so this is the drift);
-- model vs plant momentum: |h_plant - h_model| <= 1e-9 relative to |H_bc xdot_b|, the
-  momentum the base's twist carries (the total is zero, so it cannot be the scale);
-- predicted base twist: max |pred - actual| <= 1 % of the peak |actual|;
-- weld violation <= 1e-6 m and 1e-4 rad (the rigid grasp the analytical model assumes;
-  the predicted-base-twist check shows what a larger violation costs).
+:func:`validate_trace` turns those per-step arrays into checks; every check compares one
+worst-case figure with one budget of :class:`Budgets`. The budgets are measured, not
+chosen: each is the worst case over the packaged scenarios (all three controllers, full
+length) times a stated margin, written to ``budgets.json`` by ``mjspace budgets --write``
+(:mod:`mjspace.budgets`); the README's table shows budget, margin and measured figure.
+
+:func:`verdict` is the one verdict of a run: PASS only if it completed, its welds held,
+no fault occurred and every check passed.
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+import json
+import math
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+from typing import Callable, Mapping
 
 import numpy as np
 
-__all__ = ["Budgets", "Check", "validate_trace", "format_checks"]
+__all__ = ["Budgets", "Check", "CHECKS", "validate_trace", "format_checks", "verdict", "BUDGETS_FILE",
+           "PASS", "FAIL"]
+
+PASS, FAIL = "PASS", "FAIL"
+BUDGETS_FILE = Path(__file__).resolve().parent / "budgets.json"
+MOVING = 1e-9  # |H_bc xdot_b| [kg m/s, N m s] below which the base is at rest and a ratio means nothing
+TWIST_AT_REST = 1e-6  # [m/s, rad/s] floor of the peak base twist (a base at rest has no scale of its own)
+
+
+def _measured_budgets() -> dict[str, float]:
+    data = json.loads(BUDGETS_FILE.read_text())
+    return {k: float(v["budget"]) for k, v in data["budgets"].items()}
+
+
+_MEASURED = _measured_budgets()
 
 
 @dataclass(frozen=True)
 class Budgets:
-    P: float = 1e-6  # [kg m/s]
-    L: float = 1e-5  # [N m s]
-    model_vs_plant: float = 1e-9  # relative
-    base_twist: float = 0.01  # relative to the peak base twist
-    weld_pos: float = 1e-6  # [m]
-    weld_rot: float = 1e-4  # [rad]
+    """Validation budgets (defaults: measured, from budgets.json).
+
+    P [kg m/s] and L [N m s]: largest |P|, |L| at any step (the run starts with zero momentum,
+    so this is the drift); model_vs_plant: |h_plant - h_model| relative to |H_bc xdot_b|, the
+    momentum the base's twist carries (the total is zero, so it cannot be the scale);
+    base_twist: max |pred - actual| relative to the peak |actual| (at least TWIST_AT_REST); weld_pos [m], weld_rot [rad].
+    """
+
+    P: float = _MEASURED["P"]
+    L: float = _MEASURED["L"]
+    model_vs_plant: float = _MEASURED["model_vs_plant"]
+    base_twist: float = _MEASURED["base_twist"]
+    weld_pos: float = _MEASURED["weld_pos"]
+    weld_rot: float = _MEASURED["weld_rot"]
+
+    @classmethod
+    def names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in fields(cls))
 
 
 @dataclass
 class Check:
+    """One validation check: its worst value over the run against its budget."""
+
+    key: str  # which budget (a Budgets field)
     name: str
     value: float
     budget: float
     unit: str
     passed: bool
-    where: str = ""  # step at which the worst value occurred
+    step: int  # control step of the worst value (-1: no data)
+    time: float  # [s] simulation time of that step (NaN: no data)
+
+    @property
+    def where(self) -> str:
+        return f"step {self.step} (t = {self.time:.3f} s)" if self.step >= 0 else "no data"
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        for k in ("value", "time"):
+            d[k] = d[k] if math.isfinite(d[k]) else None
+        return d
+
+    def describe(self) -> str:
+        """One line naming the check, the figure, the budget and the step."""
+        rel = ">" if not self.passed else "<="
+        return f"{self.name}: {self.value:.3e} {self.unit} {rel} budget {self.budget:.1e} at {self.where}"
+
+
+def _norm(a: np.ndarray, cols: slice) -> np.ndarray:
+    return np.linalg.norm(a[:, cols], axis=1) if a.ndim == 2 and len(a) else np.zeros(0)
+
+
+def _relative_momentum(r: Mapping[str, np.ndarray]) -> np.ndarray:
+    hp, hm, scale = r["momentum_plant"], r["momentum_model"], r["momentum_scale"]
+    rel = np.linalg.norm(hp - hm, axis=1) / np.maximum(scale, MOVING)
+    return np.where(scale > MOVING, rel, 0.0)  # at rest both are ~0 and the ratio means nothing
+
+
+def _relative_twist(pred_key: str) -> Callable[[Mapping[str, np.ndarray]], np.ndarray]:
+    def f(r: Mapping[str, np.ndarray]) -> np.ndarray:
+        bt = r["base_twist"]
+        peak = float(np.max(np.linalg.norm(bt, axis=1))) if len(bt) else 0.0
+        return np.linalg.norm(bt - r[pred_key], axis=1) / max(peak, TWIST_AT_REST)
+
+    return f
+
+
+# (key, name, unit, per-step figure from the trace rows, rows it needs)
+CHECKS: tuple[tuple[str, str, str, Callable[[Mapping[str, np.ndarray]], np.ndarray], tuple[str, ...]], ...] = (
+    ("P", "linear momentum |P| (plant)", "kg m/s", lambda r: _norm(r["momentum_plant"], slice(0, 3)),
+     ("momentum_plant",)),
+    ("L", "angular momentum |L| about the COM (plant)", "N m s", lambda r: _norm(r["momentum_plant"], slice(3, 6)),
+     ("momentum_plant",)),
+    ("model_vs_plant", "model vs plant momentum (relative to |H_bc xdot_b|)", "-", _relative_momentum,
+     ("momentum_plant", "momentum_model", "momentum_scale")),
+    ("base_twist", "predicted base twist (relative to its peak)", "-", _relative_twist("base_twist_pred"),
+     ("base_twist", "base_twist_pred")),
+    # The same prediction with the controller's own momentum model: it differs from the
+    # line above only when the controller's model leaves the target out.
+    ("base_twist", "controller model's predicted base twist (relative to peak)", "-",
+     _relative_twist("base_twist_pred_controller"), ("base_twist", "base_twist_pred_controller")),
+    ("weld_pos", "weld violation, position", "m", lambda r: r["weld_err_pos"], ("weld_err_pos",)),
+    ("weld_rot", "weld violation, rotation", "rad", lambda r: r["weld_err_rot"], ("weld_err_rot",)),
+)
 
 
 def _worst(x: np.ndarray) -> tuple[float, int]:
+    """Largest value and its index; NaN anywhere is the worst (a check never passes on NaN)."""
     if x.size == 0:
         return float("nan"), -1
-    i = int(np.nanargmax(x))
+    bad = np.flatnonzero(~np.isfinite(x))
+    if bad.size:
+        return float("nan"), int(bad[0])
+    i = int(np.argmax(x))
     return float(x[i]), i
 
 
-def validate_trace(rows: dict[str, np.ndarray], budgets: Budgets = Budgets()) -> list[Check]:
-    """Pass/fail checks from a run's per-step arrays (Trace.rows or a timeseries.npz)."""
-    g = lambda k: np.asarray(rows[k], dtype=float)  # noqa: E731
-    hp, hm = g("momentum_plant"), g("momentum_model")
-    scale = g("momentum_scale")
-    bt, bp = g("base_twist"), g("base_twist_pred")
+def validate_trace(rows: Mapping[str, np.ndarray | list], budgets: Budgets | None = None) -> list[Check]:
+    """Pass/fail checks from a run's per-step arrays (Trace.rows, a timeseries.npz, a replayed log).
+
+    rows: per-control-step arrays named as in :class:`mjspace.loop.Trace`; `time` [s] gives
+    each worst step its time. A check with no data, or NaN in its data, fails.
+    """
+    budgets = Budgets() if budgets is None else budgets
+    r = {k: np.asarray(v, dtype=float) for k, v in rows.items() if k != "status"}
+    t = r.get("time", np.zeros(0))
     checks = []
-    v, i = _worst(np.linalg.norm(hp[:, :3], axis=1))
-    checks.append(Check("linear momentum |P| (plant)", v, budgets.P, "kg m/s", v <= budgets.P, f"step {i}"))
-    v, i = _worst(np.linalg.norm(hp[:, 3:], axis=1))
-    checks.append(Check("angular momentum |L| about the COM (plant)", v, budgets.L, "N m s", v <= budgets.L,
-                        f"step {i}"))
-    rel = np.linalg.norm(hp - hm, axis=1) / np.maximum(scale, 1e-12)
-    moving = scale > 1e-9  # at rest both are ~0 and the ratio means nothing
-    rel = np.where(moving, rel, 0.0)
-    v, i = _worst(rel)
-    checks.append(Check("model vs plant momentum (relative to |H_bc xdot_b|)", v, budgets.model_vs_plant, "-",
-                        v <= budgets.model_vs_plant, f"step {i}"))
-    peak = float(np.max(np.linalg.norm(bt, axis=1))) if len(bt) else 0.0
-    err = np.linalg.norm(bt - bp, axis=1)
-    v, i = _worst(err / peak if peak > 0 else err * 0.0)
-    checks.append(Check("predicted base twist (relative to its peak)", v, budgets.base_twist, "-",
-                        v <= budgets.base_twist, f"step {i}"))
-    if "base_twist_pred_controller" in rows:
-        # The same prediction with the controller's own momentum model: it differs from the
-        # line above only when the controller's model leaves the target out.
-        err_c = np.linalg.norm(bt - g("base_twist_pred_controller"), axis=1)
-        v, i = _worst(err_c / peak if peak > 0 else err_c * 0.0)
-        checks.append(Check("controller model's predicted base twist (relative to peak)", v, budgets.base_twist, "-",
-                            v <= budgets.base_twist, f"step {i}"))
-    v, i = _worst(g("weld_err_pos"))
-    checks.append(Check("weld violation, position", v, budgets.weld_pos, "m", v <= budgets.weld_pos, f"step {i}"))
-    v, i = _worst(g("weld_err_rot"))
-    checks.append(Check("weld violation, rotation", v, budgets.weld_rot, "rad", v <= budgets.weld_rot, f"step {i}"))
+    for key, name, unit, figure, needs in CHECKS:
+        if not all(n in r for n in needs):
+            continue
+        v, i = _worst(np.asarray(figure(r), dtype=float))
+        b = float(getattr(budgets, key))
+        checks.append(Check(key, name, v, b, unit, bool(v <= b), i, float(t[i]) if 0 <= i < len(t) else math.nan))
     return checks
 
 
+def verdict(ended: str, torn: bool, fault: str | None, checks: list[Check]) -> tuple[str, list[str]]:
+    """The one verdict of a run and, when it is FAIL, every reason.
+
+    ended: "completed" | "fault" | "interrupted" | "error" | "incomplete"; torn: a weld
+    exceeded its tear bound; fault: the fault's cause, if any; checks: validate_trace's.
+    """
+    failed = []
+    if ended != "completed":
+        failed.append(f"not completed (ended: {ended})")
+    if torn:
+        failed.append("welds torn")
+    if fault:
+        failed.append(f"fault: {fault}")
+    if not checks:
+        failed.append("no validation checks (no steps recorded)")
+    failed += [c.describe() for c in checks if not c.passed]
+    return (PASS if not failed else FAIL), failed
+
+
 def format_checks(checks: list[Check]) -> str:
-    w = max(len(c.name) for c in checks)
+    w = max([len(c.name) for c in checks] + [5])
     lines = [f"{'check':<{w}}  {'value':>11}  {'budget':>9}  unit     verdict  worst at"]
     for c in checks:
         lines.append(f"{c.name:<{w}}  {c.value:11.3e}  {c.budget:9.1e}  {c.unit:<7}  "
-                     f"{'pass' if c.passed else 'FAIL':<7}  {c.where}")
+                     f"{PASS if c.passed else FAIL:<7}  {c.where}")
     return "\n".join(lines)

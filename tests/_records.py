@@ -1,6 +1,6 @@
 """Step records from the real MuJoCo model, for the recorder tests (no mocks).
 
-The plant fields come from MjData after stepping mjcf/scene.xml from its "grasp" keyframe
+The plant fields come from MjData after stepping mjspace/assets/scene.xml from its "grasp" keyframe
 with small joint-rate commands (one record per 10 ms control period, the MJCF's own timestep); the analytical fields (manipulability matrix, model
 momentum, predicted base twist) are plausible arrays derived from the plant values.
 """
@@ -21,8 +21,8 @@ if str(ROOT) not in sys.path:  # mjspace is not installed in the venv; run from 
 from mjspace.lie import quat_to_mat  # noqa: E402
 from mjspace.record import RunContext, StepRecord  # noqa: E402
 
-SCENE_XML = ROOT / "mjcf" / "scene.xml"
-ROBOT_XML = ROOT / "mjcf" / "space_robot.xml"
+SCENE_XML = ROOT / "mjspace" / "assets" / "scene.xml"
+ROBOT_XML = ROOT / "mjspace" / "assets" / "space_robot.xml"
 CONTROL_PERIOD = 0.01  # [s]
 RATE_LIMIT = 0.5  # [rad/s]
 

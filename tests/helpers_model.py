@@ -29,8 +29,8 @@ from mjspace.lie import quat_to_mat, so3_exp, so3_log  # noqa: E402
 from mjspace.momentum import MomentumModel  # noqa: E402
 from mjspace.robot import paper_robot  # noqa: E402
 
-ROBOT_XML = ROOT / "mjcf" / "space_robot.xml"
-SCENE_XML = ROOT / "mjcf" / "scene.xml"
+ROBOT_XML = ROOT / "mjspace" / "assets" / "space_robot.xml"
+SCENE_XML = ROOT / "mjspace" / "assets" / "scene.xml"
 
 ARMS = ("left", "right")
 N_STATES = 24  # random states per check (the brief asks for 20+)

@@ -29,7 +29,12 @@ def _cli(*args, timeout=120):
         (["run", "circle", "--set", "plant.integrator=rk4"], "RK4"),
         (["run", "circle", "--controller", "mpc"], "invalid choice"),
         (["run", "circle", "--model", "/nowhere/robot.xml"], "does not exist"),
-        (["validate", "/nowhere"], "unknown scenario"),
+        (["validate", "/nowhere"], "no such run folder"),
+        (["validate", "nowhere"], "no such run folder"),
+        (["inspect", "/nowhere"], "no such run folder"),
+        (["run", "circle", "--out", "/dev/null/x"], "/dev/null is not a folder"),
+        (["paper", "--quick", "--out", "/dev/null/x"], "cannot write into /dev/null/x"),
+        (["run", "sine", "--set", "trajectory.speed=1e20"], "trajectory.speed"),
     ],
 )
 def test_bad_input_exits_2_with_a_clear_message(args, needle, capsys):
@@ -66,7 +71,7 @@ def test_run_inspect_validate_end_to_end(tmp_path, capsys):
     for name in ("summary.json", "timeseries.npz", "scenario.toml", "run.mcap", "run.rrd"):
         assert (out / name).exists(), name
     s = json.loads((out / "summary.json").read_text())
-    assert s["ended"] == "completed" and s["valid"] and s["steps"] == 31
+    assert s["ended"] == "completed" and s["verdict"] == "PASS" and s["steps"] == 31
     assert main(["inspect", str(out)]) == 0
     text = capsys.readouterr().out
     assert "/tf" in text and "/mjspace/state" in text
@@ -91,7 +96,7 @@ def test_sigterm_midway_finishes_logs_and_marks_the_summary(tmp_path):
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
     s = json.loads((out / "summary.json").read_text())
-    assert s["ended"] == "interrupted" and not s["valid"]
+    assert s["ended"] == "interrupted" and s["verdict"] == "FAIL"
     assert s["stopped_at"]["step"] > 0
     # both logs readable by their own readers, with the steps done so far
     from mcap.reader import make_reader

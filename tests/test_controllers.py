@@ -165,6 +165,17 @@ def test_infeasible_rate_limit_relaxes_and_reports_the_slack(chain, theta0, solv
             assert np.linalg.norm(t.J @ cmd.thetadot - t.rhs - t.G.T @ cmd.slack) <= 1e-5
 
 
+@pytest.mark.parametrize("limit", [0.5, 0.3])
+def test_qp_commands_stay_within_the_scenario_rate_limit(chain, theta0, limit):
+    """A task ten times too fast for the limit: the QP saturates at the limit the scenario gave
+    (compared with the number itself, not with the task's copy of it) and never beyond."""
+    task = _task(chain, rate_limit=limit)
+    cmd = make_controller(task)(_terms(task, theta0, twist=10 * TWIST))
+    assert cmd.relaxed
+    assert np.abs(cmd.thetadot).max() <= limit * (1 + 1e-12)
+    assert np.abs(cmd.thetadot).max() >= limit * (1 - 1e-9)  # bang-bang: the bound is active
+
+
 def test_pseudoinverse_meets_the_equality(chain, theta0):
     task = _task(chain, method="pi")
     ctrl = make_controller(task)

@@ -157,27 +157,33 @@ BAD = [
     ({"controller": {"rate_limit": 101}}, "controller.rate_limit", ["0 < rate_limit <= 100"]),
     ({"trajectory": {"duration": 0.0}}, "trajectory.duration", ["0 < duration <= 3600"]),
     ({"trajectory": {"duration": 3600.5}}, "trajectory.duration", ["0 < duration <= 3600"]),
-    ({"trajectory": {"radius": -1e-9}}, "trajectory.radius", ["radius >= 0"]),
-    ({"trajectory": {"period": 0}}, "trajectory.period", ["period > 0"]),
-    ({"trajectory": {"amplitude": -1}}, "trajectory.amplitude", ["amplitude >= 0"]),
+    ({"trajectory": {"radius": -1e-9}}, "trajectory.radius", ["0 <= radius <= 5"]),
+    ({"trajectory": {"period": 0}}, "trajectory.period", ["0.1 <= period <= 3600"]),
+    ({"trajectory": {"amplitude": -1}}, "trajectory.amplitude", ["0 <= amplitude <= 5"]),
     ({"trajectory": {"speed": INF}}, "trajectory.speed", ["not a finite number", "finite"]),
-    ({"controller": {"alpha": -1.0}}, "controller.alpha", ["alpha >= 0"]),
+    ({"controller": {"alpha": -1.0}}, "controller.alpha", ["0 <= alpha <= 10000"]),
     ({"controller": {"alpha": INF}}, "controller.alpha", ["inf", "not a finite number"]),
-    ({"controller": {"alpha": NAN}}, "controller.alpha", ["nan", "not a finite number", "alpha >= 0"]),
+    ({"controller": {"alpha": NAN}}, "controller.alpha", ["nan", "not a finite number", "0 <= alpha <= 10000"]),
     ({"controller": {"alpha": 10**400}}, "controller.alpha", ["not a finite number"]),
-    ({"controller": {"gp_gain": -1}}, "controller.gp_gain", ["gp_gain >= 0"]),
-    ({"controller": {"feedback_gain": 0}}, "controller.feedback_gain", ["feedback_gain > 0"]),
+    ({"controller": {"gp_gain": -1}}, "controller.gp_gain", ["0 <= gp_gain <= 10000"]),
+    ({"controller": {"feedback_gain": 0}}, "controller.feedback_gain", ["0 < feedback_gain <= 1000"]),
     ({"controller": {"control_period": 0}}, "controller.control_period", ["0 < control_period <= 1"]),
     ({"controller": {"control_period": 1.5}}, "controller.control_period", ["0 < control_period <= 1"]),
     ({"controller": {"gradient_step": 0.1}}, "controller.gradient_step", ["0 < gradient_step <= 0.01"]),
     ({"controller": {"gradient_step": 0}}, "controller.gradient_step", ["0 < gradient_step <= 0.01"]),
     ({"controller": {"eps": 1}}, "controller.eps", ["0 < eps <= 0.01"]),
-    ({"controller": {"slack_weight": 0}}, "controller.slack_weight", ["slack_weight > 0"]),
-    ({"controller": {"damping_threshold": -1}}, "controller.damping_threshold", ["damping_threshold >= 0"]),
+    ({"controller": {"slack_weight": 0}}, "controller.slack_weight", ["0 < slack_weight <= 1000000000000"]),
+    ({"controller": {"damping_threshold": -1}}, "controller.damping_threshold", ["0 <= damping_threshold <= 1"]),
     ({"plant": {"timestep": 0}}, "plant.timestep", ["0 < timestep <= 0.1"]),
     ({"plant": {"timestep": 0.5}}, "plant.timestep", ["0 < timestep <= 0.1"]),
-    ({"plant": {"weld_tear_pos": 0}}, "plant.weld_tear_pos", ["weld_tear_pos > 0"]),
-    ({"plant": {"weld_tear_rot": -1}}, "plant.weld_tear_rot", ["weld_tear_rot > 0"]),
+    ({"plant": {"weld_tear_pos": 0}}, "plant.weld_tear_pos", ["0 < weld_tear_pos <= 1"]),
+    ({"plant": {"weld_tear_rot": -1}}, "plant.weld_tear_rot", ["0 < weld_tear_rot <= 3.14159"]),
+    # physical ranges: every number has both bounds (a sine at 1e20 m/s once ran and passed)
+    ({"trajectory": {"speed": 1e20}}, "trajectory.speed", ["-5 <= speed <= 5 [m/s]"]),
+    ({"trajectory": {"radius": 50}}, "trajectory.radius", ["0 <= radius <= 5"]),
+    ({"trajectory": {"start": [1.5, 0, 1e9]}}, "trajectory.start", ["element 2", "each -10 <= x <= 10"]),
+    ({"controller": {"alpha": 1e9}}, "controller.alpha", ["0 <= alpha <= 10000"]),
+    ({"plant": {"abort_tracking_error": 1e6}}, "plant.abort_tracking_error", ["abort_tracking_error <= 10"]),
     # unknown keys
     ({"nmae": "x"}, "nmae", ["unknown key", "name", "description", "trajectory", "plant"]),
     ({"trajectory": {"radiuss": 0.3}}, "trajectory.radiuss", ["unknown key", "did you mean 'radius'", "center"]),
@@ -390,7 +396,7 @@ def _value(spec: scenario_io._Spec) -> st.SearchStrategy:
         text = st.text(st.characters(exclude_categories=("Cs",)), max_size=30)
         return text.filter(str.strip) if spec.nonempty else text
     if spec.kind == "vec3":
-        x = st.floats(allow_nan=False, allow_infinity=False) | st.integers(-(10**6), 10**6)
+        x = st.floats(spec.lo, spec.hi, allow_nan=False) | st.integers(int(spec.lo), int(spec.hi))
         return st.lists(x, min_size=3, max_size=3) | st.tuples(x, x, x)
     raise AssertionError(spec.kind)
 
@@ -571,3 +577,11 @@ def test_integrator_names_match_plant():
     from mjspace import plant
 
     assert set(scenario_io.INTEGRATORS) == set(plant.INTEGRATORS)
+
+
+def test_every_number_has_a_physical_range():
+    """No numeric scenario field is unbounded on either side."""
+    for table, (_cls, specs) in scenario_io._TABLES.items():
+        for name, spec in specs.items():
+            if spec.kind in ("float", "int", "vec3"):
+                assert spec.lo is not None and spec.hi is not None, f"{table}.{name} has no range"
