@@ -1,8 +1,11 @@
 """Validation budgets from measurement: ``mjspace budgets [--write]``.
 
 Every budget of :class:`mjspace.validation.Budgets` is the worst value its check takes over
-the packaged scenarios (each with every controller, full length, default plant) times a
-stated margin, rounded up to two significant digits. ``--write`` stores the result in
+the packaged scenarios as they ship (circle, sine, self-motion with their QP, full length,
+default plant) times a stated margin, rounded up to two significant digits. ``--controllers
+qp,pi,gp`` measures the baselines too, for information: at the 10-35 rad/s they command on
+the circle and the sine the plant's drift is 440 to 28,000 times the QP's, and those runs
+FAIL the drift budgets (README "Validation"). ``--write`` stores the result in
 ``mjspace/budgets.json``, which the validation reads; a change to the plant (integrator,
 step, welds) is followed by a re-measurement, never by editing numbers by hand.
 """
@@ -19,11 +22,13 @@ from datetime import datetime, timezone
 __all__ = ["MARGINS", "SCENARIOS", "CONTROLLERS", "measure_run", "measure", "main"]
 
 SCENARIOS = ("circle", "sine", "self_motion")
-CONTROLLERS = ("qp", "pi", "gp")
-# Margin over the measured worst case, per budget. The drift and the weld violation move
-# with the trajectory and the controller: 10x. The model-vs-plant agreement is round-off
-# (1e-15 relative), which the state's conditioning scales: 100x.
-MARGINS = {"P": 10.0, "L": 10.0, "model_vs_plant": 100.0, "base_twist": 10.0, "weld_pos": 10.0, "weld_rot": 10.0}
+CONTROLLERS = ("qp",)  # as packaged
+# Margin over the measured worst case, per budget. The momentum drift grows steeply with
+# the joint rates (|P| spans 2e-13 to 5e-11 kg m/s over the three packaged runs): 100x.
+# The model-vs-plant agreement is round-off (5e-15 relative), which the state's
+# conditioning scales: 100x. The base-twist prediction and the weld violation follow the
+# weld's softness and move less between runs: 10x.
+MARGINS = {"P": 100.0, "L": 100.0, "model_vs_plant": 100.0, "base_twist": 10.0, "weld_pos": 10.0, "weld_rot": 10.0}
 
 
 def _round_up(x: float, digits: int = 2) -> float:
@@ -77,7 +82,7 @@ def measure(scenarios=SCENARIOS, controllers=CONTROLLERS, duration: float | None
     return {"note": "written by `mjspace budgets --write` (mjspace/budgets.py); do not edit by hand",
             "measured_at": datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
             "duration": duration, "versions": package_versions(), "budgets": budgets,
-            "runs": {r: {k: (v["value"] if isinstance(v, dict) else v) for k, v in x.items()} for r, x in runs.items()}}
+            "runs": runs}
 
 
 def _table(result: dict) -> str:
@@ -92,13 +97,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--write", action="store_true", help="store the budgets in mjspace/budgets.json")
     p.add_argument("--duration", type=float, default=None, help="[s] shorten every run (a trial, never --write)")
     p.add_argument("--jobs", type=int, default=1, help="runs in parallel")
+    p.add_argument("--controllers", default=",".join(CONTROLLERS), help="comma-separated (default: qp, as packaged)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     args = p.parse_args(argv)
-    if args.write and args.duration is not None:
-        p.error("--write measures full-length runs: drop --duration")
+    controllers = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
+    if args.write and (args.duration is not None or controllers != CONTROLLERS):
+        p.error("--write measures the packaged scenarios as they ship: drop --duration and --controllers")
     from .validation import BUDGETS_FILE
 
-    result = measure(duration=args.duration, jobs=max(1, args.jobs),
+    result = measure(controllers=controllers, duration=args.duration, jobs=max(1, args.jobs),
                      say=lambda m: print(f"... {m}", file=sys.stderr, flush=True))
     print(json.dumps(result, indent=2) if args.json else _table(result))
     if args.write:

@@ -100,6 +100,10 @@ def _build_parser() -> argparse.ArgumentParser:
 
     pa = sub.add_parser("paper", help="reproduce the paper's experiments into a report", add_help=False)
     pa.add_argument("rest", nargs=argparse.REMAINDER)
+
+    bu = sub.add_parser("budgets", help="measure the validation budgets on the packaged scenarios; --write stores "
+                        "them", add_help=False)
+    bu.add_argument("rest", nargs=argparse.REMAINDER)
     return p
 
 
@@ -262,6 +266,10 @@ def main(argv: list[str] | None = None) -> int:
             from .report import main as paper_main
 
             return paper_main(argv[1:])
+        if argv[:1] == ["budgets"]:
+            from .budgets import main as budgets_main
+
+            return budgets_main(argv[1:])
         parser = _build_parser()
         args = parser.parse_args(argv)
         if args.command is None:

@@ -53,7 +53,23 @@ def plant(rows: dict, name: str, value: float) -> dict:
 
 
 NAMES = [name for _key, name, _unit, _f, _needs in CHECKS]
-BUDGET_OF = {name: key for key, name, _unit, _f, _needs in CHECKS}
+# The budget each check must be held against, written out here (not read from CHECKS): a
+# check wired to another's budget (the weld position against the rotation budget) fails.
+BUDGET_OF = {
+    "linear momentum |P| (plant)": "P",
+    "angular momentum |L| about the COM (plant)": "L",
+    "model vs plant momentum (relative to |H_bc xdot_b|)": "model_vs_plant",
+    "predicted base twist (relative to its peak)": "base_twist",
+    "controller model's predicted base twist (relative to peak)": "base_twist",
+    "weld violation, position": "weld_pos",
+    "weld violation, rotation": "weld_rot",
+}
+UNIT_OF = {"P": "kg m/s", "L": "N m s", "weld_pos": "m", "weld_rot": "rad", "model_vs_plant": "-", "base_twist": "-"}
+
+
+def test_every_check_has_its_budget_and_unit():
+    assert {name: key for key, name, _u, _f, _n in CHECKS} == BUDGET_OF
+    assert all(unit == UNIT_OF[key] for key, _name, unit, _f, _n in CHECKS)
 
 
 def by_name(rows, budgets=None):

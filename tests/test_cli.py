@@ -88,10 +88,13 @@ def test_sigterm_midway_finishes_logs_and_marks_the_summary(tmp_path):
     out = tmp_path / "killed"
     proc = subprocess.Popen([*MJSPACE, "run", "circle", "--out", str(out), "--quiet"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.time() + 60
-    while time.time() < deadline and not (out / "run.mcap").exists():
+    from mjspace.logread import read_mcap
+
+    deadline = time.time() + 900  # generous: on a loaded 2-core machine the setup alone can take minutes
+    while time.time() < deadline and proc.poll() is None:  # let it run a while: one chunk flushed
+        if (out / "run.mcap").exists() and len(read_mcap(out / "run.mcap").steps) >= 50:
+            break
         time.sleep(0.2)
-    time.sleep(2.0)  # let it run a while
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err

@@ -29,7 +29,7 @@ TRACK = {"pi": (1e-3, 2.5e-3), "gp": (1e-3, 2.5e-3), "qp": (4e-3, 1e-2)}  # ([m]
 @pytest.mark.parametrize("method", ["pi", "gp", "qp"])
 def test_every_controller_tracks_the_circle_when_feasible(run_cached, method):
     s = run_cached("circle", **FEASIBLE, **{"controller.method": method}).summary
-    assert s["ended"] == "completed" and s["valid"]
+    assert s["ended"] == "completed" and s["verdict"] == "PASS", s["failed"]
     pos, rot = TRACK[method]
     assert s["tracking"]["position_m"]["max"] <= pos
     assert s["tracking"]["orientation_rad"]["max"] <= rot
@@ -65,7 +65,7 @@ def test_manipulability_term_raises_mean_task_compatibility(run_cached, name):
 @pytest.mark.slow
 def test_self_motion_raises_mw(run_cached):
     s = run_cached("self_motion").summary
-    assert s["ended"] == "completed" and s["valid"]
+    assert s["ended"] == "completed" and s["verdict"] == "PASS", s["failed"]
     assert s["manipulability"]["mw"]["final_over_initial"] > 1.0
     # the target is held while the arms move
     assert s["tracking"]["position_m"]["max"] < 1e-3
@@ -82,6 +82,5 @@ def test_torn_welds_mark_the_run_invalid(tmp_path):
 
     out = execute(sc, tmp_path / "torn", mcap=False, rerun=False, setup=soften)
     s = out.summary
-    assert not s["valid"]
-    assert s["welds"]["torn"] or "weld torn" in (s["invalid_reason"] or "")
+    assert s["verdict"] == "FAIL" and s["welds"]["torn"] and "welds torn" in s["failed"]
     assert s["ended"] == "fault" and "weld torn" in s["stopped_at"]["cause"]

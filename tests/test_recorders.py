@@ -457,7 +457,7 @@ def test_inspect_report(run_dir, records):
 
 
 def test_inspect_errors(tmp_path):
-    with pytest.raises(MjspaceError, match="no such file"):
+    with pytest.raises(MjspaceError, match="no such run folder"):
         inspect(tmp_path / "nope")
     with pytest.raises(MjspaceError, match="no run.mcap"):
         inspect(tmp_path)

@@ -19,9 +19,10 @@ from mjspace.report import ablation_table, claims_table, markdown_table, runs_ta
 # --------------------------------------------------------------------------------------
 
 def _summary(scenario, method, *, ms_mean=1.0, mw_final=1.0, max_cmd=0.4, err=1e-4, ended="completed",
-             valid=True, reason=None, alpha=35.0, relaxed=0, violations=0, passed=True):
+             verdict="PASS", reason=None, alpha=35.0, relaxed=0, violations=0, passed=True):
     return {
-        "scenario": scenario, "controller": method, "ended": ended, "valid": valid, "invalid_reason": reason,
+        "scenario": scenario, "controller": method, "ended": ended, "verdict": verdict,
+        "failed": [] if reason is None else [reason],
         "stopped_at": None if ended == "completed" else {"step": 3, "time": 0.03, "cause": reason},
         "parameters": {"controller": {"alpha": alpha, "normalize_gradient": True}, "trajectory": {"duration": 2.0}},
         "steps": 100,
@@ -81,16 +82,16 @@ def test_claims_table_changes_with_the_summaries():
 
 def test_failed_and_missing_runs_are_reported_not_hidden():
     s = _paper_like()
-    s["baseline-sine-gp"] = _summary("sine", "gp", ended="fault", valid=False, reason="weld torn", err=0.2)
+    s["baseline-sine-gp"] = _summary("sine", "gp", ended="fault", verdict="FAIL", reason="weld torn", err=0.2)
     del s["baseline-self_motion-qp"]
     rows = claims_table(s)
     assert _row(rows, "self_motion")["agree"] == "undecided"
     assert "not run" in _row(rows, "self_motion")["why"]
     track = _row(rows, "track")
     assert track["agree"] == "partly" and "weld torn" in track["why"] and "fault" in track["why"]
-    assert "(runs invalid)" in _row(rows, "manip_sine")["agree"]
+    assert "(runs FAIL)" in _row(rows, "manip_sine")["agree"]
     rt = {r["run"]: r for r in runs_table(s)}
-    assert rt["baseline-sine-gp"]["valid"] == "no: weld torn"
+    assert rt["baseline-sine-gp"]["verdict"] == "FAIL: weld torn"
     assert rt["baseline-sine-gp"]["ended"].startswith("fault")
     s["baseline-circle-qp"]["validation"] = {"passed": False, "checks": [
         {"name": "weld violation, position", "value": 1e-3, "budget": 1e-6, "passed": False}]}
@@ -99,7 +100,7 @@ def test_failed_and_missing_runs_are_reported_not_hidden():
 
 def test_runs_that_stopped_early_are_compared_over_the_common_window():
     s = _paper_like()
-    s["baseline-circle-qp"].update(ended="fault", valid=False, invalid_reason="weld torn",
+    s["baseline-circle-qp"].update(ended="fault", verdict="FAIL", failed=["weld torn"],
                                    stopped_at={"step": 100, "time": 1.0, "cause": "weld torn"})
     t_long, t_short = np.linspace(0, 10, 1001), np.linspace(0, 1, 101)
     traces = {"baseline-circle-pi": {"time": t_long, "ms": np.where(t_long <= 1, 2.0, 0.2)},
@@ -166,14 +167,14 @@ def test_run_spec_reports_a_fault_and_an_exception(tmp_path):
     # A weld tear bound no weld can meet: the run stops at once on a fault.
     torn = run_spec(RunSpec("torn", "circle", (("trajectory.duration", 0.05), ("controller.method", "pi"),
                                                ("plant.weld_tear_pos", 1e-15))), tmp_path)
-    assert torn["summary"]["ended"] == "fault" and torn["summary"]["valid"] is False
-    assert "weld" in torn["summary"]["invalid_reason"]
+    assert torn["summary"]["ended"] == "fault" and torn["summary"]["verdict"] == "FAIL"
+    assert any("weld" in f for f in torn["summary"]["failed"])
     bad = run_spec(RunSpec("bad", "circle", (("controller.method", "nope"),)), tmp_path)
     assert bad["summary"]["ended"] == "error" and bad["error"]
     settings = {"quick": True, "jobs": 1, "wall_s": 1.0, "durations": {}, "alphas": [], "argv": []}
     path = report.write_report(tmp_path, {"torn": torn, "bad": bad}, None, settings)
     text = path.read_text()
-    assert "did not complete validly" in text and "`torn` fault" in text and "raised an exception" in text
+    assert "run(s) FAIL" in text and "`torn` fault" in text and "raised an exception" in text
     assert (tmp_path / "figures" / "fig6_circle.png").exists()
 
 

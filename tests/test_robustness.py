@@ -38,7 +38,7 @@ def test_nan_command_stops_the_run_with_the_step_and_cause(tmp_path):
 
     out = execute(_short("circle"), tmp_path / "nan", mcap=True, rerun=True, setup=poison)
     s = out.summary
-    assert s["ended"] == "fault" and not s["valid"]
+    assert s["ended"] == "fault" and s["verdict"] == "FAIL"
     assert s["stopped_at"]["step"] == 7 and "non-finite command" in s["stopped_at"]["cause"]
     # the logs are finished and hold every step up to the fault
     with open(tmp_path / "nan" / "run.mcap", "rb") as f:

@@ -1,7 +1,7 @@
 """Momentum conservation and model-vs-plant agreement, checked on real MuJoCo runs.
 
-Budgets are the defaults of mjspace.validation.Budgets; the measured figures they come from
-are in the README ("Validation").
+Budgets are the defaults of mjspace.validation.Budgets, measured by `mjspace budgets --write`
+(mjspace/budgets.json); the measured figures and margins are in the README ("Validation").
 """
 
 from __future__ import annotations
@@ -12,6 +12,7 @@ import pytest
 from mjspace.loop import Simulation
 from mjspace.runner import execute
 from mjspace.scenario_io import load_scenario, with_overrides
+from mjspace.testing import assert_fails, assert_valid, push_base, run_scenario
 from mjspace.validation import Budgets, validate_trace
 
 
@@ -22,11 +23,9 @@ def _checks(outcome):
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["circle", "sine"])
 def test_conservation_over_full_runs(run_cached, name):
-    """Whole paper trajectories with the default plant and controller: every budget holds."""
-    out = run_cached(name)
-    assert out.summary["ended"] == "completed"
-    failed = [f"{c.name}: {c.value:.3e} > {c.budget:.1e}" for c in _checks(out).values() if not c.passed]
-    assert not failed, failed
+    """Whole paper trajectories with the default plant and controller: the run PASSes, every
+    figure recomputed from its log (mjspace.testing, as a user's suite would)."""
+    assert_valid(run_cached(name))
 
 
 @pytest.mark.slow
@@ -42,28 +41,35 @@ def test_model_matches_plant_at_every_step(run_cached, name):
 
 
 def test_external_force_is_reported_as_a_violation(tmp_path):
-    """The check can fail: a 1 N push on the base breaks conservation and the verdict says so."""
-    sc = with_overrides(load_scenario("self_motion"), **{"trajectory.duration": 0.3})
+    """The check can fail: a 1 N push on the base for 0.3 s breaks conservation and the verdict says so."""
+    out = run_scenario("self_motion", tmp_path / "pushed", duration=0.3, setup=push_base([1.0, 0, 0, 0, 0, 0], 0, 0.3))
+    P = assert_fails(out, "P")
+    assert P.value == pytest.approx(0.3, rel=0.05)  # the impulse; the check reports what MuJoCo integrated
+    assert out.summary["verdict"] == "FAIL"
 
-    def push(sim: Simulation):
-        original = sim.plant.reset
 
-        def reset_and_push(*a, **k):
-            original(*a, **k)
-            sim.plant.data.xfrc_applied[sim.plant.base_body, :3] = [1.0, 0.0, 0.0]  # [N], world frame
+@pytest.fixture(scope="module")
+def unpushed(tmp_path_factory):
+    return run_scenario("circle", tmp_path_factory.mktemp("clean") / "run", duration=0.5)
 
-        sim.plant.reset = reset_and_push
 
-    out = execute(sc, tmp_path / "pushed", mcap=False, rerun=False, setup=push)
-    checks = _checks(out)
-    P = checks["linear momentum |P| (plant)"]
-    assert not P.passed
-    # impulse of 1 N over 0.3 s; the check reports what MuJoCo integrated
-    assert P.value == pytest.approx(0.3, rel=0.05)
-    assert not out.summary["validation"]["passed"]
-    # the same run without the push passes
-    clean = execute(sc, tmp_path / "clean", mcap=False, rerun=False)
-    assert _checks(clean)["linear momentum |P| (plant)"].passed
+def test_the_unpushed_run_passes(unpushed):
+    assert_valid(unpushed)
+
+
+@pytest.mark.parametrize("wrench, check, impulse", [
+    ([1e-7 / 0.03, 0, 0, 0, 0, 0], "P", 1e-7),  # a linear impulse of 1e-7 N s
+    ([0, 0, 0, 0, 0, 1e-5 / 0.03], "L", 1e-5),  # an angular impulse of 1e-5 N m s (passed the old 1e-5 budget)
+])
+def test_impulses_on_the_base_fail(tmp_path, unpushed, wrench, check, impulse):
+    """Impulses far below anything a controller would notice, over 30 ms of the circle: the
+    measured budgets (README "Validation") catch them; the same run unpushed passes."""
+    out = run_scenario("circle", tmp_path / "pushed", duration=0.5, setup=push_base(wrench, 0.1, 0.03))
+    c = assert_fails(out, check)
+    assert c.value == pytest.approx(impulse, rel=0.05)
+    assert c.value > 2 * c.budget
+    clean = {x.key: x for x in assert_valid(unpushed).values()}[check]
+    assert clean.value < c.budget / 10
 
 
 def _drift_for_step(dt: float, duration: float = 0.2) -> float:

@@ -231,9 +231,9 @@ def test_a_sigkilled_run_is_validated_from_its_mcap(tmp_path, capsys):
     out = tmp_path / "killed"
     proc = subprocess.Popen([*MJSPACE, "run", "circle", "--duration", "5", "--out", str(out), "--no-rerun",
                              "--quiet"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    deadline = time.time() + 240
+    deadline = time.time() + 900  # generous: on a loaded 2-core machine the setup alone can take minutes
     try:
-        while time.time() < deadline:  # wait until two chunks (50 steps each) are flushed
+        while time.time() < deadline and proc.poll() is None:  # until two chunks (50 steps each) are flushed
             if (out / "run.mcap").exists() and len(read_mcap(out / "run.mcap").steps) >= 100:
                 break
             time.sleep(0.5)
