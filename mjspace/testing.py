@@ -15,15 +15,15 @@ that must fail (an external impulse on the base), for tests that show a check ca
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
-from .replay import RunValidation, validate_run
-from .runner import RunOutcome, execute
-from .scenario import Scenario
-from .validation import Budgets, Check
+from .scenario.settings import Scenario
+from .sim.replay import RunValidation, validate_run
+from .sim.runner import RunOutcome, execute
+from .sim.validation import Budgets, Check
 
 __all__ = ["ValidationFailure", "run_scenario", "validate", "assert_valid", "assert_fails", "push_base"]
 
@@ -37,9 +37,16 @@ class ValidationFailure(AssertionError):
         super().__init__(f"mjspace validation of {result.run_dir}: {result.verdict}\n  {reasons}")
 
 
-def run_scenario(scenario: str | Path | Scenario, out_dir: str | Path, *, duration: float | None = None,
-                 overrides: dict | None = None, setup: Callable | None = None, logs: bool = False,
-                 model_path: str | Path | None = None) -> RunOutcome:
+def run_scenario(
+    scenario: str | Path | Scenario,
+    out_dir: str | Path,
+    *,
+    duration: float | None = None,
+    overrides: dict | None = None,
+    setup: Callable | None = None,
+    logs: bool = False,
+    model_path: str | Path | None = None,
+) -> RunOutcome:
     """Run a scenario (packaged name, .toml path or Scenario) into `out_dir`.
 
     duration: [s] replaces trajectory.duration; overrides: dotted scenario fields
@@ -47,8 +54,8 @@ def run_scenario(scenario: str | Path | Scenario, out_dir: str | Path, *, durati
     (e.g. :func:`push_base`); logs: also write run.mcap and run.rrd (timeseries.npz, which
     validation reads, is always written).
     """
-    from .plant import DEFAULT_MODEL
-    from .scenario_io import load_scenario, with_overrides
+    from .scenario.toml_io import load_scenario, with_overrides
+    from .sim.plant import DEFAULT_MODEL
 
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(str(scenario))
     over = dict(overrides or {})

@@ -6,8 +6,8 @@ import json
 import re
 from pathlib import Path
 
-from mjspace.budgets import CONTROLLERS, MARGINS, SCENARIOS, _round_up
-from mjspace.validation import BUDGETS_FILE, Budgets
+from mjspace.sim.budgets import CONTROLLERS, MARGINS, SCENARIOS, _round_up
+from mjspace.sim.validation import BUDGETS_FILE, Budgets
 
 README = Path(__file__).resolve().parent.parent / "README.md"
 ROWS = {"P": "linear momentum", "L": "angular momentum", "model_vs_plant": "model vs plant momentum",

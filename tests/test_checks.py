@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from mjspace.validation import CHECKS, FAIL, PASS, Budgets, validate_trace, verdict
+from mjspace.sim.validation import CHECKS, FAIL, PASS, Budgets, validate_trace, verdict
 
 N = 50  # steps
 STEP = 17  # where the worst value is planted

@@ -11,8 +11,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from mjspace.plant import Plant
-from mjspace.robot import paper_robot
+from mjspace.sim.plant import Plant
+from mjspace.robot.description import paper_robot
 
 TOL = 1e-12  # [m/s, rad/s]; a rotation of a 3-vector, round-off only
 

@@ -11,10 +11,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from mjspace import scenario_io
+from mjspace.scenario import toml_io as scenario_io
 from mjspace.errors import ConfigError
-from mjspace.scenario import ControllerSettings, ModelSettings, PlantOverrides, Scenario, Trajectory
-from mjspace.scenario_io import (
+from mjspace.scenario.settings import ControllerSettings, ModelSettings, PlantOverrides, Scenario, Trajectory
+from mjspace.scenario.toml_io import (
     SCENARIO_DIR,
     load_scenario,
     scenario_from_dict,
@@ -45,7 +45,7 @@ def _load_text(text: str | bytes) -> Scenario:
 
 def test_scenario_names_and_dir():
     assert SCENARIO_DIR.is_dir()
-    assert SCENARIO_DIR == Path(scenario_io.__file__).resolve().parent / "scenarios"
+    assert SCENARIO_DIR == Path(scenario_io.__file__).resolve().parent / "packaged"
     assert scenario_names() == ["circle", "self_motion", "sine"]
 
 
@@ -376,7 +376,8 @@ def _num(spec: scenario_io._Spec) -> st.SearchStrategy[float | int]:
         allow_nan=False,
         allow_infinity=False,
     )
-    lo = None if spec.lo is None else math.floor(spec.lo) + (1 if spec.lo_open else 0)
+    # the smallest whole number inside the range (0.1 <= period: 1, not 0)
+    lo = None if spec.lo is None else (math.floor(spec.lo) + 1 if spec.lo_open else math.ceil(spec.lo))
     hi = None if spec.hi is None else math.floor(spec.hi)
     if lo is not None and hi is not None and lo > hi:
         return floats
@@ -398,6 +399,8 @@ def _value(spec: scenario_io._Spec) -> st.SearchStrategy:
     if spec.kind == "vec3":
         x = st.floats(spec.lo, spec.hi, allow_nan=False) | st.integers(int(spec.lo), int(spec.hi))
         return st.lists(x, min_size=3, max_size=3) | st.tuples(x, x, x)
+    if spec.kind == "names":
+        return st.lists(st.sampled_from(["closed_chain", "manipulability", "rate_limit", "x_2"]), unique=True)
     raise AssertionError(spec.kind)
 
 
@@ -574,7 +577,7 @@ def test_types_exported():
 def test_integrator_names_match_plant():
     """The loader's list of integrator names is the one the plant maps onto MuJoCo."""
     pytest.importorskip("mujoco")
-    from mjspace import plant
+    from mjspace.sim import plant
 
     assert set(scenario_io.INTEGRATORS) == set(plant.INTEGRATORS)
 

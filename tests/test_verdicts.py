@@ -19,11 +19,11 @@ import numpy as np
 import pytest
 
 from _logs import edit_mcap, edit_npz, truncate
-from mjspace.cli import _exit_code, main
-from mjspace.logread import read_mcap
-from mjspace.mjcf import MJCF_DIR, ROBOT_FILE
-from mjspace.replay import validate_run
-from mjspace.summary import build_summary
+from mjspace.cli.commands import _exit_code, main
+from mjspace.sim.logread import read_mcap
+from mjspace.sim.mjcf import MJCF_DIR, ROBOT_FILE
+from mjspace.sim.replay import validate_run
+from mjspace.sim.summary import build_summary
 from mjspace.testing import push_base, run_scenario
 
 MJSPACE = [sys.executable, "-m", "mjspace.cli"]

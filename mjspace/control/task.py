@@ -1,0 +1,210 @@
+"""What every controller shares: the closed-chain task terms built from the measured state.
+
+From the measured base pose and joint angles (nothing else from the plant) and the
+reference, :class:`TaskModel` builds the pieces of the paper's Eqs. 17-22:
+
+    J        task Jacobian (12 x n): the generalized Jacobian (inertial reference), or J_m
+             (reference in the base frame: only the motion relative to the base is asked for)
+    G        grasp matrix at the desired target attitude
+    rhs      G^T xdot_t^d + Lambda e, with e the end-effector pose error (position [m],
+             rotation vector [rad]) towards the desired end-effector poses T_t^d tTe_i
+    grad     the index's total rate gradient dm/dtheta - dm/dx_b H_bc^-1 H_mc (Eq. 21)
+
+Controllers turn them into a joint-rate command. Near a singularity (smallest singular
+value of J below `damping_threshold`) J J^T is damped by lambda^2 = threshold^2 - sigma^2,
+and the damping is recorded.
+
+Online path: every term comes from one :class:`~mjspace.manipulability.ChainEvaluator`
+pass (kinematics, momentum and J once per step, shared with the gradient), and
+``settings.gradient == "fast"`` takes the exact analytic gradient; ``"reference"`` keeps
+the paper's 42 sequential central differences. sigma_min is sqrt(lambda_min(J J^T)).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.linalg import lapack
+
+from ..model.kinematics import ChainModel
+from ..model.lie import mat_to_quat
+from ..model.manipulability import ChainEvaluator, ManipulabilityModel, reference_gradient, rotation_vectors
+from ..model.momentum import MomentumModel
+from ..scenario.settings import ControllerSettings
+
+__all__ = ["TaskModel", "TaskTerms", "Command"]
+
+_dpotrf, _dpotrs = lapack.dpotrf, lapack.dpotrs
+
+
+@dataclass
+class TaskTerms:
+    J: np.ndarray  # (6N, n) task Jacobian
+    G: np.ndarray  # (6, 6N)
+    rhs: np.ndarray  # (6N,) G^T xdot_d + Lambda e
+    e: np.ndarray  # (6N,) end-effector pose error
+    twist_des: np.ndarray  # (6,) desired target twist (inertial frame)
+    M: np.ndarray  # (6, 6) manipulability matrix at the state
+    mw: float
+    ms: float
+    m: float  # the controller's index value
+    grad: np.ndarray | None  # (n,) total rate gradient of the index (None if not asked for)
+    sigma_min: float  # smallest singular value of J
+    damping: float  # lambda^2 added to J J^T in pseudoinverses (0: none)
+    free_rotation: bool  # True when only the target position is tracked
+    Hb: np.ndarray = field(repr=False, default=None)
+    Hm: np.ndarray = field(repr=False, default=None)
+
+
+@dataclass
+class Command:
+    thetadot: np.ndarray  # (n,) [rad/s]
+    status: str  # "solved" | "relaxed" | "fallback" | "pinv"
+    iterations: int = 0
+    equality_miss: float = 0.0  # |J thetadot - rhs|
+    relaxed: bool = False
+    slack: np.ndarray | None = None  # target-twist slack of the QP
+
+
+class TaskModel:
+    """Analytical closed-chain model the controllers see: built once, evaluated per step."""
+
+    def __init__(
+        self,
+        chain: ChainModel,
+        settings: ControllerSettings,
+        include_target: bool = True,
+        frame: str = "inertial",
+        pose: str = "full",
+    ):
+        self.chain = chain
+        self.settings = settings
+        self.frame = frame
+        self.free_rotation = pose == "position"
+        self.momentum = MomentumModel(chain, include_target=include_target)
+        self.rate_limit = np.full(chain.n, float(settings.rate_limit))
+        self.manip = ManipulabilityModel(chain, self.momentum, self.rate_limit)
+        self.w_diag = self.manip.w_diag
+        self.gain = float(settings.feedback_gain)
+        self.eval = ChainEvaluator(chain, self.momentum, self.rate_limit)
+        self._u = None
+        self._G_key = None  # the last goal attitude, and its G
+        self.last_state = None  # the ChainState of the last terms() call
+
+    def direction(self, twist_des: np.ndarray) -> np.ndarray:
+        """Task direction u for m^s: the desired target twist, normalised (kept when it vanishes)."""
+        nrm = math.sqrt(float(twist_des @ twist_des))
+        if nrm > 1e-12:
+            self._u = twist_des / nrm
+        if self._u is None:
+            self._u = np.array([1.0, 0, 0, 0, 0, 0])
+        return self._u
+
+    def terms(self, base_pos, base_R, theta, ref_pos, ref_R, ref_twist, need_gradient: bool = True) -> TaskTerms:
+        """All task terms at the measured state for a reference pose/twist (in the scenario's frame)."""
+        s = self.settings
+        ev = self.eval
+        base_pos = np.asarray(base_pos, dtype=float)
+        base_R = np.asarray(base_R, dtype=float)
+        st = ev.state(base_pos, base_R, np.asarray(theta, dtype=float))
+        self.last_state = st
+        ref_twist = np.asarray(ref_twist, dtype=float)
+        if self.frame == "base":
+            # Reference relative to the base: map it through the current base pose; the
+            # relative motion of the end effectors is J_m thetadot.
+            ref_pos = base_pos + base_R @ ref_pos
+            ref_R = base_R @ ref_R
+            ref_twist = np.concatenate([base_R @ ref_twist[:3], base_R @ ref_twist[3:]])
+            J = ev.joint_jacobian(st)
+        else:
+            J = st.J
+        R_goal = st.target_R if self.free_rotation else np.asarray(ref_R, dtype=float)
+        p_des, R_des = ev.desired_ee(ref_pos, R_goal)
+        e = np.empty((ev.N, 6))
+        e[:, :3] = p_des - st.ee_p
+        e[:, 3:] = rotation_vectors(R_des @ np.swapaxes(st.ee_R, 1, 2))
+        e = e.reshape(-1)
+        G = self._goal_grasp(R_goal)
+        rhs = G.T @ ref_twist + self.gain * e
+        M = ev.manipulability(st)
+        mw = ev.index_w(M)
+        u = self.direction(ref_twist)
+        ms = ev.index_s(M, u)
+        m = mw if s.index == "mw" else ms
+        Hb, Hm = ev.momentum_matrices(st)
+        grad = None
+        if need_gradient:
+            if s.gradient == "reference":
+                grad = self.rate_gradient(base_pos, base_R, theta, Hb, Hm, u)
+            else:
+                grad = ev.rate_gradient(st, s.index, u)[1]
+            if s.normalize_gradient and m > 0:
+                grad = grad / m
+        lam = ev.sigma_min_sq(st.JJt if J is st.J else J @ J.T)
+        sigma_min = float(np.sqrt(lam))
+        thr = float(s.damping_threshold)
+        damping = thr**2 - lam if sigma_min < thr else 0.0
+        return TaskTerms(
+            J=J,
+            G=G,
+            rhs=rhs,
+            e=e,
+            twist_des=ref_twist,
+            M=M,
+            mw=mw,
+            ms=ms,
+            m=m,
+            grad=grad,
+            sigma_min=sigma_min,
+            damping=damping,
+            free_rotation=self.free_rotation,
+            Hb=Hb,
+            Hm=Hm,
+        )
+
+    def _goal_grasp(self, R_goal: np.ndarray) -> np.ndarray:
+        """G (6, 6N) at the goal attitude, cached while the goal attitude does not change."""
+        key = R_goal.tobytes()
+        if key != self._G_key:
+            self._G = np.ascontiguousarray(self.eval.grasp_transpose(R_goal).T)
+            self._G.flags.writeable = False
+            self._G_key = key
+        return self._G
+
+    def rate_gradient(self, base_pos, base_R, theta, Hb, Hm, u) -> np.ndarray:
+        """dm/dtheta - dm/dx_b H_bc^-1 H_mc (n,), by the configured gradient method."""
+        s = self.settings
+        if s.gradient == "reference":
+            _, g_xb, g_th = reference_gradient(
+                self.manip, base_pos, mat_to_quat(base_R), theta, s.index, u, s.gradient_step
+            )
+        else:
+            st = self.eval.state(np.asarray(base_pos, float), np.asarray(base_R, float), np.asarray(theta, float))
+            _, g_xb, g_th = self.eval.gradient(st, s.index, u)
+        return g_th - g_xb @ np.linalg.solve(Hb, Hm)
+
+    def pinv(self, terms: TaskTerms) -> np.ndarray:
+        """Damped right pseudoinverse of J (n, 6N), honouring a free target rotation."""
+        J = terms.J
+        if terms.free_rotation:
+            J = self.free_rotation_projector(terms) @ J
+            U, S, Vt = np.linalg.svd(J, full_matrices=False)
+            keep = S > 1e-9 * S[0]
+            Sinv = np.where(keep, S / (S**2 + terms.damping), 0.0)
+            return (Vt.T * Sinv) @ U.T @ self.free_rotation_projector(terms)
+        JJt = J @ J.T
+        if terms.damping:
+            JJt[np.diag_indices_from(JJt)] += terms.damping
+        L, info = _dpotrf(JJt, lower=1)
+        if info:
+            return J.T @ np.linalg.inv(JJt)
+        return _dpotrs(L, J, lower=1)[0].T  # J^T (J J^T)^-1
+
+    @staticmethod
+    def free_rotation_projector(terms: TaskTerms) -> np.ndarray:
+        """Projector onto the complement of the end-effector motions a target rotation causes."""
+        Gw = terms.G[3:, :]  # rows of G for the target's angular velocity: G^T w part is Gw^T
+        B = Gw.T  # (6N, 3)
+        return np.eye(B.shape[0]) - B @ np.linalg.solve(B.T @ B, B.T)
