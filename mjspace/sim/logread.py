@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import LogError
+from ..recorders import run_folder
 
 __all__ = [
     "McapLog",
@@ -29,8 +30,14 @@ __all__ = [
     "MJCF_ATTACHMENT",
 ]
 
-NPZ_NAME, MCAP_NAME, SUMMARY_NAME, SCENARIO_NAME = "timeseries.npz", "run.mcap", "summary.json", "scenario.toml"
-MJCF_ATTACHMENT = "space_robot.xml"
+# the run folder's names (one list, in recorders/run_folder.py)
+NPZ_NAME, MCAP_NAME, SUMMARY_NAME, SCENARIO_NAME = (
+    run_folder.TIMESERIES,
+    run_folder.MCAP,
+    run_folder.SUMMARY,
+    run_folder.SCENARIO,
+)
+MJCF_ATTACHMENT = run_folder.ROBOT_ATTACHMENT
 _TOPICS = ("/mjspace/state", "/mjspace/momentum", "/mjspace/metrics")
 
 

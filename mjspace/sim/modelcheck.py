@@ -180,9 +180,13 @@ def check_plant(plant: Plant, robot: Robot | None = None) -> None:
         )
 
 
-def model_report(model_path: Path | None = None, n_states: int = 20, seed: int = 0) -> tuple[str, bool]:
-    """`mjspace model`: the structural comparison above, then FK and momentum at random states."""
-    robot = paper_robot()
+def model_report(
+    model_path: Path | None = None, n_states: int = 20, seed: int = 0, robot: Robot | None = None
+) -> tuple[str, bool]:
+    """`mjspace model`: the MJCF at `model_path` held against `robot`'s analytical model (default: the
+    paper's): the structural comparison above, then FK and momentum at n_states random states; the
+    report text and whether every check passed."""
+    robot = paper_robot() if robot is None else robot
     plant = Plant(robot, model_path or DEFAULT_MODEL)
     mismatches = compare_plant(plant, robot)
     chain = ChainModel(robot)
