@@ -34,7 +34,7 @@ def test_a_wheel_install_runs_from_another_directory(tmp_path):
         return subprocess.run([sys.executable, str(exe), *args], cwd=elsewhere, env=env, capture_output=True,
                               text=True, timeout=600)
 
-    r = subprocess.run([sys.executable, "-c", "import mjspace.plant as p; print(p.__file__, p.DEFAULT_MODEL)"],
+    r = subprocess.run([sys.executable, "-c", "import mjspace.sim.plant as p; print(p.__file__, p.DEFAULT_MODEL)"],
                        cwd=elsewhere, env=env, capture_output=True, text=True, check=True)
     assert r.stdout.startswith(str(site)), r.stdout  # the installed copy, not the checkout
     v = run("--version")

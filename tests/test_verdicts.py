@@ -284,7 +284,7 @@ def test_a_closed_pipe_exits_quietly(clean_run):
 def test_the_progress_line_clears_what_it_overwrites(monkeypatch):
     import io
 
-    from mjspace import loop
+    from mjspace.sim import loop
 
     class Tty(io.StringIO):
         def isatty(self):
