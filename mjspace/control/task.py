@@ -14,7 +14,7 @@ Controllers turn them into a joint-rate command. Near a singularity (smallest si
 value of J below `damping_threshold`) J J^T is damped by lambda^2 = threshold^2 - sigma^2,
 and the damping is recorded.
 
-Online path: every term comes from one :class:`~mjspace.model.manipulability.ChainEvaluator`
+Online path: every term comes from one :class:`~mjspace.model.evaluator.ChainEvaluator`
 pass (kinematics, momentum and J once per step, shared with the gradient), and
 ``settings.gradient == "fast"`` takes the exact analytic gradient; ``"reference"`` keeps
 the paper's 42 sequential central differences. sigma_min is sqrt(lambda_min(J J^T)).
@@ -26,11 +26,13 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+import numpy.typing as npt
 from scipy.linalg import lapack
 
+from ..model.evaluator import ChainEvaluator, ChainState
 from ..model.kinematics import ChainModel
 from ..model.lie import mat_to_quat
-from ..model.manipulability import ChainEvaluator, ManipulabilityModel, reference_gradient
+from ..model.manipulability import ManipulabilityModel, reference_gradient
 from ..model.momentum import MomentumModel
 from ..scenario.settings import ControllerSettings
 
@@ -54,8 +56,8 @@ class TaskTerms:
     sigma_min: float  # smallest singular value of J
     damping: float  # lambda^2 added to J J^T in pseudoinverses (0: none)
     free_rotation: bool  # True when only the target position is tracked
-    Hb: np.ndarray = field(repr=False, default=None)
-    Hm: np.ndarray = field(repr=False, default=None)
+    Hb: np.ndarray | None = field(repr=False, default=None)
+    Hm: np.ndarray | None = field(repr=False, default=None)
 
 
 @dataclass
@@ -89,20 +91,31 @@ class TaskModel:
         self.w_diag = self.manip.w_diag
         self.gain = float(settings.feedback_gain)
         self.eval = ChainEvaluator(chain, self.momentum, self.rate_limit)
-        self._u = None
-        self._G_key = None  # the last goal attitude, and its G
-        self.last_state = None  # the ChainState of the last terms() call
+        self._u: np.ndarray | None = None  # the last task direction
+        self._G_key: bytes | None = None  # the last goal attitude, and its G
+        self.last_state: ChainState | None = None  # the ChainState of the last terms() call
 
     def direction(self, twist_des: np.ndarray) -> np.ndarray:
         """Task direction u for m^s: the desired target twist, normalised (kept when it vanishes)."""
         nrm = math.sqrt(float(twist_des @ twist_des))
+        u = self._u
         if nrm > 1e-12:
-            self._u = twist_des / nrm
-        if self._u is None:
-            self._u = np.array([1.0, 0, 0, 0, 0, 0])
-        return self._u
+            u = twist_des / nrm
+        if u is None:
+            u = np.array([1.0, 0, 0, 0, 0, 0])
+        self._u = u
+        return u
 
-    def terms(self, base_pos, base_R, theta, ref_pos, ref_R, ref_twist, need_gradient: bool = True) -> TaskTerms:
+    def terms(
+        self,
+        base_pos: npt.ArrayLike,
+        base_R: npt.ArrayLike,
+        theta: npt.ArrayLike,
+        ref_pos: npt.ArrayLike,
+        ref_R: npt.ArrayLike,
+        ref_twist: npt.ArrayLike,
+        need_gradient: bool = True,
+    ) -> TaskTerms:
         """All task terms at the measured state for a reference pose/twist (in the scenario's frame)."""
         s = self.settings
         ev = self.eval
@@ -134,7 +147,7 @@ class TaskModel:
         grad = None
         if need_gradient:
             if s.gradient == "reference":
-                grad = self.reference_rate_gradient(base_pos, base_R, theta, Hb, Hm, u)
+                grad = self.reference_rate_gradient(base_pos, base_R, np.asarray(theta, dtype=float), Hb, Hm, u)
             else:
                 grad = ev.rate_gradient(st, s.index, u)[1]
             if s.normalize_gradient and m > 0:
@@ -170,7 +183,9 @@ class TaskModel:
             self._G_key = key
         return self._G
 
-    def reference_rate_gradient(self, base_pos, base_R, theta, Hb, Hm, u) -> np.ndarray:
+    def reference_rate_gradient(
+        self, base_pos: np.ndarray, base_R: np.ndarray, theta: np.ndarray, Hb: np.ndarray, Hm: np.ndarray, u: np.ndarray
+    ) -> np.ndarray:
         """dm/dtheta - dm/dx_b H_bc^-1 H_mc (n,) by the paper's 42 sequential central differences."""
         s = self.settings
         _, g_xb, g_th = reference_gradient(

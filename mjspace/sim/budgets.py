@@ -16,8 +16,10 @@ import argparse
 import json
 import math
 import sys
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from datetime import UTC, datetime
+from pathlib import Path
 
 __all__ = ["MARGINS", "SCENARIOS", "CONTROLLERS", "measure_run", "measure", "main"]
 
@@ -47,12 +49,12 @@ def measure_run(scenario: str, controller: str, duration: float | None = None) -
     from .runner import execute
     from .validation import validate_trace
 
-    over = {"controller.method": controller}
+    over: dict[str, object] = {"controller.method": controller}
     if duration is not None:
         over["trajectory.duration"] = duration
     sc = with_overrides(load_scenario(scenario), **over)
     with tempfile.TemporaryDirectory() as tmp:
-        out = execute(sc, f"{tmp}/run", mcap=False, rerun=False)
+        out = execute(sc, Path(tmp) / "run", mcap=False, rerun=False)
     worst: dict = {"ended": out.summary["ended"]}
     for c in validate_trace(out.result.trace.rows):
         if c.key not in worst or not (c.value <= worst[c.key]["value"]):
@@ -61,7 +63,11 @@ def measure_run(scenario: str, controller: str, duration: float | None = None) -
 
 
 def measure(
-    scenarios=SCENARIOS, controllers=CONTROLLERS, duration: float | None = None, jobs: int = 1, say=None
+    scenarios: tuple[str, ...] = SCENARIOS,
+    controllers: tuple[str, ...] = CONTROLLERS,
+    duration: float | None = None,
+    jobs: int = 1,
+    say: Callable[[str], None] | None = None,
 ) -> dict:
     """Measure every (scenario, controller) and derive the budgets (see the module docstring)."""
     pairs = [(s, c) for s in scenarios for c in controllers]

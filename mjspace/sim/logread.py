@@ -83,8 +83,9 @@ class McapLog:
 def _stored_from(topic: str, d: dict) -> dict:
     if topic == "/mjspace/momentum":
         return {k: _vec(d.get(k)) for k in ("momentum_plant", "momentum_model", "base_twist_pred") if k in d}
-    extra = d.get("extra") if isinstance(d.get("extra"), dict) else {}
-    out = {k: _num(d.get(k)) for k in ("weld_err_pos", "weld_err_rot") if k in d}
+    raw = d.get("extra")
+    extra: dict = raw if isinstance(raw, dict) else {}
+    out: dict[str, float | list[float]] = {k: _num(d.get(k)) for k in ("weld_err_pos", "weld_err_rot") if k in d}
     if "momentum_scale" in extra:
         out["momentum_scale"] = _num(extra["momentum_scale"])
     if "base_twist_pred_controller" in extra:

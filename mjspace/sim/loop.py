@@ -17,6 +17,7 @@ from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -56,13 +57,11 @@ class Trace:
     def save(self, path: Path, mjcf_xml: str | None = None) -> None:
         """timeseries.npz: every row, and the robot MJCF text (`mjcf_xml`) the plant ran, so the file
         can be validated on its own (``mjspace validate``)."""
-        extra = {} if mjcf_xml is None else {"mjcf_xml": np.asarray(mjcf_xml)}
-        np.savez_compressed(
-            path,
-            **{k: np.asarray(v) for k, v in self.rows.items() if k != "status"},
-            status=np.asarray(self.rows.get("status", []), dtype=str),
-            **extra,
-        )
+        arrays: dict[str, Any] = {k: np.asarray(v) for k, v in self.rows.items() if k != "status"}
+        arrays["status"] = np.asarray(self.rows.get("status", []), dtype=str)
+        if mjcf_xml is not None:
+            arrays["mjcf_xml"] = np.asarray(mjcf_xml)
+        np.savez_compressed(path, **arrays)
 
 
 @dataclass

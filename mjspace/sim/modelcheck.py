@@ -11,7 +11,7 @@ not depend on how either side lays out its local frames.
 
 Every run calls :func:`check_plant` before its first step (a mismatch is a ModelError:
 exit 2, naming the quantity, both values and the body); ``mjspace model`` prints the same
-list. The full agreement study lives in tests/test_model_vs_mujoco.py.
+list. The full agreement study lives in tests/model/test_model_vs_mujoco.py.
 """
 
 from __future__ import annotations
@@ -82,6 +82,28 @@ def _world_inertia(m: mujoco.MjModel, d: mujoco.MjData, b: int) -> np.ndarray:
     return R @ np.diag(m.body_inertia[b]) @ R.T
 
 
+def _grasps_and_welds(plant: Plant, robot: Robot, note, name) -> None:
+    """The grasp sites in the target frame and the welds (site to site, end effector k to grasp site k)."""
+    m, S = plant.model, mujoco.mjtObj.mjOBJ_SITE
+    for k, arm in enumerate(robot.arms):
+        s = plant.grasp_sites[k]
+        note("body of the grasp site", name(S, s), m.site_bodyid[s], plant.target_body, relative=False)
+        note("grasp site position in the target frame [m]", name(S, s), m.site_pos[s], arm.grasp[:3, 3], False)
+        note(
+            "grasp site rotation in the target frame", name(S, s), quat_to_mat(m.site_quat[s]), arm.grasp[:3, :3], False
+        )
+        e = plant.welds[k]
+        weld = (int(m.eq_type[e]), int(m.eq_objtype[e]), int(m.eq_obj1id[e]), int(m.eq_obj2id[e]), int(m.eq_active0[e]))
+        want = (int(mujoco.mjtEq.mjEQ_WELD), int(S), plant.ee_sites[k], s, 1)
+        note(
+            "weld (type, object type, site 1, site 2, active)",
+            name(mujoco.mjtObj.mjOBJ_EQUALITY, e),
+            weld,
+            want,
+            relative=False,
+        )
+
+
 def compare_plant(plant: Plant, robot: Robot | None = None, n_states: int = 3, seed: int = 0) -> list[Mismatch]:
     """Every quantity in which the plant's MJCF and `robot` disagree beyond round-off (first found each)."""
     robot = paper_robot() if robot is None else robot
@@ -107,23 +129,7 @@ def compare_plant(plant: Plant, robot: Robot | None = None, n_states: int = 3, s
     for j, jn in enumerate(robot.joint_names()):
         jid = mujoco.mj_name2id(m, J, jn)
         note("joint type (3 = hinge)", name(B, jbody[j]), m.jnt_type[jid], int(mujoco.mjtJoint.mjJNT_HINGE), False)
-    for k, arm in enumerate(robot.arms):
-        s = plant.grasp_sites[k]
-        note("body of the grasp site", name(S, s), m.site_bodyid[s], plant.target_body, relative=False)
-        note("grasp site position in the target frame [m]", name(S, s), m.site_pos[s], arm.grasp[:3, 3], False)
-        note(
-            "grasp site rotation in the target frame", name(S, s), quat_to_mat(m.site_quat[s]), arm.grasp[:3, :3], False
-        )
-        e = plant.welds[k]
-        weld = (int(m.eq_type[e]), int(m.eq_objtype[e]), int(m.eq_obj1id[e]), int(m.eq_obj2id[e]), int(m.eq_active0[e]))
-        want = (int(mujoco.mjtEq.mjEQ_WELD), int(S), plant.ee_sites[k], s, 1)
-        note(
-            "weld (type, object type, site 1, site 2, active)",
-            name(mujoco.mjtObj.mjOBJ_EQUALITY, e),
-            weld,
-            want,
-            relative=False,
-        )
+    _grasps_and_welds(plant, robot, note, name)
     for c, (pb, qb, th, pt, qt) in enumerate(_states(chain, n_states, seed)):
         where = "all joints at 0, base at the origin" if c == 0 else f"random configuration {c} (seed {seed})"
         plant.reset(th, pt, qt, base_pos=pb, base_quat=qb)
@@ -217,7 +223,7 @@ def model_report(
         h_mj = np.concatenate([m.body_subtreemass[b] * d.subtree_linvel[b], d.subtree_angmom[b]])
         mm = mom.matrices(kin, point=d.subtree_com[b][None])
         h = mm.H_b[0] @ st.base_twist + mm.H_m[0] @ st.thetadot
-        mom_err = max(mom_err, np.linalg.norm(h - h_mj) / np.linalg.norm(h_mj))
+        mom_err = max(mom_err, float(np.linalg.norm(h - h_mj) / np.linalg.norm(h_mj)))
     ok = fk_err <= FK_TOL and mom_err <= MOMENTUM_TOL and not mismatches
     lines = [
         f"model: {plant.model_path} (sha256 {plant.model_hash})",

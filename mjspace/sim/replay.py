@@ -208,102 +208,128 @@ def _scenario(run_dir: Path, log: McapLog | None, summary: dict | None) -> Scena
     raise LogError(f"{run_dir}: no {SCENARIO_NAME}, and the log has no scenario attached")
 
 
-def validate_run(path: str | Path, budgets: Budgets | None = None) -> RunValidation:
-    """Validate a run folder (or a lone .mcap file) from its logged states (see the module docstring)."""
+@dataclass
+class _Logs:
+    """The files of a run folder, read back (None: absent)."""
+
+    run_dir: Path
+    summary: dict | None
+    npz: dict | None
+    log: McapLog | None
+    notes: list[str]
+
+    @property
+    def finished(self) -> bool:
+        return self.npz is not None or self.summary is not None  # the runner writes both when the run ends
+
+
+def _read(path: str | Path) -> _Logs:
+    """Locate and read a run folder's files (LogError for a missing folder, a broken or cut file)."""
     p = Path(path)
     if not p.exists():
         raise LogError(f"{p}: no such run folder")
+    mcap_path: Path | None
+    npz_path: Path | None
+    summary_path: Path | None
     if p.is_file():
         if p.suffix != ".mcap":
             raise LogError(f"{p}: not a run folder (give the folder `mjspace run` wrote, or its .mcap file)")
         run_dir, mcap_path, npz_path, summary_path = p.parent, p, None, None
     else:
-        run_dir, mcap_path, npz_path, summary_path = p, p / MCAP_NAME, p / NPZ_NAME, p / SUMMARY_NAME
-        mcap_path = mcap_path if mcap_path.exists() else None
-        npz_path = npz_path if npz_path.exists() else None
-    summary = read_summary(summary_path) if summary_path else None
-    npz = read_npz(npz_path) if npz_path else None
-    log = read_mcap(mcap_path) if mcap_path else None
-    notes: list[str] = []
-    if npz is not None and not {"qpos", "qvel", "time"} <= set(npz):
-        if log is None:
+        run_dir, summary_path = p, p / SUMMARY_NAME
+        mcap_path = p / MCAP_NAME if (p / MCAP_NAME).exists() else None
+        npz_path = p / NPZ_NAME if (p / NPZ_NAME).exists() else None
+    logs = _Logs(
+        run_dir,
+        read_summary(summary_path) if summary_path else None,
+        read_npz(npz_path) if npz_path else None,
+        read_mcap(mcap_path) if mcap_path else None,
+        [],
+    )
+    if logs.npz is not None and not {"qpos", "qvel", "time"} <= set(logs.npz):
+        if logs.log is None:
             raise LogError(
                 f"{npz_path}: holds no logged qpos/qvel (written by an older mjspace?) and there is no "
                 f"{MCAP_NAME} to validate from"
             )
-        notes.append(f"{NPZ_NAME} holds no qpos/qvel (an older mjspace wrote it): validated from {MCAP_NAME} only")
-        npz = None
-    if npz is None and log is None:
+        logs.notes.append(f"{NPZ_NAME} holds no qpos/qvel (an older mjspace wrote it): validated from {MCAP_NAME} only")
+        logs.npz = None
+    if logs.npz is None and logs.log is None:
         listing = ", ".join(sorted(x.name for x in run_dir.iterdir())[:12]) or "nothing"
         raise LogError(f"{run_dir}: holds neither {NPZ_NAME} nor {MCAP_NAME} (it holds: {listing})")
-    finished = npz is not None or summary is not None  # the runner writes both when the run ends
-    if log is not None and not log.complete and finished:
+    log = logs.log
+    if log is not None and not log.complete and logs.finished:
         last = f"step {log.steps[-1]} (t = {log.time[-1]:.3f} s)" if log.steps else "its first step"
         raise LogError(
             f"{mcap_path}: truncated or corrupt: it ends after {last} without its footer "
             f"({log.problem or 'end of file'}), although the run folder says the run ended"
         )
+    return logs
+
+
+def _attached_mjcf(logs: _Logs) -> tuple[str, str, list[str]]:
+    """(source name, MJCF text, failures) of the MJCF attached to the logs."""
     xmls = {}
-    if npz is not None and "mjcf_xml" in npz:
-        xmls[NPZ_NAME] = str(npz["mjcf_xml"])
-    if log is not None and MJCF_ATTACHMENT in log.attachments:
-        xmls[MCAP_NAME] = log.attachments[MJCF_ATTACHMENT].decode("utf-8", errors="replace")
+    if logs.npz is not None and "mjcf_xml" in logs.npz:
+        xmls[NPZ_NAME] = str(logs.npz["mjcf_xml"])
+    if logs.log is not None and MJCF_ATTACHMENT in logs.log.attachments:
+        xmls[MCAP_NAME] = logs.log.attachments[MJCF_ATTACHMENT].decode("utf-8", errors="replace")
     if not xmls:
         raise LogError(
-            f"{run_dir}: no MJCF attached to the log ({MJCF_ATTACHMENT} in {MCAP_NAME}, mjcf_xml in "
+            f"{logs.run_dir}: no MJCF attached to the log ({MJCF_ATTACHMENT} in {MCAP_NAME}, mjcf_xml in "
             f"{NPZ_NAME}): nothing to recompute the momentum with"
         )
-    failed_extra = []
-    if len(set(xmls.values())) > 1:
-        failed_extra.append(f"the MJCF attached to {MCAP_NAME} differs from the one in {NPZ_NAME}")
-    src_name, xml = next(iter(xmls.items()))
-    plant = _plant(xml, f"the MJCF attached to {run_dir / src_name}")
-    sc = _scenario(run_dir, log, summary)
-    judge = Judge(ChainModel(plant.robot), controller_has_target=sc.model.include_target)
+    failed = (
+        [f"the MJCF attached to {MCAP_NAME} differs from the one in {NPZ_NAME}"] if len(set(xmls.values())) > 1 else []
+    )
+    name, xml = next(iter(xmls.items()))
+    return name, xml, failed
 
+
+def _replay_sources(logs: _Logs, plant: Plant, judge: Judge, budgets: Budgets | None):
+    """Each log replayed: its SourceResult and its states (for the cross-check)."""
     sources: list[SourceResult] = []
     states: dict[str, dict] = {}
-    if npz is not None:
+    if logs.npz is not None:
+        npz = logs.npz
         t, qp, qv = (np.asarray(npz[k], float) for k in ("time", "qpos", "qvel"))
         rows = _replay(plant, judge, t, qp, qv)
         steps = np.arange(len(t))
         stored = {k: npz[k] for k in FIGURE_KEYS if k in npz}
-        sources.append(
-            SourceResult(
-                NPZ_NAME,
-                len(t),
-                float(t[-1]) if len(t) else math.nan,
-                True,
-                validate_trace(rows, budgets),
-                _tampering(NPZ_NAME, rows, stored, steps),
-            )
-        )
+        t_end = float(t[-1]) if len(t) else math.nan
+        checks = validate_trace(rows, budgets)
+        sources.append(SourceResult(NPZ_NAME, len(t), t_end, True, checks, _tampering(NPZ_NAME, rows, stored, steps)))
         states[NPZ_NAME] = {"step": steps, "qpos": qp, "qvel": qv, "time": t}
-    if log is not None:
-        a = log.arrays()
+    if logs.log is not None:
+        log, a = logs.log, logs.log.arrays()
         rows = _replay(plant, judge, a["time"], a["qpos"], a["qvel"])
-        sources.append(
-            SourceResult(
-                MCAP_NAME,
-                len(a["time"]),
-                float(a["time"][-1]) if len(a["time"]) else math.nan,
-                log.complete,
-                validate_trace(rows, budgets),
-                _tampering(MCAP_NAME, rows, _mcap_stored(log, a["step"]), a["step"]),
-            )
-        )
+        t_end = float(a["time"][-1]) if len(a["time"]) else math.nan
+        tampered = _tampering(MCAP_NAME, rows, _mcap_stored(log, a["step"]), a["step"])
+        checks = validate_trace(rows, budgets)
+        sources.append(SourceResult(MCAP_NAME, len(a["time"]), t_end, log.complete, checks, tampered))
         states[MCAP_NAME] = a
         if not log.complete:
-            notes.append(
+            logs.notes.append(
                 f"{MCAP_NAME} ends without its footer (the writer was stopped): validated the "
-                f"{len(a['time'])} steps flushed, up to t = {sources[-1].t_end:.3f} s"
+                f"{len(a['time'])} steps flushed, up to t = {t_end:.3f} s"
             )
-    if len(states) == 2:
-        failed_extra += _cross_check(states[NPZ_NAME], states[MCAP_NAME], log.complete if log else True)
+    return sources, states
 
+
+def validate_run(path: str | Path, budgets: Budgets | None = None) -> RunValidation:
+    """Validate a run folder (or a lone .mcap file) from its logged states (see the module docstring)."""
+    logs = _read(path)
+    src_name, xml, failed_extra = _attached_mjcf(logs)
+    plant = _plant(xml, f"the MJCF attached to {logs.run_dir / src_name}")
+    summary = logs.summary
+    sc = _scenario(logs.run_dir, logs.log, summary)
+    judge = Judge(ChainModel(plant.robot), controller_has_target=sc.model.include_target)
+    sources, states = _replay_sources(logs, plant, judge, budgets)
+    if len(states) == 2:
+        failed_extra += _cross_check(states[NPZ_NAME], states[MCAP_NAME], logs.log.complete if logs.log else True)
     ended = summary.get("ended", "unknown") if summary else "incomplete"
-    if summary is None and finished:
-        notes.append(f"no {SUMMARY_NAME}: the run's end is unknown")
+    if summary is None and logs.finished:
+        logs.notes.append(f"no {SUMMARY_NAME}: the run's end is unknown")
     n_expected = int(round(sc.trajectory.duration / sc.controller.control_period)) + 1
     if ended == "completed" and sources[0].steps != n_expected:
         failed_extra.append(
@@ -318,13 +344,13 @@ def validate_run(path: str | Path, budgets: Budgets | None = None) -> RunValidat
     )
     stop = (summary or {}).get("stopped_at") or {}
     fault = stop.get("cause") if ended == "fault" else None
-    word, failed = verdict(ended, torn, fault, sources[0].checks)
+    _word, failed = verdict(ended, torn, fault, sources[0].checks)
     for s in sources[1:]:
         failed += [f"{s.name}: {c.describe()}" for c in s.checks if not c.passed]
     for s in sources:
         failed += s.tampered
     failed += failed_extra
-    return RunValidation(run_dir, ended, sources, "PASS" if not failed else "FAIL", failed, notes)
+    return RunValidation(logs.run_dir, ended, sources, "PASS" if not failed else "FAIL", failed, logs.notes)
 
 
 def _cross_check(a: dict, b: dict, b_complete: bool) -> list[str]:

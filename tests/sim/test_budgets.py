@@ -9,7 +9,7 @@ from pathlib import Path
 from mjspace.sim.budgets import CONTROLLERS, MARGINS, SCENARIOS, _round_up
 from mjspace.sim.validation import BUDGETS_FILE, Budgets
 
-README = Path(__file__).resolve().parent.parent / "README.md"
+README = Path(__file__).resolve().parents[2] / "README.md"
 ROWS = {"P": "linear momentum", "L": "angular momentum", "model_vs_plant": "model vs plant momentum",
         "base_twist": "predicted base twist", "weld_pos": "weld violation, position",
         "weld_rot": "weld violation, rotation"}
