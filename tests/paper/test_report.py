@@ -52,20 +52,35 @@ def test_claims_table_changes_with_the_summaries():
 
 def test_failed_and_missing_runs_are_reported_not_hidden():
     s = _paper_like()
-    s["baseline-sine-gp"] = _summary("sine", "gp", ended="fault", verdict="FAIL", reason="weld torn", err=0.2)
+    s["baseline-sine-gp"] = _summary("sine", "gp", ended="fault", valid=False, reason="weld torn", err=0.2)
     del s["baseline-self_motion-qp"]
     rows = claims_table(s)
     assert _row(rows, "self_motion")["agree"] == "undecided"
     assert "not run" in _row(rows, "self_motion")["why"]
     track = _row(rows, "track")
     assert track["agree"] == "partly" and "weld torn" in track["why"] and "fault" in track["why"]
-    assert "(runs FAIL)" in _row(rows, "manip_sine")["agree"]
+    assert "(runs invalid)" in _row(rows, "manip_sine")["agree"]
     rt = {r["run"]: r for r in runs_table(s)}
-    assert rt["baseline-sine-gp"]["verdict"] == "FAIL: weld torn"
+    assert rt["baseline-sine-gp"]["valid"] == "no: weld torn"
     assert rt["baseline-sine-gp"]["ended"].startswith("fault")
     s["baseline-circle-qp"]["validation"] = {"passed": False, "checks": [
         {"name": "weld violation, position", "value": 1e-3, "budget": 1e-6, "passed": False}]}
     assert "FAIL: weld violation" in {r["run"]: r for r in runs_table(s)}["baseline-circle-qp"]["validation"]
+
+
+def test_a_verdict_summary_reads_like_a_valid_one():
+    """summary.json now carries "verdict"/"failed"; the report reads them as it read "valid"/"invalid_reason"."""
+    old = _paper_like()
+    new = _paper_like()
+    old["baseline-sine-gp"] = _summary("sine", "gp", ended="fault", valid=False, reason="weld torn", err=0.2)
+    new["baseline-sine-gp"] = {k: v for k, v in old["baseline-sine-gp"].items() if k not in ("valid", "invalid_reason")}
+    new["baseline-sine-gp"].update(verdict="FAIL", failed=["weld torn"])
+    for k in new:
+        if k != "baseline-sine-gp":
+            new[k] = {kk: vv for kk, vv in new[k].items() if kk not in ("valid", "invalid_reason")}
+            new[k].update(verdict="PASS", failed=[])
+    assert claims_table(new) == claims_table(old)
+    assert runs_table(new) == runs_table(old)
 
 
 def test_runs_that_stopped_early_are_compared_over_the_common_window():
@@ -144,7 +159,7 @@ def test_run_spec_reports_a_fault_and_an_exception(tmp_path):
     settings = {"quick": True, "jobs": 1, "wall_s": 1.0, "durations": {}, "alphas": [], "argv": []}
     path = report.write_report(tmp_path, {"torn": torn, "bad": bad}, None, settings)
     text = path.read_text()
-    assert "run(s) FAIL" in text and "`torn` fault" in text and "raised an exception" in text
+    assert "did not complete validly" in text and "`torn` fault" in text and "raised an exception" in text
     assert (tmp_path / "figures" / "fig6_circle.png").exists()
 
 
