@@ -30,6 +30,7 @@ import numpy as np
 from ..recorders import run_folder
 from ..scenario.settings import Scenario
 from ..sim.runner import RunOutcome
+from ..sim.validation import FAIL
 from ..sweep.executors import Executor
 from ..sweep.point import PointTask
 from ..sweep.spec import SweepPoint
@@ -321,8 +322,8 @@ def _unplannable(spec: RunSpec, root: Path, exc: Exception) -> dict:
         "scenario": spec.scenario,
         "controller": spec.override_dict().get("controller.method"),
         "ended": "error",
-        "valid": False,
-        "invalid_reason": f"ConfigError: {exc}",
+        "verdict": FAIL,
+        "failed": [f"ConfigError: {exc}"],
         "parameters": None,
     }
     rec = _record_of(spec, root / spec.key, summary, traceback.format_exc(), 0.0)
@@ -355,8 +356,8 @@ def load_record(run_dir: str | Path) -> dict | None:
             "scenario": spec.get("scenario"),
             "controller": dict(spec.get("overrides") or ()).get("controller.method"),
             "ended": "error",
-            "valid": False,
-            "invalid_reason": (rec.get("error") or "no summary.json").strip().splitlines()[-1],
+            "verdict": FAIL,
+            "failed": [(rec.get("error") or "no summary.json").strip().splitlines()[-1]],
         }
     )
     return rec
@@ -380,8 +381,8 @@ def _dead(s: RunSpec, root: Path, why: str) -> dict:
             "scenario": s.scenario,
             "controller": s.override_dict().get("controller.method"),
             "ended": "error",
-            "valid": False,
-            "invalid_reason": why,
+            "verdict": FAIL,
+            "failed": [why],
         },
     }
 

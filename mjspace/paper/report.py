@@ -420,6 +420,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"report: {rerender(args.out)}")
         return 0
     out = args.out or Path("runs") / f"paper-{datetime.now(UTC).strftime('%Y%m%dT%H%M%SZ')}"
+    from ..sim.runner import writable_dir
+
+    try:
+        writable_dir(out)
+    except ConfigError as exc:
+        print(f"mjspace: error: {exc}", file=sys.stderr)
+        return 2
     log = (lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
     try:
         path = reproduce(

@@ -7,6 +7,7 @@ settings.py."""
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 
 from . import names
@@ -71,7 +72,7 @@ class Spec:
         elif self.kind == "enum":
             text = "one of " + ", ".join(repr(c) for c in self.choices)
         elif self.kind == "vec3":
-            text = f"3 finite numbers [x, y, z]{unit}"
+            text = f"3 numbers [x, y, z], each {num(self.lo)} <= x <= {num(self.hi)}{unit}"
         elif self.kind == "names":
             text = "a list of distinct names (lower case, digits, _), or [] for the default"
         else:  # pragma: no cover - schema bug
@@ -100,6 +101,10 @@ def enum(*choices: str, optional: bool = False) -> Spec:
 
 
 BOOL = Spec("bool")
+# Physical ranges. Every number has both bounds: a value outside is a typo, not an experiment.
+REACH = 5.0  # [m] beyond the arms' reach (4.1 m from the base at full stretch)
+MAX_SPEED = 5.0  # [m/s] a target this fast leaves the 4 m workspace within a second
+VEC_M = Spec("vec3", lo=-2 * REACH, hi=2 * REACH, unit="m")  # per coordinate
 
 # Top-level scalars, then one table per dataclass. Order = order written to TOML.
 TOP: dict[str, Spec] = {
@@ -115,13 +120,13 @@ TABLES: dict[str, tuple[type, dict[str, Spec]]] = {
             "duration": real(0, 3600, lo_open=True, unit="s"),
             "frame": enum(*names.FRAMES),
             "pose": enum(*names.POSES),
-            "position": Spec("vec3", unit="m"),
-            "center": Spec("vec3", unit="m"),
-            "radius": real(0, unit="m"),
-            "start": Spec("vec3", unit="m"),
-            "speed": real(unit="m/s"),
-            "amplitude": real(0, unit="m"),
-            "period": real(0, lo_open=True, unit="s"),
+            "position": VEC_M,
+            "center": VEC_M,
+            "radius": real(0, REACH, unit="m"),
+            "start": VEC_M,
+            "speed": real(-MAX_SPEED, MAX_SPEED, unit="m/s"),
+            "amplitude": real(0, REACH, unit="m"),
+            "period": real(0.1, 3600, unit="s"),
             "attitude": Spec("vec3", unit="rad"),
         },
     ),
@@ -130,18 +135,18 @@ TABLES: dict[str, tuple[type, dict[str, Spec]]] = {
         {
             "method": enum(*names.METHODS),
             "index": enum(*names.INDICES),
-            "alpha": real(0),
-            "gp_gain": real(0),
+            "alpha": real(0, 1e4),
+            "gp_gain": real(0, 1e4),
             "normalize_gradient": BOOL,
-            "feedback_gain": real(0, lo_open=True, unit="1/s"),
+            "feedback_gain": real(0, 1000, lo_open=True, unit="1/s"),
             "rate_limit": real(0, 100, lo_open=True, unit="rad/s"),
             "control_period": real(0, 1, lo_open=True, unit="s"),
             "gradient": enum(*names.GRADIENTS),
             "gradient_step": real(0, 1e-2, lo_open=True, unit="rad"),
             "solver": enum(*names.SOLVERS),
             "eps": real(0, 1e-2, lo_open=True),
-            "slack_weight": real(0, lo_open=True),
-            "damping_threshold": real(0),
+            "slack_weight": real(0, 1e12, lo_open=True),
+            "damping_threshold": real(0, 1),
             "feasibility_lp": BOOL,
             "pieces": Spec("names"),  # which names exist is the controller registry's to check
         },
@@ -158,9 +163,9 @@ TABLES: dict[str, tuple[type, dict[str, Spec]]] = {
         {
             "integrator": enum(*INTEGRATORS, optional=True),
             "timestep": real(0, 0.1, lo_open=True, unit="s", optional=True),
-            "weld_tear_pos": real(0, lo_open=True, unit="m"),
-            "weld_tear_rot": real(0, lo_open=True, unit="rad"),
-            "abort_tracking_error": real(0, lo_open=True, unit="m"),
+            "weld_tear_pos": real(0, 1, lo_open=True, unit="m"),
+            "weld_tear_rot": real(0, math.pi, lo_open=True, unit="rad"),
+            "abort_tracking_error": real(0, 2 * REACH, lo_open=True, unit="m"),
             "abort_index_ratio": real(0, 1),
         },
     ),

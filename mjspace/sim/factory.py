@@ -12,6 +12,7 @@ from ..robot.description import Robot, paper_robot
 from ..scenario.settings import Scenario
 from ..scenario.trajectories import make_reference
 from .loop import Simulation
+from .modelcheck import check_plant
 from .plant import DEFAULT_MODEL, Plant
 
 __all__ = ["build_simulation"]
@@ -23,12 +24,14 @@ def build_simulation(
     """The Simulation `scenario` describes, on the MJCF at `model_path` of `robot` (default: the paper's).
 
     Raises ConfigError for settings the parts reject, ModelError for a model file that does
-    not match the robot, UnreachableError when the reference starts out of reach.
+    not match the robot (any quantity modelcheck.compare_plant lists), UnreachableError when the
+    reference starts out of reach.
     """
     sc = scenario
     robot = paper_robot() if robot is None else robot
     chain = ChainModel(robot)
     plant = Plant(robot, model_path, sc.plant.integrator, sc.plant.timestep)
+    check_plant(plant, robot)  # one robot per run: the plant's MJCF is the model's robot
     reference = make_reference(sc.trajectory)
     task = TaskModel(
         chain, sc.controller, include_target=sc.model.include_target, frame=sc.trajectory.frame, pose=sc.trajectory.pose

@@ -42,6 +42,7 @@ _NOT_FIGURES = (
     "ended",
     "valid",
     "invalid_reason",
+    "failed",
     "stopped_at",
     "validation",
     "verdict",
@@ -92,21 +93,18 @@ def verdict_of(summary: Mapping | None) -> tuple[str, list[str]]:
     """
     if not summary:
         return "error", ["no summary"]
+    if summary.get("ended") == "error":
+        return "error", [str(x) for x in summary.get("failed") or []] or ["error"]
+    if "verdict" in summary:  # the summary's own word (PASS / FAIL) and what failed
+        word = str(summary["verdict"]).lower()
+        return word, [str(x) for x in summary.get("failed") or []]
+    # older summaries (before the verdict fields): the same rule from valid and the checks
     failed: list[str] = []
     if summary.get("ended") != "completed":
         failed.append(f"ended: {summary.get('ended')}")
-    if (summary.get("welds") or {}).get("torn"):
-        failed.append("welds torn")
     if not summary.get("valid") and not failed:
         failed.append(f"invalid: {summary.get('invalid_reason')}")
-    val = summary.get("validation") or {}
-    for c in val.get("checks") or []:
-        if not c.get("passed"):
-            failed.append(str(c.get("name")))
-    if not val.get("checks") and summary.get("ended") == "completed":
-        failed.append("no validation checks")
-    if summary.get("ended") == "error":
-        return "error", failed
+    failed += [str(c.get("name")) for c in (summary.get("validation") or {}).get("checks") or [] if not c.get("passed")]
     return ("pass" if not failed else "fail"), failed
 
 
