@@ -127,7 +127,7 @@ TABLES: dict[str, tuple[type, dict[str, Spec]]] = {
             "speed": real(-MAX_SPEED, MAX_SPEED, unit="m/s"),
             "amplitude": real(0, REACH, unit="m"),
             "period": real(0.1, 3600, unit="s"),
-            "attitude": Spec("vec3", unit="rad"),
+            "attitude": Spec("vec3", lo=-math.pi, hi=math.pi, unit="rad"),  # per element; |w| <= pi too
         },
     ),
     "controller": (
