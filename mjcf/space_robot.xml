@@ -11,7 +11,7 @@
 
   <!-- Zero gravity, no contacts (the paper models none). Integrator, step, servo gains and weld
        stiffness were chosen by measuring momentum drift and weld violation (README). -->
-  <option timestep="5e-05" integrator="RK4" gravity="0 0 0">
+  <option timestep="0.0005" integrator="RK4" gravity="0 0 0">
     <flag contact="disable"/>
   </option>
 
@@ -46,37 +46,37 @@
       <geom class="link_visual" fromto="0.8 0 0 0.8 -0.856 0"/>
       <body name="left/link1" pos="0.8 0.856 0" quat="0.707106781186548 -0.707106781186547 0 0">
         <inertial pos="0 0 0" mass="3" diaginertia="0.005 0.005 0.0096"/>
-        <joint name="left/joint1"/>
+        <joint name="left/joint1" armature="0.7"/>
         <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
         <geom class="link_visual" fromto="0 0 0 0 0.168 0"/>
         <body name="left/link2" pos="0 0.168 0" quat="0.707106781186548 -0.707106781186547 0 0">
           <inertial pos="0 -0.725 0" mass="8" diaginertia="1.3824 0.0256 1.3824"/>
-          <joint name="left/joint2"/>
+          <joint name="left/joint2" armature="0.7"/>
           <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
           <geom class="link_visual" fromto="0 0 0 0 -1.45 0"/>
           <body name="left/link3" pos="0 -1.45 0" quat="0.707106781186548 0.707106781186547 0 0">
             <inertial pos="0 0 0" mass="2" diaginertia="0.0047 0.0064 0.0047"/>
-            <joint name="left/joint3"/>
+            <joint name="left/joint3" armature="0.7"/>
             <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
             <geom class="link_visual" fromto="0 0 0 0 -0.168 0"/>
             <body name="left/link4" pos="0 -0.168 0" quat="0.707106781186548 0.707106781186547 0 0">
               <inertial pos="0 -0.645 0" mass="6" diaginertia="0.8712 0.0192 0.8712"/>
-              <joint name="left/joint4"/>
+              <joint name="left/joint4" armature="0.7"/>
               <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
               <geom class="link_visual" fromto="0 0 0 0 -1.29 0"/>
               <body name="left/link5" pos="0 -1.29 0" quat="0.5 0.5 0.5 -0.5">
                 <inertial pos="0 0 0" mass="2" diaginertia="0.0047 0.0064 0.0047"/>
-                <joint name="left/joint5"/>
+                <joint name="left/joint5" armature="0.7"/>
                 <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
                 <geom class="link_visual" fromto="0 0 0 0 0.168 0"/>
                 <body name="left/link6" pos="0 0.168 0" quat="0.5 -0.5 -0.5 -0.5">
                   <inertial pos="0 0 0" mass="2" diaginertia="0.0047 0.0047 0.0064"/>
-                  <joint name="left/joint6"/>
+                  <joint name="left/joint6" armature="0.7"/>
                   <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
                   <geom class="link_visual" fromto="0 0 0 0 -0.084 0"/>
                   <body name="left/link7" pos="0 -0.084 0" quat="0.707106781186548 0.707106781186547 0 0">
                     <inertial pos="0 0 0" mass="4" diaginertia="0.0645 0.0645 0.0128"/>
-                    <joint name="left/joint7"/>
+                    <joint name="left/joint7" armature="0.7"/>
                     <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
                     <geom class="link_visual" fromto="0 0 -0.084 0 0 0"/>
                     <site name="left/ee" class="ee"/>
@@ -89,37 +89,37 @@
       </body>
       <body name="right/link1" pos="0.8 -0.856 0" quat="0.707106781186548 0.707106781186547 0 0">
         <inertial pos="0 0 0" mass="3" diaginertia="0.005 0.005 0.0096"/>
-        <joint name="right/joint1"/>
+        <joint name="right/joint1" armature="0.7"/>
         <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
         <geom class="link_visual" fromto="0 0 0 0 -0.168 0"/>
         <body name="right/link2" pos="0 -0.168 0" quat="0.707106781186548 0.707106781186547 0 0">
           <inertial pos="0 0.725 0" mass="8" diaginertia="1.3824 0.0256 1.3824"/>
-          <joint name="right/joint2"/>
+          <joint name="right/joint2" armature="0.7"/>
           <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
           <geom class="link_visual" fromto="0 0 0 0 1.45 0"/>
           <body name="right/link3" pos="0 1.45 0" quat="0.707106781186548 -0.707106781186547 0 0">
             <inertial pos="0 0 0" mass="2" diaginertia="0.0047 0.0064 0.0047"/>
-            <joint name="right/joint3"/>
+            <joint name="right/joint3" armature="0.7"/>
             <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
             <geom class="link_visual" fromto="0 0 0 0 0.168 0"/>
             <body name="right/link4" pos="0 0.168 0" quat="0.707106781186548 -0.707106781186547 0 0">
               <inertial pos="0 0.645 0" mass="6" diaginertia="0.8712 0.0192 0.8712"/>
-              <joint name="right/joint4"/>
+              <joint name="right/joint4" armature="0.7"/>
               <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
               <geom class="link_visual" fromto="0 0 0 0 1.29 0"/>
               <body name="right/link5" pos="0 1.29 0" quat="0.5 -0.5 -0.5 -0.5">
                 <inertial pos="0 0 0" mass="2" diaginertia="0.0047 0.0064 0.0047"/>
-                <joint name="right/joint5"/>
+                <joint name="right/joint5" armature="0.7"/>
                 <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
                 <geom class="link_visual" fromto="0 0 0 0 -0.168 0"/>
                 <body name="right/link6" pos="0 -0.168 0" quat="0.5 0.5 0.5 -0.5">
                   <inertial pos="0 0 0" mass="2" diaginertia="0.0047 0.0047 0.0064"/>
-                  <joint name="right/joint6"/>
+                  <joint name="right/joint6" armature="0.7"/>
                   <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
                   <geom class="link_visual" fromto="0 0 0 0 0.084 0"/>
                   <body name="right/link7" pos="0 0.084 0" quat="0.707106781186548 -0.707106781186547 0 0">
                     <inertial pos="0 0 0" mass="4" diaginertia="0.0645 0.0645 0.0128"/>
-                    <joint name="right/joint7"/>
+                    <joint name="right/joint7" armature="0.7"/>
                     <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
                     <geom class="link_visual" fromto="0 0 -0.084 0 0 0"/>
                     <site name="right/ee" class="ee"/>
@@ -149,22 +149,22 @@
   <!-- Joint-rate servos: torque = kv (act - qdot) [N m], with act the rate set-point ctrl [rad/s]
        through a first-order filter of 0.005 s (a drive's command shaping: without it
        each 10 ms command step hit the joints with kv x (step) and RK4 lost momentum at every step);
-       kv = apparent joint inertia (target attached) at the grasp keyframe / 0.01 s. -->
+       kv = apparent joint inertia (target attached, drive armature in) at the grasp keyframe / 0.01 s. -->
   <actuator>
-    <general name="left/joint1" joint="left/joint1" dyntype="filter" dynprm="0.005" gainprm="836.8" biastype="affine" biasprm="0 0 -836.8"/>
-    <general name="left/joint2" joint="left/joint2" dyntype="filter" dynprm="0.005" gainprm="3866" biastype="affine" biasprm="0 0 -3866"/>
-    <general name="left/joint3" joint="left/joint3" dyntype="filter" dynprm="0.005" gainprm="618.8" biastype="affine" biasprm="0 0 -618.8"/>
-    <general name="left/joint4" joint="left/joint4" dyntype="filter" dynprm="0.005" gainprm="7569" biastype="affine" biasprm="0 0 -7569"/>
-    <general name="left/joint5" joint="left/joint5" dyntype="filter" dynprm="0.005" gainprm="1078" biastype="affine" biasprm="0 0 -1078"/>
-    <general name="left/joint6" joint="left/joint6" dyntype="filter" dynprm="0.005" gainprm="984.2" biastype="affine" biasprm="0 0 -984.2"/>
-    <general name="left/joint7" joint="left/joint7" dyntype="filter" dynprm="0.005" gainprm="412.3" biastype="affine" biasprm="0 0 -412.3"/>
-    <general name="right/joint1" joint="right/joint1" dyntype="filter" dynprm="0.005" gainprm="743.3" biastype="affine" biasprm="0 0 -743.3"/>
-    <general name="right/joint2" joint="right/joint2" dyntype="filter" dynprm="0.005" gainprm="4081" biastype="affine" biasprm="0 0 -4081"/>
-    <general name="right/joint3" joint="right/joint3" dyntype="filter" dynprm="0.005" gainprm="545.6" biastype="affine" biasprm="0 0 -545.6"/>
-    <general name="right/joint4" joint="right/joint4" dyntype="filter" dynprm="0.005" gainprm="6717" biastype="affine" biasprm="0 0 -6717"/>
-    <general name="right/joint5" joint="right/joint5" dyntype="filter" dynprm="0.005" gainprm="1050" biastype="affine" biasprm="0 0 -1050"/>
-    <general name="right/joint6" joint="right/joint6" dyntype="filter" dynprm="0.005" gainprm="996.1" biastype="affine" biasprm="0 0 -996.1"/>
-    <general name="right/joint7" joint="right/joint7" dyntype="filter" dynprm="0.005" gainprm="412.8" biastype="affine" biasprm="0 0 -412.8"/>
+    <general name="left/joint1" joint="left/joint1" dyntype="filter" dynprm="0.005" gainprm="1025" biastype="affine" biasprm="0 0 -1025"/>
+    <general name="left/joint2" joint="left/joint2" dyntype="filter" dynprm="0.005" gainprm="4099" biastype="affine" biasprm="0 0 -4099"/>
+    <general name="left/joint3" joint="left/joint3" dyntype="filter" dynprm="0.005" gainprm="792.8" biastype="affine" biasprm="0 0 -792.8"/>
+    <general name="left/joint4" joint="left/joint4" dyntype="filter" dynprm="0.005" gainprm="7958" biastype="affine" biasprm="0 0 -7958"/>
+    <general name="left/joint5" joint="left/joint5" dyntype="filter" dynprm="0.005" gainprm="1163" biastype="affine" biasprm="0 0 -1163"/>
+    <general name="left/joint6" joint="left/joint6" dyntype="filter" dynprm="0.005" gainprm="1071" biastype="affine" biasprm="0 0 -1071"/>
+    <general name="left/joint7" joint="left/joint7" dyntype="filter" dynprm="0.005" gainprm="518.6" biastype="affine" biasprm="0 0 -518.6"/>
+    <general name="right/joint1" joint="right/joint1" dyntype="filter" dynprm="0.005" gainprm="925" biastype="affine" biasprm="0 0 -925"/>
+    <general name="right/joint2" joint="right/joint2" dyntype="filter" dynprm="0.005" gainprm="4301" biastype="affine" biasprm="0 0 -4301"/>
+    <general name="right/joint3" joint="right/joint3" dyntype="filter" dynprm="0.005" gainprm="710.8" biastype="affine" biasprm="0 0 -710.8"/>
+    <general name="right/joint4" joint="right/joint4" dyntype="filter" dynprm="0.005" gainprm="7208" biastype="affine" biasprm="0 0 -7208"/>
+    <general name="right/joint5" joint="right/joint5" dyntype="filter" dynprm="0.005" gainprm="1133" biastype="affine" biasprm="0 0 -1133"/>
+    <general name="right/joint6" joint="right/joint6" dyntype="filter" dynprm="0.005" gainprm="1076" biastype="affine" biasprm="0 0 -1076"/>
+    <general name="right/joint7" joint="right/joint7" dyntype="filter" dynprm="0.005" gainprm="524.1" biastype="affine" biasprm="0 0 -524.1"/>
   </actuator>
 
   <!-- Minimum-norm grasp of the target at 2.5 0 0 m, base at rest at the origin. -->

@@ -82,7 +82,7 @@ def _drift_for_step(dt: float, duration: float = 0.2) -> float:
     cmd = null @ terms.grad
     cmd *= 0.4 / np.abs(cmd).max()
     sim.plant.command(cmd)
-    sim.plant.step(int(round(duration / dt)))
+    sim.plant.step(int(round(duration / dt)), refine=False)  # the step studied, unrefined
     h, _ = sim.plant.momentum()
     return float(np.linalg.norm(h))
 
@@ -93,7 +93,7 @@ def test_drift_converges_at_rk4_order():
     drift = [_drift_for_step(dt) for dt in steps]
     ratios = [drift[i] / drift[i + 1] for i in range(len(drift) - 1)]
     orders = np.log2(ratios)
-    # measured (README): |h| 5.2e-5, 6.7e-7, 2.1e-8 kg m/s after 0.2 s, orders 6.3 and 5.0
+    # measured (README): |h| 4.5e-5, 6.1e-7, 1.6e-8 kg m/s after 0.2 s, orders 6.2 and 5.2
     # (pre-asymptotic, above RK4's 4). Below these steps the drift meets a floor of ~5e-9
     # that depends neither on the step nor on MuJoCo's solver tolerance.
     assert all(o > 3.5 for o in orders), (drift, orders)

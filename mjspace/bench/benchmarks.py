@@ -11,7 +11,11 @@ the machine is shared and noisy; compare ratios, not absolute numbers, across ma
   (``gradient = "reference"``); ``speedup`` = reference / fast, same solver.
 - OSQP and DAQP solve times on the same sequence of QPs, each warm-started along it.
 - ``mj_step`` of the plant (the scenario's RK4 on mjcf/scene.xml): the floor.
-- closed-loop real-time factor (sim time / wall time) with the logs off and on (MCAP + Rerun).
+- closed-loop real-time factor (sim time / wall time) with the logs off and on (MCAP + Rerun),
+  and with the logs on for each packaged scenario at full length (``rtf_logs_on_<name>``,
+  with the median control step inside that loop); the control step inside the closed loop
+  with each solver, and every step's ratio to mink's (``ratio_to_mink_daqp`` / ``_osqp``,
+  ``closed_loop_ratio_to_mink_daqp`` / ``_osqp``).
 - a peer: one mink differential-IK step (two FrameTasks, a PostureTask, a 0.5 rad/s
   VelocityLimit, daqp through qpsolvers) on the same model, if mink is installed.
 """
@@ -38,21 +42,26 @@ def _stats(ns: list[int] | np.ndarray) -> dict:
     return {"median_us": float(np.median(a)), "p95_us": float(np.percentile(a, 95)), "n": int(a.size)}
 
 
-def _scenario(duration: float, **controller):
+PACKAGED = ("circle", "sine", "self_motion")
+
+
+def _scenario(duration: float | None, name: str = "circle", **controller):
+    """A packaged scenario, `duration` [s] long (None: its own length), with controller overrides."""
     from ..scenario.toml_io import load_scenario
 
-    sc = load_scenario("circle")
-    sc = dataclasses.replace(sc, trajectory=dataclasses.replace(sc.trajectory, duration=duration))
+    sc = load_scenario(name)
+    if duration is not None:
+        sc = dataclasses.replace(sc, trajectory=dataclasses.replace(sc.trajectory, duration=duration))
     if controller:
         sc = dataclasses.replace(sc, controller=dataclasses.replace(sc.controller, **controller))
     return sc
 
 
-def _closed_loop(duration: float, record_states: bool):
+def _closed_loop(duration: float, record_states: bool, **controller):
     """One closed-loop run with the logs off; returns (rtf, states seen by the controller, summary)."""
     from ..sim.loop import Simulation
 
-    sim = Simulation(_scenario(duration))
+    sim = Simulation(_scenario(duration, **controller))
     states = []
     if record_states:
         terms = sim.task.terms
@@ -100,6 +109,28 @@ def _logs_on(duration: float):
             return None, None, f"logged run failed: {type(exc).__name__}: {exc}"
         rtf = lambda o: o.result.sim_time / o.result.wall_time  # noqa: E731
         return rtf(on), rtf(off), None
+
+
+def _packaged_logs_on() -> dict:
+    """Each packaged scenario, full length, through the runner with both logs on: its
+    real-time factor and the median control step inside that loop [us] (None if unavailable)."""
+    try:
+        from ..sim.runner import execute
+    except Exception:  # noqa: BLE001 - reported as missing figures
+        return {}
+    out = {}
+    with tempfile.TemporaryDirectory(prefix="mjspace-bench-") as tmp:
+        for name in PACKAGED:
+            try:
+                o = execute(_scenario(None, name), Path(tmp) / name, mcap=True, rerun=True)
+            except Exception:  # noqa: BLE001
+                out[name] = None
+                continue
+            out[name] = {
+                "rtf": o.result.sim_time / o.result.wall_time,
+                "control_step_median_us": o.summary["timing"]["control_step_median_us"],
+            }
+    return out
 
 
 def _time_sequence(fn, items, repeats: int, warm: int = 20) -> list[int]:
@@ -301,6 +332,8 @@ def run_bench(repeats: int | None = None, quick: bool = False, progress=None) ->
     default = _steps(states, repeats)
     say(f"control step ({other})")
     alt = _steps(states, 1, solver=other)  # OSQP can take 20000 iterations a step: one pass
+    say(f"closed loop with {other}, logs off ({dur} s of sim)")
+    _, _, loop_other = _closed_loop(dur, record_states=False, solver=other)
     say("reference step")
     ref = _reference(states, 3 if quick else 10)
     say("osqp vs daqp")
@@ -311,8 +344,13 @@ def run_bench(repeats: int | None = None, quick: bool = False, progress=None) ->
     rtf_on, rtf_runner_off, logs_reason = _logs_on(10.0 if not quick else dur)
     say("mink")
     mk, mink_reason = _mink(200 if quick else 1000)
+    say("packaged scenarios, full length, logs on")
+    packaged = {} if quick else _packaged_logs_on()
     step_med = default["step"]["median_us"]
     by = {s0.solver: default, other: alt}
+    in_loop = {s0.solver: loop_info["control_time"]["median_us"], other: loop_other["control_time"]["median_us"]}
+    mink_us = mk["median_us"] if mk else None
+    ratio = lambda us: (us / mink_us) if mink_us and us is not None else None  # noqa: E731
     out = {
         "solver": s0.solver,
         "gradient": s0.gradient,
@@ -355,6 +393,19 @@ def run_bench(repeats: int | None = None, quick: bool = False, progress=None) ->
         "logs_on_reason": logs_reason,
         "mink_step_median_us": mk["median_us"] if mk else None,
         "ratio_to_mink": (step_med / mk["median_us"]) if mk else None,
+        "ratio_to_mink_daqp": ratio(by["daqp"]["step"]["median_us"]),
+        "ratio_to_mink_osqp": ratio(by["osqp"]["step"]["median_us"]),
+        "closed_loop_control_step_daqp_median_us": in_loop["daqp"],
+        "closed_loop_control_step_osqp_median_us": in_loop["osqp"],
+        "closed_loop_ratio_to_mink_daqp": ratio(in_loop["daqp"]),
+        "closed_loop_ratio_to_mink_osqp": ratio(in_loop["osqp"]),
+        **{f"rtf_logs_on_{n}": (packaged[n]["rtf"] if packaged.get(n) else None) for n in PACKAGED},
+        **{
+            f"closed_loop_control_step_{n}_median_us": (
+                packaged[n]["control_step_median_us"] if packaged.get(n) else None
+            )
+            for n in PACKAGED
+        },
         "mink_reason": mink_reason,
         "closed_loop": {k: v for k, v in loop_info.items() if k != "control_time"},
         "profile_us": _profile(default),
@@ -420,6 +471,20 @@ def _table(r: dict) -> str:
         ("logging cost (rtf off / on)", f(r["logging_cost_ratio"], "x"), ""),
         ("mink step", f(r["mink_step_median_us"]), r["mink_reason"] or ""),
         ("our step / mink step", f(r["ratio_to_mink"], "x"), ""),
+        ("  daqp / osqp, bench", f(r["ratio_to_mink_daqp"], "x"), f(r["ratio_to_mink_osqp"], "x")),
+        (
+            "  daqp / osqp, in the closed loop",
+            f(r["closed_loop_ratio_to_mink_daqp"], "x"),
+            f(r["closed_loop_ratio_to_mink_osqp"], "x"),
+        ),
+        *(
+            (
+                f"RTF logs on, {n} (full length)",
+                f(r[f"rtf_logs_on_{n}"], "x"),
+                f(r[f"closed_loop_control_step_{n}_median_us"]),
+            )
+            for n in PACKAGED
+        ),
     ]
     w = max(len(a) for a, _, _ in rows)
     lines = [f"{'':{w}}  {'median':>13}  {'p95':>13}"]

@@ -56,6 +56,7 @@ def _cmd_run(args) -> int:
         rerun=not args.no_rerun,
         progress=not args.quiet,
         model_path=args.model or DEFAULT_MODEL,
+        log_every=args.log_every,
     )
     s = outcome.summary
     print(_run_report(outcome.out_dir, s))

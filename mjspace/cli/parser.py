@@ -57,6 +57,13 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", type=Path, help="run folder (default: runs/<scenario>-<controller>-<UTC time>)")
     r.add_argument("--no-mcap", action="store_true", help="do not write run.mcap")
     r.add_argument("--no-rerun", action="store_true", help="do not write run.rrd")
+    r.add_argument(
+        "--log-every",
+        type=_positive_int,
+        default=1,
+        metavar="N",
+        help="the logs keep every N-th control step (default 1: all); timeseries.npz keeps every step",
+    )
     r.add_argument("--model", type=Path, default=None, help="MJCF file (default: mjcf/scene.xml)")
     r.add_argument("--quiet", action="store_true", help="no progress output")
 
@@ -84,3 +91,14 @@ def parse_value(text: str):
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         return text  # a bare word: a string
+
+
+def _positive_int(text: str) -> int:
+    """argparse type: an integer >= 1 (argparse turns the error into exit status 2)."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number of control steps >= 1, got {text!r}") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number of control steps >= 1, got {n}")
+    return n

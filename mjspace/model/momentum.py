@@ -72,6 +72,7 @@ class MomentumModel:
         self.frame = np.array(frame)
         self.ancestors = np.array(ancestors)  # (nb, n)
         self.total_mass = float(self.mass.sum())
+        self.armature = robot.joint_armature  # (n,) drive inertia on the joint diagonal of M only
 
     def body_frames(self, kin: Kinematics) -> tuple[np.ndarray, np.ndarray]:
         """Rotation (B, nb, 3, 3) and centre of mass (B, nb, 3) of every body, inertial frame."""
@@ -121,14 +122,39 @@ class MomentumModel:
         com = (self.mass[None, :, None] * c).sum(axis=1) / self.total_mass
         return Momentum(H_b=H[..., :6], H_m=H[..., 6:], com=com, point=o)
 
+    def matrices_with_and_without_target(self, kin: Kinematics) -> tuple[Momentum, Momentum]:
+        """H_bc, H_mc about the inertial origin with the target (rigid with `target_arm`) and
+        without it, from one pass over the bodies (needs include_target)."""
+        if not self.include_target:
+            raise ValueError("matrices_with_and_without_target needs a model with the target")
+        Jv, Jw, R, c = self.body_jacobians(kin)
+        m = self.mass[None, :, None, None]
+        Iw = R @ self.inertia[None] @ np.swapaxes(R, -1, -2)
+        per_body = np.concatenate([m * Jv, Iw @ Jw + m * (skew(c) @ Jv)], axis=2)  # (B, nb, 6, 6 + n)
+        H_robot = per_body[:, :-1].sum(axis=1)  # the target is the last body
+        H = H_robot + per_body[:, -1]
+        mc = self.mass[None, :, None] * c
+        o = np.zeros((c.shape[0], 3))
+        with_t = Momentum(H_b=H[..., :6], H_m=H[..., 6:], com=mc.sum(axis=1) / self.total_mass, point=o)
+        robot_mass = self.total_mass - self.mass[-1]
+        without = Momentum(H_b=H_robot[..., :6], H_m=H_robot[..., 6:], com=mc[:, :-1].sum(axis=1) / robot_mass, point=o)
+        return with_t, without
+
     def mass_matrix(self, kin: Kinematics) -> np.ndarray:
-        """Generalized inertia (B, 6 + n, 6 + n) in the coordinates [v_b; w_b; theta]."""
+        """Generalized inertia (B, 6 + n, 6 + n) in the coordinates [v_b; w_b; theta].
+
+        The drives' reflected rotor inertia sits on the joint diagonal (MuJoCo's armature); it
+        carries no momentum of the system (module docstring of mjspace.robot.description).
+        """
         Jv, Jw, R, _ = self.body_jacobians(kin)
         Iw = R @ self.inertia[None] @ np.swapaxes(R, -1, -2)
         m = self.mass[None, :, None, None]
         Mv = (m * np.swapaxes(Jv, -1, -2) @ Jv).sum(axis=1)
         Mw = (np.swapaxes(Jw, -1, -2) @ Iw @ Jw).sum(axis=1)
-        return Mv + Mw
+        M = Mv + Mw
+        j = np.arange(6, 6 + self.chain.n)
+        M[:, j, j] += self.armature
+        return M
 
     def joint_inertia_free_base(self, kin: Kinematics) -> np.ndarray:
         """Joint-space inertia with the base free (B, n, n): the Schur complement of the base block."""

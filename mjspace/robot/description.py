@@ -24,6 +24,14 @@ Choices the paper leaves open (see ../shared/paper/READING.md), made here:
   value would be 0.0048 (an infinitely thin disk).
 - Inertias are principal and expressed in the link's DH frame; the base frame and target
   frame are at their centres of mass.
+- Joint drives. Table 1 gives none; every joint carries the rotor inertia of a geared drive
+  reflected to the joint, J_rotor N^2 = 0.7 kg m^2: the output inertia of a Harmonic Drive
+  FHA-17C actuator at 1:100 (catalogue: 0.7 kg m^2; 0.2 at 1:50, 1.9 at 1:160; the larger
+  FHA-25C at 1:100: 3.4). It is physical, and it keeps the servos from making a stiff mode of
+  a small link inertia (README, "The plant"). The rotor's own angular momentum, 1/N of this,
+  is left out, as in the usual reduced model of a geared joint: the drive then adds to the
+  joint-space inertia and not to the system's momentum, in MuJoCo (joint armature) and in
+  the analytical model alike.
 """
 
 from __future__ import annotations
@@ -36,6 +44,7 @@ __all__ = ["DHRow", "Link", "Arm", "Body", "Robot", "paper_robot", "LINK1_INERTI
 
 LINK1_INERTIA_TABLE1 = (0.0041, 0.0041, 0.0096)  # as printed; not a rigid body
 LINK1_INERTIA = (0.0050, 0.0050, 0.0096)  # our physical correction (see module docstring)
+DRIVE_ARMATURE = 0.7  # [kg m^2] reflected rotor inertia of every joint drive (see module docstring)
 
 
 @dataclass(frozen=True)
@@ -71,12 +80,14 @@ class Arm:
     """One arm: name prefix, DH rows (one per joint), links, and its grasp frame on the target.
 
     grasp: 4x4 transform tTe of the end-effector frame in the target frame.
+    armature: per joint, the drive's rotor inertia reflected to the joint [kg m^2] (empty: none).
     """
 
     name: str
     dh: tuple[DHRow, ...]
     links: tuple[Link, ...]
     grasp: np.ndarray = field(compare=False)
+    armature: tuple[float, ...] = ()
 
     @property
     def n_joints(self) -> int:
@@ -107,6 +118,11 @@ class Robot:
     @property
     def total_mass(self) -> float:
         return self.base.mass + self.target.mass + sum(l.mass for a in self.arms for l in a.links)
+
+    @property
+    def joint_armature(self) -> np.ndarray:
+        """(n,) reflected drive inertia of every joint [kg m^2], arms stacked."""
+        return np.concatenate([np.broadcast_to(np.asarray(a.armature or 0.0, float), (a.n_joints,)) for a in self.arms])
 
     def joint_names(self) -> list[str]:
         return [f"{a.name}/joint{j + 1}" for a in self.arms for j in range(a.n_joints)]
@@ -145,7 +161,7 @@ def _table1_arm(name: str, sign: float, grasp: np.ndarray) -> Arm:
     coms[1] = _rod_com(dh[2])  # link 2 spans d_3 = 1.450 m
     coms[3] = _rod_com(dh[4])  # link 4 spans d_5 = 1.290 m
     links = tuple(Link(float(m), tuple(map(float, I)), c) for m, I, c in zip(masses, inertias, coms))
-    return Arm(name=name, dh=dh, links=links, grasp=np.asarray(grasp, dtype=float))
+    return Arm(name=name, dh=dh, links=links, grasp=np.asarray(grasp, dtype=float), armature=(DRIVE_ARMATURE,) * 7)
 
 
 # Grasp frames tTe1, tTe2 of the paper (Sec. 4).

@@ -1,8 +1,9 @@
 """The closed loop: plant state -> controller -> joint-rate command -> plant steps -> records.
 
-One :class:`StepRecord` per control step feeds every recorder; the loop also keeps
-compact per-step arrays (:class:`Trace`) from which the summary and the validation are
-computed. Whatever ends the run (the end of the reference, a fault, Ctrl-C or SIGTERM),
+One :class:`StepRecord` per control step feeds the recorders (every ``log_every``-th step,
+and always the first, the last and a faulting one); the loop also keeps compact per-step
+arrays of every step (:class:`~mjspace.sim.trace.Trace`, in bounded memory) from which the
+summary and the validation are computed. Whatever ends the run (the end of the reference, a fault, Ctrl-C or SIGTERM),
 ``run`` returns a RunResult saying how and where it stopped; the caller (runner.execute)
 closes the recorders it opened in a ``finally``, with the summary.
 """
@@ -12,7 +13,7 @@ from __future__ import annotations
 import signal
 import sys
 import time as _time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -22,41 +23,19 @@ from ..errors import ConfigError, SimulationFault
 from ..model.feasibility import min_max_rate
 from ..model.ik import grasp_configuration
 from ..model.kinematics import ChainModel
-from ..model.lie import quat_to_mat, rotation_error
+from ..model.lie import quat_to_mat
+from ..model.manipulability import rotation_vectors
 from ..model.momentum import MomentumModel, base_twist_from_joint_rates
 from ..recorders.record import Recorder, RunContext, StepRecord
 from ..robot.description import paper_robot
 from ..scenario.settings import Scenario
 from ..scenario.trajectories import make_reference
 from .plant import DEFAULT_MODEL, Plant
+from .trace import Trace
 
 __all__ = ["Simulation", "Trace", "RunResult", "run_scenario"]
 
 DIVERGENCE_RATE = 50.0  # |thetadot| [rad/s] beyond which the plant is declared diverging
-
-
-@dataclass
-class Trace:
-    """Per-control-step arrays of a run (rows appended as the run goes)."""
-
-    rows: dict[str, list] = field(default_factory=dict)
-
-    def add(self, **kw) -> None:
-        for k, v in kw.items():
-            self.rows.setdefault(k, []).append(v)
-
-    def array(self, key: str) -> np.ndarray:
-        return np.asarray(self.rows.get(key, []))
-
-    def __len__(self) -> int:
-        return len(self.rows.get("time", []))
-
-    def save(self, path: Path) -> None:
-        np.savez_compressed(
-            path,
-            **{k: np.asarray(v) for k, v in self.rows.items() if k != "status"},
-            status=np.asarray(self.rows.get("status", []), dtype=str),
-        )
 
 
 @dataclass
@@ -105,7 +84,7 @@ class Simulation:
         self.controller = make_controller(self.task)
         # The plant's momentum is judged by an analytical model that always has the target.
         self.judge = MomentumModel(self.chain, include_target=True)
-        self.judge_robot_only = MomentumModel(self.chain, include_target=False)
+        self._target_inertia = np.asarray(self.robot.target.inertia, float)  # principal [kg m^2]
         p0 = self.reference.position(0.0)
         self.theta0, self.grasp_residual = grasp_configuration(
             self.chain, p0, self.reference.quat, branch=sc.model.grasp_branch
@@ -158,17 +137,18 @@ class Simulation:
         """Analytical [P; L] at the plant's state (target with its own measured twist), about the COM,
         the base twist Eq. 4 predicts, and |H_bc xdot_b| (the scale for relative comparisons)."""
         kin = self.chain.fk1(st.base_pos, st.base_R, st.theta)
-        robot_only = self.judge_robot_only
-        mm = robot_only.matrices(kin)  # about the origin
+        # one pass over the bodies: the closed chain (target rigid with arm 0) and the robot alone
+        mmc, mm = self.judge.matrices_with_and_without_target(kin)  # about the origin
         m_t = self.robot.target.mass
-        I_t = st.target_R @ np.diag(self.robot.target.inertia) @ st.target_R.T
-        com = (robot_only.total_mass * mm.com[0] + m_t * st.target_pos) / (robot_only.total_mass + m_t)
+        m_r = self.judge.total_mass - m_t
+        Rt = st.target_R
+        com = (m_r * mm.com[0] + m_t * st.target_pos) / (m_r + m_t)
         h = mm.H_b[0] @ st.base_twist + mm.H_m[0] @ st.thetadot
         v, w = st.target_twist[:3], st.target_twist[3:]
-        h = h + np.concatenate([m_t * v, I_t @ w + m_t * np.cross(st.target_pos, v)])
-        h[3:] -= np.cross(com, h[:3])  # L about the centre of mass: L_c = L_0 - c x P
+        h[:3] += m_t * v
+        h[3:] += Rt @ (self._target_inertia * (Rt.T @ w)) + m_t * _cross(st.target_pos, v)
+        h[3:] -= _cross(com, h[:3])  # L about the centre of mass: L_c = L_0 - c x P
         # Closed-chain prediction of the base twist (Eq. 4, zero momentum), the target rigid with arm 0.
-        mmc = self.judge.matrices(kin)
         pred = base_twist_from_joint_rates(mmc, st.thetadot[None])[0]
         scale = float(np.linalg.norm(mmc.H_b[0] @ st.base_twist))  # momentum the base twist carries
         if self.task.momentum.include_target:
@@ -177,8 +157,17 @@ class Simulation:
             pred_ctl = base_twist_from_joint_rates(self.task.momentum.matrices(kin), st.thetadot[None])[0]
         return h, pred, scale, pred_ctl
 
-    def run(self, recorders: list[Recorder] = (), ctx: RunContext | None = None, progress: bool = False) -> RunResult:
+    def run(
+        self,
+        recorders: list[Recorder] = (),
+        ctx: RunContext | None = None,
+        progress: bool = False,
+        log_every: int = 1,
+    ) -> RunResult:
+        """Run the scenario; the recorders see every `log_every`-th step (the trace sees all)."""
         sc = self.scenario
+        if log_every < 1:
+            raise ConfigError("log_every", f"{log_every} is not a positive step count", "an integer >= 1")
         plant, trace = self.plant, Trace()
         self.reset()
         ended, fault = "completed", None
@@ -216,10 +205,11 @@ class Simulation:
                 thetadot_cmd = cmd.thetadot if cmd is not None else np.zeros(self.chain.n)
                 rec = self._record(k, st, pos, R, twist, terms, cmd, thetadot_cmd, ctrl_time)
                 rec.extra["min_max_rate"] = r_star
-                for r in opened:
-                    r.record(rec)
                 self._trace(trace, rec, cmd)
                 cause = self._fault(st, thetadot_cmd, rec, tear_p, tear_r)
+                if k % log_every == 0 or last or cause:
+                    for r in opened:
+                        r.record(rec)
                 if cause:
                     raise SimulationFault(k, st.time, cause)
                 if last:
@@ -251,7 +241,11 @@ class Simulation:
             plant=plant,
             params={
                 "substeps": self.substeps,
-                "timestep": float(plant.model.opt.timestep),
+                "timestep": plant.timestep,
+                "physics_steps": plant.steps_taken,
+                "refined_periods": plant.refined_periods,
+                "max_refinement": plant.max_refinement,
+                "log_every": log_every,
                 "integrator": _integrator_name(plant),
                 "grasp_residual": self.grasp_residual,
                 "theta0": self.theta0.tolist(),
@@ -269,10 +263,10 @@ class Simulation:
             rel_p = Rb.T @ (st.target_pos - st.base_pos)
             rel_R = Rb.T @ st.target_R
             track_p = float(np.linalg.norm(rel_p - pos))
-            track_r = float(np.linalg.norm(rotation_error(R, rel_R)))
+            track_r = _angle(R @ rel_R.T)
         else:
             track_p = float(np.linalg.norm(st.target_pos - pos))
-            track_r = float(np.linalg.norm(rotation_error(R, st.target_R)))
+            track_r = _angle(R @ st.target_R.T)
         if self.scenario.trajectory.pose == "position":
             track_r = float("nan")  # attitude is free by choice
         return StepRecord(
@@ -385,6 +379,16 @@ class Simulation:
         return None
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b for two 3-vectors (np.cross costs ten times more at this size)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+def _angle(R: np.ndarray) -> float:
+    """Rotation angle of R [rad] (|lie.so3_log(R)|, by the short-stack route)."""
+    return float(np.linalg.norm(rotation_vectors(R[None])[0]))
+
+
 def _raise_terminate(signum, frame):
     raise _Terminate()
 
@@ -407,6 +411,8 @@ def _progress(k, n, t, rec) -> None:
     sys.stderr.flush()
 
 
-def run_scenario(scenario: Scenario, recorders=(), ctx=None, progress=False, model_path=DEFAULT_MODEL) -> RunResult:
+def run_scenario(
+    scenario: Scenario, recorders=(), ctx=None, progress=False, model_path=DEFAULT_MODEL, log_every: int = 1
+) -> RunResult:
     sim = Simulation(scenario, model_path)
-    return sim.run(recorders, ctx, progress)
+    return sim.run(recorders, ctx, progress, log_every)

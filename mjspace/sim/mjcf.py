@@ -30,13 +30,14 @@ SCENE_FILE = "scene.xml"
 class PlantSettings:
     """Plant choices written into the MJCF (measured in README 'Choosing the plant').
 
-    timestep [s]; integrator (MuJoCo name, case-sensitive); servo_time_constant [s]: each
-    joint-rate servo's gain is kv_j = I_j / tau, with I_j the joint's apparent inertia
-    (free base, target not attached) at the grasp keyframe, so that every joint answers a
+    timestep [s] (the plant refines it after large command changes: mjspace.sim.plant);
+    integrator (MuJoCo name, case-sensitive); servo_time_constant [s]: each joint-rate
+    servo's gain is kv_j = I_j / tau, with I_j the joint's apparent inertia (free base, target
+    attached, drive armature included) at the grasp keyframe, so that every joint answers a
     step in its rate command with the same time constant; weld solref/solimp.
     """
 
-    timestep: float = 0.00005
+    timestep: float = 0.0005
     integrator: str = "RK4"
     servo_time_constant: float = 0.01
     command_filter: float = 0.005  # [s] first-order filter on each servo's rate set-point
@@ -69,8 +70,8 @@ def servo_gains(robot: Robot, theta: np.ndarray | None, tau: float, with_target:
 
     M is the free-base joint-space inertia at theta with the target rigidly attached to the
     joint's own arm (in the closed chain every wrist carries the target: without it the
-    wrist gains (joints 5-7) come out 70 to 320 times smaller). 1/(M^-1)_jj is the inertia joint j
-    feels when every other joint is free.
+    wrist gains (joints 5-7) come out 70 to 320 times smaller), the drives' armature on its
+    diagonal. 1/(M^-1)_jj is the inertia joint j feels when every other joint is free.
     """
     from ..model.kinematics import ChainModel
     from ..model.momentum import MomentumModel
@@ -95,7 +96,8 @@ def _arm_xml(arm: Arm, indent: str) -> list[str]:
         lines.append(f'{ind}<body name="{arm.name}/link{i + 1}" pos="{_v(p)}" quat="{_v(q)}">')
         ind2 = ind + "  "
         lines.append(f'{ind2}<inertial pos="{_v(link.com)}" mass="{_f(link.mass)}" diaginertia="{_v(link.inertia)}"/>')
-        lines.append(f'{ind2}<joint name="{arm.name}/joint{i + 1}"/>')
+        arm_j = f' armature="{_f(arm.armature[i])}"' if arm.armature and arm.armature[i] else ""
+        lines.append(f'{ind2}<joint name="{arm.name}/joint{i + 1}"{arm_j}/>')
         lines.append(f'{ind2}<geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>')
         if i + 1 < n:
             nxt = arm.dh[i + 1]
@@ -198,7 +200,7 @@ def robot_xml(
     )
     L.append("       each 10 ms command step hit the joints with kv x (step) and RK4 lost momentum at every step);")
     L.append(
-        "       kv = apparent joint inertia (target attached) at the grasp keyframe / "
+        "       kv = apparent joint inertia (target attached, drive armature in) at the grasp keyframe / "
         f"{_f(settings.servo_time_constant)} s. -->"
     )
     L.append("  <actuator>")

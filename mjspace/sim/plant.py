@@ -3,11 +3,18 @@
 This is the only module that turns MuJoCo's conventions into mjspace's: the free joint's
 angular velocity is stored by MuJoCo in the BODY frame and is returned here in the
 inertial frame. The controllers never see MjData.
+
+Stepping: one call of :meth:`Plant.step` runs a control period's physics steps in C
+(``mj_step(m, d, n)``). After a command change of du [rad/s] (the largest over the joints)
+each step is split in k = ceil((du / COMMAND_JUMP_REF)^(1/4)): RK4's error over the period
+grows as du h^4, so a jump of any size costs no more momentum than one of COMMAND_JUMP_REF
+at the model's step (README, "The plant"). Smooth commands keep k = 1.
 """
 
 from __future__ import annotations
 
 import hashlib
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -15,7 +22,8 @@ import mujoco
 import numpy as np
 
 from ..errors import ModelError
-from ..model.lie import quat_to_mat, rotation_error
+from ..model.lie import quat_to_mat
+from ..model.manipulability import rotation_vectors
 from ..robot.description import Robot
 from ..scenario.toml_io import INTEGRATORS as INTEGRATOR_NAMES
 from .mjcf import MJCF_DIR, ROBOT_FILE, SCENE_FILE
@@ -25,11 +33,18 @@ __all__ = ["Plant", "PlantState", "DEFAULT_MODEL"]
 DEFAULT_MODEL = MJCF_DIR / SCENE_FILE
 # MuJoCo's integrator names (one list, in scenario_io) -> enum values
 INTEGRATORS = {name: getattr(mujoco.mjtIntegrator, f"mjINT_{name.upper()}") for name in INTEGRATOR_NAMES}
+COMMAND_JUMP_REF = 0.05  # [rad/s] a set-point change the model's step integrates without refinement
+
+
+def refinement(jump: float) -> int:
+    """Steps to split each physics step in after a set-point change of `jump` [rad/s]."""
+    return max(1, math.ceil((jump / COMMAND_JUMP_REF) ** 0.25)) if jump > COMMAND_JUMP_REF else 1
 
 
 @dataclass
 class PlantState:
-    """The measured state, inertial frame, SI units, quaternions [w, x, y, z]."""
+    """The measured state, inertial frame, SI units, quaternions [w, x, y, z]; the attitudes
+    also as rotation matrices (body -> inertial), converted once per reading."""
 
     time: float
     base_pos: np.ndarray
@@ -40,14 +55,8 @@ class PlantState:
     target_pos: np.ndarray
     target_quat: np.ndarray
     target_twist: np.ndarray  # [v; w], w inertial
-
-    @property
-    def base_R(self) -> np.ndarray:
-        return quat_to_mat(self.base_quat)
-
-    @property
-    def target_R(self) -> np.ndarray:
-        return quat_to_mat(self.target_quat)
+    base_R: np.ndarray
+    target_R: np.ndarray
 
 
 class Plant:
@@ -76,8 +85,13 @@ class Plant:
             m.opt.integrator = INTEGRATORS[integrator]
         if timestep is not None:
             m.opt.timestep = timestep
+        self.timestep = float(m.opt.timestep)  # [s] the model's step, before refinement
         self.data = mujoco.MjData(m)
         self._resolve_names()
+        self._jump = 0.0  # largest set-point change since the last step() [rad/s]
+        self.steps_taken = 0  # physics steps so far
+        self.refined_periods = 0  # step() calls that refined the step
+        self.max_refinement = 1
 
     # ------------------------------------------------------------------ names
     def _id(self, kind: mujoco.mjtObj, name: str, what: str) -> int:
@@ -150,6 +164,7 @@ class Plant:
         d.qpos[self.target_qpos : self.target_qpos + 3] = target_pos
         d.qpos[self.target_qpos + 3 : self.target_qpos + 7] = target_quat
         d.ctrl[:] = 0.0
+        self._jump = 0.0
         if thetadot is not None:
             Rb, Rt = quat_to_mat(np.asarray(base_quat, float)), quat_to_mat(np.asarray(target_quat, float))
             d.qvel[self.base_dof : self.base_dof + 3] = base_twist[:3]
@@ -163,23 +178,36 @@ class Plant:
         mujoco.mj_forward(self.model, d)
 
     def command(self, thetadot_cmd: np.ndarray) -> None:
-        """Set the joint-rate servo set-points [rad/s]."""
-        self.data.ctrl[self.actuators] = thetadot_cmd
+        """Set the joint-rate servo set-points [rad/s] (the change sizes the next step's refinement)."""
+        ctrl = self.data.ctrl
+        jump = float(np.max(np.abs(np.asarray(thetadot_cmd, float) - ctrl[self.actuators])))
+        self._jump = max(self._jump, jump)
+        ctrl[self.actuators] = thetadot_cmd
 
-    def step(self, n: int = 1) -> str | None:
-        """Advance n physics steps and refresh derived quantities (so state reads are consistent).
+    def step(self, n: int = 1, refine: bool = True) -> str | None:
+        """Advance n steps of the model's timestep (each split after a command jump unless
+        `refine` is False, see the module docstring), then refresh derived quantities.
 
         Returns None, or the cause when MuJoCo found the state unstable (it then resets the
         data on its own, which must not pass for a valid state).
         """
         m, d = self.model, self.data
+        k = refinement(self._jump) if refine else 1
+        self._jump = 0.0
         bad = int(mujoco.mjtWarning.mjWARN_BADQACC)
         before = int(d.warning[bad].number)
         t0 = float(d.time)
-        for _ in range(n):
-            mujoco.mj_step(m, d)
-            if d.warning[bad].number != before:
-                return f"MuJoCo found the accelerations non-finite or huge after t = {t0:.4f} s (simulation diverged)"
+        m.opt.timestep = self.timestep / k
+        try:
+            mujoco.mj_step(m, d, n * k)
+        finally:
+            m.opt.timestep = self.timestep
+        self.steps_taken += n * k
+        if k > 1:
+            self.refined_periods += 1
+            self.max_refinement = max(self.max_refinement, k)
+        if d.warning[bad].number != before:
+            return f"MuJoCo found the accelerations non-finite or huge after t = {t0:.4f} s (simulation diverged)"
         mujoco.mj_forward(m, d)
         return None
 
@@ -190,8 +218,9 @@ class Plant:
         tq = qp[self.target_qpos + 3 : self.target_qpos + 7].copy()
         bv = qv[self.base_dof : self.base_dof + 6].copy()
         tv = qv[self.target_dof : self.target_dof + 6].copy()
-        bv[3:] = quat_to_mat(bq) @ bv[3:]  # body -> inertial angular velocity
-        tv[3:] = quat_to_mat(tq) @ tv[3:]
+        Rb, Rt = quat_to_mat(bq), quat_to_mat(tq)
+        bv[3:] = Rb @ bv[3:]  # body -> inertial angular velocity
+        tv[3:] = Rt @ tv[3:]
         return PlantState(
             time=float(d.time),
             base_pos=qp[self.base_qpos : self.base_qpos + 3].copy(),
@@ -202,6 +231,8 @@ class Plant:
             target_pos=qp[self.target_qpos : self.target_qpos + 3].copy(),
             target_quat=tq,
             target_twist=tv,
+            base_R=Rb,
+            target_R=Rt,
         )
 
     def momentum(self) -> tuple[np.ndarray, np.ndarray]:
@@ -214,12 +245,11 @@ class Plant:
     def weld_violation(self) -> tuple[float, float]:
         """Largest end-effector-to-grasp-site error over the welds: position [m], rotation [rad]."""
         d = self.data
-        ep, er = 0.0, 0.0
-        for s1, s2 in zip(self.ee_sites, self.grasp_sites):
-            ep = max(ep, float(np.linalg.norm(d.site_xpos[s1] - d.site_xpos[s2])))
-            R1, R2 = d.site_xmat[s1].reshape(3, 3), d.site_xmat[s2].reshape(3, 3)
-            er = max(er, float(np.linalg.norm(rotation_error(R2, R1))))
-        return ep, er
+        dp = d.site_xpos[self.ee_sites] - d.site_xpos[self.grasp_sites]
+        R1 = d.site_xmat[self.ee_sites].reshape(-1, 3, 3)
+        R2 = d.site_xmat[self.grasp_sites].reshape(-1, 3, 3)
+        w = rotation_vectors(R2 @ np.swapaxes(R1, 1, 2))  # rotation carrying each ee onto its grasp site
+        return float(np.linalg.norm(dp, axis=1).max()), float(np.linalg.norm(w, axis=1).max())
 
     def warnings(self) -> dict[str, int]:
         """MuJoCo warnings raised so far, by name (empty when none)."""

@@ -59,11 +59,13 @@ def execute(
     model_path: str | Path = DEFAULT_MODEL,
     flush_every: int = 50,
     setup=None,
+    log_every: int = 1,
 ) -> RunOutcome:
     """Run a scenario into `out_dir` (default: runs/<scenario>-<controller>-<UTC time>/).
 
     `setup(sim)`, if given, is called after the simulation is built (tests use it to apply
-    an external wrench, for example).
+    an external wrench, for example). The logs keep every `log_every`-th control step (and
+    the first, last and a faulting one); timeseries.npz and the summary keep every step.
     """
     t0 = time.perf_counter()
     sim = Simulation(scenario, model_path)
@@ -101,7 +103,7 @@ def execute(
     recorders = _recorders(mcap, rerun, flush_every)
     summary, result = None, None
     try:
-        result = sim.run(recorders, ctx, progress=progress)
+        result = sim.run(recorders, ctx, progress=progress, log_every=log_every)
         result.trace.save(out_dir / "timeseries.npz")
         summary = build_summary(result, sim, sdict, setup_time)
     except BaseException as exc:

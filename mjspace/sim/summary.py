@@ -81,7 +81,7 @@ def build_summary(result, sim, scenario_dict: dict, wall_setup: float = 0.0) -> 
     tp, trot = a("track_err_pos"), a("track_err_rot")
     weld_p, weld_r = a("weld_err_pos"), a("weld_err_rot")
     torn = bool(len(weld_p) and (weld_p.max() > sc.plant.weld_tear_pos or weld_r.max() > sc.plant.weld_tear_rot))
-    checks = validate_trace({k: np.asarray(v) for k, v in tr.items() if k != "status"}) if len(active) else []
+    checks = validate_trace(tr) if len(active) else []  # reads only the columns it checks
     hp = a("momentum_plant").reshape(-1, 6) if len(active) else np.zeros((0, 6))
     ctl = a("control_time")[active] if len(active) else np.zeros(0)
     index = sc.controller.index

@@ -1,0 +1,107 @@
+"""Per-control-step arrays of a run, in bounded memory.
+
+Rows go into fixed-size numpy chunks; every full chunk is appended to one raw file per key
+in a private spool directory (removed with the Trace), so a run of any length keeps at
+most one chunk per key in memory. Reading a key (``trace.array(key)``, ``trace.rows[key]``)
+assembles it from the spool; nothing is cached, so the caller holds only what it reads.
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+import weakref
+import zipfile
+from collections.abc import Iterator, Mapping
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["Trace"]
+
+_STR = np.dtype("U32")  # the solver status: short names ("solved", "relaxed", ...)
+
+
+class _Rows(Mapping):
+    """Read-only view key -> whole column, assembled on access."""
+
+    def __init__(self, trace: Trace):
+        self._trace = trace
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        if key not in self._trace._dtype:
+            raise KeyError(key)
+        return self._trace.array(key)
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._trace._dtype)
+
+    def __len__(self) -> int:
+        return len(self._trace._dtype)
+
+
+class Trace:
+    """Per-control-step rows; columns keep the dtype and shape of their first value."""
+
+    def __init__(self, chunk: int = 1024):
+        self.chunk = int(chunk)
+        self._dtype: dict[str, np.dtype] = {}
+        self._shape: dict[str, tuple[int, ...]] = {}
+        self._buf: dict[str, np.ndarray] = {}
+        self._n_buf = 0  # rows in the current chunk
+        self._n_spooled = 0  # rows already on disk
+        self._spool: Path | None = None
+
+    @property
+    def rows(self) -> Mapping[str, np.ndarray]:
+        return _Rows(self)
+
+    def __len__(self) -> int:
+        return self._n_spooled + self._n_buf
+
+    def add(self, **kw) -> None:
+        if not self._dtype:
+            for k, v in kw.items():
+                a = np.asarray(v)
+                self._dtype[k] = _STR if a.dtype.kind in "US" else a.dtype
+                self._shape[k] = a.shape
+                self._buf[k] = np.empty((self.chunk, *a.shape), self._dtype[k])
+        elif kw.keys() != self._dtype.keys():
+            raise KeyError(f"a trace row must have the keys of the first row ({', '.join(self._dtype)})")
+        i = self._n_buf
+        for k, v in kw.items():
+            self._buf[k][i] = v
+        self._n_buf = i + 1
+        if self._n_buf == self.chunk:
+            self._flush()
+
+    def _flush(self) -> None:
+        if self._spool is None:
+            self._spool = Path(tempfile.mkdtemp(prefix="mjspace-trace-"))
+            weakref.finalize(self, shutil.rmtree, self._spool, True)
+        for k, b in self._buf.items():
+            with open(self._spool / k, "ab") as f:
+                f.write(b[: self._n_buf].tobytes())
+        self._n_spooled += self._n_buf
+        self._n_buf = 0
+
+    def array(self, key: str) -> np.ndarray:
+        """The whole column `key` (rows, *shape); empty when the trace has no such key."""
+        if key not in self._dtype:
+            return np.asarray([])
+        dt, shape = self._dtype[key], self._shape[key]
+        out = np.empty((len(self), *shape), dt)
+        if self._n_spooled:
+            out[: self._n_spooled] = np.fromfile(self._spool / key, dtype=dt).reshape(-1, *shape)
+        out[self._n_spooled :] = self._buf[key][: self._n_buf]
+        return out
+
+    def save(self, path: Path) -> None:
+        """Write every column to a compressed .npz, one column in memory at a time."""
+        with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+            for k in self._dtype:
+                a = self.array(k)
+                if k == "status":
+                    a = a.astype(str)
+                with zf.open(f"{k}.npy", "w", force_zip64=True) as f:
+                    np.lib.format.write_array(f, a, allow_pickle=False)
