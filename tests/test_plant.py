@@ -10,7 +10,7 @@ import numpy as np
 
 from mjspace.robot.description import DRIVE_ARMATURE, paper_robot
 from mjspace.scenario.toml_io import load_scenario
-from mjspace.sim.loop import Simulation
+from mjspace.sim.factory import build_simulation
 from mjspace.sim.mjcf import MJCF_DIR, ROBOT_FILE
 from mjspace.sim.plant import COMMAND_JUMP_REF, refinement
 
@@ -30,7 +30,7 @@ def test_refinement_rule():
 
 def _after_jump(refine: bool, timestep: float | None = None) -> np.ndarray:
     """qvel one control period after a 2 rad/s step on both elbows' (joints 4) commands."""
-    sim = Simulation(load_scenario("circle"))
+    sim = build_simulation(load_scenario("circle"))
     sim.reset()
     plant = sim.plant
     if timestep is not None:
@@ -54,7 +54,7 @@ def test_refinement_follows_a_command_jump_as_a_finer_step_does():
 def test_armature_leaves_the_momentum_alone():
     """MuJoCo's armature adds inertia on the joint diagonal only: a free joint's rows, hence
     the momentum the bodies carry, are those of the links (what the analytical model says)."""
-    sim = Simulation(load_scenario("circle"))
+    sim = build_simulation(load_scenario("circle"))
     m = sim.plant.model
     d = mujoco.MjData(m)
     mujoco.mj_resetDataKeyframe(m, d, 0)

@@ -25,7 +25,7 @@ from ..errors import ModelError
 from ..model.lie import quat_to_mat
 from ..model.manipulability import rotation_vectors
 from ..robot.description import Robot
-from ..scenario.toml_io import INTEGRATORS as INTEGRATOR_NAMES
+from ..scenario.names import INTEGRATORS as INTEGRATOR_NAMES
 from .mjcf import MJCF_DIR, ROBOT_FILE, SCENE_FILE
 
 __all__ = ["Plant", "PlantState", "DEFAULT_MODEL"]
@@ -250,12 +250,3 @@ class Plant:
         R2 = d.site_xmat[self.grasp_sites].reshape(-1, 3, 3)
         w = rotation_vectors(R2 @ np.swapaxes(R1, 1, 2))  # rotation carrying each ee onto its grasp site
         return float(np.linalg.norm(dp, axis=1).max()), float(np.linalg.norm(w, axis=1).max())
-
-    def warnings(self) -> dict[str, int]:
-        """MuJoCo warnings raised so far, by name (empty when none)."""
-        out = {}
-        for i in range(int(mujoco.mjtWarning.mjNWARNING)):
-            k = int(self.data.warning[i].number)
-            if k:
-                out[mujoco.mjtWarning(i).name] = k
-        return out
