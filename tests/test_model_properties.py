@@ -347,7 +347,7 @@ def _mujoco_log(R):
 
 @pytest.mark.parametrize("gap", [1e-2, 1e-3, 1.01e-4, 9e-5, 1e-5, 1e-6, 1e-7])
 def test_so3_log_inverts_so3_exp_near_pi(gap):
-    """log(exp(w)) = w for |w| = pi - gap: rotation_error (controllers, IK) and the FD helpers use it.
+    """log(exp(w)) = w for |w| = pi - gap: the pose errors (controllers, IK, welds) and the FD helpers use it.
 
     The problem is well conditioned there (MuJoCo's quaternion route gets <= 1.4e-15 at every
     gap, checked below). lie.so3_log measured (50 random axes): 2.1e-11 (gap 1e-2), 2.4e-9

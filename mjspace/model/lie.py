@@ -23,7 +23,6 @@ __all__ = [
     "check_unit_quat",
     "so3_exp",
     "so3_log",
-    "rotation_error",
     "quat_rate_matrix",
     "make_transform",
     "invert_transform",
@@ -143,15 +142,6 @@ def mat_to_quat(R: np.ndarray) -> np.ndarray:
     q = np.where(q[:, :1] < 0, -q, q)
     q /= np.linalg.norm(q, axis=1, keepdims=True)
     return q.reshape(shape + (4,))
-
-
-def rotation_error(R_des: np.ndarray, R: np.ndarray) -> np.ndarray:
-    """Orientation error as the inertial-frame rotation vector of R_des R^T [rad].
-
-    This is the rotation that carries the actual attitude R onto R_des, so an angular
-    velocity along it reduces the error (the paper's Eq. 17 leaves this part undefined).
-    """
-    return so3_log(R_des @ R.T)
 
 
 def quat_rate_matrix(q: np.ndarray) -> np.ndarray:

@@ -134,10 +134,9 @@ class MomentumModel:
         H_robot = per_body[:, :-1].sum(axis=1)  # the target is the last body
         H = H_robot + per_body[:, -1]
         mc = self.mass[None, :, None] * c
-        o = np.zeros((c.shape[0], 3))
-        with_t = Momentum(H_b=H[..., :6], H_m=H[..., 6:], com=mc.sum(axis=1) / self.total_mass, point=o)
+        with_t = Momentum(H_b=H[..., :6], H_m=H[..., 6:], com=mc.sum(axis=1) / self.total_mass)
         robot_mass = self.total_mass - self.mass[-1]
-        without = Momentum(H_b=H_robot[..., :6], H_m=H_robot[..., 6:], com=mc[:, :-1].sum(axis=1) / robot_mass, point=o)
+        without = Momentum(H_b=H_robot[..., :6], H_m=H_robot[..., 6:], com=mc[:, :-1].sum(axis=1) / robot_mass)
         return with_t, without
 
     def mass_matrix(self, kin: Kinematics) -> np.ndarray:

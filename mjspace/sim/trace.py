@@ -29,15 +29,15 @@ class _Rows(Mapping):
         self._trace = trace
 
     def __getitem__(self, key: str) -> np.ndarray:
-        if key not in self._trace._dtype:
+        if key not in self._trace.columns():
             raise KeyError(key)
         return self._trace.array(key)
 
     def __iter__(self) -> Iterator[str]:
-        return iter(self._trace._dtype)
+        return iter(self._trace.columns())
 
     def __len__(self) -> int:
-        return len(self._trace._dtype)
+        return len(self._trace.columns())
 
 
 class Trace:
@@ -58,6 +58,10 @@ class Trace:
 
     def __len__(self) -> int:
         return self._n_spooled + self._n_buf
+
+    def columns(self) -> list[str]:
+        """The column names, in the order of the first row."""
+        return list(self._dtype)
 
     def add(self, **kw) -> None:
         if not self._dtype:
