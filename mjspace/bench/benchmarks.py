@@ -28,6 +28,7 @@ import json
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -68,7 +69,7 @@ def _closed_loop(duration: float, record_states: bool, **controller):
         states.append(tuple(np.array(x, copy=True) for x in inputs))
 
     res = sim.run(on_step=record if record_states else None)
-    status = res.trace.rows.get("status", [])
+    status: list[str] = list(res.trace.rows.get("status", []))
     ct = res.trace.array("control_time")[:-1] * 1e9  # the last row has no command
     info = {
         "ended": res.ended,
@@ -114,7 +115,7 @@ def _packaged_logs_on() -> dict:
         from ..sim.runner import execute
     except Exception:  # noqa: BLE001 - reported as missing figures
         return {}
-    out = {}
+    out: dict[str, dict | None] = {}
     with tempfile.TemporaryDirectory(prefix="mjspace-bench-") as tmp:
         for name in PACKAGED:
             try:
@@ -313,7 +314,7 @@ def _mink(n: int):
         return None, f"mink step failed: {type(exc).__name__}: {exc}"
 
 
-def run_bench(repeats: int | None = None, quick: bool = False, progress=None) -> dict:
+def run_bench(repeats: int | None = None, quick: bool = False, progress: Callable[[str], None] | None = None) -> dict:
     """Every measurement, as one flat-ish dict (see the module docstring)."""
     from ..scenario.toml_io import load_scenario
 

@@ -22,15 +22,15 @@ import numpy as np
 
 from ..control import Controller, TaskModel, TaskTerms
 from ..errors import ConfigError, SimulationFault
+from ..model.evaluator import rotation_vectors
 from ..model.feasibility import min_max_rate
 from ..model.lie import quat_to_mat
-from ..model.manipulability import rotation_vectors
 from ..model.momentum import MomentumModel, base_twist_from_joint_rates
 from ..recorders.record import Recorder, StepRecord
 from ..robot.description import Robot
 from ..scenario.settings import Scenario
 from ..scenario.trajectories import Reference
-from .plant import Plant
+from .plant import Plant, PlantState
 from .trace import Trace
 
 __all__ = ["Simulation", "Trace", "RunResult", "sigterm_interrupts", "Terminated"]
@@ -159,7 +159,7 @@ class Simulation:
         twist = self.reference.twist(t + 0.5 * T)
         return pos, R, twist
 
-    def model_momentum(self, st):
+    def model_momentum(self, st: PlantState) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
         """Analytical [P; L] at the plant's state (target with its own measured twist), about the COM,
         the base twist Eq. 4 predicts, and |H_bc xdot_b| (the scale for relative comparisons)."""
         kin = self.chain.fk1(st.base_pos, st.base_R, st.theta)

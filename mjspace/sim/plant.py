@@ -20,10 +20,11 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
+import numpy.typing as npt
 
 from ..errors import ModelError
+from ..model.evaluator import rotation_vectors
 from ..model.lie import quat_to_mat
-from ..model.manipulability import rotation_vectors
 from ..robot.description import Robot
 from ..scenario.names import INTEGRATORS as INTEGRATOR_NAMES
 from .mjcf import MJCF_DIR, ROBOT_FILE, SCENE_FILE
@@ -92,6 +93,7 @@ class Plant:
         self.steps_taken = 0  # physics steps so far
         self.refined_periods = 0  # step() calls that refined the step
         self.max_refinement = 1
+        self.refine_after_jumps = True  # False: every step at the model's timestep
 
     # ------------------------------------------------------------------ names
     def _id(self, kind: mujoco.mjtObj, name: str, what: str) -> int:
@@ -145,13 +147,13 @@ class Plant:
     def reset(
         self,
         theta: np.ndarray,
-        target_pos,
-        target_quat=(1.0, 0.0, 0.0, 0.0),
-        base_pos=(0.0, 0.0, 0.0),
-        base_quat=(1.0, 0.0, 0.0, 0.0),
-        thetadot=None,
-        base_twist=None,
-        target_twist=None,
+        target_pos: npt.ArrayLike,
+        target_quat: npt.ArrayLike = (1.0, 0.0, 0.0, 0.0),
+        base_pos: npt.ArrayLike = (0.0, 0.0, 0.0),
+        base_quat: npt.ArrayLike = (1.0, 0.0, 0.0, 0.0),
+        thetadot: npt.ArrayLike | None = None,
+        base_twist: npt.ArrayLike | None = None,
+        target_twist: npt.ArrayLike | None = None,
     ) -> None:
         """Place the system: base pose, joint angles [rad], target pose; at rest unless the
         joint rates [rad/s] and base and target twists (inertial frame) are given, in which
@@ -184,15 +186,16 @@ class Plant:
         self._jump = max(self._jump, jump)
         ctrl[self.actuators] = thetadot_cmd
 
-    def step(self, n: int = 1, refine: bool = True) -> str | None:
+    def step(self, n: int = 1, refine: bool | None = None) -> str | None:
         """Advance n steps of the model's timestep (each split after a command jump unless
-        `refine` is False, see the module docstring), then refresh derived quantities.
+        `refine`, default refine_after_jumps, is False: module docstring), then refresh
+        derived quantities.
 
         Returns None, or the cause when MuJoCo found the state unstable (it then resets the
         data on its own, which must not pass for a valid state).
         """
         m, d = self.model, self.data
-        k = refinement(self._jump) if refine else 1
+        k = refinement(self._jump) if (self.refine_after_jumps if refine is None else refine) else 1
         self._jump = 0.0
         bad = int(mujoco.mjtWarning.mjWARN_BADQACC)
         before = int(d.warning[bad].number)

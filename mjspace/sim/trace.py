@@ -95,7 +95,7 @@ class Trace:
             return np.asarray([])
         dt, shape = self._dtype[key], self._shape[key]
         out = np.empty((len(self), *shape), dt)
-        if self._n_spooled:
+        if self._spool is not None:
             out[: self._n_spooled] = np.fromfile(self._spool / key, dtype=dt).reshape(-1, *shape)
         out[self._n_spooled :] = self._buf[key][: self._n_buf]
         return out

@@ -20,6 +20,7 @@ Budgets (defaults; all measured figures in the README):
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -57,7 +58,7 @@ def _worst(x: np.ndarray) -> tuple[float, int]:
     return float(x[i]), i
 
 
-def validate_trace(rows: dict[str, np.ndarray], budgets: Budgets = Budgets()) -> list[Check]:
+def validate_trace(rows: Mapping[str, np.ndarray], budgets: Budgets = Budgets()) -> list[Check]:
     """Pass/fail checks from a run's per-step arrays (Trace.rows or a timeseries.npz)."""
     g = lambda k: np.asarray(rows[k], dtype=float)  # noqa: E731
     hp, hm = g("momentum_plant"), g("momentum_model")
