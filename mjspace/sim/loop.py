@@ -3,10 +3,10 @@
 One :class:`StepRecord` per control step feeds the recorders (every ``log_every``-th step,
 and always the first, the last and a faulting one); the loop also keeps compact per-step
 arrays of every step (:class:`~mjspace.sim.trace.Trace`, in bounded memory) from which the
-summary and the validation are computed. Whatever ends the run (the end of the reference, a fault, Ctrl-C or SIGTERM),
-``run`` returns a RunResult saying how and where it stopped. The loop only feeds the
-recorders: the runner (runner.execute) opens them before and closes them after, with the
-summary, in a ``finally``.
+summary and the validation are computed. Whatever ends the run (the end of the reference, a
+fault, Ctrl-C or SIGTERM), ``run`` returns a RunResult saying how and where it stopped. The
+loop only feeds the recorders: the runner (runner.execute) opens them before and closes them
+after, with the summary, in a ``finally``.
 """
 
 from __future__ import annotations
