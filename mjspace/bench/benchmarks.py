@@ -33,6 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .speed_keys import PACKAGED, packaged_logs_on, speed_keys
+
 __all__ = ["main", "run_bench"]
 
 _ns = time.perf_counter_ns
@@ -41,9 +43,6 @@ _ns = time.perf_counter_ns
 def _stats(ns: list[int] | np.ndarray) -> dict:
     a = np.asarray(ns, dtype=float) / 1e3
     return {"median_us": float(np.median(a)), "p95_us": float(np.percentile(a, 95)), "n": int(a.size)}
-
-
-PACKAGED = ("circle", "sine", "self_motion")
 
 
 def _scenario(duration: float | None, name: str = "circle", **controller):
@@ -106,28 +105,6 @@ def _logs_on(duration: float):
             return None, None, f"logged run failed: {type(exc).__name__}: {exc}"
         rtf = lambda o: o.result.sim_time / o.result.wall_time  # noqa: E731
         return rtf(on), rtf(off), None
-
-
-def _packaged_logs_on() -> dict:
-    """Each packaged scenario, full length, through the runner with both logs on: its
-    real-time factor and the median control step inside that loop [us] (None if unavailable)."""
-    try:
-        from ..sim.runner import execute
-    except Exception:  # noqa: BLE001 - reported as missing figures
-        return {}
-    out: dict[str, dict | None] = {}
-    with tempfile.TemporaryDirectory(prefix="mjspace-bench-") as tmp:
-        for name in PACKAGED:
-            try:
-                o = execute(_scenario(None, name), Path(tmp) / name, mcap=True, rerun=True)
-            except Exception:  # noqa: BLE001
-                out[name] = None
-                continue
-            out[name] = {
-                "rtf": o.result.sim_time / o.result.wall_time,
-                "control_step_median_us": o.summary["timing"]["control_step_median_us"],
-            }
-    return out
 
 
 def _time_sequence(fn, items, repeats: int, warm: int = 20) -> list[int]:
@@ -342,12 +319,10 @@ def run_bench(repeats: int | None = None, quick: bool = False, progress: Callabl
     say("mink")
     mk, mink_reason = _mink(200 if quick else 1000)
     say("packaged scenarios, full length, logs on")
-    packaged = {} if quick else _packaged_logs_on()
+    packaged = {} if quick else packaged_logs_on()
     step_med = default["step"]["median_us"]
     by = {s0.solver: default, other: alt}
     in_loop = {s0.solver: loop_info["control_time"]["median_us"], other: loop_other["control_time"]["median_us"]}
-    mink_us = mk["median_us"] if mk else None
-    ratio = lambda us: (us / mink_us) if mink_us and us is not None else None  # noqa: E731
     out = {
         "solver": s0.solver,
         "gradient": s0.gradient,
@@ -390,19 +365,7 @@ def run_bench(repeats: int | None = None, quick: bool = False, progress: Callabl
         "logs_on_reason": logs_reason,
         "mink_step_median_us": mk["median_us"] if mk else None,
         "ratio_to_mink": (step_med / mk["median_us"]) if mk else None,
-        "ratio_to_mink_daqp": ratio(by["daqp"]["step"]["median_us"]),
-        "ratio_to_mink_osqp": ratio(by["osqp"]["step"]["median_us"]),
-        "closed_loop_control_step_daqp_median_us": in_loop["daqp"],
-        "closed_loop_control_step_osqp_median_us": in_loop["osqp"],
-        "closed_loop_ratio_to_mink_daqp": ratio(in_loop["daqp"]),
-        "closed_loop_ratio_to_mink_osqp": ratio(in_loop["osqp"]),
-        **{f"rtf_logs_on_{n}": (packaged[n]["rtf"] if packaged.get(n) else None) for n in PACKAGED},
-        **{
-            f"closed_loop_control_step_{n}_median_us": (
-                packaged[n]["control_step_median_us"] if packaged.get(n) else None
-            )
-            for n in PACKAGED
-        },
+        **speed_keys(by, in_loop, mk, packaged),
         "mink_reason": mink_reason,
         "closed_loop": {k: v for k, v in loop_info.items() if k != "control_time"},
         "profile_us": _profile(default),

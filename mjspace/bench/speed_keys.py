@@ -1,0 +1,53 @@
+"""The bench's figures of issue 18: each packaged scenario at full length with both logs on,
+and every control step (bench and in the loop, each solver) as a ratio to mink's."""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+PACKAGED = ("circle", "sine", "self_motion")
+
+
+def packaged_logs_on() -> dict:
+    """Each packaged scenario, full length, through the runner with both logs on: its
+    real-time factor and the median control step inside that loop [us] (None if unavailable)."""
+    try:
+        from ..scenario.toml_io import load_scenario
+        from ..sim.runner import execute
+    except Exception:  # noqa: BLE001 - reported as missing figures
+        return {}
+    out: dict[str, dict | None] = {}
+    with tempfile.TemporaryDirectory(prefix="mjspace-bench-") as tmp:
+        for name in PACKAGED:
+            try:
+                o = execute(load_scenario(name), Path(tmp) / name, mcap=True, rerun=True)
+            except Exception:  # noqa: BLE001
+                out[name] = None
+                continue
+            out[name] = {
+                "rtf": o.result.sim_time / o.result.wall_time,
+                "control_step_median_us": o.summary["timing"]["control_step_median_us"],
+            }
+    return out
+
+
+def speed_keys(by: dict, in_loop_us: dict, mink: dict | None, packaged: dict) -> dict:
+    """by: the bench's step timings by solver ("daqp", "osqp"; their ["step"]["median_us"]);
+    in_loop_us: the median control step inside the closed loop [us] by solver; mink: the mink
+    step's timings (None: not measured); packaged: packaged_logs_on()'s result."""
+    mink_us = mink["median_us"] if mink else None
+
+    def ratio(us: float | None) -> float | None:
+        return (us / mink_us) if mink_us and us is not None else None
+
+    out: dict = {}
+    for s in ("daqp", "osqp"):
+        out[f"ratio_to_mink_{s}"] = ratio(by[s]["step"]["median_us"])
+        out[f"closed_loop_control_step_{s}_median_us"] = in_loop_us[s]
+        out[f"closed_loop_ratio_to_mink_{s}"] = ratio(in_loop_us[s])
+    for n in PACKAGED:
+        p = packaged.get(n)
+        out[f"rtf_logs_on_{n}"] = p["rtf"] if p else None
+        out[f"closed_loop_control_step_{n}_median_us"] = p["control_step_median_us"] if p else None
+    return out
