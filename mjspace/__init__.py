@@ -22,6 +22,7 @@ _EXPORTS = {
     "UnreachableError": "errors",
     "QuaternionError": "errors",
     "SimulationFault": "errors",
+    "LogError": "errors",
     "Robot": "robot",
     "Arm": "robot",
     "paper_robot": "robot",
@@ -57,6 +58,7 @@ _EXPORTS = {
     "RunOutcome": "sim",
     "validate_trace": "sim.validation",
     "Budgets": "sim.validation",
+    "validate_run": "sim.replay",
 }
 
 __all__ = [
@@ -67,6 +69,7 @@ __all__ = [
     "Command",
     "ConfigError",
     "ControllerSettings",
+    "LogError",
     "ManipulabilityModel",
     "McapRecorder",
     "MjspaceError",
@@ -99,6 +102,7 @@ __all__ = [
     "paper_robot",
     "scenario_names",
     "scenario_to_toml",
+    "validate_run",
     "validate_trace",
     "with_overrides",
 ]
@@ -114,7 +118,15 @@ def __getattr__(name: str) -> Any:
 
 if TYPE_CHECKING:
     from .control import Command, TaskModel, TaskTerms, make_controller
-    from .errors import ConfigError, MjspaceError, ModelError, QuaternionError, SimulationFault, UnreachableError
+    from .errors import (
+        ConfigError,
+        LogError,
+        MjspaceError,
+        ModelError,
+        QuaternionError,
+        SimulationFault,
+        UnreachableError,
+    )
     from .model import (
         ChainEvaluator,
         ChainModel,
@@ -138,4 +150,5 @@ if TYPE_CHECKING:
         with_overrides,
     )
     from .sim import Plant, RunOutcome, RunResult, Simulation, execute
+    from .sim.replay import validate_run
     from .sim.validation import Budgets, validate_trace

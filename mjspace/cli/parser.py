@@ -19,6 +19,15 @@ class _Parser(argparse.ArgumentParser):
         raise ConfigError("command line", message, f"see `{self.prog} --help`")
 
 
+def _version() -> str:
+    from importlib import metadata
+
+    try:
+        return metadata.version("mjspace")
+    except metadata.PackageNotFoundError:  # running from a source tree that was never installed
+        return "unknown (not installed)"
+
+
 def _scenario_help() -> str:
     from ..scenario.toml_io import scenario_names
 
@@ -28,6 +37,7 @@ def _scenario_help() -> str:
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="mjspace", description="Cooperative manipulation by free-floating multi-arm space robots.")
     p.add_argument("--debug", action="store_true", help="show tracebacks")
+    p.add_argument("--version", action="version", version=f"mjspace {_version()}")
     sub = p.add_subparsers(dest="command", parser_class=_Parser)
 
     m = sub.add_parser("model", help="check the MJCF against the analytical model; --write regenerates it")
@@ -57,6 +67,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="any scenario field, e.g. --set controller.feedback_gain=8 (TOML value syntax)",
     )
     r.add_argument("--out", type=Path, help="run folder (default: runs/<scenario>-<controller>-<UTC time>)")
+    r.add_argument("--overwrite", action="store_true", help="replace the run in --out if it holds one")
     r.add_argument("--no-mcap", action="store_true", help="do not write run.mcap")
     r.add_argument("--no-rerun", action="store_true", help="do not write run.rrd")
     r.add_argument(
@@ -66,11 +77,21 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="N",
         help="the logs keep every N-th control step (default 1: all); timeseries.npz keeps every step",
     )
-    r.add_argument("--model", type=Path, default=None, help="MJCF file (default: mjspace/robot/mjcf/scene.xml)")
+    r.add_argument(
+        "--model",
+        type=Path,
+        default=None,
+        help="MJCF file (default: mjspace/robot/mjcf/scene.xml); it must describe the analytical model's robot "
+        "(checked before the run)",
+    )
     r.add_argument("--quiet", action="store_true", help="no progress output")
 
-    v = sub.add_parser("validate", help="momentum-conservation verdict for a run folder or a scenario")
-    v.add_argument("target", help="a run folder (with timeseries.npz) or a scenario name / .toml file")
+    v = sub.add_parser("validate", help="recompute a run's momentum and welds from its logged states; the verdict")
+    v.add_argument(
+        "target",
+        help="a run folder (timeseries.npz and/or run.mcap), a .mcap file, or a scenario name / .toml file to run "
+        "and validate",
+    )
     v.add_argument("--duration", type=float, help="[s], when running a scenario")
     v.add_argument("--controller", choices=names.METHODS)
     v.add_argument("--json", action="store_true", help="print the checks as JSON")
@@ -83,6 +104,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     pa = sub.add_parser("paper", help="reproduce the paper's experiments into a report", add_help=False)
     pa.add_argument("rest", nargs=argparse.REMAINDER)
+
+    bu = sub.add_parser(
+        "budgets", help="measure the validation budgets on the packaged scenarios; --write stores them", add_help=False
+    )
+    bu.add_argument("rest", nargs=argparse.REMAINDER)
     return p
 
 

@@ -10,7 +10,7 @@ runs/<scenario>-<controller>-<UTC time>/
 
 from __future__ import annotations
 
-__all__ = ["SUMMARY", "TIMESERIES", "SCENARIO", "MCAP", "RRD", "ROBOT_ATTACHMENT"]
+__all__ = ["SUMMARY", "TIMESERIES", "SCENARIO", "MCAP", "RRD", "ROBOT_ATTACHMENT", "RUN_FILES"]
 
 SUMMARY = "summary.json"
 TIMESERIES = "timeseries.npz"
@@ -18,3 +18,4 @@ SCENARIO = "scenario.toml"
 MCAP = "run.mcap"
 RRD = "run.rrd"
 ROBOT_ATTACHMENT = "space_robot.xml"  # the robot MJCF, as attached to run.mcap
+RUN_FILES = (SUMMARY, TIMESERIES, SCENARIO, MCAP, RRD)  # a folder holding any of them holds a run

@@ -100,11 +100,14 @@ class Trace:
         out[self._n_spooled :] = self._buf[key][: self._n_buf]
         return out
 
-    def save(self, path: Path) -> None:
-        """Write every column to a compressed .npz, one column in memory at a time."""
+    def save(self, path: Path, mjcf_xml: str | None = None) -> None:
+        """timeseries.npz: every column (compressed, one column in memory at a time), and the
+        robot MJCF text (`mjcf_xml`) the plant ran, so the file can be validated on its own
+        (``mjspace validate``)."""
         with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as zf:
-            for k in self._dtype:
-                a = self.array(k)
+            names = list(self._dtype) + (["mjcf_xml"] if mjcf_xml is not None else [])
+            for k in names:
+                a = np.asarray(mjcf_xml) if k == "mjcf_xml" else self.array(k)
                 if k == "status":
                     a = a.astype(str)
                 with zf.open(f"{k}.npy", "w", force_zip64=True) as f:
