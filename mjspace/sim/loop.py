@@ -22,8 +22,9 @@ import numpy as np
 
 from ..control import Controller, TaskModel, TaskTerms
 from ..errors import ConfigError, SimulationFault
+from ..model.evaluator import rotation_vectors
 from ..model.feasibility import min_max_rate
-from ..model.lie import quat_to_mat, rotation_error
+from ..model.lie import quat_to_mat
 from ..model.momentum import base_twist_from_joint_rates
 from ..recorders.record import Recorder, StepRecord
 from ..robot.description import Robot
@@ -265,10 +266,10 @@ class Simulation:
             rel_p = Rb.T @ (st.target_pos - st.base_pos)
             rel_R = Rb.T @ st.target_R
             track_p = float(np.linalg.norm(rel_p - pos))
-            track_r = float(np.linalg.norm(rotation_error(R, rel_R)))
+            track_r = _angle(R @ rel_R.T)
         else:
             track_p = float(np.linalg.norm(st.target_pos - pos))
-            track_r = float(np.linalg.norm(rotation_error(R, st.target_R)))
+            track_r = _angle(R @ st.target_R.T)
         if self.scenario.trajectory.pose == "position":
             track_r = float("nan")  # attitude is free by choice
         return StepRecord(
@@ -385,6 +386,11 @@ class Simulation:
                 f"value (abort_index_ratio = {pl.abort_index_ratio})"
             )
         return None
+
+
+def _angle(R: np.ndarray) -> float:
+    """Rotation angle of R [rad] (|lie.so3_log(R)|, by the short-stack route)."""
+    return float(np.linalg.norm(rotation_vectors(R[None])[0]))
 
 
 def _integrator_name(plant: Plant) -> str:
