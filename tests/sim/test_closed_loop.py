@@ -35,13 +35,10 @@ def test_every_controller_tracks_the_circle_when_feasible(run_cached, method):
     assert s["tracking"]["orientation_rad"]["max"] <= rot
     assert s["solver"]["relaxed_steps"] == 0
     failed = [c["name"] for c in s["validation"]["checks"] if not c["passed"]]
-    if method == "qp":
-        # Bang-bang at the 3 rad/s bound the plant drifts |P| = 6.1e-8 kg m/s (measured), 1300 times
-        # the packaged circle's 4.7e-11: beyond the budget measured on the packaged scenarios
-        # (README "Validation"); every other check holds. pi and gp (<= 2.1 rad/s) pass.
-        assert failed == ["linear momentum |P| (plant)"] and s["verdict"] == "FAIL", s["failed"]
-    else:
-        assert not failed and s["verdict"] == "PASS", s["failed"]
+    # Bang-bang at the 3 rad/s bound the original plant (RK4 at 0.05 ms) drifted |P| = 6.1e-8 kg m/s,
+    # beyond its budget; with the step refined after command jumps (issue 18, README "The plant")
+    # every check holds for the QP too.
+    assert not failed and s["verdict"] == "PASS", s["failed"]
 
 
 @pytest.mark.slow
