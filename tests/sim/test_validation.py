@@ -59,7 +59,7 @@ def test_the_unpushed_run_passes(unpushed):
 
 
 @pytest.mark.parametrize("wrench, check, impulse", [
-    ([1e-7 / 0.03, 0, 0, 0, 0, 0], "P", 1e-7),  # a linear impulse of 1e-7 N s
+    ([1e-5 / 0.03, 0, 0, 0, 0, 0], "P", 1e-5),  # a linear impulse of 1e-5 N s (the P budget: 1.1e-6)
     ([0, 0, 0, 0, 0, 1e-5 / 0.03], "L", 1e-5),  # an angular impulse of 1e-5 N m s (passed the old 1e-5 budget)
 ])
 def test_impulses_on_the_base_fail(tmp_path, unpushed, wrench, check, impulse):

@@ -6,6 +6,8 @@ writers (tests/_logs.py).
 
 from __future__ import annotations
 
+import dataclasses
+
 import json
 import os
 import shutil
@@ -19,6 +21,7 @@ import numpy as np
 import pytest
 
 from _logs import edit_mcap, edit_npz, truncate
+from mjspace.sim.trace import Trace
 from mjspace.cli.commands import _exit_code, main
 from mjspace.sim.logread import read_mcap
 from mjspace.sim.mjcf import MJCF_DIR, ROBOT_FILE
@@ -134,13 +137,12 @@ def test_every_listed_quantity_is_compared(edit, needle, tmp_path, capsys):
 def test_a_torn_weld_is_fail_even_when_the_run_completed(clean_run):
     """The summary names the tear itself, beside the weld check (a verdict without `not torn` fails here)."""
     res, sim = clean_run.result, clean_run.sim
-    rows = res.trace.rows
-    saved = list(rows["weld_err_pos"])
-    try:
-        rows["weld_err_pos"][-1] = 2 * res.scenario.plant.weld_tear_pos
-        s = build_summary(res, sim, {})
-    finally:
-        rows["weld_err_pos"][:] = saved
+    cols = {k: res.trace.array(k) for k in res.trace.columns()}
+    cols["weld_err_pos"][-1] = 2 * res.scenario.plant.weld_tear_pos
+    torn = Trace()  # the same rows with the last weld violation beyond the tear bound
+    for i in range(len(res.trace)):
+        torn.add(**{k: v[i] for k, v in cols.items()})
+    s = build_summary(dataclasses.replace(res, trace=torn), sim, {})
     assert s["ended"] == "completed" and s["verdict"] == "FAIL" and "welds torn" in s["failed"]
 
 
