@@ -154,7 +154,7 @@ def _num(x):
 def _cmd_validate(args) -> int:
     import numpy as np
 
-    from .validation import format_checks, validate_trace
+    from .validation import checks_passed, format_checks, validate_trace
 
     target = Path(args.target)
     if target.is_dir():
@@ -176,7 +176,7 @@ def _cmd_validate(args) -> int:
         rows = outcome.result.trace.rows
         source = f"scenario {sc.name} ({sc.controller.method}, {sc.trajectory.duration} s)"
     checks = validate_trace(rows)
-    ok = all(c.passed for c in checks)
+    ok = checks_passed(checks)
     if args.json:
         print(json.dumps({"source": source, "passed": ok, "checks": [c.to_dict() for c in checks]}, indent=2))
     else:

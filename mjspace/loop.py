@@ -24,7 +24,7 @@ from .ik import grasp_configuration
 from .kinematics import ChainModel
 from .lie import quat_to_mat, rotation_error
 from .momentum import MomentumModel, base_twist_from_joint_rates
-from .plant import DEFAULT_MODEL, Plant
+from .plant import DEFAULT_MODEL, PlantInterface, make_plant
 from .record import Recorder, RunContext, StepRecord
 from .robot import paper_robot
 from .scenario import Scenario
@@ -65,7 +65,7 @@ class RunResult:
     wall_time: float
     sim_time: float
     steps: int
-    plant: Plant
+    plant: PlantInterface
     params: dict
 
 
@@ -81,8 +81,8 @@ class Simulation:
         sc = scenario
         self.robot = paper_robot()
         self.chain = ChainModel(self.robot)
-        self.plant = Plant(self.robot, model_path, sc.plant.integrator, sc.plant.timestep)
-        dt = float(self.plant.model.opt.timestep)
+        self.plant = make_plant(sc.plant, self.robot, model_path, sc.controller.control_period)
+        dt = self.plant.timestep
         ratio = sc.controller.control_period / dt
         self.substeps = int(round(ratio))
         if self.substeps < 1 or abs(ratio - self.substeps) > 1e-9:
@@ -196,6 +196,8 @@ class Simulation:
                 thetadot_cmd = cmd.thetadot if cmd is not None else np.zeros(self.chain.n)
                 rec = self._record(k, st, pos, R, twist, terms, cmd, thetadot_cmd, ctrl_time)
                 rec.extra["min_max_rate"] = r_star
+                if plant.kind == "kinematic":  # the error estimate of the step that led here
+                    rec.extra["integration_error"] = plant.error_estimate
                 for r in opened:
                     r.record(rec)
                 self._trace(trace, rec, cmd)
@@ -222,8 +224,8 @@ class Simulation:
                 sys.stderr.write("\n" if sys.stderr.isatty() else "")
         return RunResult(scenario=sc, trace=trace, ended=ended, fault=fault, wall_time=wall,
                          sim_time=float(plant.data.time), steps=len(trace), plant=plant,
-                         params={"substeps": self.substeps, "timestep": float(plant.model.opt.timestep),
-                                 "integrator": _integrator_name(plant), "grasp_residual": self.grasp_residual,
+                         params={"kind": plant.kind, "substeps": self.substeps, "timestep": plant.timestep,
+                                 "integrator": plant.integrator_name, "grasp_residual": self.grasp_residual,
                                  "theta0": self.theta0.tolist()})
 
     def _record(self, k, st, pos, R, twist, terms, cmd, thetadot_cmd, ctrl_time) -> StepRecord:
@@ -270,6 +272,8 @@ class Simulation:
                   sigma_min=rec.extra["sigma_min"], momentum_scale=rec.extra["momentum_scale"],
                   min_max_rate=rec.extra.get("min_max_rate", float("nan")),
                   base_twist_pred_controller=rec.extra["base_twist_pred_controller"], iterations=rec.solver_iterations, active=cmd is not None)
+        if "integration_error" in rec.extra:  # kinematic plant: the row validation recognises it by
+            trace.add(integration_error=rec.extra["integration_error"])
 
     def _fault(self, st, thetadot_cmd, rec, tear_p, tear_r) -> str | None:
         vecs = {"joint angles": st.theta, "joint rates": st.thetadot, "base twist": st.base_twist,
@@ -282,7 +286,9 @@ class Simulation:
         if np.max(np.abs(st.thetadot)) > DIVERGENCE_RATE:
             return f"simulation diverging: |thetadot| = {np.max(np.abs(st.thetadot)):.3g} rad/s > {DIVERGENCE_RATE}"
         if rec.weld_err_pos > tear_p or rec.weld_err_rot > tear_r:
-            return (f"weld torn: violation {rec.weld_err_pos:.3g} m / {rec.weld_err_rot:.3g} rad beyond "
+            what = "closure lost: end effectors disagree on the target by" if self.plant.kind == "kinematic" \
+                else "weld torn: violation"
+            return (f"{what} {rec.weld_err_pos:.3g} m / {rec.weld_err_rot:.3g} rad beyond "
                     f"{tear_p} m / {tear_r} rad")
         pl = self.scenario.plant
         if rec.track_err_pos > pl.abort_tracking_error:
@@ -299,12 +305,6 @@ class Simulation:
 
 def _raise_terminate(signum, frame):
     raise _Terminate()
-
-
-def _integrator_name(plant: Plant) -> str:
-    import mujoco
-
-    return mujoco.mjtIntegrator(plant.model.opt.integrator).name.replace("mjINT_", "")
 
 
 def _progress(k, n, t, rec) -> None:

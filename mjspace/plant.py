@@ -10,17 +10,18 @@ from __future__ import annotations
 import hashlib
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Protocol
 
 import mujoco
 import numpy as np
 
 from .errors import ModelError
 from .lie import quat_to_mat, rotation_error
-from .mjcf import MJCF_DIR, ROBOT_FILE, SCENE_FILE
+from .mjcf import MJCF_DIR, ROBOT_FILE, SCENE_FILE, PlantSettings
 from .robot import Robot
 from .scenario_io import INTEGRATORS as INTEGRATOR_NAMES
 
-__all__ = ["Plant", "PlantState", "DEFAULT_MODEL"]
+__all__ = ["Plant", "PlantInterface", "PlantState", "DEFAULT_MODEL", "make_plant"]
 
 DEFAULT_MODEL = MJCF_DIR / SCENE_FILE
 # MuJoCo's integrator names (one list, in scenario_io) -> enum values
@@ -50,11 +51,48 @@ class PlantState:
         return quat_to_mat(self.target_quat)
 
 
+class PlantInterface(Protocol):
+    """What the loop, the recorders and the run folder use of a plant (MuJoCo or kinematic).
+
+    `model`/`data`: a MuJoCo model of the robot and its data at the current state (the logs'
+    scene and body poses); `timestep` [s]: the plant's step, of which the control period is a
+    whole multiple; `kind`: "mujoco" | "kinematic".
+    """
+
+    kind: str
+    model: mujoco.MjModel
+    data: mujoco.MjData
+    model_path: Path
+
+    @property
+    def timestep(self) -> float: ...
+    @property
+    def integrator_name(self) -> str: ...
+    @property
+    def model_hash(self) -> str: ...
+    def reset(self, theta: np.ndarray, target_pos, target_quat=..., base_pos=..., base_quat=..., thetadot=None,
+              base_twist=None, target_twist=None) -> None: ...
+    def command(self, thetadot_cmd: np.ndarray) -> None: ...
+    def step(self, n: int = 1) -> str | None: ...
+    def state(self) -> PlantState: ...
+    def momentum(self) -> tuple[np.ndarray, np.ndarray]: ...
+    def weld_violation(self) -> tuple[float, float]: ...
+    def warnings(self) -> dict[str, int]: ...
+
+
 class Plant:
-    """A MuJoCo simulation of the robot in `robot`, checked for every name the code needs."""
+    """A MuJoCo simulation of the robot in `robot`, checked for every name the code needs.
+
+    servo_time_constant [s]: when given, every joint-rate servo's gain (and its damping bias)
+    is scaled by tau_MJCF / servo_time_constant, tau_MJCF = the generated MJCF's 10 ms
+    (kv_j = I_j / tau, mjspace.mjcf.servo_gains).
+    """
+
+    kind = "mujoco"
 
     def __init__(self, robot: Robot, model_path: str | Path = DEFAULT_MODEL,
-                 integrator: str | None = None, timestep: float | None = None):
+                 integrator: str | None = None, timestep: float | None = None,
+                 servo_time_constant: float | None = None):
         model_path = Path(model_path)
         if not model_path.exists():
             raise ModelError(f"model file {model_path} does not exist (the default is {DEFAULT_MODEL})")
@@ -73,6 +111,19 @@ class Plant:
             m.opt.timestep = timestep
         self.data = mujoco.MjData(m)
         self._resolve_names()
+        if servo_time_constant is not None:
+            scale = PlantSettings().servo_time_constant / servo_time_constant
+            m.actuator_gainprm[self.actuators, 0] *= scale
+            m.actuator_biasprm[self.actuators, 2] *= scale
+
+    @property
+    def timestep(self) -> float:
+        """Physics step [s]."""
+        return float(self.model.opt.timestep)
+
+    @property
+    def integrator_name(self) -> str:
+        return mujoco.mjtIntegrator(self.model.opt.integrator).name.replace("mjINT_", "")
 
     # ------------------------------------------------------------------ names
     def _id(self, kind: mujoco.mjtObj, name: str, what: str) -> int:
@@ -212,3 +263,13 @@ class Plant:
             if k:
                 out[mujoco.mjtWarning(i).name] = k
         return out
+
+
+def make_plant(settings, robot: Robot, model_path: str | Path = DEFAULT_MODEL,
+               control_period: float = 0.01) -> PlantInterface:
+    """The plant a scenario's [plant] table asks for: MuJoCo (default) or the kinematic plant."""
+    if settings.kind == "kinematic":
+        from .kinematic_plant import KinematicPlant
+
+        return KinematicPlant(robot, model_path, timestep=settings.timestep or control_period)
+    return Plant(robot, model_path, settings.integrator, settings.timestep, settings.servo_time_constant)

@@ -481,7 +481,7 @@ def runs_table(summaries: Mapping[str, Mapping], extras: Mapping[str, Mapping] |
     for key, s in summaries.items():
         checks = _get(s, "validation", "checks", default=[]) or []
         failed = [f"{c['name']} ({_f(c.get('value'), '.2g')} > {_f(c.get('budget'), '.0e')})" for c in checks
-                  if not c.get("passed")]
+                  if c.get("passed") is False]
         stop = s.get("stopped_at") or {}
         rows.append({
             "run": key,

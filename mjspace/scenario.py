@@ -22,8 +22,10 @@ names only what differs. The paper's experiments ship as ``mjspace/scenarios/*.t
     include_target = true    # target's mass in the controller's momentum model
 
     [plant]
-    integrator = "RK4"       # overrides the MJCF's option (MuJoCo names)
-    timestep = 0.001
+    kind = "mujoco"          # "mujoco": MuJoCo closed loop (default) | "kinematic": the paper's
+                             # kind of simulation, commanded rates integrated through Eq. 4
+    integrator = "RK4"       # overrides the MJCF's option (MuJoCo names; mujoco plant only)
+    timestep = 0.001         # [s] mujoco: physics step; kinematic: integration step
 
 The loader and its validation live in :mod:`mjspace.scenario_io`.
 """
@@ -80,8 +82,10 @@ class ModelSettings:
 
 @dataclass
 class PlantOverrides:
-    integrator: str | None = None  # None: the MJCF's
-    timestep: float | None = None  # [s]; None: the MJCF's
+    kind: str = "mujoco"  # "mujoco" (MuJoCo closed loop) | "kinematic" (commanded rates integrated exactly)
+    integrator: str | None = None  # None: the MJCF's (mujoco plant only)
+    timestep: float | None = None  # [s]; None: the MJCF's (mujoco), the control period (kinematic)
+    servo_time_constant: float | None = None  # [s] joint-rate servo time constant; None: the MJCF's (mujoco only)
     weld_tear_pos: float = 0.01  # weld violation [m] beyond which the run is invalid
     weld_tear_rot: float = 0.01  # [rad]
     # The reference has left the workspace (stop the run, do not follow it silently) when

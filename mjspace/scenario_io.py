@@ -15,7 +15,10 @@ Rules beyond the per-field ranges:
 
 * an int is accepted where a float is expected (and stored as float); a bool never is;
 * vectors (``position``, ``center``, ``start``) are 3 finite numbers, stored as a tuple;
-* ``plant.integrator`` and ``plant.timestep`` may be absent (``None``: the MJCF's value);
+* ``plant.integrator``, ``plant.timestep`` and ``plant.servo_time_constant`` may be absent
+  (``None``: the MJCF's value; the kinematic plant's step defaults to the control period);
+* ``plant.integrator`` and ``plant.servo_time_constant`` belong to the MuJoCo plant: with
+  ``plant.kind = "kinematic"`` they must be absent;
 * when ``plant.timestep`` is given, ``controller.control_period`` must be a whole
   multiple (>= 1) of it, as the field comment in :mod:`mjspace.scenario` requires.
 """
@@ -50,6 +53,7 @@ __all__ = [
 SCENARIO_DIR: Path = Path(__file__).resolve().parent / "scenarios"
 
 INTEGRATORS = ("Euler", "RK4", "implicit", "implicitfast")  # MuJoCo's names, case-sensitive
+PLANT_KINDS = ("mujoco", "kinematic")
 
 
 # --------------------------------------------------------------------------------------
@@ -166,8 +170,10 @@ _TABLES: dict[str, tuple[type, dict[str, _Spec]]] = {
     "plant": (
         PlantOverrides,
         {
+            "kind": _enum(*PLANT_KINDS),
             "integrator": _enum(*INTEGRATORS, optional=True),
             "timestep": _f(0, 0.1, lo_open=True, unit="s", optional=True),
+            "servo_time_constant": _f(0, 1, lo_open=True, unit="s", optional=True),
             "weld_tear_pos": _f(0, lo_open=True, unit="m"),
             "weld_tear_rot": _f(0, lo_open=True, unit="rad"),
             "abort_tracking_error": _f(0, lo_open=True, unit="m"),
@@ -346,6 +352,12 @@ def scenario_from_dict(d: dict, source: str = "<dict>") -> Scenario:
 
 
 def _cross_check(s: Scenario, source: str) -> None:
+    if s.plant.kind == "kinematic":
+        for key in ("integrator", "servo_time_constant"):
+            if getattr(s.plant, key) is not None:
+                raise ConfigError(f"plant.{key}", f"plant.{key} = {getattr(s.plant, key)!r} applies to the MuJoCo "
+                                  f"plant, but plant.kind = 'kinematic'{_where(source)}",
+                                  f"leave plant.{key} out, or plant.kind = 'mujoco'")
     ts = s.plant.timestep
     if ts is not None:
         cp = s.controller.control_period

@@ -8,7 +8,7 @@ from importlib import metadata
 
 import numpy as np
 
-from .validation import validate_trace
+from .validation import checks_passed, validate_trace
 
 __all__ = ["build_summary", "package_versions", "SUMMARY_VERSION"]
 
@@ -78,6 +78,11 @@ def build_summary(result, sim, scenario_dict: dict, wall_setup: float = 0.0) -> 
     index = sc.controller.index
     m_key = "mw" if index == "mw" else "ms"
     valid = result.ended == "completed" and not torn and not (result.fault is not None)
+    kinematic = result.params.get("kind") == "kinematic"
+    plant = {**result.params, "model_hash": sim.plant.model_hash, "model_path": str(sim.plant.model_path)}
+    if kinematic and "integration_error" in tr:
+        err = a("integration_error")
+        plant["integration_error_rad"] = {"sum": _f(err.sum()), "max": _f(err.max())}
     summary = {
         "summary_version": SUMMARY_VERSION,
         "scenario": sc.name,
@@ -86,13 +91,13 @@ def build_summary(result, sim, scenario_dict: dict, wall_setup: float = 0.0) -> 
         "ended": result.ended,
         "valid": valid,
         "invalid_reason": None if valid else (
-            "weld torn" if torn else (result.fault.cause if result.fault else result.ended)),
+            ("closure lost" if kinematic else "weld torn") if torn else (result.fault.cause if result.fault else result.ended)),
         "stopped_at": None if result.ended == "completed" else {
             "step": result.fault.step if result.fault else result.steps - 1,
             "time": result.fault.time if result.fault else result.sim_time,
             "cause": result.fault.cause if result.fault else "interrupted (Ctrl-C or SIGTERM)"},
         "parameters": scenario_dict,
-        "plant": {**result.params, "model_hash": sim.plant.model_hash, "model_path": str(sim.plant.model_path)},
+        "plant": plant,
         "versions": package_versions(),
         "steps": result.steps,
         "sim_time": _f(result.sim_time),
@@ -115,13 +120,17 @@ def build_summary(result, sim, scenario_dict: dict, wall_setup: float = 0.0) -> 
             "damped_steps": int((a("damping") > 0).sum()),
             "feasibility": _feasibility(a("min_max_rate"), limit),
         },
-        "welds": {"max_position_m": _f(weld_p.max()) if len(weld_p) else None,
+        "welds": {**({"meaning": "kinematic plant: closure error, end effector 1 against its grasp frame on "
+                                  "the target carried by end effector 0"} if kinematic else {}),
+                  "max_position_m": _f(weld_p.max()) if len(weld_p) else None,
                   "max_rotation_rad": _f(weld_r.max()) if len(weld_r) else None,
                   "tear_bound_m": sc.plant.weld_tear_pos, "tear_bound_rad": sc.plant.weld_tear_rot, "torn": torn},
         "momentum": {"max_abs_P": _f(np.linalg.norm(hp[:, :3], axis=1).max()) if len(hp) else None,
                      "max_abs_L": _f(np.linalg.norm(hp[:, 3:], axis=1).max()) if len(hp) else None,
-                     "L_about": "system centre of mass"},
-        "validation": {"passed": bool(checks) and all(c.passed for c in checks),
+                     "L_about": "system centre of mass",
+                     **({"zero_by_construction": True, "source": "MuJoCo's mj_subtreeVel at the kinematic state"}
+                        if kinematic else {})},
+        "validation": {"passed": checks_passed(checks),
                        "checks": [{k: (_f(v) if isinstance(v, float) else v) for k, v in c.to_dict().items()}
                                   for c in checks]},
         "timing": {

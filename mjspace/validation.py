@@ -16,6 +16,13 @@ Budgets (defaults; all measured figures in the README):
 - predicted base twist: max |pred - actual| <= 1 % of the peak |actual|;
 - weld violation <= 1e-6 m and 1e-4 rad (the rigid grasp the analytical model assumes;
   the predicted-base-twist check shows what a larger violation costs).
+
+A kinematic-plant run (its trace has the row ``integration_error``) has no physics to
+judge: its momentum is zero by construction (the base twist is Eq. 4's), so the momentum,
+model-vs-plant and base-twist checks say "not applicable" instead of "pass", and the welds
+do not exist (the closure error between the end effectors is in the summary). What can fail
+is the integration: the step-doubling estimate of the base-attitude error, summed over the
+run, <= 1e-8 rad.
 """
 
 from __future__ import annotations
@@ -24,7 +31,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-__all__ = ["Budgets", "Check", "validate_trace", "format_checks"]
+__all__ = ["Budgets", "Check", "validate_trace", "format_checks", "checks_passed", "NOT_APPLICABLE"]
 
 
 @dataclass(frozen=True)
@@ -35,6 +42,7 @@ class Budgets:
     base_twist: float = 0.01  # relative to the peak base twist
     weld_pos: float = 1e-6  # [m]
     weld_rot: float = 1e-4  # [rad]
+    integration: float = 1e-8  # [rad] kinematic plant: summed step-doubling estimate of the attitude error
 
 
 @dataclass
@@ -43,8 +51,13 @@ class Check:
     value: float
     budget: float
     unit: str
-    passed: bool
+    passed: bool | None  # None: not applicable (see `note`)
     where: str = ""  # step at which the worst value occurred
+    note: str = ""
+
+    @property
+    def verdict(self) -> str:
+        return "n/a" if self.passed is None else ("pass" if self.passed else "FAIL")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -57,8 +70,38 @@ def _worst(x: np.ndarray) -> tuple[float, int]:
     return float(x[i]), i
 
 
+NOT_APPLICABLE = "not applicable: kinematic plant, momentum zero by construction"
+
+
+def checks_passed(checks: list[Check]) -> bool:
+    """The verdict: every applicable check passed (and there is at least one)."""
+    judged = [c for c in checks if c.passed is not None]
+    return bool(judged) and all(c.passed for c in judged)
+
+
+def _kinematic_checks(rows, budgets: Budgets) -> list[Check]:
+    err = np.asarray(rows["integration_error"], dtype=float)
+    total = float(np.sum(err))
+    _, i = _worst(err)
+    checks = [Check(name, float("nan"), budget, unit, None, "", NOT_APPLICABLE) for name, budget, unit in (
+        ("linear momentum |P| (plant)", budgets.P, "kg m/s"),
+        ("angular momentum |L| about the COM (plant)", budgets.L, "N m s"),
+        ("model vs plant momentum (relative to |H_bc xdot_b|)", budgets.model_vs_plant, "-"),
+        ("predicted base twist (relative to its peak)", budgets.base_twist, "-"))]
+    checks.append(Check("base attitude integration error (step doubling, summed)", total, budgets.integration,
+                        "rad", total <= budgets.integration, f"largest at step {i}"))
+    for name, budget, unit in (("weld violation, position", budgets.weld_pos, "m"),
+                               ("weld violation, rotation", budgets.weld_rot, "rad")):
+        checks.append(Check(name, float("nan"), budget, unit, None, "",
+                            "not applicable: kinematic plant, no welds (closure error in the summary)"))
+    return checks
+
+
 def validate_trace(rows: dict[str, np.ndarray], budgets: Budgets = Budgets()) -> list[Check]:
-    """Pass/fail checks from a run's per-step arrays (Trace.rows or a timeseries.npz)."""
+    """Checks from a run's per-step arrays (Trace.rows or a timeseries.npz); a kinematic-plant
+    run is recognised by its ``integration_error`` row."""
+    if "integration_error" in rows:
+        return _kinematic_checks(rows, budgets)
     g = lambda k: np.asarray(rows[k], dtype=float)  # noqa: E731
     hp, hm = g("momentum_plant"), g("momentum_model")
     scale = g("momentum_scale")
@@ -98,6 +141,6 @@ def format_checks(checks: list[Check]) -> str:
     w = max(len(c.name) for c in checks)
     lines = [f"{'check':<{w}}  {'value':>11}  {'budget':>9}  unit     verdict  worst at"]
     for c in checks:
-        lines.append(f"{c.name:<{w}}  {c.value:11.3e}  {c.budget:9.1e}  {c.unit:<7}  "
-                     f"{'pass' if c.passed else 'FAIL':<7}  {c.where}")
+        value = f"{c.value:11.3e}" if c.passed is not None else f"{'-':>11}"
+        lines.append(f"{c.name:<{w}}  {value}  {c.budget:9.1e}  {c.unit:<7}  {c.verdict:<7}  {c.where or c.note}")
     return "\n".join(lines)

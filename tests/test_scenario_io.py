@@ -412,6 +412,9 @@ def valid_dicts(draw) -> dict:
             if draw(st.booleans()):
                 t[k] = draw(_value(spec))
         d[tname] = t
+    if d["plant"].get("kind") == "kinematic":  # the MuJoCo plant's own fields are refused there
+        d["plant"].pop("integrator", None)
+        d["plant"].pop("servo_time_constant", None)
     ts = d["plant"].get("timestep")
     if ts is not None:
         n = draw(st.integers(1, 1000 if ts < 1e-3 else max(1, math.floor(1.0 / ts))))

@@ -1,0 +1,192 @@
+"""The kinematic plant: the paper's kind of simulation, beside the MuJoCo closed loop.
+
+The commanded joint rates are integrated exactly and the generalized Jacobian's momentum
+model (Eq. 4) gives the base's motion; there are no dynamics, servos or welds. State: base
+pose (r_b, R_b) and joint angles theta; the joint rates are the controller's command, held
+over each control period (zero-order hold), so
+
+    theta(t) = theta_k + u (t - t_k)                                          (exact)
+    R_b'     = R_b [w_b^B(theta(t), u)]x,   w_b^B from xdot_b^B = -H_bc^-1 H_mc u
+
+with the base twist xdot_b^B expressed in the base frame, where it depends on theta and u
+only (the momentum model is equivariant under a rigid rotation of the whole system). The
+attitude ODE is linear and time-dependent; it is integrated with the fourth-order Magnus
+expansion at the two Gauss-Legendre nodes (every update an exp on SO(3), so R_b stays a
+rotation to round-off), step `timestep` (default: the control period; measured order 4.00,
+tests/test_kinematic_plant.py). The base position needs no integration: with zero linear
+momentum the system's centre of mass stays where it started, r_b = c_0 - R_b c^B(theta).
+
+Each step also integrates the same interval with half the step and records the difference
+(step doubling: ~15/16 of the coarse step's error) as the integration-error estimate that
+`mjspace validate` judges. Momentum is zero by construction: the base twist is defined by it.
+
+The end effectors: the target moves rigidly with end effector 0 (as in the analytical
+model); `weld_violation` reports how far end effector 1 is from its grasp frame on that
+target (the closure error the commanded rates leave, which only the pose feedback corrects).
+
+A MuJoCo model of the same robot is kept for names, logs and the scene: every state is
+written into its MjData (qpos, qvel, body poses by mj_kinematics), so the recorders and
+`momentum()` (MuJoCo's mj_subtreeVel at the kinematic state) work unchanged.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from .kinematics import ChainModel
+from .lie import mat_to_quat, quat_to_mat, rotation_error, so3_exp, so3_log
+from .momentum import MomentumModel
+from .plant import DEFAULT_MODEL, Plant, PlantState
+from .robot import Robot
+
+__all__ = ["KinematicPlant", "INTEGRATOR"]
+
+INTEGRATOR = "Magnus-4 on SO(3) (2 Gauss nodes); joints exact; base position from the fixed centre of mass"
+_C1, _C2 = 0.5 - math.sqrt(3.0) / 6.0, 0.5 + math.sqrt(3.0) / 6.0  # Gauss-Legendre nodes on [0, 1]
+_K = math.sqrt(3.0) / 12.0  # Magnus commutator weight
+
+
+def magnus4(R: np.ndarray, h: float, w1: np.ndarray, w2: np.ndarray) -> np.ndarray:
+    """One fourth-order Magnus step of R' = R [w(t)]x (w in the body frame [rad/s]) over h [s],
+    from w at the Gauss nodes t + c1 h and t + c2 h: R exp([h (w1 + w2)/2 + sqrt(3)/12 h^2 w1 x w2]x)."""
+    return R @ so3_exp(0.5 * h * (w1 + w2) + _K * h * h * np.cross(w1, w2))
+
+
+class KinematicPlant:
+    """Commanded joint rates integrated exactly, base motion from Eq. 4 (zero momentum)."""
+
+    kind = "kinematic"
+    integrator_name = INTEGRATOR
+
+    def __init__(self, robot: Robot, model_path: str | Path = DEFAULT_MODEL, timestep: float = 0.01):
+        self._mj = Plant(robot, model_path)  # names, logs and the scene only; never stepped
+        self.model, self.data = self._mj.model, self._mj.data
+        self.model_path = self._mj.model_path
+        self.robot = robot
+        self.chain = ChainModel(robot)
+        self.momentum_model = MomentumModel(self.chain, include_target=True)
+        self._h = float(timestep)
+        self.time = 0.0
+        self.error_estimate = 0.0  # attitude error estimate of the last step() [rad]
+
+    @property
+    def timestep(self) -> float:
+        """Integration step [s]."""
+        return self._h
+
+    @property
+    def model_hash(self) -> str:
+        return self._mj.model_hash
+
+    # ------------------------------------------------------------------ the model in the base frame
+    def _base_frame(self, theta: np.ndarray, u: np.ndarray):
+        """Base twist [v; w] (B, 6) and centre-of-mass offset (B, 3), both in the base frame, at joint
+        vectors theta (B, n) with joint rates u (n,) and zero momentum (Eq. 4)."""
+        B = theta.shape[0]
+        kin = self.chain.fk(np.zeros((B, 3)), np.broadcast_to(np.eye(3), (B, 3, 3)), theta)
+        mm = self.momentum_model.matrices(kin)
+        xb = -np.linalg.solve(mm.H_b, (mm.H_m @ u)[..., None])[..., 0]
+        return xb, mm.com
+
+    # ------------------------------------------------------------------ the plant interface
+    def reset(self, theta: np.ndarray, target_pos, target_quat=(1.0, 0.0, 0.0, 0.0),
+              base_pos=(0.0, 0.0, 0.0), base_quat=(1.0, 0.0, 0.0, 0.0), thetadot=None, base_twist=None,
+              target_twist=None) -> None:
+        """Place the system at base pose and joint angles [rad], joints moving at `thetadot` [rad/s]
+        (at rest if None). The target pose and the twists follow from these (target rigid with end
+        effector 0, zero momentum); the arguments exist for the MuJoCo plant's interface."""
+        self.time = 0.0
+        self.theta = np.array(theta, dtype=float)
+        self.R = quat_to_mat(np.asarray(base_quat, dtype=float))
+        self.r = np.array(base_pos, dtype=float)
+        self.u = np.zeros(self.chain.n) if thetadot is None else np.array(thetadot, dtype=float)
+        _, com = self._base_frame(self.theta[None], self.u)
+        self.com0 = self.r + self.R @ com[0]  # the system's centre of mass: fixed (P = 0)
+        self.error_estimate = 0.0
+        self._sync()
+
+    def command(self, thetadot_cmd: np.ndarray) -> None:
+        """Joint rates [rad/s], held until the next command."""
+        self.u = np.array(thetadot_cmd, dtype=float)
+
+    def step(self, n: int = 1) -> str | None:
+        """Advance n integration steps with the held command. One batched model pass evaluates the
+        Gauss nodes of the n steps, of the 2n half steps (the error estimate) and the end point."""
+        h, u, th = self._h, self.u, self.theta
+        nodes = np.array([_C1, _C2])
+        frac = np.concatenate([(np.arange(n)[:, None] + nodes).ravel(),
+                               ((np.arange(2 * n)[:, None] + nodes) / 2.0).ravel(), [float(n)]])
+        xb, com = self._base_frame(th[None] + (frac * h)[:, None] * u[None], u)
+        w = xb[:, 3:]
+        R = self.R
+        for w1, w2 in w[: 2 * n].reshape(n, 2, 3):
+            R = magnus4(R, h, w1, w2)
+        R_half = self.R
+        for w1, w2 in w[2 * n : 6 * n].reshape(2 * n, 2, 3):
+            R_half = magnus4(R_half, 0.5 * h, w1, w2)
+        self.error_estimate = float(np.linalg.norm(so3_log(R @ R_half.T)))
+        self.R = R
+        self.theta = th + (n * h) * u
+        self.time += n * h
+        self.r = self.com0 - self.R @ com[-1]
+        self._sync()
+        return None
+
+    def _sync(self) -> None:
+        """The state in mjspace's conventions, and written into MjData for the logs."""
+        xb, _ = self._base_frame(self.theta[None], self.u)
+        R, r = self.R, self.r
+        self.base_twist = np.concatenate([R @ xb[0, :3], R @ xb[0, 3:]])
+        kin = self.chain.fk1(r, R, self.theta)
+        self._kin = kin
+        Jb, Jm = self.chain.jacobians(kin)
+        e0 = Jb[0, :6] @ self.base_twist + Jm[0, :6] @ self.u  # end effector 0's twist
+        tp, tR = kin.target_p[0], kin.target_R[0]
+        self.target_pos, self.target_R = tp, tR
+        self.target_twist = np.concatenate([e0[:3] + np.cross(e0[3:], tp - kin.ee_p[0, 0]), e0[3:]])
+        self.base_quat, self.target_quat = mat_to_quat(R), mat_to_quat(tR)
+        p, d = self._mj, self.data
+        d.time = self.time
+        d.qpos[p.base_qpos : p.base_qpos + 3] = r
+        d.qpos[p.base_qpos + 3 : p.base_qpos + 7] = self.base_quat
+        d.qpos[p.joint_qpos] = self.theta
+        d.qpos[p.target_qpos : p.target_qpos + 3] = tp
+        d.qpos[p.target_qpos + 3 : p.target_qpos + 7] = self.target_quat
+        d.qvel[p.base_dof : p.base_dof + 3] = self.base_twist[:3]
+        d.qvel[p.base_dof + 3 : p.base_dof + 6] = xb[0, 3:]  # MuJoCo: angular velocity in the body frame
+        d.qvel[p.joint_dof] = self.u
+        d.qvel[p.target_dof : p.target_dof + 3] = self.target_twist[:3]
+        d.qvel[p.target_dof + 3 : p.target_dof + 6] = tR.T @ self.target_twist[3:]
+        mujoco.mj_kinematics(self.model, d)
+        mujoco.mj_comPos(self.model, d)
+        mujoco.mj_comVel(self.model, d)
+
+    def state(self) -> PlantState:
+        return PlantState(time=self.time, base_pos=self.r.copy(), base_quat=self.base_quat.copy(),
+                          base_twist=self.base_twist.copy(), theta=self.theta.copy(), thetadot=self.u.copy(),
+                          target_pos=self.target_pos.copy(), target_quat=self.target_quat.copy(),
+                          target_twist=self.target_twist.copy())
+
+    def momentum(self) -> tuple[np.ndarray, np.ndarray]:
+        """MuJoCo's total [P; L] (L about the centre of mass) at the kinematic state, and that centre [m]:
+        an independent evaluation of what is zero by construction."""
+        return self._mj.momentum()
+
+    def weld_violation(self) -> tuple[float, float]:
+        """Closure error: end effector k >= 1 against its grasp frame on the target carried by end
+        effector 0, the largest over k: position [m], rotation [rad]."""
+        kin, T = self._kin, self.chain.grasp
+        ep, er = 0.0, 0.0
+        for k in range(1, self.chain.n_arms):
+            p_des = kin.target_p[0] + kin.target_R[0] @ T[k][:3, 3]
+            R_des = kin.target_R[0] @ T[k][:3, :3]
+            ep = max(ep, float(np.linalg.norm(kin.ee_p[0, k] - p_des)))
+            er = max(er, float(np.linalg.norm(rotation_error(R_des, kin.ee_R[0, k]))))
+        return ep, er
+
+    def warnings(self) -> dict[str, int]:
+        return {}
