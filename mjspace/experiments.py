@@ -28,6 +28,7 @@ import numpy as np
 
 __all__ = [
     "RunSpec", "Reading", "READINGS", "PAPER_ALPHAS", "QUICK_ALPHAS", "plan", "run_spec", "run_all",
+    "KINEMATIC", "Sensitivity", "SENSITIVITY", "SEARCH_GRADIENTS", "SEARCH_TIMES", "search_specs",
     "stretch_sweep", "controller_base_twist", "load_trace",
 ]
 
@@ -39,6 +40,7 @@ PAPER_ALPHAS = (0.0, 10.0, 20.0, 35.0, 50.0)  # Fig. 5 sweep on the circle (35: 
 QUICK_ALPHAS = (0.0, 35.0, 50.0)
 FULL_DURATIONS = {"self_motion": 10.0, "circle": 10.0, "sine": 12.0}  # one period each (READING.md)
 QUICK_DURATIONS = {"self_motion": 2.0, "circle": 2.0, "sine": 2.0}
+METHODS = ("pi", "gp", "qp")
 
 
 @dataclass(frozen=True)
@@ -61,6 +63,41 @@ READINGS = (
 )
 
 
+# The paper's own kind of simulation: the baseline reading on the kinematic plant.
+KINEMATIC = Reading("kinematic", "the paper's kind of simulation: commanded rates integrated through Eq. 4 "
+                    "(plant.kind = kinematic)", (("plant.kind", "kinematic"),))
+
+
+@dataclass(frozen=True)
+class Sensitivity:
+    """One setting of the plant or the limits at which the circle and sine comparison is repeated."""
+
+    name: str
+    label: str
+    overrides: tuple = ()
+    affects_pi: bool = True  # False: the pseudoinverse does not see it (its default run stands in)
+
+
+SENSITIVITY = (
+    # 5 ms servos double every gain: RK4 needs half the step to stay stable (README, "The plant")
+    Sensitivity("servo-5ms", "5 ms servos (RK4 step 0.025 ms)",
+                (("plant.servo_time_constant", 0.005), ("plant.timestep", 2.5e-5))),
+    Sensitivity("servo-20ms", "20 ms servos", (("plant.servo_time_constant", 0.02),)),
+    # pi uses J^+ only; the rate limit enters m^s through W = I/limit, a uniform scale that the
+    # normalised index divides out: its run is the default one.
+    Sensitivity("rate-0.25", "rate limit 0.25 rad/s", (("controller.rate_limit", 0.25),), affects_pi=False),
+    Sensitivity("rate-1", "rate limit 1.0 rad/s", (("controller.rate_limit", 1.0),), affects_pi=False),
+)
+
+# The 76.76 % search (self-motion, kinematic plant): every combination of the ablation's
+# readings, with the gradient of log m^w (alpha 10, 30, 100 on the single readings, 30 on
+# the combinations) or of m^w itself at the paper's trajectory alpha; m^w/m^w(0) is read at
+# SEARCH_TIMES along each run (the duration is one of the open readings).
+SEARCH_GRADIENTS = (("log", 30.0), ("log", 10.0), ("log", 100.0), ("raw", 35.0))
+SEARCH_TIMES = (2.0, 5.0, 10.0, 20.0)
+SEARCH_DURATION = {False: 20.0, True: 2.0}  # [s] full, quick
+
+
 @dataclass(frozen=True)
 class RunSpec:
     key: str  # unique, also the run's folder name under <out>/runs/
@@ -75,14 +112,17 @@ class RunSpec:
 
 
 def plan(quick: bool = False, durations: dict | None = None, alphas=None, readings=READINGS,
-         duration_scale: float = 1.0) -> list[RunSpec]:
+         duration_scale: float = 1.0, groups: tuple = ("kinematic", "sensitivity", "search")) -> list[RunSpec]:
     """The runs of a reproduction, in a stable order.
 
     Main (baseline reading): self_motion/qp; circle and sine with pi, gp, qp. Fig. 5:
     circle/qp for every alpha (35 is the main circle run). Ablation: for every other
     reading, self_motion/qp and circle, sine with pi and qp (the claims a reading can move).
-    `durations` maps scenario name -> seconds (default: one period each, or 2 s with `quick`),
-    scaled by `duration_scale`.
+    `groups` adds: "kinematic", the main runs and the alphas again on the kinematic plant
+    (reading "kinematic"); "sensitivity", the circle and sine with pi, gp, qp at each
+    SENSITIVITY setting (keys "sens-<setting>-<scenario>-<method>"); "search", the 76.76 %
+    search (:func:`search_specs`). `durations` maps scenario name -> seconds (default: one period
+    each, or 2 s with `quick`), scaled by `duration_scale`.
     """
     dur = dict(QUICK_DURATIONS if quick else FULL_DURATIONS)
     dur.update(durations or {})
@@ -90,10 +130,10 @@ def plan(quick: bool = False, durations: dict | None = None, alphas=None, readin
     alphas = tuple(QUICK_ALPHAS if quick else PAPER_ALPHAS) if alphas is None else tuple(alphas)
     specs: list[RunSpec] = []
 
-    def add(reading: Reading, scenario: str, method: str, group: str, extra=()):
+    def add(reading: Reading, scenario: str, method: str, group: str, extra=(), prefix: str = ""):
         over = (("trajectory.duration", dur[scenario]), ("controller.method", method), *reading.overrides, *extra)
         suffix = "".join(f"-{k.split('.')[-1]}={v:g}" for k, v in extra)
-        key = f"{reading.name}-{scenario}-{method}{suffix}"
+        key = f"{prefix or reading.name}-{scenario}-{method}{suffix}"
         specs.append(RunSpec(key, scenario, over, reading.name, reading.grasp, group))
 
     base = readings[0]
@@ -109,6 +149,52 @@ def plan(quick: bool = False, durations: dict | None = None, alphas=None, readin
         for sc in ("circle", "sine"):
             for m in ("pi", "qp"):
                 add(r, sc, m, "ablation")
+    if "kinematic" in groups:  # the same claims in the paper's kind of simulation: main runs and alphas
+        add(KINEMATIC, "self_motion", "qp", "kinematic")
+        for sc in ("circle", "sine"):
+            for m in METHODS:
+                add(KINEMATIC, sc, m, "kinematic")
+        for a in alphas:
+            if a != 35.0:
+                add(KINEMATIC, "circle", "qp", "kinematic", (("controller.alpha", float(a)),))
+    if "sensitivity" in groups:  # the circle/sine ranking at other servo bandwidths and rate limits
+        for sv in SENSITIVITY:
+            r = Reading(base.name, sv.label, (*base.overrides, *sv.overrides), base.grasp)
+            for sc in ("circle", "sine"):
+                for m in METHODS if sv.affects_pi else ("gp", "qp"):
+                    add(r, sc, m, "sensitivity", prefix=f"sens-{sv.name}")
+    if "search" in groups:
+        specs += search_specs(quick, duration_scale)
+    return specs
+
+
+_SEARCH_READINGS = tuple(r for r in READINGS if r.name != "baseline")
+
+
+def search_specs(quick: bool = False, duration_scale: float = 1.0) -> list[RunSpec]:
+    """The 76.76 % search: self-motion on the kinematic plant under every combination of the
+    ablation's readings (key "search-<readings joined by +, or baseline>-<log|raw><alpha>").
+    Quick mode: the single readings with grad log m^w, alpha 30."""
+    import itertools
+
+    dur = round(SEARCH_DURATION[quick] * duration_scale, 6)
+    combos = [()] + [c for k in range(1, len(_SEARCH_READINGS) + 1)
+                     for c in itertools.combinations(_SEARCH_READINGS, k)]
+    specs = []
+    for combo in combos:
+        if quick and len(combo) > 1:
+            continue
+        for grad, alpha in SEARCH_GRADIENTS:
+            if (len(combo) > 1 or quick) and (grad, alpha) != SEARCH_GRADIENTS[0]:
+                continue  # combinations: the default gradient only
+            over = [("trajectory.duration", dur), ("controller.method", "qp"), ("plant.kind", "kinematic"),
+                    ("controller.alpha", alpha), ("controller.normalize_gradient", grad == "log")]
+            grasp = "min-norm"
+            for r in combo:
+                over += list(r.overrides)
+                grasp = r.grasp if r.grasp != "min-norm" else grasp
+            name = "+".join(r.name for r in combo) or "baseline"
+            specs.append(RunSpec(f"search-{name}-{grad}{alpha:g}", "self_motion", tuple(over), name, grasp, "search"))
     return specs
 
 
@@ -295,6 +381,9 @@ def _extra(sim, rows: dict, summary: dict) -> dict:
         "over_limit_fraction": float(over.mean()) if n_act else None,
         "index_trend_end_per_s": _trend(t, m),
         "theta0_norm": float(np.linalg.norm(sim.theta0)),
+        # the index m/m(0) at SEARCH_TIMES along the run (the 76.76 % search reads self-motion's)
+        "index_at": {f"{T:g}": float(m[np.searchsorted(t, T - 1e-9)] / m[0]) for T in SEARCH_TIMES
+                     if len(t) and m[0] and t[-1] >= T - 1e-9},
     }
 
 

@@ -35,11 +35,12 @@ from typing import Mapping
 
 import numpy as np
 
-from .experiments import READINGS, RunSpec, load_trace, plan, run_all
+from .experiments import READINGS, SEARCH_TIMES, SENSITIVITY, RunSpec, load_trace, plan, run_all
 
 __all__ = ["main", "reproduce", "rerender", "load_records", "claims_table", "ablation_table", "runs_table",
            "markdown_table", "write_report",
-           "readme_section", "PAPER_SELF_MOTION_GAIN", "RULES"]
+           "readme_section", "PAPER_SELF_MOTION_GAIN", "RULES", "both_settings_table", "setting_changes",
+           "sensitivity_table", "search_table", "divergence"]
 
 PAPER_SELF_MOTION_GAIN = 0.7676  # Sec. 4.1: "m^w ... is increased by 76.76%"
 RATE_LIMIT = 0.5  # [rad/s] Sec. 4.2
@@ -474,6 +475,188 @@ def ablation_table(summaries: Mapping[str, Mapping], extras: Mapping[str, Mappin
     return [{"claim": c, **{n: cell(n, fn) for n in names}} for c, fn in claims]
 
 
+# --------------------------------------------------------------------------------------
+# both settings: the MuJoCo closed loop and the kinematic plant
+# --------------------------------------------------------------------------------------
+
+CHANGE_TOL = 0.01  # m^s/m^s(0) of two settings "agree" while they differ by <= 1 % of the closed loop's value
+NEAR_SINGULAR = 0.02  # sigma_min(J) below which a run is said to pass a near-singularity
+
+
+def _verdict(agree: str) -> str:
+    """'yes (runs invalid)' -> 'yes': the verdict word of an agree cell."""
+    return str(agree).split(" ")[0]
+
+
+def both_settings_table(closed: list[dict], kinematic: list[dict]) -> list[dict]:
+    """One row per claim with the closed-loop and the kinematic result and verdict side by side.
+
+    `closed`, `kinematic`: claims_table rows of the baseline and the "kinematic" reading (same ids).
+    """
+    kin = {r["id"]: r for r in kinematic}
+    rows = []
+    for r in closed:
+        k = kin.get(r["id"], {})
+        same_model = r["id"] == "fig3"  # analytical model only: no plant in it
+        why = "; ".join(x for x in (f"closed loop: {r['why']}" if r.get("why") else "",
+                                    f"kinematic: {k['why']}" if k.get("why") and not same_model else "") if x)
+        rows.append({"id": r["id"], "claim": r["claim"], "figure": r["figure"], "closed loop": r["ours"],
+                     "agree": r["agree"],
+                     "kinematic": "the same (analytical model, no plant)" if same_model else k.get("ours", "not run"),
+                     "agree (kinematic)": r["agree"] if same_model else k.get("agree", "undecided"),
+                     "why": why})
+    return rows
+
+
+def _runs_of_claim(cid: str) -> list[tuple[str, str]]:
+    """(scenario, method) pairs whose runs decide a claim."""
+    if cid == "self_motion":
+        return [("self_motion", "qp")]
+    if cid == "alpha":
+        return [("circle", "qp")]
+    if cid == "track":
+        return [(sc, m) for sc in ("circle", "sine") for m in METHODS]
+    sc = cid.split("_")[-1]
+    return [(sc, m) for m in METHODS] if sc in ("circle", "sine") else []
+
+
+def divergence(tr_a: Mapping, tr_b: Mapping, index: str, tol: float = CHANGE_TOL) -> float | None:
+    """First time [s] at which m/m(0) of run b leaves run a's by more than `tol` (relative), on a's
+    sample times; None if they agree over the time both cover."""
+    ta, tb = np.asarray(tr_a["time"], float), np.asarray(tr_b["time"], float)
+    ma, mb = np.asarray(tr_a[index], float), np.asarray(tr_b[index], float)
+    sel = ta <= min(ta[-1], tb[-1]) + 1e-9
+    a, b = ma[sel] / ma[0], np.interp(ta[sel], tb, mb / mb[0])
+    off = np.abs(b - a) > tol * np.abs(a)
+    return float(ta[sel][np.argmax(off)]) if off.any() else None
+
+
+def _run_contrast(sc: str, m: str, summaries, traces) -> str:
+    """How one run differs between the settings: where m^s parts, sigma_min there, peak rates."""
+    ka, kb = _k("baseline", sc, m), _k("kinematic", sc, m)
+    sa, sb = summaries.get(ka), summaries.get(kb)
+    ta, tb = (traces or {}).get(ka), (traces or {}).get(kb)
+    index = "mw" if sc == "self_motion" else "ms"
+    peak = (f"peak |thetadot| {_f(_get(sa, 'joint_rates', 'max_actual'), '.3g')} (closed loop) / "
+            f"{_f(_get(sb, 'joint_rates', 'max_actual'), '.3g')} (kinematic) rad/s")
+    if ta is None or tb is None:
+        return f"{sc}/{m}: {peak}; no traces to compare"
+    t = divergence(ta, tb, index)
+    if t is None:
+        return f"{sc}/{m}: m^{index[1]}/m^{index[1]}(0) within {CHANGE_TOL:.0%} throughout; {peak}"
+    sig = np.asarray(ta["sigma_min"], float)
+    tt = np.asarray(ta["time"], float)
+    win = (tt >= t - 0.5) & (tt <= t + 0.1)
+    s_win = float(sig[win].min()) if win.any() else float("nan")
+    near = (f"the closed loop passes sigma_min(J) = {s_win:.2g} there (near-singular: the servo's lag picks the "
+            "path)" if s_win < NEAR_SINGULAR else f"sigma_min(J) >= {s_win:.2g} there (no near-singularity)")
+    return f"{sc}/{m}: m^{index[1]}/m^{index[1]}(0) within {CHANGE_TOL:.0%} until t = {t:.2f} s; {near}; {peak}"
+
+
+def setting_changes(rows: list[dict], summaries: Mapping[str, Mapping], traces: Mapping | None = None) -> list[dict]:
+    """The claims whose verdict differs between the closed loop and the kinematic plant, each with
+    the measured contrast of the runs that decide it (both_settings_table rows in)."""
+    out = []
+    for r in rows:
+        if r["id"] == "fig3" or _verdict(r["agree"]) == _verdict(r["agree (kinematic)"]):
+            continue
+        out.append({"claim": r["claim"], "closed loop": r["agree"], "kinematic": r["agree (kinematic)"],
+                    "what differs": "; ".join(_run_contrast(sc, m, summaries, traces)
+                                              for sc, m in _runs_of_claim(r["id"]))})
+    return out
+
+
+def sensitivity_table(summaries: Mapping[str, Mapping]) -> list[dict]:
+    """The circle and sine comparison of pi, gp, qp (time-mean m^s/m^s(0)) at the default plant, each
+    SENSITIVITY setting and on the kinematic plant, with the ranking and the QP's tracking."""
+    settings = [("default", "10 ms servos, 0.5 rad/s (the default)", lambda sc, m: _k("baseline", sc, m))]
+    for sv in SENSITIVITY:
+        settings.append((sv.name, sv.label, lambda sc, m, sv=sv: (
+            f"sens-{sv.name}-{sc}-{m}" if (sv.affects_pi or m != "pi") else _k("baseline", sc, m))))
+    settings.append(("kinematic", "kinematic plant (ideal servos)", lambda sc, m: _k("kinematic", sc, m)))
+    rows = []
+    for sc in ("circle", "sine"):
+        ref_rank = None
+        for name, label, key in settings:
+            ss = {m: summaries.get(key(sc, m)) for m in METHODS}
+            own = [m for m in METHODS if name in ("default", "kinematic") or not key(sc, m).startswith("baseline-")]
+            if all(ss[m] is None for m in own):  # not run (a default stand-in alone is no row)
+                continue
+            nm = {m: _norm_mean(ss[m], "ms") for m in METHODS}
+            have = all(v is not None for v in nm.values())
+            rank = " > ".join(sorted(METHODS, key=lambda m: -nm[m])) if have else "n/a"
+            if name == "default":
+                ref_rank = rank
+            err = _get(ss["qp"], "tracking", "position_m", "max")
+            bad = [m for m in METHODS if not _ok(ss[m])]
+            rows.append({
+                "scenario": sc, "setting": label,
+                **{m: _f(nm[m], ".4f") + (" (= default)" if m == "pi" and name.startswith("rate") else "")
+                   for m in METHODS},
+                "QP - pi": _f(nm["qp"] - nm["pi"], "+.4f") if have else "n/a",
+                "QP - gp": _f(nm["qp"] - nm["gp"], "+.4f") if have else "n/a",
+                "ranking": rank + ("" if name == "default" or ref_rank is None else
+                                   (" (as default)" if rank == ref_rank else " (differs)")),
+                "QP max err [mm]": _f(None if err is None else 1e3 * err, ".3g"),
+                "QP relaxed steps": _f(_get(ss["qp"], "solver", "relaxed_steps"), "d")
+                if _get(ss["qp"], "solver", "relaxed_steps") is not None else "n/a",
+                "valid": "all" if not bad else "not: " + ", ".join(bad),
+            })
+    return rows
+
+
+def search_table(summaries: Mapping[str, Mapping], extras: Mapping[str, Mapping]) -> tuple[list[dict], dict]:
+    """The 76.76 % search: one row per search run (m^w gain at SEARCH_TIMES, end trend) and the
+    closest readings: at the packaged 10 s, at any searched time, and among converged runs."""
+    rows, cands = [], []
+    for key, s in summaries.items():
+        if not key.startswith("search-"):
+            continue
+        ex = extras.get(key) or {}
+        at = ex.get("index_at") or {}
+        c = _get(s, "parameters", "controller") or {}
+        grad = "log m^w" if c.get("normalize_gradient") else "m^w"
+        trend = ex.get("index_trend_end_per_s")
+        reading = key[len("search-"):].rsplit("-", 1)[0]
+        row = {"readings": reading.replace("+", " + "), "gradient": grad, "alpha": _f(c.get("alpha"), "g")}
+        for T in SEARCH_TIMES:
+            v = at.get(f"{T:g}")
+            row[f"gain at {T:g} s"] = _pct(None if v is None else v - 1, 1)
+            if v is not None and _ok(s):
+                cands.append((abs((v - 1) / PAPER_SELF_MOTION_GAIN - 1), key, T, v - 1, trend, row["readings"],
+                              grad, row["alpha"]))
+        row["m^w/m^w(0) trend at end [1/s]"] = _f(trend, ".2g")
+        row["valid"] = "yes" if _ok(s) else f"no: {s.get('invalid_reason')}"
+        rows.append(row)
+    dur = max((T for _, _, T, *_ in cands), default=None)
+
+    def best(sel):
+        sel = sorted(sel)
+        if not sel:
+            return None
+        d, key, T, g, trend, rd, grad, alpha = sel[0]
+        return {"run": key, "readings": rd, "gradient": grad, "alpha": alpha, "time_s": T, "gain": g,
+                "relative_miss": d, "within_10pct": d <= 0.10, "trend_end_per_s": trend}
+
+    closest = {"at_10s": best([c for c in cands if c[2] == 10.0]), "any_time": best(cands),
+               "converged": best([c for c in cands if c[2] == dur and c[4] is not None and abs(c[4]) < 1e-3])}
+    return rows, closest
+
+
+def _closest_text(closest: dict) -> list[str]:
+    out = []
+    for what, label in (("at_10s", "at the packaged 10 s"), ("any_time", "at any searched time"),
+                        ("converged", "among runs that converged (m^w/m^w(0) changing < 1e-3 /s at the end)")):
+        c = closest.get(what)
+        if not c:
+            out.append(f"- {label}: no run")
+            continue
+        out.append(f"- {label}: **{c['readings']}**, {c['gradient']}, alpha = {c['alpha']}, t = {c['time_s']:g} s: "
+                   f"{_pct(c['gain'], 2)} ({'within' if c['within_10pct'] else 'outside'} 10 % of +76.76 %; "
+                   f"trend at the run's end {_f(c['trend_end_per_s'], '.2g')} /s)")
+    return out
+
+
 def runs_table(summaries: Mapping[str, Mapping], extras: Mapping[str, Mapping] | None = None,
                walls: Mapping[str, float] | None = None) -> list[dict]:
     """One row per run: how it ended, validity, the momentum-validation verdict and which checks failed."""
@@ -876,6 +1059,12 @@ def write_report(out_dir: Path, records: Mapping[str, Mapping], sweep: Mapping |
     made, fig_errors = _figures(out_dir / "figures", summaries, traces, extras, sweep, readings)
     fig_time = time.perf_counter() - t0
     claims = claims_table(summaries, extras, sweep, traces=traces)
+    has_kin = any(k.startswith("kinematic-") for k in summaries)
+    claims_kin = claims_table(summaries, extras, sweep, reading="kinematic", traces=traces) if has_kin else []
+    both = both_settings_table(claims, claims_kin) if has_kin else []
+    changes = setting_changes(both, summaries, traces) if has_kin else []
+    sens = sensitivity_table(summaries)
+    search, closest = search_table(summaries, extras)
     abl = ablation_table(summaries, extras, readings, traces=traces)
     runs = runs_table(summaries, extras, walls)
     exceptions = {k: r["error"] for k, r in records.items() if r.get("error")}
@@ -924,7 +1113,38 @@ def write_report(out_dir: Path, records: Mapping[str, Mapping], sweep: Mapping |
     for k, v in RULES.items():
         L.append(f"- **{k}**: {v}")
     L.append("")
-    L.append(markdown_table(claims, ["claim", "figure", "ours", "agree", "why"]))
+    if has_kin:
+        L.append("Each claim in two settings: the **closed loop** (MuJoCo plant, 10 ms joint-rate servos, welds) "
+                 "and the **kinematic** plant, the paper's own kind of simulation (the commanded rates integrated "
+                 "exactly, the base moved by Eq. 4; `plant.kind = \"kinematic\"`), each with its own verdict by the "
+                 "same rule.\n")
+        L.append(markdown_table(both, ["claim", "figure", "closed loop", "agree", "kinematic", "agree (kinematic)",
+                                       "why"]))
+        L.append("### Conclusions that change between the settings\n")
+        L.append(f"A claim is listed when its verdict differs. For each run that decides it: the time at which "
+                 f"the two settings' normalised index first differ by more than {CHANGE_TOL:.0%}, the closed "
+                 f"loop's smallest sigma_min(J) in the 0.5 s before (below {NEAR_SINGULAR} counts as a "
+                 "near-singularity, where the servo's lag can pick another path), and the peak joint rates.\n")
+        L.append(markdown_table(changes) if changes else "No verdict changes between the settings.\n")
+    else:
+        L.append(markdown_table(claims, ["claim", "figure", "ours", "agree", "why"]))
+    if sens:
+        L.append("## Sensitivity: the ranking at other servo bandwidths and rate limits\n")
+        L.append("Time-mean m^s/m^s(0) of each method on the circle and the sine (durations as above), at the "
+                 "default plant, at two more servo time constants (5 ms at a 0.025 ms RK4 step, 20 ms), at two more "
+                 "rate limits (pi does not see the limit: its default run stands in), and on the kinematic plant. "
+                 "'ranking' orders the methods by that mean.\n")
+        L.append(markdown_table(sens))
+    if search:
+        L.append("## The 76.76 %: searching the open readings\n")
+        L.append("Self-motion (target held at [2.5, 0, 0] m) on the kinematic plant under every combination of the "
+                 "ablation's readings, with the gradient of log m^w (alpha 30; 10 and 100 on the single readings) "
+                 "or of m^w itself (alpha 35, the paper's circle value); m^w/m^w(0) is read at "
+                 + ", ".join(f"{T:g}" for T in SEARCH_TIMES) + " s along each run (the duration is open too). "
+                 "The default reading is unchanged. Closest to the paper's +76.76 %:\n")
+        L += _closest_text(closest)
+        L.append("")
+        L.append(markdown_table(search))
 
     L.append("## Figures\n")
     for name, (fname, caption) in FIGURES.items():
@@ -954,7 +1174,9 @@ def write_report(out_dir: Path, records: Mapping[str, Mapping], sweep: Mapping |
     text = "\n".join(L)
     (out_dir / "report.md").write_text(text)
     (out_dir / "report.json").write_text(json.dumps(
-        {"settings": dict(settings), "claims": claims, "ablation": abl, "runs": runs, "figures": made,
+        {"settings": dict(settings), "claims": claims, "claims_kinematic": claims_kin, "claims_both": both,
+         "setting_changes": changes, "sensitivity": sens, "search_7676": {"runs": search, "closest": closest},
+         "ablation": abl, "runs": runs, "figures": made,
          "figure_errors": fig_errors, "exceptions": exceptions,
          "sweep": {k: v for k, v in (_get(sweep, "data") or {}).items() if k not in ("shapes",)} or sweep},
         indent=2, default=str) + "\n")
@@ -1004,8 +1226,23 @@ def readme_section(out_dir: str | Path, repo_root: str | Path | None = None) -> 
         if name in rep.get("figures", {}):
             fname, cap = FIGURES[name]
             L.append(f"![{cap}]({rel}/figures/{fname})\n")
-    L.append(markdown_table(rep["claims"], ["claim", "figure", "ours", "agree", "why"]))
-    L.append(f"Rules for 'agree', the ablation and every run's verdict: [{rel}/report.md]({rel}/report.md).\n")
+    both = rep.get("claims_both") or []
+    if both:
+        L.append(markdown_table(both, ["claim", "figure", "closed loop", "agree", "kinematic", "agree (kinematic)"]))
+        same = [r["claim"] for r in both if _verdict(r["agree"]) == _verdict(r["agree (kinematic)"])]
+        diff = [f"{r['claim']} ({r['agree']} closed loop, {r['agree (kinematic)']} kinematic)" for r in both
+                if _verdict(r["agree"]) != _verdict(r["agree (kinematic)"])]
+        L.append(f"**Same verdict in both settings** ({len(same)} of {len(both)}): " + "; ".join(same) + ".\n")
+        L.append("**Verdict changes with the setting**: " + ("; ".join(diff) if diff else "none") + ".\n")
+        close = _get(rep, "search_7676", "closest") or {}
+        if close:
+            L.append("**The 76.76 % search** (kinematic plant; details in the report):\n")
+            L += _closest_text(close)
+            L.append("")
+    else:
+        L.append(markdown_table(rep["claims"], ["claim", "figure", "ours", "agree", "why"]))
+    L.append(f"Rules for 'agree', the why of each verdict, the sensitivity table, the ablation and every run's "
+             f"verdict: [{rel}/report.md]({rel}/report.md).\n")
     return "\n".join(L)
 
 
@@ -1035,19 +1272,20 @@ def _loadavg() -> float | None:
 
 def reproduce(out: str | Path, quick: bool = False, jobs: int = 2, durations: dict | None = None,
               duration_scale: float = 1.0, alphas=None, readings=READINGS, sweep: bool = True, log=None,
-              argv: list[str] | None = None) -> Path:
+              argv: list[str] | None = None, groups: tuple = ("kinematic", "sensitivity", "search")) -> Path:
     """Run everything into `out` and write the report; returns the path of report.md.
 
     `durations` (scenario -> s) and `duration_scale` shorten runs (tests); `alphas` the Fig. 5
-    sweep; `readings` the ablation (the first is the baseline).
+    sweep; `readings` the ablation (the first is the baseline); `groups` the runs beyond them
+    (experiments.plan: "kinematic", "sensitivity", "search").
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     log = log or (lambda msg: None)
     load0 = _loadavg()
     t0 = time.perf_counter()
-    specs: list[RunSpec] = plan(quick, durations, alphas, readings, duration_scale)
-    dur = {s.scenario: s.override_dict()["trajectory.duration"] for s in specs}
+    specs: list[RunSpec] = plan(quick, durations, alphas, readings, duration_scale, groups)
+    dur = {s.scenario: s.override_dict()["trajectory.duration"] for s in specs if s.group in ("main", "alpha")}
     al = sorted({float(s.override_dict().get("controller.alpha", 35.0)) for s in specs
                  if s.group == "alpha" or s.key == "baseline-circle-qp"})
     log(f"mjspace paper: {len(specs)} runs + Fig. 3 sweep on {jobs} process(es) into {out}")
@@ -1117,7 +1355,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--quick", action="store_true", help="short runs (2 s each) and a 3-point alpha sweep")
     p.add_argument("--jobs", type=int, default=2, help="worker processes (default 2; 1 runs in this process)")
     p.add_argument("--duration-scale", type=float, default=1.0, help=argparse.SUPPRESS)
-    p.add_argument("--no-ablation", action="store_true", help="only the paper's own runs")
+    p.add_argument("--no-ablation", action="store_true",
+                   help="only the paper's own runs (closed loop and kinematic): no ablation, sensitivity or search")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.add_argument("--report-only", action="store_true",
                    help="rewrite the report and figures of an existing --out folder from its runs (runs nothing)")
@@ -1142,7 +1381,8 @@ def main(argv: list[str] | None = None) -> int:
     log = (lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
     try:
         path = reproduce(out, quick=args.quick, jobs=args.jobs, duration_scale=args.duration_scale,
-                         readings=READINGS[:1] if args.no_ablation else READINGS, log=log, argv=argv)
+                         readings=READINGS[:1] if args.no_ablation else READINGS, log=log, argv=argv,
+                         groups=("kinematic",) if args.no_ablation else ("kinematic", "sensitivity", "search"))
     except KeyboardInterrupt:
         print(f"mjspace paper: interrupted; the report of what finished is in {out}", file=sys.stderr)
         return 130

@@ -11,7 +11,8 @@ import pytest
 
 from mjspace import report
 from mjspace.experiments import READINGS, RunSpec, plan, run_spec
-from mjspace.report import ablation_table, claims_table, markdown_table, runs_table
+from mjspace.report import (ablation_table, both_settings_table, claims_table, divergence, markdown_table,
+                            runs_table, search_table, sensitivity_table, setting_changes)
 
 
 # --------------------------------------------------------------------------------------
@@ -159,7 +160,94 @@ def test_plan_covers_the_paper_and_the_ablation():
     d = {s.key: s.override_dict() for s in full}
     assert d["baseline-sine-qp"]["trajectory.duration"] == 12.0
     assert d["no-target-circle-pi"]["model.include_target"] is False
-    assert all(s.override_dict()["trajectory.duration"] == 0.5 for s in plan(quick=True, duration_scale=0.25))
+    assert all(s.override_dict()["trajectory.duration"] == 0.5 for s in plan(quick=True, duration_scale=0.25)
+               if s.group != "search")
+    # the paper's runs again on the kinematic plant, the sensitivity settings and the 76.76 % search
+    assert d["kinematic-circle-pi"]["plant.kind"] == "kinematic" and "kinematic-circle-qp-alpha=0" in d
+    assert d["sens-servo-5ms-sine-qp"]["plant.servo_time_constant"] == 0.005
+    assert d["sens-servo-5ms-sine-qp"]["plant.timestep"] == 2.5e-5
+    assert "sens-rate-1-circle-pi" not in d and d["sens-rate-1-circle-gp"]["controller.rate_limit"] == 1.0
+    search = [k for k in keys if k.startswith("search-")]
+    assert len(search) == 16 + 5 * 3  # every combination of the 4 readings; 3 more gradients on the singles
+    sm = d["search-no-target+position-only-log30"]
+    assert sm["model.include_target"] is False and sm["trajectory.pose"] == "position"
+    assert sm["plant.kind"] == "kinematic" and sm["trajectory.duration"] == 20.0
+    assert next(s for s in full if s.key == "search-second-grasp-log30").grasp == "second"
+    assert not [s for s in plan(groups=()) if s.group in ("kinematic", "sensitivity", "search")]
+
+
+def _with_kinematic(s: dict, **changes) -> dict:
+    """The paper-like summaries again under the "kinematic" reading, with `changes` (key -> ms_mean)."""
+    out = dict(s)
+    for k, v in s.items():
+        out["kinematic-" + k[len("baseline-"):]] = copy.deepcopy(v)
+    for k, ms in changes.items():
+        out[k]["manipulability"]["ms"]["mean"] = 2.0 * ms
+    return out
+
+
+def _trace(ms, sigma=1.0):
+    t = np.linspace(0.0, 1.0, len(ms))
+    return {"time": t, "ms": np.asarray(ms, float), "mw": np.ones(len(ms)), "sigma_min": np.full(len(ms), sigma)}
+
+
+def test_both_settings_table_gives_each_setting_its_own_verdict():
+    s = _with_kinematic(_paper_like(), **{"kinematic-circle-qp": 0.97})  # kinematic: QP no longer above gp
+    both = both_settings_table(claims_table(s), claims_table(s, reading="kinematic"))
+    row = _row(both, "manip_circle")
+    assert row["agree"] == "yes" and row["agree (kinematic)"] == "partly"
+    assert "qp 1.1000" in row["closed loop"] and "qp 0.9700" in row["kinematic"]
+    assert _row(both, "manip_sine")["agree (kinematic)"] == "yes"
+    changes = setting_changes(both, s, {})
+    # the circle/qp run at alpha 35 is also Fig. 5's reference, so the alpha claim moves with it
+    assert [c["claim"] for c in changes] == [_row(both, "alpha")["claim"], row["claim"]]
+    assert all("circle/qp" in c["what differs"] for c in changes)
+
+
+def test_divergence_and_the_near_singularity_are_measured_from_the_traces():
+    a = _trace([1.0] * 6 + [0.8] * 5, sigma=0.5)
+    a["sigma_min"][5] = 0.007
+    b = _trace([1.0] * 8 + [0.9] * 3)
+    assert divergence(a, b, "ms") == pytest.approx(0.6)
+    assert divergence(a, a, "ms") is None
+    s = _with_kinematic(_paper_like(), **{"kinematic-circle-pi": 1.2})
+    both = both_settings_table(claims_table(s), claims_table(s, reading="kinematic"))
+    traces = {"baseline-circle-pi": a, "kinematic-circle-pi": b}
+    text = next(c for c in setting_changes(both, s, traces) if "circle" in c["claim"])["what differs"]
+    assert "until t = 0.60 s" in text and "sigma_min(J) = 0.007" in text and "near-singular" in text
+
+
+def test_sensitivity_table_ranks_each_setting():
+    s = _with_kinematic(_paper_like())
+    for sv in ("servo-5ms", "servo-20ms"):
+        for m, v in (("pi", 1.2), ("gp", 1.0), ("qp", 1.1)):
+            s[f"sens-{sv}-circle-{m}"] = report_summary("circle", m, v)
+    rows = sensitivity_table(s)
+    circle = {r["setting"]: r for r in rows if r["scenario"] == "circle"}
+    assert circle["10 ms servos, 0.5 rad/s (the default)"]["ranking"] == "qp > gp > pi"
+    assert circle["5 ms servos (RK4 step 0.025 ms)"]["ranking"] == "pi > qp > gp (differs)"
+    assert circle["kinematic plant (ideal servos)"]["ranking"] == "qp > gp > pi (as default)"
+    assert circle["20 ms servos"]["QP - pi"] == "-0.1000"
+    assert "rate limit 1.0 rad/s" not in circle  # not run: no row
+
+
+def report_summary(sc, m, ms_mean):
+    return _summary(sc, m, ms_mean=ms_mean)
+
+
+def test_search_table_finds_the_closest_reading():
+    s, ex = {}, {}
+    for key, gains, trend in (("search-baseline-log30", (1.06, 1.10, 1.16, 1.16), 0.0),
+                              ("search-no-target+base-frame-log30", (1.07, 1.36, 1.78, 2.5), 0.05),
+                              ("search-position-only-log30", (2.0, 4.0, 4.5, 4.55), 0.0)):
+        s[key] = _summary("self_motion", "qp")
+        ex[key] = {"index_at": dict(zip(("2", "5", "10", "20"), gains)), "index_trend_end_per_s": trend}
+    rows, closest = search_table(s, ex)
+    assert len(rows) == 3 and rows[1]["readings"] == "no-target + base-frame"
+    assert rows[1]["gain at 10 s"] == "+78.0 %"
+    c = closest["at_10s"]
+    assert c["run"] == "search-no-target+base-frame-log30" and c["within_10pct"]
+    assert closest["converged"]["run"] == "search-baseline-log30" and not closest["converged"]["within_10pct"]
 
 
 def test_run_spec_reports_a_fault_and_an_exception(tmp_path):
@@ -188,7 +276,7 @@ def test_reproduce_end_to_end(tmp_path):
     """The whole pipeline on very short runs (0.2 s each), three readings, two alphas."""
     out = tmp_path / "paper"
     path = report.reproduce(out, quick=True, jobs=2, duration_scale=0.1, alphas=(0.0, 35.0),
-                            readings=(READINGS[0], READINGS[1], READINGS[4]))
+                            readings=(READINGS[0], READINGS[1], READINGS[4]), groups=("kinematic",))
     assert path == out / "report.md" and path.exists()
     rep = json.loads((out / "report.json").read_text())
     assert not rep["exceptions"], rep["exceptions"]
@@ -199,6 +287,11 @@ def test_reproduce_end_to_end(tmp_path):
                    "76.76", "figures/fig3_stretch.png"):
         assert needle in text
     assert len(rep["claims"]) == 8 and rep["settings"]["wall_s"] > 0
+    # every claim in both settings, the kinematic runs on the kinematic plant
+    assert len(rep["claims_both"]) == 8 and "agree (kinematic)" in text
+    assert all(r["kinematic"] != "not run" for r in rep["claims_both"])
+    kin = json.loads((out / "runs" / "kinematic-circle-pi" / "summary.json").read_text())
+    assert kin["plant"]["kind"] == "kinematic" and kin["validation"]["passed"]
     assert rep["sweep"]["reach_limit"]["last_reachable"] > 3.0
     # the controller's own model without the target mispredicts the base twist; with it, it does not
     ex = {r["run"]: r for r in rep["runs"]}
