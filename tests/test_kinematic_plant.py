@@ -11,15 +11,15 @@ from scipy.integrate import solve_ivp
 
 from mjspace.cli import main as cli_main
 from mjspace.errors import ConfigError
-from mjspace.kinematic_plant import KinematicPlant
-from mjspace.kinematics import ChainModel
-from mjspace.lie import quat_rate_matrix, quat_to_mat, so3_log
-from mjspace.momentum import MomentumModel, base_twist_from_joint_rates
-from mjspace.plant import Plant
-from mjspace.robot import paper_robot
-from mjspace.runner import execute
-from mjspace.scenario_io import load_scenario, with_overrides
-from mjspace.validation import NOT_APPLICABLE, Budgets, checks_passed, validate_trace
+from mjspace.model.kinematics import ChainModel
+from mjspace.model.lie import quat_rate_matrix, quat_to_mat, so3_log
+from mjspace.model.momentum import MomentumModel, base_twist_from_joint_rates
+from mjspace.robot.description import paper_robot
+from mjspace.scenario.toml_io import load_scenario, with_overrides
+from mjspace.sim.kinematic_plant import KinematicPlant
+from mjspace.sim.plant import Plant
+from mjspace.sim.runner import execute
+from mjspace.sim.validation import NOT_APPLICABLE, Budgets, checks_passed, validate_trace
 
 ROBOT = paper_robot()
 CHAIN = ChainModel(ROBOT)
@@ -78,11 +78,13 @@ def test_base_pose_matches_an_independent_eq4_integration(theta0):
     y = np.concatenate([np.zeros(3), [1.0, 0.0, 0.0, 0.0]])
     th = theta0.copy()
     for u in COMMANDS:
+
         def f(t, y, th=th, u=u):
             q = y[3:] / np.linalg.norm(y[3:])
             kin = CHAIN.fk1(y[:3], quat_to_mat(q), th + t * u)
             xb = base_twist_from_joint_rates(JUDGE.matrices(kin), u[None])[0]
             return np.concatenate([xb[:3], 0.5 * quat_rate_matrix(q) @ xb[3:]])
+
         y = solve_ivp(f, (0.0, PERIOD), y, method="DOP853", rtol=1e-12, atol=1e-14).y[:, -1]
         th = th + PERIOD * u
     R_ref = quat_to_mat(y[3:] / np.linalg.norm(y[3:]))
@@ -164,7 +166,7 @@ def test_pseudoinverse_circle_reproduces_the_independent_figure():
     """Issue 19's independent kinematic integration: time-mean normalised m^s = 0.749 +- 0.01
     (same start, Lambda 5 to 40). Measured here: 0.7454 at the default 10 ms control period,
     0.7488 at 1 ms (the zero-order hold converges to the continuous controller's value)."""
-    from mjspace.loop import Simulation
+    from mjspace.sim.loop import Simulation
 
     res = Simulation(_kin("circle", **{"controller.method": "pi"})).run()
     assert res.ended == "completed"

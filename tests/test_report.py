@@ -9,9 +9,9 @@ import json
 import numpy as np
 import pytest
 
-from mjspace import report
-from mjspace.experiments import READINGS, RunSpec, plan, run_spec
-from mjspace.report import (ablation_table, both_settings_table, claims_table, divergence, markdown_table,
+from mjspace.paper import report
+from mjspace.paper.experiments import READINGS, RunSpec, plan, run_spec
+from mjspace.paper.report import (ablation_table, both_settings_table, claims_table, divergence, markdown_table,
                             runs_table, search_table, sensitivity_table, setting_changes)
 
 
@@ -240,11 +240,12 @@ def test_search_table_finds_the_closest_reading():
     for key, gains, trend in (("search-baseline-log30", (1.06, 1.10, 1.16, 1.16), 0.0),
                               ("search-no-target+base-frame-log30", (1.07, 1.36, 1.78, 2.5), 0.05),
                               ("search-position-only-log30", (2.0, 4.0, 4.5, 4.55), 0.0)):
-        s[key] = _summary("self_motion", "qp")
+        s[key] = _summary("self_motion", "qp", mw_final=gains[-1])
+        s[key]["sim_time"] = 20.0
         ex[key] = {"index_at": dict(zip(("2", "5", "10", "20"), gains)), "index_trend_end_per_s": trend}
     rows, closest = search_table(s, ex)
     assert len(rows) == 3 and rows[1]["readings"] == "no-target + base-frame"
-    assert rows[1]["gain at 10 s"] == "+78.0 %"
+    assert rows[1]["gain at 10 s"] == "+78.0 %" and rows[1]["gain at the end"] == "+150.0 %"
     c = closest["at_10s"]
     assert c["run"] == "search-no-target+base-frame-log30" and c["within_10pct"]
     assert closest["converged"]["run"] == "search-baseline-log30" and not closest["converged"]["within_10pct"]
