@@ -63,7 +63,7 @@ def test_state_carries_eq4_base_twist_and_zero_momentum(theta0):
         worst_mj = max(worst_mj, np.linalg.norm(p.momentum()[0]) / scale)
         # the target rides on end effector 0 and its twist is that end effector's, moved to its centre
         assert np.allclose(st.target_pos, kin.target_p[0], atol=1e-14)
-    # round-off: measured 3e-15 / 3e-16 / 2e-14 (MuJoCo's own mass model at the same state)
+    # round-off: measured 6.8e-16 / 5.2e-16 / 5.8e-16 (the last: MuJoCo's own mass model at the same state)
     assert worst_twist < 1e-12
     assert worst_h < 1e-12
     assert worst_mj < 1e-11
@@ -73,7 +73,7 @@ def test_base_pose_matches_an_independent_eq4_integration(theta0):
     """The plant's base pose after 1 s of held commands against a tight DOP853 integration of
     the quaternion ODE qdot = 1/2 Q(q) w_b and r_b' = v_b, with (v_b, w_b) from Eq. 4 in the
     inertial frame: a different integrator, frame and position update (the plant takes r_b from
-    the fixed centre of mass). Budget 1e-9 (measured 5e-10 at the plant's 10 ms step)."""
+    the fixed centre of mass). Budget 1e-9 (above DOP853's own tolerance-limited error)."""
     p = _integrate(theta0, 0.01)
     y = np.concatenate([np.zeros(3), [1.0, 0.0, 0.0, 0.0]])
     th = theta0.copy()
@@ -90,7 +90,7 @@ def test_base_pose_matches_an_independent_eq4_integration(theta0):
     R_ref = quat_to_mat(y[3:] / np.linalg.norm(y[3:]))
     assert np.linalg.norm(so3_log(p.R @ R_ref.T)) < 1e-9
     assert np.linalg.norm(p.r - y[:3]) < 1e-9
-    assert np.linalg.norm(so3_log(R_ref)) > 0.01  # the base really turned (0.034 rad)
+    assert np.linalg.norm(so3_log(R_ref)) > 0.01  # the base really turned (0.041 rad)
 
 
 def test_convergence_order_is_four(theta0):
@@ -103,13 +103,13 @@ def test_convergence_order_is_four(theta0):
         p = _integrate(theta0, PERIOD / k)
         errs.append(np.linalg.norm(so3_log(p.R @ ref.R.T)))
     orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
-    assert np.all(np.abs(orders - 4.0) < 0.1), (errs, orders)  # measured 4.00, 4.00, 4.00
-    assert errs[0] < 1e-8  # measured 5.4e-9 rad after 1 s at one step per 0.1 s
+    assert np.all(np.abs(orders - 4.0) < 0.1), (errs, orders)  # measured 4.003, 4.001, 4.005
+    assert errs[0] < 1e-8  # measured 4.6e-9 rad after 1 s at one step per 0.1 s
 
 
 def test_step_doubling_estimate_tracks_the_error(theta0):
     """The per-step estimate (coarse minus half-step result) is the coarse step's error within
-    the Richardson factor 15/16 for order 4: ratio measured 0.94."""
+    the Richardson factor 15/16 = 0.9375 for order 4: ratio measured 0.9376."""
     h = PERIOD
     ref = _integrate(theta0, h / 32, COMMANDS[:1])
     p = KinematicPlant(ROBOT, timestep=h)
@@ -166,9 +166,9 @@ def test_pseudoinverse_circle_reproduces_the_independent_figure():
     """Issue 19's independent kinematic integration: time-mean normalised m^s = 0.749 +- 0.01
     (same start, Lambda 5 to 40). Measured here: 0.7454 at the default 10 ms control period,
     0.7488 at 1 ms (the zero-order hold converges to the continuous controller's value)."""
-    from mjspace.sim.loop import Simulation
+    from mjspace.sim.factory import build_simulation
 
-    res = Simulation(_kin("circle", **{"controller.method": "pi"})).run()
+    res = build_simulation(_kin("circle", **{"controller.method": "pi"})).run()
     assert res.ended == "completed"
     ms = res.trace.array("ms")
     assert abs(np.mean(ms / ms[0]) - 0.749) <= 0.01

@@ -14,7 +14,6 @@ from mjspace.paper.experiments import READINGS, RunSpec, plan, run_spec
 from mjspace.paper.report import (ablation_table, both_settings_table, claims_table, divergence, markdown_table,
                             runs_table, search_table, sensitivity_table, setting_changes)
 
-
 # --------------------------------------------------------------------------------------
 # synthetic summaries (the shape of summary.json; only the keys the tables read)
 # --------------------------------------------------------------------------------------

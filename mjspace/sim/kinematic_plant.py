@@ -203,6 +203,3 @@ class KinematicPlant:
             ep = max(ep, float(np.linalg.norm(kin.ee_p[0, k] - p_des)))
             er = max(er, float(np.linalg.norm(rotation_error(R_des, kin.ee_R[0, k]))))
         return ep, er
-
-    def warnings(self) -> dict[str, int]:
-        return {}

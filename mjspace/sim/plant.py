@@ -18,10 +18,10 @@ import numpy as np
 from ..errors import ModelError
 from ..model.lie import quat_to_mat, rotation_error
 from ..robot.description import Robot
-from ..scenario.toml_io import INTEGRATORS as INTEGRATOR_NAMES
+from ..scenario.names import INTEGRATORS as INTEGRATOR_NAMES
 from .mjcf import MJCF_DIR, ROBOT_FILE, SCENE_FILE, PlantSettings
 
-__all__ = ["Plant", "PlantInterface", "PlantState", "DEFAULT_MODEL", "make_plant"]
+__all__ = ["Plant", "PlantInterface", "PlantState", "DEFAULT_MODEL"]
 
 DEFAULT_MODEL = MJCF_DIR / SCENE_FILE
 # MuJoCo's integrator names (one list, in scenario_io) -> enum values
@@ -86,7 +86,6 @@ class PlantInterface(Protocol):
     def state(self) -> PlantState: ...
     def momentum(self) -> tuple[np.ndarray, np.ndarray]: ...
     def weld_violation(self) -> tuple[float, float]: ...
-    def warnings(self) -> dict[str, int]: ...
 
 
 class Plant:
@@ -280,23 +279,3 @@ class Plant:
             R1, R2 = d.site_xmat[s1].reshape(3, 3), d.site_xmat[s2].reshape(3, 3)
             er = max(er, float(np.linalg.norm(rotation_error(R2, R1))))
         return ep, er
-
-    def warnings(self) -> dict[str, int]:
-        """MuJoCo warnings raised so far, by name (empty when none)."""
-        out = {}
-        for i in range(int(mujoco.mjtWarning.mjNWARNING)):
-            k = int(self.data.warning[i].number)
-            if k:
-                out[mujoco.mjtWarning(i).name] = k
-        return out
-
-
-def make_plant(
-    settings, robot: Robot, model_path: str | Path = DEFAULT_MODEL, control_period: float = 0.01
-) -> PlantInterface:
-    """The plant a scenario's [plant] table asks for: MuJoCo (default) or the kinematic plant."""
-    if settings.kind == "kinematic":
-        from .kinematic_plant import KinematicPlant
-
-        return KinematicPlant(robot, model_path, timestep=settings.timestep or control_period)
-    return Plant(robot, model_path, settings.integrator, settings.timestep, settings.servo_time_constant)
