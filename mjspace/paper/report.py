@@ -1078,6 +1078,31 @@ def fig_paths(summaries, traces, scenario: str, title: str, path: Path, reading:
     return path
 
 
+def fig_settings(summaries, traces, path: Path) -> Path:
+    """m^s/m^s(0) of pi, gp, qp on the circle and the sine: closed loop solid, kinematic plant dashed."""
+    plt = _plt()
+    fig, axs = plt.subplots(1, 2, figsize=(12, 4.2))
+    for ax, sc in zip(axs, ("circle", "sine")):
+        for i, m in enumerate(METHODS):
+            for reading, style in (("baseline", "-"), ("kinematic", "--")):
+                key = _k(reading, sc, m)
+                tr, s = traces.get(key), summaries.get(key)
+                if tr is None:
+                    _note_missing(ax, key, s)
+                    continue
+                label = f"{METHOD_NAMES[m]}, {'closed loop' if reading == 'baseline' else 'kinematic'}" + _tag(s)
+                ax.plot(tr["time"], tr["ms"] / tr["ms"][0], style, color=f"C{i}", lw=1.2, label=label)
+                _stop_marker(ax, s, tr)
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel("m^s / m^s(0)")
+        ax.set_title(sc, fontsize=9)
+        _legend(ax, fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def fig_rates(summaries, traces, scenario: str, title: str, path: Path, reading: str = "baseline") -> Path:
     """Figs. 7, 9: commanded joint rates of pi, gp, qp against the 0.5 rad/s limit."""
     plt = _plt()
@@ -1208,6 +1233,7 @@ FIGURES = {
     "feasibility": ("feasibility.png", "Is the task feasible at 0.5 rad/s? (linear program along each run's path)"),
     "ablation": ("ablation_manipulability.png", "Ablation: normalized index per reading"),
     "base_twist": ("base_twist_no_target.png", "Predicted base twist: the no-target reading"),
+    "settings": ("settings_ms.png", "Closed loop (solid) and kinematic plant (dashed): normalized m^s"),
 }
 
 
@@ -1230,6 +1256,7 @@ def _figures(fig_dir: Path, summaries, traces, extras, sweep, readings=READINGS)
         "feasibility": lambda p: fig_feasibility(summaries, traces, p),
         "ablation": lambda p: fig_ablation(summaries, traces, p, readings),
         "base_twist": lambda p: fig_base_twist(summaries, traces, extras, p),
+        "settings": lambda p: fig_settings(summaries, traces, p),
     }
     for name, fn in jobs.items():
         p = fig_dir / FIGURES[name][0]
@@ -1487,7 +1514,7 @@ def readme_section(out_dir: str | Path, repo_root: str | Path | None = None) -> 
         f"{st.get('wall_s', 0):.0f} s wall) runs Figs. 3-9 and an ablation of the readings the paper leaves open, "
         f"and writes [{rel}/report.md]({rel}/report.md).\n",
     ]
-    for name in ("fig3", "fig4", "fig6", "fig7", "fig8", "fig9", "fig5"):
+    for name in ("fig3", "fig4", "fig6", "fig7", "fig8", "fig9", "fig5", "settings"):
         if name in rep.get("figures", {}):
             fname, cap = FIGURES[name]
             L.append(f"![{cap}]({rel}/figures/{fname})\n")
