@@ -163,6 +163,7 @@ def test_plan_covers_the_paper_and_the_ablation():
                if s.group != "search")
     # the paper's runs again on the kinematic plant, the sensitivity settings and the 76.76 % search
     assert d["kinematic-circle-pi"]["plant.kind"] == "kinematic" and "kinematic-circle-qp-alpha=0" in d
+    assert d["kinematic-sine-qp"]["controller.control_period"] == 0.002
     assert d["sens-servo-5ms-sine-qp"]["plant.servo_time_constant"] == 0.005
     assert d["sens-servo-5ms-sine-qp"]["plant.timestep"] == 2.5e-5
     assert "sens-rate-1-circle-pi" not in d and d["sens-rate-1-circle-gp"]["controller.rate_limit"] == 1.0
@@ -225,7 +226,7 @@ def test_sensitivity_table_ranks_each_setting():
     circle = {r["setting"]: r for r in rows if r["scenario"] == "circle"}
     assert circle["10 ms servos, 0.5 rad/s (the default)"]["ranking"] == "qp > gp > pi"
     assert circle["5 ms servos (RK4 step 0.025 ms)"]["ranking"] == "pi > qp > gp (differs)"
-    assert circle["kinematic plant (ideal servos)"]["ranking"] == "qp > gp > pi (as default)"
+    assert circle["kinematic plant (ideal servos, 2 ms control period)"]["ranking"] == "qp > gp > pi (as default)"
     assert circle["20 ms servos"]["QP - pi"] == "-0.1000"
     assert "rate limit 1.0 rad/s" not in circle  # not run: no row
 

@@ -84,10 +84,17 @@ READINGS = (
 
 
 # The paper's own kind of simulation: the baseline reading on the kinematic plant.
+# The controller runs every 2 ms there: the zero-order hold of the command is the one
+# approximation left, and at 10 ms it is not converged where the rates are high (pseudoinverse
+# circle, time-mean m^s/m^s(0): 0.7454 at 10 ms, 0.7477 at 5 ms, 0.7486 at 2 ms, 0.7488 at 1 ms;
+# on the sine at 10 ms the pseudoinverse's end effectors part by more than 1 cm at t = 0.71 s,
+# sigma_min(J) = 0.007, where the closed loop's welds hold them).
+KINEMATIC_PERIOD = 0.002  # [s]
 KINEMATIC = Reading(
     "kinematic",
-    "the paper's kind of simulation: commanded rates integrated through Eq. 4 (plant.kind = kinematic)",
-    (("plant.kind", "kinematic"),),
+    "the paper's kind of simulation: commanded rates integrated through Eq. 4 (plant.kind = kinematic), "
+    f"controller every {KINEMATIC_PERIOD * 1e3:g} ms",
+    (("plant.kind", "kinematic"), ("controller.control_period", KINEMATIC_PERIOD)),
 )
 
 

@@ -37,7 +37,16 @@ import numpy as np
 
 from ..control.pieces.rate_limit import beyond_limit
 from ..recorders import run_folder
-from .experiments import READINGS, SEARCH_TIMES, SENSITIVITY, RunSpec, load_trace, plan, run_all
+from .experiments import (
+    KINEMATIC_PERIOD,
+    READINGS,
+    SEARCH_TIMES,
+    SENSITIVITY,
+    RunSpec,
+    load_trace,
+    plan,
+    run_all,
+)
 
 __all__ = [
     "main",
@@ -698,7 +707,8 @@ def sensitivity_table(summaries: Mapping[str, Mapping]) -> list[dict]:
 
     settings = [("default", "10 ms servos, 0.5 rad/s (the default)", key_of("baseline", False))]
     settings += [(sv.name, sv.label, key_of(f"sens-{sv.name}", not sv.affects_pi)) for sv in SENSITIVITY]
-    settings.append(("kinematic", "kinematic plant (ideal servos)", key_of("kinematic", False)))
+    label = f"kinematic plant (ideal servos, {KINEMATIC_PERIOD * 1e3:g} ms control period)"
+    settings.append(("kinematic", label, key_of("kinematic", False)))
     rows = []
     for sc in ("circle", "sine"):
         ref_rank = None
@@ -793,6 +803,10 @@ def search_table(summaries: Mapping[str, Mapping], extras: Mapping[str, Mapping]
         "at_10s": best([c for c in cands if abs(c["time_s"] - 10.0) < 1e-9]),
         "any_time": best(cands),
         "converged": best(converged),
+        # every run whose end value (converged or not) is within 10 % of the paper's
+        "within_10pct_at_end": sorted(
+            (c for c in cands if c["at_end"] and c["within_10pct"]), key=lambda c: c["relative_miss"]
+        ),
     }
     return rows, closest
 
@@ -813,6 +827,18 @@ def _closest_text(closest: dict) -> list[str]:
             f"{_pct(c['gain'], 2)} ({'within' if c['within_10pct'] else 'outside'} 10 % of +76.76 %; "
             f"trend at the run's end {_f(c['trend_end_per_s'], '.2g')} /s)"
         )
+    within = closest.get("within_10pct_at_end") or []
+    out.append(
+        "- every run ending within 10 % of +76.76 %: "
+        + (
+            "; ".join(
+                f"{c['readings']}, {c['gradient']}, alpha = {c['alpha']}: {_pct(c['gain'], 2)} at {c['time_s']:g} s"
+                for c in within
+            )
+            if within
+            else "none"
+        )
+    )
     return out
 
 
@@ -1384,8 +1410,9 @@ def write_report(out_dir: Path, records: Mapping[str, Mapping], sweep: Mapping |
         L.append(
             "Each claim in two settings: the **closed loop** (MuJoCo plant, 10 ms joint-rate servos, welds) "
             "and the **kinematic** plant, the paper's own kind of simulation (the commanded rates integrated "
-            'exactly, the base moved by Eq. 4; `plant.kind = "kinematic"`), each with its own verdict by the '
-            "same rule.\n"
+            'exactly, the base moved by Eq. 4; `plant.kind = "kinematic"`; the controller every '
+            f"{KINEMATIC_PERIOD * 1e3:g} ms, where its zero-order hold has converged), each with its own verdict "
+            "by the same rule.\n"
         )
         L.append(
             markdown_table(both, ["claim", "figure", "closed loop", "agree", "kinematic", "agree (kinematic)", "why"])
