@@ -36,6 +36,7 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
+import numpy.typing as npt
 
 from ..model.kinematics import ChainModel
 from ..model.lie import mat_to_quat, quat_to_mat, rotation_error, so3_exp, so3_log
@@ -96,13 +97,13 @@ class KinematicPlant:
     def reset(
         self,
         theta: np.ndarray,
-        target_pos,
-        target_quat=(1.0, 0.0, 0.0, 0.0),
-        base_pos=(0.0, 0.0, 0.0),
-        base_quat=(1.0, 0.0, 0.0, 0.0),
-        thetadot=None,
-        base_twist=None,
-        target_twist=None,
+        target_pos: npt.ArrayLike,
+        target_quat: npt.ArrayLike = (1.0, 0.0, 0.0, 0.0),
+        base_pos: npt.ArrayLike = (0.0, 0.0, 0.0),
+        base_quat: npt.ArrayLike = (1.0, 0.0, 0.0, 0.0),
+        thetadot: npt.ArrayLike | None = None,
+        base_twist: npt.ArrayLike | None = None,
+        target_twist: npt.ArrayLike | None = None,
     ) -> None:
         """Place the system at base pose and joint angles [rad], joints moving at `thetadot` [rad/s]
         (at rest if None). The target pose and the twists follow from these (target rigid with end

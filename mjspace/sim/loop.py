@@ -17,6 +17,7 @@ from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -29,7 +30,8 @@ from ..recorders.record import Recorder, StepRecord
 from ..robot.description import Robot
 from ..scenario.settings import Scenario
 from ..scenario.trajectories import Reference
-from .plant import PlantInterface
+from .kinematic_plant import KinematicPlant
+from .plant import PlantInterface, PlantState
 
 __all__ = ["Simulation", "Trace", "RunResult", "sigterm_interrupts", "Terminated"]
 
@@ -53,11 +55,9 @@ class Trace:
         return len(self.rows.get("time", []))
 
     def save(self, path: Path) -> None:
-        np.savez_compressed(
-            path,
-            **{k: np.asarray(v) for k, v in self.rows.items() if k != "status"},
-            status=np.asarray(self.rows.get("status", []), dtype=str),
-        )
+        arrays: dict[str, Any] = {k: np.asarray(v) for k, v in self.rows.items() if k != "status"}
+        arrays["status"] = np.asarray(self.rows.get("status", []), dtype=str)
+        np.savez_compressed(path, **arrays)
 
 
 @dataclass
@@ -181,7 +181,7 @@ class Simulation:
         twist = self.reference.twist(t + 0.5 * T)
         return pos, R, twist
 
-    def model_momentum(self, st):
+    def model_momentum(self, st: PlantState) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
         """Analytical [P; L] at the plant's state (target with its own measured twist), about the COM,
         the base twist Eq. 4 predicts, and |H_bc xdot_b| (the scale for relative comparisons)."""
         kin = self.chain.fk1(st.base_pos, st.base_R, st.theta)
@@ -274,7 +274,7 @@ class Simulation:
         thetadot_cmd = cmd.thetadot if cmd is not None else np.zeros(self.chain.n)
         rec = self._record(k, st, pos, R, twist, terms, cmd, thetadot_cmd, ctrl_time)
         rec.extra["min_max_rate"] = r_star
-        if plant.kind == "kinematic":  # the error estimate of the step that led here
+        if isinstance(plant, KinematicPlant):  # the error estimate of the step that led here
             rec.extra["integration_error"] = plant.error_estimate
         for r in recorders:
             r.record(rec)

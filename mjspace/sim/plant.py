@@ -14,6 +14,7 @@ from typing import Protocol
 
 import mujoco
 import numpy as np
+import numpy.typing as npt
 
 from ..errors import ModelError
 from ..model.lie import quat_to_mat, rotation_error
@@ -73,13 +74,13 @@ class PlantInterface(Protocol):
     def reset(
         self,
         theta: np.ndarray,
-        target_pos,
-        target_quat=...,
-        base_pos=...,
-        base_quat=...,
-        thetadot=None,
-        base_twist=None,
-        target_twist=None,
+        target_pos: npt.ArrayLike,
+        target_quat: npt.ArrayLike = (1.0, 0.0, 0.0, 0.0),
+        base_pos: npt.ArrayLike = (0.0, 0.0, 0.0),
+        base_quat: npt.ArrayLike = (1.0, 0.0, 0.0, 0.0),
+        thetadot: npt.ArrayLike | None = None,
+        base_twist: npt.ArrayLike | None = None,
+        target_twist: npt.ArrayLike | None = None,
     ) -> None: ...
     def command(self, thetadot_cmd: np.ndarray) -> None: ...
     def step(self, n: int = 1) -> str | None: ...
@@ -190,13 +191,13 @@ class Plant:
     def reset(
         self,
         theta: np.ndarray,
-        target_pos,
-        target_quat=(1.0, 0.0, 0.0, 0.0),
-        base_pos=(0.0, 0.0, 0.0),
-        base_quat=(1.0, 0.0, 0.0, 0.0),
-        thetadot=None,
-        base_twist=None,
-        target_twist=None,
+        target_pos: npt.ArrayLike,
+        target_quat: npt.ArrayLike = (1.0, 0.0, 0.0, 0.0),
+        base_pos: npt.ArrayLike = (0.0, 0.0, 0.0),
+        base_quat: npt.ArrayLike = (1.0, 0.0, 0.0, 0.0),
+        thetadot: npt.ArrayLike | None = None,
+        base_twist: npt.ArrayLike | None = None,
+        target_twist: npt.ArrayLike | None = None,
     ) -> None:
         """Place the system: base pose, joint angles [rad], target pose; at rest unless the
         joint rates [rad/s] and base and target twists (inertial frame) are given, in which

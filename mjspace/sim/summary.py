@@ -5,15 +5,24 @@ from __future__ import annotations
 import math
 import platform
 from importlib import metadata
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..control.pieces.rate_limit import beyond_limit
 from .validation import checks_passed, validate_trace
 
+if TYPE_CHECKING:
+    from .loop import RunResult, Simulation
+
 __all__ = ["build_summary", "package_versions", "SUMMARY_VERSION"]
 
 SUMMARY_VERSION = 1
+# what a kinematic plant's "welds" and momentum figures are
+CLOSURE_MEANING = (
+    "kinematic plant: closure error, end effector 1 against its grasp frame on the target carried by end effector 0"
+)
+KINEMATIC_MOMENTUM = "MuJoCo's mj_subtreeVel at the kinematic state"
 # The plant's joint rates follow the commands through the servos (lag, overshoot): an actual
 # rate counts as beyond the limit 1 % past it, a figure apart from the commanded count.
 ACTUAL_MARGIN = 0.01
@@ -71,7 +80,7 @@ def _feasibility(r: np.ndarray, limit: float) -> dict | None:
     }
 
 
-def build_summary(result, sim, scenario_dict: dict, wall_setup: float = 0.0) -> dict:
+def build_summary(result: RunResult, sim: Simulation, scenario_dict: dict, wall_setup: float = 0.0) -> dict:
     """The summary of a finished (or stopped) run. `result` is a loop.RunResult."""
     sc = result.scenario
     tr = result.trace.rows
@@ -90,35 +99,15 @@ def build_summary(result, sim, scenario_dict: dict, wall_setup: float = 0.0) -> 
     ctl = a("control_time")[active] if len(active) else np.zeros(0)
     index = sc.controller.index
     m_key = "mw" if index == "mw" else "ms"
-    valid = result.ended == "completed" and not torn and not (result.fault is not None)
     kinematic = result.params.get("kind") == "kinematic"
-    plant = {**result.params, "model_hash": sim.plant.model_hash, "model_path": str(sim.plant.model_path)}
-    if kinematic and "integration_error" in tr:
-        err = a("integration_error")
-        plant["integration_error_rad"] = {"sum": _f(err.sum()), "max": _f(err.max())}
     summary = {
         "summary_version": SUMMARY_VERSION,
         "scenario": sc.name,
         "controller": sc.controller.method,
         "index": index,
-        "ended": result.ended,
-        "valid": valid,
-        "invalid_reason": None
-        if valid
-        else (
-            ("closure lost" if kinematic else "weld torn")
-            if torn
-            else (result.fault.cause if result.fault else result.ended)
-        ),
-        "stopped_at": None
-        if result.ended == "completed"
-        else {
-            "step": result.fault.step if result.fault else result.steps - 1,
-            "time": result.fault.time if result.fault else result.sim_time,
-            "cause": result.fault.cause if result.fault else "interrupted (Ctrl-C or SIGTERM)",
-        },
+        **_outcome(result, torn, kinematic),
         "parameters": scenario_dict,
-        "plant": plant,
+        "plant": _plant(result, sim, tr, kinematic),
         "versions": package_versions(),
         "steps": result.steps,
         "sim_time": _f(result.sim_time),
@@ -145,14 +134,7 @@ def build_summary(result, sim, scenario_dict: dict, wall_setup: float = 0.0) -> 
             "feasibility": _feasibility(a("min_max_rate"), limit),
         },
         "welds": {
-            **(
-                {
-                    "meaning": "kinematic plant: closure error, end effector 1 against its grasp frame on "
-                    "the target carried by end effector 0"
-                }
-                if kinematic
-                else {}
-            ),
+            **({"meaning": CLOSURE_MEANING} if kinematic else {}),
             "max_position_m": _f(weld_p.max()) if len(weld_p) else None,
             "max_rotation_rad": _f(weld_r.max()) if len(weld_r) else None,
             "tear_bound_m": sc.plant.weld_tear_pos,
@@ -163,22 +145,54 @@ def build_summary(result, sim, scenario_dict: dict, wall_setup: float = 0.0) -> 
             "max_abs_P": _f(np.linalg.norm(hp[:, :3], axis=1).max()) if len(hp) else None,
             "max_abs_L": _f(np.linalg.norm(hp[:, 3:], axis=1).max()) if len(hp) else None,
             "L_about": "system centre of mass",
-            **(
-                {"zero_by_construction": True, "source": "MuJoCo's mj_subtreeVel at the kinematic state"}
-                if kinematic
-                else {}
-            ),
+            **({"zero_by_construction": True, "source": KINEMATIC_MOMENTUM} if kinematic else {}),
         },
         "validation": {
             "passed": checks_passed(checks),
             "checks": [{k: (_f(v) if isinstance(v, float) else v) for k, v in c.to_dict().items()} for c in checks],
         },
-        "timing": {
-            "wall_time_s": _f(result.wall_time),
-            "setup_time_s": _f(wall_setup),
-            "real_time_factor": _f(result.sim_time / result.wall_time) if result.wall_time > 0 else None,
-            "control_step_median_us": _f(np.median(ctl) * 1e6) if len(ctl) else None,
-            "control_step_p95_us": _f(np.percentile(ctl, 95) * 1e6) if len(ctl) else None,
-        },
+        "timing": _timing(result, wall_setup, ctl),
     }
     return summary
+
+
+def _plant(result, sim, tr, kinematic: bool) -> dict:
+    """The plant's parameters; a kinematic plant's also its summed and largest step-doubling error."""
+    plant = {**result.params, "model_hash": sim.plant.model_hash, "model_path": str(sim.plant.model_path)}
+    if kinematic and "integration_error" in tr:
+        err = np.asarray(tr["integration_error"], dtype=float)
+        plant["integration_error_rad"] = {"sum": _f(err.sum()), "max": _f(err.max())}
+    return plant
+
+
+def _outcome(result, torn: bool, kinematic: bool = False) -> dict:
+    """ended, valid, invalid_reason and stopped_at of a run (a kinematic plant's torn "weld" is its closure)."""
+    valid = result.ended == "completed" and not torn and not (result.fault is not None)
+    return {
+        "ended": result.ended,
+        "valid": valid,
+        "invalid_reason": None
+        if valid
+        else (
+            ("closure lost" if kinematic else "weld torn")
+            if torn
+            else (result.fault.cause if result.fault else result.ended)
+        ),
+        "stopped_at": None
+        if result.ended == "completed"
+        else {
+            "step": result.fault.step if result.fault else result.steps - 1,
+            "time": result.fault.time if result.fault else result.sim_time,
+            "cause": result.fault.cause if result.fault else "interrupted (Ctrl-C or SIGTERM)",
+        },
+    }
+
+
+def _timing(result, wall_setup: float, ctl: np.ndarray) -> dict:
+    return {
+        "wall_time_s": _f(result.wall_time),
+        "setup_time_s": _f(wall_setup),
+        "real_time_factor": _f(result.sim_time / result.wall_time) if result.wall_time > 0 else None,
+        "control_step_median_us": _f(np.median(ctl) * 1e6) if len(ctl) else None,
+        "control_step_p95_us": _f(np.percentile(ctl, 95) * 1e6) if len(ctl) else None,
+    }
