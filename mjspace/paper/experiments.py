@@ -30,6 +30,7 @@ import numpy as np
 
 from ..recorders import run_folder
 from ..scenario.settings import Scenario
+from ..sim.validation import FAIL, PASS
 from .diagnostics import SEARCH_TIMES, SOURCE_HASH, controller_base_twist, min_max_rate, run_extras, source_hash
 from .readings import (
     KINEMATIC,
@@ -271,8 +272,8 @@ def run_spec(spec: RunSpec, root: str | Path, model_path: str | Path | None = No
                 "scenario": spec.scenario,
                 "controller": dict(spec.overrides).get("controller.method"),
                 "ended": "error",
-                "valid": False,
-                "invalid_reason": f"{type(exc).__name__}: {exc}",
+                "verdict": FAIL,
+                "failed": [f"{type(exc).__name__}: {exc}"],
                 "parameters": scenario_to_dict(sc) if sc is not None else None,
             }
     rec["wall_s"] = time.perf_counter() - t0
@@ -435,8 +436,8 @@ def _dead(s: RunSpec, root: Path, why: str) -> dict:
             "scenario": s.scenario,
             "controller": s.override_dict().get("controller.method"),
             "ended": "error",
-            "valid": False,
-            "invalid_reason": why,
+            "verdict": FAIL,
+            "failed": [why],
         },
     }
 
@@ -445,7 +446,7 @@ def _line(rec: dict) -> str:
     s = rec["summary"] or {}
     w = rec.get("wall_s")
     return (
-        f"{rec['key']:<40} {s.get('ended', '?'):<10} valid={s.get('valid')}"
-        + (f" ({s.get('invalid_reason')})" if not s.get("valid") else "")
+        f"{rec['key']:<40} {s.get('ended', '?'):<10} {s.get('verdict', FAIL)}"
+        + (f" ({'; '.join(s.get('failed') or [])})" if s.get("verdict") != PASS else "")
         + (f"  {w:.1f} s" if w is not None else "")
     )

@@ -35,6 +35,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 from ..recorders import run_folder
+from ..sim.validation import FAIL
 from .claims import RULES, claims_table
 from .experiments import READINGS, Reading, RunSpec, load_trace, plan, run_all
 from .figures import FIGURES, draw_figures
@@ -392,7 +393,7 @@ def load_records(out: str | Path) -> dict:
         rec["summary"] = (
             json.loads(sp.read_text())
             if sp.exists()
-            else {"ended": "error", "valid": False, "invalid_reason": rec.get("error") or "no summary.json"}
+            else {"ended": "error", "verdict": FAIL, "failed": [rec.get("error") or "no summary.json"]}
         )
         records[rec.get("key", d.name)] = rec
     order = {k: i for i, k in enumerate(s.key for s in plan())}
@@ -462,6 +463,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"report: {rerender(args.out)}")
         return 0
     out = args.out or Path("runs") / f"paper-{datetime.now(UTC).strftime('%Y%m%dT%H%M%SZ')}"
+    from ..sim.runner import writable_dir
+
+    try:
+        writable_dir(out)
+    except ConfigError as exc:
+        print(f"mjspace: error: {exc}", file=sys.stderr)
+        return 2
     log = (lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
     try:
         path = reproduce(

@@ -48,20 +48,31 @@ def norm_final(s: Mapping | None, index: str) -> float | None:
     return get(s, "manipulability", index, "final_over_initial")
 
 
+def passed(s: Mapping) -> bool:
+    """The run's verdict (summary.json "verdict": PASS only if completed, welds held, no fault and
+    every validation check passed); summaries written before the verdict existed carry "valid"."""
+    return s.get("verdict") == "PASS" if "verdict" in s else bool(s.get("valid"))
+
+
+def reasons(s: Mapping) -> str:
+    """Why a run did not PASS (summary.json "failed"; older summaries: "invalid_reason")."""
+    return "; ".join(s.get("failed") or []) if "verdict" in s else str(s.get("invalid_reason"))
+
+
 def is_ok(s: Mapping | None) -> bool:
-    """The run completed and is valid."""
-    return s is not None and bool(s) and s.get("ended") == "completed" and bool(s.get("valid"))
+    """The run completed and PASSed."""
+    return s is not None and bool(s) and s.get("ended") == "completed" and passed(s)
 
 
 def why_not(key: str, s: Mapping | None) -> str:
     """'' for a valid completed run; otherwise how it ended and why it is invalid (or 'not run')."""
     if not s:
         return f"{key}: not run"
-    if s.get("ended") == "completed" and s.get("valid"):
+    if is_ok(s):
         return ""
     stop = s.get("stopped_at") or {}
     where = f" at t = {stop['time']:.3f} s" if stop.get("time") is not None else ""
-    return f"{key}: ended {s.get('ended')!r}{where}, invalid ({s.get('invalid_reason')})"
+    return f"{key}: ended {s.get('ended')!r}{where}, invalid ({reasons(s)})"
 
 
 def pct(x: float | None, digits: int = 1) -> str:

@@ -164,7 +164,10 @@ def _check_value(v: Any, field: str, spec: Spec, source: str) -> Any:
                     f"element {i}: expected a number, got {_given(item)}{_where(source)}",
                     spec.valid(name),
                 )
-            out.append(_float(item, field, spec, source))
+            x = _float(item, field, spec, source)
+            if spec.lo is not None and spec.hi is not None and not spec.lo <= x <= spec.hi:
+                raise ConfigError(field, f"element {i}: {x!r} is out of range{_where(source)}", spec.valid(name))
+            out.append(x)
         return (out[0], out[1], out[2])
     if spec.kind == "names":
         return _names(v, field, spec, source)

@@ -13,6 +13,7 @@ from ..scenario.settings import Scenario
 from ..scenario.trajectories import make_reference
 from .kinematic_plant import KinematicPlant
 from .loop import Simulation
+from .modelcheck import check_plant
 from .plant import DEFAULT_MODEL, Plant, PlantInterface
 
 __all__ = ["build_simulation", "build_plant"]
@@ -20,11 +21,15 @@ __all__ = ["build_simulation", "build_plant"]
 
 def build_plant(scenario: Scenario, robot: Robot, model_path: str | Path = DEFAULT_MODEL) -> PlantInterface:
     """The plant the scenario's [plant] table asks for: MuJoCo (default) or the kinematic plant,
-    whose step defaults to the control period."""
+    whose step defaults to the control period. ModelError if the MJCF is not `robot`'s."""
     p = scenario.plant
     if p.kind == "kinematic":
-        return KinematicPlant(robot, model_path, timestep=p.timestep or scenario.controller.control_period)
-    return Plant(robot, model_path, p.integrator, p.timestep, p.servo_time_constant)
+        kin = KinematicPlant(robot, model_path, timestep=p.timestep or scenario.controller.control_period)
+        check_plant(kin.mujoco, robot)  # one robot per run: the MJCF its logs draw is the model's robot
+        return kin
+    plant = Plant(robot, model_path, p.integrator, p.timestep, p.servo_time_constant)
+    check_plant(plant, robot)  # one robot per run: the plant's MJCF is the model's robot
+    return plant
 
 
 def build_simulation(
@@ -33,7 +38,8 @@ def build_simulation(
     """The Simulation `scenario` describes, on the MJCF at `model_path` of `robot` (default: the paper's).
 
     Raises ConfigError for settings the parts reject, ModelError for a model file that does
-    not match the robot, UnreachableError when the reference starts out of reach.
+    not match the robot (any quantity modelcheck.compare_plant lists), UnreachableError when the
+    reference starts out of reach.
     """
     sc = scenario
     robot = paper_robot() if robot is None else robot

@@ -64,9 +64,10 @@ class KinematicPlant:
     integrator_name = INTEGRATOR
 
     def __init__(self, robot: Robot, model_path: str | Path = DEFAULT_MODEL, timestep: float = 0.01):
-        self._mj = Plant(robot, model_path)  # names, logs and the scene only; never stepped
-        self.model, self.data = self._mj.model, self._mj.data
-        self.model_path = self._mj.model_path
+        # the MuJoCo model of the same robot: names, logs and the scene only; never stepped
+        self.mujoco = Plant(robot, model_path)
+        self.model, self.data = self.mujoco.model, self.mujoco.data
+        self.model_path = self.mujoco.model_path
         self.robot = robot
         self.chain = ChainModel(robot)
         self.momentum_model = MomentumModel(self.chain, include_target=True)
@@ -81,7 +82,7 @@ class KinematicPlant:
 
     @property
     def model_hash(self) -> str:
-        return self._mj.model_hash
+        return self.mujoco.model_hash
 
     # ------------------------------------------------------------------ the model in the base frame
     def _base_frame(self, theta: np.ndarray, u: np.ndarray):
@@ -159,7 +160,7 @@ class KinematicPlant:
         self.target_pos, self.target_R = tp, tR
         self.target_twist = np.concatenate([e0[:3] + np.cross(e0[3:], tp - kin.ee_p[0, 0]), e0[3:]])
         self.base_quat, self.target_quat = mat_to_quat(R), mat_to_quat(tR)
-        p, d = self._mj, self.data
+        p, d = self.mujoco, self.data
         d.time = self.time
         d.qpos[p.base_qpos : p.base_qpos + 3] = r
         d.qpos[p.base_qpos + 3 : p.base_qpos + 7] = self.base_quat
@@ -191,7 +192,7 @@ class KinematicPlant:
     def momentum(self) -> tuple[np.ndarray, np.ndarray]:
         """MuJoCo's total [P; L] (L about the centre of mass) at the kinematic state, and that centre [m]:
         an independent evaluation of what is zero by construction."""
-        return self._mj.momentum()
+        return self.mujoco.momentum()
 
     def weld_violation(self) -> tuple[float, float]:
         """Closure error: end effector k >= 1 against its grasp frame on the target carried by end

@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..control.pieces.rate_limit import beyond_limit
-from .validation import checks_passed, validate_trace
+from .validation import checks_passed, validate_trace, verdict
 
 if TYPE_CHECKING:
     from .loop import RunResult, Simulation
@@ -105,7 +105,7 @@ def build_summary(result: RunResult, sim: Simulation, scenario_dict: dict, wall_
         "scenario": sc.name,
         "controller": sc.controller.method,
         "index": index,
-        **_outcome(result, torn, kinematic),
+        **_outcome(result, torn, checks),
         "parameters": scenario_dict,
         "plant": _plant(result, sim, tr, kinematic),
         "versions": package_versions(),
@@ -149,7 +149,7 @@ def build_summary(result: RunResult, sim: Simulation, scenario_dict: dict, wall_
         },
         "validation": {
             "passed": checks_passed(checks),
-            "checks": [{k: (_f(v) if isinstance(v, float) else v) for k, v in c.to_dict().items()} for c in checks],
+            "checks": [c.to_dict() for c in checks],
         },
         "timing": _timing(result, wall_setup, ctl),
     }
@@ -165,19 +165,14 @@ def _plant(result, sim, tr, kinematic: bool) -> dict:
     return plant
 
 
-def _outcome(result, torn: bool, kinematic: bool = False) -> dict:
-    """ended, valid, invalid_reason and stopped_at of a run (a kinematic plant's torn "weld" is its closure)."""
-    valid = result.ended == "completed" and not torn and not (result.fault is not None)
+def _outcome(result, torn: bool, checks: list) -> dict:
+    """ended, the verdict (PASS only if completed, welds held, no fault and every validation check
+    passed) with every reason it failed, and stopped_at of a run."""
+    word, failed = verdict(result.ended, torn, result.fault.cause if result.fault else None, checks)
     return {
         "ended": result.ended,
-        "valid": valid,
-        "invalid_reason": None
-        if valid
-        else (
-            ("closure lost" if kinematic else "weld torn")
-            if torn
-            else (result.fault.cause if result.fault else result.ended)
-        ),
+        "verdict": word,
+        "failed": failed,
         "stopped_at": None
         if result.ended == "completed"
         else {

@@ -75,9 +75,24 @@ def test_failed_and_missing_runs_are_reported_not_hidden():
     assert "FAIL: weld violation" in {r["run"]: r for r in runs_table(s)}["baseline-circle-qp"]["validation"]
 
 
+def test_a_verdict_summary_reads_like_a_valid_one():
+    """summary.json now carries "verdict"/"failed"; the report reads them as it read "valid"/"invalid_reason"."""
+    old = _paper_like()
+    new = _paper_like()
+    old["baseline-sine-gp"] = _summary("sine", "gp", ended="fault", valid=False, reason="weld torn", err=0.2)
+    new["baseline-sine-gp"] = {k: v for k, v in old["baseline-sine-gp"].items() if k not in ("valid", "invalid_reason")}
+    new["baseline-sine-gp"].update(verdict="FAIL", failed=["weld torn"])
+    for k in new:
+        if k != "baseline-sine-gp":
+            new[k] = {kk: vv for kk, vv in new[k].items() if kk not in ("valid", "invalid_reason")}
+            new[k].update(verdict="PASS", failed=[])
+    assert claims_table(new) == claims_table(old)
+    assert runs_table(new) == runs_table(old)
+
+
 def test_runs_that_stopped_early_are_compared_over_the_common_window():
     s = _paper_like()
-    s["baseline-circle-qp"].update(ended="fault", valid=False, invalid_reason="weld torn",
+    s["baseline-circle-qp"].update(ended="fault", verdict="FAIL", failed=["weld torn"],
                                    stopped_at={"step": 100, "time": 1.0, "cause": "weld torn"})
     t_long, t_short = np.linspace(0, 10, 1001), np.linspace(0, 1, 101)
     traces = {"baseline-circle-pi": {"time": t_long, "ms": np.where(t_long <= 1, 2.0, 0.2)},
@@ -233,8 +248,8 @@ def test_run_spec_reports_a_fault_and_an_exception(tmp_path):
     # A weld tear bound no weld can meet: the run stops at once on a fault.
     torn = run_spec(RunSpec("torn", "circle", (("trajectory.duration", 0.05), ("controller.method", "pi"),
                                                ("plant.weld_tear_pos", 1e-15))), tmp_path)
-    assert torn["summary"]["ended"] == "fault" and torn["summary"]["valid"] is False
-    assert "weld" in torn["summary"]["invalid_reason"]
+    assert torn["summary"]["ended"] == "fault" and torn["summary"]["verdict"] == "FAIL"
+    assert any("weld" in f for f in torn["summary"]["failed"])
     bad = run_spec(RunSpec("bad", "circle", (("controller.method", "nope"),)), tmp_path)
     assert bad["summary"]["ended"] == "error" and bad["error"]
     settings = {"quick": True, "jobs": 1, "wall_s": 1.0, "durations": {}, "alphas": [], "argv": []}

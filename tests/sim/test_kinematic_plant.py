@@ -19,7 +19,7 @@ from mjspace.scenario.toml_io import load_scenario, with_overrides
 from mjspace.sim.kinematic_plant import KinematicPlant
 from mjspace.sim.plant import Plant
 from mjspace.sim.runner import execute
-from mjspace.sim.validation import NOT_APPLICABLE, Budgets, checks_passed, validate_trace
+from mjspace.sim.validation import NOT_APPLICABLE, checks_passed, validate_trace
 
 ROBOT = paper_robot()
 CHAIN = ChainModel(ROBOT)
@@ -127,7 +127,7 @@ def _kin(name, **over):
 def test_validate_says_not_applicable_and_the_integration_check_can_fail(tmp_path, capsys):
     out = execute(_kin("self_motion", **{"trajectory.duration": 0.2}), tmp_path / "run", mcap=True, rerun=False)
     s = out.summary
-    assert s["valid"] and s["validation"]["passed"]
+    assert s["verdict"] == "PASS" and s["validation"]["passed"]
     assert s["plant"]["kind"] == "kinematic" and s["momentum"]["zero_by_construction"]
     checks = validate_trace(out.result.trace.rows)
     na = [c for c in checks if c.passed is None]
@@ -135,13 +135,15 @@ def test_validate_says_not_applicable_and_the_integration_check_can_fail(tmp_pat
     assert all(c.verdict == "n/a" for c in na)
     judged = [c for c in checks if c.passed is not None]
     assert [c.name for c in judged] == ["base attitude integration error (step doubling, summed)"]
-    assert not checks_passed(validate_trace(out.result.trace.rows, Budgets(integration=1e-30)))
+    rows = dict(out.result.trace.rows)
+    rows["integration_error"] = [1e-6] * len(rows["time"])  # an integration far off its budget fails
+    assert not checks_passed(validate_trace(rows))
     assert cli_main(["validate", str(tmp_path / "run")]) == 0
     text = capsys.readouterr().out
-    assert NOT_APPLICABLE in text and "pass" in text
+    assert NOT_APPLICABLE in text and "verdict: PASS" in text
     assert cli_main(["validate", str(tmp_path / "run"), "--json"]) == 0
     js = json.loads(capsys.readouterr().out)
-    assert js["passed"] and any(c["passed"] is None and c["note"] == NOT_APPLICABLE for c in js["checks"])
+    assert js["verdict"] == "PASS" and any(c["passed"] is None and c["note"] == NOT_APPLICABLE for c in js["checks"])
     assert cli_main(["inspect", str(tmp_path / "run" / "run.mcap")]) == 0  # the log reads back
     assert "/mjspace/state" in capsys.readouterr().out
 
