@@ -327,6 +327,32 @@ def fig_base_twist(
 # the report
 # ======================================================================================
 
+
+def fig_settings(summaries: Mapping, traces: Mapping, path: Path) -> Path:
+    """m^s/m^s(0) of pi, gp, qp on the circle and the sine: closed loop solid, kinematic plant dashed."""
+    plt = _plt()
+    fig, axs = plt.subplots(1, 2, figsize=(12, 4.2))
+    for ax, sc in zip(axs, ("circle", "sine")):
+        for i, m in enumerate(METHODS):
+            for reading, style in (("baseline", "-"), ("kinematic", "--")):
+                key = run_key(reading, sc, m)
+                tr, s = traces.get(key), summaries.get(key)
+                if tr is None:
+                    _note_missing(ax, key, s)
+                    continue
+                label = f"{METHOD_NAMES[m]}, {'closed loop' if reading == 'baseline' else 'kinematic'}" + tag(s)
+                ax.plot(tr["time"], tr["ms"] / tr["ms"][0], style, color=f"C{i}", lw=1.2, label=label)
+                _stop_marker(ax, s, tr)
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel("m^s / m^s(0)")
+        ax.set_title(sc, fontsize=9)
+        _legend(ax, fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 FIGURES = {
     "fig3": ("fig3_stretch.png", "Fig. 3: manipulability as the arms stretch (analytical model)"),
     "fig4": ("fig4_self_motion.png", "Fig. 4: self-motion"),
@@ -338,6 +364,7 @@ FIGURES = {
     "feasibility": ("feasibility.png", "Is the task feasible at 0.5 rad/s? (linear program along each run's path)"),
     "ablation": ("ablation_manipulability.png", "Ablation: normalized index per reading"),
     "base_twist": ("base_twist_no_target.png", "Predicted base twist: the no-target reading"),
+    "settings": ("settings_ms.png", "Closed loop (solid) and kinematic plant (dashed): normalized m^s"),
 }
 
 
@@ -367,6 +394,7 @@ def draw_figures(
         "feasibility": lambda p: fig_feasibility(summaries, traces, p),
         "ablation": lambda p: fig_ablation(summaries, traces, p, readings),
         "base_twist": lambda p: fig_base_twist(summaries, traces, extras, p),
+        "settings": lambda p: fig_settings(summaries, traces, p),
     }
     for name, fn in jobs.items():
         p = fig_dir / FIGURES[name][0]

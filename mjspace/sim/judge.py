@@ -15,7 +15,7 @@ import numpy as np
 
 from ..model.kinematics import ChainModel
 from ..model.momentum import MomentumModel, base_twist_from_joint_rates
-from .plant import Plant, PlantState
+from .plant import Plant, PlantInterface, PlantState
 
 __all__ = ["Judge", "JudgeFigures", "FIGURE_KEYS"]
 
@@ -76,7 +76,7 @@ class Judge:
             pred_ctl = base_twist_from_joint_rates(mm, st.thetadot[None])[0]
         return h, pred, scale, pred_ctl
 
-    def figures(self, plant: Plant) -> JudgeFigures:
+    def figures(self, plant: PlantInterface) -> JudgeFigures:
         """Every validation figure at the plant's current state (its derived quantities up to date)."""
         st = plant.state()
         h_plant, _ = plant.momentum()

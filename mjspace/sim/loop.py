@@ -31,7 +31,8 @@ from ..robot.description import Robot
 from ..scenario.settings import Scenario
 from ..scenario.trajectories import Reference
 from .judge import Judge
-from .plant import Plant
+from .kinematic_plant import KinematicPlant
+from .plant import PlantInterface
 from .trace import Trace
 
 __all__ = ["Simulation", "Trace", "RunResult", "sigterm_interrupts", "Terminated"]
@@ -48,7 +49,7 @@ class RunResult:
     wall_time: float
     sim_time: float
     steps: int
-    plant: Plant
+    plant: PlantInterface
     params: dict
 
 
@@ -87,7 +88,7 @@ class Simulation:
         self,
         scenario: Scenario,
         robot: Robot,
-        plant: Plant,
+        plant: PlantInterface,
         task: TaskModel,
         controller: Controller,
         reference: Reference,
@@ -102,7 +103,7 @@ class Simulation:
         self.controller = controller
         self.reference = reference
         self.theta0, self.grasp_residual = np.asarray(theta0, dtype=float), float(grasp_residual)
-        dt = float(plant.model.opt.timestep)
+        dt = plant.timestep
         ratio = sc.controller.control_period / dt
         self.substeps = int(round(ratio))
         if self.substeps < 1 or abs(ratio - self.substeps) > 1e-9:
@@ -203,13 +204,14 @@ class Simulation:
             steps=len(trace),
             plant=plant,
             params={
+                "kind": plant.kind,
                 "substeps": self.substeps,
                 "timestep": plant.timestep,
-                "physics_steps": plant.steps_taken,
-                "refined_periods": plant.refined_periods,
-                "max_refinement": plant.max_refinement,
+                "physics_steps": getattr(plant, "steps_taken", None),
+                "refined_periods": getattr(plant, "refined_periods", None),
+                "max_refinement": getattr(plant, "max_refinement", None),
                 "log_every": log_every,
-                "integrator": _integrator_name(plant),
+                "integrator": plant.integrator_name,
                 "grasp_residual": self.grasp_residual,
                 "theta0": self.theta0.tolist(),
             },
@@ -241,6 +243,8 @@ class Simulation:
         thetadot_cmd = cmd.thetadot if cmd is not None else np.zeros(self.chain.n)
         rec = self._record(k, st, pos, R, twist, terms, cmd, thetadot_cmd, ctrl_time)
         rec.extra["min_max_rate"] = r_star
+        if isinstance(plant, KinematicPlant):  # the error estimate of the step that led here
+            rec.extra["integration_error"] = plant.error_estimate
         self._trace(trace, rec, cmd)
         cause = self._fault(st, thetadot_cmd, rec, sc.plant.weld_tear_pos, sc.plant.weld_tear_rot)
         if log or last or cause:
@@ -350,6 +354,8 @@ class Simulation:
             iterations=rec.solver_iterations,
             active=cmd is not None,
         )
+        if "integration_error" in rec.extra:  # kinematic plant: the row validation recognises it by
+            trace.add(integration_error=rec.extra["integration_error"])
 
     def _fault(self, st, thetadot_cmd, rec, tear_p, tear_r) -> str | None:
         vecs = {
@@ -367,10 +373,12 @@ class Simulation:
         if np.max(np.abs(st.thetadot)) > DIVERGENCE_RATE:
             return f"simulation diverging: |thetadot| = {np.max(np.abs(st.thetadot)):.3g} rad/s > {DIVERGENCE_RATE}"
         if rec.weld_err_pos > tear_p or rec.weld_err_rot > tear_r:
-            return (
-                f"weld torn: violation {rec.weld_err_pos:.3g} m / {rec.weld_err_rot:.3g} rad beyond "
-                f"{tear_p} m / {tear_r} rad"
+            what = (
+                "closure lost: end effectors disagree on the target by"
+                if self.plant.kind == "kinematic"
+                else "weld torn: violation"
             )
+            return f"{what} {rec.weld_err_pos:.3g} m / {rec.weld_err_rot:.3g} rad beyond {tear_p} m / {tear_r} rad"
         pl = self.scenario.plant
         if rec.track_err_pos > pl.abort_tracking_error:
             return (
@@ -391,12 +399,6 @@ class Simulation:
 def _angle(R: np.ndarray) -> float:
     """Rotation angle of R [rad] (|lie.so3_log(R)|, by the short-stack route)."""
     return float(np.linalg.norm(rotation_vectors(R[None])[0]))
-
-
-def _integrator_name(plant: Plant) -> str:
-    import mujoco
-
-    return mujoco.mjtIntegrator(plant.model.opt.integrator).name.replace("mjINT_", "")
 
 
 _LAST_PROGRESS = 0  # length of the last progress line written in place (a tty)

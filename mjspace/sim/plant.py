@@ -17,6 +17,7 @@ import hashlib
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Protocol
 
 import mujoco
 import numpy as np
@@ -27,9 +28,9 @@ from ..model.evaluator import rotation_vectors
 from ..model.lie import quat_to_mat
 from ..robot.description import Robot
 from ..scenario.names import INTEGRATORS as INTEGRATOR_NAMES
-from .mjcf import MJCF_DIR, ROBOT_FILE, SCENE_FILE
+from .mjcf import MJCF_DIR, ROBOT_FILE, SCENE_FILE, PlantSettings
 
-__all__ = ["Plant", "PlantState", "DEFAULT_MODEL"]
+__all__ = ["Plant", "PlantInterface", "PlantState", "DEFAULT_MODEL"]
 
 DEFAULT_MODEL = MJCF_DIR / SCENE_FILE
 # MuJoCo's integrator names (one list, in scenario_io) -> enum values
@@ -60,8 +61,52 @@ class PlantState:
     target_R: np.ndarray
 
 
+class PlantInterface(Protocol):
+    """What the loop, the recorders and the run folder use of a plant (MuJoCo or kinematic).
+
+    `model`/`data`: a MuJoCo model of the robot and its data at the current state (the logs'
+    scene and body poses); `timestep` [s]: the plant's step, of which the control period is a
+    whole multiple; `kind`: "mujoco" | "kinematic".
+    """
+
+    kind: str
+    model: mujoco.MjModel
+    data: mujoco.MjData
+    model_path: Path
+
+    @property
+    def timestep(self) -> float: ...
+    @property
+    def integrator_name(self) -> str: ...
+    @property
+    def model_hash(self) -> str: ...
+    def reset(
+        self,
+        theta: np.ndarray,
+        target_pos: npt.ArrayLike,
+        target_quat: npt.ArrayLike = (1.0, 0.0, 0.0, 0.0),
+        base_pos: npt.ArrayLike = (0.0, 0.0, 0.0),
+        base_quat: npt.ArrayLike = (1.0, 0.0, 0.0, 0.0),
+        thetadot: npt.ArrayLike | None = None,
+        base_twist: npt.ArrayLike | None = None,
+        target_twist: npt.ArrayLike | None = None,
+    ) -> None: ...
+    def command(self, thetadot_cmd: np.ndarray) -> None: ...
+    def step(self, n: int = 1) -> str | None: ...
+    def state(self) -> PlantState: ...
+    def momentum(self) -> tuple[np.ndarray, np.ndarray]: ...
+    def weld_violation(self) -> tuple[float, float]: ...
+
+
 class Plant:
-    """A MuJoCo simulation of the robot in `robot`, checked for every name the code needs."""
+    """A MuJoCo simulation of the robot in `robot`, checked for every name the code needs.
+
+    servo_time_constant [s]: when given, every joint-rate servo's gain (and its damping bias)
+    is scaled by tau_MJCF / servo_time_constant, tau_MJCF = the generated MJCF's 10 ms
+    (kv_j = I_j / tau, mjspace.mjcf.servo_gains).
+    """
+
+    kind = "mujoco"
 
     def __init__(
         self,
@@ -69,6 +114,7 @@ class Plant:
         model_path: str | Path = DEFAULT_MODEL,
         integrator: str | None = None,
         timestep: float | None = None,
+        servo_time_constant: float | None = None,
     ):
         model_path = Path(model_path)
         if not model_path.exists():
@@ -94,6 +140,14 @@ class Plant:
         self.refined_periods = 0  # step() calls that refined the step
         self.max_refinement = 1
         self.refine_after_jumps = True  # False: every step at the model's timestep
+        if servo_time_constant is not None:
+            scale = PlantSettings().servo_time_constant / servo_time_constant
+            m.actuator_gainprm[self.actuators, 0] *= scale
+            m.actuator_biasprm[self.actuators, 2] *= scale
+
+    @property
+    def integrator_name(self) -> str:
+        return mujoco.mjtIntegrator(self.model.opt.integrator).name.replace("mjINT_", "")
 
     # ------------------------------------------------------------------ names
     def _id(self, kind: mujoco.mjtObj, name: str, what: str) -> int:

@@ -30,7 +30,20 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["Budgets", "Check", "CHECKS", "validate_trace", "format_checks", "verdict", "BUDGETS_FILE", "PASS", "FAIL"]
+__all__ = [
+    "Budgets",
+    "Check",
+    "CHECKS",
+    "validate_trace",
+    "format_checks",
+    "verdict",
+    "BUDGETS_FILE",
+    "PASS",
+    "FAIL",
+    "NOT_APPLICABLE",
+    "INTEGRATION_BUDGET",
+    "checks_passed",
+]
 
 PASS, FAIL = "PASS", "FAIL"
 BUDGETS_FILE = Path(__file__).resolve().parent / "budgets.json"
@@ -78,9 +91,14 @@ class Check:
     value: float
     budget: float
     unit: str
-    passed: bool
+    passed: bool | None  # None: not applicable (see `note`)
     step: int  # control step of the worst value (-1: no data)
     time: float  # [s] simulation time of that step (NaN: no data)
+    note: str = ""
+
+    @property
+    def verdict(self) -> str:
+        return "n/a" if self.passed is None else (PASS if self.passed else FAIL)
 
     @property
     def where(self) -> str:
@@ -172,6 +190,46 @@ def _worst(x: np.ndarray) -> tuple[float, int]:
     return float(x[i]), i
 
 
+NOT_APPLICABLE = "not applicable: kinematic plant, momentum zero by construction"
+INTEGRATION_BUDGET = 1e-8  # [rad] kinematic plant: summed step-doubling estimate of the base-attitude error
+
+
+def checks_passed(checks: list[Check]) -> bool:
+    """Every applicable check passed (and there is at least one)."""
+    judged = [c for c in checks if c.passed is not None]
+    return bool(judged) and all(c.passed for c in judged)
+
+
+def _kinematic_checks(r: Mapping[str, np.ndarray], budgets: Budgets) -> list[Check]:
+    """A kinematic-plant run: momentum, model-vs-plant and base twist hold by construction, there are
+    no welds; what can fail is the integration (summed step-doubling estimate)."""
+    err = np.asarray(r["integration_error"], dtype=float)
+    total = float(np.sum(err))
+    _, i = _worst(err)
+    t = r.get("time", np.zeros(0))
+    checks = []
+    for key, name, unit, _, _ in CHECKS:
+        note = (
+            NOT_APPLICABLE
+            if key not in ("weld_pos", "weld_rot")
+            else ("not applicable: kinematic plant, no welds (closure error in the summary)")
+        )
+        checks.append(Check(key, name, math.nan, float(getattr(budgets, key)), unit, None, -1, math.nan, note))
+    checks.append(
+        Check(
+            "integration",
+            "base attitude integration error (step doubling, summed)",
+            total,
+            INTEGRATION_BUDGET,
+            "rad",
+            bool(total <= INTEGRATION_BUDGET),
+            i,
+            float(t[i]) if 0 <= i < len(t) else math.nan,
+        )
+    )
+    return checks
+
+
 def validate_trace(rows: Mapping[str, np.ndarray | list], budgets: Budgets | None = None) -> list[Check]:
     """Pass/fail checks from a run's per-step arrays (Trace.rows, a timeseries.npz, a replayed log).
 
@@ -180,6 +238,8 @@ def validate_trace(rows: Mapping[str, np.ndarray | list], budgets: Budgets | Non
     """
     budgets = Budgets() if budgets is None else budgets
     r = {k: np.asarray(v, dtype=float) for k, v in rows.items() if k != "status"}
+    if "integration_error" in r:  # the kinematic plant's row
+        return _kinematic_checks(r, budgets)
     t = r.get("time", np.zeros(0))
     checks = []
     for key, name, unit, figure, needs in CHECKS:
@@ -206,7 +266,7 @@ def verdict(ended: str, torn: bool, fault: str | None, checks: list[Check]) -> t
         failed.append(f"fault: {fault}")
     if not checks:
         failed.append("no validation checks (no steps recorded)")
-    failed += [c.describe() for c in checks if not c.passed]
+    failed += [c.describe() for c in checks if c.passed is False]
     return (PASS if not failed else FAIL), failed
 
 
@@ -214,7 +274,7 @@ def format_checks(checks: list[Check]) -> str:
     w = max([len(c.name) for c in checks] + [5])
     lines = [f"{'check':<{w}}  {'value':>11}  {'budget':>9}  unit     verdict  worst at"]
     for c in checks:
-        lines.append(
-            f"{c.name:<{w}}  {c.value:11.3e}  {c.budget:9.1e}  {c.unit:<7}  {PASS if c.passed else FAIL:<7}  {c.where}"
-        )
+        value = f"{c.value:11.3e}" if c.passed is not None else f"{'-':>11}"
+        where = c.note if c.passed is None else c.where
+        lines.append(f"{c.name:<{w}}  {value}  {c.budget:9.1e}  {c.unit:<7}  {c.verdict:<7}  {where}")
     return "\n".join(lines)
