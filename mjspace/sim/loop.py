@@ -321,7 +321,10 @@ class Simulation:
 
     @staticmethod
     def _trace(trace: Trace, rec: StepRecord, cmd) -> None:
+        # kinematic plant: the row validation recognises it by (one row, one add: the trace's columns are fixed)
+        extra = {"integration_error": rec.extra["integration_error"]} if "integration_error" in rec.extra else {}
         trace.add(
+            **extra,
             time=rec.time,
             qpos=rec.qpos,
             qvel=rec.qvel,
@@ -354,8 +357,6 @@ class Simulation:
             iterations=rec.solver_iterations,
             active=cmd is not None,
         )
-        if "integration_error" in rec.extra:  # kinematic plant: the row validation recognises it by
-            trace.add(integration_error=rec.extra["integration_error"])
 
     def _fault(self, st, thetadot_cmd, rec, tear_p, tear_r) -> str | None:
         vecs = {
