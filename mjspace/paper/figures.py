@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -26,6 +27,14 @@ def _plt():
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def _save(plt: Any, fig: Any, path: Path) -> Path:
+    """Lay out, write `path` as a 110-dpi PNG, close the figure; returns `path`."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def _legend(ax, **kw):
@@ -105,10 +114,7 @@ def fig3(sweep: Mapping | None, path: Path) -> Path:
         b.set_ylabel("normalized by the maximum")
         b.set_title("(b) normalized manipulability as the arms stretch", fontsize=9)
         _legend(b, fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def fig4(s: Mapping | None, tr: Mapping | None, key: str, path: Path) -> Path:
@@ -137,10 +143,7 @@ def fig4(s: Mapping | None, tr: Mapping | None, key: str, path: Path) -> Path:
             ax.set_xlabel("t [s]")
             _stop_marker(ax, s, tr)
     fig.suptitle("Fig. 4: self-motion, target held at [2.5, 0, 0] m", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def fig5(summaries: Mapping, traces: Mapping, path: Path) -> Path:
@@ -158,10 +161,7 @@ def fig5(summaries: Mapping, traces: Mapping, path: Path) -> Path:
     ax.set_ylabel("m^s / m^s(0)")
     ax.set_title("Fig. 5: circle, QP, different alpha", fontsize=10)
     _legend(ax, fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def fig_paths(
@@ -198,10 +198,7 @@ def fig_paths(
     for ax in axs:
         _legend(ax, fontsize=7)
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def fig_rates(
@@ -227,10 +224,7 @@ def fig_rates(
         _stop_marker(ax, s, tr)
     axs[0].set_ylabel("commanded joint rate [rad/s] (symlog)")
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def fig_feasibility(summaries: Mapping, traces: Mapping, path: Path, reading: str = "baseline") -> Path:
@@ -250,10 +244,7 @@ def fig_feasibility(summaries: Mapping, traces: Mapping, path: Path, reading: st
         ax.set_title(f"{sc}: min over thetadot of max |thetadot_i| s.t. the task equality", fontsize=9)
         _legend(ax, fontsize=7)
     axs[0].set_ylabel("[rad/s]")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def fig_ablation(summaries: Mapping, traces: Mapping, path: Path, readings: tuple[Reading, ...] = READINGS) -> Path:
@@ -278,10 +269,7 @@ def fig_ablation(summaries: Mapping, traces: Mapping, path: Path, readings: tupl
         ax.set_title(f"{sc}: {'m^w' if idx == 'mw' else 'm^s'} / initial (solid qp, dotted pi)", fontsize=9)
         ax.set_xlabel("t [s]")
         _legend(ax, fontsize=6)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def fig_base_twist(
@@ -317,10 +305,7 @@ def fig_base_twist(
     axs[2].set_title("|predicted - plant| / peak |plant| (base twist)", fontsize=9)
     axs[2].set_xlabel("t [s]")
     _legend(axs[2], fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 # ======================================================================================
@@ -347,10 +332,7 @@ def fig_settings(summaries: Mapping, traces: Mapping, path: Path) -> Path:
         ax.set_ylabel("m^s / m^s(0)")
         ax.set_title(sc, fontsize=9)
         _legend(ax, fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 FIGURES = {
