@@ -34,6 +34,14 @@ def _scenario_help() -> str:
     return ", ".join(scenario_names())
 
 
+_PASS_THROUGH = {
+    "bench": "control-step and closed-loop benchmarks",
+    "paper": "reproduce the paper's experiments into a report",
+    "sweep": "run a sweep file on a process pool or Ray; `sweep report DIR` draws it",
+    "budgets": "measure the validation budgets on the packaged scenarios; --write stores them",
+}
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="mjspace", description="Cooperative manipulation by free-floating multi-arm space robots.")
     p.add_argument("--debug", action="store_true", help="show tracebacks")
@@ -71,6 +79,13 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-mcap", action="store_true", help="do not write run.mcap")
     r.add_argument("--no-rerun", action="store_true", help="do not write run.rrd")
     r.add_argument(
+        "--log-every",
+        type=_positive_int,
+        default=1,
+        metavar="N",
+        help="the logs keep every N-th control step (default 1: all); timeseries.npz keeps every step",
+    )
+    r.add_argument(
         "--model",
         type=Path,
         default=None,
@@ -92,21 +107,8 @@ def build_parser() -> argparse.ArgumentParser:
     i = sub.add_parser("inspect", help="channels, counts, duration and summary of a run folder or .mcap")
     i.add_argument("path", type=Path)
 
-    b = sub.add_parser("bench", help="control-step and closed-loop benchmarks", add_help=False)
-    b.add_argument("rest", nargs=argparse.REMAINDER)
-
-    pa = sub.add_parser("paper", help="reproduce the paper's experiments into a report", add_help=False)
-    pa.add_argument("rest", nargs=argparse.REMAINDER)
-
-    sw = sub.add_parser(
-        "sweep", help="run a sweep file on a process pool or Ray; `sweep report DIR` draws it", add_help=False
-    )
-    sw.add_argument("rest", nargs=argparse.REMAINDER)
-
-    bu = sub.add_parser(
-        "budgets", help="measure the validation budgets on the packaged scenarios; --write stores them", add_help=False
-    )
-    bu.add_argument("rest", nargs=argparse.REMAINDER)
+    for name, text in _PASS_THROUGH.items():  # each parses its own arguments (its --help too)
+        sub.add_parser(name, help=text, add_help=False).add_argument("rest", nargs=argparse.REMAINDER)
     return p
 
 
@@ -117,3 +119,14 @@ def parse_value(text: str) -> Any:
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         return text  # a bare word: a string
+
+
+def _positive_int(text: str) -> int:
+    """argparse type: an integer >= 1 (argparse turns the error into exit status 2)."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number of control steps >= 1, got {text!r}") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number of control steps >= 1, got {n}")
+    return n

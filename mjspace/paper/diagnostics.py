@@ -11,7 +11,9 @@ from ..model.feasibility import LP_RTOL
 from ..sim.loop import Simulation
 from ..sweep.point import code_version
 
-__all__ = ["controller_base_twist", "min_max_rate", "run_extras"]
+SEARCH_TIMES = (2.0, 5.0, 10.0, 20.0)  # [s] where the 76.76 % search reads m^w/m^w(0) along a run
+
+__all__ = ["SEARCH_TIMES", "controller_base_twist", "min_max_rate", "run_extras"]
 
 
 def controller_base_twist(sim: Simulation, rows: dict) -> np.ndarray:
@@ -118,4 +120,10 @@ def run_extras(sim: Simulation, rows: dict, summary: dict | None) -> dict:
         "over_limit_fraction": float(over.mean()) if n_act else None,
         "index_trend_end_per_s": _trend(t, m),
         "theta0_norm": float(np.linalg.norm(sim.theta0)),
+        # the index m/m(0) at SEARCH_TIMES along the run (the 76.76 % search reads self-motion's)
+        "index_at": {
+            f"{T:g}": float(m[np.searchsorted(t, T - 1e-9)] / m[0])
+            for T in SEARCH_TIMES
+            if len(t) and m[0] and t[-1] >= T - 1e-9
+        },
     }

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -26,6 +27,14 @@ def _plt():
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def _save(plt: Any, fig: Any, path: Path) -> Path:
+    """Lay out, write `path` as a 110-dpi PNG, close the figure; returns `path`."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def _legend(ax, **kw):
@@ -105,10 +114,7 @@ def fig3(sweep: Mapping | None, path: Path) -> Path:
         b.set_ylabel("normalized by the maximum")
         b.set_title("(b) normalized manipulability as the arms stretch", fontsize=9)
         _legend(b, fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def fig4(s: Mapping | None, tr: Mapping | None, key: str, path: Path) -> Path:
@@ -137,10 +143,7 @@ def fig4(s: Mapping | None, tr: Mapping | None, key: str, path: Path) -> Path:
             ax.set_xlabel("t [s]")
             _stop_marker(ax, s, tr)
     fig.suptitle("Fig. 4: self-motion, target held at [2.5, 0, 0] m", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def fig5(summaries: Mapping, traces: Mapping, path: Path) -> Path:
@@ -158,10 +161,7 @@ def fig5(summaries: Mapping, traces: Mapping, path: Path) -> Path:
     ax.set_ylabel("m^s / m^s(0)")
     ax.set_title("Fig. 5: circle, QP, different alpha", fontsize=10)
     _legend(ax, fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def fig_paths(
@@ -198,10 +198,7 @@ def fig_paths(
     for ax in axs:
         _legend(ax, fontsize=7)
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def fig_rates(
@@ -227,10 +224,7 @@ def fig_rates(
         _stop_marker(ax, s, tr)
     axs[0].set_ylabel("commanded joint rate [rad/s] (symlog)")
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def fig_feasibility(summaries: Mapping, traces: Mapping, path: Path, reading: str = "baseline") -> Path:
@@ -250,10 +244,7 @@ def fig_feasibility(summaries: Mapping, traces: Mapping, path: Path, reading: st
         ax.set_title(f"{sc}: min over thetadot of max |thetadot_i| s.t. the task equality", fontsize=9)
         _legend(ax, fontsize=7)
     axs[0].set_ylabel("[rad/s]")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def fig_ablation(summaries: Mapping, traces: Mapping, path: Path, readings: tuple[Reading, ...] = READINGS) -> Path:
@@ -278,10 +269,7 @@ def fig_ablation(summaries: Mapping, traces: Mapping, path: Path, readings: tupl
         ax.set_title(f"{sc}: {'m^w' if idx == 'mw' else 'm^s'} / initial (solid qp, dotted pi)", fontsize=9)
         ax.set_xlabel("t [s]")
         _legend(ax, fontsize=6)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def fig_base_twist(
@@ -317,15 +305,35 @@ def fig_base_twist(
     axs[2].set_title("|predicted - plant| / peak |plant| (base twist)", fontsize=9)
     axs[2].set_xlabel("t [s]")
     _legend(axs[2], fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 # ======================================================================================
 # the report
 # ======================================================================================
+
+
+def fig_settings(summaries: Mapping, traces: Mapping, path: Path) -> Path:
+    """m^s/m^s(0) of pi, gp, qp on the circle and the sine: closed loop solid, kinematic plant dashed."""
+    plt = _plt()
+    fig, axs = plt.subplots(1, 2, figsize=(12, 4.2))
+    for ax, sc in zip(axs, ("circle", "sine")):
+        for i, m in enumerate(METHODS):
+            for reading, style in (("baseline", "-"), ("kinematic", "--")):
+                key = run_key(reading, sc, m)
+                tr, s = traces.get(key), summaries.get(key)
+                if tr is None:
+                    _note_missing(ax, key, s)
+                    continue
+                label = f"{METHOD_NAMES[m]}, {'closed loop' if reading == 'baseline' else 'kinematic'}" + tag(s)
+                ax.plot(tr["time"], tr["ms"] / tr["ms"][0], style, color=f"C{i}", lw=1.2, label=label)
+                _stop_marker(ax, s, tr)
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel("m^s / m^s(0)")
+        ax.set_title(sc, fontsize=9)
+        _legend(ax, fontsize=7)
+    return _save(plt, fig, path)
+
 
 FIGURES = {
     "fig3": ("fig3_stretch.png", "Fig. 3: manipulability as the arms stretch (analytical model)"),
@@ -338,6 +346,7 @@ FIGURES = {
     "feasibility": ("feasibility.png", "Is the task feasible at 0.5 rad/s? (linear program along each run's path)"),
     "ablation": ("ablation_manipulability.png", "Ablation: normalized index per reading"),
     "base_twist": ("base_twist_no_target.png", "Predicted base twist: the no-target reading"),
+    "settings": ("settings_ms.png", "Closed loop (solid) and kinematic plant (dashed): normalized m^s"),
 }
 
 
@@ -367,6 +376,7 @@ def draw_figures(
         "feasibility": lambda p: fig_feasibility(summaries, traces, p),
         "ablation": lambda p: fig_ablation(summaries, traces, p, readings),
         "base_twist": lambda p: fig_base_twist(summaries, traces, extras, p),
+        "settings": lambda p: fig_settings(summaries, traces, p),
     }
     for name, fn in jobs.items():
         p = fig_dir / FIGURES[name][0]

@@ -161,8 +161,10 @@ TABLES: dict[str, tuple[type, dict[str, Spec]]] = {
     "plant": (
         PlantOverrides,
         {
+            "kind": enum(*names.PLANT_KINDS),
             "integrator": enum(*INTEGRATORS, optional=True),
             "timestep": real(0, 0.1, lo_open=True, unit="s", optional=True),
+            "servo_time_constant": real(0, 1, lo_open=True, unit="s", optional=True),
             "weld_tear_pos": real(0, 1, lo_open=True, unit="m"),
             "weld_tear_rot": real(0, math.pi, lo_open=True, unit="rad"),
             "abort_tracking_error": real(0, 2 * REACH, lo_open=True, unit="m"),

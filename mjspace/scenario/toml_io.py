@@ -15,7 +15,10 @@ Rules beyond the per-field ranges:
 
 * an int is accepted where a float is expected (and stored as float); a bool never is;
 * vectors (``position``, ``center``, ``start``) are 3 finite numbers, stored as a tuple;
-* ``plant.integrator`` and ``plant.timestep`` may be absent (``None``: the MJCF's value);
+* ``plant.integrator``, ``plant.timestep`` and ``plant.servo_time_constant`` may be absent
+  (``None``: the MJCF's value; the kinematic plant's step defaults to the control period);
+* ``plant.integrator`` and ``plant.servo_time_constant`` belong to the MuJoCo plant: with
+  ``plant.kind = "kinematic"`` they must be absent;
 * when ``plant.timestep`` is given, ``controller.control_period`` must be a whole
   multiple (>= 1) of it, as the field comment in :mod:`mjspace.scenario` requires.
 """
@@ -240,6 +243,16 @@ def _cross_check(s: Scenario, source: str) -> None:
             f"rotation vector {list(s.trajectory.attitude)!r} has angle {angle!r} rad > pi{_where(source)}",
             "a rotation vector [rad] of length <= pi (axis * angle)",
         )
+    if s.plant.kind == "kinematic":
+        for key in ("integrator", "servo_time_constant"):
+            value = getattr(s.plant, key)
+            if value is not None:
+                raise ConfigError(
+                    f"plant.{key}",
+                    f"plant.{key} = {value!r} applies to the MuJoCo plant, but plant.kind = 'kinematic'"
+                    f"{_where(source)}",
+                    f"leave plant.{key} out, or plant.kind = 'mujoco'",
+                )
     ts = s.plant.timestep
     if ts is not None:
         cp = s.controller.control_period

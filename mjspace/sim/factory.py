@@ -11,11 +11,25 @@ from ..model.kinematics import ChainModel
 from ..robot.description import Robot, paper_robot
 from ..scenario.settings import Scenario
 from ..scenario.trajectories import make_reference
+from .kinematic_plant import KinematicPlant
 from .loop import Simulation
 from .modelcheck import check_plant
-from .plant import DEFAULT_MODEL, Plant
+from .plant import DEFAULT_MODEL, Plant, PlantInterface
 
-__all__ = ["build_simulation"]
+__all__ = ["build_simulation", "build_plant"]
+
+
+def build_plant(scenario: Scenario, robot: Robot, model_path: str | Path = DEFAULT_MODEL) -> PlantInterface:
+    """The plant the scenario's [plant] table asks for: MuJoCo (default) or the kinematic plant,
+    whose step defaults to the control period. ModelError if the MJCF is not `robot`'s."""
+    p = scenario.plant
+    if p.kind == "kinematic":
+        kin = KinematicPlant(robot, model_path, timestep=p.timestep or scenario.controller.control_period)
+        check_plant(kin.mujoco, robot)  # one robot per run: the MJCF its logs draw is the model's robot
+        return kin
+    plant = Plant(robot, model_path, p.integrator, p.timestep, p.servo_time_constant)
+    check_plant(plant, robot)  # one robot per run: the plant's MJCF is the model's robot
+    return plant
 
 
 def build_simulation(
@@ -30,8 +44,7 @@ def build_simulation(
     sc = scenario
     robot = paper_robot() if robot is None else robot
     chain = ChainModel(robot)
-    plant = Plant(robot, model_path, sc.plant.integrator, sc.plant.timestep)
-    check_plant(plant, robot)  # one robot per run: the plant's MJCF is the model's robot
+    plant = build_plant(sc, robot, model_path)
     reference = make_reference(sc.trajectory)
     task = TaskModel(
         chain, sc.controller, include_target=sc.model.include_target, frame=sc.trajectory.frame, pose=sc.trajectory.pose

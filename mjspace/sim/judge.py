@@ -15,7 +15,7 @@ import numpy as np
 
 from ..model.kinematics import ChainModel
 from ..model.momentum import MomentumModel, base_twist_from_joint_rates
-from .plant import Plant, PlantState
+from .plant import Plant, PlantInterface, PlantState
 
 __all__ = ["Judge", "JudgeFigures", "FIGURE_KEYS"]
 
@@ -57,7 +57,8 @@ class Judge:
         the base twist Eq. 4 predicts, |H_bc xdot_b| (the scale for relative comparisons), and
         Eq. 4 with the controller's model."""
         kin = self.chain.fk1(st.base_pos, st.base_R, st.theta)
-        mm = self.robot_only.matrices(kin)  # about the origin
+        # one pass over the bodies: the closed chain (target rigid with arm 0) and the robot alone
+        mmc, mm = self.with_target.matrices_with_and_without_target(kin)  # about the origin
         m_t = self.robot.target.mass
         I_t = st.target_R @ np.diag(self.robot.target.inertia) @ st.target_R.T
         m_r = self.robot_only.total_mass
@@ -67,7 +68,6 @@ class Judge:
         h = h + np.concatenate([m_t * v, I_t @ w + m_t * np.cross(st.target_pos, v)])
         h[3:] -= np.cross(com, h[:3])  # L about the centre of mass: L_c = L_0 - c x P
         # Closed-chain prediction of the base twist (Eq. 4, zero momentum), the target rigid with arm 0.
-        mmc = self.with_target.matrices(kin)
         pred = base_twist_from_joint_rates(mmc, st.thetadot[None])[0]
         scale = float(np.linalg.norm(mmc.H_b[0] @ st.base_twist))  # momentum the base twist carries
         if self.controller_has_target:
@@ -76,7 +76,7 @@ class Judge:
             pred_ctl = base_twist_from_joint_rates(mm, st.thetadot[None])[0]
         return h, pred, scale, pred_ctl
 
-    def figures(self, plant: Plant) -> JudgeFigures:
+    def figures(self, plant: PlantInterface) -> JudgeFigures:
         """Every validation figure at the plant's current state (its derived quantities up to date)."""
         st = plant.state()
         h_plant, _ = plant.momentum()

@@ -1,8 +1,9 @@
 """The closed loop: plant state -> controller -> joint-rate command -> plant steps -> records.
 
-One :class:`StepRecord` per control step feeds every recorder; the loop also keeps
-compact per-step arrays (:class:`Trace`) from which the summary and the validation are
-computed. Whatever ends the run (the end of the reference, a fault, Ctrl-C or SIGTERM),
+One :class:`StepRecord` per control step feeds the recorders (every ``log_every``-th step,
+and always the first, the last and a faulting one); the loop also keeps compact per-step
+arrays of every step (:class:`~mjspace.sim.trace.Trace`, in bounded memory) from which the
+summary and the validation are computed. Whatever ends the run (the end of the reference, a fault, Ctrl-C or SIGTERM),
 ``run`` returns a RunResult saying how and where it stopped. The loop only feeds the
 recorders: the runner (runner.execute) opens them before and closes them after, with the
 summary, in a ``finally``.
@@ -15,53 +16,28 @@ import sys
 import time as _time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..control import Controller, TaskModel, TaskTerms
 from ..errors import ConfigError, SimulationFault
+from ..model.evaluator import rotation_vectors
 from ..model.feasibility import min_max_rate
-from ..model.lie import quat_to_mat, rotation_error
+from ..model.lie import quat_to_mat
 from ..model.momentum import base_twist_from_joint_rates
 from ..recorders.record import Recorder, StepRecord
 from ..robot.description import Robot
 from ..scenario.settings import Scenario
 from ..scenario.trajectories import Reference
 from .judge import Judge
-from .plant import Plant
+from .kinematic_plant import KinematicPlant
+from .plant import PlantInterface
+from .trace import Trace
 
 __all__ = ["Simulation", "Trace", "RunResult", "sigterm_interrupts", "Terminated"]
 
 DIVERGENCE_RATE = 50.0  # |thetadot| [rad/s] beyond which the plant is declared diverging
-
-
-@dataclass
-class Trace:
-    """Per-control-step arrays of a run (rows appended as the run goes)."""
-
-    rows: dict[str, list] = field(default_factory=dict)
-
-    def add(self, **kw) -> None:
-        for k, v in kw.items():
-            self.rows.setdefault(k, []).append(v)
-
-    def array(self, key: str) -> np.ndarray:
-        return np.asarray(self.rows.get(key, []))
-
-    def __len__(self) -> int:
-        return len(self.rows.get("time", []))
-
-    def save(self, path: Path, mjcf_xml: str | None = None) -> None:
-        """timeseries.npz: every row, and the robot MJCF text (`mjcf_xml`) the plant ran, so the file
-        can be validated on its own (``mjspace validate``)."""
-        arrays: dict[str, Any] = {k: np.asarray(v) for k, v in self.rows.items() if k != "status"}
-        arrays["status"] = np.asarray(self.rows.get("status", []), dtype=str)
-        if mjcf_xml is not None:
-            arrays["mjcf_xml"] = np.asarray(mjcf_xml)
-        np.savez_compressed(path, **arrays)
 
 
 @dataclass
@@ -73,7 +49,7 @@ class RunResult:
     wall_time: float
     sim_time: float
     steps: int
-    plant: Plant
+    plant: PlantInterface
     params: dict
 
 
@@ -112,7 +88,7 @@ class Simulation:
         self,
         scenario: Scenario,
         robot: Robot,
-        plant: Plant,
+        plant: PlantInterface,
         task: TaskModel,
         controller: Controller,
         reference: Reference,
@@ -127,7 +103,7 @@ class Simulation:
         self.controller = controller
         self.reference = reference
         self.theta0, self.grasp_residual = np.asarray(theta0, dtype=float), float(grasp_residual)
-        dt = float(plant.model.opt.timestep)
+        dt = plant.timestep
         ratio = sc.controller.control_period / dt
         self.substeps = int(round(ratio))
         if self.substeps < 1 or abs(ratio - self.substeps) > 1e-9:
@@ -185,15 +161,22 @@ class Simulation:
         return pos, R, twist
 
     def run(
-        self, recorders: Sequence[Recorder] = (), progress: bool = False, on_step: Callable[[tuple], None] | None = None
+        self,
+        recorders: Sequence[Recorder] = (),
+        progress: bool = False,
+        on_step: Callable[[tuple], None] | None = None,
+        log_every: int = 1,
     ) -> RunResult:
         """Run from the start to the end of the reference (or a fault, Ctrl-C, SIGTERM).
 
-        recorders: open sinks, fed one StepRecord per step (whoever opened them closes them);
+        recorders: open sinks, fed the StepRecord of every `log_every`-th step, and of the first,
+        the last and a faulting one (whoever opened them closes them; the trace keeps every step);
         on_step: called each step with the controller's inputs (base_pos, base_R, theta,
         ref_pos, ref_R, ref_twist), e.g. to record the states for a benchmark.
         """
         sc = self.scenario
+        if log_every < 1:
+            raise ConfigError("log_every", f"{log_every} is not a positive step count", "an integer >= 1")
         plant, trace = self.plant, Trace()
         self.reset()
         ended, fault = "completed", None
@@ -202,7 +185,7 @@ class Simulation:
         try:
             with sigterm_interrupts():
                 for k in range(self.n_steps + 1):
-                    self._step(k, trace, recorders, progress, on_step)
+                    self._step(k, trace, recorders, k % log_every == 0, progress, on_step)
         except SimulationFault as exc:
             ended, fault = "fault", exc
         except KeyboardInterrupt:  # Ctrl-C, or SIGTERM (sigterm_interrupts)
@@ -221,9 +204,14 @@ class Simulation:
             steps=len(trace),
             plant=plant,
             params={
+                "kind": plant.kind,
                 "substeps": self.substeps,
-                "timestep": float(plant.model.opt.timestep),
-                "integrator": _integrator_name(plant),
+                "timestep": plant.timestep,
+                "physics_steps": getattr(plant, "steps_taken", None),
+                "refined_periods": getattr(plant, "refined_periods", None),
+                "max_refinement": getattr(plant, "max_refinement", None),
+                "log_every": log_every,
+                "integrator": plant.integrator_name,
                 "grasp_residual": self.grasp_residual,
                 "theta0": self.theta0.tolist(),
             },
@@ -234,10 +222,12 @@ class Simulation:
         k: int,
         trace: Trace,
         recorders: Sequence[Recorder],
+        log: bool,
         progress: bool,
         on_step: Callable[[tuple], None] | None,
     ) -> None:
-        """Control step k: measure, command, record, check, then advance the plant one period."""
+        """Control step k: measure, command, record (to the recorders if `log`, or if it is the
+        last or a faulting step), check, then advance the plant one period."""
         sc, plant = self.scenario, self.plant
         st = plant.state()
         pos, R, twist = self.reference_at(k * sc.controller.control_period)
@@ -253,10 +243,13 @@ class Simulation:
         thetadot_cmd = cmd.thetadot if cmd is not None else np.zeros(self.chain.n)
         rec = self._record(k, st, pos, R, twist, terms, cmd, thetadot_cmd, ctrl_time)
         rec.extra["min_max_rate"] = r_star
-        for r in recorders:
-            r.record(rec)
+        if isinstance(plant, KinematicPlant):  # the error estimate of the step that led here
+            rec.extra["integration_error"] = plant.error_estimate
         self._trace(trace, rec, cmd)
         cause = self._fault(st, thetadot_cmd, rec, sc.plant.weld_tear_pos, sc.plant.weld_tear_rot)
+        if log or last or cause:
+            for r in recorders:
+                r.record(rec)
         if cause:
             raise SimulationFault(k, st.time, cause)
         if last:
@@ -277,10 +270,10 @@ class Simulation:
             rel_p = Rb.T @ (st.target_pos - st.base_pos)
             rel_R = Rb.T @ st.target_R
             track_p = float(np.linalg.norm(rel_p - pos))
-            track_r = float(np.linalg.norm(rotation_error(R, rel_R)))
+            track_r = _angle(R @ rel_R.T)
         else:
             track_p = float(np.linalg.norm(st.target_pos - pos))
-            track_r = float(np.linalg.norm(rotation_error(R, st.target_R)))
+            track_r = _angle(R @ st.target_R.T)
         if self.scenario.trajectory.pose == "position":
             track_r = float("nan")  # attitude is free by choice
         return StepRecord(
@@ -328,7 +321,10 @@ class Simulation:
 
     @staticmethod
     def _trace(trace: Trace, rec: StepRecord, cmd) -> None:
+        # kinematic plant: the row validation recognises it by (one row, one add: the trace's columns are fixed)
+        extra = {"integration_error": rec.extra["integration_error"]} if "integration_error" in rec.extra else {}
         trace.add(
+            **extra,
             time=rec.time,
             qpos=rec.qpos,
             qvel=rec.qvel,
@@ -378,10 +374,12 @@ class Simulation:
         if np.max(np.abs(st.thetadot)) > DIVERGENCE_RATE:
             return f"simulation diverging: |thetadot| = {np.max(np.abs(st.thetadot)):.3g} rad/s > {DIVERGENCE_RATE}"
         if rec.weld_err_pos > tear_p or rec.weld_err_rot > tear_r:
-            return (
-                f"weld torn: violation {rec.weld_err_pos:.3g} m / {rec.weld_err_rot:.3g} rad beyond "
-                f"{tear_p} m / {tear_r} rad"
+            what = (
+                "closure lost: end effectors disagree on the target by"
+                if self.plant.kind == "kinematic"
+                else "weld torn: violation"
             )
+            return f"{what} {rec.weld_err_pos:.3g} m / {rec.weld_err_rot:.3g} rad beyond {tear_p} m / {tear_r} rad"
         pl = self.scenario.plant
         if rec.track_err_pos > pl.abort_tracking_error:
             return (
@@ -399,10 +397,9 @@ class Simulation:
         return None
 
 
-def _integrator_name(plant: Plant) -> str:
-    import mujoco
-
-    return mujoco.mjtIntegrator(plant.model.opt.integrator).name.replace("mjINT_", "")
+def _angle(R: np.ndarray) -> float:
+    """Rotation angle of R [rad] (|lie.so3_log(R)|, by the short-stack route)."""
+    return float(np.linalg.norm(rotation_vectors(R[None])[0]))
 
 
 _LAST_PROGRESS = 0  # length of the last progress line written in place (a tty)

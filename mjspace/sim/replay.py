@@ -323,6 +323,8 @@ def validate_run(path: str | Path, budgets: Budgets | None = None) -> RunValidat
     plant = _plant(xml, f"the MJCF attached to {logs.run_dir / src_name}")
     summary = logs.summary
     sc = _scenario(logs.run_dir, logs.log, summary)
+    if sc.plant.kind == "kinematic" and logs.npz is not None and "integration_error" in logs.npz:
+        return _validate_kinematic(logs, summary)
     judge = Judge(ChainModel(plant.robot), controller_has_target=sc.model.include_target)
     sources, states = _replay_sources(logs, plant, judge, budgets)
     if len(states) == 2:
@@ -351,6 +353,21 @@ def validate_run(path: str | Path, budgets: Budgets | None = None) -> RunValidat
         failed += s.tampered
     failed += failed_extra
     return RunValidation(logs.run_dir, ended, sources, "PASS" if not failed else "FAIL", failed, logs.notes)
+
+
+def _validate_kinematic(logs: _Logs, summary: dict | None) -> RunValidation:
+    """A kinematic-plant run: no physics to replay (its momentum is zero by construction, it has no
+    welds); the logged step-doubling integration-error estimate is what is judged."""
+    npz = logs.npz
+    assert npz is not None
+    t = np.asarray(npz["time"], float)
+    checks = validate_trace({"time": t, "integration_error": np.asarray(npz["integration_error"], float)})
+    ended = summary.get("ended", "unknown") if summary else "incomplete"
+    stop = (summary or {}).get("stopped_at") or {}
+    word, failed = verdict(ended, False, stop.get("cause") if ended == "fault" else None, checks)
+    logs.notes.append("kinematic plant: nothing physical to replay; the logged integration-error estimate is judged")
+    src = SourceResult(NPZ_NAME, len(t), float(t[-1]) if len(t) else math.nan, True, checks)
+    return RunValidation(logs.run_dir, ended, [src], word, failed, logs.notes)
 
 
 def _cross_check(a: dict, b: dict, b_complete: bool) -> list[str]:

@@ -140,11 +140,13 @@ def execute(
     model_path: str | Path = DEFAULT_MODEL,
     flush_every: int = 50,
     setup: Callable[[Simulation], None] | None = None,
+    log_every: int = 1,
 ) -> RunOutcome:
     """Run a scenario into `out_dir` (default: runs/<scenario>-<controller>-<UTC time>/).
 
     `setup(sim)`, if given, is called after the simulation is built (tests use it to apply
-    an external wrench, for example).
+    an external wrench, for example). The logs keep every `log_every`-th control step (and
+    the first, last and a faulting one); timeseries.npz and the summary keep every step.
     """
     t0 = time.perf_counter()
     sim = build_simulation(scenario, model_path)
@@ -164,7 +166,7 @@ def execute(
             for r in recorders:
                 r.open(ctx)
                 opened.append(r)
-            result = sim.run(opened, progress=progress)
+            result = sim.run(opened, progress=progress, log_every=log_every)
         result.trace.save(out_dir / run_folder.TIMESERIES, mjcf_xml=ctx.mjcf_xml)
         summary = build_summary(result, sim, sdict, setup_time)
     except BaseException as exc:

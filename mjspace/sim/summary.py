@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..control.pieces.rate_limit import beyond_limit
-from .validation import validate_trace, verdict
+from .validation import checks_passed, validate_trace, verdict
 
 if TYPE_CHECKING:
     from .loop import RunResult, Simulation
@@ -18,6 +18,11 @@ if TYPE_CHECKING:
 __all__ = ["build_summary", "package_versions", "SUMMARY_VERSION"]
 
 SUMMARY_VERSION = 1
+# what a kinematic plant's "welds" and momentum figures are
+CLOSURE_MEANING = (
+    "kinematic plant: closure error, end effector 1 against its grasp frame on the target carried by end effector 0"
+)
+KINEMATIC_MOMENTUM = "MuJoCo's mj_subtreeVel at the kinematic state"
 # The plant's joint rates follow the commands through the servos (lag, overshoot): an actual
 # rate counts as beyond the limit 1 % past it, a figure apart from the commanded count.
 ACTUAL_MARGIN = 0.01
@@ -89,11 +94,12 @@ def build_summary(result: RunResult, sim: Simulation, scenario_dict: dict, wall_
     tp, trot = a("track_err_pos"), a("track_err_rot")
     weld_p, weld_r = a("weld_err_pos"), a("weld_err_rot")
     torn = bool(len(weld_p) and (weld_p.max() > sc.plant.weld_tear_pos or weld_r.max() > sc.plant.weld_tear_rot))
-    checks = validate_trace({k: np.asarray(v) for k, v in tr.items() if k != "status"}) if len(active) else []
+    checks = validate_trace(tr) if len(active) else []  # reads only the columns it checks
     hp = a("momentum_plant").reshape(-1, 6) if len(active) else np.zeros((0, 6))
     ctl = a("control_time")[active] if len(active) else np.zeros(0)
     index = sc.controller.index
     m_key = "mw" if index == "mw" else "ms"
+    kinematic = result.params.get("kind") == "kinematic"
     summary = {
         "summary_version": SUMMARY_VERSION,
         "scenario": sc.name,
@@ -101,7 +107,7 @@ def build_summary(result: RunResult, sim: Simulation, scenario_dict: dict, wall_
         "index": index,
         **_outcome(result, torn, checks),
         "parameters": scenario_dict,
-        "plant": {**result.params, "model_hash": sim.plant.model_hash, "model_path": str(sim.plant.model_path)},
+        "plant": _plant(result, sim, tr, kinematic),
         "versions": package_versions(),
         "steps": result.steps,
         "sim_time": _f(result.sim_time),
@@ -128,6 +134,7 @@ def build_summary(result: RunResult, sim: Simulation, scenario_dict: dict, wall_
             "feasibility": _feasibility(a("min_max_rate"), limit),
         },
         "welds": {
+            **({"meaning": CLOSURE_MEANING} if kinematic else {}),
             "max_position_m": _f(weld_p.max()) if len(weld_p) else None,
             "max_rotation_rad": _f(weld_r.max()) if len(weld_r) else None,
             "tear_bound_m": sc.plant.weld_tear_pos,
@@ -138,14 +145,24 @@ def build_summary(result: RunResult, sim: Simulation, scenario_dict: dict, wall_
             "max_abs_P": _f(np.linalg.norm(hp[:, :3], axis=1).max()) if len(hp) else None,
             "max_abs_L": _f(np.linalg.norm(hp[:, 3:], axis=1).max()) if len(hp) else None,
             "L_about": "system centre of mass",
+            **({"zero_by_construction": True, "source": KINEMATIC_MOMENTUM} if kinematic else {}),
         },
         "validation": {
-            "passed": bool(checks) and all(c.passed for c in checks),
+            "passed": checks_passed(checks),
             "checks": [c.to_dict() for c in checks],
         },
         "timing": _timing(result, wall_setup, ctl),
     }
     return summary
+
+
+def _plant(result, sim, tr, kinematic: bool) -> dict:
+    """The plant's parameters; a kinematic plant's also its summed and largest step-doubling error."""
+    plant = {**result.params, "model_hash": sim.plant.model_hash, "model_path": str(sim.plant.model_path)}
+    if kinematic and "integration_error" in tr:
+        err = np.asarray(tr["integration_error"], dtype=float)
+        plant["integration_error_rad"] = {"sum": _f(err.sum()), "max": _f(err.max())}
+    return plant
 
 
 def _outcome(result, torn: bool, checks: list) -> dict:
