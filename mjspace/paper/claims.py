@@ -3,9 +3,10 @@ what we measured and its verdict; its rule is its docstring's first paragraph.
 
 A claim function takes the :class:`Evidence` of one reading (the summaries, the extras of
 report_extra.json, the Fig. 3 sweep, optionally the traces) and returns a :class:`Verdict`
-(``agree``: yes | partly | no | undecided, with " (run invalid)" and the like appended when
-a run behind it is invalid). :data:`CLAIMS` lists them in the report's order; the report
-renders ``claims_table`` (one row per verdict). Nothing is run here.
+(``agree``: yes | partly | no | undecided, with " (run FAIL)" and the like appended when
+a run behind it FAILs: the run's verdict, the word `mjspace run` prints). :data:`CLAIMS` lists
+them in the report's order; the report renders ``claims_table`` (one row per verdict). Nothing
+is run here.
 """
 
 from __future__ import annotations
@@ -83,8 +84,8 @@ class Evidence:
     def extra(self, scenario: str, method: str, name: str) -> Any:
         return extra(self.extras, self.key(scenario, method), name)
 
-    def invalid(self, scenario: str, methods: tuple[str, ...] = METHODS) -> list[str]:
-        """Why each run of `methods` on `scenario` is invalid (none: all valid)."""
+    def failing(self, scenario: str, methods: tuple[str, ...] = METHODS) -> list[str]:
+        """Why each run of `methods` on `scenario` FAILs (none: all PASS)."""
         runs = {m: self.run(scenario, m) for m in methods}
         return [why_not(self.key(scenario, m), s) for m, s in runs.items() if not is_ok(s)]
 
@@ -195,7 +196,7 @@ def self_motion_gain(ev: Evidence) -> Verdict:
             )
     if not is_ok(s):
         why.append(why_not(key, s))
-    v.agree, v.why = (agree if is_ok(s) else f"{agree} (run invalid)"), "; ".join(why)
+    v.agree, v.why = (agree if is_ok(s) else f"{agree} (run FAIL)"), "; ".join(why)
     return v
 
 
@@ -239,7 +240,7 @@ def alpha_influence(ev: Evidence) -> Verdict:
             "alpha = 0 gives nearly the same m^s: the gradient term barely acts, so 'little influence' holds trivially"
         )
     if bad:
-        agree += " (some runs invalid)"
+        agree += " (some runs FAIL)"
         why += bad
     v.agree, v.why = agree, "; ".join(why)
     return v
@@ -280,7 +281,7 @@ def joint_rates(ev: Evidence, scenario: str, figure: str) -> Verdict:
             f"no joint rates within {lim} rad/s meet the task on {inf_q:.0%} of the sampled states "
             "(linear program, experiments.min_max_rate)"
         )
-    return _settle(v, agree, why, ev.invalid(sc))
+    return _settle(v, agree, why, ev.failing(sc))
 
 
 def _rates_text(ev: Evidence, sc: str, mx: dict, act: dict) -> str:
@@ -340,20 +341,20 @@ def higher_manipulability(ev: Evidence, scenario: str, figure: str) -> Verdict:
             f"the QP's m^s is measured on a path that misses the reference by up to {eq * 1e3:.3g} mm "
             "(pi and gp follow it), so the three are not compared on the same task"
         )
-    return _settle(v, agree, why, ev.invalid(sc))
+    return _settle(v, agree, why, ev.failing(sc))
 
 
-def _settle(v: Verdict, agree: str, why: list[str], invalid: list[str]) -> Verdict:
-    """Set the verdict, marked " (runs invalid)" with the reasons when a run behind it is invalid."""
-    if invalid:
-        agree += " (runs invalid)"
-        why = why + invalid
+def _settle(v: Verdict, agree: str, why: list[str], failing: list[str]) -> Verdict:
+    """Set the verdict, marked " (runs FAIL)" with the reasons when a run behind it FAILs."""
+    if failing:
+        agree += " (runs FAIL)"
+        why = why + failing
     v.agree, v.why = agree, "; ".join(why)
     return v
 
 
 def tracking(ev: Evidence) -> Verdict:
-    """yes if all three methods complete validly with max target position error <= 1 cm; partly
+    """yes if all three methods complete and PASS with max target position error <= 1 cm; partly
     if some do"""
     v = Verdict(
         "track",

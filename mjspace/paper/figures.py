@@ -46,7 +46,7 @@ def _note_missing(ax, key, s):
     ax.text(
         0.5,
         0.5,
-        (why_not(key, s) or f"{key}: no trace").replace(", invalid", "\ninvalid"),
+        (why_not(key, s) or f"{key}: no trace").replace(", FAIL", "\nFAIL"),
         ha="center",
         va="center",
         transform=ax.transAxes,

@@ -34,6 +34,7 @@ from collections.abc import Callable, Mapping
 from datetime import UTC, datetime
 from pathlib import Path
 
+from ..sim.validation import PASS
 from .claims import RULES, claims_table
 from .experiments import READINGS, Reading, RunSpec, load_record, load_trace, plan, run_all
 from .figures import FIGURES, draw_figures
@@ -94,7 +95,7 @@ def _header(settings: Mapping, records: Mapping, summaries: Mapping, walls: Mapp
         f"durations {settings.get('durations')} s; alphas {settings.get('alphas')}.\n",
         f"**Wall time of the whole reproduction: {settings.get('wall_s', float('nan')):.1f} s** on "
         f"{settings.get('jobs')} worker process(es) ({os.cpu_count()} CPUs seen); {len(records)} closed-loop runs "
-        f"({n_ok} completed validly), the sum of their individual wall times "
+        f"({n_ok} PASS), the sum of their individual wall times "
         f"{sum(w for w in walls.values() if w):.1f} s; Fig. 3 sweep {fmt(get(sweep, 'data', 'wall_s'), '.1f')} s; "
         f"figures {fig_time:.1f} s. 1-min load average at start/end: "
         f"{fmt(get(settings, 'load_average', 'start'), 'g')}/{fmt(get(settings, 'load_average', 'end'), 'g')} "
@@ -104,11 +105,11 @@ def _header(settings: Mapping, records: Mapping, summaries: Mapping, walls: Mapp
 
 def _failures(runs: list[dict], exceptions: Mapping) -> list:
     L = []
-    failed = [r for r in runs if not r["valid"].startswith("yes")]
+    failed = [r for r in runs if r["verdict"] != PASS]
     if failed:
         L.append(
-            f"**{len(failed)} run(s) did not complete validly** (see the runs table): "
-            + "; ".join(f"`{r['run']}` {r['ended']}, {r['valid']}" for r in failed)
+            f"**{len(failed)} run(s) FAIL** (see the runs table): "
+            + "; ".join(f"`{r['run']}` {r['ended']}, {r['verdict']}" for r in failed)
             + "\n"
         )
     if exceptions:
@@ -189,7 +190,8 @@ def _ablation_section(abl: list[dict], readings) -> list:
 def _runs_section(runs: list[dict], summaries: Mapping) -> list:
     return [
         "## Every run\n",
-        "`ended`/`valid` from summary.json (`ended`, `valid`, `invalid_reason`); `validation` is "
+        "`ended`/`verdict` from summary.json (`ended`; `verdict` and `failed`, as `mjspace run` prints them); "
+        "`validation` is "
         'summary["validation"] (failed checks listed); base twist error as in the ablation.\n',
         markdown_table(runs),
         f"Run folders: `runs/<run>/` under this directory. Package versions: "

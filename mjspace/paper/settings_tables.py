@@ -10,10 +10,11 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from ..sim.validation import FAIL, PASS
 from .claims import METHODS, PAPER_SELF_MOTION_GAIN, RULES
 from .diagnostics import SEARCH_TIMES
 from .readings import KINEMATIC_PERIOD, SENSITIVITY
-from .summaries import fmt, get, is_ok, norm_final, norm_mean, pct, run_key
+from .summaries import fmt, get, is_ok, norm_final, norm_mean, pct, reasons, run_key
 from .tables import markdown_table
 
 __all__ = [
@@ -38,7 +39,7 @@ NEAR_SINGULAR = 0.02  # sigma_min(J) below which a run is said to pass a near-si
 
 
 def verdict_word(agree: str) -> str:
-    """'yes (runs invalid)' -> 'yes': the verdict word of an agree cell."""
+    """'yes (runs FAIL)' -> 'yes': the verdict word of an agree cell."""
     return str(agree).split(" ")[0]
 
 
@@ -191,7 +192,7 @@ def sensitivity_table(summaries: Mapping[str, Mapping]) -> list[dict]:
                     "QP relaxed steps": fmt(get(ss["qp"], "solver", "relaxed_steps"), "d")
                     if get(ss["qp"], "solver", "relaxed_steps") is not None
                     else "n/a",
-                    "valid": "all" if not bad else "not: " + ", ".join(bad),
+                    "verdict": "all PASS" if not bad else "FAIL: " + ", ".join(bad),
                 }
             )
     return rows
@@ -218,7 +219,7 @@ def search_table(summaries: Mapping[str, Mapping], extras: Mapping[str, Mapping]
             row[f"gain at {T:g} s"] = pct(None if v is None else v - 1, 1)
         row["gain at the end"] = pct(None if end[1] is None else end[1] - 1, 1)
         row["m^w/m^w(0) trend at end [1/s]"] = fmt(trend, ".2g")
-        row["valid"] = "yes" if is_ok(s) else f"no: {s.get('invalid_reason')}"
+        row["verdict"] = PASS if is_ok(s) else f"{FAIL}: {reasons(s)}"
         rows.append(row)
         if not is_ok(s):
             continue

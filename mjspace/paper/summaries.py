@@ -1,5 +1,5 @@
 """Reading run summaries (summary.json dicts) for the report: safe lookups, normalised indices,
-run keys, validity and short formatting. Pure functions; nothing is run here."""
+run keys, the verdict and short formatting. Pure functions; nothing is run here."""
 
 from __future__ import annotations
 
@@ -65,14 +65,14 @@ def is_ok(s: Mapping | None) -> bool:
 
 
 def why_not(key: str, s: Mapping | None) -> str:
-    """'' for a valid completed run; otherwise how it ended and why it is invalid (or 'not run')."""
+    """'' for a completed run that PASSes; otherwise how it ended and why it FAILs (or 'not run')."""
     if not s:
         return f"{key}: not run"
     if is_ok(s):
         return ""
     stop = s.get("stopped_at") or {}
     where = f" at t = {stop['time']:.3f} s" if stop.get("time") is not None else ""
-    return f"{key}: ended {s.get('ended')!r}{where}, invalid ({reasons(s)})"
+    return f"{key}: ended {s.get('ended')!r}{where}, FAIL ({reasons(s)})"
 
 
 def pct(x: float | None, digits: int = 1) -> str:
@@ -131,7 +131,7 @@ def extra(extras: Mapping | None, key: str, name: str) -> Any:
 
 
 def tag(s: Mapping | None) -> str:
-    """Short legend suffix for a run that did not complete validly."""
+    """Short legend suffix for a run that did not complete or FAILs."""
     if is_ok(s):
         return ""
     stop = (s or {}).get("stopped_at") or {}

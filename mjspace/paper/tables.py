@@ -6,6 +6,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
+from ..sim.validation import FAIL, PASS
 from .experiments import READINGS, Reading
 from .summaries import (
     ended_early,
@@ -100,11 +101,11 @@ def _max_error(ab: _Runs, r: str, sc: str) -> str:
     )
 
 
-def _valid(ab: _Runs, r: str) -> str:
+def _verdicts(ab: _Runs, r: str) -> str:
     ks = ab.keys_of(r)
     ok = sum(is_ok(ab.summaries[k]) for k in ks)
     val = sum(bool(get(ab.summaries[k], "validation", "passed")) for k in ks)
-    return f"{ok}/{len(ks)} valid, {val}/{len(ks)} pass momentum validation"
+    return f"{ok}/{len(ks)} {PASS}, {val}/{len(ks)} momentum validation {PASS}"
 
 
 def _base_twist_error(ab: _Runs, r: str, which: str) -> str:
@@ -126,7 +127,7 @@ ABLATION_ROWS: tuple[tuple[str, Callable[..., str], tuple], ...] = (
     ("sine: pi max commanded rate", _pi_max_rate, ("sine",)),
     ("circle: max position error", _max_error, ("circle",)),
     ("sine: max position error", _max_error, ("sine",)),
-    ("runs valid / momentum validation passed", _valid, ()),
+    ("runs PASS / momentum validation PASS", _verdicts, ()),
     ("base twist: judge (target in) vs plant, relative", _base_twist_error, ("base_twist_err_judge",)),
     ("base twist: controller's own model vs plant, relative", _base_twist_error, ("base_twist_err_controller_model",)),
 )
@@ -156,7 +157,8 @@ def runs_table(
     extras: Mapping[str, Mapping] | None = None,
     walls: Mapping[str, float | None] | None = None,
 ) -> list[dict]:
-    """One row per run: how it ended, validity, the momentum-validation verdict and which checks failed."""
+    """One row per run: how it ended, its verdict (PASS, or FAIL: why), the momentum-validation
+    verdict and which checks failed."""
     rows = []
     for key, s in summaries.items():
         checks = get(s, "validation", "checks", default=[]) or []
@@ -171,9 +173,9 @@ def runs_table(
                 "run": key,
                 "ended": str(s.get("ended"))
                 + (f" at t = {stop['time']:.3f} s" if stop.get("time") is not None else ""),
-                "valid": "yes" if passed(s) else f"no: {reasons(s)}",
+                "verdict": PASS if passed(s) else f"{FAIL}: {reasons(s)}",
                 "validation": (
-                    "pass" if get(s, "validation", "passed") else ("FAIL: " + "; ".join(failed) if failed else "n/a")
+                    PASS if get(s, "validation", "passed") else ("FAIL: " + "; ".join(failed) if failed else "n/a")
                 ),
                 "base twist err (judge / controller model)": (
                     f"{fmt(extra(extras, key, 'base_twist_err_judge'), '.2g')} / "

@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 
 from ..errors import ConfigError
+from ..sim.validation import PASS
 
 __all__ = ["main"]
 
@@ -133,7 +134,7 @@ def _run(argv: list[str]) -> int:
     rate = 60.0 * res.ran / (res.wall_s - res.start_s) if res.ran and res.wall_s > res.start_s else float("nan")
     print(
         f"sweep {spec.name}: {res.skipped + res.ran}/{res.total} points done ({res.skipped} earlier, {res.ran} now: "
-        f"{res.passed} pass, {res.failed} not); {res.wall_s:.1f} s wall, {rate:.2f} runs/min; "
+        f"{res.passed} PASS, {res.failed} FAIL); {res.wall_s:.1f} s wall, {rate:.2f} runs/min; "
         f"table {args.out / 'results.parquet'}"
     )
     if res.interrupted:
@@ -144,7 +145,7 @@ def _run(argv: list[str]) -> int:
     t = read_table(args.out)
     mine = set(res.keys)
     verdicts = [v for k, v in zip(t.column("key").to_pylist(), t.column("verdict").to_pylist()) if k in mine]
-    return 0 if len(verdicts) == len(mine) and all(v == "pass" for v in verdicts) else 1
+    return 0 if len(verdicts) == len(mine) and all(v == PASS for v in verdicts) else 1
 
 
 def _report(argv: list[str]) -> int:

@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from ..scenario.toml_io import scenario_to_toml
+from ..sim.validation import FAIL, PASS
 from .executors import Completion, Executor
 from .point import PointTask, code_version, point_key, run_point, scenario_method
 from .spec import SweepPoint, SweepSpec
@@ -44,7 +45,7 @@ class SweepRun:
     skipped: int = 0  # already done before this invocation
     ran: int = 0  # rows written by this invocation
     passed: int = 0
-    failed: int = 0  # rows whose verdict is not pass (fail, fault, error)
+    failed: int = 0  # rows whose verdict is FAIL (a failed check, a fault, an error)
     interrupted: bool = False
     wall_s: float = 0.0
     start_s: float = 0.0  # executor start-up [s]
@@ -73,7 +74,7 @@ class Progress:
         left = self.total - self.skipped - ran
         eta = f"{_duration(el / ran * left)}" if ran else "?"
         text = (
-            f"sweep: {self.skipped + ran}/{self.total} done ({self.skipped} earlier), {failed} failed, "
+            f"sweep: {self.skipped + ran}/{self.total} done ({self.skipped} earlier), {failed} FAIL, "
             f"{running} running, {_duration(el)} elapsed, ETA {eta}"
         )
         self.stream.write("\r" + text.ljust(self._width))
@@ -136,7 +137,7 @@ def _lost_row(task: PointTask, why: str) -> dict[str, Any]:
         "controller": scenario_method(task.scenario_toml),
         **task.values,
         "outcome": "error",
-        "verdict": "error",
+        "verdict": FAIL,
         "failed_checks": [why],
         "cause": why,
         "code_version": task.code,
@@ -197,7 +198,7 @@ def run_points(
                 table.append(row)
                 res.rows.append(row)
                 res.ran += 1
-                if row.get("verdict") == "pass":
+                if row.get("verdict") == PASS:
                     res.passed += 1
                 else:
                     res.failed += 1

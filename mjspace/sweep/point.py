@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from ..recorders import run_folder
+from ..sim.validation import FAIL, PASS
 
 __all__ = ["PointTask", "run_point", "point_key", "code_version", "verdict_of", "summary_row", "VOLATILE_PREFIXES"]
 
@@ -85,19 +86,19 @@ def point_key(scenario_toml: str, code: str, repeat: int, model_path: str | None
 
 
 def verdict_of(summary: Mapping | None) -> tuple[str, list[str]]:
-    """A run's verdict word and what failed, read from its summary.json content.
+    """A run's verdict word (PASS or FAIL, the word `mjspace run` and `validate` print) and what
+    failed, read from its summary.json content.
 
     The one place the sweep reads a verdict, so that a change of the summary's verdict
     fields changes every table and report the same way. PASS only if the run completed,
     its welds held, no fault occurred and every validation check passed.
     """
     if not summary:
-        return "error", ["no summary"]
+        return FAIL, ["no summary"]
     if summary.get("ended") == "error":
-        return "error", [str(x) for x in summary.get("failed") or []] or ["error"]
-    if "verdict" in summary:  # the summary's own word (PASS / FAIL) and what failed
-        word = str(summary["verdict"]).lower()
-        return word, [str(x) for x in summary.get("failed") or []]
+        return FAIL, [str(x) for x in summary.get("failed") or []] or ["error"]
+    if "verdict" in summary:  # the summary's own word and what failed
+        return (PASS if summary["verdict"] == PASS else FAIL), [str(x) for x in summary.get("failed") or []]
     # older summaries (before the verdict fields): the same rule from valid and the checks
     failed: list[str] = []
     if summary.get("ended") != "completed":
@@ -105,7 +106,7 @@ def verdict_of(summary: Mapping | None) -> tuple[str, list[str]]:
     if not summary.get("valid") and not failed:
         failed.append(f"invalid: {summary.get('invalid_reason')}")
     failed += [str(c.get("name")) for c in (summary.get("validation") or {}).get("checks") or [] if not c.get("passed")]
-    return ("pass" if not failed else "fail"), failed
+    return (PASS if not failed else FAIL), failed
 
 
 def _flatten(d: Mapping, prefix: str, out: dict[str, Any]) -> None:
@@ -222,10 +223,10 @@ def run_point(task: PointTask) -> dict[str, Any]:
         (out_dir / "error.txt").write_text(error)
     ended = (summary or {}).get("ended")
     outcome_word = "error" if error else (ended or "error")
-    verdict, failed = verdict_of(summary) if not error else ("error", [cause or "error"])
+    verdict, failed = verdict_of(summary) if not error else (FAIL, [cause or "error"])
     if cause is None and summary and summary.get("stopped_at"):
         cause = summary["stopped_at"].get("cause")
-    if cause is None and verdict != "pass":
+    if cause is None and verdict != PASS:
         cause = "; ".join(failed)
     row: dict[str, Any] = {
         "key": task.key,

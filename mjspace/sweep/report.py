@@ -3,7 +3,7 @@
 Every number on the page is computed from results.parquet (and sessions.jsonl for the wall
 times): counts of outcomes and verdicts per controller, each figure's median and 10-90 %
 range per controller, the fraction of points meeting each threshold of the sweep file's
-[report] table, the points that did not pass with their cause, and one PNG per swept field
+[report] table, the points that FAIL with their cause, and one PNG per swept field
 (that field against each chosen figure, one colour per controller).
 """
 
@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError
+from ..sim.validation import FAIL, PASS
 from .driver import SESSIONS_FILE
 from .table import TABLE_FILE, read_table
 
@@ -211,20 +212,20 @@ def _plot_controllers(rows, groups, figures: list[str], path: Path) -> Path:
 
 def _outcomes_table(rows, groups) -> list[str]:
     L = [
-        "| controller | points | completed | fault | error | pass | fail |",
+        "| controller | points | completed | fault | error | PASS | FAIL |",
         "| --- | --- | --- | --- | --- | --- | --- |",
     ]
     for g in groups:
         mine = [r for r in rows if str(r.get(_GROUP)) == g]
         c = {k: sum(1 for r in mine if r.get("outcome") == k) for k in ("completed", "fault", "error")}
-        v = {k: sum(1 for r in mine if r.get("verdict") == k) for k in ("pass", "fail")}
-        L.append(f"| {g} | {len(mine)} | {c['completed']} | {c['fault']} | {c['error']} | {v['pass']} | {v['fail']} |")
+        v = {k: sum(1 for r in mine if r.get("verdict") == k) for k in (PASS, FAIL)}
+        L.append(f"| {g} | {len(mine)} | {c['completed']} | {c['fault']} | {c['error']} | {v[PASS]} | {v[FAIL]} |")
     return L
 
 
 def _not_passed(rows, most: int = 30) -> list[str]:
-    bad = [r for r in rows if r.get("verdict") != "pass"]
-    L = ["", f"## Points that did not pass ({len(bad)})", ""]
+    bad = [r for r in rows if r.get("verdict") != PASS]
+    L = ["", f"## Points that FAIL ({len(bad)})", ""]
     if bad:
         L += ["| point | controller | outcome | cause |", "| --- | --- | --- | --- |"]
         for r in bad[:most]:

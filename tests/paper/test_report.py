@@ -66,9 +66,9 @@ def test_failed_and_missing_runs_are_reported_not_hidden():
     assert "not run" in _row(rows, "self_motion")["why"]
     track = _row(rows, "track")
     assert track["agree"] == "partly" and "weld torn" in track["why"] and "fault" in track["why"]
-    assert "(runs invalid)" in _row(rows, "manip_sine")["agree"]
+    assert "(runs FAIL)" in _row(rows, "manip_sine")["agree"]
     rt = {r["run"]: r for r in runs_table(s)}
-    assert rt["baseline-sine-gp"]["valid"] == "no: weld torn"
+    assert rt["baseline-sine-gp"]["verdict"] == "FAIL: weld torn"
     assert rt["baseline-sine-gp"]["ended"].startswith("fault")
     s["baseline-circle-qp"]["validation"] = {"passed": False, "checks": [
         {"name": "weld violation, position", "value": 1e-3, "budget": 1e-6, "passed": False}]}
@@ -255,7 +255,9 @@ def test_run_spec_reports_a_fault_and_an_exception(tmp_path):
     settings = {"quick": True, "jobs": 1, "wall_s": 1.0, "durations": {}, "alphas": [], "argv": []}
     path = report.write_report(tmp_path, {"torn": torn, "bad": bad}, None, settings)
     text = path.read_text()
-    assert "did not complete validly" in text and "`torn` fault" in text and "raised an exception" in text
+    assert "2 run(s) FAIL" in text and "`torn` fault" in text and "raised an exception" in text
+    assert not [w for w in ("invalid", "validly", "| valid |") if w in text]  # one verdict word: PASS or FAIL
+    assert "| verdict |" in text and "| FAIL: " in text
     assert (tmp_path / "figures" / "fig6_circle.png").exists()
 
 

@@ -141,9 +141,9 @@ def test_a_faulting_point_and_a_raising_point_are_rows(tmp_path):
     assert res.ran == 2 and res.failed == 2 and not res.interrupted
     rows = read_table(tmp_path).to_pylist()
     assert [r["outcome"] for r in rows] == ["fault", "error"]
-    assert "weld" in rows[0]["cause"] and rows[0]["verdict"] == "fail"
+    assert "weld" in rows[0]["cause"] and rows[0]["verdict"] == "FAIL"
     assert rows[0]["steps"] >= 1 and rows[0]["momentum.max_abs_P"] is not None  # its figures up to the fault
-    assert "UnreachableError" in rows[1]["cause"] and rows[1]["verdict"] == "error"
+    assert "UnreachableError" in rows[1]["cause"] and rows[1]["verdict"] == "FAIL"
     assert (tmp_path / rows[1]["run_dir"] / "error.txt").exists()
     # a rerun skips both: a fault is a result, not a lost point
     again = run_sweep(spec, tmp_path, InlineExecutor(), logs=False)
@@ -205,7 +205,7 @@ def test_pool_and_local_ray_give_identical_tables(pool_sweep, tmp_path):
     a, b = read_table(pool_out).to_pylist(), read_table(tmp_path / "ray").to_pylist()
     assert len(a) == len(b) == 6
     assert _stable(a) == _stable(b)
-    assert {r["controller"] for r in a} == {"qp", "pi", "gp"} and all(r["verdict"] == "pass" for r in a)
+    assert {r["controller"] for r in a} == {"qp", "pi", "gp"} and all(r["verdict"] == "PASS" for r in a)
     # both wrote their run folders; only the pool's were told to leave the logs out
     assert (tmp_path / "ray" / b[0]["run_dir"] / "run.mcap").exists()
     assert not (pool_out / a[0]["run_dir"] / "run.mcap").exists()
