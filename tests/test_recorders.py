@@ -35,7 +35,7 @@ from rerun.chunk import RrdReader  # noqa: E402
 from mjspace.errors import MjspaceError  # noqa: E402
 from mjspace.inspect_run import inspect  # noqa: E402
 from mjspace.recorders import McapRecorder, RerunRecorder  # noqa: E402
-from mjspace.recorders.mcap_recorder import body_names, model_shapes, site_frames  # noqa: E402
+from mjspace.recorders.geometry import body_names, model_shapes, site_frames  # noqa: E402
 from mjspace.recorders.rerun_recorder import (  # noqa: E402
     ELLIPSOID_ENTITY,
     _FastColumns,
@@ -45,7 +45,7 @@ from mjspace.recorders.rerun_recorder import (  # noqa: E402
     joint_entity,
     linear_velocity_ellipsoid,
 )
-from mjspace.lie import mat_to_quat  # noqa: E402
+from mjspace.lie import mat_to_quat, quat_to_mat  # noqa: E402
 
 N_STEPS = 60
 JSON_TOPICS = ("/mjspace/state", "/mjspace/command", "/mjspace/metrics", "/mjspace/momentum")
@@ -131,7 +131,8 @@ def test_mcap_json_round_trip_exact(run_dir, records):
     state = _json_messages(path, "/mjspace/state")
     assert [d["step"] for _m, d in state] == list(range(N_STEPS))
     for (m, d), rec in zip(state, records):
-        assert m.log_time == int(round(rec.time * 1e9)) and m.sequence == rec.step
+        assert m.log_time == int(round(rec.time * 1e9)) and m.sequence == rec.step + 1  # the SDK counts from 1
+        assert d["nonfinite"] == []
         assert d["qpos"] == rec.qpos.tolist()  # exact: repr floats round-trip
         assert d["qvel"] == rec.qvel.tolist()
         assert d["base_quat"] == rec.base_quat.tolist() and d["target_twist"] == rec.target_twist.tolist()
@@ -145,6 +146,7 @@ def test_mcap_json_round_trip_exact(run_dir, records):
     for (_m, d), rec in zip(met, records):
         assert d["mw"] == rec.mw and d["track_err_rot"] == rec.track_err_rot
         assert d["extra"] == {"sigma_min": 0.1}
+        assert d["nonfinite"] == []
     mom = _json_messages(path, "/mjspace/momentum")
     for (_m, d), rec in zip(mom, records):
         assert d["momentum_plant"] == rec.momentum_plant.tolist()
@@ -159,14 +161,31 @@ def test_mcap_protobuf_tf_and_scene(run_dir, records):
     tf = [(msg, dec) for sname, topic, msg, dec in msgs if topic == "/tf"]
     scene = [(msg, dec) for sname, topic, msg, dec in msgs if topic == "/scene"]
     assert len(tf) == N_STEPS and len(scene) == 1
+    parent = [int(x) for x in m.body_parentid]
     for (msg, dec), rec in zip(tf, records):
         assert len(dec.transforms) == (m.nbody - 1) + len(sites)
         assert msg.log_time == int(round(rec.time * 1e9))
-        for i, t in enumerate(dec.transforms[: m.nbody - 1], start=1):
-            assert t.parent_frame_id == "world" and t.child_frame_id == names[i]
-            assert [t.translation.x, t.translation.y, t.translation.z] == rec.body_pos[i].tolist()
-            assert [t.rotation.w, t.rotation.x, t.rotation.y, t.rotation.z] == rec.body_quat[i].tolist()
+        # the kinematic tree: compose each frame's pose up to world and compare with MuJoCo's xpos/xquat
+        by_child = {t.child_frame_id: t for t in dec.transforms}
+        for i in range(1, m.nbody):
+            t = by_child[names[i]]
+            assert t.parent_frame_id == ("world" if parent[i] == 0 else names[parent[i]])
             assert t.timestamp.seconds * 10**9 + t.timestamp.nanos == msg.log_time
+            p, R = np.zeros(3), np.eye(3)
+            f, depth = names[i], 0
+            while f != "world":  # world pose = parent world pose * local pose
+                tt = by_child[f]
+                q = [tt.rotation.w, tt.rotation.x, tt.rotation.y, tt.rotation.z]
+                Rl = quat_to_mat(np.array(q))
+                p, R = Rl @ p + [tt.translation.x, tt.translation.y, tt.translation.z], Rl @ R
+                f, depth = tt.parent_frame_id, depth + 1
+            # error budget, per level of the chain: the recorder's 4-term quaternion product (4 eps), its
+            # rotation matrix here (6 eps: 2-term quadratic forms), the 3-term matrix product (3 eps);
+            # plus the reference's own quat_to_mat (6 eps): 13 eps per level + 6 (positions times |x| [m])
+            budget = (13 * depth + 6) * np.finfo(float).eps
+            assert np.max(np.abs(p - rec.body_pos[i])) < budget * max(1.0, np.linalg.norm(rec.body_pos[i]))
+            assert np.max(np.abs(R - quat_to_mat(rec.body_quat[i]))) < budget
+        assert by_child["base"].parent_frame_id == "world" and by_child["target"].parent_frame_id == "world"
         site_tf = {t.child_frame_id: t for t in dec.transforms[m.nbody - 1 :]}
         assert set(site_tf) == {"left/ee", "right/ee", "target/grasp_left", "target/grasp_right"}
         assert site_tf["target/grasp_left"].parent_frame_id == "target"
@@ -187,21 +206,25 @@ def test_mcap_protobuf_tf_and_scene(run_dir, records):
     assert [cube.size.x, cube.size.y, cube.size.z] == pytest.approx(2 * tgt.size)
 
 
-def test_mcap_non_finite_values_become_null(tmp_path, records):
+def test_mcap_non_finite_values_left_out_and_named(tmp_path, records):
     rec = records[3]
-    bad = type(rec)(**{**rec.__dict__, "qpos": rec.qpos.copy(), "track_err_rot": float("nan")})
+    bad = type(rec)(**{**rec.__dict__, "qpos": rec.qpos.copy(), "track_err_rot": float("nan"),
+                       "extra": {"sigma_min": float("inf")}})
     bad.qpos[7] = np.inf
     r = McapRecorder()
     r.open(make_context(tmp_path))
     try:
+        r.record(records[2])  # the schemas follow the first record
         r.record(bad)
     finally:
         r.close(None)
-    (m, state), = _json_messages(tmp_path / "run.mcap", "/mjspace/state")
-    (m2, met), = _json_messages(tmp_path / "run.mcap", "/mjspace/metrics")
-    assert b"Infinity" not in m.data and b"NaN" not in m2.data
-    assert state["qpos"][7] is None and state["qpos"][6] == rec.qpos[6]
-    assert met["track_err_rot"] is None
+    (_m, ok_state), (m, state) = _json_messages(tmp_path / "run.mcap", "/mjspace/state")
+    (_m2, _ok), (m2, met) = _json_messages(tmp_path / "run.mcap", "/mjspace/metrics")
+    assert b"Infinity" not in m.data and b"NaN" not in m2.data and b"null" not in m.data + m2.data
+    assert "qpos" not in state and state["nonfinite"] == ["qpos"] and state["qvel"] == rec.qvel.tolist()
+    assert "track_err_rot" not in met and met["extra"] == {}
+    assert set(met["nonfinite"]) == {"track_err_rot", "extra.sigma_min"}
+    assert ok_state["nonfinite"] == [] and ok_state["qpos"] == records[2].qpos.tolist()
 
 
 def test_rerun_mcap_importer_reads_tf(run_dir, tmp_path):
@@ -626,7 +649,7 @@ def test_tf_encoder_matches_protobuf():
     """The hand-written wire format decodes, with the schema's own classes, to the same message."""
     from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 
-    from mjspace.recorders.mcap_recorder import _TfEncoder
+    from mjspace.recorders.tf_tree import TfEncoder as _TfEncoder
 
     rng = np.random.default_rng(3)
     frames = [("world", "base"), ("world", "left/link1"), ("base", "ünïcode/ee"), ("world", "x" * 200)]

@@ -34,7 +34,8 @@ import numpy as np
 
 from ..errors import MjspaceError
 from ..record import Recorder, RunContext, StepRecord
-from .mcap_recorder import GeomShape, _clean, _quat_rotate, body_names, model_shapes
+from .geometry import GeomShape, body_names, model_shapes, quat_rotate
+from .mcap_recorder import clean_json
 
 __all__ = ["RerunRecorder", "linear_velocity_ellipsoid", "RRD_FILENAME", "body_entity", "joint_entity"]
 
@@ -505,7 +506,7 @@ class RerunRecorder(Recorder):
             try:
                 self._send()
                 if summary is not None:
-                    text = "```json\n" + json.dumps(_clean(summary), indent=2, allow_nan=False) + "\n```"
+                    text = "```json\n" + json.dumps(clean_json(summary), indent=2, allow_nan=False) + "\n```"
                     rec.log("docs/summary", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
             finally:
                 rec.flush()
@@ -531,10 +532,10 @@ def _rerun_shape(s: GeomShape, fill_mode):
                               fill_mode=fill_mode)
     if s.kind == "capsule":
         # Rerun's capsule runs from its origin along +z; MuJoCo's is centred on the geom origin.
-        start = s.pos - _quat_rotate(s.quat, np.array([0.0, 0.0, sz[1]]))
+        start = s.pos - quat_rotate(s.quat, np.array([0.0, 0.0, sz[1]]))
         return rr.Capsules3D(lengths=[2 * sz[1]], radii=[sz[0]], translations=[start], quaternions=q, colors=color,
                              fill_mode=fill_mode)
     if s.kind == "mesh":
-        verts = np.array([s.pos + _quat_rotate(s.quat, v) for v in s.vertices])
+        verts = np.array([s.pos + quat_rotate(s.quat, v) for v in s.vertices])
         return rr.Mesh3D(vertex_positions=verts, triangle_indices=s.faces, albedo_factor=color[0])
     raise MjspaceError(f"cannot draw geom {s.geom_id} of kind {s.kind!r}")
