@@ -43,6 +43,7 @@ from mjspace.recorders.rerun_recorder import (  # noqa: E402
     _nice_scale,
     body_entity,
     joint_entity,
+    limit_entity,
     linear_velocity_ellipsoid,
 )
 from mjspace.lie import mat_to_quat, quat_to_mat  # noqa: E402
@@ -309,10 +310,15 @@ def test_rerun_values(run_dir, records):
         if c.entity_path == "/" + joint_entity(jn) and not c.is_static:
             vals += c.to_record_batch().column("Scalars:scalars").to_pylist()
     vals = np.array(vals)
-    assert vals.shape == (N_STEPS, 4)
-    np.testing.assert_array_equal(vals[:, 2], 0.5)
-    np.testing.assert_array_equal(vals[:, 3], -0.5)
+    assert vals.shape == (N_STEPS, 2)  # rate and command; the limit is drawn once per group
     np.testing.assert_array_equal(np.sort(vals[:, 0]), np.sort([r.thetadot[0] for r in records]))
+    lims = []
+    for c in store.stream():
+        if c.entity_path == "/" + limit_entity("left") and not c.is_static:
+            lims += c.to_record_batch().column("Scalars:scalars").to_pylist()
+    np.testing.assert_array_equal(np.array(lims), np.tile([0.5, -0.5], (N_STEPS, 1)))
+    groups = {c.entity_path for c in store.stream() if c.entity_path.endswith("/limit")}
+    assert groups == {"/" + limit_entity("left"), "/" + limit_entity("right")}
 
 
 def test_fast_columns_equal_archetype_columns():

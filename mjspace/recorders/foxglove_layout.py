@@ -3,8 +3,9 @@
 Import it in Foxglove or Lichtblick (Layouts, "Import from file") and open the MCAP:
 
 - a 3D panel with ``/scene`` turned on (the robot's geoms on the ``/tf`` tree), fixed frame
-  ``world``, the camera looking at the middle of base, arms and target from above the -y side
-  so neither arm hides the other or the target;
+  ``world``, the camera looking at the middle of base, arms and target from 35 deg off the
+  vertical, turned 35 deg from +x toward -y (the direction the Rerun view was checked from;
+  this camera itself was not opened in an app in this change);
 - plots of the tracking error (position [m], rotation [rad]), m^s and m^w, the largest joint
   rate against the limit and all joint rates, and the plant's momentum P and L.
 
@@ -58,7 +59,7 @@ def foxglove_layout(joint_names: list[str], points: np.ndarray) -> dict[str, Any
         scene=fl.BaseRendererSceneSettings(transforms=fl.BaseRendererTransforms(
             show_label=False, axis_size=0.15, line_width=1.0)),
         camera_state=fl.ThreeDeeCameraState(
-            distance=cam["distance"], perspective=True, phi=55.0, theta_offset=-70.0,
+            distance=cam["distance"], perspective=True, phi=35.0, theta_offset=-35.0,
             target=(0.0, 0.0, 0.0), target_offset=tuple(cam["target"]), target_orientation=(0.0, 0.0, 0.0, 1.0),
             fovy=45.0, near=0.01, far=5000.0)))
     n = len(joint_names)

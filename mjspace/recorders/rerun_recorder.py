@@ -11,9 +11,16 @@ Entities (timelines ``sim_time`` (duration) and ``step`` (sequence); no wall-clo
 - ``world/target_path/actual``     LineStrips3D of the target positions so far, once per batch;
 - ``world/manipulability/linear_velocity``  the linear part of the target-velocity
   ellipsoid at the target, scaled by a stated factor (``docs/manipulability``);
-- ``plots/...``                    Scalars: mw, ms, joint rates with their limits, momentum
+- ``plots/...``                    Scalars: mw, ms, joint rates and commands (joint k of each arm
+  in colour k), each group's rate limit once (``plots/joint_rates/<group>/limit``), momentum
   norms, tracking and weld errors;
-- ``docs/run``                     static TextDocument: metadata, units; ``docs/summary`` at close.
+- ``docs/run``                     static TextDocument: metadata, units, what the 3D lines are;
+  ``docs/manipulability`` the ellipsoid's scale; ``docs/summary`` at close. One text view each.
+
+Default blueprint, sent with the first step: the 3D view framed on where base, arms and target
+start (``eye_for``: from above the -y side, so neither arm nor the target hides behind the base
+or each other), the plots beside it. ``spawn`` / ``connect`` stream the same data to a live
+viewer while the .rrd is written.
 
 Cost: a per-step ``log`` call costs tens of microseconds and there are about 40 entities,
 so each step is only copied into numpy buffers; every ``batch_steps`` steps the buffers
@@ -37,9 +44,11 @@ from ..record import Recorder, RunContext, StepRecord
 from .geometry import GeomShape, body_names, model_shapes, quat_rotate
 from .mcap_recorder import clean_json
 
-__all__ = ["RerunRecorder", "linear_velocity_ellipsoid", "RRD_FILENAME", "body_entity", "joint_entity"]
+__all__ = ["RerunRecorder", "linear_velocity_ellipsoid", "RRD_FILENAME", "body_entity", "joint_entity", "grpc_url",
+           "limit_entity", "eye_for"]
 
 RRD_FILENAME = "run.rrd"
+SPAWN_PORT = 9876  # Rerun's default gRPC port
 ELLIPSOID_ENTITY = "world/manipulability/linear_velocity"
 ELLIPSOID_TARGET_SIZE = 1.5  # [m] the auto scale draws the largest half axis at most this long
 #   (0.6 to 1.5 m after 1-2-5 rounding: outside the 1 m target box, so it stays visible)
@@ -56,6 +65,61 @@ _SCALAR_PLOTS = [
     ("plots/momentum/linear", ["|P| plant [kg m/s]", "|P| model", "|P plant - P model|"]),
     ("plots/momentum/angular", ["|L| plant [N m s]", "|L| model", "|L plant - L model|"]),
 ]
+
+
+DESIRED_COLOR = [80, 200, 120, 255]
+ACTUAL_COLOR = [220, 60, 60, 255]
+LIMIT_COLOR = [200, 0, 0, 255]
+DOCS = ("run", "manipulability", "summary")  # docs/<name>, one text view each
+# tab10: joint k of every arm gets colour k
+_PALETTE = [[31, 119, 180, 255], [255, 127, 14, 255], [44, 160, 44, 255], [214, 39, 40, 255],
+            [148, 103, 189, 255], [140, 86, 75, 255], [227, 119, 194, 255]]
+# Camera: from above, in front of the base on the -y side (azimuth -35 deg from +x, elevation 55
+# deg): both shoulders (on the base's +x corners) stay in sight, the arms reaching along +x at
+# y = +-0.86 m separate on screen, and the target (x ~ 2.5 m) sits in front of the base, not
+# behind it. Views from -y at 50-65 deg elevation hid the far shoulder behind the base (looked at).
+EYE_AZIMUTH, EYE_ELEVATION = -35.0, 55.0  # [deg]
+
+
+def eye_for(points: np.ndarray) -> tuple[list[float], list[float]]:
+    """Eye position and look target [m]: the bounding sphere of these world points fills a 45 deg view."""
+    p = np.asarray(points, dtype=float).reshape(-1, 3)
+    lo, hi = p.min(axis=0), p.max(axis=0)
+    look = 0.5 * (lo + hi)
+    radius = max(0.5 * float(np.linalg.norm(hi - lo)), 1.0)
+    dist = radius / np.tan(np.radians(22.5))
+    az, el = np.radians(EYE_AZIMUTH), np.radians(EYE_ELEVATION)
+    d = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+    return (look + dist * d).tolist(), look.tolist()
+
+
+def _group(name: str) -> str:
+    return name.rsplit("/", 1)[0] if "/" in name else ""
+
+
+def _group_limits(joint_names: list[str], limits: np.ndarray) -> dict[str, list[float]]:
+    """The distinct rate limits [rad/s] of each joint group (the name before the last '/')."""
+    out: dict[str, list[float]] = {}
+    for name, lim in zip(joint_names, limits):
+        vals = out.setdefault(_group(name), [])
+        if float(lim) not in vals:
+            vals.append(float(lim))
+    return out
+
+
+def limit_entity(group: str) -> str:
+    """Entity of a joint group's rate limit lines: ``plots/joint_rates/<group>/limit``."""
+    base = "plots/joint_rates/" + _escape_path(group, split=True) if group else "plots/joint_rates"
+    return base + "/limit"
+
+
+def grpc_url(addr: str) -> str:
+    """A Rerun gRPC URL from ``HOST:PORT`` or a full ``rerun+http(s)://...`` URL."""
+    if "://" in addr:
+        return addr
+    if ":" not in addr:
+        raise MjspaceError(f"--connect {addr!r}: give HOST:PORT (e.g. 127.0.0.1:9876) or a rerun+http:// URL")
+    return f"rerun+http://{addr}/proxy"
 
 
 def _wxyz_to_xyzw(q: np.ndarray) -> np.ndarray:
@@ -209,10 +273,16 @@ class RerunRecorder(Recorder):
         written in ``docs/manipulability`` and in the ellipsoid's label.
     application_id:
         Rerun application id (default ``"mjspace"``).
+    spawn:
+        Also start a Rerun viewer and stream the run to it while it runs (the .rrd is still written).
+    connect:
+        Also stream to the viewer at this gRPC address (``rerun+http://HOST:PORT/proxy``, or
+        ``HOST:PORT``), e.g. one started with ``rerun --serve-grpc`` or on another machine.
     """
 
     def __init__(self, path: str | Path | None = None, batch_steps: int = 100, recording_id: str | None = None,
-                 ellipsoid_scale: float | None = None, application_id: str = "mjspace"):
+                 ellipsoid_scale: float | None = None, application_id: str = "mjspace", spawn: bool = False,
+                 connect: str | None = None):
         if int(batch_steps) < 1:
             raise MjspaceError(f"RerunRecorder: batch_steps must be >= 1 step, got {batch_steps}")
         if ellipsoid_scale is not None and not (ellipsoid_scale > 0 and math.isfinite(ellipsoid_scale)):
@@ -223,6 +293,8 @@ class RerunRecorder(Recorder):
         self.recording_id = recording_id
         self.ellipsoid_scale = ellipsoid_scale
         self.application_id = application_id
+        self.spawn = bool(spawn)
+        self.connect = None if connect is None else grpc_url(connect)
         self.path: Path | None = None
         self._rec = None
         self._closed = False
@@ -260,9 +332,18 @@ class RerunRecorder(Recorder):
         if hasattr(rec, "set_log_time_enabled"):
             rec.set_log_time_enabled(False)
         try:
-            rec.save(self.path, default_blueprint=self._blueprint())
+            sinks = [rr.FileSink(str(self.path))]
         except Exception as exc:  # the bindings raise plain exceptions for I/O problems
             raise MjspaceError(f"cannot create {self.path}: {exc}") from exc
+        if self.spawn:
+            try:
+                rr.spawn(connect=False, port=SPAWN_PORT, hide_welcome_screen=True)
+            except Exception as exc:
+                raise MjspaceError(f"cannot start the Rerun viewer: {exc}") from exc
+            sinks.append(rr.GrpcSink(f"rerun+http://127.0.0.1:{SPAWN_PORT}/proxy"))
+        if self.connect is not None:
+            sinks.append(rr.GrpcSink(self.connect))
+        rec.set_sinks(*sinks)
         self._rec = rec
         self._closed = False
         rec.send_recording_name(self.run_name)
@@ -272,16 +353,20 @@ class RerunRecorder(Recorder):
         if ctx.reference_path is not None and len(ctx.reference_path) > 1:
             rec.log("world/target_path/desired",
                     rr.LineStrips3D([np.asarray(ctx.reference_path, dtype=float)], radii=0.006,
-                                    colors=[[80, 200, 120, 255]], labels=["desired target path"]),
+                                    colors=[DESIRED_COLOR], labels=["desired target path"], show_labels=False),
                     static=True)
         for path, names in _SCALAR_PLOTS:
             rec.log(path, rr.SeriesLines(names=names), static=True)
-        for name in self._joint_names:
+        for j, name in enumerate(self._joint_names):
+            c = _PALETTE[(j % 7) % len(_PALETTE)]  # joint k of each arm: one colour in every group
             rec.log(joint_entity(name),
-                    rr.SeriesLines(names=[f"{name} rate", f"{name} command", "+limit", "-limit"],
-                                   colors=[[31, 119, 180], [255, 127, 14], [200, 0, 0], [200, 0, 0]],
-                                   widths=[1.5, 1.0, 1.0, 1.0]),
+                    rr.SeriesLines(names=[f"{name}", f"{name} command"], colors=[c, [*c[:3], 110]], widths=[1.8, 1.0]),
                     static=True)
+        self._limits = _group_limits(self._joint_names, self._rate_limit)
+        for group, values in self._limits.items():
+            rec.log(limit_entity(group), rr.SeriesLines(
+                names=[f"{sign}{v:g} rad/s limit" for v in values for sign in "+-"],
+                colors=[LIMIT_COLOR] * (2 * len(values)), widths=[1.2] * (2 * len(values))), static=True)
         rec.log("docs/run", rr.TextDocument(self._doc(ctx), media_type=rr.MediaType.MARKDOWN), static=True)
         self.scale_used = self.ellipsoid_scale  # None: chosen at the first step
         if self.scale_used is not None:
@@ -290,6 +375,7 @@ class RerunRecorder(Recorder):
         # buffers
         B, n = self.batch_steps, len(self._joint_names)
         self._cols = _FastColumns()
+        self._blueprint_sent = False
         self._i = 0
         self._t = np.zeros(B)
         self._stepbuf = np.zeros(B, dtype=np.int64)
@@ -306,14 +392,11 @@ class RerunRecorder(Recorder):
         self.n_records = 0
         rec.flush()
 
-    def _blueprint(self):
+    def _blueprint(self, points: np.ndarray):
+        """3D view beside the plots; one text view per document (Rerun shows one document per view)."""
         import rerun.blueprint as rrb
 
-        groups: list[str] = []
-        for name in self._joint_names:
-            g = name.rsplit("/", 1)[0] if "/" in name else ""
-            if g not in groups:
-                groups.append(g)
+        groups = list(self._limits)
         joint_views = [
             rrb.TimeSeriesView(origin=("plots/joint_rates/" + _escape_path(g, split=True)) if g else "plots/joint_rates",
                                name=f"joint rates {g}".strip() + " [rad/s]")
@@ -324,7 +407,7 @@ class RerunRecorder(Recorder):
             return rrb.TimeSeriesView(origin=origin, name=name)
 
         rows = [
-            rrb.Tabs(ts("plots/manipulability/mw", "m^w"), ts("plots/manipulability/ms", "m^s")),
+            rrb.Tabs(ts("plots/manipulability/ms", "m^s"), ts("plots/manipulability/mw", "m^w")),
             rrb.Tabs(ts("plots/tracking/position", "tracking error [m]"),
                      ts("plots/tracking/rotation", "tracking error [rad]")),
         ]
@@ -332,14 +415,12 @@ class RerunRecorder(Recorder):
             rows.append(rrb.Tabs(*joint_views))
         rows.append(rrb.Tabs(ts("plots/momentum/linear", "|P|"), ts("plots/momentum/angular", "|L|"),
                              ts("plots/weld/position", "weld [m]"), ts("plots/weld/rotation", "weld [rad]")))
-        plots = rrb.Vertical(*rows)
+        eye, look = eye_for(points)
+        robot = rrb.Spatial3DView(origin="world", name="robot", eye_controls=rrb.EyeControls3D(
+            kind=rrb.Eye3DKind.Orbital, position=eye, look_target=look, eye_up=[0.0, 0.0, 1.0]))
+        docs = rrb.Tabs(*(rrb.TextDocumentView(origin=f"docs/{d}", name=d) for d in DOCS))
         return rrb.Blueprint(
-            rrb.Horizontal(
-                rrb.Vertical(rrb.Spatial3DView(origin="world", name="robot"),
-                             rrb.TextDocumentView(origin="docs", name="run"), row_shares=[5, 1]),
-                plots,
-                column_shares=[3, 2],
-            ),
+            rrb.Horizontal(rrb.Vertical(robot, docs, row_shares=[5, 1]), rrb.Vertical(*rows), column_shares=[3, 2]),
             rrb.TimePanel(timeline="sim_time"),
             rrb.SelectionPanel(state="collapsed"),
             collapse_panels=False,
@@ -362,6 +443,8 @@ class RerunRecorder(Recorder):
         lines = [f"# mjspace run `{self.run_name}`", "",
                  "Quaternions in the MCAP/JSON are [w, x, y, z]; Rerun's are [x, y, z, w]. "
                  "Timelines: `sim_time` (simulation time), `step` (control step).", "",
+                 "3D view: green line = desired target path, red line = actual target path, orange wireframe = "
+                 "the target's linear-velocity manipulability ellipsoid (scale in `manipulability`).", "",
                  "| key | value |", "|---|---|"]
         for k, v in (ctx.metadata or {}).items():
             lines.append(f"| {k} | {str(v).replace('|', '/')} |")
@@ -394,6 +477,9 @@ class RerunRecorder(Recorder):
         self._ntrail += 1
         if self.scale_used is None:
             self.scale_used = self._auto_scale(rec.manip_matrix)
+        if not self._blueprint_sent:  # framed on the first state: base, arms and target where they start
+            self._rec.send_blueprint(self._blueprint(bp[1:]), make_active=True, make_default=True)
+            self._blueprint_sent = True
         self._i = i + 1
         self.n_records += 1
         if self._i == self.batch_steps:
@@ -453,14 +539,12 @@ class RerunRecorder(Recorder):
                              np.linalg.norm(mp[:, sl] - mm[:, sl], axis=1)], axis=1)
             rec.send_columns(path, indexes=idx, columns=[cols.column(S, "scalars", vals)])
 
-        lim = self._rate_limit
         for j, name in enumerate(self._joint_names):
-            vals = np.empty((n, 4))
-            vals[:, 0] = self._rates[:n, j]
-            vals[:, 1] = self._cmd[:n, j]
-            vals[:, 2] = lim[j]
-            vals[:, 3] = -lim[j]
+            vals = np.stack([self._rates[:n, j], self._cmd[:n, j]], axis=1)
             rec.send_columns(joint_entity(name), indexes=idx, columns=[cols.column(S, "scalars", vals)])
+        for group, values in self._limits.items():  # each limit once per plot
+            vals = np.repeat(np.ravel([[v, -v] for v in values])[None], n, axis=0)
+            rec.send_columns(limit_entity(group), indexes=idx, columns=[cols.column(S, "scalars", vals)])
 
         half, R = self._ellipsoids(self._M[:n])
         rec.send_columns(ELLIPSOID_ENTITY, indexes=idx, columns=[
@@ -472,8 +556,8 @@ class RerunRecorder(Recorder):
         rec.set_time("step", sequence=int(self._stepbuf[n - 1]))
         rec.set_time("sim_time", duration=np.timedelta64(int(ns[-1]), "ns"))
         rec.log("world/target_path/actual",
-                rr.LineStrips3D([self._trail[: self._ntrail]], radii=0.006, colors=[[220, 60, 60, 255]],
-                                labels=["actual target path"]))
+                rr.LineStrips3D([self._trail[: self._ntrail]], radii=0.006, colors=[ACTUAL_COLOR],
+                                labels=["actual target path"], show_labels=False))
         self._i = 0
         rec.flush()
 
