@@ -1,10 +1,12 @@
-"""``mjspace inspect RUN_DIR_OR_MCAP``: what a run's MCAP holds, as text.
+"""``mjspace inspect RUN_DIR | FILE.mcap | FILE.rrd``: what a run's logs hold, as text or JSON.
 
-Channels with their schema names, encodings and message counts, the time span, the
-attachments and metadata records, and the key figures of ``summary.json`` when it sits
-beside the MCAP (else the copy attached inside the MCAP, if any). A file whose writer
-was killed has no summary section: it is then scanned with a non-seeking reader and the
-report says so.
+- The MCAP: channels with their schema names, encodings and message counts, the time span,
+  the attachments and metadata records. A file whose writer was killed has no summary
+  section: it is then scanned with a non-seeking reader and the report says so.
+- The .rrd: recordings, blueprints, every entity with its row counts (static / temporal)
+  and archetypes, the timelines with their ranges.
+- The whole ``summary.json`` (beside the logs, else the copy attached to the MCAP), grouped:
+  outcome, tracking, momentum, validation, run (parameters, plant, versions, timing).
 """
 
 from __future__ import annotations
@@ -14,30 +16,50 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from .errors import MjspaceError
 
-__all__ = ["inspect", "find_mcap"]
+__all__ = ["inspect", "inspect_report", "format_report", "find_mcap", "SUMMARY_GROUPS"]
 
 MCAP_NAME = "run.mcap"
+RRD_NAME = "run.rrd"
 SUMMARY_NAME = "summary.json"
-_MAX_SUMMARY_LINES = 40
+# summary.json's top-level keys by group; keys named nowhere go to "run"
+SUMMARY_GROUPS = {
+    "outcome": ("scenario", "controller", "index", "ended", "valid", "invalid_reason", "stopped_at", "steps",
+                "sim_time", "recorder_errors"),
+    "tracking": ("tracking", "manipulability", "joint_rates", "solver"),
+    "momentum": ("momentum", "welds"),
+    "validation": ("validation",),
+    "run": ("parameters", "plant", "versions", "timing", "summary_version"),
+}
+
+
+def _find(path: Path) -> tuple[Path | None, Path | None, Path]:
+    """(mcap, rrd, folder) meant by a run folder or a file path, or MjspaceError."""
+    if not path.exists():
+        raise MjspaceError(f"{path}: no such file or directory (give a run folder, an .mcap or an .rrd file)")
+    if path.is_file():
+        if path.suffix == ".rrd":
+            return None, path, path.parent
+        return path, None, path.parent
+    mcap = path / MCAP_NAME if (path / MCAP_NAME).is_file() else None
+    if mcap is None and len(found := sorted(path.glob("*.mcap"))) == 1:
+        mcap = found[0]
+    rrd = path / RRD_NAME if (path / RRD_NAME).is_file() else None
+    if mcap is None and rrd is None:
+        listing = ", ".join(sorted(x.name for x in path.iterdir())[:12]) or "empty"
+        raise MjspaceError(f"{path}: no {MCAP_NAME} or {RRD_NAME} in this folder (it holds: {listing})")
+    return mcap, rrd, path
 
 
 def find_mcap(path: str | Path) -> Path:
     """The MCAP file meant by a run folder or a file path, or MjspaceError."""
-    p = Path(path)
-    if not p.exists():
-        raise MjspaceError(f"{p}: no such file or directory (give a run folder holding {MCAP_NAME}, or an .mcap file)")
-    if p.is_dir():
-        f = p / MCAP_NAME
-        if f.is_file():
-            return f
-        found = sorted(p.glob("*.mcap"))
-        if len(found) == 1:
-            return found[0]
-        listing = ", ".join(sorted(x.name for x in p.iterdir())[:12]) or "empty"
-        raise MjspaceError(f"{p}: no {MCAP_NAME} in this folder (it holds: {listing})")
-    return p
+    mcap, _rrd, folder = _find(Path(path))
+    if mcap is None:
+        raise MjspaceError(f"{folder}: no {MCAP_NAME} in this folder")
+    return mcap
 
 
 def _scan(path: Path) -> dict[str, Any]:
@@ -99,20 +121,21 @@ def _read_summary(path: Path) -> dict[str, Any] | None:
             "metadata": metadata, "complete": True, "library": header.library}
 
 
-def _figures(d: Any, prefix: str = "", out: list | None = None, depth: int = 0) -> list[tuple[str, Any]]:
-    """Scalar entries of a summary dict, nested keys joined with '.', lists shown when short."""
-    out = [] if out is None else out
+def _flat(d: Any, prefix: str = "") -> list[tuple[str, Any]]:
+    """Every leaf of a summary value, nested keys joined with '.', list items as [i]."""
     if isinstance(d, dict):
+        out = []
         for k, v in d.items():
-            key = f"{prefix}{k}"
-            if isinstance(v, dict) and depth < 2:
-                _figures(v, key + ".", out, depth + 1)
-            elif isinstance(v, (list, tuple)):
-                if len(v) <= 6 and all(isinstance(x, (int, float, str, bool)) or x is None for x in v):
-                    out.append((key, v))
-            else:
-                out.append((key, v))
-    return out
+            out += _flat(v, f"{prefix}.{k}" if prefix else str(k))
+        return out or [(prefix, {})]
+    if isinstance(d, (list, tuple)):
+        if all(isinstance(x, (int, float, str, bool)) or x is None for x in d):
+            return [(prefix, list(d))]
+        out = []
+        for i, v in enumerate(d):
+            out += _flat(v, f"{prefix}[{i}]")
+        return out
+    return [(prefix, d)]
 
 
 def _fmt(v: Any) -> str:
@@ -123,7 +146,7 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
-def _size(n: int) -> str:
+def _size(n: float) -> str:
     for unit in ("B", "KB", "MB", "GB"):
         if n < 1024 or unit == "GB":
             return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
@@ -131,9 +154,7 @@ def _size(n: int) -> str:
     return f"{n} B"
 
 
-def inspect(path: str | Path) -> str:
-    """A text report of a run's MCAP (and its summary.json); MjspaceError if unreadable."""
-    mcap_path = find_mcap(path)
+def _mcap_report(mcap_path: Path) -> dict[str, Any]:
     try:
         with open(mcap_path, "rb") as f:
             magic = f.read(8)
@@ -141,7 +162,6 @@ def inspect(path: str | Path) -> str:
         raise MjspaceError(f"{mcap_path}: cannot read: {exc.strerror or exc}") from exc
     if magic != b"\x89MCAP0\r\n":
         raise MjspaceError(f"{mcap_path}: not an MCAP file (it does not start with the MCAP magic bytes)")
-
     info = _read_summary(mcap_path)
     if info is None:
         info = _scan(mcap_path)
@@ -150,58 +170,146 @@ def inspect(path: str | Path) -> str:
         library = info["library"]
         info = _scan(mcap_path)
         info["library"] = library
-
-    lines = [f"{mcap_path}  ({_size(mcap_path.stat().st_size)})"]
-    if not info["complete"]:
-        lines.append("  INCOMPLETE: no summary section (the writer did not finish, e.g. it was killed); "
-                     "counts below come from scanning the completed chunks")
-    if info["library"]:
-        lines.append(f"  written by: {info['library']}")
+    names = {sid: s.name for sid, s in info["schemas"].items()}
     t0, t1 = info["t_min"], info["t_max"]
-    total = sum(info["counts"].values())
-    if t0 is None:
-        lines.append("  messages: 0")
-    else:
-        lines.append(f"  messages: {total}   time {t0 / 1e9:.3f} .. {t1 / 1e9:.3f} s   duration {(t1 - t0) / 1e9:.3f} s")
+    return {
+        "path": str(mcap_path), "bytes": mcap_path.stat().st_size, "complete": info["complete"],
+        "library": info["library"], "messages": sum(info["counts"].values()),
+        "time_s": None if t0 is None else [t0 / 1e9, t1 / 1e9],
+        "channels": [{"topic": c.topic, "schema": names.get(c.schema_id, "-"), "encoding": c.message_encoding,
+                      "messages": info["counts"].get(c.id, 0)}
+                     for c in sorted(info["channels"].values(), key=lambda c: c.topic)],
+        "attachments": [{"name": n, "media_type": m, "bytes": s} for n, m, s, _d in info["attachments"]],
+        "metadata": {name: md for name, md in info["metadata"]},
+        "_attached_summary": next((d for n, _m, _s, d in info["attachments"] if n == SUMMARY_NAME), None),
+    }
 
-    chans = sorted(info["channels"].values(), key=lambda c: c.topic)
-    if chans:
-        w = max(len(c.topic) for c in chans)
-        names = {sid: s.name for sid, s in info["schemas"].items()}
-        ws = max([len(names.get(c.schema_id, "-")) for c in chans] + [6])
-        lines.append("  channels:")
-        lines.append(f"    {'topic':<{w}}  {'schema':<{ws}}  {'encoding':<9}  messages")
-        for c in chans:
-            lines.append(f"    {c.topic:<{w}}  {names.get(c.schema_id, '-'):<{ws}}  {c.message_encoding:<9}  "
-                         f"{info['counts'].get(c.id, 0)}")
-    if info["attachments"]:
-        lines.append("  attachments: " + ", ".join(f"{n} ({_size(s)})" for n, _m, s, _d in info["attachments"]))
-    for name, md in info["metadata"]:
-        lines.append(f"  metadata '{name}': {len(md)} keys")
-        for k in list(md)[:20]:
-            lines.append(f"    {k} = {md[k]}")
-        if len(md) > 20:
-            lines.append(f"    ... {len(md) - 20} more")
 
-    summary, source = None, None
-    beside = mcap_path.parent / SUMMARY_NAME
+def _rrd_report(rrd_path: Path) -> dict[str, Any]:
+    import warnings
+
+    from rerun.chunk import RrdReader
+
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            reader = RrdReader(rrd_path)
+            recordings = reader.recordings()
+            n_blueprints = len(reader.blueprints())
+            store = reader.stream().collect()
+    except Exception as exc:  # the reader raises plain exceptions for a file that is not an .rrd
+        raise MjspaceError(f"{rrd_path}: not a readable Rerun file ({exc})") from exc
+    entities: dict[str, dict[str, Any]] = {}
+    timelines: dict[str, list] = {}
+    for c in store.stream():
+        e = entities.setdefault(c.entity_path, {"static_rows": 0, "rows": 0, "archetypes": set()})
+        e["static_rows" if c.is_static else "rows"] += c.num_rows
+        rb = c.to_record_batch()
+        e["archetypes"].update(n.split(":", 1)[0] for n in rb.schema.names if ":" in n and not n.startswith("rerun."))
+        for tl in c.timeline_names:
+            col = rb.column(tl).to_numpy(zero_copy_only=False)
+            vals = col.astype("timedelta64[ns]").astype(np.int64) if col.dtype.kind == "m" else col.astype(np.int64)
+            lo, hi = int(vals.min()), int(vals.max())
+            kind = "duration" if col.dtype.kind == "m" else "sequence"
+            cur = timelines.setdefault(tl, [kind, lo, hi])
+            cur[1], cur[2] = min(cur[1], lo), max(cur[2], hi)
+    return {
+        "path": str(rrd_path), "bytes": rrd_path.stat().st_size,
+        "complete": not any("footer" in str(w.message) for w in caught),
+        "recordings": [{"application_id": r.application_id, "recording_id": r.recording_id} for r in recordings],
+        "blueprints": n_blueprints,
+        "timelines": {k: {"kind": v[0], "min": v[1] / 1e9 if v[0] == "duration" else v[1],
+                          "max": v[2] / 1e9 if v[0] == "duration" else v[2]} for k, v in sorted(timelines.items())},
+        "entities": [{"path": p, "rows": e["rows"], "static_rows": e["static_rows"],
+                      "archetypes": sorted(e["archetypes"])} for p, e in sorted(entities.items())],
+    }
+
+
+def _grouped(summary: dict) -> dict[str, dict[str, Any]]:
+    named = {k: g for g, keys in SUMMARY_GROUPS.items() for k in keys}
+    out: dict[str, dict[str, Any]] = {g: {} for g in SUMMARY_GROUPS}
+    for k, v in summary.items():
+        out[named.get(k, "run")][k] = v
+    return {g: v for g, v in out.items() if v}
+
+
+def inspect_report(path: str | Path) -> dict[str, Any]:
+    """What the run's logs and summary hold, as a JSON-ready dict; MjspaceError if unreadable."""
+    mcap_path, rrd_path, folder = _find(Path(path))
+    mcap = _mcap_report(mcap_path) if mcap_path is not None else None
+    attached = mcap.pop("_attached_summary") if mcap is not None else None
+    rrd = _rrd_report(rrd_path) if rrd_path is not None and (mcap_path is None or Path(path).is_dir()) else None
+    summary, source, problem = None, None, None
+    beside = folder / SUMMARY_NAME
     if beside.is_file():
         try:
             summary, source = json.loads(beside.read_text()), str(beside)
         except (OSError, ValueError) as exc:
-            lines.append(f"  {beside}: unreadable ({exc})")
-    if summary is None:
-        for n, _m, _s, data in info["attachments"]:
-            if n == SUMMARY_NAME:
-                try:
-                    summary, source = json.loads(data), f"{SUMMARY_NAME} attached to the MCAP"
-                except ValueError:
-                    pass
-    if summary is not None:
-        lines.append(f"  summary ({source}):")
-        figs = _figures(summary)
-        for k, v in figs[:_MAX_SUMMARY_LINES]:
-            lines.append(f"    {k}: {_fmt(v)}")
-        if len(figs) > _MAX_SUMMARY_LINES:
-            lines.append(f"    ... {len(figs) - _MAX_SUMMARY_LINES} more")
+            problem = f"{beside}: unreadable ({exc})"
+    if summary is None and attached is not None:
+        try:
+            summary, source = json.loads(attached), f"{SUMMARY_NAME} attached to the MCAP"
+        except ValueError:
+            pass
+    return {"mcap": mcap, "rrd": rrd, "summary_source": source, "summary_problem": problem,
+            "summary": None if summary is None else _grouped(summary)}
+
+
+def format_report(rep: dict[str, Any]) -> str:
+    """The report as text: both logs, then every summary figure by group."""
+    lines: list[str] = []
+    m = rep["mcap"]
+    if m is not None:
+        lines.append(f"{m['path']}  ({_size(m['bytes'])})")
+        if not m["complete"]:
+            lines.append("  INCOMPLETE: no summary section (the writer did not finish, e.g. it was killed); "
+                         "counts below come from scanning the completed chunks")
+        if m["library"]:
+            lines.append(f"  written by: {m['library']}")
+        if m["time_s"] is None:
+            lines.append("  messages: 0")
+        else:
+            t0, t1 = m["time_s"]
+            lines.append(f"  messages: {m['messages']}   time {t0:.3f} .. {t1:.3f} s   duration {t1 - t0:.3f} s")
+        if m["channels"]:
+            w = max(len(c["topic"]) for c in m["channels"])
+            ws = max([len(c["schema"]) for c in m["channels"]] + [6])
+            lines.append("  channels:")
+            lines.append(f"    {'topic':<{w}}  {'schema':<{ws}}  {'encoding':<9}  messages")
+            for c in m["channels"]:
+                lines.append(f"    {c['topic']:<{w}}  {c['schema']:<{ws}}  {c['encoding']:<9}  {c['messages']}")
+        if m["attachments"]:
+            lines.append("  attachments: " + ", ".join(f"{a['name']} ({_size(a['bytes'])})" for a in m["attachments"]))
+        for name, md in m["metadata"].items():
+            lines.append(f"  metadata '{name}': {len(md)} keys")
+            lines += [f"    {k} = {v}" for k, v in md.items()]
+    r = rep["rrd"]
+    if r is not None:
+        lines.append(f"{r['path']}  ({_size(r['bytes'])})")
+        if not r["complete"]:
+            lines.append("  INCOMPLETE: no footer (the writer did not finish); every flushed batch is readable")
+        for rec in r["recordings"]:
+            lines.append(f"  recording: application {rec['application_id']}, id {rec['recording_id']}; "
+                         f"blueprints: {r['blueprints']}")
+        for tl, v in r["timelines"].items():
+            unit = " s" if v["kind"] == "duration" else ""
+            lines.append(f"  timeline {tl} ({v['kind']}): {v['min']:g} .. {v['max']:g}{unit}")
+        if r["entities"]:
+            w = max(len(e["path"]) for e in r["entities"])
+            lines.append(f"  entities: {len(r['entities'])}")
+            lines.append(f"    {'entity':<{w}}  {'rows':>6}  {'static':>6}  archetypes")
+            for e in r["entities"]:
+                lines.append(f"    {e['path']:<{w}}  {e['rows']:>6}  {e['static_rows']:>6}  {', '.join(e['archetypes'])}")
+    if rep["summary_problem"]:
+        lines.append(f"  {rep['summary_problem']}")
+    if rep["summary"] is not None:
+        lines.append(f"summary ({rep['summary_source']}):")
+        for group, content in rep["summary"].items():
+            lines.append(f"  {group}:")
+            lines += [f"    {k}: {_fmt(v)}" for k, v in _flat(content)]
     return "\n".join(lines)
+
+
+def inspect(path: str | Path) -> str:
+    """A text report of a run's logs and summary; MjspaceError if unreadable."""
+    return format_report(inspect_report(path))

@@ -33,7 +33,7 @@ from mcap.reader import make_reader  # noqa: E402
 from rerun.chunk import RrdReader  # noqa: E402
 
 from mjspace.errors import MjspaceError  # noqa: E402
-from mjspace.inspect_run import inspect  # noqa: E402
+from mjspace.inspect_run import inspect, inspect_report  # noqa: E402
 from mjspace.recorders import McapRecorder, RerunRecorder  # noqa: E402
 from mjspace.recorders.geometry import body_names, model_shapes, site_frames  # noqa: E402
 from mjspace.recorders.rerun_recorder import (  # noqa: E402
@@ -473,7 +473,8 @@ os.kill(os.getpid(), signal.SIGKILL)
 
 def test_inspect_report(run_dir, records):
     text = inspect(run_dir)
-    assert text == inspect(run_dir / "run.mcap")
+    mcap_only = inspect(run_dir / "run.mcap")
+    assert text.startswith(mcap_only.split("summary (")[0])  # the folder adds the .rrd after the MCAP
     for topic in ("/tf", "/scene") + JSON_TOPICS:
         assert topic in text
     assert "foxglove.FrameTransforms" in text and "foxglove.SceneUpdate" in text
@@ -481,15 +482,46 @@ def test_inspect_report(run_dir, records):
     assert line.split()[-1] == str(N_STEPS)
     assert f"duration {records[-1].time:.3f} s" in text
     assert "space_robot.xml" in text and "scenario.toml" in text
-    assert "mw_min: 0.125" in text and str(run_dir / "summary.json") in text
     assert "INCOMPLETE" not in text
+    # the .rrd: entities with their row counts, timelines with their ranges
+    rep = inspect_report(run_dir)
+    rrd = rep["rrd"]
+    rows = {e["path"]: e for e in rrd["entities"]}
+    name = body_names(model())[1]
+    assert rows["/" + body_entity(name)]["rows"] == N_STEPS and rows["/docs/run"]["static_rows"] == 1
+    assert rrd["timelines"]["step"] == {"kind": "sequence", "min": 0, "max": N_STEPS - 1}
+    assert rrd["timelines"]["sim_time"]["max"] == pytest.approx(records[-1].time, abs=1e-9)
+    assert rrd["recordings"] == [{"application_id": "mjspace", "recording_id": "test-run"}]
+    assert f"/{body_entity(name)}" in text and "timeline step (sequence): 0 .. 59" in text
+    # the whole summary, grouped: nothing cut
+    assert rep["summary"] == {"outcome": {"ended": "completed"}, "run": {"mw_min": 0.125}}
+    assert text.endswith("summary (" + str(run_dir / "summary.json") + "):\n  outcome:\n    ended: completed\n"
+                         "  run:\n    mw_min: 0.125")
+    json.dumps(rep)  # JSON-ready as it is
+
+
+def test_inspect_whole_summary_grouped():
+    from mjspace.inspect_run import SUMMARY_GROUPS, _flat, _grouped
+
+    summary = {"ended": "completed", "valid": True, "tracking": {"position_m": {"max": 1e-3}},
+               "momentum": {"max_abs_P": 1e-12}, "validation": {"checks": [{"name": "P", "passed": True}] * 80},
+               "timing": {"wall_time_s": 1.0}, "new_key": 3}
+    g = _grouped(summary)
+    assert list(g) == ["outcome", "tracking", "momentum", "validation", "run"]
+    assert g["run"] == {"timing": {"wall_time_s": 1.0}, "new_key": 3}
+    flat = dict(_flat(g["validation"]))
+    assert len(flat) == 2 * 80 and flat["validation.checks[79].name"] == "P"
+    assert set(SUMMARY_GROUPS) == {"outcome", "tracking", "momentum", "validation", "run"}
 
 
 def test_inspect_errors(tmp_path):
     with pytest.raises(MjspaceError, match="no such file"):
         inspect(tmp_path / "nope")
-    with pytest.raises(MjspaceError, match="no run.mcap"):
+    with pytest.raises(MjspaceError, match="no run.mcap or run.rrd"):
         inspect(tmp_path)
+    (tmp_path / "x.rrd").write_bytes(b"not a rerun file")
+    with pytest.raises(MjspaceError, match="not a readable Rerun file"):
+        inspect(tmp_path / "x.rrd")
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(b"this is not an mcap file")
     with pytest.raises(MjspaceError, match="not an MCAP file"):
