@@ -10,7 +10,6 @@ closes the recorders it opened in a ``finally``, with the summary.
 from __future__ import annotations
 
 import signal
-import sys
 import time as _time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,6 +24,7 @@ from .kinematics import ChainModel
 from .lie import quat_to_mat, rotation_error
 from .momentum import MomentumModel, base_twist_from_joint_rates
 from .plant import DEFAULT_MODEL, Plant
+from .progress import progress_bar
 from .record import Recorder, RunContext, StepRecord
 from .robot import paper_robot
 from .scenario import Scenario
@@ -177,6 +177,7 @@ class Simulation:
         opened = []
         wall0 = _time.perf_counter()
         k = 0
+        bar = progress_bar(self.n_steps, f"{sc.name} ({sc.controller.method})", "step", enabled=progress)
         try:
             for r in recorders:
                 r.open(ctx)
@@ -204,8 +205,10 @@ class Simulation:
                     raise SimulationFault(k, st.time, cause)
                 if last:
                     break
-                if progress and k % max(1, self.n_steps // 20) == 0:
-                    _progress(k, self.n_steps, st.time, rec)
+                bar.update(1)
+                if k % 25 == 0:
+                    bar.set_postfix_str(f"t={st.time:.2f} s  err={rec.track_err_pos * 1e3:.3g} mm  "
+                                        f"{rec.solver_status}", refresh=False)
                 plant.command(thetadot_cmd)
                 diverged = plant.step(self.substeps)
                 if diverged:
@@ -218,8 +221,7 @@ class Simulation:
             if old_term is not None:
                 signal.signal(signal.SIGTERM, old_term)
             wall = _time.perf_counter() - wall0
-            if progress:
-                sys.stderr.write("\n" if sys.stderr.isatty() else "")
+            bar.close()
         return RunResult(scenario=sc, trace=trace, ended=ended, fault=fault, wall_time=wall,
                          sim_time=float(plant.data.time), steps=len(trace), plant=plant,
                          params={"substeps": self.substeps, "timestep": float(plant.model.opt.timestep),
@@ -305,16 +307,6 @@ def _integrator_name(plant: Plant) -> str:
     import mujoco
 
     return mujoco.mjtIntegrator(plant.model.opt.integrator).name.replace("mjINT_", "")
-
-
-def _progress(k, n, t, rec) -> None:
-    msg = (f"step {k:5d}/{n}  t={t:6.2f} s  m^w={rec.mw:.3e}  m^s={rec.ms:.3e}  "
-           f"err={rec.track_err_pos * 1e3:7.3f} mm  {rec.solver_status}")
-    if sys.stderr.isatty():
-        sys.stderr.write("\r" + msg)
-    else:
-        sys.stderr.write(msg + "\n")
-    sys.stderr.flush()
 
 
 def run_scenario(scenario: Scenario, recorders=(), ctx=None, progress=False, model_path=DEFAULT_MODEL) -> RunResult:

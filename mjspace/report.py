@@ -614,16 +614,16 @@ def fig4(s, tr, key, path: Path) -> Path:
         axs[0].axhline(1 + PAPER_SELF_MOTION_GAIN, color="gray", ls="--", label="paper's final (+76.76 %)")
         axs[0].set_ylabel("m^w / m^w(0)")
         _legend(axs[0], fontsize=7)
-        axs[0].set_title("(b) normalized m^w", fontsize=9)
+        axs[0].set_title("(a) normalized m^w (paper's Fig. 4b)", fontsize=9)
         bp = tr["base_pos"] - tr["base_pos"][0]
         for i, c in enumerate("xyz"):
             axs[1].plot(t, 1e3 * bp[:, i], label=f"base {c}")
         axs[1].set_ylabel("base displacement [mm]")
         _legend(axs[1], fontsize=7)
-        axs[1].set_title("(a) base motion", fontsize=9)
-        axs[2].plot(t, tr["theta"], lw=0.9)
+        axs[1].set_title("(b) base motion (paper's Fig. 4a)", fontsize=9)
+        _joint_lines(axs[2], t, tr["theta"])
         axs[2].set_ylabel("joint angles [rad]")
-        axs[2].set_title("(a) joint motion (14 joints)", fontsize=9)
+        axs[2].set_title("(c) joint motion (paper's Fig. 4a)", fontsize=9)
         for ax in axs:
             ax.set_xlabel("t [s]")
             _stop_marker(ax, s, tr)
@@ -656,7 +656,8 @@ def fig5(summaries, traces, path: Path) -> Path:
 
 
 def fig_paths(summaries, traces, scenario: str, title: str, path: Path, reading: str = "baseline") -> Path:
-    """Figs. 6, 8: (a) target path actual vs desired and the base's path, (b) normalized m^s per method."""
+    """Figs. 6, 8: (a) target path actual vs desired, (b) the base's path, (c) normalized m^s per method
+    (the paper's panels a, a and b)."""
     plt = _plt()
     fig, axs = plt.subplots(1, 3, figsize=(14, 4.2))
     for i, m in enumerate(METHODS):
@@ -676,13 +677,13 @@ def fig_paths(summaries, traces, scenario: str, title: str, path: Path, reading:
     axs[0].set_aspect("equal", adjustable="datalim")
     axs[0].set_xlabel("x [m]")
     axs[0].set_ylabel("y [m]")
-    axs[0].set_title("(a) target path", fontsize=9)
+    axs[0].set_title("(a) target path (paper's panel a)", fontsize=9)
     axs[1].set_xlabel("base x [mm]")
     axs[1].set_ylabel("base y [mm]")
-    axs[1].set_title("(a) base path (magnified)", fontsize=9)
+    axs[1].set_title("(b) base path, magnified (paper's panel a)", fontsize=9)
     axs[2].set_xlabel("t [s]")
     axs[2].set_ylabel("m^s / m^s(0)")
-    axs[2].set_title("(b) normalized m^s", fontsize=9)
+    axs[2].set_title("(c) normalized m^s (paper's panel b)", fontsize=9)
     for ax in axs:
         _legend(ax, fontsize=7)
     fig.suptitle(title, fontsize=10)
@@ -692,8 +693,33 @@ def fig_paths(summaries, traces, scenario: str, title: str, path: Path, reading:
     return path
 
 
+_JOINT_COLOURS = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2"]
+
+
+def _joint_lines(ax, t, Y, legend: bool = True) -> None:
+    """14 joint curves as two labelled groups: joint k of both arms in colour k, left arm solid,
+    right arm dashed; the legend names the colours once and the two line styles."""
+    from matplotlib.lines import Line2D
+
+    Y = np.asarray(Y)
+    n = Y.shape[1]
+    half = n // 2 if n % 2 == 0 else n
+    for j in range(n):
+        ax.plot(t, Y[:, j], color=_JOINT_COLOURS[(j % half) % len(_JOINT_COLOURS)], lw=0.9,
+                ls="-" if j < half else "--")
+    if legend:
+        handles = [Line2D([], [], color=_JOINT_COLOURS[k % len(_JOINT_COLOURS)], lw=1.5, label=f"joint {k + 1}")
+                   for k in range(half)]
+        if half < n:
+            handles += [Line2D([], [], color="0.3", ls="-", label="left arm"),
+                        Line2D([], [], color="0.3", ls="--", label="right arm")]
+        extra, labels = ax.get_legend_handles_labels()
+        ax.legend(handles=handles + extra, fontsize=6, ncol=3, loc="best")
+
+
 def fig_rates(summaries, traces, scenario: str, title: str, path: Path, reading: str = "baseline") -> Path:
-    """Figs. 7, 9: commanded joint rates of pi, gp, qp against the 0.5 rad/s limit."""
+    """Figs. 7, 9: commanded joint rates of pi, gp, qp against the 0.5 rad/s limit (joint k of both arms
+    in colour k, left arm solid, right arm dashed; the legend on the first panel)."""
     plt = _plt()
     fig, axs = plt.subplots(1, 3, figsize=(14, 3.8), sharey=True)
     for ax, m in zip(axs, METHODS):
@@ -704,11 +730,11 @@ def fig_rates(summaries, traces, scenario: str, title: str, path: Path, reading:
             _note_missing(ax, key, s)
             continue
         act = np.asarray(tr.get("active", np.ones(len(tr["time"]), bool)), bool)
-        ax.plot(tr["time"][act], tr["command"][act], lw=0.8)
         ax.set_yscale("symlog", linthresh=1.0)  # linear within +-1 rad/s, logarithmic beyond
         lim = _get(s, "joint_rates", "limit", default=RATE_LIMIT)
         for sgn in (1, -1):
-            ax.axhline(sgn * lim, color="k", ls="--", lw=1)
+            ax.axhline(sgn * lim, color="k", ls=":", lw=1.2, label=f"limit +-{lim:g}" if sgn > 0 else None)
+        _joint_lines(ax, tr["time"][act], tr["command"][act], legend=ax is axs[0])
         ax.set_xlabel("t [s]")
         _stop_marker(ax, s, tr)
     axs[0].set_ylabel("commanded joint rate [rad/s] (symlog)")

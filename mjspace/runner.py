@@ -37,26 +37,28 @@ def default_run_dir(scenario: Scenario, root: Path | None = None) -> Path:
     return root / f"{scenario.name}-{scenario.controller.method}-{stamp}"
 
 
-def _recorders(mcap: bool, rerun: bool, flush_every: int):
+def _recorders(mcap: bool, rerun: bool, flush_every: int, live=None, spawn: bool = False, connect: str | None = None):
     recs = []
     if mcap:
         from .recorders import McapRecorder
 
-        recs.append(McapRecorder(flush_every=flush_every))
+        recs.append(McapRecorder(flush_every=flush_every, live=live))
     if rerun:
         from .recorders import RerunRecorder
 
-        recs.append(RerunRecorder(batch_steps=max(flush_every, 100)))
+        recs.append(RerunRecorder(batch_steps=max(flush_every, 100), spawn=spawn, connect=connect))
     return recs
 
 
 def execute(scenario: Scenario, out_dir: Path | None = None, mcap: bool = True, rerun: bool = True,
             progress: bool = False, model_path: str | Path = DEFAULT_MODEL, flush_every: int = 50,
-            setup=None) -> RunOutcome:
+            setup=None, live=None, spawn: bool = False, connect: str | None = None) -> RunOutcome:
     """Run a scenario into `out_dir` (default: runs/<scenario>-<controller>-<UTC time>/).
 
     `setup(sim)`, if given, is called after the simulation is built (tests use it to apply
-    an external wrench, for example).
+    an external wrench, for example). `live` (a recorders.LiveServer) serves the MCAP's
+    channels to Foxglove while the run goes on; `spawn` / `connect` (an address) stream the
+    Rerun log to a viewer. Both files are written either way.
     """
     t0 = time.perf_counter()
     sim = Simulation(scenario, model_path)
@@ -79,7 +81,7 @@ def execute(scenario: Scenario, out_dir: Path | None = None, mcap: bool = True, 
                      metadata=meta, joint_names=sim.robot.joint_names(), rate_limit=sim.task.rate_limit,
                      # base-frame references are drawn relative to the initial base pose (the origin)
                      reference_path=sim.reference.position(ref_t))
-    recorders = _recorders(mcap, rerun, flush_every)
+    recorders = _recorders(mcap, rerun, flush_every, live, spawn, connect)
     summary, result = None, None
     try:
         result = sim.run(recorders, ctx, progress=progress)

@@ -1,0 +1,19 @@
+"""Progress bars for the commands that take longer than a few seconds (tqdm).
+
+A bar is drawn on stderr only when it is a terminal and the caller wants it (``--quiet``
+turns it off); otherwise every call is a no-op, so logs and pipes stay clean.
+"""
+
+from __future__ import annotations
+
+import sys
+
+__all__ = ["progress_bar"]
+
+
+def progress_bar(total: int | None, desc: str, unit: str = "it", enabled: bool = True):
+    """A tqdm bar on stderr, disabled unless ``enabled`` and stderr is a terminal."""
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, leave=False, dynamic_ncols=True,
+                mininterval=0.25, disable=not (enabled and sys.stderr.isatty()))
