@@ -1,0 +1,97 @@
+"""The commands that look at a finished run: ``plot``, ``render``, ``inspect``, and the hints a run prints."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+
+from .errors import ConfigError
+
+__all__ = ["cmd_plot", "cmd_render", "cmd_inspect", "open_hints", "parse_size", "parse_address"]
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """``WxH`` [pixels] for --size."""
+    try:
+        w, h = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        raise ConfigError("--size", f"{text!r} is not WIDTHxHEIGHT", "e.g. 1280x720") from None
+    return w, h
+
+
+def parse_address(text: str, default_host: str = "127.0.0.1") -> tuple[str, int]:
+    """``[HOST:]PORT`` for --foxglove."""
+    host, _, port = text.rpartition(":")
+    try:
+        p = int(port)
+    except ValueError:
+        raise ConfigError("--foxglove", f"{text!r} is not [HOST:]PORT", "e.g. 8765 or 0.0.0.0:8765") from None
+    if not 0 <= p <= 65535:
+        raise ConfigError("--foxglove", f"port {p}", "0..65535")
+    return host or default_host, p
+
+
+def _run_dir(path: Path) -> Path:
+    if not path.is_dir():
+        raise ConfigError("RUN_DIR", f"{path} is not a folder", "a run folder written by `mjspace run`")
+    return path
+
+
+def open_hints(out_dir: Path, mcap: bool, rerun: bool) -> list[str]:
+    """The commands that open, plot or replay a run folder (the end of `mjspace run`'s summary)."""
+    d = str(out_dir)
+    lines = []
+    if rerun:
+        lines.append(f"open in Rerun:    rerun {d}/run.rrd")
+    if mcap:
+        lines.append(f"open in Foxglove: {d}/run.mcap, layout {d}/foxglove_layout.json (Layouts > Import from file)")
+    lines.append(f"figure:           mjspace plot {d}")
+    if mcap:
+        lines.append(f"video:            mjspace render {d}")
+    lines.append(f"what it holds:    mjspace inspect {d}")
+    return lines
+
+
+def cmd_plot(args) -> int:
+    from .viz.run_figure import plot_run
+
+    print(f"wrote {plot_run(_run_dir(args.run_dir), args.out)}")
+    return 0
+
+
+def cmd_render(args) -> int:
+    """MP4 from MuJoCo's offscreen renderer. MUJOCO_GL must be chosen before MuJoCo loads: egl unless set."""
+    if "mujoco" not in sys.modules:
+        os.environ.setdefault("MUJOCO_GL", "egl")
+    w, h = args.size
+    if args.fps < 1 or w < 16 or h < 16 or w % 2 or h % 2:
+        raise ConfigError("render", f"--fps {args.fps}, --size {w}x{h}", "fps >= 1; an even size of at least 16x16")
+    from .progress import progress_bar
+    from .viz.run_video import read_states, render_run
+
+    run_dir = _run_dir(args.run_dir)
+    t, _q = read_states(run_dir / "run.mcap") if (run_dir / "run.mcap").is_file() else ([0.0], None)
+    bar = progress_bar(int(float(t[-1]) * args.fps) + 1, "render", "frame", enabled=not args.quiet)
+    try:
+        out = render_run(run_dir, args.out, fps=args.fps, size=(w, h),
+                         progress=lambda k: bar.update(1))
+    except Exception as exc:  # the GL backends raise plain errors when no display or driver is there
+        if "gl" in type(exc).__module__.lower() or "GL" in str(exc) or "EGL" in str(exc):
+            raise ConfigError("render", f"MuJoCo's offscreen renderer failed with MUJOCO_GL="
+                              f"{os.environ.get('MUJOCO_GL', '')!r}: {exc}",
+                              "MUJOCO_GL=egl or MUJOCO_GL=osmesa (Debian: libegl1, libosmesa6)") from exc
+        raise
+    finally:
+        bar.close()
+    print(f"wrote {out}")
+    return 0
+
+
+def cmd_inspect(args) -> int:
+    from .inspect_run import format_report, inspect_report
+
+    rep = inspect_report(args.path)
+    print(json.dumps(rep, indent=2, default=str) if args.json else format_report(rep))
+    return 0
