@@ -59,15 +59,34 @@ def _build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-rerun", action="store_true", help="do not write run.rrd")
     r.add_argument("--model", type=Path, default=None, help="MJCF file (default: mjcf/scene.xml)")
     r.add_argument("--quiet", action="store_true", help="no progress output")
+    r.add_argument("--foxglove", nargs="?", const="127.0.0.1:8765", default=None, metavar="[HOST:]PORT",
+                   help="serve the run live to Foxglove over its WebSocket protocol (default 127.0.0.1:8765)")
+    r.add_argument("--spawn", action="store_true", help="start a Rerun viewer and stream the run into it")
+    r.add_argument("--connect", metavar="HOST:PORT", help="stream the run to a running Rerun viewer (gRPC)")
 
     v = sub.add_parser("validate", help="momentum-conservation verdict for a run folder or a scenario")
     v.add_argument("target", help="a run folder (with timeseries.npz) or a scenario name / .toml file")
     v.add_argument("--duration", type=float, help="[s], when running a scenario")
     v.add_argument("--controller", choices=["qp", "pi", "gp"])
     v.add_argument("--json", action="store_true", help="print the checks as JSON")
+    v.add_argument("--quiet", action="store_true", help="no progress bar when running a scenario")
 
-    i = sub.add_parser("inspect", help="channels, counts, duration and summary of a run folder or .mcap")
-    i.add_argument("path", type=Path)
+    i = sub.add_parser("inspect", help="what a run's logs hold (.mcap and .rrd) and its whole summary, grouped")
+    i.add_argument("path", type=Path, help="a run folder, an .mcap or an .rrd file")
+    i.add_argument("--json", action="store_true", help="print the report as one JSON object")
+
+    from .cli_views import parse_size
+
+    pl = sub.add_parser("plot", help="one PNG figure of a run (path, tracking, manipulability, rates, momentum)")
+    pl.add_argument("run_dir", type=Path)
+    pl.add_argument("--out", type=Path, default=None, help="PNG file (default: RUN_DIR/run.png)")
+
+    rd = sub.add_parser("render", help="an MP4 of a run: MuJoCo's offscreen renderer replaying the logged states")
+    rd.add_argument("run_dir", type=Path)
+    rd.add_argument("--out", type=Path, default=None, help="MP4 file (default: RUN_DIR/run.mp4)")
+    rd.add_argument("--fps", type=int, default=30, help="frames per second of simulated time (real time)")
+    rd.add_argument("--size", type=parse_size, default=(1280, 720), metavar="WxH", help="pixels (default 1280x720)")
+    rd.add_argument("--quiet", action="store_true", help="no progress bar")
 
     b = sub.add_parser("bench", help="control-step and closed-loop benchmarks", add_help=False)
     b.add_argument("rest", nargs=argparse.REMAINDER)
@@ -110,11 +129,26 @@ def _cmd_run(args) -> int:
     from .plant import DEFAULT_MODEL
     from .runner import execute
 
+    from .cli_views import open_hints, parse_address
+
     sc = _scenario_from_args(args)
+    live = None
+    if args.foxglove is not None:
+        from .recorders import LiveServer
+
+        if args.no_mcap:
+            raise ConfigError("--foxglove", "serves the MCAP recorder's channels", "drop --no-mcap")
+        host, port = parse_address(args.foxglove)
+        live = LiveServer(host=host, port=port)
+        print(f"serving the run to Foxglove at ws://{host}:{port} (Open connection > Foxglove WebSocket)",
+              file=sys.stderr)
+    if (args.spawn or args.connect) and args.no_rerun:
+        raise ConfigError("--spawn/--connect", "stream the Rerun recorder's data", "drop --no-rerun")
     outcome = execute(sc, args.out, mcap=not args.no_mcap, rerun=not args.no_rerun, progress=not args.quiet,
-                      model_path=args.model or DEFAULT_MODEL)
+                      model_path=args.model or DEFAULT_MODEL, live=live, spawn=args.spawn, connect=args.connect)
     s = outcome.summary
     print(_run_report(outcome.out_dir, s))
+    print("\n".join(open_hints(outcome.out_dir, mcap=not args.no_mcap, rerun=not args.no_rerun)))
     if s["ended"] == "interrupted":
         return EXIT_INTERRUPTED
     return EXIT_OK if s["valid"] else EXIT_FAIL
@@ -172,7 +206,7 @@ def _cmd_validate(args) -> int:
         import tempfile
 
         with tempfile.TemporaryDirectory() as tmp:
-            outcome = execute(sc, Path(tmp) / "run", mcap=False, rerun=False)
+            outcome = execute(sc, Path(tmp) / "run", mcap=False, rerun=False, progress=not args.quiet)
         rows = outcome.result.trace.rows
         source = f"scenario {sc.name} ({sc.controller.method}, {sc.trajectory.duration} s)"
     checks = validate_trace(rows)
@@ -225,10 +259,17 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "model":
             return _cmd_model(args)
         if args.command == "inspect":
-            from .inspect_run import inspect
+            from .cli_views import cmd_inspect
 
-            print(inspect(args.path))
-            return EXIT_OK
+            return cmd_inspect(args)
+        if args.command == "plot":
+            from .cli_views import cmd_plot
+
+            return cmd_plot(args)
+        if args.command == "render":
+            from .cli_views import cmd_render
+
+            return cmd_render(args)
         if args.command == "bench":
             from .bench import main as bench_main
 
@@ -237,7 +278,7 @@ def main(argv: list[str] | None = None) -> int:
             from .report import main as paper_main
 
             return paper_main(args.rest)
-        raise ConfigError("command", f"unknown command {args.command!r}", "model, run, validate, inspect, bench, paper")
+        raise ConfigError("command", f"unknown command {args.command!r}", "model, run, validate, inspect, plot, render, bench, paper")
     except (ConfigError, ModelError, UnreachableError, QuaternionError) as exc:
         if debug:
             raise

@@ -63,13 +63,31 @@ def test_no_traceback_without_debug_in_a_real_process():
 def test_run_inspect_validate_end_to_end(tmp_path, capsys):
     out = tmp_path / "run"
     assert main(["run", "self_motion", "--duration", "0.3", "--out", str(out), "--quiet"]) == 0
-    for name in ("summary.json", "timeseries.npz", "scenario.toml", "run.mcap", "run.rrd"):
+    for name in ("summary.json", "timeseries.npz", "scenario.toml", "run.mcap", "run.rrd", "foxglove_layout.json"):
         assert (out / name).exists(), name
+    printed = capsys.readouterr().out.splitlines()
+    assert printed[-5:] == [f"open in Rerun:    rerun {out}/run.rrd",
+                            f"open in Foxglove: {out}/run.mcap, layout {out}/foxglove_layout.json "
+                            "(Layouts > Import from file)",
+                            f"figure:           mjspace plot {out}", f"video:            mjspace render {out}",
+                            f"what it holds:    mjspace inspect {out}"]
     s = json.loads((out / "summary.json").read_text())
     assert s["ended"] == "completed" and s["valid"] and s["steps"] == 31
     assert main(["inspect", str(out)]) == 0
     text = capsys.readouterr().out
-    assert "/tf" in text and "/mjspace/state" in text
+    assert "/tf" in text and "/mjspace/state" in text and "/world/robot/base" in text
+    assert "  outcome:\n    scenario: self_motion" in text and "  validation:\n" in text
+    assert main(["inspect", str(out), "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["summary"]["outcome"]["steps"] == 31 and rep["summary"]["validation"]["validation"]["passed"]
+    assert {c["topic"]: c["messages"] for c in rep["mcap"]["channels"]}["/mjspace/state"] == 31
+    assert rep["rrd"]["timelines"]["step"]["max"] == 30
+    # a figure of the run
+    assert main(["plot", str(out)]) == 0
+    from matplotlib.image import imread
+
+    img = imread(out / "run.png")
+    assert img.shape[0] > 800 and img.shape[1] > 1000 and img[..., :3].std() > 0.05
     assert main(["validate", str(out)]) == 0
     assert "PASS" in capsys.readouterr().out
     # the scenario file written beside the run reproduces it
@@ -104,3 +122,35 @@ def test_sigterm_midway_finishes_logs_and_marks_the_summary(tmp_path):
 
     store = RrdReader(str(out / "run.rrd")).stream().collect()
     assert store is not None
+
+
+@pytest.mark.slow
+def test_render_writes_a_video_of_the_logged_states(tmp_path):
+    """`mjspace render` in its own process (MUJOCO_GL must be chosen before MuJoCo loads), EGL or OSMesa."""
+    import glob
+    import os
+
+    import numpy as np
+
+    out = tmp_path / "run"
+    assert main(["run", "self_motion", "--duration", "0.2", "--out", str(out), "--quiet", "--no-rerun"]) == 0
+    env = {**os.environ}
+    env.pop("MUJOCO_GL", None)
+    if not (glob.glob("/usr/lib/*/libEGL*.so*") or glob.glob("/usr/lib/*/libOSMesa*.so*")):
+        pytest.skip("no EGL or OSMesa library (Debian: libegl1 or libosmesa6) for MuJoCo's offscreen renderer")
+    r = subprocess.run([*MJSPACE, "render", str(out), "--size", "320x240", "--fps", "20", "--quiet"],
+                       capture_output=True, text=True, timeout=600, env=env)
+    if r.returncode != 0 and "EGL" in r.stderr:  # no EGL device: the software OSMesa path
+        env["MUJOCO_GL"] = "osmesa"
+        r = subprocess.run([*MJSPACE, "render", str(out), "--size", "320x240", "--fps", "20", "--quiet"],
+                           capture_output=True, text=True, timeout=600, env=env)
+    assert r.returncode == 0, r.stderr[-2000:]
+    import imageio_ffmpeg
+
+    gen = imageio_ffmpeg.read_frames(str(out / "run.mp4"))
+    meta = next(gen)
+    frames = [np.frombuffer(f, np.uint8).reshape(240, 320, 3) for f in gen]
+    assert meta["size"] == (320, 240) and meta["fps"] == 20
+    assert len(frames) == 5  # t = 0, 0.05, ..., 0.2 s
+    lit = np.mean(frames[0].max(axis=2) > 100)  # the robot against the black background
+    assert lit > 0.05, lit
