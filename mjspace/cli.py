@@ -139,9 +139,8 @@ def _cmd_run(args) -> int:
         if args.no_mcap:
             raise ConfigError("--foxglove", "serves the MCAP recorder's channels", "drop --no-mcap")
         host, port = parse_address(args.foxglove)
-        live = LiveServer(host=host, port=port)
-        print(f"serving the run to Foxglove at ws://{host}:{port} (Open connection > Foxglove WebSocket)",
-              file=sys.stderr)
+        live = LiveServer(host=host, port=port, announce=lambda url: print(
+            f"serving the run to Foxglove at {url} (Open connection > Foxglove WebSocket)", file=sys.stderr))
     if (args.spawn or args.connect) and args.no_rerun:
         raise ConfigError("--spawn/--connect", "stream the Rerun recorder's data", "drop --no-rerun")
     outcome = execute(sc, args.out, mcap=not args.no_mcap, rerun=not args.no_rerun, progress=not args.quiet,

@@ -26,6 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .progress import progress_bar
+
 __all__ = [
     "RunSpec", "Reading", "READINGS", "PAPER_ALPHAS", "QUICK_ALPHAS", "plan", "run_spec", "run_all",
     "stretch_sweep", "controller_base_twist", "load_trace",
@@ -511,7 +513,17 @@ def run_all(specs: list[RunSpec], root: str | Path, jobs: int = 2, quick: bool =
     """
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
-    log = log or (lambda msg: None)
+    # a bar over finished runs (on a terminal, when the caller logs); each log line is one finished run
+    bar = progress_bar(len(specs) + int(sweep), "paper", "run", enabled=log is not None)
+    say = log or (lambda msg: None)
+
+    def log(msg: str) -> None:
+        bar.update(1)
+        if bar.disable:
+            say(msg)
+        else:
+            bar.write(msg)
+
     records: dict = {}
     sweep_res = None
     interrupted = False
@@ -529,6 +541,7 @@ def run_all(specs: list[RunSpec], root: str | Path, jobs: int = 2, quick: bool =
             interrupted = True
             for s in specs:
                 records.setdefault(s.key, _dead(s, root, "not run: interrupted"))
+        bar.close()
         return records, sweep_res, interrupted
     saved = {k: os.environ.get(k) for k in _THREAD_VARS}
     for k in _THREAD_VARS:
@@ -569,6 +582,7 @@ def run_all(specs: list[RunSpec], root: str | Path, jobs: int = 2, quick: bool =
                 for s in specs:
                     records.setdefault(s.key, _dead(s, root, "not run: interrupted"))
     finally:
+        bar.close()
         for k, v in saved.items():
             if v is None:
                 os.environ.pop(k, None)

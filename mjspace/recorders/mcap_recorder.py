@@ -32,7 +32,7 @@ import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -53,11 +53,13 @@ class LiveServer:
     """Where ``McapRecorder`` serves the run live (Foxglove's WebSocket protocol).
 
     host, port: the address to bind (port 0 picks a free one; ``port_bound`` tells which).
+    announce: called with the server's ws:// URL once it listens (the CLI prints it).
     """
 
     host: str = "127.0.0.1"
     port: int = 8765
     port_bound: int | None = None
+    announce: Callable[[str], None] | None = None
 
 
 def clean_json(x: Any) -> Any:
@@ -145,6 +147,8 @@ class McapRecorder(Recorder):
             except RuntimeError as exc:
                 raise MjspaceError(f"cannot serve the run live on {self.live.host}:{self.live.port}: {exc}") from exc
             self.live.port_bound = int(self._server.port)
+            if self.live.announce is not None:
+                self.live.announce(f"ws://{self.live.host}:{self.live.port_bound}")
 
         self._tree = TfTree(model, self.include_sites)
         self._tf = TfEncoder(self._tree.frames)
