@@ -167,7 +167,7 @@ def test_new_record_fields_reach_the_schema(tmp_path, records):
     """A field another part of the code adds to the record is published without touching the recorder."""
     import dataclasses
 
-    from mjspace.record import StepRecord
+    from mjspace.recorders.record import StepRecord
 
     Extended = dataclasses.make_dataclass("Extended", [("joint_margin", np.ndarray, dataclasses.field(default=None))],
                                           bases=(StepRecord,))

@@ -33,7 +33,7 @@ from mcap.reader import make_reader  # noqa: E402
 from rerun.chunk import RrdReader  # noqa: E402
 
 from mjspace.errors import MjspaceError  # noqa: E402
-from mjspace.inspect_run import inspect, inspect_report  # noqa: E402
+from mjspace.recorders.inspect import inspect, inspect_report  # noqa: E402
 from mjspace.recorders import McapRecorder, RerunRecorder  # noqa: E402
 from mjspace.recorders.geometry import body_names, model_shapes, site_frames  # noqa: E402
 from mjspace.recorders.rerun_recorder import (  # noqa: E402
@@ -46,7 +46,7 @@ from mjspace.recorders.rerun_recorder import (  # noqa: E402
     limit_entity,
     linear_velocity_ellipsoid,
 )
-from mjspace.lie import mat_to_quat, quat_to_mat  # noqa: E402
+from mjspace.model.lie import mat_to_quat, quat_to_mat  # noqa: E402
 
 N_STEPS = 60
 JSON_TOPICS = ("/mjspace/state", "/mjspace/command", "/mjspace/metrics", "/mjspace/momentum")
@@ -501,7 +501,7 @@ def test_inspect_report(run_dir, records):
 
 
 def test_inspect_whole_summary_grouped():
-    from mjspace.inspect_run import SUMMARY_GROUPS, _flat, _grouped
+    from mjspace.recorders.inspect import SUMMARY_GROUPS, _flat, _grouped
 
     summary = {"ended": "completed", "valid": True, "tracking": {"position_m": {"max": 1e-3}},
                "momentum": {"max_abs_P": 1e-12}, "validation": {"checks": [{"name": "P", "passed": True}] * 80},
@@ -582,7 +582,7 @@ OTHER_XML = """
 def _blank_records(m, n):
     import mujoco
 
-    from mjspace.record import StepRecord
+    from mjspace.recorders.record import StepRecord
 
     d = mujoco.MjData(m)
     out = []
@@ -609,7 +609,7 @@ def test_geometry_of_another_model(tmp_path):
     """Meshes, spheres, ellipsoids; planes, hidden groups and invisible geoms left out; '/' in names."""
     import mujoco
 
-    from mjspace.record import RunContext
+    from mjspace.recorders.record import RunContext
 
     m = mujoco.MjModel.from_xml_string(OTHER_XML)
     shapes = model_shapes(m)
@@ -644,7 +644,7 @@ def test_geometry_of_another_model(tmp_path):
     start = np.array(rb.column("Capsules3D:translations").to_pylist()[0][0])
     qx, qy, qz, qw = rb.column("Capsules3D:quaternions").to_pylist()[0][0]
     length = rb.column("Capsules3D:lengths").to_pylist()[0][0]
-    from mjspace.lie import quat_to_mat
+    from mjspace.model.lie import quat_to_mat
 
     end = start + quat_to_mat(np.array([qw, qx, qy, qz]))[:, 2] * length
     ends = sorted([start.tolist(), end.tolist()])

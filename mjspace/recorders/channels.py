@@ -26,13 +26,14 @@ import ast
 import dataclasses
 import inspect
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import orjson
 
-from ..record import StepRecord
+from .record import StepRecord
 
 __all__ = ["TOPIC_FIELDS", "METRICS_TOPIC", "JsonChannel", "json_channels", "record_field_docs", "NONFINITE_KEY"]
 
@@ -40,12 +41,39 @@ __all__ = ["TOPIC_FIELDS", "METRICS_TOPIC", "JsonChannel", "json_channels", "rec
 # NOT_PUBLISHED go to METRICS_TOPIC. ``base_twist`` is in both state and momentum on purpose:
 # momentum checks read predicted and actual base twist from one message.
 TOPIC_FIELDS: dict[str, tuple[str, ...]] = {
-    "/mjspace/state": ("qpos", "qvel", "base_pos", "base_quat", "base_twist", "theta", "thetadot",
-                       "target_pos", "target_quat", "target_twist"),
-    "/mjspace/command": ("command", "controller", "solver_status", "solver_iterations", "equality_miss",
-                         "relaxed", "damping", "control_time"),
-    "/mjspace/metrics": ("mw", "ms", "track_err_pos", "track_err_rot", "weld_err_pos", "weld_err_rot",
-                         "target_pos_des", "target_quat_des", "target_twist_des"),
+    "/mjspace/state": (
+        "qpos",
+        "qvel",
+        "base_pos",
+        "base_quat",
+        "base_twist",
+        "theta",
+        "thetadot",
+        "target_pos",
+        "target_quat",
+        "target_twist",
+    ),
+    "/mjspace/command": (
+        "command",
+        "controller",
+        "solver_status",
+        "solver_iterations",
+        "equality_miss",
+        "relaxed",
+        "damping",
+        "control_time",
+    ),
+    "/mjspace/metrics": (
+        "mw",
+        "ms",
+        "track_err_pos",
+        "track_err_rot",
+        "weld_err_pos",
+        "weld_err_rot",
+        "target_pos_des",
+        "target_quat_des",
+        "target_twist_des",
+    ),
     "/mjspace/momentum": ("momentum_plant", "momentum_model", "base_twist_pred", "base_twist"),
 }
 METRICS_TOPIC = "/mjspace/metrics"
@@ -54,13 +82,18 @@ METRICS_TOPIC = "/mjspace/metrics"
 NOT_PUBLISHED = ("step", "time", "body_pos", "body_quat", "manip_matrix")
 NONFINITE_KEY = "nonfinite"
 
-_TITLES = {"/mjspace/state": ("mjspace.State", "Plant state at one control step."),
-           "/mjspace/command": ("mjspace.Command", "Controller output at one control step."),
-           "/mjspace/metrics": ("mjspace.Metrics",
-                                "Manipulability, tracking and weld errors, the reference, and further per-step "
-                                "figures at one control step."),
-           "/mjspace/momentum": ("mjspace.Momentum",
-                                 "Momentum validation: [P (kg m/s); L (N m s)], L about the system centre of mass.")}
+_TITLES = {
+    "/mjspace/state": ("mjspace.State", "Plant state at one control step."),
+    "/mjspace/command": ("mjspace.Command", "Controller output at one control step."),
+    "/mjspace/metrics": (
+        "mjspace.Metrics",
+        "Manipulability, tracking and weld errors, the reference, and further per-step figures at one control step.",
+    ),
+    "/mjspace/momentum": (
+        "mjspace.Momentum",
+        "Momentum validation: [P (kg m/s); L (N m s)], L about the system centre of mass.",
+    ),
+}
 
 
 def record_field_docs(record_type: type = StepRecord) -> dict[str, str]:
@@ -140,6 +173,7 @@ def _putter(key: str, schema: dict) -> _Putter:
     """A function writing one value into a message dict, or naming it in ``nonfinite``."""
     kind = schema["type"]
     if kind == "number":
+
         def put(msg, v, bad, key=key):
             v = float(v)
             if math.isfinite(v):
@@ -147,6 +181,7 @@ def _putter(key: str, schema: dict) -> _Putter:
             else:
                 bad.append(key)
     elif kind == "array" and schema["items"]["type"] == "number":
+
         def put(msg, v, bad, key=key):
             a = np.ascontiguousarray(v, dtype=np.float64).ravel()  # orjson writes C-contiguous float64 as is
             if np.isfinite(a).all():
@@ -154,21 +189,25 @@ def _putter(key: str, schema: dict) -> _Putter:
             else:
                 bad.append(key)
     elif kind == "array":
+
         def put(msg, v, bad, key=key):
             msg[key] = np.asarray(v).ravel().tolist()
     elif kind == "integer":
+
         def put(msg, v, bad, key=key):
             msg[key] = int(v)
     elif kind == "boolean":
+
         def put(msg, v, bad, key=key):
             msg[key] = bool(v)
     elif kind == "string":
+
         def put(msg, v, bad, key=key):
             msg[key] = str(v)
     else:  # object: its own putters, nonfinite paths prefixed with the key
         subs = {k: _putter(k, s) for k, s in schema["properties"].items()}
 
-        def put(msg, v, bad, key=key, subs=subs):
+        def put(msg, v, bad, key=key):
             inner: dict = {}
             inner_bad: list = []
             for k, p in subs.items():
@@ -176,6 +215,7 @@ def _putter(key: str, schema: dict) -> _Putter:
                     p(inner, v[k], inner_bad)
             msg[key] = inner
             bad.extend(f"{key}.{b}" for b in inner_bad)
+
     return put
 
 
@@ -238,8 +278,10 @@ def json_channels(first: StepRecord, derived: dict[str, list[Derived]] | None = 
         order = {n: i for i, n in enumerate(TOPIC_FIELDS[topic])}
         entries.sort(key=lambda e: order.get(e[0], len(order)))
         title, desc = _TITLES[topic]
-        desc += (" Vectors in the inertial frame unless stated; quaternions [w, x, y, z]; twists [v; w]. "
-                 f"Non-finite numbers are left out and named in '{NONFINITE_KEY}'.")
+        desc += (
+            " Vectors in the inertial frame unless stated; quaternions [w, x, y, z]; twists [v; w]. "
+            f"Non-finite numbers are left out and named in '{NONFINITE_KEY}'."
+        )
         if skipped[topic]:
             desc += f" Fields without a JSON type, not published: {', '.join(skipped[topic])}."
         props: dict[str, Any] = {
@@ -248,10 +290,25 @@ def json_channels(first: StepRecord, derived: dict[str, list[Derived]] | None = 
         }
         props.update({name: s for name, s in entries})
         props.update({key: sch for key, sch, _fn in derived.get(topic, [])})
-        props[NONFINITE_KEY] = {"type": "array", "items": {"type": "string"},
-                                "description": "fields of this message left out because they were NaN or inf"}
-        schema = {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": title, "description": desc,
-                  "type": "object", "properties": props, "required": ["step", "time", NONFINITE_KEY]}
-        out.append(JsonChannel(topic, schema, [(name, _putter(name, s)) for name, s in entries],
-                               [(key, _putter(key, sch), fn) for key, sch, fn in derived.get(topic, [])]))
+        props[NONFINITE_KEY] = {
+            "type": "array",
+            "items": {"type": "string"},
+            "description": "fields of this message left out because they were NaN or inf",
+        }
+        schema = {
+            "$schema": "https://json-schema.org/draft/2020-12/schema",
+            "title": title,
+            "description": desc,
+            "type": "object",
+            "properties": props,
+            "required": ["step", "time", NONFINITE_KEY],
+        }
+        out.append(
+            JsonChannel(
+                topic,
+                schema,
+                [(name, _putter(name, s)) for name, s in entries],
+                [(key, _putter(key, sch), fn) for key, sch, fn in derived.get(topic, [])],
+            )
+        )
     return out

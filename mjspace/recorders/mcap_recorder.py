@@ -30,17 +30,18 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
 from ..errors import MjspaceError
-from ..record import Recorder, RunContext, StepRecord
 from .channels import JsonChannel, json_channels
 from .foxglove_layout import LAYOUT_FILENAME, write_layout
 from .geometry import GeomShape, model_shapes, quat_rotate
+from .record import Recorder, RunContext, StepRecord
 from .tf_tree import TfEncoder, TfTree
 
 __all__ = ["McapRecorder", "LiveServer", "MCAP_FILENAME", "clean_json"]
@@ -99,8 +100,13 @@ class McapRecorder(Recorder):
         Also serve every message over Foxglove's WebSocket protocol while the run goes on.
     """
 
-    def __init__(self, path: str | Path | None = None, flush_every: int = 100, include_sites: bool = True,
-                 live: LiveServer | None = None):
+    def __init__(
+        self,
+        path: str | Path | None = None,
+        flush_every: int = 100,
+        include_sites: bool = True,
+        live: LiveServer | None = None,
+    ):
         if int(flush_every) < 1:
             raise MjspaceError(f"McapRecorder: flush_every must be >= 1 step, got {flush_every}")
         self.path_arg = None if path is None else Path(path)
@@ -129,21 +135,35 @@ class McapRecorder(Recorder):
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             # chunk_size None: chunks close on flush_every, not on size
-            self._writer = w = foxglove.open_mcap(self.path, allow_overwrite=True, context=fg, writer_options=(
-                MCAPWriteOptions(compression=MCAPCompression.Zstd, profile="", chunk_size=None)))
+            self._writer = w = foxglove.open_mcap(
+                self.path,
+                allow_overwrite=True,
+                context=fg,
+                writer_options=(MCAPWriteOptions(compression=MCAPCompression.Zstd, profile="", chunk_size=None)),
+            )
         except (OSError, RuntimeError) as exc:  # the SDK reports I/O problems as its own errors
             raise MjspaceError(f"cannot create {self.path}: {exc}") from exc
         self._finished = False
         model = ctx.model
         w.write_metadata("mjspace", {str(k): str(v) for k, v in ctx.metadata.items()})
-        w.attach(log_time=0, create_time=0, name="space_robot.xml", media_type="application/xml",
-                 data=ctx.mjcf_xml.encode())
-        w.attach(log_time=0, create_time=0, name="scenario.toml", media_type="application/toml",
-                 data=ctx.scenario_toml.encode())
+        w.attach(
+            log_time=0, create_time=0, name="space_robot.xml", media_type="application/xml", data=ctx.mjcf_xml.encode()
+        )
+        w.attach(
+            log_time=0,
+            create_time=0,
+            name="scenario.toml",
+            media_type="application/toml",
+            data=ctx.scenario_toml.encode(),
+        )
         if self.live is not None:
             try:
-                self._server = foxglove.start_server(name=f"mjspace {ctx.metadata.get('run_name', '')}".strip(),
-                                                     host=self.live.host, port=self.live.port, context=fg)
+                self._server = foxglove.start_server(
+                    name=f"mjspace {ctx.metadata.get('run_name', '')}".strip(),
+                    host=self.live.host,
+                    port=self.live.port,
+                    context=fg,
+                )
             except RuntimeError as exc:
                 raise MjspaceError(f"cannot serve the run live on {self.live.host}:{self.live.port}: {exc}") from exc
             self.live.port_bound = int(self._server.port)
@@ -159,8 +179,9 @@ class McapRecorder(Recorder):
         from foxglove.channels import SceneUpdateChannel
         from foxglove.messages import FrameTransforms
 
-        self._tf_ch = foxglove.Channel("/tf", schema=FrameTransforms.get_schema(), message_encoding="protobuf",
-                                       context=fg)
+        self._tf_ch = foxglove.Channel(
+            "/tf", schema=FrameTransforms.get_schema(), message_encoding="protobuf", context=fg
+        )
         self._scene_ch = SceneUpdateChannel("/scene", context=fg)
         self._scene_ch.log(_scene(model, self._tree), log_time=0)
         self._rate_limit = float(np.max(ctx.rate_limit)) if np.size(ctx.rate_limit) else math.nan
@@ -173,12 +194,21 @@ class McapRecorder(Recorder):
 
         lim = self._rate_limit
         num = {"type": "number"}
-        derived = {"/mjspace/command": [
-            ("thetadot_max_abs", {**num, "description": "max_j |thetadot_j| [rad/s] (plant)"},
-             lambda r: np.max(np.abs(r.thetadot), initial=0.0)),
-            ("command_max_abs", {**num, "description": "max_j |command_j| [rad/s]"},
-             lambda r: np.max(np.abs(r.command), initial=0.0)),
-            ("rate_limit", {**num, "description": "largest joint-rate limit [rad/s]"}, lambda r: lim)]}
+        derived = {
+            "/mjspace/command": [
+                (
+                    "thetadot_max_abs",
+                    {**num, "description": "max_j |thetadot_j| [rad/s] (plant)"},
+                    lambda r: np.max(np.abs(r.thetadot), initial=0.0),
+                ),
+                (
+                    "command_max_abs",
+                    {**num, "description": "max_j |command_j| [rad/s]"},
+                    lambda r: np.max(np.abs(r.command), initial=0.0),
+                ),
+                ("rate_limit", {**num, "description": "largest joint-rate limit [rad/s]"}, lambda r: lim),
+            ]
+        }
         self._json = []
         for jc in json_channels(first, derived):
             schema = foxglove.Schema(name=jc.schema_name, encoding="jsonschema", data=json.dumps(jc.schema).encode())
@@ -252,15 +282,26 @@ def _scene(model, tree: TfTree):
 
 def _add_primitive(prims: dict[str, list], s: GeomShape) -> None:
     """Append the Foxglove primitive(s) of one geom (capsule = cylinder + two spheres)."""
-    from foxglove.messages import (Color, CubePrimitive, CylinderPrimitive, Point3, Pose, Quaternion,
-                                   SpherePrimitive, TriangleListPrimitive, Vector3)
+    from foxglove.messages import (
+        Color,
+        CubePrimitive,
+        CylinderPrimitive,
+        Point3,
+        Pose,
+        Quaternion,
+        SpherePrimitive,
+        TriangleListPrimitive,
+        Vector3,
+    )
 
     r, g, b, a = (float(v) for v in s.rgba)
     color = Color(r=r, g=g, b=b, a=a)
 
     def pose(pos, quat):
-        return Pose(position=Vector3(x=float(pos[0]), y=float(pos[1]), z=float(pos[2])),
-                    orientation=Quaternion(w=float(quat[0]), x=float(quat[1]), y=float(quat[2]), z=float(quat[3])))
+        return Pose(
+            position=Vector3(x=float(pos[0]), y=float(pos[1]), z=float(pos[2])),
+            orientation=Quaternion(w=float(quat[0]), x=float(quat[1]), y=float(quat[2]), z=float(quat[3])),
+        )
 
     def vec(x, y, z):
         return Vector3(x=float(x), y=float(y), z=float(z))
@@ -274,15 +315,29 @@ def _add_primitive(prims: dict[str, list], s: GeomShape) -> None:
     elif s.kind in ("cylinder", "capsule"):
         rad, half = sz[0], sz[1]
         # bottom/top scale 1: the proto3 default 0 would draw a cone of zero width
-        prims["cylinders"].append(CylinderPrimitive(pose=pose(s.pos, s.quat), size=vec(2 * rad, 2 * rad, 2 * half),
-                                                    bottom_scale=1.0, top_scale=1.0, color=color))
+        prims["cylinders"].append(
+            CylinderPrimitive(
+                pose=pose(s.pos, s.quat),
+                size=vec(2 * rad, 2 * rad, 2 * half),
+                bottom_scale=1.0,
+                top_scale=1.0,
+                color=color,
+            )
+        )
         if s.kind == "capsule":
             axis = quat_rotate(s.quat, np.array([0.0, 0.0, half]))
             for sign in (1.0, -1.0):
-                prims["spheres"].append(SpherePrimitive(pose=pose(s.pos + sign * axis, s.quat),
-                                                        size=vec(2 * rad, 2 * rad, 2 * rad), color=color))
+                prims["spheres"].append(
+                    SpherePrimitive(
+                        pose=pose(s.pos + sign * axis, s.quat), size=vec(2 * rad, 2 * rad, 2 * rad), color=color
+                    )
+                )
     elif s.kind == "mesh":
-        prims["triangles"].append(TriangleListPrimitive(
-            pose=pose(s.pos, s.quat), color=color,
-            points=[Point3(x=float(v[0]), y=float(v[1]), z=float(v[2])) for v in s.vertices],
-            indices=[int(i) for i in s.faces.ravel()]))
+        prims["triangles"].append(
+            TriangleListPrimitive(
+                pose=pose(s.pos, s.quat),
+                color=color,
+                points=[Point3(x=float(v[0]), y=float(v[1]), z=float(v[2])) for v in s.vertices],
+                indices=[int(i) for i in s.faces.ravel()],
+            )
+        )

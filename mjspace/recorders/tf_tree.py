@@ -26,8 +26,12 @@ def _hamilton(a, b) -> list:
     """a * b for quaternions [w, x, y, z] (scalars or arrays)."""
     aw, ax, ay, az = a
     bw, bx, by, bz = b
-    return [aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw]
+    return [
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    ]
 
 
 def _structure() -> tuple[np.ndarray, np.ndarray]:
@@ -109,12 +113,28 @@ def _len_field(tag: int, payload: bytes) -> bytes:
 
 # translation (field 4, Vector3 x=1 y=2 z=3) and rotation (field 5, Quaternion x=1 y=2 z=3 w=4),
 # every double written (explicit zeros are valid proto3), so each pose has a fixed 67-byte layout.
-_POSE_DTYPE = np.dtype([
-    ("t_tag", "u1"), ("t_len", "u1"), ("tx_tag", "u1"), ("tx", "<f8"), ("ty_tag", "u1"), ("ty", "<f8"),
-    ("tz_tag", "u1"), ("tz", "<f8"),
-    ("r_tag", "u1"), ("r_len", "u1"), ("rx_tag", "u1"), ("rx", "<f8"), ("ry_tag", "u1"), ("ry", "<f8"),
-    ("rz_tag", "u1"), ("rz", "<f8"), ("rw_tag", "u1"), ("rw", "<f8"),
-])
+_POSE_DTYPE = np.dtype(
+    [
+        ("t_tag", "u1"),
+        ("t_len", "u1"),
+        ("tx_tag", "u1"),
+        ("tx", "<f8"),
+        ("ty_tag", "u1"),
+        ("ty", "<f8"),
+        ("tz_tag", "u1"),
+        ("tz", "<f8"),
+        ("r_tag", "u1"),
+        ("r_len", "u1"),
+        ("rx_tag", "u1"),
+        ("rx", "<f8"),
+        ("ry_tag", "u1"),
+        ("ry", "<f8"),
+        ("rz_tag", "u1"),
+        ("rz", "<f8"),
+        ("rw_tag", "u1"),
+        ("rw", "<f8"),
+    ]
+)
 _POSE_BYTES = _POSE_DTYPE.itemsize  # 67
 
 
@@ -131,11 +151,17 @@ class TfEncoder:
         ok &= all(ft[k].number == v for k, v in want.items())
         ok &= [(f.name, f.number) for f in ft["translation"].message_type.fields] == [("x", 1), ("y", 2), ("z", 3)]
         ok &= [(f.name, f.number) for f in ft["rotation"].message_type.fields] == [
-            ("x", 1), ("y", 2), ("z", 3), ("w", 4)]
+            ("x", 1),
+            ("y", 2),
+            ("z", 3),
+            ("w", 4),
+        ]
         ok &= [(f.name, f.number) for f in ft["timestamp"].message_type.fields] == [("seconds", 1), ("nanos", 2)]
         if not ok:
-            raise MjspaceError("foxglove.FrameTransform's field numbers differ from the ones this encoder writes; "
-                               "update mjspace/recorders/tf_tree.py:TfEncoder")
+            raise MjspaceError(
+                "foxglove.FrameTransform's field numbers differ from the ones this encoder writes; "
+                "update mjspace/recorders/tf_tree.py:TfEncoder"
+            )
         n = len(frames)
         self.n = n
         self.poses = p = np.zeros(n, dtype=_POSE_DTYPE)
@@ -152,7 +178,11 @@ class TfEncoder:
         p = self.poses
         p["tx"][rows], p["ty"][rows], p["tz"][rows] = pos[:, 0], pos[:, 1], pos[:, 2]
         p["rw"][rows], p["rx"][rows], p["ry"][rows], p["rz"][rows] = (
-            quat_wxyz[:, 0], quat_wxyz[:, 1], quat_wxyz[:, 2], quat_wxyz[:, 3])
+            quat_wxyz[:, 0],
+            quat_wxyz[:, 1],
+            quat_wxyz[:, 2],
+            quat_wxyz[:, 3],
+        )
 
     def encode(self, ns: int) -> bytes:
         sec, nsec = divmod(int(ns), 1_000_000_000)
@@ -163,5 +193,6 @@ class TfEncoder:
             heads = self._heads[len(ts)] = [b"\x0a" + _varint(len(ts) + k) for k in self.fixed_len]
         raw = self.poses.tobytes()
         B = _POSE_BYTES
-        return b"".join([b"".join((h, ts, nm, raw[i * B : i * B + B]))
-                         for i, (h, nm) in enumerate(zip(heads, self.names))])
+        return b"".join(
+            [b"".join((h, ts, nm, raw[i * B : i * B + B])) for i, (h, nm) in enumerate(zip(heads, self.names))]
+        )

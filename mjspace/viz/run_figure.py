@@ -68,8 +68,14 @@ def plot_run(run_dir: str | Path, out: str | Path | None = None) -> Path:
 
     fig = plt.figure(figsize=(13, 10), constrained_layout=True)
     gs = fig.add_gridspec(3, 2)
-    axes = [fig.add_subplot(gs[0, 0]), fig.add_subplot(gs[0, 1]), fig.add_subplot(gs[1, 0]),
-            fig.add_subplot(gs[1, 1]), fig.add_subplot(gs[2, 0]), fig.add_subplot(gs[2, 1])]
+    axes = [
+        fig.add_subplot(gs[0, 0]),
+        fig.add_subplot(gs[0, 1]),
+        fig.add_subplot(gs[1, 0]),
+        fig.add_subplot(gs[1, 1]),
+        fig.add_subplot(gs[2, 0]),
+        fig.add_subplot(gs[2, 1]),
+    ]
     ax_path, ax_err, ax_m, ax_l, ax_r, ax_p = axes
     arm_axes = [ax_l, ax_r][: len(arms)]
     letters = "abcdef"
@@ -122,8 +128,10 @@ def plot_run(run_dir: str | Path, out: str | Path | None = None) -> Path:
         ax_r.set_visible(False)
     for letter, ax in zip(letters, [a for a in order if a.get_visible()]):
         ax.set_title(f"({letter}) " + ax.get_title(), fontsize=10)
-    title = (f"{summary.get('scenario', run_dir.name)} / {summary.get('controller', '?')}: "
-             f"ended {summary.get('ended', '?')}, valid {summary.get('valid', '?')}")
+    title = (
+        f"{summary.get('scenario', run_dir.name)} / {summary.get('controller', '?')}: "
+        f"ended {summary.get('ended', '?')}, valid {summary.get('valid', '?')}"
+    )
     fig.suptitle(title)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)

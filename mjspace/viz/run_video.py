@@ -13,8 +13,8 @@ Encoding: H.264 through imageio-ffmpeg's bundled ffmpeg.
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -38,8 +38,11 @@ def read_states(mcap_path: Path) -> tuple[np.ndarray, np.ndarray]:
                 times.append(d["time"])
                 qpos.append(d["qpos"])
     if not times:
-        raise ConfigError("RUN_DIR", f"{mcap_path} holds no /mjspace/state messages with qpos",
-                          "a run written by `mjspace run` with its MCAP log (not --no-mcap)")
+        raise ConfigError(
+            "RUN_DIR",
+            f"{mcap_path} holds no /mjspace/state messages with qpos",
+            "a run written by `mjspace run` with its MCAP log (not --no-mcap)",
+        )
     return np.asarray(times), np.asarray(qpos)
 
 
@@ -50,8 +53,13 @@ def camera_framing(points: np.ndarray, fovy_deg: float) -> tuple[np.ndarray, flo
     return 0.5 * (lo + hi), 1.1 * radius / np.sin(np.radians(fovy_deg) / 2)
 
 
-def render_run(run_dir: str | Path, out: str | Path | None = None, fps: int = 30, size: tuple[int, int] = (1280, 720),
-               progress: Callable[[int], None] | None = None) -> Path:
+def render_run(
+    run_dir: str | Path,
+    out: str | Path | None = None,
+    fps: int = 30,
+    size: tuple[int, int] = (1280, 720),
+    progress: Callable[[int], None] | None = None,
+) -> Path:
     """Write the run's video (default ``RUN_DIR/run.mp4``); ``progress(k)`` after each frame."""
     import imageio_ffmpeg
     import mujoco
@@ -59,10 +67,13 @@ def render_run(run_dir: str | Path, out: str | Path | None = None, fps: int = 30
     run_dir = Path(run_dir)
     mcap = run_dir / "run.mcap"
     if not mcap.is_file():
-        raise ConfigError("RUN_DIR", f"{run_dir} has no run.mcap", "a run folder written by `mjspace run` "
-                          "without --no-mcap (the video replays the logged MuJoCo states)")
+        raise ConfigError(
+            "RUN_DIR",
+            f"{run_dir} has no run.mcap",
+            "a run folder written by `mjspace run` without --no-mcap (the video replays the logged MuJoCo states)",
+        )
     summary = json.loads((run_dir / "summary.json").read_text()) if (run_dir / "summary.json").is_file() else {}
-    from ..plant import DEFAULT_MODEL
+    from ..sim.plant import DEFAULT_MODEL
 
     model_path = Path(summary.get("plant", {}).get("model_path") or DEFAULT_MODEL)
     if not model_path.is_file():
@@ -70,8 +81,11 @@ def render_run(run_dir: str | Path, out: str | Path | None = None, fps: int = 30
     model = mujoco.MjModel.from_xml_path(str(model_path))
     t, qpos = read_states(mcap)
     if qpos.shape[1] != model.nq:
-        raise ConfigError("RUN_DIR", f"the log's qpos has {qpos.shape[1]} entries, the model {model_path} {model.nq}",
-                          "render with the model the run used")
+        raise ConfigError(
+            "RUN_DIR",
+            f"the log's qpos has {qpos.shape[1]} entries, the model {model_path} {model.nq}",
+            "render with the model the run used",
+        )
     w, h = size
     model.vis.global_.offwidth = max(model.vis.global_.offwidth, w)
     model.vis.global_.offheight = max(model.vis.global_.offheight, h)
@@ -94,8 +108,9 @@ def render_run(run_dir: str | Path, out: str | Path | None = None, fps: int = 30
     prev = np.clip(idx - 1, 0, len(t) - 1)
     idx = np.where(np.abs(t[prev] - frame_times) < np.abs(t[idx] - frame_times), prev, idx)  # nearest state
     out = run_dir / VIDEO_NAME if out is None else Path(out)
-    writer = imageio_ffmpeg.write_frames(str(out), (w, h), fps=fps, codec="libx264", pix_fmt_out="yuv420p",
-                                         macro_block_size=8, quality=7)
+    writer = imageio_ffmpeg.write_frames(
+        str(out), (w, h), fps=fps, codec="libx264", pix_fmt_out="yuv420p", macro_block_size=8, quality=7
+    )
     writer.send(None)
     with mujoco.Renderer(model, height=h, width=w) as renderer:
         try:

@@ -1,0 +1,130 @@
+"""The `mjspace` command line: argparse with bad usage reported as a ConfigError (exit 2)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ..errors import ConfigError
+
+__all__ = ["build_parser", "parse_value", "parse_size", "parse_address"]
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports bad usage through our ConfigError path (exit 2, one paragraph)."""
+
+    def error(self, message):
+        raise ConfigError("command line", message, f"see `{self.prog} --help`")
+
+
+def _scenario_help() -> str:
+    from ..scenario.toml_io import scenario_names
+
+    return ", ".join(scenario_names())
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="mjspace", description="Cooperative manipulation by free-floating multi-arm space robots.")
+    p.add_argument("--debug", action="store_true", help="show tracebacks")
+    sub = p.add_subparsers(dest="command", parser_class=_Parser)
+
+    m = sub.add_parser("model", help="check the MJCF against the analytical model; --write regenerates mjcf/")
+    m.add_argument("-w", "--write", action="store_true", help="regenerate mjcf/space_robot.xml and scene.xml")
+    m.add_argument("--model", type=Path, default=None, help="MJCF file (default: mjcf/scene.xml)")
+
+    r = sub.add_parser(
+        "run",
+        help="simulate a scenario and write a run folder",
+        description=f"Simulate a scenario. Scenarios: {_scenario_help()}, or a path to a .toml file.",
+    )
+    r.add_argument("scenario", help=f"one of: {_scenario_help()}; or FILE.toml")
+    r.add_argument(
+        "--controller", choices=["qp", "pi", "gp"], help="qp (paper's QP), pi (pseudoinverse), gp (gradient projection)"
+    )
+    r.add_argument("--index", choices=["mw", "ms"], help="manipulability index")
+    r.add_argument("--duration", type=float, help="[s]")
+    r.add_argument("--alpha", type=float, help="QP weight of the manipulability gradient")
+    r.add_argument("--rate-limit", type=float, help="joint-rate limit [rad/s]")
+    r.add_argument("--frame", choices=["inertial", "base"], help="frame the reference is given in")
+    r.add_argument("--solver", choices=["osqp", "daqp"], help="QP solver")
+    r.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="any scenario field, e.g. --set controller.feedback_gain=8 (TOML value syntax)",
+    )
+    r.add_argument("--out", type=Path, help="run folder (default: runs/<scenario>-<controller>-<UTC time>)")
+    r.add_argument("--no-mcap", action="store_true", help="do not write run.mcap")
+    r.add_argument("--no-rerun", action="store_true", help="do not write run.rrd")
+    r.add_argument("--model", type=Path, default=None, help="MJCF file (default: mjcf/scene.xml)")
+    r.add_argument("--quiet", action="store_true", help="no progress output")
+    r.add_argument(
+        "--foxglove",
+        nargs="?",
+        const="127.0.0.1:8765",
+        default=None,
+        metavar="[HOST:]PORT",
+        help="serve the run live to Foxglove over its WebSocket protocol (default 127.0.0.1:8765)",
+    )
+    r.add_argument("--spawn", action="store_true", help="start a Rerun viewer and stream the run into it")
+    r.add_argument("--connect", metavar="HOST:PORT", help="stream the run to a running Rerun viewer (gRPC)")
+
+    v = sub.add_parser("validate", help="momentum-conservation verdict for a run folder or a scenario")
+    v.add_argument("target", help="a run folder (with timeseries.npz) or a scenario name / .toml file")
+    v.add_argument("--duration", type=float, help="[s], when running a scenario")
+    v.add_argument("--controller", choices=["qp", "pi", "gp"])
+    v.add_argument("--json", action="store_true", help="print the checks as JSON")
+    v.add_argument("--quiet", action="store_true", help="no progress bar when running a scenario")
+
+    i = sub.add_parser("inspect", help="what a run's logs hold (.mcap and .rrd) and its whole summary, grouped")
+    i.add_argument("path", type=Path, help="a run folder, an .mcap or an .rrd file")
+    i.add_argument("--json", action="store_true", help="print the report as one JSON object")
+
+    pl = sub.add_parser("plot", help="one PNG figure of a run (path, tracking, manipulability, rates, momentum)")
+    pl.add_argument("run_dir", type=Path)
+    pl.add_argument("--out", type=Path, default=None, help="PNG file (default: RUN_DIR/run.png)")
+
+    rd = sub.add_parser("render", help="an MP4 of a run: MuJoCo's offscreen renderer replaying the logged states")
+    rd.add_argument("run_dir", type=Path)
+    rd.add_argument("--out", type=Path, default=None, help="MP4 file (default: RUN_DIR/run.mp4)")
+    rd.add_argument("--fps", type=int, default=30, help="frames per second of simulated time (real time)")
+    rd.add_argument("--size", type=parse_size, default=(1280, 720), metavar="WxH", help="pixels (default 1280x720)")
+    rd.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    b = sub.add_parser("bench", help="control-step and closed-loop benchmarks", add_help=False)
+    b.add_argument("rest", nargs=argparse.REMAINDER)
+
+    pa = sub.add_parser("paper", help="reproduce the paper's experiments into a report", add_help=False)
+    pa.add_argument("rest", nargs=argparse.REMAINDER)
+    return p
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """``WxH`` [pixels] for --size."""
+    try:
+        w, h = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        raise ConfigError("--size", f"{text!r} is not WIDTHxHEIGHT", "e.g. 1280x720") from None
+    return w, h
+
+
+def parse_address(text: str, default_host: str = "127.0.0.1") -> tuple[str, int]:
+    """``[HOST:]PORT`` for --foxglove."""
+    host, _, port = text.rpartition(":")
+    try:
+        p = int(port)
+    except ValueError:
+        raise ConfigError("--foxglove", f"{text!r} is not [HOST:]PORT", "e.g. 8765 or 0.0.0.0:8765") from None
+    if not 0 <= p <= 65535:
+        raise ConfigError("--foxglove", f"port {p}", "0..65535")
+    return host or default_host, p
+
+
+def parse_value(text: str):
+    import tomllib
+
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text  # a bare word: a string
