@@ -6,6 +6,7 @@ import json
 import signal
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -100,11 +101,14 @@ def test_sigterm_midway_finishes_logs_and_marks_the_summary(tmp_path):
     out = tmp_path / "killed"
     proc = subprocess.Popen([*MJSPACE, "run", "circle", "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    # midway, however loaded the machine: the progress line of step 50 (one line every 50
-    # steps when stderr is not a terminal) says the loop is running
-    for line in proc.stderr:
-        if line.startswith("step") and int(line.split()[1].split("/")[0]) >= 50:
-            break
+    # midway, however loaded the machine: the MCAP grows by one chunk every 50 steps (no progress
+    # lines when stderr is not a terminal), so three distinct sizes mean the loop is past step 50
+    mcap, sizes, t_end = out / "run.mcap", set(), time.monotonic() + 900
+    while len(sizes) < 3 and proc.poll() is None and time.monotonic() < t_end:
+        if mcap.exists():
+            sizes.add(mcap.stat().st_size)
+        time.sleep(0.02)
+    assert proc.poll() is None, "the run ended before it could be interrupted"
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
