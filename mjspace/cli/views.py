@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import sys
@@ -33,14 +34,14 @@ def open_hints(out_dir: Path, mcap: bool, rerun: bool) -> list[str]:
     return lines
 
 
-def cmd_plot(args) -> int:
+def cmd_plot(args: argparse.Namespace) -> int:
     from ..viz.run_figure import plot_run
 
     print(f"wrote {plot_run(_run_dir(args.run_dir), args.out)}")
     return 0
 
 
-def cmd_render(args) -> int:
+def cmd_render(args: argparse.Namespace) -> int:
     """MP4 from MuJoCo's offscreen renderer. MUJOCO_GL must be chosen before MuJoCo loads: egl unless set."""
     if "mujoco" not in sys.modules:
         os.environ.setdefault("MUJOCO_GL", "egl")
@@ -69,7 +70,7 @@ def cmd_render(args) -> int:
     return 0
 
 
-def cmd_inspect(args) -> int:
+def cmd_inspect(args: argparse.Namespace) -> int:
     from ..recorders.inspect import format_report, inspect_report
 
     rep = inspect_report(args.path)

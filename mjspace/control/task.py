@@ -14,7 +14,7 @@ Controllers turn them into a joint-rate command. Near a singularity (smallest si
 value of J below `damping_threshold`) J J^T is damped by lambda^2 = threshold^2 - sigma^2,
 and the damping is recorded.
 
-Online path: every term comes from one :class:`~mjspace.manipulability.ChainEvaluator`
+Online path: every term comes from one :class:`~mjspace.model.evaluator.ChainEvaluator`
 pass (kinematics, momentum and J once per step, shared with the gradient), and
 ``settings.gradient == "fast"`` takes the exact analytic gradient; ``"reference"`` keeps
 the paper's 42 sequential central differences. sigma_min is sqrt(lambda_min(J J^T)).
@@ -26,11 +26,13 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+import numpy.typing as npt
 from scipy.linalg import lapack
 
+from ..model.evaluator import ChainEvaluator
 from ..model.kinematics import ChainModel
 from ..model.lie import mat_to_quat
-from ..model.manipulability import ChainEvaluator, ManipulabilityModel, reference_gradient, rotation_vectors
+from ..model.manipulability import ManipulabilityModel, reference_gradient
 from ..model.momentum import MomentumModel
 from ..scenario.settings import ControllerSettings
 
@@ -102,7 +104,16 @@ class TaskModel:
             self._u = np.array([1.0, 0, 0, 0, 0, 0])
         return self._u
 
-    def terms(self, base_pos, base_R, theta, ref_pos, ref_R, ref_twist, need_gradient: bool = True) -> TaskTerms:
+    def terms(
+        self,
+        base_pos: npt.ArrayLike,
+        base_R: npt.ArrayLike,
+        theta: npt.ArrayLike,
+        ref_pos: npt.ArrayLike,
+        ref_R: npt.ArrayLike,
+        ref_twist: npt.ArrayLike,
+        need_gradient: bool = True,
+    ) -> TaskTerms:
         """All task terms at the measured state for a reference pose/twist (in the scenario's frame)."""
         s = self.settings
         ev = self.eval
@@ -122,10 +133,7 @@ class TaskModel:
             J = st.J
         R_goal = st.target_R if self.free_rotation else np.asarray(ref_R, dtype=float)
         p_des, R_des = ev.desired_ee(ref_pos, R_goal)
-        e = np.empty((ev.N, 6))
-        e[:, :3] = p_des - st.ee_p
-        e[:, 3:] = rotation_vectors(R_des @ np.swapaxes(st.ee_R, 1, 2))
-        e = e.reshape(-1)
+        e = ev.pose_error(st, p_des, R_des)
         G = self._goal_grasp(R_goal)
         rhs = G.T @ ref_twist + self.gain * e
         M = ev.manipulability(st)
@@ -137,7 +145,7 @@ class TaskModel:
         grad = None
         if need_gradient:
             if s.gradient == "reference":
-                grad = self.rate_gradient(base_pos, base_R, theta, Hb, Hm, u)
+                grad = self.reference_rate_gradient(base_pos, base_R, theta, Hb, Hm, u)
             else:
                 grad = ev.rate_gradient(st, s.index, u)[1]
             if s.normalize_gradient and m > 0:
@@ -173,27 +181,25 @@ class TaskModel:
             self._G_key = key
         return self._G
 
-    def rate_gradient(self, base_pos, base_R, theta, Hb, Hm, u) -> np.ndarray:
-        """dm/dtheta - dm/dx_b H_bc^-1 H_mc (n,), by the configured gradient method."""
+    def reference_rate_gradient(
+        self, base_pos: np.ndarray, base_R: np.ndarray, theta: np.ndarray, Hb: np.ndarray, Hm: np.ndarray, u: np.ndarray
+    ) -> np.ndarray:
+        """dm/dtheta - dm/dx_b H_bc^-1 H_mc (n,) by the paper's 42 sequential central differences."""
         s = self.settings
-        if s.gradient == "reference":
-            _, g_xb, g_th = reference_gradient(
-                self.manip, base_pos, mat_to_quat(base_R), theta, s.index, u, s.gradient_step
-            )
-        else:
-            st = self.eval.state(np.asarray(base_pos, float), np.asarray(base_R, float), np.asarray(theta, float))
-            _, g_xb, g_th = self.eval.gradient(st, s.index, u)
+        _, g_xb, g_th = reference_gradient(
+            self.manip, base_pos, mat_to_quat(base_R), theta, s.index, u, s.gradient_step
+        )
         return g_th - g_xb @ np.linalg.solve(Hb, Hm)
 
     def pinv(self, terms: TaskTerms) -> np.ndarray:
         """Damped right pseudoinverse of J (n, 6N), honouring a free target rotation."""
         J = terms.J
         if terms.free_rotation:
-            J = self._project_free_rotation(terms) @ J
+            J = self.free_rotation_projector(terms) @ J
             U, S, Vt = np.linalg.svd(J, full_matrices=False)
             keep = S > 1e-9 * S[0]
             Sinv = np.where(keep, S / (S**2 + terms.damping), 0.0)
-            return (Vt.T * Sinv) @ U.T @ self._project_free_rotation(terms)
+            return (Vt.T * Sinv) @ U.T @ self.free_rotation_projector(terms)
         JJt = J @ J.T
         if terms.damping:
             JJt[np.diag_indices_from(JJt)] += terms.damping
@@ -203,7 +209,7 @@ class TaskModel:
         return _dpotrs(L, J, lower=1)[0].T  # J^T (J J^T)^-1
 
     @staticmethod
-    def _project_free_rotation(terms: TaskTerms) -> np.ndarray:
+    def free_rotation_projector(terms: TaskTerms) -> np.ndarray:
         """Projector onto the complement of the end-effector motions a target rotation causes."""
         Gw = terms.G[3:, :]  # rows of G for the target's angular velocity: G^T w part is Gw^T
         B = Gw.T  # (6N, 3)

@@ -7,7 +7,7 @@ Conventions:
 - Inertial frame: the world frame of the MJCF (zero gravity, no preferred axis).
 - Base pose: position r_b [m] of the base centre of mass and rotation R_b (base -> inertial).
 - Base twist xdot_b = [v_b; w_b], both INERTIAL-frame vectors [m/s, rad/s]. (MuJoCo's free
-  joint stores w in the base frame; :mod:`mjspace.plant` converts at the edge.)
+  joint stores w in the base frame; :mod:`mjspace.sim.plant` converts at the edge.)
 - Joint vector theta: the arms stacked in the order of ``Robot.arms`` (left, then right).
 - End-effector twists: 6 rows per end effector, linear velocity of the frame origin then
   angular velocity, inertial frame, end effectors stacked in arm order.
@@ -20,6 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from ..robot.description import Robot
 from .lie import invert_transform, skew
@@ -120,7 +121,7 @@ class ChainModel:
             target_R=target_R,
         )
 
-    def fk1(self, base_p, base_R, theta) -> Kinematics:
+    def fk1(self, base_p: npt.ArrayLike, base_R: npt.ArrayLike, theta: npt.ArrayLike) -> Kinematics:
         """Unbatched convenience wrapper: fk for one configuration (arrays keep B = 1)."""
         return self.fk(np.asarray(base_p)[None], np.asarray(base_R)[None], np.asarray(theta)[None])
 

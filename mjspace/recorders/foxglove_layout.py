@@ -22,9 +22,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["LAYOUT_FILENAME", "foxglove_layout", "write_layout", "camera_for"]
-
-LAYOUT_FILENAME = "foxglove_layout.json"
+__all__ = ["foxglove_layout", "write_layout", "camera_for"]
 
 
 def camera_for(points: np.ndarray) -> dict[str, Any]:
@@ -57,12 +55,10 @@ def _plot(fl, title: str, series: list[tuple[str, str]], y_label: str):
     )
 
 
-def foxglove_layout(joint_names: list[str], points: np.ndarray) -> dict[str, Any]:
-    """The layout as a dict: ``configById``, ``layout`` (mosaic), ``globalVariables``."""
-    import foxglove.layouts as fl
-
+def _three_d(fl: Any, points: np.ndarray) -> Any:
+    """The 3D panel: /scene on, world fixed, the camera on the middle of the system."""
     cam = camera_for(points)
-    three_d = fl.ThreeDeePanel(
+    return fl.ThreeDeePanel(
         title="robot",
         config=fl.ThreeDeeConfig(
             follow_tf="world",
@@ -86,9 +82,13 @@ def foxglove_layout(joint_names: list[str], points: np.ndarray) -> dict[str, Any
             ),
         ),
     )
+
+
+def _panels(fl: Any, joint_names: list[str], points: np.ndarray) -> dict[str, Any]:
+    """Panel id -> typed panel."""
     n = len(joint_names)
-    panels = {
-        "3D!robot": three_d,
+    return {
+        "3D!robot": _three_d(fl, points),
         "Plot!tracking": _plot(
             fl,
             "tracking error",
@@ -124,8 +124,14 @@ def foxglove_layout(joint_names: list[str], points: np.ndarray) -> dict[str, Any
             "N m s",
         ),
     }
+
+
+def foxglove_layout(joint_names: list[str], points: np.ndarray) -> dict[str, Any]:
+    """The layout as a dict: ``configById``, ``layout`` (mosaic), ``globalVariables``."""
+    import foxglove.layouts as fl
+
     config_by_id = {}
-    for pid, panel in panels.items():
+    for pid, panel in _panels(fl, joint_names, points).items():
         d = json.loads(panel.to_json())
         cfg = d.get("config", {})
         if d.get("title"):

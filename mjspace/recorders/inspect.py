@@ -19,12 +19,12 @@ from typing import Any
 import numpy as np
 
 from ..errors import MjspaceError
+from .run_folder import MCAP as MCAP_NAME
+from .run_folder import RRD as RRD_NAME
+from .run_folder import SUMMARY as SUMMARY_NAME
 
 __all__ = ["inspect", "inspect_report", "format_report", "find_mcap", "SUMMARY_GROUPS"]
 
-MCAP_NAME = "run.mcap"
-RRD_NAME = "run.rrd"
-SUMMARY_NAME = "summary.json"
 # summary.json's top-level keys by group; keys named nowhere go to "run"
 SUMMARY_GROUPS = {
     "outcome": (

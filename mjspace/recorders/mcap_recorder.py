@@ -38,15 +38,17 @@ from typing import Any
 import numpy as np
 
 from ..errors import MjspaceError
+from ..model.lie import quat_to_mat
 from .channels import JsonChannel, json_channels
-from .foxglove_layout import LAYOUT_FILENAME, write_layout
-from .geometry import GeomShape, model_shapes, quat_rotate
+from .foxglove_layout import write_layout
+from .jsonsafe import json_safe
 from .record import Recorder, RunContext, StepRecord
-from .tf_tree import TfEncoder, TfTree
+from .run_folder import LAYOUT, MCAP, ROBOT_ATTACHMENT, SUMMARY
+from .scene import GeomShape, model_shapes
+from .tf_encoder import TfEncoder
+from .tf_tree import TfTree
 
-__all__ = ["McapRecorder", "LiveServer", "MCAP_FILENAME", "clean_json"]
-
-MCAP_FILENAME = "run.mcap"
+__all__ = ["McapRecorder", "LiveServer"]
 
 
 @dataclass
@@ -61,26 +63,6 @@ class LiveServer:
     port: int = 8765
     port_bound: int | None = None
     announce: Callable[[str], None] | None = None
-
-
-def clean_json(x: Any) -> Any:
-    """JSON-safe copy: numpy to lists, non-finite floats to None (for documents, not channels)."""
-    if isinstance(x, dict):
-        return {str(k): clean_json(v) for k, v in x.items()}
-    if isinstance(x, np.ndarray):
-        return clean_json(x.tolist())
-    if isinstance(x, (list, tuple)):
-        return [clean_json(v) for v in x]
-    if isinstance(x, (np.floating, float)):
-        x = float(x)
-        return x if math.isfinite(x) else None
-    if isinstance(x, np.integer):
-        return int(x)
-    if isinstance(x, np.bool_):
-        return bool(x)
-    if x is None or isinstance(x, (str, int, bool)):
-        return x
-    return str(x)
 
 
 class McapRecorder(Recorder):
@@ -128,7 +110,7 @@ class McapRecorder(Recorder):
 
         out_dir = Path(ctx.out_dir)
         if self.path_arg is None:
-            self.path = out_dir / MCAP_FILENAME
+            self.path = out_dir / MCAP
         else:
             self.path = self.path_arg if self.path_arg.is_absolute() else out_dir / self.path_arg
         self._fg = fg = foxglove.Context()
@@ -147,7 +129,7 @@ class McapRecorder(Recorder):
         model = ctx.model
         w.write_metadata("mjspace", {str(k): str(v) for k, v in ctx.metadata.items()})
         w.attach(
-            log_time=0, create_time=0, name="space_robot.xml", media_type="application/xml", data=ctx.mjcf_xml.encode()
+            log_time=0, create_time=0, name=ROBOT_ATTACHMENT, media_type="application/xml", data=ctx.mjcf_xml.encode()
         )
         w.attach(
             log_time=0,
@@ -214,7 +196,7 @@ class McapRecorder(Recorder):
             schema = foxglove.Schema(name=jc.schema_name, encoding="jsonschema", data=json.dumps(jc.schema).encode())
             ch = foxglove.Channel(jc.topic, schema=schema, message_encoding="json", context=self._fg)
             self._json.append((jc, ch))
-        write_layout(self.path.parent / LAYOUT_FILENAME, list(self._ctx.joint_names), np.asarray(first.body_pos)[1:])
+        write_layout(self.path.parent / LAYOUT, list(self._ctx.joint_names), np.asarray(first.body_pos)[1:])
 
     # -- record ----------------------------------------------------------------------------
 
@@ -248,8 +230,8 @@ class McapRecorder(Recorder):
         self._finished = True
         try:
             if summary is not None:
-                data = json.dumps(clean_json(summary), indent=2, allow_nan=False).encode()
-                w.attach(log_time=0, create_time=0, name="summary.json", media_type="application/json", data=data)
+                data = json.dumps(json_safe(summary), indent=2, allow_nan=False).encode()
+                w.attach(log_time=0, create_time=0, name=SUMMARY, media_type="application/json", data=data)
         finally:
             try:
                 w.close()
@@ -325,7 +307,7 @@ def _add_primitive(prims: dict[str, list], s: GeomShape) -> None:
             )
         )
         if s.kind == "capsule":
-            axis = quat_rotate(s.quat, np.array([0.0, 0.0, half]))
+            axis = quat_to_mat(s.quat) @ np.array([0.0, 0.0, half])
             for sign in (1.0, -1.0):
                 prims["spheres"].append(
                     SpherePrimitive(

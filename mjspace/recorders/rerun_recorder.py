@@ -17,9 +17,8 @@ Entities (timelines ``sim_time`` (duration) and ``step`` (sequence); no wall-clo
 - ``docs/run``                     static TextDocument: metadata, units, what the 3D lines are;
   ``docs/manipulability`` the ellipsoid's scale; ``docs/summary`` at close. One text view each.
 
-Default blueprint, sent with the first step: the 3D view framed on where base, arms and target
-start (``eye_for``: from above the -y side, so neither arm nor the target hides behind the base
-or each other), the plots beside it. ``spawn`` / ``connect`` stream the same data to a live
+The default blueprint (``rerun_blueprint``) is sent with the first step, the 3D view framed on
+where base, arms and target start. ``spawn`` / ``connect`` stream the same data to a live
 viewer while the .rrd is written.
 
 Cost: a per-step ``log`` call costs tens of microseconds and there are about 40 entities,
@@ -40,23 +39,29 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MjspaceError
-from .geometry import GeomShape, body_names, model_shapes, quat_rotate
-from .mcap_recorder import clean_json
+from ..model.lie import mat_to_quat
+from .jsonsafe import json_safe
 from .record import Recorder, RunContext, StepRecord
+from .rerun_blueprint import default_blueprint, group_limits
+from .rerun_columns import FastColumns, linear_velocity_ellipsoid, nice_scale, rerun_shape, wxyz_to_xyzw
+from .rerun_sinks import grpc_url, sinks_for
+from .run_folder import RRD
+from .scene import body_names, model_shapes
 
-__all__ = [
-    "RerunRecorder",
-    "linear_velocity_ellipsoid",
-    "RRD_FILENAME",
-    "body_entity",
-    "joint_entity",
-    "grpc_url",
-    "limit_entity",
-    "eye_for",
+__all__ = ["RerunRecorder", "body_entity", "joint_entity", "limit_entity"]
+
+DESIRED_COLOR, ACTUAL_COLOR, LIMIT_COLOR = [80, 200, 120, 255], [220, 60, 60, 255], [200, 0, 0, 255]
+# tab10: joint k of every arm gets colour k
+_PALETTE = [
+    [31, 119, 180],
+    [255, 127, 14],
+    [44, 160, 44],
+    [214, 39, 40],
+    [148, 103, 189],
+    [140, 86, 75],
+    [227, 119, 194],
 ]
 
-RRD_FILENAME = "run.rrd"
-SPAWN_PORT = 9876  # Rerun's default gRPC port
 ELLIPSOID_ENTITY = "world/manipulability/linear_velocity"
 ELLIPSOID_TARGET_SIZE = 1.5  # [m] the auto scale draws the largest half axis at most this long
 #   (0.6 to 1.5 m after 1-2-5 rounding: outside the 1 m target box, so it stays visible)
@@ -75,76 +80,6 @@ _SCALAR_PLOTS = [
 ]
 
 
-DESIRED_COLOR = [80, 200, 120, 255]
-ACTUAL_COLOR = [220, 60, 60, 255]
-LIMIT_COLOR = [200, 0, 0, 255]
-DOCS = ("run", "manipulability", "summary")  # docs/<name>, one text view each
-# tab10: joint k of every arm gets colour k
-_PALETTE = [
-    [31, 119, 180, 255],
-    [255, 127, 14, 255],
-    [44, 160, 44, 255],
-    [214, 39, 40, 255],
-    [148, 103, 189, 255],
-    [140, 86, 75, 255],
-    [227, 119, 194, 255],
-]
-# Camera: from above, in front of the base on the -y side (azimuth -35 deg from +x, elevation 55
-# deg): both shoulders (on the base's +x corners) stay in sight, the arms reaching along +x at
-# y = +-0.86 m separate on screen, and the target (x ~ 2.5 m) sits in front of the base, not
-# behind it. Views from -y at 50-65 deg elevation hid the far shoulder behind the base (looked at).
-EYE_AZIMUTH, EYE_ELEVATION = -35.0, 55.0  # [deg]
-
-
-def eye_for(points: np.ndarray) -> tuple[list[float], list[float]]:
-    """Eye position and look target [m]: the bounding sphere of these world points fills a 45 deg view."""
-    p = np.asarray(points, dtype=float).reshape(-1, 3)
-    lo, hi = p.min(axis=0), p.max(axis=0)
-    look = 0.5 * (lo + hi)
-    radius = max(0.5 * float(np.linalg.norm(hi - lo)), 1.0)
-    dist = radius / np.tan(np.radians(22.5))
-    az, el = np.radians(EYE_AZIMUTH), np.radians(EYE_ELEVATION)
-    d = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
-    return (look + dist * d).tolist(), look.tolist()
-
-
-def _group(name: str) -> str:
-    return name.rsplit("/", 1)[0] if "/" in name else ""
-
-
-def _group_limits(joint_names: list[str], limits: np.ndarray) -> dict[str, list[float]]:
-    """The distinct rate limits [rad/s] of each joint group (the name before the last '/')."""
-    out: dict[str, list[float]] = {}
-    for name, lim in zip(joint_names, limits):
-        vals = out.setdefault(_group(name), [])
-        if float(lim) not in vals:
-            vals.append(float(lim))
-    return out
-
-
-def limit_entity(group: str) -> str:
-    """Entity of a joint group's rate limit lines: ``plots/joint_rates/<group>/limit``."""
-    base = "plots/joint_rates/" + _escape_path(group, split=True) if group else "plots/joint_rates"
-    return base + "/limit"
-
-
-def grpc_url(addr: str) -> str:
-    """A Rerun gRPC URL from ``HOST:PORT`` or a full ``rerun+http(s)://...`` URL."""
-    if "://" in addr:
-        return addr
-    if ":" not in addr:
-        raise MjspaceError(f"--connect {addr!r}: give HOST:PORT (e.g. 127.0.0.1:9876) or a rerun+http:// URL")
-    return f"rerun+http://{addr}/proxy"
-
-
-def _wxyz_to_xyzw(q: np.ndarray) -> np.ndarray:
-    return q[..., [1, 2, 3, 0]]
-
-
-def _rgba8(rgba) -> list[int]:
-    return [int(round(255 * min(max(float(c), 0.0), 1.0))) for c in rgba]
-
-
 def _escape_path(name: str, split: bool) -> str:
     import rerun as rr
 
@@ -158,114 +93,18 @@ def body_entity(name: str) -> str:
     return "world/robot/" + _escape_path(name, split=False)
 
 
+def limit_entity(group: str) -> str:
+    """Entity of a joint group's rate-limit lines: ``plots/joint_rates/<group>/limit``."""
+    return _group_plot(group) + "/limit"
+
+
+def _group_plot(group: str) -> str:
+    return "plots/joint_rates/" + _escape_path(group, split=True) if group else "plots/joint_rates"
+
+
 def joint_entity(name: str) -> str:
     """Entity path of a joint's rate plot: ``plots/joint_rates/<joint name>`` (``/`` nests)."""
     return "plots/joint_rates/" + _escape_path(name, split=True)
-
-
-def linear_velocity_ellipsoid(M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Linear-velocity part of the ellipsoid x^T M x <= 1, x = [v; w] (batched over leading axes).
-
-    With w free, the set of reachable v is the projection (shadow) of the 6-D ellipsoid:
-    v^T S v <= 1 with S = M_vv - M_vw M_ww^-1 M_wv (the Schur complement; S^-1 is the
-    vv block of M^-1). Returns (half sizes (..., 3) = 1/sqrt(eig S) for ascending eigenvalues;
-    inf where an eigenvalue is <= 0), and the rotation (..., 3, 3) whose columns are the axes, det +1.
-    """
-    M = np.asarray(M, dtype=float)
-    Mvv, Mvw, Mwv, Mww = M[..., :3, :3], M[..., :3, 3:], M[..., 3:, :3], M[..., 3:, 3:]
-    try:
-        X = np.linalg.solve(Mww, Mwv)
-    except np.linalg.LinAlgError:
-        X = np.linalg.pinv(Mww) @ Mwv
-    S = Mvv - Mvw @ X
-    S = 0.5 * (S + np.swapaxes(S, -1, -2))
-    eig, V = np.linalg.eigh(S)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        half = np.where(eig > 0, 1.0 / np.sqrt(np.where(eig > 0, eig, 1.0)), np.inf)
-    sign = np.sign(np.linalg.det(V))
-    sign = np.where(sign == 0, 1.0, sign)
-    V = V.copy()
-    V[..., :, 2] *= sign[..., None]
-    return half, V
-
-
-def _mat_to_xyzw(R: np.ndarray) -> np.ndarray:
-    """Unit quaternions [x, y, z, w] of rotation matrices (N, 3, 3), vectorised (Shepperd)."""
-    R = np.asarray(R, dtype=float)
-    m00, m11, m22 = R[:, 0, 0], R[:, 1, 1], R[:, 2, 2]
-    d21, d02, d10 = R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]
-    s01, s02, s12 = R[:, 0, 1] + R[:, 1, 0], R[:, 0, 2] + R[:, 2, 0], R[:, 1, 2] + R[:, 2, 1]
-    case = np.argmax(np.stack([m00 + m11 + m22, m00, m11, m22], axis=1), axis=1)
-    t = np.choose(case, [1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 + m11 - m00 - m22, 1 + m22 - m00 - m11])
-    s = 2.0 * np.sqrt(np.maximum(t, 1e-300))  # = 4 * the largest component
-    q = np.empty((len(R), 4))  # x, y, z, w
-    q[:, 3] = np.choose(case, [s / 4, d21 / s, d02 / s, d10 / s])
-    q[:, 0] = np.choose(case, [d21 / s, s / 4, s01 / s, s02 / s])
-    q[:, 1] = np.choose(case, [d02 / s, s01 / s, s / 4, s12 / s])
-    q[:, 2] = np.choose(case, [d10 / s, s02 / s, s12 / s, s / 4])
-    return q / np.linalg.norm(q, axis=1, keepdims=True)
-
-
-def _nice_scale(x: float) -> float:
-    """Largest value of the 1-2-5 series not above x (x > 0)."""
-    e = math.floor(math.log10(x))
-    for m in (5.0, 2.0, 1.0):
-        if m * 10.0**e <= x:
-            return m * 10.0**e
-    return 10.0**e
-
-
-class _Batch:
-    """A ComponentBatchLike around a ready arrow array."""
-
-    __slots__ = ("_a",)
-
-    def __init__(self, a):
-        self._a = a
-
-    def as_arrow_array(self):
-        return self._a
-
-
-class _FastColumns:
-    """Component columns from numpy arrays, skipping the archetypes' per-call conversions.
-
-    The descriptor and arrow type of each (archetype, field) are read once from the
-    archetype's own ``columns()``; tests check the result equals the archetype's column.
-    """
-
-    def __init__(self):
-        self._proto: dict = {}
-
-    def _lookup(self, arch, field: str, width: int):
-        key = (arch.__name__, field, width)
-        if key not in self._proto:
-            sample = np.zeros((1, width)) if width else np.zeros(1)
-            if field in ("quaternion", "quaternions"):
-                sample = np.array([[0.0, 0.0, 0.0, 1.0]])
-            col = next(iter(arch.columns(**{field: sample})))
-            list_type = col.as_arrow_array().type
-            self._proto[key] = (col.component_descriptor(), list_type.value_type)
-        return self._proto[key]
-
-    def column(self, arch, field: str, data: np.ndarray):
-        """A column of len(data) rows; data (n, w): one w-vector per row (one instance),
-        or for Scalars (n, w): w scalars per row."""
-        import pyarrow as pa
-        import rerun as rr
-
-        data = np.asarray(data)
-        n = data.shape[0]
-        w = data.shape[1] if data.ndim > 1 else 1
-        desc, vtype = self._lookup(arch, field, w)
-        if pa.types.is_fixed_size_list(vtype):
-            flat = pa.array(np.ascontiguousarray(data, dtype=np.float32).ravel(), type=vtype.value_type)
-            values = pa.FixedSizeListArray.from_arrays(flat, type=vtype)
-            offsets = np.arange(n + 1, dtype=np.int32)
-        else:  # a primitive per instance (Scalars: w instances per row)
-            values = pa.array(np.ascontiguousarray(data, dtype=np.float64).ravel(), type=vtype)
-            offsets = np.arange(0, n * w + 1, w, dtype=np.int32)
-        return rr.ComponentColumn(desc, _Batch(values), offsets=offsets)
 
 
 class RerunRecorder(Recorder):
@@ -291,8 +130,7 @@ class RerunRecorder(Recorder):
     spawn:
         Also start a Rerun viewer and stream the run to it while it runs (the .rrd is still written).
     connect:
-        Also stream to the viewer at this gRPC address (``rerun+http://HOST:PORT/proxy``, or
-        ``HOST:PORT``), e.g. one started with ``rerun --serve-grpc`` or on another machine.
+        Also stream to the viewer at this gRPC address (``HOST:PORT`` or ``rerun+http://HOST:PORT/proxy``).
     """
 
     def __init__(
@@ -331,7 +169,7 @@ class RerunRecorder(Recorder):
 
         out_dir = Path(ctx.out_dir)
         if self.path_arg is None:
-            self.path = out_dir / RRD_FILENAME
+            self.path = out_dir / RRD
         else:
             self.path = self.path_arg if self.path_arg.is_absolute() else out_dir / self.path_arg
         try:
@@ -354,22 +192,22 @@ class RerunRecorder(Recorder):
         rec = rr.RecordingStream(self.application_id, recording_id=rid, send_properties=False)
         if hasattr(rec, "set_log_time_enabled"):
             rec.set_log_time_enabled(False)
-        try:
-            sinks = [rr.FileSink(str(self.path))]
-        except Exception as exc:  # the bindings raise plain exceptions for I/O problems
-            raise MjspaceError(f"cannot create {self.path}: {exc}") from exc
-        if self.spawn:
-            try:
-                rr.spawn(connect=False, port=SPAWN_PORT, hide_welcome_screen=True)
-            except Exception as exc:
-                raise MjspaceError(f"cannot start the Rerun viewer: {exc}") from exc
-            sinks.append(rr.GrpcSink(f"rerun+http://127.0.0.1:{SPAWN_PORT}/proxy"))
-        if self.connect is not None:
-            sinks.append(rr.GrpcSink(self.connect))
-        rec.set_sinks(*sinks)
+        rec.set_sinks(*sinks_for(self.path, self.spawn, self.connect))
         self._rec = rec
         self._closed = False
         rec.send_recording_name(self.run_name)
+
+        self._log_static(rec, ctx)
+        self.scale_used = self.ellipsoid_scale  # None: chosen at the first step
+        if self.scale_used is not None:
+            self._log_ellipsoid_static(self.scale_used)
+
+        self._allocate()
+        rec.flush()
+
+    def _log_static(self, rec, ctx: RunContext) -> None:
+        """What does not change over the run: axes, the robot's geometry, the desired path, plot styles, docs."""
+        import rerun as rr
 
         rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         self._log_robot(rec)
@@ -388,31 +226,27 @@ class RerunRecorder(Recorder):
         for path, names in _SCALAR_PLOTS:
             rec.log(path, rr.SeriesLines(names=names), static=True)
         for j, name in enumerate(self._joint_names):
-            c = _PALETTE[(j % 7) % len(_PALETTE)]  # joint k of each arm: one colour in every group
+            c = _PALETTE[j % 7]  # joint k of each arm: one colour in every group
             rec.log(
                 joint_entity(name),
-                rr.SeriesLines(names=[f"{name}", f"{name} command"], colors=[c, [*c[:3], 110]], widths=[1.8, 1.0]),
+                rr.SeriesLines(names=[name, f"{name} command"], colors=[c, [*c, 110]], widths=[1.8, 1.0]),
                 static=True,
             )
-        self._limits = _group_limits(self._joint_names, self._rate_limit)
+        self._limits = group_limits(self._joint_names, self._rate_limit)
         for group, values in self._limits.items():
+            n = 2 * len(values)
+            names = [f"{sign}{v:g} rad/s limit" for v in values for sign in "+-"]
             rec.log(
                 limit_entity(group),
-                rr.SeriesLines(
-                    names=[f"{sign}{v:g} rad/s limit" for v in values for sign in "+-"],
-                    colors=[LIMIT_COLOR] * (2 * len(values)),
-                    widths=[1.2] * (2 * len(values)),
-                ),
+                rr.SeriesLines(names=names, colors=[LIMIT_COLOR] * n, widths=[1.2] * n),
                 static=True,
             )
         rec.log("docs/run", rr.TextDocument(self._doc(ctx), media_type=rr.MediaType.MARKDOWN), static=True)
-        self.scale_used = self.ellipsoid_scale  # None: chosen at the first step
-        if self.scale_used is not None:
-            self._log_ellipsoid_static(self.scale_used)
 
-        # buffers
+    def _allocate(self) -> None:
+        """The per-batch buffers, one row per buffered step."""
         B, n = self.batch_steps, len(self._joint_names)
-        self._cols = _FastColumns()
+        self._cols = FastColumns()
         self._blueprint_sent = False
         self._i = 0
         self._t = np.zeros(B)
@@ -428,56 +262,6 @@ class RerunRecorder(Recorder):
         self._trail = np.zeros((1024, 3))
         self._ntrail = 0
         self.n_records = 0
-        rec.flush()
-
-    def _blueprint(self, points: np.ndarray):
-        """3D view beside the plots; one text view per document (Rerun shows one document per view)."""
-        import rerun.blueprint as rrb
-
-        groups = list(self._limits)
-        joint_views = [
-            rrb.TimeSeriesView(
-                origin=("plots/joint_rates/" + _escape_path(g, split=True)) if g else "plots/joint_rates",
-                name=f"joint rates {g}".strip() + " [rad/s]",
-            )
-            for g in groups
-        ]
-
-        def ts(origin, name):
-            return rrb.TimeSeriesView(origin=origin, name=name)
-
-        rows = [
-            rrb.Tabs(ts("plots/manipulability/ms", "m^s"), ts("plots/manipulability/mw", "m^w")),
-            rrb.Tabs(
-                ts("plots/tracking/position", "tracking error [m]"),
-                ts("plots/tracking/rotation", "tracking error [rad]"),
-            ),
-        ]
-        if joint_views:
-            rows.append(rrb.Tabs(*joint_views))
-        rows.append(
-            rrb.Tabs(
-                ts("plots/momentum/linear", "|P|"),
-                ts("plots/momentum/angular", "|L|"),
-                ts("plots/weld/position", "weld [m]"),
-                ts("plots/weld/rotation", "weld [rad]"),
-            )
-        )
-        eye, look = eye_for(points)
-        robot = rrb.Spatial3DView(
-            origin="world",
-            name="robot",
-            eye_controls=rrb.EyeControls3D(
-                kind=rrb.Eye3DKind.Orbital, position=eye, look_target=look, eye_up=[0.0, 0.0, 1.0]
-            ),
-        )
-        docs = rrb.Tabs(*(rrb.TextDocumentView(origin=f"docs/{d}", name=d) for d in DOCS))
-        return rrb.Blueprint(
-            rrb.Horizontal(rrb.Vertical(robot, docs, row_shares=[5, 1]), rrb.Vertical(*rows), column_shares=[3, 2]),
-            rrb.TimePanel(timeline="sim_time"),
-            rrb.SelectionPanel(state="collapsed"),
-            collapse_panels=False,
-        )
 
     def _log_robot(self, rec) -> None:
         import rerun as rr
@@ -490,7 +274,7 @@ class RerunRecorder(Recorder):
         self._moving = moving  # bodies that carry geoms get a transform each step
         for s in self._shapes:
             path = f"{body_entity(self._names[s.body_id])}/geom_{s.geom_id}"
-            rec.log(path, _rerun_shape(s, solid), static=True)
+            rec.log(path, rerun_shape(s, solid), static=True)
 
     def _doc(self, ctx: RunContext) -> str:
         lines = [
@@ -543,7 +327,8 @@ class RerunRecorder(Recorder):
         if self.scale_used is None:
             self.scale_used = self._auto_scale(rec.manip_matrix)
         if not self._blueprint_sent:  # framed on the first state: base, arms and target where they start
-            self._rec.send_blueprint(self._blueprint(bp[1:]), make_active=True, make_default=True)
+            bp_ = default_blueprint(list(self._limits), _group_plot, bp[1:])
+            self._rec.send_blueprint(bp_, make_active=True, make_default=True)
             self._blueprint_sent = True
         self._i = i + 1
         self.n_records += 1
@@ -556,7 +341,7 @@ class RerunRecorder(Recorder):
             h = float(np.max(half[np.isfinite(half)])) if np.any(np.isfinite(half)) else 0.0
         except (np.linalg.LinAlgError, ValueError):
             h = 0.0
-        scale = _nice_scale(ELLIPSOID_TARGET_SIZE / h) if h > 0 and math.isfinite(h) else 1.0
+        scale = nice_scale(ELLIPSOID_TARGET_SIZE / h) if h > 0 and math.isfinite(h) else 1.0
         self._log_ellipsoid_static(scale)
         return scale
 
@@ -608,7 +393,7 @@ class RerunRecorder(Recorder):
                 indexes=idx,
                 columns=[
                     cols.column(T3, "translation", self._pos[:n, j]),
-                    cols.column(T3, "quaternion", _wxyz_to_xyzw(self._quat[:n, j])),
+                    cols.column(T3, "quaternion", wxyz_to_xyzw(self._quat[:n, j])),
                 ],
             )
 
@@ -641,7 +426,7 @@ class RerunRecorder(Recorder):
             columns=[
                 cols.column(E, "half_sizes", half),
                 cols.column(E, "centers", self._tpos[:n]),
-                cols.column(E, "quaternions", _mat_to_xyzw(R)),
+                cols.column(E, "quaternions", mat_to_quat(R)[:, [1, 2, 3, 0]]),
             ],
         )
 
@@ -690,38 +475,10 @@ class RerunRecorder(Recorder):
             try:
                 self._send()
                 if summary is not None:
-                    text = "```json\n" + json.dumps(clean_json(summary), indent=2, allow_nan=False) + "\n```"
+                    text = "```json\n" + json.dumps(json_safe(summary), indent=2, allow_nan=False) + "\n```"
                     rec.log("docs/summary", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
             finally:
                 rec.flush()
         finally:
             rec.disconnect()  # closes the file sink: writes the footer
             self._rec = None
-
-
-def _rerun_shape(s: GeomShape, fill_mode):
-    """The Rerun archetype drawing one geom in its body frame."""
-    import rerun as rr
-
-    color = [_rgba8(s.rgba)]
-    q = [_wxyz_to_xyzw(s.quat)]
-    sz = s.size
-    if s.kind == "box":
-        return rr.Boxes3D(half_sizes=[sz], centers=[s.pos], quaternions=q, colors=color, fill_mode=fill_mode)
-    if s.kind in ("sphere", "ellipsoid"):
-        half = [sz[0], sz[0], sz[0]] if s.kind == "sphere" else sz
-        return rr.Ellipsoids3D(half_sizes=[half], centers=[s.pos], quaternions=q, colors=color, fill_mode=fill_mode)
-    if s.kind == "cylinder":
-        return rr.Cylinders3D(
-            lengths=[2 * sz[1]], radii=[sz[0]], centers=[s.pos], quaternions=q, colors=color, fill_mode=fill_mode
-        )
-    if s.kind == "capsule":
-        # Rerun's capsule runs from its origin along +z; MuJoCo's is centred on the geom origin.
-        start = s.pos - quat_rotate(s.quat, np.array([0.0, 0.0, sz[1]]))
-        return rr.Capsules3D(
-            lengths=[2 * sz[1]], radii=[sz[0]], translations=[start], quaternions=q, colors=color, fill_mode=fill_mode
-        )
-    if s.kind == "mesh":
-        verts = np.array([s.pos + quat_rotate(s.quat, v) for v in s.vertices])
-        return rr.Mesh3D(vertex_positions=verts, triangle_indices=s.faces, albedo_factor=color[0])
-    raise MjspaceError(f"cannot draw geom {s.geom_id} of kind {s.kind!r}")

@@ -7,11 +7,12 @@ turns it off); otherwise every call is a no-op, so logs and pipes stay clean.
 from __future__ import annotations
 
 import sys
+from typing import Any
 
 __all__ = ["progress_bar"]
 
 
-def progress_bar(total: int | None, desc: str, unit: str = "it", enabled: bool = True):
+def progress_bar(total: int | None, desc: str, unit: str = "it", enabled: bool = True) -> Any:
     """A tqdm bar on stderr, disabled unless ``enabled`` and stderr is a terminal."""
     from tqdm import tqdm
 

@@ -5,14 +5,23 @@ from __future__ import annotations
 import math
 import platform
 from importlib import metadata
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..control.pieces.rate_limit import beyond_limit
 from .validation import validate_trace
+
+if TYPE_CHECKING:
+    from .loop import RunResult, Simulation
 
 __all__ = ["build_summary", "package_versions", "SUMMARY_VERSION"]
 
 SUMMARY_VERSION = 1
+# The plant's joint rates follow the commands through the servos (lag, overshoot): an actual
+# rate counts as beyond the limit 1 % past it, a figure apart from the commanded count.
+ACTUAL_MARGIN = 0.01
+
 PACKAGES = ("mjspace", "mujoco", "numpy", "scipy", "osqp", "mcap", "rerun-sdk", "daqp")
 
 
@@ -66,7 +75,7 @@ def _feasibility(r: np.ndarray, limit: float) -> dict | None:
     }
 
 
-def build_summary(result, sim, scenario_dict: dict, wall_setup: float = 0.0) -> dict:
+def build_summary(result: RunResult, sim: Simulation, scenario_dict: dict, wall_setup: float = 0.0) -> dict:
     """The summary of a finished (or stopped) run. `result` is a loop.RunResult."""
     sc = result.scenario
     tr = result.trace.rows
@@ -76,7 +85,6 @@ def build_summary(result, sim, scenario_dict: dict, wall_setup: float = 0.0) -> 
     cmd = a("command").reshape(-1, sim.chain.n) if len(active) else np.zeros((0, sim.chain.n))
     act = a("thetadot").reshape(-1, sim.chain.n) if len(active) else np.zeros((0, sim.chain.n))
     limit = float(sc.controller.rate_limit)
-    viol_tol = 1e-9 * limit  # numerical slack on the bound
     relaxed = np.asarray(tr.get("relaxed", []), dtype=bool)
     tp, trot = a("track_err_pos"), a("track_err_rot")
     weld_p, weld_r = a("weld_err_pos"), a("weld_err_rot")
@@ -86,24 +94,12 @@ def build_summary(result, sim, scenario_dict: dict, wall_setup: float = 0.0) -> 
     ctl = a("control_time")[active] if len(active) else np.zeros(0)
     index = sc.controller.index
     m_key = "mw" if index == "mw" else "ms"
-    valid = result.ended == "completed" and not torn and not (result.fault is not None)
     summary = {
         "summary_version": SUMMARY_VERSION,
         "scenario": sc.name,
         "controller": sc.controller.method,
         "index": index,
-        "ended": result.ended,
-        "valid": valid,
-        "invalid_reason": None
-        if valid
-        else ("weld torn" if torn else (result.fault.cause if result.fault else result.ended)),
-        "stopped_at": None
-        if result.ended == "completed"
-        else {
-            "step": result.fault.step if result.fault else result.steps - 1,
-            "time": result.fault.time if result.fault else result.sim_time,
-            "cause": result.fault.cause if result.fault else "interrupted (Ctrl-C or SIGTERM)",
-        },
+        **_outcome(result, torn),
         "parameters": scenario_dict,
         "plant": {**result.params, "model_hash": sim.plant.model_hash, "model_path": str(sim.plant.model_path)},
         "versions": package_versions(),
@@ -120,8 +116,8 @@ def build_summary(result, sim, scenario_dict: dict, wall_setup: float = 0.0) -> 
             "limit": limit,
             "max_commanded": _f(np.abs(cmd[active]).max()) if active.any() else None,
             "max_actual": _f(np.abs(act).max()) if len(act) else None,
-            "commanded_limit_violations": int((np.abs(cmd[active]) > limit + viol_tol).any(axis=1).sum()),
-            "actual_limit_violations": int((np.abs(act) > limit * 1.01).any(axis=1).sum()),
+            "commanded_limit_violations": int(beyond_limit(cmd[active], limit).any(axis=1).sum()),
+            "actual_limit_violations": int((np.abs(act) > limit * (1 + ACTUAL_MARGIN)).any(axis=1).sum()),
         },
         "solver": {
             "status_counts": {str(s): int((status == s).sum()) for s in sorted(set(status.tolist()))},
@@ -147,12 +143,35 @@ def build_summary(result, sim, scenario_dict: dict, wall_setup: float = 0.0) -> 
             "passed": bool(checks) and all(c.passed for c in checks),
             "checks": [{k: (_f(v) if isinstance(v, float) else v) for k, v in c.to_dict().items()} for c in checks],
         },
-        "timing": {
-            "wall_time_s": _f(result.wall_time),
-            "setup_time_s": _f(wall_setup),
-            "real_time_factor": _f(result.sim_time / result.wall_time) if result.wall_time > 0 else None,
-            "control_step_median_us": _f(np.median(ctl) * 1e6) if len(ctl) else None,
-            "control_step_p95_us": _f(np.percentile(ctl, 95) * 1e6) if len(ctl) else None,
-        },
+        "timing": _timing(result, wall_setup, ctl),
     }
     return summary
+
+
+def _outcome(result, torn: bool) -> dict:
+    """ended, valid, invalid_reason and stopped_at of a run."""
+    valid = result.ended == "completed" and not torn and not (result.fault is not None)
+    return {
+        "ended": result.ended,
+        "valid": valid,
+        "invalid_reason": None
+        if valid
+        else ("weld torn" if torn else (result.fault.cause if result.fault else result.ended)),
+        "stopped_at": None
+        if result.ended == "completed"
+        else {
+            "step": result.fault.step if result.fault else result.steps - 1,
+            "time": result.fault.time if result.fault else result.sim_time,
+            "cause": result.fault.cause if result.fault else "interrupted (Ctrl-C or SIGTERM)",
+        },
+    }
+
+
+def _timing(result, wall_setup: float, ctl: np.ndarray) -> dict:
+    return {
+        "wall_time_s": _f(result.wall_time),
+        "setup_time_s": _f(wall_setup),
+        "real_time_factor": _f(result.sim_time / result.wall_time) if result.wall_time > 0 else None,
+        "control_step_median_us": _f(np.median(ctl) * 1e6) if len(ctl) else None,
+        "control_step_p95_us": _f(np.percentile(ctl, 95) * 1e6) if len(ctl) else None,
+    }

@@ -16,19 +16,19 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError
+from ..recorders.run_folder import FIGURE, SUMMARY, TIMESERIES
 
-__all__ = ["plot_run", "FIGURE_NAME"]
+__all__ = ["plot_run"]
 
-FIGURE_NAME = "run.png"
 _TAB10 = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2"]
 
 
 def _load(run_dir: Path) -> tuple[dict, dict]:
-    ts = run_dir / "timeseries.npz"
+    ts = run_dir / TIMESERIES
     if not ts.is_file():
         raise ConfigError("RUN_DIR", f"{run_dir} has no timeseries.npz", "a run folder written by `mjspace run`")
     rows = dict(np.load(ts))
-    sp = run_dir / "summary.json"
+    sp = run_dir / SUMMARY
     summary = json.loads(sp.read_text()) if sp.is_file() else {}
     return rows, summary
 
@@ -58,7 +58,7 @@ def plot_run(run_dir: str | Path, out: str | Path | None = None) -> Path:
 
     run_dir = Path(run_dir)
     rows, summary = _load(run_dir)
-    out = run_dir / FIGURE_NAME if out is None else Path(out)
+    out = run_dir / FIGURE if out is None else Path(out)
     t = rows["time"]
     spans = _relaxed_spans(t, rows.get("relaxed", np.zeros_like(t)))
     limit = summary.get("joint_rates", {}).get("limit")
@@ -81,47 +81,12 @@ def plot_run(run_dir: str | Path, out: str | Path | None = None) -> Path:
     letters = "abcdef"
     order = [ax_path, ax_err, ax_m, ax_l, ax_r, ax_p]  # reading order: row by row
 
-    des, act = rows["target_pos_des"], rows["target_pos"]
-    ax_path.plot(des[:, 0], des[:, 1], color="#2ca02c", lw=2.0, label="reference")
-    ax_path.plot(act[:, 0], act[:, 1], color="#d62728", lw=1.2, label="target")
-    ax_path.plot(act[:1, 0], act[:1, 1], "ko", ms=4, label="start")
-    ax_path.set(xlabel="x [m]", ylabel="y [m]", title="target path (inertial frame, top view)")
-    ax_path.set_aspect("equal", adjustable="datalim")
-    ax_path.legend(loc="best", fontsize=8)
-
-    _shade(ax_err, spans)
-    ax_err.plot(t, 1e3 * rows["track_err_pos"], color="#1f77b4", label="position [mm]")
-    if np.isfinite(rows["track_err_rot"]).any():
-        ax_err.plot(t, 1e3 * rows["track_err_rot"], color="#ff7f0e", label="rotation [mrad]")
-    ax_err.set(xlabel="t [s]", ylabel="mm, mrad", title="tracking error")
-    ax_err.legend(loc="upper left", fontsize=8)
-
-    _shade(ax_m, spans)
-    for key, lab, c in (("mw", "m^w", "#9467bd"), ("ms", "m^s", "#8c564b")):
-        v = rows[key]
-        if np.isfinite(v[0]) and v[0] != 0:
-            ax_m.plot(t, v / v[0], color=c, label=f"{lab} / {lab}(0)  ({lab}(0) = {v[0]:.3g})")
-    ax_m.set(xlabel="t [s]", ylabel="normalised", title="manipulability")
-    ax_m.legend(loc="best", fontsize=8)
-
+    _path_panel(ax_path, rows)
+    _error_panel(ax_err, t, rows, spans)
+    _manipulability_panel(ax_m, t, rows, spans)
     for ax, (name, idx) in zip(arm_axes, arms):
-        _shade(ax, spans)
-        for k, j in enumerate(idx):
-            c = _TAB10[k % len(_TAB10)]
-            ax.plot(t, rows["thetadot"][:, j], color=c, lw=1.2, label=f"joint {k + 1}")
-            ax.plot(t, cmd[:, j], color=c, lw=0.8, ls=":")  # no command after the last step
-        if limit is not None:
-            ax.axhline(limit, color="k", ls="--", lw=1.0, label=f"limit +-{limit:g}")
-            ax.axhline(-limit, color="k", ls="--", lw=1.0)
-        ax.set(xlabel="t [s]", ylabel="rad/s", title=f"{name}: joint rates (solid plant, dotted command)")
-        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.16), fontsize=7, ncol=5, frameon=False)
-
-    _shade(ax_p, spans)
-    h = rows["momentum_plant"]
-    ax_p.semilogy(t, np.maximum(np.linalg.norm(h[:, :3], axis=1), 1e-300), label="|P| [kg m/s]")
-    ax_p.semilogy(t, np.maximum(np.linalg.norm(h[:, 3:], axis=1), 1e-300), label="|L| [N m s] (about the COM)")
-    ax_p.set(xlabel="t [s]", ylabel="momentum", title="plant momentum (starts at zero)")
-    ax_p.legend(loc="best", fontsize=8)
+        _rates_panel(ax, t, rows["thetadot"], cmd, idx, name, limit, spans)
+    _momentum_panel(ax_p, t, rows["momentum_plant"], spans)
     for ax in axes:
         ax.grid(alpha=0.3)
     if len(arms) == 1:
@@ -137,3 +102,54 @@ def plot_run(run_dir: str | Path, out: str | Path | None = None) -> Path:
     fig.savefig(out, dpi=110)
     plt.close(fig)
     return out
+
+
+def _path_panel(ax, rows: dict) -> None:
+    des, act = rows["target_pos_des"], rows["target_pos"]
+    ax.plot(des[:, 0], des[:, 1], color="#2ca02c", lw=2.0, label="reference")
+    ax.plot(act[:, 0], act[:, 1], color="#d62728", lw=1.2, label="target")
+    ax.plot(act[:1, 0], act[:1, 1], "ko", ms=4, label="start")
+    ax.set(xlabel="x [m]", ylabel="y [m]", title="target path (inertial frame, top view)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.legend(loc="best", fontsize=8)
+
+
+def _error_panel(ax, t: np.ndarray, rows: dict, spans) -> None:
+    _shade(ax, spans)
+    ax.plot(t, 1e3 * rows["track_err_pos"], color="#1f77b4", label="position [mm]")
+    if np.isfinite(rows["track_err_rot"]).any():
+        ax.plot(t, 1e3 * rows["track_err_rot"], color="#ff7f0e", label="rotation [mrad]")
+    ax.set(xlabel="t [s]", ylabel="mm, mrad", title="tracking error")
+    ax.legend(loc="upper left", fontsize=8)
+
+
+def _manipulability_panel(ax, t: np.ndarray, rows: dict, spans) -> None:
+    _shade(ax, spans)
+    for key, lab, c in (("mw", "m^w", "#9467bd"), ("ms", "m^s", "#8c564b")):
+        v = rows[key]
+        if np.isfinite(v[0]) and v[0] != 0:
+            ax.plot(t, v / v[0], color=c, label=f"{lab} / {lab}(0)  ({lab}(0) = {v[0]:.3g})")
+    ax.set(xlabel="t [s]", ylabel="normalised", title="manipulability")
+    ax.legend(loc="best", fontsize=8)
+
+
+def _rates_panel(ax, t: np.ndarray, rates: np.ndarray, cmd: np.ndarray, idx, name: str, limit, spans) -> None:
+    """One arm's joint rates (solid) and commands (dotted), joint k in colour k, against the limit."""
+    _shade(ax, spans)
+    for k, j in enumerate(idx):
+        c = _TAB10[k % len(_TAB10)]
+        ax.plot(t, rates[:, j], color=c, lw=1.2, label=f"joint {k + 1}")
+        ax.plot(t, cmd[:, j], color=c, lw=0.8, ls=":")  # no command after the last step
+    if limit is not None:
+        ax.axhline(limit, color="k", ls="--", lw=1.0, label=f"limit +-{limit:g}")
+        ax.axhline(-limit, color="k", ls="--", lw=1.0)
+    ax.set(xlabel="t [s]", ylabel="rad/s", title=f"{name}: joint rates (solid plant, dotted command)")
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.16), fontsize=7, ncol=5, frameon=False)
+
+
+def _momentum_panel(ax, t: np.ndarray, h: np.ndarray, spans) -> None:
+    _shade(ax, spans)
+    ax.semilogy(t, np.maximum(np.linalg.norm(h[:, :3], axis=1), 1e-300), label="|P| [kg m/s]")
+    ax.semilogy(t, np.maximum(np.linalg.norm(h[:, 3:], axis=1), 1e-300), label="|L| [N m s] (about the COM)")
+    ax.set(xlabel="t [s]", ylabel="momentum", title="plant momentum (starts at zero)")
+    ax.legend(loc="best", fontsize=8)

@@ -19,10 +19,10 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError
+from ..recorders.run_folder import MCAP, SUMMARY, VIDEO
 
-__all__ = ["render_run", "VIDEO_NAME", "read_states", "camera_framing"]
+__all__ = ["render_run", "read_states", "camera_framing"]
 
-VIDEO_NAME = "run.mp4"
 CAMERA_AZIMUTH, CAMERA_ELEVATION = 145.0, -55.0  # [deg] MuJoCo's free camera: looking along az, down 55
 
 
@@ -65,14 +65,14 @@ def render_run(
     import mujoco
 
     run_dir = Path(run_dir)
-    mcap = run_dir / "run.mcap"
+    mcap = run_dir / MCAP
     if not mcap.is_file():
         raise ConfigError(
             "RUN_DIR",
             f"{run_dir} has no run.mcap",
             "a run folder written by `mjspace run` without --no-mcap (the video replays the logged MuJoCo states)",
         )
-    summary = json.loads((run_dir / "summary.json").read_text()) if (run_dir / "summary.json").is_file() else {}
+    summary = json.loads((run_dir / SUMMARY).read_text()) if (run_dir / SUMMARY).is_file() else {}
     from ..sim.plant import DEFAULT_MODEL
 
     model_path = Path(summary.get("plant", {}).get("model_path") or DEFAULT_MODEL)
@@ -107,7 +107,7 @@ def render_run(
     idx = np.clip(np.searchsorted(t, frame_times, side="left"), 0, len(t) - 1)
     prev = np.clip(idx - 1, 0, len(t) - 1)
     idx = np.where(np.abs(t[prev] - frame_times) < np.abs(t[idx] - frame_times), prev, idx)  # nearest state
-    out = run_dir / VIDEO_NAME if out is None else Path(out)
+    out = run_dir / VIDEO if out is None else Path(out)
     writer = imageio_ffmpeg.write_frames(
         str(out), (w, h), fps=fps, codec="libx264", pix_fmt_out="yuv420p", macro_block_size=8, quality=7
     )

@@ -25,8 +25,9 @@ from mcap.reader import make_reader
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _records import make_context, make_records  # noqa: E402
 
-from mjspace.recorders import LAYOUT_FILENAME, LiveServer, McapRecorder  # noqa: E402
+from mjspace.recorders import LiveServer, McapRecorder  # noqa: E402
 from mjspace.recorders.channels import TOPIC_FIELDS  # noqa: E402
+from mjspace.recorders.run_folder import LAYOUT  # noqa: E402
 
 JSON_TOPICS = tuple(TOPIC_FIELDS)
 N_STEPS = 30
@@ -185,7 +186,7 @@ def test_new_record_fields_reach_the_schema(tmp_path, records):
 
 
 def test_layout_file(run_dir):
-    layout = json.loads((run_dir / LAYOUT_FILENAME).read_text())
+    layout = json.loads((run_dir / LAYOUT).read_text())
     cfg = layout["configById"]
     three = cfg["3D!robot"]
     assert three["topics"]["/scene"]["visible"] is True and three["followTf"] == "world"

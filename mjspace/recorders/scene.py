@@ -1,12 +1,14 @@
-"""MuJoCo model geometry for the log sinks: body and site names, drawable geoms in their body frames."""
+"""The model's drawable geometry and frames, read from MuJoCo's MjModel, shared by the MCAP and
+Rerun recorders: geom shapes in their body's frame, body names, site frames."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-__all__ = ["GeomShape", "model_shapes", "body_names", "site_frames", "quat_rotate", "VISIBLE_GEOM_GROUPS"]
+__all__ = ["GeomShape", "model_shapes", "body_names", "site_frames", "VISIBLE_GEOM_GROUPS"]
 
 VISIBLE_GEOM_GROUPS = (0, 1, 2)  # what MuJoCo's viewer shows by default
 
@@ -29,7 +31,7 @@ class GeomShape:
     faces: np.ndarray | None = None  # mesh only: (F, 3) vertex indices
 
 
-def body_names(model) -> list[str]:
+def body_names(model: Any) -> list[str]:
     """Body names in model order; unnamed bodies become ``body<i>``."""
     import mujoco
 
@@ -40,7 +42,7 @@ def body_names(model) -> list[str]:
     return out
 
 
-def site_frames(model) -> list[tuple[str, int, np.ndarray, np.ndarray]]:
+def site_frames(model: Any) -> list[tuple[str, int, np.ndarray, np.ndarray]]:
     """Named sites as (name, body id, pos in body frame, quat [w,x,y,z] in body frame)."""
     import mujoco
 
@@ -52,7 +54,7 @@ def site_frames(model) -> list[tuple[str, int, np.ndarray, np.ndarray]]:
     return out
 
 
-def model_shapes(model, groups=VISIBLE_GEOM_GROUPS) -> list[GeomShape]:
+def model_shapes(model: Any, groups: tuple[int, ...] = VISIBLE_GEOM_GROUPS) -> list[GeomShape]:
     """The model's drawable geoms (type, size, pose in body frame, colour), read from MjModel.
 
     Colour: the material's rgba when the geom has a material, else geom_rgba. Geoms with
@@ -89,9 +91,3 @@ def model_shapes(model, groups=VISIBLE_GEOM_GROUPS) -> list[GeomShape]:
             )
         )
     return shapes
-
-
-def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Rotate v by the unit quaternion q = [w, x, y, z]."""
-    w, u = q[0], q[1:]
-    return v + 2.0 * np.cross(u, np.cross(u, v) + w * v)
