@@ -101,12 +101,14 @@ def test_sigterm_midway_finishes_logs_and_marks_the_summary(tmp_path):
     out = tmp_path / "killed"
     proc = subprocess.Popen([*MJSPACE, "run", "circle", "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    # midway, however loaded the machine: the MCAP grows by one chunk every 50 steps (no progress
-    # lines when stderr is not a terminal), so three distinct sizes mean the loop is past step 50
-    mcap, sizes, t_end = out / "run.mcap", set(), time.monotonic() + 900
-    while len(sizes) < 3 and proc.poll() is None and time.monotonic() < t_end:
-        if mcap.exists():
-            sizes.add(mcap.stat().st_size)
+    # midway, however loaded the machine (no progress lines when stderr is not a terminal): the
+    # layout file appears with the first step; the schemas and channels written then add < 10 KB,
+    # each chunk of 50 steps about 100 KB (2.2 KB per step measured), so 40 KB more = past step 50
+    mcap, layout, t_end = out / "run.mcap", out / "foxglove_layout.json", time.monotonic() + 900
+    while not layout.exists() and proc.poll() is None and time.monotonic() < t_end:
+        time.sleep(0.02)
+    first = mcap.stat().st_size if mcap.exists() else 0
+    while proc.poll() is None and time.monotonic() < t_end and mcap.stat().st_size < first + 40_000:
         time.sleep(0.02)
     assert proc.poll() is None, "the run ended before it could be interrupted"
     proc.send_signal(signal.SIGTERM)
