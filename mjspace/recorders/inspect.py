@@ -78,7 +78,9 @@ def _scan(path: Path) -> dict[str, Any]:
     from mcap.records import Attachment, Channel, Message, Metadata, Schema
     from mcap.stream_reader import StreamReader
 
-    schemas, channels, counts = {}, {}, Counter()
+    schemas: dict = {}
+    channels: dict = {}
+    counts: Counter = Counter()
     t_min = t_max = None
     attachments, metadata = [], []
     truncated = False
