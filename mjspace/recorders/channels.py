@@ -174,7 +174,7 @@ def _putter(key: str, schema: dict) -> _Putter:
     kind = schema["type"]
     if kind == "number":
 
-        def put(msg, v, bad, key=key):
+        def put(msg: dict, v: Any, bad: list, key: str = key) -> None:
             v = float(v)
             if math.isfinite(v):
                 msg[key] = v
@@ -182,7 +182,7 @@ def _putter(key: str, schema: dict) -> _Putter:
                 bad.append(key)
     elif kind == "array" and schema["items"]["type"] == "number":
 
-        def put(msg, v, bad, key=key):
+        def put(msg: dict, v: Any, bad: list, key: str = key) -> None:
             a = np.ascontiguousarray(v, dtype=np.float64).ravel()  # orjson writes C-contiguous float64 as is
             if np.isfinite(a).all():
                 msg[key] = a
@@ -190,24 +190,24 @@ def _putter(key: str, schema: dict) -> _Putter:
                 bad.append(key)
     elif kind == "array":
 
-        def put(msg, v, bad, key=key):
+        def put(msg: dict, v: Any, bad: list, key: str = key) -> None:
             msg[key] = np.asarray(v).ravel().tolist()
     elif kind == "integer":
 
-        def put(msg, v, bad, key=key):
+        def put(msg: dict, v: Any, bad: list, key: str = key) -> None:
             msg[key] = int(v)
     elif kind == "boolean":
 
-        def put(msg, v, bad, key=key):
+        def put(msg: dict, v: Any, bad: list, key: str = key) -> None:
             msg[key] = bool(v)
     elif kind == "string":
 
-        def put(msg, v, bad, key=key):
+        def put(msg: dict, v: Any, bad: list, key: str = key) -> None:
             msg[key] = str(v)
     else:  # object: its own putters, nonfinite paths prefixed with the key
         subs = {k: _putter(k, s) for k, s in schema["properties"].items()}
 
-        def put(msg, v, bad, key=key):
+        def put(msg: dict, v: Any, bad: list, key: str = key) -> None:
             inner: dict = {}
             inner_bad: list = []
             for k, p in subs.items():

@@ -26,7 +26,7 @@ def sinks_for(path: Path, spawn: bool, connect: str | None) -> list[Any]:
     import rerun as rr
 
     try:
-        sinks = [rr.FileSink(str(path))]
+        sinks: list[Any] = [rr.FileSink(str(path))]
     except Exception as exc:  # the bindings raise plain exceptions for I/O problems
         raise MjspaceError(f"cannot create {path}: {exc}") from exc
     if spawn:
