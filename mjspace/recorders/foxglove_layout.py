@@ -10,8 +10,9 @@ Import it in Foxglove or Lichtblick (Layouts, "Import from file") and open the M
   rate against the limit and all joint rates, and the plant's momentum P and L.
 
 The panel configurations are built with the typed classes of ``foxglove.layouts`` (Foxglove's
-SDK, generated from the app's panel schemas); they are placed in the layout-file format both
-Foxglove and Lichtblick import (``configById`` + a ``layout`` mosaic tree).
+SDK, generated from the app's panel schemas) and placed in the classic layout-file format
+(``configById`` + a ``layout`` mosaic tree). Not opened in an app in this change: the tests check
+its structure and that every plotted path names a field of its channel's schema.
 """
 
 from __future__ import annotations
