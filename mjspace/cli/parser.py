@@ -19,6 +19,15 @@ class _Parser(argparse.ArgumentParser):
         raise ConfigError("command line", message, f"see `{self.prog} --help`")
 
 
+def _version() -> str:
+    from importlib import metadata
+
+    try:
+        return metadata.version("mjspace")
+    except metadata.PackageNotFoundError:  # running from a source tree that was never installed
+        return "unknown (not installed)"
+
+
 def _scenario_help() -> str:
     from ..scenario.toml_io import scenario_names
 
@@ -28,12 +37,42 @@ def _scenario_help() -> str:
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="mjspace", description="Cooperative manipulation by free-floating multi-arm space robots.")
     p.add_argument("--debug", action="store_true", help="show tracebacks")
+    p.add_argument("--version", action="version", version=f"mjspace {_version()}")
     sub = p.add_subparsers(dest="command", parser_class=_Parser)
 
     m = sub.add_parser("model", help="check the MJCF against the analytical model; --write regenerates it")
     m.add_argument("-w", "--write", action="store_true", help="regenerate the packaged space_robot.xml and scene.xml")
     m.add_argument("--model", type=Path, default=None, help="MJCF file (default: mjspace/robot/mjcf/scene.xml)")
 
+    _add_run(sub)
+
+    v = sub.add_parser("validate", help="recompute a run's momentum and welds from its logged states; the verdict")
+    v.add_argument(
+        "target",
+        help="a run folder (timeseries.npz and/or run.mcap), a .mcap file, or a scenario name / .toml file to run "
+        "and validate",
+    )
+    v.add_argument("--duration", type=float, help="[s], when running a scenario")
+    v.add_argument("--controller", choices=names.METHODS)
+    v.add_argument("--json", action="store_true", help="print the checks as JSON")
+    v.add_argument("--quiet", action="store_true", help="no progress bar when running a scenario")
+
+    _add_views(sub)
+
+    b = sub.add_parser("bench", help="control-step and closed-loop benchmarks", add_help=False)
+    b.add_argument("rest", nargs=argparse.REMAINDER)
+
+    pa = sub.add_parser("paper", help="reproduce the paper's experiments into a report", add_help=False)
+    pa.add_argument("rest", nargs=argparse.REMAINDER)
+
+    bu = sub.add_parser(
+        "budgets", help="measure the validation budgets on the packaged scenarios; --write stores them", add_help=False
+    )
+    bu.add_argument("rest", nargs=argparse.REMAINDER)
+    return p
+
+
+def _add_run(sub: Any) -> None:
     r = sub.add_parser(
         "run",
         help="simulate a scenario and write a run folder",
@@ -57,9 +96,23 @@ def build_parser() -> argparse.ArgumentParser:
         help="any scenario field, e.g. --set controller.feedback_gain=8 (TOML value syntax)",
     )
     r.add_argument("--out", type=Path, help="run folder (default: runs/<scenario>-<controller>-<UTC time>)")
+    r.add_argument("--overwrite", action="store_true", help="replace the run in --out if it holds one")
     r.add_argument("--no-mcap", action="store_true", help="do not write run.mcap")
     r.add_argument("--no-rerun", action="store_true", help="do not write run.rrd")
-    r.add_argument("--model", type=Path, default=None, help="MJCF file (default: mjspace/robot/mjcf/scene.xml)")
+    r.add_argument(
+        "--log-every",
+        type=_positive_int,
+        default=1,
+        metavar="N",
+        help="the logs keep every N-th control step (default 1: all); timeseries.npz keeps every step",
+    )
+    r.add_argument(
+        "--model",
+        type=Path,
+        default=None,
+        help="MJCF file (default: mjspace/robot/mjcf/scene.xml); it must describe the analytical model's robot "
+        "(checked before the run)",
+    )
     r.add_argument("--quiet", action="store_true", help="no progress output")
     r.add_argument(
         "--foxglove",
@@ -72,13 +125,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--spawn", action="store_true", help="start a Rerun viewer and stream the run into it")
     r.add_argument("--connect", metavar="HOST:PORT", help="stream the run to a running Rerun viewer (gRPC)")
 
-    v = sub.add_parser("validate", help="momentum-conservation verdict for a run folder or a scenario")
-    v.add_argument("target", help="a run folder (with timeseries.npz) or a scenario name / .toml file")
-    v.add_argument("--duration", type=float, help="[s], when running a scenario")
-    v.add_argument("--controller", choices=names.METHODS)
-    v.add_argument("--json", action="store_true", help="print the checks as JSON")
-    v.add_argument("--quiet", action="store_true", help="no progress bar when running a scenario")
 
+def _add_views(sub: Any) -> None:
+    """inspect, plot and render: the commands that look at a finished run."""
     i = sub.add_parser("inspect", help="what a run's logs hold (.mcap and .rrd) and its whole summary, grouped")
     i.add_argument("path", type=Path, help="a run folder, an .mcap or an .rrd file")
     i.add_argument("--json", action="store_true", help="print the report as one JSON object")
@@ -93,13 +142,6 @@ def build_parser() -> argparse.ArgumentParser:
     rd.add_argument("--fps", type=int, default=30, help="frames per second of simulated time (real time)")
     rd.add_argument("--size", type=parse_size, default=(1280, 720), metavar="WxH", help="pixels (default 1280x720)")
     rd.add_argument("--quiet", action="store_true", help="no progress bar")
-
-    b = sub.add_parser("bench", help="control-step and closed-loop benchmarks", add_help=False)
-    b.add_argument("rest", nargs=argparse.REMAINDER)
-
-    pa = sub.add_parser("paper", help="reproduce the paper's experiments into a report", add_help=False)
-    pa.add_argument("rest", nargs=argparse.REMAINDER)
-    return p
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -130,3 +172,14 @@ def parse_value(text: str) -> Any:
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         return text  # a bare word: a string
+
+
+def _positive_int(text: str) -> int:
+    """argparse type: an integer >= 1 (argparse turns the error into exit status 2)."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number of control steps >= 1, got {text!r}") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number of control steps >= 1, got {n}")
+    return n

@@ -8,14 +8,14 @@ import os
 import sys
 from pathlib import Path
 
-from ..errors import ConfigError
+from ..errors import ConfigError, LogError
 
 __all__ = ["cmd_plot", "cmd_render", "cmd_inspect", "open_hints"]
 
 
 def _run_dir(path: Path) -> Path:
     if not path.is_dir():
-        raise ConfigError("RUN_DIR", f"{path} is not a folder", "a run folder written by `mjspace run`")
+        raise LogError(f"{path}: no such run folder (give a folder written by `mjspace run`)")
     return path
 
 
@@ -75,4 +75,5 @@ def cmd_inspect(args: argparse.Namespace) -> int:
 
     rep = inspect_report(args.path)
     print(json.dumps(rep, indent=2, default=str) if args.json else format_report(rep))
+    sys.stdout.flush()  # a closed pipe (`| head -1`) shows here, inside main()'s handler
     return 0

@@ -35,9 +35,20 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 from ..recorders import run_folder
+from ..sim.validation import FAIL
 from .claims import RULES, claims_table
 from .experiments import READINGS, Reading, RunSpec, load_trace, plan, run_all
 from .figures import FIGURES, draw_figures
+from .settings_tables import (
+    both_settings_section,
+    both_settings_table,
+    readme_claims,
+    search_section,
+    search_table,
+    sensitivity_section,
+    sensitivity_table,
+    setting_changes,
+)
 from .summaries import fmt, get, is_ok
 from .tables import ablation_table, markdown_table, runs_table
 
@@ -201,6 +212,12 @@ def write_report(out_dir: Path, records: Mapping[str, Mapping], sweep: Mapping |
     made, fig_errors = draw_figures(out_dir / "figures", summaries, traces, extras, sweep, readings)
     fig_time = time.perf_counter() - t0
     claims = claims_table(summaries, extras, sweep, traces=traces)
+    has_kin = any(k.startswith("kinematic-") for k in summaries)
+    claims_kin = claims_table(summaries, extras, sweep, reading="kinematic", traces=traces) if has_kin else []
+    both = both_settings_table(claims, claims_kin) if has_kin else []
+    changes = setting_changes(both, summaries, traces) if has_kin else []
+    sens = sensitivity_table(summaries)
+    search, closest = search_table(summaries, extras)
     abl = ablation_table(summaries, extras, readings, traces=traces)
     runs = runs_table(summaries, extras, walls)
     exceptions = {k: r["error"] for k, r in records.items() if r.get("error")}
@@ -209,12 +226,19 @@ def write_report(out_dir: Path, records: Mapping[str, Mapping], sweep: Mapping |
     L = _header(settings, records, summaries, walls, sweep, fig_time) + _failures(runs, exceptions) + hash_warning
     if fig_errors:
         L.append("**Figures that could not be drawn:** " + "; ".join(f"{k}: {v}" for k, v in fig_errors.items()) + "\n")
-    L += _claims_section(claims) + _figures_section(made, sweep) + _ablation_section(abl, readings)
+    L += both_settings_section(both, changes) if has_kin else _claims_section(claims)
+    L += sensitivity_section(sens) + search_section(search, closest)
+    L += _figures_section(made, sweep) + _ablation_section(abl, readings)
     L += _runs_section(runs, summaries)
     (out_dir / "report.md").write_text("\n".join(L))
     data = {
         "settings": dict(settings),
         "claims": claims,
+        "claims_kinematic": claims_kin,
+        "claims_both": both,
+        "setting_changes": changes,
+        "sensitivity": sens,
+        "search_7676": {"runs": search, "closest": closest},
         "ablation": abl,
         "runs": runs,
         "figures": made,
@@ -257,12 +281,15 @@ def readme_section(out_dir: str | Path, repo_root: str | Path | None = None) -> 
         f"{st.get('wall_s', 0):.0f} s wall) runs Figs. 3-9 and an ablation of the readings the paper leaves open, "
         f"and writes [{rel}/report.md]({rel}/report.md).\n",
     ]
-    for name in ("fig3", "fig4", "fig6", "fig7", "fig8", "fig9", "fig5"):
+    for name in ("fig3", "fig4", "fig6", "fig7", "fig8", "fig9", "fig5", "settings"):
         if name in rep.get("figures", {}):
             fname, cap = FIGURES[name]
             L.append(f"![{cap}]({rel}/figures/{fname})\n")
-    L.append(markdown_table(rep["claims"], ["claim", "figure", "ours", "agree", "why"]))
-    L.append(f"Rules for 'agree', the ablation and every run's verdict: [{rel}/report.md]({rel}/report.md).\n")
+    L += readme_claims(rep)
+    L.append(
+        f"Rules for 'agree', the why of each verdict, the sensitivity table, the ablation and every run's "
+        f"verdict: [{rel}/report.md]({rel}/report.md).\n"
+    )
     return "\n".join(L)
 
 
@@ -302,19 +329,21 @@ def reproduce(
     sweep: bool = True,
     log: Callable[[str], None] | None = None,
     argv: list[str] | None = None,
+    groups: tuple[str, ...] = ("kinematic", "sensitivity", "search"),
 ) -> Path:
     """Run everything into `out` and write the report; returns the path of report.md.
 
     `durations` (scenario -> s) and `duration_scale` shorten runs (tests); `alphas` the Fig. 5
-    sweep; `readings` the ablation (the first is the baseline).
+    sweep; `readings` the ablation (the first is the baseline); `groups` the runs beyond them
+    (experiments.plan: "kinematic", "sensitivity", "search").
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     log = log or (lambda msg: None)
     load0 = _loadavg()
     t0 = time.perf_counter()
-    specs: list[RunSpec] = plan(quick, durations, alphas, readings, duration_scale)
-    dur = {s.scenario: s.override_dict()["trajectory.duration"] for s in specs}
+    specs: list[RunSpec] = plan(quick, durations, alphas, readings, duration_scale, groups)
+    dur = {s.scenario: s.override_dict()["trajectory.duration"] for s in specs if s.group in ("main", "alpha")}
     al = sorted(
         {
             float(s.override_dict().get("controller.alpha", 35.0))
@@ -364,7 +393,7 @@ def load_records(out: str | Path) -> dict:
         rec["summary"] = (
             json.loads(sp.read_text())
             if sp.exists()
-            else {"ended": "error", "valid": False, "invalid_reason": rec.get("error") or "no summary.json"}
+            else {"ended": "error", "verdict": FAIL, "failed": [rec.get("error") or "no summary.json"]}
         )
         records[rec.get("key", d.name)] = rec
     order = {k: i for i, k in enumerate(s.key for s in plan())}
@@ -405,7 +434,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--quick", action="store_true", help="short runs (2 s each) and a 3-point alpha sweep")
     p.add_argument("--jobs", type=int, default=2, help="worker processes (default 2; 1 runs in this process)")
     p.add_argument("--duration-scale", type=float, default=1.0, help=argparse.SUPPRESS)
-    p.add_argument("--no-ablation", action="store_true", help="only the paper's own runs")
+    p.add_argument(
+        "--no-ablation",
+        action="store_true",
+        help="only the paper's own runs (closed loop and kinematic): no ablation, sensitivity or search",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.add_argument(
         "--report-only",
@@ -430,6 +463,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"report: {rerender(args.out)}")
         return 0
     out = args.out or Path("runs") / f"paper-{datetime.now(UTC).strftime('%Y%m%dT%H%M%SZ')}"
+    from ..sim.runner import writable_dir
+
+    try:
+        writable_dir(out)
+    except ConfigError as exc:
+        print(f"mjspace: error: {exc}", file=sys.stderr)
+        return 2
     log = (lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
     try:
         path = reproduce(
@@ -438,6 +478,7 @@ def main(argv: list[str] | None = None) -> int:
             jobs=args.jobs,
             duration_scale=args.duration_scale,
             readings=READINGS[:1] if args.no_ablation else READINGS,
+            groups=("kinematic",) if args.no_ablation else ("kinematic", "sensitivity", "search"),
             log=log,
             argv=argv,
         )

@@ -7,7 +7,21 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 from .experiments import READINGS, Reading
-from .summaries import ended_early, extra, fmt, get, is_ok, norm_final, norm_mean, pct, run_key, tag, window_means
+from .summaries import (
+    ended_early,
+    extra,
+    fmt,
+    get,
+    is_ok,
+    norm_final,
+    norm_mean,
+    passed,
+    pct,
+    reasons,
+    run_key,
+    tag,
+    window_means,
+)
 
 __all__ = ["ablation_table", "runs_table", "markdown_table"]
 
@@ -157,7 +171,7 @@ def runs_table(
                 "run": key,
                 "ended": str(s.get("ended"))
                 + (f" at t = {stop['time']:.3f} s" if stop.get("time") is not None else ""),
-                "valid": "yes" if s.get("valid") else f"no: {s.get('invalid_reason')}",
+                "valid": "yes" if passed(s) else f"no: {reasons(s)}",
                 "validation": (
                     "pass" if get(s, "validation", "passed") else ("FAIL: " + "; ".join(failed) if failed else "n/a")
                 ),

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import MjspaceError
+from ..errors import LogError
 from .run_folder import MCAP as MCAP_NAME
 from .run_folder import RRD as RRD_NAME
 from .run_folder import SUMMARY as SUMMARY_NAME
@@ -32,7 +32,9 @@ SUMMARY_GROUPS = {
         "controller",
         "index",
         "ended",
-        "valid",
+        "verdict",
+        "failed",
+        "valid",  # summaries older than the verdict
         "invalid_reason",
         "stopped_at",
         "steps",
@@ -47,9 +49,9 @@ SUMMARY_GROUPS = {
 
 
 def _find(path: Path) -> tuple[Path | None, Path | None, Path]:
-    """(mcap, rrd, folder) meant by a run folder or a file path, or MjspaceError."""
+    """(mcap, rrd, folder) meant by a run folder or a file path, or LogError."""
     if not path.exists():
-        raise MjspaceError(f"{path}: no such file or directory (give a run folder, an .mcap or an .rrd file)")
+        raise LogError(f"{path}: no such run folder (give a run folder, an .mcap or an .rrd file)")
     if path.is_file():
         if path.suffix == ".rrd":
             return None, path, path.parent
@@ -60,15 +62,15 @@ def _find(path: Path) -> tuple[Path | None, Path | None, Path]:
     rrd = path / RRD_NAME if (path / RRD_NAME).is_file() else None
     if mcap is None and rrd is None:
         listing = ", ".join(sorted(x.name for x in path.iterdir())[:12]) or "empty"
-        raise MjspaceError(f"{path}: no {MCAP_NAME} or {RRD_NAME} in this folder (it holds: {listing})")
+        raise LogError(f"{path}: no {MCAP_NAME} or {RRD_NAME} in this folder (it holds: {listing})")
     return mcap, rrd, path
 
 
 def find_mcap(path: str | Path) -> Path:
-    """The MCAP file meant by a run folder or a file path, or MjspaceError."""
+    """The MCAP file meant by a run folder or a file path, or LogError (exit 2)."""
     mcap, _rrd, folder = _find(Path(path))
     if mcap is None:
-        raise MjspaceError(f"{folder}: no {MCAP_NAME} in this folder")
+        raise LogError(f"{folder}: no {MCAP_NAME} in this folder")
     return mcap
 
 
@@ -187,9 +189,9 @@ def _mcap_report(mcap_path: Path) -> dict[str, Any]:
         with open(mcap_path, "rb") as f:
             magic = f.read(8)
     except OSError as exc:
-        raise MjspaceError(f"{mcap_path}: cannot read: {exc.strerror or exc}") from exc
+        raise LogError(f"{mcap_path}: cannot read: {exc.strerror or exc}") from exc
     if magic != b"\x89MCAP0\r\n":
-        raise MjspaceError(f"{mcap_path}: not an MCAP file (it does not start with the MCAP magic bytes)")
+        raise LogError(f"{mcap_path}: not an MCAP file (it does not start with the MCAP magic bytes)")
     info = _read_summary(mcap_path)
     if info is None:
         info = _scan(mcap_path)
@@ -235,7 +237,7 @@ def _rrd_report(rrd_path: Path) -> dict[str, Any]:
             n_blueprints = len(reader.blueprints())
             store = reader.stream().collect()
     except Exception as exc:  # the reader raises plain exceptions for a file that is not an .rrd
-        raise MjspaceError(f"{rrd_path}: not a readable Rerun file ({exc})") from exc
+        raise LogError(f"{rrd_path}: not a readable Rerun file ({exc})") from exc
     entities: dict[str, dict[str, Any]] = {}
     timelines: dict[str, list] = {}
     for c in store.stream():
@@ -280,7 +282,7 @@ def _grouped(summary: dict) -> dict[str, dict[str, Any]]:
 
 
 def inspect_report(path: str | Path) -> dict[str, Any]:
-    """What the run's logs and summary hold, as a JSON-ready dict; MjspaceError if unreadable."""
+    """What the run's logs and summary hold, as a JSON-ready dict; LogError if unreadable."""
     mcap_path, rrd_path, folder = _find(Path(path))
     mcap = _mcap_report(mcap_path) if mcap_path is not None else None
     attached = mcap.pop("_attached_summary") if mcap is not None else None
@@ -368,5 +370,5 @@ def format_report(rep: dict[str, Any]) -> str:
 
 
 def inspect(path: str | Path) -> str:
-    """A text report of a run's logs and summary; MjspaceError if unreadable."""
+    """A text report of a run's logs and summary; LogError if unreadable."""
     return format_report(inspect_report(path))

@@ -12,7 +12,18 @@ runs/<scenario>-<controller>-<UTC time>/
 
 from __future__ import annotations
 
-__all__ = ["SUMMARY", "TIMESERIES", "SCENARIO", "MCAP", "RRD", "ROBOT_ATTACHMENT", "LAYOUT", "FIGURE", "VIDEO"]
+__all__ = [
+    "SUMMARY",
+    "TIMESERIES",
+    "SCENARIO",
+    "MCAP",
+    "RRD",
+    "ROBOT_ATTACHMENT",
+    "LAYOUT",
+    "FIGURE",
+    "VIDEO",
+    "RUN_FILES",
+]
 
 SUMMARY = "summary.json"
 TIMESERIES = "timeseries.npz"
@@ -20,6 +31,8 @@ SCENARIO = "scenario.toml"
 MCAP = "run.mcap"
 RRD = "run.rrd"
 ROBOT_ATTACHMENT = "space_robot.xml"  # the robot MJCF, as attached to run.mcap
-LAYOUT = "foxglove_layout.json"
-FIGURE = "run.png"
-VIDEO = "run.mp4"
+LAYOUT = "foxglove_layout.json"  # written beside run.mcap
+FIGURE = "run.png"  # mjspace plot
+VIDEO = "run.mp4"  # mjspace render
+# a folder holding any of them holds a run (--overwrite removes them all, a stale figure too)
+RUN_FILES = (SUMMARY, TIMESERIES, SCENARIO, MCAP, RRD, LAYOUT, FIGURE, VIDEO)

@@ -15,7 +15,10 @@ Rules beyond the per-field ranges:
 
 * an int is accepted where a float is expected (and stored as float); a bool never is;
 * vectors (``position``, ``center``, ``start``) are 3 finite numbers, stored as a tuple;
-* ``plant.integrator`` and ``plant.timestep`` may be absent (``None``: the MJCF's value);
+* ``plant.integrator``, ``plant.timestep`` and ``plant.servo_time_constant`` may be absent
+  (``None``: the MJCF's value; the kinematic plant's step defaults to the control period);
+* ``plant.integrator`` and ``plant.servo_time_constant`` belong to the MuJoCo plant: with
+  ``plant.kind = "kinematic"`` they must be absent;
 * when ``plant.timestep`` is given, ``controller.control_period`` must be a whole
   multiple (>= 1) of it, as the field comment in :mod:`mjspace.scenario` requires.
 """
@@ -161,7 +164,10 @@ def _check_value(v: Any, field: str, spec: Spec, source: str) -> Any:
                     f"element {i}: expected a number, got {_given(item)}{_where(source)}",
                     spec.valid(name),
                 )
-            out.append(_float(item, field, spec, source))
+            x = _float(item, field, spec, source)
+            if spec.lo is not None and spec.hi is not None and not spec.lo <= x <= spec.hi:
+                raise ConfigError(field, f"element {i}: {x!r} is out of range{_where(source)}", spec.valid(name))
+            out.append(x)
         return (out[0], out[1], out[2])
     if spec.kind == "names":
         return _names(v, field, spec, source)
@@ -230,6 +236,16 @@ def scenario_from_dict(d: dict, source: str = "<dict>") -> Scenario:
 
 
 def _cross_check(s: Scenario, source: str) -> None:
+    if s.plant.kind == "kinematic":
+        for key in ("integrator", "servo_time_constant"):
+            value = getattr(s.plant, key)
+            if value is not None:
+                raise ConfigError(
+                    f"plant.{key}",
+                    f"plant.{key} = {value!r} applies to the MuJoCo plant, but plant.kind = 'kinematic'"
+                    f"{_where(source)}",
+                    f"leave plant.{key} out, or plant.kind = 'mujoco'",
+                )
     ts = s.plant.timestep
     if ts is not None:
         cp = s.controller.control_period

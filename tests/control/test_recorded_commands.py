@@ -3,7 +3,9 @@ before the composition commanded (recorded with commit 813855b: the packaged sce
 runs, the first 50 control steps of each: qp with DAQP and with OSQP, pi, gp).
 
 Bit for bit, not to a tolerance: the pieces stack the same numbers into the same QP and
-the solvers see the same data, so any difference is a change of behaviour.
+the solvers see the same data, so any difference is a change of behaviour. The runs use the
+plant of that commit (its MJCF, kept in data/plant_813855b: RK4 at 0.05 ms, no drive
+armature, no step refinement), so that the plant of issue 18 does not enter the comparison.
 """
 
 from __future__ import annotations
@@ -17,7 +19,9 @@ import pytest
 from mjspace.scenario.toml_io import scenario_from_dict, with_overrides
 from mjspace.sim.factory import build_simulation
 
-DATA = np.load(Path(__file__).resolve().parent / "data" / "recorded_commands.npz")
+HERE = Path(__file__).resolve().parent
+DATA = np.load(HERE / "data" / "recorded_commands.npz")
+OLD_PLANT = HERE / "data" / "plant_813855b" / "scene.xml"
 RUNS = sorted({k.split("/")[0] for k in DATA.files})
 STEPS = 50
 
@@ -26,7 +30,9 @@ STEPS = 50
 def test_commands_equal_the_recorded_run(run):
     sc = scenario_from_dict(tomllib.loads(str(DATA[f"{run}/scenario_toml"])), source=run)
     sc = with_overrides(sc, **{"trajectory.duration": STEPS * sc.controller.control_period})
-    res = build_simulation(sc).run()
+    sim = build_simulation(sc, OLD_PLANT)
+    sim.plant.refine_after_jumps = False
+    res = sim.run()
     assert res.ended == "completed"
     got = res.trace.array("command")[:STEPS]
     want = DATA[f"{run}/command"][:STEPS]

@@ -38,6 +38,7 @@ from mjspace.recorders.inspect import inspect, inspect_report  # noqa: E402
 from mjspace.recorders.rerun_columns import FastColumns, linear_velocity_ellipsoid, nice_scale  # noqa: E402
 from mjspace.recorders.rerun_recorder import ELLIPSOID_ENTITY, body_entity, joint_entity, limit_entity  # noqa: E402
 from mjspace.recorders.scene import body_names, model_shapes, site_frames  # noqa: E402
+from mjspace.sim.logread import read_mcap  # noqa: E402
 
 N_STEPS = 60
 JSON_TOPICS = ("/mjspace/state", "/mjspace/command", "/mjspace/metrics", "/mjspace/momentum")
@@ -217,6 +218,10 @@ def test_mcap_non_finite_values_left_out_and_named(tmp_path, records):
     assert "track_err_rot" not in met and met["extra"] == {}
     assert set(met["nonfinite"]) == {"track_err_rot", "extra.sigma_min"}
     assert ok_state["nonfinite"] == [] and ok_state["qpos"] == records[2].qpos.tolist()
+    # validate's reader gets NaN back for what was left out, at the field's length
+    log = read_mcap(tmp_path / "run.mcap").arrays()
+    assert log["qpos"].shape == (2, rec.qpos.size) and np.isnan(log["qpos"][1]).all()
+    assert np.array_equal(log["qpos"][0], records[2].qpos) and np.array_equal(log["qvel"][1], rec.qvel)
 
 
 def test_rerun_mcap_importer_reads_tf(run_dir, tmp_path):
@@ -501,7 +506,7 @@ def test_inspect_whole_summary_grouped():
 
 
 def test_inspect_errors(tmp_path):
-    with pytest.raises(MjspaceError, match="no such file"):
+    with pytest.raises(MjspaceError, match="no such run folder"):
         inspect(tmp_path / "nope")
     with pytest.raises(MjspaceError, match="no run.mcap or run.rrd"):
         inspect(tmp_path)
