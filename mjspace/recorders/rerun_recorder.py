@@ -8,7 +8,9 @@ Entities (timelines ``sim_time`` (duration) and ``step`` (sequence); no wall-clo
   in a MuJoCo name does not nest the transforms);
 - ``world/robot/<body>``           Transform3D (MuJoCo xpos and xquat) every step;
 - ``world/target_path/desired``    static LineStrips3D of ``ctx.reference_path``;
-- ``world/target_path/actual``     LineStrips3D of the target positions so far, once per batch;
+- ``world/target_path/actual/<k>`` LineStrips3D of the target positions so far, in segments
+  of 1000 points, each re-logged only while it grows (``rerun_trail``: the log grows
+  linearly with the run, not with its square);
 - ``world/manipulability/linear_velocity``  the linear part of the target-velocity
   ellipsoid at the target, scaled by a stated factor (``docs/manipulability``);
 - ``plots/...``                    Scalars: mw, ms, joint rates and commands (joint k of each arm
@@ -45,10 +47,11 @@ from .record import Recorder, RunContext, StepRecord
 from .rerun_blueprint import default_blueprint, group_limits
 from .rerun_columns import FastColumns, linear_velocity_ellipsoid, nice_scale, rerun_shape, wxyz_to_xyzw
 from .rerun_sinks import grpc_url, sinks_for
+from .rerun_trail import TRAIL_SEGMENT_POINTS, SegmentedTrail
 from .run_folder import RRD
 from .scene import body_names, model_shapes
 
-__all__ = ["RerunRecorder", "body_entity", "joint_entity", "limit_entity"]
+__all__ = ["RerunRecorder", "body_entity", "joint_entity", "limit_entity", "ACTUAL_PATH"]
 
 DESIRED_COLOR, ACTUAL_COLOR, LIMIT_COLOR = [80, 200, 120, 255], [220, 60, 60, 255], [200, 0, 0, 255]
 # tab10: joint k of every arm gets colour k
@@ -63,6 +66,7 @@ _PALETTE = [
 ]
 
 ELLIPSOID_ENTITY = "world/manipulability/linear_velocity"
+ACTUAL_PATH = "world/target_path/actual"  # the trail's segments are its children
 ELLIPSOID_TARGET_SIZE = 1.5  # [m] the auto scale draws the largest half axis at most this long
 #   (0.6 to 1.5 m after 1-2-5 rounding: outside the 1 m target box, so it stays visible)
 ELLIPSOID_MAX_DRAWN = 20.0  # [m] half axes beyond this (near-singular directions) are clipped
@@ -131,6 +135,8 @@ class RerunRecorder(Recorder):
         Also start a Rerun viewer and stream the run to it while it runs (the .rrd is still written).
     connect:
         Also stream to the viewer at this gRPC address (``HOST:PORT`` or ``rerun+http://HOST:PORT/proxy``).
+    trail_points:
+        Points per segment of the drawn target path (``rerun_trail``).
     """
 
     def __init__(
@@ -142,6 +148,7 @@ class RerunRecorder(Recorder):
         application_id: str = "mjspace",
         spawn: bool = False,
         connect: str | None = None,
+        trail_points: int = TRAIL_SEGMENT_POINTS,
     ):
         if int(batch_steps) < 1:
             raise MjspaceError(f"RerunRecorder: batch_steps must be >= 1 step, got {batch_steps}")
@@ -156,6 +163,7 @@ class RerunRecorder(Recorder):
         self.application_id = application_id
         self.spawn = bool(spawn)
         self.connect = None if connect is None else grpc_url(connect)
+        self.trail_points = int(trail_points)
         self.path: Path | None = None
         self._rec = None
         self._closed = False
@@ -259,8 +267,7 @@ class RerunRecorder(Recorder):
         self._cmd = np.zeros((B, n))
         self._M = np.zeros((B, 6, 6))
         self._tpos = np.zeros((B, 3))
-        self._trail = np.zeros((1024, 3))
-        self._ntrail = 0
+        self._trail = SegmentedTrail(ACTUAL_PATH, self.trail_points)
         self.n_records = 0
 
     def _log_robot(self, rec) -> None:
@@ -320,10 +327,7 @@ class RerunRecorder(Recorder):
         self._cmd[i] = rec.command
         self._M[i] = rec.manip_matrix
         self._tpos[i] = rec.target_pos
-        if self._ntrail == len(self._trail):
-            self._trail = np.concatenate([self._trail, np.zeros_like(self._trail)])
-        self._trail[self._ntrail] = rec.target_pos
-        self._ntrail += 1
+        self._trail.add(rec.target_pos)
         if self.scale_used is None:
             self.scale_used = self._auto_scale(rec.manip_matrix)
         if not self._blueprint_sent:  # framed on the first state: base, arms and target where they start
@@ -432,16 +436,13 @@ class RerunRecorder(Recorder):
 
         rec.set_time("step", sequence=int(self._stepbuf[n - 1]))
         rec.set_time("sim_time", duration=np.timedelta64(int(ns[-1]), "ns"))
-        rec.log(
-            "world/target_path/actual",
-            rr.LineStrips3D(
-                [self._trail[: self._ntrail]],
-                radii=0.006,
-                colors=[ACTUAL_COLOR],
-                labels=["actual target path"],
-                show_labels=False,
-            ),
-        )
+        for entity, points in self._trail.changed():
+            rec.log(
+                entity,
+                rr.LineStrips3D(
+                    [points], radii=0.006, colors=[ACTUAL_COLOR], labels=["actual target path"], show_labels=False
+                ),
+            )
         self._i = 0
         rec.flush()
 

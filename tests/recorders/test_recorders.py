@@ -275,7 +275,7 @@ def test_rerun_entities_and_rows(run_dir):
               "plots/momentum/linear", "plots/momentum/angular", ELLIPSOID_ENTITY):
         assert rows[("/" + p, False)] == N_STEPS, p
     assert rows[("/world/target_path/desired", True)] == 1
-    assert rows[("/world/target_path/actual", False)] == math.ceil(N_STEPS / 25)
+    assert rows[("/world/target_path/actual/0000", False)] == math.ceil(N_STEPS / 25)  # one trail segment
     assert rows[("/docs/summary", True)] == 1 and rows[("/docs/manipulability", True)] == 1
     timelines = {t for c in store.stream() for t in c.timeline_names}
     assert timelines == {"sim_time", "step"}  # no wall-clock log_time
