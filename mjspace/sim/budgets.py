@@ -25,12 +25,15 @@ __all__ = ["MARGINS", "SCENARIOS", "CONTROLLERS", "measure_run", "measure", "mai
 
 SCENARIOS = ("circle", "sine", "self_motion")
 CONTROLLERS = ("qp",)  # as packaged
-# Margin over the measured worst case, per budget. The momentum drift grows steeply with
-# the joint rates (|P| spans 2e-13 to 5e-11 kg m/s over the three packaged runs): 100x.
-# The model-vs-plant agreement is round-off (5e-15 relative), which the state's
-# conditioning scales: 100x. The base-twist prediction and the weld violation follow the
-# weld's softness and move less between runs: 10x.
-MARGINS = {"P": 100.0, "L": 100.0, "model_vs_plant": 100.0, "base_twist": 10.0, "weld_pos": 10.0, "weld_rot": 10.0}
+# Margin over the measured worst case, per budget. The linear momentum's drift is RK4's
+# truncation error at the plant's 0.5 ms step (order 4: tests/sim/test_validation.py), not
+# noise, so it is the same on every machine up to round-off: 5x, which keeps a linear
+# impulse of 1e-7 N s on the base (issue 11) above the budget. The angular momentum drifts
+# with the joint rates and the target's attitude motion, which differ more between
+# scenarios: 100x. The model-vs-plant agreement is round-off (5e-15 relative), which the
+# state's conditioning scales: 100x. The base-twist prediction and the weld violation follow
+# the weld's softness and move less between runs: 10x.
+MARGINS = {"P": 5.0, "L": 100.0, "model_vs_plant": 100.0, "base_twist": 10.0, "weld_pos": 10.0, "weld_rot": 10.0}
 
 
 def _round_up(x: float, digits: int = 2) -> float:

@@ -113,7 +113,8 @@ class Check:
     def describe(self) -> str:
         """One line naming the check, the figure, the budget and the step."""
         rel = ">" if not self.passed else "<="
-        return f"{self.name}: {self.value:.3e} {self.unit} {rel} budget {self.budget:.1e} at {self.where}"
+        line = f"{self.name}: {self.value:.3e} {self.unit} {rel} budget {self.budget:.1e} at {self.where}"
+        return f"{line} ({self.note})" if self.note and self.passed is False else line
 
 
 def _norm(a: np.ndarray, cols: slice) -> np.ndarray:
@@ -247,8 +248,22 @@ def validate_trace(rows: Mapping[str, np.ndarray | list], budgets: Budgets | Non
             continue
         v, i = _worst(np.asarray(figure(r), dtype=float))
         b = float(getattr(budgets, key))
-        checks.append(Check(key, name, v, b, unit, bool(v <= b), i, float(t[i]) if 0 <= i < len(t) else math.nan))
+        passed = bool(v <= b)
+        note = _drift_hint(r) if key in ("P", "L") and not passed else ""
+        checks.append(Check(key, name, v, b, unit, passed, i, float(t[i]) if 0 <= i < len(t) else math.nan, note))
     return checks
+
+
+def _drift_hint(r: Mapping[str, np.ndarray]) -> str:
+    """Why a drift check may fail without any external force: the budgets are measured at the
+    packaged runs' rates (at most 0.5 rad/s), and RK4's drift grows with the joint rates."""
+    cmd = r.get("command")
+    if cmd is None or not cmd.size or not np.all(np.isfinite(cmd)):
+        return ""
+    return (
+        f"largest commanded joint rate {float(np.max(np.abs(cmd))):.2g} rad/s; without an external force the "
+        "drift is the integrator's, which falls at order 4 with a smaller plant.timestep"
+    )
 
 
 def verdict(ended: str, torn: bool, fault: str | None, checks: list[Check]) -> tuple[str, list[str]]:

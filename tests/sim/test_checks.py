@@ -164,3 +164,17 @@ def test_verdict_is_the_strictest_reading():
                          (("completed", False, None, []), "no validation checks")]:
         word, failed = verdict(*args)
         assert word == FAIL and any(needle in f for f in failed), (args, failed)
+
+
+@pytest.mark.parametrize("name", ["linear momentum |P| (plant)", "angular momentum |L| about the COM (plant)"])
+def test_a_failed_drift_check_names_the_rates_it_was_measured_at(name):
+    """A drift check beyond its budget says how fast the joints were commanded (the budgets come
+    from runs at 0.5 rad/s, and RK4's drift grows with the rates); one that passes says nothing."""
+    b = getattr(Budgets(), BUDGET_OF[name])
+    rows = plant(clean_trace(), name, OUTSIDE * b)
+    rows["command"] = np.zeros((N, 14))
+    rows["command"][STEP, 3] = -2.1
+    c = by_name(rows)[name]
+    assert not c.passed and "largest commanded joint rate 2.1 rad/s" in c.describe()
+    inside = by_name(plant(rows, name, INSIDE * b))[name]
+    assert inside.passed and inside.note == "" and "rad/s" not in inside.describe()

@@ -16,7 +16,11 @@ from mjspace.sim.runner import execute
 # branch: the pseudoinverse then needs at most 2.16 rad/s (measured), so 3 rad/s leaves
 # margin. From the global minimum-norm grasp the pseudoinverse runs into an elbow
 # singularity of the right arm (sigma_min(J) = 0.006, 22 rad/s): README "Starting grasp".
-FEASIBLE = {"controller.rate_limit": 3.0, "model.grasp_branch": 1}
+# At up to 3 rad/s the default 0.5 ms RK4 step drifts |P| = 1.0e-7 / 1.1e-7 / 2.4e-7 kg m/s
+# over the circle (pi / gp / qp, measured), above the P budget measured on the packaged
+# runs at 0.5 rad/s (5.5e-8); the drift falls at RK4's order 4 with the step (pi at 0.25 ms:
+# 5.9e-9), so these runs use the step a user would choose for these rates (README "Validation").
+FEASIBLE = {"controller.rate_limit": 3.0, "model.grasp_branch": 1, "plant.timestep": 2.5e-4}
 # Tracking budgets from the measured servo lag (10 ms servos behind a 5 ms command filter,
 # 40/s pose feedback, the base tumbling at up to 0.2 rad/s): pi 0.53 mm / 1.9e-3 rad, gp
 # 0.52 mm / 1.9e-3 rad. The QP with the paper's alpha = 35 drives the joints bang-bang at
@@ -35,9 +39,9 @@ def test_every_controller_tracks_the_circle_when_feasible(run_cached, method):
     assert s["tracking"]["orientation_rad"]["max"] <= rot
     assert s["solver"]["relaxed_steps"] == 0
     failed = [c["name"] for c in s["validation"]["checks"] if not c["passed"]]
-    # Bang-bang at the 3 rad/s bound the original plant (RK4 at 0.05 ms) drifted |P| = 6.1e-8 kg m/s,
-    # beyond its budget; with the step refined after command jumps (issue 18, README "The plant")
-    # every check holds for the QP too.
+    # Bang-bang at the 3 rad/s bound the original plant (RK4 at 0.05 ms, unrefined) drifted
+    # |P| = 6.1e-8 kg m/s; with the step refined after command jumps (issue 18, README "The
+    # plant") and at 0.25 ms every check holds for the QP too.
     assert not failed and s["verdict"] == "PASS", s["failed"]
 
 

@@ -59,7 +59,7 @@ def test_the_unpushed_run_passes(unpushed):
 
 
 @pytest.mark.parametrize("wrench, check, impulse", [
-    ([1e-5 / 0.03, 0, 0, 0, 0, 0], "P", 1e-5),  # a linear impulse of 1e-5 N s (the P budget: 1.1e-6)
+    ([1e-7 / 0.03, 0, 0, 0, 0, 0], "P", 1e-7),  # a linear impulse of 1e-7 N s (the P budget: 5.5e-8)
     ([0, 0, 0, 0, 0, 1e-5 / 0.03], "L", 1e-5),  # an angular impulse of 1e-5 N m s (passed the old 1e-5 budget)
 ])
 def test_impulses_on_the_base_fail(tmp_path, unpushed, wrench, check, impulse):
@@ -68,7 +68,7 @@ def test_impulses_on_the_base_fail(tmp_path, unpushed, wrench, check, impulse):
     out = run_scenario("circle", tmp_path / "pushed", duration=0.5, setup=push_base(wrench, 0.1, 0.03))
     c = assert_fails(out, check)
     assert c.value == pytest.approx(impulse, rel=0.05)
-    assert c.value > 2 * c.budget
+    assert c.value > 1.5 * c.budget  # caught with room, not by a hair
     clean = {x.key: x for x in assert_valid(unpushed).values()}[check]
     assert clean.value < c.budget / 10
 
