@@ -9,7 +9,7 @@ from typing import Any
 from ..errors import ConfigError
 from ..scenario import names
 
-__all__ = ["build_parser", "parse_value"]
+__all__ = ["build_parser", "parse_value", "parse_size", "parse_address"]
 
 
 class _Parser(argparse.ArgumentParser):
@@ -52,6 +52,27 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("-w", "--write", action="store_true", help="regenerate the packaged space_robot.xml and scene.xml")
     m.add_argument("--model", type=Path, default=None, help="MJCF file (default: mjspace/robot/mjcf/scene.xml)")
 
+    _add_run(sub)
+
+    v = sub.add_parser("validate", help="recompute a run's momentum and welds from its logged states; the verdict")
+    v.add_argument(
+        "target",
+        help="a run folder (timeseries.npz and/or run.mcap), a .mcap file, or a scenario name / .toml file to run "
+        "and validate",
+    )
+    v.add_argument("--duration", type=float, help="[s], when running a scenario")
+    v.add_argument("--controller", choices=names.METHODS)
+    v.add_argument("--json", action="store_true", help="print the checks as JSON")
+    v.add_argument("--quiet", action="store_true", help="no progress bar when running a scenario")
+
+    _add_views(sub)
+
+    for name, text in _PASS_THROUGH.items():  # each parses its own arguments (its --help too)
+        sub.add_parser(name, help=text, add_help=False).add_argument("rest", nargs=argparse.REMAINDER)
+    return p
+
+
+def _add_run(sub: Any) -> None:
     r = sub.add_parser(
         "run",
         help="simulate a scenario and write a run folder",
@@ -93,23 +114,55 @@ def build_parser() -> argparse.ArgumentParser:
         "(checked before the run)",
     )
     r.add_argument("--quiet", action="store_true", help="no progress output")
-
-    v = sub.add_parser("validate", help="recompute a run's momentum and welds from its logged states; the verdict")
-    v.add_argument(
-        "target",
-        help="a run folder (timeseries.npz and/or run.mcap), a .mcap file, or a scenario name / .toml file to run "
-        "and validate",
+    r.add_argument(
+        "--foxglove",
+        nargs="?",
+        const="127.0.0.1:8765",
+        default=None,
+        metavar="[HOST:]PORT",
+        help="serve the run live to Foxglove over its WebSocket protocol (default 127.0.0.1:8765)",
     )
-    v.add_argument("--duration", type=float, help="[s], when running a scenario")
-    v.add_argument("--controller", choices=names.METHODS)
-    v.add_argument("--json", action="store_true", help="print the checks as JSON")
+    r.add_argument("--spawn", action="store_true", help="start a Rerun viewer and stream the run into it")
+    r.add_argument("--connect", metavar="HOST:PORT", help="stream the run to a running Rerun viewer (gRPC)")
 
-    i = sub.add_parser("inspect", help="channels, counts, duration and summary of a run folder or .mcap")
-    i.add_argument("path", type=Path)
 
-    for name, text in _PASS_THROUGH.items():  # each parses its own arguments (its --help too)
-        sub.add_parser(name, help=text, add_help=False).add_argument("rest", nargs=argparse.REMAINDER)
-    return p
+def _add_views(sub: Any) -> None:
+    """inspect, plot and render: the commands that look at a finished run."""
+    i = sub.add_parser("inspect", help="what a run's logs hold (.mcap and .rrd) and its whole summary, grouped")
+    i.add_argument("path", type=Path, help="a run folder, an .mcap or an .rrd file")
+    i.add_argument("--json", action="store_true", help="print the report as one JSON object")
+
+    pl = sub.add_parser("plot", help="one PNG figure of a run (path, tracking, manipulability, rates, momentum)")
+    pl.add_argument("run_dir", type=Path)
+    pl.add_argument("--out", type=Path, default=None, help="PNG file (default: RUN_DIR/run.png)")
+
+    rd = sub.add_parser("render", help="an MP4 of a run: MuJoCo's offscreen renderer replaying the logged states")
+    rd.add_argument("run_dir", type=Path)
+    rd.add_argument("--out", type=Path, default=None, help="MP4 file (default: RUN_DIR/run.mp4)")
+    rd.add_argument("--fps", type=int, default=30, help="frames per second of simulated time (real time)")
+    rd.add_argument("--size", type=parse_size, default=(1280, 720), metavar="WxH", help="pixels (default 1280x720)")
+    rd.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """``WxH`` [pixels] for --size."""
+    try:
+        w, h = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        raise ConfigError("--size", f"{text!r} is not WIDTHxHEIGHT", "e.g. 1280x720") from None
+    return w, h
+
+
+def parse_address(text: str, default_host: str = "127.0.0.1") -> tuple[str, int]:
+    """``[HOST:]PORT`` for --foxglove."""
+    host, _, port = text.rpartition(":")
+    try:
+        p = int(port)
+    except ValueError:
+        raise ConfigError("--foxglove", f"{text!r} is not [HOST:]PORT", "e.g. 8765 or 0.0.0.0:8765") from None
+    if not 0 <= p <= 65535:
+        raise ConfigError("--foxglove", f"port {p}", "0..65535")
+    return host or default_host, p
 
 
 def parse_value(text: str) -> Any:

@@ -29,6 +29,7 @@ import numpy as np
 
 from ..recorders import run_folder
 from ..scenario.settings import Scenario
+from ..sim.progress import progress_bar
 from ..sim.runner import RunOutcome
 from ..sim.validation import FAIL
 from ..sweep.executors import Executor
@@ -317,12 +318,43 @@ def run_all(
     Ctrl-C or SIGTERM the runs in flight are stopped and recorded as not run; what finished
     is kept, and interrupted is True.
     """
+    root = Path(root)
+    root.mkdir(parents=True, exist_ok=True)
+    # a bar over finished runs (on a terminal, when the caller logs); each log line is one finished run
+    bar = progress_bar(len(specs) + int(sweep), "paper", "run", enabled=log is not None)
+    say = log or (lambda msg: None)
+
+    def tell(msg: str) -> None:
+        if bar.disable:
+            say(msg)
+        else:
+            bar.write(msg)
+
+    def done(msg: str) -> None:
+        bar.update(1)
+        tell(msg)
+
+    try:
+        return _run_points(specs, root, jobs, quick, sweep, done, tell, model_path, executor)
+    finally:
+        bar.close()
+
+
+def _run_points(
+    specs: list[RunSpec],
+    root: Path,
+    jobs: int,
+    quick: bool,
+    sweep: bool,
+    done: Callable[[str], None],
+    tell: Callable[[str], None],
+    model_path: str | Path | None,
+    executor: Executor | None,
+) -> tuple[dict, dict | None, bool]:
+    """run_all's work: `done(line)` once per finished run (and for Fig. 3), `tell(line)` for the rest."""
     from ..errors import ConfigError
     from ..sweep import InlineExecutor, LocalPool, run_points, tasks_for
 
-    root = Path(root)
-    root.mkdir(parents=True, exist_ok=True)
-    log = log or (lambda msg: None)
     records: dict = {}
     points: list[SweepPoint] = []
     by_index: dict[int, RunSpec] = {}
@@ -332,6 +364,7 @@ def run_all(
             by_index[points[-1].index] = s
         except ConfigError as exc:  # a spec that names no valid scenario is a record, not a crash
             records[s.key] = _unplannable(s, root, exc)
+            done(f"{s.key:<40} {'error':<10} {FAIL} (ConfigError: {exc})")
     mp = str(model_path) if model_path is not None else None
     tasks = tasks_for(
         points,
@@ -349,8 +382,8 @@ def run_all(
         root,
         ex,
         side_jobs={"fig3": (_sweep_job, quick)} if sweep else None,
-        log=log,
-        on_row=lambda row: log(_line(by_index[row["point"]], row)),
+        log=tell,
+        on_row=lambda row: done(_line(by_index[row["point"]], row)),
     )
     for t in tasks:
         s = by_index[t.index]
@@ -360,7 +393,7 @@ def run_all(
         records[s.key] = rec
     sweep_res = res.side.get("fig3") if sweep else None
     if sweep:
-        log(
+        done(
             "fig3 sweep "
             + ("done" if (sweep_res or {}).get("ok") else "not run (interrupted)" if sweep_res is None else "FAILED")
         )
