@@ -12,6 +12,8 @@ the machine is shared and noisy; compare ratios, not absolute numbers, across ma
 - OSQP and DAQP solve times on the same sequence of QPs, each warm-started along it.
 - ``mj_step`` of the plant (the scenario's RK4 on mjcf/scene.xml): the floor.
 - closed-loop real-time factor (sim time / wall time) with the logs off and on (MCAP + Rerun).
+- control step against the number of arms (1 to 4; Table 1's arm mounted N times around the
+  base), with the exponent k of a fitted t ~ N^k.
 - a peer: one mink differential-IK step (two FrameTasks, a PostureTask, a 0.5 rad/s
   VelocityLimit, daqp through qpsolvers) on the same model, if mink is installed.
 """
@@ -206,6 +208,44 @@ def _reference(states, n_ref: int):
     return _stats(t)
 
 
+def _arms_scaling(repeats: int, n_states: int) -> dict:
+    """Control step (QP, m^s, exact gradient, default solver) against the number of arms.
+
+    Robots: Table 1's arm mounted 1, 2, 3 and 4 times around the base (robot.ring_robot; the
+    three-arm one is the packaged three_arm). States: a random walk on the self-motion manifold
+    from the minimum-norm grasp of the target at [2, 0, 0] m (steps of 0.02 rad along the null
+    space of J, so the closed chain stays closed to second order), with the circle's initial
+    target twist as the reference. The exponent k is the least-squares slope of log(time) on log(N).
+    """
+    from .controllers import TaskModel, make_controller
+    from .ik import grasp_configuration
+    from .kinematics import ChainModel
+    from .robot import ring_robot
+    from .scenario_io import load_scenario
+
+    sc = load_scenario("circle")
+    rng = np.random.default_rng(0)
+    twist = np.array([0.0, 0.06 * np.pi, 0.0, 0.0, 0.0, 0.0])  # the circle's initial target twist [m/s]
+    arms, step, model = [1, 2, 3, 4], [], []
+    for N in arms:
+        chain = ChainModel(ring_robot(N))
+        theta0, _ = grasp_configuration(chain, (2.0, 0.0, 0.0))
+        task = TaskModel(chain, sc.controller)
+        ctrl = make_controller(task)
+        states, theta = [], theta0.copy()
+        for _ in range(n_states):
+            J = task.terms(np.zeros(3), np.eye(3), theta, np.array([2.0, 0.0, 0.0]), np.eye(3), twist, False).J
+            null = np.linalg.svd(J)[2][J.shape[0]:]  # rows: an orthonormal basis of the null space
+            if len(null):
+                move = rng.normal(size=len(null)) @ null
+                theta = theta + 0.02 * move / np.abs(move).max()
+            states.append((np.zeros(3), np.eye(3), theta.copy(), np.array([2.0, 0.0, 0.0]), np.eye(3), twist))
+        step.append(_stats(_time_sequence(lambda s: ctrl(task.terms(*s, True)), states, repeats))["median_us"])
+        model.append(_stats(_time_sequence(lambda s: task.terms(*s, False), states, repeats))["median_us"])
+    k = float(np.polyfit(np.log(arms), np.log(step), 1)[0])
+    return {"n_arms": arms, "control_step_median_us": step, "model_median_us": model, "exponent": k}
+
+
 def _mj_step(n: int):
     import mujoco
 
@@ -298,6 +338,8 @@ def run_bench(repeats: int | None = None, quick: bool = False, progress=None) ->
     rtf_on, rtf_runner_off, logs_reason = _logs_on(10.0 if not quick else dur)
     say("mink")
     mk, mink_reason = _mink(200 if quick else 1000)
+    say("control step against the number of arms (1 to 4)")
+    arms = _arms_scaling(repeats, 20 if quick else 50)
     step_med = default["step"]["median_us"]
     by = {s0.solver: default, other: alt}
     out = {
@@ -343,6 +385,9 @@ def run_bench(repeats: int | None = None, quick: bool = False, progress=None) ->
         "mink_step_median_us": mk["median_us"] if mk else None,
         "ratio_to_mink": (step_med / mk["median_us"]) if mk else None,
         "mink_reason": mink_reason,
+        "arms_control_step_median_us": dict(zip(map(str, arms["n_arms"]), arms["control_step_median_us"])),
+        "arms_model_median_us": dict(zip(map(str, arms["n_arms"]), arms["model_median_us"])),
+        "arms_exponent": arms["exponent"],
         "closed_loop": {k: v for k, v in loop_info.items() if k != "control_time"},
         "profile_us": _profile(default),
     }
@@ -400,6 +445,9 @@ def _table(r: dict) -> str:
     w = max(len(a) for a, _, _ in rows)
     lines = [f"{'':{w}}  {'median':>13}  {'p95':>13}"]
     lines += [f"{a:{w}}  {b:>13}  {c}" for a, b, c in rows]
+    lines.append("control step against the number of arms N (median us): "
+                 + ", ".join(f"N={k} {v:.0f}" for k, v in r["arms_control_step_median_us"].items())
+                 + f"; fitted t ~ N^{r['arms_exponent']:.2f}")
     lines.append("profile (median us): " + ", ".join(f"{k} {v:.1f}" for k, v in r["profile_us"].items()))
     cl = r["closed_loop"]
     lines.append(f"closed loop ({cl['solver']}): {cl['steps']} steps, {cl['steps_relaxed']} relaxed, "

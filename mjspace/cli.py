@@ -38,7 +38,7 @@ def _build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", parser_class=_Parser)
 
     m = sub.add_parser("model", help="check the MJCF against the analytical model; --write regenerates mjcf/")
-    m.add_argument("-w", "--write", action="store_true", help="regenerate mjcf/space_robot.xml and scene.xml")
+    m.add_argument("-w", "--write", action="store_true", help="regenerate the packaged robots' MJCF (mjcf/, mjcf/<robot>/)")
     m.add_argument("--model", type=Path, default=None, help="MJCF file (default: mjcf/scene.xml)")
 
     r = sub.add_parser("run", help="simulate a scenario and write a run folder",
@@ -57,7 +57,7 @@ def _build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", type=Path, help="run folder (default: runs/<scenario>-<controller>-<UTC time>)")
     r.add_argument("--no-mcap", action="store_true", help="do not write run.mcap")
     r.add_argument("--no-rerun", action="store_true", help="do not write run.rrd")
-    r.add_argument("--model", type=Path, default=None, help="MJCF file (default: mjcf/scene.xml)")
+    r.add_argument("--model", type=Path, default=None, help="MJCF file (default: the scenario's [robot])")
     r.add_argument("--quiet", action="store_true", help="no progress output")
 
     v = sub.add_parser("validate", help="momentum-conservation verdict for a run folder or a scenario")
@@ -107,12 +107,11 @@ def _scenario_from_args(args):
 
 
 def _cmd_run(args) -> int:
-    from .plant import DEFAULT_MODEL
     from .runner import execute
 
     sc = _scenario_from_args(args)
     outcome = execute(sc, args.out, mcap=not args.no_mcap, rerun=not args.no_rerun, progress=not args.quiet,
-                      model_path=args.model or DEFAULT_MODEL)
+                      model_path=args.model)
     s = outcome.summary
     print(_run_report(outcome.out_dir, s))
     if s["ended"] == "interrupted":
@@ -191,9 +190,11 @@ def _cmd_model(args) -> int:
 
     if args.write:
         from .mjcf import write_mjcf
+        from .robot import ROBOT_NAMES
 
-        for path in write_mjcf():
-            print(f"wrote {path}")
+        for name in ROBOT_NAMES:
+            for path in write_mjcf(robot_name=name):
+                print(f"wrote {path}")
     text, ok = model_report(args.model)
     print(text)
     return EXIT_OK if ok else EXIT_FAIL

@@ -189,7 +189,7 @@ def run_spec(spec: RunSpec, root: str | Path, model_path: str | Path | None = No
         def setup(sim):
             grasp_note["min_norm"] = float(np.linalg.norm(sim.theta0 if spec.grasp != "second" else
                                                           grasp_configuration(sim.chain, sim.reference.position(0.0),
-                                                                              sim.reference.quat)[0]))
+                                                                              sim.reference.quat_at(0.0))[0]))
 
         from .plant import DEFAULT_MODEL
 

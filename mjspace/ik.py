@@ -31,7 +31,7 @@ KKT_TOL = 1e-9  # |(I - J^+ J) theta| [rad] at an accepted minimum-norm point
 
 
 def _arm_errors(chain: ChainModel, theta: np.ndarray, p_des: np.ndarray, R_des: np.ndarray, arm: int):
-    """Pose errors e (S, 6) and the arm's Jacobians (S, 6, 7) for S seeds of one arm."""
+    """Pose errors e (S, 6) and the arm's Jacobians (S, 6, n_arm) for S seeds of one arm."""
     S = theta.shape[0]
     full = np.zeros((S, chain.n))
     full[:, chain.slices[arm]] = theta
@@ -51,8 +51,8 @@ def _residual(e: np.ndarray) -> np.ndarray:
 
 
 def _solve_arm(chain, p_des, R_des, arm, rng, n_seeds, iters):
-    nj = chain.nj
-    # Starts: theta = 0, a fixed low-discrepancy (Halton) cover of [-pi, pi]^7, and as many
+    nj = chain.arm_joints[arm]
+    # Starts: theta = 0, a fixed low-discrepancy (Halton) cover of [-pi, pi]^nj, and as many
     # seeded random starts again: the self-motion manifold has several local minima of the
     # norm and a dense, deterministic cover finds the global one reliably.
     halton = qmc.Halton(d=nj, scramble=False).random(n_seeds + 1)[1:]

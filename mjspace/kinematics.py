@@ -8,7 +8,7 @@ Conventions:
 - Base pose: position r_b [m] of the base centre of mass and rotation R_b (base -> inertial).
 - Base twist xdot_b = [v_b; w_b], both INERTIAL-frame vectors [m/s, rad/s]. (MuJoCo's free
   joint stores w in the base frame; :mod:`mjspace.plant` converts at the edge.)
-- Joint vector theta: the arms stacked in the order of ``Robot.arms`` (left, then right).
+- Joint vector theta: the arms stacked in the order of ``RobotDescription.arms``.
 - End-effector twists: 6 rows per end effector, linear velocity of the frame origin then
   angular velocity, inertial frame, end effectors stacked in arm order.
 - Every function accepts a leading batch axis B (pass arrays of shape (B, ...)); the
@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .lie import invert_transform, skew
-from .robot import Robot
+from .description import RobotDescription
 
 __all__ = ["ChainModel", "Kinematics"]
 
@@ -51,30 +51,39 @@ class Kinematics:
 class ChainModel:
     """Analytical model of a Robot: FK, Jacobians (this module) and momentum (momentum.py).
 
-    Precomputes the constant parts of every DH transform so that a batched FK call is a
-    short loop over the joints of the longest arm, vectorised over arms and batch.
+    Precomputes the constant parts of every joint transform (description.py) so that a
+    batched FK call is a short loop over the joints of the longest arm, vectorised over
+    arms and batch.
     """
 
-    def __init__(self, robot: Robot):
+    def __init__(self, robot: RobotDescription):
         self.robot = robot
         self.n = robot.n_joints
         self.n_arms = len(robot.arms)
         self.slices = robot.joint_slices
-        lengths = {a.n_joints for a in robot.arms}
-        if len(lengths) != 1:
-            raise ValueError("ChainModel vectorises over arms and needs arms of equal length")
-        self.nj = lengths.pop()
-        # (N, nj) tables of the DH rows.
-        self.alpha = np.array([[r.alpha for r in a.dh] for a in robot.arms])
-        self.a = np.array([[r.a for r in a.dh] for a in robot.arms])
-        self.d = np.array([[r.d for r in a.dh] for a in robot.arms])
-        self.offset = np.array([[r.offset for r in a.dh] for a in robot.arms])
-        ca, sa = np.cos(self.alpha), np.sin(self.alpha)
-        Rx = np.zeros((self.n_arms, self.nj, 3, 3))
-        Rx[..., 0, 0] = 1.0
-        Rx[..., 1, 1], Rx[..., 1, 2] = ca, -sa
-        Rx[..., 2, 1], Rx[..., 2, 2] = sa, ca
-        self.Rx = Rx
+        self.arm_joints = [a.n_joints for a in robot.arms]
+        # Arms of different lengths share one (N, nj) table: a shorter arm is padded at its tip
+        # with fixed identity joints (rotation I, no translation, angle held at 0), which leave
+        # its frames unchanged exactly; `real` marks the true joints.
+        self.nj = nj = max(self.arm_joints)
+        N = self.n_arms
+        self.real = np.zeros((N, nj), dtype=bool)
+        for k, m in enumerate(self.arm_joints):
+            self.real[k, :m] = True
+        self.Rc = np.broadcast_to(np.eye(3), (N, nj, 3, 3)).copy()  # joint rotations [rotation_j]
+        self.pc = np.zeros((N, nj, 3))  # joint translations [m]
+        self.d = np.zeros((N, nj))  # [m]
+        self.offset = np.zeros((N, nj))  # [rad]
+        for k, arm in enumerate(robot.arms):
+            for j, jt in enumerate(arm.joints):
+                self.Rc[k, j], self.pc[k, j] = jt.rotation, jt.translation
+                self.d[k, j], self.offset[k, j] = jt.d, jt.offset
+        # Only the translation components that are not exactly zero are added (for a DH arm:
+        # the x component alone), so that the modified-DH special case costs what it did.
+        self._pc_axes = [i for i in range(3) if np.any(self.pc[..., i] != 0.0)]
+        self.tool = None
+        if any(a.tool is not None for a in robot.arms):
+            self.tool = np.stack([np.eye(4) if a.tool is None else np.asarray(a.tool, float) for a in robot.arms])
         self.grasp = np.stack([a.grasp for a in robot.arms])  # (N, 4, 4) tTe
         self.grasp_inv = np.stack([invert_transform(g) for g in self.grasp])
 
@@ -86,34 +95,47 @@ class ChainModel:
         theta = np.asarray(theta, dtype=float)
         B = theta.shape[0]
         N, nj = self.n_arms, self.nj
-        th = theta.reshape(B, N, nj) + self.offset
+        if self.real.all():
+            th = theta.reshape(B, N, nj) + self.offset
+        else:
+            th = np.zeros((B, N, nj))
+            th[:, self.real] = theta
+            th = th + self.offset
         c, s = np.cos(th), np.sin(th)
         Rz = np.zeros((B, N, nj, 3, 3))
         Rz[..., 0, 0], Rz[..., 0, 1] = c, -s
         Rz[..., 1, 0], Rz[..., 1, 1] = s, c
         Rz[..., 2, 2] = 1.0
-        Rloc = self.Rx[None] @ Rz  # (B, N, nj, 3, 3): RotX(alpha) RotZ(theta + offset)
+        Rloc = self.Rc[None] @ Rz  # (B, N, nj, 3, 3): rotation_j RotZ(theta + offset)
         Rs = np.empty((B, N, nj, 3, 3))
         ps = np.empty((B, N, nj, 3))
         R = np.broadcast_to(base_R[:, None], (B, N, 3, 3))
         p = np.broadcast_to(base_p[:, None], (B, N, 3))
         for j in range(nj):
-            # p_j = p_{j-1} + R_{j-1} (a, 0, 0) + R_j (0, 0, d)
-            p = p + R[..., :, 0] * self.a[None, :, j, None]
+            # p_j = p_{j-1} + R_{j-1} translation_j + R_j (0, 0, d_j)
+            for i in self._pc_axes:
+                p = p + R[..., :, i] * self.pc[None, :, j, i, None]
             R = R @ Rloc[:, :, j]
             p = p + R[..., :, 2] * self.d[None, :, j, None]
             Rs[:, :, j] = R
             ps[:, :, j] = p
         ee_R, ee_p = Rs[:, :, -1], ps[:, :, -1]
+        if self.tool is not None:  # end effector = last joint frame x tool
+            ee_p = ee_p + np.einsum("bkij,kj->bki", ee_R, self.tool[:, :3, 3])
+            ee_R = ee_R @ self.tool[None, :, :3, :3]
         # Target pose implied by end effector 0: T_t = T_e0 tTe0^-1.
         gi = self.grasp_inv[0]
         target_R = ee_R[:, 0] @ gi[:3, :3]
         target_p = ee_p[:, 0] + ee_R[:, 0] @ gi[:3, 3]
+        if self.real.all():
+            joint_p, joint_R = ps.reshape(B, N * nj, 3), Rs.reshape(B, N * nj, 3, 3)
+        else:
+            joint_p, joint_R = ps[:, self.real], Rs[:, self.real]
         return Kinematics(
             base_p=base_p,
             base_R=base_R,
-            joint_p=ps.reshape(B, N * nj, 3),
-            joint_R=Rs.reshape(B, N * nj, 3, 3),
+            joint_p=joint_p,
+            joint_R=joint_R,
             ee_p=ee_p,
             ee_R=ee_R,
             target_p=target_p,
@@ -131,17 +153,16 @@ class ChainModel:
         xdot_e = J_b xdot_b + J_m thetadot with xdot_b = [v_b; w_b], w_b inertial.
         """
         B = kin.joint_p.shape[0]
-        N, nj = self.n_arms, self.nj
-        z = kin.joint_R[..., :, 2].reshape(B, N, nj, 3)
-        pj = kin.joint_p.reshape(B, N, nj, 3)
-        pe = kin.ee_p[:, :, None, :]
-        Jm = np.zeros((B, N, 6, N, nj))
-        lin = np.cross(z, pe - pj)  # (B, N, nj, 3)
-        for k in range(N):
-            Jm[:, k, :3, k, :] = np.swapaxes(lin[:, k], -1, -2)
-            Jm[:, k, 3:, k, :] = np.swapaxes(z[:, k], -1, -2)
+        N = self.n_arms
+        z = kin.joint_R[..., :, 2]  # (B, n, 3)
+        pe = np.repeat(kin.ee_p, self.arm_joints, axis=1)  # (B, n, 3): each joint's own end effector
+        lin = np.cross(z, pe - kin.joint_p)  # (B, n, 3)
+        Jm = np.zeros((B, N, 6, self.n))
+        for k, sl in enumerate(self.slices):
+            Jm[:, k, :3, sl] = np.swapaxes(lin[:, sl], -1, -2)
+            Jm[:, k, 3:, sl] = np.swapaxes(z[:, sl], -1, -2)
         Jb = np.zeros((B, N, 6, 6))
         Jb[..., :3, :3] = np.eye(3)
         Jb[..., 3:, 3:] = np.eye(3)
         Jb[..., :3, 3:] = -skew(kin.ee_p - kin.base_p[:, None, :])
-        return Jb.reshape(B, 6 * N, 6), Jm.reshape(B, 6 * N, N * nj)
+        return Jb.reshape(B, 6 * N, 6), Jm.reshape(B, 6 * N, self.n)

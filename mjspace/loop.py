@@ -22,12 +22,13 @@ from .errors import ConfigError, SimulationFault
 from .feasibility import min_max_rate
 from .ik import grasp_configuration
 from .kinematics import ChainModel
-from .lie import quat_to_mat, rotation_error
+from .lie import make_transform, quat_to_mat, rotation_error
 from .momentum import MomentumModel, base_twist_from_joint_rates
-from .plant import DEFAULT_MODEL, Plant
+from .plant import Plant
 from .record import Recorder, RunContext, StepRecord
-from .robot import paper_robot
-from .scenario import Scenario
+from .description import RobotDescription
+from .robot import load_robot
+from .scenario import Scenario, TargetSettings
 from .trajectories import make_reference
 
 __all__ = ["Simulation", "Trace", "RunResult", "run_scenario"]
@@ -76,12 +77,20 @@ class _Terminate(Exception):
 class Simulation:
     """Everything a run needs, built from a scenario (and nothing from the CLI)."""
 
-    def __init__(self, scenario: Scenario, model_path: str | Path = DEFAULT_MODEL):
+    def __init__(self, scenario: Scenario, model_path: str | Path | None = None):
+        """model_path: the MJCF to simulate (default: the scenario's [robot]); a packaged robot's
+        generated file (or a copy) is simulated with its data, any other is read (mjcf_reader)."""
         self.scenario = scenario
         sc = scenario
-        self.robot = paper_robot()
+        if model_path is None:
+            robot, model_path = load_robot(sc.robot.name, sc.robot.mjcf)
+        else:
+            robot, model_path = load_robot(mjcf=model_path)
+        self.robot = _with_target(robot, sc.target)
         self.chain = ChainModel(self.robot)
-        self.plant = Plant(self.robot, model_path, sc.plant.integrator, sc.plant.timestep)
+        # the scenario's target (if it names one) replaces the file's, in the plant too
+        self.plant = Plant(self.robot, model_path, sc.plant.integrator, sc.plant.timestep,
+                           set_target=self.robot is not robot)
         dt = float(self.plant.model.opt.timestep)
         ratio = sc.controller.control_period / dt
         self.substeps = int(round(ratio))
@@ -96,7 +105,7 @@ class Simulation:
         self.judge = MomentumModel(self.chain, include_target=True)
         self.judge_robot_only = MomentumModel(self.chain, include_target=False)
         p0 = self.reference.position(0.0)
-        self.theta0, self.grasp_residual = grasp_configuration(self.chain, p0, self.reference.quat,
+        self.theta0, self.grasp_residual = grasp_configuration(self.chain, p0, self.reference.quat_at(0.0),
                                                                branch=sc.model.grasp_branch)
         self.n_steps = int(round(sc.trajectory.duration / sc.controller.control_period))
 
@@ -108,8 +117,8 @@ class Simulation:
         """Start on the reference: at the minimum-norm grasp, already moving with the reference's
         initial twist (minimum-norm joint rates, zero total momentum), so no start-up transient
         is mistaken for a tracking error."""
-        p0, q0 = self.reference.position(0.0), self.reference.quat
-        R0 = quat_to_mat(q0)
+        p0, q0 = self.reference.position(0.0), self.reference.quat_at(0.0)
+        R0 = self.reference.rotation(0.0)
         base_p, base_R = np.zeros(3), np.eye(3)
         terms = self.task.terms(base_p, base_R, self.theta0, p0, R0, self.reference.twist(0.0), need_gradient=False)
         thetadot0 = self.task.pinv(terms) @ (terms.G.T @ terms.twist_des)
@@ -136,7 +145,7 @@ class Simulation:
     def _reference_at(self, t: float):
         T = self.scenario.controller.control_period
         pos = self.reference.position(t)
-        R = quat_to_mat(self.reference.quat)
+        R = self.reference.rotation(t)
         # Zero-order hold: the command holds over [t, t + T]; feed forward the mid-interval twist.
         twist = self.reference.twist(t + 0.5 * T)
         return pos, R, twist
@@ -147,12 +156,15 @@ class Simulation:
         kin = self.chain.fk1(st.base_pos, st.base_R, st.theta)
         robot_only = self.judge_robot_only
         mm = robot_only.matrices(kin)  # about the origin
-        m_t = self.robot.target.mass
-        I_t = st.target_R @ np.diag(self.robot.target.inertia) @ st.target_R.T
-        com = (robot_only.total_mass * mm.com[0] + m_t * st.target_pos) / (robot_only.total_mass + m_t)
+        target = self.robot.target.inertial
+        m_t = target.mass
+        I_t = st.target_R @ target.inertia @ st.target_R.T
+        c_t = st.target_pos + st.target_R @ target.com  # the target's centre of mass
+        com = (robot_only.total_mass * mm.com[0] + m_t * c_t) / (robot_only.total_mass + m_t)
         h = mm.H_b[0] @ st.base_twist + mm.H_m[0] @ st.thetadot
-        v, w = st.target_twist[:3], st.target_twist[3:]
-        h = h + np.concatenate([m_t * v, I_t @ w + m_t * np.cross(st.target_pos, v)])
+        w = st.target_twist[3:]
+        v = st.target_twist[:3] + np.cross(w, c_t - st.target_pos)  # velocity of the target's centre of mass
+        h = h + np.concatenate([m_t * v, I_t @ w + m_t * np.cross(c_t, v)])
         h[3:] -= np.cross(com, h[:3])  # L about the centre of mass: L_c = L_0 - c x P
         # Closed-chain prediction of the base twist (Eq. 4, zero momentum), the target rigid with arm 0.
         mmc = self.judge.matrices(kin)
@@ -247,7 +259,7 @@ class Simulation:
             step=k, time=st.time, qpos=d.qpos.copy(), qvel=d.qvel.copy(), body_pos=d.xpos.copy(),
             body_quat=d.xquat.copy(), base_pos=st.base_pos, base_quat=st.base_quat, base_twist=st.base_twist,
             theta=st.theta, thetadot=st.thetadot, target_pos=st.target_pos, target_quat=st.target_quat,
-            target_twist=st.target_twist, target_pos_des=np.asarray(pos, float), target_quat_des=self.reference.quat,
+            target_twist=st.target_twist, target_pos_des=np.asarray(pos, float), target_quat_des=self.reference.quat_at(k * self.scenario.controller.control_period),
             target_twist_des=np.asarray(twist, float), command=thetadot_cmd,
             controller=self.scenario.controller.method, solver_status=cmd.status if cmd else "end",
             solver_iterations=cmd.iterations if cmd else 0, equality_miss=cmd.equality_miss if cmd else 0.0,
@@ -297,6 +309,23 @@ class Simulation:
         return None
 
 
+def _with_target(robot: RobotDescription, target: TargetSettings) -> RobotDescription:
+    """The robot holding the scenario's target (the robot itself when the scenario changes nothing)."""
+    if target.mass is None and target.inertia is None and not target.grasp:
+        return robot
+    grasps = None
+    if target.grasp:
+        names = [a.name for a in robot.arms]
+        unknown = sorted(set(target.grasp) - set(names))
+        if unknown:
+            raise ConfigError("target.grasp", f"no arm named {', '.join(map(repr, unknown))} on robot {robot.name!r}",
+                              "the robot's arms: " + ", ".join(names))
+        grasps = {k: make_transform(quat_to_mat(np.asarray(g["quat"], float)), np.asarray(g["pos"], float))
+                  for k, g in target.grasp.items()}
+    inertia = None if target.inertia is None else np.asarray(target.inertia, float)
+    return robot.with_target(mass=target.mass, inertia=inertia, grasps=grasps)
+
+
 def _raise_terminate(signum, frame):
     raise _Terminate()
 
@@ -317,6 +346,6 @@ def _progress(k, n, t, rec) -> None:
     sys.stderr.flush()
 
 
-def run_scenario(scenario: Scenario, recorders=(), ctx=None, progress=False, model_path=DEFAULT_MODEL) -> RunResult:
+def run_scenario(scenario: Scenario, recorders=(), ctx=None, progress=False, model_path=None) -> RunResult:
     sim = Simulation(scenario, model_path)
     return sim.run(recorders, ctx, progress)

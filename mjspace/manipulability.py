@@ -288,7 +288,8 @@ class ChainState:
 
     Filled by :meth:`ChainEvaluator.state`; the manipulability pieces (JJt, L, Z, Y, M) by
     :meth:`ChainEvaluator.manipulability`. Attributes (n joints, N end effectors):
-        frames (N, nj + 2, 4, 4): per arm [base, link 1..nj, target implied by that arm]
+        frames (N, ns, 4, 4): per arm [base, joint frames 1..nj (a shorter arm padded with its last),
+            end effector (only when an arm has a tool frame), target implied by that arm]
         ee_p (N, 3), ee_R (N, 3, 3), target_p (3,), target_R (3, 3) (implied by end effector 0)
         S (n + 1, 6, 6): composite spatial inertias (row n: the whole system)
         Xi (n, 6) joint twists, H (n, 6) momentum per unit joint rate (= H_mc^T about the origin)
@@ -314,24 +315,30 @@ class ChainEvaluator:
         self.chain, self.momentum = chain, momentum
         N, nj, n = chain.n_arms, chain.nj, chain.n
         self.N, self.nj, self.n = N, nj, n
-        ns = nj + 2  # slots per arm: base, nj links, implied target
+        has_tool = chain.tool is not None
+        ns = nj + 2 + has_tool  # slots per arm: base, nj joints (padded), [tool], implied target
         self.ns = ns
-        al, a, d = chain.alpha.reshape(n), chain.a.reshape(n), chain.d.reshape(n)
-        ca, sa = np.cos(al), np.sin(al)
-        # Local transform RotX(alpha) TransX(a) RotZ(theta + offset) TransZ(d) = K0 + cos K1 + sin K2.
-        K = np.zeros((N, nj + 1, 3, 4, 4))
-        Kj = K[:, :nj].reshape(n, 3, 4, 4)
-        Kj[:, 0, 0, 3], Kj[:, 0, 1, 2], Kj[:, 0, 1, 3] = a, -sa, -sa * d
-        Kj[:, 0, 2, 2], Kj[:, 0, 2, 3], Kj[:, 0, 3, 3] = ca, ca * d, 1.0
-        Kj[:, 1, 0, 0], Kj[:, 1, 1, 1], Kj[:, 1, 2, 1] = 1.0, ca, sa
-        Kj[:, 2, 0, 1], Kj[:, 2, 1, 0], Kj[:, 2, 2, 0] = -1.0, ca, sa
-        K[:, :nj] = Kj.reshape(N, nj, 3, 4, 4)
-        K[:, nj, 0] = chain.grasp_inv  # last slot: T_e tTe^-1, the target implied by that arm
-        self._Kmat = K.reshape(N * (nj + 1), 3, 16)
-        self._coef = np.zeros((N * (nj + 1), 1, 3))
+        real = chain.real
+        Rc, pc, d = chain.Rc[real], chain.pc[real], chain.d[real]  # (n, 3, 3), (n, 3), (n,)
+        # Local transform [Rc, pc] RotZ(theta + offset) TransZ(d) = K0 + cos K1 + sin K2
+        # (for a modified-DH row: RotX(alpha) TransX(a) RotZ(theta + offset) TransZ(d)).
+        K = np.zeros((N, ns - 1, 3, 4, 4))
+        K[:, :, 0] = np.eye(4)  # padded joints and the fixed slots start as the identity
+        Kj = np.zeros((n, 3, 4, 4))
+        Kj[:, 0, :3, 2] = Rc[:, :, 2]
+        Kj[:, 0, :3, 3] = pc + Rc[:, :, 2] * d[:, None]
+        Kj[:, 0, 3, 3] = 1.0
+        Kj[:, 1, :3, 0], Kj[:, 1, :3, 1] = Rc[:, :, 0], Rc[:, :, 1]
+        Kj[:, 2, :3, 0], Kj[:, 2, :3, 1] = Rc[:, :, 1], -Rc[:, :, 0]
+        K[:, :nj][real] = Kj
+        if has_tool:
+            K[:, nj, 0] = chain.tool  # T_e = T_last tool
+        K[:, ns - 2, 0] = chain.grasp_inv  # last slot: T_e tTe^-1, the target implied by that arm
+        self._Kmat = K.reshape(N * (ns - 1), 3, 16)
+        self._coef = np.zeros((N * (ns - 1), 1, 3))
         self._coef[:, 0, 0] = 1.0
-        self._jslot = (np.arange(N)[:, None] * (nj + 1) + np.arange(nj)[None]).ravel()
-        self._offset = chain.offset.reshape(n).copy()
+        self._jslot = (np.arange(N)[:, None] * (ns - 1) + np.arange(nj)[None])[real]
+        self._offset = chain.offset[real].copy()
         self._X = np.zeros((N, ns, 4, 4))
         self._X[:, 0, 3, 3] = 1.0
         self._grasp_p = chain.grasp[:, :3, 3].copy()  # (N, 3) grasp points in the target frame
@@ -339,9 +346,9 @@ class ChainEvaluator:
         # Bodies in momentum.py's order: base, links arm by arm, target (if included).
         mom = momentum
         nb = len(mom.mass)
-        slot = [0] + [e * ns + 1 + j for e in range(N) for j in range(nj)]
+        slot = [0] + [e * ns + 1 + j for e in range(N) for j in range(chain.arm_joints[e])]
         if mom.include_target:
-            slot.append(nj + 1)  # arm 0's implied target
+            slot.append(ns - 1)  # arm 0's implied target
         self._body_slot = np.array(slot)
         # Pseudo-inertia of every body in its own frame: [[Sigma_c + m c c^T, m c], [m c^T, m]],
         # Sigma_c = tr(I_c)/2 I - I_c the second moment about the centre of mass.
@@ -357,7 +364,7 @@ class ChainEvaluator:
         D[n] = 1.0
         self._DL = D  # composites: D @ E
         self._link_slot = self._body_slot[1 : 1 + n]
-        arm_of = np.repeat(np.arange(N), nj)
+        arm_of = np.repeat(np.arange(N), chain.arm_joints)
         self._arm_of = arm_of
         idx = np.arange(n)
         same = arm_of[:, None] == arm_of[None, :]
@@ -383,7 +390,7 @@ class ChainEvaluator:
         coef[self._jslot, 0, 1] = np.cos(th)
         coef[self._jslot, 0, 2] = np.sin(th)
         X = self._X
-        X[:, 1:] = (coef @ self._Kmat).reshape(N, nj + 1, 4, 4)
+        X[:, 1:] = (coef @ self._Kmat).reshape(N, ns - 1, 4, 4)
         X[:, 0, :3, :3] = base_R
         X[:, 0, :3, 3] = base_p
         off = 1
@@ -407,8 +414,8 @@ class ChainEvaluator:
             raise np.linalg.LinAlgError("system inertia is not positive definite")
         K = _dpotrs(LI, H.T, lower=1)[0]
         Js = self._chi[:, None, :] * Xi.T[None] - K[None]
-        Te = st.frames[:, nj]
-        Tt = st.frames[0, nj + 1]
+        Te = st.frames[:, ns - 2]
+        Tt = st.frames[0, ns - 1]
         pe = Te[:, :3, 3]
         r = self._grasp_p @ Tt[:3, :3].T  # grasp points relative to the target centre
         T6 = (_T6_0 + np.concatenate([pe, r]) @ _T6_P).reshape(2 * N, 6, 6)

@@ -15,7 +15,7 @@ from .kinematics import ChainModel
 from .lie import quat_to_mat
 from .momentum import MomentumModel
 from .plant import DEFAULT_MODEL, Plant
-from .robot import paper_robot
+from .robot import load_robot
 
 __all__ = ["model_report"]
 
@@ -24,8 +24,8 @@ MOMENTUM_TOL = 1e-9  # relative
 
 
 def model_report(model_path: Path | None = None, n_states: int = 20, seed: int = 0) -> tuple[str, bool]:
-    robot = paper_robot()
-    plant = Plant(robot, model_path or DEFAULT_MODEL)
+    robot, path = load_robot(mjcf=model_path or DEFAULT_MODEL)
+    plant = Plant(robot, path)
     chain = ChainModel(robot)
     mom = MomentumModel(chain, include_target=False)
     m, d = plant.model, plant.data

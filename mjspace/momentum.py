@@ -41,30 +41,33 @@ class MomentumModel:
         self.chain = chain
         self.include_target = include_target
         robot = chain.robot
-        nj, n = chain.nj, chain.n
+        n = chain.n
         masses, inertias, coms, frame, ancestors = [], [], [], [], []
         # base: frame index -1 (the base rotation), no ancestor joints
-        masses.append(robot.base.mass)
-        inertias.append(np.diag(robot.base.inertia))
-        coms.append(np.zeros(3))
+        base = robot.base.inertial
+        masses.append(base.mass)
+        inertias.append(base.inertia)
+        coms.append(base.com)
         frame.append(-1)
         ancestors.append(np.zeros(n, dtype=bool))
         for k, arm in enumerate(robot.arms):
-            for i, link in enumerate(arm.links):
-                masses.append(link.mass)
-                inertias.append(np.diag(link.inertia))
-                coms.append(np.array(link.com))
-                frame.append(k * nj + i)
+            first = chain.slices[k].start
+            for i, joint in enumerate(arm.joints):
+                masses.append(joint.link.mass)
+                inertias.append(joint.link.inertia)
+                coms.append(joint.link.com)
+                frame.append(first + i)
                 anc = np.zeros(n, dtype=bool)
-                anc[k * nj : k * nj + i + 1] = True
+                anc[first : first + i + 1] = True
                 ancestors.append(anc)
         if include_target:
-            masses.append(robot.target.mass)
-            inertias.append(np.diag(robot.target.inertia))
-            coms.append(np.zeros(3))
+            target = robot.target.inertial
+            masses.append(target.mass)
+            inertias.append(target.inertia)
+            coms.append(target.com)
             frame.append(-2)  # the target frame
             anc = np.zeros(n, dtype=bool)
-            anc[target_arm * nj : (target_arm + 1) * nj] = True  # rigid with that arm's end effector (default 0)
+            anc[chain.slices[target_arm]] = True  # rigid with that arm's end effector (default 0)
             ancestors.append(anc)
         self.mass = np.array(masses)
         self.inertia = np.array(inertias)  # (nb, 3, 3) in body frames

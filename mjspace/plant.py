@@ -15,9 +15,9 @@ import mujoco
 import numpy as np
 
 from .errors import ModelError
-from .lie import quat_to_mat, rotation_error
+from .lie import mat_to_quat, quat_to_mat, rotation_error
 from .mjcf import MJCF_DIR, ROBOT_FILE, SCENE_FILE
-from .robot import Robot
+from .description import RobotDescription
 from .scenario_io import INTEGRATORS as INTEGRATOR_NAMES
 
 __all__ = ["Plant", "PlantState", "DEFAULT_MODEL"]
@@ -25,6 +25,33 @@ __all__ = ["Plant", "PlantState", "DEFAULT_MODEL"]
 DEFAULT_MODEL = MJCF_DIR / SCENE_FILE
 # MuJoCo's integrator names (one list, in scenario_io) -> enum values
 INTEGRATORS = {name: getattr(mujoco.mjtIntegrator, f"mjINT_{name.upper()}") for name in INTEGRATOR_NAMES}
+
+
+def _with_target(spec: mujoco.MjSpec, robot: RobotDescription) -> mujoco.MjSpec:
+    """The spec with the description's target inertial and grasp-site frames (ModelError if absent)."""
+    body = spec.body("target")
+    if body is None:
+        raise ModelError("the model has no body named 'target'")
+    t = robot.target.inertial
+    I = np.asarray(t.inertia, float)
+    body.explicitinertial = True
+    body.mass = t.mass
+    body.ipos = np.asarray(t.com, float)
+    if np.count_nonzero(I - np.diag(np.diagonal(I))) == 0:
+        moments, axes = np.diagonal(I).copy(), np.eye(3)
+    else:  # principal moments and axes (a proper rotation)
+        moments, axes = np.linalg.eigh(I)
+        if np.linalg.det(axes) < 0:
+            axes[:, 0] = -axes[:, 0]
+    body.inertia = moments
+    body.iquat = mat_to_quat(axes)
+    for arm in robot.arms:
+        site = spec.site(f"target/grasp_{arm.name}")
+        if site is None:
+            raise ModelError(f"the model has no site named 'target/grasp_{arm.name}'")
+        site.pos = arm.grasp[:3, 3]
+        site.quat = mat_to_quat(arm.grasp[:3, :3])
+    return spec
 
 
 @dataclass
@@ -53,13 +80,20 @@ class PlantState:
 class Plant:
     """A MuJoCo simulation of the robot in `robot`, checked for every name the code needs."""
 
-    def __init__(self, robot: Robot, model_path: str | Path = DEFAULT_MODEL,
-                 integrator: str | None = None, timestep: float | None = None):
+    def __init__(self, robot: RobotDescription, model_path: str | Path = DEFAULT_MODEL,
+                 integrator: str | None = None, timestep: float | None = None, set_target: bool = False):
+        """set_target: give the file's target the description's mass, centre of mass, inertia and
+        grasp frames (the scenario's [target]); the file is then edited as an MjSpec and recompiled.
+        The servo gains stay the file's, tuned for the file's target: a heavier target makes the
+        joints that carry it answer more slowly (README, heavy_target_circle)."""
         model_path = Path(model_path)
         if not model_path.exists():
             raise ModelError(f"model file {model_path} does not exist (the default is {DEFAULT_MODEL})")
         try:
-            self.model = mujoco.MjModel.from_xml_path(str(model_path))
+            if set_target:
+                self.model = _with_target(mujoco.MjSpec.from_file(str(model_path)), robot).compile()
+            else:
+                self.model = mujoco.MjModel.from_xml_path(str(model_path))
         except ValueError as exc:
             raise ModelError(f"MuJoCo could not load {model_path}: {exc}") from None
         self.model_path = model_path
@@ -104,10 +138,9 @@ class Plant:
         jids = [self._id(J.mjOBJ_JOINT, n, "joint") for n in names]
         self.joint_qpos = np.array([m.jnt_qposadr[j] for j in jids])
         self.joint_dof = np.array([m.jnt_dofadr[j] for j in jids])
-        self.actuators = np.array([self._id(J.mjOBJ_ACTUATOR, n, "actuator") for n in names])
+        self.actuators = np.array([self._id(J.mjOBJ_ACTUATOR, n, "actuator") for n in self.robot.actuator_names()])
         self.ee_sites = [self._id(J.mjOBJ_SITE, f"{a.name}/ee", "site") for a in self.robot.arms]
         self.grasp_sites = [self._id(J.mjOBJ_SITE, f"target/grasp_{a.name}", "site") for a in self.robot.arms]
-        self.welds = [self._id(J.mjOBJ_EQUALITY, f"{a.name}/grasp", "equality") for a in self.robot.arms]
         self.total_mass = float(m.body_subtreemass[0])
 
     @property

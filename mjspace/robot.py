@@ -1,8 +1,14 @@
-"""The robot as data: Table 1 of Xu, Luo & Wang, in one place.
+"""The packaged robots as data: Table 1 of Xu, Luo & Wang, and two robots built from its arm.
 
 Everything else (the MJCF in ``mjcf/``, the analytical model, the scenarios) is derived
-from :func:`paper_robot`. The model is general in the number of arms: an arm is a list of
-modified-DH rows, link inertials and a grasp frame, so a third arm is a data change.
+from these descriptions (:mod:`mjspace.description`):
+
+- ``paper``: Table 1's dual-arm robot, as the paper gives it;
+- ``three_arm``: the paper's left arm mounted three times, 120 degrees apart about the
+  base's x axis, grasping the target at three points 120 degrees apart about its x axis
+  (the paper's left grasp frame turned by 0, 120 and 240 degrees);
+- ``single_arm``: the paper's left arm alone holding the target at the left grasp frame
+  (the classic free-floating case of Umetani and Yoshida's generalized Jacobian).
 
 Units: SI throughout (m, kg, kg m^2), angles in radians.
 
@@ -28,11 +34,15 @@ Choices the paper leaves open (see ../shared/paper/READING.md), made here:
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import dataclasses
+from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["DHRow", "Link", "Arm", "Body", "Robot", "paper_robot", "LINK1_INERTIA_TABLE1"]
+from .description import ArmDescription, BodyDescription, Joint, RobotDescription, principal_inertial
+
+__all__ = ["DHRow", "dh_arm", "paper_robot", "three_arm_robot", "ring_robot", "single_arm_robot", "packaged_robot",
+           "ROBOT_NAMES", "LINK1_INERTIA_TABLE1"]
 
 LINK1_INERTIA_TABLE1 = (0.0041, 0.0041, 0.0096)  # as printed; not a rigid body
 LINK1_INERTIA = (0.0050, 0.0050, 0.0096)  # our physical correction (see module docstring)
@@ -48,68 +58,27 @@ class DHRow:
     offset: float = 0.0
 
 
-@dataclass(frozen=True)
-class Link:
-    """Inertial of one link in its own DH frame: mass [kg], principal inertia [kg m^2], com [m]."""
-
-    mass: float
-    inertia: tuple[float, float, float]
-    com: tuple[float, float, float] = (0.0, 0.0, 0.0)
-
-
-@dataclass(frozen=True)
-class Body:
-    """A rigid body with its frame at its centre of mass: mass [kg], principal inertia [kg m^2]."""
-
-    mass: float
-    inertia: tuple[float, float, float]
-    size: tuple[float, float, float]  # half extents of the visual box [m]; no physics meaning
+def _rot_x_from(ca: float, sa: float) -> np.ndarray:
+    R = np.zeros((3, 3))
+    R[0, 0] = 1.0
+    R[1, 1], R[1, 2] = ca, -sa
+    R[2, 1], R[2, 2] = sa, ca
+    return R
 
 
-@dataclass(frozen=True)
-class Arm:
-    """One arm: name prefix, DH rows (one per joint), links, and its grasp frame on the target.
+def dh_arm(name: str, dh: tuple[DHRow, ...], links, grasp: np.ndarray) -> ArmDescription:
+    """An arm from modified-DH rows: rotation = RotX(alpha), translation = (a, 0, 0), then d and offset.
 
-    grasp: 4x4 transform tTe of the end-effector frame in the target frame.
+    links: one (mass [kg], principal inertia (3,) [kg m^2], com (3,) [m]) per joint, in its DH frame.
     """
-
-    name: str
-    dh: tuple[DHRow, ...]
-    links: tuple[Link, ...]
-    grasp: np.ndarray = field(compare=False)
-
-    @property
-    def n_joints(self) -> int:
-        return len(self.dh)
-
-
-@dataclass(frozen=True)
-class Robot:
-    """The whole system: free-floating base, arms, and the jointly held target."""
-
-    base: Body
-    arms: tuple[Arm, ...]
-    target: Body
-
-    @property
-    def n_joints(self) -> int:
-        return sum(a.n_joints for a in self.arms)
-
-    @property
-    def joint_slices(self) -> list[slice]:
-        """Where each arm's joints sit in the stacked joint vector (left arm first)."""
-        out, k = [], 0
-        for a in self.arms:
-            out.append(slice(k, k + a.n_joints))
-            k += a.n_joints
-        return out
-
-    @property
-    def total_mass(self) -> float:
-        return self.base.mass + self.target.mass + sum(l.mass for a in self.arms for l in a.links)
-
-    def joint_names(self) -> list[str]:
-        return [f"{a.name}/joint{j + 1}" for a in self.arms for j in range(a.n_joints)]
+    alphas = np.array([r.alpha for r in dh])
+    ca, sa = np.cos(alphas), np.sin(alphas)
+    joints = tuple(
+        Joint(name=f"{name}/joint{i + 1}", rotation=_rot_x_from(float(ca[i]), float(sa[i])),
+              translation=np.array([r.a, 0.0, 0.0]), d=float(r.d), offset=float(r.offset),
+              link=principal_inertial(m, I, c), body=f"{name}/link{i + 1}")
+        for i, (r, (m, I, c)) in enumerate(zip(dh, links)))
+    return ArmDescription(name=name, joints=joints, grasp=np.asarray(grasp, dtype=float))
 
 
 def _rod_com(next_row: DHRow) -> tuple[float, float, float]:
@@ -123,10 +92,12 @@ def _rod_com(next_row: DHRow) -> tuple[float, float, float]:
     return tuple(float(x) for x in 0.5 * p)
 
 
-def _table1_arm(name: str, sign: float, grasp: np.ndarray) -> Arm:
-    """One arm of Table 1. sign = +1 for the left arm, -1 for the right (alpha's sign flips)."""
+def _table1_arm(name: str, sign: float, grasp: np.ndarray, mount: float = 0.0) -> ArmDescription:
+    """One arm of Table 1. sign = +1 for the left arm, -1 for the right (alpha's sign flips);
+    mount [rad] turns the whole arm about the base's x axis (it adds to alpha_0)."""
     deg = np.pi / 180.0
     alphas = np.array([-90, -90, 90, 90, 90, -90, 90]) * deg * sign
+    alphas[0] += mount
     a = [0.8, 0, 0, 0, 0, 0, 0]
     d = [0.856, 0.168, 1.450, 0.168, 1.290, 0.168, 0.084]
     offsets = np.array([0, 0, 0, 0, -90, -90, 0]) * deg  # not mirrored: READING.md
@@ -144,13 +115,15 @@ def _table1_arm(name: str, sign: float, grasp: np.ndarray) -> Arm:
     coms = [(0.0, 0.0, 0.0)] * 7
     coms[1] = _rod_com(dh[2])  # link 2 spans d_3 = 1.450 m
     coms[3] = _rod_com(dh[4])  # link 4 spans d_5 = 1.290 m
-    links = tuple(Link(float(m), tuple(map(float, I)), c) for m, I, c in zip(masses, inertias, coms))
-    return Arm(name=name, dh=dh, links=links, grasp=np.asarray(grasp, dtype=float))
+    links = [(float(m), tuple(map(float, I)), c) for m, I, c in zip(masses, inertias, coms)]
+    return dh_arm(name, dh, links, grasp)
 
 
 # Grasp frames tTe1, tTe2 of the paper (Sec. 4).
 GRASP_LEFT = np.array([[0, 0, 1, -0.5], [0, 1, 0, 0.4], [-1, 0, 0, 0], [0, 0, 0, 1]], dtype=float)
 GRASP_RIGHT = np.array([[0, 0, 1, -0.5], [0, -1, 0, -0.4], [1, 0, 0, 0], [0, 0, 0, 1]], dtype=float)
+BASE_INERTIA = (128.0, 340.0, 340.0)
+TARGET_INERTIA = (10.0, 20.0, 20.0)
 
 
 def _box_size(mass: float, inertia: tuple[float, float, float]) -> tuple[float, float, float]:
@@ -160,17 +133,98 @@ def _box_size(mass: float, inertia: tuple[float, float, float]) -> tuple[float, 
     return tuple(float(x) for x in 0.5 * np.sqrt(sq))
 
 
-def paper_robot() -> Robot:
+def _paper_base() -> BodyDescription:
+    # The visual base is the uniform box of the same inertia (2.88 x 1.39 x 1.39 m).
+    return BodyDescription("base", principal_inertial(400.0, BASE_INERTIA), _box_size(400.0, BASE_INERTIA))
+
+
+def _paper_target(size) -> BodyDescription:
+    return BodyDescription("target", principal_inertial(100.0, TARGET_INERTIA), size)
+
+
+def paper_robot() -> RobotDescription:
     """The dual-arm space robot of Table 1: 400 kg base, two 7-DOF arms, 100 kg target."""
-    base_inertia = (128.0, 340.0, 340.0)
-    target_inertia = (10.0, 20.0, 20.0)
-    return Robot(
-        # The visual base is the uniform box of the same inertia (2.88 x 1.39 x 1.39 m).
-        base=Body(400.0, base_inertia, _box_size(400.0, base_inertia)),
+    return RobotDescription(
+        name="paper",
+        base=_paper_base(),
         arms=(
             _table1_arm("left", +1.0, GRASP_LEFT),
             _table1_arm("right", -1.0, GRASP_RIGHT),
         ),
         # The visual target spans the grasp points (x = -0.5, y = +-0.4); its physics is Table 1's.
-        target=Body(100.0, target_inertia, (0.5, 0.4, 0.3)),
+        target=_paper_target((0.5, 0.4, 0.3)),
+        source="mjspace.robot.paper_robot (Table 1)",
     )
+
+
+def _turn_x(T: np.ndarray, angle: float) -> np.ndarray:
+    """RotX(angle) T: a frame turned about the x axis of the frame it is given in."""
+    c, s = np.cos(angle), np.sin(angle)
+    R = np.eye(4)
+    R[1:3, 1:3] = [[c, -s], [s, c]]
+    return R @ T
+
+
+def ring_robot(n_arms: int, name: str | None = None) -> RobotDescription:
+    """Table 1's left arm n_arms times, mounted 360/n_arms deg apart about the base's x axis, holding
+    the 100 kg target at the left grasp frame turned by the same angles about the target's x axis
+    (three_arm is ring_robot(3); the others serve the benchmark's scaling in the number of arms)."""
+    turns = [2.0 * np.pi * k / n_arms for k in range(n_arms)]
+    return RobotDescription(
+        name=name or f"ring{n_arms}",
+        base=_paper_base(),
+        arms=tuple(_table1_arm(f"arm{k + 1}", +1.0, _turn_x(GRASP_LEFT, phi), mount=phi)
+                   for k, phi in enumerate(turns)),
+        target=_paper_target((0.5, 0.4, 0.4)),
+        source=f"mjspace.robot.ring_robot({n_arms})",
+    )
+
+
+def three_arm_robot() -> RobotDescription:
+    """Table 1's left arm three times, mounted 120 deg apart about the base's x axis, holding the
+    100 kg target at the left grasp frame turned by 0, 120 and 240 deg about the target's x axis."""
+    return dataclasses.replace(ring_robot(3, "three_arm"), source="mjspace.robot.three_arm_robot")
+
+
+def single_arm_robot() -> RobotDescription:
+    """Table 1's base and left arm alone, holding the 100 kg target at the left grasp frame."""
+    return RobotDescription(
+        name="single_arm",
+        base=_paper_base(),
+        arms=(_table1_arm("arm", +1.0, GRASP_LEFT),),
+        target=_paper_target((0.5, 0.4, 0.3)),
+        source="mjspace.robot.single_arm_robot",
+    )
+
+
+ROBOT_NAMES = ("paper", "three_arm", "single_arm")
+
+
+def packaged_robot(name: str) -> RobotDescription:
+    """A packaged robot by name (one of ROBOT_NAMES)."""
+    makers = {"paper": paper_robot, "three_arm": three_arm_robot, "single_arm": single_arm_robot}
+    if name not in makers:
+        raise ValueError(f"unknown robot {name!r} (valid: {', '.join(ROBOT_NAMES)})")
+    return makers[name]()
+
+
+def load_robot(name: str = "paper", mjcf=None):
+    """(description, MJCF path the plant loads): a packaged robot by name with its generated scene,
+    or, when `mjcf` is given, the robot of that file: a packaged robot's data when the file is (a
+    copy of) its generated MJCF, else the robot read from the file (mjcf_reader; ModelError if it
+    breaks the convention)."""
+    from pathlib import Path
+
+    from .mjcf import ROBOT_FILE, SCENE_FILE, robot_dir
+
+    if mjcf is None:
+        return packaged_robot(name), robot_dir(name) / SCENE_FILE
+    path = Path(mjcf)
+    if path.name in (ROBOT_FILE, SCENE_FILE) and (path.parent / ROBOT_FILE).is_file():
+        text = (path.parent / ROBOT_FILE).read_bytes()
+        for packaged in ROBOT_NAMES:  # the generated file itself: its data, not a re-reading of the file
+            if text == (robot_dir(packaged) / ROBOT_FILE).read_bytes():
+                return packaged_robot(packaged), path
+    from .mjcf_reader import read_robot
+
+    return read_robot(path), path

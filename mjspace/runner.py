@@ -14,7 +14,6 @@ from pathlib import Path
 import numpy as np
 
 from .loop import Simulation
-from .plant import DEFAULT_MODEL
 from .record import RunContext
 from .scenario import Scenario
 from .scenario_io import scenario_to_dict, scenario_to_toml
@@ -51,7 +50,7 @@ def _recorders(mcap: bool, rerun: bool, flush_every: int):
 
 
 def execute(scenario: Scenario, out_dir: Path | None = None, mcap: bool = True, rerun: bool = True,
-            progress: bool = False, model_path: str | Path = DEFAULT_MODEL, flush_every: int = 50,
+            progress: bool = False, model_path: str | Path | None = None, flush_every: int = 50,
             setup=None) -> RunOutcome:
     """Run a scenario into `out_dir` (default: runs/<scenario>-<controller>-<UTC time>/).
 
@@ -69,7 +68,7 @@ def execute(scenario: Scenario, out_dir: Path | None = None, mcap: bool = True, 
     (out_dir / "scenario.toml").write_text(toml)
     sdict = scenario_to_dict(scenario)
     robot_file = sim.plant.model_path
-    if robot_file.name == "scene.xml":
+    if robot_file.name == "scene.xml" and (robot_file.parent / "space_robot.xml").is_file():
         robot_file = robot_file.parent / "space_robot.xml"
     meta = {"run_name": out_dir.name, "scenario": scenario.name, "controller": scenario.controller.method,
             "model_hash": sim.plant.model_hash, **{f"version.{k}": v for k, v in package_versions().items()},

@@ -7,7 +7,7 @@ names only what differs. The paper's experiments ship as ``mjspace/scenarios/*.t
     description = "..."
 
     [trajectory]
-    kind = "circle"          # "hold" | "circle" | "sine"
+    kind = "circle"          # "hold" | "circle" | "sine" | "transport" | "waypoints"
     duration = 10.0          # [s] > 0
     frame = "inertial"       # "inertial" | "base": frame the reference is given in
     pose = "full"            # "full": position and attitude tracked; "position": attitude free
@@ -25,6 +25,17 @@ names only what differs. The paper's experiments ship as ``mjspace/scenarios/*.t
     integrator = "RK4"       # overrides the MJCF's option (MuJoCo names)
     timestep = 0.001
 
+    [robot]
+    name = "paper"           # "paper" | "three_arm" | "single_arm" (packaged robots)
+    mjcf = "my_robot.xml"    # or a user MJCF following the convention (README); overrides name
+
+    [target]                 # every key optional: absent = the robot's own target
+    mass = 500.0             # [kg] > 0
+    inertia = [10.0, 20.0, 20.0]   # [kg m^2] principal moments, or a full 3x3 [[...], [...], [...]]
+    [target.grasp.left]      # a grasp frame tTe of arm "left" in the target frame
+    pos = [-0.5, 0.4, 0.0]   # [m]
+    quat = [0.7071, 0.0, -0.7071, 0.0]   # [w, x, y, z], unit
+
 The loader and its validation live in :mod:`mjspace.scenario_io`.
 """
 
@@ -32,12 +43,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-__all__ = ["Trajectory", "ControllerSettings", "ModelSettings", "PlantOverrides", "Scenario"]
+__all__ = ["Trajectory", "ControllerSettings", "ModelSettings", "PlantOverrides", "RobotSettings", "TargetSettings",
+           "Scenario"]
 
 
 @dataclass
 class Trajectory:
-    kind: str = "hold"  # "hold" | "circle" | "sine"
+    kind: str = "hold"  # "hold" | "circle" | "sine" | "transport" | "waypoints"
     duration: float = 10.0  # [s]
     frame: str = "inertial"  # "inertial" | "base"
     pose: str = "full"  # "full" | "position"
@@ -51,6 +63,13 @@ class Trajectory:
     speed: float = 1.0 / 12.0  # [m/s]
     amplitude: float = 0.5  # [m]
     period: float = 10.0  # [s] circle: 10 (pi/5 rad/s); sine: 12 (pi/6 rad/s)
+    # transport: from `start`, move by `displacement` while turning by the rotation vector `rotation`
+    # (both in the trajectory's frame) over `duration`, quintic time scaling (at rest at both ends)
+    displacement: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [m]
+    rotation: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [rad] rotation vector
+    # waypoints: [{"t": [s], "pos": (3,) [m], "quat": (4,) [w, x, y, z]}, ...], the first at t = 0;
+    # C2 spline in position and attitude, at rest at the first and the last (trajectories.py)
+    waypoints: tuple = ()
 
 
 @dataclass
@@ -91,6 +110,21 @@ class PlantOverrides:
 
 
 @dataclass
+class RobotSettings:
+    name: str = "paper"  # "paper" | "three_arm" | "single_arm"
+    mjcf: str | None = None  # path to a user MJCF (README "Bring your own robot"); overrides name
+
+
+@dataclass
+class TargetSettings:
+    """The held target; None keeps the robot's own (the MJCF's and the robot data's)."""
+
+    mass: float | None = None  # [kg]
+    inertia: tuple | None = None  # [kg m^2] about the centre of mass: 3 principal moments or a 3x3 (rows)
+    grasp: dict | None = None  # {arm: {"pos": (3,) [m], "quat": (4,) [w, x, y, z]}}: grasp frames tTe
+
+
+@dataclass
 class Scenario:
     name: str = "custom"
     description: str = ""
@@ -98,3 +132,5 @@ class Scenario:
     controller: ControllerSettings = field(default_factory=ControllerSettings)
     model: ModelSettings = field(default_factory=ModelSettings)
     plant: PlantOverrides = field(default_factory=PlantOverrides)
+    robot: RobotSettings = field(default_factory=RobotSettings)
+    target: TargetSettings = field(default_factory=TargetSettings)

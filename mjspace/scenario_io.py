@@ -34,8 +34,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from .errors import ConfigError
-from .scenario import ControllerSettings, ModelSettings, PlantOverrides, Scenario, Trajectory
+from .scenario import (ControllerSettings, ModelSettings, PlantOverrides, RobotSettings, Scenario, TargetSettings,
+                       Trajectory)
 
 __all__ = [
     "SCENARIO_DIR",
@@ -59,7 +62,7 @@ INTEGRATORS = ("Euler", "RK4", "implicit", "implicitfast")  # MuJoCo's names, ca
 
 @dataclass(frozen=True)
 class _Spec:
-    """How one field is typed and bounded. ``kind``: float | bool | str | enum | vec3."""
+    """How one field is typed and bounded. ``kind``: float | bool | str | enum | vec3 | inertia | grasps."""
 
     kind: str
     lo: float | None = None
@@ -94,6 +97,16 @@ class _Spec:
             text = "one of " + ", ".join(repr(c) for c in self.choices)
         elif self.kind == "vec3":
             text = f"3 finite numbers [x, y, z]{unit}"
+        elif self.kind == "inertia":
+            text = (f"3 principal moments [Ixx, Iyy, Izz] or a symmetric 3x3 [[...], [...], [...]]{unit}, positive "
+                    "definite and physical (each principal moment <= the sum of the other two)")
+        elif self.kind == "waypoints":
+            text = ("an array of tables [[trajectory.waypoints]] with t [s], pos = [x, y, z] [m] and quat = "
+                    "[w, x, y, z] (unit): at least 2, the first at t = 0, times increasing, every attitude "
+                    "within 180 deg of the first")
+        elif self.kind == "grasps":
+            text = ("a table of arm names, each {pos = [x, y, z] [m], quat = [w, x, y, z] unit}: the grasp frame "
+                    "of that arm's end effector in the target frame")
         else:  # pragma: no cover - schema bug
             raise AssertionError(self.kind)
         if self.optional:
@@ -123,7 +136,7 @@ _TABLES: dict[str, tuple[type, dict[str, _Spec]]] = {
     "trajectory": (
         Trajectory,
         {
-            "kind": _enum("hold", "circle", "sine"),
+            "kind": _enum("hold", "circle", "sine", "transport", "waypoints"),
             "duration": _f(0, 3600, lo_open=True, unit="s"),
             "frame": _enum("inertial", "base"),
             "pose": _enum("full", "position"),
@@ -134,6 +147,9 @@ _TABLES: dict[str, tuple[type, dict[str, _Spec]]] = {
             "speed": _f(unit="m/s"),
             "amplitude": _f(0, unit="m"),
             "period": _f(0, lo_open=True, unit="s"),
+            "displacement": _Spec("vec3", unit="m"),
+            "rotation": _Spec("vec3", unit="rad"),
+            "waypoints": _Spec("waypoints"),
         },
     ),
     "controller": (
@@ -161,6 +177,21 @@ _TABLES: dict[str, tuple[type, dict[str, _Spec]]] = {
         {
             "include_target": _BOOL,
             "grasp_branch": _Spec("int", lo=0, hi=20),
+        },
+    ),
+    "robot": (
+        RobotSettings,
+        {
+            "name": _enum("paper", "three_arm", "single_arm"),
+            "mjcf": _Spec("str", nonempty=True, optional=True),
+        },
+    ),
+    "target": (
+        TargetSettings,
+        {
+            "mass": _f(0, 1e6, lo_open=True, unit="kg", optional=True),
+            "inertia": _Spec("inertia", unit="kg m^2", optional=True),
+            "grasp": _Spec("grasps", optional=True),
         },
     ),
     "plant": (
@@ -271,6 +302,12 @@ def _check_value(v: Any, field: str, spec: _Spec, source: str) -> Any:
                 field, f"unknown value {_repr.repr(v)}{_suggest(v, spec.choices)}{_where(source)}", spec.valid(name)
             )
         return str(v)
+    if spec.kind == "inertia":
+        return _inertia(v, field, spec, source)
+    if spec.kind == "grasps":
+        return _grasps(v, field, spec, source)
+    if spec.kind == "waypoints":
+        return _waypoints(v, field, spec, source)
     if spec.kind == "vec3":
         items: Any = v
         if not isinstance(items, (list, tuple)) and callable(getattr(items, "tolist", None)):
@@ -297,6 +334,77 @@ def _check_value(v: Any, field: str, spec: _Spec, source: str) -> Any:
             out.append(_float(item, field, spec, source))
         return (out[0], out[1], out[2])
     raise AssertionError(spec.kind)  # pragma: no cover - schema bug
+
+
+def _numbers(v: Any, n: int, field: str, spec: _Spec, source: str, what: str) -> list[float]:
+    if not isinstance(v, (list, tuple)) or len(v) != n:
+        raise ConfigError(field, f"expected {what}, got {_given(v)}{_where(source)}", spec.valid(field.rsplit(".", 1)[-1]))
+    return [_float(x, field, spec, source, "a number") for x in v]
+
+
+def _inertia(v: Any, field: str, spec: _Spec, source: str):
+    """3 principal moments or a symmetric 3x3, positive definite and physical; returned as tuples."""
+    name = field.rsplit(".", 1)[-1]
+    if isinstance(v, (list, tuple)) and len(v) == 3 and all(isinstance(r, (list, tuple)) for r in v):
+        rows = [_numbers(r, 3, field, spec, source, "3 numbers per row") for r in v]
+        out: tuple = tuple(tuple(r) for r in rows)
+        I = rows
+        if any(abs(I[i][j] - I[j][i]) > 1e-12 * max(1.0, abs(I[i][j])) for i in range(3) for j in range(3)):
+            raise ConfigError(field, f"the 3x3 inertia is not symmetric{_where(source)}", spec.valid(name))
+    else:
+        d = _numbers(v, 3, field, spec, source, "3 numbers or a 3x3 array")
+        out = tuple(d)
+        I = [[d[0], 0.0, 0.0], [0.0, d[1], 0.0], [0.0, 0.0, d[2]]]
+    ev = np.linalg.eigvalsh(np.array(I))
+    if ev[0] <= 0 or ev[2] > ev[0] + ev[1] + 1e-12 * ev[2]:
+        raise ConfigError(field, f"principal moments {np.round(ev, 9).tolist()} are not those of a rigid body"
+                          f"{_where(source)}", spec.valid(name))
+    return out
+
+
+def _unit_quat(v: Any, field: str, spec: _Spec, source: str) -> tuple:
+    q = _numbers(v, 4, field, spec, source, "4 numbers [w, x, y, z]")
+    if abs(math.sqrt(sum(c * c for c in q)) - 1.0) > 1e-6:
+        raise ConfigError(field, f"{q} is not a unit quaternion{_where(source)}", spec.valid(field.rsplit(".", 1)[-1]))
+    return tuple(q)
+
+
+def _waypoints(v: Any, field: str, spec: _Spec, source: str) -> tuple:
+    """((t, pos, quat) as dicts, ...): checked one by one here, as a path in _cross_check."""
+    if not isinstance(v, (list, tuple)):
+        raise ConfigError(field, f"expected an array of tables, got {_given(v)}{_where(source)}", spec.valid("waypoints"))
+    out = []
+    for i, w in enumerate(v):
+        f = f"{field}[{i}]"
+        if not isinstance(w, Mapping):
+            raise ConfigError(f, f"expected a table {{t, pos, quat}}, got {_given(w)}{_where(source)}",
+                              spec.valid("waypoints"))
+        _check_keys(w, ("t", "pos", "quat"), f"{f}.", source)
+        missing = [k for k in ("t", "pos", "quat") if k not in w]
+        if missing:
+            raise ConfigError(f, f"missing {', '.join(missing)}{_where(source)}", spec.valid("waypoints"))
+        t = _float(w["t"], f"{f}.t", _f(0, unit="s"), source)
+        pos = _numbers(w["pos"], 3, f"{f}.pos", spec, source, "3 numbers [x, y, z]")
+        out.append({"t": t, "pos": tuple(pos), "quat": _unit_quat(w["quat"], f"{f}.quat", spec, source)})
+    return tuple(out)
+
+
+def _grasps(v: Any, field: str, spec: _Spec, source: str) -> dict:
+    """{arm: {"pos": (3,), "quat": (4,) unit}} (arm names are checked against the robot when it is built)."""
+    name = field.rsplit(".", 1)[-1]
+    if not isinstance(v, Mapping) or not v:
+        raise ConfigError(field, f"expected a table of arms, got {_given(v)}{_where(source)}", spec.valid(name))
+    out = {}
+    for arm, g in v.items():
+        f = f"{field}.{arm}"
+        if not isinstance(g, Mapping):
+            raise ConfigError(f, f"expected a table {{pos, quat}}, got {_given(g)}{_where(source)}", spec.valid(name))
+        _check_keys(g, ("pos", "quat"), f"{f}.", source)
+        if "pos" not in g or "quat" not in g:
+            raise ConfigError(f, f"needs both pos and quat{_where(source)}", spec.valid(name))
+        pos = _numbers(g["pos"], 3, f"{f}.pos", spec, source, "3 numbers [x, y, z]")
+        out[str(arm)] = {"pos": tuple(pos), "quat": _unit_quat(g["quat"], f"{f}.quat", spec, source)}
+    return out
 
 
 def _check_keys(d: Mapping, valid: tuple[str, ...], prefix: str, source: str) -> None:
@@ -346,6 +454,23 @@ def scenario_from_dict(d: dict, source: str = "<dict>") -> Scenario:
 
 
 def _cross_check(s: Scenario, source: str) -> None:
+    tr = s.trajectory
+    if tr.kind == "waypoints":
+        spec = _TABLES["trajectory"][1]["waypoints"]
+        wp = tr.waypoints
+        times = [w["t"] for w in wp]
+        if len(wp) < 2 or times[0] != 0.0 or any(b <= a for a, b in zip(times, times[1:])):
+            raise ConfigError("trajectory.waypoints", f"times {times}: need at least 2 waypoints, the first at t = 0, "
+                              f"times increasing{_where(source)}", spec.valid("waypoints"))
+        if times[-1] > tr.duration:
+            raise ConfigError("trajectory.waypoints", f"the last waypoint (t = {times[-1]} s) is after the end of "
+                              f"the trajectory (duration = {tr.duration} s){_where(source)}", spec.valid("waypoints"))
+        q0 = wp[0]["quat"]
+        for i, w in enumerate(wp):
+            dot = abs(sum(a * b for a, b in zip(q0, w["quat"])))
+            if 2.0 * math.acos(min(1.0, dot)) > math.pi - 1e-6:
+                raise ConfigError(f"trajectory.waypoints[{i}].quat", f"{w['quat']} is 180 deg or more from the first "
+                                  f"waypoint's attitude{_where(source)}", spec.valid("waypoints"))
     ts = s.plant.timestep
     if ts is not None:
         cp = s.controller.control_period
@@ -440,9 +565,18 @@ def scenario_to_dict(s: Scenario) -> dict:
             v = getattr(obj, k)
             if v is None:
                 continue
-            t[k] = list(v) if spec.kind == "vec3" else v
+            t[k] = _plain(v) if spec.kind in ("vec3", "inertia", "grasps", "waypoints") else v
         out[tname] = t
     return out
+
+
+def _plain(v: Any) -> Any:
+    """Tuples -> lists, recursively (the TOML-shaped form)."""
+    if isinstance(v, Mapping):
+        return {k: _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    return v
 
 
 _ESCAPES = {'"': '\\"', "\\": "\\\\", "\b": "\\b", "\t": "\\t", "\n": "\\n", "\f": "\\f", "\r": "\\r"}
@@ -473,8 +607,14 @@ def _toml_value(v: Any) -> str:
             raise ValueError(f"cannot write non-finite float {v!r}")
         return repr(v)  # shortest repr: round-trips exactly, always valid TOML
     if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(float(x)) for x in v) + "]"
+        return "[" + ", ".join(_toml_value(x if isinstance(x, (list, tuple, Mapping)) else float(x)) for x in v) + "]"
+    if isinstance(v, Mapping):  # an inline table
+        return "{ " + ", ".join(f"{_toml_key(k)} = {_toml_value(x)}" for k, x in v.items()) + " }"
     raise TypeError(f"cannot write {type(v).__name__} to TOML")  # pragma: no cover - schema bug
+
+
+def _toml_key(k: str) -> str:
+    return k if k and all(c.isalnum() or c in "_-" for c in k) else _toml_str(k)
 
 
 def scenario_to_toml(s: Scenario) -> str:

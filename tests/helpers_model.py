@@ -27,13 +27,62 @@ if str(ROOT) not in sys.path:  # in case mjspace is not installed: import it fro
 from mjspace.kinematics import ChainModel  # noqa: E402
 from mjspace.lie import quat_to_mat, so3_exp, so3_log  # noqa: E402
 from mjspace.momentum import MomentumModel  # noqa: E402
-from mjspace.robot import paper_robot  # noqa: E402
+from mjspace.description import RobotDescription  # noqa: E402
+from mjspace.robot import packaged_robot, paper_robot  # noqa: E402
 
 ROBOT_XML = ROOT / "mjcf" / "space_robot.xml"
 SCENE_XML = ROOT / "mjcf" / "scene.xml"
 
 ARMS = ("left", "right")
 N_STATES = 24  # random states per check (the brief asks for 20+)
+CASES = ("paper", "three_arm", "single_arm", "user")  # robots the model-vs-MuJoCo checks run on
+
+
+@dataclass
+class Case:
+    """One robot the model is checked on: its description and the MJCF MuJoCo loads."""
+
+    name: str
+    robot: RobotDescription
+    xml: Path
+
+    def __post_init__(self):
+        self.chain = ChainModel(self.robot)
+        self.momentum = MomentumModel(self.chain, include_target=True)
+
+    def fk1(self, s: "State"):
+        return self.chain.fk1(s.base_p, s.base_R, s.theta)
+
+    def random_states(self, seed: int, n: int = N_STATES) -> list["State"]:
+        rng = np.random.default_rng(seed)
+        return [random_state(rng, self.robot.n_joints) for _ in range(n)]
+
+    def link_poses(self, kin) -> tuple[np.ndarray, np.ndarray]:
+        """Model poses (n, 3), (n, 3, 3) of the MuJoCo link bodies: joint frame x body_pose."""
+        joints = [j for a in self.robot.arms for j in a.joints]
+        p, R = kin.joint_p[0].copy(), kin.joint_R[0].copy()
+        for i, j in enumerate(joints):
+            if j.body_pose is not None:
+                p[i] = p[i] + R[i] @ j.body_pose[:3, 3]
+                R[i] = R[i] @ j.body_pose[:3, :3]
+        return p, R
+
+
+_USER_XML: dict = {}
+
+
+def make_case(name: str, tmp_dir: Path | None = None) -> Case:
+    """A Case by name: a packaged robot with its generated MJCF, or 'user' (tests/user_robot.py)."""
+    if name == "user":
+        from mjspace.mjcf_reader import read_robot
+        from user_robot import write_user_robot
+
+        if "path" not in _USER_XML:
+            _USER_XML["path"] = write_user_robot(tmp_dir)
+        return Case(name, read_robot(_USER_XML["path"]), _USER_XML["path"])
+    from mjspace.mjcf import robot_dir
+
+    return Case(name, packaged_robot(name), robot_dir(name) / "space_robot.xml")
 
 
 @lru_cache(maxsize=None)
@@ -63,16 +112,16 @@ class Layout:
     base_dof: int
     target_qpos: int
     target_dof: int
-    joint_qpos: np.ndarray  # (14,) left joints 1..7 then right joints 1..7
-    joint_dof: np.ndarray  # (14,)
-    ee_site: tuple[int, ...]  # left/ee, right/ee
-    grasp_site: tuple[int, ...]  # target/grasp_left, target/grasp_right
-    link_body: np.ndarray  # (14,) left/link1..7, right/link1..7
+    joint_qpos: np.ndarray  # (n,) the arms' joints in the description's order
+    joint_dof: np.ndarray  # (n,)
+    ee_site: tuple[int, ...]  # <arm>/ee per arm
+    grasp_site: tuple[int, ...]  # target/grasp_<arm> per arm
+    link_body: np.ndarray  # (n,) the link body of every joint
     base_body: int
     target_body: int
 
 
-def layout(m: mujoco.MjModel) -> Layout:
+def layout(m: mujoco.MjModel, rob: RobotDescription | None = None) -> Layout:
     def jid(name):
         i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
         assert i >= 0, f"joint {name!r} missing from the model"
@@ -88,8 +137,11 @@ def layout(m: mujoco.MjModel) -> Layout:
         assert i >= 0, f"body {name!r} missing from the model"
         return i
 
-    jn = [f"{a}/joint{j}" for a in ARMS for j in range(1, 8)]
-    assert jn == robot().joint_names()
+    rob = rob or robot()
+    if rob.name == "paper":
+        assert rob.joint_names() == [f"{a}/joint{j}" for a in ARMS for j in range(1, 8)]
+    jn = rob.joint_names()
+    arms = [a.name for a in rob.arms]
     jb, jt = jid("base"), jid("target")
     return Layout(
         base_qpos=int(m.jnt_qposadr[jb]),
@@ -98,9 +150,9 @@ def layout(m: mujoco.MjModel) -> Layout:
         target_dof=int(m.jnt_dofadr[jt]),
         joint_qpos=np.array([m.jnt_qposadr[jid(n)] for n in jn]),
         joint_dof=np.array([m.jnt_dofadr[jid(n)] for n in jn]),
-        ee_site=tuple(sid(f"{a}/ee") for a in ARMS),
-        grasp_site=tuple(sid(f"target/grasp_{a}") for a in ARMS),
-        link_body=np.array([bid(f"{a}/link{j}") for a in ARMS for j in range(1, 8)]),
+        ee_site=tuple(sid(f"{a}/ee") for a in arms),
+        grasp_site=tuple(sid(f"target/grasp_{a}") for a in arms),
+        link_body=np.array([bid(j.body) for a in rob.arms for j in a.joints]),
         base_body=bid("base"),
         target_body=bid("target"),
     )
@@ -122,22 +174,22 @@ def random_rotation(rng: np.random.Generator) -> np.ndarray:
 class State:
     base_p: np.ndarray  # (3,) [m]
     base_q: np.ndarray  # (4,) wxyz
-    theta: np.ndarray  # (14,) [rad]
+    theta: np.ndarray  # (n,) [rad]
     xdot_b: np.ndarray  # (6,) [v_b; w_b], w_b inertial [m/s, rad/s]
-    thetadot: np.ndarray  # (14,) [rad/s]
+    thetadot: np.ndarray  # (n,) [rad/s]
 
     @property
     def base_R(self) -> np.ndarray:
         return quat_to_mat(self.base_q)
 
 
-def random_state(rng: np.random.Generator) -> State:
+def random_state(rng: np.random.Generator, n: int = 14) -> State:
     return State(
         base_p=rng.uniform(-3.0, 3.0, size=3),
         base_q=random_unit_quat(rng),
-        theta=rng.uniform(-np.pi, np.pi, size=14),
+        theta=rng.uniform(-np.pi, np.pi, size=n),
         xdot_b=rng.normal(scale=0.5, size=6),
-        thetadot=rng.normal(scale=0.5, size=14),
+        thetadot=rng.normal(scale=0.5, size=n),
     )
 
 
@@ -169,7 +221,7 @@ def mat2quat(R: np.ndarray) -> np.ndarray:
 
 def set_state(m: mujoco.MjModel, d: mujoco.MjData, s: State, lay: Layout | None = None,
               target_rigid: bool = True, xdot_b: np.ndarray | None = None) -> None:
-    """Write base, joints, and (if target_rigid) a target moving rigidly with the LEFT end effector.
+    """Write base, joints, and (if target_rigid) a target moving rigidly with the FIRST end effector.
 
     Everything about the target is computed by MuJoCo: the left EE pose (site_xpos/xmat),
     its twist (mj_jacSite times qvel), and the grasp site's pose in the target body. Ends

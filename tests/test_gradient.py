@@ -18,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from helpers_model import CASES, make_case
 from mjspace.controllers import TaskModel
 from mjspace.grasp import desired_ee_poses, ee_pose_error, grasp_matrix, grasp_points
 from mjspace.kinematics import ChainModel
@@ -33,9 +34,10 @@ BEST_RTOL = 5e-8  # at step 1e-5, the bottom of the FD error; measured max 2.1e-
 MODEL_RTOL = 1e-12  # online path vs batched reference model; measured <= 5e-13 (M), 1e-15 (J)
 
 
-@pytest.fixture(scope="module")
-def setup():
-    ch = ChainModel(paper_robot())
+@pytest.fixture(scope="module", params=CASES)
+def setup(request, tmp_path_factory):
+    """The online path on every robot of helpers_model.CASES (paper, three_arm, single_arm, a user MJCF)."""
+    ch = make_case(request.param, tmp_path_factory.mktemp("user_robot")).chain
     mom = MomentumModel(ch, include_target=True)
     rate = np.random.default_rng(3).uniform(0.3, 1.0, ch.n)  # per joint, so W is not a multiple of I
     return ch, mom, ManipulabilityModel(ch, mom, rate), ChainEvaluator(ch, mom, rate)

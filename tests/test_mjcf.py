@@ -9,15 +9,17 @@ import numpy as np
 import pytest
 
 from mjspace.errors import ModelError
-from mjspace.mjcf import MJCF_DIR, ROBOT_FILE, SCENE_FILE, PlantSettings, robot_xml, scene_xml, write_mjcf
+from mjspace.mjcf import MJCF_DIR, ROBOT_FILE, SCENE_FILE, PlantSettings, robot_dir, robot_xml, scene_xml, write_mjcf
 from mjspace.plant import Plant
-from mjspace.robot import LINK1_INERTIA_TABLE1, paper_robot
+from mjspace.robot import LINK1_INERTIA_TABLE1, ROBOT_NAMES, paper_robot
 
 
-def test_regenerating_changes_nothing(tmp_path):
-    write_mjcf(tmp_path)
+@pytest.mark.parametrize("robot_name", ROBOT_NAMES)
+def test_regenerating_changes_nothing(tmp_path, robot_name):
+    write_mjcf(tmp_path, robot_name=robot_name)
     for name in (ROBOT_FILE, SCENE_FILE):
-        assert (tmp_path / name).read_text() == (MJCF_DIR / name).read_text(), f"{name}: run `mjspace model --write`"
+        assert (tmp_path / name).read_text() == (robot_dir(robot_name) / name).read_text(), \
+            f"{robot_name} {name}: run `mjspace model --write`"
 
 
 def _bodies():

@@ -9,8 +9,11 @@ qvel is [v (world), w (BODY)]; the model's base twist is [v_b; w_b] with w_b ine
 w_world = R_b w_body and a MuJoCo Jacobian column block for the base rotation equals the
 model's block times R_b.
 
-Every tolerance carries the error measured on this machine (mujoco 4.0.1, numpy 2.x,
-24 states) and sits about 100x above it.
+Every check runs on four robots (helpers_model.CASES): the paper's, the packaged three-arm
+and single-arm robots, and a user's MJCF written by tests/user_robot.py (two different
+6-DOF arms with non-DH offsets, read by mjspace.mjcf_reader). Every tolerance carries the
+error measured on this machine (mujoco 4.0.1, numpy 2.x, 24 states, paper robot) and sits
+about 100x above it; the other robots' measured figures are in the issue note (13).
 """
 
 from __future__ import annotations
@@ -20,22 +23,19 @@ import numpy as np
 import pytest
 
 from helpers_model import (
-    ARMS,
-    SCENE_XML,
+    CASES,
     State,
     chain,
-    fk1,
     frame_velocity_fd,
     layout,
     load_model,
-    momentum_model,
+    make_case,
     mujoco_momentum,
-    random_states,
-    robot,
     set_state,
     site_local_pose,
     twist_step,
 )
+from user_robot import TARGET_POS
 from mjspace.errors import QuaternionError, UnreachableError
 from mjspace.ik import grasp_configuration
 from mjspace.lie import check_unit_quat, so3_log
@@ -50,25 +50,31 @@ FD_RTOL = 1e-8  # relative to max |EE twist|; measured 1.5e-10 at h = 1e-5 (8.2e
 ZERO_MOMENTUM_RTOL = 1e-12  # |[P;L]| / |[P;L] of the joint motion alone|; measured max 7.9e-15 (MuJoCo), 4.0e-16 (model)
 
 
+@pytest.fixture(scope="module", params=CASES)
+def case(request, tmp_path_factory):
+    return make_case(request.param, tmp_path_factory.mktemp("user_robot"))
+
+
 @pytest.fixture(scope="module")
-def mj():
-    m = load_model()
-    return m, mujoco.MjData(m), layout(m)
+def mj(case):
+    m = load_model(case.xml)
+    return m, mujoco.MjData(m), layout(m, case.robot)
 
 
 # ---------------------------------------------------------------------------- poses
-def test_end_effector_and_link_poses_match_mujoco(mj):
+def test_end_effector_and_link_poses_match_mujoco(mj, case):
     m, d, lay = mj
     err = dict(ee_p=0.0, ee_R=0.0, link_p=0.0, link_R=0.0, base=0.0)
-    for s in random_states(seed=101):
+    for s in case.random_states(seed=101):
         set_state(m, d, s, lay)
-        kin = fk1(s)
-        for k in range(len(ARMS)):
+        kin = case.fk1(s)
+        for k in range(case.robot.n_arms):
             err["ee_p"] = max(err["ee_p"], np.abs(kin.ee_p[0, k] - d.site_xpos[lay.ee_site[k]]).max())
             err["ee_R"] = max(err["ee_R"], np.abs(kin.ee_R[0, k] - d.site_xmat[lay.ee_site[k]].reshape(3, 3)).max())
-        # every link body frame is its modified-DH frame (mjcf.py): joint_p/joint_R index k*7 + i
-        err["link_p"] = max(err["link_p"], np.abs(kin.joint_p[0] - d.xpos[lay.link_body]).max())
-        err["link_R"] = max(err["link_R"], np.abs(kin.joint_R[0] - d.xmat[lay.link_body].reshape(-1, 3, 3)).max())
+        # the link body frames: the joint frames (generated MJCF) or the joint frames x body_pose (read MJCF)
+        link_p, link_R = case.link_poses(kin)
+        err["link_p"] = max(err["link_p"], np.abs(link_p - d.xpos[lay.link_body]).max())
+        err["link_R"] = max(err["link_R"], np.abs(link_R - d.xmat[lay.link_body].reshape(-1, 3, 3)).max())
         err["base"] = max(
             err["base"],
             np.abs(d.xpos[lay.base_body] - s.base_p).max(),
@@ -77,17 +83,17 @@ def test_end_effector_and_link_poses_match_mujoco(mj):
     assert max(err.values()) <= POSE_TOL, err
 
 
-def test_grasp_frames_and_implied_target_match_mujoco(mj):
+def test_grasp_frames_and_implied_target_match_mujoco(mj, case):
     """The MJCF grasp sites are robot.py's tTe, and the model's target pose is MuJoCo's."""
     m, d, lay = mj
-    for k, arm in enumerate(robot().arms):
+    for k, arm in enumerate(case.robot.arms):
         T = site_local_pose(m, lay.grasp_site[k])
         # measured 1.4e-15: the MJCF prints the site quaternion with 15 significant digits
         assert np.abs(T - arm.grasp).max() <= 1e-13, (arm.name, T, arm.grasp)
     err = 0.0
-    for s in random_states(seed=102):
+    for s in case.random_states(seed=102):
         set_state(m, d, s, lay)  # target placed by MuJoCo from its own left EE and grasp site
-        kin = fk1(s)
+        kin = case.fk1(s)
         err = max(
             err,
             np.abs(kin.target_p[0] - d.xpos[lay.target_body]).max(),
@@ -97,7 +103,7 @@ def test_grasp_frames_and_implied_target_match_mujoco(mj):
 
 
 # ---------------------------------------------------------------------------- Jacobians
-def test_jacobians_match_mj_jacSite(mj):
+def test_jacobians_match_mj_jacSite(mj, case):
     """J_b, J_m against mj_jacSite, columns converted for MuJoCo's body-frame base rotation.
 
     MuJoCo: xdot_e = J_mj qvel with qvel_base = [v_b, w_body]. The model: xdot_e = J_b [v_b;
@@ -109,11 +115,11 @@ def test_jacobians_match_mj_jacSite(mj):
     jacr = np.zeros((3, m.nv))
     bd = lay.base_dof
     err = np.zeros(3)
-    for s in random_states(seed=103):
+    for s in case.random_states(seed=103):
         set_state(m, d, s, lay)
-        Jb, Jm = chain().jacobians(fk1(s))
+        Jb, Jm = case.chain.jacobians(case.fk1(s))
         Jb, Jm = Jb[0], Jm[0]
-        for k in range(len(ARMS)):
+        for k in range(case.robot.n_arms):
             mujoco.mj_jacSite(m, d, jacp, jacr, lay.ee_site[k])
             Jmj = np.vstack([jacp, jacr])
             rows = slice(6 * k, 6 * k + 6)
@@ -126,7 +132,7 @@ def test_jacobians_match_mj_jacSite(mj):
 
 
 # ---------------------------------------------------------------------------- momentum
-def test_total_momentum_matches_mujoco(mj):
+def test_total_momentum_matches_mujoco(mj, case):
     """[P; L] of base + 14 links + rigidly carried target, about the system centre of mass.
 
     MuJoCo's manual (XMLreference.rst, sensors subtreelinvel / subtreeangmom): subtree_linvel
@@ -134,14 +140,14 @@ def test_total_momentum_matches_mujoco(mj):
     about the subtree's centre of mass, both global; body 0 roots the whole system.
     """
     m, d, lay = mj
-    mom = momentum_model()
-    assert m.body_subtreemass[0] == pytest.approx(robot().total_mass, rel=1e-15)
-    assert mom.total_mass == pytest.approx(robot().total_mass, rel=1e-15)
+    mom = case.momentum
+    assert m.body_subtreemass[0] == pytest.approx(case.robot.total_mass, rel=1e-15)
+    assert mom.total_mass == pytest.approx(case.robot.total_mass, rel=1e-15)
     errP = errL = errc = 0.0
-    for s in random_states(seed=104):
+    for s in case.random_states(seed=104):
         set_state(m, d, s, lay)
         P, L, com = mujoco_momentum(m, d)
-        kin = fk1(s)
+        kin = case.fk1(s)
         c = mom.matrices(kin).com
         errc = max(errc, np.abs(c[0] - com).max())
         h = mom.momentum(kin, s.xdot_b[None], s.thetadot[None], point=c)[0]
@@ -152,33 +158,33 @@ def test_total_momentum_matches_mujoco(mj):
     assert errL <= MOMENTUM_RTOL, errL
 
 
-def test_momentum_without_target_differs_from_plant(mj):
+def test_momentum_without_target_differs_from_plant(mj, case):
     """include_target=False really leaves the 100 kg target out: the plant disagrees by O(1)."""
     from mjspace.momentum import MomentumModel
 
     m, d, lay = mj
-    mom_no = MomentumModel(chain(), include_target=False)
+    mom_no = MomentumModel(case.chain, include_target=False)
     worst = np.inf
-    for s in random_states(seed=105, n=8):
+    for s in case.random_states(seed=105, n=8):
         set_state(m, d, s, lay)
         P, _, _ = mujoco_momentum(m, d)
-        h = mom_no.momentum(fk1(s), s.xdot_b[None], s.thetadot[None])[0]
+        h = mom_no.momentum(case.fk1(s), s.xdot_b[None], s.thetadot[None])[0]
         worst = min(worst, np.linalg.norm(h[:3] - P) / np.linalg.norm(P))
     assert worst > 1e-2, worst  # measured min 0.105: the target is 18% of the mass
 
 
 # ---------------------------------------------------------------------------- generalized Jacobian
-def test_generalized_jacobian_against_momentum_conserving_motion():
+def test_generalized_jacobian_against_momentum_conserving_motion(case):
     """With zero momentum, J thetadot is the EE twist of the motion (base twist from Eq. 4).
 
     The motion: base along its predicted twist (r_b + h v_b, exp(h [w_b]x) R_b), joints along
     thetadot; the EE twist by central differences of FK. Step study (max relative error):
     h = 1e-3: 8.2e-7, 1e-4: 8.2e-9, 1e-5: 1.2e-10, 1e-6: 9.3e-10 (roundoff) -> h = 1e-5.
     """
-    ch, mom = chain(), momentum_model()
+    ch, mom = case.chain, case.momentum
     err = mom_err = 0.0
-    for s in random_states(seed=106):
-        kin = fk1(s)
+    for s in case.random_states(seed=106):
+        kin = case.fk1(s)
         Jb, Jm = ch.jacobians(kin)
         mm = mom.matrices(kin)
         xb = base_twist_from_joint_rates(mm, s.thetadot[None])[0]
@@ -190,7 +196,7 @@ def test_generalized_jacobian_against_momentum_conserving_motion():
             return k.ee_p[0], k.ee_R[0]
 
         v, w = frame_velocity_fd(pose, FD_STEP)
-        fd = np.concatenate([np.r_[v[i], w[i]] for i in range(len(ARMS))])
+        fd = np.concatenate([np.r_[v[i], w[i]] for i in range(case.robot.n_arms)])
         err = max(err, np.abs(fd - twist).max() / np.abs(twist).max())
         # and the predicted base twist really zeroes the model's momentum (about any point)
         h = mom.momentum(kin, xb[None], s.thetadot[None])[0]
@@ -200,14 +206,14 @@ def test_generalized_jacobian_against_momentum_conserving_motion():
     assert mom_err <= ZERO_MOMENTUM_RTOL, mom_err  # measured 4.0e-16
 
 
-def test_predicted_base_twist_zeroes_mujoco_momentum(mj):
+def test_predicted_base_twist_zeroes_mujoco_momentum(mj, case):
     """MuJoCo, given the joint rates and the model's base twist (w converted to the body frame),
     and the target rigid with the left EE, sees zero total momentum."""
     m, d, lay = mj
-    mom = momentum_model()
+    mom = case.momentum
     err = 0.0
-    for s in random_states(seed=107):
-        mm = mom.matrices(fk1(s))
+    for s in case.random_states(seed=107):
+        mm = mom.matrices(case.fk1(s))
         xb = base_twist_from_joint_rates(mm, s.thetadot[None])[0]
         set_state(m, d, s, lay, xdot_b=xb)
         P, L, _ = mujoco_momentum(m, d)
@@ -228,22 +234,24 @@ def _weld_violation(m, d, lay) -> float:
     return worst
 
 
-def test_scene_compiles():
-    m = load_model(SCENE_XML)
-    assert m.nq == 28 and m.nv == 26 and m.nu == 14 and m.neq == 2
+def test_scene_compiles(case):
+    m = load_model(case.xml.parent / "scene.xml" if case.name != "user" else case.xml)
+    n, N = case.robot.n_joints, case.robot.n_arms
+    assert m.nq == 14 + n and m.nv == 12 + n and m.nu == n and m.neq == N
 
 
-def test_keyframe_grasp_residual(mj):
+def test_keyframe_grasp_residual(mj, case):
     m, d, lay = mj
     mujoco.mj_resetDataKeyframe(m, d, mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, "grasp"))
     mujoco.mj_forward(m, d)
     assert np.allclose(d.qpos[lay.base_qpos : lay.base_qpos + 7], [0, 0, 0, 1, 0, 0, 0])
-    assert np.allclose(d.qpos[lay.target_qpos : lay.target_qpos + 7], [2.5, 0, 0, 1, 0, 0, 0])
+    target = TARGET_POS if case.name == "user" else (2.5, 0, 0)
+    assert np.allclose(d.qpos[lay.target_qpos : lay.target_qpos + 7], [*target, 1, 0, 0, 0])
     res = _weld_violation(m, d, lay)
     assert res <= 1e-12, res  # measured 9.4e-15 (keyframe printed with 15 significant digits)
 
 
-def test_steps_without_warnings_and_weld_holds(mj):
+def test_steps_without_warnings_and_weld_holds(mj, case):
     """500 steps from the keyframe with small random (inconsistent) joint-rate commands.
 
     The commands fight the closed chain, so the weld stretches in proportion to them.
@@ -281,7 +289,7 @@ def test_steps_without_warnings_and_weld_holds(mj):
     assert worst_momentum <= 1e-6 * scale, (worst_momentum, scale)
 
 
-def test_mass_matrix_matches_mj_fullM(mj):
+def test_mass_matrix_matches_mj_fullM(mj, case):
     """MomentumModel.mass_matrix in [v_b; w_world; theta] equals S^T M_mj S.
 
     S maps the model's coordinates to MuJoCo's qvel: base angular part R_b^T, and (with the
@@ -294,26 +302,27 @@ def test_mass_matrix_matches_mj_fullM(mj):
     if not hasattr(MomentumModel, "mass_matrix"):
         pytest.skip("MomentumModel.mass_matrix not present")
     m, d, lay = mj
-    mom_t, mom_n = momentum_model(), MomentumModel(chain(), include_target=False)
+    mom_t, mom_n = case.momentum, MomentumModel(case.chain, include_target=False)
     M = np.zeros((m.nv, m.nv))
     jacp = np.zeros((3, m.nv))
     jacr = np.zeros((3, m.nv))
     bd, td = lay.base_dof, lay.target_dof
     err_t = err_n = 0.0
-    for s in random_states(seed=109):
+    for s in case.random_states(seed=109):
         set_state(m, d, s, lay)
         mujoco.mj_fullM(m, d, M)
-        S = np.zeros((m.nv, 20))
+        n = case.robot.n_joints
+        S = np.zeros((m.nv, 6 + n))
         S[bd : bd + 3, :3] = np.eye(3)
         S[bd + 3 : bd + 6, 3:6] = s.base_R.T
-        S[lay.joint_dof, 6:] = np.eye(14)
+        S[lay.joint_dof, 6:] = np.eye(n)
         mujoco.mj_jacSite(m, d, jacp, jacr, lay.ee_site[0])
         Jp, Jr = jacp @ S, jacr @ S  # S has zero target rows, so this drops the target columns
         p_t, p_e = d.xpos[lay.target_body], d.site_xpos[lay.ee_site[0]]
         St = S.copy()
         St[td : td + 3] = Jp - skew(p_t - p_e) @ Jr
         St[td + 3 : td + 6] = d.xmat[lay.target_body].reshape(3, 3).T @ Jr
-        kin = fk1(s)
+        kin = case.fk1(s)
         Mt, Mn = mom_t.mass_matrix(kin)[0], mom_n.mass_matrix(kin)[0]
         err_t = max(err_t, np.abs(St.T @ M @ St - Mt).max() / np.abs(Mt).max())
         err_n = max(err_n, np.abs(S.T @ M @ S - Mn).max() / np.abs(Mn).max())

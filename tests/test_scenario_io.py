@@ -392,6 +392,16 @@ def _value(spec: scenario_io._Spec) -> st.SearchStrategy:
     if spec.kind == "vec3":
         x = st.floats(allow_nan=False, allow_infinity=False) | st.integers(-(10**6), 10**6)
         return st.lists(x, min_size=3, max_size=3) | st.tuples(x, x, x)
+    if spec.kind == "inertia":  # physical principal moments: c between |a - b| and a + b
+        pos = st.floats(0.1, 100.0)
+        principal = st.tuples(pos, pos, st.floats(0.05, 0.95)).map(
+            lambda t: [t[0], t[1], abs(t[0] - t[1]) + t[2] * (t[0] + t[1] - abs(t[0] - t[1]))])
+        return principal | principal.map(lambda d: [[d[0], 0.0, 0.0], [0.0, d[1], 0.0], [0.0, 0.0, d[2]]])
+    if spec.kind == "grasps":
+        x = st.floats(-2.0, 2.0)
+        quat = st.tuples(st.floats(0.1, 1.0), x, x, x).map(lambda q: [c / math.sqrt(sum(v * v for v in q)) for c in q])
+        frame = st.fixed_dictionaries({"pos": st.lists(x, min_size=3, max_size=3), "quat": quat})
+        return st.dictionaries(st.sampled_from(["left", "right", "arm1"]), frame, min_size=1, max_size=2)
     raise AssertionError(spec.kind)
 
 

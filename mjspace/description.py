@@ -1,0 +1,144 @@
+"""A robot as data: free-floating base, N serial arms of hinge joints, and the held target.
+
+One description is loaded once (from the packaged robots' data in :mod:`mjspace.robot`, or
+from a user's MJCF by :mod:`mjspace.mjcf_reader`) and used by plant, model and controller
+alike. The analytical model (kinematics, momentum, manipulability) reads only these
+constants; it never calls MuJoCo.
+
+Frames (every vector in SI units: m, kg, kg m^2; angles in radians):
+
+- The base frame is the base body's frame (the free joint's pose); the base's centre of
+  mass sits at ``base.inertial.com`` in it.
+- Every joint j has a *joint frame* F_j whose z axis is the hinge axis and whose origin lies
+  on it. With F_0 the base frame and the arm's joints in order,
+
+      F_j(theta_j) = F_{j-1} [rotation_j, translation_j] RotZ(theta_j + offset_j) TransZ(d_j)
+
+  (modified DH is the special case rotation = RotX(alpha_{j-1}), translation =
+  (a_{j-1}, 0, 0)). Link j's inertial is given in F_j. ``body_pose`` is the pose of the
+  MuJoCo body frame in F_j (None: the same frame, as in the generated MJCF).
+- The end effector is F_last ``tool`` (None: F_last itself); its pose in the target frame
+  is ``grasp`` (tTe, 4x4).
+- The target frame is the target body's frame; ``target.inertial`` gives its mass, centre
+  of mass and inertia in it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+__all__ = ["Inertial", "Joint", "ArmDescription", "BodyDescription", "RobotDescription", "principal_inertial"]
+
+
+@dataclass(frozen=True, eq=False)
+class Inertial:
+    """mass [kg], com (3,) [m] and inertia (3, 3) [kg m^2] about the com, both in the body's frame."""
+
+    mass: float
+    com: np.ndarray
+    inertia: np.ndarray
+
+
+def principal_inertial(mass: float, inertia, com=(0.0, 0.0, 0.0)) -> Inertial:
+    """An Inertial from principal moments (3,) or a full symmetric 3x3 matrix [kg m^2]."""
+    I = np.asarray(inertia, dtype=float)
+    if I.shape == (3,):
+        I = np.diag(I)
+    return Inertial(float(mass), np.asarray(com, dtype=float), I)
+
+
+@dataclass(frozen=True, eq=False)
+class Joint:
+    """One hinge and the link it moves (see the module docstring for the frame convention)."""
+
+    name: str
+    rotation: np.ndarray  # (3, 3): F_{j-1} -> the joint frame before the joint turns
+    translation: np.ndarray  # (3,) [m], in F_{j-1}
+    d: float  # [m] translation along the joint axis after the rotation
+    offset: float  # [rad] added to the joint angle
+    link: Inertial  # the link this joint moves, in F_j
+    body: str = ""  # MuJoCo body name of the link
+    actuator: str = ""  # MuJoCo name of the joint-rate actuator ("" = the joint's name)
+    body_pose: np.ndarray | None = None  # (4, 4) MuJoCo body frame in F_j; None: identical
+
+
+@dataclass(frozen=True, eq=False)
+class ArmDescription:
+    """One arm: name prefix, joints root to tip, tool frame and grasp frame tTe on the target."""
+
+    name: str
+    joints: tuple[Joint, ...]
+    grasp: np.ndarray  # (4, 4) end-effector frame in the target frame
+    tool: np.ndarray | None = None  # (4, 4) end effector in the last joint frame; None: identity
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.joints)
+
+
+@dataclass(frozen=True, eq=False)
+class BodyDescription:
+    """The base or the target: its inertial in its own frame, and a box for drawing it."""
+
+    name: str
+    inertial: Inertial
+    size: tuple[float, float, float] = (0.1, 0.1, 0.1)  # half extents of the visual box [m]; no physics
+
+    @property
+    def mass(self) -> float:
+        return self.inertial.mass
+
+
+@dataclass(frozen=True, eq=False)
+class RobotDescription:
+    """The whole system: free-floating base, arms (any number, any lengths), jointly held target."""
+
+    name: str
+    base: BodyDescription
+    arms: tuple[ArmDescription, ...]
+    target: BodyDescription
+    source: str = ""  # where the data came from (a packaged robot, or an MJCF path)
+    notes: tuple[str, ...] = field(default=())
+
+    @property
+    def n_arms(self) -> int:
+        return len(self.arms)
+
+    @property
+    def n_joints(self) -> int:
+        return sum(a.n_joints for a in self.arms)
+
+    @property
+    def joint_slices(self) -> list[slice]:
+        """Where each arm's joints sit in the stacked joint vector (arms in order)."""
+        out, k = [], 0
+        for a in self.arms:
+            out.append(slice(k, k + a.n_joints))
+            k += a.n_joints
+        return out
+
+    @property
+    def total_mass(self) -> float:
+        return self.base.mass + self.target.mass + sum(j.link.mass for a in self.arms for j in a.joints)
+
+    def joint_names(self) -> list[str]:
+        return [j.name for a in self.arms for j in a.joints]
+
+    def actuator_names(self) -> list[str]:
+        return [j.actuator or j.name for a in self.arms for j in a.joints]
+
+    def with_target(self, mass: float | None = None, inertia=None, com=None,
+                    grasps: dict[str, np.ndarray] | None = None) -> RobotDescription:
+        """A copy with another target mass [kg], inertia (principal (3,) or (3, 3)) [kg m^2],
+        centre of mass (3,) [m] or grasp frames {arm name: tTe (4, 4)}; None keeps the value."""
+        t = self.target.inertial
+        inertial = Inertial(t.mass if mass is None else float(mass),
+                            t.com if com is None else np.asarray(com, float),
+                            t.inertia if inertia is None else principal_inertial(1.0, inertia).inertia)
+        arms = self.arms
+        if grasps:
+            arms = tuple(replace(a, grasp=np.asarray(grasps[a.name], float)) if a.name in grasps else a
+                         for a in arms)
+        return replace(self, target=replace(self.target, inertial=inertial), arms=arms)

@@ -1,0 +1,128 @@
+"""Any robot, any target: the MJCF convention (reader errors), the target as a scenario field, and
+closed loops on the packaged three-arm and single-arm robots and on a user's MJCF.
+
+The model-vs-MuJoCo agreement on these robots is in test_model_vs_mujoco.py and
+test_gradient.py (parametrized over helpers_model.CASES).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from helpers_model import make_case
+from mjspace.cli import main
+from mjspace.errors import ConfigError, ModelError
+from mjspace.loop import Simulation
+from mjspace.mjcf_reader import read_robot
+from mjspace.runner import execute
+from mjspace.scenario_io import load_scenario, with_overrides
+from user_robot import TARGET_POS, user_robot_xml
+
+
+@pytest.fixture(scope="module")
+def user_xml(tmp_path_factory):
+    return make_case("user", tmp_path_factory.mktemp("user_robot")).xml
+
+
+@pytest.mark.parametrize("old, new, needle", [
+    ("target/grasp_b", "target/grip_b", "no site 'target/grasp_b'"),  # the site and its weld
+    ('<weld site1="b/ee" site2="target/grasp_b"/>', "", "arm 'b' needs one weld"),
+    ('<velocity name="a/j3" joint="a/j3"', '<velocity name="a/j3" joint="a/j2"', "joint 'a/j2' needs exactly one joint-rate actuator, found 2"),
+    ('gravity="0 0 0"', 'gravity="0 0 -9.81"', "gravity"),
+    ('<body name="base">', '<body name="bus">', "no body named 'base'"),
+    ('"b/ee"', '"b/tool"', "body 'b/l1' is neither the base"),
+    ('<joint name="a/j2" type="hinge"', '<joint name="a/j2" type="hinge" armature="0.1"', "armature"),
+    ('<joint name="a/j4" type="hinge" axis="1 0 0" pos="0 0 0"/>',
+     '<joint name="a/j4" type="hinge" axis="1 0 0" pos="0 0 0"/><joint name="a/j4b" axis="0 1 0"/>',
+     "exactly one hinge joint"),
+    ('<velocity name="a/j1" joint="a/j1" kv="1"/>', '<position name="a/j1" joint="a/j1" kp="1"/>', "joint-rate servo"),
+    ("</worldbody>", '<body name="junk" pos="3 3 3"><freejoint/><inertial pos="0 0 0" mass="1" diaginertia="1 1 1"/></body></worldbody>',
+     "body 'junk'"),
+])
+def test_a_file_that_breaks_the_convention_names_what_is_missing(tmp_path, old, new, needle):
+    text = user_robot_xml()
+    assert old in text, old
+    path = tmp_path / "bad.xml"
+    path.write_text(text.replace(old, new))
+    with pytest.raises(ModelError, match=needle):
+        read_robot(path)
+
+
+def test_bad_robot_file_exits_2_naming_it(tmp_path, capsys):
+    path = tmp_path / "bad.xml"
+    path.write_text(user_robot_xml().replace("target/grasp_a", "target/other"))
+    toml = tmp_path / "s.toml"
+    toml.write_text(f'name = "bad"\n[robot]\nmjcf = "{path}"\n[trajectory]\nkind = "hold"\nduration = 0.1\n')
+    assert main(["run", str(toml), "--out", str(tmp_path / "run"), "--no-mcap", "--no-rerun", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "target/grasp_a" in err and "Traceback" not in err
+
+
+def test_reader_gives_the_file_order_and_the_arm_lengths(user_xml):
+    r = read_robot(user_xml)
+    assert [a.name for a in r.arms] == ["a", "b"] and [a.n_joints for a in r.arms] == [6, 7]
+    assert r.joint_names()[:2] == ["a/j1", "a/j2"]
+    assert r.arms[1].joints[2].offset == pytest.approx(-0.2)  # ref = 0.2 on b/j3: angle = qpos - ref
+    assert r.total_mass == pytest.approx(300 + 60 + sum([3, 6, 4, 2, 1.5, 1, 2.5, 5, 3.5, 1.5, 2, 1.2, 0.8]))
+
+
+def test_unknown_grasp_arm_is_a_config_error():
+    s = with_overrides(load_scenario("circle"), **{"target.grasp": {"middle": {"pos": [0, 0, 0], "quat": [1, 0, 0, 0]}}})
+    with pytest.raises(ConfigError, match="no arm named 'middle'"):
+        Simulation(s)
+
+
+def _validated(s):
+    for c in s["validation"]["checks"]:
+        assert c["passed"], c
+    assert s["ended"] == "completed" and s["valid"]
+
+
+@pytest.mark.parametrize("mass", [10.0, 50.0, 300.0, 1000.0])
+def test_target_mass_reaches_plant_and_model(tmp_path, mass):
+    """The circle's first 0.3 s with the target's mass (and inertia, scaled with it) from the scenario:
+    MuJoCo's total mass is the description's, and the model-vs-plant momentum and the predicted
+    base twist pass at the same budgets as with Table 1's 100 kg."""
+    s = with_overrides(load_scenario("circle"), **{"trajectory.duration": 0.3, "target.mass": mass,
+                                                   "target.inertia": [0.1 * mass, 0.2 * mass, 0.2 * mass]})
+    out = execute(s, tmp_path / "run", mcap=False, rerun=False)
+    assert out.sim.plant.total_mass == pytest.approx(454.0 + mass, rel=1e-14)
+    assert out.sim.robot.target.mass == mass
+    _validated(out.summary)
+
+
+def test_a_full_target_inertia_and_grasp_frames_reach_the_plant(tmp_path):
+    """A non-diagonal inertia and a moved grasp frame: MuJoCo's target and sites are the description's."""
+    g = {"pos": [-0.5, 0.45, 0.02], "quat": [0.7071067811865476, 0.0, 0.0, 0.7071067811865476]}
+    s = with_overrides(load_scenario("circle"), **{
+        "trajectory.duration": 0.2, "target.mass": 80.0, "target.inertia": [[9, 1, 0.5], [1, 18, 0], [0.5, 0, 21]],
+        "target.grasp": {"left": g}})
+    out = execute(s, tmp_path / "run", mcap=False, rerun=False)
+    m, p = out.sim.plant.model, out.sim.plant
+    Ri = np.empty(9)
+    import mujoco
+
+    mujoco.mju_quat2Mat(Ri, m.body_iquat[p.target_body])
+    Ri = Ri.reshape(3, 3)
+    np.testing.assert_allclose(Ri @ np.diag(m.body_inertia[p.target_body]) @ Ri.T,
+                               [[9, 1, 0.5], [1, 18, 0], [0.5, 0, 21]], atol=1e-12)
+    np.testing.assert_allclose(m.site_pos[p.grasp_sites[0]], g["pos"], atol=0)
+    _validated(out.summary)
+
+
+def test_user_mjcf_closed_loop_passes_validation(tmp_path, user_xml):
+    """A user's robot (two different arms, 6 and 7 DOF) carries its target 5 cm and 5 deg in 2 s."""
+    s = with_overrides(load_scenario("transport"), **{
+        "robot.mjcf": str(user_xml), "trajectory.start": list(TARGET_POS), "trajectory.duration": 2.0,
+        "trajectory.displacement": [0.0, 0.05, 0.0], "trajectory.rotation": [0.0, 0.0, 0.0873]})
+    out = execute(s, tmp_path / "run", mcap=False, rerun=False)
+    _validated(out.summary)
+    assert out.sim.chain.n == 13
+    assert out.summary["tracking"]["position_m"]["max"] < 5e-3
+
+
+@pytest.mark.parametrize("name", ["three_arm_circle", "single_arm_transport"])
+def test_packaged_robots_run_and_pass_validation(run_cached, name):
+    s = run_cached(name, **{"trajectory.duration": 1.0}).summary
+    _validated(s)

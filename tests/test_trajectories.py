@@ -1,0 +1,115 @@
+"""Target references: analytic twists against central differences of the poses, rest at the ends,
+continuity of the waypoint splines, and the paper's kinds unchanged (identity attitude).
+
+FD budget: central differences at h = 1e-5 s on paths of O(1) m and O(1) rad over seconds have
+truncation error ~h^2 |x'''| ~ 1e-10 and round-off ~1e-16 / h ~ 1e-11; measured below 2e-9
+(transport, waypoints). Tolerance 1e-7.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from mjspace.errors import ConfigError
+from mjspace.lie import quat_to_mat, so3_log
+from mjspace.scenario_io import load_scenario, with_overrides
+from mjspace.trajectories import make_reference
+
+H = 1e-5  # [s]
+FD_TOL = 1e-7
+
+
+def _fd_twist(ref, t):
+    v = (ref.position(t + H) - ref.position(t - H)) / (2 * H)
+    w = so3_log(ref.rotation(t + H) @ ref.rotation(t - H).T) / (2 * H)
+    return np.concatenate([v, w])
+
+
+def _transport():
+    return make_reference(with_overrides(load_scenario("transport"), **{}).trajectory)
+
+
+def _waypoints():
+    s = with_overrides(load_scenario("circle"), **{
+        "trajectory.kind": "waypoints", "trajectory.duration": 9.0,
+        "trajectory.waypoints": [
+            {"t": 0.0, "pos": [2.0, 0.0, 0.0], "quat": [1, 0, 0, 0]},
+            {"t": 3.0, "pos": [2.1, 0.2, 0.05], "quat": [math.cos(0.2), 0, 0, math.sin(0.2)]},
+            {"t": 5.0, "pos": [2.2, 0.1, -0.05], "quat": [math.cos(0.3), math.sin(0.3) * 0.6, 0, math.sin(0.3) * 0.8]},
+            {"t": 8.0, "pos": [2.0, -0.1, 0.0], "quat": [math.cos(-0.1), 0, math.sin(-0.1), 0]},
+        ]})
+    return make_reference(s.trajectory), s.trajectory
+
+
+@pytest.mark.parametrize("which", ["transport", "waypoints"])
+def test_twist_is_the_derivative_of_the_pose(which):
+    ref = _transport() if which == "transport" else _waypoints()[0]
+    worst = 0.0
+    for t in np.linspace(0.05, 7.9, 41):
+        worst = max(worst, np.abs(ref.twist(t) - _fd_twist(ref, t)).max())
+    assert worst <= FD_TOL, worst
+
+
+def test_transport_moves_and_turns_as_asked_and_rests_at_both_ends():
+    sc = load_scenario("transport")
+    tr = sc.trajectory
+    ref = make_reference(tr)
+    np.testing.assert_array_equal(ref.position(0.0), tr.start)
+    np.testing.assert_allclose(ref.position(tr.duration) - np.asarray(tr.start), tr.displacement, atol=1e-15)
+    np.testing.assert_allclose(so3_log(ref.rotation(tr.duration)), tr.rotation, atol=1e-15)
+    # the packaged scenario: 0.3 m along y with 20 deg about z
+    np.testing.assert_allclose(tr.displacement, [0, 0.3, 0])
+    np.testing.assert_allclose(tr.rotation, [0, 0, math.radians(20)])
+    assert np.array_equal(ref.rotation(0.0), np.eye(3))
+    for t in (0.0, tr.duration, tr.duration + 1.0):
+        assert not np.any(ref.twist(t))
+    # zero acceleration at the ends too (quintic): the twist is O(t^2) near them
+    assert np.abs(ref.twist(1e-3)).max() < 1e-4 and np.abs(ref.twist(tr.duration - 1e-3)).max() < 1e-4
+
+
+def test_waypoints_pass_through_their_poses_and_rest_at_the_ends():
+    ref, tr = _waypoints()
+    for w in tr.waypoints:
+        np.testing.assert_allclose(ref.position(w["t"]), w["pos"], atol=1e-14)
+        np.testing.assert_allclose(ref.rotation(w["t"]), quat_to_mat(np.asarray(w["quat"])), atol=1e-14)
+    assert np.abs(ref.twist(0.0)).max() <= 1e-14 and np.abs(ref.twist(8.0)).max() <= 1e-14
+    np.testing.assert_allclose(ref.position(8.7), tr.waypoints[-1]["pos"], atol=1e-14)  # holds after the last
+    assert not np.any(ref.twist(8.7))
+
+
+def test_waypoints_are_c2():
+    """The twist's derivative (by differences) has no jump at the interior waypoints."""
+    ref, tr = _waypoints()
+    for tk in (3.0, 5.0):
+        acc = lambda t: (ref.twist(t + H) - ref.twist(t - H)) / (2 * H)  # noqa: E731
+        assert np.abs(acc(tk - 1e-4) - acc(tk + 1e-4)).max() < 1e-3, tk
+
+
+def test_paper_kinds_keep_the_identity_attitude():
+    for name in ("circle", "sine", "self_motion"):
+        ref = make_reference(load_scenario(name).trajectory)
+        t = np.linspace(0, 10, 7)
+        assert np.array_equal(ref.rotation(t), np.broadcast_to(np.eye(3), (7, 3, 3)))
+        assert not np.any(ref.angular_velocity(t))
+        assert np.array_equal(ref.quat_at(0.0), [1.0, 0.0, 0.0, 0.0])
+
+
+@pytest.mark.parametrize("waypoints, needle", [
+    ([{"t": 0.0, "pos": [2, 0, 0], "quat": [1, 0, 0, 0]}], "at least 2"),
+    ([{"t": 1.0, "pos": [2, 0, 0], "quat": [1, 0, 0, 0]}, {"t": 2.0, "pos": [2, 0, 0], "quat": [1, 0, 0, 0]}],
+     "the first at t = 0"),
+    ([{"t": 0.0, "pos": [2, 0, 0], "quat": [1, 0, 0, 0]}, {"t": 20.0, "pos": [2, 0, 0], "quat": [1, 0, 0, 0]}],
+     "after the end"),
+    ([{"t": 0.0, "pos": [2, 0, 0], "quat": [1, 0, 0, 0]}, {"t": 2.0, "pos": [2, 0, 0], "quat": [0, 1, 0, 0]}],
+     "180 deg"),
+    ([{"t": 0.0, "pos": [2, 0, 0], "quat": [1, 0, 0, 0]}, {"t": 2.0, "pos": [2, 0], "quat": [1, 0, 0, 0]}],
+     "3 numbers"),
+    ([{"t": 0.0, "pos": [2, 0, 0], "quat": [1, 0, 0, 0]}, {"t": 2.0, "pos": [2, 0, 0], "quat": [1, 1, 0, 0]}],
+     "unit quaternion"),
+])
+def test_bad_waypoints_are_config_errors(waypoints, needle):
+    with pytest.raises(ConfigError, match=needle):
+        with_overrides(load_scenario("circle"), **{"trajectory.kind": "waypoints", "trajectory.waypoints": waypoints})
