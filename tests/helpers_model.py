@@ -24,11 +24,10 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:  # in case mjspace is not installed: import it from this checkout
     sys.path.insert(0, str(ROOT))
 
-from mjspace.kinematics import ChainModel  # noqa: E402
-from mjspace.lie import quat_to_mat, so3_exp, so3_log  # noqa: E402
-from mjspace.momentum import MomentumModel  # noqa: E402
-from mjspace.description import RobotDescription  # noqa: E402
-from mjspace.robot import packaged_robot, paper_robot  # noqa: E402
+from mjspace.model.kinematics import ChainModel  # noqa: E402
+from mjspace.model.lie import quat_to_mat, so3_exp, so3_log  # noqa: E402
+from mjspace.model.momentum import MomentumModel  # noqa: E402
+from mjspace.robot import RobotDescription, packaged_robot, paper_robot  # noqa: E402
 
 ROBOT_XML = ROOT / "mjcf" / "space_robot.xml"
 SCENE_XML = ROOT / "mjcf" / "scene.xml"
@@ -74,13 +73,13 @@ _USER_XML: dict = {}
 def make_case(name: str, tmp_dir: Path | None = None) -> Case:
     """A Case by name: a packaged robot with its generated MJCF, or 'user' (tests/user_robot.py)."""
     if name == "user":
-        from mjspace.mjcf_reader import read_robot
+        from mjspace.sim.mjcf_reader import read_robot
         from user_robot import write_user_robot
 
         if "path" not in _USER_XML:
             _USER_XML["path"] = write_user_robot(tmp_dir)
         return Case(name, read_robot(_USER_XML["path"]), _USER_XML["path"])
-    from mjspace.mjcf import robot_dir
+    from mjspace.sim.mjcf import robot_dir
 
     return Case(name, packaged_robot(name), robot_dir(name) / "space_robot.xml")
 

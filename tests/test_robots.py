@@ -13,10 +13,10 @@ import pytest
 from helpers_model import make_case
 from mjspace.cli import main
 from mjspace.errors import ConfigError, ModelError
-from mjspace.loop import Simulation
-from mjspace.mjcf_reader import read_robot
-from mjspace.runner import execute
-from mjspace.scenario_io import load_scenario, with_overrides
+from mjspace.sim.loop import Simulation
+from mjspace.sim.mjcf_reader import read_robot
+from mjspace.sim.runner import execute
+from mjspace.scenario.toml_io import load_scenario, with_overrides
 from user_robot import TARGET_POS, user_robot_xml
 
 
@@ -126,3 +126,20 @@ def test_user_mjcf_closed_loop_passes_validation(tmp_path, user_xml):
 def test_packaged_robots_run_and_pass_validation(run_cached, name):
     s = run_cached(name, **{"trajectory.duration": 1.0}).summary
     _validated(s)
+
+
+def test_the_readme_example_follows_the_convention(tmp_path):
+    """The minimal MJCF of README 'Bring your own robot' is read, and its arm reaches its grasp."""
+    from pathlib import Path
+
+    from mjspace.model.ik import grasp_configuration
+    from mjspace.model.kinematics import ChainModel
+
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    xml = text.split("### Bring your own robot", 1)[1].split("```xml\n", 1)[1].split("```", 1)[0]
+    path = tmp_path / "my_robot.xml"
+    path.write_text(xml)
+    r = read_robot(path)
+    assert [a.name for a in r.arms] == ["arm"] and r.n_joints == 6
+    _, residual = grasp_configuration(ChainModel(r), (2.0, 0.0, 0.1))
+    assert residual <= 1e-10

@@ -11,10 +11,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from mjspace import scenario_io
+from mjspace.scenario import toml_io as scenario_io
 from mjspace.errors import ConfigError
-from mjspace.scenario import ControllerSettings, ModelSettings, PlantOverrides, Scenario, Trajectory
-from mjspace.scenario_io import (
+from mjspace.scenario.settings import ControllerSettings, ModelSettings, PlantOverrides, Scenario, Trajectory
+from mjspace.scenario.toml_io import (
     SCENARIO_DIR,
     load_scenario,
     scenario_from_dict,
@@ -45,8 +45,10 @@ def _load_text(text: str | bytes) -> Scenario:
 
 def test_scenario_names_and_dir():
     assert SCENARIO_DIR.is_dir()
-    assert SCENARIO_DIR == Path(scenario_io.__file__).resolve().parent / "scenarios"
-    assert scenario_names() == ["circle", "self_motion", "sine"]
+    assert SCENARIO_DIR == Path(scenario_io.__file__).resolve().parent / "packaged"
+    assert scenario_names() == [
+        "circle", "heavy_target_circle", "self_motion", "sine", "single_arm_transport", "three_arm_circle", "transport"
+    ]
 
 
 def test_self_motion_values():
@@ -402,6 +404,15 @@ def _value(spec: scenario_io._Spec) -> st.SearchStrategy:
         quat = st.tuples(st.floats(0.1, 1.0), x, x, x).map(lambda q: [c / math.sqrt(sum(v * v for v in q)) for c in q])
         frame = st.fixed_dictionaries({"pos": st.lists(x, min_size=3, max_size=3), "quat": quat})
         return st.dictionaries(st.sampled_from(["left", "right", "arm1"]), frame, min_size=1, max_size=2)
+    if spec.kind == "waypoints":  # a valid path: t from 0 up, attitudes within 90 deg of the identity
+        x = st.floats(-2.0, 2.0)
+        quat = st.tuples(st.floats(0.8, 1.0), st.floats(-0.5, 0.5), st.floats(-0.5, 0.5), st.floats(-0.5, 0.5)).map(
+            lambda q: [c / math.sqrt(sum(v * v for v in q)) for c in q])
+        point = st.fixed_dictionaries({"pos": st.lists(x, min_size=3, max_size=3), "quat": quat})
+        return st.lists(point, min_size=2, max_size=4).map(
+            lambda ps: [{"t": 0.5 * i, **p} for i, p in enumerate(ps)])
+    if spec.kind == "names":
+        return st.lists(st.sampled_from(["closed_chain", "manipulability", "rate_limit", "x_2"]), unique=True)
     raise AssertionError(spec.kind)
 
 
@@ -422,6 +433,11 @@ def valid_dicts(draw) -> dict:
             if draw(st.booleans()):
                 t[k] = draw(_value(spec))
         d[tname] = t
+    tr = d.get("trajectory", {})
+    if tr.get("kind") == "waypoints" and "waypoints" not in tr:  # the kind needs its path
+        tr["waypoints"] = draw(_value(scenario_io._TABLES["trajectory"][1]["waypoints"]))
+    if tr.get("waypoints") and tr["waypoints"][-1]["t"] > tr.get("duration", 10.0):
+        tr["duration"] = tr["waypoints"][-1]["t"]
     ts = d["plant"].get("timestep")
     if ts is not None:
         n = draw(st.integers(1, 1000 if ts < 1e-3 else max(1, math.floor(1.0 / ts))))
@@ -578,6 +594,6 @@ def test_types_exported():
 def test_integrator_names_match_plant():
     """The loader's list of integrator names is the one the plant maps onto MuJoCo."""
     pytest.importorskip("mujoco")
-    from mjspace import plant
+    from mjspace.sim import plant
 
     assert set(scenario_io.INTEGRATORS) == set(plant.INTEGRATORS)

@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 from mjspace.errors import ConfigError
-from mjspace.lie import quat_to_mat, so3_log
-from mjspace.scenario_io import load_scenario, with_overrides
-from mjspace.trajectories import make_reference
+from mjspace.model.lie import quat_to_mat, so3_log
+from mjspace.scenario.toml_io import load_scenario, with_overrides
+from mjspace.scenario.trajectories import make_reference
 
 H = 1e-5  # [s]
 FD_TOL = 1e-7

@@ -96,10 +96,10 @@ def user_robot_xml(kv: dict[str, float] | None = None, theta=None) -> str:
 
 def write_user_robot(directory: Path) -> Path:
     """Write the robot with servo gains kv_j = I_j / 10 ms at the grasp of TARGET_POS; return its path."""
-    from mjspace.ik import grasp_configuration
-    from mjspace.kinematics import ChainModel
-    from mjspace.mjcf import servo_gains
-    from mjspace.mjcf_reader import read_robot
+    from mjspace.model.ik import grasp_configuration
+    from mjspace.model.kinematics import ChainModel
+    from mjspace.sim.mjcf import servo_gains
+    from mjspace.sim.mjcf_reader import read_robot
 
     directory.mkdir(parents=True, exist_ok=True)
     path = directory / "user_robot.xml"

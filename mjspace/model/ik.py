@@ -1,0 +1,169 @@
+"""Initial grasp configuration: the joint vector of minimum norm that grasps the target.
+
+The paper: "the initial configuration is given by minimizing a quadratic function of joint
+angles". We solve, for a target pose and the base at rest at the origin,
+
+    min ||theta||^2  s.t.  T_ei(theta) = T_t tTe_i  for every arm i.
+
+With the base fixed the arms decouple, so each arm is solved alone: a 7-DOF arm on a 6-D
+pose has a one-dimensional self-motion manifold, and the minimum-norm point on it is found
+from many seeds at once (batched), each iterated with the linearised min-norm update
+theta <- J^+ (J theta + e(theta)) (the exact minimiser of ||theta||^2 on the linearised
+constraint), then polished by Newton steps to a pose residual below 1e-10.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.stats import qmc
+
+from ..errors import UnreachableError
+from .grasp import desired_ee_poses
+from .kinematics import ChainModel
+from .lie import check_unit_quat, quat_to_mat, so3_log
+
+__all__ = ["grasp_configuration", "RESIDUAL_TOL"]
+
+_CACHE: dict = {}
+RESIDUAL_TOL = 1e-10  # pose residual required of a grasp: |dp| [m] + |drot| [rad]
+BRANCH_TOL = 1e-4  # [rad] two accepted minima closer than this are the same branch
+KKT_TOL = 1e-9  # |(I - J^+ J) theta| [rad] at an accepted minimum-norm point
+
+
+def _arm_errors(chain: ChainModel, theta: np.ndarray, p_des: np.ndarray, R_des: np.ndarray, arm: int):
+    """Pose errors e (S, 6) and the arm's Jacobians (S, 6, n_arm) for S seeds of one arm."""
+    S = theta.shape[0]
+    full = np.zeros((S, chain.n))
+    full[:, chain.slices[arm]] = theta
+    kin = chain.fk(np.zeros((S, 3)), np.broadcast_to(np.eye(3), (S, 3, 3)), full)
+    _, Jm = chain.jacobians(kin)
+    J = Jm[:, 6 * arm : 6 * arm + 6, chain.slices[arm]]
+    p, R = kin.ee_p[:, arm], kin.ee_R[:, arm]
+    e = np.empty((S, 6))
+    e[:, :3] = p_des - p
+    Rerr = R_des[None] @ np.swapaxes(R, -1, -2)
+    e[:, 3:] = so3_log(Rerr)
+    return e, J
+
+
+def _residual(e: np.ndarray) -> np.ndarray:
+    return np.linalg.norm(e[:, :3], axis=1) + np.linalg.norm(e[:, 3:], axis=1)
+
+
+def _solve_arm(chain, p_des, R_des, arm, rng, n_seeds, iters):
+    nj = chain.arm_joints[arm]
+    # Starts: theta = 0, a fixed low-discrepancy (Halton) cover of [-pi, pi]^nj, and as many
+    # seeded random starts again: the self-motion manifold has several local minima of the
+    # norm and a dense, deterministic cover finds the global one reliably.
+    halton = qmc.Halton(d=nj, scramble=False).random(n_seeds + 1)[1:]
+    theta = np.vstack([np.zeros((1, nj)), (2 * halton - 1) * np.pi, rng.uniform(-np.pi, np.pi, size=(n_seeds, nj))])
+    n_seeds = theta.shape[0]
+    # Phase 1: reach the pose (damped least squares, step-limited).
+    for _ in range(iters):
+        e, J = _arm_errors(chain, theta, p_des, R_des, arm)
+        lam = 1e-4 + 1e-2 * np.minimum(_residual(e), 1.0)[:, None, None]
+        JJt = J @ np.swapaxes(J, -1, -2) + lam * np.eye(6)
+        dq = np.swapaxes(J, -1, -2) @ np.linalg.solve(JJt, e[..., None])
+        dq = dq[..., 0]
+        scale = np.minimum(1.0, 0.5 / np.maximum(np.abs(dq).max(axis=1), 1e-12))[:, None]
+        theta = theta + scale * dq
+    # Phase 2: slide along the self-motion manifold to the minimum norm. The linearised
+    # update ignores curvature and can oscillate: a seed whose step grows has its gain halved.
+    gain = np.ones(n_seeds)
+    prev = np.full(n_seeds, np.inf)
+    for _ in range(2 * iters):
+        e, J = _arm_errors(chain, theta, p_des, R_des, arm)
+        Jp = np.linalg.pinv(J)
+        step = (Jp @ (J @ theta[..., None] + e[..., None]))[..., 0] - theta
+        nrm = np.abs(step).max(axis=1)
+        gain = np.where(nrm > 1.01 * prev, 0.5 * gain, np.minimum(1.2 * gain, 1.0))
+        prev = nrm
+        theta = theta + (gain * np.minimum(1.0, 0.2 / np.maximum(nrm, 1e-12)))[:, None] * step
+    # Phase 3: Newton polish of the pose.
+    for _ in range(5):
+        e, J = _arm_errors(chain, theta, p_des, R_des, arm)
+        theta = theta + (np.linalg.pinv(J) @ e[..., None])[..., 0]
+    e, J = _arm_errors(chain, theta, p_des, R_des, arm)
+    res = _residual(e)
+    # Accept only true minimum-norm points: on the grasp AND stationary on the manifold (KKT).
+    Jp = np.linalg.pinv(J)
+    kkt = np.linalg.norm(theta - (Jp @ (J @ theta[..., None]))[..., 0], axis=1)
+    ok = (res <= RESIDUAL_TOL) & (kkt <= KKT_TOL)
+    if not ok.any():
+        if (res <= RESIDUAL_TOL).any():
+            raise UnreachableError(
+                f"arm {chain.robot.arms[arm].name!r}: the grasp frame is reachable but no seed converged to a "
+                f"minimum-norm point (best stationarity residual {kkt.min():.3g}, needs <= {KKT_TOL:g}); "
+                "try more seeds (n_seeds) or iterations"
+            )
+        raise UnreachableError(
+            f"arm {chain.robot.arms[arm].name!r} cannot reach its grasp frame: best pose residual "
+            f"{res.min():.3g} (needs <= {RESIDUAL_TOL:g}) over {n_seeds} seeds; grasp frame at "
+            f"{np.round(p_des, 4).tolist()} m in the base frame (valid: target poses whose grasp "
+            "frames lie inside both arms' workspaces)"
+        )
+    # Distinct local minima of the norm, smallest first (branch 0 is the global minimum).
+    idx = np.flatnonzero(ok)
+    idx = idx[np.argsort(np.linalg.norm(theta[idx], axis=1))]
+    minima = []
+    for i in idx:
+        if all(np.abs(theta[i] - t).max() > BRANCH_TOL for t, _ in minima):
+            minima.append((theta[i].copy(), float(res[i])))
+    return minima
+
+
+def grasp_configuration(
+    chain: ChainModel,
+    target_pos,
+    target_quat=(1.0, 0.0, 0.0, 0.0),
+    n_seeds: int = 64,
+    iters: int = 150,
+    seed: int = 0,
+    branch: tuple[int, ...] | int = 0,
+) -> tuple[np.ndarray, float]:
+    """Minimum-norm joint vector (n,) [rad] that grasps the target; base at the origin.
+
+    target_pos [m], target_quat [w, x, y, z] in the inertial (= base) frame. Returns the
+    joint vector and the largest pose residual of the arms. Raises UnreachableError when
+    an arm cannot reach its grasp frame, QuaternionError for a non-unit quaternion.
+    branch: which local minimum of the norm each arm takes (0: the global minimum; k: the
+    k-th next larger). The self-motion manifold has several, and the closed-loop behaviour
+    depends on the choice (README: the starting grasp).
+    Deterministic for a given seed; results are cached per (robot, pose, settings).
+    """
+    branches = (branch,) * chain.n_arms if isinstance(branch, int) else tuple(branch)
+    if len(branches) != chain.n_arms or any(b < 0 for b in branches):
+        raise ValueError(f"branch must be a non-negative int or one per arm ({chain.n_arms}), got {branch!r}")
+    key = (
+        branches,
+        id(chain.robot),
+        tuple(np.asarray(target_pos, float).round(15)),
+        tuple(np.asarray(target_quat, float)),
+        n_seeds,
+        iters,
+        seed,
+    )
+    if key in _CACHE:
+        theta, worst = _CACHE[key]
+        return theta.copy(), worst
+    q = check_unit_quat(target_quat, "target_quat")
+    target_pos = np.asarray(target_pos, dtype=float)
+    if target_pos.shape != (3,) or not np.all(np.isfinite(target_pos)):
+        raise ValueError(f"target_pos must be 3 finite numbers [m], got {target_pos}")
+    p_des, R_des = desired_ee_poses(target_pos, quat_to_mat(q), chain.grasp)
+    rng = np.random.default_rng(seed)
+    theta = np.zeros(chain.n)
+    worst = 0.0
+    for arm in range(chain.n_arms):
+        minima = _solve_arm(chain, p_des[arm], R_des[arm], arm, rng, n_seeds, iters)
+        b = branches[arm]
+        if b >= len(minima):
+            raise UnreachableError(
+                f"arm {chain.robot.arms[arm].name!r}: grasp branch {b} requested, but only {len(minima)} "
+                f"minimum-norm branches were found (valid: 0 to {len(minima) - 1})"
+            )
+        th, res = minima[b]
+        theta[chain.slices[arm]] = th
+        worst = max(worst, res)
+    _CACHE[key] = (theta.copy(), worst)
+    return theta, worst
