@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 from ..errors import ConfigError, MjspaceError, ModelError, QuaternionError, UnreachableError
+from ..recorders import run_folder
 from .parser import build_parser, parse_value
 
 __all__ = ["main"]
@@ -106,7 +107,7 @@ def _cmd_validate(args) -> int:
 
     target = Path(args.target)
     if target.is_dir():
-        ts = target / "timeseries.npz"
+        ts = target / run_folder.TIMESERIES
         if not ts.exists():
             raise ConfigError("target", f"{target} has no timeseries.npz", "a run folder written by `mjspace run`")
         rows = dict(np.load(ts))
@@ -138,11 +139,11 @@ def _cmd_model(args) -> int:
     from ..sim.modelcheck import model_report
 
     if args.write:
-        from ..robot.description import ROBOT_NAMES
+        from ..robot.description import ROBOT_NAMES, packaged_robot
         from ..sim.mjcf import write_mjcf
 
         for name in ROBOT_NAMES:
-            for path in write_mjcf(robot_name=name):
+            for path in write_mjcf(robot=packaged_robot(name)):
                 print(f"wrote {path}")
     text, ok = model_report(args.model)
     print(text)

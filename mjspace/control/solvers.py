@@ -26,7 +26,7 @@ class OsqpSolver:
     Measured on the circle: at the default weights (rho 1e6, rho_n 1e8) OSQP's relative
     tolerances are relative to |q| ~ 1e8, ADMM needs thousands of iterations and often hits
     max_iter (the controller then falls back to the scaled pseudoinverse), and a "solved"
-    polish can stop at a feasible but suboptimal point (tests/test_controllers.py). DAQP
+    polish can stop at a feasible but suboptimal point (tests/control/test_controllers.py). DAQP
     solves the same QP exactly in 1-2 warm-started iterations."""
 
     name = "osqp"
@@ -57,7 +57,7 @@ class OsqpSolver:
             self._l = np.concatenate([lo, qp.lb])
             self._u = np.concatenate([hi, qp.ub])
             self.solver = osqp.OSQP()
-            # Copies: OSQP 1.1 was seen writing into the arrays passed to setup (ECOSYSTEM.md).
+            # Copies: OSQP 1.1 was seen writing into the arrays passed to setup.
             self.solver.setup(
                 P.copy(),
                 qp.q.copy(),

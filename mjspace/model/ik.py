@@ -15,12 +15,13 @@ constraint), then polished by Newton steps to a pose residual below 1e-10.
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 from scipy.stats import qmc
 
 from ..errors import UnreachableError
-from .grasp import desired_ee_poses
+from .grasp import desired_ee_poses, ee_pose_error
 from .kinematics import ChainModel
-from .lie import check_unit_quat, quat_to_mat, so3_log
+from .lie import check_unit_quat, quat_to_mat
 
 __all__ = ["grasp_configuration", "RESIDUAL_TOL"]
 
@@ -28,6 +29,12 @@ _CACHE: dict = {}
 RESIDUAL_TOL = 1e-10  # pose residual required of a grasp: |dp| [m] + |drot| [rad]
 BRANCH_TOL = 1e-4  # [rad] two accepted minima closer than this are the same branch
 KKT_TOL = 1e-9  # |(I - J^+ J) theta| [rad] at an accepted minimum-norm point
+
+
+def _robot_key(robot) -> str:
+    """A robot's value as a cache key (every name and number of the description). Not id(robot):
+    Python reuses ids."""
+    return robot.fingerprint()
 
 
 def _arm_errors(chain: ChainModel, theta: np.ndarray, p_des: np.ndarray, R_des: np.ndarray, arm: int):
@@ -38,12 +45,7 @@ def _arm_errors(chain: ChainModel, theta: np.ndarray, p_des: np.ndarray, R_des: 
     kin = chain.fk(np.zeros((S, 3)), np.broadcast_to(np.eye(3), (S, 3, 3)), full)
     _, Jm = chain.jacobians(kin)
     J = Jm[:, 6 * arm : 6 * arm + 6, chain.slices[arm]]
-    p, R = kin.ee_p[:, arm], kin.ee_R[:, arm]
-    e = np.empty((S, 6))
-    e[:, :3] = p_des - p
-    Rerr = R_des[None] @ np.swapaxes(R, -1, -2)
-    e[:, 3:] = so3_log(Rerr)
-    return e, J
+    return ee_pose_error(p_des, R_des[None], kin.ee_p[:, arm], kin.ee_R[:, arm]), J
 
 
 def _residual(e: np.ndarray) -> np.ndarray:
@@ -114,8 +116,8 @@ def _solve_arm(chain, p_des, R_des, arm, rng, n_seeds, iters):
 
 def grasp_configuration(
     chain: ChainModel,
-    target_pos,
-    target_quat=(1.0, 0.0, 0.0, 0.0),
+    target_pos: npt.ArrayLike,
+    target_quat: npt.ArrayLike = (1.0, 0.0, 0.0, 0.0),
     n_seeds: int = 64,
     iters: int = 150,
     seed: int = 0,
@@ -136,7 +138,7 @@ def grasp_configuration(
         raise ValueError(f"branch must be a non-negative int or one per arm ({chain.n_arms}), got {branch!r}")
     key = (
         branches,
-        id(chain.robot),
+        _robot_key(chain.robot),
         tuple(np.asarray(target_pos, float).round(15)),
         tuple(np.asarray(target_quat, float)),
         n_seeds,

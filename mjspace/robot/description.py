@@ -1,7 +1,7 @@
 """The packaged robots as data: Table 1 of Xu, Luo & Wang, and two robots built from its arm.
 
-Everything else (the MJCF in ``mjcf/``, the analytical model, the scenarios) is derived
-from these descriptions (:mod:`mjspace.description`):
+Everything else (the MJCF in ``mjspace/robot/mjcf/``, the analytical model, the scenarios) is derived
+from these descriptions (:mod:`mjspace.robot.schema`):
 
 - ``paper``: Table 1's dual-arm robot, as the paper gives it;
 - ``three_arm``: the paper's left arm mounted three times, 120 degrees apart about the
@@ -17,7 +17,7 @@ Modified (Craig) DH, per joint i:
 Frame 0 of every arm is the base frame. The end-effector frame is frame 7 (Table 1 gives
 no tool offset beyond d_7 = 0.084 m).
 
-Choices the paper leaves open (see ../shared/paper/READING.md), made here:
+Choices the paper leaves open, made here:
 - Link centres of mass. Links 2 and 4 are slender rods: sqrt(12 I / m) gives 1.44 m and
   1.32 m, matching the 1.450 m and 1.290 m offsets d_3 and d_5 that they span, and their
   small inertia is about the rod's axis. Their centres of mass sit at the midpoint of the
@@ -75,7 +75,7 @@ def _rot_x_from(ca: float, sa: float) -> np.ndarray:
     return R
 
 
-def dh_arm(name: str, dh: tuple[DHRow, ...], links, grasp: np.ndarray) -> ArmDescription:
+def dh_arm(name: str, dh: tuple[DHRow, ...], links: list, grasp: np.ndarray) -> ArmDescription:
     """An arm from modified-DH rows: rotation = RotX(alpha), translation = (a, 0, 0), then d and offset.
 
     links: one (mass [kg], principal inertia (3,) [kg m^2], com (3,) [m]) per joint, in its DH frame.
@@ -116,7 +116,7 @@ def _table1_arm(name: str, sign: float, grasp: np.ndarray, mount: float = 0.0) -
     alphas[0] += mount
     a = [0.8, 0, 0, 0, 0, 0, 0]
     d = [0.856, 0.168, 1.450, 0.168, 1.290, 0.168, 0.084]
-    offsets = np.array([0, 0, 0, 0, -90, -90, 0]) * deg  # not mirrored: READING.md
+    offsets = np.array([0, 0, 0, 0, -90, -90, 0]) * deg  # not mirrored: the paper gives one offset row for both arms
     dh = tuple(DHRow(float(al), float(aa), float(dd), float(off)) for al, aa, dd, off in zip(alphas, a, d, offsets))
     masses = [3, 8, 2, 6, 2, 2, 4]
     inertias = [

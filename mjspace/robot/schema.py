@@ -25,9 +25,11 @@ Frames (every vector in SI units: m, kg, kg m^2; angles in radians):
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 __all__ = ["Inertial", "Joint", "ArmDescription", "BodyDescription", "RobotDescription", "principal_inertial"]
 
@@ -41,7 +43,7 @@ class Inertial:
     inertia: np.ndarray
 
 
-def principal_inertial(mass: float, inertia, com=(0.0, 0.0, 0.0)) -> Inertial:
+def principal_inertial(mass: float, inertia: ArrayLike, com: ArrayLike = (0.0, 0.0, 0.0)) -> Inertial:
     """An Inertial from principal moments (3,) or a full symmetric 3x3 matrix [kg m^2]."""
     I = np.asarray(inertia, dtype=float)
     if I.shape == (3,):
@@ -126,11 +128,39 @@ class RobotDescription:
     def joint_names(self) -> list[str]:
         return [j.name for a in self.arms for j in a.joints]
 
+    def fingerprint(self) -> str:
+        """sha256 of every name and number of the description: equal for equal robots (a cache key;
+        the dataclasses compare by identity because they hold arrays)."""
+        h = hashlib.sha256()
+
+        def put(*xs) -> None:
+            for x in xs:
+                h.update(np.asarray(x, float).tobytes() if not isinstance(x, str) else x.encode())
+
+        def inertial(i: Inertial) -> None:
+            put(i.mass, i.com, i.inertia)
+
+        put(self.name)
+        for body in (self.base, self.target):
+            put(body.name)
+            inertial(body.inertial)
+        for arm in self.arms:
+            put(arm.name, arm.grasp, np.eye(4) if arm.tool is None else arm.tool)
+            for j in arm.joints:
+                put(j.name, j.body, j.actuator, j.rotation, j.translation, j.d, j.offset)
+                put(np.eye(4) if j.body_pose is None else j.body_pose)
+                inertial(j.link)
+        return h.hexdigest()
+
     def actuator_names(self) -> list[str]:
         return [j.actuator or j.name for a in self.arms for j in a.joints]
 
     def with_target(
-        self, mass: float | None = None, inertia=None, com=None, grasps: dict[str, np.ndarray] | None = None
+        self,
+        mass: float | None = None,
+        inertia: ArrayLike | None = None,
+        com: ArrayLike | None = None,
+        grasps: dict[str, np.ndarray] | None = None,
     ) -> RobotDescription:
         """A copy with another target mass [kg], inertia (principal (3,) or (3, 3)) [kg m^2],
         centre of mass (3,) [m] or grasp frames {arm name: tTe (4, 4)}; None keeps the value."""

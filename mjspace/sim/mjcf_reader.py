@@ -235,7 +235,7 @@ def _arm(m: mujoco.MjModel, arm: str, ee_site: int, chain: list[int], target: in
     )
 
 
-def load_robot(name: str = "paper", mjcf=None):
+def load_robot(name: str = "paper", mjcf: str | Path | None = None) -> tuple[RobotDescription, Path]:
     """(description, MJCF path the plant loads): a packaged robot by name with its generated scene,
     or, when `mjcf` is given, the robot of that file: a packaged robot's data when the file is (a
     copy of) its generated MJCF, else the robot read from the file (mjcf_reader; ModelError if it

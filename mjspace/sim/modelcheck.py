@@ -1,6 +1,6 @@
 """`mjspace model`: the MJCF and the analytical model held against each other, briefly.
 
-The full agreement study lives in tests/test_model_vs_mujoco.py; this is the quick check a
+The full agreement study lives in tests/model/test_model_vs_mujoco.py; this is the quick check a
 user runs after editing the robot data or loading another MJCF.
 """
 
@@ -14,6 +14,7 @@ import numpy as np
 from ..model.kinematics import ChainModel
 from ..model.lie import quat_to_mat
 from ..model.momentum import MomentumModel
+from ..robot.schema import RobotDescription
 from .mjcf_reader import load_robot
 from .plant import DEFAULT_MODEL, Plant
 
@@ -23,9 +24,15 @@ FK_TOL = 1e-12  # [m], entries of rotation matrices
 MOMENTUM_TOL = 1e-9  # relative
 
 
-def model_report(model_path: Path | None = None, n_states: int = 20, seed: int = 0) -> tuple[str, bool]:
-    robot, path = load_robot(mjcf=model_path or DEFAULT_MODEL)
-    plant = Plant(robot, path)
+def model_report(
+    model_path: Path | None = None, n_states: int = 20, seed: int = 0, robot: RobotDescription | None = None
+) -> tuple[str, bool]:
+    """The MJCF at `model_path` (default: the paper's) held against `robot`'s analytical model
+    (default: the file's robot, mjcf_reader.load_robot) at n_states random states: the report text
+    and whether every check passed."""
+    if robot is None:
+        robot, model_path = load_robot(mjcf=model_path or DEFAULT_MODEL)
+    plant = Plant(robot, model_path or DEFAULT_MODEL)
     chain = ChainModel(robot)
     mom = MomentumModel(chain, include_target=False)
     m, d = plant.model, plant.data

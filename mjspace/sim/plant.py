@@ -13,11 +13,12 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
+import numpy.typing as npt
 
 from ..errors import ModelError
 from ..model.lie import mat_to_quat, quat_to_mat, rotation_error
 from ..robot.schema import RobotDescription
-from ..scenario.toml_io import INTEGRATORS as INTEGRATOR_NAMES
+from ..scenario.names import INTEGRATORS as INTEGRATOR_NAMES
 from .mjcf import MJCF_DIR, ROBOT_FILE, SCENE_FILE
 
 __all__ = ["Plant", "PlantState", "DEFAULT_MODEL"]
@@ -165,13 +166,13 @@ class Plant:
     def reset(
         self,
         theta: np.ndarray,
-        target_pos,
-        target_quat=(1.0, 0.0, 0.0, 0.0),
-        base_pos=(0.0, 0.0, 0.0),
-        base_quat=(1.0, 0.0, 0.0, 0.0),
-        thetadot=None,
-        base_twist=None,
-        target_twist=None,
+        target_pos: npt.ArrayLike,
+        target_quat: npt.ArrayLike = (1.0, 0.0, 0.0, 0.0),
+        base_pos: npt.ArrayLike = (0.0, 0.0, 0.0),
+        base_quat: npt.ArrayLike = (1.0, 0.0, 0.0, 0.0),
+        thetadot: npt.ArrayLike | None = None,
+        base_twist: npt.ArrayLike | None = None,
+        target_twist: npt.ArrayLike | None = None,
     ) -> None:
         """Place the system: base pose, joint angles [rad], target pose; at rest unless the
         joint rates [rad/s] and base and target twists (inertial frame) are given, in which
@@ -254,12 +255,3 @@ class Plant:
             R1, R2 = d.site_xmat[s1].reshape(3, 3), d.site_xmat[s2].reshape(3, 3)
             er = max(er, float(np.linalg.norm(rotation_error(R2, R1))))
         return ep, er
-
-    def warnings(self) -> dict[str, int]:
-        """MuJoCo warnings raised so far, by name (empty when none)."""
-        out = {}
-        for i in range(int(mujoco.mjtWarning.mjNWARNING)):
-            k = int(self.data.warning[i].number)
-            if k:
-                out[mujoco.mjtWarning(i).name] = k
-        return out

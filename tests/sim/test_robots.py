@@ -7,17 +7,21 @@ test_gradient.py (parametrized over helpers_model.CASES).
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
-from helpers_model import make_case
-from mjspace.cli import main
-from mjspace.errors import ConfigError, ModelError
-from mjspace.sim.loop import Simulation
-from mjspace.sim.mjcf_reader import read_robot
-from mjspace.sim.runner import execute
-from mjspace.scenario.toml_io import load_scenario, with_overrides
-from user_robot import TARGET_POS, user_robot_xml
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "model"))  # helpers_model, user_robot
+from helpers_model import make_case  # noqa: E402
+from mjspace.cli import main  # noqa: E402
+from mjspace.errors import ConfigError, ModelError  # noqa: E402
+from mjspace.scenario.toml_io import load_scenario, with_overrides  # noqa: E402
+from mjspace.sim.factory import build_simulation  # noqa: E402
+from mjspace.sim.mjcf_reader import read_robot  # noqa: E402
+from mjspace.sim.runner import execute  # noqa: E402
+from user_robot import TARGET_POS, user_robot_xml  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -70,7 +74,7 @@ def test_reader_gives_the_file_order_and_the_arm_lengths(user_xml):
 def test_unknown_grasp_arm_is_a_config_error():
     s = with_overrides(load_scenario("circle"), **{"target.grasp": {"middle": {"pos": [0, 0, 0], "quat": [1, 0, 0, 0]}}})
     with pytest.raises(ConfigError, match="no arm named 'middle'"):
-        Simulation(s)
+        build_simulation(s)
 
 
 def _validated(s):
@@ -130,12 +134,10 @@ def test_packaged_robots_run_and_pass_validation(run_cached, name):
 
 def test_the_readme_example_follows_the_convention(tmp_path):
     """The minimal MJCF of README 'Bring your own robot' is read, and its arm reaches its grasp."""
-    from pathlib import Path
-
     from mjspace.model.ik import grasp_configuration
     from mjspace.model.kinematics import ChainModel
 
-    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    text = (Path(__file__).resolve().parents[2] / "README.md").read_text()
     xml = text.split("### Bring your own robot", 1)[1].split("```xml\n", 1)[1].split("```", 1)[0]
     path = tmp_path / "my_robot.xml"
     path.write_text(xml)
