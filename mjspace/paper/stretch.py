@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 
-from ..robot.description import Robot
+from ..robot.schema import RobotDescription
 
 __all__ = ["stretch_sweep"]
 
@@ -132,7 +132,7 @@ def _shapes(chain, manip, cx: np.ndarray, cth: np.ndarray) -> list[dict]:
     return shapes
 
 
-def stretch_sweep(quick: bool = False, x_start: float = 1.5, robot: Robot | None = None) -> dict:
+def stretch_sweep(quick: bool = False, x_start: float = 1.5, robot: RobotDescription | None = None) -> dict:
     """Fig. 3: m^w and m^s (u = +x, the stretching direction) with the target moved along +x.
 
     Two ways of choosing the joint vector for each x:

@@ -148,23 +148,18 @@ def suggest(word: str, options: tuple[str, ...] | list[str]) -> str:
     return f"; did you mean {close[0]!r}?" if close else ""
 
 
-# --------------------------------------------------------------------------------------
-# validation
-# --------------------------------------------------------------------------------------
-
-
 def check_keys(d: Mapping, valid: tuple[str, ...], prefix: str, source: str) -> None:
-    where = f"in [{prefix.rstrip('.')}]" if prefix else "at the top level"
+    place = f"in [{prefix.rstrip('.')}]" if prefix else "at the top level"
     for k in d:
         if not isinstance(k, str):
             raise ConfigError(
                 f"{prefix}{SHORT.repr(k)}",
-                f"keys must be strings, got {given(k)} {where}{where(source)}",
+                f"keys must be strings, got {given(k)} {place}{where(source)}",
                 "keys: " + ", ".join(valid),
             )
         if k not in valid:
             raise ConfigError(
                 f"{prefix}{k}",
-                f"unknown key {k!r} {where}{suggest(k, valid)}{where(source)}",
+                f"unknown key {k!r} {place}{suggest(k, valid)}{where(source)}",
                 "keys: " + ", ".join(valid),
             )
