@@ -105,7 +105,8 @@ def _rod_com(next_row: DHRow) -> tuple[float, float, float]:
     """
     ca, sa = np.cos(next_row.alpha), np.sin(next_row.alpha)
     p = np.array([next_row.a, -sa * next_row.d, ca * next_row.d])
-    return tuple(float(x) for x in 0.5 * p)
+    x, y, z = (float(v) for v in 0.5 * p)
+    return x, y, z
 
 
 def _table1_arm(name: str, sign: float, grasp: np.ndarray, mount: float = 0.0) -> ArmDescription:
@@ -146,7 +147,8 @@ def _box_size(mass: float, inertia: tuple[float, float, float]) -> tuple[float, 
     """Half extents of the uniform box with this mass and principal inertia [m]."""
     Ixx, Iyy, Izz = inertia
     sq = 6.0 / mass * np.array([Iyy + Izz - Ixx, Ixx + Izz - Iyy, Ixx + Iyy - Izz])
-    return tuple(float(x) for x in 0.5 * np.sqrt(sq))
+    x, y, z = (float(v) for v in 0.5 * np.sqrt(sq))
+    return x, y, z
 
 
 def _paper_base() -> BodyDescription:
