@@ -22,6 +22,7 @@ _EXPORTS = {
     "UnreachableError": "errors",
     "QuaternionError": "errors",
     "SimulationFault": "errors",
+    "LogError": "errors",
     "RobotDescription": "robot",
     "ArmDescription": "robot",
     "paper_robot": "robot",
@@ -58,6 +59,7 @@ _EXPORTS = {
     "RunOutcome": "sim",
     "validate_trace": "sim.validation",
     "Budgets": "sim.validation",
+    "validate_run": "sim.replay",
 }
 
 __all__ = [
@@ -68,6 +70,7 @@ __all__ = [
     "Command",
     "ConfigError",
     "ControllerSettings",
+    "LogError",
     "ManipulabilityModel",
     "McapRecorder",
     "MjspaceError",
@@ -101,6 +104,7 @@ __all__ = [
     "packaged_robot",
     "scenario_names",
     "scenario_to_toml",
+    "validate_run",
     "validate_trace",
     "with_overrides",
 ]
@@ -116,7 +120,15 @@ def __getattr__(name: str) -> Any:
 
 if TYPE_CHECKING:
     from .control import Command, TaskModel, TaskTerms, make_controller
-    from .errors import ConfigError, MjspaceError, ModelError, QuaternionError, SimulationFault, UnreachableError
+    from .errors import (
+        ConfigError,
+        LogError,
+        MjspaceError,
+        ModelError,
+        QuaternionError,
+        SimulationFault,
+        UnreachableError,
+    )
     from .model import (
         ChainEvaluator,
         ChainModel,
@@ -140,4 +152,5 @@ if TYPE_CHECKING:
         with_overrides,
     )
     from .sim import Plant, RunOutcome, RunResult, Simulation, execute
+    from .sim.replay import validate_run
     from .sim.validation import Budgets, validate_trace

@@ -11,7 +11,11 @@ the machine is shared and noisy; compare ratios, not absolute numbers, across ma
   (``gradient = "reference"``); ``speedup`` = reference / fast, same solver.
 - OSQP and DAQP solve times on the same sequence of QPs, each warm-started along it.
 - ``mj_step`` of the plant (the scenario's RK4 on the packaged scene.xml): the floor.
-- closed-loop real-time factor (sim time / wall time) with the logs off and on (MCAP + Rerun).
+- closed-loop real-time factor (sim time / wall time) with the logs off and on (MCAP + Rerun),
+  and with the logs on for each packaged scenario at full length (``rtf_logs_on_<name>``,
+  with the median control step inside that loop); the control step inside the closed loop
+  with each solver, and every step's ratio to mink's (``ratio_to_mink_daqp`` / ``_osqp``,
+  ``closed_loop_ratio_to_mink_daqp`` / ``_osqp``).
 - control step against the number of arms (1 to 4; Table 1's arm mounted N times around the
   base), with the exponent k of a fitted t ~ N^k.
 - a peer: one mink differential-IK step (two FrameTasks, a PostureTask, a 0.5 rad/s
@@ -31,6 +35,10 @@ from pathlib import Path
 
 import numpy as np
 
+from .arms import arms_keys, arms_scaling
+from .speed_keys import PACKAGED, packaged_logs_on, speed_keys
+from .timing import time_sequence
+
 __all__ = ["main", "run_bench"]
 
 _ns = time.perf_counter_ns
@@ -41,28 +49,30 @@ def _stats(ns: list[int] | np.ndarray) -> dict:
     return {"median_us": float(np.median(a)), "p95_us": float(np.percentile(a, 95)), "n": int(a.size)}
 
 
-def _scenario(duration: float, **controller):
+def _scenario(duration: float | None, name: str = "circle", **controller):
+    """A packaged scenario, `duration` [s] long (None: its own length), with controller overrides."""
     from ..scenario.toml_io import load_scenario
 
-    sc = load_scenario("circle")
-    sc = dataclasses.replace(sc, trajectory=dataclasses.replace(sc.trajectory, duration=duration))
+    sc = load_scenario(name)
+    if duration is not None:
+        sc = dataclasses.replace(sc, trajectory=dataclasses.replace(sc.trajectory, duration=duration))
     if controller:
         sc = dataclasses.replace(sc, controller=dataclasses.replace(sc.controller, **controller))
     return sc
 
 
-def _closed_loop(duration: float, record_states: bool):
+def _closed_loop(duration: float, record_states: bool, **controller):
     """One closed-loop run with the logs off; returns (rtf, states seen by the controller, summary)."""
     from ..sim.factory import build_simulation
 
-    sim = build_simulation(_scenario(duration))
+    sim = build_simulation(_scenario(duration, **controller))
     states: list[tuple] = []
 
     def record(inputs: tuple) -> None:  # one tuple append per step: negligible next to the step
         states.append(tuple(np.array(x, copy=True) for x in inputs))
 
     res = sim.run(on_step=record if record_states else None)
-    status = res.trace.rows.get("status", [])
+    status: list[str] = list(res.trace.rows.get("status", []))
     ct = res.trace.array("control_time")[:-1] * 1e9  # the last row has no command
     info = {
         "ended": res.ended,
@@ -101,18 +111,6 @@ def _logs_on(duration: float):
         return rtf(on), rtf(off), None
 
 
-def _time_sequence(fn, items, repeats: int, warm: int = 20) -> list[int]:
-    for it in items[:warm]:
-        fn(it)
-    out = []
-    for _ in range(repeats):
-        for it in items:
-            t0 = _ns()
-            fn(it)
-            out.append(_ns() - t0)
-    return out
-
-
 def _steps(states, repeats, **controller):  # noqa: C901
     """Per-part timings of the control step over the recorded states, for one controller config."""
     from ..control import make_controller
@@ -130,8 +128,8 @@ def _steps(states, repeats, **controller):  # noqa: C901
         task.terms(*s, False)
 
     out = {
-        "step": _stats(_time_sequence(full, states, repeats)),
-        "model": _stats(_time_sequence(model, states, repeats)),
+        "step": _stats(time_sequence(full, states, repeats)),
+        "model": _stats(time_sequence(model, states, repeats)),
     }
 
     grads = []
@@ -145,10 +143,10 @@ def _steps(states, repeats, **controller):  # noqa: C901
     out["gradient"] = _stats(grads)
     terms = [task.terms(*s, True) for s in states]
     ctrl2 = make_controller(task)  # a fresh warm start along the sequence
-    out["qp"] = _stats(_time_sequence(ctrl2, terms, repeats))
+    out["qp"] = _stats(time_sequence(ctrl2, terms, repeats))
     # a finer profile of the model part
     prof = {}
-    prof["kinematics_momentum_J"] = _stats(_time_sequence(lambda s: ev.state(s[0], s[1], s[2]), states, repeats))
+    prof["kinematics_momentum_J"] = _stats(time_sequence(lambda s: ev.state(s[0], s[1], s[2]), states, repeats))
     sts = [ev.state(s[0], s[1], s[2]) for s in states]
 
     def manip(st):
@@ -156,11 +154,11 @@ def _steps(states, repeats, **controller):  # noqa: C901
         M = ev.manipulability(st)
         ev.index_w(M)
 
-    prof["manipulability_M_mw_ms"] = _stats(_time_sequence(manip, sts, repeats))
-    prof["sigma_min"] = _stats(_time_sequence(lambda st: ev.sigma_min_sq(st.JJt), sts, repeats))
-    prof["qp_build"] = _stats(_time_sequence(ctrl2.problem, terms, repeats))
+    prof["manipulability_M_mw_ms"] = _stats(time_sequence(manip, sts, repeats))
+    prof["sigma_min"] = _stats(time_sequence(lambda st: ev.sigma_min_sq(st.JJt), sts, repeats))
+    prof["qp_build"] = _stats(time_sequence(ctrl2.problem, terms, repeats))
     qps = [ctrl2.problem(t) for t in terms]
-    prof["qp_solve"] = _stats(_time_sequence(ctrl2.backend.solve, qps, repeats))
+    prof["qp_solve"] = _stats(time_sequence(ctrl2.backend.solve, qps, repeats))
     out["profile"] = prof
     return out
 
@@ -184,7 +182,7 @@ def _solvers(states, repeats):
             x, _, it = backend.solve(q)
             xs.append(None if x is None else x.copy())
             iters.append(it)
-        t = _time_sequence(backend.solve, qps, repeats, warm=0)
+        t = time_sequence(backend.solve, qps, repeats, warm=0)
         res[name] = {
             **_stats(t),
             "iterations_median": float(np.median(iters)),
@@ -216,46 +214,6 @@ def _reference(states, n_ref: int):
         ctrl(task.terms(*s, True))
         t.append(_ns() - t0)
     return _stats(t)
-
-
-def _arms_scaling(repeats: int, n_states: int) -> dict:
-    """Control step (QP, m^s, exact gradient, default solver) against the number of arms.
-
-    Robots: Table 1's arm mounted 1, 2, 3 and 4 times around the base (robot.ring_robot; the
-    three-arm one is the packaged three_arm). States: a random walk on the self-motion manifold
-    from the minimum-norm grasp of the target at [2, 0, 0] m (steps of 0.02 rad along the null
-    space of J, so the closed chain stays closed to second order), with the circle's initial
-    target twist as the reference. The exponent k is the least-squares slope of log(time) on log(N).
-    """
-    from ..control import TaskModel, make_controller
-    from ..model.ik import grasp_configuration
-    from ..model.kinematics import ChainModel
-    from ..robot.description import ring_robot
-    from ..scenario.toml_io import load_scenario
-
-    sc = load_scenario("circle")
-    rng = np.random.default_rng(0)
-    twist = np.array([0.0, 0.06 * np.pi, 0.0, 0.0, 0.0, 0.0])  # the circle's initial target twist [m/s]
-    arms, step, model = [1, 2, 3, 4], [], []
-    for N in arms:
-        chain = ChainModel(ring_robot(N))
-        theta0, _ = grasp_configuration(chain, (2.0, 0.0, 0.0))
-        task = TaskModel(chain, sc.controller)
-        ctrl = make_controller(task)
-        states, theta = [], theta0.copy()
-        for _ in range(n_states):
-            J = task.terms(np.zeros(3), np.eye(3), theta, np.array([2.0, 0.0, 0.0]), np.eye(3), twist, False).J
-            null = np.linalg.svd(J)[2][J.shape[0] :]  # rows: an orthonormal basis of the null space
-            if len(null):
-                move = rng.normal(size=len(null)) @ null
-                theta = theta + 0.02 * move / np.abs(move).max()
-            states.append((np.zeros(3), np.eye(3), theta.copy(), np.array([2.0, 0.0, 0.0]), np.eye(3), twist))
-        full = lambda s, c=ctrl, t=task: c(t.terms(*s, True))  # noqa: E731
-        terms_only = lambda s, t=task: t.terms(*s, False)  # noqa: E731
-        step.append(_stats(_time_sequence(full, states, repeats))["median_us"])
-        model.append(_stats(_time_sequence(terms_only, states, repeats))["median_us"])
-    k = float(np.polyfit(np.log(arms), np.log(step), 1)[0])
-    return {"n_arms": arms, "control_step_median_us": step, "model_median_us": model, "exponent": k}
 
 
 def _mj_step(n: int):
@@ -340,6 +298,8 @@ def run_bench(repeats: int | None = None, quick: bool = False, progress: Callabl
     default = _steps(states, repeats)
     say(f"control step ({other})")
     alt = _steps(states, 1, solver=other)  # OSQP can take 20000 iterations a step: one pass
+    say(f"closed loop with {other}, logs off ({dur} s of sim)")
+    _, _, loop_other = _closed_loop(dur, record_states=False, solver=other)
     say("reference step")
     ref = _reference(states, 3 if quick else 10)
     say("osqp vs daqp")
@@ -350,11 +310,12 @@ def run_bench(repeats: int | None = None, quick: bool = False, progress: Callabl
     rtf_on, rtf_runner_off, logs_reason = _logs_on(10.0 if not quick else dur)
     say("mink")
     mk, mink_reason = _mink(200 if quick else 1000)
-    say("control step against the number of arms (1 to 4)")
-    arms = _arms_scaling(repeats, 20 if quick else 50)
+    say("packaged scenarios, full length, logs on")
+    packaged = {} if quick else packaged_logs_on()
     step_med = default["step"]["median_us"]
     by = {s0.solver: default, other: alt}
-    out = {
+    in_loop = {s0.solver: loop_info["control_time"]["median_us"], other: loop_other["control_time"]["median_us"]}
+    return {
         "solver": s0.solver,
         "gradient": s0.gradient,
         "index": s0.index,
@@ -396,14 +357,12 @@ def run_bench(repeats: int | None = None, quick: bool = False, progress: Callabl
         "logs_on_reason": logs_reason,
         "mink_step_median_us": mk["median_us"] if mk else None,
         "ratio_to_mink": (step_med / mk["median_us"]) if mk else None,
+        **speed_keys(by, in_loop, mk, packaged),
         "mink_reason": mink_reason,
-        "arms_control_step_median_us": dict(zip(map(str, arms["n_arms"]), arms["control_step_median_us"])),
-        "arms_model_median_us": dict(zip(map(str, arms["n_arms"]), arms["model_median_us"])),
-        "arms_exponent": arms["exponent"],
+        **arms_keys(arms_scaling(repeats, 20 if quick else 50, progress=say)),
         "closed_loop": {k: v for k, v in loop_info.items() if k != "control_time"},
         "profile_us": _profile(default),
     }
-    return out
 
 
 def _profile(d: dict) -> dict:
@@ -464,6 +423,20 @@ def _table(r: dict) -> str:
         ("logging cost (rtf off / on)", f(r["logging_cost_ratio"], "x"), ""),
         ("mink step", f(r["mink_step_median_us"]), r["mink_reason"] or ""),
         ("our step / mink step", f(r["ratio_to_mink"], "x"), ""),
+        ("  daqp / osqp, bench", f(r["ratio_to_mink_daqp"], "x"), f(r["ratio_to_mink_osqp"], "x")),
+        (
+            "  daqp / osqp, in the closed loop",
+            f(r["closed_loop_ratio_to_mink_daqp"], "x"),
+            f(r["closed_loop_ratio_to_mink_osqp"], "x"),
+        ),
+        *(
+            (
+                f"RTF logs on, {n} (full length)",
+                f(r[f"rtf_logs_on_{n}"], "x"),
+                f(r[f"closed_loop_control_step_{n}_median_us"]),
+            )
+            for n in PACKAGED
+        ),
     ]
     w = max(len(a) for a, _, _ in rows)
     lines = [f"{'':{w}}  {'median':>13}  {'p95':>13}"]

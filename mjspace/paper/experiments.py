@@ -30,7 +30,17 @@ import numpy as np
 
 from ..recorders import run_folder
 from ..scenario.settings import Scenario
-from .diagnostics import SOURCE_HASH, controller_base_twist, min_max_rate, run_extras, source_hash
+from ..sim.validation import FAIL, PASS
+from .diagnostics import SEARCH_TIMES, SOURCE_HASH, controller_base_twist, min_max_rate, run_extras, source_hash
+from .readings import (
+    KINEMATIC,
+    READINGS,
+    SEARCH_DURATION,
+    SEARCH_GRADIENTS,
+    SENSITIVITY,
+    Reading,
+    Sensitivity,
+)
 from .stretch import stretch_sweep
 
 __all__ = [
@@ -42,6 +52,12 @@ __all__ = [
     "plan",
     "run_spec",
     "run_all",
+    "KINEMATIC",
+    "Sensitivity",
+    "SENSITIVITY",
+    "SEARCH_GRADIENTS",
+    "SEARCH_TIMES",
+    "search_specs",
     "stretch_sweep",
     "controller_base_twist",
     "min_max_rate",
@@ -58,27 +74,7 @@ PAPER_ALPHAS = (0.0, 10.0, 20.0, 35.0, 50.0)  # Fig. 5 sweep on the circle (35: 
 QUICK_ALPHAS = (0.0, 35.0, 50.0)
 FULL_DURATIONS = {"self_motion": 10.0, "circle": 10.0, "sine": 12.0}  # one period each (Sec. 4: circle 10 s, sine 12 s)
 QUICK_DURATIONS = {"self_motion": 2.0, "circle": 2.0, "sine": 2.0}
-
-
-@dataclass(frozen=True)
-class Reading:
-    """One way of filling a gap the paper leaves open (see README "ablation")."""
-
-    name: str
-    label: str
-    overrides: tuple = ()  # ((dotted key, value), ...)
-    grasp: str = "min-norm"  # "min-norm" | "second": the starting joint vector
-
-
-READINGS = (
-    Reading("baseline", "as packaged: target in the model, full pose, inertial frame, min-norm grasp"),
-    Reading(
-        "no-target", "controller's momentum model leaves the 100 kg target out", (("model.include_target", False),)
-    ),
-    Reading("position-only", "only the target position is tracked (attitude free)", (("trajectory.pose", "position"),)),
-    Reading("base-frame", "the reference is given relative to the base", (("trajectory.frame", "base"),)),
-    Reading("second-grasp", "start from each arm's second-smallest local minimum of |theta|", (), "second"),
-)
+METHODS = ("pi", "gp", "qp")
 
 
 @dataclass(frozen=True)
@@ -100,14 +96,18 @@ def plan(
     alphas: tuple[float, ...] | None = None,
     readings: tuple[Reading, ...] = READINGS,
     duration_scale: float = 1.0,
+    groups: tuple[str, ...] = ("kinematic", "sensitivity", "search"),
 ) -> list[RunSpec]:
     """The runs of a reproduction, in a stable order.
 
     Main (baseline reading): self_motion/qp; circle and sine with pi, gp, qp. Fig. 5:
     circle/qp for every alpha (35 is the main circle run). Ablation: for every other
     reading, self_motion/qp and circle, sine with pi and qp (the claims a reading can move).
-    `durations` maps scenario name -> seconds (default: one period each, or 2 s with `quick`),
-    scaled by `duration_scale`.
+    `groups` adds: "kinematic", the main runs and the alphas again on the kinematic plant
+    (reading "kinematic"); "sensitivity", the circle and sine with pi, gp, qp at each
+    SENSITIVITY setting (keys "sens-<setting>-<scenario>-<method>"); "search", the 76.76 %
+    search (:func:`search_specs`). `durations` maps scenario name -> seconds (default: one period
+    each, or 2 s with `quick`), scaled by `duration_scale`.
     """
     dur = dict(QUICK_DURATIONS if quick else FULL_DURATIONS)
     dur.update(durations or {})
@@ -115,10 +115,10 @@ def plan(
     alphas = tuple(QUICK_ALPHAS if quick else PAPER_ALPHAS) if alphas is None else tuple(alphas)
     specs: list[RunSpec] = []
 
-    def add(reading: Reading, scenario: str, method: str, group: str, extra=()):
+    def add(reading: Reading, scenario: str, method: str, group: str, extra=(), prefix: str = ""):
         over = (("trajectory.duration", dur[scenario]), ("controller.method", method), *reading.overrides, *extra)
         suffix = "".join(f"-{k.split('.')[-1]}={v:g}" for k, v in extra)
-        key = f"{reading.name}-{scenario}-{method}{suffix}"
+        key = f"{prefix or reading.name}-{scenario}-{method}{suffix}"
         specs.append(RunSpec(key, scenario, over, reading.name, reading.grasp, group))
 
     base = readings[0]
@@ -134,6 +134,58 @@ def plan(
         for sc in ("circle", "sine"):
             for m in ("pi", "qp"):
                 add(r, sc, m, "ablation")
+    if "kinematic" in groups:  # the same claims in the paper's kind of simulation: main runs and alphas
+        add(KINEMATIC, "self_motion", "qp", "kinematic")
+        for sc in ("circle", "sine"):
+            for m in METHODS:
+                add(KINEMATIC, sc, m, "kinematic")
+        for a in alphas:
+            if a != 35.0:
+                add(KINEMATIC, "circle", "qp", "kinematic", (("controller.alpha", float(a)),))
+    if "sensitivity" in groups:  # the circle/sine ranking at other servo bandwidths and rate limits
+        for sv in SENSITIVITY:
+            r = Reading(base.name, sv.label, (*base.overrides, *sv.overrides), base.grasp)
+            for sc in ("circle", "sine"):
+                for m in METHODS if sv.affects_pi else ("gp", "qp"):
+                    add(r, sc, m, "sensitivity", prefix=f"sens-{sv.name}")
+    if "search" in groups:
+        specs += search_specs(quick, duration_scale)
+    return specs
+
+
+_SEARCH_READINGS = tuple(r for r in READINGS if r.name != "baseline")
+
+
+def search_specs(quick: bool = False, duration_scale: float = 1.0) -> list[RunSpec]:
+    """The 76.76 % search: self-motion on the kinematic plant under every combination of the
+    ablation's readings (key "search-<readings joined by +, or baseline>-<log|raw><alpha>").
+    Quick mode: the single readings with grad log m^w, alpha 30."""
+    import itertools
+
+    dur = round(SEARCH_DURATION[quick] * duration_scale, 6)
+    combos = [()] + [
+        c for k in range(1, len(_SEARCH_READINGS) + 1) for c in itertools.combinations(_SEARCH_READINGS, k)
+    ]
+    specs = []
+    for combo in combos:
+        if quick and len(combo) > 1:
+            continue
+        for grad, alpha in SEARCH_GRADIENTS:
+            if (len(combo) > 1 or quick) and (grad, alpha) != SEARCH_GRADIENTS[0]:
+                continue  # combinations: the default gradient only
+            over = [
+                ("trajectory.duration", dur),
+                ("controller.method", "qp"),
+                ("plant.kind", "kinematic"),
+                ("controller.alpha", alpha),
+                ("controller.normalize_gradient", grad == "log"),
+            ]
+            grasp = "min-norm"
+            for r in combo:
+                over += list(r.overrides)
+                grasp = r.grasp if r.grasp != "min-norm" else grasp
+            name = "+".join(r.name for r in combo) or "baseline"
+            specs.append(RunSpec(f"search-{name}-{grad}{alpha:g}", "self_motion", tuple(over), name, grasp, "search"))
     return specs
 
 
@@ -220,8 +272,8 @@ def run_spec(spec: RunSpec, root: str | Path, model_path: str | Path | None = No
                 "scenario": spec.scenario,
                 "controller": dict(spec.overrides).get("controller.method"),
                 "ended": "error",
-                "valid": False,
-                "invalid_reason": f"{type(exc).__name__}: {exc}",
+                "verdict": FAIL,
+                "failed": [f"{type(exc).__name__}: {exc}"],
                 "parameters": scenario_to_dict(sc) if sc is not None else None,
             }
     rec["wall_s"] = time.perf_counter() - t0
@@ -384,8 +436,8 @@ def _dead(s: RunSpec, root: Path, why: str) -> dict:
             "scenario": s.scenario,
             "controller": s.override_dict().get("controller.method"),
             "ended": "error",
-            "valid": False,
-            "invalid_reason": why,
+            "verdict": FAIL,
+            "failed": [why],
         },
     }
 
@@ -394,7 +446,7 @@ def _line(rec: dict) -> str:
     s = rec["summary"] or {}
     w = rec.get("wall_s")
     return (
-        f"{rec['key']:<40} {s.get('ended', '?'):<10} valid={s.get('valid')}"
-        + (f" ({s.get('invalid_reason')})" if not s.get("valid") else "")
+        f"{rec['key']:<40} {s.get('ended', '?'):<10} {s.get('verdict', FAIL)}"
+        + (f" ({'; '.join(s.get('failed') or [])})" if s.get("verdict") != PASS else "")
         + (f"  {w:.1f} s" if w is not None else "")
     )

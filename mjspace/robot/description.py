@@ -30,6 +30,14 @@ Choices the paper leaves open, made here:
   value would be 0.0048 (an infinitely thin disk).
 - Inertias are principal and expressed in the link's DH frame; the base frame and target
   frame are at their centres of mass.
+- Joint drives. Table 1 gives none; every joint carries the rotor inertia of a geared drive
+  reflected to the joint, J_rotor N^2 = 0.7 kg m^2: the output inertia of a Harmonic Drive
+  FHA-17C actuator at 1:100 (catalogue: 0.7 kg m^2; 0.2 at 1:50, 1.9 at 1:160; the larger
+  FHA-25C at 1:100: 3.4). It is physical, and it keeps the servos from making a stiff mode of
+  a small link inertia (README, "The plant"). The rotor's own angular momentum, 1/N of this,
+  is left out, as in the usual reduced model of a geared joint: the drive then adds to the
+  joint-space inertia and not to the system's momentum, in MuJoCo (joint armature) and in
+  the analytical model alike.
 """
 
 from __future__ import annotations
@@ -55,6 +63,7 @@ __all__ = [
 
 LINK1_INERTIA_TABLE1 = (0.0041, 0.0041, 0.0096)  # as printed; not a rigid body
 LINK1_INERTIA = (0.0050, 0.0050, 0.0096)  # our physical correction (see module docstring)
+DRIVE_ARMATURE = 0.7  # [kg m^2] reflected rotor inertia of every joint drive (see module docstring)
 
 
 @dataclass(frozen=True)
@@ -75,13 +84,17 @@ def _rot_x_from(ca: float, sa: float) -> np.ndarray:
     return R
 
 
-def dh_arm(name: str, dh: tuple[DHRow, ...], links: list, grasp: np.ndarray) -> ArmDescription:
+def dh_arm(
+    name: str, dh: tuple[DHRow, ...], links: list, grasp: np.ndarray, armature: tuple[float, ...] = ()
+) -> ArmDescription:
     """An arm from modified-DH rows: rotation = RotX(alpha), translation = (a, 0, 0), then d and offset.
 
     links: one (mass [kg], principal inertia (3,) [kg m^2], com (3,) [m]) per joint, in its DH frame.
+    armature: the drives' reflected rotor inertia [kg m^2], one per joint (empty: none).
     """
     alphas = np.array([r.alpha for r in dh])
     ca, sa = np.cos(alphas), np.sin(alphas)
+    arm_j = tuple(armature) or (0.0,) * len(dh)
     joints = tuple(
         Joint(
             name=f"{name}/joint{i + 1}",
@@ -91,6 +104,7 @@ def dh_arm(name: str, dh: tuple[DHRow, ...], links: list, grasp: np.ndarray) -> 
             offset=float(r.offset),
             link=principal_inertial(m, I, c),
             body=f"{name}/link{i + 1}",
+            armature=float(arm_j[i]),
         )
         for i, (r, (m, I, c)) in enumerate(zip(dh, links))
     )
@@ -133,7 +147,7 @@ def _table1_arm(name: str, sign: float, grasp: np.ndarray, mount: float = 0.0) -
     coms[1] = _rod_com(dh[2])  # link 2 spans d_3 = 1.450 m
     coms[3] = _rod_com(dh[4])  # link 4 spans d_5 = 1.290 m
     links = [(float(m), tuple(map(float, I)), c) for m, I, c in zip(masses, inertias, coms)]
-    return dh_arm(name, dh, links, grasp)
+    return dh_arm(name, dh, links, grasp, armature=(DRIVE_ARMATURE,) * 7)
 
 
 # Grasp frames tTe1, tTe2 of the paper (Sec. 4).

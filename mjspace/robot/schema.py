@@ -64,6 +64,9 @@ class Joint:
     body: str = ""  # MuJoCo body name of the link
     actuator: str = ""  # MuJoCo name of the joint-rate actuator ("" = the joint's name)
     body_pose: np.ndarray | None = None  # (4, 4) MuJoCo body frame in F_j; None: identical
+    # [kg m^2] the drive's rotor inertia reflected to the joint (MuJoCo's armature): it adds to the
+    # joint-space inertia only, not to the system's momentum (see mjspace.robot.description)
+    armature: float = 0.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -125,6 +128,11 @@ class RobotDescription:
     def total_mass(self) -> float:
         return self.base.mass + self.target.mass + sum(j.link.mass for a in self.arms for j in a.joints)
 
+    @property
+    def joint_armature(self) -> np.ndarray:
+        """(n,) reflected drive inertia of every joint [kg m^2], arms stacked."""
+        return np.array([j.armature for a in self.arms for j in a.joints], dtype=float)
+
     def joint_names(self) -> list[str]:
         return [j.name for a in self.arms for j in a.joints]
 
@@ -147,7 +155,7 @@ class RobotDescription:
         for arm in self.arms:
             put(arm.name, arm.grasp, np.eye(4) if arm.tool is None else arm.tool)
             for j in arm.joints:
-                put(j.name, j.body, j.actuator, j.rotation, j.translation, j.d, j.offset)
+                put(j.name, j.body, j.actuator, j.rotation, j.translation, j.d, j.offset, j.armature)
                 put(np.eye(4) if j.body_pose is None else j.body_pose)
                 inertial(j.link)
         return h.hexdigest()

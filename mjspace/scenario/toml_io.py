@@ -14,8 +14,12 @@ unreadable files and junk dicts all end up as ``ConfigError``.
 Rules beyond the per-field ranges:
 
 * an int is accepted where a float is expected (and stored as float); a bool never is;
-* vectors (``position``, ``center``, ``start``) are 3 finite numbers, stored as a tuple;
-* ``plant.integrator`` and ``plant.timestep`` may be absent (``None``: the MJCF's value);
+* vectors (``position``, ``center``, ``start``, ``displacement``, ``rotation``) are 3 numbers
+  within their ranges, stored as a tuple;
+* ``plant.integrator``, ``plant.timestep`` and ``plant.servo_time_constant`` may be absent
+  (``None``: the MJCF's value; the kinematic plant's step defaults to the control period);
+* ``plant.integrator`` and ``plant.servo_time_constant`` belong to the MuJoCo plant: with
+  ``plant.kind = "kinematic"`` they must be absent;
 * when ``plant.timestep`` is given, ``controller.control_period`` must be a whole
   multiple (>= 1) of it, as the field comment in :mod:`mjspace.scenario` requires.
 """
@@ -42,7 +46,7 @@ from .checks import suggest as _suggest
 from .checks import waypoints as _waypoints
 from .checks import where as _where
 from .schema import DOTTED_KEYS, TABLES, TOP, TOP_KEYS, Spec
-from .settings import Scenario
+from .settings import Scenario, Trajectory
 
 __all__ = [
     "SCENARIO_DIR",
@@ -128,7 +132,10 @@ def _check_value(v: Any, field: str, spec: Spec, source: str) -> Any:
                     f"element {i}: expected a number, got {_given(item)}{_where(source)}",
                     spec.valid(name),
                 )
-            out.append(_float(item, field, spec, source))
+            x = _float(item, field, spec, source)
+            if spec.lo is not None and spec.hi is not None and not spec.lo <= x <= spec.hi:
+                raise ConfigError(field, f"element {i}: {x!r} is out of range{_where(source)}", spec.valid(name))
+            out.append(x)
         return (out[0], out[1], out[2])
     if spec.kind == "names":
         return _names(v, field, spec, source)
@@ -180,33 +187,18 @@ def scenario_from_dict(d: dict, source: str = "<dict>") -> Scenario:
 
 
 def _cross_check(s: Scenario, source: str) -> None:
-    tr = s.trajectory
-    if tr.kind == "waypoints":
-        spec = TABLES["trajectory"][1]["waypoints"]
-        wp = tr.waypoints
-        times = [w["t"] for w in wp]
-        if len(wp) < 2 or times[0] != 0.0 or any(b <= a for a, b in zip(times, times[1:])):
-            raise ConfigError(
-                "trajectory.waypoints",
-                f"times {times}: need at least 2 waypoints, the first at t = 0, times increasing{_where(source)}",
-                spec.valid("waypoints"),
-            )
-        if times[-1] > tr.duration:
-            raise ConfigError(
-                "trajectory.waypoints",
-                f"the last waypoint (t = {times[-1]} s) is after the end of "
-                f"the trajectory (duration = {tr.duration} s){_where(source)}",
-                spec.valid("waypoints"),
-            )
-        q0 = wp[0]["quat"]
-        for i, w in enumerate(wp):
-            dot = abs(sum(a * b for a, b in zip(q0, w["quat"])))
-            if 2.0 * math.acos(min(1.0, dot)) > math.pi - 1e-6:
+    if s.plant.kind == "kinematic":
+        for key in ("integrator", "servo_time_constant"):
+            value = getattr(s.plant, key)
+            if value is not None:
                 raise ConfigError(
-                    f"trajectory.waypoints[{i}].quat",
-                    f"{w['quat']} is 180 deg or more from the first waypoint's attitude{_where(source)}",
-                    spec.valid("waypoints"),
+                    f"plant.{key}",
+                    f"plant.{key} = {value!r} applies to the MuJoCo plant, but plant.kind = 'kinematic'"
+                    f"{_where(source)}",
+                    f"leave plant.{key} out, or plant.kind = 'mujoco'",
                 )
+    if s.trajectory.kind == "waypoints":
+        _check_waypoints(s.trajectory, source)
     ts = s.plant.timestep
     if ts is not None:
         cp = s.controller.control_period
@@ -217,6 +209,34 @@ def _cross_check(s: Scenario, source: str) -> None:
                 "controller.control_period",
                 f"{cp!r} s is not a whole multiple of plant.timestep = {ts!r} s{_where(source)}",
                 f"k * {ts!r} s for an integer k >= 1 (and <= 1 s)",
+            )
+
+
+def _check_waypoints(tr: Trajectory, source: str) -> None:
+    spec = TABLES["trajectory"][1]["waypoints"]
+    wp = tr.waypoints
+    times = [w["t"] for w in wp]
+    if len(wp) < 2 or times[0] != 0.0 or any(b <= a for a, b in zip(times, times[1:])):
+        raise ConfigError(
+            "trajectory.waypoints",
+            f"times {times}: need at least 2 waypoints, the first at t = 0, times increasing{_where(source)}",
+            spec.valid("waypoints"),
+        )
+    if times[-1] > tr.duration:
+        raise ConfigError(
+            "trajectory.waypoints",
+            f"the last waypoint (t = {times[-1]} s) is after the end of "
+            f"the trajectory (duration = {tr.duration} s){_where(source)}",
+            spec.valid("waypoints"),
+        )
+    q0 = wp[0]["quat"]
+    for i, w in enumerate(wp):
+        dot = abs(sum(a * b for a, b in zip(q0, w["quat"])))
+        if 2.0 * math.acos(min(1.0, dot)) > math.pi - 1e-6:
+            raise ConfigError(
+                f"trajectory.waypoints[{i}].quat",
+                f"{w['quat']} is 180 deg or more from the first waypoint's attitude{_where(source)}",
+                spec.valid("waypoints"),
             )
 
 

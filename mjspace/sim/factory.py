@@ -15,11 +15,30 @@ from ..model.lie import make_transform, quat_to_mat
 from ..robot.schema import RobotDescription
 from ..scenario.settings import Scenario, TargetSettings
 from ..scenario.trajectories import make_reference
+from .kinematic_plant import KinematicPlant
 from .loop import Simulation
 from .mjcf_reader import load_robot
-from .plant import Plant
+from .modelcheck import check_plant
+from .plant import Plant, PlantInterface
 
-__all__ = ["build_simulation", "with_target"]
+__all__ = ["build_simulation", "build_plant", "scenario_robot", "with_target"]
+
+
+def build_plant(
+    scenario: Scenario, robot: RobotDescription, model_path: str | Path, set_target: bool = False
+) -> PlantInterface:
+    """The plant the scenario's [plant] table asks for: MuJoCo (default) or the kinematic plant,
+    whose step defaults to the control period. set_target: the file's target gets `robot`'s
+    (the scenario's [target]; mjspace.sim.plant.Plant). ModelError if the MJCF is not `robot`'s."""
+    p = scenario.plant
+    if p.kind == "kinematic":
+        step = p.timestep or scenario.controller.control_period
+        kin = KinematicPlant(robot, model_path, timestep=step, set_target=set_target)
+        check_plant(kin.mujoco, robot)  # one robot per run: the MJCF its logs draw is the model's robot
+        return kin
+    plant = Plant(robot, model_path, p.integrator, p.timestep, p.servo_time_constant, set_target=set_target)
+    check_plant(plant, robot)  # one robot per run: the plant's MJCF is the model's robot
+    return plant
 
 
 def build_simulation(
@@ -27,24 +46,24 @@ def build_simulation(
 ) -> Simulation:
     """The Simulation `scenario` describes.
 
-    The robot: `robot` on the MJCF at `model_path` if both are given; else the robot of
-    `model_path` (a packaged robot's generated file, or a copy, with its data; any other file
-    read by mjcf_reader); else the scenario's [robot]. The scenario's [target], if it names one,
-    replaces the robot's target in model and plant alike.
+    The robot (one per run): `robot` if given, else the scenario's [robot] (a packaged robot, or
+    the robot read from its `mjcf` file). The plant runs the MJCF at `model_path` (default: that
+    robot's own file), which must describe the same robot. The scenario's [target], if it names
+    one, replaces the robot's target in model and plant alike.
     Raises ConfigError for settings the parts reject, ModelError for a model file that does
-    not match the robot or the convention, UnreachableError when the reference starts out of reach.
+    not match the robot (any quantity modelcheck.compare_plant lists) or breaks the MJCF
+    convention, UnreachableError when the reference starts out of reach.
     """
     sc = scenario
     if robot is None:
-        robot, model_path = (
-            load_robot(sc.robot.name, sc.robot.mjcf) if model_path is None else load_robot(mjcf=model_path)
-        )
+        robot, own_file = scenario_robot(sc)
+        model_path = own_file if model_path is None else model_path
     elif model_path is None:
         raise ValueError("build_simulation: a robot needs its model_path")
     held = with_target(robot, sc.target)
     robot, own_target = held, held is robot
     chain = ChainModel(robot)
-    plant = Plant(robot, model_path, sc.plant.integrator, sc.plant.timestep, set_target=not own_target)
+    plant = build_plant(sc, robot, model_path, set_target=not own_target)
     reference = make_reference(sc.trajectory)
     task = TaskModel(
         chain, sc.controller, include_target=sc.model.include_target, frame=sc.trajectory.frame, pose=sc.trajectory.pose
@@ -54,6 +73,11 @@ def build_simulation(
         chain, reference.position(0.0), reference.quat_at(0.0), branch=sc.model.grasp_branch
     )
     return Simulation(sc, robot, plant, task, controller, reference, theta0, residual)
+
+
+def scenario_robot(scenario: Scenario) -> tuple[RobotDescription, Path]:
+    """The scenario's [robot] and the MJCF file it comes with (mjcf_reader.load_robot), before [target]."""
+    return load_robot(scenario.robot.name, scenario.robot.mjcf)
 
 
 def with_target(robot: RobotDescription, target: TargetSettings) -> RobotDescription:

@@ -1,8 +1,9 @@
 """The closed loop: plant state -> controller -> joint-rate command -> plant steps -> records.
 
-One :class:`StepRecord` per control step feeds every recorder; the loop also keeps
-compact per-step arrays (:class:`Trace`) from which the summary and the validation are
-computed. Whatever ends the run (the end of the reference, a fault, Ctrl-C or SIGTERM),
+One :class:`StepRecord` per control step feeds the recorders (every ``log_every``-th step,
+and always the first, the last and a faulting one); the loop also keeps compact per-step
+arrays of every step (:class:`~mjspace.sim.trace.Trace`, in bounded memory) from which the
+summary and the validation are computed. Whatever ends the run (the end of the reference, a fault, Ctrl-C or SIGTERM),
 ``run`` returns a RunResult saying how and where it stopped. The loop only feeds the
 recorders: the runner (runner.execute) opens them before and closes them after, with the
 summary, in a ``finally``.
@@ -15,48 +16,27 @@ import sys
 import time as _time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..control import Controller, TaskModel, TaskTerms
 from ..errors import ConfigError, SimulationFault
+from ..model.evaluator import rotation_vectors
 from ..model.feasibility import min_max_rate
-from ..model.lie import rotation_error
-from ..model.momentum import MomentumModel, base_twist_from_joint_rates
+from ..model.momentum import base_twist_from_joint_rates
 from ..recorders.record import Recorder, StepRecord
 from ..robot.schema import RobotDescription
 from ..scenario.settings import Scenario
 from ..scenario.trajectories import Reference
-from .plant import Plant, PlantState
+from .judge import Judge
+from .kinematic_plant import KinematicPlant
+from .plant import PlantInterface
+from .trace import Trace
 
 __all__ = ["Simulation", "Trace", "RunResult", "sigterm_interrupts", "Terminated"]
 
 DIVERGENCE_RATE = 50.0  # |thetadot| [rad/s] beyond which the plant is declared diverging
-
-
-@dataclass
-class Trace:
-    """Per-control-step arrays of a run (rows appended as the run goes)."""
-
-    rows: dict[str, list] = field(default_factory=dict)
-
-    def add(self, **kw) -> None:
-        for k, v in kw.items():
-            self.rows.setdefault(k, []).append(v)
-
-    def array(self, key: str) -> np.ndarray:
-        return np.asarray(self.rows.get(key, []))
-
-    def __len__(self) -> int:
-        return len(self.rows.get("time", []))
-
-    def save(self, path: Path) -> None:
-        arrays: dict[str, Any] = {k: np.asarray(v) for k, v in self.rows.items() if k != "status"}
-        arrays["status"] = np.asarray(self.rows.get("status", []), dtype=str)
-        np.savez_compressed(path, **arrays)
 
 
 @dataclass
@@ -68,7 +48,7 @@ class RunResult:
     wall_time: float
     sim_time: float
     steps: int
-    plant: Plant
+    plant: PlantInterface
     params: dict
 
 
@@ -107,7 +87,7 @@ class Simulation:
         self,
         scenario: Scenario,
         robot: RobotDescription,
-        plant: Plant,
+        plant: PlantInterface,
         task: TaskModel,
         controller: Controller,
         reference: Reference,
@@ -122,7 +102,7 @@ class Simulation:
         self.controller = controller
         self.reference = reference
         self.theta0, self.grasp_residual = np.asarray(theta0, dtype=float), float(grasp_residual)
-        dt = float(plant.model.opt.timestep)
+        dt = plant.timestep
         ratio = sc.controller.control_period / dt
         self.substeps = int(round(ratio))
         if self.substeps < 1 or abs(ratio - self.substeps) > 1e-9:
@@ -132,8 +112,7 @@ class Simulation:
                 f"k * {dt} s for an integer k >= 1",
             )
         # The plant's momentum is judged by an analytical model that always has the target.
-        self.judge = MomentumModel(self.chain, include_target=True)
-        self.judge_robot_only = MomentumModel(self.chain, include_target=False)
+        self.judge = Judge(self.chain, controller_has_target=task.momentum.include_target)
         self.n_steps = int(round(sc.trajectory.duration / sc.controller.control_period))
 
     def reset(self) -> None:
@@ -154,7 +133,7 @@ class Simulation:
         if peak > 1.0:
             thetadot0 = thetadot0 / peak
         kin = self.chain.fk1(base_p, base_R, self.theta0)
-        xb = base_twist_from_joint_rates(self.judge.matrices(kin), thetadot0[None])[0]
+        xb = base_twist_from_joint_rates(self.judge.with_target.matrices(kin), thetadot0[None])[0]
         Jb, Jm = self.chain.jacobians(kin)
         ee0 = Jb[0, :6] @ xb + Jm[0, :6] @ thetadot0
         v_t = ee0[:3] + np.cross(ee0[3:], p0 - kin.ee_p[0, 0])
@@ -180,42 +159,23 @@ class Simulation:
         twist = self.reference.twist(t + 0.5 * T)
         return pos, R, twist
 
-    def model_momentum(self, st: PlantState) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
-        """Analytical [P; L] at the plant's state (target with its own measured twist), about the COM,
-        the base twist Eq. 4 predicts, and |H_bc xdot_b| (the scale for relative comparisons)."""
-        kin = self.chain.fk1(st.base_pos, st.base_R, st.theta)
-        robot_only = self.judge_robot_only
-        mm = robot_only.matrices(kin)  # about the origin
-        target = self.robot.target.inertial
-        m_t = target.mass
-        I_t = st.target_R @ target.inertia @ st.target_R.T
-        c_t = st.target_pos + st.target_R @ target.com  # the target's centre of mass
-        com = (robot_only.total_mass * mm.com[0] + m_t * c_t) / (robot_only.total_mass + m_t)
-        h = mm.H_b[0] @ st.base_twist + mm.H_m[0] @ st.thetadot
-        w = st.target_twist[3:]
-        v = st.target_twist[:3] + np.cross(w, c_t - st.target_pos)  # velocity of the target's centre of mass
-        h = h + np.concatenate([m_t * v, I_t @ w + m_t * np.cross(c_t, v)])
-        h[3:] -= np.cross(com, h[:3])  # L about the centre of mass: L_c = L_0 - c x P
-        # Closed-chain prediction of the base twist (Eq. 4, zero momentum), the target rigid with arm 0.
-        mmc = self.judge.matrices(kin)
-        pred = base_twist_from_joint_rates(mmc, st.thetadot[None])[0]
-        scale = float(np.linalg.norm(mmc.H_b[0] @ st.base_twist))  # momentum the base twist carries
-        if self.task.momentum.include_target:
-            pred_ctl = pred
-        else:  # the controller's own reading of Eq. 4 (target left out): what it believes the base does
-            pred_ctl = base_twist_from_joint_rates(self.task.momentum.matrices(kin), st.thetadot[None])[0]
-        return h, pred, scale, pred_ctl
-
     def run(
-        self, recorders: Sequence[Recorder] = (), progress: bool = False, on_step: Callable[[tuple], None] | None = None
+        self,
+        recorders: Sequence[Recorder] = (),
+        progress: bool = False,
+        on_step: Callable[[tuple], None] | None = None,
+        log_every: int = 1,
     ) -> RunResult:
         """Run from the start to the end of the reference (or a fault, Ctrl-C, SIGTERM).
 
-        recorders: open sinks, fed one StepRecord per step (whoever opened them closes them);
+        recorders: open sinks, fed the StepRecord of every `log_every`-th step, and of the first,
+        the last and a faulting one (whoever opened them closes them; the trace keeps every step);
         on_step: called each step with the controller's inputs (base_pos, base_R, theta,
         ref_pos, ref_R, ref_twist), e.g. to record the states for a benchmark.
         """
         sc = self.scenario
+        if log_every < 1:
+            raise ConfigError("log_every", f"{log_every} is not a positive step count", "an integer >= 1")
         plant, trace = self.plant, Trace()
         self.reset()
         ended, fault = "completed", None
@@ -224,7 +184,7 @@ class Simulation:
         try:
             with sigterm_interrupts():
                 for k in range(self.n_steps + 1):
-                    self._step(k, trace, recorders, progress, on_step)
+                    self._step(k, trace, recorders, k % log_every == 0, progress, on_step)
         except SimulationFault as exc:
             ended, fault = "fault", exc
         except KeyboardInterrupt:  # Ctrl-C, or SIGTERM (sigterm_interrupts)
@@ -243,9 +203,14 @@ class Simulation:
             steps=len(trace),
             plant=plant,
             params={
+                "kind": plant.kind,
                 "substeps": self.substeps,
-                "timestep": float(plant.model.opt.timestep),
-                "integrator": _integrator_name(plant),
+                "timestep": plant.timestep,
+                "physics_steps": getattr(plant, "steps_taken", None),
+                "refined_periods": getattr(plant, "refined_periods", None),
+                "max_refinement": getattr(plant, "max_refinement", None),
+                "log_every": log_every,
+                "integrator": plant.integrator_name,
                 "grasp_residual": self.grasp_residual,
                 "theta0": self.theta0.tolist(),
             },
@@ -256,10 +221,12 @@ class Simulation:
         k: int,
         trace: Trace,
         recorders: Sequence[Recorder],
+        log: bool,
         progress: bool,
         on_step: Callable[[tuple], None] | None,
     ) -> None:
-        """Control step k: measure, command, record, check, then advance the plant one period."""
+        """Control step k: measure, command, record (to the recorders if `log`, or if it is the
+        last or a faulting step), check, then advance the plant one period."""
         sc, plant = self.scenario, self.plant
         st = plant.state()
         pos, R, twist = self.reference_at(k * sc.controller.control_period)
@@ -275,10 +242,13 @@ class Simulation:
         thetadot_cmd = cmd.thetadot if cmd is not None else np.zeros(self.chain.n)
         rec = self._record(k, st, pos, R, twist, terms, cmd, thetadot_cmd, ctrl_time)
         rec.extra["min_max_rate"] = r_star
-        for r in recorders:
-            r.record(rec)
+        if isinstance(plant, KinematicPlant):  # the error estimate of the step that led here
+            rec.extra["integration_error"] = plant.error_estimate
         self._trace(trace, rec, cmd)
         cause = self._fault(st, thetadot_cmd, rec, sc.plant.weld_tear_pos, sc.plant.weld_tear_rot)
+        if log or last or cause:
+            for r in recorders:
+                r.record(rec)
         if cause:
             raise SimulationFault(k, st.time, cause)
         if last:
@@ -292,19 +262,17 @@ class Simulation:
 
     def _record(self, k, st, pos, R, twist, terms, cmd, thetadot_cmd, ctrl_time) -> StepRecord:
         d = self.plant.data
-        h_plant, _ = self.plant.momentum()
-        h_model, pred, scale, pred_ctl = self.model_momentum(st)
-        ep, er = self.plant.weld_violation()
+        fig = self.judge.figures(self.plant)
         if self.scenario.trajectory.frame == "base":
             # tracking is judged relative to the base: the reference is the target pose in the base frame
             Rb = st.base_R
             rel_p = Rb.T @ (st.target_pos - st.base_pos)
             rel_R = Rb.T @ st.target_R
             track_p = float(np.linalg.norm(rel_p - pos))
-            track_r = float(np.linalg.norm(rotation_error(R, rel_R)))
+            track_r = _angle(R @ rel_R.T)
         else:
             track_p = float(np.linalg.norm(st.target_pos - pos))
-            track_r = float(np.linalg.norm(rotation_error(R, st.target_R)))
+            track_r = _angle(R @ st.target_R.T)
         if self.scenario.trajectory.pose == "position":
             track_r = float("nan")  # attitude is free by choice
         return StepRecord(
@@ -338,18 +306,27 @@ class Simulation:
             manip_matrix=terms.M,
             track_err_pos=track_p,
             track_err_rot=track_r,
-            weld_err_pos=ep,
-            weld_err_rot=er,
-            momentum_plant=h_plant,
-            momentum_model=h_model,
-            base_twist_pred=pred,
-            extra={"sigma_min": terms.sigma_min, "momentum_scale": scale, "base_twist_pred_controller": pred_ctl},
+            weld_err_pos=fig.weld_err_pos,
+            weld_err_rot=fig.weld_err_rot,
+            momentum_plant=fig.momentum_plant,
+            momentum_model=fig.momentum_model,
+            base_twist_pred=fig.base_twist_pred,
+            extra={
+                "sigma_min": terms.sigma_min,
+                "momentum_scale": fig.momentum_scale,
+                "base_twist_pred_controller": fig.base_twist_pred_controller,
+            },
         )
 
     @staticmethod
     def _trace(trace: Trace, rec: StepRecord, cmd) -> None:
+        # kinematic plant: the row validation recognises it by (one row, one add: the trace's columns are fixed)
+        extra = {"integration_error": rec.extra["integration_error"]} if "integration_error" in rec.extra else {}
         trace.add(
+            **extra,
             time=rec.time,
+            qpos=rec.qpos,
+            qvel=rec.qvel,
             mw=rec.mw,
             ms=rec.ms,
             track_err_pos=rec.track_err_pos,
@@ -396,10 +373,12 @@ class Simulation:
         if np.max(np.abs(st.thetadot)) > DIVERGENCE_RATE:
             return f"simulation diverging: |thetadot| = {np.max(np.abs(st.thetadot)):.3g} rad/s > {DIVERGENCE_RATE}"
         if rec.weld_err_pos > tear_p or rec.weld_err_rot > tear_r:
-            return (
-                f"weld torn: violation {rec.weld_err_pos:.3g} m / {rec.weld_err_rot:.3g} rad beyond "
-                f"{tear_p} m / {tear_r} rad"
+            what = (
+                "closure lost: end effectors disagree on the target by"
+                if self.plant.kind == "kinematic"
+                else "weld torn: violation"
             )
+            return f"{what} {rec.weld_err_pos:.3g} m / {rec.weld_err_rot:.3g} rad beyond {tear_p} m / {tear_r} rad"
         pl = self.scenario.plant
         if rec.track_err_pos > pl.abort_tracking_error:
             return (
@@ -417,19 +396,24 @@ class Simulation:
         return None
 
 
-def _integrator_name(plant: Plant) -> str:
-    import mujoco
+def _angle(R: np.ndarray) -> float:
+    """Rotation angle of R [rad] (|lie.so3_log(R)|, by the short-stack route)."""
+    return float(np.linalg.norm(rotation_vectors(R[None])[0]))
 
-    return mujoco.mjtIntegrator(plant.model.opt.integrator).name.replace("mjINT_", "")
+
+_LAST_PROGRESS = 0  # length of the last progress line written in place (a tty)
 
 
 def _progress(k, n, t, rec) -> None:
+    global _LAST_PROGRESS
     msg = (
         f"step {k:5d}/{n}  t={t:6.2f} s  m^w={rec.mw:.3e}  m^s={rec.ms:.3e}  "
         f"err={rec.track_err_pos * 1e3:7.3f} mm  {rec.solver_status}"
     )
     if sys.stderr.isatty():
-        sys.stderr.write("\r" + msg)
+        # pad to the last line's length: "relaxed" then "solved" must not show as "solvedd"
+        sys.stderr.write("\r" + msg.ljust(_LAST_PROGRESS))
+        _LAST_PROGRESS = len(msg)
     else:
         sys.stderr.write(msg + "\n")
     sys.stderr.flush()

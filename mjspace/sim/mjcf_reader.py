@@ -9,13 +9,14 @@ The convention (README "Bring your own robot"):
   ``target/grasp_<arm>`` per arm (the grasp frame tTe);
 - one weld equality per arm between ``<arm>/ee`` and ``target/grasp_<arm>``;
 - one named joint-rate actuator per joint (a velocity servo: force = kv (ctrl - qdot));
-- zero gravity, no joint armature, and no other bodies (their mass would be missing
-  from the analytical model).
+- zero gravity, and no other bodies (their mass would be missing from the analytical model).
+  A joint's armature (the drive's reflected rotor inertia) is read: it adds to the
+  joint-space inertia, not to the momentum (mjspace.robot.description).
 
 A file that breaks it raises :class:`~mjspace.errors.ModelError` naming what is missing.
 
 What is read are constants only, as MuJoCo compiled them: body offsets and orientations,
-joint axes, positions and reference angles, inertials (principal moments and their frame),
+joint axes, positions, reference angles and armature, inertials (principal moments and their frame),
 site poses. Kinematics, momentum and manipulability are computed from them in numpy by
 the analytical model, so the model-vs-MuJoCo checks remain two independent computations.
 """
@@ -203,11 +204,6 @@ def _arm(m: mujoco.MjModel, arm: str, ee_site: int, chain: list[int], target: in
         jname = _name(m, O.mjOBJ_JOINT, j)
         if not jname:
             raise ModelError(f"{where}: the joint of body {_name(m, O.mjOBJ_BODY, b)!r} needs a name")
-        if m.dof_armature[m.jnt_dofadr[j]] != 0:
-            raise ModelError(
-                f"{where}: joint {jname!r} has armature {m.dof_armature[m.jnt_dofadr[j]]:g}; the "
-                "analytical model has no rotor inertia (valid: armature 0)"
-            )
         E = _axis_frame(m.jnt_axis[j], m.jnt_pos[j])  # joint frame in the body frame
         T0 = make_transform(quat_to_mat(m.body_quat[b]), m.body_pos[b])  # body in its parent at qpos = ref
         C = invert_transform(E_prev) @ T0 @ E
@@ -223,6 +219,7 @@ def _arm(m: mujoco.MjModel, arm: str, ee_site: int, chain: list[int], target: in
                 body=_name(m, O.mjOBJ_BODY, b),
                 actuator=_actuator(m, j, jname, where),
                 body_pose=None if identity else invert_transform(E),
+                armature=float(m.dof_armature[m.jnt_dofadr[j]]),
             )
         )
         E_prev = E

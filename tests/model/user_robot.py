@@ -2,7 +2,7 @@
 
 Nothing here comes from mjspace's robot data: body offsets and orientations (Euler angles),
 joint axes off the body z axis, joint positions off the body origin, a non-zero joint
-reference angle, inertials off the body frames (pos + quat, one fullinertia), an end-effector
+reference angle, drive armature on two joints, inertials off the body frames (pos + quat, one fullinertia), an end-effector
 site with its own offset and rotation, a base and a target whose centres of mass are off
 their frames. The joint-rate servo gains are set the way mjspace sets its own (apparent joint
 inertia / 10 ms at the grasp), in a second pass over the file.
@@ -42,6 +42,7 @@ def _arm(name: str, rows, kv: dict[str, float]) -> tuple[list[str], list[str]]:
     for i, (pos, euler, axis, jpos, mass, ipos, dinert) in enumerate(rows):
         j = f"{name}/j{i + 1}"
         ref = ' ref="0.2"' if (name, i) == ("b", 2) else ""
+        ref += {("a", 1): ' armature="0.3"', ("b", 3): ' armature="0.05"'}.get((name, i), "")
         body.append(f'{ind}<body name="{name}/l{i + 1}" pos="{pos}" euler="{euler}">')
         if (name, i) == ("a", 1):  # one full inertia matrix, off-diagonal terms and all
             body.append(f'{ind}  <inertial pos="{ipos}" mass="{mass}" fullinertia="0.01 0.25 0.25 0.001 -0.002 0.0005"/>')

@@ -20,6 +20,7 @@ from mjspace.errors import ConfigError, ModelError  # noqa: E402
 from mjspace.scenario.toml_io import load_scenario, with_overrides  # noqa: E402
 from mjspace.sim.factory import build_simulation  # noqa: E402
 from mjspace.sim.mjcf_reader import read_robot  # noqa: E402
+from mjspace.sim.replay import validate_run  # noqa: E402
 from mjspace.sim.runner import execute  # noqa: E402
 from user_robot import TARGET_POS, user_robot_xml  # noqa: E402
 
@@ -36,7 +37,6 @@ def user_xml(tmp_path_factory):
     ('gravity="0 0 0"', 'gravity="0 0 -9.81"', "gravity"),
     ('<body name="base">', '<body name="bus">', "no body named 'base'"),
     ('"b/ee"', '"b/tool"', "body 'b/l1' is neither the base"),
-    ('<joint name="a/j2" type="hinge"', '<joint name="a/j2" type="hinge" armature="0.1"', "armature"),
     ('<joint name="a/j4" type="hinge" axis="1 0 0" pos="0 0 0"/>',
      '<joint name="a/j4" type="hinge" axis="1 0 0" pos="0 0 0"/><joint name="a/j4b" axis="0 1 0"/>',
      "exactly one hinge joint"),
@@ -68,6 +68,7 @@ def test_reader_gives_the_file_order_and_the_arm_lengths(user_xml):
     assert [a.name for a in r.arms] == ["a", "b"] and [a.n_joints for a in r.arms] == [6, 7]
     assert r.joint_names()[:2] == ["a/j1", "a/j2"]
     assert r.arms[1].joints[2].offset == pytest.approx(-0.2)  # ref = 0.2 on b/j3: angle = qpos - ref
+    assert r.joint_armature[[1, 9]].tolist() == [0.3, 0.05] and np.count_nonzero(r.joint_armature) == 2
     assert r.total_mass == pytest.approx(300 + 60 + sum([3, 6, 4, 2, 1.5, 1, 2.5, 5, 3.5, 1.5, 2, 1.2, 0.8]))
 
 
@@ -77,10 +78,13 @@ def test_unknown_grasp_arm_is_a_config_error():
         build_simulation(s)
 
 
-def _validated(s):
-    for c in s["validation"]["checks"]:
-        assert c["passed"], c
-    assert s["ended"] == "completed" and s["valid"]
+def _validated(out):
+    """PASS in the run's summary, and PASS again when `mjspace validate` replays its logged states
+    on the logged MJCF with the scenario's robot and [target]."""
+    s = out.summary
+    assert s["ended"] == "completed" and s["verdict"] == "PASS", s["failed"]
+    v = validate_run(out.out_dir)
+    assert v.verdict == "PASS", v.failed
 
 
 @pytest.mark.parametrize("mass", [10.0, 50.0, 300.0, 1000.0])
@@ -93,7 +97,7 @@ def test_target_mass_reaches_plant_and_model(tmp_path, mass):
     out = execute(s, tmp_path / "run", mcap=False, rerun=False)
     assert out.sim.plant.total_mass == pytest.approx(454.0 + mass, rel=1e-14)
     assert out.sim.robot.target.mass == mass
-    _validated(out.summary)
+    _validated(out)
 
 
 def test_a_full_target_inertia_and_grasp_frames_reach_the_plant(tmp_path):
@@ -112,7 +116,7 @@ def test_a_full_target_inertia_and_grasp_frames_reach_the_plant(tmp_path):
     np.testing.assert_allclose(Ri @ np.diag(m.body_inertia[p.target_body]) @ Ri.T,
                                [[9, 1, 0.5], [1, 18, 0], [0.5, 0, 21]], atol=1e-12)
     np.testing.assert_allclose(m.site_pos[p.grasp_sites[0]], g["pos"], atol=0)
-    _validated(out.summary)
+    _validated(out)
 
 
 def test_user_mjcf_closed_loop_passes_validation(tmp_path, user_xml):
@@ -121,15 +125,14 @@ def test_user_mjcf_closed_loop_passes_validation(tmp_path, user_xml):
         "robot.mjcf": str(user_xml), "trajectory.start": list(TARGET_POS), "trajectory.duration": 2.0,
         "trajectory.displacement": [0.0, 0.05, 0.0], "trajectory.rotation": [0.0, 0.0, 0.0873]})
     out = execute(s, tmp_path / "run", mcap=False, rerun=False)
-    _validated(out.summary)
+    _validated(out)
     assert out.sim.chain.n == 13
     assert out.summary["tracking"]["position_m"]["max"] < 5e-3
 
 
 @pytest.mark.parametrize("name", ["three_arm_circle", "single_arm_transport"])
 def test_packaged_robots_run_and_pass_validation(run_cached, name):
-    s = run_cached(name, **{"trajectory.duration": 1.0}).summary
-    _validated(s)
+    _validated(run_cached(name, **{"trajectory.duration": 1.0}))
 
 
 def test_the_readme_example_follows_the_convention(tmp_path):

@@ -11,7 +11,7 @@
 
   <!-- Zero gravity, no contacts (the paper models none). Integrator, step, servo gains and weld
        stiffness were chosen by measuring momentum drift and weld violation (README). -->
-  <option timestep="5e-05" integrator="RK4" gravity="0 0 0">
+  <option timestep="0.0005" integrator="RK4" gravity="0 0 0">
     <flag contact="disable"/>
   </option>
 
@@ -45,37 +45,37 @@
       <geom class="link_visual" fromto="0.8 0 0 0.8 0.856 0"/>
       <body name="arm/link1" pos="0.8 0.856 0" quat="0.707106781186548 -0.707106781186547 0 0">
         <inertial pos="0 0 0" mass="3" diaginertia="0.005 0.005 0.0096"/>
-        <joint name="arm/joint1"/>
+        <joint name="arm/joint1" armature="0.7"/>
         <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
         <geom class="link_visual" fromto="0 0 0 0 0.168 0"/>
         <body name="arm/link2" pos="0 0.168 0" quat="0.707106781186548 -0.707106781186547 0 0">
           <inertial pos="0 -0.725 0" mass="8" diaginertia="1.3824 0.0256 1.3824"/>
-          <joint name="arm/joint2"/>
+          <joint name="arm/joint2" armature="0.7"/>
           <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
           <geom class="link_visual" fromto="0 0 0 0 -1.45 0"/>
           <body name="arm/link3" pos="0 -1.45 0" quat="0.707106781186548 0.707106781186547 0 0">
             <inertial pos="0 0 0" mass="2" diaginertia="0.0047 0.0064 0.0047"/>
-            <joint name="arm/joint3"/>
+            <joint name="arm/joint3" armature="0.7"/>
             <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
             <geom class="link_visual" fromto="0 0 0 0 -0.168 0"/>
             <body name="arm/link4" pos="0 -0.168 0" quat="0.707106781186548 0.707106781186547 0 0">
               <inertial pos="0 -0.645 0" mass="6" diaginertia="0.8712 0.0192 0.8712"/>
-              <joint name="arm/joint4"/>
+              <joint name="arm/joint4" armature="0.7"/>
               <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
               <geom class="link_visual" fromto="0 0 0 0 -1.29 0"/>
               <body name="arm/link5" pos="0 -1.29 0" quat="0.5 0.5 0.5 -0.5">
                 <inertial pos="0 0 0" mass="2" diaginertia="0.0047 0.0064 0.0047"/>
-                <joint name="arm/joint5"/>
+                <joint name="arm/joint5" armature="0.7"/>
                 <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
                 <geom class="link_visual" fromto="0 0 0 0 0.168 0"/>
                 <body name="arm/link6" pos="0 0.168 0" quat="0.5 -0.5 -0.5 -0.5">
                   <inertial pos="0 0 0" mass="2" diaginertia="0.0047 0.0047 0.0064"/>
-                  <joint name="arm/joint6"/>
+                  <joint name="arm/joint6" armature="0.7"/>
                   <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
                   <geom class="link_visual" fromto="0 0 0 0 -0.084 0"/>
                   <body name="arm/link7" pos="0 -0.084 0" quat="0.707106781186548 0.707106781186547 0 0">
                     <inertial pos="0 0 0" mass="4" diaginertia="0.0645 0.0645 0.0128"/>
-                    <joint name="arm/joint7"/>
+                    <joint name="arm/joint7" armature="0.7"/>
                     <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
                     <geom class="link_visual" fromto="0 0 -0.084 0 0 0"/>
                     <site name="arm/ee" class="ee"/>
@@ -103,15 +103,15 @@
   <!-- Joint-rate servos: torque = kv (act - qdot) [N m], with act the rate set-point ctrl [rad/s]
        through a first-order filter of 0.005 s (a drive's command shaping: without it
        each 10 ms command step hit the joints with kv x (step) and RK4 lost momentum at every step);
-       kv = apparent joint inertia (target attached) at the grasp keyframe / 0.01 s. -->
+       kv = apparent joint inertia (target attached, drive armature in) at the grasp keyframe / 0.01 s. -->
   <actuator>
-    <general name="arm/joint1" joint="arm/joint1" dyntype="filter" dynprm="0.005" gainprm="836.2" biastype="affine" biasprm="0 0 -836.2"/>
-    <general name="arm/joint2" joint="arm/joint2" dyntype="filter" dynprm="0.005" gainprm="3824" biastype="affine" biasprm="0 0 -3824"/>
-    <general name="arm/joint3" joint="arm/joint3" dyntype="filter" dynprm="0.005" gainprm="617.4" biastype="affine" biasprm="0 0 -617.4"/>
-    <general name="arm/joint4" joint="arm/joint4" dyntype="filter" dynprm="0.005" gainprm="7528" biastype="affine" biasprm="0 0 -7528"/>
-    <general name="arm/joint5" joint="arm/joint5" dyntype="filter" dynprm="0.005" gainprm="1077" biastype="affine" biasprm="0 0 -1077"/>
-    <general name="arm/joint6" joint="arm/joint6" dyntype="filter" dynprm="0.005" gainprm="984" biastype="affine" biasprm="0 0 -984"/>
-    <general name="arm/joint7" joint="arm/joint7" dyntype="filter" dynprm="0.005" gainprm="412.3" biastype="affine" biasprm="0 0 -412.3"/>
+    <general name="arm/joint1" joint="arm/joint1" dyntype="filter" dynprm="0.005" gainprm="1023" biastype="affine" biasprm="0 0 -1023"/>
+    <general name="arm/joint2" joint="arm/joint2" dyntype="filter" dynprm="0.005" gainprm="4040" biastype="affine" biasprm="0 0 -4040"/>
+    <general name="arm/joint3" joint="arm/joint3" dyntype="filter" dynprm="0.005" gainprm="790" biastype="affine" biasprm="0 0 -790"/>
+    <general name="arm/joint4" joint="arm/joint4" dyntype="filter" dynprm="0.005" gainprm="7901" biastype="affine" biasprm="0 0 -7901"/>
+    <general name="arm/joint5" joint="arm/joint5" dyntype="filter" dynprm="0.005" gainprm="1162" biastype="affine" biasprm="0 0 -1162"/>
+    <general name="arm/joint6" joint="arm/joint6" dyntype="filter" dynprm="0.005" gainprm="1071" biastype="affine" biasprm="0 0 -1071"/>
+    <general name="arm/joint7" joint="arm/joint7" dyntype="filter" dynprm="0.005" gainprm="518.6" biastype="affine" biasprm="0 0 -518.6"/>
   </actuator>
 
   <!-- Minimum-norm grasp of the target at 2.5 0 0 m, base at rest at the origin. -->

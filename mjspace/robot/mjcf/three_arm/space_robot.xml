@@ -11,7 +11,7 @@
 
   <!-- Zero gravity, no contacts (the paper models none). Integrator, step, servo gains and weld
        stiffness were chosen by measuring momentum drift and weld violation (README). -->
-  <option timestep="5e-05" integrator="RK4" gravity="0 0 0">
+  <option timestep="0.0005" integrator="RK4" gravity="0 0 0">
     <flag contact="disable"/>
   </option>
 
@@ -47,37 +47,37 @@
       <geom class="link_visual" fromto="0.8 0 0 0.8 -0.428 -0.741317745639479"/>
       <body name="arm1/link1" pos="0.8 0.856 0" quat="0.707106781186548 -0.707106781186547 0 0">
         <inertial pos="0 0 0" mass="3" diaginertia="0.005 0.005 0.0096"/>
-        <joint name="arm1/joint1"/>
+        <joint name="arm1/joint1" armature="0.7"/>
         <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
         <geom class="link_visual" fromto="0 0 0 0 0.168 0"/>
         <body name="arm1/link2" pos="0 0.168 0" quat="0.707106781186548 -0.707106781186547 0 0">
           <inertial pos="0 -0.725 0" mass="8" diaginertia="1.3824 0.0256 1.3824"/>
-          <joint name="arm1/joint2"/>
+          <joint name="arm1/joint2" armature="0.7"/>
           <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
           <geom class="link_visual" fromto="0 0 0 0 -1.45 0"/>
           <body name="arm1/link3" pos="0 -1.45 0" quat="0.707106781186548 0.707106781186547 0 0">
             <inertial pos="0 0 0" mass="2" diaginertia="0.0047 0.0064 0.0047"/>
-            <joint name="arm1/joint3"/>
+            <joint name="arm1/joint3" armature="0.7"/>
             <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
             <geom class="link_visual" fromto="0 0 0 0 -0.168 0"/>
             <body name="arm1/link4" pos="0 -0.168 0" quat="0.707106781186548 0.707106781186547 0 0">
               <inertial pos="0 -0.645 0" mass="6" diaginertia="0.8712 0.0192 0.8712"/>
-              <joint name="arm1/joint4"/>
+              <joint name="arm1/joint4" armature="0.7"/>
               <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
               <geom class="link_visual" fromto="0 0 0 0 -1.29 0"/>
               <body name="arm1/link5" pos="0 -1.29 0" quat="0.5 0.5 0.5 -0.5">
                 <inertial pos="0 0 0" mass="2" diaginertia="0.0047 0.0064 0.0047"/>
-                <joint name="arm1/joint5"/>
+                <joint name="arm1/joint5" armature="0.7"/>
                 <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
                 <geom class="link_visual" fromto="0 0 0 0 0.168 0"/>
                 <body name="arm1/link6" pos="0 0.168 0" quat="0.5 -0.5 -0.5 -0.5">
                   <inertial pos="0 0 0" mass="2" diaginertia="0.0047 0.0047 0.0064"/>
-                  <joint name="arm1/joint6"/>
+                  <joint name="arm1/joint6" armature="0.7"/>
                   <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
                   <geom class="link_visual" fromto="0 0 0 0 -0.084 0"/>
                   <body name="arm1/link7" pos="0 -0.084 0" quat="0.707106781186548 0.707106781186547 0 0">
                     <inertial pos="0 0 0" mass="4" diaginertia="0.0645 0.0645 0.0128"/>
-                    <joint name="arm1/joint7"/>
+                    <joint name="arm1/joint7" armature="0.7"/>
                     <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
                     <geom class="link_visual" fromto="0 0 -0.084 0 0 0"/>
                     <site name="arm1/ee" class="ee"/>
@@ -90,37 +90,37 @@
       </body>
       <body name="arm2/link1" pos="0.8 -0.428 0.741317745639479" quat="0.965925826289068 0.258819045102521 0 0">
         <inertial pos="0 0 0" mass="3" diaginertia="0.005 0.005 0.0096"/>
-        <joint name="arm2/joint1"/>
+        <joint name="arm2/joint1" armature="0.7"/>
         <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
         <geom class="link_visual" fromto="0 0 0 0 0.168 0"/>
         <body name="arm2/link2" pos="0 0.168 0" quat="0.707106781186548 -0.707106781186547 0 0">
           <inertial pos="0 -0.725 0" mass="8" diaginertia="1.3824 0.0256 1.3824"/>
-          <joint name="arm2/joint2"/>
+          <joint name="arm2/joint2" armature="0.7"/>
           <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
           <geom class="link_visual" fromto="0 0 0 0 -1.45 0"/>
           <body name="arm2/link3" pos="0 -1.45 0" quat="0.707106781186548 0.707106781186547 0 0">
             <inertial pos="0 0 0" mass="2" diaginertia="0.0047 0.0064 0.0047"/>
-            <joint name="arm2/joint3"/>
+            <joint name="arm2/joint3" armature="0.7"/>
             <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
             <geom class="link_visual" fromto="0 0 0 0 -0.168 0"/>
             <body name="arm2/link4" pos="0 -0.168 0" quat="0.707106781186548 0.707106781186547 0 0">
               <inertial pos="0 -0.645 0" mass="6" diaginertia="0.8712 0.0192 0.8712"/>
-              <joint name="arm2/joint4"/>
+              <joint name="arm2/joint4" armature="0.7"/>
               <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
               <geom class="link_visual" fromto="0 0 0 0 -1.29 0"/>
               <body name="arm2/link5" pos="0 -1.29 0" quat="0.5 0.5 0.5 -0.5">
                 <inertial pos="0 0 0" mass="2" diaginertia="0.0047 0.0064 0.0047"/>
-                <joint name="arm2/joint5"/>
+                <joint name="arm2/joint5" armature="0.7"/>
                 <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
                 <geom class="link_visual" fromto="0 0 0 0 0.168 0"/>
                 <body name="arm2/link6" pos="0 0.168 0" quat="0.5 -0.5 -0.5 -0.5">
                   <inertial pos="0 0 0" mass="2" diaginertia="0.0047 0.0047 0.0064"/>
-                  <joint name="arm2/joint6"/>
+                  <joint name="arm2/joint6" armature="0.7"/>
                   <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
                   <geom class="link_visual" fromto="0 0 0 0 -0.084 0"/>
                   <body name="arm2/link7" pos="0 -0.084 0" quat="0.707106781186548 0.707106781186547 0 0">
                     <inertial pos="0 0 0" mass="4" diaginertia="0.0645 0.0645 0.0128"/>
-                    <joint name="arm2/joint7"/>
+                    <joint name="arm2/joint7" armature="0.7"/>
                     <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
                     <geom class="link_visual" fromto="0 0 -0.084 0 0 0"/>
                     <site name="arm2/ee" class="ee"/>
@@ -133,37 +133,37 @@
       </body>
       <body name="arm3/link1" pos="0.8 -0.428 -0.741317745639479" quat="0.258819045102521 0.965925826289068 0 0">
         <inertial pos="0 0 0" mass="3" diaginertia="0.005 0.005 0.0096"/>
-        <joint name="arm3/joint1"/>
+        <joint name="arm3/joint1" armature="0.7"/>
         <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
         <geom class="link_visual" fromto="0 0 0 0 0.168 0"/>
         <body name="arm3/link2" pos="0 0.168 0" quat="0.707106781186548 -0.707106781186547 0 0">
           <inertial pos="0 -0.725 0" mass="8" diaginertia="1.3824 0.0256 1.3824"/>
-          <joint name="arm3/joint2"/>
+          <joint name="arm3/joint2" armature="0.7"/>
           <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
           <geom class="link_visual" fromto="0 0 0 0 -1.45 0"/>
           <body name="arm3/link3" pos="0 -1.45 0" quat="0.707106781186548 0.707106781186547 0 0">
             <inertial pos="0 0 0" mass="2" diaginertia="0.0047 0.0064 0.0047"/>
-            <joint name="arm3/joint3"/>
+            <joint name="arm3/joint3" armature="0.7"/>
             <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
             <geom class="link_visual" fromto="0 0 0 0 -0.168 0"/>
             <body name="arm3/link4" pos="0 -0.168 0" quat="0.707106781186548 0.707106781186547 0 0">
               <inertial pos="0 -0.645 0" mass="6" diaginertia="0.8712 0.0192 0.8712"/>
-              <joint name="arm3/joint4"/>
+              <joint name="arm3/joint4" armature="0.7"/>
               <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
               <geom class="link_visual" fromto="0 0 0 0 -1.29 0"/>
               <body name="arm3/link5" pos="0 -1.29 0" quat="0.5 0.5 0.5 -0.5">
                 <inertial pos="0 0 0" mass="2" diaginertia="0.0047 0.0064 0.0047"/>
-                <joint name="arm3/joint5"/>
+                <joint name="arm3/joint5" armature="0.7"/>
                 <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
                 <geom class="link_visual" fromto="0 0 0 0 0.168 0"/>
                 <body name="arm3/link6" pos="0 0.168 0" quat="0.5 -0.5 -0.5 -0.5">
                   <inertial pos="0 0 0" mass="2" diaginertia="0.0047 0.0047 0.0064"/>
-                  <joint name="arm3/joint6"/>
+                  <joint name="arm3/joint6" armature="0.7"/>
                   <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
                   <geom class="link_visual" fromto="0 0 0 0 -0.084 0"/>
                   <body name="arm3/link7" pos="0 -0.084 0" quat="0.707106781186548 0.707106781186547 0 0">
                     <inertial pos="0 0 0" mass="4" diaginertia="0.0645 0.0645 0.0128"/>
-                    <joint name="arm3/joint7"/>
+                    <joint name="arm3/joint7" armature="0.7"/>
                     <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
                     <geom class="link_visual" fromto="0 0 -0.084 0 0 0"/>
                     <site name="arm3/ee" class="ee"/>
@@ -195,29 +195,29 @@
   <!-- Joint-rate servos: torque = kv (act - qdot) [N m], with act the rate set-point ctrl [rad/s]
        through a first-order filter of 0.005 s (a drive's command shaping: without it
        each 10 ms command step hit the joints with kv x (step) and RK4 lost momentum at every step);
-       kv = apparent joint inertia (target attached) at the grasp keyframe / 0.01 s. -->
+       kv = apparent joint inertia (target attached, drive armature in) at the grasp keyframe / 0.01 s. -->
   <actuator>
-    <general name="arm1/joint1" joint="arm1/joint1" dyntype="filter" dynprm="0.005" gainprm="842.6" biastype="affine" biasprm="0 0 -842.6"/>
-    <general name="arm1/joint2" joint="arm1/joint2" dyntype="filter" dynprm="0.005" gainprm="3893" biastype="affine" biasprm="0 0 -3893"/>
-    <general name="arm1/joint3" joint="arm1/joint3" dyntype="filter" dynprm="0.005" gainprm="620" biastype="affine" biasprm="0 0 -620"/>
-    <general name="arm1/joint4" joint="arm1/joint4" dyntype="filter" dynprm="0.005" gainprm="7605" biastype="affine" biasprm="0 0 -7605"/>
-    <general name="arm1/joint5" joint="arm1/joint5" dyntype="filter" dynprm="0.005" gainprm="1080" biastype="affine" biasprm="0 0 -1080"/>
-    <general name="arm1/joint6" joint="arm1/joint6" dyntype="filter" dynprm="0.005" gainprm="984.6" biastype="affine" biasprm="0 0 -984.6"/>
-    <general name="arm1/joint7" joint="arm1/joint7" dyntype="filter" dynprm="0.005" gainprm="412.3" biastype="affine" biasprm="0 0 -412.3"/>
-    <general name="arm2/joint1" joint="arm2/joint1" dyntype="filter" dynprm="0.005" gainprm="842.6" biastype="affine" biasprm="0 0 -842.6"/>
-    <general name="arm2/joint2" joint="arm2/joint2" dyntype="filter" dynprm="0.005" gainprm="3893" biastype="affine" biasprm="0 0 -3893"/>
-    <general name="arm2/joint3" joint="arm2/joint3" dyntype="filter" dynprm="0.005" gainprm="620" biastype="affine" biasprm="0 0 -620"/>
-    <general name="arm2/joint4" joint="arm2/joint4" dyntype="filter" dynprm="0.005" gainprm="7605" biastype="affine" biasprm="0 0 -7605"/>
-    <general name="arm2/joint5" joint="arm2/joint5" dyntype="filter" dynprm="0.005" gainprm="1080" biastype="affine" biasprm="0 0 -1080"/>
-    <general name="arm2/joint6" joint="arm2/joint6" dyntype="filter" dynprm="0.005" gainprm="984.6" biastype="affine" biasprm="0 0 -984.6"/>
-    <general name="arm2/joint7" joint="arm2/joint7" dyntype="filter" dynprm="0.005" gainprm="412.3" biastype="affine" biasprm="0 0 -412.3"/>
-    <general name="arm3/joint1" joint="arm3/joint1" dyntype="filter" dynprm="0.005" gainprm="842.6" biastype="affine" biasprm="0 0 -842.6"/>
-    <general name="arm3/joint2" joint="arm3/joint2" dyntype="filter" dynprm="0.005" gainprm="3893" biastype="affine" biasprm="0 0 -3893"/>
-    <general name="arm3/joint3" joint="arm3/joint3" dyntype="filter" dynprm="0.005" gainprm="620" biastype="affine" biasprm="0 0 -620"/>
-    <general name="arm3/joint4" joint="arm3/joint4" dyntype="filter" dynprm="0.005" gainprm="7605" biastype="affine" biasprm="0 0 -7605"/>
-    <general name="arm3/joint5" joint="arm3/joint5" dyntype="filter" dynprm="0.005" gainprm="1080" biastype="affine" biasprm="0 0 -1080"/>
-    <general name="arm3/joint6" joint="arm3/joint6" dyntype="filter" dynprm="0.005" gainprm="984.6" biastype="affine" biasprm="0 0 -984.6"/>
-    <general name="arm3/joint7" joint="arm3/joint7" dyntype="filter" dynprm="0.005" gainprm="412.3" biastype="affine" biasprm="0 0 -412.3"/>
+    <general name="arm1/joint1" joint="arm1/joint1" dyntype="filter" dynprm="0.005" gainprm="1034" biastype="affine" biasprm="0 0 -1034"/>
+    <general name="arm1/joint2" joint="arm1/joint2" dyntype="filter" dynprm="0.005" gainprm="4140" biastype="affine" biasprm="0 0 -4140"/>
+    <general name="arm1/joint3" joint="arm1/joint3" dyntype="filter" dynprm="0.005" gainprm="794.7" biastype="affine" biasprm="0 0 -794.7"/>
+    <general name="arm1/joint4" joint="arm1/joint4" dyntype="filter" dynprm="0.005" gainprm="8008" biastype="affine" biasprm="0 0 -8008"/>
+    <general name="arm1/joint5" joint="arm1/joint5" dyntype="filter" dynprm="0.005" gainprm="1166" biastype="affine" biasprm="0 0 -1166"/>
+    <general name="arm1/joint6" joint="arm1/joint6" dyntype="filter" dynprm="0.005" gainprm="1072" biastype="affine" biasprm="0 0 -1072"/>
+    <general name="arm1/joint7" joint="arm1/joint7" dyntype="filter" dynprm="0.005" gainprm="518.6" biastype="affine" biasprm="0 0 -518.6"/>
+    <general name="arm2/joint1" joint="arm2/joint1" dyntype="filter" dynprm="0.005" gainprm="1034" biastype="affine" biasprm="0 0 -1034"/>
+    <general name="arm2/joint2" joint="arm2/joint2" dyntype="filter" dynprm="0.005" gainprm="4140" biastype="affine" biasprm="0 0 -4140"/>
+    <general name="arm2/joint3" joint="arm2/joint3" dyntype="filter" dynprm="0.005" gainprm="794.7" biastype="affine" biasprm="0 0 -794.7"/>
+    <general name="arm2/joint4" joint="arm2/joint4" dyntype="filter" dynprm="0.005" gainprm="8008" biastype="affine" biasprm="0 0 -8008"/>
+    <general name="arm2/joint5" joint="arm2/joint5" dyntype="filter" dynprm="0.005" gainprm="1166" biastype="affine" biasprm="0 0 -1166"/>
+    <general name="arm2/joint6" joint="arm2/joint6" dyntype="filter" dynprm="0.005" gainprm="1072" biastype="affine" biasprm="0 0 -1072"/>
+    <general name="arm2/joint7" joint="arm2/joint7" dyntype="filter" dynprm="0.005" gainprm="518.6" biastype="affine" biasprm="0 0 -518.6"/>
+    <general name="arm3/joint1" joint="arm3/joint1" dyntype="filter" dynprm="0.005" gainprm="1034" biastype="affine" biasprm="0 0 -1034"/>
+    <general name="arm3/joint2" joint="arm3/joint2" dyntype="filter" dynprm="0.005" gainprm="4140" biastype="affine" biasprm="0 0 -4140"/>
+    <general name="arm3/joint3" joint="arm3/joint3" dyntype="filter" dynprm="0.005" gainprm="794.7" biastype="affine" biasprm="0 0 -794.7"/>
+    <general name="arm3/joint4" joint="arm3/joint4" dyntype="filter" dynprm="0.005" gainprm="8008" biastype="affine" biasprm="0 0 -8008"/>
+    <general name="arm3/joint5" joint="arm3/joint5" dyntype="filter" dynprm="0.005" gainprm="1166" biastype="affine" biasprm="0 0 -1166"/>
+    <general name="arm3/joint6" joint="arm3/joint6" dyntype="filter" dynprm="0.005" gainprm="1072" biastype="affine" biasprm="0 0 -1072"/>
+    <general name="arm3/joint7" joint="arm3/joint7" dyntype="filter" dynprm="0.005" gainprm="518.6" biastype="affine" biasprm="0 0 -518.6"/>
   </actuator>
 
   <!-- Minimum-norm grasp of the target at 2.5 0 0 m, base at rest at the origin. -->
