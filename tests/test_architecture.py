@@ -10,7 +10,9 @@ from pathlib import Path
 
 PKG = Path(__file__).resolve().parents[1] / "mjspace"
 # A module may import from its own layer's package and from the layers before it.
-LAYERS = ["errors", "robot", "model", "scenario", "control", "recorders", "sim", "testing", "paper", "bench", "cli"]
+LAYERS = [
+    "errors", "robot", "model", "scenario", "control", "recorders", "sim", "viz", "testing", "paper", "bench", "cli"
+]  # fmt: skip
 
 
 def _imports(path: Path) -> set[str]:

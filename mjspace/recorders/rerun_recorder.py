@@ -8,12 +8,20 @@ Entities (timelines ``sim_time`` (duration) and ``step`` (sequence); no wall-clo
   in a MuJoCo name does not nest the transforms);
 - ``world/robot/<body>``           Transform3D (MuJoCo xpos and xquat) every step;
 - ``world/target_path/desired``    static LineStrips3D of ``ctx.reference_path``;
-- ``world/target_path/actual``     LineStrips3D of the target positions so far, once per batch;
+- ``world/target_path/actual/<k>`` LineStrips3D of the target positions so far, in segments
+  of 1000 points, each re-logged only while it grows (``rerun_trail``: the log grows
+  linearly with the run, not with its square);
 - ``world/manipulability/linear_velocity``  the linear part of the target-velocity
   ellipsoid at the target, scaled by a stated factor (``docs/manipulability``);
-- ``plots/...``                    Scalars: mw, ms, joint rates with their limits, momentum
+- ``plots/...``                    Scalars: mw, ms, joint rates and commands (joint k of each arm
+  in colour k), each group's rate limit once (``plots/joint_rates/<group>/limit``), momentum
   norms, tracking and weld errors;
-- ``docs/run``                     static TextDocument: metadata, units; ``docs/summary`` at close.
+- ``docs/run``                     static TextDocument: metadata, units, what the 3D lines are;
+  ``docs/manipulability`` the ellipsoid's scale; ``docs/summary`` at close. One text view each.
+
+The default blueprint (``rerun_blueprint``) is sent with the first step, the 3D view framed on
+where base, arms and target start. ``spawn`` / ``connect`` stream the same data to a live
+viewer while the .rrd is written.
 
 Cost: a per-step ``log`` call costs tens of microseconds and there are about 40 entities,
 so each step is only copied into numpy buffers; every ``batch_steps`` steps the buffers
@@ -36,13 +44,29 @@ from ..errors import MjspaceError
 from ..model.lie import mat_to_quat
 from .jsonsafe import json_safe
 from .record import Recorder, RunContext, StepRecord
+from .rerun_blueprint import default_blueprint, group_limits
 from .rerun_columns import FastColumns, linear_velocity_ellipsoid, nice_scale, rerun_shape, wxyz_to_xyzw
+from .rerun_sinks import grpc_url, sinks_for
+from .rerun_trail import TRAIL_SEGMENT_POINTS, SegmentedTrail
 from .run_folder import RRD
 from .scene import body_names, model_shapes
 
-__all__ = ["RerunRecorder", "body_entity", "joint_entity"]
+__all__ = ["RerunRecorder", "body_entity", "joint_entity", "limit_entity", "ACTUAL_PATH"]
+
+DESIRED_COLOR, ACTUAL_COLOR, LIMIT_COLOR = [80, 200, 120, 255], [220, 60, 60, 255], [200, 0, 0, 255]
+# tab10: joint k of every arm gets colour k
+_PALETTE = [
+    [31, 119, 180],
+    [255, 127, 14],
+    [44, 160, 44],
+    [214, 39, 40],
+    [148, 103, 189],
+    [140, 86, 75],
+    [227, 119, 194],
+]
 
 ELLIPSOID_ENTITY = "world/manipulability/linear_velocity"
+ACTUAL_PATH = "world/target_path/actual"  # the trail's segments are its children
 ELLIPSOID_TARGET_SIZE = 1.5  # [m] the auto scale draws the largest half axis at most this long
 #   (0.6 to 1.5 m after 1-2-5 rounding: outside the 1 m target box, so it stays visible)
 ELLIPSOID_MAX_DRAWN = 20.0  # [m] half axes beyond this (near-singular directions) are clipped
@@ -73,6 +97,15 @@ def body_entity(name: str) -> str:
     return "world/robot/" + _escape_path(name, split=False)
 
 
+def limit_entity(group: str) -> str:
+    """Entity of a joint group's rate-limit lines: ``plots/joint_rates/<group>/limit``."""
+    return _group_plot(group) + "/limit"
+
+
+def _group_plot(group: str) -> str:
+    return "plots/joint_rates/" + _escape_path(group, split=True) if group else "plots/joint_rates"
+
+
 def joint_entity(name: str) -> str:
     """Entity path of a joint's rate plot: ``plots/joint_rates/<joint name>`` (``/`` nests)."""
     return "plots/joint_rates/" + _escape_path(name, split=True)
@@ -98,6 +131,12 @@ class RerunRecorder(Recorder):
         written in ``docs/manipulability`` and in the ellipsoid's label.
     application_id:
         Rerun application id (default ``"mjspace"``).
+    spawn:
+        Also start a Rerun viewer and stream the run to it while it runs (the .rrd is still written).
+    connect:
+        Also stream to the viewer at this gRPC address (``HOST:PORT`` or ``rerun+http://HOST:PORT/proxy``).
+    trail_points:
+        Points per segment of the drawn target path (``rerun_trail``).
     """
 
     def __init__(
@@ -107,6 +146,9 @@ class RerunRecorder(Recorder):
         recording_id: str | None = None,
         ellipsoid_scale: float | None = None,
         application_id: str = "mjspace",
+        spawn: bool = False,
+        connect: str | None = None,
+        trail_points: int = TRAIL_SEGMENT_POINTS,
     ):
         if int(batch_steps) < 1:
             raise MjspaceError(f"RerunRecorder: batch_steps must be >= 1 step, got {batch_steps}")
@@ -119,6 +161,9 @@ class RerunRecorder(Recorder):
         self.recording_id = recording_id
         self.ellipsoid_scale = ellipsoid_scale
         self.application_id = application_id
+        self.spawn = bool(spawn)
+        self.connect = None if connect is None else grpc_url(connect)
+        self.trail_points = int(trail_points)
         self.path: Path | None = None
         self._rec = None
         self._closed = False
@@ -155,10 +200,7 @@ class RerunRecorder(Recorder):
         rec = rr.RecordingStream(self.application_id, recording_id=rid, send_properties=False)
         if hasattr(rec, "set_log_time_enabled"):
             rec.set_log_time_enabled(False)
-        try:
-            rec.save(self.path, default_blueprint=self._blueprint())
-        except Exception as exc:  # the bindings raise plain exceptions for I/O problems
-            raise MjspaceError(f"cannot create {self.path}: {exc}") from exc
+        rec.set_sinks(*sinks_for(self.path, self.spawn, self.connect))
         self._rec = rec
         self._closed = False
         rec.send_recording_name(self.run_name)
@@ -183,21 +225,28 @@ class RerunRecorder(Recorder):
                 rr.LineStrips3D(
                     [np.asarray(ctx.reference_path, dtype=float)],
                     radii=0.006,
-                    colors=[[80, 200, 120, 255]],
+                    colors=[DESIRED_COLOR],
                     labels=["desired target path"],
+                    show_labels=False,
                 ),
                 static=True,
             )
         for path, names in _SCALAR_PLOTS:
             rec.log(path, rr.SeriesLines(names=names), static=True)
-        for name in self._joint_names:
+        for j, name in enumerate(self._joint_names):
+            c = _PALETTE[j % 7]  # joint k of each arm: one colour in every group
             rec.log(
                 joint_entity(name),
-                rr.SeriesLines(
-                    names=[f"{name} rate", f"{name} command", "+limit", "-limit"],
-                    colors=[[31, 119, 180], [255, 127, 14], [200, 0, 0], [200, 0, 0]],
-                    widths=[1.5, 1.0, 1.0, 1.0],
-                ),
+                rr.SeriesLines(names=[name, f"{name} command"], colors=[c, [*c, 110]], widths=[1.8, 1.0]),
+                static=True,
+            )
+        self._limits = group_limits(self._joint_names, self._rate_limit)
+        for group, values in self._limits.items():
+            n = 2 * len(values)
+            names = [f"{sign}{v:g} rad/s limit" for v in values for sign in "+-"]
+            rec.log(
+                limit_entity(group),
+                rr.SeriesLines(names=names, colors=[LIMIT_COLOR] * n, widths=[1.2] * n),
                 static=True,
             )
         rec.log("docs/run", rr.TextDocument(self._doc(ctx), media_type=rr.MediaType.MARKDOWN), static=True)
@@ -206,6 +255,7 @@ class RerunRecorder(Recorder):
         """The per-batch buffers, one row per buffered step."""
         B, n = self.batch_steps, len(self._joint_names)
         self._cols = FastColumns()
+        self._blueprint_sent = False
         self._i = 0
         self._t = np.zeros(B)
         self._stepbuf = np.zeros(B, dtype=np.int64)
@@ -217,61 +267,8 @@ class RerunRecorder(Recorder):
         self._cmd = np.zeros((B, n))
         self._M = np.zeros((B, 6, 6))
         self._tpos = np.zeros((B, 3))
-        self._trail = np.zeros((1024, 3))
-        self._ntrail = 0
+        self._trail = SegmentedTrail(ACTUAL_PATH, self.trail_points)
         self.n_records = 0
-
-    def _blueprint(self):
-        import rerun.blueprint as rrb
-
-        groups: list[str] = []
-        for name in self._joint_names:
-            g = name.rsplit("/", 1)[0] if "/" in name else ""
-            if g not in groups:
-                groups.append(g)
-        joint_views = [
-            rrb.TimeSeriesView(
-                origin=("plots/joint_rates/" + _escape_path(g, split=True)) if g else "plots/joint_rates",
-                name=f"joint rates {g}".strip() + " [rad/s]",
-            )
-            for g in groups
-        ]
-
-        def ts(origin, name):
-            return rrb.TimeSeriesView(origin=origin, name=name)
-
-        rows = [
-            rrb.Tabs(ts("plots/manipulability/mw", "m^w"), ts("plots/manipulability/ms", "m^s")),
-            rrb.Tabs(
-                ts("plots/tracking/position", "tracking error [m]"),
-                ts("plots/tracking/rotation", "tracking error [rad]"),
-            ),
-        ]
-        if joint_views:
-            rows.append(rrb.Tabs(*joint_views))
-        rows.append(
-            rrb.Tabs(
-                ts("plots/momentum/linear", "|P|"),
-                ts("plots/momentum/angular", "|L|"),
-                ts("plots/weld/position", "weld [m]"),
-                ts("plots/weld/rotation", "weld [rad]"),
-            )
-        )
-        plots = rrb.Vertical(*rows)
-        return rrb.Blueprint(
-            rrb.Horizontal(
-                rrb.Vertical(
-                    rrb.Spatial3DView(origin="world", name="robot"),
-                    rrb.TextDocumentView(origin="docs", name="run"),
-                    row_shares=[5, 1],
-                ),
-                plots,
-                column_shares=[3, 2],
-            ),
-            rrb.TimePanel(timeline="sim_time"),
-            rrb.SelectionPanel(state="collapsed"),
-            collapse_panels=False,
-        )
 
     def _log_robot(self, rec) -> None:
         import rerun as rr
@@ -292,6 +289,9 @@ class RerunRecorder(Recorder):
             "",
             "Quaternions in the MCAP/JSON are [w, x, y, z]; Rerun's are [x, y, z, w]. "
             "Timelines: `sim_time` (simulation time), `step` (control step).",
+            "",
+            "3D view: green line = desired target path, red line = actual target path, orange wireframe = "
+            "the target's linear-velocity manipulability ellipsoid (scale in `manipulability`).",
             "",
             "| key | value |",
             "|---|---|",
@@ -327,12 +327,13 @@ class RerunRecorder(Recorder):
         self._cmd[i] = rec.command
         self._M[i] = rec.manip_matrix
         self._tpos[i] = rec.target_pos
-        if self._ntrail == len(self._trail):
-            self._trail = np.concatenate([self._trail, np.zeros_like(self._trail)])
-        self._trail[self._ntrail] = rec.target_pos
-        self._ntrail += 1
+        self._trail.add(rec.target_pos)
         if self.scale_used is None:
             self.scale_used = self._auto_scale(rec.manip_matrix)
+        if not self._blueprint_sent:  # framed on the first state: base, arms and target where they start
+            bp_ = default_blueprint(list(self._limits), _group_plot, bp[1:])
+            self._rec.send_blueprint(bp_, make_active=True, make_default=True)
+            self._blueprint_sent = True
         self._i = i + 1
         self.n_records += 1
         if self._i == self.batch_steps:
@@ -415,14 +416,12 @@ class RerunRecorder(Recorder):
             )
             rec.send_columns(path, indexes=idx, columns=[cols.column(S, "scalars", vals)])
 
-        lim = self._rate_limit
         for j, name in enumerate(self._joint_names):
-            vals = np.empty((n, 4))
-            vals[:, 0] = self._rates[:n, j]
-            vals[:, 1] = self._cmd[:n, j]
-            vals[:, 2] = lim[j]
-            vals[:, 3] = -lim[j]
+            vals = np.stack([self._rates[:n, j], self._cmd[:n, j]], axis=1)
             rec.send_columns(joint_entity(name), indexes=idx, columns=[cols.column(S, "scalars", vals)])
+        for group, values in self._limits.items():  # each limit once per plot
+            vals = np.repeat(np.ravel([[v, -v] for v in values])[None], n, axis=0)
+            rec.send_columns(limit_entity(group), indexes=idx, columns=[cols.column(S, "scalars", vals)])
 
         half, R = self._ellipsoids(self._M[:n])
         rec.send_columns(
@@ -437,12 +436,13 @@ class RerunRecorder(Recorder):
 
         rec.set_time("step", sequence=int(self._stepbuf[n - 1]))
         rec.set_time("sim_time", duration=np.timedelta64(int(ns[-1]), "ns"))
-        rec.log(
-            "world/target_path/actual",
-            rr.LineStrips3D(
-                [self._trail[: self._ntrail]], radii=0.006, colors=[[220, 60, 60, 255]], labels=["actual target path"]
-            ),
-        )
+        for entity, points in self._trail.changed():
+            rec.log(
+                entity,
+                rr.LineStrips3D(
+                    [points], radii=0.006, colors=[ACTUAL_COLOR], labels=["actual target path"], show_labels=False
+                ),
+            )
         self._i = 0
         rec.flush()
 

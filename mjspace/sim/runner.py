@@ -14,6 +14,7 @@ import time
 from collections.abc import Callable
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -89,16 +90,18 @@ def prepare_out_dir(scenario: Scenario, out_dir: Path | None, overwrite: bool = 
     return out_dir
 
 
-def _recorders(mcap: bool, rerun: bool, flush_every: int) -> list[Recorder]:
+def _recorders(
+    mcap: bool, rerun: bool, flush_every: int, live: Any = None, spawn: bool = False, connect: str | None = None
+) -> list[Recorder]:
     recs: list[Recorder] = []
     if mcap:
         from ..recorders import McapRecorder
 
-        recs.append(McapRecorder(flush_every=flush_every))
+        recs.append(McapRecorder(flush_every=flush_every, live=live))
     if rerun:
         from ..recorders import RerunRecorder
 
-        recs.append(RerunRecorder(batch_steps=max(flush_every, 100)))
+        recs.append(RerunRecorder(batch_steps=max(flush_every, 100), spawn=spawn, connect=connect))
     return recs
 
 
@@ -140,12 +143,18 @@ def execute(
     flush_every: int = 50,
     setup: Callable[[Simulation], None] | None = None,
     log_every: int = 1,
+    live: Any = None,
+    spawn: bool = False,
+    connect: str | None = None,
 ) -> RunOutcome:
     """Run a scenario into `out_dir` (default: runs/<scenario>-<controller>-<UTC time>/).
 
     `setup(sim)`, if given, is called after the simulation is built (tests use it to apply
     an external wrench, for example). The logs keep every `log_every`-th control step (and
     the first, last and a faulting one); timeseries.npz and the summary keep every step.
+    `live` (a recorders.LiveServer) serves the MCAP's channels to Foxglove while the run goes
+    on; `spawn` / `connect` (an address) stream the Rerun log to a viewer. Both files are
+    written either way.
     """
     t0 = time.perf_counter()
     sim = build_simulation(scenario, model_path)
@@ -157,7 +166,7 @@ def execute(
     (out_dir / run_folder.SCENARIO).write_text(toml)
     sdict = scenario_to_dict(scenario)
     ctx = _context(scenario, sim, out_dir, toml, sdict)
-    recorders = _recorders(mcap, rerun, flush_every)
+    recorders = _recorders(mcap, rerun, flush_every, live, spawn, connect)
     opened: list[Recorder] = []  # the runner owns the recorders: opened here, closed below
     summary, result = None, None
     try:

@@ -26,17 +26,19 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import mcap_protobuf.decoder  # noqa: E402
 import rerun as rr  # noqa: E402
+from _records import ROOT, make_context, make_records, model  # noqa: E402
 from mcap.exceptions import McapError  # noqa: E402
 from mcap.reader import make_reader  # noqa: E402
 from rerun.chunk import RrdReader  # noqa: E402
 
-from _records import ROOT, make_context, make_records, model  # noqa: E402
 from mjspace.errors import MjspaceError  # noqa: E402
+from mjspace.model.lie import quat_to_mat  # noqa: E402
 from mjspace.recorders import McapRecorder, RerunRecorder  # noqa: E402
-from mjspace.recorders.inspect import inspect  # noqa: E402
-from mjspace.recorders.scene import body_names, model_shapes, site_frames  # noqa: E402
+from mjspace.recorders.inspect import inspect, inspect_report  # noqa: E402
 from mjspace.recorders.rerun_columns import FastColumns, linear_velocity_ellipsoid, nice_scale  # noqa: E402
-from mjspace.recorders.rerun_recorder import ELLIPSOID_ENTITY, body_entity, joint_entity  # noqa: E402
+from mjspace.recorders.rerun_recorder import ELLIPSOID_ENTITY, body_entity, joint_entity, limit_entity  # noqa: E402
+from mjspace.recorders.scene import body_names, model_shapes, site_frames  # noqa: E402
+from mjspace.sim.logread import read_mcap  # noqa: E402
 
 N_STEPS = 60
 JSON_TOPICS = ("/mjspace/state", "/mjspace/command", "/mjspace/metrics", "/mjspace/momentum")
@@ -122,7 +124,8 @@ def test_mcap_json_round_trip_exact(run_dir, records):
     state = _json_messages(path, "/mjspace/state")
     assert [d["step"] for _m, d in state] == list(range(N_STEPS))
     for (m, d), rec in zip(state, records):
-        assert m.log_time == int(round(rec.time * 1e9)) and m.sequence == rec.step
+        assert m.log_time == int(round(rec.time * 1e9)) and m.sequence == rec.step + 1  # the SDK counts from 1
+        assert d["nonfinite"] == []
         assert d["qpos"] == rec.qpos.tolist()  # exact: repr floats round-trip
         assert d["qvel"] == rec.qvel.tolist()
         assert d["base_quat"] == rec.base_quat.tolist() and d["target_twist"] == rec.target_twist.tolist()
@@ -136,6 +139,7 @@ def test_mcap_json_round_trip_exact(run_dir, records):
     for (_m, d), rec in zip(met, records):
         assert d["mw"] == rec.mw and d["track_err_rot"] == rec.track_err_rot
         assert d["extra"] == {"sigma_min": 0.1}
+        assert d["nonfinite"] == []
     mom = _json_messages(path, "/mjspace/momentum")
     for (_m, d), rec in zip(mom, records):
         assert d["momentum_plant"] == rec.momentum_plant.tolist()
@@ -150,14 +154,31 @@ def test_mcap_protobuf_tf_and_scene(run_dir, records):
     tf = [(msg, dec) for sname, topic, msg, dec in msgs if topic == "/tf"]
     scene = [(msg, dec) for sname, topic, msg, dec in msgs if topic == "/scene"]
     assert len(tf) == N_STEPS and len(scene) == 1
+    parent = [int(x) for x in m.body_parentid]
     for (msg, dec), rec in zip(tf, records):
         assert len(dec.transforms) == (m.nbody - 1) + len(sites)
         assert msg.log_time == int(round(rec.time * 1e9))
-        for i, t in enumerate(dec.transforms[: m.nbody - 1], start=1):
-            assert t.parent_frame_id == "world" and t.child_frame_id == names[i]
-            assert [t.translation.x, t.translation.y, t.translation.z] == rec.body_pos[i].tolist()
-            assert [t.rotation.w, t.rotation.x, t.rotation.y, t.rotation.z] == rec.body_quat[i].tolist()
+        # the kinematic tree: compose each frame's pose up to world and compare with MuJoCo's xpos/xquat
+        by_child = {t.child_frame_id: t for t in dec.transforms}
+        for i in range(1, m.nbody):
+            t = by_child[names[i]]
+            assert t.parent_frame_id == ("world" if parent[i] == 0 else names[parent[i]])
             assert t.timestamp.seconds * 10**9 + t.timestamp.nanos == msg.log_time
+            p, R = np.zeros(3), np.eye(3)
+            f, depth = names[i], 0
+            while f != "world":  # world pose = parent world pose * local pose
+                tt = by_child[f]
+                q = [tt.rotation.w, tt.rotation.x, tt.rotation.y, tt.rotation.z]
+                Rl = quat_to_mat(np.array(q))
+                p, R = Rl @ p + [tt.translation.x, tt.translation.y, tt.translation.z], Rl @ R
+                f, depth = tt.parent_frame_id, depth + 1
+            # error budget, per level of the chain: the recorder's 4-term quaternion product (4 eps), its
+            # rotation matrix here (6 eps: 2-term quadratic forms), the 3-term matrix product (3 eps);
+            # plus the reference's own quat_to_mat (6 eps): 13 eps per level + 6 (positions times |x| [m])
+            budget = (13 * depth + 6) * np.finfo(float).eps
+            assert np.max(np.abs(p - rec.body_pos[i])) < budget * max(1.0, np.linalg.norm(rec.body_pos[i]))
+            assert np.max(np.abs(R - quat_to_mat(rec.body_quat[i]))) < budget
+        assert by_child["base"].parent_frame_id == "world" and by_child["target"].parent_frame_id == "world"
         site_tf = {t.child_frame_id: t for t in dec.transforms[m.nbody - 1 :]}
         assert set(site_tf) == {"left/ee", "right/ee", "target/grasp_left", "target/grasp_right"}
         assert site_tf["target/grasp_left"].parent_frame_id == "target"
@@ -178,21 +199,29 @@ def test_mcap_protobuf_tf_and_scene(run_dir, records):
     assert [cube.size.x, cube.size.y, cube.size.z] == pytest.approx(2 * tgt.size)
 
 
-def test_mcap_non_finite_values_become_null(tmp_path, records):
+def test_mcap_non_finite_values_left_out_and_named(tmp_path, records):
     rec = records[3]
-    bad = type(rec)(**{**rec.__dict__, "qpos": rec.qpos.copy(), "track_err_rot": float("nan")})
+    bad = type(rec)(**{**rec.__dict__, "qpos": rec.qpos.copy(), "track_err_rot": float("nan"),
+                       "extra": {"sigma_min": float("inf")}})
     bad.qpos[7] = np.inf
     r = McapRecorder()
     r.open(make_context(tmp_path))
     try:
+        r.record(records[2])  # the schemas follow the first record
         r.record(bad)
     finally:
         r.close(None)
-    (m, state), = _json_messages(tmp_path / "run.mcap", "/mjspace/state")
-    (m2, met), = _json_messages(tmp_path / "run.mcap", "/mjspace/metrics")
-    assert b"Infinity" not in m.data and b"NaN" not in m2.data
-    assert state["qpos"][7] is None and state["qpos"][6] == rec.qpos[6]
-    assert met["track_err_rot"] is None
+    (_m, ok_state), (m, state) = _json_messages(tmp_path / "run.mcap", "/mjspace/state")
+    (_m2, _ok), (m2, met) = _json_messages(tmp_path / "run.mcap", "/mjspace/metrics")
+    assert b"Infinity" not in m.data and b"NaN" not in m2.data and b"null" not in m.data + m2.data
+    assert "qpos" not in state and state["nonfinite"] == ["qpos"] and state["qvel"] == rec.qvel.tolist()
+    assert "track_err_rot" not in met and met["extra"] == {}
+    assert set(met["nonfinite"]) == {"track_err_rot", "extra.sigma_min"}
+    assert ok_state["nonfinite"] == [] and ok_state["qpos"] == records[2].qpos.tolist()
+    # validate's reader gets NaN back for what was left out, at the field's length
+    log = read_mcap(tmp_path / "run.mcap").arrays()
+    assert log["qpos"].shape == (2, rec.qpos.size) and np.isnan(log["qpos"][1]).all()
+    assert np.array_equal(log["qpos"][0], records[2].qpos) and np.array_equal(log["qvel"][1], rec.qvel)
 
 
 def test_rerun_mcap_importer_reads_tf(run_dir, tmp_path):
@@ -246,7 +275,7 @@ def test_rerun_entities_and_rows(run_dir):
               "plots/momentum/linear", "plots/momentum/angular", ELLIPSOID_ENTITY):
         assert rows[("/" + p, False)] == N_STEPS, p
     assert rows[("/world/target_path/desired", True)] == 1
-    assert rows[("/world/target_path/actual", False)] == math.ceil(N_STEPS / 25)
+    assert rows[("/world/target_path/actual/0000", False)] == math.ceil(N_STEPS / 25)  # one trail segment
     assert rows[("/docs/summary", True)] == 1 and rows[("/docs/manipulability", True)] == 1
     timelines = {t for c in store.stream() for t in c.timeline_names}
     assert timelines == {"sim_time", "step"}  # no wall-clock log_time
@@ -277,10 +306,15 @@ def test_rerun_values(run_dir, records):
         if c.entity_path == "/" + joint_entity(jn) and not c.is_static:
             vals += c.to_record_batch().column("Scalars:scalars").to_pylist()
     vals = np.array(vals)
-    assert vals.shape == (N_STEPS, 4)
-    np.testing.assert_array_equal(vals[:, 2], 0.5)
-    np.testing.assert_array_equal(vals[:, 3], -0.5)
+    assert vals.shape == (N_STEPS, 2)  # rate and command; the limit is drawn once per group
     np.testing.assert_array_equal(np.sort(vals[:, 0]), np.sort([r.thetadot[0] for r in records]))
+    lims = []
+    for c in store.stream():
+        if c.entity_path == "/" + limit_entity("left") and not c.is_static:
+            lims += c.to_record_batch().column("Scalars:scalars").to_pylist()
+    np.testing.assert_array_equal(np.array(lims), np.tile([0.5, -0.5], (N_STEPS, 1)))
+    groups = {c.entity_path for c in store.stream() if c.entity_path.endswith("/limit")}
+    assert groups == {"/" + limit_entity("left"), "/" + limit_entity("right")}
 
 
 def test_fast_columns_equal_archetype_columns():
@@ -430,7 +464,8 @@ os.kill(os.getpid(), signal.SIGKILL)
 
 def test_inspect_report(run_dir, records):
     text = inspect(run_dir)
-    assert text == inspect(run_dir / "run.mcap")
+    mcap_only = inspect(run_dir / "run.mcap")
+    assert text.startswith(mcap_only.split("summary (")[0])  # the folder adds the .rrd after the MCAP
     for topic in ("/tf", "/scene") + JSON_TOPICS:
         assert topic in text
     assert "foxglove.FrameTransforms" in text and "foxglove.SceneUpdate" in text
@@ -438,15 +473,46 @@ def test_inspect_report(run_dir, records):
     assert line.split()[-1] == str(N_STEPS)
     assert f"duration {records[-1].time:.3f} s" in text
     assert "space_robot.xml" in text and "scenario.toml" in text
-    assert "mw_min: 0.125" in text and str(run_dir / "summary.json") in text
     assert "INCOMPLETE" not in text
+    # the .rrd: entities with their row counts, timelines with their ranges
+    rep = inspect_report(run_dir)
+    rrd = rep["rrd"]
+    rows = {e["path"]: e for e in rrd["entities"]}
+    name = body_names(model())[1]
+    assert rows["/" + body_entity(name)]["rows"] == N_STEPS and rows["/docs/run"]["static_rows"] == 1
+    assert rrd["timelines"]["step"] == {"kind": "sequence", "min": 0, "max": N_STEPS - 1}
+    assert rrd["timelines"]["sim_time"]["max"] == pytest.approx(records[-1].time, abs=1e-9)
+    assert rrd["recordings"] == [{"application_id": "mjspace", "recording_id": "test-run"}]
+    assert f"/{body_entity(name)}" in text and "timeline step (sequence): 0 .. 59" in text
+    # the whole summary, grouped: nothing cut
+    assert rep["summary"] == {"outcome": {"ended": "completed"}, "run": {"mw_min": 0.125}}
+    assert text.endswith("summary (" + str(run_dir / "summary.json") + "):\n  outcome:\n    ended: completed\n"
+                         "  run:\n    mw_min: 0.125")
+    json.dumps(rep)  # JSON-ready as it is
+
+
+def test_inspect_whole_summary_grouped():
+    from mjspace.recorders.inspect import SUMMARY_GROUPS, _flat, _grouped
+
+    summary = {"ended": "completed", "valid": True, "tracking": {"position_m": {"max": 1e-3}},
+               "momentum": {"max_abs_P": 1e-12}, "validation": {"checks": [{"name": "P", "passed": True}] * 80},
+               "timing": {"wall_time_s": 1.0}, "new_key": 3}
+    g = _grouped(summary)
+    assert list(g) == ["outcome", "tracking", "momentum", "validation", "run"]
+    assert g["run"] == {"timing": {"wall_time_s": 1.0}, "new_key": 3}
+    flat = dict(_flat(g["validation"]))
+    assert len(flat) == 2 * 80 and flat["validation.checks[79].name"] == "P"
+    assert set(SUMMARY_GROUPS) == {"outcome", "tracking", "momentum", "validation", "run"}
 
 
 def test_inspect_errors(tmp_path):
     with pytest.raises(MjspaceError, match="no such run folder"):
         inspect(tmp_path / "nope")
-    with pytest.raises(MjspaceError, match="no run.mcap"):
+    with pytest.raises(MjspaceError, match="no run.mcap or run.rrd"):
         inspect(tmp_path)
+    (tmp_path / "x.rrd").write_bytes(b"not a rerun file")
+    with pytest.raises(MjspaceError, match="not a readable Rerun file"):
+        inspect(tmp_path / "x.rrd")
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(b"this is not an mcap file")
     with pytest.raises(MjspaceError, match="not an MCAP file"):
