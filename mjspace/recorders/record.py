@@ -60,6 +60,8 @@ class StepRecord:
     momentum_model: np.ndarray  # (6,) analytical model at the plant's state
     base_twist_pred: np.ndarray  # (6,) -H_bc^-1 H_mc thetadot
     extra: dict[str, Any] = field(default_factory=dict)
+    # the base's attitude: angle of R_b R_b(0)^T, its rotation since the run started [rad]
+    base_rotation: float = float("nan")
 
 
 @dataclass

@@ -148,6 +148,10 @@ TABLES: dict[str, tuple[type, dict[str, Spec]]] = {
             "damping_threshold": real(0, 1),
             "feasibility_lp": BOOL,
             "pieces": Spec("names"),  # which names exist is the controller registry's to check
+            "base_rate_limit": real(0, 10, lo_open=True, unit="rad/s"),
+            "base_rotation_limit": real(0, math.pi, lo_open=True, unit="rad"),
+            "base_rotation_gain": real(0, 1, lo_open=True),
+            "base_attitude_weight": real(0, 1e6, unit="s/rad"),
         },
     ),
     "model": (

@@ -76,6 +76,11 @@ class ControllerSettings:
     feasibility_lp: bool = False  # per-step smallest max joint rate that meets the equality
     # the controller's pieces (mjspace.control.pieces), in order; empty: the method's own composition
     pieces: tuple[str, ...] = ()
+    # piece base_attitude (mjspace.control.pieces.base_attitude); at the defaults it bounds nothing
+    base_rate_limit: float = 10.0  # each inertial component of the base's angular velocity [rad/s]; 10: no bound
+    base_rotation_limit: float = 3.141592653589793  # the angle the base has turned since the start [rad]; pi: no bound
+    base_rotation_gain: float = 0.1  # velocity-damper gain in (0, 1] (measured choice: pieces/base_attitude.py)
+    base_attitude_weight: float = 0.0  # cost 1/2 w |omega_b|^2 [s/rad], the unit of the rate regularisation W
 
 
 @dataclass

@@ -138,6 +138,7 @@ class Simulation:
         Jb, Jm = self.chain.jacobians(kin)
         ee0 = Jb[0, :6] @ xb + Jm[0, :6] @ thetadot0
         v_t = ee0[:3] + np.cross(ee0[3:], p0 - kin.ee_p[0, 0])
+        self._R0 = base_R  # base_rotation is measured from this attitude
         self.plant.reset(
             self.theta0, p0, q0, thetadot=thetadot0, base_twist=xb, target_twist=np.concatenate([v_t, ee0[3:]])
         )
@@ -312,6 +313,7 @@ class Simulation:
             momentum_plant=fig.momentum_plant,
             momentum_model=fig.momentum_model,
             base_twist_pred=fig.base_twist_pred,
+            base_rotation=_angle(st.base_R @ self._R0.T),
             extra={
                 "sigma_min": terms.sigma_min,
                 "momentum_scale": fig.momentum_scale,
@@ -354,6 +356,7 @@ class Simulation:
             momentum_scale=rec.extra["momentum_scale"],
             min_max_rate=rec.extra.get("min_max_rate", float("nan")),
             base_twist_pred_controller=rec.extra["base_twist_pred_controller"],
+            base_rotation=rec.base_rotation,
             iterations=rec.solver_iterations,
             active=cmd is not None,
         )

@@ -147,6 +147,7 @@ def build_summary(result: RunResult, sim: Simulation, scenario_dict: dict, wall_
             "L_about": "system centre of mass",
             **({"zero_by_construction": True, "source": KINEMATIC_MOMENTUM} if kinematic else {}),
         },
+        "base_attitude": _base_attitude(a("base_rotation"), a("base_twist").reshape(-1, 6)),
         "validation": {
             "passed": checks_passed(checks),
             "checks": [c.to_dict() for c in checks],
@@ -154,6 +155,16 @@ def build_summary(result: RunResult, sim: Simulation, scenario_dict: dict, wall_
         "timing": _timing(result, wall_setup, ctl),
     }
     return summary
+
+
+def _base_attitude(rotation: np.ndarray, base_twist: np.ndarray) -> dict:
+    """The base's rotation since the start [rad] (largest, final) and its largest angular rate [rad/s]."""
+    rate = np.linalg.norm(base_twist[:, 3:], axis=1)
+    return {
+        "rotation_max_rad": _f(rotation.max()) if len(rotation) else None,
+        "rotation_final_rad": _f(rotation[-1]) if len(rotation) else None,
+        "rate_max_rad_s": _f(rate.max()) if len(rate) else None,
+    }
 
 
 def _plant(result, sim, tr, kinematic: bool) -> dict:

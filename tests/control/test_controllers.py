@@ -23,9 +23,6 @@ from mjspace.control import (
 from mjspace.control.pieces.closed_chain import INTERNAL_RATIO, SLACK_QUAD, internal_basis
 from mjspace.control.qp import RELAX_TOL
 from mjspace.errors import ConfigError
-from mjspace.model.ik import grasp_configuration
-from mjspace.model.kinematics import ChainModel
-from mjspace.robot.description import paper_robot
 from mjspace.scenario.settings import ControllerSettings
 
 EQ_TOL = 1e-6  # |J thetadot - rhs| at feasible states; measured 1e-15 (DAQP), 1e-8 (OSQP, eps 1e-7)
@@ -36,16 +33,6 @@ OSQP_RHO = 10.0  # a slack weight OSQP converges at: its eps_rel is relative to 
 
 TARGET = np.array([2.0, 0.0, 0.0])  # the circle's start [m]
 TWIST = np.array([0.0, 0.3 * np.pi / 5, 0.0, 0.0, 0.0, 0.0])  # its initial target twist [m/s, rad/s]
-
-
-@pytest.fixture(scope="module")
-def chain():
-    return ChainModel(paper_robot())
-
-
-@pytest.fixture(scope="module")
-def theta0(chain):
-    return grasp_configuration(chain, TARGET, n_seeds=8)[0]
 
 
 def _task(chain, **kw):

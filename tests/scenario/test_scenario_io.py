@@ -47,7 +47,7 @@ def _load_text(text: str | bytes) -> Scenario:
 def test_scenario_names_and_dir():
     assert SCENARIO_DIR.is_dir()
     assert SCENARIO_DIR == Path(scenario_io.__file__).resolve().parent / "packaged"
-    assert scenario_names() == ["circle", "self_motion", "sine"]
+    assert scenario_names() == ["circle", "circle_base_attitude", "self_motion", "sine"]
 
 
 def test_self_motion_values():

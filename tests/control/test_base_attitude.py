@@ -1,0 +1,142 @@
+"""The base_attitude piece: its rows against the model and finite differences, its cost, and
+the closed loop on the packaged circle_base_attitude scenario (MuJoCo plant, default solver).
+
+States: the circle's start grasp, then random joint vectors near it and random base
+attitudes (seeded), so the rows are taken away from the identity attitude too.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mjspace.control import TaskModel, make_controller
+from mjspace.control.pieces.base_attitude import BaseAttitude, base_rate_rows, left_jacobian_inverse
+from mjspace.model.lie import so3_exp, so3_log
+from mjspace.model.momentum import MomentumModel, base_twist_from_joint_rates
+from mjspace.scenario.settings import ControllerSettings
+
+TARGET = np.array([2.0, 0.0, 0.0])  # the circle's start [m]
+TWIST = np.array([0.0, 0.3 * np.pi / 5, 0.0, 0.0, 0.0, 0.0])
+PIECES = ("closed_chain", "manipulability", "rate_limit", "regularisation", "base_attitude")
+# A_w thetadot against Eq. 4 by the batched reference model (momentum.py), relative to |omega_b|;
+# two implementations of the same sums: measured 1.7e-15.
+MODEL_RTOL = 1e-12
+# Central differences of the angle |log(exp(h [omega]x) R)| and of log(exp(h [omega]x) R);
+# step study (max relative error, the rotation row / J_l^-1): h = 1e-4: 6.3e-10 / 3.9e-9,
+# 1e-5: 2.5e-10 / 5.1e-11, 1e-6: 3.7e-9 / 6.2e-11 (round-off) -> h = 1e-5, 40x above.
+FD_STEP, FD_RTOL = 1e-5, 1e-8
+ROT_OVERSHOOT = 1e-3  # [rad] the servos' lag past the damper's bound: measured 0.28 mrad at gain 0.1
+SETTLE = 5  # control steps: the run starts with the reference's rates (0.145 rad/s at the base)
+
+
+def _states(theta0, k=6, seed=151):
+    rng = np.random.default_rng(seed)
+    for _ in range(k):
+        R = so3_exp(rng.normal(size=3) * 0.6)
+        yield R, theta0 + rng.normal(size=theta0.size) * 0.3, rng.uniform(-0.5, 0.5, theta0.size)
+
+
+def test_rate_rows_are_eq_4(chain, theta0):
+    """A_w thetadot is the angular part of the base twist that keeps the momentum zero (Eq. 4,
+    by the batched model that the MuJoCo comparison of tests/model holds to 1e-12)."""
+    task = TaskModel(chain, ControllerSettings(index="ms"))
+    mom = MomentumModel(chain, include_target=True)
+    worst = 0.0
+    for R, th, thd in _states(theta0):
+        t = task.terms(np.array([0.1, -0.2, 0.05]), R, th, TARGET, np.eye(3), TWIST, need_gradient=False)
+        w = base_rate_rows(t) @ thd
+        kin = chain.fk1(np.array([0.1, -0.2, 0.05]), R, th)
+        want = base_twist_from_joint_rates(mom.matrices(kin), thd[None])[0, 3:]
+        worst = max(worst, np.linalg.norm(w - want) / np.linalg.norm(want))
+    assert worst <= MODEL_RTOL, worst
+
+
+def test_rotation_row_is_the_rate_of_the_angle(chain, theta0):
+    """The rotation row times thetadot is d|phi|/dt along the motion the rate rows predict, by
+    central differences of the angle of exp(h [omega_b]x) R_b."""
+    s = ControllerSettings(index="ms", base_rotation_limit=0.2, pieces=PIECES)
+    task = TaskModel(chain, s)
+    ctrl = make_controller(task)
+    piece = next(p for p in ctrl.pieces if isinstance(p, BaseAttitude))
+    piece.R0 = np.eye(3)
+    row = ctrl._build.layout.ineq["base_attitude"].start + 3
+    worst = 0.0
+    for R, th, thd in _states(theta0, seed=152):
+        t = task.terms(np.zeros(3), R, th, TARGET, np.eye(3), TWIST)
+        qp = ctrl.problem(t)
+        got = qp.A_in[row, : chain.n] @ thd
+        w = base_rate_rows(t) @ thd
+        angle = lambda h, w=w, R=R: np.linalg.norm(so3_log(so3_exp(h * w) @ R))  # noqa: E731
+        fd = (angle(FD_STEP) - angle(-FD_STEP)) / (2 * FD_STEP)
+        worst = max(worst, abs(got - fd) / np.linalg.norm(w))
+        # the damper's bound: g (phi_max - |phi|) / T (negative past the bound: a return)
+        want_u = s.base_rotation_gain * (0.2 - angle(0.0)) / s.control_period
+        assert qp.u_in[row] == pytest.approx(want_u, rel=1e-12)
+    assert worst <= FD_RTOL, worst
+
+
+def test_left_jacobian_inverse_against_finite_differences():
+    """phidot = J_l(phi)^-1 omega for R = exp([phi]x): central differences of log(exp(h [omega]x) R)."""
+    rng = np.random.default_rng(153)
+    worst = 0.0
+    for a in (1e-8, 1e-3, 0.5, 2.0, 3.0):
+        phi = rng.normal(size=3)
+        phi *= a / np.linalg.norm(phi)
+        w = rng.normal(size=3)
+        R = so3_exp(phi)
+        fd = (so3_log(so3_exp(FD_STEP * w) @ R) - so3_log(so3_exp(-FD_STEP * w) @ R)) / (2 * FD_STEP)
+        worst = max(worst, np.abs(left_jacobian_inverse(phi) @ w - fd).max() / np.abs(w).max())
+    assert worst <= FD_RTOL, worst
+
+
+def test_weight_lowers_the_base_rate(chain, theta0):
+    """The cost 1/2 w |omega_b|^2: its auxiliary variables equal A_w thetadot at the solution, and
+    a heavier weight turns the base less (the same state, DAQP)."""
+    rates = []
+    for w in (0.0, 10.0, 1000.0):
+        task = TaskModel(chain, ControllerSettings(index="ms", base_attitude_weight=w, pieces=PIECES))
+        ctrl = make_controller(task)
+        t = task.terms(np.zeros(3), np.eye(3), theta0, TARGET, np.eye(3), TWIST)
+        cmd = ctrl(t)
+        assert cmd.status in ("solved", "relaxed")
+        omega = base_rate_rows(t) @ cmd.thetadot
+        if w > 0:
+            qp = ctrl.last_qp
+            sol, _, _ = type(ctrl.backend)().solve(qp)
+            assert np.allclose(qp.block(sol, "omega_b"), base_rate_rows(t) @ sol[: chain.n], atol=1e-12)
+        rates.append(np.linalg.norm(omega))
+    assert rates[0] > rates[1] > rates[2], rates
+
+
+def test_off_by_default(chain):
+    """The packaged compositions do not name the piece, and at its defaults it bounds nothing."""
+    s = ControllerSettings()
+    assert "base_attitude" not in make_controller(TaskModel(chain, s)).pieces
+    task = TaskModel(chain, ControllerSettings(pieces=PIECES))
+    ctrl = make_controller(task)
+    layout = ctrl._build.layout.ineq["base_attitude"]
+    t = task.terms(np.zeros(3), so3_exp(np.array([0.3, 0, 0])), np.zeros(chain.n), TARGET, np.eye(3), TWIST)
+    qp = ctrl.problem(t)
+    assert np.all(np.isinf(qp.l_in[layout])) and np.all(np.isinf(qp.u_in[layout]))
+
+
+@pytest.mark.slow
+def test_closed_loop_keeps_the_base(run_cached):
+    """circle_base_attitude on the MuJoCo plant: the base turns at most the 0.1 rad bound plus the
+    servos' overshoot, each component of its rate stays within 0.05 rad/s as well as the joint
+    rates keep their own limit (both commanded, both followed through the same servos), once the
+    start's rates (set before the controller acts) have settled; 0 fallback steps, the run PASSes;
+    the unbounded circle turns the base more than three times as far."""
+    out = run_cached("circle_base_attitude")
+    s = out.summary
+    assert s["verdict"] == "PASS", s["failed"]
+    assert s["solver"]["status_counts"].get("fallback", 0) == 0
+    tr = out.result.trace
+    rot = tr.array("base_rotation")
+    w = tr.array("base_twist")[:, 3:]
+    assert rot.max() <= 0.1 + ROT_OVERSHOOT, rot.max()
+    joint_over = np.abs(tr.array("thetadot")[SETTLE:]).max() / 0.5  # measured 1.17
+    assert np.abs(w[SETTLE:]).max() / 0.05 <= joint_over, (np.abs(w[SETTLE:]).max(), joint_over)  # measured 1.07
+    free = run_cached("circle").summary["base_attitude"]["rotation_max_rad"]
+    assert free > 3 * 0.1, free  # measured 0.357 rad
