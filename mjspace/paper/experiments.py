@@ -30,6 +30,7 @@ import numpy as np
 
 from ..recorders import run_folder
 from ..scenario.settings import Scenario
+from ..sim.progress import progress_bar
 from ..sim.validation import FAIL, PASS
 from .diagnostics import SEARCH_TIMES, SOURCE_HASH, controller_base_twist, min_max_rate, run_extras, source_hash
 from .readings import (
@@ -338,15 +339,29 @@ def run_all(
     """
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
-    log = log or (lambda msg: None)
+    # a bar over finished runs (on a terminal, when the caller logs); each log line is one finished run
+    bar = progress_bar(len(specs) + int(sweep), "paper", "run", enabled=log is not None)
+    say = log or (lambda msg: None)
+
+    def done(msg: str) -> None:
+        bar.update(1)
+        if bar.disable:
+            say(msg)
+        else:
+            bar.write(msg)
+
     if jobs <= 1:
-        return _run_here(specs, root, quick, sweep, log, model_path)
+        try:
+            return _run_here(specs, root, quick, sweep, done, model_path)
+        finally:
+            bar.close()
     saved = {k: os.environ.get(k) for k in _THREAD_VARS}
     for k in _THREAD_VARS:
         os.environ.setdefault(k, "1")
     try:
-        records, sweep_res, interrupted = _run_pool(specs, root, jobs, quick, sweep, log, model_path)
+        records, sweep_res, interrupted = _run_pool(specs, root, jobs, quick, sweep, done, model_path)
     finally:
+        bar.close()
         for k, v in saved.items():
             if v is None:
                 os.environ.pop(k, None)

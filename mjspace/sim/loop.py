@@ -12,11 +12,11 @@ summary, in a ``finally``.
 from __future__ import annotations
 
 import signal
-import sys
 import time as _time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -33,6 +33,7 @@ from ..scenario.trajectories import Reference
 from .judge import Judge
 from .kinematic_plant import KinematicPlant
 from .plant import PlantInterface
+from .progress import progress_bar
 from .trace import Trace
 
 __all__ = ["Simulation", "Trace", "RunResult", "sigterm_interrupts", "Terminated"]
@@ -183,18 +184,18 @@ class Simulation:
         ended, fault = "completed", None
         wall0 = _time.perf_counter()
         k = 0
+        bar = progress_bar(self.n_steps, f"{sc.name} ({sc.controller.method})", "step", enabled=progress)
         try:
             with sigterm_interrupts():
                 for k in range(self.n_steps + 1):
-                    self._step(k, trace, recorders, k % log_every == 0, progress, on_step)
+                    self._step(k, trace, recorders, k % log_every == 0, bar, on_step)
         except SimulationFault as exc:
             ended, fault = "fault", exc
         except KeyboardInterrupt:  # Ctrl-C, or SIGTERM (sigterm_interrupts)
             ended = "interrupted"
         finally:
             wall = _time.perf_counter() - wall0
-            if progress:
-                sys.stderr.write("\n" if sys.stderr.isatty() else "")
+            bar.close()
         return RunResult(
             scenario=sc,
             trace=trace,
@@ -224,7 +225,7 @@ class Simulation:
         trace: Trace,
         recorders: Sequence[Recorder],
         log: bool,
-        progress: bool,
+        bar: Any,
         on_step: Callable[[tuple], None] | None,
     ) -> None:
         """Control step k: measure, command, record (to the recorders if `log`, or if it is the
@@ -255,8 +256,11 @@ class Simulation:
             raise SimulationFault(k, st.time, cause)
         if last:
             return
-        if progress and k % max(1, self.n_steps // 20) == 0:
-            _progress(k, self.n_steps, st.time, rec)
+        bar.update(1)  # a tqdm bar, a no-op when stderr is not a terminal (progress_bar)
+        if k % 25 == 0:
+            bar.set_postfix_str(
+                f"t={st.time:.2f} s  err={rec.track_err_pos * 1e3:.3g} mm  {rec.solver_status}", refresh=False
+            )
         plant.command(thetadot_cmd)
         diverged = plant.step(self.substeps)
         if diverged:
@@ -403,21 +407,3 @@ class Simulation:
 def _angle(R: np.ndarray) -> float:
     """Rotation angle of R [rad] (|lie.so3_log(R)|, by the short-stack route)."""
     return float(np.linalg.norm(rotation_vectors(R[None])[0]))
-
-
-_LAST_PROGRESS = 0  # length of the last progress line written in place (a tty)
-
-
-def _progress(k, n, t, rec) -> None:
-    global _LAST_PROGRESS
-    msg = (
-        f"step {k:5d}/{n}  t={t:6.2f} s  m^w={rec.mw:.3e}  m^s={rec.ms:.3e}  "
-        f"err={rec.track_err_pos * 1e3:7.3f} mm  {rec.solver_status}"
-    )
-    if sys.stderr.isatty():
-        # pad to the last line's length: "relaxed" then "solved" must not show as "solvedd"
-        sys.stderr.write("\r" + msg.ljust(_LAST_PROGRESS))
-        _LAST_PROGRESS = len(msg)
-    else:
-        sys.stderr.write(msg + "\n")
-    sys.stderr.flush()
