@@ -3,8 +3,9 @@
 Today's: ``closed_chain`` (the task with its slacks), ``manipulability`` (the objective),
 ``rate_limit`` (bounds), ``regularisation`` (the joint-rate cost), ``null_space_gradient``
 (gradient projection's closed-form term); and, off unless a scenario names them in
-``controller.pieces``: ``base_attitude`` (the base's angular rate and rotation, issue 15). A new piece is one new module in this package
-(see :mod:`.base`); it is found and registered on import.
+``controller.pieces``: ``base_attitude`` (the base's angular rate and rotation, issue 15).
+A new piece is one new module in this package (see :mod:`.base`); it is found and
+registered on import.
 """
 
 from __future__ import annotations
