@@ -108,6 +108,7 @@ def make_records(n: int, substeps: int | None = None, seed: int = 0) -> list[Ste
             track_err_rot=1e-4 * k, weld_err_pos=1e-6, weld_err_rot=1e-6,
             momentum_plant=h, momentum_model=h + 1e-6 * rng.normal(size=6),
             base_twist_pred=base_twist + 1e-5 * rng.normal(size=6), extra={"sigma_min": 0.1},
+            base_rotation=float(2 * np.arccos(min(1.0, abs(base_quat[0])))),  # the base starts at identity
         ))
         d.ctrl[:] = cmd
         mujoco.mj_step(m, d, substeps)
