@@ -16,6 +16,8 @@ the machine is shared and noisy; compare ratios, not absolute numbers, across ma
   with the median control step inside that loop); the control step inside the closed loop
   with each solver, and every step's ratio to mink's (``ratio_to_mink_daqp`` / ``_osqp``,
   ``closed_loop_ratio_to_mink_daqp`` / ``_osqp``).
+- control step against the number of arms (1 to 4; Table 1's arm mounted N times around the
+  base), with the exponent k of a fitted t ~ N^k.
 - a peer: one mink differential-IK step (two FrameTasks, a PostureTask, a 0.5 rad/s
   VelocityLimit, daqp through qpsolvers) on the same model, if mink is installed.
 
@@ -36,7 +38,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .arms import arms_keys, arms_scaling
 from .speed_keys import PACKAGED, packaged_logs_on, speed_keys
+from .timing import time_sequence
 
 __all__ = ["main", "run_bench"]
 
@@ -110,18 +114,6 @@ def _logs_on(duration: float):
         return rtf(on), rtf(off), None
 
 
-def _time_sequence(fn, items, repeats: int, warm: int = 20) -> list[int]:
-    for it in items[:warm]:
-        fn(it)
-    out = []
-    for _ in range(repeats):
-        for it in items:
-            t0 = _ns()
-            fn(it)
-            out.append(_ns() - t0)
-    return out
-
-
 def _steps(states, repeats, **controller):  # noqa: C901
     """Per-part timings of the control step over the recorded states, for one controller config."""
     from ..control import make_controller
@@ -139,8 +131,8 @@ def _steps(states, repeats, **controller):  # noqa: C901
         task.terms(*s, False)
 
     out = {
-        "step": _stats(_time_sequence(full, states, repeats)),
-        "model": _stats(_time_sequence(model, states, repeats)),
+        "step": _stats(time_sequence(full, states, repeats)),
+        "model": _stats(time_sequence(model, states, repeats)),
     }
 
     grads = []
@@ -154,10 +146,10 @@ def _steps(states, repeats, **controller):  # noqa: C901
     out["gradient"] = _stats(grads)
     terms = [task.terms(*s, True) for s in states]
     ctrl2 = make_controller(task)  # a fresh warm start along the sequence
-    out["qp"] = _stats(_time_sequence(ctrl2, terms, repeats))
+    out["qp"] = _stats(time_sequence(ctrl2, terms, repeats))
     # a finer profile of the model part
     prof = {}
-    prof["kinematics_momentum_J"] = _stats(_time_sequence(lambda s: ev.state(s[0], s[1], s[2]), states, repeats))
+    prof["kinematics_momentum_J"] = _stats(time_sequence(lambda s: ev.state(s[0], s[1], s[2]), states, repeats))
     sts = [ev.state(s[0], s[1], s[2]) for s in states]
 
     def manip(st):
@@ -165,11 +157,11 @@ def _steps(states, repeats, **controller):  # noqa: C901
         M = ev.manipulability(st)
         ev.index_w(M)
 
-    prof["manipulability_M_mw_ms"] = _stats(_time_sequence(manip, sts, repeats))
-    prof["sigma_min"] = _stats(_time_sequence(lambda st: ev.sigma_min_sq(st.JJt), sts, repeats))
-    prof["qp_build"] = _stats(_time_sequence(ctrl2.problem, terms, repeats))
+    prof["manipulability_M_mw_ms"] = _stats(time_sequence(manip, sts, repeats))
+    prof["sigma_min"] = _stats(time_sequence(lambda st: ev.sigma_min_sq(st.JJt), sts, repeats))
+    prof["qp_build"] = _stats(time_sequence(ctrl2.problem, terms, repeats))
     qps = [ctrl2.problem(t) for t in terms]
-    prof["qp_solve"] = _stats(_time_sequence(ctrl2.backend.solve, qps, repeats))
+    prof["qp_solve"] = _stats(time_sequence(ctrl2.backend.solve, qps, repeats))
     out["profile"] = prof
     return out
 
@@ -193,7 +185,7 @@ def _solvers(states, repeats):
             x, _, it = backend.solve(q)
             xs.append(None if x is None else x.copy())
             iters.append(it)
-        t = _time_sequence(backend.solve, qps, repeats, warm=0)
+        t = time_sequence(backend.solve, qps, repeats, warm=0)
         res[name] = {
             **_stats(t),
             "iterations_median": float(np.median(iters)),
@@ -326,7 +318,7 @@ def run_bench(repeats: int | None = None, quick: bool = False, progress: Callabl
     step_med = default["step"]["median_us"]
     by = {s0.solver: default, other: alt}
     in_loop = {s0.solver: loop_info["control_time"]["median_us"], other: loop_other["control_time"]["median_us"]}
-    out = {
+    return {
         "solver": s0.solver,
         "gradient": s0.gradient,
         "index": s0.index,
@@ -370,10 +362,10 @@ def run_bench(repeats: int | None = None, quick: bool = False, progress: Callabl
         "ratio_to_mink": (step_med / mk["median_us"]) if mk else None,
         **speed_keys(by, in_loop, mk, packaged),
         "mink_reason": mink_reason,
+        **arms_keys(arms_scaling(repeats, 20 if quick else 50, progress=say)),
         "closed_loop": {k: v for k, v in loop_info.items() if k != "control_time"},
         "profile_us": _profile(default),
     }
-    return out
 
 
 def _profile(d: dict) -> dict:
@@ -452,6 +444,11 @@ def _table(r: dict) -> str:
     w = max(len(a) for a, _, _ in rows)
     lines = [f"{'':{w}}  {'median':>13}  {'p95':>13}"]
     lines += [f"{a:{w}}  {b:>13}  {c}" for a, b, c in rows]
+    lines.append(
+        "control step against the number of arms N (median us): "
+        + ", ".join(f"N={k} {v:.0f}" for k, v in r["arms_control_step_median_us"].items())
+        + f"; fitted t ~ N^{r['arms_exponent']:.2f}"
+    )
     lines.append("profile (median us): " + ", ".join(f"{k} {v:.1f}" for k, v in r["profile_us"].items()))
     cl = r["closed_loop"]
     lines.append(

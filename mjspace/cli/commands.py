@@ -58,7 +58,6 @@ def _scenario_from_args(args):
 
 
 def _cmd_run(args) -> int:
-    from ..sim.plant import DEFAULT_MODEL
     from ..sim.runner import execute, prepare_out_dir
     from .parser import parse_address
     from .views import open_hints
@@ -87,7 +86,7 @@ def _cmd_run(args) -> int:
         mcap=not args.no_mcap,
         rerun=not args.no_rerun,
         progress=not args.quiet,
-        model_path=args.model or DEFAULT_MODEL,
+        model_path=args.model,
         log_every=args.log_every,
         live=live,
         spawn=args.spawn,
@@ -196,14 +195,19 @@ def _is_scenario(text: str) -> bool:
 
 
 def _cmd_model(args) -> int:
+    from ..robot.description import ROBOT_NAMES, packaged_robot
+    from ..sim.mjcf_reader import load_robot
     from ..sim.modelcheck import model_report
 
     if args.write:
         from ..sim.mjcf import write_mjcf
 
-        for path in write_mjcf():
-            print(f"wrote {path}")
-    text, ok = model_report(args.model)
+        for name in ROBOT_NAMES:
+            for path in write_mjcf(robot=packaged_robot(name)):
+                print(f"wrote {path}")
+
+    robot, own = load_robot(args.robot) if args.robot in ROBOT_NAMES else load_robot(mjcf=args.robot)
+    text, ok = model_report(args.model or own, robot=robot)
     print(text)
     return EXIT_OK if ok else EXIT_FAIL  # the comparison is this command's check
 

@@ -7,7 +7,7 @@ names only what differs. The paper's experiments ship as ``mjspace/scenario/pack
     description = "..."
 
     [trajectory]
-    kind = "circle"          # "hold" | "circle" | "sine"
+    kind = "circle"          # "hold" | "circle" | "sine" | "transport" | "waypoints"
     duration = 10.0          # [s] > 0
     attitude = [0, 0, 0]     # [rad] the target's fixed attitude as a rotation vector
     frame = "inertial"       # "inertial" | "base": frame the reference is given in
@@ -29,6 +29,17 @@ names only what differs. The paper's experiments ship as ``mjspace/scenario/pack
     integrator = "RK4"       # overrides the MJCF's option (MuJoCo names; mujoco plant only)
     timestep = 0.001         # [s] mujoco: physics step; kinematic: integration step
 
+    [robot]
+    name = "paper"           # "paper" | "three_arm" | "single_arm" (packaged robots)
+    mjcf = "my_robot.xml"    # or a user MJCF following the convention (README); overrides name
+
+    [target]                 # every key optional: absent = the robot's own target
+    mass = 500.0             # [kg] > 0
+    inertia = [10.0, 20.0, 20.0]   # [kg m^2] principal moments, or a full 3x3 [[...], [...], [...]]
+    [target.grasp.left]      # a grasp frame tTe of arm "left" in the target frame
+    pos = [-0.5, 0.4, 0.0]   # [m]
+    quat = [0.7071, 0.0, -0.7071, 0.0]   # [w, x, y, z], unit
+
 The loader and its validation live in :mod:`mjspace.scenario.toml_io`; the valid names
 in :mod:`mjspace.scenario.names`.
 """
@@ -37,12 +48,20 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-__all__ = ["Trajectory", "ControllerSettings", "ModelSettings", "PlantOverrides", "Scenario"]
+__all__ = [
+    "Trajectory",
+    "ControllerSettings",
+    "ModelSettings",
+    "PlantOverrides",
+    "RobotSettings",
+    "TargetSettings",
+    "Scenario",
+]
 
 
 @dataclass
 class Trajectory:
-    kind: str = "hold"  # "hold" | "circle" | "sine"
+    kind: str = "hold"  # "hold" | "circle" | "sine" | "transport" | "waypoints"
     duration: float = 10.0  # [s]
     frame: str = "inertial"  # "inertial" | "base"
     pose: str = "full"  # "full" | "position"
@@ -56,9 +75,17 @@ class Trajectory:
     speed: float = 1.0 / 12.0  # [m/s]
     amplitude: float = 0.5  # [m]
     period: float = 10.0  # [s] circle: 10 (pi/5 rad/s); sine: 12 (pi/6 rad/s)
-    # The target's desired (and initial) attitude, fixed over the run: a rotation vector
-    # (axis * angle) in the inertial frame [rad], |attitude| <= pi. (0, 0, 0) is the paper's q_t = [1, 0, 0, 0].
+    # The target's desired (and initial) attitude: a rotation vector (axis * angle) in the
+    # scenario's frame [rad], |attitude| <= pi; fixed over the run for hold/circle/sine, the start that
+    # transport turns from; (0, 0, 0) for waypoints (they give their own). (0, 0, 0) is the paper's q_t = [1, 0, 0, 0].
     attitude: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [rad]
+    # transport: from `start`, move by `displacement` while turning by the rotation vector `rotation`
+    # (both in the trajectory's frame) over `duration`, quintic time scaling (at rest at both ends)
+    displacement: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [m]
+    rotation: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [rad] rotation vector
+    # waypoints: [{"t": [s], "pos": (3,) [m], "quat": (4,) [w, x, y, z]}, ...], the first at t = 0;
+    # C2 spline in position and attitude, at rest at the first and the last (trajectories.py)
+    waypoints: tuple = ()
 
 
 @dataclass
@@ -80,6 +107,11 @@ class ControllerSettings:
     feasibility_lp: bool = False  # per-step smallest max joint rate that meets the equality
     # the controller's pieces (mjspace.control.pieces), in order; empty: the method's own composition
     pieces: tuple[str, ...] = ()
+    # piece base_attitude (mjspace.control.pieces.base_attitude); at the defaults it bounds nothing
+    base_rate_limit: float = 10.0  # each inertial component of the base's angular velocity [rad/s]; 10: no bound
+    base_rotation_limit: float = 3.141592653589793  # the angle the base has turned since the start [rad]; pi: no bound
+    base_rotation_gain: float = 0.1  # velocity-damper gain in (0, 1] (measured choice: pieces/base_attitude.py)
+    base_attitude_weight: float = 0.0  # cost 1/2 w |omega_b|^2 [s/rad], the unit of the rate regularisation W
 
 
 @dataclass
@@ -103,6 +135,21 @@ class PlantOverrides:
 
 
 @dataclass
+class RobotSettings:
+    name: str = "paper"  # "paper" | "three_arm" | "single_arm"
+    mjcf: str | None = None  # path to a user MJCF (README "Bring your own robot"); overrides name
+
+
+@dataclass
+class TargetSettings:
+    """The held target; None keeps the robot's own (the MJCF's and the robot data's)."""
+
+    mass: float | None = None  # [kg]
+    inertia: tuple | None = None  # [kg m^2] about the centre of mass: 3 principal moments or a 3x3 (rows)
+    grasp: dict | None = None  # {arm: {"pos": (3,) [m], "quat": (4,) [w, x, y, z]}}: grasp frames tTe
+
+
+@dataclass
 class Scenario:
     name: str = "custom"
     description: str = ""
@@ -110,3 +157,5 @@ class Scenario:
     controller: ControllerSettings = field(default_factory=ControllerSettings)
     model: ModelSettings = field(default_factory=ModelSettings)
     plant: PlantOverrides = field(default_factory=PlantOverrides)
+    robot: RobotSettings = field(default_factory=RobotSettings)
+    target: TargetSettings = field(default_factory=TargetSettings)

@@ -14,7 +14,8 @@ unreadable files and junk dicts all end up as ``ConfigError``.
 Rules beyond the per-field ranges:
 
 * an int is accepted where a float is expected (and stored as float); a bool never is;
-* vectors (``position``, ``center``, ``start``) are 3 finite numbers, stored as a tuple;
+* vectors (``position``, ``center``, ``start``, ``displacement``, ``rotation``, ``attitude``) are 3 numbers
+  within their ranges, stored as a tuple;
 * ``plant.integrator``, ``plant.timestep`` and ``plant.servo_time_constant`` may be absent
   (``None``: the MJCF's value; the kinematic plant's step defaults to the control period);
 * ``plant.integrator`` and ``plant.servo_time_constant`` belong to the MuJoCo plant: with
@@ -25,20 +26,27 @@ Rules beyond the per-field ranges:
 
 from __future__ import annotations
 
-import difflib
 import math
 import numbers
 import os
 import re
-import reprlib
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 from ..errors import ConfigError
+from .checks import SHORT as _repr
+from .checks import check_keys as _check_keys
+from .checks import given as _given
+from .checks import grasps as _grasps
+from .checks import inertia as _inertia
+from .checks import number as _float
+from .checks import suggest as _suggest
+from .checks import waypoints as _waypoints
+from .checks import where as _where
 from .schema import DOTTED_KEYS, TABLES, TOP, TOP_KEYS, Spec
-from .settings import Scenario
+from .settings import Scenario, Trajectory
 
 __all__ = [
     "SCENARIO_DIR",
@@ -51,52 +59,6 @@ __all__ = [
 ]
 
 SCENARIO_DIR: Path = Path(__file__).resolve().parent / "packaged"
-
-
-_repr = reprlib.Repr()
-_repr.maxstring = 60
-_repr.maxother = 60
-_repr.maxlevel = 3
-
-
-def _given(v: Any) -> str:
-    """'str 'abc'', 'bool True', ... : the type and a short repr of a rejected value."""
-    try:
-        text = _repr.repr(v)
-    except Exception:  # a hostile __repr__ must not mask the real error
-        text = "<unprintable>"
-    return f"{type(v).__name__} {text}"
-
-
-def _where(source: str) -> str:
-    return "" if source == "<dict>" else f" (in {source})"
-
-
-def _suggest(word: str, options: tuple[str, ...] | list[str]) -> str:
-    lower = [o for o in options if o.lower() == word.lower()]
-    if lower:
-        return f"; did you mean {lower[0]!r}? (names are case-sensitive)"
-    close = difflib.get_close_matches(word, list(options), n=1, cutoff=0.6)
-    return f"; did you mean {close[0]!r}?" if close else ""
-
-
-# --------------------------------------------------------------------------------------
-# validation
-# --------------------------------------------------------------------------------------
-
-
-def _float(v: Any, field: str, spec: Spec, source: str, what: str = "a number") -> float:
-    name = field.rsplit(".", 1)[-1]
-    if isinstance(v, bool) or not isinstance(v, numbers.Real):
-        extra = " (true/false is not a number)" if isinstance(v, bool) else ""
-        raise ConfigError(field, f"expected {what}, got {_given(v)}{extra}{_where(source)}", spec.valid(name))
-    try:
-        x = float(v)
-    except (OverflowError, ValueError, TypeError):
-        x = math.inf
-    if not math.isfinite(x):
-        raise ConfigError(field, f"{_repr.repr(v)} is not a finite number{_where(source)}", spec.valid(name))
-    return x
 
 
 def _check_value(v: Any, field: str, spec: Spec, source: str) -> Any:
@@ -141,6 +103,12 @@ def _check_value(v: Any, field: str, spec: Spec, source: str) -> Any:
                 field, f"unknown value {_repr.repr(v)}{_suggest(v, spec.choices)}{_where(source)}", spec.valid(name)
             )
         return str(v)
+    if spec.kind == "inertia":
+        return _inertia(v, field, spec, source)
+    if spec.kind == "grasps":
+        return _grasps(v, field, spec, source)
+    if spec.kind == "waypoints":
+        return _waypoints(v, field, spec, source)
     if spec.kind == "vec3":
         items: Any = v
         if not isinstance(items, (list, tuple)) and callable(getattr(items, "tolist", None)):
@@ -187,23 +155,6 @@ def _names(v: Any, field: str, spec: Spec, source: str) -> tuple[str, ...]:
 
 
 _NAME = re.compile(r"[a-z][a-z0-9_]*")
-
-
-def _check_keys(d: Mapping, valid: tuple[str, ...], prefix: str, source: str) -> None:
-    where = f"in [{prefix.rstrip('.')}]" if prefix else "at the top level"
-    for k in d:
-        if not isinstance(k, str):
-            raise ConfigError(
-                f"{prefix}{_repr.repr(k)}",
-                f"keys must be strings, got {_given(k)} {where}{_where(source)}",
-                "keys: " + ", ".join(valid),
-            )
-        if k not in valid:
-            raise ConfigError(
-                f"{prefix}{k}",
-                f"unknown key {k!r} {where}{_suggest(k, valid)}{_where(source)}",
-                "keys: " + ", ".join(valid),
-            )
 
 
 def scenario_from_dict(d: dict, source: str = "<dict>") -> Scenario:
@@ -253,6 +204,15 @@ def _cross_check(s: Scenario, source: str) -> None:
                     f"{_where(source)}",
                     f"leave plant.{key} out, or plant.kind = 'mujoco'",
                 )
+    if s.trajectory.kind == "waypoints":
+        if any(s.trajectory.attitude):
+            raise ConfigError(
+                "trajectory.attitude",
+                f"{list(s.trajectory.attitude)!r} with kind = 'waypoints', whose quat fields give the attitude"
+                f"{_where(source)}",
+                "leave trajectory.attitude out (or [0, 0, 0]) and set each waypoint's quat",
+            )
+        _check_waypoints(s.trajectory, source)
     ts = s.plant.timestep
     if ts is not None:
         cp = s.controller.control_period
@@ -263,6 +223,34 @@ def _cross_check(s: Scenario, source: str) -> None:
                 "controller.control_period",
                 f"{cp!r} s is not a whole multiple of plant.timestep = {ts!r} s{_where(source)}",
                 f"k * {ts!r} s for an integer k >= 1 (and <= 1 s)",
+            )
+
+
+def _check_waypoints(tr: Trajectory, source: str) -> None:
+    spec = TABLES["trajectory"][1]["waypoints"]
+    wp = tr.waypoints
+    times = [w["t"] for w in wp]
+    if len(wp) < 2 or times[0] != 0.0 or any(b <= a for a, b in zip(times, times[1:])):
+        raise ConfigError(
+            "trajectory.waypoints",
+            f"times {times}: need at least 2 waypoints, the first at t = 0, times increasing{_where(source)}",
+            spec.valid("waypoints"),
+        )
+    if times[-1] > tr.duration:
+        raise ConfigError(
+            "trajectory.waypoints",
+            f"the last waypoint (t = {times[-1]} s) is after the end of "
+            f"the trajectory (duration = {tr.duration} s){_where(source)}",
+            spec.valid("waypoints"),
+        )
+    q0 = wp[0]["quat"]
+    for i, w in enumerate(wp):
+        dot = abs(sum(a * b for a, b in zip(q0, w["quat"])))
+        if 2.0 * math.acos(min(1.0, dot)) > math.pi - 1e-6:
+            raise ConfigError(
+                f"trajectory.waypoints[{i}].quat",
+                f"{w['quat']} is 180 deg or more from the first waypoint's attitude{_where(source)}",
+                spec.valid("waypoints"),
             )
 
 
@@ -347,9 +335,18 @@ def scenario_to_dict(s: Scenario) -> dict:
             v = getattr(obj, k)
             if v is None:
                 continue
-            t[k] = list(v) if spec.kind in ("vec3", "names") else v
+            t[k] = _plain(v) if spec.kind in ("vec3", "names", "inertia", "grasps", "waypoints") else v
         out[tname] = t
     return out
+
+
+def _plain(v: Any) -> Any:
+    """Tuples -> lists, recursively (the TOML-shaped form)."""
+    if isinstance(v, Mapping):
+        return {k: _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    return v
 
 
 _ESCAPES = {'"': '\\"', "\\": "\\\\", "\b": "\\b", "\t": "\\t", "\n": "\\n", "\f": "\\f", "\r": "\\r"}
@@ -380,8 +377,16 @@ def _toml_value(v: Any) -> str:
             raise ValueError(f"cannot write non-finite float {v!r}")
         return repr(v)  # shortest repr: round-trips exactly, always valid TOML
     if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x if isinstance(x, str) else float(x)) for x in v) + "]"
+        return (
+            "[" + ", ".join(_toml_value(x if isinstance(x, (str, list, tuple, Mapping)) else float(x)) for x in v) + "]"
+        )
+    if isinstance(v, Mapping):  # an inline table
+        return "{ " + ", ".join(f"{_toml_key(k)} = {_toml_value(x)}" for k, x in v.items()) + " }"
     raise TypeError(f"cannot write {type(v).__name__} to TOML")  # pragma: no cover - schema bug
+
+
+def _toml_key(k: str) -> str:
+    return k if k and all(c.isalnum() or c in "_-" for c in k) else _toml_str(k)
 
 
 def scenario_to_toml(s: Scenario) -> str:

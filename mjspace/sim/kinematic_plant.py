@@ -41,7 +41,7 @@ import numpy.typing as npt
 from ..model.kinematics import ChainModel
 from ..model.lie import mat_to_quat, quat_to_mat, rotation_error, so3_exp, so3_log
 from ..model.momentum import MomentumModel
-from ..robot.description import Robot
+from ..robot.schema import RobotDescription
 from .plant import DEFAULT_MODEL, Plant, PlantState
 
 __all__ = ["KinematicPlant", "INTEGRATOR"]
@@ -63,9 +63,16 @@ class KinematicPlant:
     kind = "kinematic"
     integrator_name = INTEGRATOR
 
-    def __init__(self, robot: Robot, model_path: str | Path = DEFAULT_MODEL, timestep: float = 0.01):
+    def __init__(
+        self,
+        robot: RobotDescription,
+        model_path: str | Path = DEFAULT_MODEL,
+        timestep: float = 0.01,
+        set_target: bool = False,
+    ):
+        """set_target: the MuJoCo model's target gets `robot`'s (mjspace.sim.plant.Plant)."""
         # the MuJoCo model of the same robot: names, logs and the scene only; never stepped
-        self.mujoco = Plant(robot, model_path)
+        self.mujoco = Plant(robot, model_path, set_target=set_target)
         self.model, self.data = self.mujoco.model, self.mujoco.data
         self.model_path = self.mujoco.model_path
         self.robot = robot

@@ -24,10 +24,9 @@ from ..control import Controller, TaskModel, TaskTerms
 from ..errors import ConfigError, SimulationFault
 from ..model.evaluator import rotation_vectors
 from ..model.feasibility import min_max_rate
-from ..model.lie import quat_to_mat
 from ..model.momentum import base_twist_from_joint_rates
 from ..recorders.record import Recorder, StepRecord
-from ..robot.description import Robot
+from ..robot.schema import RobotDescription
 from ..scenario.settings import Scenario
 from ..scenario.trajectories import Reference
 from .judge import Judge
@@ -88,7 +87,7 @@ class Simulation:
     def __init__(
         self,
         scenario: Scenario,
-        robot: Robot,
+        robot: RobotDescription,
         plant: PlantInterface,
         task: TaskModel,
         controller: Controller,
@@ -125,8 +124,8 @@ class Simulation:
         """Start on the reference: at the minimum-norm grasp, already moving with the reference's
         initial twist (minimum-norm joint rates, zero total momentum), so no start-up transient
         is mistaken for a tracking error."""
-        p0, q0 = self.reference.position(0.0), self.reference.quat
-        R0 = quat_to_mat(q0)
+        p0, q0 = self.reference.position(0.0), self.reference.quat_at(0.0)
+        R0 = self.reference.rotation(0.0)
         base_p, base_R = np.zeros(3), np.eye(3)
         terms = self.task.terms(base_p, base_R, self.theta0, p0, R0, self.reference.twist(0.0), need_gradient=False)
         thetadot0 = self.task.pinv(terms) @ (terms.G.T @ terms.twist_des)
@@ -139,6 +138,7 @@ class Simulation:
         Jb, Jm = self.chain.jacobians(kin)
         ee0 = Jb[0, :6] @ xb + Jm[0, :6] @ thetadot0
         v_t = ee0[:3] + np.cross(ee0[3:], p0 - kin.ee_p[0, 0])
+        self._R0 = base_R  # base_rotation is measured from this attitude
         self.plant.reset(
             self.theta0, p0, q0, thetadot=thetadot0, base_twist=xb, target_twist=np.concatenate([v_t, ee0[3:]])
         )
@@ -156,7 +156,7 @@ class Simulation:
         """Desired target position [m], attitude (3, 3) and twist [m/s, rad/s] for the step at t [s]."""
         T = self.scenario.controller.control_period
         pos = self.reference.position(t)
-        R = quat_to_mat(self.reference.quat)
+        R = self.reference.rotation(t)
         # Zero-order hold: the command holds over [t, t + T]; feed forward the mid-interval twist.
         twist = self.reference.twist(t + 0.5 * T)
         return pos, R, twist
@@ -296,7 +296,7 @@ class Simulation:
             target_quat=st.target_quat,
             target_twist=st.target_twist,
             target_pos_des=np.asarray(pos, float),
-            target_quat_des=self.reference.quat,
+            target_quat_des=self.reference.quat_at(k * self.scenario.controller.control_period),
             target_twist_des=np.asarray(twist, float),
             command=thetadot_cmd,
             controller=self.scenario.controller.method,
@@ -316,6 +316,7 @@ class Simulation:
             momentum_plant=fig.momentum_plant,
             momentum_model=fig.momentum_model,
             base_twist_pred=fig.base_twist_pred,
+            base_rotation=_angle(st.base_R @ self._R0.T),
             extra={
                 "sigma_min": terms.sigma_min,
                 "momentum_scale": fig.momentum_scale,
@@ -358,6 +359,7 @@ class Simulation:
             momentum_scale=rec.extra["momentum_scale"],
             min_max_rate=rec.extra.get("min_max_rate", float("nan")),
             base_twist_pred_controller=rec.extra["base_twist_pred_controller"],
+            base_rotation=rec.base_rotation,
             iterations=rec.solver_iterations,
             active=cmd is not None,
         )

@@ -104,10 +104,10 @@ def test_a_tilted_target_attitude_is_grasped_and_held(tmp_path):
     sc = with_overrides(load_scenario("circle"), **FEASIBLE, **{"controller.method": "pi", "trajectory.duration": 0.3,
                                                                 "trajectory.attitude": w})
     sim = build_simulation(sc)
-    np.testing.assert_allclose(quat_to_mat(sim.reference.quat), so3_exp(np.array(w)), atol=1e-15)
+    np.testing.assert_allclose(quat_to_mat(sim.reference.quat_at(0.0)), so3_exp(np.array(w)), atol=1e-15)
     assert sim.grasp_residual < 1e-10
     sim.reset()
-    np.testing.assert_allclose(sim.plant.state().target_quat, sim.reference.quat, atol=1e-12)
+    np.testing.assert_allclose(sim.plant.state().target_quat, sim.reference.quat_at(0.0), atol=1e-12)
     s = execute(sc, tmp_path, mcap=False, rerun=False).summary
     assert s["ended"] == "completed" and s["validation"]["passed"]
     assert s["tracking"]["orientation_rad"]["max"] <= TRACK["pi"][1]
