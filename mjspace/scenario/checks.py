@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError
-from .schema import Spec, real
+from .schema import VEC_M, Spec, num, real
 
 __all__ = [
     "SHORT",
@@ -71,6 +71,24 @@ def numbers(v: Any, n: int, field: str, spec: Spec, source: str, what: str) -> l
     return [number(x, field, spec, source, "a number") for x in v]
 
 
+# Ranges of the numbers inside the composite fields (every number has both bounds, as in schema.py)
+COORD_RANGE = (float(VEC_M.lo or 0.0), float(VEC_M.hi or 0.0))  # [m] a position coordinate
+TIME_RANGE = (0.0, 3600.0)  # [s] a waypoint time (schema: trajectory.duration)
+MAX_MOMENT = 1e8  # [kg m^2] a principal moment: 1e6 kg (target.mass's bound) 10 m from its axis
+
+
+def within(xs: list[float], lo: float, hi: float, field: str, spec: Spec, source: str, unit: str) -> list[float]:
+    """xs unchanged if every x is in [lo, hi], else a ConfigError naming the first that is not."""
+    for x in xs:
+        if not lo <= x <= hi:
+            raise ConfigError(
+                field,
+                f"{x!r} is out of range{where(source)}",
+                f"each number {num(lo)} <= x <= {num(hi)} [{unit}]; " + spec.valid(field.rsplit(".", 1)[-1]),
+            )
+    return xs
+
+
 def inertia(v: Any, field: str, spec: Spec, source: str) -> tuple:
     """3 principal moments or a symmetric 3x3, positive definite and physical; returned as tuples."""
     name = field.rsplit(".", 1)[-1]
@@ -85,6 +103,7 @@ def inertia(v: Any, field: str, spec: Spec, source: str) -> tuple:
         out = tuple(d)
         I = [[d[0], 0.0, 0.0], [0.0, d[1], 0.0], [0.0, 0.0, d[2]]]
     ev = np.linalg.eigvalsh(np.array(I))
+    within([float(ev[2])], -math.inf, MAX_MOMENT, field, spec, source, "kg m^2")
     if ev[0] <= 0 or ev[2] > ev[0] + ev[1] + 1e-12 * ev[2]:
         raise ConfigError(
             field,
@@ -116,8 +135,10 @@ def waypoints(v: Any, field: str, spec: Spec, source: str) -> tuple:
         missing = [k for k in ("t", "pos", "quat") if k not in w]
         if missing:
             raise ConfigError(f, f"missing {', '.join(missing)}{where(source)}", spec.valid("waypoints"))
-        t = number(w["t"], f"{f}.t", real(0, unit="s"), source)
+        t = number(w["t"], f"{f}.t", real(*TIME_RANGE, unit="s"), source)
+        within([t], *TIME_RANGE, f"{f}.t", spec, source, "s")
         pos = numbers(w["pos"], 3, f"{f}.pos", spec, source, "3 numbers [x, y, z]")
+        within(pos, *COORD_RANGE, f"{f}.pos", spec, source, "m")
         out.append({"t": t, "pos": tuple(pos), "quat": unit_quat(w["quat"], f"{f}.quat", spec, source)})
     return tuple(out)
 
@@ -135,7 +156,14 @@ def grasps(v: Any, field: str, spec: Spec, source: str) -> dict:
         check_keys(g, ("pos", "quat"), f"{f}.", source)
         if "pos" not in g or "quat" not in g:
             raise ConfigError(f, f"needs both pos and quat{where(source)}", spec.valid(name))
-        pos = numbers(g["pos"], 3, f"{f}.pos", spec, source, "3 numbers [x, y, z]")
+        pos = within(
+            numbers(g["pos"], 3, f"{f}.pos", spec, source, "3 numbers [x, y, z]"),
+            *COORD_RANGE,
+            f"{f}.pos",
+            spec,
+            source,
+            "m",
+        )
         out[str(arm)] = {"pos": tuple(pos), "quat": unit_quat(g["quat"], f"{f}.quat", spec, source)}
     return out
 

@@ -3,7 +3,8 @@
 Panels, lettered in reading order: (a) the target's path against the reference (top view,
 x-y plane of the inertial frame), (b) tracking error (position [mm], rotation [mrad]), (c) m^w
 and m^s divided by their initial values, (d) and (e) each arm's joint rates against the rate
-limit (joint k of both arms in colour k; plant rates solid, commands dotted), (f) |P| and |L|
+limit (one panel per arm of the run's robot, its arms shared out over the two panels when it has
+more; joint k of a panel in colour k; plant rates solid, commands dotted), (f) |P| and |L|
 of the plant (log scale: they should sit at round-off). Steps on which the QP relaxed the
 task are shaded in every time plot.
 """
@@ -16,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError
-from ..recorders.run_folder import FIGURE, SUMMARY, TIMESERIES
+from ..recorders.run_folder import FIGURE, SCENARIO, SUMMARY, TIMESERIES
 
 __all__ = ["plot_run"]
 
@@ -31,6 +32,30 @@ def _load(run_dir: Path) -> tuple[dict, dict]:
     sp = run_dir / SUMMARY
     summary = json.loads(sp.read_text()) if sp.is_file() else {}
     return rows, summary
+
+
+def _arm_panels(run_dir: Path, n: int) -> list[tuple[str, list[int]]]:
+    """(title, joint indices) of at most two joint-rate panels: one per arm of the run's robot (its
+    scenario.toml's [robot]), the arms shared out over the two panels when there are more; one
+    panel of all n joints when the robot cannot be loaded or does not have n joints."""
+    from ..errors import MjspaceError
+    from ..scenario.toml_io import load_scenario
+    from ..sim.factory import scenario_robot
+
+    try:
+        robot, _ = scenario_robot(load_scenario(run_dir / SCENARIO))
+    except MjspaceError:
+        return [("joints", list(range(n)))]
+    if robot.n_joints != n:
+        return [("joints", list(range(n)))]
+    arms = [(a.name, list(range(sl.start, sl.stop))) for a, sl in zip(robot.arms, robot.joint_slices)]
+    if len(arms) <= 2:
+        return [(f"{name} arm", idx) for name, idx in arms]
+    half = (len(arms) + 1) // 2
+    return [
+        ("arms " + ", ".join(name for name, _ in group), [j for _, idx in group for j in idx])
+        for group in (arms[:half], arms[half:])
+    ]
 
 
 def _relaxed_spans(t: np.ndarray, relaxed: np.ndarray) -> list[tuple[float, float]]:
@@ -64,7 +89,7 @@ def plot_run(run_dir: str | Path, out: str | Path | None = None) -> Path:
     limit = summary.get("joint_rates", {}).get("limit")
     n = rows["thetadot"].shape[1]
     cmd = np.where(rows["active"][:, None], rows["command"], np.nan) if "active" in rows else rows["command"]
-    arms = [("left arm", range(0, n // 2)), ("right arm", range(n // 2, n))] if n % 2 == 0 else [("joints", range(n))]
+    arms = _arm_panels(run_dir, n)
 
     fig = plt.figure(figsize=(13, 10), constrained_layout=True)
     gs = fig.add_gridspec(3, 2)
@@ -95,7 +120,7 @@ def plot_run(run_dir: str | Path, out: str | Path | None = None) -> Path:
         ax.set_title(f"({letter}) " + ax.get_title(), fontsize=10)
     title = (
         f"{summary.get('scenario', run_dir.name)} / {summary.get('controller', '?')}: "
-        f"ended {summary.get('ended', '?')}, valid {summary.get('valid', '?')}"
+        f"ended {summary.get('ended', '?')}, verdict {summary.get('verdict', '?')}"
     )
     fig.suptitle(title)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -93,7 +93,8 @@ def test_packaged_files_have_header_and_load_by_path(name):
     path = SCENARIO_DIR / f"{name}.toml"
     text = path.read_text(encoding="utf-8")
     assert text.startswith("#")
-    assert "mjspace/scenario.py" in text  # "unlisted fields take the defaults in ..."
+    assert "mjspace/scenario/settings.py" in text  # "unlisted fields take the defaults in ..."
+    assert (SCENARIO_DIR.parents[1] / "scenario" / "settings.py").is_file()  # the file the header names
     assert load_scenario(path) == load_scenario(name) == load_scenario(str(path))
 
 

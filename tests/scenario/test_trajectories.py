@@ -109,7 +109,21 @@ def test_paper_kinds_keep_the_identity_attitude():
      "3 numbers"),
     ([{"t": 0.0, "pos": [2, 0, 0], "quat": [1, 0, 0, 0]}, {"t": 2.0, "pos": [2, 0, 0], "quat": [1, 1, 0, 0]}],
      "unit quaternion"),
+    ([{"t": 0.0, "pos": [2, 0, 0], "quat": [1, 0, 0, 0]}, {"t": 2.0, "pos": [2, 0, 11], "quat": [1, 0, 0, 0]}],
+     "11.0 is out of range"),
+    ([{"t": 0.0, "pos": [2, 0, 0], "quat": [1, 0, 0, 0]}, {"t": 4000.0, "pos": [2, 0, 0], "quat": [1, 0, 0, 0]}],
+     "4000.0 is out of range"),
 ])
 def test_bad_waypoints_are_config_errors(waypoints, needle):
     with pytest.raises(ConfigError, match=needle):
         with_overrides(load_scenario("circle"), **{"trajectory.kind": "waypoints", "trajectory.waypoints": waypoints})
+
+
+@pytest.mark.parametrize("field, value, needle", [
+    ("target.inertia", [2e8, 2e8, 2e8], "out of range"),
+    ("target.grasp", {"left": {"pos": [0, 0, -12], "quat": [1, 0, 0, 0]}}, "-12.0 is out of range"),
+    ("trajectory.rotation", [0, 0, 7], "out of range"),
+])
+def test_numbers_inside_the_new_fields_are_bounded(field, value, needle):
+    with pytest.raises(ConfigError, match=needle):
+        with_overrides(load_scenario("circle"), **{field: value})

@@ -148,3 +148,40 @@ def test_the_readme_example_follows_the_convention(tmp_path):
     assert [a.name for a in r.arms] == ["arm"] and r.n_joints == 6
     _, residual = grasp_configuration(ChainModel(r), (2.0, 0.0, 0.1))
     assert residual <= 1e-10
+
+
+# ------------------------------------------------------------------ the new scenarios at full length
+# Tracking budgets: twice the figure measured on this plant (0.5 ms RK4, the MJCF's step) at full
+# length (README "Scenarios that show it"): transport 0.084 mm / 0.13 mrad, single_arm_transport
+# 0.029 mm / 0.044 mrad.
+@pytest.mark.slow
+@pytest.mark.parametrize("name, pos_budget, rot_budget", [
+    ("transport", 0.17e-3, 0.26e-3),
+    ("single_arm_transport", 0.06e-3, 0.09e-3),
+])
+def test_transports_follow_position_and_attitude(tmp_path, name, pos_budget, rot_budget):
+    out = execute(load_scenario(name), tmp_path / name, mcap=False, rerun=False)
+    _validated(out)
+    tr = out.summary["tracking"]
+    assert out.summary["solver"]["relaxed_steps"] == 0
+    assert tr["position_m"]["max"] <= pos_budget and tr["orientation_rad"]["max"] <= rot_budget, tr
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name, solved_until", [("three_arm_circle", 1.2), ("heavy_target_circle", 0.0)])
+def test_circles_relax_only_where_the_reference_needs_more_than_the_rate_limit(tmp_path, name, solved_until):
+    """Full length with the feasibility LP on (a diagnostic; the commands are the same): validation
+    passes; until the first relaxed step every step is solved and tracks within 0.05 mm (measured:
+    three_arm_circle 0.02 mm over its first 1.23 s), and at that step the reference needs more than
+    the 0.5 rad/s limit (the LP's smallest feasible rate limit: 0.50006 rad/s for three_arm_circle
+    at 1.23 s, 1.16 rad/s for heavy_target_circle from its first step)."""
+    s = with_overrides(load_scenario(name), **{"controller.feasibility_lp": True})
+    out = execute(s, tmp_path / name, mcap=False, rerun=False)
+    _validated(out)
+    d = np.load(out.out_dir / "timeseries.npz")
+    relaxed = np.flatnonzero(d["relaxed"])
+    assert len(relaxed), "the circle is expected to meet the rate limit"
+    first = int(relaxed[0])
+    assert d["time"][first] >= solved_until
+    assert np.all(d["track_err_pos"][:first] <= 0.05e-3)
+    assert d["min_max_rate"][first] > s.controller.rate_limit
