@@ -90,7 +90,13 @@ class TaskModel:
         self.manip = ManipulabilityModel(chain, self.momentum, self.rate_limit)
         self.w_diag = self.manip.w_diag
         self.gain = float(settings.feedback_gain)
-        self.eval = ChainEvaluator(chain, self.momentum, self.rate_limit)
+        self.compiled = settings.evaluator == "compiled"
+        if self.compiled:
+            from ..model.compiled_evaluator import CompiledChainEvaluator  # imports numba: only when asked for
+
+            self.eval: ChainEvaluator = CompiledChainEvaluator(chain, self.momentum, self.rate_limit)
+        else:
+            self.eval = ChainEvaluator(chain, self.momentum, self.rate_limit)
         self._u: np.ndarray | None = None  # the last task direction
         self._G_key: bytes | None = None  # the last goal attitude, and its G
         self.last_state: ChainState | None = None  # the ChainState of the last terms() call
@@ -134,12 +140,15 @@ class TaskModel:
         else:
             J = st.J
         R_goal = st.target_R if self.free_rotation else np.asarray(ref_R, dtype=float)
-        p_des, R_des = ev.desired_ee(ref_pos, R_goal)
-        e = ev.pose_error(st, p_des, R_des)
         G = self._goal_grasp(R_goal)
-        rhs = G.T @ ref_twist + self.gain * e
+        if self.compiled:
+            e, rhs = ev.task_errors(st, ref_pos, R_goal, G, ref_twist, self.gain)
+        else:
+            p_des, R_des = ev.desired_ee(ref_pos, R_goal)
+            e = ev.pose_error(st, p_des, R_des)
+            rhs = G.T @ ref_twist + self.gain * e
         M = ev.manipulability(st)
-        mw = ev.index_w(M)
+        mw = ev.index_w_of(st) if self.compiled else ev.index_w(M)
         u = self.direction(ref_twist)
         ms = ev.index_s(M, u)
         m = mw if s.index == "mw" else ms
@@ -152,7 +161,10 @@ class TaskModel:
                 grad = ev.rate_gradient(st, s.index, u)[1]
             if s.normalize_gradient and m > 0:
                 grad = grad / m
-        lam = ev.sigma_min_sq(st.JJt if J is st.J else J @ J.T)
+        if J is not st.J:
+            lam = ev.sigma_min_sq(J @ J.T)
+        else:
+            lam = ev.sigma_min_sq_of(st) if self.compiled else ev.sigma_min_sq(st.JJt)
         sigma_min = float(np.sqrt(lam))
         thr = float(s.damping_threshold)
         damping = thr**2 - lam if sigma_min < thr else 0.0

@@ -8,7 +8,7 @@ read them here, and the registries that implement them are checked against them 
 
 from __future__ import annotations
 
-__all__ = ["METHODS", "SOLVERS", "INDICES", "FRAMES", "POSES", "GRADIENTS", "INTEGRATORS", "PLANT_KINDS"]
+__all__ = ["METHODS", "SOLVERS", "INDICES", "FRAMES", "POSES", "GRADIENTS", "EVALUATORS", "INTEGRATORS", "PLANT_KINDS"]
 
 METHODS = ("qp", "pi", "gp")  # the paper's QP, pseudoinverse, gradient projection
 SOLVERS = ("osqp", "daqp")  # QP backends
@@ -16,5 +16,6 @@ INDICES = ("mw", "ms")  # manipulability m^w, task compatibility m^s
 FRAMES = ("inertial", "base")  # the frame the reference is given in
 POSES = ("full", "position")  # track the target's attitude too, or leave it free
 GRADIENTS = ("fast", "reference")  # exact adjoint gradient, or the paper's central differences
+EVALUATORS = ("compiled", "numpy")  # the online model compiled (numba), or the numpy reference
 INTEGRATORS = ("Euler", "RK4", "implicit", "implicitfast")  # MuJoCo's names, case-sensitive
 PLANT_KINDS = ("mujoco", "kinematic")  # MuJoCo closed loop, or the kinematic plant (mjspace.sim.factory)

@@ -141,6 +141,7 @@ TABLES: dict[str, tuple[type, dict[str, Spec]]] = {
             "rate_limit": real(0, 100, lo_open=True, unit="rad/s"),
             "control_period": real(0, 1, lo_open=True, unit="s"),
             "gradient": enum(*names.GRADIENTS),
+            "evaluator": enum(*names.EVALUATORS),
             "gradient_step": real(0, 1e-2, lo_open=True, unit="rad"),
             "solver": enum(*names.SOLVERS),
             "eps": real(0, 1e-2, lo_open=True),

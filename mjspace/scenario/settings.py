@@ -69,6 +69,8 @@ class ControllerSettings:
     control_period: float = 0.01  # [s], a multiple of the plant timestep
     gradient: str = "fast"  # "fast" (exact adjoint gradient) | "reference" (the paper's 42 central differences)
     gradient_step: float = 1e-6  # central-difference step [rad]
+    # the online model: "compiled" (numba; agrees with "numpy" to round-off, tests) | "numpy"
+    evaluator: str = "compiled"
     solver: str = "daqp"  # "daqp" (dense active set, default) | "osqp"
     eps: float = 1e-7  # OSQP eps_abs = eps_rel
     slack_weight: float = 1e6  # QP weight rho of the target-twist slack (Eq. 22 relaxed)

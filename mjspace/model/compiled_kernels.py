@@ -1,0 +1,461 @@
+"""The online path's arithmetic compiled with numba: :mod:`.evaluator`'s spatial-vector
+algorithms, written as loops over the bodies and joints.
+
+Same formulas as ChainEvaluator (see its module comment for the derivation), in the same
+notation, so the two can be read side by side; they agree to round-off (tests). What
+differs is only the order of the floating-point operations (the frames are a sequential
+product, not Hillis-Steele; small Cholesky factorisations and triangular solves are loops).
+numba compiles each kernel once per machine and keeps it in its on-disk cache.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+__all__ = ["chain_state", "chain_gradient", "pose_terms"]
+
+
+@njit(cache=True)
+def _cholesky(A: np.ndarray) -> tuple[np.ndarray, bool]:  # pragma: no cover - compiled
+    """Lower Cholesky factor of a small symmetric matrix; (L, ok)."""
+    m = A.shape[0]
+    L = np.zeros((m, m))
+    for j in range(m):
+        s = A[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not s > 0.0:
+            return L, False
+        d = math.sqrt(s)
+        L[j, j] = d
+        for i in range(j + 1, m):
+            t = A[i, j]
+            for k in range(j):
+                t -= L[i, k] * L[j, k]
+            L[i, j] = t / d
+    return L, True
+
+
+@njit(cache=True)
+def _mm(A: np.ndarray, B: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+    """A @ B by loops (BLAS's call overhead dominates at these sizes)."""
+    m, k = A.shape
+    n = B.shape[1]
+    C = np.zeros((m, n))
+    for i in range(m):
+        for p in range(k):
+            a = A[i, p]
+            for j in range(n):
+                C[i, j] += a * B[p, j]
+    return C
+
+
+@njit(cache=True)
+def _mm_t(A: np.ndarray, B: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+    """A @ B.T by loops."""
+    m, k = A.shape
+    n = B.shape[0]
+    C = np.empty((m, n))
+    for i in range(m):
+        for j in range(n):
+            t = 0.0
+            for p in range(k):
+                t += A[i, p] * B[j, p]
+            C[i, j] = t
+    return C
+
+
+@njit(cache=True)
+def _mt_m(A: np.ndarray, B: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+    """A.T @ B by loops."""
+    k, m = A.shape
+    n = B.shape[1]
+    C = np.zeros((m, n))
+    for p in range(k):
+        for i in range(m):
+            a = A[p, i]
+            for j in range(n):
+                C[i, j] += a * B[p, j]
+    return C
+
+
+@njit(cache=True)
+def _cho_solve(L: np.ndarray, B: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+    """(L L^T)^-1 B for a lower Cholesky factor L and B (m, k)."""
+    m, k = B.shape
+    X = B.copy()
+    for c in range(k):
+        for i in range(m):  # forward: L y = b
+            t = X[i, c]
+            for j in range(i):
+                t -= L[i, j] * X[j, c]
+            X[i, c] = t / L[i, i]
+        for i in range(m - 1, -1, -1):  # back: L^T x = y
+            t = X[i, c]
+            for j in range(i + 1, m):
+                t -= L[j, i] * X[j, c]
+            X[i, c] = t / L[i, i]
+    return X
+
+
+@njit(cache=True)
+def _frames(base_p, base_R, theta, Kmat, jslot, offset, N, ns):  # pragma: no cover - compiled
+    """(N, ns, 4, 4) frames: per arm base, then base * local_1 * ... * local_k."""
+    nl = ns - 1
+    coef = np.zeros((N * nl, 3))
+    coef[:, 0] = 1.0
+    for j in range(jslot.shape[0]):
+        th = theta[j] + offset[j]
+        coef[jslot[j], 1] = math.cos(th)
+        coef[jslot[j], 2] = math.sin(th)
+    X = np.zeros((N, ns, 4, 4))
+    loc = np.empty((4, 4))
+    for e in range(N):
+        for a in range(3):
+            for b in range(3):
+                X[e, 0, a, b] = base_R[a, b]
+            X[e, 0, a, 3] = base_p[a]
+        X[e, 0, 3, 3] = 1.0
+        for k in range(nl):
+            s = e * nl + k
+            c0, c1, c2 = coef[s, 0], coef[s, 1], coef[s, 2]
+            for q in range(16):
+                loc[q // 4, q % 4] = c0 * Kmat[s, 0, q] + c1 * Kmat[s, 1, q] + c2 * Kmat[s, 2, q]
+            for a in range(4):
+                for b in range(4):
+                    t = 0.0
+                    for q in range(4):
+                        t += X[e, k, a, q] * loc[q, b]
+                    X[e, k + 1, a, b] = t
+    return X
+
+
+@njit(cache=True)
+def _composites(Xf, body_slot, E, DL):  # pragma: no cover - compiled
+    """(n + 1, 6, 6) composite spatial inertias about the origin from the bodies' pseudo-inertias."""
+    nb = body_slot.shape[0]
+    Ew = np.empty((nb, 16))
+    TE = np.empty((4, 4))
+    for i in range(nb):
+        T = Xf[body_slot[i]]
+        for a in range(4):
+            for b in range(4):
+                t = 0.0
+                for q in range(4):
+                    t += T[a, q] * E[i, q, b]
+                TE[a, b] = t
+        for a in range(4):
+            for b in range(4):
+                t = 0.0
+                for q in range(4):
+                    t += TE[a, q] * T[b, q]
+                Ew[i, 4 * a + b] = t
+    C = _mm(DL, Ew)
+    S = np.zeros((C.shape[0], 6, 6))
+    for r in range(C.shape[0]):
+        c = C[r].reshape(4, 4)
+        m, h0, h1, h2 = c[3, 3], c[0, 3], c[1, 3], c[2, 3]
+        tr = c[0, 0] + c[1, 1] + c[2, 2]
+        for a in range(3):
+            S[r, a, a] = m
+            for b in range(3):
+                S[r, 3 + a, 3 + b] = -c[a, b]
+            S[r, 3 + a, 3 + a] += tr
+        # -[h]x top right, [h]x bottom left
+        S[r, 0, 4], S[r, 0, 5], S[r, 1, 3] = h2, -h1, -h2
+        S[r, 1, 5], S[r, 2, 3], S[r, 2, 4] = h0, h1, -h0
+        S[r, 4, 0], S[r, 5, 0], S[r, 3, 1] = h2, -h1, -h2
+        S[r, 5, 1], S[r, 3, 2], S[r, 4, 2] = h0, h1, -h0
+    return S
+
+
+@njit(cache=True)
+def _point_form(T6, p):  # pragma: no cover - compiled
+    """T(p) = [[I, -[p]x], [0, I]] into T6 (6, 6)."""
+    for a in range(6):
+        T6[a, a] = 1.0
+    T6[0, 4], T6[0, 5], T6[1, 3] = p[2], -p[1], -p[2]
+    T6[1, 5], T6[2, 3], T6[2, 4] = p[0], p[1], -p[0]
+
+
+@njit(cache=True)
+def chain_state(
+    base_p, base_R, theta, Kmat, jslot, offset, body_slot, E, DL, link_slot, chi, grasp_p, w_diag, ns
+):  # pragma: no cover - compiled
+    """ChainEvaluator.state followed by .manipulability, in one call.
+
+    Returns (frames, S, Xi, H, LI, K, Js, T6, J, r, GT, JJt, L, Z, Y, M, mw, lam_min, ok):
+    mw = det(M)^-1/2 (0 when M is not positive definite), lam_min the smallest eigenvalue
+    of J J^T; ok False means a factorisation failed (S_tot or J J^T not positive definite)
+    and the numpy path must take over."""
+    N, n = chi.shape
+    X = _frames(base_p, base_R, theta, Kmat, jslot, offset, N, ns)
+    Xf = X.reshape(N * ns, 4, 4)
+    S = _composites(Xf, body_slot, E, DL)
+    Xi = np.empty((n, 6))
+    H = np.empty((n, 6))
+    for j in range(n):
+        Tl = Xf[link_slot[j]]
+        z0, z1, z2, p0, p1, p2 = Tl[0, 2], Tl[1, 2], Tl[2, 2], Tl[0, 3], Tl[1, 3], Tl[2, 3]
+        Xi[j, 0], Xi[j, 1], Xi[j, 2] = p1 * z2 - p2 * z1, p2 * z0 - p0 * z2, p0 * z1 - p1 * z0
+        Xi[j, 3], Xi[j, 4], Xi[j, 5] = z0, z1, z2
+        for a in range(6):
+            t = 0.0
+            for b in range(6):
+                t += S[j, a, b] * Xi[j, b]
+            H[j, a] = t
+    LI, ok = _cholesky(S[n])
+    z66 = np.zeros((6, 6))
+    if not ok:
+        return (
+            X,
+            S,
+            Xi,
+            H,
+            LI,
+            np.zeros((6, n)),
+            np.zeros((N, 6, n)),
+            np.zeros((2 * N, 6, 6)),
+            np.zeros((6 * N, n)),
+            np.zeros((N, 3)),
+            np.zeros((6 * N, 6)),
+            np.zeros((6 * N, 6 * N)),
+            np.zeros((6 * N, 6 * N)),
+            np.zeros((6 * N, 6)),
+            np.zeros((n, 6)),
+            z66,
+            0.0,
+            0.0,
+            False,
+        )
+    K = _cho_solve(LI, H.T.copy())
+    Js = np.empty((N, 6, n))
+    for e in range(N):
+        for a in range(6):
+            for j in range(n):
+                Js[e, a, j] = chi[e, j] * Xi[j, a] - K[a, j]
+    Rt = X[0, ns - 1, :3, :3].copy()
+    r = _mm_t(grasp_p, Rt)
+    T6 = np.zeros((2 * N, 6, 6))
+    for e in range(N):
+        _point_form(T6[e], X[e, ns - 2, :3, 3])
+        _point_form(T6[N + e], r[e])
+    J = np.empty((6 * N, n))
+    GT = np.empty((6 * N, 6))
+    for e in range(N):
+        J[6 * e : 6 * e + 6] = _mm(T6[e], Js[e])
+        GT[6 * e : 6 * e + 6] = T6[N + e]
+    JJt = _mm_t(J, J)
+    L, ok = _cholesky(JJt)
+    if not ok:
+        return (
+            X,
+            S,
+            Xi,
+            H,
+            LI,
+            K,
+            Js,
+            T6,
+            J,
+            r,
+            GT,
+            JJt,
+            L,
+            np.zeros((6 * N, 6)),
+            np.zeros((n, 6)),
+            z66,
+            0.0,
+            0.0,
+            False,
+        )
+    Z = _cho_solve(L, GT)
+    Y = _mt_m(J, Z)
+    A = Y.copy()
+    for j in range(n):
+        A[j] *= w_diag[j]
+    M = _mt_m(A, A)
+    LM, ok = _cholesky(M)
+    mw = 0.0
+    if ok:
+        pd = 1.0
+        for a in range(6):
+            pd *= LM[a, a]
+        mw = 1.0 / pd
+    lam_min = np.linalg.eigvalsh(JJt)[0]
+    return X, S, Xi, H, LI, K, Js, T6, J, r, GT, JJt, L, Z, Y, M, mw, lam_min, True
+
+
+@njit(cache=True)
+def _vee(Q):  # pragma: no cover - compiled
+    """x with <[x]x, Q> = x . vee(Q) for a 3 x 3 Q."""
+    return np.array([Q[2, 1] - Q[1, 2], Q[0, 2] - Q[2, 0], Q[1, 0] - Q[0, 1]])
+
+
+@njit(cache=True)
+def _cross3(a, b):  # pragma: no cover - compiled
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+@njit(cache=True)
+def chain_gradient(
+    J, Y, Z, L, M, T6, pe, r, Xi, H, K, S, LI, Js, w2, chi, arm_of, index_s, u
+):  # pragma: no cover - compiled
+    """ChainEvaluator.gradient: (m, dm/dx_b (6,), dm/dtheta (n,), ok); ok False when M is not
+    positive definite for m^w (the numpy path then answers)."""
+    N, n = chi.shape
+    g_xb = np.zeros(6)
+    if index_s:
+        Mu = np.zeros(6)
+        for a in range(6):
+            for b in range(6):
+                Mu[a] += M[a, b] * u[b]
+        s = 0.0
+        for a in range(6):
+            s += u[a] * Mu[a]
+        m = s**-0.5
+        scale = -(s**-1.5)
+        c1 = _cross3(u[:3], Mu[:3]) + _cross3(u[3:], Mu[3:])
+        g_xb[3:] = -scale * c1
+        Gam = np.empty((n, 6))
+        for j in range(n):
+            yu = 0.0
+            for b in range(6):
+                yu += Y[j, b] * u[b]
+            for b in range(6):
+                Gam[j, b] = (w2[j] * yu) * u[b]
+    else:
+        LM, ok = _cholesky(M)
+        if not ok:
+            return 0.0, g_xb, np.zeros(n), False
+        pd = 1.0
+        for a in range(6):
+            pd *= LM[a, a]
+        m = 1.0 / pd
+        scale = -m
+        WY = Y.copy()
+        for j in range(n):
+            WY[j] *= w2[j]
+        Gam = _cho_solve(LM, WY.T.copy()).T.copy()  # W^2 Y M^-1
+    Aa = _cho_solve(L, _mm(J, Gam))  # (6N, 6)
+    C = _mm_t(Z, Gam - _mt_m(J, Aa)) - _mm_t(Aa, Y)  # (6N, n)
+    Cc = np.zeros((6, n))
+    Cs = np.zeros((6, n))
+    for e in range(N):
+        Ch = _mt_m(T6[e], C[6 * e : 6 * e + 6])
+        Cs += Ch
+        for j in range(n):
+            if chi[e, j] != 0.0:
+                Cc[:, j] += Ch[:, j]
+    Lam = _cho_solve(LI, Cs)
+    Psi = _mm_t(Lam, K)
+    # Q1_k = sum_{j >= k, same arm} (Cc_j xi_j^T + H_j Lam_j^T); Phi_k = Psi - sum_{j < k, same arm} Lam_j xi_j^T
+    f = np.empty((n, 6))
+    Q = np.empty((6, 6))
+    Phi = np.empty((6, 6))
+    for k in range(n):
+        Q[:] = 0.0
+        Phi[:] = Psi
+        for j in range(n):
+            if arm_of[j] != arm_of[k]:
+                continue
+            if j >= k:
+                for a in range(6):
+                    for b in range(6):
+                        Q[a, b] += Cc[a, j] * Xi[j, b] + H[j, a] * Lam[b, j]
+            else:
+                for a in range(6):
+                    for b in range(6):
+                        Phi[a, b] -= Lam[a, j] * Xi[j, b]
+        for a in range(6):  # Q -= S_k (Phi + Phi^T)
+            for b in range(6):
+                t = 0.0
+                for q in range(6):
+                    t += S[k, a, q] * (Phi[q, b] + Phi[b, q])
+                Q[a, b] -= t
+        # f_k = <ad(e_c), Q>: ad(v; w) = [[[w]x, [v]x], [0, [w]x]]
+        f[k, 0] = Q[2, 4] - Q[1, 5]
+        f[k, 1] = Q[0, 5] - Q[2, 3]
+        f[k, 2] = Q[1, 3] - Q[0, 4]
+        f[k, 3] = Q[2, 1] - Q[1, 2] + Q[5, 4] - Q[4, 5]
+        f[k, 4] = Q[0, 2] - Q[2, 0] + Q[3, 5] - Q[5, 3]
+        f[k, 5] = Q[1, 0] - Q[0, 1] + Q[4, 3] - Q[3, 4]
+    hh = np.zeros((N, 6))
+    for e in range(N):
+        Cv = C[6 * e : 6 * e + 3]
+        q = _vee(_mm_t(Cv, Js[e, 3:]))
+        hh[e, :3] = q
+        hh[e, 3:] = _cross3(pe[e], q)
+    for i in range(N):  # G moves with the target (arm 0's joints)
+        hh[0, 3:] += _cross3(r[i], _vee(Aa[6 * i : 6 * i + 3, 3:]))
+    g_th = np.empty(n)
+    for k in range(n):
+        t = 0.0
+        e = arm_of[k]
+        for c in range(6):
+            t += Xi[k, c] * (f[k, c] - hh[e, c])
+        g_th[k] = scale * t
+    return m, g_xb, g_th, True
+
+
+@njit(cache=True)
+def _rotation_vector(R):  # pragma: no cover - compiled
+    """lie.so3_log of one rotation by evaluator.rotation_vectors' route (Shepperd, w >= 0)."""
+    a00, a01, a02, a10, a11, a12, a20, a21, a22 = (
+        R[0, 0], R[0, 1], R[0, 2], R[1, 0], R[1, 1], R[1, 2], R[2, 0], R[2, 1], R[2, 2]
+    )  # fmt: skip
+    tr = a00 + a11 + a22
+    if tr >= a00 and tr >= a11 and tr >= a22:
+        r = math.sqrt(max(1.0 + tr, 1e-300))
+        t = 2.0 * r
+        w, x, y, z = 0.5 * r, (a21 - a12) / t, (a02 - a20) / t, (a10 - a01) / t
+    else:
+        cand = (1.0 + tr, 1.0 + 2.0 * a00 - tr, 1.0 + 2.0 * a11 - tr, 1.0 + 2.0 * a22 - tr)
+        i = 0
+        for k in range(1, 4):
+            if cand[k] > cand[i]:
+                i = k
+        r = math.sqrt(max(cand[i], 1e-300))
+        h, t = 0.5 * r, 2.0 * r
+        if i == 1:
+            w, x, y, z = (a21 - a12) / t, h, (a01 + a10) / t, (a02 + a20) / t
+        elif i == 2:
+            w, x, y, z = (a02 - a20) / t, (a01 + a10) / t, h, (a12 + a21) / t
+        else:
+            w, x, y, z = (a10 - a01) / t, (a02 + a20) / t, (a12 + a21) / t, h
+        if w < 0:
+            w, x, y, z = -w, -x, -y, -z
+    nq = math.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / nq, x / nq, y / nq, z / nq
+    sv = math.sqrt(x * x + y * y + z * z)
+    k = 2.0 / max(w, 1e-300) if sv < 1e-12 else 2.0 * math.atan2(sv, w) / sv
+    return k * x, k * y, k * z
+
+
+@njit(cache=True)
+def pose_terms(ee_p, ee_R, ref_p, R_goal, twist, grasp_p, grasp_R, gain):  # pragma: no cover - compiled
+    """(e, rhs) of TaskModel.terms: e (6N,) the end-effector pose error towards T_goal tTe_i
+    (position [m], rotation vector [rad]), rhs = G^T twist + gain e at the goal attitude."""
+    N = grasp_p.shape[0]
+    e = np.empty(6 * N)
+    rhs = np.empty(6 * N)
+    v, w = twist[:3], twist[3:]
+    for i in range(N):
+        r = np.zeros(3)  # R_goal grasp_p_i: the grasp point relative to the target centre
+        for a in range(3):
+            for b in range(3):
+                r[a] += R_goal[a, b] * grasp_p[i, b]
+        Rd = _mm(R_goal, grasp_R[i])
+        for a in range(3):
+            e[6 * i + a] = ref_p[a] + r[a] - ee_p[i, a]
+        E = _mm_t(Rd, ee_R[i])
+        ex, ey, ez = _rotation_vector(E)
+        e[6 * i + 3], e[6 * i + 4], e[6 * i + 5] = ex, ey, ez
+        wxr = _cross3(w, r)  # T(r) [v; w] = [v + w x r; w]
+        for a in range(3):
+            rhs[6 * i + a] = v[a] + wxr[a] + gain * e[6 * i + a]
+            rhs[6 * i + 3 + a] = w[a] + gain * e[6 * i + 3 + a]
+    return e, rhs
