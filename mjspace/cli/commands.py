@@ -58,10 +58,27 @@ def _scenario_from_args(args):
 
 
 def _cmd_run(args) -> int:
-    from ..sim.plant import DEFAULT_MODEL
     from ..sim.runner import execute, prepare_out_dir
+    from .parser import parse_address
+    from .views import open_hints
 
     sc = _scenario_from_args(args)
+    live = None
+    if args.foxglove is not None:
+        from ..recorders import LiveServer
+
+        if args.no_mcap:
+            raise ConfigError("--foxglove", "serves the MCAP recorder's channels", "drop --no-mcap")
+        host, port = parse_address(args.foxglove)
+        live = LiveServer(
+            host=host,
+            port=port,
+            announce=lambda url: print(
+                f"serving the run to Foxglove at {url} (Open connection > Foxglove WebSocket)", file=sys.stderr
+            ),
+        )
+    if (args.spawn or args.connect) and args.no_rerun:
+        raise ConfigError("--spawn/--connect", "stream the Rerun recorder's data", "drop --no-rerun")
     out_dir = prepare_out_dir(sc, args.out, overwrite=args.overwrite)
     outcome = execute(
         sc,
@@ -69,11 +86,15 @@ def _cmd_run(args) -> int:
         mcap=not args.no_mcap,
         rerun=not args.no_rerun,
         progress=not args.quiet,
-        model_path=args.model or DEFAULT_MODEL,
+        model_path=args.model,
         log_every=args.log_every,
+        live=live,
+        spawn=args.spawn,
+        connect=args.connect,
     )
     s = outcome.summary
     print(_run_report(outcome.out_dir, s))
+    print("\n".join(open_hints(outcome.out_dir, mcap=not args.no_mcap, rerun=not args.no_rerun)))
     return _exit_code(s["ended"], s["verdict"])
 
 
@@ -158,7 +179,7 @@ def _cmd_validate(args) -> int:
         args.set = []
         sc = _scenario_from_args(args)
         with tempfile.TemporaryDirectory() as tmp:
-            outcome = execute(sc, Path(tmp) / "run", mcap=False, rerun=False)
+            outcome = execute(sc, Path(tmp) / "run", mcap=False, rerun=False, progress=not args.quiet)
             result = validate_run(outcome.out_dir)
             result.run_dir = Path(f"scenario {sc.name} ({sc.controller.method}, {sc.trajectory.duration} s)")
         ended = outcome.summary["ended"]
@@ -174,14 +195,19 @@ def _is_scenario(text: str) -> bool:
 
 
 def _cmd_model(args) -> int:
+    from ..robot.description import ROBOT_NAMES, packaged_robot
+    from ..sim.mjcf_reader import load_robot
     from ..sim.modelcheck import model_report
 
     if args.write:
         from ..sim.mjcf import write_mjcf
 
-        for path in write_mjcf():
-            print(f"wrote {path}")
-    text, ok = model_report(args.model)
+        for name in ROBOT_NAMES:
+            for path in write_mjcf(robot=packaged_robot(name)):
+                print(f"wrote {path}")
+
+    robot, own = load_robot(args.robot) if args.robot in ROBOT_NAMES else load_robot(mjcf=args.robot)
+    text, ok = model_report(args.model or own, robot=robot)
     print(text)
     return EXIT_OK if ok else EXIT_FAIL  # the comparison is this command's check
 
@@ -216,11 +242,17 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "model":
             return _cmd_model(args)
         if args.command == "inspect":
-            from ..recorders.inspect import inspect
+            from .views import cmd_inspect
 
-            print(inspect(args.path))
-            sys.stdout.flush()  # a closed pipe shows here, inside the handler below
-            return EXIT_OK
+            return cmd_inspect(args)
+        if args.command == "plot":
+            from .views import cmd_plot
+
+            return cmd_plot(args)
+        if args.command == "render":
+            from .views import cmd_render
+
+            return cmd_render(args)
         if args.command == "bench":
             from ..bench.benchmarks import main as bench_main
 
@@ -229,7 +261,9 @@ def main(argv: list[str] | None = None) -> int:
             from ..paper.report import main as paper_main
 
             return paper_main(args.rest)
-        raise ConfigError("command", f"unknown command {args.command!r}", "model, run, validate, inspect, bench, paper")
+        raise ConfigError(
+            "command", f"unknown command {args.command!r}", "model, run, validate, inspect, plot, render, bench, paper"
+        )
     except BrokenPipeError:  # `mjspace inspect RUN | head -1`: the reader left; say nothing
         _quiet_stdout()
         return EXIT_OK

@@ -3,7 +3,9 @@
 A missing, corrupt or truncated file is a :class:`~mjspace.errors.LogError` naming the file
 (exit 2), never a traceback. ``run.mcap`` is read front to back, so a file whose writer was
 killed gives every state that was flushed, and says where it ends. JSON fields are read by
-name (``/mjspace/state``: ``time``, ``qpos``, ``qvel``); a null or a non-number is NaN.
+name (``/mjspace/state``: ``time``, ``qpos``, ``qvel``); a null or a non-number is NaN, and so
+is a field the writer left out and named in the message's ``nonfinite`` list (a NaN or inf
+value; for an array, every element).
 """
 
 from __future__ import annotations
@@ -80,6 +82,24 @@ class McapLog:
             raise LogError(f"{self.path}: the logged qpos/qvel do not all have the same length ({exc})") from None
 
 
+def _restore_nonfinite(d: dict, sizes: dict[str, int]) -> None:
+    """Put NaN back for the fields the writer left out as non-finite: a scalar, or an array of
+    the length that field had in an earlier message (`sizes`, updated here)."""
+    for path in d.get("nonfinite") or ():
+        *outer, key = str(path).split(".")
+        node = d
+        for part in outer:
+            node = node.setdefault(part, {}) if isinstance(node.get(part, {}), dict) else {}
+        if key not in node:
+            n = sizes.get(str(path))
+            node[key] = [float("nan")] * n if n else float("nan")
+    for k, v in d.items():
+        if isinstance(v, list):
+            sizes[k] = len(v)
+        elif isinstance(v, dict):  # e.g. extra.base_twist_pred_controller
+            sizes.update({f"{k}.{kk}": len(vv) for kk, vv in v.items() if isinstance(vv, list)})
+
+
 def _stored_from(topic: str, d: dict) -> dict:
     if topic == "/mjspace/momentum":
         return {k: _vec(d.get(k)) for k in ("momentum_plant", "momentum_model", "base_twist_pred") if k in d}
@@ -101,6 +121,7 @@ def read_mcap(path: Path) -> McapLog:
 
     log = McapLog(path=path, complete=False)
     channels: dict[int, str] = {}
+    sizes: dict[str, dict[str, int]] = {t: {} for t in _TOPICS}  # array lengths seen, per topic
     try:
         f = open(path, "rb")
     except OSError as exc:
@@ -117,6 +138,7 @@ def read_mcap(path: Path) -> McapLog:
                     d = json.loads(r.data)
                     if not isinstance(d, dict):
                         raise ValueError(f"a {topic} message is not a JSON object")
+                    _restore_nonfinite(d, sizes[str(topic)])
                     step = int(d.get("step", r.sequence))
                     if topic == "/mjspace/state":
                         log.steps.append(step)

@@ -12,11 +12,11 @@ summary, in a ``finally``.
 from __future__ import annotations
 
 import signal
-import sys
 import time as _time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -24,15 +24,15 @@ from ..control import Controller, TaskModel, TaskTerms
 from ..errors import ConfigError, SimulationFault
 from ..model.evaluator import rotation_vectors
 from ..model.feasibility import min_max_rate
-from ..model.lie import quat_to_mat
 from ..model.momentum import base_twist_from_joint_rates
 from ..recorders.record import Recorder, StepRecord
-from ..robot.description import Robot
+from ..robot.schema import RobotDescription
 from ..scenario.settings import Scenario
 from ..scenario.trajectories import Reference
 from .judge import Judge
 from .kinematic_plant import KinematicPlant
 from .plant import PlantInterface
+from .progress import progress_bar
 from .trace import Trace
 
 __all__ = ["Simulation", "Trace", "RunResult", "sigterm_interrupts", "Terminated"]
@@ -87,7 +87,7 @@ class Simulation:
     def __init__(
         self,
         scenario: Scenario,
-        robot: Robot,
+        robot: RobotDescription,
         plant: PlantInterface,
         task: TaskModel,
         controller: Controller,
@@ -124,8 +124,8 @@ class Simulation:
         """Start on the reference: at the minimum-norm grasp, already moving with the reference's
         initial twist (minimum-norm joint rates, zero total momentum), so no start-up transient
         is mistaken for a tracking error."""
-        p0, q0 = self.reference.position(0.0), self.reference.quat
-        R0 = quat_to_mat(q0)
+        p0, q0 = self.reference.position(0.0), self.reference.quat_at(0.0)
+        R0 = self.reference.rotation(0.0)
         base_p, base_R = np.zeros(3), np.eye(3)
         terms = self.task.terms(base_p, base_R, self.theta0, p0, R0, self.reference.twist(0.0), need_gradient=False)
         thetadot0 = self.task.pinv(terms) @ (terms.G.T @ terms.twist_des)
@@ -138,6 +138,7 @@ class Simulation:
         Jb, Jm = self.chain.jacobians(kin)
         ee0 = Jb[0, :6] @ xb + Jm[0, :6] @ thetadot0
         v_t = ee0[:3] + np.cross(ee0[3:], p0 - kin.ee_p[0, 0])
+        self._R0 = base_R  # base_rotation is measured from this attitude
         self.plant.reset(
             self.theta0, p0, q0, thetadot=thetadot0, base_twist=xb, target_twist=np.concatenate([v_t, ee0[3:]])
         )
@@ -155,7 +156,7 @@ class Simulation:
         """Desired target position [m], attitude (3, 3) and twist [m/s, rad/s] for the step at t [s]."""
         T = self.scenario.controller.control_period
         pos = self.reference.position(t)
-        R = quat_to_mat(self.reference.quat)
+        R = self.reference.rotation(t)
         # Zero-order hold: the command holds over [t, t + T]; feed forward the mid-interval twist.
         twist = self.reference.twist(t + 0.5 * T)
         return pos, R, twist
@@ -182,18 +183,18 @@ class Simulation:
         ended, fault = "completed", None
         wall0 = _time.perf_counter()
         k = 0
+        bar = progress_bar(self.n_steps, f"{sc.name} ({sc.controller.method})", "step", enabled=progress)
         try:
             with sigterm_interrupts():
                 for k in range(self.n_steps + 1):
-                    self._step(k, trace, recorders, k % log_every == 0, progress, on_step)
+                    self._step(k, trace, recorders, k % log_every == 0, bar, on_step)
         except SimulationFault as exc:
             ended, fault = "fault", exc
         except KeyboardInterrupt:  # Ctrl-C, or SIGTERM (sigterm_interrupts)
             ended = "interrupted"
         finally:
             wall = _time.perf_counter() - wall0
-            if progress:
-                sys.stderr.write("\n" if sys.stderr.isatty() else "")
+            bar.close()
         return RunResult(
             scenario=sc,
             trace=trace,
@@ -223,7 +224,7 @@ class Simulation:
         trace: Trace,
         recorders: Sequence[Recorder],
         log: bool,
-        progress: bool,
+        bar: Any,
         on_step: Callable[[tuple], None] | None,
     ) -> None:
         """Control step k: measure, command, record (to the recorders if `log`, or if it is the
@@ -254,8 +255,11 @@ class Simulation:
             raise SimulationFault(k, st.time, cause)
         if last:
             return
-        if progress and k % max(1, self.n_steps // 20) == 0:
-            _progress(k, self.n_steps, st.time, rec)
+        bar.update(1)  # a tqdm bar, a no-op when stderr is not a terminal (progress_bar)
+        if k % 25 == 0:
+            bar.set_postfix_str(
+                f"t={st.time:.2f} s  err={rec.track_err_pos * 1e3:.3g} mm  {rec.solver_status}", refresh=False
+            )
         plant.command(thetadot_cmd)
         diverged = plant.step(self.substeps)
         if diverged:
@@ -292,7 +296,7 @@ class Simulation:
             target_quat=st.target_quat,
             target_twist=st.target_twist,
             target_pos_des=np.asarray(pos, float),
-            target_quat_des=self.reference.quat,
+            target_quat_des=self.reference.quat_at(k * self.scenario.controller.control_period),
             target_twist_des=np.asarray(twist, float),
             command=thetadot_cmd,
             controller=self.scenario.controller.method,
@@ -312,6 +316,7 @@ class Simulation:
             momentum_plant=fig.momentum_plant,
             momentum_model=fig.momentum_model,
             base_twist_pred=fig.base_twist_pred,
+            base_rotation=_angle(st.base_R @ self._R0.T),
             extra={
                 "sigma_min": terms.sigma_min,
                 "momentum_scale": fig.momentum_scale,
@@ -354,6 +359,7 @@ class Simulation:
             momentum_scale=rec.extra["momentum_scale"],
             min_max_rate=rec.extra.get("min_max_rate", float("nan")),
             base_twist_pred_controller=rec.extra["base_twist_pred_controller"],
+            base_rotation=rec.base_rotation,
             iterations=rec.solver_iterations,
             active=cmd is not None,
         )
@@ -400,21 +406,3 @@ class Simulation:
 def _angle(R: np.ndarray) -> float:
     """Rotation angle of R [rad] (|lie.so3_log(R)|, by the short-stack route)."""
     return float(np.linalg.norm(rotation_vectors(R[None])[0]))
-
-
-_LAST_PROGRESS = 0  # length of the last progress line written in place (a tty)
-
-
-def _progress(k, n, t, rec) -> None:
-    global _LAST_PROGRESS
-    msg = (
-        f"step {k:5d}/{n}  t={t:6.2f} s  m^w={rec.mw:.3e}  m^s={rec.ms:.3e}  "
-        f"err={rec.track_err_pos * 1e3:7.3f} mm  {rec.solver_status}"
-    )
-    if sys.stderr.isatty():
-        # pad to the last line's length: "relaxed" then "solved" must not show as "solvedd"
-        sys.stderr.write("\r" + msg.ljust(_LAST_PROGRESS))
-        _LAST_PROGRESS = len(msg)
-    else:
-        sys.stderr.write(msg + "\n")
-    sys.stderr.flush()

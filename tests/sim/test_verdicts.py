@@ -117,7 +117,7 @@ def test_model_command_compares_the_same_list(t50, capsys):
 
 @pytest.mark.parametrize("edit, needle", [
     (lambda t: t.replace('<weld name="left/grasp" site1="left/ee"', '<weld name="left/grasp" site1="right/ee"'),
-     "weld (type, object type, site 1, site 2, active) of 'left/grasp'"),
+     "weld (type, object type, sites (by id), active) of 'left/grasp'"),
     (lambda t: t.replace('gravity="0 0 0"', 'gravity="0 0 -9.81"'), "gravity"),
     (lambda t: t.replace('diaginertia="0.0047 0.0064 0.0047"', 'diaginertia="0.0047 0.0047 0.0064"', 1),
      "inertia [kg m^2] (inertial frame) of 'left/link3'"),
@@ -284,9 +284,11 @@ def test_a_closed_pipe_exits_quietly(clean_run):
 
 
 def test_the_progress_line_clears_what_it_overwrites(monkeypatch):
+    """The loop's bar (tqdm, sim/progress.py) on a terminal: a shorter status written over a
+    longer one must not leave the old tail behind ("relaxed" then "solved" is not "solvedd")."""
     import io
 
-    from mjspace.sim import loop
+    from mjspace.sim.progress import progress_bar
 
     class Tty(io.StringIO):
         def isatty(self):
@@ -294,11 +296,14 @@ def test_the_progress_line_clears_what_it_overwrites(monkeypatch):
 
     tty = Tty()
     monkeypatch.setattr(sys, "stderr", tty)
-    monkeypatch.setattr(loop, "_LAST_PROGRESS", 0, raising=False)
-    rec = type("R", (), {"mw": 1.0, "ms": 2.0, "track_err_pos": 1e-3, "solver_status": "relaxed"})()
-    loop._progress(1, 10, 0.01, rec)
-    rec.solver_status = "solved"
-    loop._progress(2, 10, 0.02, rec)
+    bar = progress_bar(10, "circle (qp)", "step")
+    assert not bar.disable
+    bar.set_postfix_str("t=0.01 s  err=1 mm  relaxed", refresh=False)
+    bar.update(1)
+    bar.refresh()
+    bar.set_postfix_str("t=0.02 s  err=1 mm  solved", refresh=False)
+    bar.update(1)
+    bar.refresh()
     screen: list[str] = []
     col = 0
     for ch in tty.getvalue():  # a terminal: \r returns to the start, characters overwrite
@@ -310,7 +315,9 @@ def test_the_progress_line_clears_what_it_overwrites(monkeypatch):
         else:
             screen.append(ch)
         col += 1
-    assert "".join(screen).rstrip().endswith("solved")
+    line = "".join(screen).rstrip()
+    assert line.endswith("solved]")  # tqdm puts the postfix in brackets; nothing of "relaxed]" after it
+    bar.close()
 
 
 def test_version(capsys):
