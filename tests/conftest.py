@@ -23,3 +23,16 @@ def run_cached(tmp_path_factory):
         return _RUNS[key]
 
     return _run
+
+
+@pytest.fixture(scope="session", autouse=True)
+def compiled_kernels():
+    """Compile (or load) the controller's numba kernels once, before any test runs the CLI in a
+    subprocess: a first compile inside a subprocess with a timeout would bill it to that test."""
+    from mjspace.model.compiled_evaluator import CompiledChainEvaluator
+    from mjspace.model.kinematics import ChainModel
+    from mjspace.model.momentum import MomentumModel
+    from mjspace.robot.description import paper_robot
+
+    ch = ChainModel(paper_robot())
+    CompiledChainEvaluator(ch, MomentumModel(ch), 0.5)  # its constructor warms every kernel

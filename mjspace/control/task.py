@@ -18,12 +18,16 @@ Online path: every term comes from one :class:`~mjspace.model.evaluator.ChainEva
 pass (kinematics, momentum and J once per step, shared with the gradient), and
 ``settings.gradient == "fast"`` takes the exact analytic gradient; ``"reference"`` keeps
 the paper's 42 sequential central differences. sigma_min is sqrt(lambda_min(J J^T)).
+``settings.evaluator == "compiled"`` (the default) runs that pass, the pose error and rhs
+compiled (:mod:`mjspace.model.compiled_evaluator`, equal to the numpy lines to round-off,
+tests/model/test_compiled_evaluator.py); ``"numpy"`` runs the numpy lines themselves.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
@@ -35,6 +39,9 @@ from ..model.lie import mat_to_quat
 from ..model.manipulability import ManipulabilityModel, reference_gradient
 from ..model.momentum import MomentumModel
 from ..scenario.settings import ControllerSettings
+
+if TYPE_CHECKING:
+    from ..model.compiled_evaluator import CompiledChainEvaluator
 
 __all__ = ["TaskModel", "TaskTerms", "Command"]
 
@@ -90,13 +97,12 @@ class TaskModel:
         self.manip = ManipulabilityModel(chain, self.momentum, self.rate_limit)
         self.w_diag = self.manip.w_diag
         self.gain = float(settings.feedback_gain)
-        self.compiled = settings.evaluator == "compiled"
-        if self.compiled:
+        self.fast: CompiledChainEvaluator | None = None  # the compiled evaluator, if the settings ask for it
+        if settings.evaluator == "compiled":
             from ..model.compiled_evaluator import CompiledChainEvaluator  # imports numba: only when asked for
 
-            self.eval: ChainEvaluator = CompiledChainEvaluator(chain, self.momentum, self.rate_limit)
-        else:
-            self.eval = ChainEvaluator(chain, self.momentum, self.rate_limit)
+            self.fast = CompiledChainEvaluator(chain, self.momentum, self.rate_limit)
+        self.eval: ChainEvaluator = self.fast or ChainEvaluator(chain, self.momentum, self.rate_limit)
         self._u: np.ndarray | None = None  # the last task direction
         self._G_key: bytes | None = None  # the last goal attitude, and its G
         self.last_state: ChainState | None = None  # the ChainState of the last terms() call
@@ -124,7 +130,7 @@ class TaskModel:
     ) -> TaskTerms:
         """All task terms at the measured state for a reference pose/twist (in the scenario's frame)."""
         s = self.settings
-        ev = self.eval
+        ev, fast = self.eval, self.fast
         base_pos = np.asarray(base_pos, dtype=float)
         base_R = np.asarray(base_R, dtype=float)
         st = ev.state(base_pos, base_R, np.asarray(theta, dtype=float))
@@ -141,14 +147,14 @@ class TaskModel:
             J = st.J
         R_goal = st.target_R if self.free_rotation else np.asarray(ref_R, dtype=float)
         G = self._goal_grasp(R_goal)
-        if self.compiled:
-            e, rhs = ev.task_errors(st, ref_pos, R_goal, G, ref_twist, self.gain)
+        if fast is not None:
+            e, rhs = fast.task_errors(st, ref_pos, R_goal, ref_twist, self.gain)
         else:
             p_des, R_des = ev.desired_ee(ref_pos, R_goal)
             e = ev.pose_error(st, p_des, R_des)
             rhs = G.T @ ref_twist + self.gain * e
         M = ev.manipulability(st)
-        mw = ev.index_w_of(st) if self.compiled else ev.index_w(M)
+        mw = fast.index_w_of(st) if fast is not None else ev.index_w(M)
         u = self.direction(ref_twist)
         ms = ev.index_s(M, u)
         m = mw if s.index == "mw" else ms
@@ -164,7 +170,7 @@ class TaskModel:
         if J is not st.J:
             lam = ev.sigma_min_sq(J @ J.T)
         else:
-            lam = ev.sigma_min_sq_of(st) if self.compiled else ev.sigma_min_sq(st.JJt)
+            lam = fast.sigma_min_sq_of(st) if fast is not None else ev.sigma_min_sq(st.JJt)
         sigma_min = float(np.sqrt(lam))
         thr = float(s.damping_threshold)
         damping = thr**2 - lam if sigma_min < thr else 0.0

@@ -10,12 +10,22 @@ and with the batched reference model: tests/model/test_compiled_evaluator.py.
 
 from __future__ import annotations
 
-import numpy as np
+from typing import Any
 
-from .compiled_kernels import chain_gradient, chain_state, pose_terms
+import numpy as np
+import numpy.typing as npt
+
+from . import compiled_kernels as ck
 from .evaluator import ChainEvaluator, ChainState
+from .kinematics import ChainModel
+from .momentum import MomentumModel
 
 __all__ = ["CompiledChainEvaluator", "CompiledChainState"]
+
+# numba's Dispatcher is typed as taking no arguments; the kernels' own signatures are in compiled_kernels
+chain_state: Any = ck.chain_state
+chain_gradient: Any = ck.chain_gradient
+pose_terms: Any = ck.pose_terms
 
 
 class CompiledChainState(ChainState):
@@ -29,6 +39,27 @@ class CompiledChainState(ChainState):
 
 class CompiledChainEvaluator(ChainEvaluator):
     """The closed-chain model at one configuration, compiled: J, G, M, m^w, m^s, exact gradient."""
+
+    def __init__(self, chain: ChainModel, momentum: MomentumModel, rate_limit: np.ndarray):
+        super().__init__(chain, momentum, rate_limit)
+        self.warm_up()
+
+    def warm_up(self) -> None:
+        """Compile, or load from numba's cache, every kernel with the argument types of a run, so
+        that no compile lands inside a timed closed loop (about 1 s per process from the cache)."""
+        th = np.full(self.n, 0.1)
+        st = self.state(np.zeros(3), np.eye(3), th)
+        self.manipulability(st)
+        for index in ("mw", "ms"):
+            chain_gradient(*self._gradient_args(st), index == "ms", np.eye(6)[0])
+        self.task_errors(st, st.target_p, st.target_R, np.zeros(6), 1.0)
+
+    def _gradient_args(self, st: ChainState) -> tuple:
+        L = st.L if st.L is not None else np.eye(6 * self.N)  # (a numpy-path state: never solved with)
+        return (
+            st.J, st.Y, st.Z, L, st.M, st.T6, st.ee_p, st.r, st.Xi, st.H, st.K, st.S, st.LI, st.Js,
+            self._w2, self._chi, self._arm_of,
+        )  # fmt: skip
 
     def state(self, base_p: np.ndarray, base_R: np.ndarray, theta: np.ndarray) -> ChainState:
         """Kinematics, composite inertias, J, G^T and the manipulability factors (JJt, L, Z, Y, M)."""
@@ -59,7 +90,7 @@ class CompiledChainEvaluator(ChainEvaluator):
         self, st: ChainState, index: str = "mw", u: np.ndarray | None = None
     ) -> tuple[float, np.ndarray, np.ndarray]:
         """(m, dm/dx_b (6,), dm/dtheta (n,)), exact; x_b = [r_b; w_b] with w_b an inertial rotation."""
-        M = self.manipulability(st)
+        self.manipulability(st)  # (filled already on a compiled state)
         if st.L is None:  # J J^T singular: the numpy path solves it its own way
             return super().gradient(st, index, u)
         if index == "ms":
@@ -67,10 +98,7 @@ class CompiledChainEvaluator(ChainEvaluator):
             uu = np.ascontiguousarray(u, dtype=float)
         else:
             uu = np.zeros(6)
-        m, g_xb, g_th, ok = chain_gradient(
-            st.J, st.Y, st.Z, st.L, M, st.T6, st.ee_p, st.r, st.Xi, st.H, st.K, st.S, st.LI, st.Js,
-            self._w2, self._chi, self._arm_of, index == "ms", uu,
-        )  # fmt: skip
+        m, g_xb, g_th, ok = chain_gradient(*self._gradient_args(st), index == "ms", uu)
         if not ok:
             return super().gradient(st, index, u)
         return m, g_xb, g_th
@@ -88,9 +116,10 @@ class CompiledChainEvaluator(ChainEvaluator):
         return self.sigma_min_sq(st.JJt)
 
     def task_errors(
-        self, st: ChainState, ref_p: np.ndarray, R_goal: np.ndarray, G: np.ndarray, twist: np.ndarray, gain: float
+        self, st: ChainState, ref_p: npt.ArrayLike, R_goal: np.ndarray, twist: np.ndarray, gain: float
     ) -> tuple[np.ndarray, np.ndarray]:
-        """(e, rhs): the end-effector pose error towards the goal (6N,) and G^T twist + gain e."""
+        """(e, rhs): the end-effector pose error towards the goal pose (ref_p [m], R_goal) (6N,) and
+        G^T twist + gain e, G at the goal attitude (TaskModel.terms' numpy lines, compiled)."""
         return pose_terms(
             st.ee_p, st.ee_R, np.asarray(ref_p, dtype=float), np.ascontiguousarray(R_goal, dtype=float),
             twist, self._grasp_p, self._grasp_R, gain,

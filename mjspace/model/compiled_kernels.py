@@ -5,7 +5,10 @@ Same formulas as ChainEvaluator (see its module comment for the derivation), in 
 notation, so the two can be read side by side; they agree to round-off (tests). What
 differs is only the order of the floating-point operations (the frames are a sequential
 product, not Hillis-Steele; small Cholesky factorisations and triangular solves are loops).
-numba compiles each kernel once per machine and keeps it in its on-disk cache.
+numba compiles each kernel once per machine and keeps it in its on-disk cache (the first
+compile takes about half a minute to two minutes on a 2-core machine; later processes load it
+in about a second). IEEE arithmetic (``error_model="numpy"``): a division by zero gives inf or
+NaN as in numpy, never an exception; the callers check the factorisations' flags.
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ from numba import njit
 __all__ = ["chain_state", "chain_gradient", "pose_terms"]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _cholesky(A: np.ndarray) -> tuple[np.ndarray, bool]:  # pragma: no cover - compiled
     """Lower Cholesky factor of a small symmetric matrix; (L, ok)."""
     m = A.shape[0]
@@ -39,7 +42,7 @@ def _cholesky(A: np.ndarray) -> tuple[np.ndarray, bool]:  # pragma: no cover - c
     return L, True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _mm(A: np.ndarray, B: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
     """A @ B by loops (BLAS's call overhead dominates at these sizes)."""
     m, k = A.shape
@@ -53,7 +56,7 @@ def _mm(A: np.ndarray, B: np.ndarray) -> np.ndarray:  # pragma: no cover - compi
     return C
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _mm_t(A: np.ndarray, B: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
     """A @ B.T by loops."""
     m, k = A.shape
@@ -68,7 +71,7 @@ def _mm_t(A: np.ndarray, B: np.ndarray) -> np.ndarray:  # pragma: no cover - com
     return C
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _mt_m(A: np.ndarray, B: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
     """A.T @ B by loops."""
     k, m = A.shape
@@ -82,7 +85,7 @@ def _mt_m(A: np.ndarray, B: np.ndarray) -> np.ndarray:  # pragma: no cover - com
     return C
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _cho_solve(L: np.ndarray, B: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
     """(L L^T)^-1 B for a lower Cholesky factor L and B (m, k)."""
     m, k = B.shape
@@ -101,7 +104,7 @@ def _cho_solve(L: np.ndarray, B: np.ndarray) -> np.ndarray:  # pragma: no cover 
     return X
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _frames(base_p, base_R, theta, Kmat, jslot, offset, N, ns):  # pragma: no cover - compiled
     """(N, ns, 4, 4) frames: per arm base, then base * local_1 * ... * local_k."""
     nl = ns - 1
@@ -133,7 +136,7 @@ def _frames(base_p, base_R, theta, Kmat, jslot, offset, N, ns):  # pragma: no co
     return X
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _composites(Xf, body_slot, E, DL):  # pragma: no cover - compiled
     """(n + 1, 6, 6) composite spatial inertias about the origin from the bodies' pseudo-inertias."""
     nb = body_slot.shape[0]
@@ -172,7 +175,7 @@ def _composites(Xf, body_slot, E, DL):  # pragma: no cover - compiled
     return S
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _point_form(T6, p):  # pragma: no cover - compiled
     """T(p) = [[I, -[p]x], [0, I]] into T6 (6, 6)."""
     for a in range(6):
@@ -181,7 +184,7 @@ def _point_form(T6, p):  # pragma: no cover - compiled
     T6[1, 5], T6[2, 3], T6[2, 4] = p[0], p[1], -p[0]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def chain_state(
     base_p, base_R, theta, Kmat, jslot, offset, body_slot, E, DL, link_slot, chi, grasp_p, w_diag, ns
 ):  # pragma: no cover - compiled
@@ -289,18 +292,18 @@ def chain_state(
     return X, S, Xi, H, LI, K, Js, T6, J, r, GT, JJt, L, Z, Y, M, mw, lam_min, True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _vee(Q):  # pragma: no cover - compiled
     """x with <[x]x, Q> = x . vee(Q) for a 3 x 3 Q."""
     return np.array([Q[2, 1] - Q[1, 2], Q[0, 2] - Q[2, 0], Q[1, 0] - Q[0, 1]])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _cross3(a, b):  # pragma: no cover - compiled
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def chain_gradient(
     J, Y, Z, L, M, T6, pe, r, Xi, H, K, S, LI, Js, w2, chi, arm_of, index_s, u
 ):  # pragma: no cover - compiled
@@ -401,7 +404,7 @@ def chain_gradient(
     return m, g_xb, g_th, True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _rotation_vector(R):  # pragma: no cover - compiled
     """lie.so3_log of one rotation by evaluator.rotation_vectors' route (Shepperd, w >= 0)."""
     a00, a01, a02, a10, a11, a12, a20, a21, a22 = (
@@ -435,7 +438,7 @@ def _rotation_vector(R):  # pragma: no cover - compiled
     return k * x, k * y, k * z
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def pose_terms(ee_p, ee_R, ref_p, R_goal, twist, grasp_p, grasp_R, gain):  # pragma: no cover - compiled
     """(e, rhs) of TaskModel.terms: e (6N,) the end-effector pose error towards T_goal tTe_i
     (position [m], rotation vector [rad]), rhs = G^T twist + gain e at the goal attitude."""

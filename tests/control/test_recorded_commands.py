@@ -5,7 +5,9 @@ runs, the first 50 control steps of each: qp with DAQP and with OSQP, pi, gp).
 Bit for bit, not to a tolerance: the pieces stack the same numbers into the same QP and
 the solvers see the same data, so any difference is a change of behaviour. The runs use the
 plant of that commit (its MJCF, kept in data/plant_813855b: RK4 at 0.05 ms, no drive
-armature, no step refinement), so that the plant of issue 18 does not enter the comparison.
+armature, no step refinement), so that the plant of issue 18 does not enter the comparison,
+and the numpy evaluator of that commit (``controller.evaluator = "numpy"``): the compiled one
+agrees with it to round-off, not bit for bit (tests/control/test_compiled_commands.py).
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ STEPS = 50
 @pytest.mark.parametrize("run", RUNS)
 def test_commands_equal_the_recorded_run(run):
     sc = scenario_from_dict(tomllib.loads(str(DATA[f"{run}/scenario_toml"])), source=run)
-    sc = with_overrides(sc, **{"trajectory.duration": STEPS * sc.controller.control_period})
+    sc = with_overrides(sc, **{"trajectory.duration": STEPS * sc.controller.control_period, "controller.evaluator": "numpy"})
     sim = build_simulation(sc, OLD_PLANT)
     sim.plant.refine_after_jumps = False
     res = sim.run()

@@ -21,7 +21,7 @@ from mjspace.model.evaluator import ChainEvaluator
 from mjspace.model.kinematics import ChainModel
 from mjspace.model.lie import so3_exp
 from mjspace.model.momentum import MomentumModel
-from mjspace.robot.description import paper_robot
+from mjspace.robot.description import ROBOT_NAMES, packaged_robot, paper_robot
 from mjspace.scenario.settings import ControllerSettings
 
 STATE_RTOL = 1e-13  # kinematics, inertias, J, G^T (measured <= 4.6e-15)
@@ -47,8 +47,8 @@ ARRAYS = (
 )
 
 
-def _pair(include_target: bool):
-    ch = ChainModel(paper_robot())
+def _pair(include_target: bool, robot: str = "paper"):
+    ch = ChainModel(packaged_robot(robot))
     mom = MomentumModel(ch, include_target=include_target)
     rate = np.random.default_rng(3).uniform(0.3, 1.0, ch.n)  # per joint, so W is not a multiple of I
     return ChainEvaluator(ch, mom, rate), CompiledChainEvaluator(ch, mom, rate)
@@ -71,9 +71,10 @@ def _close(a, b, rtol):
     return np.abs(a - b).max() <= rtol * max(np.abs(b).max(), 1e-300)
 
 
+@pytest.mark.parametrize("robot", ROBOT_NAMES)
 @pytest.mark.parametrize("include_target", [True, False])
-def test_compiled_state_equals_the_numpy_state(include_target):
-    ref, fast = _pair(include_target)
+def test_compiled_state_equals_the_numpy_state(include_target, robot):
+    ref, fast = _pair(include_target, robot)
     for bp, bR, th, _ in _states(ref, 11 + include_target, 12):
         a, b = ref.state(bp, bR, th), fast.state(bp, bR, th)
         assert isinstance(b, CompiledChainState)
@@ -89,9 +90,10 @@ def test_compiled_state_equals_the_numpy_state(include_target):
         assert _close(Hb_b, Hb_a, STATE_RTOL) and _close(Hm_b, Hm_a, STATE_RTOL)
 
 
+@pytest.mark.parametrize("robot", ROBOT_NAMES)
 @pytest.mark.parametrize("index", ["mw", "ms"])
-def test_compiled_gradient_equals_the_numpy_gradient(index):
-    ref, fast = _pair(True)
+def test_compiled_gradient_equals_the_numpy_gradient(index, robot):
+    ref, fast = _pair(True, robot)
     for bp, bR, th, u in _states(ref, 13, 12):
         a, b = ref.state(bp, bR, th), fast.state(bp, bR, th)
         uu = u if index == "ms" else None
