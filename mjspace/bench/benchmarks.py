@@ -6,7 +6,9 @@ the machine is shared and noisy; compare ratios, not absolute numbers, across ma
 
 - control step: measured state -> joint-rate command (TaskModel.terms + controller), split
   into the model (kinematics, momentum, J, G, pose error, M: terms without the gradient),
-  the exact gradient, and the QP (build + solve); with the default solver and with DAQP.
+  the exact gradient, and the QP (build + solve); with the default solver and with DAQP; on
+  the scenario's evaluator (compiled by default, where the kinematics entry of the profile
+  includes M), and on the numpy evaluator beside it (``*_numpy_evaluator_*``).
 - reference step: the same step with the paper's 42 sequential central differences
   (``gradient = "reference"``); ``speedup`` = reference / fast, same solver.
 - OSQP and DAQP solve times on the same sequence of QPs, each warm-started along it.
@@ -36,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from .arms import arms_keys, arms_scaling
-from .speed_keys import PACKAGED, packaged_logs_on, speed_keys
+from .speed_keys import PACKAGED, evaluator_keys, packaged_logs_on, speed_keys
 from .timing import time_sequence
 
 __all__ = ["main", "run_bench"]
@@ -150,6 +152,9 @@ def _steps(states, repeats, **controller):  # noqa: C901
     sts = [ev.state(s[0], s[1], s[2]) for s in states]
 
     def manip(st):
+        if task.fast is not None:  # the compiled state carries M and m^w already: what terms() adds
+            task.fast.index_w_of(st)
+            return
         st.M = None
         M = ev.manipulability(st)
         ev.index_w(M)
@@ -300,6 +305,8 @@ def run_bench(repeats: int | None = None, quick: bool = False, progress: Callabl
     alt = _steps(states, 1, solver=other)  # OSQP can take 20000 iterations a step: one pass
     say(f"closed loop with {other}, logs off ({dur} s of sim)")
     _, _, loop_other = _closed_loop(dur, record_states=False, solver=other)
+    say("control step on the numpy evaluator")
+    numpy_ev = _steps(states, 1, evaluator="numpy")
     say("reference step")
     ref = _reference(states, 3 if quick else 10)
     say("osqp vs daqp")
@@ -358,6 +365,7 @@ def run_bench(repeats: int | None = None, quick: bool = False, progress: Callabl
         "mink_step_median_us": mk["median_us"] if mk else None,
         "ratio_to_mink": (step_med / mk["median_us"]) if mk else None,
         **speed_keys(by, in_loop, mk, packaged),
+        **evaluator_keys(default, numpy_ev),
         "mink_reason": mink_reason,
         **arms_keys(arms_scaling(repeats, 20 if quick else 50, progress=say)),
         "closed_loop": {k: v for k, v in loop_info.items() if k != "control_time"},
@@ -404,6 +412,12 @@ def _table(r: dict) -> str:
         ),
         ("control step, daqp", f(r["control_step_daqp_median_us"]), f(r["control_step_daqp_p95_us"])),
         ("control step, osqp", f(r["control_step_osqp_median_us"]), f(r["control_step_osqp_p95_us"])),
+        ("control step, numpy evaluator", f(r["control_step_numpy_evaluator_median_us"]), ""),
+        (
+            "  model / gradient, numpy evaluator",
+            f(r["model_numpy_evaluator_median_us"]),
+            f(r["gradient_numpy_evaluator_median_us"]),
+        ),
         ("reference step (42 evaluations)", f(r["reference_step_median_us"]), ""),
         ("speedup (reference / fast, same solver)", f(r["speedup"], "x"), ""),
         ("speedup of model + gradient alone", f(r["speedup_model_gradient"], "x"), ""),

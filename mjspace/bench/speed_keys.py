@@ -1,5 +1,6 @@
 """The bench's figures of issue 18: each packaged scenario at full length with both logs on,
-and every control step (bench and in the loop, each solver) as a ratio to mink's."""
+every control step (bench and in the loop, each solver) as a ratio to mink's, and the step on
+the numpy evaluator beside the compiled one."""
 
 from __future__ import annotations
 
@@ -50,4 +51,16 @@ def speed_keys(by: dict, in_loop_us: dict, mink: dict | None, packaged: dict) ->
         p = packaged.get(n)
         out[f"rtf_logs_on_{n}"] = p["rtf"] if p else None
         out[f"closed_loop_control_step_{n}_median_us"] = p["control_step_median_us"] if p else None
+    return out
+
+
+def evaluator_keys(default: dict, numpy_steps: dict) -> dict:
+    """default, numpy_steps: the bench's step timings on the scenario's evaluator and on the numpy
+    one (each part's ["median_us"]); the numpy figures [us] and each part's speedup."""
+    out: dict = {}
+    for part in ("step", "model", "gradient"):
+        key = "control_step" if part == "step" else part
+        us = numpy_steps[part]["median_us"]
+        out[f"{key}_numpy_evaluator_median_us"] = us
+        out[f"{key}_evaluator_speedup"] = us / default[part]["median_us"]
     return out
