@@ -11,7 +11,7 @@ from pathlib import Path
 PKG = Path(__file__).resolve().parents[1] / "mjspace"
 # A module may import from its own layer's package and from the layers before it.
 LAYERS = [
-    "errors", "robot", "model", "scenario", "control", "recorders", "sim", "viz", "testing", "paper", "bench", "cli"
+    "errors", "robot", "model", "scenario", "control", "recorders", "sim", "viz", "testing", "sweep", "paper", "bench", "cli"
 ]  # fmt: skip
 
 

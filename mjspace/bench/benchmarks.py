@@ -22,6 +22,9 @@ the machine is shared and noisy; compare ratios, not absolute numbers, across ma
   base), with the exponent k of a fitted t ~ N^k.
 - a peer: one mink differential-IK step (two FrameTasks, a PostureTask, a 0.5 rad/s
   VelocityLimit, daqp through qpsolvers) on the same model, if mink is installed.
+
+``mjspace bench --throughput`` measures instead the sweep's runs per minute on 1 and 2
+workers, process pool and Ray, side by side (:mod:`mjspace.sweep.throughput`).
 """
 
 from __future__ import annotations
@@ -38,7 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from .arms import arms_keys, arms_scaling
-from .speed_keys import PACKAGED, evaluator_keys, packaged_logs_on, speed_keys
+from .speed_keys import PACKAGED, evaluator_keys, packaged_logs_on, speed_keys, step_profile
 from .timing import time_sequence
 
 __all__ = ["main", "run_bench"]
@@ -160,7 +163,8 @@ def _steps(states, repeats, **controller):  # noqa: C901
         ev.index_w(M)
 
     prof["manipulability_M_mw_ms"] = _stats(time_sequence(manip, sts, repeats))
-    prof["sigma_min"] = _stats(time_sequence(lambda st: ev.sigma_min_sq(st.JJt), sts, repeats))
+    sigma = task.fast.sigma_min_sq_of if task.fast is not None else (lambda st: ev.sigma_min_sq(st.JJt))
+    prof["sigma_min"] = _stats(time_sequence(sigma, sts, repeats))
     prof["qp_build"] = _stats(time_sequence(ctrl2.problem, terms, repeats))
     qps = [ctrl2.problem(t) for t in terms]
     prof["qp_solve"] = _stats(time_sequence(ctrl2.backend.solve, qps, repeats))
@@ -369,26 +373,7 @@ def run_bench(repeats: int | None = None, quick: bool = False, progress: Callabl
         "mink_reason": mink_reason,
         **arms_keys(arms_scaling(repeats, 20 if quick else 50, progress=say)),
         "closed_loop": {k: v for k, v in loop_info.items() if k != "control_time"},
-        "profile_us": _profile(default),
-    }
-
-
-def _profile(d: dict) -> dict:
-    """Where the step goes (medians, us): the parts timed alone, and the remainders by difference."""
-    p = {k: v["median_us"] for k, v in d["profile"].items()}
-    model, qp = d["model"]["median_us"], d["qp"]["median_us"]
-    return {
-        "kinematics_momentum_J": p["kinematics_momentum_J"],
-        "manipulability_M_mw_ms": p["manipulability_M_mw_ms"],
-        "sigma_min": p["sigma_min"],
-        "terms_rest_pose_error_G_rhs_H": model
-        - p["kinematics_momentum_J"]
-        - p["manipulability_M_mw_ms"]
-        - p["sigma_min"],
-        "gradient_exact": d["gradient"]["median_us"],
-        "qp_build": p["qp_build"],
-        "qp_solve": p["qp_solve"],
-        "command_split_clip_miss": qp - p["qp_build"] - p["qp_solve"],
+        "profile_us": step_profile(default),
     }
 
 
@@ -474,10 +459,25 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     p.add_argument("--repeats", type=int, default=None, help="passes over the recorded states (default 5, quick 2)")
     p.add_argument("--quick", action="store_true", help="1 s of closed loop and fewer samples")
+    p.add_argument(
+        "--throughput",
+        action="store_true",
+        help="instead: sweep runs per minute on 1 and 2 workers, pool and Ray, side by side",
+    )
+    p.add_argument("--runs", type=int, default=4, help="with --throughput: runs per configuration (default 4)")
+    p.add_argument("--duration", type=float, default=2.0, help="with --throughput: each run's length [s] (default 2)")
     args = p.parse_args(argv)
     if args.repeats is not None and args.repeats < 1:
         p.error("--repeats must be >= 1")
     say = None if args.json else (lambda msg: print(f"... {msg}", file=sys.stderr, flush=True))
+    if args.throughput:
+        from ..sweep.throughput import format_throughput, measure_throughput
+
+        if args.runs < 1 or not args.duration > 0:
+            p.error("--runs must be >= 1 and --duration > 0")
+        t = measure_throughput(points=args.runs, duration=args.duration, say=say)
+        print(json.dumps(t) if args.json else format_throughput(t))
+        return 0
     r = run_bench(args.repeats, args.quick, say)
     print(json.dumps(r, indent=None if args.json else 2) if args.json else _table(r))
     return 0

@@ -93,7 +93,8 @@ def test_packaged_files_have_header_and_load_by_path(name):
     path = SCENARIO_DIR / f"{name}.toml"
     text = path.read_text(encoding="utf-8")
     assert text.startswith("#")
-    assert "mjspace/scenario.py" in text  # "unlisted fields take the defaults in ..."
+    assert "mjspace/scenario/settings.py" in text  # "unlisted fields take the defaults in ..."
+    assert (SCENARIO_DIR.parents[1] / "scenario" / "settings.py").is_file()  # the file the header names
     assert load_scenario(path) == load_scenario(name) == load_scenario(str(path))
 
 
@@ -440,6 +441,9 @@ def valid_dicts(draw) -> dict:
             if k == "control_period":
                 continue  # drawn below, consistent with plant.timestep
             if draw(st.booleans()):
+                if k == "attitude":  # a rotation vector of length <= pi: each element within +-1.8 rad
+                    t[k] = draw(st.lists(st.floats(-1.8, 1.8), min_size=3, max_size=3))
+                    continue
                 t[k] = draw(_value(spec))
         d[tname] = t
     tr = d.get("trajectory", {})
@@ -447,6 +451,8 @@ def valid_dicts(draw) -> dict:
         tr["waypoints"] = draw(_value(schema.TABLES["trajectory"][1]["waypoints"]))
     if tr.get("waypoints") and tr["waypoints"][-1]["t"] > tr.get("duration", 10.0):
         tr["duration"] = tr["waypoints"][-1]["t"]
+    if tr.get("kind") == "waypoints":  # waypoints give their own attitudes: attitude is refused there
+        tr.pop("attitude", None)
     if d["plant"].get("kind") == "kinematic":  # the MuJoCo plant's own fields are refused there
         d["plant"].pop("integrator", None)
         d["plant"].pop("servo_time_constant", None)
