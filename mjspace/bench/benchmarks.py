@@ -41,7 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from .arms import arms_keys, arms_scaling
-from .speed_keys import PACKAGED, evaluator_keys, packaged_logs_on, speed_keys, step_profile
+from .speed_keys import PACKAGED, packaged_logs_on, speed_keys, step_profile
 from .timing import time_sequence
 
 __all__ = ["main", "run_bench"]
@@ -294,23 +294,20 @@ def _mink(n: int):
 
 def run_bench(repeats: int | None = None, quick: bool = False, progress: Callable[[str], None] | None = None) -> dict:
     """Every measurement, as one flat-ish dict (see the module docstring)."""
-    from ..scenario.toml_io import load_scenario
-
     say = progress or (lambda msg: None)
     repeats = repeats or (2 if quick else 5)
     dur = 1.0 if quick else 2.0
-    s0 = load_scenario("circle").controller
+    s0 = _scenario(None).controller  # the packaged circle's
     other = "osqp" if s0.solver == "daqp" else "daqp"
     say(f"closed loop, logs off ({dur} s of sim)")
     rtf_off, states, loop_info = _closed_loop(dur, record_states=True)
     say(f"control step ({s0.solver}, the default)")
     default = _steps(states, repeats)
-    say(f"control step ({other})")
+    say(f"control step ({other}; then {s0.solver} on the numpy evaluator)")
     alt = _steps(states, 1, solver=other)  # OSQP can take 20000 iterations a step: one pass
+    numpy_ev = _steps(states, 1, evaluator="numpy")
     say(f"closed loop with {other}, logs off ({dur} s of sim)")
     _, _, loop_other = _closed_loop(dur, record_states=False, solver=other)
-    say("control step on the numpy evaluator")
-    numpy_ev = _steps(states, 1, evaluator="numpy")
     say("reference step")
     ref = _reference(states, 3 if quick else 10)
     say("osqp vs daqp")
@@ -368,8 +365,7 @@ def run_bench(repeats: int | None = None, quick: bool = False, progress: Callabl
         "logs_on_reason": logs_reason,
         "mink_step_median_us": mk["median_us"] if mk else None,
         "ratio_to_mink": (step_med / mk["median_us"]) if mk else None,
-        **speed_keys(by, in_loop, mk, packaged),
-        **evaluator_keys(default, numpy_ev),
+        **speed_keys(by, in_loop, mk, packaged, (default, numpy_ev)),
         "mink_reason": mink_reason,
         **arms_keys(arms_scaling(repeats, 20 if quick else 50, progress=say)),
         "closed_loop": {k: v for k, v in loop_info.items() if k != "control_time"},

@@ -33,10 +33,11 @@ def packaged_logs_on() -> dict:
     return out
 
 
-def speed_keys(by: dict, in_loop_us: dict, mink: dict | None, packaged: dict) -> dict:
+def speed_keys(by: dict, in_loop_us: dict, mink: dict | None, packaged: dict, evaluators: tuple[dict, dict]) -> dict:
     """by: the bench's step timings by solver ("daqp", "osqp"; their ["step"]["median_us"]);
     in_loop_us: the median control step inside the closed loop [us] by solver; mink: the mink
-    step's timings (None: not measured); packaged: packaged_logs_on()'s result."""
+    step's timings (None: not measured); packaged: packaged_logs_on()'s result; evaluators: the
+    default solver's step timings on the scenario's evaluator and on the numpy one (evaluator_keys)."""
     mink_us = mink["median_us"] if mink else None
 
     def ratio(us: float | None) -> float | None:
@@ -51,7 +52,7 @@ def speed_keys(by: dict, in_loop_us: dict, mink: dict | None, packaged: dict) ->
         p = packaged.get(n)
         out[f"rtf_logs_on_{n}"] = p["rtf"] if p else None
         out[f"closed_loop_control_step_{n}_median_us"] = p["control_step_median_us"] if p else None
-    return out
+    return {**out, **evaluator_keys(*evaluators)}
 
 
 def evaluator_keys(default: dict, numpy_steps: dict) -> dict:

@@ -185,19 +185,9 @@ def _point_form(T6, p):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
-def chain_state(
-    base_p, base_R, theta, Kmat, jslot, offset, body_slot, E, DL, link_slot, chi, grasp_p, w_diag, ns
-):  # pragma: no cover - compiled
-    """ChainEvaluator.state followed by .manipulability, in one call.
-
-    Returns (frames, S, Xi, H, LI, K, Js, T6, J, r, GT, JJt, L, Z, Y, M, mw, lam_min, ok):
-    mw = det(M)^-1/2 (0 when M is not positive definite), lam_min the smallest eigenvalue
-    of J J^T; ok False means a factorisation failed (S_tot or J J^T not positive definite)
-    and the numpy path must take over."""
-    N, n = chi.shape
-    X = _frames(base_p, base_R, theta, Kmat, jslot, offset, N, ns)
-    Xf = X.reshape(N * ns, 4, 4)
-    S = _composites(Xf, body_slot, E, DL)
+def _twists(Xf, link_slot, S):  # pragma: no cover - compiled
+    """Joint twists Xi (n, 6) = (p x z; z) and momenta per unit joint rate H_j = S_j Xi_j."""
+    n = link_slot.shape[0]
     Xi = np.empty((n, 6))
     H = np.empty((n, 6))
     for j in range(n):
@@ -210,38 +200,19 @@ def chain_state(
             for b in range(6):
                 t += S[j, a, b] * Xi[j, b]
             H[j, a] = t
-    LI, ok = _cholesky(S[n])
-    z66 = np.zeros((6, 6))
-    if not ok:
-        return (
-            X,
-            S,
-            Xi,
-            H,
-            LI,
-            np.zeros((6, n)),
-            np.zeros((N, 6, n)),
-            np.zeros((2 * N, 6, 6)),
-            np.zeros((6 * N, n)),
-            np.zeros((N, 3)),
-            np.zeros((6 * N, 6)),
-            np.zeros((6 * N, 6 * N)),
-            np.zeros((6 * N, 6 * N)),
-            np.zeros((6 * N, 6)),
-            np.zeros((n, 6)),
-            z66,
-            0.0,
-            0.0,
-            False,
-        )
-    K = _cho_solve(LI, H.T.copy())
+    return Xi, H
+
+
+@njit(cache=True, error_model="numpy")
+def _jacobian(X, Xi, K, chi, grasp_p, ns):  # pragma: no cover - compiled
+    """Js (N, 6, n) spatial, r (N, 3) grasp points, T6 (2N, 6, 6) point maps, J (6N, n), G^T (6N, 6)."""
+    N, n = chi.shape
     Js = np.empty((N, 6, n))
     for e in range(N):
         for a in range(6):
             for j in range(n):
                 Js[e, a, j] = chi[e, j] * Xi[j, a] - K[a, j]
-    Rt = X[0, ns - 1, :3, :3].copy()
-    r = _mm_t(grasp_p, Rt)
+    r = _mm_t(grasp_p, X[0, ns - 1, :3, :3].copy())
     T6 = np.zeros((2 * N, 6, 6))
     for e in range(N):
         _point_form(T6[e], X[e, ns - 2, :3, 3])
@@ -251,45 +222,66 @@ def chain_state(
     for e in range(N):
         J[6 * e : 6 * e + 6] = _mm(T6[e], Js[e])
         GT[6 * e : 6 * e + 6] = T6[N + e]
+    return Js, r, T6, J, GT
+
+
+@njit(cache=True, error_model="numpy")
+def _manipulability(J, GT, w_diag):  # pragma: no cover - compiled
+    """JJt, its factor L (ok), Z = (J J^T)^-1 G^T, Y = J^T Z, M = Y^T W^2 Y, m^w (0 if M is not PD)."""
     JJt = _mm_t(J, J)
     L, ok = _cholesky(JJt)
-    if not ok:
-        return (
-            X,
-            S,
-            Xi,
-            H,
-            LI,
-            K,
-            Js,
-            T6,
-            J,
-            r,
-            GT,
-            JJt,
-            L,
-            np.zeros((6 * N, 6)),
-            np.zeros((n, 6)),
-            z66,
-            0.0,
-            0.0,
-            False,
-        )
     Z = _cho_solve(L, GT)
     Y = _mt_m(J, Z)
     A = Y.copy()
-    for j in range(n):
+    for j in range(Y.shape[0]):
         A[j] *= w_diag[j]
     M = _mt_m(A, A)
-    LM, ok = _cholesky(M)
+    LM, ok_m = _cholesky(M)
     mw = 0.0
-    if ok:
+    if ok_m:
         pd = 1.0
         for a in range(6):
             pd *= LM[a, a]
         mw = 1.0 / pd
-    lam_min = np.linalg.eigvalsh(JJt)[0]
-    return X, S, Xi, H, LI, K, Js, T6, J, r, GT, JJt, L, Z, Y, M, mw, lam_min, True
+    return JJt, L, ok, Z, Y, M, mw
+
+
+@njit(cache=True, error_model="numpy")
+def chain_state(
+    base_p: np.ndarray,
+    base_R: np.ndarray,
+    theta: np.ndarray,
+    Kmat: np.ndarray,
+    jslot: np.ndarray,
+    offset: np.ndarray,
+    body_slot: np.ndarray,
+    E: np.ndarray,
+    DL: np.ndarray,
+    link_slot: np.ndarray,
+    chi: np.ndarray,
+    grasp_p: np.ndarray,
+    w_diag: np.ndarray,
+    ns: int,
+) -> tuple:  # pragma: no cover - compiled
+    """ChainEvaluator.state followed by .manipulability, in one call.
+
+    Returns (frames, S, Xi, H, LI, K, Js, T6, J, r, GT, JJt, L, Z, Y, M, mw, lam_min, ok):
+    mw = det(M)^-1/2 (0 when M is not positive definite), lam_min the smallest eigenvalue
+    of J J^T; ok False means a factorisation failed (S_tot or J J^T not positive definite):
+    the arrays after it are then meaningless (IEEE inf/NaN, no exception) and the numpy path
+    must take over."""
+    N = chi.shape[0]
+    X = _frames(base_p, base_R, theta, Kmat, jslot, offset, N, ns)
+    Xf = X.reshape(N * ns, 4, 4)
+    S = _composites(Xf, body_slot, E, DL)
+    Xi, H = _twists(Xf, link_slot, S)
+    LI, ok_s = _cholesky(S[S.shape[0] - 1])
+    K = _cho_solve(LI, H.T.copy())
+    Js, r, T6, J, GT = _jacobian(X, Xi, K, chi, grasp_p, ns)
+    JJt, L, ok_j, Z, Y, M, mw = _manipulability(J, GT, w_diag)
+    ok = ok_s and ok_j
+    lam_min = np.linalg.eigvalsh(JJt)[0] if ok else 0.0
+    return X, S, Xi, H, LI, K, Js, T6, J, r, GT, JJt, L, Z, Y, M, mw, lam_min, ok
 
 
 @njit(cache=True, error_model="numpy")
@@ -304,14 +296,11 @@ def _cross3(a, b):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
-def chain_gradient(
-    J, Y, Z, L, M, T6, pe, r, Xi, H, K, S, LI, Js, w2, chi, arm_of, index_s, u
-):  # pragma: no cover - compiled
-    """ChainEvaluator.gradient: (m, dm/dx_b (6,), dm/dtheta (n,), ok); ok False when M is not
-    positive definite for m^w (the numpy path then answers)."""
-    N, n = chi.shape
+def _index_terms(M, Y, w2, index_s, u):  # pragma: no cover - compiled
+    """(m, scale, dm/dx_b, Gam, ok) of the index: dm = scale dF/2 with F = <Phi, M>, Gam = W^2 Y Phi."""
+    n = Y.shape[0]
     g_xb = np.zeros(6)
-    if index_s:
+    if index_s:  # Phi = u u^T
         Mu = np.zeros(6)
         for a in range(6):
             for b in range(6):
@@ -319,10 +308,8 @@ def chain_gradient(
         s = 0.0
         for a in range(6):
             s += u[a] * Mu[a]
-        m = s**-0.5
         scale = -(s**-1.5)
-        c1 = _cross3(u[:3], Mu[:3]) + _cross3(u[3:], Mu[3:])
-        g_xb[3:] = -scale * c1
+        g_xb[3:] = -scale * (_cross3(u[:3], Mu[:3]) + _cross3(u[3:], Mu[3:]))
         Gam = np.empty((n, 6))
         for j in range(n):
             yu = 0.0
@@ -330,32 +317,23 @@ def chain_gradient(
                 yu += Y[j, b] * u[b]
             for b in range(6):
                 Gam[j, b] = (w2[j] * yu) * u[b]
-    else:
-        LM, ok = _cholesky(M)
-        if not ok:
-            return 0.0, g_xb, np.zeros(n), False
-        pd = 1.0
-        for a in range(6):
-            pd *= LM[a, a]
-        m = 1.0 / pd
-        scale = -m
-        WY = Y.copy()
-        for j in range(n):
-            WY[j] *= w2[j]
-        Gam = _cho_solve(LM, WY.T.copy()).T.copy()  # W^2 Y M^-1
-    Aa = _cho_solve(L, _mm(J, Gam))  # (6N, 6)
-    C = _mm_t(Z, Gam - _mt_m(J, Aa)) - _mm_t(Aa, Y)  # (6N, n)
-    Cc = np.zeros((6, n))
-    Cs = np.zeros((6, n))
-    for e in range(N):
-        Ch = _mt_m(T6[e], C[6 * e : 6 * e + 6])
-        Cs += Ch
-        for j in range(n):
-            if chi[e, j] != 0.0:
-                Cc[:, j] += Ch[:, j]
-    Lam = _cho_solve(LI, Cs)
-    Psi = _mm_t(Lam, K)
-    # Q1_k = sum_{j >= k, same arm} (Cc_j xi_j^T + H_j Lam_j^T); Phi_k = Psi - sum_{j < k, same arm} Lam_j xi_j^T
+        return s**-0.5, scale, g_xb, Gam, True
+    LM, ok = _cholesky(M)  # Phi = M^-1
+    pd = 1.0
+    for a in range(6):
+        pd *= LM[a, a]
+    WY = Y.copy()
+    for j in range(n):
+        WY[j] *= w2[j]
+    Gam = _cho_solve(LM, WY.T.copy()).T.copy()  # W^2 Y M^-1
+    return 1.0 / pd, -1.0 / pd, g_xb, Gam, ok
+
+
+@njit(cache=True, error_model="numpy")
+def _joint_partials(Cc, Xi, H, Lam, Psi, S, arm_of):  # pragma: no cover - compiled
+    """f (n, 6) with f_k = <ad(e_c), Q_k>: Q_k = Q1_k - S_k (Phi_k + Phi_k^T), where
+    Q1_k = sum_{j >= k, same arm} (Cc_j xi_j^T + H_j Lam_j^T), Phi_k = Psi - sum_{j < k, same arm} Lam_j xi_j^T."""
+    n = Xi.shape[0]
     f = np.empty((n, 6))
     Q = np.empty((6, 6))
     Phi = np.empty((6, 6))
@@ -379,20 +357,62 @@ def chain_gradient(
                 for q in range(6):
                     t += S[k, a, q] * (Phi[q, b] + Phi[b, q])
                 Q[a, b] -= t
-        # f_k = <ad(e_c), Q>: ad(v; w) = [[[w]x, [v]x], [0, [w]x]]
+        # ad(v; w) = [[[w]x, [v]x], [0, [w]x]]
         f[k, 0] = Q[2, 4] - Q[1, 5]
         f[k, 1] = Q[0, 5] - Q[2, 3]
         f[k, 2] = Q[1, 3] - Q[0, 4]
         f[k, 3] = Q[2, 1] - Q[1, 2] + Q[5, 4] - Q[4, 5]
         f[k, 4] = Q[0, 2] - Q[2, 0] + Q[3, 5] - Q[5, 3]
         f[k, 5] = Q[1, 0] - Q[0, 1] + Q[4, 3] - Q[3, 4]
-    hh = np.zeros((N, 6))
+    return f
+
+
+@njit(cache=True, error_model="numpy")
+def chain_gradient(
+    J: np.ndarray,
+    Y: np.ndarray,
+    Z: np.ndarray,
+    L: np.ndarray,
+    M: np.ndarray,
+    T6: np.ndarray,
+    pe: np.ndarray,
+    r: np.ndarray,
+    Xi: np.ndarray,
+    H: np.ndarray,
+    K: np.ndarray,
+    S: np.ndarray,
+    LI: np.ndarray,
+    Js: np.ndarray,
+    w2: np.ndarray,
+    chi: np.ndarray,
+    arm_of: np.ndarray,
+    index_s: bool,
+    u: np.ndarray,
+) -> tuple:  # pragma: no cover - compiled
+    """ChainEvaluator.gradient: (m, dm/dx_b (6,), dm/dtheta (n,), ok); ok False when M is not
+    positive definite for m^w (the numpy path then answers)."""
+    N, n = chi.shape
+    m, scale, g_xb, Gam, ok = _index_terms(M, Y, w2, index_s, u)
+    if not ok:
+        return 0.0, g_xb, np.zeros(n), False
+    Aa = _cho_solve(L, _mm(J, Gam))  # (6N, 6)
+    C = _mm_t(Z, Gam - _mt_m(J, Aa)) - _mm_t(Aa, Y)  # (6N, n): dF/2 = <dJ, C> + <Aa, dG^T>
+    Cc = np.zeros((6, n))  # point form -> spatial form, column j of the arm j belongs to
+    Cs = np.zeros((6, n))
     for e in range(N):
-        Cv = C[6 * e : 6 * e + 3]
-        q = _vee(_mm_t(Cv, Js[e, 3:]))
+        Ch = _mt_m(T6[e], C[6 * e : 6 * e + 6])
+        Cs += Ch
+        for j in range(n):
+            if chi[e, j] != 0.0:
+                Cc[:, j] += Ch[:, j]
+    Lam = _cho_solve(LI, Cs)
+    f = _joint_partials(Cc, Xi, H, Lam, _mm_t(Lam, K), S, arm_of)
+    hh = np.zeros((N, 6))  # the end-effector point moves; G moves with the target
+    for e in range(N):
+        q = _vee(_mm_t(C[6 * e : 6 * e + 3], Js[e, 3:]))
         hh[e, :3] = q
         hh[e, 3:] = _cross3(pe[e], q)
-    for i in range(N):  # G moves with the target (arm 0's joints)
+    for i in range(N):  # (arm 0's joints move the target)
         hh[0, 3:] += _cross3(r[i], _vee(Aa[6 * i : 6 * i + 3, 3:]))
     g_th = np.empty(n)
     for k in range(n):
@@ -439,7 +459,16 @@ def _rotation_vector(R):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
-def pose_terms(ee_p, ee_R, ref_p, R_goal, twist, grasp_p, grasp_R, gain):  # pragma: no cover - compiled
+def pose_terms(
+    ee_p: np.ndarray,
+    ee_R: np.ndarray,
+    ref_p: np.ndarray,
+    R_goal: np.ndarray,
+    twist: np.ndarray,
+    grasp_p: np.ndarray,
+    grasp_R: np.ndarray,
+    gain: float,
+) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
     """(e, rhs) of TaskModel.terms: e (6N,) the end-effector pose error towards T_goal tTe_i
     (position [m], rotation vector [rad]), rhs = G^T twist + gain e at the goal attitude."""
     N = grasp_p.shape[0]
