@@ -185,3 +185,29 @@ def test_circles_relax_only_where_the_reference_needs_more_than_the_rate_limit(t
     assert d["time"][first] >= solved_until
     assert np.all(d["track_err_pos"][:first] <= 0.05e-3)
     assert d["min_max_rate"][first] > s.controller.rate_limit
+
+
+def _about_z(deg: float) -> list[float]:
+    h = np.radians(deg) / 2
+    return [float(np.cos(h)), 0.0, 0.0, float(np.sin(h))]
+
+
+WAYPOINTS = [
+    {"t": 0.0, "pos": [2.0, 0.0, 0.0], "quat": _about_z(0.0)},
+    {"t": 2.0, "pos": [2.0, 0.05, 0.0], "quat": _about_z(5.0)},
+    {"t": 4.0, "pos": [2.05, 0.05, 0.02], "quat": _about_z(10.0)},
+]
+
+
+# Budgets: twice the measured maxima (paper 0.110 mm / 0.160 mrad, three_arm 0.033 mm / 0.064 mrad).
+@pytest.mark.parametrize("robot, pos_budget, rot_budget", [("paper", 0.22e-3, 0.32e-3), ("three_arm", 0.07e-3, 0.13e-3)])
+def test_waypoints_closed_loop_follows_position_and_attitude(tmp_path, robot, pos_budget, rot_budget):
+    """Three waypoints over 4 s (5 cm, then 5 cm and 2 cm more, turning 10 deg about z), QP at 0.5 rad/s."""
+    s = with_overrides(load_scenario("transport"), **{
+        "trajectory.kind": "waypoints", "trajectory.waypoints": WAYPOINTS, "trajectory.duration": 4.0,
+        "robot.name": robot})
+    out = execute(s, tmp_path / robot, mcap=False, rerun=False)
+    _validated(out)
+    tr = out.summary["tracking"]
+    assert out.summary["solver"]["relaxed_steps"] == 0
+    assert tr["position_m"]["max"] <= pos_budget and tr["orientation_rad"]["max"] <= rot_budget, tr
