@@ -217,7 +217,7 @@ def main(argv: list[str] | None = None) -> int:
     debug = "--debug" in argv
     argv = [a for a in argv if a != "--debug"]
     try:
-        # bench and paper own their options: hand everything after the word straight over
+        # bench, paper and sweep own their options: hand everything after the word straight over
         if argv[:1] == ["bench"]:
             from ..bench.benchmarks import main as bench_main
 
@@ -226,6 +226,10 @@ def main(argv: list[str] | None = None) -> int:
             from ..paper.report import main as paper_main
 
             return paper_main(argv[1:])
+        if argv[:1] == ["sweep"]:
+            from ..sweep.cli import main as sweep_main
+
+            return sweep_main(argv[1:])
         if argv[:1] == ["budgets"]:
             from ..sim.budgets import main as budgets_main
 
@@ -262,7 +266,9 @@ def main(argv: list[str] | None = None) -> int:
 
             return paper_main(args.rest)
         raise ConfigError(
-            "command", f"unknown command {args.command!r}", "model, run, validate, inspect, plot, render, bench, paper"
+            "command",
+            f"unknown command {args.command!r}",
+            "model, run, validate, inspect, plot, render, bench, paper, sweep, budgets",
         )
     except BrokenPipeError:  # `mjspace inspect RUN | head -1`: the reader left; say nothing
         _quiet_stdout()

@@ -4,17 +4,16 @@ rate limit (linear program), the index's trend at the end, and the hash of the c
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 
 from ..control.pieces.rate_limit import beyond_limit
 from ..model.feasibility import LP_RTOL
 from ..sim.loop import Simulation
+from ..sweep.point import code_version
 
 SEARCH_TIMES = (2.0, 5.0, 10.0, 20.0)  # [s] where the 76.76 % search reads m^w/m^w(0) along a run
 
-__all__ = ["controller_base_twist", "min_max_rate", "run_extras", "source_hash", "SOURCE_HASH"]
+__all__ = ["SEARCH_TIMES", "controller_base_twist", "min_max_rate", "run_extras"]
 
 
 def controller_base_twist(sim: Simulation, rows: dict) -> np.ndarray:
@@ -113,7 +112,7 @@ def run_extras(sim: Simulation, rows: dict, summary: dict | None) -> dict:
         "min_max_rate_max": float(fr[good].max()) if good.any() else None,
         "infeasible_fraction": float((fr[good] > limit * (1 + LP_RTOL)).mean()) if good.any() else None,
         "fallback_steps": int(status.get("fallback", 0)),
-        "source_hash": SOURCE_HASH,
+        "source_hash": code_version(),
         "controller_model_includes_target": bool(sim.task.momentum.include_target),
         "base_twist_err_controller_model": _rel_err(bt, pred_ctrl),
         "base_twist_err_judge": _rel_err(bt, pred_judge),
@@ -128,24 +127,3 @@ def run_extras(sim: Simulation, rows: dict, summary: dict | None) -> dict:
             if len(t) and m[0] and t[-1] >= T - 1e-9
         },
     }
-
-
-def source_hash() -> str:
-    """sha256 (12 hex) of the mjspace sources and the MJCF files as they are on disk now."""
-    import hashlib
-
-    pkg = Path(__file__).resolve().parents[1]  # mjspace/
-    files = sorted(pkg.rglob("*.py")) + sorted(pkg.rglob("*.toml")) + sorted(pkg.rglob("*.xml"))
-    h = hashlib.sha256()
-    for f in files:
-        try:
-            h.update(str(f.relative_to(pkg.parent)).encode() + b"\0" + f.read_bytes())
-        except OSError:
-            pass
-    return h.hexdigest()[:12]
-
-
-SOURCE_HASH = source_hash()  # of the code this process imported (workers: at start-up)
-
-
-SOURCE_HASH = source_hash()  # of the code this process imported (workers: at start-up)

@@ -14,7 +14,7 @@ unreadable files and junk dicts all end up as ``ConfigError``.
 Rules beyond the per-field ranges:
 
 * an int is accepted where a float is expected (and stored as float); a bool never is;
-* vectors (``position``, ``center``, ``start``, ``displacement``, ``rotation``) are 3 numbers
+* vectors (``position``, ``center``, ``start``, ``displacement``, ``rotation``, ``attitude``) are 3 numbers
   within their ranges, stored as a tuple;
 * ``plant.integrator``, ``plant.timestep`` and ``plant.servo_time_constant`` may be absent
   (``None``: the MJCF's value; the kinematic plant's step defaults to the control period);
@@ -187,6 +187,13 @@ def scenario_from_dict(d: dict, source: str = "<dict>") -> Scenario:
 
 
 def _cross_check(s: Scenario, source: str) -> None:
+    angle = math.sqrt(sum(x * x for x in s.trajectory.attitude))
+    if angle > math.pi:
+        raise ConfigError(
+            "trajectory.attitude",
+            f"rotation vector {list(s.trajectory.attitude)!r} has angle {angle!r} rad > pi{_where(source)}",
+            "a rotation vector [rad] of length <= pi (axis * angle)",
+        )
     if s.plant.kind == "kinematic":
         for key in ("integrator", "servo_time_constant"):
             value = getattr(s.plant, key)
@@ -198,6 +205,13 @@ def _cross_check(s: Scenario, source: str) -> None:
                     f"leave plant.{key} out, or plant.kind = 'mujoco'",
                 )
     if s.trajectory.kind == "waypoints":
+        if any(s.trajectory.attitude):
+            raise ConfigError(
+                "trajectory.attitude",
+                f"{list(s.trajectory.attitude)!r} with kind = 'waypoints', whose quat fields give the attitude"
+                f"{_where(source)}",
+                "leave trajectory.attitude out (or [0, 0, 0]) and set each waypoint's quat",
+            )
         _check_waypoints(s.trajectory, source)
     ts = s.plant.timestep
     if ts is not None:

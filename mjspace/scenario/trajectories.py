@@ -4,12 +4,13 @@ Each reference gives, at time t [s], the desired target position [m], attitude (
 matrix, target -> scenario frame) and twist [v; w] [m/s, rad/s] in the frame the scenario
 names (inertial by default; see mjspace.control.task for the base-frame reading). Kinds:
 
-- ``hold``, ``circle``, ``sine``: the paper's; the attitude stays the identity (q_t = [1, 0, 0, 0]).
-- ``transport``: from ``start`` [m] with the attitude as grasped (the identity), move by
-  ``displacement`` [m] while turning by the rotation vector ``rotation`` [rad] (both in the
+- ``hold``, ``circle``, ``sine``: the paper's; the attitude stays fixed at ``attitude`` (a
+  rotation vector [rad]; the paper's q_t = [1, 0, 0, 0] by default).
+- ``transport``: from ``start`` [m] with the attitude as grasped (``attitude``, the identity by
+  default), move by ``displacement`` [m] while turning by the rotation vector ``rotation`` [rad] (both in the
   scenario's frame) over ``duration``, with quintic time scaling s(tau) = 10 tau^3 - 15 tau^4
   + 6 tau^5: at rest (zero velocity and acceleration) at both ends.
-  p(t) = start + s displacement, R(t) = exp(s [rotation]x), w = sdot rotation.
+  p(t) = start + s displacement, R(t) = exp(s [rotation]x) exp([attitude]x), w = sdot rotation.
 - ``waypoints``: target poses at given times, the first at t = 0. Position by a clamped
   cubic spline (C2, zero velocity at the first and last waypoint); attitude by a clamped
   cubic spline of the rotation vector relative to the first attitude, R(t) = R_0 exp([r(t)]x)
@@ -168,6 +169,10 @@ KINDS: dict[str, Kind] = {
 }
 
 
+_IDENTITY = np.eye(3)
+_IDENTITY.setflags(write=False)
+
+
 @dataclass(frozen=True)
 class Reference:
     traj: Trajectory
@@ -192,12 +197,22 @@ class Reference:
         return out
 
     def rotation(self, t: float | np.ndarray) -> np.ndarray:
-        """Desired target attitude(s): (3, 3) for scalar t, (K, 3, 3) for an array."""
+        """Desired target attitude(s): (3, 3) for scalar t, (K, 3, 3) for an array.
+
+        The kind's turn (transport) applied, in the scenario's frame, to the fixed attitude
+        `trajectory.attitude`; waypoints carry their own attitudes (attitude is zero there).
+        """
         t = np.asarray(t, dtype=float)
         kind = self._kind()
+        fixed = self._fixed_attitude()
         if kind.rotation is None:
-            return np.broadcast_to(np.eye(3), t.shape + (3, 3)).copy()
-        return kind.rotation(self.traj, t)
+            return np.broadcast_to(fixed, t.shape + (3, 3)).copy()
+        turn = kind.rotation(self.traj, t)
+        return turn if fixed is _IDENTITY else turn @ fixed
+
+    def _fixed_attitude(self) -> np.ndarray:
+        """exp([attitude]x); exactly the identity for the paper's (0, 0, 0)."""
+        return so3_exp(np.asarray(self.traj.attitude, dtype=float)) if any(self.traj.attitude) else _IDENTITY
 
     def angular_velocity(self, t: float | np.ndarray) -> np.ndarray:
         """Desired target angular velocity [rad/s] (in the scenario's frame), the exact rate of rotation()."""
@@ -214,7 +229,7 @@ class Reference:
 
     def quat_at(self, t: float | np.ndarray) -> np.ndarray:
         """Desired target attitude as a unit quaternion [w, x, y, z] (w >= 0)."""
-        if self._kind().rotation is None:
+        if self._kind().rotation is None and not any(self.traj.attitude):
             return np.broadcast_to(np.array([1.0, 0.0, 0.0, 0.0]), np.shape(t) + (4,)).copy()
         return mat_to_quat(self.rotation(t))
 
