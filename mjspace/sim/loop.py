@@ -35,7 +35,7 @@ from .plant import PlantInterface
 from .progress import progress_bar
 from .trace import Trace
 
-__all__ = ["Simulation", "Trace", "RunResult", "sigterm_interrupts", "Terminated"]
+__all__ = ["Simulation", "Trace", "RunResult", "sigterm_interrupts", "interrupts_between_steps", "Terminated"]
 
 DIVERGENCE_RATE = 50.0  # |thetadot| [rad/s] beyond which the plant is declared diverging
 
@@ -73,6 +73,39 @@ def sigterm_interrupts() -> Iterator[None]:
         yield
     finally:
         signal.signal(signal.SIGTERM, old)
+
+
+def _interrupt(signum: int) -> KeyboardInterrupt:
+    return Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
+
+
+@contextmanager
+def interrupts_between_steps() -> Iterator[Callable[[], None]]:
+    """Within the block, SIGTERM and Ctrl-C end the run at the next step boundary: the block
+    calls the yielded function between steps, which raises the interrupt if one came. So a
+    step is either in the trace, the summary and the logs, or in none of them. A second
+    signal interrupts at once (a step stuck in a solver can still be stopped)."""
+    pending: list[int] = []
+
+    def _defer(signum: int, frame: object) -> None:
+        if pending:
+            raise _interrupt(signum)
+        pending.append(signum)
+
+    def check() -> None:
+        if pending:
+            raise _interrupt(pending[0])
+
+    try:
+        old = {s: signal.signal(s, _defer) for s in (signal.SIGTERM, signal.SIGINT)}
+    except ValueError:  # not the main thread: leave signals alone
+        yield lambda: None
+        return
+    try:
+        yield check
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
 
 
 class Simulation:
@@ -185,12 +218,14 @@ class Simulation:
         k = 0
         bar = progress_bar(self.n_steps, f"{sc.name} ({sc.controller.method})", "step", enabled=progress)
         try:
-            with sigterm_interrupts():
+            with interrupts_between_steps() as interrupted:
                 for k in range(self.n_steps + 1):
+                    interrupted()
                     self._step(k, trace, recorders, k % log_every == 0, bar, on_step)
+                interrupted()
         except SimulationFault as exc:
             ended, fault = "fault", exc
-        except KeyboardInterrupt:  # Ctrl-C, or SIGTERM (sigterm_interrupts)
+        except KeyboardInterrupt:  # Ctrl-C, or SIGTERM (interrupts_between_steps)
             ended = "interrupted"
         finally:
             wall = _time.perf_counter() - wall0

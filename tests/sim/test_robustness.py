@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import signal
 
 import numpy as np
 import pytest
@@ -78,3 +80,34 @@ def test_infeasible_limit_relaxes_and_carries_on(tmp_path):
     assert s["ended"] == "completed"
     assert s["solver"]["relaxed_steps"] >= s["steps"] - 2
     assert s["joint_rates"]["max_commanded"] <= 0.05 + 1e-9
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+def test_a_signal_mid_step_ends_the_run_at_the_step_boundary(tmp_path, signum):
+    """SIGTERM or Ctrl-C while the controller is busy on step 7: step 7 still completes in the
+    trace, the summary and the MCAP alike (before, the signal could land between the trace and
+    the log, leaving the summary one step ahead of the MCAP), and the run ends interrupted."""
+
+    def signal_on_step_7(sim: Simulation):
+        real = sim.controller
+
+        class Signalling:
+            needs_gradient = real.needs_gradient
+            calls = 0
+
+            def __call__(self, terms):
+                if self.calls == 7:
+                    os.kill(os.getpid(), signum)
+                self.calls += 1
+                return real(terms)
+
+        sim.controller = Signalling()
+
+    out = execute(_short("circle"), tmp_path / "sig", mcap=True, rerun=False, setup=signal_on_step_7)
+    s = json.loads((tmp_path / "sig" / "summary.json").read_text())
+    assert out.result.ended == "interrupted" and s["ended"] == "interrupted" and s["verdict"] == "FAIL"
+    assert s["steps"] == 8  # steps 0..7
+    with open(tmp_path / "sig" / "run.mcap", "rb") as f:
+        summary = make_reader(f).get_summary()
+    counts = {summary.channels[k].topic: v for k, v in summary.statistics.channel_message_counts.items()}
+    assert counts["/mjspace/state"] == 8
