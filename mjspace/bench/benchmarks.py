@@ -6,10 +6,14 @@ the machine is shared and noisy; compare ratios, not absolute numbers, across ma
 
 - control step: measured state -> joint-rate command (TaskModel.terms + controller), split
   into the model (kinematics, momentum, J, G, pose error, M: terms without the gradient),
-  the exact gradient, and the QP (build + solve); with the default solver and with DAQP.
+  the exact gradient, and the QP (the problems it builds, its solves, the command); with the
+  default solver (OSQP) and with DAQP.
 - reference step: the same step with the paper's 42 sequential central differences
   (``gradient = "reference"``); ``speedup`` = reference / fast, same solver.
-- OSQP and DAQP solve times on the same sequence of QPs, each warm-started along it.
+- the QP controller with OSQP and with DAQP on the same sequence of task terms, each
+  warm-started along it (:mod:`.solver_compare`): ``osqp_solve_median_us`` etc. (the QP part
+  per step), iterations per step (median, p95, max, per decade), solves per step, capped and
+  failed solves, fallback and relaxed steps, the largest command difference.
 - ``mj_step`` of the plant (the scenario's RK4 on the packaged scene.xml): the floor.
 - closed-loop real-time factor (sim time / wall time) with the logs off and on (MCAP + Rerun),
   and with the logs on for each packaged scenario at full length (``rtf_logs_on_<name>``,
@@ -27,22 +31,16 @@ import dataclasses
 import json
 import sys
 import tempfile
-import time
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
+from .solver_compare import BACKENDS, COUNTS, compare_backends
 from .speed_keys import PACKAGED, packaged_logs_on, speed_keys
+from .timing import ns, stats, time_sequence
 
 __all__ = ["main", "run_bench"]
-
-_ns = time.perf_counter_ns
-
-
-def _stats(ns: list[int] | np.ndarray) -> dict:
-    a = np.asarray(ns, dtype=float) / 1e3
-    return {"median_us": float(np.median(a)), "p95_us": float(np.percentile(a, 95)), "n": int(a.size)}
 
 
 def _scenario(duration: float | None, name: str = "circle", **controller):
@@ -76,9 +74,11 @@ def _closed_loop(duration: float, record_states: bool, **controller):
         "wall_s": res.wall_time,
         "steps_relaxed": int(sum(s == "relaxed" for s in status)),
         "steps_fallback": int(sum(s == "fallback" for s in status)),
+        "solves_capped": int(res.trace.array("capped").sum()),
+        "solves_failed": int(res.trace.array("failed").sum()),
         "steps": len(status),
         "solver": sim.task.settings.solver,
-        "control_time": _stats(ct),
+        "control_time": stats(ct),
     }
     return res.sim_time / res.wall_time, states, info
 
@@ -107,18 +107,6 @@ def _logs_on(duration: float):
         return rtf(on), rtf(off), None
 
 
-def _time_sequence(fn, items, repeats: int, warm: int = 20) -> list[int]:
-    for it in items[:warm]:
-        fn(it)
-    out = []
-    for _ in range(repeats):
-        for it in items:
-            t0 = _ns()
-            fn(it)
-            out.append(_ns() - t0)
-    return out
-
-
 def _steps(states, repeats, **controller):  # noqa: C901
     """Per-part timings of the control step over the recorded states, for one controller config."""
     from ..control import make_controller
@@ -136,8 +124,8 @@ def _steps(states, repeats, **controller):  # noqa: C901
         task.terms(*s, False)
 
     out = {
-        "step": _stats(_time_sequence(full, states, repeats)),
-        "model": _stats(_time_sequence(model, states, repeats)),
+        "step": stats(time_sequence(full, states, repeats)),
+        "model": stats(time_sequence(model, states, repeats)),
     }
 
     grads = []
@@ -145,16 +133,16 @@ def _steps(states, repeats, **controller):  # noqa: C901
         for s in states:
             task.terms(*s, False)
             st, u = task.last_state, task.direction(np.asarray(s[5], float))
-            t0 = _ns()
+            t0 = ns()
             ev.rate_gradient(st, index, u)
-            grads.append(_ns() - t0)
-    out["gradient"] = _stats(grads)
+            grads.append(ns() - t0)
+    out["gradient"] = stats(grads)
     terms = [task.terms(*s, True) for s in states]
     ctrl2 = make_controller(task)  # a fresh warm start along the sequence
-    out["qp"] = _stats(_time_sequence(ctrl2, terms, repeats))
+    out["qp"] = stats(time_sequence(ctrl2, terms, repeats))
     # a finer profile of the model part
     prof = {}
-    prof["kinematics_momentum_J"] = _stats(_time_sequence(lambda s: ev.state(s[0], s[1], s[2]), states, repeats))
+    prof["kinematics_momentum_J"] = stats(time_sequence(lambda s: ev.state(s[0], s[1], s[2]), states, repeats))
     sts = [ev.state(s[0], s[1], s[2]) for s in states]
 
     def manip(st):
@@ -162,50 +150,50 @@ def _steps(states, repeats, **controller):  # noqa: C901
         M = ev.manipulability(st)
         ev.index_w(M)
 
-    prof["manipulability_M_mw_ms"] = _stats(_time_sequence(manip, sts, repeats))
-    prof["sigma_min"] = _stats(_time_sequence(lambda st: ev.sigma_min_sq(st.JJt), sts, repeats))
-    prof["qp_build"] = _stats(_time_sequence(ctrl2.problem, terms, repeats))
-    qps = [ctrl2.problem(t) for t in terms]
-    prof["qp_solve"] = _stats(_time_sequence(ctrl2.backend.solve, qps, repeats))
+    prof["manipulability_M_mw_ms"] = stats(time_sequence(manip, sts, repeats))
+    prof["sigma_min"] = stats(time_sequence(lambda st: ev.sigma_min_sq(st.JJt), sts, repeats))
+    prof.update(_qp_parts(make_controller(task), terms, repeats))
     out["profile"] = prof
     return out
 
 
+def _qp_parts(ctrl, terms, repeats: int) -> dict:
+    """The QP controller's step split by timing its own calls: building the problems it builds, the
+    solves it makes (both summed per step), and the rest (choosing, clipping, the command's miss)."""
+    parts: dict[str, list[int]] = {"qp_build": [], "qp_solve": [], "command_split_clip_miss": []}
+    spent = {"qp_build": 0, "qp_solve": 0}
+
+    def clocked(fn, key):
+        def call(arg):
+            t0 = ns()
+            r = fn(arg)
+            spent[key] += ns() - t0
+            return r
+
+        return call
+
+    ctrl.builder, ctrl.relaxed_builder = clocked(ctrl.builder, "qp_build"), clocked(ctrl.relaxed_builder, "qp_build")
+    ctrl.backend.solve = clocked(ctrl.backend.solve, "qp_solve")
+    ctrl.relaxed_backend.solve = clocked(ctrl.relaxed_backend.solve, "qp_solve")
+    for k in range(repeats + 1):  # the first pass warms up
+        for t in terms:
+            spent["qp_build"] = spent["qp_solve"] = 0
+            t0 = ns()
+            ctrl(t)
+            total = ns() - t0
+            if k:
+                parts["qp_build"].append(spent["qp_build"])
+                parts["qp_solve"].append(spent["qp_solve"])
+                parts["command_split_clip_miss"].append(total - spent["qp_build"] - spent["qp_solve"])
+    return {key: stats(v) for key, v in parts.items()}
+
+
 def _solvers(states, repeats):
-    """OSQP and DAQP on the same QPs (built once from the recorded states), each warm-started."""
-    from ..control import DaqpSolver, OsqpSolver, make_controller
+    """The QP controller with OSQP and with DAQP on the same task terms (built once from the states)."""
     from ..sim.factory import build_simulation
 
-    sim = build_simulation(_scenario(1.0))
-    task = sim.task
-    s = task.settings
-    terms = [task.terms(*st, True) for st in states]
-    build = make_controller(task).problem
-    qps = [build(t) for t in terms]
-    res = {}
-    sols = {}
-    for name, backend in (("osqp", OsqpSolver(float(s.eps))), ("daqp", DaqpSolver())):
-        xs, iters = [], []
-        for q in qps:
-            x, _, it = backend.solve(q)
-            xs.append(None if x is None else x.copy())
-            iters.append(it)
-        t = _time_sequence(backend.solve, qps, repeats, warm=0)
-        res[name] = {
-            **_stats(t),
-            "iterations_median": float(np.median(iters)),
-            "iterations_max": int(max(iters)),
-            "failed": int(sum(x is None for x in xs)),
-        }
-        sols[name] = xs
-    n = qps[0].n
-    both = [(a, b) for a, b in zip(sols["osqp"], sols["daqp"]) if a is not None and b is not None]
-    d = [float(np.abs(a[:n] - b[:n]).max()) for a, b in both]
-    res["agreement_max_abs_rad_s"] = max(d) if d else None
-    res["agreement_median_abs_rad_s"] = float(np.median(d)) if d else None
-    eq = [float(np.abs(q.A_eq @ x - q.b_eq).max()) for q, x in zip(qps, sols["daqp"]) if x is not None]
-    res["daqp_equality_max"] = max(eq) if eq else None
-    return res
+    task = build_simulation(_scenario(1.0)).task
+    return compare_backends(task, [task.terms(*st, True) for st in states], repeats)
 
 
 def _reference(states, n_ref: int):
@@ -218,10 +206,10 @@ def _reference(states, n_ref: int):
     ctrl(task.terms(*picks[0], True))  # warm the solver
     t = []
     for s in picks:
-        t0 = _ns()
+        t0 = ns()
         ctrl(task.terms(*s, True))
-        t.append(_ns() - t0)
-    return _stats(t)
+        t.append(ns() - t0)
+    return stats(t)
 
 
 def _mj_step(n: int):
@@ -240,11 +228,11 @@ def _mj_step(n: int):
         mujoco.mj_step(m, d)
     t = []
     for _ in range(n):
-        t0 = _ns()
+        t0 = ns()
         mujoco.mj_step(m, d)
-        t.append(_ns() - t0)
+        t.append(ns() - t0)
     integ = mujoco.mjtIntegrator(m.opt.integrator).name.replace("mjINT_", "")
-    return {**_stats(t), "integrator": integ, "timestep_s": float(m.opt.timestep), "substeps": sim.substeps}
+    return {**stats(t), "integrator": integ, "timestep_s": float(m.opt.timestep), "substeps": sim.substeps}
 
 
 def _mink(n: int):
@@ -283,10 +271,10 @@ def _mink(n: int):
             step()
         t = []
         for _ in range(n):
-            t0 = _ns()
+            t0 = ns()
             step()
-            t.append(_ns() - t0)
-        return {**_stats(t), "solver": solver, "version": getattr(mink, "__version__", None)}, None
+            t.append(ns() - t0)
+        return {**stats(t), "solver": solver, "version": getattr(mink, "__version__", None)}, None
     except Exception as exc:
         return None, f"mink step failed: {type(exc).__name__}: {exc}"
 
@@ -305,7 +293,7 @@ def run_bench(repeats: int | None = None, quick: bool = False, progress: Callabl
     say(f"control step ({s0.solver}, the default)")
     default = _steps(states, repeats)
     say(f"control step ({other})")
-    alt = _steps(states, 1, solver=other)  # OSQP can take 20000 iterations a step: one pass
+    alt = _steps(states, repeats, solver=other)
     say(f"closed loop with {other}, logs off ({dur} s of sim)")
     _, _, loop_other = _closed_loop(dur, record_states=False, solver=other)
     say("reference step")
@@ -344,16 +332,11 @@ def run_bench(repeats: int | None = None, quick: bool = False, progress: Callabl
         "control_step_daqp_p95_us": by["daqp"]["step"]["p95_us"],
         "control_step_osqp_median_us": by["osqp"]["step"]["median_us"],
         "control_step_osqp_p95_us": by["osqp"]["step"]["p95_us"],
-        "osqp_solve_median_us": solvers["osqp"]["median_us"],
-        "osqp_solve_p95_us": solvers["osqp"]["p95_us"],
-        "osqp_iterations_median": solvers["osqp"]["iterations_median"],
-        "osqp_failed": solvers["osqp"]["failed"],
-        "daqp_solve_median_us": solvers["daqp"]["median_us"],
-        "daqp_solve_p95_us": solvers["daqp"]["p95_us"],
-        "daqp_iterations_median": solvers["daqp"]["iterations_median"],
-        "daqp_failed": solvers["daqp"]["failed"],
+        **{f"{b}_solve_{q}_us": solvers[b][f"{q}_us"] for b in BACKENDS for q in ("median", "p95")},
+        **{f"{b}_{k}": solvers[b][k] for b in BACKENDS for k in COUNTS},
         "osqp_daqp_max_abs_diff": solvers["agreement_max_abs_rad_s"],
         "osqp_daqp_median_abs_diff": solvers["agreement_median_abs_rad_s"],
+        "osqp_daqp_status_disagreements": solvers["status_disagreements"],
         "mj_step_median_us": mj["median_us"],
         "mj_step_integrator": mj["integrator"],
         "plant_substeps_per_control_step": mj["substeps"],
@@ -376,7 +359,7 @@ def run_bench(repeats: int | None = None, quick: bool = False, progress: Callabl
 def _profile(d: dict) -> dict:
     """Where the step goes (medians, us): the parts timed alone, and the remainders by difference."""
     p = {k: v["median_us"] for k, v in d["profile"].items()}
-    model, qp = d["model"]["median_us"], d["qp"]["median_us"]
+    model = d["model"]["median_us"]
     return {
         "kinematics_momentum_J": p["kinematics_momentum_J"],
         "manipulability_M_mw_ms": p["manipulability_M_mw_ms"],
@@ -388,7 +371,7 @@ def _profile(d: dict) -> dict:
         "gradient_exact": d["gradient"]["median_us"],
         "qp_build": p["qp_build"],
         "qp_solve": p["qp_solve"],
-        "command_split_clip_miss": qp - p["qp_build"] - p["qp_solve"],
+        "command_split_clip_miss": p["command_split_clip_miss"],
     }
 
 
@@ -415,11 +398,12 @@ def _table(r: dict) -> str:
         ("reference step (42 evaluations)", f(r["reference_step_median_us"]), ""),
         ("speedup (reference / fast, same solver)", f(r["speedup"], "x"), ""),
         ("speedup of model + gradient alone", f(r["speedup_model_gradient"], "x"), ""),
-        ("OSQP solve", f(r["osqp_solve_median_us"]), f(r["osqp_solve_p95_us"])),
-        ("  OSQP iterations (median), failed solves", f(r["osqp_iterations_median"], ""), f(r["osqp_failed"], "")),
-        ("  DAQP iterations (median), failed solves", f(r["daqp_iterations_median"], ""), f(r["daqp_failed"], "")),
-        ("DAQP solve", f(r["daqp_solve_median_us"]), f(r["daqp_solve_p95_us"])),
-        ("  |thetadot_osqp - thetadot_daqp| max [rad/s]", f"{r['osqp_daqp_max_abs_diff']!s:>13}", ""),
+        *(row for b in BACKENDS for row in _backend_rows(r, b, f)),
+        (
+            "  |thetadot_osqp - thetadot_daqp| max [rad/s]; steps with another verdict",
+            f"{r['osqp_daqp_max_abs_diff']:13.2e}",
+            f"{r['osqp_daqp_status_disagreements']}",
+        ),
         (f"mj_step ({r['mj_step_integrator']})", f(r["mj_step_median_us"]), ""),
         (
             f"  plant per control step ({r['plant_substeps_per_control_step']} mj_step)",
@@ -453,9 +437,28 @@ def _table(r: dict) -> str:
     cl = r["closed_loop"]
     lines.append(
         f"closed loop ({cl['solver']}): {cl['steps']} steps, {cl['steps_relaxed']} relaxed, "
-        f"{cl['steps_fallback']} fallback, ended {cl['ended']}"
+        f"{cl['steps_fallback']} fallback, {cl['solves_capped']} capped and {cl['solves_failed']} failed solves, "
+        f"ended {cl['ended']}"
     )
     return "\n".join(lines)
+
+
+def _backend_rows(r: dict, b: str, f) -> list[tuple[str, str, str]]:
+    """The table's rows for one backend's QP controller on the recorded terms."""
+    B = b.upper()
+    return [
+        (f"QP with {B} (build + solves + command)", f(r[f"{b}_solve_median_us"]), f(r[f"{b}_solve_p95_us"])),
+        (
+            f"  {B} iterations per step: median / p95 / max",
+            f"{r[f'{b}_iterations_median']:.0f} / {r[f'{b}_iterations_p95']:.0f} / {r[f'{b}_iterations_max']}",
+            f"per decade {r[f'{b}_iterations_histogram']}",
+        ),
+        (
+            f"  {B} solves per step; capped, failed, fallback",
+            f"{r[f'{b}_solves_per_step']:.3f}",
+            f"{r[f'{b}_capped']}, {r[f'{b}_failed']}, {r[f'{b}_fallback']} ({r[f'{b}_relaxed']} relaxed steps)",
+        ),
+    ]
 
 
 def main(argv: list[str] | None = None) -> int:

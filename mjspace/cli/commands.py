@@ -122,8 +122,11 @@ def _run_report(out_dir: Path, s: dict) -> str:
         f"orientation max {_num(tr['orientation_rad']['max'])} rad",
         f"joint rates: max commanded {_num(jr['max_commanded'])} rad/s, max actual {_num(jr['max_actual'])} rad/s "
         f"(limit {jr['limit']}); steps commanding beyond the limit: {jr['commanded_limit_violations']}",
-        f"solver: {so['status_counts']}; relaxed steps {so['relaxed_steps']}; max equality miss "
-        f"{_num(so['max_equality_miss'])}",
+        f"solver ({s['parameters']['controller']['solver']}): {so['status_counts']}; relaxed steps "
+        f"{so['relaxed_steps']}; {so['solves']} solves, {so['capped_solves']} capped, {so['failed_solves']} failed, "
+        f"{so['fallback_steps']} fallback steps; iterations per step median "
+        f"{_num(so['iterations_per_step']['median'])}, max {so['iterations_per_step']['max']}; "
+        f"max equality miss {_num(so['max_equality_miss'])}",
         f"welds: max {_num(s['welds']['max_position_m'])} m, {_num(s['welds']['max_rotation_rad'])} rad; "
         f"momentum: max |P| {_num(s['momentum']['max_abs_P'])} kg m/s, "
         f"max |L| {_num(s['momentum']['max_abs_L'])} N m s",

@@ -7,10 +7,11 @@ or the closed-form pseudoinverse; :mod:`.compositions` names today's three.
 
 from .closed_form import ClosedFormController
 from .compositions import COMPOSITIONS, Controller, make_controller, make_pieces
+from .farkas import farkas_margin
 from .pieces import PIECES, Piece
 from .problem import QPBuilder, QPProblem
-from .qp import RELAX_TOL, QPController
-from .solvers import SOLVERS, DaqpSolver, OsqpSolver, make_solver
+from .qp import QPController
+from .solvers import SOLVERS, DaqpSolver, OsqpSolver, Solution, make_solver
 from .task import Command, TaskModel, TaskTerms
 
 __all__ = [
@@ -31,5 +32,6 @@ __all__ = [
     "DaqpSolver",
     "OsqpSolver",
     "make_solver",
-    "RELAX_TOL",
+    "Solution",
+    "farkas_margin",
 ]

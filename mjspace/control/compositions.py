@@ -46,5 +46,6 @@ def make_controller(task: TaskModel) -> Controller:
     default, as_qp = COMPOSITIONS[s.method]
     pieces = make_pieces(task, tuple(s.pieces) or default)
     if as_qp:
-        return QPController(task, pieces, make_solver(s.solver, float(s.eps)), name=s.method)
+        eps = float(s.eps)
+        return QPController(task, pieces, make_solver(s.solver, eps), make_solver(s.solver, eps), name=s.method)
     return ClosedFormController(task, pieces, name=s.method)

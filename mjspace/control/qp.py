@@ -1,10 +1,24 @@
-"""A controller solved as a QP: its pieces stacked by :class:`QPBuilder`, a backend solves.
+"""A controller solved as a QP: Eq. 22 exactly whenever its constraints allow, else the relaxed problem.
 
-The paper's Eq. 22 is the composition closed_chain + manipulability + rate_limit +
-regularisation (:mod:`mjspace.control.compositions`). A step is "relaxed" when the task
-piece's equality miss (its slack) exceeds RELAX_TOL; when the backend fails, the command
-is the minimum-norm rates scaled into the rate limits ("fallback"), so a run never crashes
-on a solver.
+Two problems, each stacked from the pieces by a :class:`QPBuilder` and solved by its own
+backend workspace (so each warm-starts from its own last solution):
+
+    Eq. 22    the pieces as they are: for today's composition min 1/2 thetadot^T W thetadot
+              - alpha grad^T thetadot s.t. M thetadot = c (the closed-chain equality, no
+              slack), |thetadot| <= thetadot_max
+    relaxed   each piece's relaxed() variant: min 1/2 |s|^2 + mu/2 thetadot^T W thetadot s.t.
+              M_t thetadot - s = c_t, M_n thetadot = c_n, |thetadot| <= thetadot_max
+
+(:mod:`.pieces.closed_chain` has the rows.) Eq. 22's solution is the command whenever Eq. 22
+has one ("solved"). The relaxed problem's solution is the command ("relaxed") only where
+Eq. 22 is proven infeasible: by the backend's own verdict, or by a Farkas certificate from
+the relaxed problem's multipliers (:mod:`.farkas`). After a relaxed step the relaxed problem
+is solved first, and Eq. 22 is attempted only if its certificate fails, so a step costs one
+solve except where feasibility changes (measured 1.000-1.011 solves per step on the paper's
+runs). If Eq. 22 stops without a verdict (iteration cap, failure) the relaxed solution is
+commanded and the stop is counted. If neither problem gives a solution, the command is the
+minimum-norm rates scaled into the rate limits ("fallback"), so a run never crashes on a
+solver.
 """
 
 from __future__ import annotations
@@ -15,20 +29,26 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError
+from .farkas import farkas_margin
 from .pieces import Piece
+from .pieces.closed_chain import MISS
 from .problem import QPBuilder, QPProblem
-from .solvers import DaqpSolver, OsqpSolver
+from .solvers import DaqpSolver, OsqpSolver, Solution
 from .task import Command, TaskModel, TaskTerms
 
-__all__ = ["QPController", "RELAX_TOL"]
+__all__ = ["QPController", "EQ22", "RELAXED"]
 
-RELAX_TOL = 1e-6  # equality miss [m/s, rad/s] above which a step counts as relaxed
+EQ22, RELAXED = "eq22", "relaxed"  # the two problems' names in QPController.last_solves
+
+Backend = DaqpSolver | OsqpSolver
 
 
 class QPController:
-    """pieces + a QP backend -> a joint-rate command per step."""
+    """pieces + a QP backend per problem (Eq. 22, relaxed) -> a joint-rate command per step."""
 
-    def __init__(self, task: TaskModel, pieces: Sequence[Piece], backend: DaqpSolver | OsqpSolver, name: str = "qp"):
+    def __init__(
+        self, task: TaskModel, pieces: Sequence[Piece], backend: Backend, relaxed_backend: Backend, name: str = "qp"
+    ):
         self.task = task
         self.name = name
         self.pieces = list(pieces)
@@ -39,37 +59,79 @@ class QPController:
                 f"{len(tasks)} task pieces in [{', '.join(p.name for p in self.pieces)}]",
                 "exactly one, e.g. 'closed_chain'",
             )
-        self.task_piece: Any = tasks[0]  # has relaxation(x, qp, terms) (ClosedChainTask)
+        self.task_piece: Any = tasks[0]  # has residual(terms, thetadot) (ClosedChainTask)
         self.needs_gradient = any(p.needs_gradient for p in self.pieces)
-        self.backend = backend
-        self._build = QPBuilder(self.pieces, task.chain.n)
-        self.last_qp: QPProblem | None = None  # the problem of the last step, for inspection
+        self.backend, self.relaxed_backend = backend, relaxed_backend
+        n = task.chain.n
+        self.builder = QPBuilder(self.pieces, n)
+        relaxed = [r for r in (p.relaxed() for p in self.pieces) if r is not None]
+        self.relaxed_builder = QPBuilder(relaxed, n)
+        self._miss = self.relaxed_builder.layout.var[MISS]  # the relaxed problem's miss columns
+        self._last = "solved"  # the last step's status
+        self.last_qp: QPProblem | None = None  # the last Eq. 22 problem built, for inspection
+        self.last_solves: list[tuple[str, Solution]] = []  # the last step's solver calls, in order
 
     def problem(self, terms: TaskTerms) -> QPProblem:
-        """The QP this controller solves for `terms`."""
-        return self._build(terms)
+        """Eq. 22 as this controller builds it for `terms`."""
+        return self.builder(terms)
+
+    def relaxed_problem(self, terms: TaskTerms) -> QPProblem:
+        """The relaxed problem for `terms` (variables: thetadot, then the task's miss s)."""
+        return self.relaxed_builder(terms)
+
+    def proves_infeasible(self, relaxed: QPProblem, sol: Solution) -> bool:
+        """Whether the relaxed solution's multipliers prove Eq. 22 infeasible (its miss columns fixed at 0)."""
+        assert sol.y_eq is not None and sol.y_in is not None
+        return farkas_margin(relaxed, sol.y_eq, sol.y_in, drop=self._miss) > 0.0
+
+    def _solve(self, which: str, terms: TaskTerms) -> tuple[QPProblem, Solution]:
+        if which == EQ22:
+            qp = self.last_qp = self.builder(terms)
+            sol = self.backend.solve(qp)
+        else:
+            qp = self.relaxed_builder(terms)
+            sol = self.relaxed_backend.solve(qp)
+        self.last_solves.append((which, sol))
+        return qp, sol
 
     def __call__(self, terms: TaskTerms) -> Command:
-        qp = self.last_qp = self._build(terms)
-        x, status, iters = self.backend.solve(qp)
-        n = qp.n
+        self.last_solves = []
+        x, status, relaxed, qp = None, "fallback", None, None
+        if self._last == "relaxed":  # most likely still infeasible: try to prove it with one solve
+            qp, relaxed = self._solve(RELAXED, terms)
+            if relaxed.status == "solved" and self.proves_infeasible(qp, relaxed):
+                x, status = relaxed.x, "relaxed"
         if x is None:
+            qp, exact = self._solve(EQ22, terms)
+            if exact.status == "solved":
+                x, status = exact.x, "solved"
+            else:  # infeasible, or no verdict (capped, failed): the relaxed problem's command
+                if relaxed is None:
+                    qp, relaxed = self._solve(RELAXED, terms)
+                if relaxed.status == "solved":
+                    x, status = relaxed.x, "relaxed"
+        self._last = status
+        lim = self.task.rate_limit
+        if x is None or qp is None:
             # Never crash: fall back to the minimum-norm rates scaled into the limits.
             thetadot = self.task.pinv(terms) @ terms.rhs
-            peak = np.max(np.abs(thetadot) / self.task.rate_limit)
+            peak = np.max(np.abs(thetadot) / lim)
             if peak > 1.0:
                 thetadot = thetadot / peak
-            miss = float(np.linalg.norm(terms.J @ thetadot - terms.rhs))
-            return Command(thetadot=thetadot, status="fallback", iterations=iters, equality_miss=miss, relaxed=True)
-        # solver tolerance may overshoot a bound by ~eps
-        thetadot = np.minimum(np.maximum(x[:n], qp.lb[:n]), qp.ub[:n])
-        slack, miss = self.task_piece.relaxation(x, qp, terms)
-        relaxed = miss > RELAX_TOL
+        else:  # solver tolerance may overshoot a bound by ~eps
+            n = qp.n
+            thetadot = np.minimum(np.maximum(x[:n], qp.lb[:n]), qp.ub[:n])
+        slack, miss = self.task_piece.residual(terms, thetadot)
+        calls = self.last_solves
         return Command(
             thetadot=thetadot,
-            status="relaxed" if relaxed else "solved",
-            iterations=iters,
+            status=status,
+            iterations=sum(s.iterations for _, s in calls),
             equality_miss=miss,
-            relaxed=relaxed,
+            relaxed=status != "solved",
             slack=slack,
+            solves=len(calls),
+            capped=sum(s.status == "capped" for _, s in calls),
+            failed=sum(s.status == "failed" for _, s in calls),
+            calls=", ".join(f"{w} {s.status} {s.iterations}" for w, s in calls),
         )

@@ -1,13 +1,17 @@
-"""QP solver backends: DAQP (default) and OSQP, each keeping one workspace for the whole run.
+"""QP solver backends: OSQP (default) and DAQP, each keeping one workspace for the whole run.
 
-A backend solves a :class:`~mjspace.control.problem.QPProblem` and returns (x or None,
-status text, iterations). The problem's shapes are fixed for a run, so from the second
-step on a backend only updates its data in place (costs, rows, bounds: limits that change
-with the state never rebuild the workspace) and warm-starts from the previous solution.
+A backend solves a :class:`~mjspace.control.problem.QPProblem` and returns a
+:class:`Solution`: the point and the constraint multipliers when it solved, and a verdict
+that tells a proven infeasible problem ("infeasible") from a solve that ran out of
+iterations ("capped") or ended otherwise without a solution ("failed"). The problem's
+shapes are fixed for a run, so from the second step on a backend only updates its data in
+place (costs, rows, bounds: limits that change with the state never rebuild the workspace)
+and warm-starts from the previous solution.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -17,81 +21,115 @@ import scipy.sparse as sp
 from ..errors import ConfigError
 from .problem import QPProblem
 
-__all__ = ["SOLVERS", "DaqpSolver", "OsqpSolver", "make_solver", "Solution"]
+__all__ = ["SOLVERS", "DaqpSolver", "OsqpSolver", "make_solver", "Solution", "MAX_ITER", "CHECK_EVERY"]
 
-Solution = tuple[np.ndarray | None, str, int]  # (x or None, status, iterations)
+MAX_ITER = 20000  # OSQP iterations per solve: about the 10 ms control period at ~0.45 us per iteration
+CHECK_EVERY = 5  # OSQP's termination check interval [iterations]; its default 25 rounds every solve up
+TIGHTEN = 1e-2  # where OSQP's polish fails, ADMM goes on at eps * TIGHTEN
+
+
+@dataclass
+class Solution:
+    """One solver call. x, y_eq and y_in are None unless status is "solved"."""
+
+    x: np.ndarray | None  # (nv,) the solution
+    y_eq: np.ndarray | None  # (me,) multipliers of the equality rows (the solver's sign convention)
+    y_in: np.ndarray | None  # (mi,) multipliers of the inequality rows
+    status: str  # "solved" | "infeasible" | "capped" | "failed"
+    iterations: int
+    detail: str  # the solver's own status text
 
 
 class OsqpSolver:
     """OSQP with a fixed sparsity pattern, updated in place and warm-started.
 
-    Measured on the circle: at the default weights (rho 1e6, rho_n 1e8) OSQP's relative
-    tolerances are relative to |q| ~ 1e8, ADMM needs thousands of iterations and often hits
-    max_iter (the controller then falls back to the scaled pseudoinverse), and a "solved"
-    polish can stop at a feasible but suboptimal point (tests/control/test_controllers.py). DAQP
-    solves the same QP exactly in 1-2 warm-started iterations."""
+    Settings, chosen by measurement on every QP of the paper's 19 QP runs (README "Controllers"):
+    eps_abs = eps_rel = eps (1e-7; at 1e-6 the commands ended up to 5.6e-3 rad/s from DAQP's on
+    steps where polishing failed), polishing on (the command is then the exact active-set
+    solution), termination checked every CHECK_EVERY iterations, MAX_ITER; rho and scaling at
+    OSQP's defaults. Where polishing fails (a degenerate active set) the ADMM point is only
+    eps-accurate in the residuals, which a weakly curved problem turns into ~eps / curvature in
+    x (measured 1.9e-3 rad/s on one sine step of the relaxed problem): ADMM then goes on from it
+    at eps * TIGHTEN. "Solved inaccurate" is not a solution to command: it counts as failed."""
 
     name = "osqp"
 
-    def __init__(self, eps: float, polishing: bool = True):
+    def __init__(self, eps: float):
         self.eps = eps  # eps_abs = eps_rel
-        self.polishing = polishing
         self.solver: Any = None  # osqp.OSQP once set up
         self._shape: tuple[int, ...] = ()  # the constraint matrix's shape at setup
         self._P = np.zeros(0)
 
-    def solve(self, qp: QPProblem) -> Solution:
-        A_rows = np.vstack([qp.A_eq, qp.A_in]) if qp.A_in.shape[0] else qp.A_eq
+    def _setup(self, qp: QPProblem, A_rows: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
+        # Bound rows for every variable (OSQP has no separate bounds); inf is allowed.
+        # Pattern: every entry of the constraint rows (J and G^T are dense), the bound identity;
+        # CSC data order is column by column: the m row entries, then the bound's 1.
         m, nv = A_rows.shape
-        lo = np.concatenate([qp.b_eq, qp.l_in]) if qp.A_in.shape[0] else qp.b_eq
-        hi = np.concatenate([qp.b_eq, qp.u_in]) if qp.A_in.shape[0] else qp.b_eq
+        self._shape = A_rows.shape
+        rows = np.tile(np.r_[np.arange(m), 0], (nv, 1))
+        rows[:, m] = m + np.arange(nv)
+        indptr = np.arange(nv + 1) * (m + 1)
+        self._data = np.ones((nv, m + 1))
+        self._data[:, :m] = A_rows.T
+        A = sp.csc_matrix((self._data.ravel().copy(), rows.ravel(), indptr), shape=(m + nv, nv))
+        P = sp.csc_matrix((qp.P_diag.copy(), np.arange(nv), np.arange(nv + 1)), shape=(nv, nv))
+        self._l = np.concatenate([lo, qp.lb])
+        self._u = np.concatenate([hi, qp.ub])
+        self.solver = osqp.OSQP()
+        # Copies: OSQP 1.1 was seen writing into the arrays passed to setup (ECOSYSTEM.md).
+        self.solver.setup(
+            P,
+            qp.q.copy(),
+            A,
+            self._l.copy(),
+            self._u.copy(),
+            eps_abs=self.eps,
+            eps_rel=self.eps,
+            polishing=True,
+            warm_starting=True,
+            max_iter=MAX_ITER,
+            check_termination=CHECK_EVERY,
+            verbose=False,
+        )
+        self._P = qp.P_diag.copy()
+
+    def solve(self, qp: QPProblem) -> Solution:
+        me, mi = qp.A_eq.shape[0], qp.A_in.shape[0]
+        A_rows = np.vstack([qp.A_eq, qp.A_in]) if mi else qp.A_eq
+        m = me + mi
+        lo = np.concatenate([qp.b_eq, qp.l_in]) if mi else qp.b_eq
+        hi = np.concatenate([qp.b_eq, qp.u_in]) if mi else qp.b_eq
         if self.solver is None or A_rows.shape != self._shape:
-            # Bound rows for every variable (OSQP has no separate bounds); inf is allowed.
-            # Pattern: every entry of the constraint rows (J and G^T are dense), the bound identity;
-            # CSC data order is column by column: the m row entries, then the bound's 1.
-            self._shape = A_rows.shape
-            rows = np.concatenate([np.arange(m), [0]])
-            rows = np.tile(rows, (nv, 1))
-            rows[:, m] = m + np.arange(nv)
-            indptr = np.arange(nv + 1) * (m + 1)
-            self._data = np.ones((nv, m + 1))
-            self._data[:, :m] = A_rows.T
-            A = sp.csc_matrix((self._data.ravel().copy(), rows.ravel(), indptr), shape=(m + nv, nv))
-            P = sp.csc_matrix(sp.diags(qp.P_diag.copy()))
-            self._l = np.concatenate([lo, qp.lb])
-            self._u = np.concatenate([hi, qp.ub])
-            self.solver = osqp.OSQP()
-            # Copies: OSQP 1.1 was seen writing into the arrays passed to setup.
-            self.solver.setup(
-                P.copy(),
-                qp.q.copy(),
-                A.copy(),
-                self._l.copy(),
-                self._u.copy(),
-                eps_abs=self.eps,
-                eps_rel=self.eps,
-                polishing=self.polishing,
-                warm_starting=True,
-                verbose=False,
-                max_iter=20000,
-            )
-            self._P = qp.P_diag.copy()
+            self._setup(qp, A_rows, lo, hi)
         else:
             l, u = self._l, self._u
-            l[:m] = lo
-            u[:m] = hi
-            l[m:] = qp.lb
-            u[m:] = qp.ub
+            l[:m], u[:m] = lo, hi
+            l[m:], u[m:] = qp.lb, qp.ub
             self._data[:, :m] = A_rows.T
             upd = dict(q=qp.q.copy(), l=l.copy(), u=u.copy(), Ax=self._data.ravel().copy())
             if not np.array_equal(qp.P_diag, self._P):
-                upd["Px"] = qp.P_diag.copy()
                 self._P = qp.P_diag.copy()
+                upd["Px"] = self._P.copy()
             self.solver.update(**upd)
         res = self.solver.solve(raise_error=False)
-        st = res.info.status_val
-        ok = st in (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
-        return (res.x if ok else None), res.info.status, int(res.info.iter)
+        S = osqp.SolverStatus
+        st, it = res.info.status_val, int(res.info.iter)
+        if st == S.OSQP_SOLVED and res.info.status_polish != 1:
+            tight = self.eps * TIGHTEN
+            self.solver.update_settings(eps_abs=tight, eps_rel=tight)
+            res = self.solver.solve(raise_error=False)
+            self.solver.update_settings(eps_abs=self.eps, eps_rel=self.eps)
+            st, it = res.info.status_val, it + int(res.info.iter)
+        if st == S.OSQP_SOLVED:
+            y = np.asarray(res.y)
+            return Solution(np.asarray(res.x).copy(), y[:me].copy(), y[me:m].copy(), "solved", it, res.info.status)
+        if st in (S.OSQP_PRIMAL_INFEASIBLE, S.OSQP_PRIMAL_INFEASIBLE_INACCURATE):
+            status = "infeasible"
+        elif st == S.OSQP_MAX_ITER_REACHED:
+            status = "capped"
+        else:
+            status = "failed"
+        return Solution(None, None, None, status, it, res.info.status)
 
 
 class DaqpSolver:
@@ -103,6 +141,7 @@ class DaqpSolver:
 
     name = "daqp"
     BIG = 1e30  # DAQP's infinity
+    VERDICTS = {-1: "infeasible", -4: "capped"}  # DAQP exit flags; other negative flags: "failed"
 
     def __init__(self) -> None:
         try:
@@ -129,7 +168,7 @@ class DaqpSolver:
             flag = flag[0] if isinstance(flag, tuple) else flag
             if flag < 0:
                 self.model = None
-                return None, f"daqp setup exitflag {flag}", 0
+                return Solution(None, None, None, self.VERDICTS.get(int(flag), "failed"), 0, f"daqp setup {flag}")
         else:
             bu, bl = self._bu, self._bl
             bu[:nv], bl[:nv] = np.minimum(qp.ub, big), np.maximum(qp.lb, -big)
@@ -139,17 +178,19 @@ class DaqpSolver:
             # No sense given: the workspace keeps the previous step's active set (warm start).
             self.model.update(f=qp.q.copy(), A=A, bupper=bu.copy(), blower=bl.copy())
         x, _, flag, info = self.model.solve()
-        ok = flag >= 1
-        if not ok:
-            self.model = None  # start the next step from a fresh workspace
-        return (np.asarray(x).copy() if ok else None), f"daqp exitflag {flag}", int(info.get("iterations", 0))
+        it, detail = int(info.get("iterations", 0)), f"daqp exitflag {flag}"
+        if flag >= 1:
+            lam = np.asarray(info["lam"])  # bounds, then the equality rows, then the inequality rows
+            return Solution(np.asarray(x).copy(), lam[nv : nv + me].copy(), lam[nv + me :].copy(), "solved", it, detail)
+        self.model = None  # start the next step from a fresh workspace
+        return Solution(None, None, None, self.VERDICTS.get(int(flag), "failed"), it, detail)
 
 
-SOLVERS = {"daqp": DaqpSolver, "osqp": OsqpSolver}
+SOLVERS = {"osqp": OsqpSolver, "daqp": DaqpSolver}
 
 
 def make_solver(name: str, eps: float) -> DaqpSolver | OsqpSolver:
-    """The QP backend named `name` ("daqp" | "osqp"); `eps` is OSQP's tolerance."""
+    """The QP backend named `name` ("osqp" | "daqp"); `eps` is OSQP's tolerance."""
     if name == "osqp":
         return OsqpSolver(eps)
     if name == "daqp":

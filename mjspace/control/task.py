@@ -64,10 +64,14 @@ class TaskTerms:
 class Command:
     thetadot: np.ndarray  # (n,) [rad/s]
     status: str  # "solved" | "relaxed" | "fallback" | "pinv"
-    iterations: int = 0
-    equality_miss: float = 0.0  # |J thetadot - rhs|
+    iterations: int = 0  # solver iterations, summed over this step's solves
+    equality_miss: float = 0.0  # |J thetadot - rhs| (a free target rotation's share taken out)
     relaxed: bool = False
-    slack: np.ndarray | None = None  # target-twist slack of the QP
+    slack: np.ndarray | None = None  # (6,) the target twist's miss s: J thetadot - rhs = G^T s + internal part
+    solves: int = 0  # QP solves this step (0 for pi and gp)
+    capped: int = 0  # of which stopped at the iteration cap
+    failed: int = 0  # of which ended without a solution or an infeasibility verdict
+    calls: str = ""  # each solve: "<problem> <verdict> <iterations>", e.g. "relaxed solved 35"
 
 
 class TaskModel:

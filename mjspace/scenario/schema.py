@@ -144,7 +144,7 @@ TABLES: dict[str, tuple[type, dict[str, Spec]]] = {
             "gradient_step": real(0, 1e-2, lo_open=True, unit="rad"),
             "solver": enum(*names.SOLVERS),
             "eps": real(0, 1e-2, lo_open=True),
-            "slack_weight": real(0, 1e12, lo_open=True),
+            "relax_damping": real(0, 1, lo_open=True),
             "damping_threshold": real(0, 1),
             "feasibility_lp": BOOL,
             "pieces": Spec("names"),  # which names exist is the controller registry's to check

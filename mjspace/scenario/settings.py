@@ -69,9 +69,9 @@ class ControllerSettings:
     control_period: float = 0.01  # [s], a multiple of the plant timestep
     gradient: str = "fast"  # "fast" (exact adjoint gradient) | "reference" (the paper's 42 central differences)
     gradient_step: float = 1e-6  # central-difference step [rad]
-    solver: str = "daqp"  # "daqp" (dense active set, default) | "osqp"
+    solver: str = "osqp"  # "osqp" (ADMM, default) | "daqp" (dense dual active set): the same problems
     eps: float = 1e-7  # OSQP eps_abs = eps_rel
-    slack_weight: float = 1e6  # QP weight rho of the target-twist slack (Eq. 22 relaxed)
+    relax_damping: float = 1e-4  # mu: rate damping of the relaxed QP (only where Eq. 22 is infeasible) [-]
     damping_threshold: float = 1e-3  # sigma_min(J) below which J J^T is damped
     feasibility_lp: bool = False  # per-step smallest max joint rate that meets the equality
     # the controller's pieces (mjspace.control.pieces), in order; empty: the method's own composition

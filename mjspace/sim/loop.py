@@ -316,6 +316,12 @@ class Simulation:
                 "sigma_min": terms.sigma_min,
                 "momentum_scale": fig.momentum_scale,
                 "base_twist_pred_controller": fig.base_twist_pred_controller,
+                # the step's QP solves (0 for pi and gp): how many, how many hit the iteration cap or
+                # failed, and each one's problem, verdict and iterations
+                "solver_solves": cmd.solves if cmd else 0,
+                "solver_capped": cmd.capped if cmd else 0,
+                "solver_failed": cmd.failed if cmd else 0,
+                "solver_calls": cmd.calls if cmd else "",
             },
         )
 
@@ -355,6 +361,9 @@ class Simulation:
             min_max_rate=rec.extra.get("min_max_rate", float("nan")),
             base_twist_pred_controller=rec.extra["base_twist_pred_controller"],
             iterations=rec.solver_iterations,
+            solves=rec.extra["solver_solves"],
+            capped=rec.extra["solver_capped"],
+            failed=rec.extra["solver_failed"],
             active=cmd is not None,
         )
 

@@ -80,6 +80,13 @@ def _feasibility(r: np.ndarray, limit: float) -> dict | None:
     }
 
 
+def _iterations(it: np.ndarray) -> dict:
+    """Solver iterations per control step (summed over the step's solves): median, p95, max."""
+    if it.size == 0:
+        return {"median": None, "p95": None, "max": None}
+    return {"median": _f(np.median(it)), "p95": _f(np.percentile(it, 95)), "max": int(it.max())}
+
+
 def build_summary(result: RunResult, sim: Simulation, scenario_dict: dict, wall_setup: float = 0.0) -> dict:
     """The summary of a finished (or stopped) run. `result` is a loop.RunResult."""
     sc = result.scenario
@@ -128,6 +135,11 @@ def build_summary(result: RunResult, sim: Simulation, scenario_dict: dict, wall_
         "solver": {
             "status_counts": {str(s): int((status == s).sum()) for s in sorted(set(status.tolist()))},
             "relaxed_steps": int(relaxed.sum()),
+            "fallback_steps": int((status == "fallback").sum()),
+            "solves": int(a("solves").sum()),
+            "capped_solves": int(a("capped").sum()),
+            "failed_solves": int(a("failed").sum()),
+            "iterations_per_step": _iterations(a("iterations")[active]),
             "max_equality_miss": _f(a("equality_miss").max()) if len(active) else None,
             "min_sigma": _f(a("sigma_min").min()) if len(active) else None,
             "damped_steps": int((a("damping") > 0).sum()),

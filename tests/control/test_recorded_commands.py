@@ -1,6 +1,14 @@
-"""Today's controllers, as compositions of pieces, command bit for bit what the controllers
-before the composition commanded (recorded with commit 813855b: the packaged scenarios'
-runs, the first 50 control steps of each: qp with DAQP and with OSQP, pi, gp).
+"""Today's controllers command bit for bit what was recorded: the packaged scenarios' runs, the
+first 50 control steps of each: qp with DAQP and with OSQP, pi, gp.
+
+pi and gp: recorded with commit 813855b, before the controllers became compositions of pieces.
+qp: re-recorded with issue 14's formulation (Eq. 22 without slack where feasible, else the
+least-squares relaxed problem; OSQP the default), after its equality tests passed
+(tests/control/test_qp.py). Against the 813855b recording: the circle's and the self-motion's
+first 50 steps are feasible, and DAQP's commands there differ from the exact-L1 formulation's
+by 7.8e-14 and 2.9e-13 rad/s (the same optimum, other rows); the sine starts infeasible (0.77
+rad/s: another relaxation), and the old OSQP recording (0.19 rad/s) was of a formulation OSQP
+could not solve. The scenario TOMLs' slack_weight became relax_damping = 1e-4.
 
 Bit for bit, not to a tolerance: the pieces stack the same numbers into the same QP and
 the solvers see the same data, so any difference is a change of behaviour. The runs use the

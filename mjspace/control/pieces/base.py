@@ -7,6 +7,11 @@ problem.QPProblem`): cost terms (`add_cost`), equality rows (`A_eq`, `b_eq` in i
 slice), inequality rows (`A_in`, `l_in`, `u_in`) and bounds (`bound`). The closed-form
 solver (pseudoinverse) asks each piece for its `null_space_term`.
 
+Where the task's rows cannot be met within the other constraints (Eq. 22 infeasible), the QP
+controller solves a relaxed problem made of each piece's :meth:`Piece.relaxed` variant: the
+task piece's rows gain a miss variable with cost 1/2 |s|^2, objectives are dropped or damped,
+constraints (bounds, inequality rows) stay as they are (the default).
+
 To add a piece: a module in this package with one subclass of :class:`Piece` decorated
 with :func:`register`; its name is then valid in a scenario's ``controller.pieces``.
 """
@@ -62,6 +67,12 @@ class Piece:
 
     def contribute(self, terms: TaskTerms, qp: QPProblem) -> None:
         """Write this piece's cost, rows and bounds for the state `terms` describes."""
+
+    def relaxed(self) -> Piece | None:
+        """This piece in the relaxed problem (None: left out). Default: itself, unchanged, which is
+        right for a constraint; an objective should return None or a copy damped to the order of
+        relax_damping, so that the task's miss comes first."""
+        return self
 
     def null_space_term(self, terms: TaskTerms, null: np.ndarray) -> np.ndarray | None:
         """For the closed-form solver: the joint rate this piece adds through the task's null-space

@@ -1,5 +1,7 @@
 """The manipulability objective (Eq. 22a): - alpha grad m . thetadot, with grad m the index's
-total rate gradient (Eq. 21, base coupling included) from the task terms."""
+total rate gradient (Eq. 21, base coupling included) from the task terms. Left out of the
+relaxed problem (Eq. 22 infeasible): there the rate limits pin the rates and the task's miss
+comes first."""
 
 from __future__ import annotations
 
@@ -26,3 +28,6 @@ class ManipulabilityObjective(Piece):
     def contribute(self, terms: TaskTerms, qp: QPProblem) -> None:
         if terms.grad is not None:  # the run's last step asks for no command, and no gradient
             qp.add_cost(THETADOT, q=(-self.alpha) * terms.grad)
+
+    def relaxed(self) -> None:
+        return None

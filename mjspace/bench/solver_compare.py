@@ -1,0 +1,81 @@
+"""The QP controller with OSQP and with DAQP on the same task terms, side by side.
+
+Each backend's controller is warm-started along the same sequence of terms (recorded from a
+closed loop): the time per step (building the problems, the solves, the command), the solver
+iterations per step (median, p95, max, per decade), solves per step, capped and failed solves,
+fallback and relaxed steps, and how far the two backends' commands are apart.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+from collections.abc import Sequence
+
+import numpy as np
+
+from .timing import stats, time_sequence
+
+__all__ = ["compare_backends", "COUNTS", "BACKENDS"]
+
+BACKENDS = ("osqp", "daqp")
+COUNTS = (  # per backend, in the bench's JSON as f"{backend}_{key}"
+    "iterations_median",
+    "iterations_p95",
+    "iterations_max",
+    "iterations_histogram",
+    "solves_per_step",
+    "capped",
+    "failed",
+    "fallback",
+    "relaxed",
+)
+
+
+def _with_solver(task, solver: str):
+    """The same task model with another QP solver setting (a shallow copy: the model is shared)."""
+    t = copy.copy(task)
+    t.settings = dataclasses.replace(task.settings, solver=solver)
+    return t
+
+
+def _histogram(it: np.ndarray) -> dict:
+    """Iterations per step in decades: {"<=10": k, "<=100": k, ...}."""
+    counts, lo = {}, -1.0
+    for e in (10, 100, 1000, 10000, 100000):
+        counts[f"<={e}"] = int(((it > lo) & (it <= e)).sum())
+        lo = e
+    return counts
+
+
+def compare_backends(task, terms: Sequence, repeats: int) -> dict:
+    """{backend: {timings and COUNTS}, "agreement_max_abs_rad_s", "agreement_median_abs_rad_s",
+    "status_disagreements"} for the QP controller of `task` on `terms` (TaskTerms, in order)."""
+    from ..control import make_controller
+
+    res: dict = {}
+    cmds = {}
+    for name in BACKENDS:
+        ctrl = make_controller(_with_solver(task, name))
+        out = [ctrl(t) for t in terms]  # one pass for the per-step counts ...
+        it = np.array([c.iterations for c in out], dtype=float)
+        timed = time_sequence(make_controller(_with_solver(task, name)), terms, repeats, warm=0)  # ... one timed
+        res[name] = {
+            **stats(timed),
+            "iterations_median": float(np.median(it)),
+            "iterations_p95": float(np.percentile(it, 95)),
+            "iterations_max": int(it.max()),
+            "iterations_histogram": _histogram(it),
+            "solves_per_step": float(np.mean([c.solves for c in out])),
+            "capped": int(sum(c.capped for c in out)),
+            "failed": int(sum(c.failed for c in out)),
+            "fallback": int(sum(c.status == "fallback" for c in out)),
+            "relaxed": int(sum(c.status == "relaxed" for c in out)),
+        }
+        cmds[name] = out
+    pairs = list(zip(cmds["osqp"], cmds["daqp"]))
+    d = [float(np.abs(a.thetadot - b.thetadot).max()) for a, b in pairs]
+    res["agreement_max_abs_rad_s"] = max(d)
+    res["agreement_median_abs_rad_s"] = float(np.median(d))
+    res["status_disagreements"] = int(sum(a.status != b.status for a, b in pairs))
+    return res

@@ -1,0 +1,43 @@
+"""A Farkas certificate: multipliers that prove a QP's constraints have no common point.
+
+For the constraints A_eq x = b_eq, l_in <= A_in x <= u_in, lb <= x <= ub and any multipliers
+(y, z), every feasible x has w^T x = y^T b_eq + z^T A_in x with w = A_eq^T y + A_in^T z; so
+w^T x lies in [-h_box(-w), h_box(w)] and y^T b_eq + z^T A_in x in [y^T b_eq - h_in(-z),
+y^T b_eq + h_in(z)], h the support functions of the box and of the inequality bounds. If
+the two intervals are disjoint, no x is feasible. The QP controller takes (y, z) from the
+relaxed problem's solution, whose multipliers of the task rows approach such a certificate
+wherever Eq. 22 is infeasible.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .problem import QPProblem
+
+__all__ = ["farkas_margin", "ROUND_OFF"]
+
+ROUND_OFF = 1e-9  # relative margin for the round-off in the sums below
+
+
+def _support(v: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
+    """max of v^T x over lo <= x <= hi (inf where an unbounded side has v != 0)."""
+    with np.errstate(invalid="ignore"):
+        terms = np.where(v > 0, v * hi, np.where(v < 0, v * lo, 0.0))
+    return float(terms.sum())
+
+
+def farkas_margin(qp: QPProblem, y_eq: np.ndarray, y_in: np.ndarray, drop: slice | None = None) -> float:
+    """How far (y_eq, y_in) proves qp's constraints infeasible, with the columns `drop` fixed at zero
+    (the relaxed problem's miss variables: what is left is Eq. 22's constraints). Positive: proven,
+    after a margin of ROUND_OFF of the terms; -inf when an unbounded variable or row defeats it."""
+    keep = np.ones(qp.nv, dtype=bool)
+    if drop is not None:
+        keep[drop] = False
+    w = qp.A_eq[:, keep].T @ y_eq + qp.A_in[:, keep].T @ y_in
+    lb, ub = qp.lb[keep], qp.ub[keep]
+    beta = float(y_eq @ qp.b_eq)
+    upper = _support(w, lb, ub) + _support(-y_in, qp.l_in, qp.u_in)  # bounds beta from above if feasible
+    lower = _support(-w, lb, ub) + _support(y_in, qp.l_in, qp.u_in)  # and -beta
+    sides = [b - h - ROUND_OFF * (abs(b) + abs(h)) for b, h in ((beta, upper), (-beta, lower))]
+    return max(sides)  # -inf if both sides are unbounded
