@@ -25,7 +25,9 @@ __all__ = ["SOLVERS", "DaqpSolver", "OsqpSolver", "make_solver", "Solution", "MA
 
 MAX_ITER = 20000  # OSQP iterations per solve: about the 10 ms control period at ~0.45 us per iteration
 CHECK_EVERY = 5  # OSQP's termination check interval [iterations]; its default 25 rounds every solve up
-TIGHTEN = 1e-2  # where OSQP's polish fails, ADMM goes on at eps * TIGHTEN
+RHO_EVERY = 25  # OSQP's rho adaptation interval [iterations]; its default (0) times the setup: not reproducible
+POLISH_REFINE = 10  # iterative refinement steps of OSQP's polish; at its default 3 polish failed on thin feasible sets
+TIGHTEN = 1e-4  # where OSQP's polish fails, ADMM goes on at eps * TIGHTEN
 
 
 @dataclass
@@ -43,14 +45,16 @@ class Solution:
 class OsqpSolver:
     """OSQP with a fixed sparsity pattern, updated in place and warm-started.
 
-    Settings, chosen by measurement on every QP of the paper's 19 QP runs (README "Controllers"):
-    eps_abs = eps_rel = eps (1e-7; at 1e-6 the commands ended up to 5.6e-3 rad/s from DAQP's on
-    steps where polishing failed), polishing on (the command is then the exact active-set
-    solution), termination checked every CHECK_EVERY iterations, MAX_ITER; rho and scaling at
-    OSQP's defaults. Where polishing fails (a degenerate active set) the ADMM point is only
-    eps-accurate in the residuals, which a weakly curved problem turns into ~eps / curvature in
-    x (measured 1.9e-3 rad/s on one sine step of the relaxed problem): ADMM then goes on from it
-    at eps * TIGHTEN. "Solved inaccurate" is not a solution to command: it counts as failed."""
+    Settings, chosen by measurement on whole closed loops with DAQP solving the same terms beside
+    it (README "Controllers"): eps_abs = eps_rel = eps (1e-5), polishing on with POLISH_REFINE
+    refinement steps, so the command is the exact solution on the active set ADMM found (at the
+    default 3 steps polish failed on the barely feasible states where the equality leaves the
+    rates little room, and ADMM alone needed up to 20,675 iterations there); termination checked
+    every CHECK_EVERY iterations, rho adapted every RHO_EVERY, MAX_ITER; rho and scaling otherwise
+    OSQP's defaults. Where polishing fails the ADMM point is only eps-accurate in the residuals,
+    which a weakly curved problem (the relaxed one: mu = 1e-4) turns into ~eps / mu in x: ADMM
+    then goes on from it at eps * TIGHTEN. "Solved inaccurate" is not a solution to command: it
+    counts as failed."""
 
     name = "osqp"
 
@@ -59,6 +63,20 @@ class OsqpSolver:
         self.solver: Any = None  # osqp.OSQP once set up
         self._shape: tuple[int, ...] = ()  # the constraint matrix's shape at setup
         self._P = np.zeros(0)
+
+    def settings(self) -> dict:
+        """OSQP's settings for this workspace (the keywords of osqp.OSQP.setup)."""
+        return dict(
+            eps_abs=self.eps,
+            eps_rel=self.eps,
+            polishing=True,
+            warm_starting=True,
+            max_iter=MAX_ITER,
+            check_termination=CHECK_EVERY,
+            adaptive_rho_interval=RHO_EVERY,
+            polish_refine_iter=POLISH_REFINE,
+            verbose=False,
+        )
 
     def _setup(self, qp: QPProblem, A_rows: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
         # Bound rows for every variable (OSQP has no separate bounds); inf is allowed.
@@ -77,20 +95,7 @@ class OsqpSolver:
         self._u = np.concatenate([hi, qp.ub])
         self.solver = osqp.OSQP()
         # Copies: OSQP 1.1 was seen writing into the arrays passed to setup (ECOSYSTEM.md).
-        self.solver.setup(
-            P,
-            qp.q.copy(),
-            A,
-            self._l.copy(),
-            self._u.copy(),
-            eps_abs=self.eps,
-            eps_rel=self.eps,
-            polishing=True,
-            warm_starting=True,
-            max_iter=MAX_ITER,
-            check_termination=CHECK_EVERY,
-            verbose=False,
-        )
+        self.solver.setup(P, qp.q.copy(), A, self._l.copy(), self._u.copy(), **self.settings())
         self._P = qp.P_diag.copy()
 
     def solve(self, qp: QPProblem) -> Solution:

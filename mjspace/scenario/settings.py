@@ -70,7 +70,7 @@ class ControllerSettings:
     gradient: str = "fast"  # "fast" (exact adjoint gradient) | "reference" (the paper's 42 central differences)
     gradient_step: float = 1e-6  # central-difference step [rad]
     solver: str = "osqp"  # "osqp" (ADMM, default) | "daqp" (dense dual active set): the same problems
-    eps: float = 1e-7  # OSQP eps_abs = eps_rel
+    eps: float = 1e-5  # OSQP eps_abs = eps_rel, then polished (control/solvers.py)
     relax_damping: float = 1e-4  # mu: rate damping of the relaxed QP (only where Eq. 22 is infeasible) [-]
     damping_threshold: float = 1e-3  # sigma_min(J) below which J J^T is damped
     feasibility_lp: bool = False  # per-step smallest max joint rate that meets the equality

@@ -23,15 +23,15 @@ from mjspace.scenario.toml_io import load_scenario, with_overrides
 from mjspace.sim.factory import build_simulation
 
 # |thetadot - direct solve of Eq. 22| on feasible states. OSQP polishes its ADMM point on the
-# active set (measured 1e-15 here); an unpolished ADMM point at eps 1e-7 would be ~1e-7 off.
+# active set (measured 1e-15 here); an unpolished ADMM point at eps 1e-5 would be ~1e-5 off.
 DIRECT_TOL = 1e-9
 ACTIVE_TOL = 1e-9  # |thetadot_i| within this of the limit counts as on it [rad/s]
 # OSQP vs DAQP commands on the same states, per step [rad/s]. Measured along the full-length
-# closed loops (DAQP solving the terms OSQP's loop sees): circle 6.6e-7, sine 2.7e-10, on steps
-# where OSQP's polish fails and ADMM's eps = 1e-7 remains, amplified by 1/sigma_min(J) ~ 170;
-# 1e-5 is 2e-5 of the 0.5 rad/s limit.
-AGREE_TOL = 1e-5
-INTERNAL_TOL = 1e-8  # |U_n^T (J thetadot - rhs)| on relaxed steps [m/s]: equality accuracy of eps 1e-7
+# closed loops (DAQP solving the terms OSQP's loop sees): circle 2.0e-11, sine 6.3e-11, circle at
+# alpha = 0 1.3e-11 (every step polished: the two solve the same KKT system); 1e-8 leaves room for
+# the round-off of that system (1/sigma_min(J) ~ 170) and is 2e-8 of the 0.5 rad/s limit.
+AGREE_TOL = 1e-8
+INTERNAL_TOL = 1e-8  # |U_n^T (J thetadot - rhs)| on relaxed steps [m/s]: polished, measured < 1e-12
 
 
 def _direct_eq22(task, t, thetadot):
