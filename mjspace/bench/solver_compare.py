@@ -11,10 +11,14 @@ from __future__ import annotations
 import copy
 import dataclasses
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .timing import stats, time_sequence
+
+if TYPE_CHECKING:
+    from ..control import TaskModel
 
 __all__ = ["compare_backends", "COUNTS", "BACKENDS"]
 
@@ -32,7 +36,7 @@ COUNTS = (  # per backend, in the bench's JSON as f"{backend}_{key}"
 )
 
 
-def _with_solver(task, solver: str):
+def _with_solver(task: TaskModel, solver: str) -> TaskModel:
     """The same task model with another QP solver setting (a shallow copy: the model is shared)."""
     t = copy.copy(task)
     t.settings = dataclasses.replace(task.settings, solver=solver)
@@ -48,7 +52,7 @@ def _histogram(it: np.ndarray) -> dict:
     return counts
 
 
-def compare_backends(task, terms: Sequence, repeats: int) -> dict:
+def compare_backends(task: TaskModel, terms: Sequence, repeats: int) -> dict:
     """{backend: {timings and COUNTS}, "agreement_max_abs_rad_s", "agreement_median_abs_rad_s",
     "status_disagreements"} for the QP controller of `task` on `terms` (TaskTerms, in order)."""
     from ..control import make_controller

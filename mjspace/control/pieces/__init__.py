@@ -1,6 +1,6 @@
 """The pieces a controller is composed of; every module here registers its piece by name.
 
-Today's: ``closed_chain`` (the task with its slacks), ``manipulability`` (the objective),
+Today's: ``closed_chain`` (the task, hard rows), ``manipulability`` (the objective),
 ``rate_limit`` (bounds), ``regularisation`` (the joint-rate cost), ``null_space_gradient``
 (gradient projection's closed-form term). A new piece is one new module in this package
 (see :mod:`.base`); it is found and registered on import.
