@@ -23,9 +23,10 @@ _EXPORTS = {
     "QuaternionError": "errors",
     "SimulationFault": "errors",
     "LogError": "errors",
-    "Robot": "robot",
-    "Arm": "robot",
+    "RobotDescription": "robot",
+    "ArmDescription": "robot",
     "paper_robot": "robot",
+    "packaged_robot": "robot",
     "ChainModel": "model",
     "MomentumModel": "model",
     "ManipulabilityModel": "model",
@@ -62,7 +63,7 @@ _EXPORTS = {
 }
 
 __all__ = [
-    "Arm",
+    "ArmDescription",
     "Budgets",
     "ChainEvaluator",
     "ChainModel",
@@ -81,7 +82,7 @@ __all__ = [
     "QuaternionError",
     "Recorder",
     "RerunRecorder",
-    "Robot",
+    "RobotDescription",
     "RunContext",
     "RunOutcome",
     "RunResult",
@@ -100,6 +101,7 @@ __all__ = [
     "load_scenario",
     "make_controller",
     "paper_robot",
+    "packaged_robot",
     "scenario_names",
     "scenario_to_toml",
     "validate_run",
@@ -137,7 +139,7 @@ if TYPE_CHECKING:
         index_w,
     )
     from .recorders import McapRecorder, Recorder, RerunRecorder, RunContext, StepRecord
-    from .robot import Arm, Robot, paper_robot
+    from .robot import ArmDescription, RobotDescription, packaged_robot, paper_robot
     from .scenario import (
         ControllerSettings,
         ModelSettings,

@@ -52,10 +52,10 @@ def run_scenario(
     duration: [s] replaces trajectory.duration; overrides: dotted scenario fields
     ({"controller.method": "pi"}); setup(sim): called on the built Simulation before the run
     (e.g. :func:`push_base`); logs: also write run.mcap and run.rrd (timeseries.npz, which
-    validation reads, is always written).
+    validation reads, is always written); model_path: the MJCF the plant runs (default: the
+    scenario's robot's own file).
     """
     from .scenario.toml_io import load_scenario, with_overrides
-    from .sim.plant import DEFAULT_MODEL
 
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(str(scenario))
     over = dict(overrides or {})
@@ -63,7 +63,7 @@ def run_scenario(
         over["trajectory.duration"] = duration
     if over:
         sc = with_overrides(sc, **over)
-    return execute(sc, Path(out_dir), mcap=logs, rerun=logs, setup=setup, model_path=model_path or DEFAULT_MODEL)
+    return execute(sc, Path(out_dir), mcap=logs, rerun=logs, setup=setup, model_path=model_path)
 
 
 def validate(run: RunOutcome | str | Path, budgets: Budgets | None = None) -> RunValidation:

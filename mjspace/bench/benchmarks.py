@@ -20,6 +20,8 @@ the machine is shared and noisy; compare ratios, not absolute numbers, across ma
   with the median control step inside that loop); the control step inside the closed loop
   with each solver, and every step's ratio to mink's (``ratio_to_mink_daqp`` / ``_osqp``,
   ``closed_loop_ratio_to_mink_daqp`` / ``_osqp``).
+- control step against the number of arms (1 to 4; Table 1's arm mounted N times around the
+  base), with the exponent k of a fitted t ~ N^k.
 - a peer: one mink differential-IK step (two FrameTasks, a PostureTask, a 0.5 rad/s
   VelocityLimit, daqp through qpsolvers) on the same model, if mink is installed.
 """
@@ -36,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .arms import arms_keys, arms_scaling
 from .solver_compare import BACKENDS, COUNTS, compare_backends
 from .speed_keys import PACKAGED, packaged_logs_on, speed_keys
 from .timing import ns, stats, time_sequence
@@ -311,7 +314,7 @@ def run_bench(repeats: int | None = None, quick: bool = False, progress: Callabl
     step_med = default["step"]["median_us"]
     by = {s0.solver: default, other: alt}
     in_loop = {s0.solver: loop_info["control_time"]["median_us"], other: loop_other["control_time"]["median_us"]}
-    out = {
+    return {
         "solver": s0.solver,
         "gradient": s0.gradient,
         "index": s0.index,
@@ -350,10 +353,10 @@ def run_bench(repeats: int | None = None, quick: bool = False, progress: Callabl
         "ratio_to_mink": (step_med / mk["median_us"]) if mk else None,
         **speed_keys(by, in_loop, mk, packaged),
         "mink_reason": mink_reason,
+        **arms_keys(arms_scaling(repeats, 20 if quick else 50, progress=say)),
         "closed_loop": {k: v for k, v in loop_info.items() if k != "control_time"},
         "profile_us": _profile(default),
     }
-    return out
 
 
 def _profile(d: dict) -> dict:
@@ -433,6 +436,11 @@ def _table(r: dict) -> str:
     w = max(len(a) for a, _, _ in rows)
     lines = [f"{'':{w}}  {'median':>13}  {'p95':>13}"]
     lines += [f"{a:{w}}  {b:>13}  {c}" for a, b, c in rows]
+    lines.append(
+        "control step against the number of arms N (median us): "
+        + ", ".join(f"N={k} {v:.0f}" for k, v in r["arms_control_step_median_us"].items())
+        + f"; fitted t ~ N^{r['arms_exponent']:.2f}"
+    )
     lines.append("profile (median us): " + ", ".join(f"{k} {v:.1f}" for k, v in r["profile_us"].items()))
     cl = r["closed_loop"]
     lines.append(

@@ -10,8 +10,9 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
+from ..robot.description import ROBOT_NAMES
 from . import names
-from .settings import ControllerSettings, ModelSettings, PlantOverrides, Trajectory
+from .settings import ControllerSettings, ModelSettings, PlantOverrides, RobotSettings, TargetSettings, Trajectory
 from .trajectories import KINDS
 
 __all__ = [
@@ -38,7 +39,10 @@ def num(x: float | None) -> str:
 
 @dataclass(frozen=True)
 class Spec:
-    """How one field is typed and bounded. ``kind``: float | bool | str | enum | vec3 | names."""
+    """How one field is typed and bounded.
+
+    ``kind``: float | bool | str | enum | vec3 | names | inertia | grasps | waypoints.
+    """
 
     kind: str
     lo: float | None = None
@@ -75,6 +79,22 @@ class Spec:
             text = f"3 numbers [x, y, z], each {num(self.lo)} <= x <= {num(self.hi)}{unit}"
         elif self.kind == "names":
             text = "a list of distinct names (lower case, digits, _), or [] for the default"
+        elif self.kind == "inertia":
+            text = (
+                f"3 principal moments [Ixx, Iyy, Izz] or a symmetric 3x3 [[...], [...], [...]]{unit}, positive "
+                "definite and physical (each principal moment <= the sum of the other two)"
+            )
+        elif self.kind == "waypoints":
+            text = (
+                "an array of tables [[trajectory.waypoints]] with t [s], pos = [x, y, z] [m] and quat = "
+                "[w, x, y, z] (unit): at least 2, the first at t = 0, times increasing, every attitude "
+                "within 180 deg of the first"
+            )
+        elif self.kind == "grasps":
+            text = (
+                "a table of arm names, each {pos = [x, y, z] [m], quat = [w, x, y, z] unit}: the grasp frame "
+                "of that arm's end effector in the target frame"
+            )
         else:  # pragma: no cover - schema bug
             raise AssertionError(self.kind)
         if self.optional:
@@ -105,6 +125,7 @@ BOOL = Spec("bool")
 REACH = 5.0  # [m] beyond the arms' reach (4.1 m from the base at full stretch)
 MAX_SPEED = 5.0  # [m/s] a target this fast leaves the 4 m workspace within a second
 VEC_M = Spec("vec3", lo=-2 * REACH, hi=2 * REACH, unit="m")  # per coordinate
+VEC_RAD = Spec("vec3", lo=-2 * math.pi, hi=2 * math.pi, unit="rad")  # a rotation vector, per coordinate
 
 # Top-level scalars, then one table per dataclass. Order = order written to TOML.
 TOP: dict[str, Spec] = {
@@ -127,6 +148,9 @@ TABLES: dict[str, tuple[type, dict[str, Spec]]] = {
             "speed": real(-MAX_SPEED, MAX_SPEED, unit="m/s"),
             "amplitude": real(0, REACH, unit="m"),
             "period": real(0.1, 3600, unit="s"),
+            "displacement": VEC_M,
+            "rotation": VEC_RAD,
+            "waypoints": Spec("waypoints"),
         },
     ),
     "controller": (
@@ -148,6 +172,10 @@ TABLES: dict[str, tuple[type, dict[str, Spec]]] = {
             "damping_threshold": real(0, 1),
             "feasibility_lp": BOOL,
             "pieces": Spec("names"),  # which names exist is the controller registry's to check
+            "base_rate_limit": real(0, 10, lo_open=True, unit="rad/s"),
+            "base_rotation_limit": real(0, math.pi, lo_open=True, unit="rad"),
+            "base_rotation_gain": real(0, 1, lo_open=True),
+            "base_attitude_weight": real(0, 1e6, unit="s/rad"),
         },
     ),
     "model": (
@@ -155,6 +183,21 @@ TABLES: dict[str, tuple[type, dict[str, Spec]]] = {
         {
             "include_target": BOOL,
             "grasp_branch": Spec("int", lo=0, hi=20),
+        },
+    ),
+    "robot": (
+        RobotSettings,
+        {
+            "name": enum(*ROBOT_NAMES),
+            "mjcf": Spec("str", nonempty=True, optional=True),
+        },
+    ),
+    "target": (
+        TargetSettings,
+        {
+            "mass": real(0, 1e6, lo_open=True, unit="kg", optional=True),
+            "inertia": Spec("inertia", unit="kg m^2", optional=True),
+            "grasp": Spec("grasps", optional=True),
         },
     ),
     "plant": (

@@ -1,13 +1,16 @@
 """One robot per run: the MJCF the plant loads held against the analytical model.
 
 :func:`compare_plant` lists every quantity in which the MuJoCo model and the robot data
-(:func:`mjspace.robot.paper_robot`, which the controllers and the judge use) disagree
-beyond round-off: zero gravity; every body's mass, centre of mass and inertia (base,
-links, target); every joint's type, anchor and axis; the link frames; the end-effector
+(the run's :class:`~mjspace.robot.schema.RobotDescription`, which the controllers and the
+judge use) disagree beyond round-off: zero gravity; every body's mass, centre of mass and
+inertia (base, links, target); every joint's type, anchor and axis; the link
+frames (the joint frames times the description's body_pose); the end-effector
 sites; the grasp sites on the target; the welds (site to site, end effector k to grasp
 site k, active); and the total mass (an extra body shows there). Positions, axes and
 inertias are compared in the inertial frame at a few configurations, so the result does
-not depend on how either side lays out its local frames.
+not depend on how either side lays out its local frames. The drives' armature is not
+compared: it adds to the joint-space inertia only, and the recorded-command test replays
+the controller on a plant without it (tests/control/test_recorded_commands.py).
 
 Every run calls :func:`check_plant` before its first step (a mismatch is a ModelError:
 exit 2, naming the quantity, both values and the body); ``mjspace model`` prints the same
@@ -26,7 +29,8 @@ from ..errors import ModelError
 from ..model.kinematics import ChainModel
 from ..model.lie import quat_to_mat
 from ..model.momentum import MomentumModel
-from ..robot.description import Robot, paper_robot
+from ..robot.schema import BodyDescription, RobotDescription
+from .mjcf_reader import load_robot
 from .plant import DEFAULT_MODEL, Plant
 
 __all__ = ["Mismatch", "compare_plant", "check_plant", "model_report", "ROUND_OFF"]
@@ -82,7 +86,7 @@ def _world_inertia(m: mujoco.MjModel, d: mujoco.MjData, b: int) -> np.ndarray:
     return R @ np.diag(m.body_inertia[b]) @ R.T
 
 
-def _grasps_and_welds(plant: Plant, robot: Robot, note, name) -> None:
+def _grasps_and_welds(plant: Plant, robot: RobotDescription, note, name) -> None:
     """The grasp sites in the target frame and the welds (site to site, end effector k to grasp site k)."""
     m, S = plant.model, mujoco.mjtObj.mjOBJ_SITE
     for k, arm in enumerate(robot.arms):
@@ -93,10 +97,11 @@ def _grasps_and_welds(plant: Plant, robot: Robot, note, name) -> None:
             "grasp site rotation in the target frame", name(S, s), quat_to_mat(m.site_quat[s]), arm.grasp[:3, :3], False
         )
         e = plant.welds[k]
-        weld = (int(m.eq_type[e]), int(m.eq_objtype[e]), int(m.eq_obj1id[e]), int(m.eq_obj2id[e]), int(m.eq_active0[e]))
-        want = (int(mujoco.mjtEq.mjEQ_WELD), int(S), plant.ee_sites[k], s, 1)
+        sites = sorted((int(m.eq_obj1id[e]), int(m.eq_obj2id[e])))  # either order welds the same
+        weld = (int(m.eq_type[e]), int(m.eq_objtype[e]), *sites, int(m.eq_active0[e]))
+        want = (int(mujoco.mjtEq.mjEQ_WELD), int(S), *sorted((plant.ee_sites[k], s)), 1)
         note(
-            "weld (type, object type, site 1, site 2, active)",
+            "weld (type, object type, sites (by id), active)",
             name(mujoco.mjtObj.mjOBJ_EQUALITY, e),
             weld,
             want,
@@ -104,9 +109,19 @@ def _grasps_and_welds(plant: Plant, robot: Robot, note, name) -> None:
         )
 
 
-def compare_plant(plant: Plant, robot: Robot | None = None, n_states: int = 3, seed: int = 0) -> list[Mismatch]:
-    """Every quantity in which the plant's MJCF and `robot` disagree beyond round-off (first found each)."""
-    robot = paper_robot() if robot is None else robot
+def _free_body(note, name: str, m: mujoco.MjModel, d: mujoco.MjData, b: int, spec: BodyDescription, R, p, where):
+    """The base's or the target's centre of mass and inertia, inertial frame, at body pose (R, p)."""
+    note("centre of mass [m]", name, d.xipos[b], p + R @ spec.inertial.com, relative=False, where=where)
+    I = R @ spec.inertial.inertia @ R.T
+    note("inertia [kg m^2] (inertial frame)", name, _world_inertia(m, d, b), I, relative=True, where=where)
+
+
+def compare_plant(
+    plant: Plant, robot: RobotDescription | None = None, n_states: int = 3, seed: int = 0
+) -> list[Mismatch]:
+    """Every quantity in which the plant's MJCF and `robot` (default: the plant's) disagree beyond
+    round-off (the first found of each)."""
+    robot = plant.robot if robot is None else robot
     chain = ChainModel(robot)
     m, d = plant.model, plant.data
     out: dict[tuple[str, str], Mismatch] = {}
@@ -120,53 +135,35 @@ def compare_plant(plant: Plant, robot: Robot | None = None, n_states: int = 3, s
     note("gravity [m/s^2]", "world", m.opt.gravity, np.zeros(3), relative=False)
     note("total mass [kg]", "world", plant.total_mass, robot.total_mass, relative=True)
     # bodies of the analytical model: base, each arm's links (the bodies of its joints), target
-    jbody = [int(m.jnt_bodyid[mujoco.mj_name2id(m, J, n)]) for n in robot.joint_names()]
-    links = [l for a in robot.arms for l in a.links]
+    joints = [j for a in robot.arms for j in a.joints]
+    jids = [mujoco.mj_name2id(m, J, j.name) for j in joints]
+    jbody = [int(m.jnt_bodyid[jid]) for jid in jids]
     for b, spec in ((plant.base_body, robot.base), (plant.target_body, robot.target)):
         note("mass [kg]", name(B, b), m.body_mass[b], spec.mass, relative=True)
-    for b, link in zip(jbody, links):
-        note("mass [kg]", name(B, b), m.body_mass[b], link.mass, relative=True)
-    for j, jn in enumerate(robot.joint_names()):
-        jid = mujoco.mj_name2id(m, J, jn)
-        note("joint type (3 = hinge)", name(B, jbody[j]), m.jnt_type[jid], int(mujoco.mjtJoint.mjJNT_HINGE), False)
+    for b, jid, joint in zip(jbody, jids, joints):
+        note("mass [kg]", name(B, b), m.body_mass[b], joint.link.mass, relative=True)
+        note("joint type (3 = hinge)", name(B, b), m.jnt_type[jid], int(mujoco.mjtJoint.mjJNT_HINGE), False)
     _grasps_and_welds(plant, robot, note, name)
     for c, (pb, qb, th, pt, qt) in enumerate(_states(chain, n_states, seed)):
         where = "all joints at 0, base at the origin" if c == 0 else f"random configuration {c} (seed {seed})"
         plant.reset(th, pt, qt, base_pos=pb, base_quat=qb)
         kin = chain.fk1(pb, quat_to_mat(qb), th)
-        Rb, Rt = quat_to_mat(qb), quat_to_mat(qt)
-        for b, spec, R, p in ((plant.base_body, robot.base, Rb, pb), (plant.target_body, robot.target, Rt, pt)):
-            note("centre of mass [m]", name(B, b), d.xipos[b], p, relative=False, where=where)
-            note(
-                "inertia [kg m^2] (inertial frame)",
-                name(B, b),
-                _world_inertia(m, d, b),
-                R @ np.diag(spec.inertia) @ R.T,
-                relative=True,
-                where=where,
-            )
-        for j, (b, link) in enumerate(zip(jbody, links)):
+        _free_body(note, name(B, plant.base_body), m, d, plant.base_body, robot.base, quat_to_mat(qb), pb, where)
+        _free_body(note, name(B, plant.target_body), m, d, plant.target_body, robot.target, quat_to_mat(qt), pt, where)
+        for j, (b, jid, joint) in enumerate(zip(jbody, jids, joints)):
             Rj, pj = kin.joint_R[0, j], kin.joint_p[0, j]
-            jid = mujoco.mj_name2id(m, J, robot.joint_names()[j])
-            note("link frame origin [m]", name(B, b), d.xpos[b], pj, relative=False, where=where)
-            note("link frame rotation", name(B, b), d.xmat[b].reshape(3, 3), Rj, relative=False, where=where)
+            Rb, pbody = Rj, pj  # the MuJoCo body frame: the joint frame, or the joint frame x body_pose
+            if joint.body_pose is not None:
+                Rb, pbody = Rj @ joint.body_pose[:3, :3], pj + Rj @ joint.body_pose[:3, 3]
+            note("link frame origin [m]", name(B, b), d.xpos[b], pbody, relative=False, where=where)
+            note("link frame rotation", name(B, b), d.xmat[b].reshape(3, 3), Rb, relative=False, where=where)
             note("joint axis", name(J, jid), d.xaxis[jid], Rj[:, 2], relative=False, where=where)
             note("joint anchor [m]", name(J, jid), d.xanchor[jid], pj, relative=False, where=where)
+            com = pj + Rj @ joint.link.com
+            note("centre of mass [m]", name(B, b), d.xipos[b], com, relative=False, where=where)
+            I = Rj @ joint.link.inertia @ Rj.T
             note(
-                "centre of mass [m]",
-                name(B, b),
-                d.xipos[b],
-                pj + Rj @ np.asarray(link.com),
-                relative=False,
-                where=where,
-            )
-            note(
-                "inertia [kg m^2] (inertial frame)",
-                name(B, b),
-                _world_inertia(m, d, b),
-                Rj @ np.diag(link.inertia) @ Rj.T,
-                relative=True,
-                where=where,
+                "inertia [kg m^2] (inertial frame)", name(B, b), _world_inertia(m, d, b), I, relative=True, where=where
             )
         for k, s in enumerate(plant.ee_sites):
             note("end-effector site position [m]", name(S, s), d.site_xpos[s], kin.ee_p[0, k], False, where)
@@ -174,7 +171,7 @@ def compare_plant(plant: Plant, robot: Robot | None = None, n_states: int = 3, s
     return list(out.values())
 
 
-def check_plant(plant: Plant, robot: Robot | None = None) -> None:
+def check_plant(plant: Plant, robot: RobotDescription | None = None) -> None:
     """ModelError naming every disagreement between the plant's MJCF and the analytical model."""
     bad = compare_plant(plant, robot)
     if bad:
@@ -182,17 +179,20 @@ def check_plant(plant: Plant, robot: Robot | None = None) -> None:
         raise ModelError(
             f"{plant.model_path}: the MJCF disagrees with the analytical model the controller and the "
             f"validation use (one robot per run): {lines}. Edit mjspace/robot/description.py and regenerate with "
-            "`mjspace model --write`, or fix the MJCF; `mjspace model --model FILE` lists every difference."
+            "`mjspace model --write`, or fix the MJCF, or name the file as the scenario's robot ([robot] mjcf); "
+            "`mjspace model --model FILE` lists every difference."
         )
 
 
 def model_report(
-    model_path: Path | None = None, n_states: int = 20, seed: int = 0, robot: Robot | None = None
+    model_path: Path | None = None, n_states: int = 20, seed: int = 0, robot: RobotDescription | None = None
 ) -> tuple[str, bool]:
     """`mjspace model`: the MJCF at `model_path` held against `robot`'s analytical model (default: the
-    paper's): the structural comparison above, then FK and momentum at n_states random states; the
-    report text and whether every check passed."""
-    robot = paper_robot() if robot is None else robot
+    paper's; mjcf_reader.load_robot gives the others): the structural comparison above, then FK and
+    momentum at n_states random states; the report text and whether every check passed."""
+    if robot is None:
+        robot, own = load_robot("paper")
+        model_path = model_path or own
     plant = Plant(robot, model_path or DEFAULT_MODEL)
     mismatches = compare_plant(plant, robot)
     chain = ChainModel(robot)

@@ -25,8 +25,8 @@ import numpy.typing as npt
 
 from ..errors import ModelError
 from ..model.evaluator import rotation_vectors
-from ..model.lie import quat_to_mat
-from ..robot.description import Robot
+from ..model.lie import mat_to_quat, quat_to_mat
+from ..robot.schema import RobotDescription
 from ..scenario.names import INTEGRATORS as INTEGRATOR_NAMES
 from .mjcf import MJCF_DIR, ROBOT_FILE, SCENE_FILE, PlantSettings
 
@@ -41,6 +41,33 @@ COMMAND_JUMP_REF = 0.05  # [rad/s] a set-point change the model's step integrate
 def refinement(jump: float) -> int:
     """Steps to split each physics step in after a set-point change of `jump` [rad/s]."""
     return max(1, math.ceil((jump / COMMAND_JUMP_REF) ** 0.25)) if jump > COMMAND_JUMP_REF else 1
+
+
+def _with_target(spec: mujoco.MjSpec, robot: RobotDescription) -> mujoco.MjSpec:
+    """The spec with the description's target inertial and grasp-site frames (ModelError if absent)."""
+    body = spec.body("target")
+    if body is None:
+        raise ModelError("the model has no body named 'target'")
+    t = robot.target.inertial
+    I = np.asarray(t.inertia, float)
+    body.explicitinertial = True
+    body.mass = t.mass
+    body.ipos = np.asarray(t.com, float)
+    if np.count_nonzero(I - np.diag(np.diagonal(I))) == 0:
+        moments, axes = np.diagonal(I).copy(), np.eye(3)
+    else:  # principal moments and axes (a proper rotation)
+        moments, axes = np.linalg.eigh(I)
+        if np.linalg.det(axes) < 0:
+            axes[:, 0] = -axes[:, 0]
+    body.inertia = moments
+    body.iquat = mat_to_quat(axes)
+    for arm in robot.arms:
+        site = spec.site(f"target/grasp_{arm.name}")
+        if site is None:
+            raise ModelError(f"the model has no site named 'target/grasp_{arm.name}'")
+        site.pos = arm.grasp[:3, 3]
+        site.quat = mat_to_quat(arm.grasp[:3, :3])
+    return spec
 
 
 @dataclass
@@ -110,17 +137,25 @@ class Plant:
 
     def __init__(
         self,
-        robot: Robot,
+        robot: RobotDescription,
         model_path: str | Path = DEFAULT_MODEL,
         integrator: str | None = None,
         timestep: float | None = None,
         servo_time_constant: float | None = None,
+        set_target: bool = False,
     ):
+        """set_target: give the file's target the description's mass, centre of mass, inertia and
+        grasp frames (the scenario's [target]); the file is then edited as an MjSpec and recompiled.
+        The servo gains stay the file's, tuned for the file's target: a heavier target makes the
+        joints that carry it answer more slowly (README, heavy_target_circle)."""
         model_path = Path(model_path)
         if not model_path.exists():
             raise ModelError(f"model file {model_path} does not exist (the default is {DEFAULT_MODEL})")
         try:
-            self.model = mujoco.MjModel.from_xml_path(str(model_path))
+            if set_target:
+                self.model = _with_target(mujoco.MjSpec.from_file(str(model_path)), robot).compile()
+            else:
+                self.model = mujoco.MjModel.from_xml_path(str(model_path))
         except ValueError as exc:
             raise ModelError(f"MuJoCo could not load {model_path}: {exc}") from None
         self.model_path = model_path
@@ -183,11 +218,26 @@ class Plant:
         jids = [self._id(J.mjOBJ_JOINT, n, "joint") for n in names]
         self.joint_qpos = np.array([m.jnt_qposadr[j] for j in jids])
         self.joint_dof = np.array([m.jnt_dofadr[j] for j in jids])
-        self.actuators = np.array([self._id(J.mjOBJ_ACTUATOR, n, "actuator") for n in names])
+        self.actuators = np.array([self._id(J.mjOBJ_ACTUATOR, n, "actuator") for n in self.robot.actuator_names()])
         self.ee_sites = [self._id(J.mjOBJ_SITE, f"{a.name}/ee", "site") for a in self.robot.arms]
         self.grasp_sites = [self._id(J.mjOBJ_SITE, f"target/grasp_{a.name}", "site") for a in self.robot.arms]
-        self.welds = [self._id(J.mjOBJ_EQUALITY, f"{a.name}/grasp", "equality") for a in self.robot.arms]
+        self.welds = [self._weld(a.name, e, g) for a, e, g in zip(self.robot.arms, self.ee_sites, self.grasp_sites)]
         self.total_mass = float(m.body_subtreemass[0])
+
+    def _weld(self, arm: str, ee: int, grasp: int) -> int:
+        """The equality named '<arm>/grasp' (the generated MJCF's), else the weld between the two sites."""
+        m = self.model
+        e = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, f"{arm}/grasp")
+        if e >= 0:
+            return e
+        for e in range(m.neq):
+            if m.eq_type[e] == mujoco.mjtEq.mjEQ_WELD and m.eq_objtype[e] == mujoco.mjtObj.mjOBJ_SITE:
+                if {int(m.eq_obj1id[e]), int(m.eq_obj2id[e])} == {ee, grasp}:
+                    return e
+        raise ModelError(
+            f"{self.model_path.name}: no weld for arm {arm!r}: an equality named '{arm}/grasp', or "
+            f'<weld site1="{arm}/ee" site2="target/grasp_{arm}"/>'
+        )
 
     @property
     def model_hash(self) -> str:

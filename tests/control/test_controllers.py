@@ -21,7 +21,7 @@ from mjspace.control import (
 from mjspace.control.pieces.closed_chain import internal_basis
 from mjspace.errors import ConfigError
 
-EQ_TOL = 1e-6  # |J thetadot - rhs| at feasible states; measured 1e-15 (DAQP), 1e-8 (OSQP, eps 1e-7)
+EQ_TOL = 1e-6  # |J thetadot - rhs| at feasible states; measured 1e-15 (DAQP and polished OSQP)
 SLACK_TOL = 1e-7  # target-twist miss at feasible states: the equality's own accuracy
 
 

@@ -16,6 +16,7 @@ import pytest
 from controller_states import make_task, path
 from mjspace.control import QPProblem, farkas_margin, make_controller
 from mjspace.control.pieces.base import Layout
+from mjspace.control.pieces.base_attitude import base_rate_rows
 from mjspace.control.pieces.closed_chain import MISS, ClosedChainRows
 from mjspace.control.qp import EQ22, RELAXED
 from mjspace.model.feasibility import min_max_rate
@@ -219,3 +220,26 @@ def test_osqp_and_daqp_agree_on_a_short_closed_loop():
 def test_osqp_and_daqp_agree_on_every_step_at_full_length(name):
     res, rows = _shadowed(name, None)
     _check_agreement(res, rows)
+
+
+def test_a_constraint_piece_with_its_own_variables_serves_both_problems(chain, theta0):
+    """base_attitude (inequality rows, and with a weight auxiliary variables and equality rows) is the
+    same object in Eq. 22 and in the relaxed problem, whose layouts differ by the miss s: each problem
+    gets the piece's rows in its own slices, and relaxing to a tiny rate limit still proves Eq. 22
+    infeasible with those rows in the certificate."""
+    pieces = ("closed_chain", "manipulability", "rate_limit", "regularisation", "base_attitude")
+    task = make_task(chain, pieces=pieces, base_attitude_weight=10.0, base_rate_limit=0.05, rate_limit=0.01)
+    ctrl = make_controller(task)
+    t = path(task, theta0, 1)[0]  # its own terms: the piece reads the state they were taken at
+    n = chain.n
+    for qp in (ctrl.problem(t), ctrl.relaxed_problem(t)):
+        eq, om, ineq = qp.layout.eq["base_attitude"], qp.layout.var["omega_b"], qp.layout.ineq["base_attitude"]
+        np.testing.assert_array_equal(qp.A_eq[eq, om], -np.eye(3))
+        np.testing.assert_array_equal(qp.A_eq[eq, :n], qp.A_in[ineq][:3, :n])  # A_w in both
+        assert np.all(qp.u_in[ineq][:3] == 0.05)
+    eq22, relaxed = ctrl.problem(t), ctrl.relaxed_problem(t)
+    np.testing.assert_array_equal(relaxed.A_in[:, :n], eq22.A_in[:, :n])
+    for _ in range(2):
+        cmd = ctrl(t)
+        assert cmd.status == "relaxed" and cmd.capped == cmd.failed == 0
+        assert np.all(np.abs(base_rate_rows(t) @ cmd.thetadot) <= 0.05 + 1e-9)

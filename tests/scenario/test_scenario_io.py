@@ -47,7 +47,10 @@ def _load_text(text: str | bytes) -> Scenario:
 def test_scenario_names_and_dir():
     assert SCENARIO_DIR.is_dir()
     assert SCENARIO_DIR == Path(scenario_io.__file__).resolve().parent / "packaged"
-    assert scenario_names() == ["circle", "self_motion", "sine"]
+    assert scenario_names() == [
+        "circle", "circle_base_attitude", "heavy_target_circle", "self_motion", "sine", "single_arm_transport",
+        "three_arm_circle", "transport",
+    ]
 
 
 def test_self_motion_values():
@@ -401,6 +404,23 @@ def _value(spec: schema.Spec) -> st.SearchStrategy:
     if spec.kind == "vec3":
         x = st.floats(spec.lo, spec.hi, allow_nan=False) | st.integers(int(spec.lo), int(spec.hi))
         return st.lists(x, min_size=3, max_size=3) | st.tuples(x, x, x)
+    if spec.kind == "inertia":  # physical principal moments: c between |a - b| and a + b
+        pos = st.floats(0.1, 100.0)
+        principal = st.tuples(pos, pos, st.floats(0.05, 0.95)).map(
+            lambda t: [t[0], t[1], abs(t[0] - t[1]) + t[2] * (t[0] + t[1] - abs(t[0] - t[1]))])
+        return principal | principal.map(lambda d: [[d[0], 0.0, 0.0], [0.0, d[1], 0.0], [0.0, 0.0, d[2]]])
+    if spec.kind == "grasps":
+        x = st.floats(-2.0, 2.0)
+        quat = st.tuples(st.floats(0.1, 1.0), x, x, x).map(lambda q: [c / math.sqrt(sum(v * v for v in q)) for c in q])
+        frame = st.fixed_dictionaries({"pos": st.lists(x, min_size=3, max_size=3), "quat": quat})
+        return st.dictionaries(st.sampled_from(["left", "right", "arm1"]), frame, min_size=1, max_size=2)
+    if spec.kind == "waypoints":  # a valid path: t from 0 up, attitudes within 90 deg of the identity
+        x = st.floats(-2.0, 2.0)
+        quat = st.tuples(st.floats(0.8, 1.0), st.floats(-0.5, 0.5), st.floats(-0.5, 0.5), st.floats(-0.5, 0.5)).map(
+            lambda q: [c / math.sqrt(sum(v * v for v in q)) for c in q])
+        point = st.fixed_dictionaries({"pos": st.lists(x, min_size=3, max_size=3), "quat": quat})
+        return st.lists(point, min_size=2, max_size=4).map(
+            lambda ps: [{"t": 0.5 * i, **p} for i, p in enumerate(ps)])
     if spec.kind == "names":
         return st.lists(st.sampled_from(["closed_chain", "manipulability", "rate_limit", "x_2"]), unique=True)
     raise AssertionError(spec.kind)
@@ -423,6 +443,11 @@ def valid_dicts(draw) -> dict:
             if draw(st.booleans()):
                 t[k] = draw(_value(spec))
         d[tname] = t
+    tr = d.get("trajectory", {})
+    if tr.get("kind") == "waypoints" and "waypoints" not in tr:  # the kind needs its path
+        tr["waypoints"] = draw(_value(schema.TABLES["trajectory"][1]["waypoints"]))
+    if tr.get("waypoints") and tr["waypoints"][-1]["t"] > tr.get("duration", 10.0):
+        tr["duration"] = tr["waypoints"][-1]["t"]
     if d["plant"].get("kind") == "kinematic":  # the MuJoCo plant's own fields are refused there
         d["plant"].pop("integrator", None)
         d["plant"].pop("servo_time_constant", None)

@@ -62,7 +62,11 @@ class Piece:
         return 0, 0
 
     def setup(self, layout: Layout) -> None:
-        """Called once with the problem's layout (variable and row slices are fixed from here on)."""
+        """Called once by each problem builder the piece is part of (Eq. 22's and, through
+        :meth:`relaxed`, the relaxed problem's), with that problem's layout; the slices are
+        fixed from here on. Their layouts differ (the relaxed one adds the task's miss
+        variables), so contribute() reads its slices from ``qp.layout``; ``self.layout`` is
+        the layout of the problem being built (the builder sets it before each contribute)."""
         self.layout = layout
 
     def contribute(self, terms: TaskTerms, qp: QPProblem) -> None:

@@ -92,8 +92,8 @@ class ClosedChainTask(Piece):
 
     def contribute(self, terms: TaskTerms, qp: QPProblem) -> None:
         T = self.closed_chain_rows(terms).T
-        rows = self.layout.eq[self.name]
-        qp.A_eq[rows, self.layout.var[THETADOT]] = T @ terms.J
+        rows = qp.layout.eq[self.name]
+        qp.A_eq[rows, qp.layout.var[THETADOT]] = T @ terms.J
         qp.b_eq[rows] = T @ terms.rhs
 
     def relaxed(self) -> RelaxedClosedChain:
@@ -124,7 +124,7 @@ class RelaxedClosedChain(Piece):
 
     def contribute(self, terms: TaskTerms, qp: QPProblem) -> None:
         T = self.exact.closed_chain_rows(terms).T
-        rows, var, nt = self.layout.eq[self.name], self.layout.var, self.exact.nt
+        rows, var, nt = qp.layout.eq[self.name], qp.layout.var, self.exact.nt
         qp.A_eq[rows, var[THETADOT]] = T @ terms.J
         qp.b_eq[rows] = T @ terms.rhs
         s = var[MISS]
