@@ -356,6 +356,7 @@ def run_bench(repeats: int | None = None, quick: bool = False, progress: Callabl
         **arms_keys(arms_scaling(repeats, 20 if quick else 50, progress=say)),
         "closed_loop": {k: v for k, v in loop_info.items() if k != "control_time"},
         "profile_us": _profile(default),
+        f"profile_us_{other}": _profile(alt),
     }
 
 
@@ -441,7 +442,9 @@ def _table(r: dict) -> str:
         + ", ".join(f"N={k} {v:.0f}" for k, v in r["arms_control_step_median_us"].items())
         + f"; fitted t ~ N^{r['arms_exponent']:.2f}"
     )
-    lines.append("profile (median us): " + ", ".join(f"{k} {v:.1f}" for k, v in r["profile_us"].items()))
+    for key in [k for k in r if k.startswith("profile_us")]:
+        which = r["solver"] if key == "profile_us" else key.removeprefix("profile_us_")
+        lines.append(f"profile, {which} (median us): " + ", ".join(f"{k} {v:.1f}" for k, v in r[key].items()))
     cl = r["closed_loop"]
     lines.append(
         f"closed loop ({cl['solver']}): {cl['steps']} steps, {cl['steps_relaxed']} relaxed, "

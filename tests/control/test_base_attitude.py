@@ -12,7 +12,7 @@ import pytest
 
 from mjspace.control import DaqpSolver, TaskModel, make_controller
 from mjspace.control.pieces.base_attitude import BaseAttitude, base_rate_rows, left_jacobian_inverse
-from mjspace.model.lie import so3_exp, so3_log
+from mjspace.model.lie import quat_to_mat, so3_exp, so3_log
 from mjspace.model.momentum import MomentumModel, base_twist_from_joint_rates
 from mjspace.scenario.settings import ControllerSettings
 
@@ -27,6 +27,11 @@ MODEL_RTOL = 1e-12
 # 1e-5: 2.5e-10 / 5.1e-11, 1e-6: 3.7e-9 / 6.2e-11 (round-off) -> h = 1e-5, 40x above.
 FD_STEP, FD_RTOL = 1e-5, 1e-8
 ROT_OVERSHOOT = 1e-3  # [rad] the servos' lag past the damper's bound: measured 0.28 mrad at gain 0.1
+# The plant's base rate over its 0.05 rad/s bound while the commands keep it exactly: the servos'
+# lag, as the joint rates overshoot their own limit. Measured on circle_base_attitude: base 1.07,
+# joints 1.18 (the exact-L1 QP before issue 14); base 1.16, joints 1.15 (issue 14's least-squares
+# relaxation, whose commands jump between active sets on the relaxed steps: every step here).
+RATE_OVERSHOOT = 1.25
 SETTLE = 5  # control steps: the run starts with the reference's rates (0.145 rad/s at the base)
 
 
@@ -124,10 +129,11 @@ def test_off_by_default(chain):
 @pytest.mark.slow
 def test_closed_loop_keeps_the_base(run_cached):
     """circle_base_attitude on the MuJoCo plant: the base turns at most the 0.1 rad bound plus the
-    servos' overshoot, each component of its rate stays within 0.05 rad/s as well as the joint
-    rates keep their own limit (both commanded, both followed through the same servos), once the
-    start's rates (set before the controller acts) have settled; 0 fallback steps, the run PASSes;
-    the unbounded circle turns the base more than three times as far."""
+    servos' overshoot; the commanded joint rates keep each component of its rate within 0.05 rad/s
+    exactly, and the plant's base rate, followed through the servos, overshoots that bound as the
+    joint rates overshoot their own (RATE_OVERSHOOT), once the start's rates (set before the
+    controller acts) have settled; 0 fallback steps, the run PASSes; the unbounded circle turns the
+    base more than three times as far."""
     out = run_cached("circle_base_attitude")
     s = out.summary
     assert s["verdict"] == "PASS", s["failed"]
@@ -136,7 +142,16 @@ def test_closed_loop_keeps_the_base(run_cached):
     rot = tr.array("base_rotation")
     w = tr.array("base_twist")[:, 3:]
     assert rot.max() <= 0.1 + ROT_OVERSHOOT, rot.max()
-    joint_over = np.abs(tr.array("thetadot")[SETTLE:]).max() / 0.5  # measured 1.17
-    assert np.abs(w[SETTLE:]).max() / 0.05 <= joint_over, (np.abs(w[SETTLE:]).max(), joint_over)  # measured 1.07
+    assert np.abs(w[SETTLE:]).max() / 0.05 <= RATE_OVERSHOOT, np.abs(w[SETTLE:]).max()  # measured 1.16
+    assert np.abs(tr.array("thetadot")[SETTLE:]).max() / 0.5 <= RATE_OVERSHOOT  # measured 1.15
+    # the commands: the controller's model of the base rate (Eq. 4) at the commanded joint rates,
+    # at every 7th recorded state
+    ev, cmd = out.sim.task.eval, tr.array("command")
+    pos, quat, theta = tr.array("base_pos"), tr.array("base_quat"), tr.array("theta")
+    worst = 0.0
+    for k in range(0, len(cmd) - 1, 7):  # the last row commands nothing
+        Hb, Hm = ev.momentum_matrices(ev.state(pos[k], quat_to_mat(quat[k]), theta[k]))
+        worst = max(worst, float(np.abs(np.linalg.solve(Hb, Hm)[3:] @ cmd[k]).max()))
+    assert worst <= 0.05 * (1 + 1e-9), worst
     free = run_cached("circle").summary["base_attitude"]["rotation_max_rad"]
     assert free > 3 * 0.1, free  # measured 0.357 rad
