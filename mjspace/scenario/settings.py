@@ -9,6 +9,7 @@ names only what differs. The paper's experiments ship as ``mjspace/scenario/pack
     [trajectory]
     kind = "circle"          # "hold" | "circle" | "sine" | "transport" | "waypoints"
     duration = 10.0          # [s] > 0
+    attitude = [0, 0, 0]     # [rad] the target's fixed attitude as a rotation vector
     frame = "inertial"       # "inertial" | "base": frame the reference is given in
     pose = "full"            # "full": position and attitude tracked; "position": attitude free
 
@@ -74,6 +75,10 @@ class Trajectory:
     speed: float = 1.0 / 12.0  # [m/s]
     amplitude: float = 0.5  # [m]
     period: float = 10.0  # [s] circle: 10 (pi/5 rad/s); sine: 12 (pi/6 rad/s)
+    # The target's desired (and initial) attitude: a rotation vector (axis * angle) in the
+    # scenario's frame [rad], |attitude| <= pi; fixed over the run for hold/circle/sine, the start that
+    # transport turns from; (0, 0, 0) for waypoints (they give their own). (0, 0, 0) is the paper's q_t = [1, 0, 0, 0].
+    attitude: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [rad]
     # transport: from `start`, move by `displacement` while turning by the rotation vector `rotation`
     # (both in the trajectory's frame) over `duration`, quintic time scaling (at rest at both ends)
     displacement: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [m]
