@@ -42,7 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from .arms import arms_keys, arms_scaling
-from .solver_compare import BACKENDS, COUNTS, compare_backends
+from .solver_compare import BACKENDS, COUNTS, backend_rows, compare_backends, qp_parts
 from .speed_keys import PACKAGED, packaged_logs_on, speed_keys
 from .timing import ns, stats, time_sequence
 
@@ -158,40 +158,9 @@ def _steps(states, repeats, **controller):  # noqa: C901
 
     prof["manipulability_M_mw_ms"] = stats(time_sequence(manip, sts, repeats))
     prof["sigma_min"] = stats(time_sequence(lambda st: ev.sigma_min_sq(st.JJt), sts, repeats))
-    prof.update(_qp_parts(make_controller(task), terms, repeats))
+    prof.update(qp_parts(make_controller(task), terms, repeats))
     out["profile"] = prof
     return out
-
-
-def _qp_parts(ctrl, terms, repeats: int) -> dict:
-    """The QP controller's step split by timing its own calls: building the problems it builds, the
-    solves it makes (both summed per step), and the rest (choosing, clipping, the command's miss)."""
-    parts: dict[str, list[int]] = {"qp_build": [], "qp_solve": [], "command_split_clip_miss": []}
-    spent = {"qp_build": 0, "qp_solve": 0}
-
-    def clocked(fn, key):
-        def call(arg):
-            t0 = ns()
-            r = fn(arg)
-            spent[key] += ns() - t0
-            return r
-
-        return call
-
-    ctrl.builder, ctrl.relaxed_builder = clocked(ctrl.builder, "qp_build"), clocked(ctrl.relaxed_builder, "qp_build")
-    ctrl.backend.solve = clocked(ctrl.backend.solve, "qp_solve")
-    ctrl.relaxed_backend.solve = clocked(ctrl.relaxed_backend.solve, "qp_solve")
-    for k in range(repeats + 1):  # the first pass warms up
-        for t in terms:
-            spent["qp_build"] = spent["qp_solve"] = 0
-            t0 = ns()
-            ctrl(t)
-            total = ns() - t0
-            if k:
-                parts["qp_build"].append(spent["qp_build"])
-                parts["qp_solve"].append(spent["qp_solve"])
-                parts["command_split_clip_miss"].append(total - spent["qp_build"] - spent["qp_solve"])
-    return {key: stats(v) for key, v in parts.items()}
 
 
 def _solvers(states, repeats):
@@ -394,7 +363,7 @@ def _table(r: dict) -> str:
         ),
         ("  model (FK, J, momentum, G, e, M)", f(r["model_median_us"]), ""),
         ("  gradient (exact)", f(r["gradient_median_us"]), ""),
-        ("  QP (build + solve)", f(r["qp_median_us"]), ""),
+        ("  QP (problems, solves, command)", f(r["qp_median_us"]), ""),
         (
             "control step, in the closed loop (trace)",
             f(r["closed_loop_control_step_median_us"]),
@@ -405,7 +374,7 @@ def _table(r: dict) -> str:
         ("reference step (42 evaluations)", f(r["reference_step_median_us"]), ""),
         ("speedup (reference / fast, same solver)", f(r["speedup"], "x"), ""),
         ("speedup of model + gradient alone", f(r["speedup_model_gradient"], "x"), ""),
-        *(row for b in BACKENDS for row in _backend_rows(r, b, f)),
+        *(row for b in BACKENDS for row in backend_rows(r, b, f)),
         (
             "  |thetadot_osqp - thetadot_daqp| max [rad/s]; steps with another verdict",
             f"{r['osqp_daqp_max_abs_diff']:13.2e}",
@@ -455,24 +424,6 @@ def _table(r: dict) -> str:
         f"ended {cl['ended']}"
     )
     return "\n".join(lines)
-
-
-def _backend_rows(r: dict, b: str, f) -> list[tuple[str, str, str]]:
-    """The table's rows for one backend's QP controller on the recorded terms."""
-    B = b.upper()
-    return [
-        (f"QP with {B} (build + solves + command)", f(r[f"{b}_solve_median_us"]), f(r[f"{b}_solve_p95_us"])),
-        (
-            f"  {B} iterations per step: median / p95 / max",
-            f"{r[f'{b}_iterations_median']:.0f} / {r[f'{b}_iterations_p95']:.0f} / {r[f'{b}_iterations_max']}",
-            f"per decade {r[f'{b}_iterations_histogram']}",
-        ),
-        (
-            f"  {B} solves per step; capped, failed, fallback",
-            f"{r[f'{b}_solves_per_step']:.3f}",
-            f"{r[f'{b}_capped']}, {r[f'{b}_failed']}, {r[f'{b}_fallback']} ({r[f'{b}_relaxed']} relaxed steps)",
-        ),
-    ]
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,4 +1,4 @@
-"""The QP controller with OSQP and with DAQP on the same task terms, side by side.
+"""The QP controller with OSQP and with DAQP on the same task terms, side by side; its step in parts.
 
 Each backend's controller is warm-started along the same sequence of terms (recorded from a
 closed loop): the time per step (building the problems, the solves, the command), the solver
@@ -10,17 +10,17 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-from collections.abc import Sequence
-from typing import TYPE_CHECKING
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .timing import stats, time_sequence
+from .timing import ns, stats, time_sequence
 
 if TYPE_CHECKING:
     from ..control import TaskModel
 
-__all__ = ["compare_backends", "COUNTS", "BACKENDS"]
+__all__ = ["compare_backends", "qp_parts", "backend_rows", "COUNTS", "BACKENDS"]
 
 BACKENDS = ("osqp", "daqp")
 COUNTS = (  # per backend, in the bench's JSON as f"{backend}_{key}"
@@ -83,3 +83,53 @@ def compare_backends(task: TaskModel, terms: Sequence, repeats: int) -> dict:
     res["agreement_median_abs_rad_s"] = float(np.median(d))
     res["status_disagreements"] = int(sum(a.status != b.status for a, b in pairs))
     return res
+
+
+def qp_parts(ctrl: Any, terms: Sequence, repeats: int) -> dict:
+    """The QP controller's step split by timing its own calls: building the problems it builds, the
+    solves it makes (both summed per step), and the rest (choosing, clipping, the command's miss).
+    ctrl: a QPController made for this (its builders and backends are wrapped in clocks)."""
+    parts: dict[str, list[int]] = {"qp_build": [], "qp_solve": [], "command_split_clip_miss": []}
+    spent = {"qp_build": 0, "qp_solve": 0}
+
+    def clocked(fn, key):
+        def call(arg):
+            t0 = ns()
+            r = fn(arg)
+            spent[key] += ns() - t0
+            return r
+
+        return call
+
+    ctrl.builder, ctrl.relaxed_builder = clocked(ctrl.builder, "qp_build"), clocked(ctrl.relaxed_builder, "qp_build")
+    ctrl.backend.solve = clocked(ctrl.backend.solve, "qp_solve")
+    ctrl.relaxed_backend.solve = clocked(ctrl.relaxed_backend.solve, "qp_solve")
+    for k in range(repeats + 1):  # the first pass warms up
+        for t in terms:
+            spent["qp_build"] = spent["qp_solve"] = 0
+            t0 = ns()
+            ctrl(t)
+            total = ns() - t0
+            if k:
+                parts["qp_build"].append(spent["qp_build"])
+                parts["qp_solve"].append(spent["qp_solve"])
+                parts["command_split_clip_miss"].append(total - spent["qp_build"] - spent["qp_solve"])
+    return {key: stats(v) for key, v in parts.items()}
+
+
+def backend_rows(r: dict, b: str, f: Callable[..., str]) -> list[tuple[str, str, str]]:
+    """The table's rows for one backend's QP controller on the recorded terms."""
+    B = b.upper()
+    return [
+        (f"QP with {B} (build + solves + command)", f(r[f"{b}_solve_median_us"]), f(r[f"{b}_solve_p95_us"])),
+        (
+            f"  {B} iterations per step: median / p95 / max",
+            f"{r[f'{b}_iterations_median']:.0f} / {r[f'{b}_iterations_p95']:.0f} / {r[f'{b}_iterations_max']}",
+            f"per decade {r[f'{b}_iterations_histogram']}",
+        ),
+        (
+            f"  {B} solves per step; capped, failed, fallback",
+            f"{r[f'{b}_solves_per_step']:.3f}",
+            f"{r[f'{b}_capped']}, {r[f'{b}_failed']}, {r[f'{b}_fallback']} ({r[f'{b}_relaxed']} relaxed steps)",
+        ),
+    ]
