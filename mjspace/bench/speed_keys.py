@@ -1,6 +1,6 @@
 """The bench's figures of issue 18: each packaged scenario at full length with both logs on,
 every control step (bench and in the loop, each solver) as a ratio to mink's, the step on the
-numpy evaluator beside the compiled one, and where the step goes (its profile)."""
+numpy evaluator beside the compiled one."""
 
 from __future__ import annotations
 
@@ -65,22 +65,3 @@ def evaluator_keys(default: dict, numpy_steps: dict) -> dict:
         out[f"{key}_numpy_evaluator_median_us"] = us
         out[f"{key}_evaluator_speedup"] = us / default[part]["median_us"]
     return out
-
-
-def step_profile(d: dict) -> dict:
-    """Where the step goes (medians, us): the parts timed alone, and the remainders by difference."""
-    p = {k: v["median_us"] for k, v in d["profile"].items()}
-    model, qp = d["model"]["median_us"], d["qp"]["median_us"]
-    return {
-        "kinematics_momentum_J": p["kinematics_momentum_J"],
-        "manipulability_M_mw_ms": p["manipulability_M_mw_ms"],
-        "sigma_min": p["sigma_min"],
-        "terms_rest_pose_error_G_rhs_H": model
-        - p["kinematics_momentum_J"]
-        - p["manipulability_M_mw_ms"]
-        - p["sigma_min"],
-        "gradient_exact": d["gradient"]["median_us"],
-        "qp_build": p["qp_build"],
-        "qp_solve": p["qp_solve"],
-        "command_split_clip_miss": qp - p["qp_build"] - p["qp_solve"],
-    }

@@ -1,23 +1,22 @@
-"""Fixtures the controller tests share: the paper robot's chain and the circle's start grasp."""
+"""Fixtures of the controller tests: the paper robot's chain and the circle's starting grasp."""
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
+from controller_states import TARGET
 from mjspace.model.ik import grasp_configuration
 from mjspace.model.kinematics import ChainModel
 from mjspace.robot.description import paper_robot
 
-TARGET = np.array([2.0, 0.0, 0.0])  # the circle's start [m]
 
-
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def chain():
+    """The paper robot's analytical chain model."""
     return ChainModel(paper_robot())
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def theta0(chain):
-    """The minimum-norm grasp of the target at TARGET (base at the origin)."""
+    """The minimum-norm grasp at the circle's start (controller_states.TARGET)."""
     return grasp_configuration(chain, TARGET, n_seeds=8)[0]
