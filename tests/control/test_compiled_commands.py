@@ -1,10 +1,11 @@
 """The controllers on the compiled evaluator command what they command on the numpy one, to
 round-off, in the closed loop: the packaged runs' first 50 control steps, each controller.
 
-Measured (max |difference| over the 50 steps, rad/s): circle qp 1.5e-13, sine qp 1.3e-13,
-self-motion qp 1.0e-13, circle pi 9.7e-14, circle gp 9.8e-14, sine gp 1.5e-13. Budget 1e-11:
-about 70x, far below any physical effect (the commands are of order 0.1 rad/s) and far above
-the round-off that the closed loop carries from step to step.
+Measured (max |difference| over the 50 steps, rad/s), OSQP (the default) / DAQP: circle qp
+1.1e-13 / 2.3e-13, sine qp 2.9e-13 / 1.6e-12, self-motion qp 8.4e-14 / 1.2e-13; circle pi
+9.7e-14, circle gp 9.8e-14, sine gp 1.5e-13. Budget 1e-11: 6x the worst, far below any
+physical effect (the commands are of order 0.1 rad/s), and far above the round-off that the
+closed loop carries from step to step.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ STEPS = 50
 BUDGET = 1e-11  # [rad/s]
 
 
-def _commands(name: str, method: str, evaluator: str) -> np.ndarray:
+def _commands(name: str, method: str, solver: str, evaluator: str) -> np.ndarray:
     sc = load_scenario(name)
     sc = with_overrides(
         sc,
@@ -27,6 +28,7 @@ def _commands(name: str, method: str, evaluator: str) -> np.ndarray:
             "trajectory.duration": STEPS * sc.controller.control_period,
             "controller.method": method,
             "controller.evaluator": evaluator,
+            "controller.solver": solver,
         },
     )
     res = build_simulation(sc).run()
@@ -34,9 +36,10 @@ def _commands(name: str, method: str, evaluator: str) -> np.ndarray:
     return res.trace.array("command")[:STEPS]
 
 
-@pytest.mark.parametrize(("name", "method"), [("circle", "qp"), ("sine", "qp"), ("self_motion", "qp"),
-                                              ("circle", "pi"), ("sine", "gp")])  # fmt: skip
-def test_compiled_commands_equal_the_numpy_commands(name, method):
-    a, b = _commands(name, method, "numpy"), _commands(name, method, "compiled")
+@pytest.mark.parametrize(("name", "method", "solver"), [("circle", "qp", "osqp"), ("sine", "qp", "osqp"),
+                                                        ("sine", "qp", "daqp"), ("self_motion", "qp", "osqp"),
+                                                        ("circle", "pi", "osqp"), ("sine", "gp", "osqp")])  # fmt: skip
+def test_compiled_commands_equal_the_numpy_commands(name, method, solver):
+    a, b = _commands(name, method, solver, "numpy"), _commands(name, method, solver, "compiled")
     assert a.shape == b.shape == (STEPS, a.shape[1])
     assert np.abs(a - b).max() <= BUDGET
