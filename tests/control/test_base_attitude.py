@@ -154,4 +154,4 @@ def test_closed_loop_keeps_the_base(run_cached):
         worst = max(worst, float(np.abs(np.linalg.solve(Hb, Hm)[3:] @ cmd[k]).max()))
     assert worst <= 0.05 * (1 + 1e-9), worst
     free = run_cached("circle").summary["base_attitude"]["rotation_max_rad"]
-    assert free > 3 * 0.1, free  # measured 0.357 rad
+    assert free > 3 * 0.1, free  # measured 0.323 rad (0.357 with the exact-L1 QP before issue 14)
