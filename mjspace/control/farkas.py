@@ -21,23 +21,25 @@ ROUND_OFF = 1e-9  # relative margin for the round-off in the sums below
 
 
 def _support(v: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
-    """max of v^T x over lo <= x <= hi (inf where an unbounded side has v != 0)."""
-    with np.errstate(invalid="ignore"):
-        terms = np.where(v > 0, v * hi, np.where(v < 0, v * lo, 0.0))
-    return float(terms.sum())
+    """max of v^T x over lo <= x <= hi: inf where an unbounded side has v != 0. Each term is
+    max(v hi, v lo); 0 * inf (v = 0 on an unbounded side) is nan there and contributes nothing."""
+    t = np.maximum(v * hi, v * lo)
+    t[np.isnan(t)] = 0.0
+    return float(t.sum())
 
 
 def farkas_margin(qp: QPProblem, y_eq: np.ndarray, y_in: np.ndarray, drop: slice | None = None) -> float:
     """How far (y_eq, y_in) proves qp's constraints infeasible, with the columns `drop` fixed at zero
     (the relaxed problem's miss variables: what is left is Eq. 22's constraints). Positive: proven,
     after a margin of ROUND_OFF of the terms; -inf when an unbounded variable or row defeats it."""
-    keep = np.ones(qp.nv, dtype=bool)
+    w = y_eq @ qp.A_eq
+    if y_in.size:
+        w = w + y_in @ qp.A_in
     if drop is not None:
-        keep[drop] = False
-    w = qp.A_eq[:, keep].T @ y_eq + qp.A_in[:, keep].T @ y_in
-    lb, ub = qp.lb[keep], qp.ub[keep]
+        w[drop] = 0.0  # a variable fixed at zero adds nothing to w^T x
     beta = float(y_eq @ qp.b_eq)
-    upper = _support(w, lb, ub) + _support(-y_in, qp.l_in, qp.u_in)  # bounds beta from above if feasible
-    lower = _support(-w, lb, ub) + _support(y_in, qp.l_in, qp.u_in)  # and -beta
+    with np.errstate(invalid="ignore"):
+        upper = _support(w, qp.lb, qp.ub) + _support(-y_in, qp.l_in, qp.u_in)  # bounds beta from above if feasible
+        lower = _support(-w, qp.lb, qp.ub) + _support(y_in, qp.l_in, qp.u_in)  # and -beta
     sides = [b - h - ROUND_OFF * (abs(b) + abs(h)) for b, h in ((beta, upper), (-beta, lower))]
     return max(sides)  # -inf if both sides are unbounded
