@@ -85,3 +85,30 @@ def test_every_step_record_carries_its_solves(tmp_path):
             assert calls[-1][:2] == ["eq22", "solved"]
         else:
             assert ["relaxed", "solved"] in [cl[:2] for cl in calls] and eq22 in ([], ["infeasible"])
+
+
+# Closed-loop summaries of OSQP's and DAQP's runs, each in its own loop: the commands differ by
+# <= 6.3e-11 rad/s per step (test_qp.py), and the loops stay that close; measured on the full
+# circle and sine: position error max 3e-13 m apart, the step counts equal.
+SUMMARY_RTOL = 1e-8
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["circle", "sine"])
+def test_osqp_and_daqp_runs_have_the_same_summary(run_cached, name):
+    a, b = run_cached(name).summary, run_cached(name, **{"controller.solver": "daqp"}).summary
+    assert a["parameters"]["controller"]["solver"] == "osqp" and b["parameters"]["controller"]["solver"] == "daqp"
+    assert a["solver"]["status_counts"] == b["solver"]["status_counts"]
+    assert a["solver"]["solves"] == b["solver"]["solves"]
+    for path in (
+        ("tracking", "position_m", "max"),
+        ("tracking", "position_m", "rms"),
+        ("tracking", "orientation_rad", "max"),
+        ("manipulability", "ms", "mean"),
+        ("manipulability", "mw", "final_over_initial"),
+        ("joint_rates", "max_actual"),
+    ):
+        x, y = a, b
+        for k in path:
+            x, y = x[k], y[k]
+        assert abs(x - y) <= SUMMARY_RTOL * abs(y), (path, x, y)
