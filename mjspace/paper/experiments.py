@@ -31,7 +31,7 @@ from ..recorders import run_folder
 from ..scenario.settings import Scenario
 from ..sim.progress import progress_bar
 from ..sim.runner import RunOutcome
-from ..sim.validation import FAIL
+from ..sim.validation import FAIL, PASS
 from ..sweep.executors import Executor
 from ..sweep.point import PointTask
 from ..sweep.spec import SweepPoint
@@ -475,6 +475,6 @@ def _line(spec: RunSpec, row: dict) -> str:
     w = row.get("timing.point_wall_s")
     return (
         f"{spec.key:<40} {row.get('outcome', '?'):<10} {row.get('verdict')}"
-        + (f" ({row.get('cause')})" if row.get("verdict") != "pass" else "")
+        + (f" ({row.get('cause')})" if row.get("verdict") != PASS and row.get("cause") else "")
         + (f"  {w:.1f} s" if w is not None else "")
     )
