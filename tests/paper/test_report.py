@@ -261,6 +261,21 @@ def test_run_spec_reports_a_fault_and_an_exception(tmp_path):
     assert (tmp_path / "figures" / "fig6_circle.png").exists()
 
 
+def test_progress_lines_say_PASS_or_FAIL_with_the_cause(tmp_path):
+    """`mjspace paper`'s line per run uses the verdict word of `mjspace run`; only a FAIL carries a cause."""
+    from mjspace.paper.experiments import run_all
+
+    short = (("trajectory.duration", 0.05), ("controller.method", "pi"))
+    specs = [RunSpec("held", "circle", short), RunSpec("torn", "circle", (*short, ("plant.weld_tear_pos", 1e-15)))]
+    lines: list[str] = []
+    records, _, interrupted = run_all(specs, tmp_path, jobs=1, sweep=False, log=lines.append)
+    assert not interrupted and len(lines) == 2
+    line = {ln.split()[0]: ln for ln in lines}
+    assert line["held"].split()[1:3] == ["completed", "PASS"] and "(" not in line["held"]
+    assert line["torn"].split()[1:3] == ["fault", "FAIL"] and "weld" in line["torn"]
+    assert records["held"]["summary"]["verdict"] == "PASS"
+
+
 def test_main_rejects_bad_usage(capsys):
     assert report.main(["--jobs", "0"]) == 2
     assert report.main(["--frobnicate"]) == 2
