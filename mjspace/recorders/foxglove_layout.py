@@ -3,9 +3,11 @@
 Import it in Foxglove or Lichtblick (Layouts, "Import from file") and open the MCAP:
 
 - a 3D panel with ``/scene`` turned on (the robot's geoms on the ``/tf`` tree), fixed frame
-  ``world``, the camera looking at the middle of base, arms and target from 35 deg off the
-  vertical, turned 35 deg from +x toward -y (the direction the Rerun view was checked from;
-  this camera itself was not opened in an app in this change);
+  ``world``, the camera looking at the middle of base, arms and target from the direction the
+  Rerun view uses (``rerun_blueprint.EYE_AZIMUTH`` / ``EYE_ELEVATION``: 35 deg from +x toward
+  -y, 55 deg above the horizon). Foxglove's camera angles: ``phi`` is the polar angle from +z,
+  the eye's azimuth is ``-thetaOffset - 90`` deg (Lichtblick's ``CameraStateSettings``; the
+  test ports its formula);
 - plots of the tracking error (position [m], rotation [rad]), m^s and m^w, the largest joint
   rate against the limit and all joint rates, and the plant's momentum P and L.
 
@@ -22,6 +24,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from .rerun_blueprint import EYE_AZIMUTH, EYE_ELEVATION
 
 __all__ = ["foxglove_layout", "write_layout", "camera_for"]
 
@@ -72,8 +76,8 @@ def _three_d(fl: Any, points: np.ndarray) -> Any:
             camera_state=fl.ThreeDeeCameraState(
                 distance=cam["distance"],
                 perspective=True,
-                phi=35.0,
-                theta_offset=-35.0,
+                phi=90.0 - EYE_ELEVATION,
+                theta_offset=-(EYE_AZIMUTH + 90.0),
                 target=(0.0, 0.0, 0.0),
                 target_offset=tuple(cam["target"]),
                 target_orientation=(0.0, 0.0, 0.0, 1.0),

@@ -220,6 +220,33 @@ def test_layout_file(run_dir):
     assert {"tracking error", "manipulability", "largest joint rate vs limit [rad/s]"} <= titles
 
 
+def lichtblick_camera_position(cam: dict) -> np.ndarray:
+    """Where Lichtblick puts the perspective camera for a cameraState [m]: ``#updateCameras`` in
+    packages/suite-base/src/panels/ThreeDeeRender/renderables/CameraStateSettings.ts
+    (lichtblick-suite/lichtblick at 1dd7d74a): three.js ``setFromSpherical(distance, phi,
+    -thetaOffset)`` (x = r sin(phi) sin(theta), y = r cos(phi), z = r sin(phi) cos(theta)),
+    rotated +90 deg about x (y up -> z up), plus targetOffset."""
+    r, phi, theta = cam["distance"], np.radians(cam["phi"]), -np.radians(cam["thetaOffset"])
+    x, y, z = r * np.sin(phi) * np.sin(theta), r * np.cos(phi), r * np.sin(phi) * np.cos(theta)
+    return np.array([x, -z, y]) + np.asarray(cam["targetOffset"])
+
+
+def test_layout_camera_looks_from_the_rerun_views_direction(run_dir, records):
+    from mjspace.recorders.rerun_blueprint import eye_for
+
+    cam = json.loads((run_dir / LAYOUT).read_text())["configById"]["3D!robot"]["cameraState"]
+    eye = lichtblick_camera_position(cam)
+    target = np.asarray(cam["targetOffset"])
+    points = records[0].body_pos[1:]
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    assert np.all(target >= lo) and np.all(target <= hi)  # it looks at the system
+    rr_eye, rr_look = eye_for(points)
+    want = (np.asarray(rr_eye) - rr_look) / np.linalg.norm(np.subtract(rr_eye, rr_look))
+    got = (eye - target) / np.linalg.norm(eye - target)
+    np.testing.assert_allclose(got, want, atol=1e-12)  # same side as the Rerun view (checked by eye there)
+    assert np.linalg.norm(eye - target) > 0.5 * np.linalg.norm(hi - lo)  # far enough to frame it
+
+
 def test_live_server_serves_the_run(tmp_path, records):
     """A Foxglove WebSocket client on loopback (subprotocol foxglove.sdk.v1, as the SDK 0.30 server
     requires) sees the channels advertised and receives the steps as they are recorded."""
