@@ -29,6 +29,12 @@ go out with one ``send_columns`` per entity (arrow arrays built straight from nu
 the stream is flushed. A killed process loses at most the last batch; the file stays
 readable (``rerun.chunk.RrdReader``), only its footer is missing.
 
+Batch size: the SDK keeps an index entry per chunk written (about 2 KB each) until the file
+is closed, so resident memory grows with the number of chunks, not with their rows
+(measured: 0.094 MB per simulated second at 100 steps per batch, 0.017 MB/s at 1000).
+Writing only the file, a batch is 1000 steps (10 s at 100 Hz; the RRD is also half the size
+and the recorder 3x cheaper per step); streaming to a viewer, 100 steps, so it lags by 1 s.
+
 Quaternions: mjspace uses [w, x, y, z]; Rerun wants [x, y, z, w]; converted here only.
 """
 
@@ -67,6 +73,7 @@ _PALETTE = [
 
 ELLIPSOID_ENTITY = "world/manipulability/linear_velocity"
 ACTUAL_PATH = "world/target_path/actual"  # the trail's segments are its children
+FILE_BATCH_STEPS, LIVE_BATCH_STEPS = 1000, 100  # steps per batch: file only / streaming to a viewer
 ELLIPSOID_TARGET_SIZE = 1.5  # [m] the auto scale draws the largest half axis at most this long
 #   (0.6 to 1.5 m after 1-2-5 rounding: outside the 1 m target box, so it stays visible)
 ELLIPSOID_MAX_DRAWN = 20.0  # [m] half axes beyond this (near-singular directions) are clipped
@@ -121,7 +128,8 @@ class RerunRecorder(Recorder):
         taken relative to ``ctx.out_dir``.
     batch_steps:
         Steps buffered before they are sent and the file flushed (> 0). A killed process
-        loses at most this many steps. Default 100 (1 s at a 10 ms control period).
+        loses at most this many steps. ``None`` (default): ``FILE_BATCH_STEPS`` (1000), or
+        ``LIVE_BATCH_STEPS`` (100) with ``spawn`` or ``connect``.
     recording_id:
         Rerun recording id. ``None``: ``ctx.metadata["run_name"]`` (or ``"run"``,
         ``"name"``), else the output folder's name: the same run gets the same id.
@@ -142,7 +150,7 @@ class RerunRecorder(Recorder):
     def __init__(
         self,
         path: str | Path | None = None,
-        batch_steps: int = 100,
+        batch_steps: int | None = None,
         recording_id: str | None = None,
         ellipsoid_scale: float | None = None,
         application_id: str = "mjspace",
@@ -150,6 +158,8 @@ class RerunRecorder(Recorder):
         connect: str | None = None,
         trail_points: int = TRAIL_SEGMENT_POINTS,
     ):
+        if batch_steps is None:
+            batch_steps = LIVE_BATCH_STEPS if (spawn or connect is not None) else FILE_BATCH_STEPS
         if int(batch_steps) < 1:
             raise MjspaceError(f"RerunRecorder: batch_steps must be >= 1 step, got {batch_steps}")
         if ellipsoid_scale is not None and not (ellipsoid_scale > 0 and math.isfinite(ellipsoid_scale)):

@@ -102,7 +102,7 @@ def _recorders(
     if rerun:
         from ..recorders import RerunRecorder
 
-        recs.append(RerunRecorder(batch_steps=max(flush_every, 100), spawn=spawn, connect=connect))
+        recs.append(RerunRecorder(spawn=spawn, connect=connect))
     return recs
 
 

@@ -526,6 +526,8 @@ def test_recorder_misuse(tmp_path, records):
         RerunRecorder(batch_steps=0)
     with pytest.raises(MjspaceError):
         RerunRecorder(ellipsoid_scale=-1.0)
+    # the batch: long for a file (the SDK's memory grows per chunk), short when a viewer watches
+    assert RerunRecorder().batch_steps == 1000 and RerunRecorder(connect="127.0.0.1:9876").batch_steps == 100
     r = McapRecorder()
     with pytest.raises(MjspaceError, match="before open"):
         r.record(records[0])
