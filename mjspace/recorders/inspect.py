@@ -273,6 +273,25 @@ def _rrd_report(rrd_path: Path) -> dict[str, Any]:
     }
 
 
+def _collapse_numbered(entities: list[dict]) -> list[dict]:
+    """Siblings named by number (the Rerun trail's segments, ``.../actual/0000``...) as one row
+    ``.../actual/<0000..0359>`` with their rows summed; the JSON report keeps every entity."""
+    out: list[dict] = []
+    for e in entities:
+        parent, _, last = e["path"].rpartition("/")
+        prev = out[-1] if out else None
+        if last.isdigit() and prev is not None and prev.get("_parent") == parent:
+            prev["rows"] += e["rows"]
+            prev["static_rows"] += e["static_rows"]
+            prev["archetypes"] = sorted(set(prev["archetypes"]) | set(e["archetypes"]))
+            prev["path"] = f"{parent}/<{prev['_first']}..{last}>"
+        elif last.isdigit():
+            out.append({**e, "_parent": parent, "_first": last})
+        else:
+            out.append(e)
+    return out
+
+
 def _grouped(summary: dict) -> dict[str, dict[str, Any]]:
     named = {k: g for g, keys in SUMMARY_GROUPS.items() for k in keys}
     out: dict[str, dict[str, Any]] = {g: {} for g in SUMMARY_GROUPS}
@@ -352,10 +371,11 @@ def format_report(rep: dict[str, Any]) -> str:
             unit = " s" if v["kind"] == "duration" else ""
             lines.append(f"  timeline {tl} ({v['kind']}): {v['min']:g} .. {v['max']:g}{unit}")
         if r["entities"]:
-            w = max(len(e["path"]) for e in r["entities"])
+            shown = _collapse_numbered(r["entities"])
+            w = max(len(e["path"]) for e in shown)
             lines.append(f"  entities: {len(r['entities'])}")
             lines.append(f"    {'entity':<{w}}  {'rows':>6}  {'static':>6}  archetypes")
-            for e in r["entities"]:
+            for e in shown:
                 lines.append(
                     f"    {e['path']:<{w}}  {e['rows']:>6}  {e['static_rows']:>6}  {', '.join(e['archetypes'])}"
                 )

@@ -9,6 +9,7 @@ from _records import make_context, make_records
 from rerun.chunk import RrdReader
 
 from mjspace.recorders import RerunRecorder
+from mjspace.recorders.inspect import format_report, inspect_report
 from mjspace.recorders.rerun_recorder import ACTUAL_PATH
 from mjspace.recorders.rerun_trail import SegmentedTrail
 
@@ -58,6 +59,12 @@ def test_segments_join_into_the_whole_path_and_stay_bounded(tmp_path, records):
     # each batch logs the segments it touched, at the batch's last step
     steps = {s for rows in strips.values() for s, _p in rows}
     assert steps == {min(k + BATCH, N) - 1 for k in range(0, N, BATCH)}
+    # mjspace inspect lists the segments as one row (every one in --json)
+    rep = inspect_report(tmp_path / "run.rrd")
+    assert sum(e["path"].startswith("/" + ACTUAL_PATH + "/") for e in rep["rrd"]["entities"]) == len(names)
+    (row,) = [line for line in format_report(rep).splitlines() if ACTUAL_PATH in line]
+    n_rows = sum(len(rows) for rows in strips.values())
+    assert f"/{ACTUAL_PATH}/<0000..{len(names) - 1:04d}>" in row and row.split()[1] == str(n_rows)
 
 
 def test_trail_at_each_cursor_time_is_the_path_so_far(records):
