@@ -83,19 +83,17 @@ def _feasibility(r: np.ndarray, limit: float) -> dict | None:
 def build_summary(result: RunResult, sim: Simulation, scenario_dict: dict, wall_setup: float = 0.0) -> dict:
     """The summary of a finished (or stopped) run. `result` is a loop.RunResult."""
     sc = result.scenario
+    # each column is read where it is reduced (helpers below), so the large ones (commands,
+    # rates, status: about 130 MB for an hour at 100 Hz) are not held at once
     tr = result.trace.rows
     a = lambda k: np.asarray(tr.get(k, []), dtype=float)  # noqa: E731
     active = np.asarray(tr.get("active", []), dtype=bool)
-    status = np.asarray(tr.get("status", []), dtype=str)
-    cmd = a("command").reshape(-1, sim.chain.n) if len(active) else np.zeros((0, sim.chain.n))
-    act = a("thetadot").reshape(-1, sim.chain.n) if len(active) else np.zeros((0, sim.chain.n))
     limit = float(sc.controller.rate_limit)
     relaxed = np.asarray(tr.get("relaxed", []), dtype=bool)
     tp, trot = a("track_err_pos"), a("track_err_rot")
     weld_p, weld_r = a("weld_err_pos"), a("weld_err_rot")
     torn = bool(len(weld_p) and (weld_p.max() > sc.plant.weld_tear_pos or weld_r.max() > sc.plant.weld_tear_rot))
     checks = validate_trace(tr) if len(active) else []  # reads only the columns it checks
-    hp = a("momentum_plant").reshape(-1, 6) if len(active) else np.zeros((0, 6))
     ctl = a("control_time")[active] if len(active) else np.zeros(0)
     index = sc.controller.index
     m_key = "mw" if index == "mw" else "ms"
@@ -118,21 +116,8 @@ def build_summary(result: RunResult, sim: Simulation, scenario_dict: dict, wall_
             "position_on_relaxed_steps_m": _err(tp[relaxed]) if relaxed.any() else {"max": None, "rms": None},
             "position_on_solved_steps_m": _err(tp[~relaxed]) if len(tp) else {"max": None, "rms": None},
         },
-        "joint_rates": {
-            "limit": limit,
-            "max_commanded": _f(np.abs(cmd[active]).max()) if active.any() else None,
-            "max_actual": _f(np.abs(act).max()) if len(act) else None,
-            "commanded_limit_violations": int(beyond_limit(cmd[active], limit).any(axis=1).sum()),
-            "actual_limit_violations": int((np.abs(act) > limit * (1 + ACTUAL_MARGIN)).any(axis=1).sum()),
-        },
-        "solver": {
-            "status_counts": {str(s): int((status == s).sum()) for s in sorted(set(status.tolist()))},
-            "relaxed_steps": int(relaxed.sum()),
-            "max_equality_miss": _f(a("equality_miss").max()) if len(active) else None,
-            "min_sigma": _f(a("sigma_min").min()) if len(active) else None,
-            "damped_steps": int((a("damping") > 0).sum()),
-            "feasibility": _feasibility(a("min_max_rate"), limit),
-        },
+        "joint_rates": _joint_rates(tr, active, sim.chain.n, limit),
+        "solver": _solver(tr, active, limit),
         "welds": {
             **({"meaning": CLOSURE_MEANING} if kinematic else {}),
             "max_position_m": _f(weld_p.max()) if len(weld_p) else None,
@@ -142,8 +127,7 @@ def build_summary(result: RunResult, sim: Simulation, scenario_dict: dict, wall_
             "torn": torn,
         },
         "momentum": {
-            "max_abs_P": _f(np.linalg.norm(hp[:, :3], axis=1).max()) if len(hp) else None,
-            "max_abs_L": _f(np.linalg.norm(hp[:, 3:], axis=1).max()) if len(hp) else None,
+            **_momentum_peaks(a("momentum_plant").reshape(-1, 6) if len(active) else np.zeros((0, 6))),
             "L_about": "system centre of mass",
             **({"zero_by_construction": True, "source": KINEMATIC_MOMENTUM} if kinematic else {}),
         },
@@ -154,6 +138,48 @@ def build_summary(result: RunResult, sim: Simulation, scenario_dict: dict, wall_
         "timing": _timing(result, wall_setup, ctl),
     }
     return summary
+
+
+def _joint_rates(tr, active: np.ndarray, n: int, limit: float) -> dict:
+    """Largest commanded and actual joint rates [rad/s], and the steps beyond the limit (the
+    commands and the rates read one after the other: each is 40 MB for an hour at 100 Hz)."""
+    if not len(active):
+        return {"limit": limit, "max_commanded": None, "max_actual": None,
+                "commanded_limit_violations": 0, "actual_limit_violations": 0}  # fmt: skip
+    cmd = np.asarray(tr["command"], dtype=float).reshape(-1, n)[active]
+    max_cmd = _f(np.abs(cmd).max()) if len(cmd) else None
+    cmd_beyond = int(beyond_limit(cmd, limit).any(axis=1).sum())
+    del cmd
+    act = np.abs(np.asarray(tr["thetadot"], dtype=float).reshape(-1, n))
+    return {
+        "limit": limit,
+        "max_commanded": max_cmd,
+        "max_actual": _f(act.max()) if len(act) else None,
+        "commanded_limit_violations": cmd_beyond,
+        "actual_limit_violations": int((act > limit * (1 + ACTUAL_MARGIN)).any(axis=1).sum()),
+    }
+
+
+def _solver(tr, active: np.ndarray, limit: float) -> dict:
+    """Solver status counts, relaxed and damped steps, the equality miss, sigma_min, feasibility."""
+    a = lambda k: np.asarray(tr.get(k, []), dtype=float)  # noqa: E731
+    names, counts = np.unique(np.asarray(tr.get("status", []), dtype=str), return_counts=True)
+    return {
+        "status_counts": {str(s): int(c) for s, c in zip(names, counts)},
+        "relaxed_steps": int(np.asarray(tr.get("relaxed", []), dtype=bool).sum()),
+        "max_equality_miss": _f(a("equality_miss").max()) if len(active) else None,
+        "min_sigma": _f(a("sigma_min").min()) if len(active) else None,
+        "damped_steps": int((a("damping") > 0).sum()),
+        "feasibility": _feasibility(a("min_max_rate"), limit),
+    }
+
+
+def _momentum_peaks(hp: np.ndarray) -> dict:
+    """Largest |P| [kg m/s] and |L| [N m s] of the plant over the run."""
+    return {
+        "max_abs_P": _f(np.linalg.norm(hp[:, :3], axis=1).max()) if len(hp) else None,
+        "max_abs_L": _f(np.linalg.norm(hp[:, 3:], axis=1).max()) if len(hp) else None,
+    }
 
 
 def _plant(result, sim, tr, kinematic: bool) -> dict:

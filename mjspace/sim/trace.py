@@ -14,12 +14,14 @@ import weakref
 import zipfile
 from collections.abc import Iterator, Mapping
 from pathlib import Path
+from typing import IO
 
 import numpy as np
 
 __all__ = ["Trace"]
 
 _STR = np.dtype("U32")  # the solver status: short names ("solved", "relaxed", ...)
+_BLOCK = 1 << 20  # [bytes] copied at a time from the spool into timeseries.npz
 
 
 class _Rows(Mapping):
@@ -95,20 +97,40 @@ class Trace:
             return np.asarray([])
         dt, shape = self._dtype[key], self._shape[key]
         out = np.empty((len(self), *shape), dt)
-        if self._spool is not None:
-            out[: self._n_spooled] = np.fromfile(self._spool / key, dtype=dt).reshape(-1, *shape)
+        if self._spool is not None:  # read straight into the result: no second copy of the column
+            _read_into(self._spool / key, out[: self._n_spooled].reshape(-1).view(np.uint8))
         out[self._n_spooled :] = self._buf[key][: self._n_buf]
         return out
 
     def save(self, path: Path, mjcf_xml: str | None = None) -> None:
-        """timeseries.npz: every column (compressed, one column in memory at a time), and the
-        robot MJCF text (`mjcf_xml`) the plant ran, so the file can be validated on its own
-        (``mjspace validate``)."""
+        """timeseries.npz: every column (compressed, streamed from the spool a block at a time, so
+        an hour's qpos column need not be in memory), and the robot MJCF text (`mjcf_xml`) the
+        plant ran, so the file can be validated on its own (``mjspace validate``). Each member is
+        the .npy np.save writes (format 1.0 header, C order)."""
         with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as zf:
-            names = list(self._dtype) + (["mjcf_xml"] if mjcf_xml is not None else [])
-            for k in names:
-                a = np.asarray(mjcf_xml) if k == "mjcf_xml" else self.array(k)
-                if k == "status":
-                    a = a.astype(str)
+            for k in self._dtype:
                 with zf.open(f"{k}.npy", "w", force_zip64=True) as f:
-                    np.lib.format.write_array(f, a, allow_pickle=False)
+                    self._write_npy(k, f)
+            if mjcf_xml is not None:
+                with zf.open("mjcf_xml.npy", "w", force_zip64=True) as f:
+                    np.lib.format.write_array(f, np.asarray(mjcf_xml), allow_pickle=False)
+
+    def _write_npy(self, key: str, f: IO[bytes]) -> None:
+        dt = self._dtype[key]
+        header = {"descr": np.lib.format.dtype_to_descr(dt), "fortran_order": False}
+        np.lib.format.write_array_header_1_0(f, {**header, "shape": (len(self), *self._shape[key])})
+        if self._spool is not None:
+            with open(self._spool / key, "rb") as src:
+                shutil.copyfileobj(src, f, _BLOCK)
+        f.write(self._buf[key][: self._n_buf].tobytes())
+
+
+def _read_into(path: Path, out: np.ndarray) -> None:
+    """Fill the byte array `out` from the start of file `path`."""
+    with open(path, "rb") as f:
+        n = 0
+        while n < out.size:
+            got = f.readinto(out[n:].data)
+            if not got:
+                raise EOFError(f"{path}: {n} of {out.size} bytes")
+            n += got

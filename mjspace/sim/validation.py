@@ -235,29 +235,30 @@ def validate_trace(rows: Mapping[str, np.ndarray | list], budgets: Budgets | Non
     """Pass/fail checks from a run's per-step arrays (Trace.rows, a timeseries.npz, a replayed log).
 
     rows: per-control-step arrays named as in :class:`mjspace.loop.Trace`; `time` [s] gives
-    each worst step its time. A check with no data, or NaN in its data, fails.
+    each worst step its time. A check with no data, or NaN in its data, fails. Only the
+    columns a check needs are read, one check at a time (a streamed Trace assembles each
+    column it is asked for: an hour's trace held whole would be about 490 MB).
     """
     budgets = Budgets() if budgets is None else budgets
-    r = {k: np.asarray(v, dtype=float) for k, v in rows.items() if k != "status"}
-    if "integration_error" in r:  # the kinematic plant's row
-        return _kinematic_checks(r, budgets)
-    t = r.get("time", np.zeros(0))
+    col = lambda k: np.asarray(rows[k], dtype=float)  # noqa: E731
+    t = col("time") if "time" in rows else np.zeros(0)
+    if "integration_error" in rows:  # the kinematic plant's row
+        return _kinematic_checks({"time": t, "integration_error": col("integration_error")}, budgets)
     checks = []
     for key, name, unit, figure, needs in CHECKS:
-        if not all(n in r for n in needs):
+        if not all(n in rows for n in needs):
             continue
-        v, i = _worst(np.asarray(figure(r), dtype=float))
+        v, i = _worst(np.asarray(figure({n: col(n) for n in needs}), dtype=float))
         b = float(getattr(budgets, key))
         passed = bool(v <= b)
-        note = _drift_hint(r) if key in ("P", "L") and not passed else ""
+        note = _drift_hint(col("command") if "command" in rows else None) if key in ("P", "L") and not passed else ""
         checks.append(Check(key, name, v, b, unit, passed, i, float(t[i]) if 0 <= i < len(t) else math.nan, note))
     return checks
 
 
-def _drift_hint(r: Mapping[str, np.ndarray]) -> str:
+def _drift_hint(cmd: np.ndarray | None) -> str:
     """Why a drift check may fail without any external force: the budgets are measured at the
     packaged runs' rates (at most 0.5 rad/s), and RK4's drift grows with the joint rates."""
-    cmd = r.get("command")
     if cmd is None or not cmd.size or not np.all(np.isfinite(cmd)):
         return ""
     return (

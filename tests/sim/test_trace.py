@@ -53,3 +53,26 @@ def test_spool_is_removed_with_the_trace():
     assert spool.is_dir()
     del tr
     assert not spool.exists()
+
+
+def test_saved_members_are_what_np_save_writes(tmp_path):
+    """timeseries.npz is streamed from the spool; each member must still be byte for byte the
+    .npy that numpy writes for the whole column (so any reader of .npz files reads it)."""
+    import io
+    import zipfile
+
+    rows = _rows(23)
+    tr = Trace(chunk=5)
+    for r in rows:
+        tr.add(**r)
+    tr.save(tmp_path / "t.npz", mjcf_xml="<mujoco/>")
+    with zipfile.ZipFile(tmp_path / "t.npz") as zf:
+        for k in [*tr.columns(), "mjcf_xml"]:
+            want = io.BytesIO()
+            np.lib.format.write_array(want, np.asarray("<mujoco/>") if k == "mjcf_xml" else tr.array(k),
+                                      allow_pickle=False)
+            assert zf.read(f"{k}.npy") == want.getvalue(), k
+    empty = Trace()
+    empty.add(**rows[0])  # one row, nothing spooled
+    empty.save(tmp_path / "e.npz")
+    assert np.load(tmp_path / "e.npz")["v"].shape == (1, 3)
