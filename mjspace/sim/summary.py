@@ -26,6 +26,7 @@ KINEMATIC_MOMENTUM = "MuJoCo's mj_subtreeVel at the kinematic state"
 # The plant's joint rates follow the commands through the servos (lag, overshoot): an actual
 # rate counts as beyond the limit 1 % past it, a figure apart from the commanded count.
 ACTUAL_MARGIN = 0.01
+_BLOCK_ROWS = 65536  # rows reduced at a time by the summary's joint-rate and status figures
 
 PACKAGES = ("mjspace", "mujoco", "numpy", "scipy", "osqp", "mcap", "rerun-sdk", "daqp")
 
@@ -141,31 +142,40 @@ def build_summary(result: RunResult, sim: Simulation, scenario_dict: dict, wall_
 
 
 def _joint_rates(tr, active: np.ndarray, n: int, limit: float) -> dict:
-    """Largest commanded and actual joint rates [rad/s], and the steps beyond the limit (the
-    commands and the rates read one after the other: each is 40 MB for an hour at 100 Hz)."""
-    if not len(active):
-        return {"limit": limit, "max_commanded": None, "max_actual": None,
-                "commanded_limit_violations": 0, "actual_limit_violations": 0}  # fmt: skip
-    cmd = np.asarray(tr["command"], dtype=float).reshape(-1, n)[active]
-    max_cmd = _f(np.abs(cmd).max()) if len(cmd) else None
-    cmd_beyond = int(beyond_limit(cmd, limit).any(axis=1).sum())
-    del cmd
-    act = np.abs(np.asarray(tr["thetadot"], dtype=float).reshape(-1, n))
-    return {
-        "limit": limit,
-        "max_commanded": max_cmd,
-        "max_actual": _f(act.max()) if len(act) else None,
-        "commanded_limit_violations": cmd_beyond,
-        "actual_limit_violations": int((act > limit * (1 + ACTUAL_MARGIN)).any(axis=1).sum()),
-    }
+    """Largest commanded and actual joint rates [rad/s], and the steps beyond the limit. The
+    commands, then the rates (40 MB each for an hour at 100 Hz), are reduced in row blocks,
+    so no full-size temporary is made."""
+    out: dict = {"limit": limit, "max_commanded": None, "max_actual": None}
+    for key, rows, beyond, name in (
+        ("command", active, lambda x: beyond_limit(x, limit), "commanded"),
+        ("thetadot", None, lambda x: np.abs(x) > limit * (1 + ACTUAL_MARGIN), "actual"),
+    ):
+        x = np.asarray(tr[key], dtype=float).reshape(-1, n) if len(active) else np.zeros((0, n))
+        peaks, count = [], 0  # block maxima: np.max of them keeps a NaN, as np.max of the whole would
+        for i in range(0, len(x), _BLOCK_ROWS):
+            b = x[i : i + _BLOCK_ROWS]
+            if rows is not None:
+                b = b[rows[i : i + _BLOCK_ROWS]]
+            if len(b):
+                peaks.append(np.abs(b).max())
+                count += int(beyond(b).any(axis=1).sum())
+        del x
+        out[f"max_{name}"] = _f(np.max(peaks)) if peaks else None
+        out[f"{name}_limit_violations"] = count
+    return out
 
 
 def _solver(tr, active: np.ndarray, limit: float) -> dict:
     """Solver status counts, relaxed and damped steps, the equality miss, sigma_min, feasibility."""
     a = lambda k: np.asarray(tr.get(k, []), dtype=float)  # noqa: E731
-    names, counts = np.unique(np.asarray(tr.get("status", []), dtype=str), return_counts=True)
+    status = np.asarray(tr.get("status", []), dtype=str)  # 46 MB for an hour: counted in blocks
+    counts: dict[str, int] = {}
+    for i in range(0, len(status), _BLOCK_ROWS):
+        for s, c in zip(*np.unique(status[i : i + _BLOCK_ROWS], return_counts=True)):
+            counts[str(s)] = counts.get(str(s), 0) + int(c)
+    del status
     return {
-        "status_counts": {str(s): int(c) for s, c in zip(names, counts)},
+        "status_counts": dict(sorted(counts.items())),
         "relaxed_steps": int(np.asarray(tr.get("relaxed", []), dtype=bool).sum()),
         "max_equality_miss": _f(a("equality_miss").max()) if len(active) else None,
         "min_sigma": _f(a("sigma_min").min()) if len(active) else None,

@@ -76,3 +76,45 @@ def test_saved_members_are_what_np_save_writes(tmp_path):
     empty.add(**rows[0])  # one row, nothing spooled
     empty.save(tmp_path / "e.npz")
     assert np.load(tmp_path / "e.npz")["v"].shape == (1, 3)
+
+
+def test_summary_joint_rates_in_blocks_equal_the_whole_array_figures(monkeypatch):
+    """The summary reduces commands and rates in row blocks (memory); the figures must be those of
+    the whole arrays, NaN included (a faulted run's last rates)."""
+    from mjspace.control.pieces.rate_limit import beyond_limit
+    from mjspace.sim import summary
+
+    rng = np.random.default_rng(3)
+    n, rows, limit = 4, 23, 0.5
+    cmd, act = rng.normal(0, 0.4, (rows, n)), rng.normal(0, 0.4, (rows, n))
+    active = rng.random(rows) > 0.3
+    tr = Trace(chunk=5)
+    for i in range(rows):
+        tr.add(command=cmd[i], thetadot=act[i], active=active[i])
+    want = {
+        "limit": limit,
+        "max_commanded": float(np.abs(cmd[active]).max()),
+        "max_actual": float(np.abs(act).max()),
+        "commanded_limit_violations": int(beyond_limit(cmd[active], limit).any(axis=1).sum()),
+        "actual_limit_violations": int((np.abs(act) > limit * (1 + summary.ACTUAL_MARGIN)).any(axis=1).sum()),
+    }
+    for block in (4, 7, 1000):
+        monkeypatch.setattr(summary, "_BLOCK_ROWS", block)
+        assert summary._joint_rates(tr.rows, tr.array("active"), n, limit) == want
+    assert want["commanded_limit_violations"] > 0 and want["actual_limit_violations"] > 0
+    tr.add(command=cmd[0], thetadot=np.full(n, np.nan), active=True)
+    monkeypatch.setattr(summary, "_BLOCK_ROWS", 4)
+    assert summary._joint_rates(tr.rows, tr.array("active"), n, limit)["max_actual"] is None  # NaN, as before
+
+
+def test_summary_status_counts_in_blocks(monkeypatch):
+    from mjspace.sim import summary
+
+    tr = Trace(chunk=5)
+    names = [("solved", "relaxed", "solved", "pinv")[i % 4] for i in range(23)]
+    for s in names:
+        tr.add(status=s, relaxed=s == "relaxed", active=True, equality_miss=0.0, sigma_min=1.0, damping=0.0,
+               min_max_rate=float("nan"))
+    monkeypatch.setattr(summary, "_BLOCK_ROWS", 6)
+    got = summary._solver(tr.rows, tr.array("active"), 0.5)["status_counts"]
+    assert got == {s: names.count(s) for s in sorted(set(names))} and list(got) == sorted(set(names))
