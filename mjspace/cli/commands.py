@@ -58,7 +58,6 @@ def _scenario_from_args(args):
 
 
 def _cmd_run(args) -> int:
-    from ..sim.plant import DEFAULT_MODEL
     from ..sim.runner import execute, prepare_out_dir
     from .parser import parse_address
     from .views import open_hints
@@ -87,7 +86,7 @@ def _cmd_run(args) -> int:
         mcap=not args.no_mcap,
         rerun=not args.no_rerun,
         progress=not args.quiet,
-        model_path=args.model or DEFAULT_MODEL,
+        model_path=args.model,
         log_every=args.log_every,
         live=live,
         spawn=args.spawn,
@@ -144,8 +143,11 @@ def _run_report(out_dir: Path, s: dict) -> str:
         f"orientation max {_num(tr['orientation_rad']['max'])} rad",
         f"joint rates: max commanded {_num(jr['max_commanded'])} rad/s, max actual {_num(jr['max_actual'])} rad/s "
         f"(limit {jr['limit']}); steps commanding beyond the limit: {jr['commanded_limit_violations']}",
-        f"solver: {so['status_counts']}; relaxed steps {so['relaxed_steps']}; max equality miss "
-        f"{_num(so['max_equality_miss'])}",
+        f"solver ({s['parameters']['controller']['solver']}): {so['status_counts']}; relaxed steps "
+        f"{so['relaxed_steps']}; {so['solves']} solves, {so['capped_solves']} capped, {so['failed_solves']} failed, "
+        f"{so['fallback_steps']} fallback steps; iterations per step median "
+        f"{_num(so['iterations_per_step']['median'])}, max {so['iterations_per_step']['max']}; "
+        f"max equality miss {_num(so['max_equality_miss'])}",
         f"welds: max {_num(s['welds']['max_position_m'])} m, {_num(s['welds']['max_rotation_rad'])} rad; "
         f"momentum: max |P| {_num(s['momentum']['max_abs_P'])} kg m/s, "
         f"max |L| {_num(s['momentum']['max_abs_L'])} N m s",
@@ -196,14 +198,19 @@ def _is_scenario(text: str) -> bool:
 
 
 def _cmd_model(args) -> int:
+    from ..robot.description import ROBOT_NAMES, packaged_robot
+    from ..sim.mjcf_reader import load_robot
     from ..sim.modelcheck import model_report
 
     if args.write:
         from ..sim.mjcf import write_mjcf
 
-        for path in write_mjcf():
-            print(f"wrote {path}")
-    text, ok = model_report(args.model)
+        for name in ROBOT_NAMES:
+            for path in write_mjcf(robot=packaged_robot(name)):
+                print(f"wrote {path}")
+
+    robot, own = load_robot(args.robot) if args.robot in ROBOT_NAMES else load_robot(mjcf=args.robot)
+    text, ok = model_report(args.model or own, robot=robot)
     print(text)
     return EXIT_OK if ok else EXIT_FAIL  # the comparison is this command's check
 
@@ -213,7 +220,7 @@ def main(argv: list[str] | None = None) -> int:
     debug = "--debug" in argv
     argv = [a for a in argv if a != "--debug"]
     try:
-        # bench and paper own their options: hand everything after the word straight over
+        # bench, paper and sweep own their options: hand everything after the word straight over
         if argv[:1] == ["bench"]:
             from ..bench.benchmarks import main as bench_main
 
@@ -222,6 +229,10 @@ def main(argv: list[str] | None = None) -> int:
             from ..paper.report import main as paper_main
 
             return paper_main(argv[1:])
+        if argv[:1] == ["sweep"]:
+            from ..sweep.cli import main as sweep_main
+
+            return sweep_main(argv[1:])
         if argv[:1] == ["budgets"]:
             from ..sim.budgets import main as budgets_main
 
@@ -258,7 +269,9 @@ def main(argv: list[str] | None = None) -> int:
 
             return paper_main(args.rest)
         raise ConfigError(
-            "command", f"unknown command {args.command!r}", "model, run, validate, inspect, plot, render, bench, paper"
+            "command",
+            f"unknown command {args.command!r}",
+            "model, run, validate, inspect, plot, render, bench, paper, sweep, budgets",
         )
     except BrokenPipeError:  # `mjspace inspect RUN | head -1`: the reader left; say nothing
         _quiet_stdout()

@@ -5,50 +5,98 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from ..control import TaskModel, make_controller
+from ..errors import ConfigError
 from ..model.ik import grasp_configuration
 from ..model.kinematics import ChainModel
-from ..robot.description import Robot, paper_robot
-from ..scenario.settings import Scenario
+from ..model.lie import make_transform, quat_to_mat
+from ..robot.schema import RobotDescription
+from ..scenario.settings import Scenario, TargetSettings
 from ..scenario.trajectories import make_reference
 from .kinematic_plant import KinematicPlant
 from .loop import Simulation
+from .mjcf_reader import load_robot
 from .modelcheck import check_plant
-from .plant import DEFAULT_MODEL, Plant, PlantInterface
+from .plant import Plant, PlantInterface
 
-__all__ = ["build_simulation", "build_plant"]
+__all__ = ["build_simulation", "build_plant", "scenario_robot", "with_target"]
 
 
-def build_plant(scenario: Scenario, robot: Robot, model_path: str | Path = DEFAULT_MODEL) -> PlantInterface:
+def build_plant(
+    scenario: Scenario, robot: RobotDescription, model_path: str | Path, set_target: bool = False
+) -> PlantInterface:
     """The plant the scenario's [plant] table asks for: MuJoCo (default) or the kinematic plant,
-    whose step defaults to the control period. ModelError if the MJCF is not `robot`'s."""
+    whose step defaults to the control period. set_target: the file's target gets `robot`'s
+    (the scenario's [target]; mjspace.sim.plant.Plant). ModelError if the MJCF is not `robot`'s."""
     p = scenario.plant
     if p.kind == "kinematic":
-        kin = KinematicPlant(robot, model_path, timestep=p.timestep or scenario.controller.control_period)
+        step = p.timestep or scenario.controller.control_period
+        kin = KinematicPlant(robot, model_path, timestep=step, set_target=set_target)
         check_plant(kin.mujoco, robot)  # one robot per run: the MJCF its logs draw is the model's robot
         return kin
-    plant = Plant(robot, model_path, p.integrator, p.timestep, p.servo_time_constant)
+    plant = Plant(robot, model_path, p.integrator, p.timestep, p.servo_time_constant, set_target=set_target)
     check_plant(plant, robot)  # one robot per run: the plant's MJCF is the model's robot
     return plant
 
 
 def build_simulation(
-    scenario: Scenario, model_path: str | Path = DEFAULT_MODEL, robot: Robot | None = None
+    scenario: Scenario, model_path: str | Path | None = None, robot: RobotDescription | None = None
 ) -> Simulation:
-    """The Simulation `scenario` describes, on the MJCF at `model_path` of `robot` (default: the paper's).
+    """The Simulation `scenario` describes.
 
+    The robot (one per run): `robot` if given, else the scenario's [robot] (a packaged robot, or
+    the robot read from its `mjcf` file). The plant runs the MJCF at `model_path` (default: that
+    robot's own file), which must describe the same robot. The scenario's [target], if it names
+    one, replaces the robot's target in model and plant alike.
     Raises ConfigError for settings the parts reject, ModelError for a model file that does
-    not match the robot (any quantity modelcheck.compare_plant lists), UnreachableError when the
-    reference starts out of reach.
+    not match the robot (any quantity modelcheck.compare_plant lists) or breaks the MJCF
+    convention, UnreachableError when the reference starts out of reach.
     """
     sc = scenario
-    robot = paper_robot() if robot is None else robot
+    if robot is None:
+        robot, own_file = scenario_robot(sc)
+        model_path = own_file if model_path is None else model_path
+    elif model_path is None:
+        raise ValueError("build_simulation: a robot needs its model_path")
+    held = with_target(robot, sc.target)
+    robot, own_target = held, held is robot
     chain = ChainModel(robot)
-    plant = build_plant(sc, robot, model_path)
+    plant = build_plant(sc, robot, model_path, set_target=not own_target)
     reference = make_reference(sc.trajectory)
     task = TaskModel(
         chain, sc.controller, include_target=sc.model.include_target, frame=sc.trajectory.frame, pose=sc.trajectory.pose
     )
     controller = make_controller(task)
-    theta0, residual = grasp_configuration(chain, reference.position(0.0), reference.quat, branch=sc.model.grasp_branch)
+    theta0, residual = grasp_configuration(
+        chain, reference.position(0.0), reference.quat_at(0.0), branch=sc.model.grasp_branch
+    )
     return Simulation(sc, robot, plant, task, controller, reference, theta0, residual)
+
+
+def scenario_robot(scenario: Scenario) -> tuple[RobotDescription, Path]:
+    """The scenario's [robot] and the MJCF file it comes with (mjcf_reader.load_robot), before [target]."""
+    return load_robot(scenario.robot.name, scenario.robot.mjcf)
+
+
+def with_target(robot: RobotDescription, target: TargetSettings) -> RobotDescription:
+    """The robot holding the scenario's target (the robot itself when the scenario changes nothing)."""
+    if target.mass is None and target.inertia is None and not target.grasp:
+        return robot
+    grasps = None
+    if target.grasp:
+        names = [a.name for a in robot.arms]
+        unknown = sorted(set(target.grasp) - set(names))
+        if unknown:
+            raise ConfigError(
+                "target.grasp",
+                f"no arm named {', '.join(map(repr, unknown))} on robot {robot.name!r}",
+                "the robot's arms: " + ", ".join(names),
+            )
+        grasps = {
+            k: make_transform(quat_to_mat(np.asarray(g["quat"], float)), np.asarray(g["pos"], float))
+            for k, g in target.grasp.items()
+        }
+    inertia = None if target.inertia is None else np.asarray(target.inertia, float)
+    return robot.with_target(mass=target.mass, inertia=inertia, grasps=grasps)

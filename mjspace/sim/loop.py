@@ -24,10 +24,9 @@ from ..control import Controller, TaskModel, TaskTerms
 from ..errors import ConfigError, SimulationFault
 from ..model.evaluator import rotation_vectors
 from ..model.feasibility import min_max_rate
-from ..model.lie import quat_to_mat
 from ..model.momentum import base_twist_from_joint_rates
 from ..recorders.record import Recorder, StepRecord
-from ..robot.description import Robot
+from ..robot.schema import RobotDescription
 from ..scenario.settings import Scenario
 from ..scenario.trajectories import Reference
 from .judge import Judge
@@ -36,7 +35,7 @@ from .plant import PlantInterface
 from .progress import progress_bar
 from .trace import Trace
 
-__all__ = ["Simulation", "Trace", "RunResult", "sigterm_interrupts", "Terminated"]
+__all__ = ["Simulation", "Trace", "RunResult", "sigterm_interrupts", "interrupts_between_steps", "Terminated"]
 
 DIVERGENCE_RATE = 50.0  # |thetadot| [rad/s] beyond which the plant is declared diverging
 
@@ -76,6 +75,39 @@ def sigterm_interrupts() -> Iterator[None]:
         signal.signal(signal.SIGTERM, old)
 
 
+def _interrupt(signum: int) -> KeyboardInterrupt:
+    return Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
+
+
+@contextmanager
+def interrupts_between_steps() -> Iterator[Callable[[], None]]:
+    """Within the block, SIGTERM and Ctrl-C end the run at the next step boundary: the block
+    calls the yielded function between steps, which raises the interrupt if one came. So a
+    step is either in the trace, the summary and the logs, or in none of them. A second
+    signal interrupts at once (a step stuck in a solver can still be stopped)."""
+    pending: list[int] = []
+
+    def _defer(signum: int, frame: object) -> None:
+        if pending:
+            raise _interrupt(signum)
+        pending.append(signum)
+
+    def check() -> None:
+        if pending:
+            raise _interrupt(pending[0])
+
+    try:
+        old = {s: signal.signal(s, _defer) for s in (signal.SIGTERM, signal.SIGINT)}
+    except ValueError:  # not the main thread: leave signals alone
+        yield lambda: None
+        return
+    try:
+        yield check
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
 class Simulation:
     """A run's parts, given (build them from a scenario with :func:`mjspace.sim.factory.build_simulation`).
 
@@ -88,7 +120,7 @@ class Simulation:
     def __init__(
         self,
         scenario: Scenario,
-        robot: Robot,
+        robot: RobotDescription,
         plant: PlantInterface,
         task: TaskModel,
         controller: Controller,
@@ -125,8 +157,8 @@ class Simulation:
         """Start on the reference: at the minimum-norm grasp, already moving with the reference's
         initial twist (minimum-norm joint rates, zero total momentum), so no start-up transient
         is mistaken for a tracking error."""
-        p0, q0 = self.reference.position(0.0), self.reference.quat
-        R0 = quat_to_mat(q0)
+        p0, q0 = self.reference.position(0.0), self.reference.quat_at(0.0)
+        R0 = self.reference.rotation(0.0)
         base_p, base_R = np.zeros(3), np.eye(3)
         terms = self.task.terms(base_p, base_R, self.theta0, p0, R0, self.reference.twist(0.0), need_gradient=False)
         thetadot0 = self.task.pinv(terms) @ (terms.G.T @ terms.twist_des)
@@ -139,6 +171,7 @@ class Simulation:
         Jb, Jm = self.chain.jacobians(kin)
         ee0 = Jb[0, :6] @ xb + Jm[0, :6] @ thetadot0
         v_t = ee0[:3] + np.cross(ee0[3:], p0 - kin.ee_p[0, 0])
+        self._R0 = base_R  # base_rotation is measured from this attitude
         self.plant.reset(
             self.theta0, p0, q0, thetadot=thetadot0, base_twist=xb, target_twist=np.concatenate([v_t, ee0[3:]])
         )
@@ -156,7 +189,7 @@ class Simulation:
         """Desired target position [m], attitude (3, 3) and twist [m/s, rad/s] for the step at t [s]."""
         T = self.scenario.controller.control_period
         pos = self.reference.position(t)
-        R = quat_to_mat(self.reference.quat)
+        R = self.reference.rotation(t)
         # Zero-order hold: the command holds over [t, t + T]; feed forward the mid-interval twist.
         twist = self.reference.twist(t + 0.5 * T)
         return pos, R, twist
@@ -185,12 +218,14 @@ class Simulation:
         k = 0
         bar = progress_bar(self.n_steps, f"{sc.name} ({sc.controller.method})", "step", enabled=progress)
         try:
-            with sigterm_interrupts():
+            with interrupts_between_steps() as interrupted:
                 for k in range(self.n_steps + 1):
+                    interrupted()
                     self._step(k, trace, recorders, k % log_every == 0, bar, on_step)
+                interrupted()
         except SimulationFault as exc:
             ended, fault = "fault", exc
-        except KeyboardInterrupt:  # Ctrl-C, or SIGTERM (sigterm_interrupts)
+        except KeyboardInterrupt:  # Ctrl-C, or SIGTERM (interrupts_between_steps)
             ended = "interrupted"
         finally:
             wall = _time.perf_counter() - wall0
@@ -296,7 +331,7 @@ class Simulation:
             target_quat=st.target_quat,
             target_twist=st.target_twist,
             target_pos_des=np.asarray(pos, float),
-            target_quat_des=self.reference.quat,
+            target_quat_des=self.reference.quat_at(k * self.scenario.controller.control_period),
             target_twist_des=np.asarray(twist, float),
             command=thetadot_cmd,
             controller=self.scenario.controller.method,
@@ -316,10 +351,17 @@ class Simulation:
             momentum_plant=fig.momentum_plant,
             momentum_model=fig.momentum_model,
             base_twist_pred=fig.base_twist_pred,
+            base_rotation=_angle(st.base_R @ self._R0.T),
             extra={
                 "sigma_min": terms.sigma_min,
                 "momentum_scale": fig.momentum_scale,
                 "base_twist_pred_controller": fig.base_twist_pred_controller,
+                # the step's QP solves (0 for pi and gp): how many, how many hit the iteration cap or
+                # failed, and each one's problem, verdict and iterations
+                "solver_solves": cmd.solves if cmd else 0,
+                "solver_capped": cmd.capped if cmd else 0,
+                "solver_failed": cmd.failed if cmd else 0,
+                "solver_calls": cmd.calls if cmd else "",
             },
         )
 
@@ -358,7 +400,11 @@ class Simulation:
             momentum_scale=rec.extra["momentum_scale"],
             min_max_rate=rec.extra.get("min_max_rate", float("nan")),
             base_twist_pred_controller=rec.extra["base_twist_pred_controller"],
+            base_rotation=rec.base_rotation,
             iterations=rec.solver_iterations,
+            solves=rec.extra["solver_solves"],
+            capped=rec.extra["solver_capped"],
+            failed=rec.extra["solver_failed"],
             active=cmd is not None,
         )
 

@@ -26,7 +26,6 @@ from ..scenario.toml_io import scenario_to_dict, scenario_to_toml
 from .factory import build_simulation
 from .loop import Simulation, sigterm_interrupts
 from .mjcf import ROBOT_FILE, SCENE_FILE
-from .plant import DEFAULT_MODEL
 from .summary import build_summary, package_versions
 from .validation import FAIL
 
@@ -109,7 +108,7 @@ def _recorders(
 def _context(scenario: Scenario, sim: Simulation, out_dir: Path, toml: str, sdict: dict) -> RunContext:
     """What the recorders need to open their files: the model, its MJCF text, the scenario, metadata."""
     robot_file = sim.plant.model_path
-    if robot_file.name == SCENE_FILE:
+    if robot_file.name == SCENE_FILE and (robot_file.parent / ROBOT_FILE).is_file():
         robot_file = robot_file.parent / ROBOT_FILE
     meta = {
         "run_name": out_dir.name,
@@ -140,7 +139,7 @@ def execute(
     mcap: bool = True,
     rerun: bool = True,
     progress: bool = False,
-    model_path: str | Path = DEFAULT_MODEL,
+    model_path: str | Path | None = None,
     flush_every: int = 50,
     setup: Callable[[Simulation], None] | None = None,
     log_every: int = 1,

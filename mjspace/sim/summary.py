@@ -81,6 +81,13 @@ def _feasibility(r: np.ndarray, limit: float) -> dict | None:
     }
 
 
+def _iterations(it: np.ndarray) -> dict:
+    """Solver iterations per control step (summed over the step's solves): median, p95, max."""
+    if it.size == 0:
+        return {"median": None, "p95": None, "max": None}
+    return {"median": _f(np.median(it)), "p95": _f(np.percentile(it, 95)), "max": int(it.max())}
+
+
 def build_summary(result: RunResult, sim: Simulation, scenario_dict: dict, wall_setup: float = 0.0) -> dict:
     """The summary of a finished (or stopped) run. `result` is a loop.RunResult."""
     sc = result.scenario
@@ -132,6 +139,7 @@ def build_summary(result: RunResult, sim: Simulation, scenario_dict: dict, wall_
             "L_about": "system centre of mass",
             **({"zero_by_construction": True, "source": KINEMATIC_MOMENTUM} if kinematic else {}),
         },
+        "base_attitude": _base_attitude(a("base_rotation"), a("base_twist").reshape(-1, 6)),
         "validation": {
             "passed": checks_passed(checks),
             "checks": [c.to_dict() for c in checks],
@@ -166,7 +174,8 @@ def _joint_rates(tr, active: np.ndarray, n: int, limit: float) -> dict:
 
 
 def _solver(tr, active: np.ndarray, limit: float) -> dict:
-    """Solver status counts, relaxed and damped steps, the equality miss, sigma_min, feasibility."""
+    """Solver status counts, relaxed, fallback and damped steps, solves and iterations, the equality
+    miss, sigma_min, feasibility."""
     a = lambda k: np.asarray(tr.get(k, []), dtype=float)  # noqa: E731
     status = np.asarray(tr.get("status", []), dtype=str)  # 46 MB for an hour: counted in blocks
     counts: dict[str, int] = {}
@@ -177,6 +186,11 @@ def _solver(tr, active: np.ndarray, limit: float) -> dict:
     return {
         "status_counts": dict(sorted(counts.items())),
         "relaxed_steps": int(np.asarray(tr.get("relaxed", []), dtype=bool).sum()),
+        "fallback_steps": counts.get("fallback", 0),
+        "solves": int(a("solves").sum()),
+        "capped_solves": int(a("capped").sum()),
+        "failed_solves": int(a("failed").sum()),
+        "iterations_per_step": _iterations(a("iterations")[active]),
         "max_equality_miss": _f(a("equality_miss").max()) if len(active) else None,
         "min_sigma": _f(a("sigma_min").min()) if len(active) else None,
         "damped_steps": int((a("damping") > 0).sum()),
@@ -189,6 +203,16 @@ def _momentum_peaks(hp: np.ndarray) -> dict:
     return {
         "max_abs_P": _f(np.linalg.norm(hp[:, :3], axis=1).max()) if len(hp) else None,
         "max_abs_L": _f(np.linalg.norm(hp[:, 3:], axis=1).max()) if len(hp) else None,
+    }
+
+
+def _base_attitude(rotation: np.ndarray, base_twist: np.ndarray) -> dict:
+    """The base's rotation since the start [rad] (largest, final) and its largest angular rate [rad/s]."""
+    rate = np.linalg.norm(base_twist[:, 3:], axis=1)
+    return {
+        "rotation_max_rad": _f(rotation.max()) if len(rotation) else None,
+        "rotation_final_rad": _f(rotation[-1]) if len(rotation) else None,
+        "rate_max_rad_s": _f(rate.max()) if len(rate) else None,
     }
 
 

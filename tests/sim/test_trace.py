@@ -113,7 +113,8 @@ def test_summary_status_counts_in_blocks(monkeypatch):
     tr = Trace(chunk=5)
     names = [("solved", "relaxed", "solved", "pinv")[i % 4] for i in range(23)]
     for s in names:
-        tr.add(status=s, relaxed=s == "relaxed", active=True, equality_miss=0.0, sigma_min=1.0, damping=0.0,
+        tr.add(status=s, relaxed=s == "relaxed", active=True, equality_miss=0.0, sigma_min=1.0, damping=0.0, solves=1,
+               capped=0, failed=0, iterations=3,
                min_max_rate=float("nan"))
     monkeypatch.setattr(summary, "_BLOCK_ROWS", 6)
     got = summary._solver(tr.rows, tr.array("active"), 0.5)["status_counts"]

@@ -117,7 +117,7 @@ def test_model_command_compares_the_same_list(t50, capsys):
 
 @pytest.mark.parametrize("edit, needle", [
     (lambda t: t.replace('<weld name="left/grasp" site1="left/ee"', '<weld name="left/grasp" site1="right/ee"'),
-     "weld (type, object type, site 1, site 2, active) of 'left/grasp'"),
+     "weld (type, object type, sites (by id), active) of 'left/grasp'"),
     (lambda t: t.replace('gravity="0 0 0"', 'gravity="0 0 -9.81"'), "gravity"),
     (lambda t: t.replace('diaginertia="0.0047 0.0064 0.0047"', 'diaginertia="0.0047 0.0047 0.0064"', 1),
      "inertia [kg m^2] (inertial frame) of 'left/link3'"),
