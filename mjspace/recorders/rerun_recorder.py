@@ -9,8 +9,8 @@ Entities (timelines ``sim_time`` (duration) and ``step`` (sequence); no wall-clo
 - ``world/robot/<body>``           Transform3D (MuJoCo xpos and xquat) every step;
 - ``world/target_path/desired``    static LineStrips3D of ``ctx.reference_path``;
 - ``world/target_path/actual/<k>`` LineStrips3D of the target positions so far, in segments
-  of 1000 points, each re-logged only while it grows (``rerun_trail``: the log grows
-  linearly with the run, not with its square);
+  of 1000 points, each re-logged only while it grows, every 100 steps (``rerun_trail``: the
+  log grows linearly with the run, not with its square);
 - ``world/manipulability/linear_velocity``  the linear part of the target-velocity
   ellipsoid at the target, scaled by a stated factor (``docs/manipulability``);
 - ``plots/...``                    Scalars: mw, ms, joint rates and commands (joint k of each arm
@@ -145,6 +145,9 @@ class RerunRecorder(Recorder):
         Also stream to the viewer at this gRPC address (``HOST:PORT`` or ``rerun+http://HOST:PORT/proxy``).
     trail_points:
         Points per segment of the drawn target path (``rerun_trail``).
+    trail_every:
+        The drawn path is brought up to date every this many steps (sent with the batch, one
+        row per update), so it does not lag the robot by a whole batch.
     """
 
     def __init__(
@@ -157,6 +160,7 @@ class RerunRecorder(Recorder):
         spawn: bool = False,
         connect: str | None = None,
         trail_points: int = TRAIL_SEGMENT_POINTS,
+        trail_every: int = 100,
     ):
         if batch_steps is None:
             batch_steps = LIVE_BATCH_STEPS if (spawn or connect is not None) else FILE_BATCH_STEPS
@@ -174,6 +178,7 @@ class RerunRecorder(Recorder):
         self.spawn = bool(spawn)
         self.connect = None if connect is None else grpc_url(connect)
         self.trail_points = int(trail_points)
+        self.trail_every = max(1, int(trail_every))
         self.path: Path | None = None
         self._rec = None
         self._closed = False
@@ -346,6 +351,8 @@ class RerunRecorder(Recorder):
             self._blueprint_sent = True
         self._i = i + 1
         self.n_records += 1
+        if self.n_records % self.trail_every == 0:
+            self._trail.snapshot(rec.step, rec.time)
         if self._i == self.batch_steps:
             self._send()
 
@@ -444,15 +451,8 @@ class RerunRecorder(Recorder):
             ],
         )
 
-        rec.set_time("step", sequence=int(self._stepbuf[n - 1]))
-        rec.set_time("sim_time", duration=np.timedelta64(int(ns[-1]), "ns"))
-        for entity, points in self._trail.changed():
-            rec.log(
-                entity,
-                rr.LineStrips3D(
-                    [points], radii=0.006, colors=[ACTUAL_COLOR], labels=["actual target path"], show_labels=False
-                ),
-            )
+        self._trail.snapshot(int(self._stepbuf[n - 1]), float(self._t[n - 1]))
+        self._trail.send(rec, ACTUAL_COLOR)
         self._i = 0
         rec.flush()
 

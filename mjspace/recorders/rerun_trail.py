@@ -12,6 +12,8 @@ segment starts with the last point of the one before, so the line has no gaps.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 __all__ = ["SegmentedTrail", "TRAIL_SEGMENT_POINTS"]
@@ -35,6 +37,7 @@ class SegmentedTrail:
         self._k = 0  # index of the segment being filled
         self._full: list[tuple[str, np.ndarray]] = []  # segments filled since the last changed()
         self._dirty = False
+        self._rows: list[tuple[str, np.ndarray, int, float]] = []  # snapshots: (entity, points, step, time)
 
     def segment_entity(self, k: int) -> str:
         return f"{self.entity}/{k:04d}"
@@ -60,3 +63,33 @@ class SegmentedTrail:
             out.append((self.segment_entity(self._k), self._buf[: self._n].copy()))
             self._dirty = False
         return out
+
+    def snapshot(self, step: int, t: float) -> None:
+        """Keep the changed segments' state at control step `step`, time `t` [s] for send()."""
+        self._rows += [(e, p, int(step), float(t)) for e, p in self.changed()]
+
+    def send(self, rec: Any, color: list[int]) -> None:
+        """The snapshots since the last send: one send_columns per segment, a row per snapshot."""
+        import rerun as rr
+
+        by_entity: dict[str, list[tuple[np.ndarray, int, float]]] = {}
+        for e, p, step, t in self._rows:
+            by_entity.setdefault(e, []).append((p, step, t))
+        self._rows = []
+        for entity, rows in by_entity.items():
+            k = len(rows)
+            ns = np.round(np.array([t for _p, _s, t in rows]) * 1e9).astype(np.int64)
+            rec.send_columns(
+                entity,
+                indexes=[
+                    rr.TimeColumn("step", sequence=np.array([s for _p, s, _t in rows], dtype=np.int64)),
+                    rr.TimeColumn("sim_time", duration=ns.astype("timedelta64[ns]")),
+                ],
+                columns=rr.LineStrips3D.columns(
+                    strips=[p for p, _s, _t in rows],
+                    radii=[0.006] * k,
+                    colors=[color] * k,
+                    labels=["actual target path"] * k,
+                    show_labels=[False] * k,
+                ),
+            )

@@ -13,7 +13,7 @@ from mjspace.recorders.inspect import format_report, inspect_report
 from mjspace.recorders.rerun_recorder import ACTUAL_PATH
 from mjspace.recorders.rerun_trail import SegmentedTrail
 
-N, BATCH, SEGMENT = 90, 10, 16
+N, BATCH, SEGMENT, EVERY = 90, 10, 16, 4
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +35,7 @@ def _strips(path) -> dict[str, list[tuple[int, np.ndarray]]]:
 
 
 def test_segments_join_into_the_whole_path_and_stay_bounded(tmp_path, records):
-    r = RerunRecorder(batch_steps=BATCH, trail_points=SEGMENT)
+    r = RerunRecorder(batch_steps=BATCH, trail_points=SEGMENT, trail_every=EVERY)
     r.open(make_context(tmp_path))
     try:
         for rec in records:
@@ -56,9 +56,16 @@ def test_segments_join_into_the_whole_path_and_stay_bounded(tmp_path, records):
     assert max(len(p) for rows in strips.values() for _s, p in rows) <= SEGMENT
     for n in names[:-1]:
         assert sum(len(p) == SEGMENT for _s, p in strips[n]) == 1
-    # each batch logs the segments it touched, at the batch's last step
+    # the path is brought up to date every EVERY steps and at each batch's end; what a view shows
+    # at such a step (each segment's latest row up to then) is the path up to that step
     steps = {s for rows in strips.values() for s, _p in rows}
-    assert steps == {min(k + BATCH, N) - 1 for k in range(0, N, BATCH)}
+    want_steps = {k for k in range(N) if (k + 1) % EVERY == 0} | {min(k + BATCH, N) - 1 for k in range(0, N, BATCH)}
+    assert steps == want_steps
+    for s in sorted(steps):
+        shown = [max((r for r in strips[n] if r[0] <= s), key=lambda r: r[0])[1] for n in names
+                 if any(r[0] <= s for r in strips[n])]
+        path = np.concatenate([shown[0]] + [seg[1:] for seg in shown[1:]])
+        np.testing.assert_allclose(path, want[: s + 1], atol=1e-6)
     # mjspace inspect lists the segments as one row (every one in --json)
     rep = inspect_report(tmp_path / "run.rrd")
     assert sum(e["path"].startswith("/" + ACTUAL_PATH + "/") for e in rep["rrd"]["entities"]) == len(names)
