@@ -9,8 +9,8 @@ Entities (timelines ``sim_time`` (duration) and ``step`` (sequence); no wall-clo
 - ``world/robot/<body>``           Transform3D (MuJoCo xpos and xquat) every step;
 - ``world/target_path/desired``    static LineStrips3D of ``ctx.reference_path``;
 - ``world/target_path/actual/<k>`` LineStrips3D of the target positions so far, in segments
-  of 1000 points, each re-logged only while it grows (``rerun_trail``: the log grows
-  linearly with the run, not with its square);
+  of 1000 points, each re-logged only while it grows, every 100 steps (``rerun_trail``: the
+  log grows linearly with the run, not with its square);
 - ``world/manipulability/linear_velocity``  the linear part of the target-velocity
   ellipsoid at the target, scaled by a stated factor (``docs/manipulability``);
 - ``plots/...``                    Scalars: mw, ms, joint rates and commands (joint k of each arm
@@ -28,6 +28,12 @@ so each step is only copied into numpy buffers; every ``batch_steps`` steps the 
 go out with one ``send_columns`` per entity (arrow arrays built straight from numpy) and
 the stream is flushed. A killed process loses at most the last batch; the file stays
 readable (``rerun.chunk.RrdReader``), only its footer is missing.
+
+Batch size: the SDK keeps an index entry per chunk written (about 2 KB each) until the file
+is closed, so resident memory grows with the number of chunks, not with their rows
+(measured: 0.094 MB per simulated second at 100 steps per batch, 0.017 MB/s at 1000).
+Writing only the file, a batch is 1000 steps (10 s at 100 Hz; the RRD is also half the size
+and the recorder 3x cheaper per step); streaming to a viewer, 100 steps, so it lags by 1 s.
 
 Quaternions: mjspace uses [w, x, y, z]; Rerun wants [x, y, z, w]; converted here only.
 """
@@ -67,6 +73,7 @@ _PALETTE = [
 
 ELLIPSOID_ENTITY = "world/manipulability/linear_velocity"
 ACTUAL_PATH = "world/target_path/actual"  # the trail's segments are its children
+FILE_BATCH_STEPS, LIVE_BATCH_STEPS = 1000, 100  # steps per batch: file only / streaming to a viewer
 ELLIPSOID_TARGET_SIZE = 1.5  # [m] the auto scale draws the largest half axis at most this long
 #   (0.6 to 1.5 m after 1-2-5 rounding: outside the 1 m target box, so it stays visible)
 ELLIPSOID_MAX_DRAWN = 20.0  # [m] half axes beyond this (near-singular directions) are clipped
@@ -121,7 +128,8 @@ class RerunRecorder(Recorder):
         taken relative to ``ctx.out_dir``.
     batch_steps:
         Steps buffered before they are sent and the file flushed (> 0). A killed process
-        loses at most this many steps. Default 100 (1 s at a 10 ms control period).
+        loses at most this many steps. ``None`` (default): ``FILE_BATCH_STEPS`` (1000), or
+        ``LIVE_BATCH_STEPS`` (100) with ``spawn`` or ``connect``.
     recording_id:
         Rerun recording id. ``None``: ``ctx.metadata["run_name"]`` (or ``"run"``,
         ``"name"``), else the output folder's name: the same run gets the same id.
@@ -137,19 +145,25 @@ class RerunRecorder(Recorder):
         Also stream to the viewer at this gRPC address (``HOST:PORT`` or ``rerun+http://HOST:PORT/proxy``).
     trail_points:
         Points per segment of the drawn target path (``rerun_trail``).
+    trail_every:
+        The drawn path is brought up to date every this many steps (sent with the batch, one
+        row per update), so it does not lag the robot by a whole batch.
     """
 
     def __init__(
         self,
         path: str | Path | None = None,
-        batch_steps: int = 100,
+        batch_steps: int | None = None,
         recording_id: str | None = None,
         ellipsoid_scale: float | None = None,
         application_id: str = "mjspace",
         spawn: bool = False,
         connect: str | None = None,
         trail_points: int = TRAIL_SEGMENT_POINTS,
+        trail_every: int = 100,
     ):
+        if batch_steps is None:
+            batch_steps = LIVE_BATCH_STEPS if (spawn or connect is not None) else FILE_BATCH_STEPS
         if int(batch_steps) < 1:
             raise MjspaceError(f"RerunRecorder: batch_steps must be >= 1 step, got {batch_steps}")
         if ellipsoid_scale is not None and not (ellipsoid_scale > 0 and math.isfinite(ellipsoid_scale)):
@@ -164,6 +178,7 @@ class RerunRecorder(Recorder):
         self.spawn = bool(spawn)
         self.connect = None if connect is None else grpc_url(connect)
         self.trail_points = int(trail_points)
+        self.trail_every = max(1, int(trail_every))
         self.path: Path | None = None
         self._rec = None
         self._closed = False
@@ -336,6 +351,8 @@ class RerunRecorder(Recorder):
             self._blueprint_sent = True
         self._i = i + 1
         self.n_records += 1
+        if self.n_records % self.trail_every == 0:
+            self._trail.snapshot(rec.step, rec.time)
         if self._i == self.batch_steps:
             self._send()
 
@@ -434,15 +451,8 @@ class RerunRecorder(Recorder):
             ],
         )
 
-        rec.set_time("step", sequence=int(self._stepbuf[n - 1]))
-        rec.set_time("sim_time", duration=np.timedelta64(int(ns[-1]), "ns"))
-        for entity, points in self._trail.changed():
-            rec.log(
-                entity,
-                rr.LineStrips3D(
-                    [points], radii=0.006, colors=[ACTUAL_COLOR], labels=["actual target path"], show_labels=False
-                ),
-            )
+        self._trail.snapshot(int(self._stepbuf[n - 1]), float(self._t[n - 1]))
+        self._trail.send(rec, ACTUAL_COLOR)
         self._i = 0
         rec.flush()
 
