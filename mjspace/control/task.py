@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -36,7 +37,7 @@ from ..model.manipulability import ManipulabilityModel, reference_gradient
 from ..model.momentum import MomentumModel
 from ..scenario.settings import ControllerSettings
 
-__all__ = ["TaskModel", "TaskTerms", "Command"]
+__all__ = ["TaskModel", "TaskTerms", "Command", "joint_range"]
 
 _dpotrf, _dpotrs = lapack.dpotrf, lapack.dpotrs
 
@@ -58,6 +59,7 @@ class TaskTerms:
     free_rotation: bool  # True when only the target position is tracked
     Hb: np.ndarray | None = field(repr=False, default=None)
     Hm: np.ndarray | None = field(repr=False, default=None)
+    theta: np.ndarray | None = field(repr=False, default=None)  # (n,) the measured joint angles [rad]
 
 
 @dataclass
@@ -68,6 +70,17 @@ class Command:
     equality_miss: float = 0.0  # |J thetadot - rhs|
     relaxed: bool = False
     slack: np.ndarray | None = None  # target-twist slack of the QP
+
+
+def _joints(chain: ChainModel) -> list:
+    return [j for a in chain.robot.arms for j in getattr(a, "joints", a.dh)]
+
+
+def joint_range(chain: ChainModel) -> tuple[np.ndarray, np.ndarray]:
+    """(lower, upper) (n,) [rad]: every joint's range in the robot description, -inf/inf if none."""
+    lo = [getattr(j, "range", (-np.inf, np.inf))[0] for j in _joints(chain)]
+    hi = [getattr(j, "range", (-np.inf, np.inf))[1] for j in _joints(chain)]
+    return np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
 
 
 class TaskModel:
@@ -91,6 +104,8 @@ class TaskModel:
         self.w_diag = self.manip.w_diag
         self.gain = float(settings.feedback_gain)
         self.eval = ChainEvaluator(chain, self.momentum, self.rate_limit)
+        self.joint_range = joint_range(chain)  # (lower, upper) (n,) [rad]
+        self.clearance: Any = None  # the controller's geometry model (control.clearance), set by the factory
         self._u: np.ndarray | None = None  # the last task direction
         self._G_key: bytes | None = None  # the last goal attitude, and its G
         self.last_state: ChainState | None = None  # the ChainState of the last terms() call
@@ -172,6 +187,7 @@ class TaskModel:
             free_rotation=self.free_rotation,
             Hb=Hb,
             Hm=Hm,
+            theta=np.asarray(theta, dtype=float),
         )
 
     def _goal_grasp(self, R_goal: np.ndarray) -> np.ndarray:

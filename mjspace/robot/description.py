@@ -170,12 +170,7 @@ GRASP_LEFT = np.array([[0, 0, 1, -0.5], [0, 1, 0, 0.4], [-1, 0, 0, 0], [0, 0, 0,
 GRASP_RIGHT = np.array([[0, 0, 1, -0.5], [0, -1, 0, -0.4], [1, 0, 0, 0], [0, 0, 0, 1]], dtype=float)
 
 
-def _box_size(mass: float, inertia: tuple[float, float, float]) -> tuple[float, float, float]:
-    """Half extents of the uniform box with this mass and principal inertia [m]."""
-    Ixx, Iyy, Izz = inertia
-    sq = 6.0 / mass * np.array([Iyy + Izz - Ixx, Ixx + Izz - Iyy, Ixx + Iyy - Izz])
-    x, y, z = (float(v) for v in 0.5 * np.sqrt(sq))
-    return x, y, z
+BASE_BOX = (0.85, 0.796, 0.6)  # [m] half extents of the visual base (paper_robot)
 
 
 def paper_robot() -> Robot:
@@ -183,8 +178,12 @@ def paper_robot() -> Robot:
     base_inertia = (128.0, 340.0, 340.0)
     target_inertia = (10.0, 20.0, 20.0)
     return Robot(
-        # The visual base is the uniform box of the same inertia (2.88 x 1.39 x 1.39 m).
-        base=Body(400.0, base_inertia, _box_size(400.0, base_inertia)),
+        # The visual base is a box that fits the robot (its inertia stays Table 1's): the
+        # shoulders (0.8, +-0.856, 0) m sit on its side faces (the joint-1 drives, 0.06 m
+        # either side of the shoulder along the axis, just outside), 0.05 m behind its front
+        # face. The uniform box of Table 1's inertia (2.88 x 1.39 x 1.39 m) swallowed both
+        # shoulders and the target's path on the circle (issue 15).
+        base=Body(400.0, base_inertia, BASE_BOX),
         arms=(
             _table1_arm("left", +1.0, GRASP_LEFT),
             _table1_arm("right", -1.0, GRASP_RIGHT),

@@ -8,7 +8,7 @@ read them here, and the registries that implement them are checked against them 
 
 from __future__ import annotations
 
-__all__ = ["METHODS", "SOLVERS", "INDICES", "FRAMES", "POSES", "GRADIENTS", "INTEGRATORS", "PLANT_KINDS"]
+__all__ = ["METHODS", "SOLVERS", "INDICES", "FRAMES", "POSES", "GRADIENTS", "INTEGRATORS", "PLANT_KINDS", "OBSTACLES"]
 
 METHODS = ("qp", "pi", "gp")  # the paper's QP, pseudoinverse, gradient projection
 SOLVERS = ("osqp", "daqp")  # QP backends
@@ -17,4 +17,5 @@ FRAMES = ("inertial", "base")  # the frame the reference is given in
 POSES = ("full", "position")  # track the target's attitude too, or leave it free
 GRADIENTS = ("fast", "reference")  # exact adjoint gradient, or the paper's central differences
 INTEGRATORS = ("Euler", "RK4", "implicit", "implicitfast")  # MuJoCo's names, case-sensitive
+OBSTACLES = ("none", "sphere", "capsule", "box")  # obstacle.kind (mjspace.control.clearance.SHAPES, and none)
 PLANT_KINDS = ("mujoco", "kinematic")  # MuJoCo closed loop, or the kinematic plant (mjspace.sim.factory)

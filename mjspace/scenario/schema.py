@@ -11,7 +11,7 @@ import math
 from dataclasses import dataclass
 
 from . import names
-from .settings import ControllerSettings, ModelSettings, PlantOverrides, Trajectory
+from .settings import ControllerSettings, ModelSettings, ObstacleSettings, PlantOverrides, Trajectory
 from .trajectories import KINDS
 
 __all__ = [
@@ -152,6 +152,11 @@ TABLES: dict[str, tuple[type, dict[str, Spec]]] = {
             "base_rotation_limit": real(0, math.pi, lo_open=True, unit="rad"),
             "base_rotation_gain": real(0, 1, lo_open=True),
             "base_attitude_weight": real(0, 1e6, unit="s/rad"),
+            "joint_limit_margin": real(0, math.pi, unit="rad"),
+            "joint_limit_gain": real(0, 1, lo_open=True),
+            "collision_margin": real(0, 1, unit="m"),
+            "collision_detection_distance": real(0, REACH, lo_open=True, unit="m"),
+            "collision_gain": real(0, 1, lo_open=True),
         },
     ),
     "model": (
@@ -172,6 +177,14 @@ TABLES: dict[str, tuple[type, dict[str, Spec]]] = {
             "weld_tear_rot": real(0, math.pi, lo_open=True, unit="rad"),
             "abort_tracking_error": real(0, 2 * REACH, lo_open=True, unit="m"),
             "abort_index_ratio": real(0, 1),
+        },
+    ),
+    "obstacle": (
+        ObstacleSettings,
+        {
+            "kind": enum(*names.OBSTACLES),
+            "position": VEC_M,
+            "size": Spec("vec3", lo=0, hi=REACH, unit="m"),
         },
     ),
 }

@@ -36,7 +36,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-__all__ = ["Trajectory", "ControllerSettings", "ModelSettings", "PlantOverrides", "Scenario"]
+__all__ = ["Trajectory", "ControllerSettings", "ModelSettings", "PlantOverrides", "ObstacleSettings", "Scenario"]
 
 
 @dataclass
@@ -81,6 +81,13 @@ class ControllerSettings:
     base_rotation_limit: float = 3.141592653589793  # the angle the base has turned since the start [rad]; pi: no bound
     base_rotation_gain: float = 0.1  # velocity-damper gain in (0, 1] (measured choice: pieces/base_attitude.py)
     base_attitude_weight: float = 0.0  # cost 1/2 w |omega_b|^2 [s/rad], the unit of the rate regularisation W
+    # piece joint_limits (mjspace.control.pieces.joint_limits)
+    joint_limit_margin: float = 0.0  # [rad] each joint kept this far inside its range
+    joint_limit_gain: float = 0.1  # velocity-damper gain in (0, 1] (measured choice: pieces/joint_limits.py)
+    # piece collision_avoidance (mjspace.control.pieces.collision_avoidance)
+    collision_margin: float = 0.05  # [m] smallest distance the damper keeps between a checked pair
+    collision_detection_distance: float = 0.3  # [m] pairs closer than this get a row
+    collision_gain: float = 0.1  # velocity-damper gain in (0, 1] (measured choice: pieces/collision_avoidance.py)
 
 
 @dataclass
@@ -104,6 +111,16 @@ class PlantOverrides:
 
 
 @dataclass
+class ObstacleSettings:
+    """One static obstacle in the inertial frame, axis-aligned (none by default)."""
+
+    kind: str = "none"  # "none" | "sphere" | "capsule" | "box"
+    position: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [m] its centre
+    # [m] sphere: (radius, -, -); capsule: (radius, half-length along z, -); box: half extents
+    size: tuple[float, float, float] = (0.1, 0.1, 0.1)
+
+
+@dataclass
 class Scenario:
     name: str = "custom"
     description: str = ""
@@ -111,3 +128,4 @@ class Scenario:
     controller: ControllerSettings = field(default_factory=ControllerSettings)
     model: ModelSettings = field(default_factory=ModelSettings)
     plant: PlantOverrides = field(default_factory=PlantOverrides)
+    obstacle: ObstacleSettings = field(default_factory=ObstacleSettings)

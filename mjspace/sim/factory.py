@@ -5,7 +5,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..control import TaskModel, make_controller
+import numpy as np
+
+from ..control import TaskModel, clearance, make_controller
 from ..model.ik import grasp_configuration
 from ..model.kinematics import ChainModel
 from ..robot.description import Robot, paper_robot
@@ -49,6 +51,12 @@ def build_simulation(
     task = TaskModel(
         chain, sc.controller, include_target=sc.model.include_target, frame=sc.trajectory.frame, pose=sc.trajectory.pose
     )
-    controller = make_controller(task)
     theta0, residual = grasp_configuration(chain, reference.position(0.0), reference.quat, branch=sc.model.grasp_branch)
-    return Simulation(sc, robot, plant, task, controller, reference, theta0, residual)
+    # The controller's own geometry (collision_avoidance, and every run's clearance figures): its
+    # pairs are the ones that do not touch at the start grasp (base at the origin, as the loop starts)
+    start = task.eval.state(np.zeros(3), np.eye(3), theta0)
+    task.clearance, left_out = clearance.for_run(chain, plant.model_path, sc.obstacle, start, theta0)
+    controller = make_controller(task)
+    sim = Simulation(sc, robot, plant, task, controller, reference, theta0, residual)
+    sim.pairs_left_out = left_out
+    return sim

@@ -21,6 +21,8 @@ from typing import Any
 import numpy as np
 
 from ..control import Controller, TaskModel, TaskTerms
+from ..control.clearance import CLEARANCE_RANGE
+from ..control.pieces.joint_limits import range_margin
 from ..errors import ConfigError, SimulationFault
 from ..model.evaluator import rotation_vectors
 from ..model.feasibility import min_max_rate
@@ -116,6 +118,7 @@ class Simulation:
         # The plant's momentum is judged by an analytical model that always has the target.
         self.judge = Judge(self.chain, controller_has_target=task.momentum.include_target)
         self.n_steps = int(round(sc.trajectory.duration / sc.controller.control_period))
+        self.pairs_left_out: list[str] = []  # geometry pairs touching at the start: not checked (factory)
 
     def reset(self) -> None:
         self._m0 = None
@@ -318,12 +321,23 @@ class Simulation:
             momentum_model=fig.momentum_model,
             base_twist_pred=fig.base_twist_pred,
             base_rotation=_angle(st.base_R @ self._R0.T),
+            clearance=self._clearance(d.qpos),
+            joint_range_margin=float(np.min(range_margin(st.theta, *self.task.joint_range))),
             extra={
                 "sigma_min": terms.sigma_min,
                 "momentum_scale": fig.momentum_scale,
                 "base_twist_pred_controller": fig.base_twist_pred_controller,
             },
         )
+
+    def _clearance(self, qpos: np.ndarray) -> np.ndarray:
+        """Each checked pair's distance [m] at the plant's state (up to CLEARANCE_RANGE), from the
+        controller's geometry model set to that state (the plant's MjData is only read)."""
+        c = self.task.clearance
+        if c is None:
+            return np.zeros(0)
+        c.set_qpos(qpos)
+        return c.distances(CLEARANCE_RANGE)
 
     @staticmethod
     def _trace(trace: Trace, rec: StepRecord, cmd) -> None:
@@ -361,6 +375,8 @@ class Simulation:
             min_max_rate=rec.extra.get("min_max_rate", float("nan")),
             base_twist_pred_controller=rec.extra["base_twist_pred_controller"],
             base_rotation=rec.base_rotation,
+            clearance=rec.clearance,
+            joint_range_margin=rec.joint_range_margin,
             iterations=rec.solver_iterations,
             active=cmd is not None,
         )

@@ -179,7 +179,7 @@ def _worldbody(robot: Robot, target_pos) -> list[str]:
     L.append('    <body name="base">')
     L.append('      <freejoint name="base"/>')
     L.append(f'      <inertial pos="0 0 0" mass="{_f(b.mass)}" diaginertia="{_v(b.inertia)}"/>')
-    L.append("      <!-- visual: the uniform box of the base's mass and inertia -->")
+    L.append("      <!-- visual: a box that fits the robot, shoulders on its faces (no physics) -->")
     L.append(f'      <geom class="visual" size="{_v(b.size)}"/>')
     for arm in robot.arms:
         row = arm.dh[0]

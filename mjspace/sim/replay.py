@@ -26,6 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..control.clearance import CLEARANCE_RANGE, Clearance, obstacles_of
+from ..control.pieces.joint_limits import range_margin
+from ..control.task import joint_range
 from ..errors import ConfigError, LogError
 from ..model.kinematics import ChainModel
 from ..robot.description import paper_robot
@@ -51,6 +54,7 @@ __all__ = ["RunValidation", "SourceResult", "validate_run", "STORED_RTOL", "STOR
 # A stored figure "agrees" with its recomputation within round-off: |a - b| <= ATOL + RTOL |b|.
 STORED_RTOL, STORED_ATOL = 1e-9, 1e-15
 STATE_ATOL = 1e-12  # npz and MCAP states must agree to this [m, rad, m/s, rad/s]
+LIMIT_KEYS = ("clearance", "joint_range_margin")  # issue 15's figures, recomputed like the judge's
 
 
 @dataclass
@@ -147,7 +151,9 @@ def _plant(xml: str, source: str) -> Plant:
     return plant
 
 
-def _replay(plant: Plant, judge: Judge, time: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> dict:
+def _replay(
+    plant: Plant, judge: Judge, time: np.ndarray, qpos: np.ndarray, qvel: np.ndarray, limits: Clearance | None = None
+) -> dict:
     m = plant.model
     if qpos.ndim != 2 or qpos.shape[1] != m.nq or qvel.shape != (len(qpos), m.nv):
         raise LogError(
@@ -155,20 +161,31 @@ def _replay(plant: Plant, judge: Judge, time: np.ndarray, qpos: np.ndarray, qvel
             f"nq = {m.nq}, nv = {m.nv}"
         )
     rows: dict[str, list] = {"time": list(time), "base_twist": []}
-    for k in FIGURE_KEYS:
+    for k in FIGURE_KEYS + (LIMIT_KEYS if limits is not None else ()):
         rows[k] = []
+    lo, hi = joint_range(ChainModel(plant.robot))
     for i in range(len(qpos)):
         Judge.load_state(plant, qpos[i], qvel[i], float(time[i]))
         fig = judge.figures(plant)
-        rows["base_twist"].append(plant.state().base_twist)
+        st = plant.state()
+        rows["base_twist"].append(st.base_twist)
         for k in FIGURE_KEYS:
             rows[k].append(getattr(fig, k))
+        if limits is not None:  # issue 15's figures, as the loop computes them (sim.loop)
+            if i == 0:
+                limits.set_qpos(qpos[0])
+                limits.choose_pairs()
+            limits.set_qpos(qpos[i])
+            rows["clearance"].append(limits.distances(CLEARANCE_RANGE))
+            rows["joint_range_margin"].append(float(np.min(range_margin(st.theta, lo, hi))))
     return {k: np.asarray(v, dtype=float) for k, v in rows.items()}
 
 
 def _tampering(name: str, rows: dict, stored: dict, steps: np.ndarray) -> list[str]:
     out = []
-    for k in FIGURE_KEYS:
+    for k in FIGURE_KEYS + LIMIT_KEYS:
+        if k not in rows:
+            continue
         if k not in stored:
             continue
         ok, worst, i = _agree(stored[k], rows[k])
@@ -286,26 +303,29 @@ def _attached_mjcf(logs: _Logs) -> tuple[str, str, list[str]]:
     return name, xml, failed
 
 
-def _replay_sources(logs: _Logs, plant: Plant, judge: Judge, budgets: Budgets | None):
-    """Each log replayed: its SourceResult and its states (for the cross-check)."""
+def _replay_sources(
+    logs: _Logs, plant: Plant, judge: Judge, budgets: Budgets | None, limits: Clearance, judged: tuple[str, ...]
+):
+    """Each log replayed: its SourceResult and its states (for the cross-check); `limits`: the
+    controller's geometry over the attached MJCF, `judged`: the run's pieces (limit_checks)."""
     sources: list[SourceResult] = []
     states: dict[str, dict] = {}
     if logs.npz is not None:
         npz = logs.npz
         t, qp, qv = (np.asarray(npz[k], float) for k in ("time", "qpos", "qvel"))
-        rows = _replay(plant, judge, t, qp, qv)
+        rows = _replay(plant, judge, t, qp, qv, limits)
         steps = np.arange(len(t))
-        stored = {k: npz[k] for k in FIGURE_KEYS if k in npz}
+        stored = {k: npz[k] for k in FIGURE_KEYS + LIMIT_KEYS if k in npz}
         t_end = float(t[-1]) if len(t) else math.nan
-        checks = validate_trace(rows, budgets)
+        checks = validate_trace(rows, budgets, judged)
         sources.append(SourceResult(NPZ_NAME, len(t), t_end, True, checks, _tampering(NPZ_NAME, rows, stored, steps)))
         states[NPZ_NAME] = {"step": steps, "qpos": qp, "qvel": qv, "time": t}
     if logs.log is not None:
         log, a = logs.log, logs.log.arrays()
-        rows = _replay(plant, judge, a["time"], a["qpos"], a["qvel"])
+        rows = _replay(plant, judge, a["time"], a["qpos"], a["qvel"], limits)
         t_end = float(a["time"][-1]) if len(a["time"]) else math.nan
         tampered = _tampering(MCAP_NAME, rows, _mcap_stored(log, a["step"]), a["step"])
-        checks = validate_trace(rows, budgets)
+        checks = validate_trace(rows, budgets, judged)
         sources.append(SourceResult(MCAP_NAME, len(a["time"]), t_end, log.complete, checks, tampered))
         states[MCAP_NAME] = a
         if not log.complete:
@@ -326,7 +346,8 @@ def validate_run(path: str | Path, budgets: Budgets | None = None) -> RunValidat
     if sc.plant.kind == "kinematic" and logs.npz is not None and "integration_error" in logs.npz:
         return _validate_kinematic(logs, summary)
     judge = Judge(ChainModel(plant.robot), controller_has_target=sc.model.include_target)
-    sources, states = _replay_sources(logs, plant, judge, budgets)
+    limits = Clearance(ChainModel(plant.robot), "", obstacles_of(sc.obstacle), xml=xml)
+    sources, states = _replay_sources(logs, plant, judge, budgets, limits, tuple(sc.controller.pieces))
     if len(states) == 2:
         failed_extra += _cross_check(states[NPZ_NAME], states[MCAP_NAME], logs.log.complete if logs.log else True)
     ended = summary.get("ended", "unknown") if summary else "incomplete"
@@ -348,7 +369,7 @@ def validate_run(path: str | Path, budgets: Budgets | None = None) -> RunValidat
     fault = stop.get("cause") if ended == "fault" else None
     _word, failed = verdict(ended, torn, fault, sources[0].checks)
     for s in sources[1:]:
-        failed += [f"{s.name}: {c.describe()}" for c in s.checks if not c.passed]
+        failed += [f"{s.name}: {c.describe()}" for c in s.checks if c.passed is False]
     for s in sources:
         failed += s.tampered
     failed += failed_extra

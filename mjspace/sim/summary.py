@@ -9,6 +9,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..control.clearance import CLEARANCE_RANGE
+from ..control.pieces.joint_limits import range_margin
 from ..control.pieces.rate_limit import beyond_limit
 from .validation import checks_passed, validate_trace, verdict
 
@@ -94,7 +96,7 @@ def build_summary(result: RunResult, sim: Simulation, scenario_dict: dict, wall_
     tp, trot = a("track_err_pos"), a("track_err_rot")
     weld_p, weld_r = a("weld_err_pos"), a("weld_err_rot")
     torn = bool(len(weld_p) and (weld_p.max() > sc.plant.weld_tear_pos or weld_r.max() > sc.plant.weld_tear_rot))
-    checks = validate_trace(tr) if len(active) else []  # reads only the columns it checks
+    checks = validate_trace(tr, judged=tuple(sc.controller.pieces)) if len(active) else []  # reads its columns only
     hp = a("momentum_plant").reshape(-1, 6) if len(active) else np.zeros((0, 6))
     ctl = a("control_time")[active] if len(active) else np.zeros(0)
     index = sc.controller.index
@@ -148,6 +150,8 @@ def build_summary(result: RunResult, sim: Simulation, scenario_dict: dict, wall_
             **({"zero_by_construction": True, "source": KINEMATIC_MOMENTUM} if kinematic else {}),
         },
         "base_attitude": _base_attitude(a("base_rotation"), a("base_twist").reshape(-1, 6)),
+        "clearance": _clearance(sim, a("clearance").reshape(len(active), -1)),
+        "joint_ranges": _joint_ranges(sim, a("theta").reshape(-1, sim.chain.n)),
         "validation": {
             "passed": checks_passed(checks),
             "checks": [c.to_dict() for c in checks],
@@ -164,6 +168,37 @@ def _base_attitude(rotation: np.ndarray, base_twist: np.ndarray) -> dict:
         "rotation_max_rad": _f(rotation.max()) if len(rotation) else None,
         "rotation_final_rad": _f(rotation[-1]) if len(rotation) else None,
         "rate_max_rad_s": _f(rate.max()) if len(rate) else None,
+    }
+
+
+def _clearance(sim: Simulation, c: np.ndarray) -> dict:
+    """Each checked geometry pair's smallest distance over the run [m] (up to CLEARANCE_RANGE), the
+    smallest of all and its pair, and the pairs not checked (touching at the start)."""
+    pairs = [p.name for p in sim.task.clearance.pairs] if sim.task.clearance is not None else []
+    low = c.min(axis=0) if len(c) and c.shape[1] == len(pairs) and pairs else np.zeros(0)
+    i = int(np.argmin(low)) if low.size else -1
+    return {
+        "range_m": CLEARANCE_RANGE,
+        "min_m": _f(low[i]) if i >= 0 else None,
+        "min_pair": pairs[i] if i >= 0 else None,
+        "pairs_min_m": {p: _f(v) for p, v in zip(pairs, low)},
+        "left_out": list(sim.pairs_left_out),
+    }
+
+
+def _joint_ranges(sim: Simulation, theta: np.ndarray) -> dict:
+    """The smallest distance of any joint to the nearer end of its range over the run [rad]
+    (negative: outside it), which joint, and the ranges."""
+    lo, hi = sim.task.joint_range
+    margin = range_margin(theta, lo, hi) if len(theta) else np.zeros((0, len(lo)))
+    per_joint = margin.min(axis=0) if len(margin) else np.full(len(lo), np.nan)
+    j = int(np.argmin(per_joint)) if len(margin) else -1
+    names = sim.robot.joint_names()
+    return {
+        "min_margin_rad": _f(per_joint[j]) if j >= 0 else None,
+        "joint": names[j] if j >= 0 else None,
+        "lower_rad": [_f(x) for x in lo],
+        "upper_rad": [_f(x) for x in hi],
     }
 
 

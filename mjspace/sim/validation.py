@@ -43,6 +43,9 @@ __all__ = [
     "NOT_APPLICABLE",
     "INTEGRATION_BUDGET",
     "checks_passed",
+    "limit_checks",
+    "PENETRATION_BUDGET",
+    "RANGE_BUDGET",
 ]
 
 PASS, FAIL = "PASS", "FAIL"
@@ -191,6 +194,41 @@ def _worst(x: np.ndarray) -> tuple[float, int]:
     return float(x[i]), i
 
 
+# Issue 15's limits: stated budgets (not measured: a packaged run that does not ask its controller
+# to keep them may well cross them). A check is judged only where the scenario's controller keeps
+# the limit (the piece in controller.pieces); elsewhere it reports its figure as n/a.
+PENETRATION_BUDGET = 1e-3  # [m] deepest overlap of a checked geometry pair (MuJoCo's distance is exact to ~1e-9 m)
+RANGE_BUDGET = 1e-3  # [rad] farthest any joint goes outside its range
+LIMIT_CHECKS = (  # (key, name, unit, trace column, the piece that keeps it)
+    ("penetration", "penetration of a checked geometry pair", "m", "clearance", "collision_avoidance"),
+    ("joint_range", "joint outside its range", "rad", "joint_range_margin", "joint_limits"),
+)
+
+
+def limit_checks(r: Mapping[str, np.ndarray], judged: tuple[str, ...] = ()) -> list[Check]:
+    """The limits' checks from the trace's clearance (steps, pairs) [m] and joint-range margin [rad]:
+    the worst overlap / range excess (the negated smallest distance / margin: negative while every
+    pair is apart, every joint inside) against its budget, judged when the piece that keeps it is in
+    `judged` (the run's pieces), else n/a. No check where no joint has a range."""
+    t = r.get("time", np.zeros(0))
+    out = []
+    for key, name, unit, column, piece in LIMIT_CHECKS:
+        if column not in r:
+            continue
+        x = np.asarray(r[column], dtype=float).reshape(len(t), -1) if len(t) else np.zeros((0, 1))
+        if x.size and np.all(np.isposinf(x)):  # no joint has a range (or no pair is checked): no limit
+            continue
+        excess = -x.min(axis=1) if x.shape[1] else np.full(len(t), -np.inf)
+        v, i = _worst(excess)
+        b = PENETRATION_BUDGET if key == "penetration" else RANGE_BUDGET
+        ok = piece in judged
+        note = "" if ok else f"not judged: the controller does not keep it (no {piece!r} in controller.pieces)"
+        out.append(
+            Check(key, name, v, b, unit, bool(v <= b) if ok else None, i, float(t[i]) if i >= 0 else math.nan, note)
+        )
+    return out
+
+
 NOT_APPLICABLE = "not applicable: kinematic plant, momentum zero by construction"
 INTEGRATION_BUDGET = 1e-8  # [rad] kinematic plant: summed step-doubling estimate of the base-attitude error
 
@@ -231,16 +269,19 @@ def _kinematic_checks(r: Mapping[str, np.ndarray], budgets: Budgets) -> list[Che
     return checks
 
 
-def validate_trace(rows: Mapping[str, np.ndarray | list], budgets: Budgets | None = None) -> list[Check]:
+def validate_trace(
+    rows: Mapping[str, np.ndarray | list], budgets: Budgets | None = None, judged: tuple[str, ...] = ()
+) -> list[Check]:
     """Pass/fail checks from a run's per-step arrays (Trace.rows, a timeseries.npz, a replayed log).
 
     rows: per-control-step arrays named as in :class:`mjspace.loop.Trace`; `time` [s] gives
-    each worst step its time. A check with no data, or NaN in its data, fails.
+    each worst step its time. A check with no data, or NaN in its data, fails. judged: the
+    run's controller pieces (which limits' checks are judged, :func:`limit_checks`).
     """
     budgets = Budgets() if budgets is None else budgets
     r = {k: np.asarray(v, dtype=float) for k, v in rows.items() if k != "status"}
     if "integration_error" in r:  # the kinematic plant's row
-        return _kinematic_checks(r, budgets)
+        return _kinematic_checks(r, budgets) + limit_checks(r, judged)
     t = r.get("time", np.zeros(0))
     checks = []
     for key, name, unit, figure, needs in CHECKS:
@@ -251,7 +292,7 @@ def validate_trace(rows: Mapping[str, np.ndarray | list], budgets: Budgets | Non
         passed = bool(v <= b)
         note = _drift_hint(r) if key in ("P", "L") and not passed else ""
         checks.append(Check(key, name, v, b, unit, passed, i, float(t[i]) if 0 <= i < len(t) else math.nan, note))
-    return checks
+    return checks + limit_checks(r, judged)
 
 
 def _drift_hint(r: Mapping[str, np.ndarray]) -> str:

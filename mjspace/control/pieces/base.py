@@ -5,7 +5,7 @@ the rows it adds (fixed for the run: a limit inactive at some state still fills 
 with infinite bounds), and at each step writes into the QP (:class:`~mjspace.control.
 problem.QPProblem`): cost terms (`add_cost`), equality rows (`A_eq`, `b_eq` in its row
 slice), inequality rows (`A_in`, `l_in`, `u_in`) and bounds (`bound`). The closed-form
-solver (pseudoinverse) asks each piece for its `null_space_term`.
+solver (pseudoinverse) asks each piece for its `null_space_term` or its `rate_bounds`.
 
 To add a piece: a module in this package with one subclass of :class:`Piece` decorated
 with :func:`register`; its name is then valid in a scenario's ``controller.pieces``.
@@ -62,6 +62,11 @@ class Piece:
 
     def contribute(self, terms: TaskTerms, qp: QPProblem) -> None:
         """Write this piece's cost, rows and bounds for the state `terms` describes."""
+
+    def rate_bounds(self, terms: TaskTerms) -> tuple[np.ndarray, np.ndarray] | None:
+        """For the closed-form solver: (lower, upper) (n,) [rad/s] joint-rate bounds it meets by
+        joint clamping; None if the piece has none."""
+        return None
 
     def null_space_term(self, terms: TaskTerms, null: np.ndarray) -> np.ndarray | None:
         """For the closed-form solver: the joint rate this piece adds through the task's null-space

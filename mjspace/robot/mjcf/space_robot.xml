@@ -40,8 +40,8 @@
     <body name="base">
       <freejoint name="base"/>
       <inertial pos="0 0 0" mass="400" diaginertia="128 340 340"/>
-      <!-- visual: the uniform box of the base's mass and inertia -->
-      <geom class="visual" size="1.43874945699382 0.692820323027551 0.692820323027551"/>
+      <!-- visual: a box that fits the robot, shoulders on its faces (no physics) -->
+      <geom class="visual" size="0.85 0.796 0.6"/>
       <geom class="link_visual" fromto="0.8 0 0 0.8 0.856 0"/>
       <geom class="link_visual" fromto="0.8 0 0 0.8 -0.856 0"/>
       <body name="left/link1" pos="0.8 0.856 0" quat="0.707106781186548 -0.707106781186547 0 0">

@@ -1,0 +1,236 @@
+"""Distances between the robot's bodies, the target and the scenario's obstacles, and their rates.
+
+The controller loads its own MuJoCo model from the run's MJCF file (plus the scenario's
+static obstacles) and keeps its own MjData, never the plant's. Each step it puts the
+measured state into that data (base pose and joint angles; the target where the analytical
+model puts it, rigid with end effector 0), runs ``mj_kinematics``, and asks
+``mj_geomDistance`` for every checked pair of convex geoms: the signed distance d [m]
+(negative: penetration depth) and the witness points p_1, p_2 (``fromto``). For convex
+shapes dd/dt = n . (v_2 - v_1), n the unit normal from p_1 to p_2 and v_i the velocity of
+p_i as a point of its body: linear in the joint rates through the analytical model's
+spatial Jacobians, the base's motion of Eq. 4 included (:meth:`Clearance.rate_rows`).
+
+Geoms: the base's box, every link's capsule (the MJCF's ``link_visual`` class, which the
+MJCF generator draws along each link from the robot description), the target's box and the
+obstacles. Pairs: every two of them on different bodies, except pairs already closer than
+``ADJACENT`` at the run's start grasp: bodies that touch by construction (a link and its
+neighbours, the wrists and the target they hold).
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from ..model.evaluator import ChainState
+from ..model.kinematics import ChainModel
+from ..model.lie import mat_to_quat
+from ..scenario.settings import ObstacleSettings
+
+__all__ = ["Clearance", "Obstacle", "Pair", "ADJACENT", "CLEARANCE_RANGE", "SHAPES", "obstacles_of", "for_run"]
+
+ADJACENT = 0.02  # [m] pairs closer than this at the start grasp touch by construction: not checked
+CLEARANCE_RANGE = 0.5  # [m] every run's clearance figures resolve distances up to this (farther: this)
+SHAPES = {
+    "sphere": mujoco.mjtGeom.mjGEOM_SPHERE,
+    "capsule": mujoco.mjtGeom.mjGEOM_CAPSULE,
+    "box": mujoco.mjtGeom.mjGEOM_BOX,
+}
+
+
+def obstacles_of(settings: ObstacleSettings) -> tuple[Obstacle, ...]:
+    """The scenario's [obstacle] table as obstacles (none for kind "none")."""
+    if settings.kind == "none":
+        return ()
+    k = {"sphere": 1, "capsule": 2, "box": 3}[settings.kind]
+    x, y, z = (float(v) for v in settings.position)
+    return (Obstacle(settings.kind, tuple(float(v) for v in settings.size[:k]), (x, y, z)),)
+
+
+def for_run(
+    chain: ChainModel, model_path: str | Path, settings: ObstacleSettings, st: ChainState, theta0: np.ndarray
+) -> tuple[Clearance, list[str]]:
+    """The run's geometry model, its pairs chosen at the start state `st`, theta0 [rad]; and the
+    names of the pairs left out (touching at the start)."""
+    c = Clearance(chain, model_path, obstacles_of(settings))
+    c.set_state(st, theta0)
+    return c, c.choose_pairs()
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """A static obstacle: kind (sphere | capsule | box), MuJoCo size [m] (sphere: radius; capsule:
+    radius, half-length along its z; box: half extents), position [m] and attitude [w, x, y, z]."""
+
+    kind: str
+    size: tuple[float, ...]
+    pos: tuple[float, float, float]
+    quat: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class Pair:
+    """Two checked geoms (MuJoCo ids in the controller's model) and what they are, for the logs."""
+
+    g1: int
+    g2: int
+    name: str  # e.g. "left/link4 - target"
+
+
+class Clearance:
+    """The controller's geometry: distances and their joint-rate rows at a measured state."""
+
+    def __init__(
+        self, chain: ChainModel, model_path: str | Path, obstacles: tuple[Obstacle, ...] = (), xml: str | None = None
+    ):
+        """The geometry of the MJCF at `model_path` (or its text `xml`) plus `obstacles`."""
+        spec = mujoco.MjSpec.from_string(xml) if xml is not None else mujoco.MjSpec.from_file(str(model_path))
+        for i, ob in enumerate(obstacles):
+            size = np.zeros(3)
+            size[: len(ob.size)] = ob.size
+            spec.worldbody.add_geom(
+                name=f"obstacle{i}", type=SHAPES[ob.kind], size=size, pos=ob.pos, quat=ob.quat, contype=0, conaffinity=0
+            )
+        self.m = spec.compile()
+        self.d = mujoco.MjData(self.m)
+        self.chain = chain
+        m = self.m
+        names = chain.robot.joint_names()
+        self._qadr = np.array([m.jnt_qposadr[m.joint(nm).id] for nm in names])
+        self._base_adr = m.jnt_qposadr[m.joint("base").id]
+        self._target_adr = m.jnt_qposadr[m.joint("target").id]
+        # MuJoCo body id -> where its motion comes from: -1 base, k >= 0 link k (stacked joint
+        # index of the joint that moves it), n: the target (rigid with arm 0's last link)
+        n = chain.n
+        self._body_of: dict[int, int] = {m.body("base").id: -1, m.body("target").id: n}
+        k = 0
+        for arm in chain.robot.arms:
+            for j in range(arm.n_joints):
+                self._body_of[m.body(f"{arm.name}/link{j + 1}").id] = k
+                k += 1
+        self._arm_of = np.repeat(np.arange(len(chain.slices)), [s.stop - s.start for s in chain.slices])
+        self.geoms = self._checked_geoms()
+        self.pairs: list[Pair] = []
+        self._g1 = self._g2 = np.zeros(0, dtype=int)  # the pairs' geom ids
+
+    def _checked_geoms(self) -> list[int]:
+        m = self.m
+        out = []
+        for g in range(m.ngeom):
+            body = int(m.geom_bodyid[g])
+            cls = m.geom(g).name
+            if body == 0:  # the world: the obstacles only
+                if cls.startswith("obstacle"):
+                    out.append(g)
+            elif body in self._body_of and int(m.geom_type[g]) in (
+                int(mujoco.mjtGeom.mjGEOM_BOX),
+                int(mujoco.mjtGeom.mjGEOM_CAPSULE),
+            ):
+                out.append(g)
+        return out
+
+    def set_state(self, st: ChainState, theta: np.ndarray) -> None:
+        """Put the measured state into the controller's own MjData and run mj_kinematics."""
+        q = self.d.qpos
+        q[self._base_adr : self._base_adr + 3] = st.base_p
+        q[self._base_adr + 3 : self._base_adr + 7] = mat_to_quat(st.base_R)
+        q[self._qadr] = theta
+        q[self._target_adr : self._target_adr + 3] = st.target_p
+        q[self._target_adr + 3 : self._target_adr + 7] = mat_to_quat(st.target_R)
+        mujoco.mj_kinematics(self.m, self.d)
+
+    def set_qpos(self, qpos: np.ndarray) -> None:
+        """Put a plant state (MuJoCo qpos of the same MJCF; the obstacles add none) into this
+        model's own MjData: the figures of the logs and of `validate`."""
+        self.d.qpos[:] = qpos
+        mujoco.mj_kinematics(self.m, self.d)
+
+    def distances(self, distmax: float) -> np.ndarray:
+        """(P,) every checked pair's signed distance [m] at the state set last (distmax if farther)."""
+        d = np.full(len(self.pairs), distmax)
+        for i in np.flatnonzero(self._within(distmax)):
+            d[i] = self.distance(self.pairs[i].g1, self.pairs[i].g2, distmax)[0]
+        return d
+
+    def _within(self, distmax: float) -> np.ndarray:
+        """(P,) bool: the pairs whose bounding spheres are closer than distmax (the others are
+        farther, and mj_geomDistance would return distmax for them)."""
+        x, r = self.d.geom_xpos, self.m.geom_rbound
+        gap = np.linalg.norm(x[self._g1] - x[self._g2], axis=1) - r[self._g1] - r[self._g2]
+        return gap < distmax
+
+    def choose_pairs(self) -> list[str]:
+        """Check every two geoms on different bodies but those that touch at the state set last (the
+        run's start); returns the names of the pairs left out."""
+        m, left_out = self.m, []
+        self.pairs = []
+        for g1, g2 in itertools.combinations(self.geoms, 2):
+            b1, b2 = int(m.geom_bodyid[g1]), int(m.geom_bodyid[g2])
+            if b1 == b2:
+                continue
+            name = f"{_label(m, g1)} - {_label(m, g2)}"
+            d, _ = self.distance(g1, g2, 1.0)
+            if d < ADJACENT:
+                left_out.append(name)
+            else:
+                self.pairs.append(Pair(g1, g2, name))
+        self._g1 = np.array([p.g1 for p in self.pairs], dtype=int)
+        self._g2 = np.array([p.g2 for p in self.pairs], dtype=int)
+        return left_out
+
+    def distance(self, g1: int, g2: int, distmax: float) -> tuple[float, np.ndarray]:
+        """Signed distance [m] (distmax if farther) and fromto (6,): witness points on g1, g2."""
+        fromto = np.zeros(6)
+        d = mujoco.mj_geomDistance(self.m, self.d, g1, g2, distmax, fromto)
+        return float(d), fromto
+
+    def point_jacobian(self, st: ChainState, body: int, p: np.ndarray) -> np.ndarray:
+        """(3, n): velocity [m/s] of the point p [m] fixed to MuJoCo body `body` per joint rate,
+        the base moving as Eq. 4 says (zero momentum); zero rows for a world (obstacle) body."""
+        n = self.chain.n
+        k = self._body_of.get(body)
+        if k is None:
+            return np.zeros((3, n))
+        Js = -st.K  # (6, n) spatial twist of the base per joint rate
+        if k >= 0:
+            arm = self._arm_of[min(k, n - 1)] if k < n else 0
+            last = k if k < n else self.chain.slices[0].stop - 1
+            mask = (self._arm_of == arm) & (np.arange(n) <= last)
+            Js = Js + np.where(mask[None, :], st.Xi.T, 0.0)
+        return Js[:3] - _skew(p) @ Js[3:]
+
+    def rows(self, st: ChainState, distmax: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per pair: distance d (P,) [m], the row dd/dt per joint rate (P, n) [m/rad], witness points
+        (P, 6); a pair farther than distmax has d = distmax and a zero row."""
+        P, n = len(self.pairs), self.chain.n
+        d, A, w = np.full(P, distmax), np.zeros((P, n)), np.zeros((P, 6))
+        m = self.m
+        for i in np.flatnonzero(self._within(distmax)):
+            pr = self.pairs[i]
+            di, ft = self.distance(pr.g1, pr.g2, distmax)
+            d[i], w[i] = di, ft
+            if di >= distmax:
+                continue
+            nrm = ft[3:] - ft[:3]
+            ln = np.linalg.norm(nrm)
+            if ln < 1e-12:  # touching: the normal from the centres
+                nrm = self.d.geom_xpos[pr.g2] - self.d.geom_xpos[pr.g1]
+                ln = np.linalg.norm(nrm)
+            nrm = nrm / ln if di >= 0 else -nrm / ln  # from geom 1 to geom 2 (penetrating: fromto reversed)
+            J1 = self.point_jacobian(st, int(m.geom_bodyid[pr.g1]), ft[:3])
+            J2 = self.point_jacobian(st, int(m.geom_bodyid[pr.g2]), ft[3:])
+            A[i] = nrm @ (J2 - J1)
+        return d, A, w
+
+
+def _label(m: mujoco.MjModel, g: int) -> str:
+    name = m.geom(g).name
+    return name if name else m.body(int(m.geom_bodyid[g])).name
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])

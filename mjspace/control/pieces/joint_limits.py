@@ -1,0 +1,63 @@
+"""Joint position limits: the velocity damper of mink's ConfigurationLimit, as joint-rate bounds.
+
+Each joint j stays inside its range [lo_j + m, hi_j - m] (the robot's range, shrunk by the
+margin m = `joint_limit_margin` [rad]) when over the next control period T it closes at most
+the fraction g = `joint_limit_gain` in (0, 1] of its remaining room:
+
+    g (lo_j + m - theta_j) / T  <=  thetadot_j  <=  g (hi_j - m - theta_j) / T
+
+both clipped into the rate limit [-r, r], so the bounds never cross each other or the rate
+limit's and the QP stays feasible (a joint found outside its range is driven back at most at
+r). A gain below 1 leaves room for the servos, which lag the command (measured in the
+closed-loop tests).
+
+For the closed-form baselines (pseudoinverse, gradient projection) the same bounds are met by
+joint clamping (:meth:`rate_bounds`; :mod:`mjspace.control.closed_form`): a joint whose rate
+would leave them is held at the bound and the task is re-solved with the other joints.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from .base import THETADOT, Piece, register
+
+if TYPE_CHECKING:
+    from ..problem import QPProblem
+    from ..task import TaskModel, TaskTerms
+
+__all__ = ["JointPositionLimit", "range_margin"]
+
+
+def range_margin(theta: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """Each joint's distance [rad] to the nearer end of its range (negative: outside it)."""
+    return np.minimum(theta - lower, upper - theta)
+
+
+@register
+class JointPositionLimit(Piece):
+    name = "joint_limits"
+
+    def __init__(self, task: TaskModel):
+        super().__init__(task)
+        s = task.settings
+        margin = float(s.joint_limit_margin)
+        lower, upper = task.joint_range
+        if np.any(upper - lower <= 2 * margin):
+            raise ValueError(f"joint_limit_margin {margin} rad leaves no range for some joint")
+        self.lower, self.upper = lower + margin, upper - margin  # (n,) [rad]
+        self.k = float(s.joint_limit_gain) / float(s.control_period)  # [1/s]
+
+    def rate_bounds(self, terms: TaskTerms) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) (n,) [rad/s]: the damper's joint-rate bounds at the state of `terms`."""
+        assert terms.theta is not None
+        r = self.task.rate_limit
+        lo = np.clip(self.k * (self.lower - terms.theta), -r, r)
+        hi = np.clip(self.k * (self.upper - terms.theta), -r, r)
+        return lo, hi
+
+    def contribute(self, terms: TaskTerms, qp: QPProblem) -> None:
+        lo, hi = self.rate_bounds(terms)
+        qp.bound(THETADOT, lo, hi)
