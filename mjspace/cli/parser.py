@@ -34,15 +34,28 @@ def _scenario_help() -> str:
     return ", ".join(scenario_names())
 
 
+def _add_model(sub) -> None:
+    m = sub.add_parser("model", help="check the MJCF against the analytical model; --write regenerates mjcf/")
+    m.add_argument(
+        "-w", "--write", action="store_true", help="regenerate the packaged robots' MJCF (mjcf/, mjcf/<robot>/)"
+    )
+    m.add_argument(
+        "--robot",
+        default="paper",
+        metavar="NAME|FILE",
+        help="the analytical model's robot: a packaged robot (paper, three_arm, single_arm) or an MJCF file "
+        "read by the robot convention (default: paper)",
+    )
+    m.add_argument("--model", type=Path, default=None, help="MJCF file held against it (default: the robot's own)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="mjspace", description="Cooperative manipulation by free-floating multi-arm space robots.")
     p.add_argument("--debug", action="store_true", help="show tracebacks")
     p.add_argument("--version", action="version", version=f"mjspace {_version()}")
     sub = p.add_subparsers(dest="command", parser_class=_Parser)
 
-    m = sub.add_parser("model", help="check the MJCF against the analytical model; --write regenerates it")
-    m.add_argument("-w", "--write", action="store_true", help="regenerate the packaged space_robot.xml and scene.xml")
-    m.add_argument("--model", type=Path, default=None, help="MJCF file (default: mjspace/robot/mjcf/scene.xml)")
+    _add_model(sub)
 
     _add_run(sub)
 
@@ -110,7 +123,7 @@ def _add_run(sub: Any) -> None:
         "--model",
         type=Path,
         default=None,
-        help="MJCF file (default: mjspace/robot/mjcf/scene.xml); it must describe the analytical model's robot "
+        help="MJCF file (default: the scenario's [robot]); it must describe the analytical model's robot "
         "(checked before the run)",
     )
     r.add_argument("--quiet", action="store_true", help="no progress output")

@@ -101,16 +101,18 @@ class Clearance:
         m = self.m
         names = chain.robot.joint_names()
         self._qadr = np.array([m.jnt_qposadr[m.joint(nm).id] for nm in names])
-        self._base_adr = m.jnt_qposadr[m.joint("base").id]
-        self._target_adr = m.jnt_qposadr[m.joint("target").id]
+        robot = chain.robot
+        base, target = m.body(robot.base.name).id, m.body(robot.target.name).id
+        self._base_adr = m.jnt_qposadr[m.body_jntadr[base]]  # their free joints
+        self._target_adr = m.jnt_qposadr[m.body_jntadr[target]]
         # MuJoCo body id -> where its motion comes from: -1 base, k >= 0 link k (stacked joint
         # index of the joint that moves it), n: the target (rigid with arm 0's last link)
         n = chain.n
-        self._body_of: dict[int, int] = {m.body("base").id: -1, m.body("target").id: n}
+        self._body_of: dict[int, int] = {base: -1, target: n}
         k = 0
-        for arm in chain.robot.arms:
-            for j in range(arm.n_joints):
-                self._body_of[m.body(f"{arm.name}/link{j + 1}").id] = k
+        for arm in robot.arms:
+            for joint in arm.joints:
+                self._body_of[m.body(joint.body).id] = k
                 k += 1
         self._arm_of = np.repeat(np.arange(len(chain.slices)), [s.stop - s.start for s in chain.slices])
         self.geoms = self._checked_geoms()

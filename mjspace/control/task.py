@@ -72,15 +72,10 @@ class Command:
     slack: np.ndarray | None = None  # target-twist slack of the QP
 
 
-def _joints(chain: ChainModel) -> list:
-    return [j for a in chain.robot.arms for j in getattr(a, "joints", a.dh)]
-
-
 def joint_range(chain: ChainModel) -> tuple[np.ndarray, np.ndarray]:
     """(lower, upper) (n,) [rad]: every joint's range in the robot description, -inf/inf if none."""
-    lo = [getattr(j, "range", (-np.inf, np.inf))[0] for j in _joints(chain)]
-    hi = [getattr(j, "range", (-np.inf, np.inf))[1] for j in _joints(chain)]
-    return np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+    r = np.array([j.range for a in chain.robot.arms for j in a.joints], dtype=float).reshape(-1, 2)
+    return r[:, 0].copy(), r[:, 1].copy()
 
 
 class TaskModel:

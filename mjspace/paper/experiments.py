@@ -220,7 +220,7 @@ def _run_one(spec: RunSpec, sc: Scenario, out_dir: Path, model_path: str | Path 
     def setup(sim):
         theta = sim.theta0
         if spec.grasp == "second":
-            theta = grasp_configuration(sim.chain, sim.reference.position(0.0), sim.reference.quat)[0]
+            theta = grasp_configuration(sim.chain, sim.reference.position(0.0), sim.reference.quat_at(0.0))[0]
         grasp_note["min_norm"] = float(np.linalg.norm(theta))
 
     outcome = execute(

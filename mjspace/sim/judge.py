@@ -59,13 +59,16 @@ class Judge:
         kin = self.chain.fk1(st.base_pos, st.base_R, st.theta)
         # one pass over the bodies: the closed chain (target rigid with arm 0) and the robot alone
         mmc, mm = self.with_target.matrices_with_and_without_target(kin)  # about the origin
-        m_t = self.robot.target.mass
-        I_t = st.target_R @ np.diag(self.robot.target.inertia) @ st.target_R.T
+        target = self.robot.target.inertial
+        m_t = target.mass
+        I_t = st.target_R @ target.inertia @ st.target_R.T
+        c_t = st.target_pos + st.target_R @ target.com  # the target's centre of mass
         m_r = self.robot_only.total_mass
-        com = (m_r * mm.com[0] + m_t * st.target_pos) / (m_r + m_t)
+        com = (m_r * mm.com[0] + m_t * c_t) / (m_r + m_t)
         h = mm.H_b[0] @ st.base_twist + mm.H_m[0] @ st.thetadot
-        v, w = st.target_twist[:3], st.target_twist[3:]
-        h = h + np.concatenate([m_t * v, I_t @ w + m_t * np.cross(st.target_pos, v)])
+        w = st.target_twist[3:]
+        v = st.target_twist[:3] + np.cross(w, c_t - st.target_pos)  # velocity of the target's centre of mass
+        h = h + np.concatenate([m_t * v, I_t @ w + m_t * np.cross(c_t, v)])
         h[3:] -= np.cross(com, h[:3])  # L about the centre of mass: L_c = L_0 - c x P
         # Closed-chain prediction of the base twist (Eq. 4, zero momentum), the target rigid with arm 0.
         pred = base_twist_from_joint_rates(mmc, st.thetadot[None])[0]

@@ -26,10 +26,9 @@ from ..control.pieces.joint_limits import range_margin
 from ..errors import ConfigError, SimulationFault
 from ..model.evaluator import rotation_vectors
 from ..model.feasibility import min_max_rate
-from ..model.lie import quat_to_mat
 from ..model.momentum import base_twist_from_joint_rates
 from ..recorders.record import Recorder, StepRecord
-from ..robot.description import Robot
+from ..robot.schema import RobotDescription
 from ..scenario.settings import Scenario
 from ..scenario.trajectories import Reference
 from .judge import Judge
@@ -90,7 +89,7 @@ class Simulation:
     def __init__(
         self,
         scenario: Scenario,
-        robot: Robot,
+        robot: RobotDescription,
         plant: PlantInterface,
         task: TaskModel,
         controller: Controller,
@@ -128,8 +127,8 @@ class Simulation:
         """Start on the reference: at the minimum-norm grasp, already moving with the reference's
         initial twist (minimum-norm joint rates, zero total momentum), so no start-up transient
         is mistaken for a tracking error."""
-        p0, q0 = self.reference.position(0.0), self.reference.quat
-        R0 = quat_to_mat(q0)
+        p0, q0 = self.reference.position(0.0), self.reference.quat_at(0.0)
+        R0 = self.reference.rotation(0.0)
         base_p, base_R = np.zeros(3), np.eye(3)
         terms = self.task.terms(base_p, base_R, self.theta0, p0, R0, self.reference.twist(0.0), need_gradient=False)
         thetadot0 = self.task.pinv(terms) @ (terms.G.T @ terms.twist_des)
@@ -160,7 +159,7 @@ class Simulation:
         """Desired target position [m], attitude (3, 3) and twist [m/s, rad/s] for the step at t [s]."""
         T = self.scenario.controller.control_period
         pos = self.reference.position(t)
-        R = quat_to_mat(self.reference.quat)
+        R = self.reference.rotation(t)
         # Zero-order hold: the command holds over [t, t + T]; feed forward the mid-interval twist.
         twist = self.reference.twist(t + 0.5 * T)
         return pos, R, twist
@@ -300,7 +299,7 @@ class Simulation:
             target_quat=st.target_quat,
             target_twist=st.target_twist,
             target_pos_des=np.asarray(pos, float),
-            target_quat_des=self.reference.quat,
+            target_quat_des=self.reference.quat_at(k * self.scenario.controller.control_period),
             target_twist_des=np.asarray(twist, float),
             command=thetadot_cmd,
             controller=self.scenario.controller.method,

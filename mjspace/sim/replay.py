@@ -31,8 +31,9 @@ from ..control.pieces.joint_limits import range_margin
 from ..control.task import joint_range
 from ..errors import ConfigError, LogError
 from ..model.kinematics import ChainModel
-from ..robot.description import paper_robot
+from ..robot.description import packaged_robot
 from ..scenario.settings import Scenario
+from .factory import with_target
 from .judge import FIGURE_KEYS, Judge
 from .logread import (
     MCAP_NAME,
@@ -45,6 +46,7 @@ from .logread import (
     read_npz,
     read_summary,
 )
+from .mjcf_reader import load_robot
 from .modelcheck import check_plant
 from .plant import Plant
 from .validation import Budgets, Check, format_checks, validate_trace, verdict
@@ -139,15 +141,18 @@ def _agree(a, b) -> tuple[bool, float, int]:
     return False, float(np.nanmax(diff[i])) if np.isfinite(diff[i]).any() else math.nan, i
 
 
-def _plant(xml: str, source: str) -> Plant:
-    """A plant on the logged MJCF text, checked against the analytical model (one robot per run)."""
-    robot = paper_robot()
+def _plant(xml: str, source: str, sc: Scenario) -> Plant:
+    """A plant on the logged MJCF text with the scenario's [target], checked against the scenario's
+    robot (one robot per run): a packaged robot's data, or the robot read from that text when the
+    scenario names its own MJCF."""
     with tempfile.TemporaryDirectory() as tmp:
         f = Path(tmp) / MJCF_ATTACHMENT
         f.write_text(xml)
-        plant = Plant(robot, f)
+        robot = packaged_robot(sc.robot.name) if sc.robot.mjcf is None else load_robot(mjcf=f)[0]
+        held = with_target(robot, sc.target)
+        plant = Plant(held, f, set_target=held is not robot)
         plant.model_path = Path(source)  # name the log in messages, not the temporary file
-    check_plant(plant, robot)
+    check_plant(plant, held)
     return plant
 
 
@@ -340,9 +345,9 @@ def validate_run(path: str | Path, budgets: Budgets | None = None) -> RunValidat
     """Validate a run folder (or a lone .mcap file) from its logged states (see the module docstring)."""
     logs = _read(path)
     src_name, xml, failed_extra = _attached_mjcf(logs)
-    plant = _plant(xml, f"the MJCF attached to {logs.run_dir / src_name}")
     summary = logs.summary
     sc = _scenario(logs.run_dir, logs.log, summary)
+    plant = _plant(xml, f"the MJCF attached to {logs.run_dir / src_name}", sc)
     if sc.plant.kind == "kinematic" and logs.npz is not None and "integration_error" in logs.npz:
         return _validate_kinematic(logs, summary)
     judge = Judge(ChainModel(plant.robot), controller_has_target=sc.model.include_target)

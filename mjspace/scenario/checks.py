@@ -1,0 +1,165 @@
+"""The pieces of the scenario checker: short reprs of rejected values, where they came from, and
+the value checks beyond scalars (numbers, inertias, unit quaternions, grasp frames, waypoints).
+Every failure is a ConfigError naming the dotted field (mjspace.scenario.toml_io uses these)."""
+
+from __future__ import annotations
+
+import difflib
+import math
+import numbers as _numbers_abc
+import reprlib
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from ..errors import ConfigError
+from .schema import Spec, real
+
+__all__ = [
+    "SHORT",
+    "given",
+    "where",
+    "number",
+    "numbers",
+    "inertia",
+    "unit_quat",
+    "waypoints",
+    "grasps",
+    "check_keys",
+    "suggest",
+]
+
+SHORT = reprlib.Repr()
+SHORT.maxstring = 60
+SHORT.maxother = 60
+SHORT.maxlevel = 3
+
+
+def given(v: Any) -> str:
+    """'str 'abc'', 'bool True', ... : the type and a short repr of a rejected value."""
+    try:
+        text = SHORT.repr(v)
+    except Exception:  # a hostile __repr__ must not mask the real error
+        text = "<unprintable>"
+    return f"{type(v).__name__} {text}"
+
+
+def where(source: str) -> str:
+    return "" if source == "<dict>" else f" (in {source})"
+
+
+def number(v: Any, field: str, spec: Spec, source: str, what: str = "a number") -> float:
+    name = field.rsplit(".", 1)[-1]
+    if isinstance(v, bool) or not isinstance(v, _numbers_abc.Real):
+        extra = " (true/false is not a number)" if isinstance(v, bool) else ""
+        raise ConfigError(field, f"expected {what}, got {given(v)}{extra}{where(source)}", spec.valid(name))
+    try:
+        x = float(v)
+    except (OverflowError, ValueError, TypeError):
+        x = math.inf
+    if not math.isfinite(x):
+        raise ConfigError(field, f"{SHORT.repr(v)} is not a finite number{where(source)}", spec.valid(name))
+    return x
+
+
+def numbers(v: Any, n: int, field: str, spec: Spec, source: str, what: str) -> list[float]:
+    if not isinstance(v, (list, tuple)) or len(v) != n:
+        raise ConfigError(
+            field, f"expected {what}, got {given(v)}{where(source)}", spec.valid(field.rsplit(".", 1)[-1])
+        )
+    return [number(x, field, spec, source, "a number") for x in v]
+
+
+def inertia(v: Any, field: str, spec: Spec, source: str) -> tuple:
+    """3 principal moments or a symmetric 3x3, positive definite and physical; returned as tuples."""
+    name = field.rsplit(".", 1)[-1]
+    if isinstance(v, (list, tuple)) and len(v) == 3 and all(isinstance(r, (list, tuple)) for r in v):
+        rows = [numbers(r, 3, field, spec, source, "3 numbers per row") for r in v]
+        out: tuple = tuple(tuple(r) for r in rows)
+        I = rows
+        if any(abs(I[i][j] - I[j][i]) > 1e-12 * max(1.0, abs(I[i][j])) for i in range(3) for j in range(3)):
+            raise ConfigError(field, f"the 3x3 inertia is not symmetric{where(source)}", spec.valid(name))
+    else:
+        d = numbers(v, 3, field, spec, source, "3 numbers or a 3x3 array")
+        out = tuple(d)
+        I = [[d[0], 0.0, 0.0], [0.0, d[1], 0.0], [0.0, 0.0, d[2]]]
+    ev = np.linalg.eigvalsh(np.array(I))
+    if ev[0] <= 0 or ev[2] > ev[0] + ev[1] + 1e-12 * ev[2]:
+        raise ConfigError(
+            field,
+            f"principal moments {np.round(ev, 9).tolist()} are not those of a rigid body{where(source)}",
+            spec.valid(name),
+        )
+    return out
+
+
+def unit_quat(v: Any, field: str, spec: Spec, source: str) -> tuple:
+    q = numbers(v, 4, field, spec, source, "4 numbers [w, x, y, z]")
+    if abs(math.sqrt(sum(c * c for c in q)) - 1.0) > 1e-6:
+        raise ConfigError(field, f"{q} is not a unit quaternion{where(source)}", spec.valid(field.rsplit(".", 1)[-1]))
+    return tuple(q)
+
+
+def waypoints(v: Any, field: str, spec: Spec, source: str) -> tuple:
+    """((t, pos, quat) as dicts, ...): checked one by one here, as a path in _cross_check."""
+    if not isinstance(v, (list, tuple)):
+        raise ConfigError(field, f"expected an array of tables, got {given(v)}{where(source)}", spec.valid("waypoints"))
+    out = []
+    for i, w in enumerate(v):
+        f = f"{field}[{i}]"
+        if not isinstance(w, Mapping):
+            raise ConfigError(
+                f, f"expected a table {{t, pos, quat}}, got {given(w)}{where(source)}", spec.valid("waypoints")
+            )
+        check_keys(w, ("t", "pos", "quat"), f"{f}.", source)
+        missing = [k for k in ("t", "pos", "quat") if k not in w]
+        if missing:
+            raise ConfigError(f, f"missing {', '.join(missing)}{where(source)}", spec.valid("waypoints"))
+        t = number(w["t"], f"{f}.t", real(0, unit="s"), source)
+        pos = numbers(w["pos"], 3, f"{f}.pos", spec, source, "3 numbers [x, y, z]")
+        out.append({"t": t, "pos": tuple(pos), "quat": unit_quat(w["quat"], f"{f}.quat", spec, source)})
+    return tuple(out)
+
+
+def grasps(v: Any, field: str, spec: Spec, source: str) -> dict:
+    """{arm: {"pos": (3,), "quat": (4,) unit}} (arm names are checked against the robot when it is built)."""
+    name = field.rsplit(".", 1)[-1]
+    if not isinstance(v, Mapping) or not v:
+        raise ConfigError(field, f"expected a table of arms, got {given(v)}{where(source)}", spec.valid(name))
+    out = {}
+    for arm, g in v.items():
+        f = f"{field}.{arm}"
+        if not isinstance(g, Mapping):
+            raise ConfigError(f, f"expected a table {{pos, quat}}, got {given(g)}{where(source)}", spec.valid(name))
+        check_keys(g, ("pos", "quat"), f"{f}.", source)
+        if "pos" not in g or "quat" not in g:
+            raise ConfigError(f, f"needs both pos and quat{where(source)}", spec.valid(name))
+        pos = numbers(g["pos"], 3, f"{f}.pos", spec, source, "3 numbers [x, y, z]")
+        out[str(arm)] = {"pos": tuple(pos), "quat": unit_quat(g["quat"], f"{f}.quat", spec, source)}
+    return out
+
+
+def suggest(word: str, options: tuple[str, ...] | list[str]) -> str:
+    lower = [o for o in options if o.lower() == word.lower()]
+    if lower:
+        return f"; did you mean {lower[0]!r}? (names are case-sensitive)"
+    close = difflib.get_close_matches(word, list(options), n=1, cutoff=0.6)
+    return f"; did you mean {close[0]!r}?" if close else ""
+
+
+def check_keys(d: Mapping, valid: tuple[str, ...], prefix: str, source: str) -> None:
+    place = f"in [{prefix.rstrip('.')}]" if prefix else "at the top level"
+    for k in d:
+        if not isinstance(k, str):
+            raise ConfigError(
+                f"{prefix}{SHORT.repr(k)}",
+                f"keys must be strings, got {given(k)} {place}{where(source)}",
+                "keys: " + ", ".join(valid),
+            )
+        if k not in valid:
+            raise ConfigError(
+                f"{prefix}{k}",
+                f"unknown key {k!r} {place}{suggest(k, valid)}{where(source)}",
+                "keys: " + ", ".join(valid),
+            )
