@@ -97,7 +97,7 @@ def plan(
     alphas: tuple[float, ...] | None = None,
     readings: tuple[Reading, ...] = READINGS,
     duration_scale: float = 1.0,
-    groups: tuple[str, ...] = ("kinematic", "sensitivity", "search"),
+    groups: tuple[str, ...] = ("kinematic", "sensitivity", "search", "extensions"),
 ) -> list[RunSpec]:
     """The runs of a reproduction, in a stable order.
 
@@ -107,7 +107,8 @@ def plan(
     `groups` adds: "kinematic", the main runs and the alphas again on the kinematic plant
     (reading "kinematic"); "sensitivity", the circle and sine with pi, gp, qp at each
     SENSITIVITY setting (keys "sens-<setting>-<scenario>-<method>"); "search", the 76.76 %
-    search (:func:`search_specs`). `durations` maps scenario name -> seconds (default: one period
+    search (:func:`search_specs`); "extensions", issue 15's scenarios with and without their
+    pieces (:mod:`mjspace.paper.extensions`). `durations` maps scenario name -> seconds (default: one period
     each, or 2 s with `quick`), scaled by `duration_scale`.
     """
     dur = dict(QUICK_DURATIONS if quick else FULL_DURATIONS)
@@ -151,6 +152,10 @@ def plan(
                     add(r, sc, m, "sensitivity", prefix=f"sens-{sv.name}")
     if "search" in groups:
         specs += search_specs(quick, duration_scale)
+    if "extensions" in groups:  # issue 15's scenarios with and without their pieces
+        from .extensions import extension_specs
+
+        specs += extension_specs(quick, duration_scale)
     return specs
 
 

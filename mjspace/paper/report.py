@@ -38,6 +38,7 @@ from ..recorders import run_folder
 from ..sim.validation import FAIL
 from .claims import RULES, claims_table
 from .experiments import READINGS, Reading, RunSpec, load_trace, plan, run_all
+from .extensions import extensions_section, extensions_table
 from .figures import FIGURES, draw_figures
 from .settings_tables import (
     both_settings_section,
@@ -229,7 +230,7 @@ def write_report(out_dir: Path, records: Mapping[str, Mapping], sweep: Mapping |
     L += both_settings_section(both, changes) if has_kin else _claims_section(claims)
     L += sensitivity_section(sens) + search_section(search, closest)
     L += _figures_section(made, sweep) + _ablation_section(abl, readings)
-    L += _runs_section(runs, summaries)
+    L += extensions_section(summaries) + _runs_section(runs, summaries)
     (out_dir / "report.md").write_text("\n".join(L))
     data = {
         "settings": dict(settings),
@@ -241,6 +242,7 @@ def write_report(out_dir: Path, records: Mapping[str, Mapping], sweep: Mapping |
         "search_7676": {"runs": search, "closest": closest},
         "ablation": abl,
         "runs": runs,
+        "extensions": extensions_table(summaries),
         "figures": made,
         "figure_errors": fig_errors,
         "exceptions": exceptions,
@@ -329,7 +331,7 @@ def reproduce(
     sweep: bool = True,
     log: Callable[[str], None] | None = None,
     argv: list[str] | None = None,
-    groups: tuple[str, ...] = ("kinematic", "sensitivity", "search"),
+    groups: tuple[str, ...] = ("kinematic", "sensitivity", "search", "extensions"),
 ) -> Path:
     """Run everything into `out` and write the report; returns the path of report.md.
 
@@ -437,7 +439,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--no-ablation",
         action="store_true",
-        help="only the paper's own runs (closed loop and kinematic): no ablation, sensitivity or search",
+        help="only the paper's own runs (closed loop, kinematic) and the extensions: no ablation, sensitivity, search",
     )
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.add_argument(
@@ -478,7 +480,9 @@ def main(argv: list[str] | None = None) -> int:
             jobs=args.jobs,
             duration_scale=args.duration_scale,
             readings=READINGS[:1] if args.no_ablation else READINGS,
-            groups=("kinematic",) if args.no_ablation else ("kinematic", "sensitivity", "search"),
+            groups=("kinematic", "extensions")
+            if args.no_ablation
+            else ("kinematic", "sensitivity", "search", "extensions"),
             log=log,
             argv=argv,
         )

@@ -203,6 +203,8 @@ TABLES: dict[str, tuple[type, dict[str, Spec]]] = {
         {
             "name": enum(*ROBOT_NAMES),
             "mjcf": Spec("str", nonempty=True, optional=True),
+            "joint_lower": real(-2 * math.pi, 2 * math.pi, unit="rad", optional=True),
+            "joint_upper": real(-2 * math.pi, 2 * math.pi, unit="rad", optional=True),
         },
     ),
     "target": (

@@ -151,6 +151,9 @@ class ObstacleSettings:
 class RobotSettings:
     name: str = "paper"  # "paper" | "three_arm" | "single_arm"
     mjcf: str | None = None  # path to a user MJCF (README "Bring your own robot"); overrides name
+    # [rad] narrow every joint's range to [joint_lower, joint_upper] (within its own); None: the robot's
+    joint_lower: float | None = None
+    joint_upper: float | None = None
 
 
 @dataclass

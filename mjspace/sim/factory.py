@@ -3,6 +3,7 @@ reference and the starting grasp, handed to :class:`~mjspace.sim.loop.Simulation
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -62,6 +63,7 @@ def build_simulation(
         raise ValueError("build_simulation: a robot needs its model_path")
     held = with_target(robot, sc.target)
     robot, own_target = held, held is robot
+    robot = with_joint_range(robot, sc.robot.joint_lower, sc.robot.joint_upper)
     chain = ChainModel(robot)
     plant = build_plant(sc, robot, model_path, set_target=not own_target)
     reference = make_reference(sc.trajectory)
@@ -84,6 +86,23 @@ def build_simulation(
 def scenario_robot(scenario: Scenario) -> tuple[RobotDescription, Path]:
     """The scenario's [robot] and the MJCF file it comes with (mjcf_reader.load_robot), before [target]."""
     return load_robot(scenario.robot.name, scenario.robot.mjcf)
+
+
+def with_joint_range(robot: RobotDescription, lower: float | None, upper: float | None) -> RobotDescription:
+    """The robot with every joint's range narrowed to [lower, upper] [rad] (None: that end as it is);
+    a range only the controller and the figures see (the plant has no hard stops)."""
+    if lower is None and upper is None:
+        return robot
+    lo = -np.inf if lower is None else lower
+    hi = np.inf if upper is None else upper
+    if lo >= hi:
+        raise ConfigError("robot.joint_lower", f"{lo} rad is not below robot.joint_upper = {hi} rad", "lower < upper")
+
+    def narrow(j):
+        return dataclasses.replace(j, range=(max(j.range[0], lo), min(j.range[1], hi)))
+
+    arms = tuple(dataclasses.replace(a, joints=tuple(narrow(j) for j in a.joints)) for a in robot.arms)
+    return dataclasses.replace(robot, arms=arms)
 
 
 def with_target(robot: RobotDescription, target: TargetSettings) -> RobotDescription:

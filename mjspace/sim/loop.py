@@ -64,6 +64,9 @@ def sigterm_interrupts() -> Iterator[None]:
     """Within the block, SIGTERM raises :class:`Terminated` (a KeyboardInterrupt) in the main thread."""
 
     def _raise(signum: int, frame: object) -> None:
+        if _DEFERRED["on"]:  # inside one step's record: raise when it is complete
+            _DEFERRED["pending"] = True
+            return
         raise Terminated()
 
     try:
@@ -75,6 +78,23 @@ def sigterm_interrupts() -> Iterator[None]:
         yield
     finally:
         signal.signal(signal.SIGTERM, old)
+
+
+_DEFERRED = {"on": False, "pending": False}  # SIGTERM while a step's trace row and log messages are written
+
+
+@contextmanager
+def _whole_record() -> Iterator[None]:
+    """A SIGTERM within the block raises Terminated at its end: the trace and the logs then hold
+    the same steps (it used to land between the trace row and the MCAP message now and then)."""
+    _DEFERRED["on"] = True
+    try:
+        yield
+    finally:
+        _DEFERRED["on"] = False
+        if _DEFERRED["pending"]:
+            _DEFERRED["pending"] = False
+            raise Terminated()
 
 
 class Simulation:
@@ -249,11 +269,12 @@ class Simulation:
         rec.extra["min_max_rate"] = r_star
         if isinstance(plant, KinematicPlant):  # the error estimate of the step that led here
             rec.extra["integration_error"] = plant.error_estimate
-        self._trace(trace, rec, cmd)
-        cause = self._fault(st, thetadot_cmd, rec, sc.plant.weld_tear_pos, sc.plant.weld_tear_rot)
-        if log or last or cause:
-            for r in recorders:
-                r.record(rec)
+        with _whole_record():
+            self._trace(trace, rec, cmd)
+            cause = self._fault(st, thetadot_cmd, rec, sc.plant.weld_tear_pos, sc.plant.weld_tear_rot)
+            if log or last or cause:
+                for r in recorders:
+                    r.record(rec)
         if cause:
             raise SimulationFault(k, st.time, cause)
         if last:

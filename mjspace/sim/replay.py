@@ -33,7 +33,7 @@ from ..errors import ConfigError, LogError
 from ..model.kinematics import ChainModel
 from ..robot.description import packaged_robot
 from ..scenario.settings import Scenario
-from .factory import with_target
+from .factory import with_joint_range, with_target
 from .judge import FIGURE_KEYS, Judge
 from .logread import (
     MCAP_NAME,
@@ -132,7 +132,8 @@ def _agree(a, b) -> tuple[bool, float, int]:
     a, b = np.asarray(a, float), np.asarray(b, float)
     if a.shape != b.shape:
         return False, math.inf, -1
-    diff = np.abs(a - b).reshape(len(a), -1) if len(a) else np.zeros((0, 1))
+    with np.errstate(invalid="ignore"):  # inf - inf (a joint without a range): equal, as the isnan test says
+        diff = np.abs(a - b).reshape(len(a), -1) if len(a) else np.zeros((0, 1))
     tol = STORED_ATOL + STORED_RTOL * np.abs(b).reshape(len(b), -1)
     bad = (diff > tol) | (np.isnan(a) != np.isnan(b)).reshape(diff.shape)
     if not bad.any():
@@ -157,7 +158,12 @@ def _plant(xml: str, source: str, sc: Scenario) -> Plant:
 
 
 def _replay(
-    plant: Plant, judge: Judge, time: np.ndarray, qpos: np.ndarray, qvel: np.ndarray, limits: Clearance | None = None
+    plant: Plant,
+    judge: Judge,
+    time: np.ndarray,
+    qpos: np.ndarray,
+    qvel: np.ndarray,
+    limits: tuple[Clearance, tuple[np.ndarray, np.ndarray]] | None = None,
 ) -> dict:
     m = plant.model
     if qpos.ndim != 2 or qpos.shape[1] != m.nq or qvel.shape != (len(qpos), m.nv):
@@ -168,7 +174,6 @@ def _replay(
     rows: dict[str, list] = {"time": list(time), "base_twist": []}
     for k in FIGURE_KEYS + (LIMIT_KEYS if limits is not None else ()):
         rows[k] = []
-    lo, hi = joint_range(ChainModel(plant.robot))
     for i in range(len(qpos)):
         Judge.load_state(plant, qpos[i], qvel[i], float(time[i]))
         fig = judge.figures(plant)
@@ -177,11 +182,12 @@ def _replay(
         for k in FIGURE_KEYS:
             rows[k].append(getattr(fig, k))
         if limits is not None:  # issue 15's figures, as the loop computes them (sim.loop)
+            geometry, (lo, hi) = limits
             if i == 0:
-                limits.set_qpos(qpos[0])
-                limits.choose_pairs()
-            limits.set_qpos(qpos[i])
-            rows["clearance"].append(limits.distances(CLEARANCE_RANGE))
+                geometry.set_qpos(qpos[0])
+                geometry.choose_pairs()
+            geometry.set_qpos(qpos[i])
+            rows["clearance"].append(geometry.distances(CLEARANCE_RANGE))
             rows["joint_range_margin"].append(float(np.min(range_margin(st.theta, lo, hi))))
     return {k: np.asarray(v, dtype=float) for k, v in rows.items()}
 
@@ -309,10 +315,16 @@ def _attached_mjcf(logs: _Logs) -> tuple[str, str, list[str]]:
 
 
 def _replay_sources(
-    logs: _Logs, plant: Plant, judge: Judge, budgets: Budgets | None, limits: Clearance, judged: tuple[str, ...]
+    logs: _Logs,
+    plant: Plant,
+    judge: Judge,
+    budgets: Budgets | None,
+    limits: tuple[Clearance, tuple[np.ndarray, np.ndarray]],
+    judged: tuple[str, ...],
 ):
     """Each log replayed: its SourceResult and its states (for the cross-check); `limits`: the
-    controller's geometry over the attached MJCF, `judged`: the run's pieces (limit_checks)."""
+    controller's geometry over the attached MJCF and the run's joint ranges (lower, upper) [rad],
+    `judged`: the run's pieces (limit_checks)."""
     sources: list[SourceResult] = []
     states: dict[str, dict] = {}
     if logs.npz is not None:
@@ -351,7 +363,8 @@ def validate_run(path: str | Path, budgets: Budgets | None = None) -> RunValidat
     if sc.plant.kind == "kinematic" and logs.npz is not None and "integration_error" in logs.npz:
         return _validate_kinematic(logs, summary)
     judge = Judge(ChainModel(plant.robot), controller_has_target=sc.model.include_target)
-    limits = Clearance(ChainModel(plant.robot), "", obstacles_of(sc.obstacle), xml=xml)
+    robot = with_joint_range(plant.robot, sc.robot.joint_lower, sc.robot.joint_upper)
+    limits = (Clearance(ChainModel(robot), "", obstacles_of(sc.obstacle), xml=xml), joint_range(ChainModel(robot)))
     sources, states = _replay_sources(logs, plant, judge, budgets, limits, tuple(sc.controller.pieces))
     if len(states) == 2:
         failed_extra += _cross_check(states[NPZ_NAME], states[MCAP_NAME], logs.log.complete if logs.log else True)

@@ -195,8 +195,9 @@ def _worst(x: np.ndarray) -> tuple[float, int]:
 
 
 # Issue 15's limits: stated budgets (not measured: a packaged run that does not ask its controller
-# to keep them may well cross them). A check is judged only where the scenario's controller keeps
-# the limit (the piece in controller.pieces); elsewhere it reports its figure as n/a.
+# to keep them may well cross them: the paper's circle drives a link 0.49 m into the base). A run
+# is judged on the limits its controller keeps (the piece in controller.pieces); every run reports
+# the figures in summary.json ("clearance", "joint_ranges") and its step records.
 PENETRATION_BUDGET = 1e-3  # [m] deepest overlap of a checked geometry pair (MuJoCo's distance is exact to ~1e-9 m)
 RANGE_BUDGET = 1e-3  # [rad] farthest any joint goes outside its range
 LIMIT_CHECKS = (  # (key, name, unit, trace column, the piece that keeps it)
@@ -208,24 +209,18 @@ LIMIT_CHECKS = (  # (key, name, unit, trace column, the piece that keeps it)
 def limit_checks(r: Mapping[str, np.ndarray], judged: tuple[str, ...] = ()) -> list[Check]:
     """The limits' checks from the trace's clearance (steps, pairs) [m] and joint-range margin [rad]:
     the worst overlap / range excess (the negated smallest distance / margin: negative while every
-    pair is apart, every joint inside) against its budget, judged when the piece that keeps it is in
-    `judged` (the run's pieces), else n/a. No check where no joint has a range."""
+    pair is apart, every joint inside) against its budget, for each limit whose piece is in `judged`
+    (the run's pieces). A run that does not keep a limit reports its figure in the summary only."""
     t = r.get("time", np.zeros(0))
     out = []
     for key, name, unit, column, piece in LIMIT_CHECKS:
-        if column not in r:
+        if column not in r or piece not in judged:
             continue
         x = np.asarray(r[column], dtype=float).reshape(len(t), -1) if len(t) else np.zeros((0, 1))
-        if x.size and np.all(np.isposinf(x)):  # no joint has a range (or no pair is checked): no limit
-            continue
         excess = -x.min(axis=1) if x.shape[1] else np.full(len(t), -np.inf)
-        v, i = _worst(excess)
+        v, i = _worst(np.where(np.isneginf(excess), -np.finfo(float).max, excess))  # no range: no excess
         b = PENETRATION_BUDGET if key == "penetration" else RANGE_BUDGET
-        ok = piece in judged
-        note = "" if ok else f"not judged: the controller does not keep it (no {piece!r} in controller.pieces)"
-        out.append(
-            Check(key, name, v, b, unit, bool(v <= b) if ok else None, i, float(t[i]) if i >= 0 else math.nan, note)
-        )
+        out.append(Check(key, name, v, b, unit, bool(v <= b), i, float(t[i]) if i >= 0 else math.nan))
     return out
 
 

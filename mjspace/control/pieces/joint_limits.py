@@ -6,10 +6,11 @@ the fraction g = `joint_limit_gain` in (0, 1] of its remaining room:
 
     g (lo_j + m - theta_j) / T  <=  thetadot_j  <=  g (hi_j - m - theta_j) / T
 
-both clipped into the rate limit [-r, r], so the bounds never cross each other or the rate
-limit's and the QP stays feasible (a joint found outside its range is driven back at most at
-r). A gain below 1 leaves room for the servos, which lag the command (measured in the
-closed-loop tests).
+in the QP both clipped into the rate limit [-r, r], so the bounds never cross each other or
+the rate limit's and the QP stays feasible (a joint found outside its range is driven back at
+most at r). mink's default g = 0.95 suits a kinematic integrator; the servos here lag the
+command, and g = 0.1 (a 100 ms approach, ten servo time constants) is the default, as for the
+base's rotation (pieces/base_attitude.py, where it was measured).
 
 For the closed-form baselines (pseudoinverse, gradient projection) the same bounds are met by
 joint clamping (:meth:`rate_bounds`; :mod:`mjspace.control.closed_form`): a joint whose rate
@@ -51,13 +52,12 @@ class JointPositionLimit(Piece):
         self.k = float(s.joint_limit_gain) / float(s.control_period)  # [1/s]
 
     def rate_bounds(self, terms: TaskTerms) -> tuple[np.ndarray, np.ndarray]:
-        """(lower, upper) (n,) [rad/s]: the damper's joint-rate bounds at the state of `terms`."""
+        """(lower, upper) (n,) [rad/s]: the damper's joint-rate bounds at the state of `terms` (the
+        closed-form baselines know no rate limit, so nothing is clipped here)."""
         assert terms.theta is not None
-        r = self.task.rate_limit
-        lo = np.clip(self.k * (self.lower - terms.theta), -r, r)
-        hi = np.clip(self.k * (self.upper - terms.theta), -r, r)
-        return lo, hi
+        return self.k * (self.lower - terms.theta), self.k * (self.upper - terms.theta)
 
     def contribute(self, terms: TaskTerms, qp: QPProblem) -> None:
+        r = self.task.rate_limit
         lo, hi = self.rate_bounds(terms)
-        qp.bound(THETADOT, lo, hi)
+        qp.bound(THETADOT, np.clip(lo, -r, r), np.clip(hi, -r, r))
