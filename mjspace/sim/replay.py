@@ -132,8 +132,8 @@ def _agree(a, b) -> tuple[bool, float, int]:
     a, b = np.asarray(a, float), np.asarray(b, float)
     if a.shape != b.shape:
         return False, math.inf, -1
-    with np.errstate(invalid="ignore"):  # inf - inf (a joint without a range): equal, as the isnan test says
-        diff = np.abs(a - b).reshape(len(a), -1) if len(a) else np.zeros((0, 1))
+    with np.errstate(invalid="ignore"):  # equal infinities (a robot without joint ranges) differ by 0
+        diff = np.where(a == b, 0.0, np.abs(a - b)).reshape(len(a), -1) if len(a) else np.zeros((0, 1))
     tol = STORED_ATOL + STORED_RTOL * np.abs(b).reshape(len(b), -1)
     bad = (diff > tol) | (np.isnan(a) != np.isnan(b)).reshape(diff.shape)
     if not bad.any():
