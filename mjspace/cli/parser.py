@@ -34,6 +34,14 @@ def _scenario_help() -> str:
     return ", ".join(scenario_names())
 
 
+_PASS_THROUGH = {
+    "bench": "control-step and closed-loop benchmarks",
+    "paper": "reproduce the paper's experiments into a report",
+    "sweep": "run a sweep file on a process pool or Ray; `sweep report DIR` draws it",
+    "budgets": "measure the validation budgets on the packaged scenarios; --write stores them",
+}
+
+
 def _add_model(sub) -> None:
     m = sub.add_parser("model", help="check the MJCF against the analytical model; --write regenerates mjcf/")
     m.add_argument(
@@ -72,16 +80,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     _add_views(sub)
 
-    b = sub.add_parser("bench", help="control-step and closed-loop benchmarks", add_help=False)
-    b.add_argument("rest", nargs=argparse.REMAINDER)
-
-    pa = sub.add_parser("paper", help="reproduce the paper's experiments into a report", add_help=False)
-    pa.add_argument("rest", nargs=argparse.REMAINDER)
-
-    bu = sub.add_parser(
-        "budgets", help="measure the validation budgets on the packaged scenarios; --write stores them", add_help=False
-    )
-    bu.add_argument("rest", nargs=argparse.REMAINDER)
+    for name, text in _PASS_THROUGH.items():  # each parses its own arguments (its --help too)
+        sub.add_parser(name, help=text, add_help=False).add_argument("rest", nargs=argparse.REMAINDER)
     return p
 
 

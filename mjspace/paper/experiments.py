@@ -6,9 +6,11 @@ Everything here produces data; nothing here draws or judges. A reproduction is
   target moves along +x from 1.5 m to the reach limit;
 - a list of closed-loop runs (:func:`plan`), each a :class:`RunSpec`: a packaged scenario,
   dotted-key overrides, a "reading" of what the paper leaves open, and the starting grasp;
-- :func:`run_all`, which spreads the runs and the sweep over processes. Each run writes
-  its own folder (summary.json, timeseries.npz, scenario.toml, and report_extra.json with
-  the quantities the report needs that the summary does not carry).
+- :func:`run_all`, which runs them as the points of one sweep (:mod:`mjspace.sweep`: its
+  process pool, its Parquet table, its resume) with the Fig. 3 sweep beside them. Each run
+  writes its own folder (summary.json, timeseries.npz, scenario.toml, and report_extra.json
+  with the quantities the report needs that the summary does not carry, computed in the
+  worker by :func:`paper_post`).
 
 A run that faults, tears its welds or raises still yields a record: the report says what
 failed instead of silently leaving it out.
@@ -17,11 +19,8 @@ failed instead of silently leaving it out.
 from __future__ import annotations
 
 import json
-import os
-import time
 import traceback
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -31,8 +30,12 @@ import numpy as np
 from ..recorders import run_folder
 from ..scenario.settings import Scenario
 from ..sim.progress import progress_bar
-from ..sim.validation import FAIL, PASS
-from .diagnostics import SEARCH_TIMES, SOURCE_HASH, controller_base_twist, min_max_rate, run_extras, source_hash
+from ..sim.runner import RunOutcome
+from ..sim.validation import FAIL
+from ..sweep.executors import Executor
+from ..sweep.point import PointTask
+from ..sweep.spec import SweepPoint
+from .diagnostics import SEARCH_TIMES, controller_base_twist, min_max_rate, run_extras
 from .readings import (
     KINEMATIC,
     READINGS,
@@ -62,9 +65,9 @@ __all__ = [
     "stretch_sweep",
     "controller_base_twist",
     "min_max_rate",
-    "source_hash",
-    "SOURCE_HASH",
     "load_trace",
+    "load_record",
+    "paper_post",
 ]
 
 # --------------------------------------------------------------------------------------
@@ -214,80 +217,65 @@ def _scenario_of(spec: RunSpec) -> Scenario:
     return with_overrides(load_scenario(spec.scenario), **over)
 
 
-def _run_one(spec: RunSpec, sc: Scenario, out_dir: Path, model_path: str | Path | None) -> tuple[dict, dict]:
-    """Run `sc` into out_dir (no logs); its summary and report extras (arrays to report_extra.npz)."""
-    from ..model.ik import grasp_configuration
-    from ..sim.plant import DEFAULT_MODEL
-    from ..sim.runner import execute
+def _point(spec: RunSpec, index: int):
+    """The sweep point of a spec."""
+    sc = _scenario_of(spec)
+    over = spec.override_dict()
+    if spec.grasp == "second":
+        over["model.grasp_branch"] = 1
+    return SweepPoint(index=index, repeat=0, values=over, scenario=sc)
 
-    grasp_note = {"source": "min-norm" if spec.grasp != "second" else "model.grasp_branch = 1"}
 
-    def setup(sim):
-        theta = sim.theta0
-        if spec.grasp == "second":
-            theta = grasp_configuration(sim.chain, sim.reference.position(0.0), sim.reference.quat_at(0.0))[0]
-        grasp_note["min_norm"] = float(np.linalg.norm(theta))
+def _record_of(
+    spec: RunSpec, out_dir: Path, summary: dict | None, error: str | None, wall: float | None, extra: dict | None = None
+) -> dict:
+    return {
+        "key": spec.key,
+        "spec": asdict(spec),
+        "out_dir": str(out_dir),
+        "summary": summary,
+        "extra": extra or {},
+        "wall_s": wall,
+        "error": error,
+    }
 
-    outcome = execute(
-        sc, out_dir, mcap=False, rerun=False, progress=False, setup=setup, model_path=model_path or DEFAULT_MODEL
-    )
-    extra = run_extras(outcome.sim, outcome.result.trace.rows, outcome.summary)
-    extra.update({f"grasp_{k}": v for k, v in grasp_note.items()})
-    np.savez_compressed(
-        out_dir / "report_extra.npz",
-        base_twist_ctrl=extra.pop("_pred"),
-        feas_time=extra.pop("_feas_t"),
-        feas_rate=extra.pop("_feas_rate"),
-    )
-    return outcome.summary, extra
+
+def paper_post(task: PointTask, outcome: RunOutcome | None, error: str | None, wall: float) -> None:
+    """The sweep's post-run hook for the paper's points (runs in the worker, beside the run):
+    report_extra.json (the record without the summary: spec, wall time, traceback, and the
+    trace-derived quantities of :func:`_extra`) and report_extra.npz."""
+    meta: dict[str, Any] = dict(task.meta["spec"])
+    meta["overrides"] = tuple(tuple(x) for x in meta.get("overrides", ()))
+    spec = RunSpec(**meta)
+    out_dir = Path(task.out_root) / task.run_dir
+    out_dir.mkdir(parents=True, exist_ok=True)
+    rec = _record_of(spec, out_dir, None, error if outcome is None or error else None, wall)
+    if outcome is not None and outcome.result is not None:
+        extra = run_extras(outcome.sim, outcome.result.trace.rows, outcome.summary)
+        extra["grasp_source"] = "min-norm" if spec.grasp != "second" else "model.grasp_branch = 1"
+        np.savez_compressed(
+            out_dir / "report_extra.npz",
+            base_twist_ctrl=extra.pop("_pred"),
+            feas_time=extra.pop("_feas_t"),
+            feas_rate=extra.pop("_feas_rate"),
+        )
+        rec["extra"] = extra
+    _write_record(rec, out_dir)
 
 
 def run_spec(spec: RunSpec, root: str | Path, model_path: str | Path | None = None) -> dict:
-    """Run one spec into root/<key>/ and return its record (never raises).
+    """Run one spec into root/<key>/ in this process and return its record (never raises).
 
     Record: key, spec (dict), out_dir, summary (the run's summary.json content, or a
     stand-in with ended = "error" when the run could not start), extra (report_extra.json:
     controller-model base-twist error, the index's trend at the end, relaxed fractions),
-    wall_s (the process's wall time for the whole run, setup included), error (traceback or None).
-    `model_path`: the MJCF scene (default: the package's robot/mjcf/scene.xml).
+    wall_s (the run's wall time, setup included), error (traceback or None).
+    `model_path`: the MJCF scene (default: the package's mjcf/scene.xml).
     """
-    from ..scenario.toml_io import scenario_to_dict
+    from ..sweep import InlineExecutor
 
-    t0 = time.perf_counter()
-    out_dir = Path(root) / spec.key
-    rec: dict[str, Any] = {
-        "key": spec.key,
-        "spec": asdict(spec),
-        "out_dir": str(out_dir),
-        "summary": None,
-        "extra": {},
-        "wall_s": None,
-        "error": None,
-    }
-    sc = None
-    try:
-        sc = _scenario_of(spec)
-        rec["summary"], rec["extra"] = _run_one(spec, sc, out_dir, model_path)
-    except BaseException as exc:  # noqa: BLE001 - a failed run is reported, not raised
-        rec["error"] = "interrupted" if isinstance(exc, KeyboardInterrupt) else traceback.format_exc()
-        summ = out_dir / run_folder.SUMMARY
-        if summ.exists():
-            rec["summary"] = json.loads(summ.read_text())
-        else:
-            rec["summary"] = {
-                "scenario": spec.scenario,
-                "controller": dict(spec.overrides).get("controller.method"),
-                "ended": "error",
-                "verdict": FAIL,
-                "failed": [f"{type(exc).__name__}: {exc}"],
-                "parameters": scenario_to_dict(sc) if sc is not None else None,
-            }
-    rec["wall_s"] = time.perf_counter() - t0
-    out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "report_extra.json").write_text(
-        json.dumps({k: v for k, v in rec.items() if k != "summary"}, indent=2, default=str) + "\n"
-    )
-    return rec
+    records, _, _ = run_all([spec], root, jobs=1, sweep=False, model_path=model_path, executor=InlineExecutor())
+    return records[spec.key]
 
 
 def load_trace(out_dir: str | Path) -> dict | None:
@@ -309,15 +297,6 @@ def load_trace(out_dir: str | Path) -> dict | None:
 # everything, in parallel
 # --------------------------------------------------------------------------------------
 
-_THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
-
-
-def _worker_init() -> None:
-    """Import the whole pipeline at worker start, so that every run of one reproduction uses the
-    code as it was when the pool started (not whatever is on disk when its first task arrives)."""
-    from .. import control  # noqa: F401
-    from ..sim import loop, runner, summary, validation  # noqa: F401
-
 
 def _sweep_job(quick: bool) -> dict:
     try:
@@ -334,13 +313,15 @@ def run_all(
     sweep: bool = True,
     log: Callable[[str], None] | None = None,
     model_path: str | Path | None = None,
+    executor: Executor | None = None,
 ) -> tuple[dict, dict | None, bool]:
-    """Run the Fig. 3 sweep and every spec over `jobs` processes (1: in this process).
+    """Run the Fig. 3 sweep and every spec as points of one sweep (mjspace.sweep) over `jobs`
+    processes (1: in this process), longest first; root/<key>/ holds each run, root/results.parquet
+    their table. A spec whose run folder already has a final row for the same code is not run again.
 
-    Returns ({key: record}, sweep result {"ok", "data"|"error"} or None, interrupted). Each
-    worker builds its own Simulation; BLAS is held to one thread per worker so that `jobs`
-    processes use `jobs` cores. On Ctrl-C the pending runs are cancelled and recorded as
-    not run; what finished is kept, and interrupted is True.
+    Returns ({key: record}, sweep result {"ok", "data"|"error"} or None, interrupted). On
+    Ctrl-C or SIGTERM the runs in flight are stopped and recorded as not run; what finished
+    is kept, and interrupted is True.
     """
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
@@ -348,94 +329,127 @@ def run_all(
     bar = progress_bar(len(specs) + int(sweep), "paper", "run", enabled=log is not None)
     say = log or (lambda msg: None)
 
-    def done(msg: str) -> None:
-        bar.update(1)
+    def tell(msg: str) -> None:
         if bar.disable:
             say(msg)
         else:
             bar.write(msg)
 
-    if jobs <= 1:
-        try:
-            return _run_here(specs, root, quick, sweep, done, model_path)
-        finally:
-            bar.close()
-    saved = {k: os.environ.get(k) for k in _THREAD_VARS}
-    for k in _THREAD_VARS:
-        os.environ.setdefault(k, "1")
+    def done(msg: str) -> None:
+        bar.update(1)
+        tell(msg)
+
     try:
-        records, sweep_res, interrupted = _run_pool(specs, root, jobs, quick, sweep, done, model_path)
+        return _run_points(specs, root, jobs, quick, sweep, done, tell, model_path, executor)
     finally:
         bar.close()
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
-    return {s.key: records[s.key] for s in specs if s.key in records}, sweep_res, interrupted
 
 
-def _run_here(specs, root: Path, quick: bool, sweep: bool, log, model_path) -> tuple[dict, dict | None, bool]:
-    """run_all in this process, one run after the other."""
-    records: dict = {}
-    sweep_res = None
-    try:
-        if sweep:
-            sweep_res = _sweep_job(quick)
-            log("fig3 sweep " + ("done" if sweep_res.get("ok") else "FAILED"))
-        for s in specs:
-            records[s.key] = run_spec(s, root, model_path)
-            log(_line(records[s.key]))
-            if records[s.key].get("error") == "interrupted" or _get_ended(records[s.key]) == "interrupted":
-                raise KeyboardInterrupt
-    except KeyboardInterrupt:
-        for s in specs:
-            records.setdefault(s.key, _dead(s, root, "not run: interrupted"))
-        return records, sweep_res, True
-    return records, sweep_res, False
-
-
-def _run_pool(
-    specs, root: Path, jobs: int, quick: bool, sweep: bool, log, model_path
+def _run_points(
+    specs: list[RunSpec],
+    root: Path,
+    jobs: int,
+    quick: bool,
+    sweep: bool,
+    done: Callable[[str], None],
+    tell: Callable[[str], None],
+    model_path: str | Path | None,
+    executor: Executor | None,
 ) -> tuple[dict, dict | None, bool]:
-    """run_all over `jobs` spawned worker processes, longest runs first."""
-    import multiprocessing as mp
+    """run_all's work: `done(line)` once per finished run (and for Fig. 3), `tell(line)` for the rest."""
+    from ..errors import ConfigError
+    from ..sweep import InlineExecutor, LocalPool, run_points, tasks_for
 
     records: dict = {}
-    sweep_res, interrupted = None, False
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn"), initializer=_worker_init) as pool:
-        futs: dict = {}
-        if sweep:
-            futs[pool.submit(_sweep_job, quick)] = None
-        # longest first (qp, long scenarios) so the pool drains evenly
-        for s in sorted(specs, key=lambda s: -_cost(s)):
-            futs[pool.submit(run_spec, s, root, model_path)] = s
+    points: list[SweepPoint] = []
+    by_index: dict[int, RunSpec] = {}
+    for s in specs:
         try:
-            for f in as_completed(futs):
-                s = futs[f]
-                try:
-                    res = f.result()
-                except BaseException as exc:  # noqa: BLE001 - a dead worker
-                    why = f"{type(exc).__name__}: {exc}"
-                    res = {"ok": False, "error": why} if s is None else _dead(s, root, f"worker failed: {why}")
-                if s is None:
-                    sweep_res = res
-                    log("fig3 sweep " + ("done" if res.get("ok") else "FAILED"))
-                else:
-                    records[s.key] = res
-                    log(_line(res))
-        except KeyboardInterrupt:
-            interrupted = True
-            for f in futs:
-                f.cancel()
-            pool.shutdown(wait=False, cancel_futures=True)
-            for s in specs:
-                records.setdefault(s.key, _dead(s, root, "not run: interrupted"))
-    return records, sweep_res, interrupted
+            points.append(_point(s, len(points)))
+            by_index[points[-1].index] = s
+        except ConfigError as exc:  # a spec that names no valid scenario is a record, not a crash
+            records[s.key] = _unplannable(s, root, exc)
+            done(f"{s.key:<40} {'error':<10} {FAIL} (ConfigError: {exc})")
+    mp = str(model_path) if model_path is not None else None
+    tasks = tasks_for(
+        points,
+        root,
+        logs=False,
+        model_path=mp,
+        run_dirs=lambda p, key: by_index[p.index].key,
+        post=f"{paper_post.__module__}:{paper_post.__name__}",
+        meta=lambda p: {"spec": asdict(by_index[p.index])},
+    )
+    order = sorted(tasks, key=lambda t: -_cost(by_index[t.index]))  # longest first: the pool drains evenly
+    ex = executor or (InlineExecutor() if jobs <= 1 else LocalPool(jobs))
+    res = run_points(
+        order,
+        root,
+        ex,
+        side_jobs={"fig3": (_sweep_job, quick)} if sweep else None,
+        log=tell,
+        on_row=lambda row: done(_line(by_index[row["point"]], row)),
+    )
+    for t in tasks:
+        s = by_index[t.index]
+        rec = load_record(root / s.key)
+        if rec is None:
+            rec = _dead(s, root, "not run: interrupted" if res.interrupted else "not run")
+        records[s.key] = rec
+    sweep_res = res.side.get("fig3") if sweep else None
+    if sweep:
+        done(
+            "fig3 sweep "
+            + ("done" if (sweep_res or {}).get("ok") else "not run (interrupted)" if sweep_res is None else "FAILED")
+        )
+    return {s.key: records[s.key] for s in specs if s.key in records}, sweep_res, res.interrupted
 
 
-def _get_ended(rec: dict):
-    return (rec.get("summary") or {}).get("ended")
+def _unplannable(spec: RunSpec, root: Path, exc: Exception) -> dict:
+    """The record (and report_extra.json) of a spec whose scenario does not validate."""
+    summary = {
+        "scenario": spec.scenario,
+        "controller": spec.override_dict().get("controller.method"),
+        "ended": "error",
+        "verdict": FAIL,
+        "failed": [f"ConfigError: {exc}"],
+        "parameters": None,
+    }
+    rec = _record_of(spec, root / spec.key, summary, traceback.format_exc(), 0.0)
+    (root / spec.key).mkdir(parents=True, exist_ok=True)
+    _write_record(rec, root / spec.key)
+    return rec
+
+
+def _write_record(rec: dict, out_dir: Path) -> None:
+    """report_extra.json: the record without the summary (which is summary.json)."""
+    (out_dir / "report_extra.json").write_text(
+        json.dumps({k: v for k, v in rec.items() if k != "summary"}, indent=2, default=str) + "\n"
+    )
+
+
+def load_record(run_dir: str | Path) -> dict | None:
+    """A run's record from its folder (report_extra.json + summary.json), None if it never ran."""
+    d = Path(run_dir)
+    ex = d / "report_extra.json"
+    if not ex.exists():
+        return None
+    rec = json.loads(ex.read_text())
+    rec["out_dir"] = str(d)
+    sp = d / run_folder.SUMMARY
+    spec = rec.get("spec") or {}
+    rec["summary"] = (
+        json.loads(sp.read_text())
+        if sp.exists()
+        else {
+            "scenario": spec.get("scenario"),
+            "controller": dict(spec.get("overrides") or ()).get("controller.method"),
+            "ended": "error",
+            "verdict": FAIL,
+            "failed": [(rec.get("error") or "no summary.json").strip().splitlines()[-1]],
+        }
+    )
+    return rec
 
 
 def _cost(s: RunSpec) -> float:
@@ -462,11 +476,10 @@ def _dead(s: RunSpec, root: Path, why: str) -> dict:
     }
 
 
-def _line(rec: dict) -> str:
-    s = rec["summary"] or {}
-    w = rec.get("wall_s")
+def _line(spec: RunSpec, row: dict) -> str:
+    w = row.get("timing.point_wall_s")
     return (
-        f"{rec['key']:<40} {s.get('ended', '?'):<10} {s.get('verdict', FAIL)}"
-        + (f" ({'; '.join(s.get('failed') or [])})" if s.get("verdict") != PASS else "")
+        f"{spec.key:<40} {row.get('outcome', '?'):<10} {row.get('verdict')}"
+        + (f" ({row.get('cause')})" if row.get("verdict") != "pass" else "")
         + (f"  {w:.1f} s" if w is not None else "")
     )

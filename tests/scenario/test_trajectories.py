@@ -109,7 +109,46 @@ def test_paper_kinds_keep_the_identity_attitude():
      "3 numbers"),
     ([{"t": 0.0, "pos": [2, 0, 0], "quat": [1, 0, 0, 0]}, {"t": 2.0, "pos": [2, 0, 0], "quat": [1, 1, 0, 0]}],
      "unit quaternion"),
+    ([{"t": 0.0, "pos": [2, 0, 0], "quat": [1, 0, 0, 0]}, {"t": 2.0, "pos": [2, 0, 11], "quat": [1, 0, 0, 0]}],
+     "11.0 is out of range"),
+    ([{"t": 0.0, "pos": [2, 0, 0], "quat": [1, 0, 0, 0]}, {"t": 4000.0, "pos": [2, 0, 0], "quat": [1, 0, 0, 0]}],
+     "4000.0 is out of range"),
 ])
 def test_bad_waypoints_are_config_errors(waypoints, needle):
     with pytest.raises(ConfigError, match=needle):
         with_overrides(load_scenario("circle"), **{"trajectory.kind": "waypoints", "trajectory.waypoints": waypoints})
+
+
+def test_transport_turns_from_a_tilted_attitude():
+    """trajectory.attitude is where transport starts from: R(t) = exp(s [rotation]x) exp([attitude]x),
+    the twist unchanged (the turn is applied in the scenario's frame) and still the pose's derivative."""
+    from mjspace.model.lie import so3_exp
+
+    a = [0.1, -0.15, 0.2]  # [rad]
+    tr = with_overrides(load_scenario("transport"), **{"trajectory.attitude": a}).trajectory
+    ref, level = make_reference(tr), _transport()
+    np.testing.assert_allclose(ref.rotation(0.0), so3_exp(np.array(a)), atol=1e-15)
+    np.testing.assert_allclose(ref.rotation(tr.duration), so3_exp(np.array(tr.rotation)) @ so3_exp(np.array(a)),
+                               atol=1e-15)
+    t = np.linspace(0.05, 7.9, 41)
+    np.testing.assert_array_equal(ref.twist(t), level.twist(t))
+    assert max(np.abs(ref.twist(x) - _fd_twist(ref, x)).max() for x in t) <= FD_TOL
+    np.testing.assert_allclose(quat_to_mat(ref.quat_at(t)), ref.rotation(t), atol=1e-15)
+
+
+def test_waypoints_with_an_attitude_is_a_config_error():
+    _, tr = _waypoints()
+    with pytest.raises(ConfigError, match="trajectory.attitude"):
+        with_overrides(load_scenario("circle"), **{"trajectory.kind": "waypoints", "trajectory.duration": 9.0,
+                                                   "trajectory.waypoints": list(tr.waypoints),
+                                                   "trajectory.attitude": [0.0, 0.0, 0.1]})
+
+
+@pytest.mark.parametrize("field, value, needle", [
+    ("target.inertia", [2e8, 2e8, 2e8], "out of range"),
+    ("target.grasp", {"left": {"pos": [0, 0, -12], "quat": [1, 0, 0, 0]}}, "-12.0 is out of range"),
+    ("trajectory.rotation", [0, 0, 7], "out of range"),
+])
+def test_numbers_inside_the_new_fields_are_bounded(field, value, needle):
+    with pytest.raises(ConfigError, match=needle):
+        with_overrides(load_scenario("circle"), **{field: value})
