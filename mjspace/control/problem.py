@@ -87,5 +87,6 @@ class QPBuilder:
     def __call__(self, terms: TaskTerms) -> QPProblem:
         qp = QPProblem(self.layout)
         for p in self.pieces:
+            p.layout = self.layout  # a piece shared by two problems (a constraint) reads this one's slices
             p.contribute(terms, qp)
         return qp

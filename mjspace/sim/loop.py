@@ -37,7 +37,7 @@ from .plant import PlantInterface
 from .progress import progress_bar
 from .trace import Trace
 
-__all__ = ["Simulation", "Trace", "RunResult", "sigterm_interrupts", "Terminated"]
+__all__ = ["Simulation", "Trace", "RunResult", "sigterm_interrupts", "interrupts_between_steps", "Terminated"]
 
 DIVERGENCE_RATE = 50.0  # |thetadot| [rad/s] beyond which the plant is declared diverging
 
@@ -64,9 +64,6 @@ def sigterm_interrupts() -> Iterator[None]:
     """Within the block, SIGTERM raises :class:`Terminated` (a KeyboardInterrupt) in the main thread."""
 
     def _raise(signum: int, frame: object) -> None:
-        if _DEFERRED["on"]:  # inside one step's record: raise when it is complete
-            _DEFERRED["pending"] = True
-            return
         raise Terminated()
 
     try:
@@ -80,21 +77,37 @@ def sigterm_interrupts() -> Iterator[None]:
         signal.signal(signal.SIGTERM, old)
 
 
-_DEFERRED = {"on": False, "pending": False}  # SIGTERM while a step's trace row and log messages are written
+def _interrupt(signum: int) -> KeyboardInterrupt:
+    return Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
 
 
 @contextmanager
-def _whole_record() -> Iterator[None]:
-    """A SIGTERM within the block raises Terminated at its end: the trace and the logs then hold
-    the same steps (it used to land between the trace row and the MCAP message now and then)."""
-    _DEFERRED["on"] = True
+def interrupts_between_steps() -> Iterator[Callable[[], None]]:
+    """Within the block, SIGTERM and Ctrl-C end the run at the next step boundary: the block
+    calls the yielded function between steps, which raises the interrupt if one came. So a
+    step is either in the trace, the summary and the logs, or in none of them. A second
+    signal interrupts at once (a step stuck in a solver can still be stopped)."""
+    pending: list[int] = []
+
+    def _defer(signum: int, frame: object) -> None:
+        if pending:
+            raise _interrupt(signum)
+        pending.append(signum)
+
+    def check() -> None:
+        if pending:
+            raise _interrupt(pending[0])
+
     try:
-        yield
+        old = {s: signal.signal(s, _defer) for s in (signal.SIGTERM, signal.SIGINT)}
+    except ValueError:  # not the main thread: leave signals alone
+        yield lambda: None
+        return
+    try:
+        yield check
     finally:
-        _DEFERRED["on"] = False
-        if _DEFERRED["pending"]:
-            _DEFERRED["pending"] = False
-            raise Terminated()
+        for s, h in old.items():
+            signal.signal(s, h)
 
 
 class Simulation:
@@ -208,12 +221,14 @@ class Simulation:
         k = 0
         bar = progress_bar(self.n_steps, f"{sc.name} ({sc.controller.method})", "step", enabled=progress)
         try:
-            with sigterm_interrupts():
+            with interrupts_between_steps() as interrupted:
                 for k in range(self.n_steps + 1):
+                    interrupted()
                     self._step(k, trace, recorders, k % log_every == 0, bar, on_step)
+                interrupted()
         except SimulationFault as exc:
             ended, fault = "fault", exc
-        except KeyboardInterrupt:  # Ctrl-C, or SIGTERM (sigterm_interrupts)
+        except KeyboardInterrupt:  # Ctrl-C, or SIGTERM (interrupts_between_steps)
             ended = "interrupted"
         finally:
             wall = _time.perf_counter() - wall0
@@ -269,12 +284,11 @@ class Simulation:
         rec.extra["min_max_rate"] = r_star
         if isinstance(plant, KinematicPlant):  # the error estimate of the step that led here
             rec.extra["integration_error"] = plant.error_estimate
-        with _whole_record():
-            self._trace(trace, rec, cmd)
-            cause = self._fault(st, thetadot_cmd, rec, sc.plant.weld_tear_pos, sc.plant.weld_tear_rot)
-            if log or last or cause:
-                for r in recorders:
-                    r.record(rec)
+        self._trace(trace, rec, cmd)
+        cause = self._fault(st, thetadot_cmd, rec, sc.plant.weld_tear_pos, sc.plant.weld_tear_rot)
+        if log or last or cause:
+            for r in recorders:
+                r.record(rec)
         if cause:
             raise SimulationFault(k, st.time, cause)
         if last:
@@ -347,6 +361,12 @@ class Simulation:
                 "sigma_min": terms.sigma_min,
                 "momentum_scale": fig.momentum_scale,
                 "base_twist_pred_controller": fig.base_twist_pred_controller,
+                # the step's QP solves (0 for pi and gp): how many, how many hit the iteration cap or
+                # failed, and each one's problem, verdict and iterations
+                "solver_solves": cmd.solves if cmd else 0,
+                "solver_capped": cmd.capped if cmd else 0,
+                "solver_failed": cmd.failed if cmd else 0,
+                "solver_calls": cmd.calls if cmd else "",
             },
         )
 
@@ -398,6 +418,9 @@ class Simulation:
             clearance=rec.clearance,
             joint_range_margin=rec.joint_range_margin,
             iterations=rec.solver_iterations,
+            solves=rec.extra["solver_solves"],
+            capped=rec.extra["solver_capped"],
+            failed=rec.extra["solver_failed"],
             active=cmd is not None,
         )
 

@@ -1,6 +1,6 @@
 """The pieces a controller is composed of; every module here registers its piece by name.
 
-Today's: ``closed_chain`` (the task with its slacks), ``manipulability`` (the objective),
+Today's: ``closed_chain`` (the task, hard rows), ``manipulability`` (the objective),
 ``rate_limit`` (bounds), ``regularisation`` (the joint-rate cost), ``null_space_gradient``
 (gradient projection's closed-form term); and, off unless a scenario names them in
 ``controller.pieces``: ``base_attitude`` (the base's angular rate and rotation, issue 15).

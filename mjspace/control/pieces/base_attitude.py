@@ -98,7 +98,7 @@ class BaseAttitude(Piece):
         st = self.task.last_state
         assert st is not None, "terms() sets the state the rows are taken at"
         A = base_rate_rows(terms)
-        rows, cols = self.layout.ineq[self.name], self.layout.var[THETADOT]
+        rows, cols = qp.layout.ineq[self.name], qp.layout.var[THETADOT]
         r_rate, r_rot = slice(rows.start, rows.start + 3), rows.start + 3
         qp.A_in[r_rate, cols] = A
         if self.rate_max < RATE_OFF:
@@ -110,8 +110,8 @@ class BaseAttitude(Piece):
             if self.rot_max < ROTATION_OFF:
                 qp.u_in[r_rot] = self.gain * (self.rot_max - angle) / self.period
         if self.weight > 0:
-            eq = self.layout.eq[self.name]
+            eq = qp.layout.eq[self.name]
             qp.A_eq[eq, cols] = A
-            qp.A_eq[eq, self.layout.var["omega_b"]] = -np.eye(3)
+            qp.A_eq[eq, qp.layout.var["omega_b"]] = -np.eye(3)
             qp.b_eq[eq] = 0.0
             qp.add_cost("omega_b", P_diag=np.full(3, self.weight))
