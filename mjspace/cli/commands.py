@@ -151,11 +151,21 @@ def _run_report(out_dir: Path, s: dict) -> str:
         f"welds: max {_num(s['welds']['max_position_m'])} m, {_num(s['welds']['max_rotation_rad'])} rad; "
         f"momentum: max |P| {_num(s['momentum']['max_abs_P'])} kg m/s, "
         f"max |L| {_num(s['momentum']['max_abs_L'])} N m s",
+        _limits_line(s),
         f"validation: {'PASS' if s['validation']['passed'] else 'FAIL'} ({len(s['validation']['checks'])} checks); "
         f"wall {t['wall_time_s']:.2f} s, real-time factor {_num(t['real_time_factor'])}, control step median "
         f"{_num(t['control_step_median_us'])} us",
     ]
     return "\n".join(lines)
+
+
+def _limits_line(s: dict) -> str:
+    """The base's rotation, the closest checked geometry pair and the smallest joint-range margin."""
+    b, c, j = s.get("base_attitude") or {}, s.get("clearance") or {}, s.get("joint_ranges") or {}
+    return (
+        f"limits: base turned {_num(b.get('rotation_max_rad'))} rad; closest pair {_num(c.get('min_m'))} m "
+        f"({c.get('min_pair')}); joint-range margin {_num(j.get('min_margin_rad'))} rad ({j.get('joint')})"
+    )
 
 
 def _mm(x):

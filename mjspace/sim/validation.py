@@ -195,7 +195,7 @@ def _worst(x: np.ndarray) -> tuple[float, int]:
 
 
 # Issue 15's limits: stated budgets (not measured: a packaged run that does not ask its controller
-# to keep them may well cross them: the paper's circle drives a link 0.49 m into the base). A run
+# to keep them may well cross them: the paper's circle drives a link 0.45 m into the base). A run
 # is judged on the limits its controller keeps (the piece in controller.pieces); every run reports
 # the figures in summary.json ("clearance", "joint_ranges") and its step records.
 PENETRATION_BUDGET = 1e-3  # [m] deepest overlap of a checked geometry pair (MuJoCo's distance is exact to ~1e-9 m)

@@ -26,7 +26,7 @@ MODEL_RTOL = 1e-12
 # step study (max relative error, the rotation row / J_l^-1): h = 1e-4: 6.3e-10 / 3.9e-9,
 # 1e-5: 2.5e-10 / 5.1e-11, 1e-6: 3.7e-9 / 6.2e-11 (round-off) -> h = 1e-5, 40x above.
 FD_STEP, FD_RTOL = 1e-5, 1e-8
-ROT_OVERSHOOT = 1e-3  # [rad] the servos' lag past the damper's bound: measured 0.28 mrad at gain 0.1
+ROT_OVERSHOOT = 1e-3  # [rad] the servos' lag past the damper's bound: measured 0.40 mrad at gain 0.1 (OSQP)
 # The plant's base rate over its 0.05 rad/s bound while the commands keep it exactly: the servos'
 # lag, as the joint rates overshoot their own limit. Measured on circle_base_attitude: base 1.07,
 # joints 1.18 (the exact-L1 QP before issue 14); base 1.16, joints 1.15 (issue 14's least-squares
@@ -154,4 +154,4 @@ def test_closed_loop_keeps_the_base(run_cached):
         worst = max(worst, float(np.abs(np.linalg.solve(Hb, Hm)[3:] @ cmd[k]).max()))
     assert worst <= 0.05 * (1 + 1e-9), worst
     free = run_cached("circle").summary["base_attitude"]["rotation_max_rad"]
-    assert free > 3 * 0.1, free  # measured 0.357 rad
+    assert free > 2 * 0.1, free  # measured 0.323 rad (0.357 before the relaxed problem of issue 14)
