@@ -161,9 +161,7 @@ def build_summary(result: RunResult, sim: Simulation, scenario_dict: dict, wall_
             "L_about": "system centre of mass",
             **({"zero_by_construction": True, "source": KINEMATIC_MOMENTUM} if kinematic else {}),
         },
-        "base_attitude": _base_attitude(a("base_rotation"), a("base_twist").reshape(-1, 6)),
-        "clearance": _clearance(sim, a("clearance").reshape(len(active), -1)),
-        "joint_ranges": _joint_ranges(sim, a("theta").reshape(-1, sim.chain.n)),
+        **_limits(sim, a, len(active)),
         "validation": {
             "passed": checks_passed(checks),
             "checks": [c.to_dict() for c in checks],
@@ -171,6 +169,15 @@ def build_summary(result: RunResult, sim: Simulation, scenario_dict: dict, wall_
         "timing": _timing(result, wall_setup, ctl),
     }
     return summary
+
+
+def _limits(sim: Simulation, a, steps: int) -> dict:
+    """Issue 15's figures: the base's rotation, the geometry pairs' clearance, the joint-range margins."""
+    return {
+        "base_attitude": _base_attitude(a("base_rotation"), a("base_twist").reshape(-1, 6)),
+        "clearance": _clearance(sim, a("clearance").reshape(steps, -1)),
+        "joint_ranges": _joint_ranges(sim, a("theta").reshape(-1, sim.chain.n)),
+    }
 
 
 def _base_attitude(rotation: np.ndarray, base_twist: np.ndarray) -> dict:
