@@ -7,7 +7,9 @@ the machine is shared and noisy; compare ratios, not absolute numbers, across ma
 - control step: measured state -> joint-rate command (TaskModel.terms + controller), split
   into the model (kinematics, momentum, J, G, pose error, M: terms without the gradient),
   the exact gradient, and the QP (the problems it builds, its solves, the command); with the
-  default solver (OSQP) and with DAQP.
+  default solver (OSQP) and with DAQP; on the scenario's evaluator (compiled by default, where
+  the kinematics entry of the profile includes M), and on the numpy evaluator beside it
+  (``*_numpy_evaluator_*``, with the default solver).
 - reference step: the same step with the paper's 42 sequential central differences
   (``gradient = "reference"``); ``speedup`` = reference / fast, same solver.
 - the QP controller with OSQP and with DAQP on the same sequence of task terms, each
@@ -152,12 +154,16 @@ def _steps(states, repeats, **controller):  # noqa: C901
     sts = [ev.state(s[0], s[1], s[2]) for s in states]
 
     def manip(st):
+        if task.fast is not None:  # the compiled state carries M and m^w already: what terms() adds
+            task.fast.index_w_of(st)
+            return
         st.M = None
         M = ev.manipulability(st)
         ev.index_w(M)
 
     prof["manipulability_M_mw_ms"] = stats(time_sequence(manip, sts, repeats))
-    prof["sigma_min"] = stats(time_sequence(lambda st: ev.sigma_min_sq(st.JJt), sts, repeats))
+    sigma = task.fast.sigma_min_sq_of if task.fast is not None else (lambda st: ev.sigma_min_sq(st.JJt))
+    prof["sigma_min"] = stats(time_sequence(sigma, sts, repeats))
     prof.update(qp_parts(make_controller(task), terms, repeats))
     out["profile"] = prof
     return out
@@ -267,8 +273,9 @@ def run_bench(repeats: int | None = None, quick: bool = False, progress: Callabl
     rtf_off, states, loop_info = _closed_loop(dur, record_states=True)
     say(f"control step ({s0.solver}, the default)")
     default = _steps(states, repeats)
-    say(f"control step ({other})")
+    say(f"control step ({other}; then {s0.solver} on the numpy evaluator)")
     alt = _steps(states, repeats, solver=other)
+    numpy_ev = _steps(states, 1, evaluator="numpy")
     say(f"closed loop with {other}, logs off ({dur} s of sim)")
     _, _, loop_other = _closed_loop(dur, record_states=False, solver=other)
     say("reference step")
@@ -323,7 +330,7 @@ def run_bench(repeats: int | None = None, quick: bool = False, progress: Callabl
         "logs_on_reason": logs_reason,
         "mink_step_median_us": mk["median_us"] if mk else None,
         "ratio_to_mink": (step_med / mk["median_us"]) if mk else None,
-        **speed_keys(by, in_loop, mk, packaged),
+        **speed_keys(by, in_loop, mk, packaged, (default, numpy_ev)),
         "mink_reason": mink_reason,
         **arms_keys(arms_scaling(repeats, 20 if quick else 50, progress=say)),
         "closed_loop": {k: v for k, v in loop_info.items() if k != "control_time"},
@@ -371,6 +378,12 @@ def _table(r: dict) -> str:
         ),
         ("control step, daqp", f(r["control_step_daqp_median_us"]), f(r["control_step_daqp_p95_us"])),
         ("control step, osqp", f(r["control_step_osqp_median_us"]), f(r["control_step_osqp_p95_us"])),
+        ("control step, numpy evaluator", f(r["control_step_numpy_evaluator_median_us"]), ""),
+        (
+            "  model / gradient, numpy evaluator",
+            f(r["model_numpy_evaluator_median_us"]),
+            f(r["gradient_numpy_evaluator_median_us"]),
+        ),
         ("reference step (42 evaluations)", f(r["reference_step_median_us"]), ""),
         ("speedup (reference / fast, same solver)", f(r["speedup"], "x"), ""),
         ("speedup of model + gradient alone", f(r["speedup_model_gradient"], "x"), ""),

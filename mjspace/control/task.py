@@ -18,13 +18,16 @@ Online path: every term comes from one :class:`~mjspace.model.evaluator.ChainEva
 pass (kinematics, momentum and J once per step, shared with the gradient), and
 ``settings.gradient == "fast"`` takes the exact analytic gradient; ``"reference"`` keeps
 the paper's 42 sequential central differences. sigma_min is sqrt(lambda_min(J J^T)).
+``settings.evaluator == "compiled"`` (the default) runs that pass, the pose error and rhs
+compiled (:mod:`mjspace.model.compiled_evaluator`, equal to the numpy lines to round-off,
+tests/model/test_compiled_evaluator.py); ``"numpy"`` runs the numpy lines themselves.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
@@ -36,6 +39,9 @@ from ..model.lie import mat_to_quat
 from ..model.manipulability import ManipulabilityModel, reference_gradient
 from ..model.momentum import MomentumModel
 from ..scenario.settings import ControllerSettings
+
+if TYPE_CHECKING:
+    from ..model.compiled_evaluator import CompiledChainEvaluator
 
 __all__ = ["TaskModel", "TaskTerms", "Command", "joint_range"]
 
@@ -102,7 +108,12 @@ class TaskModel:
         self.manip = ManipulabilityModel(chain, self.momentum, self.rate_limit)
         self.w_diag = self.manip.w_diag
         self.gain = float(settings.feedback_gain)
-        self.eval = ChainEvaluator(chain, self.momentum, self.rate_limit)
+        self.fast: CompiledChainEvaluator | None = None  # the compiled evaluator, if the settings ask for it
+        if settings.evaluator == "compiled":
+            from ..model.compiled_evaluator import CompiledChainEvaluator  # imports numba: only when asked for
+
+            self.fast = CompiledChainEvaluator(chain, self.momentum, self.rate_limit)
+        self.eval: ChainEvaluator = self.fast or ChainEvaluator(chain, self.momentum, self.rate_limit)
         self.joint_range = joint_range(chain)  # (lower, upper) (n,) [rad]
         self.clearance: Any = None  # the controller's geometry model (control.clearance), set by the factory
         self._u: np.ndarray | None = None  # the last task direction
@@ -132,7 +143,7 @@ class TaskModel:
     ) -> TaskTerms:
         """All task terms at the measured state for a reference pose/twist (in the scenario's frame)."""
         s = self.settings
-        ev = self.eval
+        ev, fast = self.eval, self.fast
         base_pos = np.asarray(base_pos, dtype=float)
         base_R = np.asarray(base_R, dtype=float)
         st = ev.state(base_pos, base_R, np.asarray(theta, dtype=float))
@@ -148,12 +159,15 @@ class TaskModel:
         else:
             J = st.J
         R_goal = st.target_R if self.free_rotation else np.asarray(ref_R, dtype=float)
-        p_des, R_des = ev.desired_ee(ref_pos, R_goal)
-        e = ev.pose_error(st, p_des, R_des)
         G = self._goal_grasp(R_goal)
-        rhs = G.T @ ref_twist + self.gain * e
+        if fast is not None:
+            e, rhs = fast.task_errors(st, ref_pos, R_goal, ref_twist, self.gain)
+        else:
+            p_des, R_des = ev.desired_ee(ref_pos, R_goal)
+            e = ev.pose_error(st, p_des, R_des)
+            rhs = G.T @ ref_twist + self.gain * e
         M = ev.manipulability(st)
-        mw = ev.index_w(M)
+        mw = fast.index_w_of(st) if fast is not None else ev.index_w(M)
         u = self.direction(ref_twist)
         ms = ev.index_s(M, u)
         m = mw if s.index == "mw" else ms
@@ -166,7 +180,10 @@ class TaskModel:
                 grad = ev.rate_gradient(st, s.index, u)[1]
             if s.normalize_gradient and m > 0:
                 grad = grad / m
-        lam = ev.sigma_min_sq(st.JJt if J is st.J else J @ J.T)
+        if J is not st.J:
+            lam = ev.sigma_min_sq(J @ J.T)
+        else:
+            lam = fast.sigma_min_sq_of(st) if fast is not None else ev.sigma_min_sq(st.JJt)
         sigma_min = float(np.sqrt(lam))
         thr = float(s.damping_threshold)
         damping = thr**2 - lam if sigma_min < thr else 0.0

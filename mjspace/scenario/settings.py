@@ -101,6 +101,8 @@ class ControllerSettings:
     control_period: float = 0.01  # [s], a multiple of the plant timestep
     gradient: str = "fast"  # "fast" (exact adjoint gradient) | "reference" (the paper's 42 central differences)
     gradient_step: float = 1e-6  # central-difference step [rad]
+    # the online model: "compiled" (numba; agrees with "numpy" to round-off, tests) | "numpy"
+    evaluator: str = "compiled"
     solver: str = "osqp"  # "osqp" (ADMM, default) | "daqp" (dense dual active set): the same problems
     eps: float = 1e-5  # OSQP eps_abs = eps_rel, then polished (control/solvers.py)
     relax_damping: float = 1e-4  # mu: rate damping of the relaxed QP (only where Eq. 22 is infeasible) [-]
