@@ -8,7 +8,18 @@ read them here, and the registries that implement them are checked against them 
 
 from __future__ import annotations
 
-__all__ = ["METHODS", "SOLVERS", "INDICES", "FRAMES", "POSES", "GRADIENTS", "EVALUATORS", "INTEGRATORS", "PLANT_KINDS", "OBSTACLES"]
+__all__ = [
+    "METHODS",
+    "SOLVERS",
+    "INDICES",
+    "FRAMES",
+    "POSES",
+    "GRADIENTS",
+    "EVALUATORS",
+    "INTEGRATORS",
+    "PLANT_KINDS",
+    "OBSTACLES",
+]
 
 METHODS = ("qp", "pi", "gp")  # the paper's QP, pseudoinverse, gradient projection
 SOLVERS = ("osqp", "daqp")  # QP backends
