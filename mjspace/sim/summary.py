@@ -28,6 +28,7 @@ KINEMATIC_MOMENTUM = "MuJoCo's mj_subtreeVel at the kinematic state"
 # The plant's joint rates follow the commands through the servos (lag, overshoot): an actual
 # rate counts as beyond the limit 1 % past it, a figure apart from the commanded count.
 ACTUAL_MARGIN = 0.01
+_BLOCK_ROWS = 65536  # rows reduced at a time by the summary's joint-rate and status figures
 
 PACKAGES = ("mjspace", "mujoco", "numpy", "scipy", "osqp", "mcap", "rerun-sdk", "daqp")
 
@@ -92,19 +93,17 @@ def _iterations(it: np.ndarray) -> dict:
 def build_summary(result: RunResult, sim: Simulation, scenario_dict: dict, wall_setup: float = 0.0) -> dict:
     """The summary of a finished (or stopped) run. `result` is a loop.RunResult."""
     sc = result.scenario
+    # each column is read where it is reduced (helpers below), so the large ones (commands,
+    # rates, status: about 130 MB for an hour at 100 Hz) are not held at once
     tr = result.trace.rows
     a = lambda k: np.asarray(tr.get(k, []), dtype=float)  # noqa: E731
     active = np.asarray(tr.get("active", []), dtype=bool)
-    status = np.asarray(tr.get("status", []), dtype=str)
-    cmd = a("command").reshape(-1, sim.chain.n) if len(active) else np.zeros((0, sim.chain.n))
-    act = a("thetadot").reshape(-1, sim.chain.n) if len(active) else np.zeros((0, sim.chain.n))
     limit = float(sc.controller.rate_limit)
     relaxed = np.asarray(tr.get("relaxed", []), dtype=bool)
     tp, trot = a("track_err_pos"), a("track_err_rot")
     weld_p, weld_r = a("weld_err_pos"), a("weld_err_rot")
     torn = bool(len(weld_p) and (weld_p.max() > sc.plant.weld_tear_pos or weld_r.max() > sc.plant.weld_tear_rot))
     checks = validate_trace(tr, judged=tuple(sc.controller.pieces)) if len(active) else []  # reads its columns only
-    hp = a("momentum_plant").reshape(-1, 6) if len(active) else np.zeros((0, 6))
     ctl = a("control_time")[active] if len(active) else np.zeros(0)
     index = sc.controller.index
     m_key = "mw" if index == "mw" else "ms"
@@ -127,26 +126,8 @@ def build_summary(result: RunResult, sim: Simulation, scenario_dict: dict, wall_
             "position_on_relaxed_steps_m": _err(tp[relaxed]) if relaxed.any() else {"max": None, "rms": None},
             "position_on_solved_steps_m": _err(tp[~relaxed]) if len(tp) else {"max": None, "rms": None},
         },
-        "joint_rates": {
-            "limit": limit,
-            "max_commanded": _f(np.abs(cmd[active]).max()) if active.any() else None,
-            "max_actual": _f(np.abs(act).max()) if len(act) else None,
-            "commanded_limit_violations": int(beyond_limit(cmd[active], limit).any(axis=1).sum()),
-            "actual_limit_violations": int((np.abs(act) > limit * (1 + ACTUAL_MARGIN)).any(axis=1).sum()),
-        },
-        "solver": {
-            "status_counts": {str(s): int((status == s).sum()) for s in sorted(set(status.tolist()))},
-            "relaxed_steps": int(relaxed.sum()),
-            "fallback_steps": int((status == "fallback").sum()),
-            "solves": int(a("solves").sum()),
-            "capped_solves": int(a("capped").sum()),
-            "failed_solves": int(a("failed").sum()),
-            "iterations_per_step": _iterations(a("iterations")[active]),
-            "max_equality_miss": _f(a("equality_miss").max()) if len(active) else None,
-            "min_sigma": _f(a("sigma_min").min()) if len(active) else None,
-            "damped_steps": int((a("damping") > 0).sum()),
-            "feasibility": _feasibility(a("min_max_rate"), limit),
-        },
+        "joint_rates": _joint_rates(tr, active, sim.chain.n, limit),
+        "solver": _solver(tr, active, limit),
         "welds": {
             **({"meaning": CLOSURE_MEANING} if kinematic else {}),
             "max_position_m": _f(weld_p.max()) if len(weld_p) else None,
@@ -156,8 +137,7 @@ def build_summary(result: RunResult, sim: Simulation, scenario_dict: dict, wall_
             "torn": torn,
         },
         "momentum": {
-            "max_abs_P": _f(np.linalg.norm(hp[:, :3], axis=1).max()) if len(hp) else None,
-            "max_abs_L": _f(np.linalg.norm(hp[:, 3:], axis=1).max()) if len(hp) else None,
+            **_momentum_peaks(a("momentum_plant").reshape(-1, 6) if len(active) else np.zeros((0, 6))),
             "L_about": "system centre of mass",
             **({"zero_by_construction": True, "source": KINEMATIC_MOMENTUM} if kinematic else {}),
         },
@@ -169,6 +149,63 @@ def build_summary(result: RunResult, sim: Simulation, scenario_dict: dict, wall_
         "timing": _timing(result, wall_setup, ctl),
     }
     return summary
+
+
+def _joint_rates(tr, active: np.ndarray, n: int, limit: float) -> dict:
+    """Largest commanded and actual joint rates [rad/s], and the steps beyond the limit. The
+    commands, then the rates (40 MB each for an hour at 100 Hz), are reduced in row blocks,
+    so no full-size temporary is made."""
+    out: dict = {"limit": limit, "max_commanded": None, "max_actual": None}
+    for key, rows, beyond, name in (
+        ("command", active, lambda x: beyond_limit(x, limit), "commanded"),
+        ("thetadot", None, lambda x: np.abs(x) > limit * (1 + ACTUAL_MARGIN), "actual"),
+    ):
+        x = np.asarray(tr[key], dtype=float).reshape(-1, n) if len(active) else np.zeros((0, n))
+        peaks, count = [], 0  # block maxima: np.max of them keeps a NaN, as np.max of the whole would
+        for i in range(0, len(x), _BLOCK_ROWS):
+            b = x[i : i + _BLOCK_ROWS]
+            if rows is not None:
+                b = b[rows[i : i + _BLOCK_ROWS]]
+            if len(b):
+                peaks.append(np.abs(b).max())
+                count += int(beyond(b).any(axis=1).sum())
+        del x
+        out[f"max_{name}"] = _f(np.max(peaks)) if peaks else None
+        out[f"{name}_limit_violations"] = count
+    return out
+
+
+def _solver(tr, active: np.ndarray, limit: float) -> dict:
+    """Solver status counts, relaxed, fallback and damped steps, solves and iterations, the equality
+    miss, sigma_min, feasibility."""
+    a = lambda k: np.asarray(tr.get(k, []), dtype=float)  # noqa: E731
+    status = np.asarray(tr.get("status", []), dtype=str)  # 46 MB for an hour: counted in blocks
+    counts: dict[str, int] = {}
+    for i in range(0, len(status), _BLOCK_ROWS):
+        for s, c in zip(*np.unique(status[i : i + _BLOCK_ROWS], return_counts=True)):
+            counts[str(s)] = counts.get(str(s), 0) + int(c)
+    del status
+    return {
+        "status_counts": dict(sorted(counts.items())),
+        "relaxed_steps": int(np.asarray(tr.get("relaxed", []), dtype=bool).sum()),
+        "fallback_steps": counts.get("fallback", 0),
+        "solves": int(a("solves").sum()),
+        "capped_solves": int(a("capped").sum()),
+        "failed_solves": int(a("failed").sum()),
+        "iterations_per_step": _iterations(a("iterations")[active]),
+        "max_equality_miss": _f(a("equality_miss").max()) if len(active) else None,
+        "min_sigma": _f(a("sigma_min").min()) if len(active) else None,
+        "damped_steps": int((a("damping") > 0).sum()),
+        "feasibility": _feasibility(a("min_max_rate"), limit),
+    }
+
+
+def _momentum_peaks(hp: np.ndarray) -> dict:
+    """Largest |P| [kg m/s] and |L| [N m s] of the plant over the run."""
+    return {
+        "max_abs_P": _f(np.linalg.norm(hp[:, :3], axis=1).max()) if len(hp) else None,
+        "max_abs_L": _f(np.linalg.norm(hp[:, 3:], axis=1).max()) if len(hp) else None,
+    }
 
 
 def _limits(sim: Simulation, a, steps: int) -> dict:
