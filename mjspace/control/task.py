@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
@@ -43,7 +43,7 @@ from ..scenario.settings import ControllerSettings
 if TYPE_CHECKING:
     from ..model.compiled_evaluator import CompiledChainEvaluator
 
-__all__ = ["TaskModel", "TaskTerms", "Command"]
+__all__ = ["TaskModel", "TaskTerms", "Command", "joint_range"]
 
 _dpotrf, _dpotrs = lapack.dpotrf, lapack.dpotrs
 
@@ -65,6 +65,7 @@ class TaskTerms:
     free_rotation: bool  # True when only the target position is tracked
     Hb: np.ndarray | None = field(repr=False, default=None)
     Hm: np.ndarray | None = field(repr=False, default=None)
+    theta: np.ndarray | None = field(repr=False, default=None)  # (n,) the measured joint angles [rad]
 
 
 @dataclass
@@ -79,6 +80,12 @@ class Command:
     capped: int = 0  # of which stopped at the iteration cap
     failed: int = 0  # of which ended without a solution or an infeasibility verdict
     calls: str = ""  # each solve: "<problem> <verdict> <iterations>", e.g. "relaxed solved 35"
+
+
+def joint_range(chain: ChainModel) -> tuple[np.ndarray, np.ndarray]:
+    """(lower, upper) (n,) [rad]: every joint's range in the robot description, -inf/inf if none."""
+    r = np.array([j.range for a in chain.robot.arms for j in a.joints], dtype=float).reshape(-1, 2)
+    return r[:, 0].copy(), r[:, 1].copy()
 
 
 class TaskModel:
@@ -107,6 +114,8 @@ class TaskModel:
 
             self.fast = CompiledChainEvaluator(chain, self.momentum, self.rate_limit)
         self.eval: ChainEvaluator = self.fast or ChainEvaluator(chain, self.momentum, self.rate_limit)
+        self.joint_range = joint_range(chain)  # (lower, upper) (n,) [rad]
+        self.clearance: Any = None  # the controller's geometry model (control.clearance), set by the factory
         self._u: np.ndarray | None = None  # the last task direction
         self._G_key: bytes | None = None  # the last goal attitude, and its G
         self.last_state: ChainState | None = None  # the ChainState of the last terms() call
@@ -194,6 +203,7 @@ class TaskModel:
             free_rotation=self.free_rotation,
             Hb=Hb,
             Hm=Hm,
+            theta=np.asarray(theta, dtype=float),
         )
 
     def _goal_grasp(self, R_goal: np.ndarray) -> np.ndarray:

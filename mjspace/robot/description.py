@@ -85,16 +85,23 @@ def _rot_x_from(ca: float, sa: float) -> np.ndarray:
 
 
 def dh_arm(
-    name: str, dh: tuple[DHRow, ...], links: list, grasp: np.ndarray, armature: tuple[float, ...] = ()
+    name: str,
+    dh: tuple[DHRow, ...],
+    links: list,
+    grasp: np.ndarray,
+    armature: tuple[float, ...] = (),
+    ranges: tuple[tuple[float, float], ...] = (),
 ) -> ArmDescription:
     """An arm from modified-DH rows: rotation = RotX(alpha), translation = (a, 0, 0), then d and offset.
 
     links: one (mass [kg], principal inertia (3,) [kg m^2], com (3,) [m]) per joint, in its DH frame.
     armature: the drives' reflected rotor inertia [kg m^2], one per joint (empty: none).
+    ranges: each joint's (lower, upper) angle [rad] (empty: none).
     """
     alphas = np.array([r.alpha for r in dh])
     ca, sa = np.cos(alphas), np.sin(alphas)
     arm_j = tuple(armature) or (0.0,) * len(dh)
+    rng = tuple(ranges) or ((-np.inf, np.inf),) * len(dh)
     joints = tuple(
         Joint(
             name=f"{name}/joint{i + 1}",
@@ -105,6 +112,7 @@ def dh_arm(
             link=principal_inertial(m, I, c),
             body=f"{name}/link{i + 1}",
             armature=float(arm_j[i]),
+            range=(float(rng[i][0]), float(rng[i][1])),
         )
         for i, (r, (m, I, c)) in enumerate(zip(dh, links))
     )
@@ -147,8 +155,15 @@ def _table1_arm(name: str, sign: float, grasp: np.ndarray, mount: float = 0.0) -
     coms[1] = _rod_com(dh[2])  # link 2 spans d_3 = 1.450 m
     coms[3] = _rod_com(dh[4])  # link 4 spans d_5 = 1.290 m
     links = [(float(m), tuple(map(float, I)), c) for m, I, c in zip(masses, inertias, coms)]
-    return dh_arm(name, dh, links, grasp, armature=(DRIVE_ARMATURE,) * 7)
+    return dh_arm(name, dh, links, grasp, armature=(DRIVE_ARMATURE,) * 7, ranges=(JOINT_RANGE,) * 7)
 
+
+# Joint ranges [rad]: Table 1 gives none. Every joint gets +-270 deg, the range of the joints of
+# the ISS's SSRMS (Canadarm2), a 7-DOF space arm of this kind. The paper's own runs stay
+# inside with the QP (circle: |theta| <= 3.71 rad) and leave it with the pseudoinverse and
+# gradient projection (circle: joint 2 to -5.94 / -5.99 rad): the summary reports it, and the
+# joint_limits piece keeps it. The plant does not enforce it (no hard stops).
+JOINT_RANGE = (-1.5 * np.pi, 1.5 * np.pi)
 
 # Grasp frames tTe1, tTe2 of the paper (Sec. 4).
 GRASP_LEFT = np.array([[0, 0, 1, -0.5], [0, 1, 0, 0.4], [-1, 0, 0, 0], [0, 0, 0, 1]], dtype=float)
@@ -157,17 +172,16 @@ BASE_INERTIA = (128.0, 340.0, 340.0)
 TARGET_INERTIA = (10.0, 20.0, 20.0)
 
 
-def _box_size(mass: float, inertia: tuple[float, float, float]) -> tuple[float, float, float]:
-    """Half extents of the uniform box with this mass and principal inertia [m]."""
-    Ixx, Iyy, Izz = inertia
-    sq = 6.0 / mass * np.array([Iyy + Izz - Ixx, Ixx + Izz - Iyy, Ixx + Iyy - Izz])
-    x, y, z = (float(v) for v in 0.5 * np.sqrt(sq))
-    return x, y, z
+BASE_BOX = (0.85, 0.796, 0.6)  # [m] half extents of the visual base (paper_robot)
 
 
 def _paper_base() -> BodyDescription:
-    # The visual base is the uniform box of the same inertia (2.88 x 1.39 x 1.39 m).
-    return BodyDescription("base", principal_inertial(400.0, BASE_INERTIA), _box_size(400.0, BASE_INERTIA))
+    # The visual base is a box that fits the robot (its inertia stays Table 1's): the paper
+    # robot's shoulders (0.8, +-0.856, 0) m sit on its side faces (the joint-1 drives, 0.06 m
+    # either side of the shoulder along the axis, just outside), 0.05 m behind its front face.
+    # The uniform box of Table 1's inertia (2.88 x 1.39 x 1.39 m) swallowed both shoulders and
+    # the target's path on the circle (issue 15).
+    return BodyDescription("base", principal_inertial(400.0, BASE_INERTIA), BASE_BOX)
 
 
 def _paper_target(size) -> BodyDescription:

@@ -26,6 +26,7 @@ Frames (every vector in SI units: m, kg, kg m^2; angles in radians):
 from __future__ import annotations
 
 import hashlib
+import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -67,6 +68,9 @@ class Joint:
     # [kg m^2] the drive's rotor inertia reflected to the joint (MuJoCo's armature): it adds to the
     # joint-space inertia only, not to the system's momentum (see mjspace.robot.description)
     armature: float = 0.0
+    # [rad] the joint angle's range (lower, upper), kept by the joint_limits piece and reported in
+    # every run; (-inf, inf): none. The plant does not enforce it (MJCF limited="false").
+    range: tuple[float, float] = (-math.inf, math.inf)
 
 
 @dataclass(frozen=True, eq=False)

@@ -12,7 +12,15 @@ from dataclasses import dataclass
 
 from ..robot.description import ROBOT_NAMES
 from . import names
-from .settings import ControllerSettings, ModelSettings, PlantOverrides, RobotSettings, TargetSettings, Trajectory
+from .settings import (
+    ControllerSettings,
+    ModelSettings,
+    ObstacleSettings,
+    PlantOverrides,
+    RobotSettings,
+    TargetSettings,
+    Trajectory,
+)
 from .trajectories import KINDS
 
 __all__ = [
@@ -178,6 +186,11 @@ TABLES: dict[str, tuple[type, dict[str, Spec]]] = {
             "base_rotation_limit": real(0, math.pi, lo_open=True, unit="rad"),
             "base_rotation_gain": real(0, 1, lo_open=True),
             "base_attitude_weight": real(0, 1e6, unit="s/rad"),
+            "joint_limit_margin": real(0, math.pi, unit="rad"),
+            "joint_limit_gain": real(0, 1, lo_open=True),
+            "collision_margin": real(0, 1, unit="m"),
+            "collision_detection_distance": real(0, REACH, lo_open=True, unit="m"),
+            "collision_gain": real(0, 1, lo_open=True),
         },
     ),
     "model": (
@@ -192,6 +205,8 @@ TABLES: dict[str, tuple[type, dict[str, Spec]]] = {
         {
             "name": enum(*ROBOT_NAMES),
             "mjcf": Spec("str", nonempty=True, optional=True),
+            "joint_lower": real(-2 * math.pi, 2 * math.pi, unit="rad", optional=True),
+            "joint_upper": real(-2 * math.pi, 2 * math.pi, unit="rad", optional=True),
         },
     ),
     "target": (
@@ -213,6 +228,14 @@ TABLES: dict[str, tuple[type, dict[str, Spec]]] = {
             "weld_tear_rot": real(0, math.pi, lo_open=True, unit="rad"),
             "abort_tracking_error": real(0, 2 * REACH, lo_open=True, unit="m"),
             "abort_index_ratio": real(0, 1),
+        },
+    ),
+    "obstacle": (
+        ObstacleSettings,
+        {
+            "kind": enum(*names.OBSTACLES),
+            "position": VEC_M,
+            "size": Spec("vec3", lo=0, hi=REACH, unit="m"),
         },
     ),
 }

@@ -103,6 +103,8 @@ def _arm_xml(arm: ArmDescription, indent: str) -> list[str]:
         ind2 = ind + "  "
         lines.append(f'{ind2}<inertial pos="{_v(link.com)}" mass="{_f(link.mass)}" {_inertia_attr(link.inertia)}/>')
         arm_j = f' armature="{_f(joint.armature)}"' if joint.armature else ""
+        if np.all(np.isfinite(joint.range)):  # the range as data; the plant has no hard stops
+            arm_j += f' range="{_v(joint.range)}" limited="false"'
         lines.append(f'{ind2}<joint name="{joint.name}"{arm_j}/>')
         lines.append(f'{ind2}<geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>')
         if i + 1 < n:
@@ -192,7 +194,7 @@ def _worldbody(robot: RobotDescription, target_pos) -> list[str]:
     L.append('    <body name="base">')
     L.append('      <freejoint name="base"/>')
     L.append(f'      <inertial pos="{_v(b.inertial.com)}" mass="{_f(b.mass)}" {_inertia_attr(b.inertial.inertia)}/>')
-    L.append("      <!-- visual: the uniform box of the base's mass and inertia -->")
+    L.append("      <!-- visual: a box that fits the robot, shoulders on its faces (no physics) -->")
     L.append(f'      <geom class="visual" size="{_v(b.size)}"/>')
     for arm in robot.arms:
         j0 = arm.joints[0]

@@ -71,6 +71,16 @@ def _axis_frame(axis: np.ndarray, pos: np.ndarray) -> np.ndarray:
     return make_transform(R, p)
 
 
+def _joint_range(m: mujoco.MjModel, j: int) -> tuple[float, float]:
+    """The joint's range [rad] as the MJCF gives it, limited or not (in qpos, which is the joint
+    angle theta: MuJoCo turns the body by qpos - qpos0 and the reader's offset is -qpos0);
+    (-inf, inf) if it gives none."""
+    lo, hi = (float(x) for x in m.jnt_range[j])
+    if lo == 0.0 and hi == 0.0:
+        return (-np.inf, np.inf)
+    return (lo, hi)
+
+
 def _body_inertial(m: mujoco.MjModel, b: int, E: np.ndarray | None = None) -> Inertial:
     """Body b's inertial in its body frame, or in the frame E (pose in the body frame) if given."""
     Ri = quat_to_mat(m.body_iquat[b])
@@ -220,6 +230,7 @@ def _arm(m: mujoco.MjModel, arm: str, ee_site: int, chain: list[int], target: in
                 actuator=_actuator(m, j, jname, where),
                 body_pose=None if identity else invert_transform(E),
                 armature=float(m.dof_armature[m.jnt_dofadr[j]]),
+                range=_joint_range(m, j),
             )
         )
         E_prev = E

@@ -5,7 +5,7 @@ the rows it adds (fixed for the run: a limit inactive at some state still fills 
 with infinite bounds), and at each step writes into the QP (:class:`~mjspace.control.
 problem.QPProblem`): cost terms (`add_cost`), equality rows (`A_eq`, `b_eq` in its row
 slice), inequality rows (`A_in`, `l_in`, `u_in`) and bounds (`bound`). The closed-form
-solver (pseudoinverse) asks each piece for its `null_space_term`.
+solver (pseudoinverse) asks each piece for its `null_space_term` or its `rate_bounds`.
 
 Where the task's rows cannot be met within the other constraints (Eq. 22 infeasible), the QP
 controller solves a relaxed problem made of each piece's :meth:`Piece.relaxed` variant: the
@@ -77,6 +77,11 @@ class Piece:
         right for a constraint; an objective should return None or a copy damped to the order of
         relax_damping, so that the task's miss comes first."""
         return self
+
+    def rate_bounds(self, terms: TaskTerms) -> tuple[np.ndarray, np.ndarray] | None:
+        """For the closed-form solver: (lower, upper) (n,) [rad/s] joint-rate bounds it meets by
+        joint clamping; None if the piece has none."""
+        return None
 
     def null_space_term(self, terms: TaskTerms, null: np.ndarray) -> np.ndarray | None:
         """For the closed-form solver: the joint rate this piece adds through the task's null-space
