@@ -62,8 +62,10 @@ class StepRecord:
     extra: dict[str, Any] = field(default_factory=dict)
     # the base's attitude: angle of R_b R_b(0)^T, its rotation since the run started [rad]
     base_rotation: float = float("nan")
-    # distance of each checked geometry pair [m] (negative: penetration; capped at the clearance range)
-    clearance: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    # the smallest distance of any checked geometry pair [m] (negative: penetration depth; at most
+    # the clearance range, 0.5 m), and which pair
+    clearance_min: float = float("nan")
+    clearance_pair: str = ""
     # the smallest distance of any joint to the nearer end of its range [rad] (negative: outside)
     joint_range_margin: float = float("nan")
 

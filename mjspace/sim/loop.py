@@ -154,6 +154,7 @@ class Simulation:
 
     def reset(self) -> None:
         self._m0 = None
+        self.clearance_low: np.ndarray | None = None  # each checked pair's smallest distance so far [m]
         self._reset_state()
 
     def _reset_state(self) -> None:
@@ -355,7 +356,7 @@ class Simulation:
             momentum_model=fig.momentum_model,
             base_twist_pred=fig.base_twist_pred,
             base_rotation=_angle(st.base_R @ self._R0.T),
-            clearance=self._clearance(d.qpos),
+            **self._clearance(d.qpos),
             joint_range_margin=float(np.min(range_margin(st.theta, *self.task.joint_range))),
             extra={
                 "sigma_min": terms.sigma_min,
@@ -370,14 +371,19 @@ class Simulation:
             },
         )
 
-    def _clearance(self, qpos: np.ndarray) -> np.ndarray:
-        """Each checked pair's distance [m] at the plant's state (up to CLEARANCE_RANGE), from the
-        controller's geometry model set to that state (the plant's MjData is only read)."""
+    def _clearance(self, qpos: np.ndarray) -> dict:
+        """The closest checked pair's distance [m] and name at the plant's state (up to CLEARANCE_RANGE),
+        from the controller's geometry model set to that state (the plant's MjData is only read);
+        each pair's smallest distance so far is kept in `clearance_low` (P,) for the summary (a
+        trace column of every pair would hold 360 MB per hour)."""
         c = self.task.clearance
-        if c is None:
-            return np.zeros(0)
+        if c is None or not c.pairs:
+            return {"clearance_min": CLEARANCE_RANGE, "clearance_pair": ""}
         c.set_qpos(qpos)
-        return c.distances(CLEARANCE_RANGE)
+        d = c.distances(CLEARANCE_RANGE)
+        self.clearance_low = d if self.clearance_low is None else np.minimum(self.clearance_low, d)
+        i = int(np.argmin(d))
+        return {"clearance_min": float(d[i]), "clearance_pair": c.pairs[i].name}
 
     @staticmethod
     def _trace(trace: Trace, rec: StepRecord, cmd) -> None:
@@ -415,7 +421,7 @@ class Simulation:
             min_max_rate=rec.extra.get("min_max_rate", float("nan")),
             base_twist_pred_controller=rec.extra["base_twist_pred_controller"],
             base_rotation=rec.base_rotation,
-            clearance=rec.clearance,
+            clearance_min=rec.clearance_min,
             joint_range_margin=rec.joint_range_margin,
             iterations=rec.solver_iterations,
             solves=rec.extra["solver_solves"],

@@ -56,7 +56,7 @@ __all__ = ["RunValidation", "SourceResult", "validate_run", "STORED_RTOL", "STOR
 # A stored figure "agrees" with its recomputation within round-off: |a - b| <= ATOL + RTOL |b|.
 STORED_RTOL, STORED_ATOL = 1e-9, 1e-15
 STATE_ATOL = 1e-12  # npz and MCAP states must agree to this [m, rad, m/s, rad/s]
-LIMIT_KEYS = ("clearance", "joint_range_margin")  # issue 15's figures, recomputed like the judge's
+LIMIT_KEYS = ("clearance_min", "joint_range_margin")  # issue 15's figures, recomputed like the judge's
 
 
 @dataclass
@@ -187,7 +187,8 @@ def _replay(
                 geometry.set_qpos(qpos[0])
                 geometry.choose_pairs()
             geometry.set_qpos(qpos[i])
-            rows["clearance"].append(geometry.distances(CLEARANCE_RANGE))
+            d = geometry.distances(CLEARANCE_RANGE)
+            rows["clearance_min"].append(float(d.min()) if d.size else CLEARANCE_RANGE)
             rows["joint_range_margin"].append(float(np.min(range_margin(st.theta, lo, hi))))
     return {k: np.asarray(v, dtype=float) for k, v in rows.items()}
 

@@ -141,7 +141,7 @@ def build_summary(result: RunResult, sim: Simulation, scenario_dict: dict, wall_
             "L_about": "system centre of mass",
             **({"zero_by_construction": True, "source": KINEMATIC_MOMENTUM} if kinematic else {}),
         },
-        **_limits(sim, a, len(active)),
+        **_limits(sim, a),
         "validation": {
             "passed": checks_passed(checks),
             "checks": [c.to_dict() for c in checks],
@@ -208,11 +208,11 @@ def _momentum_peaks(hp: np.ndarray) -> dict:
     }
 
 
-def _limits(sim: Simulation, a, steps: int) -> dict:
+def _limits(sim: Simulation, a) -> dict:
     """Issue 15's figures: the base's rotation, the geometry pairs' clearance, the joint-range margins."""
     return {
         "base_attitude": _base_attitude(a("base_rotation"), a("base_twist").reshape(-1, 6)),
-        "clearance": _clearance(sim, a("clearance").reshape(steps, -1)),
+        "clearance": _clearance(sim),
         "joint_ranges": _joint_ranges(sim, a("theta").reshape(-1, sim.chain.n)),
     }
 
@@ -227,11 +227,12 @@ def _base_attitude(rotation: np.ndarray, base_twist: np.ndarray) -> dict:
     }
 
 
-def _clearance(sim: Simulation, c: np.ndarray) -> dict:
+def _clearance(sim: Simulation) -> dict:
     """Each checked geometry pair's smallest distance over the run [m] (up to CLEARANCE_RANGE), the
     smallest of all and its pair, and the pairs not checked (touching at the start)."""
     pairs = [p.name for p in sim.task.clearance.pairs] if sim.task.clearance is not None else []
-    low = c.min(axis=0) if len(c) and c.shape[1] == len(pairs) and pairs else np.zeros(0)
+    low = getattr(sim, "clearance_low", None)
+    low = low if low is not None and len(low) == len(pairs) else np.zeros(0)
     i = int(np.argmin(low)) if low.size else -1
     return {
         "range_m": CLEARANCE_RANGE,

@@ -201,13 +201,13 @@ def _worst(x: np.ndarray) -> tuple[float, int]:
 PENETRATION_BUDGET = 1e-3  # [m] deepest overlap of a checked geometry pair (MuJoCo's distance is exact to ~1e-9 m)
 RANGE_BUDGET = 1e-3  # [rad] farthest any joint goes outside its range
 LIMIT_CHECKS = (  # (key, name, unit, trace column, the piece that keeps it)
-    ("penetration", "penetration of a checked geometry pair", "m", "clearance", "collision_avoidance"),
+    ("penetration", "penetration of a checked geometry pair", "m", "clearance_min", "collision_avoidance"),
     ("joint_range", "joint outside its range", "rad", "joint_range_margin", "joint_limits"),
 )
 
 
 def limit_checks(r: Mapping[str, np.ndarray | list], judged: tuple[str, ...] = ()) -> list[Check]:
-    """The limits' checks from the trace's clearance (steps, pairs) [m] and joint-range margin [rad]:
+    """The limits' checks from the trace's smallest pair distance [m] and joint-range margin [rad]:
     the worst overlap / range excess (the negated smallest distance / margin: negative while every
     pair is apart, every joint inside) against its budget, for each limit whose piece is in `judged`
     (the run's pieces). A run that does not keep a limit reports its figure in the summary only."""

@@ -114,6 +114,8 @@ def test_closed_loop_keeps_every_pair_apart(run_cached):
     assert s["verdict"] == "PASS", s["failed"]
     assert s["solver"]["status_counts"].get("fallback", 0) == 0
     assert 0.0 < s["clearance"]["min_m"] and s["clearance"]["min_m"] >= 0.02 - SERVO_LAG, s["clearance"]
+    closest = out.result.trace.array("clearance_min")  # per step; the summary's per pair over the run
+    assert closest.min() == s["clearance"]["min_m"] == min(s["clearance"]["pairs_min_m"].values())
     assert [c for c in s["validation"]["checks"] if c["key"] == "penetration"][0]["passed"] is True
     free = run_cached("circle_clearance", **{"controller.pieces": ()}).summary["clearance"]
     assert free["min_m"] < -0.2, free

@@ -109,7 +109,7 @@ def make_records(n: int, substeps: int | None = None, seed: int = 0) -> list[Ste
             momentum_plant=h, momentum_model=h + 1e-6 * rng.normal(size=6),
             base_twist_pred=base_twist + 1e-5 * rng.normal(size=6), extra={"sigma_min": 0.1},
             base_rotation=float(2 * np.arccos(min(1.0, abs(base_quat[0])))),  # the base starts at identity
-            clearance=np.array([0.3, 0.2 - 1e-3 * k]), joint_range_margin=1.0 - 1e-3 * k,
+            clearance_min=0.2 - 1e-3 * k, clearance_pair="left/link4 - target", joint_range_margin=1.0 - 1e-3 * k,
         ))
         d.ctrl[:] = cmd
         mujoco.mj_step(m, d, substeps)
