@@ -18,9 +18,10 @@ Online path: every term comes from one :class:`~mjspace.model.evaluator.ChainEva
 pass (kinematics, momentum and J once per step, shared with the gradient), and
 ``settings.gradient == "fast"`` takes the exact analytic gradient; ``"reference"`` keeps
 the paper's 42 sequential central differences. sigma_min is sqrt(lambda_min(J J^T)).
-``settings.evaluator == "compiled"`` (the default) runs that pass, the pose error and rhs
-compiled (:mod:`mjspace.model.compiled_evaluator`, equal to the numpy lines to round-off,
-tests/model/test_compiled_evaluator.py); ``"numpy"`` runs the numpy lines themselves.
+``settings.evaluator == "compiled"`` (the default) runs that pass, the pose error, rhs,
+m^s, H_bc and the exact gradient in one compiled call (:meth:`~mjspace.model.
+compiled_evaluator.CompiledChainEvaluator.terms_state`, equal to the numpy lines to
+round-off, tests/model/test_compiled_evaluator.py); ``"numpy"`` runs the numpy lines.
 """
 
 from __future__ import annotations
@@ -137,8 +138,7 @@ class TaskModel:
         ev, fast = self.eval, self.fast
         base_pos = np.asarray(base_pos, dtype=float)
         base_R = np.asarray(base_R, dtype=float)
-        st = ev.state(base_pos, base_R, np.asarray(theta, dtype=float))
-        self.last_state = st
+        theta = np.asarray(theta, dtype=float)
         ref_twist = np.asarray(ref_twist, dtype=float)
         if self.frame == "base":
             # Reference relative to the base: map it through the current base pose; the
@@ -146,31 +146,32 @@ class TaskModel:
             ref_pos = base_pos + base_R @ ref_pos
             ref_R = base_R @ ref_R
             ref_twist = np.concatenate([base_R @ ref_twist[:3], base_R @ ref_twist[3:]])
-            J = ev.joint_jacobian(st)
-        else:
-            J = st.J
-        R_goal = st.target_R if self.free_rotation else np.asarray(ref_R, dtype=float)
-        G = self._goal_grasp(R_goal)
+        u = self.direction(ref_twist)
+        exact = need_gradient and s.gradient == "fast"
         if fast is not None:
-            e, rhs = fast.task_errors(st, ref_pos, R_goal, ref_twist, self.gain)
+            st, R_goal, e, rhs, ms, Hb, grad = fast.terms_state(
+                base_pos, base_R, theta, ref_pos, ref_R, self.free_rotation, ref_twist, self.gain, u, s.index, exact
+            )  # fmt: skip
+            G = self._goal_grasp(R_goal)
+            mw, Hm = fast.index_w_of(st), st.H.T.copy()
         else:
+            st = ev.state(base_pos, base_R, theta)
+            R_goal = st.target_R if self.free_rotation else np.asarray(ref_R, dtype=float)
+            G = self._goal_grasp(R_goal)
             p_des, R_des = ev.desired_ee(ref_pos, R_goal)
             e = ev.pose_error(st, p_des, R_des)
             rhs = G.T @ ref_twist + self.gain * e
-        M = ev.manipulability(st)
-        mw = fast.index_w_of(st) if fast is not None else ev.index_w(M)
-        u = self.direction(ref_twist)
-        ms = ev.index_s(M, u)
+            mw, ms = ev.index_w(ev.manipulability(st)), ev.index_s(st.M, u)
+            Hb, Hm = ev.momentum_matrices(st)
+            grad = ev.rate_gradient(st, s.index, u)[1] if exact else None
+        self.last_state = st
+        J = ev.joint_jacobian(st) if self.frame == "base" else st.J
+        M = st.M
         m = mw if s.index == "mw" else ms
-        Hb, Hm = ev.momentum_matrices(st)
-        grad = None
-        if need_gradient:
-            if s.gradient == "reference":
-                grad = self.reference_rate_gradient(base_pos, base_R, np.asarray(theta, dtype=float), Hb, Hm, u)
-            else:
-                grad = ev.rate_gradient(st, s.index, u)[1]
-            if s.normalize_gradient and m > 0:
-                grad = grad / m
+        if need_gradient and s.gradient == "reference":
+            grad = self.reference_rate_gradient(base_pos, base_R, theta, Hb, Hm, u)
+        if grad is not None and s.normalize_gradient and m > 0:
+            grad = grad / m
         if J is not st.J:
             lam = ev.sigma_min_sq(J @ J.T)
         else:

@@ -16,6 +16,7 @@ import numpy as np
 import numpy.typing as npt
 
 from . import compiled_kernels as ck
+from . import compiled_terms as ct
 from .evaluator import ChainEvaluator, ChainState
 from .kinematics import ChainModel
 from .momentum import MomentumModel
@@ -24,8 +25,8 @@ __all__ = ["CompiledChainEvaluator", "CompiledChainState"]
 
 # numba's Dispatcher is typed as taking no arguments; the kernels' own signatures are in compiled_kernels
 chain_state: Any = ck.chain_state
+chain_terms: Any = ct.chain_terms
 chain_gradient: Any = ck.chain_gradient
-pose_terms: Any = ck.pose_terms
 
 
 class CompiledChainState(ChainState):
@@ -52,7 +53,9 @@ class CompiledChainEvaluator(ChainEvaluator):
         self.manipulability(st)
         for index in ("mw", "ms"):
             chain_gradient(*self._gradient_args(st), index == "ms", np.eye(6)[0])
-        self.task_errors(st, st.target_p, st.target_R, np.zeros(6), 1.0)
+        self.terms_state(
+            np.zeros(3), np.eye(3), th, st.target_p, st.target_R, False, np.zeros(6), 1.0, np.eye(6)[0], "ms", True
+        )
 
     def _gradient_args(self, st: ChainState) -> tuple:
         L = st.L if st.L is not None else np.eye(6 * self.N)  # (a numpy-path state: never solved with)
@@ -61,17 +64,15 @@ class CompiledChainEvaluator(ChainEvaluator):
             self._w2, self._chi, self._arm_of,
         )  # fmt: skip
 
-    def state(self, base_p: np.ndarray, base_R: np.ndarray, theta: np.ndarray) -> ChainState:
-        """Kinematics, composite inertias, J, G^T and the manipulability factors (JJt, L, Z, Y, M)."""
-        bp = np.ascontiguousarray(base_p, dtype=float)
-        bR = np.ascontiguousarray(base_R, dtype=float)
-        th = np.ascontiguousarray(theta, dtype=float)
-        X, S, Xi, H, LI, K, Js, T6, J, r, GT, JJt, L, Z, Y, M, mw, lam_min, ok = chain_state(
-            bp, bR, th, self._Kmat, self._jslot, self._offset, self._body_slot, self._E, self._DL,
-            self._link_slot, self._chi, self._grasp_p, self.w_diag, self.ns,
+    def consts(self) -> tuple:
+        """The constant maps the kernels take (compiled_kernels.chain_state)."""
+        return (
+            self._Kmat, self._jslot, self._offset, self._body_slot, self._E, self._DL, self._link_slot,
+            self._chi, self._grasp_p,
         )  # fmt: skip
-        if not ok:  # a degenerate state: the numpy path's own handling
-            return super().state(base_p, base_R, theta)
+
+    def _compiled_state(self, base_p: np.ndarray, base_R: np.ndarray, out: tuple) -> CompiledChainState:
+        X, S, Xi, H, LI, K, Js, T6, J, r, GT, JJt, L, Z, Y, M, mw, lam_min = out[:18]
         N, ns = self.N, self.ns
         st = CompiledChainState()
         st.mw, st.lam_min = mw, lam_min
@@ -85,6 +86,57 @@ class CompiledChainEvaluator(ChainEvaluator):
         st.J, st.GT = J, GT
         st.JJt, st.L, st.Z, st.Y, st.M = JJt, L, Z, Y, M
         return st
+
+    def state(self, base_p: np.ndarray, base_R: np.ndarray, theta: np.ndarray) -> ChainState:
+        """Kinematics, composite inertias, J, G^T and the manipulability factors (JJt, L, Z, Y, M)."""
+        bp = np.ascontiguousarray(base_p, dtype=float)
+        bR = np.ascontiguousarray(base_R, dtype=float)
+        th = np.ascontiguousarray(theta, dtype=float)
+        out = chain_state(bp, bR, th, self.consts(), self.w_diag, self.ns)
+        if not out[18]:  # a degenerate state: the numpy path's own handling
+            return super().state(base_p, base_R, theta)
+        return self._compiled_state(base_p, base_R, out)
+
+    def terms_state(
+        self,
+        base_p: np.ndarray,
+        base_R: np.ndarray,
+        theta: np.ndarray,
+        ref_p: npt.ArrayLike,
+        ref_R: npt.ArrayLike,
+        free_rotation: bool,
+        twist: np.ndarray,
+        gain: float,
+        u: np.ndarray,
+        index: str,
+        need_gradient: bool,
+    ) -> tuple[ChainState, np.ndarray, np.ndarray, np.ndarray, float, np.ndarray, np.ndarray | None]:
+        """What TaskModel.terms computes at a state, in one compiled call: (state, R_goal, e, rhs,
+        m^s along u, H_bc, total rate gradient of `index` or None). R_goal is the reference
+        attitude, or the state's own target attitude when `free_rotation`; e the end-effector
+        pose error towards T_goal tTe_i; rhs = G^T twist + gain e at R_goal (6N,)."""
+        bp = np.ascontiguousarray(base_p, dtype=float)
+        bR = np.ascontiguousarray(base_R, dtype=float)
+        th = np.ascontiguousarray(theta, dtype=float)
+        R_ref = np.ascontiguousarray(ref_R if not free_rotation else np.eye(3), dtype=float)
+        out = chain_terms(
+            bp, bR, th, self.consts(), self._grasp_R, self.w_diag, self._w2, self._arm_of, self.ns,
+            np.asarray(ref_p, dtype=float), R_ref, free_rotation, twist, gain, u, index == "ms", need_gradient,
+        )  # fmt: skip
+        if not out[18]:  # a degenerate state: the numpy path's own handling
+            st = ChainEvaluator.state(self, base_p, base_R, theta)
+            R_goal = st.target_R if free_rotation else np.asarray(ref_R, dtype=float)
+            p_des, R_des = self.desired_ee(ref_p, R_goal)
+            e = self.pose_error(st, p_des, R_des)
+            rhs = self.grasp_transpose(R_goal) @ twist + gain * e
+            ms = self.index_s(self.manipulability(st), u)
+            grad = self.rate_gradient(st, index, u)[1] if need_gradient else None
+            return st, R_goal, e, rhs, ms, self.momentum_matrices(st)[0], grad
+        st = self._compiled_state(base_p, base_R, out)
+        R_goal, e, rhs, ms, Hb, grad, ok_grad = out[19:]
+        if need_gradient and not ok_grad:  # M not positive definite for m^w: the numpy path answers
+            grad = self.rate_gradient(st, index, u)[1]
+        return st, R_goal, e, rhs, ms, Hb, grad if need_gradient else None
 
     def gradient(
         self, st: ChainState, index: str = "mw", u: np.ndarray | None = None
@@ -114,13 +166,3 @@ class CompiledChainEvaluator(ChainEvaluator):
         if isinstance(st, CompiledChainState):
             return max(float(st.lam_min), 0.0)
         return self.sigma_min_sq(st.JJt)
-
-    def task_errors(
-        self, st: ChainState, ref_p: npt.ArrayLike, R_goal: np.ndarray, twist: np.ndarray, gain: float
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """(e, rhs): the end-effector pose error towards the goal pose (ref_p [m], R_goal) (6N,) and
-        G^T twist + gain e, G at the goal attitude (TaskModel.terms' numpy lines, compiled)."""
-        return pose_terms(
-            st.ee_p, st.ee_R, np.asarray(ref_p, dtype=float), np.ascontiguousarray(R_goal, dtype=float),
-            twist, self._grasp_p, self._grasp_R, gain,
-        )  # fmt: skip

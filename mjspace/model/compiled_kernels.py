@@ -18,7 +18,7 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["chain_state", "chain_gradient", "pose_terms"]
+__all__ = ["chain_state", "chain_gradient", "cross3", "mm", "mm_t", "point_form"]
 
 
 @njit(cache=True, error_model="numpy")
@@ -43,7 +43,7 @@ def _cholesky(A: np.ndarray) -> tuple[np.ndarray, bool]:  # pragma: no cover - c
 
 
 @njit(cache=True, error_model="numpy")
-def _mm(A: np.ndarray, B: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+def mm(A: np.ndarray, B: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
     """A @ B by loops (BLAS's call overhead dominates at these sizes)."""
     m, k = A.shape
     n = B.shape[1]
@@ -57,7 +57,7 @@ def _mm(A: np.ndarray, B: np.ndarray) -> np.ndarray:  # pragma: no cover - compi
 
 
 @njit(cache=True, error_model="numpy")
-def _mm_t(A: np.ndarray, B: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+def mm_t(A: np.ndarray, B: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
     """A @ B.T by loops."""
     m, k = A.shape
     n = B.shape[0]
@@ -156,7 +156,7 @@ def _composites(Xf, body_slot, E, DL):  # pragma: no cover - compiled
                 for q in range(4):
                     t += TE[a, q] * T[b, q]
                 Ew[i, 4 * a + b] = t
-    C = _mm(DL, Ew)
+    C = mm(DL, Ew)
     S = np.zeros((C.shape[0], 6, 6))
     for r in range(C.shape[0]):
         c = C[r].reshape(4, 4)
@@ -176,7 +176,7 @@ def _composites(Xf, body_slot, E, DL):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
-def _point_form(T6, p):  # pragma: no cover - compiled
+def point_form(T6: np.ndarray, p: np.ndarray) -> None:  # pragma: no cover - compiled
     """T(p) = [[I, -[p]x], [0, I]] into T6 (6, 6)."""
     for a in range(6):
         T6[a, a] = 1.0
@@ -212,15 +212,15 @@ def _jacobian(X, Xi, K, chi, grasp_p, ns):  # pragma: no cover - compiled
         for a in range(6):
             for j in range(n):
                 Js[e, a, j] = chi[e, j] * Xi[j, a] - K[a, j]
-    r = _mm_t(grasp_p, X[0, ns - 1, :3, :3].copy())
+    r = mm_t(grasp_p, X[0, ns - 1, :3, :3].copy())
     T6 = np.zeros((2 * N, 6, 6))
     for e in range(N):
-        _point_form(T6[e], X[e, ns - 2, :3, 3])
-        _point_form(T6[N + e], r[e])
+        point_form(T6[e], X[e, ns - 2, :3, 3])
+        point_form(T6[N + e], r[e])
     J = np.empty((6 * N, n))
     GT = np.empty((6 * N, 6))
     for e in range(N):
-        J[6 * e : 6 * e + 6] = _mm(T6[e], Js[e])
+        J[6 * e : 6 * e + 6] = mm(T6[e], Js[e])
         GT[6 * e : 6 * e + 6] = T6[N + e]
     return Js, r, T6, J, GT
 
@@ -228,7 +228,7 @@ def _jacobian(X, Xi, K, chi, grasp_p, ns):  # pragma: no cover - compiled
 @njit(cache=True, error_model="numpy")
 def _manipulability(J, GT, w_diag):  # pragma: no cover - compiled
     """JJt, its factor L (ok), Z = (J J^T)^-1 G^T, Y = J^T Z, M = Y^T W^2 Y, m^w (0 if M is not PD)."""
-    JJt = _mm_t(J, J)
+    JJt = mm_t(J, J)
     L, ok = _cholesky(JJt)
     Z = _cho_solve(L, GT)
     Y = _mt_m(J, Z)
@@ -248,20 +248,7 @@ def _manipulability(J, GT, w_diag):  # pragma: no cover - compiled
 
 @njit(cache=True, error_model="numpy")
 def chain_state(
-    base_p: np.ndarray,
-    base_R: np.ndarray,
-    theta: np.ndarray,
-    Kmat: np.ndarray,
-    jslot: np.ndarray,
-    offset: np.ndarray,
-    body_slot: np.ndarray,
-    E: np.ndarray,
-    DL: np.ndarray,
-    link_slot: np.ndarray,
-    chi: np.ndarray,
-    grasp_p: np.ndarray,
-    w_diag: np.ndarray,
-    ns: int,
+    base_p: np.ndarray, base_R: np.ndarray, theta: np.ndarray, consts: tuple, w_diag: np.ndarray, ns: int
 ) -> tuple:  # pragma: no cover - compiled
     """ChainEvaluator.state followed by .manipulability, in one call.
 
@@ -269,7 +256,9 @@ def chain_state(
     mw = det(M)^-1/2 (0 when M is not positive definite), lam_min the smallest eigenvalue
     of J J^T; ok False means a factorisation failed (S_tot or J J^T not positive definite):
     the arrays after it are then meaningless (IEEE inf/NaN, no exception) and the numpy path
-    must take over."""
+    must take over. consts: ChainEvaluator's constant maps (Kmat, jslot, offset, body_slot, E,
+    DL, link_slot, chi, grasp_p), CompiledChainEvaluator.consts."""
+    Kmat, jslot, offset, body_slot, E, DL, link_slot, chi, grasp_p = consts
     N = chi.shape[0]
     X = _frames(base_p, base_R, theta, Kmat, jslot, offset, N, ns)
     Xf = X.reshape(N * ns, 4, 4)
@@ -291,7 +280,8 @@ def _vee(Q):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
-def _cross3(a, b):  # pragma: no cover - compiled
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+    """a x b of two 3-vectors."""
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
@@ -309,7 +299,7 @@ def _index_terms(M, Y, w2, index_s, u):  # pragma: no cover - compiled
         for a in range(6):
             s += u[a] * Mu[a]
         scale = -(s**-1.5)
-        g_xb[3:] = -scale * (_cross3(u[:3], Mu[:3]) + _cross3(u[3:], Mu[3:]))
+        g_xb[3:] = -scale * (cross3(u[:3], Mu[:3]) + cross3(u[3:], Mu[3:]))
         Gam = np.empty((n, 6))
         for j in range(n):
             yu = 0.0
@@ -395,8 +385,8 @@ def chain_gradient(
     m, scale, g_xb, Gam, ok = _index_terms(M, Y, w2, index_s, u)
     if not ok:
         return 0.0, g_xb, np.zeros(n), False
-    Aa = _cho_solve(L, _mm(J, Gam))  # (6N, 6)
-    C = _mm_t(Z, Gam - _mt_m(J, Aa)) - _mm_t(Aa, Y)  # (6N, n): dF/2 = <dJ, C> + <Aa, dG^T>
+    Aa = _cho_solve(L, mm(J, Gam))  # (6N, 6)
+    C = mm_t(Z, Gam - _mt_m(J, Aa)) - mm_t(Aa, Y)  # (6N, n): dF/2 = <dJ, C> + <Aa, dG^T>
     Cc = np.zeros((6, n))  # point form -> spatial form, column j of the arm j belongs to
     Cs = np.zeros((6, n))
     for e in range(N):
@@ -406,14 +396,14 @@ def chain_gradient(
             if chi[e, j] != 0.0:
                 Cc[:, j] += Ch[:, j]
     Lam = _cho_solve(LI, Cs)
-    f = _joint_partials(Cc, Xi, H, Lam, _mm_t(Lam, K), S, arm_of)
+    f = _joint_partials(Cc, Xi, H, Lam, mm_t(Lam, K), S, arm_of)
     hh = np.zeros((N, 6))  # the end-effector point moves; G moves with the target
     for e in range(N):
-        q = _vee(_mm_t(C[6 * e : 6 * e + 3], Js[e, 3:]))
+        q = _vee(mm_t(C[6 * e : 6 * e + 3], Js[e, 3:]))
         hh[e, :3] = q
-        hh[e, 3:] = _cross3(pe[e], q)
+        hh[e, 3:] = cross3(pe[e], q)
     for i in range(N):  # (arm 0's joints move the target)
-        hh[0, 3:] += _cross3(r[i], _vee(Aa[6 * i : 6 * i + 3, 3:]))
+        hh[0, 3:] += cross3(r[i], _vee(Aa[6 * i : 6 * i + 3, 3:]))
     g_th = np.empty(n)
     for k in range(n):
         t = 0.0
@@ -422,72 +412,3 @@ def chain_gradient(
             t += Xi[k, c] * (f[k, c] - hh[e, c])
         g_th[k] = scale * t
     return m, g_xb, g_th, True
-
-
-@njit(cache=True, error_model="numpy")
-def _rotation_vector(R):  # pragma: no cover - compiled
-    """lie.so3_log of one rotation by evaluator.rotation_vectors' route (Shepperd, w >= 0)."""
-    a00, a01, a02, a10, a11, a12, a20, a21, a22 = (
-        R[0, 0], R[0, 1], R[0, 2], R[1, 0], R[1, 1], R[1, 2], R[2, 0], R[2, 1], R[2, 2]
-    )  # fmt: skip
-    tr = a00 + a11 + a22
-    if tr >= a00 and tr >= a11 and tr >= a22:
-        r = math.sqrt(max(1.0 + tr, 1e-300))
-        t = 2.0 * r
-        w, x, y, z = 0.5 * r, (a21 - a12) / t, (a02 - a20) / t, (a10 - a01) / t
-    else:
-        cand = (1.0 + tr, 1.0 + 2.0 * a00 - tr, 1.0 + 2.0 * a11 - tr, 1.0 + 2.0 * a22 - tr)
-        i = 0
-        for k in range(1, 4):
-            if cand[k] > cand[i]:
-                i = k
-        r = math.sqrt(max(cand[i], 1e-300))
-        h, t = 0.5 * r, 2.0 * r
-        if i == 1:
-            w, x, y, z = (a21 - a12) / t, h, (a01 + a10) / t, (a02 + a20) / t
-        elif i == 2:
-            w, x, y, z = (a02 - a20) / t, (a01 + a10) / t, h, (a12 + a21) / t
-        else:
-            w, x, y, z = (a10 - a01) / t, (a02 + a20) / t, (a12 + a21) / t, h
-        if w < 0:
-            w, x, y, z = -w, -x, -y, -z
-    nq = math.sqrt(w * w + x * x + y * y + z * z)
-    w, x, y, z = w / nq, x / nq, y / nq, z / nq
-    sv = math.sqrt(x * x + y * y + z * z)
-    k = 2.0 / max(w, 1e-300) if sv < 1e-12 else 2.0 * math.atan2(sv, w) / sv
-    return k * x, k * y, k * z
-
-
-@njit(cache=True, error_model="numpy")
-def pose_terms(
-    ee_p: np.ndarray,
-    ee_R: np.ndarray,
-    ref_p: np.ndarray,
-    R_goal: np.ndarray,
-    twist: np.ndarray,
-    grasp_p: np.ndarray,
-    grasp_R: np.ndarray,
-    gain: float,
-) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
-    """(e, rhs) of TaskModel.terms: e (6N,) the end-effector pose error towards T_goal tTe_i
-    (position [m], rotation vector [rad]), rhs = G^T twist + gain e at the goal attitude."""
-    N = grasp_p.shape[0]
-    e = np.empty(6 * N)
-    rhs = np.empty(6 * N)
-    v, w = twist[:3], twist[3:]
-    for i in range(N):
-        r = np.zeros(3)  # R_goal grasp_p_i: the grasp point relative to the target centre
-        for a in range(3):
-            for b in range(3):
-                r[a] += R_goal[a, b] * grasp_p[i, b]
-        Rd = _mm(R_goal, grasp_R[i])
-        for a in range(3):
-            e[6 * i + a] = ref_p[a] + r[a] - ee_p[i, a]
-        E = _mm_t(Rd, ee_R[i])
-        ex, ey, ez = _rotation_vector(E)
-        e[6 * i + 3], e[6 * i + 4], e[6 * i + 5] = ex, ey, ez
-        wxr = _cross3(w, r)  # T(r) [v; w] = [v + w x r; w]
-        for a in range(3):
-            rhs[6 * i + a] = v[a] + wxr[a] + gain * e[6 * i + a]
-            rhs[6 * i + 3 + a] = w[a] + gain * e[6 * i + 3 + a]
-    return e, rhs

@@ -109,15 +109,16 @@ def test_compiled_gradient_equals_the_numpy_gradient(index, robot):
         assert _close(rg_b, rg_a, DERIVED_RTOL)
 
 
-@pytest.mark.parametrize("pose", ["full", "position"])
-def test_compiled_task_terms_equal_the_numpy_task_terms(pose):
-    """TaskModel.terms on both evaluators: e, rhs, J, M, indices, gradient, sigma_min, damping;
-    references up to pi rad away, so every branch of the rotation log is taken."""
+@pytest.mark.parametrize(("pose", "frame"), [("full", "inertial"), ("position", "inertial"), ("full", "base")])
+def test_compiled_task_terms_equal_the_numpy_task_terms(pose, frame):
+    """TaskModel.terms on both evaluators (the compiled one in one call, terms_state): e, rhs, J,
+    M, indices, gradient, H_bc, H_mc, sigma_min, damping; references up to pi rad away, so every
+    branch of the rotation log is taken."""
     ch = ChainModel(paper_robot())
     rng = np.random.default_rng(17)
     for index in ("mw", "ms"):
-        ref = TaskModel(ch, ControllerSettings(index=index, evaluator="numpy"), pose=pose)
-        fast = TaskModel(ch, ControllerSettings(index=index, evaluator="compiled"), pose=pose)
+        ref = TaskModel(ch, ControllerSettings(index=index, evaluator="numpy"), pose=pose, frame=frame)
+        fast = TaskModel(ch, ControllerSettings(index=index, evaluator="compiled"), pose=pose, frame=frame)
         for bp, bR, th, _ in _states(ref.eval, 19, 8):
             tgt = ref.eval.state(bp, bR, th)
             ref_p = tgt.target_p + rng.normal(scale=0.05, size=3)
@@ -141,3 +142,7 @@ def test_a_degenerate_state_is_the_numpy_paths_to_answer():
     with pytest.raises(np.linalg.LinAlgError) as e_fast:
         fast.state(*args)
     assert str(e_fast.value) == str(e_ref.value)
+    u = np.eye(6)[0]
+    with pytest.raises(np.linalg.LinAlgError) as e_terms:
+        fast.terms_state(*args, np.zeros(3), np.eye(3), False, np.zeros(6), 1.0, u, "ms", True)
+    assert str(e_terms.value) == str(e_ref.value)
