@@ -2,8 +2,8 @@
 round-off, in the closed loop: the packaged runs' first 50 control steps, each controller.
 
 Measured (max |difference| over the 50 steps, rad/s), OSQP (the default) / DAQP: circle qp
-1.1e-13 / 2.3e-13, sine qp 2.9e-13 / 1.6e-12, self-motion qp 8.4e-14 / 1.2e-13; circle pi
-9.7e-14, circle gp 9.8e-14, sine gp 1.5e-13. Budget 1e-11: 6x the worst, far below any
+9.0e-14 / 1.9e-13, sine qp 2.9e-13 / 1.6e-12, self-motion qp 8.4e-14 / 1.2e-13; circle pi
+9.7e-14, circle gp 1.0e-13, sine gp 1.5e-13. Budget 1e-11: 6x the worst, far below any
 physical effect (the commands are of order 0.1 rad/s), and far above the round-off that the
 closed loop carries from step to step.
 """

@@ -2,10 +2,10 @@
 in the controllers (ChainEvaluator, itself tested against the batched reference model in
 test_gradient.py), quantity by quantity, at random states and references.
 
-Budgets: round-off. Measured over these states (max |difference| relative to the quantity's
-largest entry): frames, S, Xi, H, K, Js, J, G^T, J J^T <= 4.6e-15 (K); Z, Y, M <= 3.5e-14;
+Budgets: round-off. Measured over these states of the paper robot (max |difference| relative
+to the quantity's largest entry; the three-arm and single-arm robots pass the same budgets): frames, S, Xi, H, K, Js, J, G^T, J J^T <= 4.6e-15 (K); Z, Y, M <= 3.5e-14;
 the rate gradients 5.0e-14; m^w 3.5e-14 and m^s 1.7e-14 relative; lambda_min(J J^T) 2.2e-16
-of lambda_max; e and rhs 4.9e-16; sigma_min 1.0e-14 absolute. The budgets are about 20x
+of lambda_max; e and rhs 4.9e-16, H_bc 4.7e-16, H_mc 1.9e-15; sigma_min 1.0e-14 absolute. The budgets are about 20x
 those: an algorithmic difference (a wrong term, sign or body) fails them, the order of the
 floating-point operations does not.
 """
