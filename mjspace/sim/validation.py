@@ -43,6 +43,9 @@ __all__ = [
     "NOT_APPLICABLE",
     "INTEGRATION_BUDGET",
     "checks_passed",
+    "limit_checks",
+    "PENETRATION_BUDGET",
+    "RANGE_BUDGET",
 ]
 
 PASS, FAIL = "PASS", "FAIL"
@@ -191,6 +194,36 @@ def _worst(x: np.ndarray) -> tuple[float, int]:
     return float(x[i]), i
 
 
+# Issue 15's limits: stated budgets (not measured: a packaged run that does not ask its controller
+# to keep them may well cross them: the paper's circle drives a link 0.45 m into the base). A run
+# is judged on the limits its controller keeps (the piece in controller.pieces); every run reports
+# the figures in summary.json ("clearance", "joint_ranges") and its step records.
+PENETRATION_BUDGET = 1e-3  # [m] deepest overlap of a checked geometry pair (MuJoCo's distance is exact to ~1e-9 m)
+RANGE_BUDGET = 1e-3  # [rad] farthest any joint goes outside its range
+LIMIT_CHECKS = (  # (key, name, unit, trace column, the piece that keeps it)
+    ("penetration", "penetration of a checked geometry pair", "m", "clearance", "collision_avoidance"),
+    ("joint_range", "joint outside its range", "rad", "joint_range_margin", "joint_limits"),
+)
+
+
+def limit_checks(r: Mapping[str, np.ndarray | list], judged: tuple[str, ...] = ()) -> list[Check]:
+    """The limits' checks from the trace's clearance (steps, pairs) [m] and joint-range margin [rad]:
+    the worst overlap / range excess (the negated smallest distance / margin: negative while every
+    pair is apart, every joint inside) against its budget, for each limit whose piece is in `judged`
+    (the run's pieces). A run that does not keep a limit reports its figure in the summary only."""
+    t = np.asarray(r["time"], dtype=float) if "time" in r else np.zeros(0)
+    out = []
+    for key, name, unit, column, piece in LIMIT_CHECKS:
+        if column not in r or piece not in judged:
+            continue
+        x = np.asarray(r[column], dtype=float).reshape(len(t), -1) if len(t) else np.zeros((0, 1))
+        excess = -x.min(axis=1) if x.shape[1] else np.full(len(t), -np.inf)
+        v, i = _worst(np.where(np.isneginf(excess), -np.finfo(float).max, excess))  # no range: no excess
+        b = PENETRATION_BUDGET if key == "penetration" else RANGE_BUDGET
+        out.append(Check(key, name, v, b, unit, bool(v <= b), i, float(t[i]) if i >= 0 else math.nan))
+    return out
+
+
 NOT_APPLICABLE = "not applicable: kinematic plant, momentum zero by construction"
 INTEGRATION_BUDGET = 1e-8  # [rad] kinematic plant: summed step-doubling estimate of the base-attitude error
 
@@ -231,33 +264,38 @@ def _kinematic_checks(r: Mapping[str, np.ndarray], budgets: Budgets) -> list[Che
     return checks
 
 
-def validate_trace(rows: Mapping[str, np.ndarray | list], budgets: Budgets | None = None) -> list[Check]:
+def validate_trace(
+    rows: Mapping[str, np.ndarray | list], budgets: Budgets | None = None, judged: tuple[str, ...] = ()
+) -> list[Check]:
     """Pass/fail checks from a run's per-step arrays (Trace.rows, a timeseries.npz, a replayed log).
 
     rows: per-control-step arrays named as in :class:`mjspace.loop.Trace`; `time` [s] gives
-    each worst step its time. A check with no data, or NaN in its data, fails.
+    each worst step its time. A check with no data, or NaN in its data, fails. Only the
+    columns a check needs are read, one check at a time (a streamed Trace assembles each
+    column it is asked for: an hour's trace held whole would be about 490 MB). judged: the
+    run's controller pieces (which limits' checks are judged, :func:`limit_checks`).
     """
     budgets = Budgets() if budgets is None else budgets
-    r = {k: np.asarray(v, dtype=float) for k, v in rows.items() if k != "status"}
-    if "integration_error" in r:  # the kinematic plant's row
-        return _kinematic_checks(r, budgets)
-    t = r.get("time", np.zeros(0))
+    col = lambda k: np.asarray(rows[k], dtype=float)  # noqa: E731
+    t = col("time") if "time" in rows else np.zeros(0)
+    if "integration_error" in rows:  # the kinematic plant's row
+        kin = _kinematic_checks({"time": t, "integration_error": col("integration_error")}, budgets)
+        return kin + limit_checks(rows, judged)
     checks = []
     for key, name, unit, figure, needs in CHECKS:
-        if not all(n in r for n in needs):
+        if not all(n in rows for n in needs):
             continue
-        v, i = _worst(np.asarray(figure(r), dtype=float))
+        v, i = _worst(np.asarray(figure({n: col(n) for n in needs}), dtype=float))
         b = float(getattr(budgets, key))
         passed = bool(v <= b)
-        note = _drift_hint(r) if key in ("P", "L") and not passed else ""
+        note = _drift_hint(col("command") if "command" in rows else None) if key in ("P", "L") and not passed else ""
         checks.append(Check(key, name, v, b, unit, passed, i, float(t[i]) if 0 <= i < len(t) else math.nan, note))
-    return checks
+    return checks + limit_checks(rows, judged)
 
 
-def _drift_hint(r: Mapping[str, np.ndarray]) -> str:
+def _drift_hint(cmd: np.ndarray | None) -> str:
     """Why a drift check may fail without any external force: the budgets are measured at the
     packaged runs' rates (at most 0.5 rad/s), and RK4's drift grows with the joint rates."""
-    cmd = r.get("command")
     if cmd is None or not cmd.size or not np.all(np.isfinite(cmd)):
         return ""
     return (

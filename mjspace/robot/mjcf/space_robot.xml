@@ -40,43 +40,43 @@
     <body name="base">
       <freejoint name="base"/>
       <inertial pos="0 0 0" mass="400" diaginertia="128 340 340"/>
-      <!-- visual: the uniform box of the base's mass and inertia -->
-      <geom class="visual" size="1.43874945699382 0.692820323027551 0.692820323027551"/>
+      <!-- visual: a box that fits the robot, shoulders on its faces (no physics) -->
+      <geom class="visual" size="0.85 0.796 0.6"/>
       <geom class="link_visual" fromto="0.8 0 0 0.8 0.856 0"/>
       <geom class="link_visual" fromto="0.8 0 0 0.8 -0.856 0"/>
       <body name="left/link1" pos="0.8 0.856 0" quat="0.707106781186548 -0.707106781186547 0 0">
         <inertial pos="0 0 0" mass="3" diaginertia="0.005 0.005 0.0096"/>
-        <joint name="left/joint1" armature="0.7"/>
+        <joint name="left/joint1" armature="0.7" range="-4.71238898038469 4.71238898038469" limited="false"/>
         <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
         <geom class="link_visual" fromto="0 0 0 0 0.168 0"/>
         <body name="left/link2" pos="0 0.168 0" quat="0.707106781186548 -0.707106781186547 0 0">
           <inertial pos="0 -0.725 0" mass="8" diaginertia="1.3824 0.0256 1.3824"/>
-          <joint name="left/joint2" armature="0.7"/>
+          <joint name="left/joint2" armature="0.7" range="-4.71238898038469 4.71238898038469" limited="false"/>
           <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
           <geom class="link_visual" fromto="0 0 0 0 -1.45 0"/>
           <body name="left/link3" pos="0 -1.45 0" quat="0.707106781186548 0.707106781186547 0 0">
             <inertial pos="0 0 0" mass="2" diaginertia="0.0047 0.0064 0.0047"/>
-            <joint name="left/joint3" armature="0.7"/>
+            <joint name="left/joint3" armature="0.7" range="-4.71238898038469 4.71238898038469" limited="false"/>
             <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
             <geom class="link_visual" fromto="0 0 0 0 -0.168 0"/>
             <body name="left/link4" pos="0 -0.168 0" quat="0.707106781186548 0.707106781186547 0 0">
               <inertial pos="0 -0.645 0" mass="6" diaginertia="0.8712 0.0192 0.8712"/>
-              <joint name="left/joint4" armature="0.7"/>
+              <joint name="left/joint4" armature="0.7" range="-4.71238898038469 4.71238898038469" limited="false"/>
               <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
               <geom class="link_visual" fromto="0 0 0 0 -1.29 0"/>
               <body name="left/link5" pos="0 -1.29 0" quat="0.5 0.5 0.5 -0.5">
                 <inertial pos="0 0 0" mass="2" diaginertia="0.0047 0.0064 0.0047"/>
-                <joint name="left/joint5" armature="0.7"/>
+                <joint name="left/joint5" armature="0.7" range="-4.71238898038469 4.71238898038469" limited="false"/>
                 <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
                 <geom class="link_visual" fromto="0 0 0 0 0.168 0"/>
                 <body name="left/link6" pos="0 0.168 0" quat="0.5 -0.5 -0.5 -0.5">
                   <inertial pos="0 0 0" mass="2" diaginertia="0.0047 0.0047 0.0064"/>
-                  <joint name="left/joint6" armature="0.7"/>
+                  <joint name="left/joint6" armature="0.7" range="-4.71238898038469 4.71238898038469" limited="false"/>
                   <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
                   <geom class="link_visual" fromto="0 0 0 0 -0.084 0"/>
                   <body name="left/link7" pos="0 -0.084 0" quat="0.707106781186548 0.707106781186547 0 0">
                     <inertial pos="0 0 0" mass="4" diaginertia="0.0645 0.0645 0.0128"/>
-                    <joint name="left/joint7" armature="0.7"/>
+                    <joint name="left/joint7" armature="0.7" range="-4.71238898038469 4.71238898038469" limited="false"/>
                     <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
                     <geom class="link_visual" fromto="0 0 -0.084 0 0 0"/>
                     <site name="left/ee" class="ee"/>
@@ -89,37 +89,37 @@
       </body>
       <body name="right/link1" pos="0.8 -0.856 0" quat="0.707106781186548 0.707106781186547 0 0">
         <inertial pos="0 0 0" mass="3" diaginertia="0.005 0.005 0.0096"/>
-        <joint name="right/joint1" armature="0.7"/>
+        <joint name="right/joint1" armature="0.7" range="-4.71238898038469 4.71238898038469" limited="false"/>
         <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
         <geom class="link_visual" fromto="0 0 0 0 -0.168 0"/>
         <body name="right/link2" pos="0 -0.168 0" quat="0.707106781186548 0.707106781186547 0 0">
           <inertial pos="0 0.725 0" mass="8" diaginertia="1.3824 0.0256 1.3824"/>
-          <joint name="right/joint2" armature="0.7"/>
+          <joint name="right/joint2" armature="0.7" range="-4.71238898038469 4.71238898038469" limited="false"/>
           <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
           <geom class="link_visual" fromto="0 0 0 0 1.45 0"/>
           <body name="right/link3" pos="0 1.45 0" quat="0.707106781186548 -0.707106781186547 0 0">
             <inertial pos="0 0 0" mass="2" diaginertia="0.0047 0.0064 0.0047"/>
-            <joint name="right/joint3" armature="0.7"/>
+            <joint name="right/joint3" armature="0.7" range="-4.71238898038469 4.71238898038469" limited="false"/>
             <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
             <geom class="link_visual" fromto="0 0 0 0 0.168 0"/>
             <body name="right/link4" pos="0 0.168 0" quat="0.707106781186548 -0.707106781186547 0 0">
               <inertial pos="0 0.645 0" mass="6" diaginertia="0.8712 0.0192 0.8712"/>
-              <joint name="right/joint4" armature="0.7"/>
+              <joint name="right/joint4" armature="0.7" range="-4.71238898038469 4.71238898038469" limited="false"/>
               <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
               <geom class="link_visual" fromto="0 0 0 0 1.29 0"/>
               <body name="right/link5" pos="0 1.29 0" quat="0.5 -0.5 -0.5 -0.5">
                 <inertial pos="0 0 0" mass="2" diaginertia="0.0047 0.0064 0.0047"/>
-                <joint name="right/joint5" armature="0.7"/>
+                <joint name="right/joint5" armature="0.7" range="-4.71238898038469 4.71238898038469" limited="false"/>
                 <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
                 <geom class="link_visual" fromto="0 0 0 0 -0.168 0"/>
                 <body name="right/link6" pos="0 -0.168 0" quat="0.5 0.5 0.5 -0.5">
                   <inertial pos="0 0 0" mass="2" diaginertia="0.0047 0.0047 0.0064"/>
-                  <joint name="right/joint6" armature="0.7"/>
+                  <joint name="right/joint6" armature="0.7" range="-4.71238898038469 4.71238898038469" limited="false"/>
                   <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
                   <geom class="link_visual" fromto="0 0 0 0 0.084 0"/>
                   <body name="right/link7" pos="0 0.084 0" quat="0.707106781186548 -0.707106781186547 0 0">
                     <inertial pos="0 0 0" mass="4" diaginertia="0.0645 0.0645 0.0128"/>
-                    <joint name="right/joint7" armature="0.7"/>
+                    <joint name="right/joint7" armature="0.7" range="-4.71238898038469 4.71238898038469" limited="false"/>
                     <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
                     <geom class="link_visual" fromto="0 0 -0.084 0 0 0"/>
                     <site name="right/ee" class="ee"/>

@@ -40,44 +40,44 @@
     <body name="base">
       <freejoint name="base"/>
       <inertial pos="0 0 0" mass="400" diaginertia="128 340 340"/>
-      <!-- visual: the uniform box of the base's mass and inertia -->
-      <geom class="visual" size="1.43874945699382 0.692820323027551 0.692820323027551"/>
+      <!-- visual: a box that fits the robot, shoulders on its faces (no physics) -->
+      <geom class="visual" size="0.85 0.796 0.6"/>
       <geom class="link_visual" fromto="0.8 0 0 0.8 0.856 0"/>
       <geom class="link_visual" fromto="0.8 0 0 0.8 -0.428 0.741317745639479"/>
       <geom class="link_visual" fromto="0.8 0 0 0.8 -0.428 -0.741317745639479"/>
       <body name="arm1/link1" pos="0.8 0.856 0" quat="0.707106781186548 -0.707106781186547 0 0">
         <inertial pos="0 0 0" mass="3" diaginertia="0.005 0.005 0.0096"/>
-        <joint name="arm1/joint1" armature="0.7"/>
+        <joint name="arm1/joint1" armature="0.7" range="-4.71238898038469 4.71238898038469" limited="false"/>
         <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
         <geom class="link_visual" fromto="0 0 0 0 0.168 0"/>
         <body name="arm1/link2" pos="0 0.168 0" quat="0.707106781186548 -0.707106781186547 0 0">
           <inertial pos="0 -0.725 0" mass="8" diaginertia="1.3824 0.0256 1.3824"/>
-          <joint name="arm1/joint2" armature="0.7"/>
+          <joint name="arm1/joint2" armature="0.7" range="-4.71238898038469 4.71238898038469" limited="false"/>
           <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
           <geom class="link_visual" fromto="0 0 0 0 -1.45 0"/>
           <body name="arm1/link3" pos="0 -1.45 0" quat="0.707106781186548 0.707106781186547 0 0">
             <inertial pos="0 0 0" mass="2" diaginertia="0.0047 0.0064 0.0047"/>
-            <joint name="arm1/joint3" armature="0.7"/>
+            <joint name="arm1/joint3" armature="0.7" range="-4.71238898038469 4.71238898038469" limited="false"/>
             <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
             <geom class="link_visual" fromto="0 0 0 0 -0.168 0"/>
             <body name="arm1/link4" pos="0 -0.168 0" quat="0.707106781186548 0.707106781186547 0 0">
               <inertial pos="0 -0.645 0" mass="6" diaginertia="0.8712 0.0192 0.8712"/>
-              <joint name="arm1/joint4" armature="0.7"/>
+              <joint name="arm1/joint4" armature="0.7" range="-4.71238898038469 4.71238898038469" limited="false"/>
               <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
               <geom class="link_visual" fromto="0 0 0 0 -1.29 0"/>
               <body name="arm1/link5" pos="0 -1.29 0" quat="0.5 0.5 0.5 -0.5">
                 <inertial pos="0 0 0" mass="2" diaginertia="0.0047 0.0064 0.0047"/>
-                <joint name="arm1/joint5" armature="0.7"/>
+                <joint name="arm1/joint5" armature="0.7" range="-4.71238898038469 4.71238898038469" limited="false"/>
                 <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
                 <geom class="link_visual" fromto="0 0 0 0 0.168 0"/>
                 <body name="arm1/link6" pos="0 0.168 0" quat="0.5 -0.5 -0.5 -0.5">
                   <inertial pos="0 0 0" mass="2" diaginertia="0.0047 0.0047 0.0064"/>
-                  <joint name="arm1/joint6" armature="0.7"/>
+                  <joint name="arm1/joint6" armature="0.7" range="-4.71238898038469 4.71238898038469" limited="false"/>
                   <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
                   <geom class="link_visual" fromto="0 0 0 0 -0.084 0"/>
                   <body name="arm1/link7" pos="0 -0.084 0" quat="0.707106781186548 0.707106781186547 0 0">
                     <inertial pos="0 0 0" mass="4" diaginertia="0.0645 0.0645 0.0128"/>
-                    <joint name="arm1/joint7" armature="0.7"/>
+                    <joint name="arm1/joint7" armature="0.7" range="-4.71238898038469 4.71238898038469" limited="false"/>
                     <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
                     <geom class="link_visual" fromto="0 0 -0.084 0 0 0"/>
                     <site name="arm1/ee" class="ee"/>
@@ -90,37 +90,37 @@
       </body>
       <body name="arm2/link1" pos="0.8 -0.428 0.741317745639479" quat="0.965925826289068 0.258819045102521 0 0">
         <inertial pos="0 0 0" mass="3" diaginertia="0.005 0.005 0.0096"/>
-        <joint name="arm2/joint1" armature="0.7"/>
+        <joint name="arm2/joint1" armature="0.7" range="-4.71238898038469 4.71238898038469" limited="false"/>
         <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
         <geom class="link_visual" fromto="0 0 0 0 0.168 0"/>
         <body name="arm2/link2" pos="0 0.168 0" quat="0.707106781186548 -0.707106781186547 0 0">
           <inertial pos="0 -0.725 0" mass="8" diaginertia="1.3824 0.0256 1.3824"/>
-          <joint name="arm2/joint2" armature="0.7"/>
+          <joint name="arm2/joint2" armature="0.7" range="-4.71238898038469 4.71238898038469" limited="false"/>
           <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
           <geom class="link_visual" fromto="0 0 0 0 -1.45 0"/>
           <body name="arm2/link3" pos="0 -1.45 0" quat="0.707106781186548 0.707106781186547 0 0">
             <inertial pos="0 0 0" mass="2" diaginertia="0.0047 0.0064 0.0047"/>
-            <joint name="arm2/joint3" armature="0.7"/>
+            <joint name="arm2/joint3" armature="0.7" range="-4.71238898038469 4.71238898038469" limited="false"/>
             <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
             <geom class="link_visual" fromto="0 0 0 0 -0.168 0"/>
             <body name="arm2/link4" pos="0 -0.168 0" quat="0.707106781186548 0.707106781186547 0 0">
               <inertial pos="0 -0.645 0" mass="6" diaginertia="0.8712 0.0192 0.8712"/>
-              <joint name="arm2/joint4" armature="0.7"/>
+              <joint name="arm2/joint4" armature="0.7" range="-4.71238898038469 4.71238898038469" limited="false"/>
               <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
               <geom class="link_visual" fromto="0 0 0 0 -1.29 0"/>
               <body name="arm2/link5" pos="0 -1.29 0" quat="0.5 0.5 0.5 -0.5">
                 <inertial pos="0 0 0" mass="2" diaginertia="0.0047 0.0064 0.0047"/>
-                <joint name="arm2/joint5" armature="0.7"/>
+                <joint name="arm2/joint5" armature="0.7" range="-4.71238898038469 4.71238898038469" limited="false"/>
                 <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
                 <geom class="link_visual" fromto="0 0 0 0 0.168 0"/>
                 <body name="arm2/link6" pos="0 0.168 0" quat="0.5 -0.5 -0.5 -0.5">
                   <inertial pos="0 0 0" mass="2" diaginertia="0.0047 0.0047 0.0064"/>
-                  <joint name="arm2/joint6" armature="0.7"/>
+                  <joint name="arm2/joint6" armature="0.7" range="-4.71238898038469 4.71238898038469" limited="false"/>
                   <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
                   <geom class="link_visual" fromto="0 0 0 0 -0.084 0"/>
                   <body name="arm2/link7" pos="0 -0.084 0" quat="0.707106781186548 0.707106781186547 0 0">
                     <inertial pos="0 0 0" mass="4" diaginertia="0.0645 0.0645 0.0128"/>
-                    <joint name="arm2/joint7" armature="0.7"/>
+                    <joint name="arm2/joint7" armature="0.7" range="-4.71238898038469 4.71238898038469" limited="false"/>
                     <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
                     <geom class="link_visual" fromto="0 0 -0.084 0 0 0"/>
                     <site name="arm2/ee" class="ee"/>
@@ -133,37 +133,37 @@
       </body>
       <body name="arm3/link1" pos="0.8 -0.428 -0.741317745639479" quat="0.258819045102521 0.965925826289068 0 0">
         <inertial pos="0 0 0" mass="3" diaginertia="0.005 0.005 0.0096"/>
-        <joint name="arm3/joint1" armature="0.7"/>
+        <joint name="arm3/joint1" armature="0.7" range="-4.71238898038469 4.71238898038469" limited="false"/>
         <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
         <geom class="link_visual" fromto="0 0 0 0 0.168 0"/>
         <body name="arm3/link2" pos="0 0.168 0" quat="0.707106781186548 -0.707106781186547 0 0">
           <inertial pos="0 -0.725 0" mass="8" diaginertia="1.3824 0.0256 1.3824"/>
-          <joint name="arm3/joint2" armature="0.7"/>
+          <joint name="arm3/joint2" armature="0.7" range="-4.71238898038469 4.71238898038469" limited="false"/>
           <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
           <geom class="link_visual" fromto="0 0 0 0 -1.45 0"/>
           <body name="arm3/link3" pos="0 -1.45 0" quat="0.707106781186548 0.707106781186547 0 0">
             <inertial pos="0 0 0" mass="2" diaginertia="0.0047 0.0064 0.0047"/>
-            <joint name="arm3/joint3" armature="0.7"/>
+            <joint name="arm3/joint3" armature="0.7" range="-4.71238898038469 4.71238898038469" limited="false"/>
             <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
             <geom class="link_visual" fromto="0 0 0 0 -0.168 0"/>
             <body name="arm3/link4" pos="0 -0.168 0" quat="0.707106781186548 0.707106781186547 0 0">
               <inertial pos="0 -0.645 0" mass="6" diaginertia="0.8712 0.0192 0.8712"/>
-              <joint name="arm3/joint4" armature="0.7"/>
+              <joint name="arm3/joint4" armature="0.7" range="-4.71238898038469 4.71238898038469" limited="false"/>
               <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
               <geom class="link_visual" fromto="0 0 0 0 -1.29 0"/>
               <body name="arm3/link5" pos="0 -1.29 0" quat="0.5 0.5 0.5 -0.5">
                 <inertial pos="0 0 0" mass="2" diaginertia="0.0047 0.0064 0.0047"/>
-                <joint name="arm3/joint5" armature="0.7"/>
+                <joint name="arm3/joint5" armature="0.7" range="-4.71238898038469 4.71238898038469" limited="false"/>
                 <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
                 <geom class="link_visual" fromto="0 0 0 0 0.168 0"/>
                 <body name="arm3/link6" pos="0 0.168 0" quat="0.5 -0.5 -0.5 -0.5">
                   <inertial pos="0 0 0" mass="2" diaginertia="0.0047 0.0047 0.0064"/>
-                  <joint name="arm3/joint6" armature="0.7"/>
+                  <joint name="arm3/joint6" armature="0.7" range="-4.71238898038469 4.71238898038469" limited="false"/>
                   <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
                   <geom class="link_visual" fromto="0 0 0 0 -0.084 0"/>
                   <body name="arm3/link7" pos="0 -0.084 0" quat="0.707106781186548 0.707106781186547 0 0">
                     <inertial pos="0 0 0" mass="4" diaginertia="0.0645 0.0645 0.0128"/>
-                    <joint name="arm3/joint7" armature="0.7"/>
+                    <joint name="arm3/joint7" armature="0.7" range="-4.71238898038469 4.71238898038469" limited="false"/>
                     <geom class="joint_visual" fromto="0 0 -0.06 0 0 0.06"/>
                     <geom class="link_visual" fromto="0 0 -0.084 0 0 0"/>
                     <site name="arm3/ee" class="ee"/>
