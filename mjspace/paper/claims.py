@@ -41,6 +41,7 @@ __all__ = [
     "Claim",
     "CLAIMS",
     "RULES",
+    "rules_preamble",
     "claims_table",
     "rule_of",
     "PAPER_SELF_MOTION_GAIN",
@@ -410,6 +411,17 @@ RULES = {
     "manip": rule_of(higher_manipulability),
     "track": rule_of(tracking),
 }
+
+
+def rules_preamble() -> list[str]:
+    """The claims section's heading and the rules every verdict follows (both report layouts open with it)."""
+    return [
+        "## The paper's claims\n",
+        "Every number below is computed from the runs' `summary.json` (and `report_extra.json`); "
+        "'normalized' divides by the value at t = 0. The rules:\n",
+        *[f"- **{k}**: {v}" for k, v in RULES.items()],
+        "",
+    ]
 
 
 def claims_table(

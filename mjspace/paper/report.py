@@ -35,7 +35,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 from ..sim.validation import PASS
-from .claims import RULES, claims_table
+from .claims import claims_table, rules_preamble
 from .experiments import READINGS, Reading, RunSpec, load_record, load_trace, plan, run_all
 from .extensions import extensions_section, extensions_table
 from .figures import FIGURES, draw_figures
@@ -151,13 +151,7 @@ def _code_hashes(summaries: Mapping, extras: Mapping) -> tuple[list, list, list]
 
 
 def _claims_section(claims: list[dict]) -> list:
-    L = ["## The paper's claims\n"]
-    L.append(
-        "Every number below is computed from the runs' `summary.json` (and `report_extra.json`); "
-        "'normalized' divides by the value at t = 0. The rules:\n"
-    )
-    L += [f"- **{k}**: {v}" for k, v in RULES.items()]
-    L.append("")
+    L = rules_preamble()
     L.append(markdown_table(claims, ["claim", "figure", "ours", "agree", "why"]))
     return L
 

@@ -11,7 +11,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from ..sim.validation import FAIL, PASS
-from .claims import METHODS, PAPER_SELF_MOTION_GAIN, RULES
+from .claims import METHODS, PAPER_SELF_MOTION_GAIN, rules_preamble
 from .diagnostics import SEARCH_TIMES
 from .readings import KINEMATIC_PERIOD, SENSITIVITY
 from .summaries import fmt, get, is_ok, norm_final, norm_mean, pct, reasons, run_key
@@ -292,13 +292,7 @@ def closest_text(closest: dict) -> list[str]:
 
 def both_settings_section(both: list[dict], changes: list[dict]) -> list:
     """The claims table in both settings and the conclusions that change (replaces the one-setting table)."""
-    L = ["## The paper's claims\n"]
-    L.append(
-        "Every number below is computed from the runs' `summary.json` (and `report_extra.json`); "
-        "'normalized' divides by the value at t = 0. The rules:\n"
-    )
-    L += [f"- **{k}**: {v}" for k, v in RULES.items()]
-    L.append("")
+    L = rules_preamble()
     L.append(
         "Each claim in two settings: the **closed loop** (MuJoCo plant, 10 ms joint-rate servos, welds) and the "
         "**kinematic** plant, the paper's own kind of simulation (the commanded rates integrated exactly, the base "
