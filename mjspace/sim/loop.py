@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from ..control import Controller, TaskModel, TaskTerms
+from ..control import Command, Controller, TaskModel, TaskTerms
 from ..control.clearance import CLEARANCE_RANGE
 from ..control.pieces.joint_limits import range_margin
 from ..errors import ConfigError, SimulationFault
@@ -33,13 +33,28 @@ from ..scenario.settings import Scenario
 from ..scenario.trajectories import Reference
 from .judge import Judge
 from .kinematic_plant import KinematicPlant
-from .plant import PlantInterface
+from .plant import PlantInterface, PlantState
 from .progress import progress_bar
 from .trace import Trace
 
 __all__ = ["Simulation", "Trace", "RunResult", "sigterm_interrupts", "interrupts_between_steps", "Terminated"]
 
 DIVERGENCE_RATE = 50.0  # |thetadot| [rad/s] beyond which the plant is declared diverging
+# Steps judged by the analytical model in one batched call: the recorders see each step up to
+# this many control periods late (0.2 s of simulated time at 10 ms). Per state a batch of 20
+# costs a sixth of a single call (the Python and numpy overhead of B = 1 is shared); larger
+# batches gain little more, their temporaries leave the cache.
+JUDGE_BATCH = 20
+
+
+@dataclass
+class _Unjudged:
+    """A step whose record waits for the analytical model's figures (Simulation._judge_steps)."""
+
+    record: StepRecord
+    state: PlantState
+    cmd: Command | None  # None on the last step
+    log: bool  # goes to the recorders
 
 
 @dataclass
@@ -217,15 +232,19 @@ class Simulation:
             raise ConfigError("log_every", f"{log_every} is not a positive step count", "an integer >= 1")
         plant, trace = self.plant, Trace()
         self.reset()
+        self._unjudged: list[_Unjudged] = []
         ended, fault = "completed", None
         wall0 = _time.perf_counter()
         k = 0
         bar = progress_bar(self.n_steps, f"{sc.name} ({sc.controller.method})", "step", enabled=progress)
         try:
             with interrupts_between_steps() as interrupted:
-                for k in range(self.n_steps + 1):
-                    interrupted()
-                    self._step(k, trace, recorders, k % log_every == 0, bar, on_step)
+                try:
+                    for k in range(self.n_steps + 1):
+                        interrupted()
+                        self._step(k, trace, recorders, k % log_every == 0, bar, on_step)
+                finally:  # whatever ended the run, the steps taken are judged, traced and logged
+                    self._judge_steps(trace, recorders)
                 interrupted()
         except SimulationFault as exc:
             ended, fault = "fault", exc
@@ -285,12 +304,11 @@ class Simulation:
         rec.extra["min_max_rate"] = r_star
         if isinstance(plant, KinematicPlant):  # the error estimate of the step that led here
             rec.extra["integration_error"] = plant.error_estimate
-        self._trace(trace, rec, cmd)
         cause = self._fault(st, thetadot_cmd, rec, sc.plant.weld_tear_pos, sc.plant.weld_tear_rot)
-        if log or last or cause:
-            for r in recorders:
-                r.record(rec)
-        if cause:
+        self._unjudged.append(_Unjudged(rec, st, cmd, bool(log or last or cause)))
+        if len(self._unjudged) >= JUDGE_BATCH:
+            self._judge_steps(trace, recorders)
+        if cause:  # run() judges, traces and logs this step on the way out
             raise SimulationFault(k, st.time, cause)
         if last:
             return
@@ -304,9 +322,29 @@ class Simulation:
         if diverged:
             raise SimulationFault(k + 1, st.time + sc.controller.control_period, diverged)
 
+    def _judge_steps(self, trace: Trace, recorders: Sequence[Recorder]) -> None:
+        """The analytical model's figures of the steps not yet judged, in one batched call (bit
+        for bit those of one state at a time, sim.judge); then each step goes into the trace and,
+        if it is logged, to the recorders, in step order."""
+        steps, self._unjudged = self._unjudged, []
+        if not steps:
+            return
+        h, pred, scale, pred_ctl = self.judge.model_momenta([s.state for s in steps])
+        for i, s in enumerate(steps):
+            rec = s.record
+            rec.momentum_model, rec.base_twist_pred = h[i], pred[i]
+            rec.extra["momentum_scale"], rec.extra["base_twist_pred_controller"] = float(scale[i]), pred_ctl[i]
+            self._trace(trace, rec, s.cmd)
+            if s.log:
+                for r in recorders:
+                    r.record(rec)
+
     def _record(self, k, st, pos, R, twist, terms, cmd, thetadot_cmd, ctrl_time) -> StepRecord:
+        """The step's record; the analytical model's figures (momentum_model, base_twist_pred and
+        the extras momentum_scale, base_twist_pred_controller) are NaN until _judge_steps."""
         d = self.plant.data
-        fig = self.judge.figures(self.plant)
+        fig = self.judge.plant_figures(self.plant)
+        unjudged = np.full(6, np.nan)
         if self.scenario.trajectory.frame == "base":
             # tracking is judged relative to the base: the reference is the target pose in the base frame
             Rb = st.base_R
@@ -353,15 +391,15 @@ class Simulation:
             weld_err_pos=fig.weld_err_pos,
             weld_err_rot=fig.weld_err_rot,
             momentum_plant=fig.momentum_plant,
-            momentum_model=fig.momentum_model,
-            base_twist_pred=fig.base_twist_pred,
+            momentum_model=unjudged,
+            base_twist_pred=unjudged,
             base_rotation=_angle(st.base_R @ self._R0.T),
             **self._clearance(d.qpos),
             joint_range_margin=float(np.min(range_margin(st.theta, *self.task.joint_range))),
             extra={
                 "sigma_min": terms.sigma_min,
-                "momentum_scale": fig.momentum_scale,
-                "base_twist_pred_controller": fig.base_twist_pred_controller,
+                "momentum_scale": float("nan"),
+                "base_twist_pred_controller": unjudged,
                 # the step's QP solves (0 for pi and gp): how many, how many hit the iteration cap or
                 # failed, and each one's problem, verdict and iterations
                 "solver_solves": cmd.solves if cmd else 0,
