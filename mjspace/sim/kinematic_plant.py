@@ -151,12 +151,15 @@ class KinematicPlant:
         self.theta = th + (n * h) * u
         self.time += n * h
         self.r = self.com0 - self.R @ com[-1]
-        self._sync()
+        self._sync(xb[-1:])  # the batch's end point is the new theta: its base twist, not computed again
         return None
 
-    def _sync(self) -> None:
-        """The state in mjspace's conventions, and written into MjData for the logs."""
-        xb, _ = self._base_frame(self.theta[None], self.u)
+    def _sync(self, xb: np.ndarray | None = None) -> None:
+        """The state in mjspace's conventions, and written into MjData for the logs; `xb` (1, 6): the
+        base-frame base twist at the state, if known (the batched model gives each state's rows bit
+        for bit as alone)."""
+        if xb is None:
+            xb, _ = self._base_frame(self.theta[None], self.u)
         R, r = self.R, self.r
         self.base_twist = np.concatenate([R @ xb[0, :3], R @ xb[0, 3:]])
         kin = self.chain.fk1(r, R, self.theta)
