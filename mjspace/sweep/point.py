@@ -244,6 +244,18 @@ def run_point(task: PointTask) -> dict[str, Any]:
             "timing.point_wall_s": wall,
             "timing.finished_unix": time.time(),
             "worker": f"{socket.gethostname()}:{os.getpid()}",
+            "worker_node": _ray_node_id(),
         }
     )
     return row
+
+
+def _ray_node_id() -> str:
+    """The Ray node this point ran on ("" off Ray): on a cluster the hostname alone cannot tell
+    two nodes of one machine apart, and a study wants to know which node produced which row."""
+    import sys
+
+    ray = sys.modules.get("ray")  # imported by the Ray worker that runs this call, never here
+    if ray is None or not ray.is_initialized():
+        return ""
+    return str(ray.get_runtime_context().get_node_id())

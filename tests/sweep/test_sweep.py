@@ -216,6 +216,39 @@ def test_pool_and_local_ray_give_identical_tables(pool_sweep, tmp_path):
 
 
 @pytest.mark.slow
+def test_a_two_node_ray_cluster_gives_the_pools_table(pool_sweep, tmp_path):
+    """The cluster path of the README: `mjspace sweep --ray HOST:PORT` from a separate driver
+    process against a running cluster of two Ray nodes (two raylets with their own object stores
+    and workers, here on one machine: ray.cluster_utils.Cluster, Ray's own way to start a
+    multi-node cluster for tests). The table equals the pool's, and the points ran on both nodes."""
+    from ray.cluster_utils import Cluster
+
+    f, pool_out, code = pool_sweep
+    assert code == 0
+    env = {**os.environ, "RAY_worker_niceness": "0"}  # the nodes' workers at the driver's priority
+    os.environ["RAY_worker_niceness"] = "0"
+    cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 1, "include_dashboard": False})
+    try:
+        cluster.add_node(num_cpus=1)
+        cluster.wait_for_nodes()
+        out = tmp_path / "cluster"
+        cmd = [sys.executable, "-m", "mjspace.cli", "sweep", str(f), "--out", str(out),
+               "--ray", cluster.address, "--no-logs", "--quiet"]
+        proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=900)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+    finally:
+        cluster.shutdown()
+        os.environ.pop("RAY_worker_niceness", None)
+    a, b = read_table(pool_out).to_pylist(), read_table(out).to_pylist()
+    assert _stable(a) == _stable(b)
+    assert all(r["worker_node"] == "" for r in a)  # the pool is not on Ray
+    nodes = {r["worker_node"] for r in b}
+    assert len(nodes) == 2 and "" not in nodes, nodes  # 6 points of one CPU each over 2 nodes of 1 CPU
+    sessions = [json.loads(line) for line in (out / "sessions.jsonl").read_text().splitlines()]
+    assert sessions[-1]["executor"] == "ray" and sessions[-1]["workers"] == 2
+
+
+@pytest.mark.slow
 def test_report_from_the_table(pool_sweep, tmp_path):
     f, pool_out, _ = pool_sweep
     path = write_sweep_report(pool_out, out=tmp_path)
