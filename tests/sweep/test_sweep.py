@@ -248,6 +248,20 @@ def test_a_two_node_ray_cluster_gives_the_pools_table(pool_sweep, tmp_path):
     assert sessions[-1]["executor"] == "ray" and sessions[-1]["workers"] == 2
 
 
+@pytest.mark.parametrize("name, points", [("grasp_population", 600), ("target_mass", 18), ("qp_alpha_rate", 16)])
+def test_packaged_sweeps_load_and_report_real_columns(name, points, pool_sweep):
+    """Each packaged sweep resolves to the number of points its file states, and the figures its
+    [report] names are columns of a real run's row (the pool sweep's table), so its report can be drawn."""
+    from mjspace.sweep.spec import sweep_names
+
+    assert name in sweep_names()
+    spec = load_sweep(name)
+    assert len(spec.points) == points
+    columns = set(read_table(pool_sweep[1]).column_names)
+    named = set(spec.figures) | set(spec.thresholds)
+    assert named and named <= columns, named - columns
+
+
 @pytest.mark.slow
 def test_report_from_the_table(pool_sweep, tmp_path):
     f, pool_out, _ = pool_sweep
