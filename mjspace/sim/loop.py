@@ -11,10 +11,8 @@ summary, in a ``finally``.
 
 from __future__ import annotations
 
-import signal
 import time as _time
-from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -31,6 +29,7 @@ from ..recorders.record import Recorder, StepRecord
 from ..robot.schema import RobotDescription
 from ..scenario.settings import Scenario
 from ..scenario.trajectories import Reference
+from .interrupts import Terminated, interrupts_between_steps, sigterm_interrupts
 from .judge import Judge
 from .kinematic_plant import KinematicPlant
 from .plant import PlantInterface, PlantState
@@ -68,61 +67,6 @@ class RunResult:
     steps: int
     plant: PlantInterface
     params: dict
-
-
-class Terminated(KeyboardInterrupt):
-    """SIGTERM turned into an interrupt, so the finally blocks run (see sigterm_interrupts)."""
-
-
-@contextmanager
-def sigterm_interrupts() -> Iterator[None]:
-    """Within the block, SIGTERM raises :class:`Terminated` (a KeyboardInterrupt) in the main thread."""
-
-    def _raise(signum: int, frame: object) -> None:
-        raise Terminated()
-
-    try:
-        old = signal.signal(signal.SIGTERM, _raise)
-    except ValueError:  # not the main thread: leave signals alone
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, old)
-
-
-def _interrupt(signum: int) -> KeyboardInterrupt:
-    return Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
-
-
-@contextmanager
-def interrupts_between_steps() -> Iterator[Callable[[], None]]:
-    """Within the block, SIGTERM and Ctrl-C end the run at the next step boundary: the block
-    calls the yielded function between steps, which raises the interrupt if one came. So a
-    step is either in the trace, the summary and the logs, or in none of them. A second
-    signal interrupts at once (a step stuck in a solver can still be stopped)."""
-    pending: list[int] = []
-
-    def _defer(signum: int, frame: object) -> None:
-        if pending:
-            raise _interrupt(signum)
-        pending.append(signum)
-
-    def check() -> None:
-        if pending:
-            raise _interrupt(pending[0])
-
-    try:
-        old = {s: signal.signal(s, _defer) for s in (signal.SIGTERM, signal.SIGINT)}
-    except ValueError:  # not the main thread: leave signals alone
-        yield lambda: None
-        return
-    try:
-        yield check
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
 
 
 class Simulation:

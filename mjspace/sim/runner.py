@@ -24,7 +24,8 @@ from ..recorders.record import Recorder, RunContext
 from ..scenario.settings import Scenario
 from ..scenario.toml_io import scenario_to_dict, scenario_to_toml
 from .factory import build_simulation
-from .loop import Simulation, sigterm_interrupts
+from .interrupts import sigterm_interrupts
+from .loop import Simulation
 from .mjcf import ROBOT_FILE, SCENE_FILE
 from .summary import build_summary, package_versions
 from .validation import FAIL
