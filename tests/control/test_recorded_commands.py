@@ -16,11 +16,20 @@ plant of that commit (its MJCF, kept in data/plant_813855b: RK4 at 0.05 ms, no d
 armature, no step refinement), so that the plant of issue 18 does not enter the comparison,
 and the numpy evaluator of that commit (``controller.evaluator = "numpy"``): the compiled one
 agrees with it to round-off, not bit for bit (tests/control/test_compiled_commands.py).
+
+Bit for bit holds with the libraries the recording was made with (RECORDED_WITH). Another
+release of one of them changes the floating-point operations under the same code: MuJoCo
+4.2.0 against 4.0.1 moved the commands by 7.7e-14 to 1.74e-12 rad/s (sine-qp the most) over
+the 50 steps. With other versions the test holds the commands to ROUND_OFF_BUDGET = 1e-10
+rad/s: 57x that drift, and 8.5x below the smallest effect of a change of behaviour measured on
+these runs (the feedback gain scaled by 1 + 1e-6 moves them by 8.5e-10 (circle-pi) to 3.9e-7
+rad/s (sine-qp)).
 """
 
 from __future__ import annotations
 
 import tomllib
+from importlib.metadata import version
 from pathlib import Path
 
 import numpy as np
@@ -34,6 +43,10 @@ DATA = np.load(HERE / "data" / "recorded_commands.npz")
 OLD_PLANT = HERE / "data" / "plant_813855b" / "scene.xml"
 RUNS = sorted({k.split("/")[0] for k in DATA.files})
 STEPS = 50
+# The libraries under the plant, the controllers and the solvers when the commands were recorded.
+RECORDED_WITH = {"mujoco": "4.0.1", "numpy": "2.4.6", "scipy": "1.17.1", "osqp": "1.1.3", "daqp": "0.11.0"}
+SAME_LIBRARIES = all(version(name) == v for name, v in RECORDED_WITH.items())
+ROUND_OFF_BUDGET = 1e-10  # [rad/s] with other library versions (module docstring)
 
 
 @pytest.mark.parametrize("run", RUNS)
@@ -47,4 +60,12 @@ def test_commands_equal_the_recorded_run(run):
     got = res.trace.array("command")[:STEPS]
     want = DATA[f"{run}/command"][:STEPS]
     assert got.shape == want.shape
-    assert np.array_equal(got, want), f"max difference {np.abs(got - want).max():.3g} rad/s"
+    diff = np.abs(got - want).max()
+    if SAME_LIBRARIES:
+        assert np.array_equal(got, want), f"max difference {diff:.3g} rad/s with the recording's libraries"
+    else:
+        assert diff <= ROUND_OFF_BUDGET, f"max difference {diff:.3g} rad/s > {ROUND_OFF_BUDGET} (libraries {_installed()})"
+
+
+def _installed() -> dict[str, str]:
+    return {name: version(name) for name in RECORDED_WITH}
