@@ -135,6 +135,18 @@ class Clearance:
                 out.append(g)
         return out
 
+    def label(self, g: int) -> str:
+        """A checked geom's name in the logs: its own MJCF name, else its body's, with its place among
+        that body's checked geoms where the body has several (the base: "base[0]" its box,
+        "base[1]", "base[2]" the shoulder capsules), so every pair's name is unique."""
+        m = self.m
+        if m.geom(g).name:
+            return m.geom(g).name
+        body = int(m.geom_bodyid[g])
+        mine = [h for h in self.geoms if int(m.geom_bodyid[h]) == body]
+        name = m.body(body).name
+        return name if len(mine) == 1 else f"{name}[{mine.index(g)}]"
+
     def set_state(self, st: ChainState, theta: np.ndarray) -> None:
         """Put the measured state into the controller's own MjData and run mj_kinematics."""
         q = self.d.qpos
@@ -174,7 +186,7 @@ class Clearance:
             b1, b2 = int(m.geom_bodyid[g1]), int(m.geom_bodyid[g2])
             if b1 == b2:
                 continue
-            name = f"{_label(m, g1)} - {_label(m, g2)}"
+            name = f"{self.label(g1)} - {self.label(g2)}"
             d, _ = self.distance(g1, g2, 1.0)
             if d < ADJACENT:
                 left_out.append(name)
@@ -227,11 +239,6 @@ class Clearance:
             J2 = self.point_jacobian(st, int(m.geom_bodyid[pr.g2]), ft[3:])
             A[i] = nrm @ (J2 - J1)
         return d, A, w
-
-
-def _label(m: mujoco.MjModel, g: int) -> str:
-    name = m.geom(g).name
-    return name if name else m.body(int(m.geom_bodyid[g])).name
 
 
 def _skew(v: np.ndarray) -> np.ndarray:

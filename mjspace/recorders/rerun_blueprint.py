@@ -14,6 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from .rerun_columns import LIMIT_PLOTS
+
 __all__ = ["DOCS", "EYE_AZIMUTH", "EYE_ELEVATION", "eye_for", "joint_group", "group_limits", "default_blueprint"]
 
 DOCS = ("run", "manipulability", "summary")  # docs/<name>, one text view each
@@ -73,6 +75,7 @@ def default_blueprint(groups: list[str], group_origin: Any, points: np.ndarray) 
             ts("plots/weld/rotation", "weld [rad]"),
         )
     )
+    rows.append(rrb.Tabs(*(ts(path, title) for path, title, *_ in LIMIT_PLOTS)))
     eye, look = eye_for(points)
     robot = rrb.Spatial3DView(
         origin="world",

@@ -1,6 +1,6 @@
 """Helpers of the Rerun recorder: the velocity ellipsoid's linear part, the drawing scale, a MuJoCo
-geom as a Rerun archetype, and component columns built straight from numpy arrays (the
-archetypes' per-call conversions cost more than the rest of a step)."""
+geom as a Rerun archetype, component columns built straight from numpy arrays (the
+archetypes' per-call conversions cost more than the rest of a step), and the limit plots."""
 
 from __future__ import annotations
 
@@ -14,7 +14,29 @@ from ..errors import MjspaceError
 from ..model.lie import quat_to_mat
 from .scene import GeomShape
 
-__all__ = ["linear_velocity_ellipsoid", "nice_scale", "FastColumns", "Batch", "rerun_shape", "wxyz_to_xyzw", "rgba8"]
+__all__ = [
+    "linear_velocity_ellipsoid",
+    "nice_scale",
+    "FastColumns",
+    "Batch",
+    "rerun_shape",
+    "wxyz_to_xyzw",
+    "rgba8",
+    "LIMIT_PLOTS",
+]
+
+# Issue 15's figures of every run, one Scalars plot each: (entity, view title, series name,
+# StepRecord field)
+LIMIT_PLOTS = (
+    ("plots/limits/base_rotation", "base rotation [rad]", "base rotation since the start [rad]", "base_rotation"),
+    ("plots/limits/clearance_min", "closest pair [m]", "closest checked pair [m] (up to 0.5 m)", "clearance_min"),
+    (
+        "plots/limits/joint_range_margin",
+        "joint-range margin [rad]",
+        "smallest joint-range margin [rad]",
+        "joint_range_margin",
+    ),
+)
 
 
 def linear_velocity_ellipsoid(M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -15,7 +15,8 @@ Entities (timelines ``sim_time`` (duration) and ``step`` (sequence); no wall-clo
   ellipsoid at the target, scaled by a stated factor (``docs/manipulability``);
 - ``plots/...``                    Scalars: mw, ms, joint rates and commands (joint k of each arm
   in colour k), each group's rate limit once (``plots/joint_rates/<group>/limit``), momentum
-  norms, tracking and weld errors;
+  norms, tracking and weld errors, the base's rotation, the closest checked pair and the smallest
+  joint-range margin (``plots/limits/...``, ``rerun_columns.LIMIT_PLOTS``);
 - ``docs/run``                     static TextDocument: metadata, units, what the 3D lines are;
   ``docs/manipulability`` the ellipsoid's scale; ``docs/summary`` at close. One text view each.
 
@@ -51,7 +52,7 @@ from ..model.lie import mat_to_quat
 from .jsonsafe import json_safe
 from .record import Recorder, RunContext, StepRecord
 from .rerun_blueprint import default_blueprint, group_limits
-from .rerun_columns import FastColumns, linear_velocity_ellipsoid, nice_scale, rerun_shape, wxyz_to_xyzw
+from .rerun_columns import LIMIT_PLOTS, FastColumns, linear_velocity_ellipsoid, nice_scale, rerun_shape, wxyz_to_xyzw
 from .rerun_sinks import grpc_url, sinks_for
 from .rerun_trail import TRAIL_SEGMENT_POINTS, SegmentedTrail
 from .run_folder import RRD
@@ -248,6 +249,8 @@ class RerunRecorder(Recorder):
             )
         for path, names in _SCALAR_PLOTS:
             rec.log(path, rr.SeriesLines(names=names), static=True)
+        for path, _title, name, _field in LIMIT_PLOTS:
+            rec.log(path, rr.SeriesLines(names=[name]), static=True)
         for j, name in enumerate(self._joint_names):
             c = _PALETTE[j % 7]  # joint k of each arm: one colour in every group
             rec.log(
@@ -278,6 +281,7 @@ class RerunRecorder(Recorder):
         self._quat = np.zeros((B, len(self._moving), 4))
         self._sc = np.zeros((B, 6))  # mw, ms, track p, track r, weld p, weld r
         self._mom = np.zeros((B, 2, 6))  # plant, model
+        self._lim = np.zeros((B, len(LIMIT_PLOTS)))
         self._rates = np.zeros((B, n))
         self._cmd = np.zeros((B, n))
         self._M = np.zeros((B, 6, 6))
@@ -338,6 +342,7 @@ class RerunRecorder(Recorder):
         )
         self._mom[i, 0] = rec.momentum_plant
         self._mom[i, 1] = rec.momentum_model
+        self._lim[i] = [getattr(rec, f) for *_, f in LIMIT_PLOTS]
         self._rates[i] = rec.thetadot
         self._cmd[i] = rec.command
         self._M[i] = rec.manip_matrix
@@ -432,6 +437,8 @@ class RerunRecorder(Recorder):
                 axis=1,
             )
             rec.send_columns(path, indexes=idx, columns=[cols.column(S, "scalars", vals)])
+        for c, (path, *_) in enumerate(LIMIT_PLOTS):
+            rec.send_columns(path, indexes=idx, columns=[cols.column(S, "scalars", self._lim[:n, c : c + 1])])
 
         for j, name in enumerate(self._joint_names):
             vals = np.stack([self._rates[:n, j], self._cmd[:n, j]], axis=1)

@@ -31,3 +31,14 @@ def path(task, theta0, k=6, dt=0.01):
         out.append(t)
         th = th + dt * (task.pinv(t) @ t.rhs)
     return out
+
+
+def assert_default_solver_solved_every_step(summary: dict) -> None:
+    """The run's QP was solved by the default solver (OSQP) with no capped or failed solve and no
+    fallback step (issue 15: the limits hold only where a QP solution is commanded)."""
+    from mjspace.scenario.settings import ControllerSettings
+
+    solver = summary["parameters"]["controller"]["solver"]
+    assert solver == ControllerSettings().solver == "osqp", solver
+    sv = summary["solver"]
+    assert (sv["capped_solves"], sv["failed_solves"], sv["fallback_steps"]) == (0, 0, 0), sv

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from controller_states import assert_default_solver_solved_every_step
 from mjspace.control import DaqpSolver, TaskModel, make_controller
 from mjspace.control.pieces.base_attitude import BaseAttitude, base_rate_rows, left_jacobian_inverse
 from mjspace.model.lie import quat_to_mat, so3_exp, so3_log
@@ -137,7 +138,7 @@ def test_closed_loop_keeps_the_base(run_cached):
     out = run_cached("circle_base_attitude")
     s = out.summary
     assert s["verdict"] == "PASS", s["failed"]
-    assert s["solver"]["status_counts"].get("fallback", 0) == 0
+    assert_default_solver_solved_every_step(s)
     tr = out.result.trace
     rot = tr.array("base_rotation")
     w = tr.array("base_twist")[:, 3:]

@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from controller_states import assert_default_solver_solved_every_step
 from mjspace.control import TaskModel, make_controller
 from mjspace.control.clearance import Clearance, Obstacle
 from mjspace.model.lie import so3_exp
@@ -77,8 +78,9 @@ def test_pairs_leave_out_only_what_touches_at_the_start(clearance):
     m = c.m
     names = [p.name for p in c.pairs]
     assert any(n.startswith("obstacle0 - ") for n in names) and any("obstacle2" in n for n in names)
-    assert "base - target" in names and "left/link4 - right/link4" in names
+    assert "base[0] - target" in names and "left/link4 - right/link4" in names
     assert all(m.geom_bodyid[p.g1] != m.geom_bodyid[p.g2] for p in c.pairs)
+    assert len(set(names)) == len(names)  # unique: the summary keys its per-pair figures by name
 
 
 def test_damper_bounds(chain, theta0):
@@ -107,12 +109,12 @@ def test_damper_bounds(chain, theta0):
 @pytest.mark.slow
 def test_closed_loop_keeps_every_pair_apart(run_cached):
     """circle_clearance on the MuJoCo plant: no checked pair comes closer than the 0.02 m margin
-    less the servos' lag (measured 8.9 mm), none penetrates, 0 fallback steps, PASS; the same
+    less the servos' lag (measured 7.7 mm), none penetrates, OSQP solves every step, PASS; the same
     circle without the piece drives a link into the base (measured 0.32 m deep)."""
     out = run_cached("circle_clearance")
     s = out.summary
     assert s["verdict"] == "PASS", s["failed"]
-    assert s["solver"]["status_counts"].get("fallback", 0) == 0
+    assert_default_solver_solved_every_step(s)
     assert 0.0 < s["clearance"]["min_m"] and s["clearance"]["min_m"] >= 0.02 - SERVO_LAG, s["clearance"]
     closest = out.result.trace.array("clearance_min")  # per step; the summary's per pair over the run
     assert closest.min() == s["clearance"]["min_m"] == min(s["clearance"]["pairs_min_m"].values())
@@ -121,4 +123,4 @@ def test_closed_loop_keeps_every_pair_apart(run_cached):
     assert free["min_m"] < -0.2, free
 
 
-SERVO_LAG = 0.015  # [m] how far past the margin the plant may carry a pair: measured 8.9 mm (gain 0.1)
+SERVO_LAG = 0.015  # [m] how far past the margin the plant may carry a pair: measured 7.7 mm (gain 0.1; DAQP 8.9 mm)

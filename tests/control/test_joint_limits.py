@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from controller_states import assert_default_solver_solved_every_step
 from mjspace.control import TaskModel, make_controller
 from mjspace.control.pieces.joint_limits import JointPositionLimit, range_margin
 from mjspace.scenario.settings import ControllerSettings
@@ -88,7 +89,7 @@ def test_closed_loop_stays_inside(run_cached):
     out = run_cached("self_motion_limits")
     s = out.summary
     assert s["verdict"] == "PASS", s["failed"]
-    assert s["solver"]["status_counts"].get("fallback", 0) == 0
+    assert_default_solver_solved_every_step(s)
     assert s["joint_ranges"]["min_margin_rad"] >= -RANGE_OVERSHOOT, s["joint_ranges"]
     assert s["manipulability"]["mw"]["final_over_initial"] > MW_RISE, s["manipulability"]["mw"]
     free = run_cached("self_motion_limits", **{"controller.pieces": ()}).summary["joint_ranges"]

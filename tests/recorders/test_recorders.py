@@ -272,7 +272,8 @@ def test_rerun_entities_and_rows(run_dir):
         assert rows[("/" + joint_entity(j), True)] == 1  # SeriesLines
     for p in ("plots/manipulability/mw", "plots/manipulability/ms", "plots/tracking/position",
               "plots/tracking/rotation", "plots/weld/position", "plots/weld/rotation",
-              "plots/momentum/linear", "plots/momentum/angular", ELLIPSOID_ENTITY):
+              "plots/momentum/linear", "plots/momentum/angular", ELLIPSOID_ENTITY,
+              "plots/limits/base_rotation", "plots/limits/clearance_min", "plots/limits/joint_range_margin"):
         assert rows[("/" + p, False)] == N_STEPS, p
     assert rows[("/world/target_path/desired", True)] == 1
     assert rows[("/world/target_path/actual/0000", False)] == math.ceil(N_STEPS / 25)  # one trail segment
@@ -315,6 +316,35 @@ def test_rerun_values(run_dir, records):
     np.testing.assert_array_equal(np.array(lims), np.tile([0.5, -0.5], (N_STEPS, 1)))
     groups = {c.entity_path for c in store.stream() if c.entity_path.endswith("/limit")}
     assert groups == {"/" + limit_entity("left"), "/" + limit_entity("right")}
+
+
+def test_rerun_limit_plots(run_dir, records):
+    """Issue 15's figures (base rotation, closest pair, joint-range margin) read back by Rerun's own
+    reader equal the records' values per step (float64 scalars: exact), each plot in the blueprint."""
+    reader = RrdReader(run_dir / "run.rrd")
+    store = reader.stream().collect()
+    for entity, field in (
+        ("/plots/limits/base_rotation", "base_rotation"),
+        ("/plots/limits/clearance_min", "clearance_min"),
+        ("/plots/limits/joint_range_margin", "joint_range_margin"),
+    ):
+        vals, steps = [], []
+        for c in store.stream():
+            if c.entity_path == entity and not c.is_static:
+                rb = c.to_record_batch()
+                vals += rb.column("Scalars:scalars").to_pylist()
+                steps += rb.column("step").to_pylist()
+        got = np.array(vals)[np.argsort(steps), 0]
+        want = np.array([getattr(r, field) for r in records])
+        assert np.ptp(want) > 0, field  # the records vary: a constant column would not show a mix-up
+        np.testing.assert_array_equal(got, want, err_msg=field)
+    (bp,) = reader.blueprints()
+    origins = set()
+    for c in reader.stream(store=bp).collect().stream():
+        rb = c.to_record_batch()
+        if "ViewBlueprint:space_origin" in rb.column_names:
+            origins.update(o[0] for o in rb.column("ViewBlueprint:space_origin").to_pylist())
+    assert {"plots/limits/base_rotation", "plots/limits/clearance_min", "plots/limits/joint_range_margin"} <= origins
 
 
 def test_fast_columns_equal_archetype_columns():
