@@ -1,7 +1,7 @@
 """Distances between the robot's bodies, the target and the scenario's obstacles, and their rates.
 
 The controller loads its own MuJoCo model from the run's MJCF file (plus the scenario's
-static obstacles) and keeps its own MjData, never the plant's. Each step it puts the
+obstacles) and keeps its own MjData, never the plant's. Each step it puts the
 measured state into that data (base pose and joint angles; the target where the analytical
 model puts it, rigid with end effector 0), runs ``mj_kinematics``, and asks
 ``mj_geomDistance`` for every checked pair of convex geoms: the signed distance d [m]
@@ -9,6 +9,12 @@ model puts it, rigid with end effector 0), runs ``mj_kinematics``, and asks
 shapes dd/dt = n . (v_2 - v_1), n the unit normal from p_1 to p_2 and v_i the velocity of
 p_i as a point of its body: linear in the joint rates through the analytical model's
 spatial Jacobians, the base's motion of Eq. 4 included (:meth:`Clearance.rate_rows`).
+
+A free-floating obstacle is a free body in the plant and in this model alike (added after the
+robot by :func:`add_obstacles`, so both have the same qpos layout): each step the loop copies its
+measured pose and twist here (:meth:`Clearance.set_obstacles`); its motion enters each row's
+bound as a drift, dd/dt = n . (J_2 - J_1) thetadot + n . (u_2 - u_1), u_i the obstacle's velocity
+at the witness point (zero for the robot's points).
 
 Geoms: the base's box, every link's capsule (the MJCF's ``link_visual`` class, which the
 MJCF generator draws along each link from the robot description), the target's box and the
@@ -26,12 +32,24 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from ..errors import ConfigError
 from ..model.evaluator import ChainState
 from ..model.kinematics import ChainModel
 from ..model.lie import mat_to_quat
 from ..scenario.settings import ObstacleSettings
 
-__all__ = ["Clearance", "Obstacle", "Pair", "ADJACENT", "CLEARANCE_RANGE", "SHAPES", "obstacles_of", "for_run"]
+__all__ = [
+    "Clearance",
+    "Obstacle",
+    "Pair",
+    "ADJACENT",
+    "CLEARANCE_RANGE",
+    "SHAPES",
+    "obstacles_of",
+    "for_run",
+    "add_obstacles",
+    "floating_inertia",
+]
 
 ADJACENT = 0.02  # [m] pairs closer than this at the start grasp touch by construction: not checked
 CLEARANCE_RANGE = 0.5  # [m] every run's clearance figures resolve distances up to this (farther: this)
@@ -43,12 +61,75 @@ SHAPES = {
 
 
 def obstacles_of(settings: ObstacleSettings) -> tuple[Obstacle, ...]:
-    """The scenario's [obstacle] table as obstacles (none for kind "none")."""
+    """The scenario's [obstacle] table as obstacles (none for kind "none"). ConfigError for an
+    initial twist on a static obstacle."""
     if settings.kind == "none":
         return ()
+    v, w = _vec3(settings.velocity), _vec3(settings.angular_velocity)
+    if not settings.floating and any(v + w):
+        raise ConfigError(
+            "obstacle.velocity",
+            f"a static obstacle cannot move (velocity {list(v)} m/s, angular_velocity {list(w)} rad/s)",
+            "obstacle.floating = true for a drifting obstacle, or zero velocities",
+        )
     k = {"sphere": 1, "capsule": 2, "box": 3}[settings.kind]
-    x, y, z = (float(v) for v in settings.position)
-    return (Obstacle(settings.kind, tuple(float(v) for v in settings.size[:k]), (x, y, z)),)
+    size = tuple(float(x) for x in settings.size[:k])
+    return (
+        Obstacle(
+            settings.kind,
+            size,
+            _vec3(settings.position),
+            floating=settings.floating,
+            velocity=v,
+            angular_velocity=w,
+            mass=float(settings.mass),
+        ),
+    )
+
+
+def _vec3(v) -> tuple[float, float, float]:
+    x, y, z = (float(c) for c in v)
+    return (x, y, z)
+
+
+def floating_inertia(ob: Obstacle) -> np.ndarray:
+    """(3,) principal moments [kg m^2] of a uniform obstacle of mass ob.mass about its centre, its
+    axes those of its geom (MuJoCo's own inertia of the shape)."""
+    spec = mujoco.MjSpec()
+    spec.compiler.inertiafromgeom = mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_TRUE
+    body = spec.worldbody.add_body()
+    body.add_freejoint()
+    body.add_geom(type=SHAPES[ob.kind], size=_size3(ob.size), mass=ob.mass)
+    return spec.compile().body_inertia[1].copy()
+
+
+def _size3(size: tuple[float, ...]) -> np.ndarray:
+    out = np.zeros(3)
+    out[: len(size)] = size
+    return out
+
+
+def add_obstacles(spec: mujoco.MjSpec, obstacles: tuple[Obstacle, ...]) -> None:
+    """Add the obstacles to a model's spec after everything in it: a static one as a world geom, a
+    floating one as a body "obstacle<i>" with a free joint and the mass and inertia of its shape;
+    each geom named "obstacle<i>", out of contact (contype 0)."""
+    for i, ob in enumerate(obstacles):
+        geom = dict(name=f"obstacle{i}", type=SHAPES[ob.kind], size=_size3(ob.size), contype=0, conaffinity=0)
+        if not ob.floating:
+            spec.worldbody.add_geom(pos=ob.pos, quat=ob.quat, **geom)
+            continue
+        body = spec.worldbody.add_body(
+            name=f"obstacle{i}",
+            pos=ob.pos,
+            quat=ob.quat,
+            mass=ob.mass,
+            inertia=floating_inertia(ob),
+            ipos=[0.0, 0.0, 0.0],
+            iquat=[1.0, 0.0, 0.0, 0.0],
+            explicitinertial=True,  # centre at its origin
+        )
+        body.add_freejoint(name=f"obstacle{i}")
+        body.add_geom(group=2, rgba=[0.8, 0.3, 0.2, 1.0], **geom)
 
 
 def for_run(
@@ -63,13 +144,19 @@ def for_run(
 
 @dataclass(frozen=True)
 class Obstacle:
-    """A static obstacle: kind (sphere | capsule | box), MuJoCo size [m] (sphere: radius; capsule:
-    radius, half-length along its z; box: half extents), position [m] and attitude [w, x, y, z]."""
+    """An obstacle: kind (sphere | capsule | box), MuJoCo size [m] (sphere: radius; capsule:
+    radius, half-length along its z; box: half extents), position [m] and attitude [w, x, y, z]
+    (floating: at the start); floating: a free body with that initial velocity [m/s] and angular
+    velocity [rad/s] (inertial frame) and mass [kg]."""
 
     kind: str
     size: tuple[float, ...]
     pos: tuple[float, float, float]
     quat: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
+    floating: bool = False
+    velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    angular_velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    mass: float = 10.0
 
 
 @dataclass(frozen=True)
@@ -89,12 +176,7 @@ class Clearance:
     ):
         """The geometry of the MJCF at `model_path` (or its text `xml`) plus `obstacles`."""
         spec = mujoco.MjSpec.from_string(xml) if xml is not None else mujoco.MjSpec.from_file(str(model_path))
-        for i, ob in enumerate(obstacles):
-            size = np.zeros(3)
-            size[: len(ob.size)] = ob.size
-            spec.worldbody.add_geom(
-                name=f"obstacle{i}", type=SHAPES[ob.kind], size=size, pos=ob.pos, quat=ob.quat, contype=0, conaffinity=0
-            )
+        add_obstacles(spec, obstacles)
         self.m = spec.compile()
         self.d = mujoco.MjData(self.m)
         self.chain = chain
@@ -115,6 +197,12 @@ class Clearance:
                 self._body_of[m.body(joint.body).id] = k
                 k += 1
         self._arm_of = np.repeat(np.arange(len(chain.slices)), [s.stop - s.start for s in chain.slices])
+        # the floating obstacles' bodies, free-joint qpos and dof addresses, and their measured twists
+        self._obs_body = [m.body(f"obstacle{i}").id for i, ob in enumerate(obstacles) if ob.floating]
+        self._obs_qadr = [int(m.jnt_qposadr[m.body_jntadr[b]]) for b in self._obs_body]
+        self._obs_qpos = np.array([[*ob.pos, *ob.quat] for ob in obstacles if ob.floating]).reshape(-1, 7)
+        self._obs_twist = np.array([[*ob.velocity, *ob.angular_velocity] for ob in obstacles if ob.floating])
+        self._obs_twist = self._obs_twist.reshape(-1, 6)
         self.geoms = self._checked_geoms()
         self.pairs: list[Pair] = []
         self._g1 = self._g2 = np.zeros(0, dtype=int)  # the pairs' geom ids
@@ -125,7 +213,7 @@ class Clearance:
         for g in range(m.ngeom):
             body = int(m.geom_bodyid[g])
             cls = m.geom(g).name
-            if body == 0:  # the world: the obstacles only
+            if body == 0 or body in self._obs_body:  # the world: the obstacles only
                 if cls.startswith("obstacle"):
                     out.append(g)
             elif body in self._body_of and int(m.geom_type[g]) in (
@@ -155,7 +243,30 @@ class Clearance:
         q[self._qadr] = theta
         q[self._target_adr : self._target_adr + 3] = st.target_p
         q[self._target_adr + 3 : self._target_adr + 7] = mat_to_quat(st.target_R)
+        for adr, pose in zip(self._obs_qadr, self._obs_qpos):
+            q[adr : adr + 7] = pose
         mujoco.mj_kinematics(self.m, self.d)
+
+    @property
+    def floating(self) -> int:
+        """How many floating obstacles the model has."""
+        return len(self._obs_body)
+
+    def set_obstacles(self, qpos: np.ndarray, twist: np.ndarray) -> None:
+        """The floating obstacles' measured poses (k, 7) [m; w, x, y, z] and twists (k, 6) [m/s of the
+        centre, rad/s; inertial frame], used from the next set_state on."""
+        self._obs_qpos = np.array(qpos, dtype=float).reshape(-1, 7)
+        self._obs_twist = np.array(twist, dtype=float).reshape(-1, 6)
+
+    def drift(self, body: int, p: np.ndarray) -> np.ndarray:
+        """(3,) velocity [m/s] of the point p [m] of a floating obstacle's body at its measured twist;
+        zero for any other body (the robot's points move with the joint rates only, a static
+        obstacle not at all)."""
+        if body not in self._obs_body:
+            return np.zeros(3)
+        k = self._obs_body.index(body)
+        v, w = self._obs_twist[k, :3], self._obs_twist[k, 3:]
+        return v + np.cross(w, p - self.d.xpos[body])
 
     def set_qpos(self, qpos: np.ndarray) -> None:
         """Put a plant state (MuJoCo qpos of the same MJCF; the obstacles add none) into this
@@ -217,11 +328,12 @@ class Clearance:
             Js = Js + np.where(mask[None, :], st.Xi.T, 0.0)
         return Js[:3] - _skew(p) @ Js[3:]
 
-    def rows(self, st: ChainState, distmax: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Per pair: distance d (P,) [m], the row dd/dt per joint rate (P, n) [m/rad], witness points
-        (P, 6); a pair farther than distmax has d = distmax and a zero row."""
+    def rows(self, st: ChainState, distmax: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Per pair: distance d (P,) [m], the row dd/dt per joint rate (P, n) [m/rad], the part of dd/dt
+        the floating obstacles' own motion adds (P,) [m/s], witness points (P, 6); a pair farther than
+        distmax has d = distmax, a zero row and no drift."""
         P, n = len(self.pairs), self.chain.n
-        d, A, w = np.full(P, distmax), np.zeros((P, n)), np.zeros((P, 6))
+        d, A, w, u = np.full(P, distmax), np.zeros((P, n)), np.zeros((P, 6)), np.zeros(P)
         m = self.m
         for i in np.flatnonzero(self._within(distmax)):
             pr = self.pairs[i]
@@ -235,10 +347,13 @@ class Clearance:
                 nrm = self.d.geom_xpos[pr.g2] - self.d.geom_xpos[pr.g1]
                 ln = np.linalg.norm(nrm)
             nrm = nrm / ln if di >= 0 else -nrm / ln  # from geom 1 to geom 2 (penetrating: fromto reversed)
-            J1 = self.point_jacobian(st, int(m.geom_bodyid[pr.g1]), ft[:3])
-            J2 = self.point_jacobian(st, int(m.geom_bodyid[pr.g2]), ft[3:])
+            b1, b2 = int(m.geom_bodyid[pr.g1]), int(m.geom_bodyid[pr.g2])
+            J1 = self.point_jacobian(st, b1, ft[:3])
+            J2 = self.point_jacobian(st, b2, ft[3:])
             A[i] = nrm @ (J2 - J1)
-        return d, A, w
+            if self._obs_body:
+                u[i] = nrm @ (self.drift(b2, ft[3:]) - self.drift(b1, ft[:3]))
+        return d, A, u, w
 
 
 def _skew(v: np.ndarray) -> np.ndarray:

@@ -236,6 +236,10 @@ TABLES: dict[str, tuple[type, dict[str, Spec]]] = {
             "kind": enum(*names.OBSTACLES),
             "position": VEC_M,
             "size": Spec("vec3", lo=0, hi=REACH, unit="m"),
+            "floating": BOOL,
+            "velocity": Spec("vec3", lo=-1.0, hi=1.0, unit="m/s"),
+            "angular_velocity": Spec("vec3", lo=-1.0, hi=1.0, unit="rad/s"),
+            "mass": real(0, 1e4, lo_open=True, unit="kg"),
         },
     ),
 }

@@ -146,12 +146,18 @@ class PlantOverrides:
 
 @dataclass
 class ObstacleSettings:
-    """One static obstacle in the inertial frame, axis-aligned (none by default)."""
+    """One obstacle, axis-aligned at the start (none by default): static (fixed in the inertial
+    frame) or free-floating (its own free body in the plant, drifting and tumbling from the
+    initial twist, never in contact with the robot: the plant has contacts off)."""
 
     kind: str = "none"  # "none" | "sphere" | "capsule" | "box"
     position: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [m] its centre
     # [m] sphere: (radius, -, -); capsule: (radius, half-length along z, -); box: half extents
     size: tuple[float, float, float] = (0.1, 0.1, 0.1)
+    floating: bool = False  # True: a free body in the plant, its pose measured each step
+    velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [m/s] floating: initial, inertial frame
+    angular_velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [rad/s] floating: initial, inertial
+    mass: float = 10.0  # [kg] floating: uniform density (its inertia from its shape, by MuJoCo)
 
 
 @dataclass

@@ -203,6 +203,10 @@ class KinematicPlant:
         an independent evaluation of what is zero by construction."""
         return self.mujoco.momentum()
 
+    def obstacle_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """No floating obstacles on this plant (build_plant rejects them)."""
+        return np.zeros((0, 7)), np.zeros((0, 6))
+
     def weld_violation(self) -> tuple[float, float]:
         """Closure error: end effector k >= 1 against its grasp frame on the target carried by end
         effector 0, the largest over k: position [m], rotation [rad]."""

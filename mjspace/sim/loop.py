@@ -275,6 +275,8 @@ class Simulation:
         if on_step is not None:
             on_step((st.base_pos, st.base_R, st.theta, pos, R, twist))
         t0 = _time.perf_counter()
+        if self.task.clearance is not None and self.task.clearance.floating:  # measured, copied in
+            self.task.clearance.set_obstacles(*plant.obstacle_state())
         need_gradient = self.controller.needs_gradient and not last
         terms = self.task.terms(st.base_pos, st.base_R, st.theta, pos, R, twist, need_gradient=need_gradient)
         cmd = self.controller(terms) if not last else None

@@ -23,6 +23,7 @@ import mujoco
 import numpy as np
 import numpy.typing as npt
 
+from ..control.clearance import Obstacle, add_obstacles
 from ..errors import ModelError
 from ..model.evaluator import rotation_vectors
 from ..model.lie import mat_to_quat, quat_to_mat
@@ -123,6 +124,7 @@ class PlantInterface(Protocol):
     def state(self) -> PlantState: ...
     def momentum(self) -> tuple[np.ndarray, np.ndarray]: ...
     def weld_violation(self) -> tuple[float, float]: ...
+    def obstacle_state(self) -> tuple[np.ndarray, np.ndarray]: ...
 
 
 class Plant:
@@ -143,23 +145,31 @@ class Plant:
         timestep: float | None = None,
         servo_time_constant: float | None = None,
         set_target: bool = False,
+        obstacles: tuple[Obstacle, ...] = (),
     ):
         """set_target: give the file's target the description's mass, centre of mass, inertia and
         grasp frames (the scenario's [target]); the file is then edited as an MjSpec and recompiled.
+        obstacles: the scenario's floating obstacles, each a free body after the robot (its figures
+        leave them out: `momentum` is the robot's and the target's; control.clearance.add_obstacles).
         The servo gains stay the file's, tuned for the file's target: a heavier target makes the
         joints that carry it answer more slowly (README, heavy_target_circle)."""
         model_path = Path(model_path)
         if not model_path.exists():
             raise ModelError(f"model file {model_path} does not exist (the default is {DEFAULT_MODEL})")
+        floating = tuple(ob for ob in obstacles if ob.floating)
         try:
-            if set_target:
-                self.model = _with_target(mujoco.MjSpec.from_file(str(model_path)), robot).compile()
+            if set_target or floating:
+                spec = mujoco.MjSpec.from_file(str(model_path))
+                spec = _with_target(spec, robot) if set_target else spec
+                add_obstacles(spec, floating)
+                self.model = spec.compile()
             else:
                 self.model = mujoco.MjModel.from_xml_path(str(model_path))
         except ValueError as exc:
             raise ModelError(f"MuJoCo could not load {model_path}: {exc}") from None
         self.model_path = model_path
         self.robot = robot
+        self.obstacles = floating
         m = self.model
         if integrator is not None:
             if integrator not in INTEGRATORS:
@@ -222,7 +232,14 @@ class Plant:
         self.ee_sites = [self._id(J.mjOBJ_SITE, f"{a.name}/ee", "site") for a in self.robot.arms]
         self.grasp_sites = [self._id(J.mjOBJ_SITE, f"target/grasp_{a.name}", "site") for a in self.robot.arms]
         self.welds = [self._weld(a.name, e, g) for a, e, g in zip(self.robot.arms, self.ee_sites, self.grasp_sites)]
-        self.total_mass = float(m.body_subtreemass[0])
+        # the floating obstacles' bodies and free-joint addresses; the robot's root bodies (children
+        # of the world) without them, whose subtrees the momentum sums (with none: the world's subtree)
+        self.obstacle_bodies = np.array([m.body(f"obstacle{i}").id for i in range(len(self.obstacles))], dtype=int)
+        self.obstacle_qpos = np.array([m.jnt_qposadr[m.body_jntadr[b]] for b in self.obstacle_bodies], dtype=int)
+        self.obstacle_dof = np.array([m.jnt_dofadr[m.body_jntadr[b]] for b in self.obstacle_bodies], dtype=int)
+        roots = [b for b in range(1, m.nbody) if m.body_parentid[b] == 0 and b not in self.obstacle_bodies]
+        self._roots = np.array(roots, dtype=int)
+        self.total_mass = float(m.body_subtreemass[0] if not self.obstacles else m.body_subtreemass[self._roots].sum())
 
     def _weld(self, arm: str, ee: int, grasp: int) -> int:
         """The equality named '<arm>/grasp' (the generated MJCF's), else the weld between the two sites."""
@@ -282,6 +299,10 @@ class Plant:
             d.ctrl[self.actuators] = thetadot
             if self.model.na:  # servo command filters start settled on the initial rates
                 d.act[self.model.actuator_actadr[self.actuators]] = thetadot
+        for ob, dof in zip(self.obstacles, self.obstacle_dof):  # at their initial pose (qpos0), drifting
+            R = quat_to_mat(np.asarray(ob.quat, float))
+            d.qvel[dof : dof + 3] = ob.velocity
+            d.qvel[dof + 3 : dof + 6] = R.T @ np.asarray(ob.angular_velocity, float)  # inertial -> body
         mujoco.mj_forward(self.model, d)
 
     def command(self, thetadot_cmd: np.ndarray) -> None:
@@ -344,11 +365,32 @@ class Plant:
         )
 
     def momentum(self) -> tuple[np.ndarray, np.ndarray]:
-        """Total [P; L] (6,) of the plant, L about the system's centre of mass, and that centre [m]."""
+        """Total [P; L] (6,) of the robot and its target, L about their centre of mass, and that
+        centre [m] (a floating obstacle's own momentum is not theirs: no contact joins them)."""
         m, d = self.model, self.data
         mujoco.mj_subtreeVel(m, d)
-        P = self.total_mass * d.subtree_linvel[0]
-        return np.concatenate([P, d.subtree_angmom[0]]), d.subtree_com[0].copy()
+        if not self.obstacles:
+            P = self.total_mass * d.subtree_linvel[0]
+            return np.concatenate([P, d.subtree_angmom[0]]), d.subtree_com[0].copy()
+        r = self._roots
+        mass = m.body_subtreemass[r]
+        com = mass @ d.subtree_com[r] / self.total_mass
+        v = d.subtree_linvel[r]
+        P = mass @ v
+        # each subtree's angular momentum about its own centre, moved to the common centre
+        L = d.subtree_angmom[r].sum(axis=0) + np.sum(mass[:, None] * np.cross(d.subtree_com[r] - com, v), axis=0)
+        return np.concatenate([P, L]), com
+
+    def obstacle_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """The floating obstacles' poses (k, 7) [m; w, x, y, z] and twists (k, 6) [m/s, rad/s; inertial
+        frame], copied out of the plant (for the controller's own geometry model)."""
+        d = self.data
+        qpos = np.array([d.qpos[a : a + 7] for a in self.obstacle_qpos]).reshape(-1, 7)
+        twist = np.zeros((len(self.obstacle_dof), 6))
+        for k, a in enumerate(self.obstacle_dof):
+            twist[k, :3] = d.qvel[a : a + 3]
+            twist[k, 3:] = quat_to_mat(qpos[k, 3:]) @ d.qvel[a + 3 : a + 6]  # body -> inertial
+        return qpos, twist
 
     def weld_violation(self) -> tuple[float, float]:
         """Largest end-effector-to-grasp-site error over the welds: position [m], rotation [rad]."""

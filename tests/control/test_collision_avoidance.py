@@ -63,7 +63,7 @@ def test_distance_rows_against_finite_differences(chain, theta0, clearance):
 
         fd = (dist(FD_STEP) - dist(-FD_STEP)) / (2 * FD_STEP)
         c.set_state(st, th)
-        d, A, _ = c.rows(st, RANGE)
+        d, A, _, _ = c.rows(st, RANGE)
         near = d < RANGE
         count, penetrating = count + near.sum(), penetrating + (d < 0).sum()
         worst = max(worst, np.abs(fd - A @ thd)[near].max())

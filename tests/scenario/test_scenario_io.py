@@ -48,7 +48,8 @@ def test_scenario_names_and_dir():
     assert SCENARIO_DIR.is_dir()
     assert SCENARIO_DIR == Path(scenario_io.__file__).resolve().parent / "packaged"
     assert scenario_names() == [
-        "circle", "circle_base_attitude", "circle_clearance", "heavy_target_circle", "self_motion",
+        "circle", "circle_base_attitude", "circle_clearance", "circle_drifting_obstacle", "heavy_target_circle",
+        "self_motion",
         "self_motion_limits", "sine", "single_arm_transport", "three_arm_circle", "transport",
     ]
 

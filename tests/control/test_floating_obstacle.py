@@ -1,0 +1,135 @@
+"""A free-floating obstacle (the scenario's [obstacle] with floating = true): its own free body in
+the plant, drifting and tumbling; its measured pose and twist copied into the controller's own
+geometry model; its motion in the distance rows' bounds (against finite differences along the
+obstacle's own motion); the robot's momentum judged without it; and the closed loop on the
+packaged circle_drifting_obstacle scenario."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from controller_states import assert_default_solver_solved_every_step
+from mjspace.control import TaskModel
+from mjspace.control.clearance import CLEARANCE_RANGE, Clearance, Obstacle, floating_inertia, obstacles_of
+from mjspace.errors import ConfigError
+from mjspace.model.lie import quat_to_mat, so3_exp
+from mjspace.robot.description import paper_robot
+from mjspace.scenario.settings import ControllerSettings, ObstacleSettings
+from mjspace.scenario.toml_io import load_scenario, with_overrides
+from mjspace.sim.factory import build_plant
+from mjspace.sim.plant import DEFAULT_MODEL, Plant
+
+# a box (its three principal moments differ: it tumbles) near the left arm, moving and turning
+BOX = Obstacle("box", (0.1, 0.15, 0.2), (1.5, 0.9, 0.3), floating=True, velocity=(0.05, -0.1, 0.02),
+               angular_velocity=(0.4, -0.2, 0.3), mass=3.0)
+# Central differences of the distances along the obstacle's own motion only (joints and base held):
+# max |fd - drift| [m/s] over the pairs within range at h = 1e-4: 2.3e-9, 1e-5: 2.2e-11, 1e-6: 1.6e-10
+FD_STEP, FD_ATOL = 1e-5, 1e-9
+STATE_DIFF = 1e-12  # [rad, m] the robot with and without the obstacle: measured 2.2e-15
+MOM_DIFF = 1e-12  # [kg m/s, N m s] their momenta: measured 6.8e-14 (the obstacle's own: 0.35 kg m/s)
+
+
+def test_box_inertia_is_the_uniform_box():
+    """MuJoCo's inertia of the shape: I_x = m (b^2 + c^2) / 3 for half extents (a, b, c)."""
+    a, b, c = BOX.size
+    want = BOX.mass / 3 * np.array([b * b + c * c, a * a + c * c, a * a + b * b])
+    np.testing.assert_allclose(floating_inertia(BOX), want, rtol=1e-12)
+
+
+def test_drift_rows_against_finite_differences(chain, theta0):
+    """With the robot held, dd/dt of every pair with the obstacle is the drift term of its row."""
+    task = TaskModel(chain, ControllerSettings())
+    c = Clearance(chain, DEFAULT_MODEL, (BOX,))
+    st = task.eval.state(np.zeros(3), np.eye(3), theta0)
+    c.set_state(st, theta0)
+    c.choose_pairs()
+    v, w = np.array(BOX.velocity), np.array(BOX.angular_velocity)
+    R0 = so3_exp(np.array([0.3, -0.2, 0.5]))
+    q0 = np.array([*BOX.pos, *_quat(R0)])
+
+    def dist(h):  # the obstacle moved for h seconds at its (constant) twist: centre along v, turned by w
+        c.set_obstacles(np.r_[q0[:3] + h * v, _quat(so3_exp(h * w) @ R0)], np.r_[v, w])
+        c.set_state(st, theta0)
+        return c.distances(CLEARANCE_RANGE)
+
+    fd = (dist(FD_STEP) - dist(-FD_STEP)) / (2 * FD_STEP)
+    dist(0.0)
+    d, A, drift, _ = c.rows(st, CLEARANCE_RANGE)
+    mine = np.array(["obstacle0" in p.name for p in c.pairs]) & (d < CLEARANCE_RANGE)
+    assert mine.sum() >= 3 and np.abs(drift[mine]).min() > 1e-3, (mine.sum(), drift[mine])  # measured 7 pairs
+    assert np.abs(fd - drift)[mine].max() <= FD_ATOL
+    assert np.all(drift[~mine] == 0.0)
+
+
+def _quat(R):
+    from mjspace.model.lie import mat_to_quat
+
+    return mat_to_quat(R)
+
+
+def test_plant_drifts_the_obstacle_and_judges_the_robot_alone(theta0):
+    """The obstacle moves at its initial twist (no contact, no gravity: its centre at constant
+    velocity); the robot's state and momentum are those without it to round-off (the extra dofs
+    change MuJoCo's factorisation order: measured 2.2e-15 rad on the joints after 0.2 s, 6.8e-14
+    on the momentum); the world's total has the obstacle's m v besides."""
+    robot = paper_robot()
+    target = np.array([2.0, 0.0, 0.0])
+    plain, with_obs = Plant(robot), Plant(robot, obstacles=(BOX,))
+    for p in (plain, with_obs):
+        p.reset(theta0, target)  # at rest: zero momentum, the servos then start the joints
+        for _ in range(20):
+            p.command(np.full(14, 0.1))
+            p.step(20)
+    a, b = plain.state(), with_obs.state()
+    np.testing.assert_allclose(b.theta, a.theta, rtol=0, atol=STATE_DIFF)
+    np.testing.assert_allclose(b.base_pos, a.base_pos, rtol=0, atol=STATE_DIFF)
+    Pa, Pb = plain.momentum()[0], with_obs.momentum()[0]
+    np.testing.assert_allclose(Pb, Pa, rtol=0, atol=MOM_DIFF)
+    assert with_obs.total_mass == plain.total_mass
+    qpos, twist = with_obs.obstacle_state()
+    t = with_obs.data.time
+    np.testing.assert_allclose(qpos[0, :3], np.array(BOX.pos) + t * np.array(BOX.velocity), atol=1e-12)
+    np.testing.assert_allclose(twist[0, :3], BOX.velocity, atol=1e-12)
+    # the body's angular momentum is conserved (torque free): R I R^T w at t equals that at 0
+    Rt, I = quat_to_mat(qpos[0, 3:]), np.diag(floating_inertia(BOX))
+    np.testing.assert_allclose(Rt @ I @ Rt.T @ twist[0, 3:], I @ np.array(BOX.angular_velocity), atol=1e-9)
+    import mujoco
+
+    mujoco.mj_subtreeVel(with_obs.model, with_obs.data)
+    world_P = with_obs.model.body_subtreemass[0] * with_obs.data.subtree_linvel[0]
+    np.testing.assert_allclose(world_P - Pb[:3], BOX.mass * np.array(BOX.velocity), atol=1e-12)
+
+
+def test_bad_obstacle_settings():
+    with pytest.raises(ConfigError, match="obstacle.velocity"):
+        obstacles_of(ObstacleSettings(kind="sphere", velocity=(0.1, 0.0, 0.0)))
+    sc = with_overrides(load_scenario("circle_drifting_obstacle"), **{"plant.kind": "kinematic"})
+    with pytest.raises(ConfigError, match="obstacle.floating"):
+        build_plant(sc, paper_robot(), DEFAULT_MODEL)
+
+
+@pytest.mark.slow
+def test_closed_loop_makes_room_for_the_drifting_obstacle(run_cached):
+    """circle_drifting_obstacle: every pair with the sphere stays >= the 0.02 m margin less the servos'
+    lag (measured 0.0194 m), the run PASSes (momentum, welds, penetration) with OSQP solving every
+    step; circle_clearance's own motion, with the sphere where it drifts, takes a link 0.10 m into it."""
+    out = run_cached("circle_drifting_obstacle")
+    s = out.summary
+    assert s["verdict"] == "PASS", s["failed"]
+    assert_default_solver_solved_every_step(s)
+    with_obs = {k: v for k, v in s["clearance"]["pairs_min_m"].items() if "obstacle0" in k}
+    assert min(with_obs.values()) >= 0.02 - SERVO_LAG, with_obs
+    # the same circle without the obstacle in the controller's view, the sphere placed where it drifts
+    base = run_cached("circle_clearance")
+    c, ob = out.sim.task.clearance, out.sim.plant.obstacles[0]
+    q, t = base.result.trace.array("qpos"), base.result.trace.array("time")
+    mine = [i for i, p in enumerate(c.pairs) if "obstacle0" in p.name]
+    closest = np.inf
+    for k in range(len(q)):
+        c.set_qpos(np.r_[q[k], np.array(ob.pos) + t[k] * np.array(ob.velocity), 1.0, 0.0, 0.0, 0.0])
+        closest = min(closest, c.distances(CLEARANCE_RANGE)[mine].min())  # a sphere: its attitude does not matter
+    assert closest < -0.05, closest  # measured -0.103 m (left/link2, t = 6.76 s)
+
+
+SERVO_LAG = 0.015  # [m] as test_collision_avoidance.py (measured here 0.6 mm past the margin)
