@@ -16,10 +16,12 @@ measured pose and twist here (:meth:`Clearance.set_obstacles`); its motion enter
 bound as a drift, dd/dt = n . (J_2 - J_1) thetadot + n . (u_2 - u_1), u_i the obstacle's velocity
 at the witness point (zero for the robot's points).
 
-Geoms: the base's box, every link's capsule (the MJCF's ``link_visual`` class, which the
-MJCF generator draws along each link from the robot description), the target's box and the
-obstacles. Pairs: every two of them on different bodies, except pairs already closer than
-``ADJACENT`` at the run's start grasp: bodies that touch by construction (a link and its
+Geoms: the collision shapes the robot description states for its bodies (the packaged robots':
+the base's box and mount capsules, every link's capsule, the target's box, mjspace.robot.collision;
+a user MJCF's: its geoms in group 3, mjcf_reader), which replace those bodies' geoms in this
+model; for a robot that states none, the MJCF's own boxes and capsules; and the obstacles.
+Pairs: every two of them on different bodies, except pairs already closer than ``ADJACENT`` at
+the run's start grasp: bodies that touch by construction (a link and its
 neighbours, the wrists and the target they hold).
 """
 
@@ -36,6 +38,7 @@ from ..errors import ConfigError
 from ..model.evaluator import ChainState
 from ..model.kinematics import ChainModel
 from ..model.lie import mat_to_quat
+from ..robot.schema import RobotDescription
 from ..scenario.settings import ObstacleSettings
 
 __all__ = [
@@ -176,6 +179,9 @@ class Clearance:
     ):
         """The geometry of the MJCF at `model_path` (or its text `xml`) plus `obstacles`."""
         spec = mujoco.MjSpec.from_string(xml) if xml is not None else mujoco.MjSpec.from_file(str(model_path))
+        self.declared = bool(chain.robot.collision_shapes())
+        if self.declared:
+            _use_declared_shapes(spec, chain.robot)
         add_obstacles(spec, obstacles)
         self.m = spec.compile()
         self.d = mujoco.MjData(self.m)
@@ -216,9 +222,9 @@ class Clearance:
             if body == 0 or body in self._obs_body:  # the world: the obstacles only
                 if cls.startswith("obstacle"):
                     out.append(g)
-            elif body in self._body_of and int(m.geom_type[g]) in (
-                int(mujoco.mjtGeom.mjGEOM_BOX),
-                int(mujoco.mjtGeom.mjGEOM_CAPSULE),
+            elif body in self._body_of and (
+                self.declared  # the robot description's shapes, the only geoms left on its bodies
+                or int(m.geom_type[g]) in (int(mujoco.mjtGeom.mjGEOM_BOX), int(mujoco.mjtGeom.mjGEOM_CAPSULE))
             ):
                 out.append(g)
         return out
@@ -354,6 +360,21 @@ class Clearance:
             if self._obs_body:
                 u[i] = nrm @ (self.drift(b2, ft[3:]) - self.drift(b1, ft[:3]))
         return d, A, u, w
+
+
+def _use_declared_shapes(spec: mujoco.MjSpec, robot: RobotDescription) -> None:
+    """Replace the geoms of the robot's bodies in this (controller-private) spec by the collision
+    shapes its description states, in order (the kinematics do not depend on geoms)."""
+    for body_name, shapes in robot.collision_shapes():
+        body = spec.body(body_name)
+        for g in list(body.geoms):
+            spec.delete(g)
+        for sh in shapes:
+            geom = body.add_geom(type=SHAPES[sh.kind], size=_size3(sh.size), contype=0, conaffinity=0, group=3)
+            if sh.fromto is not None:
+                geom.fromto = np.asarray(sh.fromto, float)
+            else:
+                geom.pos, geom.quat = np.asarray(sh.pos, float), np.asarray(sh.quat, float)
 
 
 def _skew(v: np.ndarray) -> np.ndarray:

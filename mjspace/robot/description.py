@@ -47,6 +47,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .collision import with_link_capsules
 from .schema import ArmDescription, BodyDescription, Joint, RobotDescription, principal_inertial
 
 __all__ = [
@@ -189,17 +190,20 @@ def _paper_target(size) -> BodyDescription:
 
 
 def paper_robot() -> RobotDescription:
-    """The dual-arm space robot of Table 1: 400 kg base, two 7-DOF arms, 100 kg target."""
-    return RobotDescription(
-        name="paper",
-        base=_paper_base(),
-        arms=(
-            _table1_arm("left", +1.0, GRASP_LEFT),
-            _table1_arm("right", -1.0, GRASP_RIGHT),
-        ),
-        # The visual target spans the grasp points (x = -0.5, y = +-0.4); its physics is Table 1's.
-        target=_paper_target((0.5, 0.4, 0.3)),
-        source="mjspace.robot.paper_robot (Table 1)",
+    """The dual-arm space robot of Table 1: 400 kg base, two 7-DOF arms, 100 kg target; collision
+    shapes: the links' capsules and the bodies' boxes (mjspace.robot.collision)."""
+    return with_link_capsules(
+        RobotDescription(
+            name="paper",
+            base=_paper_base(),
+            arms=(
+                _table1_arm("left", +1.0, GRASP_LEFT),
+                _table1_arm("right", -1.0, GRASP_RIGHT),
+            ),
+            # The visual target spans the grasp points (x = -0.5, y = +-0.4); its physics is Table 1's.
+            target=_paper_target((0.5, 0.4, 0.3)),
+            source="mjspace.robot.paper_robot (Table 1)",
+        )
     )
 
 
@@ -216,14 +220,16 @@ def ring_robot(n_arms: int, name: str | None = None) -> RobotDescription:
     the 100 kg target at the left grasp frame turned by the same angles about the target's x axis
     (three_arm is ring_robot(3); the others serve the benchmark's scaling in the number of arms)."""
     turns = [2.0 * np.pi * k / n_arms for k in range(n_arms)]
-    return RobotDescription(
-        name=name or f"ring{n_arms}",
-        base=_paper_base(),
-        arms=tuple(
-            _table1_arm(f"arm{k + 1}", +1.0, _turn_x(GRASP_LEFT, phi), mount=phi) for k, phi in enumerate(turns)
-        ),
-        target=_paper_target((0.5, 0.4, 0.4)),
-        source=f"mjspace.robot.ring_robot({n_arms})",
+    return with_link_capsules(
+        RobotDescription(
+            name=name or f"ring{n_arms}",
+            base=_paper_base(),
+            arms=tuple(
+                _table1_arm(f"arm{k + 1}", +1.0, _turn_x(GRASP_LEFT, phi), mount=phi) for k, phi in enumerate(turns)
+            ),
+            target=_paper_target((0.5, 0.4, 0.4)),
+            source=f"mjspace.robot.ring_robot({n_arms})",
+        )
     )
 
 
@@ -235,12 +241,14 @@ def three_arm_robot() -> RobotDescription:
 
 def single_arm_robot() -> RobotDescription:
     """Table 1's base and left arm alone, holding the 100 kg target at the left grasp frame."""
-    return RobotDescription(
-        name="single_arm",
-        base=_paper_base(),
-        arms=(_table1_arm("arm", +1.0, GRASP_LEFT),),
-        target=_paper_target((0.5, 0.4, 0.3)),
-        source="mjspace.robot.single_arm_robot",
+    return with_link_capsules(
+        RobotDescription(
+            name="single_arm",
+            base=_paper_base(),
+            arms=(_table1_arm("arm", +1.0, GRASP_LEFT),),
+            target=_paper_target((0.5, 0.4, 0.3)),
+            source="mjspace.robot.single_arm_robot",
+        )
     )
 
 

@@ -32,7 +32,15 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import ArrayLike
 
-__all__ = ["Inertial", "Joint", "ArmDescription", "BodyDescription", "RobotDescription", "principal_inertial"]
+__all__ = [
+    "Inertial",
+    "Joint",
+    "ArmDescription",
+    "BodyDescription",
+    "RobotDescription",
+    "CollisionShape",
+    "principal_inertial",
+]
 
 
 @dataclass(frozen=True, eq=False)
@@ -50,6 +58,23 @@ def principal_inertial(mass: float, inertia: ArrayLike, com: ArrayLike = (0.0, 0
     if I.shape == (3,):
         I = np.diag(I)
     return Inertial(float(mass), np.asarray(com, dtype=float), I)
+
+
+@dataclass(frozen=True)
+class CollisionShape:
+    """One convex collision shape of a body, in the body's MuJoCo frame: what the controller's
+    geometry model (mjspace.control.clearance) checks distances on; no physics.
+
+    kind: "sphere" | "capsule" | "box"; size: MuJoCo's (sphere: radius; capsule: radius and
+    half-length along its z; box: half extents) [m]; pos [m] and quat [w, x, y, z] its frame; or,
+    for a capsule, fromto (6,) [m]: the ends of its segment (then pos, quat and the half-length
+    are MuJoCo's own from it)."""
+
+    kind: str
+    size: tuple[float, ...]
+    pos: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    quat: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
+    fromto: tuple[float, ...] | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -71,6 +96,7 @@ class Joint:
     # [rad] the joint angle's range (lower, upper), kept by the joint_limits piece and reported in
     # every run; (-inf, inf): none. The plant does not enforce it (MJCF limited="false").
     range: tuple[float, float] = (-math.inf, math.inf)
+    collision: tuple[CollisionShape, ...] = ()  # the link's collision shapes, in its MuJoCo body frame
 
 
 @dataclass(frozen=True, eq=False)
@@ -89,11 +115,13 @@ class ArmDescription:
 
 @dataclass(frozen=True, eq=False)
 class BodyDescription:
-    """The base or the target: its inertial in its own frame, and a box for drawing it."""
+    """The base or the target: its inertial in its own frame, a box for drawing it, and its
+    collision shapes."""
 
     name: str
     inertial: Inertial
     size: tuple[float, float, float] = (0.1, 0.1, 0.1)  # half extents of the visual box [m]; no physics
+    collision: tuple[CollisionShape, ...] = ()  # in its MuJoCo body frame
 
     @property
     def mass(self) -> float:
@@ -140,9 +168,19 @@ class RobotDescription:
     def joint_names(self) -> list[str]:
         return [j.name for a in self.arms for j in a.joints]
 
+    def collision_shapes(self) -> list[tuple[str, tuple[CollisionShape, ...]]]:
+        """(MuJoCo body name, its collision shapes) of the base, every link (arms in order) and the
+        target; empty if the description states none (the controller then checks the MJCF's own
+        boxes and capsules)."""
+        out = [(self.base.name, self.base.collision)]
+        out += [(j.body, j.collision) for a in self.arms for j in a.joints]
+        out.append((self.target.name, self.target.collision))
+        return out if any(shapes for _, shapes in out) else []
+
     def fingerprint(self) -> str:
-        """sha256 of every name and number of the description: equal for equal robots (a cache key;
-        the dataclasses compare by identity because they hold arrays)."""
+        """sha256 of every name and number of the description but the collision shapes (which only the
+        controller's geometry model reads): equal for equal robots (a cache key; the dataclasses
+        compare by identity because they hold arrays)."""
         h = hashlib.sha256()
 
         def put(*xs) -> None:

@@ -31,7 +31,7 @@ import numpy as np
 from ..errors import ModelError
 from ..model.lie import invert_transform, make_transform, quat_to_mat
 from ..robot.description import ROBOT_NAMES, packaged_robot
-from ..robot.schema import ArmDescription, BodyDescription, Inertial, Joint, RobotDescription
+from ..robot.schema import ArmDescription, BodyDescription, CollisionShape, Inertial, Joint, RobotDescription
 from .mjcf import ROBOT_FILE, SCENE_FILE, robot_dir
 
 __all__ = ["read_robot", "robot_from_model", "load_robot"]
@@ -156,9 +156,9 @@ def robot_from_model(m: mujoco.MjModel, source: str = "<model>") -> RobotDescrip
     arms.sort(key=lambda a: int(m.body_jntadr[a[2][0]]))  # joint vector order: the file's joint order
     return RobotDescription(
         name=Path(source).stem,
-        base=BodyDescription("base", _body_inertial(m, base)),
+        base=BodyDescription("base", _body_inertial(m, base), collision=_collision(m, base)),
         arms=tuple(_arm(m, arm, s, chain, target, where) for arm, s, chain in arms),
-        target=BodyDescription("target", _body_inertial(m, target)),
+        target=BodyDescription("target", _body_inertial(m, target), collision=_collision(m, target)),
         source=source,
     )
 
@@ -188,6 +188,23 @@ def _actuator(m: mujoco.MjModel, j: int, jname: str, where: str) -> str:
             '(valid: <velocity kv=...> or <general gainprm="kv" biastype="affine" biasprm="0 0 -kv">)'
         )
     return name
+
+
+COLLISION_GROUP = 3  # a user MJCF's collision geoms: its sphere, capsule and box geoms in this group
+_KINDS = {int(mujoco.mjtGeom.mjGEOM_SPHERE): ("sphere", 1), int(mujoco.mjtGeom.mjGEOM_CAPSULE): ("capsule", 2)}
+_KINDS[int(mujoco.mjtGeom.mjGEOM_BOX)] = ("box", 3)
+
+
+def _collision(m: mujoco.MjModel, b: int) -> tuple[CollisionShape, ...]:
+    """Body b's collision shapes: its sphere, capsule and box geoms in COLLISION_GROUP, in its frame."""
+    out = []
+    for g in range(m.ngeom):
+        kind = _KINDS.get(int(m.geom_type[g]))
+        if int(m.geom_bodyid[g]) == b and int(m.geom_group[g]) == COLLISION_GROUP and kind is not None:
+            size = tuple(float(x) for x in m.geom_size[g][: kind[1]])
+            pos, quat = m.geom_pos[g], m.geom_quat[g]
+            out.append(CollisionShape(kind[0], size, (pos[0], pos[1], pos[2]), (quat[0], quat[1], quat[2], quat[3])))
+    return tuple(out)
 
 
 def _arm(m: mujoco.MjModel, arm: str, ee_site: int, chain: list[int], target: int, where: str) -> ArmDescription:
@@ -231,6 +248,7 @@ def _arm(m: mujoco.MjModel, arm: str, ee_site: int, chain: list[int], target: in
                 body_pose=None if identity else invert_transform(E),
                 armature=float(m.dof_armature[m.jnt_dofadr[j]]),
                 range=_joint_range(m, j),
+                collision=_collision(m, b),
             )
         )
         E_prev = E
