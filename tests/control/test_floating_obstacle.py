@@ -24,10 +24,10 @@ from mjspace.sim.plant import DEFAULT_MODEL, Plant
 BOX = Obstacle("box", (0.1, 0.15, 0.2), (1.5, 0.9, 0.3), floating=True, velocity=(0.05, -0.1, 0.02),
                angular_velocity=(0.4, -0.2, 0.3), mass=3.0)
 # Central differences of the distances along the obstacle's own motion only (joints and base held):
-# max |fd - drift| [m/s] over the pairs within range at h = 1e-4: 2.3e-9, 1e-5: 2.2e-11, 1e-6: 1.6e-10
+# max |fd - drift| [m/s] over the 6 pairs within range at h = 1e-4: 1.5e-10, 1e-5: 2.0e-11, 1e-6: 1.5e-10
 FD_STEP, FD_ATOL = 1e-5, 1e-9
 STATE_DIFF = 1e-12  # [rad, m] the robot with and without the obstacle: measured 2.2e-15
-MOM_DIFF = 1e-12  # [kg m/s, N m s] their momenta: measured 6.8e-14 (the obstacle's own: 0.35 kg m/s)
+MOM_DIFF = 1e-12  # [kg m/s, N m s] their momenta: measured 6.8e-14 (the obstacle's own: 0.34 kg m/s)
 
 
 def test_box_inertia_is_the_uniform_box():
@@ -57,7 +57,8 @@ def test_drift_rows_against_finite_differences(chain, theta0):
     dist(0.0)
     d, A, drift, _ = c.rows(st, CLEARANCE_RANGE)
     mine = np.array(["obstacle0" in p.name for p in c.pairs]) & (d < CLEARANCE_RANGE)
-    assert mine.sum() >= 3 and np.abs(drift[mine]).min() > 1e-3, (mine.sum(), drift[mine])  # measured 7 pairs
+    # measured 6 pairs, |drift| >= 0.040 m/s
+    assert mine.sum() >= 3 and np.abs(drift[mine]).min() > 1e-3, (mine.sum(), drift[mine])
     assert np.abs(fd - drift)[mine].max() <= FD_ATOL
     assert np.all(drift[~mine] == 0.0)
 
