@@ -15,8 +15,7 @@ Entities (timelines ``sim_time`` (duration) and ``step`` (sequence); no wall-clo
   ellipsoid at the target, scaled by a stated factor (``docs/manipulability``);
 - ``plots/...``                    Scalars: mw, ms, joint rates and commands (joint k of each arm
   in colour k), each group's rate limit once (``plots/joint_rates/<group>/limit``), momentum
-  norms, tracking and weld errors, the base's rotation, the closest checked pair and the smallest
-  joint-range margin (``plots/limits/...``, ``rerun_columns.LIMIT_PLOTS``);
+  norms, tracking and weld errors, issue 15's limits (``plots/limits/...``: LIMIT_PLOTS);
 - ``docs/run``                     static TextDocument: metadata, units, what the 3D lines are;
   ``docs/manipulability`` the ellipsoid's scale; ``docs/summary`` at close. One text view each.
 
@@ -247,10 +246,8 @@ class RerunRecorder(Recorder):
                 ),
                 static=True,
             )
-        for path, names in _SCALAR_PLOTS:
+        for path, names in [*_SCALAR_PLOTS, *((p, [name]) for p, _title, name, _field in LIMIT_PLOTS)]:
             rec.log(path, rr.SeriesLines(names=names), static=True)
-        for path, _title, name, _field in LIMIT_PLOTS:
-            rec.log(path, rr.SeriesLines(names=[name]), static=True)
         for j, name in enumerate(self._joint_names):
             c = _PALETTE[j % 7]  # joint k of each arm: one colour in every group
             rec.log(
