@@ -20,12 +20,13 @@ __all__ = ["farkas_margin", "ROUND_OFF"]
 ROUND_OFF = 1e-9  # relative margin for the round-off in the sums below
 
 
-def _support(v: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
-    """max of v^T x over lo <= x <= hi: inf where an unbounded side has v != 0. Each term is
-    max(v hi, v lo); 0 * inf (v = 0 on an unbounded side) is nan there and contributes nothing."""
-    t = np.maximum(v * hi, v * lo)
+def _supports(V: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """max of v^T x over lo <= x <= hi for each row v of V (2, m), in one pass: inf where an
+    unbounded side has v != 0. Each term is max(v hi, v lo); 0 * inf (v = 0 on an unbounded side) is
+    nan there and contributes nothing. (A row's sum is numpy's 1-D sum of that row, bit for bit.)"""
+    t = np.maximum(V * hi, V * lo)
     t[np.isnan(t)] = 0.0
-    return float(t.sum())
+    return t.sum(axis=1)
 
 
 def farkas_margin(qp: QPProblem, y_eq: np.ndarray, y_in: np.ndarray, drop: slice | None = None) -> float:
@@ -39,7 +40,9 @@ def farkas_margin(qp: QPProblem, y_eq: np.ndarray, y_in: np.ndarray, drop: slice
         w[drop] = 0.0  # a variable fixed at zero adds nothing to w^T x
     beta = float(y_eq @ qp.b_eq)
     with np.errstate(invalid="ignore"):
-        upper = _support(w, qp.lb, qp.ub) + _support(-y_in, qp.l_in, qp.u_in)  # bounds beta from above if feasible
-        lower = _support(-w, qp.lb, qp.ub) + _support(y_in, qp.l_in, qp.u_in)  # and -beta
+        box_w, box_minus_w = _supports(np.stack((w, -w)), qp.lb, qp.ub)  # over the bounds, for w and -w
+        in_minus_y, in_y = _supports(np.stack((-y_in, y_in)), qp.l_in, qp.u_in) if y_in.size else (0.0, 0.0)
+    upper = float(box_w) + float(in_minus_y)  # bounds beta from above if feasible
+    lower = float(box_minus_w) + float(in_y)  # and -beta
     sides = [b - h - ROUND_OFF * (abs(b) + abs(h)) for b, h in ((beta, upper), (-beta, lower))]
     return max(sides)  # -inf if both sides are unbounded

@@ -28,10 +28,27 @@ __all__ = ["QPProblem", "QPBuilder"]
 class QPProblem:
     """One step's QP, dense, as a test can inspect it before any solver runs."""
 
-    def __init__(self, layout: Layout):
-        nv, me, mi = layout.nv, layout.n_eq, layout.n_in
+    P_diag: np.ndarray
+    q: np.ndarray
+    A_eq: np.ndarray
+    b_eq: np.ndarray
+    A_in: np.ndarray
+    l_in: np.ndarray
+    u_in: np.ndarray
+    lb: np.ndarray
+    ub: np.ndarray
+
+    def __init__(self, layout: Layout, template: QPProblem | None = None):
         self.layout = layout
         self.n = layout.n  # joint rates are x[:n]
+        self._costed: set[tuple[str, str]] = set()  # (array, block) some piece has costed already
+        if template is not None:  # the same empty problem, from copies (fewer calls than allocating)
+            t = template
+            self.P_diag, self.q, self.A_eq, self.b_eq = t.P_diag.copy(), t.q.copy(), t.A_eq.copy(), t.b_eq.copy()
+            self.A_in, self.l_in, self.u_in = t.A_in.copy(), t.l_in.copy(), t.u_in.copy()
+            self.lb, self.ub = t.lb.copy(), t.ub.copy()
+            return
+        nv, me, mi = layout.nv, layout.n_eq, layout.n_in
         self.P_diag = np.zeros(nv)
         self.q = np.zeros(nv)
         self.A_eq = np.zeros((me, nv))
@@ -41,8 +58,6 @@ class QPProblem:
         self.u_in = np.full(mi, np.inf)
         self.lb = np.full(nv, -np.inf)
         self.ub = np.full(nv, np.inf)
-        self._has_P = np.zeros(nv, dtype=bool)  # blocks some piece has costed already
-        self._has_q = np.zeros(nv, dtype=bool)
 
     @property
     def nv(self) -> int:
@@ -51,11 +66,14 @@ class QPProblem:
     def add_cost(self, block: str, P_diag: np.ndarray | None = None, q: np.ndarray | None = None) -> None:
         """Add 1/2 x_b^T diag(P_diag) x_b + q^T x_b for variable block `block`."""
         sl = self.layout.var[block]
-        for arr, has, v in ((self.P_diag, self._has_P, P_diag), (self.q, self._has_q, q)):
-            if v is not None:
-                # the first writer's values are taken as they are (no 0 + v: that turns -0.0 into 0.0)
-                arr[sl] = arr[sl] + v if has[sl].any() else v
-                has[sl] = True
+        costed = self._costed
+        if P_diag is not None:
+            self.P_diag[sl] = self.P_diag[sl] + P_diag if ("P", block) in costed else P_diag
+            costed.add(("P", block))
+        if q is not None:
+            # the first writer's values are taken as they are (no 0 + v: that turns -0.0 into 0.0)
+            self.q[sl] = self.q[sl] + q if ("q", block) in costed else q
+            costed.add(("q", block))
 
     def bound(self, block: str, lb: np.ndarray | float, ub: np.ndarray | float) -> None:
         """Intersect the bounds of variable block `block` with [lb, ub]."""
@@ -74,6 +92,7 @@ class QPBuilder:
     def __init__(self, pieces: Sequence[Piece], n: int):
         self.pieces = list(pieces)
         self.layout = Layout.of(self.pieces, n)
+        self._empty = QPProblem(self.layout)  # every step's problem starts as a copy of it
         for p in self.pieces:
             p.setup(self.layout)
         if not any(p.regularises for p in self.pieces):
@@ -85,7 +104,7 @@ class QPBuilder:
             )
 
     def __call__(self, terms: TaskTerms) -> QPProblem:
-        qp = QPProblem(self.layout)
+        qp = QPProblem(self.layout, self._empty)
         for p in self.pieces:
             p.layout = self.layout  # a piece shared by two problems (a constraint) reads this one's slices
             p.contribute(terms, qp)

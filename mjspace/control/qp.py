@@ -123,15 +123,16 @@ class QPController:
             thetadot = np.minimum(np.maximum(x[:n], qp.lb[:n]), qp.ub[:n])
         slack, miss = self.task_piece.residual(terms, thetadot)
         calls = self.last_solves
+        verdicts = [s.status for _, s in calls]
         return Command(
             thetadot=thetadot,
             status=status,
-            iterations=sum(s.iterations for _, s in calls),
+            iterations=sum([s.iterations for _, s in calls]),
             equality_miss=miss,
             relaxed=status != "solved",
             slack=slack,
             solves=len(calls),
-            capped=sum(s.status == "capped" for _, s in calls),
-            failed=sum(s.status == "failed" for _, s in calls),
-            calls=", ".join(f"{w} {s.status} {s.iterations}" for w, s in calls),
+            capped=verdicts.count("capped"),
+            failed=verdicts.count("failed"),
+            calls=", ".join([f"{w} {s.status} {s.iterations}" for w, s in calls]),
         )

@@ -111,30 +111,43 @@ class OsqpSolver:
             l[:m], u[:m] = lo, hi
             l[m:], u[m:] = qp.lb, qp.ub
             self._data[:, :m] = A_rows.T
-            upd = dict(q=qp.q.copy(), l=l.copy(), u=u.copy(), Ax=self._data.ravel().copy())
+            # (osqp.OSQP.update clips l and u into new arrays, and keeps q and Ax: copies of ours)
+            upd = dict(q=qp.q.copy(), l=l, u=u, Ax=self._data.ravel().copy())
             if not np.array_equal(qp.P_diag, self._P):
                 self._P = qp.P_diag.copy()
                 upd["Px"] = self._P.copy()
             self.solver.update(**upd)
-        res = self.solver.solve(raise_error=False)
+        info, sol = self._run()
         S = osqp.SolverStatus
-        st, it = res.info.status_val, int(res.info.iter)
-        if st == S.OSQP_SOLVED and res.info.status_polish != 1:
+        st, it = info.status_val, int(info.iter)
+        if st == S.OSQP_SOLVED and info.status_polish != 1:
             tight = self.eps * TIGHTEN
             self.solver.update_settings(eps_abs=tight, eps_rel=tight)
-            res = self.solver.solve(raise_error=False)
+            info, sol = self._run()
             self.solver.update_settings(eps_abs=self.eps, eps_rel=self.eps)
-            st, it = res.info.status_val, it + int(res.info.iter)
+            st, it = info.status_val, it + int(info.iter)
         if st == S.OSQP_SOLVED:
-            y = np.asarray(res.y)
-            return Solution(np.asarray(res.x).copy(), y[:me].copy(), y[me:m].copy(), "solved", it, res.info.status)
+            y = np.asarray(sol.y)
+            return Solution(np.asarray(sol.x).copy(), y[:me].copy(), y[me:m].copy(), "solved", it, info.status)
         if st in (S.OSQP_PRIMAL_INFEASIBLE, S.OSQP_PRIMAL_INFEASIBLE_INACCURATE):
             status = "infeasible"
         elif st == S.OSQP_MAX_ITER_REACHED:
             status = "capped"
         else:
             status = "failed"
-        return Solution(None, None, None, status, it, res.info.status)
+        return Solution(None, None, None, status, it, info.status)
+
+    def _run(self) -> tuple[Any, Any]:
+        """One OSQP solve: (info, solution), each with OSQP's own fields (status_val, iter, status_polish,
+        status; x, y). osqp.OSQP.solve() also copies every info field into a new namespace, which took
+        longer than a warm-started solve itself (measured 237 vs 131 us a call on a loaded machine), so
+        the extension's solver that it wraps (osqp 1.x: ``_solver``) is called directly where it has one."""
+        inner = getattr(self.solver, "_solver", None)
+        if inner is None:
+            res = self.solver.solve(raise_error=False)
+            return res.info, res
+        inner.solve()
+        return inner.info, inner.solution
 
 
 class DaqpSolver:
@@ -160,7 +173,7 @@ class DaqpSolver:
 
     def solve(self, qp: QPProblem) -> Solution:
         me, mi, nv = qp.A_eq.shape[0], qp.A_in.shape[0], qp.nv
-        A = np.ascontiguousarray(np.vstack([qp.A_eq, qp.A_in]) if mi else qp.A_eq)
+        A = np.ascontiguousarray(np.vstack([qp.A_eq, qp.A_in]) if mi else qp.A_eq)  # (A_eq: C-ordered already)
         big = self.BIG
         if self.model is None or A.shape != self._shape or not np.array_equal(qp.P_diag, self._P):
             self._shape, self._P = A.shape, qp.P_diag.copy()
@@ -174,12 +187,14 @@ class DaqpSolver:
             if flag < 0:
                 self.model = None
                 return Solution(None, None, None, self.VERDICTS.get(int(flag), "failed"), 0, f"daqp setup {flag}")
-        else:
-            bu, bl = self._bu, self._bl
-            bu[:nv], bl[:nv] = np.minimum(qp.ub, big), np.maximum(qp.lb, -big)
-            bu[nv : nv + me] = qp.b_eq
-            bl[nv : nv + me] = qp.b_eq
-            bu[nv + me :], bl[nv + me :] = np.minimum(qp.u_in, big), np.maximum(qp.l_in, -big)
+        else:  # the bound vectors' parts written in place (out=): fewer calls than a new stack
+            bu, bl, e = self._bu, self._bl, nv + me
+            np.minimum(qp.ub, big, out=bu[:nv])
+            np.maximum(qp.lb, -big, out=bl[:nv])
+            bu[nv:e] = bl[nv:e] = qp.b_eq
+            if mi:
+                np.minimum(qp.u_in, big, out=bu[e:])
+                np.maximum(qp.l_in, -big, out=bl[e:])
             # No sense given: the workspace keeps the previous step's active set (warm start).
             self.model.update(f=qp.q.copy(), A=A, bupper=bu.copy(), blower=bl.copy())
         x, _, flag, info = self.model.solve()

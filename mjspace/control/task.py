@@ -185,7 +185,7 @@ class TaskModel:
             lam = ev.sigma_min_sq(J @ J.T)
         else:
             lam = fast.sigma_min_sq_of(st) if fast is not None else ev.sigma_min_sq(st.JJt)
-        sigma_min = float(np.sqrt(lam))
+        sigma_min = math.sqrt(lam)  # (IEEE sqrt: the same double as np.sqrt)
         thr = float(s.damping_threshold)
         damping = thr**2 - lam if sigma_min < thr else 0.0
         return TaskTerms(
@@ -204,7 +204,7 @@ class TaskModel:
             free_rotation=self.free_rotation,
             Hb=Hb,
             Hm=Hm,
-            theta=np.asarray(theta, dtype=float),
+            theta=theta,
         )
 
     def _goal_grasp(self, R_goal: np.ndarray) -> np.ndarray:

@@ -1,0 +1,71 @@
+"""What the QP step re-uses across steps gives the same numbers as building it afresh, bit for bit.
+
+- a builder's problem starts as a copy of its empty problem (fewer calls than allocating it):
+  the same arrays as the pieces writing into a newly allocated QPProblem;
+- OSQP is called through its extension's solver object (osqp.OSQP.solve() also copies every
+  info field into a namespace): the same points, multipliers, verdicts and iterations as the
+  public solve() along a warm-started sequence, including the relaxed problem's.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from controller_states import make_task, path
+
+from mjspace.control import QPProblem, make_controller
+from mjspace.control.solvers import OsqpSolver
+
+ARRAYS = ("P_diag", "q", "A_eq", "b_eq", "A_in", "l_in", "u_in", "lb", "ub")
+
+
+class _PublicOnly:
+    """An osqp.OSQP seen through its public methods only (no ``_solver``)."""
+
+    def __init__(self, solver):
+        self._wrapped = solver
+
+    def __getattr__(self, name):
+        if name == "_solver":
+            raise AttributeError(name)
+        return getattr(self._wrapped, name)
+
+
+def _fresh(builder, terms) -> QPProblem:
+    qp = QPProblem(builder.layout)
+    for p in builder.pieces:
+        p.layout = builder.layout
+        p.contribute(terms, qp)
+    return qp
+
+
+def test_a_built_problem_equals_one_allocated_afresh(chain, theta0):
+    # tight limits: the relaxed problem is built on infeasible states too
+    for limit in (0.5, 0.05):
+        task = make_task(chain, rate_limit=limit, solver="daqp")
+        ctrl = make_controller(task)
+        for t in path(task, theta0, 4):
+            for builder in (ctrl.builder, ctrl.relaxed_builder):
+                got, want = builder(t), _fresh(builder, t)
+                for name in ARRAYS:
+                    a, b = getattr(got, name), getattr(want, name)
+                    assert a.shape == b.shape and np.array_equal(a, b), name
+                    assert np.array_equal(np.signbit(a), np.signbit(b)), name  # -0.0 kept as it is
+
+
+def test_osqp_through_its_extension_equals_its_public_solve(chain, theta0):
+    for limit in (0.5, 0.05):
+        task = make_task(chain, rate_limit=limit, solver="osqp")
+        ctrl = make_controller(task)
+        direct, public = OsqpSolver(float(task.settings.eps)), OsqpSolver(float(task.settings.eps))
+        states = path(task, theta0, 5)
+        for builder in (ctrl.builder, ctrl.relaxed_builder):
+            for k, t in enumerate(states):
+                qp = builder(t)
+                a = direct.solve(qp)
+                b = public.solve(qp)
+                if k == 0:
+                    assert hasattr(direct.solver, "_solver"), "osqp.OSQP no longer wraps an extension solver"
+                    public.solver = _PublicOnly(public.solver)
+                assert (a.status, a.iterations, a.detail) == (b.status, b.iterations, b.detail)
+                for u, v in ((a.x, b.x), (a.y_eq, b.y_eq), (a.y_in, b.y_in)):
+                    assert (u is None and v is None) or np.array_equal(u, v)
