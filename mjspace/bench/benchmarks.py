@@ -21,7 +21,9 @@ the machine is shared and noisy; compare ratios, not absolute numbers, across ma
   and with the logs on for each packaged scenario at full length (``rtf_logs_on_<name>``,
   with the median control step inside that loop); the control step inside the closed loop
   with each solver, and every step's ratio to mink's (``ratio_to_mink_daqp`` / ``_osqp``,
-  ``closed_loop_ratio_to_mink_daqp`` / ``_osqp``).
+  ``closed_loop_ratio_to_mink_daqp`` / ``_osqp``); and both steps, ours and mink's, timed right
+  after the plant's substeps of one control period, as the loop runs them (``*_after_plant_*``):
+  the in-loop comparison with the same cache conditions on both sides.
 - control step against the number of arms (1 to 4; Table 1's arm mounted N times around the
   base), with the exponent k of a fitted t ~ N^k.
 - a peer: one mink differential-IK step (two FrameTasks, a PostureTask, a 0.5 rad/s
@@ -40,6 +42,7 @@ import sys
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -134,6 +137,7 @@ def _steps(states, repeats, **controller):  # noqa: C901
     out = {
         "step": stats(time_sequence(full, states, repeats)),
         "model": stats(time_sequence(model, states, repeats)),
+        "step_after_plant": _after_plant(full, states, 1),
     }
 
     grads = []
@@ -190,6 +194,43 @@ def _reference(states, n_ref: int):
         t0 = ns()
         ctrl(task.terms(*s, True))
         t.append(ns() - t0)
+    return stats(t)
+
+
+def _plant_between():
+    """A callable that advances a private copy of the circle's plant by one control period (its
+    RK4 substeps), as the closed loop does between two control steps: timed calls placed after it
+    see the caches the loop leaves them (the bench's other figures repeat a call with warm caches)."""
+    import mujoco
+
+    from ..sim.factory import build_simulation
+
+    sim = build_simulation(_scenario(1.0))
+    sim.reset()
+    m, d, k = sim.plant.model, mujoco.MjData(sim.plant.model), sim.substeps
+    d.qpos[:], d.qvel[:], d.ctrl[:] = sim.plant.data.qpos, sim.plant.data.qvel, sim.plant.data.ctrl
+
+    def between() -> None:
+        for _ in range(k):
+            mujoco.mj_step(m, d)
+        if not np.all(np.isfinite(d.qvel)):  # the plant held still runs away slowly: start it over
+            d.qpos[:], d.qvel[:] = sim.plant.data.qpos, sim.plant.data.qvel
+
+    return between
+
+
+def _after_plant(fn: Callable[[Any], Any], items, repeats: int) -> dict:
+    """fn(item) timed [ns] with the plant's substeps run (untimed) before each call; stats."""
+    between = _plant_between()
+    for it in items[:20]:
+        fn(it)
+    t = []
+    for _ in range(repeats):
+        for it in items:
+            between()
+            t0 = ns()
+            fn(it)
+            t.append(ns() - t0)
     return stats(t)
 
 
@@ -255,7 +296,9 @@ def _mink(n: int):
             t0 = ns()
             step()
             t.append(ns() - t0)
-        return {**stats(t), "solver": solver, "version": getattr(mink, "__version__", None)}, None
+        after = _after_plant(lambda _: step(), range(n // 5), 1)
+        info = {"solver": solver, "version": getattr(mink, "__version__", None), "after_plant": after}
+        return {**stats(t), **info}, None
     except Exception as exc:
         return None, f"mink step failed: {type(exc).__name__}: {exc}"
 
@@ -409,6 +452,22 @@ def _table(r: dict) -> str:
             "  daqp / osqp, in the closed loop",
             f(r["closed_loop_ratio_to_mink_daqp"], "x"),
             f(r["closed_loop_ratio_to_mink_osqp"], "x"),
+        ),
+        ("mink step after the plant's substeps", f(r["mink_step_after_plant_median_us"]), ""),
+        (
+            "  our step after them, daqp / osqp",
+            f(r["control_step_after_plant_daqp_median_us"]),
+            f(r["control_step_after_plant_osqp_median_us"]),
+        ),
+        (
+            "  / mink's after them: bench / in the loop, daqp",
+            f(r["ratio_to_mink_after_plant_daqp"], "x"),
+            f(r["closed_loop_ratio_to_mink_after_plant_daqp"], "x"),
+        ),
+        (
+            "  / mink's after them: bench / in the loop, osqp",
+            f(r["ratio_to_mink_after_plant_osqp"], "x"),
+            f(r["closed_loop_ratio_to_mink_after_plant_osqp"], "x"),
         ),
         *(
             (

@@ -43,11 +43,18 @@ def speed_keys(by: dict, in_loop_us: dict, mink: dict | None, packaged: dict, ev
     def ratio(us: float | None) -> float | None:
         return (us / mink_us) if mink_us and us is not None else None
 
-    out: dict = {}
+    # The loop's cache conditions on both sides: each step timed right after the plant's substeps
+    # of one control period (bench._after_plant), ours and mink's.
+    mink_after = mink["after_plant"]["median_us"] if mink else None
+    out: dict = {"mink_step_after_plant_median_us": mink_after}
     for s in ("daqp", "osqp"):
         out[f"ratio_to_mink_{s}"] = ratio(by[s]["step"]["median_us"])
         out[f"closed_loop_control_step_{s}_median_us"] = in_loop_us[s]
         out[f"closed_loop_ratio_to_mink_{s}"] = ratio(in_loop_us[s])
+        after = by[s]["step_after_plant"]["median_us"]
+        out[f"control_step_after_plant_{s}_median_us"] = after
+        out[f"ratio_to_mink_after_plant_{s}"] = (after / mink_after) if mink_after else None
+        out[f"closed_loop_ratio_to_mink_after_plant_{s}"] = (in_loop_us[s] / mink_after) if mink_after else None
     for n in PACKAGED:
         p = packaged.get(n)
         out[f"rtf_logs_on_{n}"] = p["rtf"] if p else None
