@@ -42,10 +42,10 @@ import sys
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
+from .after_plant import after_plant, after_plant_rows
 from .arms import arms_keys, arms_scaling
 from .solver_compare import BACKENDS, COUNTS, backend_rows, compare_backends, qp_parts
 from .speed_keys import PACKAGED, packaged_logs_on, speed_keys
@@ -137,7 +137,7 @@ def _steps(states, repeats, **controller):  # noqa: C901
     out = {
         "step": stats(time_sequence(full, states, repeats)),
         "model": stats(time_sequence(model, states, repeats)),
-        "step_after_plant": _after_plant(full, states, 1),
+        "step_after_plant": after_plant(full, states, 1),
     }
 
     grads = []
@@ -194,43 +194,6 @@ def _reference(states, n_ref: int):
         t0 = ns()
         ctrl(task.terms(*s, True))
         t.append(ns() - t0)
-    return stats(t)
-
-
-def _plant_between():
-    """A callable that advances a private copy of the circle's plant by one control period (its
-    RK4 substeps), as the closed loop does between two control steps: timed calls placed after it
-    see the caches the loop leaves them (the bench's other figures repeat a call with warm caches)."""
-    import mujoco
-
-    from ..sim.factory import build_simulation
-
-    sim = build_simulation(_scenario(1.0))
-    sim.reset()
-    m, d, k = sim.plant.model, mujoco.MjData(sim.plant.model), sim.substeps
-    d.qpos[:], d.qvel[:], d.ctrl[:] = sim.plant.data.qpos, sim.plant.data.qvel, sim.plant.data.ctrl
-
-    def between() -> None:
-        for _ in range(k):
-            mujoco.mj_step(m, d)
-        if not np.all(np.isfinite(d.qvel)):  # the plant held still runs away slowly: start it over
-            d.qpos[:], d.qvel[:] = sim.plant.data.qpos, sim.plant.data.qvel
-
-    return between
-
-
-def _after_plant(fn: Callable[[Any], Any], items, repeats: int) -> dict:
-    """fn(item) timed [ns] with the plant's substeps run (untimed) before each call; stats."""
-    between = _plant_between()
-    for it in items[:20]:
-        fn(it)
-    t = []
-    for _ in range(repeats):
-        for it in items:
-            between()
-            t0 = ns()
-            fn(it)
-            t.append(ns() - t0)
     return stats(t)
 
 
@@ -296,7 +259,7 @@ def _mink(n: int):
             t0 = ns()
             step()
             t.append(ns() - t0)
-        after = _after_plant(lambda _: step(), range(n // 5), 1)
+        after = after_plant(lambda _: step(), range(n // 5), 1)
         info = {"solver": solver, "version": getattr(mink, "__version__", None), "after_plant": after}
         return {**stats(t), **info}, None
     except Exception as exc:
@@ -453,22 +416,7 @@ def _table(r: dict) -> str:
             f(r["closed_loop_ratio_to_mink_daqp"], "x"),
             f(r["closed_loop_ratio_to_mink_osqp"], "x"),
         ),
-        ("mink step after the plant's substeps", f(r["mink_step_after_plant_median_us"]), ""),
-        (
-            "  our step after them, daqp / osqp",
-            f(r["control_step_after_plant_daqp_median_us"]),
-            f(r["control_step_after_plant_osqp_median_us"]),
-        ),
-        (
-            "  / mink's after them: bench / in the loop, daqp",
-            f(r["ratio_to_mink_after_plant_daqp"], "x"),
-            f(r["closed_loop_ratio_to_mink_after_plant_daqp"], "x"),
-        ),
-        (
-            "  / mink's after them: bench / in the loop, osqp",
-            f(r["ratio_to_mink_after_plant_osqp"], "x"),
-            f(r["closed_loop_ratio_to_mink_after_plant_osqp"], "x"),
-        ),
+        *after_plant_rows(r, f),
         *(
             (
                 f"RTF logs on, {n} (full length)",
