@@ -21,7 +21,9 @@ the machine is shared and noisy; compare ratios, not absolute numbers, across ma
   and with the logs on for each packaged scenario at full length (``rtf_logs_on_<name>``,
   with the median control step inside that loop); the control step inside the closed loop
   with each solver, and every step's ratio to mink's (``ratio_to_mink_daqp`` / ``_osqp``,
-  ``closed_loop_ratio_to_mink_daqp`` / ``_osqp``).
+  ``closed_loop_ratio_to_mink_daqp`` / ``_osqp``); and both steps, ours and mink's, timed right
+  after the plant's substeps of one control period, as the loop runs them (``*_after_plant_*``):
+  the in-loop comparison with the same cache conditions on both sides.
 - control step against the number of arms (1 to 4; Table 1's arm mounted N times around the
   base), with the exponent k of a fitted t ~ N^k.
 - a peer: one mink differential-IK step (two FrameTasks, a PostureTask, a 0.5 rad/s
@@ -43,6 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .after_plant import after_plant, after_plant_rows
 from .arms import arms_keys, arms_scaling
 from .solver_compare import BACKENDS, COUNTS, backend_rows, compare_backends, qp_parts
 from .speed_keys import PACKAGED, packaged_logs_on, speed_keys
@@ -134,6 +137,7 @@ def _steps(states, repeats, **controller):  # noqa: C901
     out = {
         "step": stats(time_sequence(full, states, repeats)),
         "model": stats(time_sequence(model, states, repeats)),
+        "step_after_plant": after_plant(full, states, 1),
     }
 
     grads = []
@@ -255,7 +259,9 @@ def _mink(n: int):
             t0 = ns()
             step()
             t.append(ns() - t0)
-        return {**stats(t), "solver": solver, "version": getattr(mink, "__version__", None)}, None
+        after = after_plant(lambda _: step(), range(n // 5), 1)
+        info = {"solver": solver, "version": getattr(mink, "__version__", None), "after_plant": after}
+        return {**stats(t), **info}, None
     except Exception as exc:
         return None, f"mink step failed: {type(exc).__name__}: {exc}"
 
@@ -410,6 +416,7 @@ def _table(r: dict) -> str:
             f(r["closed_loop_ratio_to_mink_daqp"], "x"),
             f(r["closed_loop_ratio_to_mink_osqp"], "x"),
         ),
+        *after_plant_rows(r, f),
         *(
             (
                 f"RTF logs on, {n} (full length)",
