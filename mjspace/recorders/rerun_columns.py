@@ -93,7 +93,7 @@ class FastColumns:
     archetype's own ``columns()``; tests check the result equals the archetype's column.
     """
 
-    def __init__(self):
+    def __init__(self) -> None:
         self._proto: dict = {}
 
     def _lookup(self, arch, field: str, width: int):
