@@ -15,6 +15,7 @@ import json
 import os
 import shutil
 import socket
+import sys
 import time
 import traceback
 from collections.abc import Mapping
@@ -253,8 +254,6 @@ def run_point(task: PointTask) -> dict[str, Any]:
 def _ray_node_id() -> str:
     """The Ray node this point ran on ("" off Ray): on a cluster the hostname alone cannot tell
     two nodes of one machine apart, and a study wants to know which node produced which row."""
-    import sys
-
     ray = sys.modules.get("ray")  # imported by the Ray worker that runs this call, never here
     if ray is None or not ray.is_initialized():
         return ""
