@@ -39,7 +39,9 @@ from ..model.evaluator import ChainState
 from ..model.kinematics import ChainModel
 from ..model.lie import mat_to_quat
 from ..robot.schema import RobotDescription
-from ..scenario.settings import ObstacleSettings
+from ..scenario.checks import SIZES, obstacle_names
+from ..scenario.checks import obstacle as check_obstacle
+from ..scenario.settings import ObstacleSettings, obstacle_list
 
 __all__ = [
     "Clearance",
@@ -61,33 +63,36 @@ SHAPES = {
     "capsule": mujoco.mjtGeom.mjGEOM_CAPSULE,
     "box": mujoco.mjtGeom.mjGEOM_BOX,
 }
+SIZE_COUNT = {kind: k for kind, (k, _) in SIZES.items()}  # MuJoCo size numbers each kind uses
+OBSTACLE_RGBA = {False: [0.45, 0.5, 0.6, 1.0], True: [0.8, 0.3, 0.2, 1.0]}  # static grey-blue, floating red
 
 
-def obstacles_of(settings: ObstacleSettings) -> tuple[Obstacle, ...]:
-    """The scenario's [obstacle] table as obstacles (none for kind "none"). ConfigError for an
-    initial twist on a static obstacle."""
-    if settings.kind == "none":
-        return ()
-    v, w = _vec3(settings.velocity), _vec3(settings.angular_velocity)
-    if not settings.floating and any(v + w):
-        raise ConfigError(
-            "obstacle.velocity",
-            f"a static obstacle cannot move (velocity {list(v)} m/s, angular_velocity {list(w)} rad/s)",
-            "obstacle.floating = true for a drifting obstacle, or zero velocities",
+def obstacles_of(settings: ObstacleSettings | tuple[ObstacleSettings, ...]) -> tuple[Obstacle, ...]:
+    """The scenario's obstacles (its [obstacle] table, none for kind "none", or its [[obstacle]]
+    list), each named (its own name, else "obstacle<i>"). ConfigError for what the scenario checker
+    rejects (checks.obstacle: an initial twist on a static obstacle, a size count its kind does not
+    take, duplicate names), for settings built without the loader."""
+    one = isinstance(settings, ObstacleSettings)
+    listed = obstacle_list(settings)
+    fields = ["obstacle"] if one else [f"obstacle[{i}]" for i in range(len(listed))]
+    listed = tuple(check_obstacle(ob, f, "<dict>") for ob, f in zip(listed, fields))
+    out = []
+    for ob, name, field in zip(listed, obstacle_names(listed), fields):
+        k = SIZE_COUNT[ob.kind]
+        out.append(
+            Obstacle(
+                ob.kind,
+                tuple(float(x) for x in ob.size[:k]),
+                _vec3(ob.position),
+                floating=ob.floating,
+                velocity=_vec3(ob.velocity),
+                angular_velocity=_vec3(ob.angular_velocity),
+                mass=float(ob.mass),
+                name=name,
+                field=field,
+            )
         )
-    k = {"sphere": 1, "capsule": 2, "box": 3}[settings.kind]
-    size = tuple(float(x) for x in settings.size[:k])
-    return (
-        Obstacle(
-            settings.kind,
-            size,
-            _vec3(settings.position),
-            floating=settings.floating,
-            velocity=v,
-            angular_velocity=w,
-            mass=float(settings.mass),
-        ),
-    )
+    return tuple(out)
 
 
 def _vec3(v) -> tuple[float, float, float]:
@@ -114,15 +119,31 @@ def _size3(size: tuple[float, ...]) -> np.ndarray:
 
 def add_obstacles(spec: mujoco.MjSpec, obstacles: tuple[Obstacle, ...]) -> None:
     """Add the obstacles to a model's spec after everything in it: a static one as a world geom, a
-    floating one as a body "obstacle<i>" with a free joint and the mass and inertia of its shape;
-    each geom named "obstacle<i>", out of contact (contype 0)."""
+    floating one as a body with a free joint and the mass and inertia of its shape; each geom named
+    after the obstacle (Obstacle.label), out of contact (contype 0), drawn (group 2). ConfigError
+    for a name the model already gives a body or a geom (the logs' pair names must be unique)."""
+    taken = {b.name for b in spec.bodies} | {g.name for g in spec.geoms}
     for i, ob in enumerate(obstacles):
-        geom = dict(name=f"obstacle{i}", type=SHAPES[ob.kind], size=_size3(ob.size), contype=0, conaffinity=0)
+        name = ob.label(i)
+        if name in taken:
+            raise ConfigError(
+                f"{ob.field}.name", f"{name!r} already names a body or geom of the robot's model", "another name"
+            )
+        taken.add(name)
+        geom = dict(
+            name=name,
+            type=SHAPES[ob.kind],
+            size=_size3(ob.size),
+            contype=0,
+            conaffinity=0,
+            group=2,
+            rgba=OBSTACLE_RGBA[ob.floating],
+        )
         if not ob.floating:
             spec.worldbody.add_geom(pos=ob.pos, quat=ob.quat, **geom)
             continue
         body = spec.worldbody.add_body(
-            name=f"obstacle{i}",
+            name=name,
             pos=ob.pos,
             quat=ob.quat,
             mass=ob.mass,
@@ -131,12 +152,16 @@ def add_obstacles(spec: mujoco.MjSpec, obstacles: tuple[Obstacle, ...]) -> None:
             iquat=[1.0, 0.0, 0.0, 0.0],
             explicitinertial=True,  # centre at its origin
         )
-        body.add_freejoint(name=f"obstacle{i}")
-        body.add_geom(group=2, rgba=[0.8, 0.3, 0.2, 1.0], **geom)
+        body.add_freejoint(name=name)
+        body.add_geom(**geom)
 
 
 def for_run(
-    chain: ChainModel, model_path: str | Path, settings: ObstacleSettings, st: ChainState, theta0: np.ndarray
+    chain: ChainModel,
+    model_path: str | Path,
+    settings: ObstacleSettings | tuple[ObstacleSettings, ...],
+    st: ChainState,
+    theta0: np.ndarray,
 ) -> tuple[Clearance, list[str]]:
     """The run's geometry model, its pairs chosen at the start state `st`, theta0 [rad]; and the
     names of the pairs left out (touching at the start)."""
@@ -160,6 +185,12 @@ class Obstacle:
     velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
     angular_velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
     mass: float = 10.0
+    name: str = ""  # its geom's (and floating: body's) name; "": "obstacle<i>", i its place in the list
+    field: str = "obstacle"  # the scenario field it came from, for messages ("obstacle[1]")
+
+    def label(self, i: int) -> str:
+        """Its name in the models and the logs, i its place in the scenario's list."""
+        return self.name or f"obstacle{i}"
 
 
 @dataclass(frozen=True)
@@ -203,8 +234,15 @@ class Clearance:
                 self._body_of[m.body(joint.body).id] = k
                 k += 1
         self._arm_of = np.repeat(np.arange(len(chain.slices)), [s.stop - s.start for s in chain.slices])
+        # which joints move body k = 0 .. n (the links, then the target) in the table of twist Jacobians
+        # (rows: 0 nothing, 1 the base, 2 + k body k) that rows() builds once per call
+        self._moves = np.array([self._moved_by(k) for k in range(n + 1)]).reshape(n + 1, n)
+        self._row = np.zeros(m.nbody, dtype=int)
+        for body, k in self._body_of.items():
+            self._row[body] = 1 if k < 0 else 2 + k
         # the floating obstacles' bodies, free-joint qpos and dof addresses, and their measured twists
-        self._obs_body = [m.body(f"obstacle{i}").id for i, ob in enumerate(obstacles) if ob.floating]
+        self._obs_geom = {m.geom(ob.label(i)).id for i, ob in enumerate(obstacles)}
+        self._obs_body = [m.body(ob.label(i)).id for i, ob in enumerate(obstacles) if ob.floating]
         self._obs_qadr = [int(m.jnt_qposadr[m.body_jntadr[b]]) for b in self._obs_body]
         self._obs_qpos = np.array([[*ob.pos, *ob.quat] for ob in obstacles if ob.floating]).reshape(-1, 7)
         self._obs_twist = np.array([[*ob.velocity, *ob.angular_velocity] for ob in obstacles if ob.floating])
@@ -212,15 +250,23 @@ class Clearance:
         self.geoms = self._checked_geoms()
         self.pairs: list[Pair] = []
         self._g1 = self._g2 = np.zeros(0, dtype=int)  # the pairs' geom ids
+        self._gg: list[tuple[int, int]] = []  # the same as python ints
+
+    def _moved_by(self, k: int) -> np.ndarray:
+        """(n,) bool: the joints whose rates move body k (link k; k = n: the target, rigid with arm
+        0's last link), the base aside."""
+        n = self.chain.n
+        arm = self._arm_of[min(k, n - 1)] if k < n else 0
+        last = k if k < n else self.chain.slices[0].stop - 1
+        return (self._arm_of == arm) & (np.arange(n) <= last)
 
     def _checked_geoms(self) -> list[int]:
         m = self.m
         out = []
         for g in range(m.ngeom):
             body = int(m.geom_bodyid[g])
-            cls = m.geom(g).name
             if body == 0 or body in self._obs_body:  # the world: the obstacles only
-                if cls.startswith("obstacle"):
+                if g in self._obs_geom:
                     out.append(g)
             elif body in self._body_of and (
                 self.declared  # the robot description's shapes, the only geoms left on its bodies
@@ -244,11 +290,12 @@ class Clearance:
     def set_state(self, st: ChainState, theta: np.ndarray) -> None:
         """Put the measured state into the controller's own MjData and run mj_kinematics."""
         q = self.d.qpos
+        quats = mat_to_quat(np.stack([st.base_R, st.target_R]))  # one call: each as mat_to_quat of it alone
         q[self._base_adr : self._base_adr + 3] = st.base_p
-        q[self._base_adr + 3 : self._base_adr + 7] = mat_to_quat(st.base_R)
+        q[self._base_adr + 3 : self._base_adr + 7] = quats[0]
         q[self._qadr] = theta
         q[self._target_adr : self._target_adr + 3] = st.target_p
-        q[self._target_adr + 3 : self._target_adr + 7] = mat_to_quat(st.target_R)
+        q[self._target_adr + 3 : self._target_adr + 7] = quats[1]
         for adr, pose in zip(self._obs_qadr, self._obs_qpos):
             q[adr : adr + 7] = pose
         mujoco.mj_kinematics(self.m, self.d)
@@ -264,16 +311,6 @@ class Clearance:
         self._obs_qpos = np.array(qpos, dtype=float).reshape(-1, 7)
         self._obs_twist = np.array(twist, dtype=float).reshape(-1, 6)
 
-    def drift(self, body: int, p: np.ndarray) -> np.ndarray:
-        """(3,) velocity [m/s] of the point p [m] of a floating obstacle's body at its measured twist;
-        zero for any other body (the robot's points move with the joint rates only, a static
-        obstacle not at all)."""
-        if body not in self._obs_body:
-            return np.zeros(3)
-        k = self._obs_body.index(body)
-        v, w = self._obs_twist[k, :3], self._obs_twist[k, 3:]
-        return v + np.cross(w, p - self.d.xpos[body])
-
     def set_qpos(self, qpos: np.ndarray) -> None:
         """Put a plant state (MuJoCo qpos of the same MJCF; the obstacles add none) into this
         model's own MjData: the figures of the logs and of `validate`."""
@@ -282,17 +319,21 @@ class Clearance:
 
     def distances(self, distmax: float) -> np.ndarray:
         """(P,) every checked pair's signed distance [m] at the state set last (distmax if farther)."""
-        d = np.full(len(self.pairs), distmax)
-        for i in np.flatnonzero(self._within(distmax)):
-            d[i] = self.distance(self.pairs[i].g1, self.pairs[i].g2, distmax)[0]
+        d, m, data, gg = np.full(len(self.pairs), distmax), self.m, self.d, self._gg
+        for i in np.flatnonzero(self._within(distmax)).tolist():  # python ints: the cheapest call
+            d[i] = mujoco.mj_geomDistance(m, data, gg[i][0], gg[i][1], distmax, None)
         return d
 
     def _within(self, distmax: float) -> np.ndarray:
         """(P,) bool: the pairs whose bounding spheres are closer than distmax (the others are
         farther, and mj_geomDistance would return distmax for them)."""
+        return self._gaps() < distmax
+
+    def _gaps(self) -> np.ndarray:
+        """(P,) [m] each pair's bounding spheres' distance (negative: they overlap): a lower bound of
+        the geoms' distance."""
         x, r = self.d.geom_xpos, self.m.geom_rbound
-        gap = np.linalg.norm(x[self._g1] - x[self._g2], axis=1) - r[self._g1] - r[self._g2]
-        return gap < distmax
+        return np.linalg.norm(x[self._g1] - x[self._g2], axis=1) - r[self._g1] - r[self._g2]
 
     def choose_pairs(self) -> list[str]:
         """Check every two geoms on different bodies but those that touch at the state set last (the
@@ -311,6 +352,7 @@ class Clearance:
                 self.pairs.append(Pair(g1, g2, name))
         self._g1 = np.array([p.g1 for p in self.pairs], dtype=int)
         self._g2 = np.array([p.g2 for p in self.pairs], dtype=int)
+        self._gg = [(p.g1, p.g2) for p in self.pairs]
         return left_out
 
     def distance(self, g1: int, g2: int, distmax: float) -> tuple[float, np.ndarray]:
@@ -322,44 +364,59 @@ class Clearance:
     def point_jacobian(self, st: ChainState, body: int, p: np.ndarray) -> np.ndarray:
         """(3, n): velocity [m/s] of the point p [m] fixed to MuJoCo body `body` per joint rate,
         the base moving as Eq. 4 says (zero momentum); zero rows for a world (obstacle) body."""
-        n = self.chain.n
-        k = self._body_of.get(body)
-        if k is None:
-            return np.zeros((3, n))
-        Js = -st.K  # (6, n) spatial twist of the base per joint rate
-        if k >= 0:
-            arm = self._arm_of[min(k, n - 1)] if k < n else 0
-            last = k if k < n else self.chain.slices[0].stop - 1
-            mask = (self._arm_of == arm) & (np.arange(n) <= last)
-            Js = Js + np.where(mask[None, :], st.Xi.T, 0.0)
+        Js = self._twist_jacobians(st)[self._row[body]]
         return Js[:3] - _skew(p) @ Js[3:]
+
+    def _twist_jacobians(self, st: ChainState) -> np.ndarray:
+        """(n + 3, 6, n): each body's spatial twist [m/s at the origin; rad/s] per joint rate, by
+        row (self._row): 0 no motion (the world and the obstacles), 1 the base (Eq. 4: -K), 2 + k
+        link k and n + 2 the target (the base's twist plus the columns of Xi that move them)."""
+        n = self.chain.n
+        links = -st.K[None] + np.where(self._moves[:, None, :], st.Xi.T[None], 0.0)
+        return np.concatenate([np.zeros((1, 6, n)), -st.K[None], links])
 
     def rows(self, st: ChainState, distmax: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Per pair: distance d (P,) [m], the row dd/dt per joint rate (P, n) [m/rad], the part of dd/dt
         the floating obstacles' own motion adds (P,) [m/s], witness points (P, 6); a pair farther than
-        distmax has d = distmax, a zero row and no drift."""
+        distmax has d = distmax, a zero row and no drift. The distances one mj_geomDistance per pair
+        within its bounding spheres' reach; the rows at once for every pair nearer than distmax."""
         P, n = len(self.pairs), self.chain.n
         d, A, w, u = np.full(P, distmax), np.zeros((P, n)), np.zeros((P, 6)), np.zeros(P)
-        m = self.m
-        for i in np.flatnonzero(self._within(distmax)):
-            pr = self.pairs[i]
-            di, ft = self.distance(pr.g1, pr.g2, distmax)
-            d[i], w[i] = di, ft
-            if di >= distmax:
-                continue
-            nrm = ft[3:] - ft[:3]
-            ln = np.linalg.norm(nrm)
-            if ln < 1e-12:  # touching: the normal from the centres
-                nrm = self.d.geom_xpos[pr.g2] - self.d.geom_xpos[pr.g1]
-                ln = np.linalg.norm(nrm)
-            nrm = nrm / ln if di >= 0 else -nrm / ln  # from geom 1 to geom 2 (penetrating: fromto reversed)
-            b1, b2 = int(m.geom_bodyid[pr.g1]), int(m.geom_bodyid[pr.g2])
-            J1 = self.point_jacobian(st, b1, ft[:3])
-            J2 = self.point_jacobian(st, b2, ft[3:])
-            A[i] = nrm @ (J2 - J1)
-            if self._obs_body:
-                u[i] = nrm @ (self.drift(b2, ft[3:]) - self.drift(b1, ft[:3]))
+        m, data, gg = self.m, self.d, self._gg
+        for i in np.flatnonzero(self._within(distmax)).tolist():
+            d[i] = mujoco.mj_geomDistance(m, data, gg[i][0], gg[i][1], distmax, w[i])  # witness points into w[i]
+        near = np.flatnonzero(d < distmax)
+        if not near.size:
+            return d, A, u, w
+        p1, p2 = w[near, :3], w[near, 3:]
+        g1, g2 = self._g1[near], self._g2[near]
+        nrm = p2 - p1
+        ln = np.sqrt((nrm[:, None, :] @ nrm[:, :, None])[:, 0, 0])  # each bit for bit np.linalg.norm of its row
+        for j in np.flatnonzero(ln < 1e-12):  # touching: the normal from the centres
+            nrm[j] = self.d.geom_xpos[g2[j]] - self.d.geom_xpos[g1[j]]
+            ln[j] = np.linalg.norm(nrm[j])
+        # from geom 1 to geom 2 (penetrating: fromto reversed)
+        nrm = np.where((d[near] >= 0)[:, None], nrm / ln[:, None], -nrm / ln[:, None])
+        b1, b2 = self.m.geom_bodyid[g1], self.m.geom_bodyid[g2]
+        T = self._twist_jacobians(st)
+        J1, J2 = T[self._row[b1]], T[self._row[b2]]  # (near, 6, n)
+        V1 = J1[:, :3] - _skews(p1) @ J1[:, 3:]  # each point's velocity per joint rate
+        V2 = J2[:, :3] - _skews(p2) @ J2[:, 3:]
+        A[near] = (nrm[:, None, :] @ (V2 - V1))[:, 0]
+        if self._obs_body:
+            du = self._drifts(b2, p2) - self._drifts(b1, p1)
+            u[near] = (nrm[:, None, :] @ du[:, :, None])[:, 0, 0]
         return d, A, u, w
+
+    def _drifts(self, bodies: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """(k, 3): drift of each point p[j] of body bodies[j] [m/s] (zero off the floating obstacles)."""
+        out = np.zeros((len(bodies), 3))
+        for k, body in enumerate(self._obs_body):
+            on = bodies == body
+            if on.any():
+                v, w = self._obs_twist[k, :3], self._obs_twist[k, 3:]
+                out[on] = v + np.cross(w, p[on] - self.d.xpos[body])
+        return out
 
 
 def _use_declared_shapes(spec: mujoco.MjSpec, robot: RobotDescription) -> None:
@@ -379,3 +436,11 @@ def _use_declared_shapes(spec: mujoco.MjSpec, robot: RobotDescription) -> None:
 
 def _skew(v: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def _skews(v: np.ndarray) -> np.ndarray:
+    """(k, 3, 3): _skew of each row of v (k, 3)."""
+    S = np.zeros((len(v), 3, 3))
+    S[:, 0, 1], S[:, 0, 2], S[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
+    S[:, 1, 0], S[:, 2, 0], S[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
+    return S

@@ -4,9 +4,11 @@ Every failure is a ConfigError naming the dotted field (mjspace.scenario.toml_io
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import math
 import numbers as _numbers_abc
+import re
 import reprlib
 from collections.abc import Mapping
 from typing import Any
@@ -14,7 +16,8 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError
-from .schema import VEC_M, Spec, num, real
+from .schema import TABLES, VEC_M, Spec, num, real
+from .settings import ObstacleSettings
 
 __all__ = [
     "SHORT",
@@ -28,6 +31,9 @@ __all__ = [
     "grasps",
     "check_keys",
     "suggest",
+    "obstacle",
+    "obstacle_names",
+    "SIZES",
 ]
 
 SHORT = reprlib.Repr()
@@ -191,3 +197,64 @@ def check_keys(d: Mapping, valid: tuple[str, ...], prefix: str, source: str) -> 
                 f"unknown key {k!r} {place}{suggest(k, valid)}{where(source)}",
                 "keys: " + ", ".join(valid),
             )
+
+
+# How many numbers each obstacle kind's size takes, and what they are
+SIZES = {
+    "sphere": (1, "[radius]"),
+    "capsule": (2, "[radius, half-length along z]"),
+    "box": (3, "[x, y, z] half extents"),
+}
+_OBSTACLE_NAME = re.compile(r"[a-z][a-z0-9_]*")
+
+
+def obstacle(ob: ObstacleSettings, field: str, source: str) -> ObstacleSettings:
+    """One obstacle checked beyond its fields' own ranges, its size padded to 3 numbers: the size
+    count its kind takes (or 3), each it uses > 0; a name of lower case, digits and _; no initial
+    twist on a static obstacle. `field` names it in the messages ("obstacle", "obstacle[1]")."""
+    specs = TABLES["obstacle"][1]
+    if ob.name is not None and not _OBSTACLE_NAME.fullmatch(ob.name):
+        raise ConfigError(
+            f"{field}.name",
+            f"{ob.name!r} is not a name{where(source)}",
+            "lower case letters, digits and _, a letter first",
+        )
+    size = tuple(ob.size)
+    if ob.kind in SIZES:
+        k, what = SIZES[ob.kind]
+        if len(size) not in (k, 3):
+            raise ConfigError(
+                f"{field}.size",
+                f"a {ob.kind} takes {k} number{'s' if k > 1 else ''} {what}, got {len(size)} ({list(size)})"
+                f"{where(source)}",
+                specs["size"].valid("size"),
+            )
+        if min(size[:k]) <= 0.0:
+            raise ConfigError(
+                f"{field}.size",
+                f"{list(size[:k])} m: a {ob.kind}'s {what} must be > 0{where(source)}",
+                specs["size"].valid("size"),
+            )
+    if not ob.floating and (any(ob.velocity) or any(ob.angular_velocity)):
+        raise ConfigError(
+            f"{field}.velocity",
+            f"a static obstacle cannot move (velocity {list(ob.velocity)} m/s, angular_velocity "
+            f"{list(ob.angular_velocity)} rad/s){where(source)}",
+            f"{field}.floating = true for a drifting obstacle, or zero velocities",
+        )
+    x, y, z = (*size, 0.0, 0.0, 0.0)[:3]
+    return ob if size == (x, y, z) else dataclasses.replace(ob, size=(x, y, z))
+
+
+def obstacle_names(obstacles: tuple[ObstacleSettings, ...], source: str = "<dict>") -> tuple[str, ...]:
+    """Each obstacle's name in the logs (its own, else "obstacle<i>"); ConfigError if two are the same."""
+    out = tuple(ob.name if ob.name is not None else f"obstacle{i}" for i, ob in enumerate(obstacles))
+    for i, nm in enumerate(out):
+        j = out.index(nm)
+        if j != i:
+            raise ConfigError(
+                f"obstacle[{i}].name",
+                f"{nm!r} is also obstacle[{j}]'s name{where(source)}",
+                'a distinct name per obstacle (an unnamed one is "obstacle<i>", i its place in the list)',
+            )
+    return out

@@ -49,7 +49,7 @@ def num(x: float | None) -> str:
 class Spec:
     """How one field is typed and bounded.
 
-    ``kind``: float | bool | str | enum | vec3 | names | inertia | grasps | waypoints.
+    ``kind``: float | bool | str | enum | vec3 | size | names | inertia | grasps | waypoints.
     """
 
     kind: str
@@ -85,6 +85,12 @@ class Spec:
             text = "one of " + ", ".join(repr(c) for c in self.choices)
         elif self.kind == "vec3":
             text = f"3 numbers [x, y, z], each {num(self.lo)} <= x <= {num(self.hi)}{unit}"
+        elif self.kind == "size":
+            text = (
+                f"the shape's sizes, each {num(self.lo)} < x <= {num(self.hi)}{unit}: [radius] for a sphere, "
+                "[radius, half-length along z] for a capsule, [x, y, z] half extents for a box (or 3 numbers "
+                "for any kind, those it does not use ignored)"
+            )
         elif self.kind == "names":
             text = "a list of distinct names (lower case, digits, _), or [] for the default"
         elif self.kind == "inertia":
@@ -233,9 +239,10 @@ TABLES: dict[str, tuple[type, dict[str, Spec]]] = {
     "obstacle": (
         ObstacleSettings,
         {
+            "name": Spec("str", optional=True),  # lower case, digits, _ (checks.obstacle)
             "kind": enum(*names.OBSTACLES),
             "position": VEC_M,
-            "size": Spec("vec3", lo=0, hi=REACH, unit="m"),
+            "size": Spec("size", lo=0, hi=REACH, unit="m"),
             "floating": BOOL,
             "velocity": Spec("vec3", lo=-1.0, hi=1.0, unit="m/s"),
             "angular_velocity": Spec("vec3", lo=-1.0, hi=1.0, unit="rad/s"),

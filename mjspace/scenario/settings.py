@@ -57,6 +57,7 @@ __all__ = [
     "TargetSettings",
     "ObstacleSettings",
     "Scenario",
+    "obstacle_list",
 ]
 
 
@@ -148,11 +149,16 @@ class PlantOverrides:
 class ObstacleSettings:
     """One obstacle, axis-aligned at the start (none by default): static (fixed in the inertial
     frame) or free-floating (its own free body in the plant, drifting and tumbling from the
-    initial twist, never in contact with the robot: the plant has contacts off)."""
+    initial twist, never in contact with the robot: the plant has contacts off).
 
+    A scenario gives one as the table ``[obstacle]``, or any number as the array of tables
+    ``[[obstacle]]`` (then ``Scenario.obstacle`` is a tuple of them; ``obstacle_list``)."""
+
+    name: str | None = None  # in the logs' pair names; None: "obstacle<i>", i its place in the list
     kind: str = "none"  # "none" | "sphere" | "capsule" | "box"
     position: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [m] its centre
-    # [m] sphere: (radius, -, -); capsule: (radius, half-length along z, -); box: half extents
+    # [m] sphere: (radius, 0, 0); capsule: (radius, half-length along z, 0); box: half extents. Given
+    # as 1, 2 or 3 numbers (the kind's count), or 3 for any kind (the ones it does not use ignored)
     size: tuple[float, float, float] = (0.1, 0.1, 0.1)
     floating: bool = False  # True: a free body in the plant, its pose measured each step
     velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [m/s] floating: initial, inertial frame
@@ -188,4 +194,13 @@ class Scenario:
     plant: PlantOverrides = field(default_factory=PlantOverrides)
     robot: RobotSettings = field(default_factory=RobotSettings)
     target: TargetSettings = field(default_factory=TargetSettings)
-    obstacle: ObstacleSettings = field(default_factory=ObstacleSettings)
+    # the table [obstacle] (kind "none": no obstacle), or the array of tables [[obstacle]]
+    obstacle: ObstacleSettings | tuple[ObstacleSettings, ...] = field(default_factory=ObstacleSettings)
+
+
+def obstacle_list(obstacle: ObstacleSettings | tuple[ObstacleSettings, ...]) -> tuple[ObstacleSettings, ...]:
+    """A scenario's obstacles as a tuple: the [[obstacle]] list, or the one [obstacle] table (none
+    when its kind is "none")."""
+    if isinstance(obstacle, ObstacleSettings):
+        return () if obstacle.kind == "none" else (obstacle,)
+    return tuple(obstacle)

@@ -32,16 +32,19 @@ def build_plant(
     whose step defaults to the control period. set_target: the file's target gets `robot`'s
     (the scenario's [target]; mjspace.sim.plant.Plant). ModelError if the MJCF is not `robot`'s."""
     p = scenario.plant
-    floating = tuple(ob for ob in clearance.obstacles_of(scenario.obstacle) if ob.floating)
+    obstacles = clearance.obstacles_of(scenario.obstacle)
     if p.kind == "kinematic":
-        if floating:
-            raise ConfigError("obstacle.floating", "the kinematic plant has no free bodies", "plant.kind = 'mujoco'")
+        for ob in obstacles:
+            if ob.floating:  # the scenario loader says so too; this for scenarios built in code
+                raise ConfigError(
+                    f"{ob.field}.floating", "the kinematic plant has no free bodies", "plant.kind = 'mujoco'"
+                )
         step = p.timestep or scenario.controller.control_period
         kin = KinematicPlant(robot, model_path, timestep=step, set_target=set_target)
         check_plant(kin.mujoco, robot)  # one robot per run: the MJCF its logs draw is the model's robot
         return kin
     plant = Plant(
-        robot, model_path, p.integrator, p.timestep, p.servo_time_constant, set_target=set_target, obstacles=floating
+        robot, model_path, p.integrator, p.timestep, p.servo_time_constant, set_target=set_target, obstacles=obstacles
     )
     check_plant(plant, robot)  # one robot per run: the plant's MJCF is the model's robot
     return plant

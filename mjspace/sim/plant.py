@@ -149,19 +149,19 @@ class Plant:
     ):
         """set_target: give the file's target the description's mass, centre of mass, inertia and
         grasp frames (the scenario's [target]); the file is then edited as an MjSpec and recompiled.
-        obstacles: the scenario's floating obstacles, each a free body after the robot (its figures
-        leave them out: `momentum` is the robot's and the target's; control.clearance.add_obstacles).
+        obstacles: the scenario's obstacles (control.clearance.add_obstacles): each floating one a
+        free body after the robot (its figures leave them out: `momentum` is the robot's and the
+        target's), each static one a world geom out of contact (drawn in the logs' scenes).
         The servo gains stay the file's, tuned for the file's target: a heavier target makes the
         joints that carry it answer more slowly (README, heavy_target_circle)."""
         model_path = Path(model_path)
         if not model_path.exists():
             raise ModelError(f"model file {model_path} does not exist (the default is {DEFAULT_MODEL})")
-        floating = tuple(ob for ob in obstacles if ob.floating)
         try:
-            if set_target or floating:
+            if set_target or obstacles:
                 spec = mujoco.MjSpec.from_file(str(model_path))
                 spec = _with_target(spec, robot) if set_target else spec
-                add_obstacles(spec, floating)
+                add_obstacles(spec, obstacles)
                 self.model = spec.compile()
             else:
                 self.model = mujoco.MjModel.from_xml_path(str(model_path))
@@ -169,7 +169,8 @@ class Plant:
             raise ModelError(f"MuJoCo could not load {model_path}: {exc}") from None
         self.model_path = model_path
         self.robot = robot
-        self.obstacles = floating
+        self.obstacles = tuple(ob for ob in obstacles if ob.floating)  # the free bodies, in order
+        self._floating_names = [ob.label(i) for i, ob in enumerate(obstacles) if ob.floating]
         m = self.model
         if integrator is not None:
             if integrator not in INTEGRATORS:
@@ -234,7 +235,7 @@ class Plant:
         self.welds = [self._weld(a.name, e, g) for a, e, g in zip(self.robot.arms, self.ee_sites, self.grasp_sites)]
         # the floating obstacles' bodies and free-joint addresses; the robot's root bodies (children
         # of the world) without them, whose subtrees the momentum sums (with none: the world's subtree)
-        self.obstacle_bodies = np.array([m.body(f"obstacle{i}").id for i in range(len(self.obstacles))], dtype=int)
+        self.obstacle_bodies = np.array([m.body(name).id for name in self._floating_names], dtype=int)
         self.obstacle_qpos = np.array([m.jnt_qposadr[m.body_jntadr[b]] for b in self.obstacle_bodies], dtype=int)
         self.obstacle_dof = np.array([m.jnt_dofadr[m.body_jntadr[b]] for b in self.obstacle_bodies], dtype=int)
         roots = [b for b in range(1, m.nbody) if m.body_parentid[b] == 0 and b not in self.obstacle_bodies]

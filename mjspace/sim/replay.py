@@ -151,8 +151,7 @@ def _plant(xml: str, source: str, sc: Scenario) -> Plant:
         f.write_text(xml)
         robot = packaged_robot(sc.robot.name) if sc.robot.mjcf is None else load_robot(mjcf=f)[0]
         held = with_target(robot, sc.target)
-        floating = tuple(ob for ob in obstacles_of(sc.obstacle) if ob.floating)
-        plant = Plant(held, f, set_target=held is not robot, obstacles=floating)
+        plant = Plant(held, f, set_target=held is not robot, obstacles=obstacles_of(sc.obstacle))
         plant.model_path = Path(source)  # name the log in messages, not the temporary file
     check_plant(plant, held)
     return plant

@@ -6,6 +6,8 @@ packaged circle_drifting_obstacle scenario."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -105,7 +107,10 @@ def test_plant_drifts_the_obstacle_and_judges_the_robot_alone(theta0):
 def test_bad_obstacle_settings():
     with pytest.raises(ConfigError, match="obstacle.velocity"):
         obstacles_of(ObstacleSettings(kind="sphere", velocity=(0.1, 0.0, 0.0)))
-    sc = with_overrides(load_scenario("circle_drifting_obstacle"), **{"plant.kind": "kinematic"})
+    with pytest.raises(ConfigError, match="obstacle.floating"):  # the loader refuses it
+        with_overrides(load_scenario("circle_drifting_obstacle"), **{"plant.kind": "kinematic"})
+    sc = load_scenario("circle_drifting_obstacle")  # and so does the plant's builder, for a scenario built in code
+    sc = dataclasses.replace(sc, plant=dataclasses.replace(sc.plant, kind="kinematic"))
     with pytest.raises(ConfigError, match="obstacle.floating"):
         build_plant(sc, paper_robot(), DEFAULT_MODEL)
 

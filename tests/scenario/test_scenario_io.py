@@ -48,9 +48,17 @@ def test_scenario_names_and_dir():
     assert SCENARIO_DIR.is_dir()
     assert SCENARIO_DIR == Path(scenario_io.__file__).resolve().parent / "packaged"
     assert scenario_names() == [
-        "circle", "circle_base_attitude", "circle_clearance", "circle_drifting_obstacle", "heavy_target_circle",
+        "circle",
+        "circle_base_attitude",
+        "circle_clearance",
+        "circle_drifting_obstacle",
+        "heavy_target_circle",
         "self_motion",
-        "self_motion_limits", "sine", "single_arm_transport", "three_arm_circle", "transport",
+        "self_motion_limits",
+        "sine",
+        "single_arm_transport",
+        "three_arm_circle",
+        "transport",
     ]
 
 
@@ -409,7 +417,8 @@ def _value(spec: schema.Spec) -> st.SearchStrategy:
     if spec.kind == "inertia":  # physical principal moments: c between |a - b| and a + b
         pos = st.floats(0.1, 100.0)
         principal = st.tuples(pos, pos, st.floats(0.05, 0.95)).map(
-            lambda t: [t[0], t[1], abs(t[0] - t[1]) + t[2] * (t[0] + t[1] - abs(t[0] - t[1]))])
+            lambda t: [t[0], t[1], abs(t[0] - t[1]) + t[2] * (t[0] + t[1] - abs(t[0] - t[1]))]
+        )
         return principal | principal.map(lambda d: [[d[0], 0.0, 0.0], [0.0, d[1], 0.0], [0.0, 0.0, d[2]]])
     if spec.kind == "grasps":
         x = st.floats(-2.0, 2.0)
@@ -419,13 +428,51 @@ def _value(spec: schema.Spec) -> st.SearchStrategy:
     if spec.kind == "waypoints":  # a valid path: t from 0 up, attitudes within 90 deg of the identity
         x = st.floats(-2.0, 2.0)
         quat = st.tuples(st.floats(0.8, 1.0), st.floats(-0.5, 0.5), st.floats(-0.5, 0.5), st.floats(-0.5, 0.5)).map(
-            lambda q: [c / math.sqrt(sum(v * v for v in q)) for c in q])
+            lambda q: [c / math.sqrt(sum(v * v for v in q)) for c in q]
+        )
         point = st.fixed_dictionaries({"pos": st.lists(x, min_size=3, max_size=3), "quat": quat})
-        return st.lists(point, min_size=2, max_size=4).map(
-            lambda ps: [{"t": 0.5 * i, **p} for i, p in enumerate(ps)])
+        return st.lists(point, min_size=2, max_size=4).map(lambda ps: [{"t": 0.5 * i, **p} for i, p in enumerate(ps)])
     if spec.kind == "names":
         return st.lists(st.sampled_from(["closed_chain", "manipulability", "rate_limit", "x_2"]), unique=True)
     raise AssertionError(spec.kind)
+
+
+@st.composite
+def _obstacle(draw, free: bool, listed: bool) -> dict:
+    """A valid obstacle table: its size the count its kind takes (or 3), at rest unless floating."""
+    specs = schema.TABLES["obstacle"][1]
+    kinds = [k for k in specs["kind"].choices if listed is False or k != "none"]
+    kind = draw(st.sampled_from(kinds))
+    t: dict = {} if kind == "none" and draw(st.booleans()) else {"kind": kind}
+    if draw(st.booleans()):
+        t["name"] = draw(st.from_regex(r"[a-z][a-z0-9_]{0,8}", fullmatch=True))
+    k = {"none": 3, "sphere": 1, "capsule": 2, "box": 3}[kind]
+    if draw(st.booleans()):
+        t["size"] = draw(
+            st.lists(st.floats(1e-3, 5.0), min_size=k, max_size=k)
+            | st.lists(st.floats(1e-3, 5.0), min_size=3, max_size=3)
+        )
+    for f in ("position", "mass"):
+        if draw(st.booleans()):
+            t[f] = draw(_value(specs[f]))
+    if free and draw(st.booleans()):
+        t["floating"] = True
+        for f in ("velocity", "angular_velocity"):
+            if draw(st.booleans()):
+                t[f] = draw(_value(specs[f]))
+    return t
+
+
+def _distinct_names(obs: list[dict]) -> list[dict]:
+    """Obstacle tables whose names (their own, else "obstacle<i>") are all different."""
+    seen = set()
+    for i, t in enumerate(obs):
+        name = t.get("name", f"obstacle{i}")
+        if name in seen or any(t.get("name") is None and f"obstacle{i}" == o.get("name") for o in obs):
+            t["name"] = f"x{i}_{len(seen)}"
+            name = t["name"]
+        seen.add(name)
+    return obs
 
 
 @st.composite
@@ -436,7 +483,7 @@ def valid_dicts(draw) -> dict:
         if draw(st.booleans()):
             d[k] = draw(_value(spec))
     for tname, (_, specs) in schema.TABLES.items():
-        if not draw(st.booleans()) and tname != "plant":
+        if tname == "obstacle" or (not draw(st.booleans()) and tname != "plant"):
             continue
         t = {}
         for k, spec in specs.items():
@@ -458,6 +505,10 @@ def valid_dicts(draw) -> dict:
     if d["plant"].get("kind") == "kinematic":  # the MuJoCo plant's own fields are refused there
         d["plant"].pop("integrator", None)
         d["plant"].pop("servo_time_constant", None)
+    if draw(st.booleans()):  # the table [obstacle] or the array [[obstacle]]
+        free = d["plant"].get("kind") != "kinematic"  # floating ones need the MuJoCo plant
+        one = _obstacle(free, listed=False)
+        d["obstacle"] = draw(one | st.lists(_obstacle(free, listed=True), max_size=3).map(_distinct_names))
     ts = d["plant"].get("timestep")
     if ts is not None:
         n = draw(st.integers(1, 1000 if ts < 1e-3 else max(1, math.floor(1.0 / ts))))
@@ -481,9 +532,10 @@ def test_random_valid_scenarios_round_trip(d):
     assert s2 == s
     # exact, including the sign of zero
     for tname in schema.TABLES:
-        for f in dataclasses.fields(getattr(s, tname)):
-            a, b = getattr(getattr(s, tname), f.name), getattr(getattr(s2, tname), f.name)
-            assert repr(a) == repr(b)
+        one, two = getattr(s, tname), getattr(s2, tname)
+        for x, y in zip(one, two) if isinstance(one, tuple) else [(one, two)]:  # [[obstacle]]: each table
+            for f in dataclasses.fields(x):
+                assert repr(getattr(x, f.name)) == repr(getattr(y, f.name))
     assert scenario_to_toml(s2) == text
 
 
@@ -518,7 +570,11 @@ def junk_dicts(draw):
         d = draw(valid_dicts())
         tname = draw(st.sampled_from(list(schema.TABLES)))
         field = draw(st.sampled_from(list(schema.TABLES[tname][1])))
-        d.setdefault(tname, {})[field] = draw(junk)
+        table = d.setdefault(tname, {})
+        if isinstance(table, list):  # [[obstacle]]: junk in one of its tables, or the whole list
+            table = table[0] if table and draw(st.booleans()) else d
+            field = field if table is not d else tname
+        table[field] = draw(junk)
         return d
     # a valid dict with a junk key or non-string key
     d = draw(valid_dicts())
@@ -526,7 +582,8 @@ def junk_dicts(draw):
     if draw(st.booleans()):
         d[key] = draw(junk)
     else:
-        d.setdefault(draw(st.sampled_from(list(schema.TABLES))), {})[key] = draw(junk)
+        table = d.setdefault(draw(st.sampled_from(list(schema.TABLES))), {})
+        (table[0] if isinstance(table, list) and table else d if isinstance(table, list) else table)[key] = draw(junk)
     return d
 
 
@@ -579,7 +636,21 @@ def toml_texts(draw):
             key = lines[i].split("=")[0]
             value = draw(
                 st.sampled_from(
-                    ['"x"', "nan", "inf", "-1", "0", "1e400", "true", "[1, 2]", "[]", "{}", "{a = 1}", '"RK4"', "1979-05-27"]
+                    [
+                        '"x"',
+                        "nan",
+                        "inf",
+                        "-1",
+                        "0",
+                        "1e400",
+                        "true",
+                        "[1, 2]",
+                        "[]",
+                        "{}",
+                        "{a = 1}",
+                        '"RK4"',
+                        "1979-05-27",
+                    ]
                 )
             )
             lines[i] = f"{key}= {value}"
