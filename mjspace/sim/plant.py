@@ -24,7 +24,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ..control.clearance import Obstacle, add_obstacles
-from ..errors import ModelError
+from ..errors import ConfigError, ModelError
 from ..model.evaluator import rotation_vectors
 from ..model.lie import mat_to_quat, quat_to_mat
 from ..robot.schema import RobotDescription
@@ -165,6 +165,8 @@ class Plant:
                 self.model = spec.compile()
             else:
                 self.model = mujoco.MjModel.from_xml_path(str(model_path))
+        except ConfigError:  # an obstacle's name (a ValueError too): the scenario's fault, not the file's
+            raise
         except ValueError as exc:
             raise ModelError(f"MuJoCo could not load {model_path}: {exc}") from None
         self.model_path = model_path
