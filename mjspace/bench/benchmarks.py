@@ -26,6 +26,9 @@ the machine is shared and noisy; compare ratios, not absolute numbers, across ma
   the in-loop comparison with the same cache conditions on both sides.
 - control step against the number of arms (1 to 4; Table 1's arm mounted N times around the
   base), with the exponent k of a fitted t ~ N^k.
+- collision avoidance (:mod:`.collision`): circle_clearance's control step with and without the
+  collision_avoidance piece on the same states, the piece's geometry alone, and every run's
+  clearance figures for the logs (``collision_*``, ``clearance_figures_median_us``).
 - a peer: one mink differential-IK step (two FrameTasks, a PostureTask, a 0.5 rad/s
   VelocityLimit, daqp through qpsolvers) on the same model, if mink is installed.
 
@@ -47,6 +50,7 @@ import numpy as np
 
 from .after_plant import after_plant, after_plant_rows
 from .arms import arms_keys, arms_scaling
+from .collision import collision_costs, collision_keys
 from .solver_compare import BACKENDS, COUNTS, backend_rows, compare_backends, qp_parts
 from .speed_keys import PACKAGED, packaged_logs_on, speed_keys
 from .timing import ns, stats, time_sequence
@@ -294,6 +298,8 @@ def run_bench(repeats: int | None = None, quick: bool = False, progress: Callabl
     rtf_on, rtf_runner_off, logs_reason = _logs_on(10.0 if not quick else dur)
     say("mink")
     mk, mink_reason = _mink(200 if quick else 1000)
+    say(f"collision avoidance: circle_clearance's step with and without the piece ({dur} s of states)")
+    collision = collision_costs(dur, repeats)
     say("packaged scenarios, full length, logs on")
     packaged = {} if quick else packaged_logs_on()
     step_med = default["step"]["median_us"]
@@ -339,6 +345,7 @@ def run_bench(repeats: int | None = None, quick: bool = False, progress: Callabl
         **speed_keys(by, in_loop, mk, packaged, (default, numpy_ev)),
         "mink_reason": mink_reason,
         **arms_keys(arms_scaling(repeats, 20 if quick else 50, progress=say)),
+        **collision_keys(collision),
         "closed_loop": {k: v for k, v in loop_info.items() if k != "control_time"},
         "profile_us": _profile(default),
         f"profile_us_{other}": _profile(alt),
@@ -417,6 +424,10 @@ def _table(r: dict) -> str:
             f(r["closed_loop_ratio_to_mink_osqp"], "x"),
         ),
         *after_plant_rows(r, f),
+        ("control step, circle_clearance (collision avoidance)", f(r["collision_step_median_us"]), ""),
+        ("  the same without the piece", f(r["collision_step_without_piece_median_us"]), ""),
+        ("  the piece's geometry (mj_kinematics, distances, rows)", f(r["collision_geometry_median_us"]), ""),
+        ("clearance figures of the logs, per step", f(r["clearance_figures_median_us"]), ""),
         *(
             (
                 f"RTF logs on, {n} (full length)",

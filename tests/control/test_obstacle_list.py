@@ -6,8 +6,6 @@ packaged circle_obstacles closed loop (slow)."""
 
 from __future__ import annotations
 
-import json
-
 import mujoco
 import numpy as np
 import pytest
@@ -55,7 +53,7 @@ FD_STEP, FD_ATOL = 1e-5, 1e-9
 STATE_DIFF = 1e-12  # [rad, m] robot with and without the obstacles (test_floating_obstacle: 2.2e-15)
 MOM_DIFF = 1e-12  # [kg m/s, N m s] (test_floating_obstacle: 6.8e-14)
 SERVO_LAG = 0.015  # [m] as test_collision_avoidance.py: the plant's pairs may end this far inside the margin
-PIECES = ["closed_chain", "manipulability", "rate_limit", "regularisation"]
+PIECES = ("closed_chain", "manipulability", "rate_limit", "regularisation")
 
 
 def test_the_list_loads_with_names_and_round_trips(tmp_path):
@@ -294,4 +292,3 @@ def test_closed_loop_makes_room_for_both_obstacles(run_cached):
         d = c.distances(CLEARANCE_RANGE)
         closest = {n: min(v, d[index[n]].min()) for n, v in closest.items()}
     assert floating and all(v < -0.05 for v in closest.values()), closest
-    json.dumps(closest)
