@@ -10,10 +10,11 @@ shapes dd/dt = n . (v_2 - v_1), n the unit normal from p_1 to p_2 and v_i the ve
 p_i as a point of its body: linear in the joint rates through the analytical model's
 spatial Jacobians, the base's motion of Eq. 4 included (:meth:`Clearance.rate_rows`).
 
-A free-floating obstacle is a free body in the plant and in this model alike (added after the
-robot by :func:`add_obstacles`, so both have the same qpos layout): each step the loop copies its
-measured pose and twist here (:meth:`Clearance.set_obstacles`); its motion enters each row's
-bound as a drift, dd/dt = n . (J_2 - J_1) thetadot + n . (u_2 - u_1), u_i the obstacle's velocity
+The scenario's obstacles (any number, :func:`obstacles_of`) are added after the robot by
+:func:`add_obstacles`, to the plant and to this model alike: a static one a world geom, a
+free-floating one a free body (both models have the same qpos layout): each step the loop copies the
+floating ones' measured poses and twists here (:meth:`Clearance.set_obstacles`); their motion enters
+each row's bound as a drift, dd/dt = n . (J_2 - J_1) thetadot + n . (u_2 - u_1), u_i the obstacle's velocity
 at the witness point (zero for the robot's points).
 
 Geoms: the collision shapes the robot description states for its bodies (the packaged robots':
