@@ -292,3 +292,15 @@ def test_closed_loop_makes_room_for_both_obstacles(run_cached):
         d = c.distances(CLEARANCE_RANGE)
         closest = {n: min(v, d[index[n]].min()) for n, v in closest.items()}
     assert floating and all(v < -0.05 for v in closest.values()), closest
+
+
+def test_bench_collision_keys():
+    """`mjspace bench`'s collision keys on a short run: the pair counts as the geometry model has
+    them (timings only present and positive: speed goals live in the bench, not in tests)."""
+    from mjspace.bench.collision import collision_costs, collision_keys
+
+    r = collision_keys(collision_costs(0.1, 1))
+    assert r["collision_pairs"] == 125  # the paper robot's checked pairs (test_collision_avoidance)
+    assert 0 < r["collision_pairs_within_rows_median"] <= r["collision_pairs_within_figures_median"] <= 125
+    times = [v for k, v in r.items() if k.endswith("_us")]
+    assert len(times) == 4 and min(times) > 0

@@ -52,6 +52,7 @@ def test_scenario_names_and_dir():
         "circle_base_attitude",
         "circle_clearance",
         "circle_drifting_obstacle",
+        "circle_obstacles",
         "heavy_target_circle",
         "self_motion",
         "self_motion_limits",
