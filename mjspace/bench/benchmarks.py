@@ -50,7 +50,7 @@ import numpy as np
 
 from .after_plant import after_plant, after_plant_rows
 from .arms import arms_keys, arms_scaling
-from .collision import collision_costs, collision_keys
+from .collision import collision_costs, collision_keys, collision_rows
 from .solver_compare import BACKENDS, COUNTS, backend_rows, compare_backends, qp_parts
 from .speed_keys import PACKAGED, packaged_logs_on, speed_keys
 from .timing import ns, stats, time_sequence
@@ -371,10 +371,13 @@ def _profile(d: dict) -> dict:
     }
 
 
-def _table(r: dict) -> str:
-    def f(x, unit=" us"):
-        return "n/a" if x is None else (f"{x:10.1f}{unit}" if isinstance(x, float) else f"{x!s:>10}")
+def _figure(x, unit=" us"):
+    """A figure of the table: n/a, a float with its unit, or anything else right-aligned."""
+    return "n/a" if x is None else (f"{x:10.1f}{unit}" if isinstance(x, float) else f"{x!s:>10}")
 
+
+def _table(r: dict) -> str:
+    f = _figure
     rows = [
         (
             f"control step ({r['solver']}, {r['index']}, {r['gradient']} gradient)",
@@ -424,10 +427,7 @@ def _table(r: dict) -> str:
             f(r["closed_loop_ratio_to_mink_osqp"], "x"),
         ),
         *after_plant_rows(r, f),
-        ("control step, circle_clearance (collision avoidance)", f(r["collision_step_median_us"]), ""),
-        ("  the same without the piece", f(r["collision_step_without_piece_median_us"]), ""),
-        ("  the piece's geometry (mj_kinematics, distances, rows)", f(r["collision_geometry_median_us"]), ""),
-        ("clearance figures of the logs, per step", f(r["clearance_figures_median_us"]), ""),
+        *collision_rows(r, f),
         *(
             (
                 f"RTF logs on, {n} (full length)",

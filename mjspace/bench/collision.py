@@ -14,11 +14,13 @@ plant's qpos of each step. On them, each a median over `repeats` passes:
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from .timing import stats, time_sequence
 
-__all__ = ["collision_costs", "collision_keys"]
+__all__ = ["collision_costs", "collision_keys", "collision_rows"]
 
 
 def collision_costs(duration: float, repeats: int) -> dict:
@@ -61,9 +63,9 @@ def collision_costs(duration: float, repeats: int) -> dict:
     reach_rows, reach_figures = [], []
     for k in steps:
         c.set_state(chain_states[k], states[k][2])
-        reach_rows.append(int(c._within(detect).sum()))
+        reach_rows.append(int(c.within(detect).sum()))
         c.set_qpos(qpos[k])
-        reach_figures.append(int(c._within(CLEARANCE_RANGE).sum()))
+        reach_figures.append(int(c.within(CLEARANCE_RANGE).sum()))
     return {
         "states": len(states),
         "step_with_piece": stats(time_sequence(lambda s: with_piece(task.terms(*s)), states, repeats)),
@@ -89,3 +91,13 @@ def collision_keys(r: dict) -> dict:
         "collision_pairs_within_rows_median": r["pairs_rows_median"],
         "collision_pairs_within_figures_median": r["pairs_figures_median"],
     }
+
+
+def collision_rows(r: dict, f: Callable[[float | None], str]) -> list[tuple[str, str, str]]:
+    """The bench table's rows of the collision keys (f formats a figure)."""
+    return [
+        ("control step, circle_clearance (collision avoidance)", f(r["collision_step_median_us"]), ""),
+        ("  the same without the piece", f(r["collision_step_without_piece_median_us"]), ""),
+        ("  the piece's geometry (mj_kinematics, distances, rows)", f(r["collision_geometry_median_us"]), ""),
+        ("clearance figures of the logs, per step", f(r["clearance_figures_median_us"]), ""),
+    ]

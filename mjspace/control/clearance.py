@@ -321,11 +321,11 @@ class Clearance:
     def distances(self, distmax: float) -> np.ndarray:
         """(P,) every checked pair's signed distance [m] at the state set last (distmax if farther)."""
         d, m, data, gg = np.full(len(self.pairs), distmax), self.m, self.d, self._gg
-        for i in np.flatnonzero(self._within(distmax)).tolist():  # python ints: the cheapest call
+        for i in np.flatnonzero(self.within(distmax)).tolist():  # python ints: the cheapest call
             d[i] = mujoco.mj_geomDistance(m, data, gg[i][0], gg[i][1], distmax, None)
         return d
 
-    def _within(self, distmax: float) -> np.ndarray:
+    def within(self, distmax: float) -> np.ndarray:
         """(P,) bool: the pairs whose bounding spheres are closer than distmax (the others are
         farther, and mj_geomDistance would return distmax for them)."""
         return self._gaps() < distmax
@@ -384,7 +384,7 @@ class Clearance:
         P, n = len(self.pairs), self.chain.n
         d, A, w, u = np.full(P, distmax), np.zeros((P, n)), np.zeros((P, 6)), np.zeros(P)
         m, data, gg = self.m, self.d, self._gg
-        for i in np.flatnonzero(self._within(distmax)).tolist():
+        for i in np.flatnonzero(self.within(distmax)).tolist():
             d[i] = mujoco.mj_geomDistance(m, data, gg[i][0], gg[i][1], distmax, w[i])  # witness points into w[i]
         near = np.flatnonzero(d < distmax)
         if not near.size:

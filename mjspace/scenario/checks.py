@@ -33,6 +33,7 @@ __all__ = [
     "suggest",
     "obstacle",
     "obstacle_names",
+    "sizes",
     "SIZES",
 ]
 
@@ -197,6 +198,18 @@ def check_keys(d: Mapping, valid: tuple[str, ...], prefix: str, source: str) -> 
                 f"unknown key {k!r} {place}{suggest(k, valid)}{where(source)}",
                 "keys: " + ", ".join(valid),
             )
+
+
+def sizes(v: Any, field: str, spec: Spec, source: str) -> tuple[float, ...]:
+    """An obstacle's size as given: 1 to 3 numbers within the spec's range (checks.obstacle then
+    matches their count to the kind)."""
+    name = field.rsplit(".", 1)[-1]
+    if not isinstance(v, (list, tuple)) or not 1 <= len(v) <= 3:
+        raise ConfigError(field, f"expected 1 to 3 numbers, got {given(v)}{where(source)}", spec.valid(name))
+    out = [number(x, field, spec, source) for x in v]
+    if not all(float(spec.lo or 0.0) <= x <= float(spec.hi or 0.0) for x in out):
+        raise ConfigError(field, f"{out} is out of range{where(source)}", spec.valid(name))
+    return tuple(out)
 
 
 # How many numbers each obstacle kind's size takes, and what they are

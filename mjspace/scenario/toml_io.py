@@ -26,7 +26,6 @@ Rules beyond the per-field ranges:
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import numbers
 import os
@@ -37,19 +36,19 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import ConfigError
+from . import obstacle_io
 from .checks import SHORT as _repr
 from .checks import check_keys as _check_keys
 from .checks import given as _given
 from .checks import grasps as _grasps
 from .checks import inertia as _inertia
 from .checks import number as _float
-from .checks import obstacle as _obstacle
-from .checks import obstacle_names as _obstacle_names
+from .checks import sizes as _sizes
 from .checks import suggest as _suggest
 from .checks import waypoints as _waypoints
 from .checks import where as _where
 from .schema import DOTTED_KEYS, TABLES, TOP, TOP_KEYS, Spec
-from .settings import ObstacleSettings, Scenario, Trajectory, obstacle_list
+from .settings import Scenario, Trajectory
 
 __all__ = [
     "SCENARIO_DIR",
@@ -106,12 +105,8 @@ def _check_value(v: Any, field: str, spec: Spec, source: str) -> Any:
                 field, f"unknown value {_repr.repr(v)}{_suggest(v, spec.choices)}{_where(source)}", spec.valid(name)
             )
         return str(v)
-    if spec.kind == "inertia":
-        return _inertia(v, field, spec, source)
-    if spec.kind == "grasps":
-        return _grasps(v, field, spec, source)
-    if spec.kind == "waypoints":
-        return _waypoints(v, field, spec, source)
+    if spec.kind in _COMPOSITE:  # checks.py's checkers of the fields beyond scalars
+        return _COMPOSITE[spec.kind](v, field, spec, source)
     if spec.kind == "vec3":
         items: Any = v
         if not isinstance(items, (list, tuple)) and callable(getattr(items, "tolist", None)):
@@ -142,13 +137,6 @@ def _check_value(v: Any, field: str, spec: Spec, source: str) -> Any:
         return (out[0], out[1], out[2])
     if spec.kind == "names":
         return _names(v, field, spec, source)
-    if spec.kind == "size":
-        if not isinstance(v, (list, tuple)) or not 1 <= len(v) <= 3:
-            raise ConfigError(field, f"expected 1 to 3 numbers, got {_given(v)}{_where(source)}", spec.valid(name))
-        sizes = [_float(x, field, spec, source) for x in v]
-        if not all(float(spec.lo or 0.0) <= x <= float(spec.hi or 0.0) for x in sizes):
-            raise ConfigError(field, f"{sizes} is out of range{_where(source)}", spec.valid(name))
-        return tuple(sizes)
     raise AssertionError(spec.kind)  # pragma: no cover - schema bug
 
 
@@ -165,6 +153,7 @@ def _names(v: Any, field: str, spec: Spec, source: str) -> tuple[str, ...]:
 
 
 _NAME = re.compile(r"[a-z][a-z0-9_]*")
+_COMPOSITE = {"inertia": _inertia, "grasps": _grasps, "waypoints": _waypoints, "size": _sizes}
 
 
 def scenario_from_dict(d: dict, source: str = "<dict>") -> Scenario:
@@ -183,7 +172,7 @@ def scenario_from_dict(d: dict, source: str = "<dict>") -> Scenario:
     for tname, (cls, specs) in TABLES.items():
         t = d.get(tname, {})
         if tname == "obstacle" and isinstance(t, (list, tuple)):  # the array of tables [[obstacle]]
-            listed = tuple(_obstacle_entry(e, i, source) for i, e in enumerate(t))
+            listed = tuple(obstacle_io.entry(e, i, source, _check_value) for i, e in enumerate(t))
             tables[tname] = listed or cls()  # an empty list: no obstacle, as the default table says
             continue
         if not isinstance(t, Mapping):
@@ -195,50 +184,9 @@ def scenario_from_dict(d: dict, source: str = "<dict>") -> Scenario:
         _check_keys(t, tuple(specs), f"{tname}.", source)
         kwargs = {k: _check_value(t[k], f"{tname}.{k}", spec, source) for k, spec in specs.items() if k in t}
         tables[tname] = cls(**kwargs)
-    s = _check_obstacles(Scenario(**top, **tables), source)
+    s = obstacle_io.checked(Scenario(**top, **tables), source)
     _cross_check(s, source)
     return s
-
-
-def _obstacle_entry(e: Any, i: int, source: str) -> ObstacleSettings:
-    """One table of the [[obstacle]] array: its kind given (not "none"), its fields checked."""
-    field, specs = f"obstacle[{i}]", TABLES["obstacle"][1]
-    kinds = [k for k in specs["kind"].choices if k != "none"]
-    if not isinstance(e, Mapping):
-        raise ConfigError(
-            field, f"expected a table, got {_given(e)}{_where(source)}", "a table with keys: " + ", ".join(specs)
-        )
-    _check_keys(e, tuple(specs), f"{field}.", source)
-    if "kind" not in e or e["kind"] not in kinds:
-        got = "missing" if "kind" not in e else f"unknown value {_repr.repr(e['kind'])}"
-        hint = _suggest(e["kind"], kinds) if isinstance(e.get("kind"), str) else ""
-        raise ConfigError(
-            f"{field}.kind",
-            f"{got}{hint}: every [[obstacle]] states its shape{_where(source)}",
-            "one of " + ", ".join(map(repr, kinds)),
-        )
-    return ObstacleSettings(
-        **{k: _check_value(e[k], f"{field}.{k}", spec, source) for k, spec in specs.items() if k in e}
-    )
-
-
-def _check_obstacles(s: Scenario, source: str) -> Scenario:
-    """The scenario with each obstacle checked (checks.obstacle: size count, static at rest, name)
-    and its size padded to 3; names distinct; floating ones only on the MuJoCo plant."""
-    one = isinstance(s.obstacle, ObstacleSettings)
-    obs = (s.obstacle,) if isinstance(s.obstacle, ObstacleSettings) else s.obstacle
-    fields = ["obstacle"] if one else [f"obstacle[{i}]" for i in range(len(obs))]
-    checked = tuple(_obstacle(ob, f, source) for ob, f in zip(obs, fields))
-    _obstacle_names(obstacle_list(checked[0] if one else checked), source)
-    if s.plant.kind == "kinematic":
-        for ob, f in zip(checked, fields):
-            if ob.floating:
-                raise ConfigError(
-                    f"{f}.floating",
-                    f"a floating obstacle needs a free body, and plant.kind = 'kinematic' has none{_where(source)}",
-                    f"plant.kind = 'mujoco', or {f}.floating = false",
-                )
-    return dataclasses.replace(s, obstacle=checked[0] if one else checked)
 
 
 def _cross_check(s: Scenario, source: str) -> None:
@@ -488,17 +436,8 @@ def with_overrides(s: Scenario, /, **kw: Any) -> Scenario:
         if len(parts) == 1 and key in TOP:
             d[key] = value
             continue
-        indexed = _OBSTACLE_KEY.fullmatch(key)
-        if key == "obstacle" or indexed:  # the whole [obstacle] / [[obstacle]], or obstacle[i].field
-            _override_obstacle(d, key, indexed, value)
+        if obstacle_io.override(d, key, value):  # the whole [obstacle] / [[obstacle]], or obstacle[i].field
             continue
-        if len(parts) == 2 and parts[0] == "obstacle" and isinstance(d["obstacle"], list):
-            raise ConfigError(
-                key,
-                f"the scenario has {len(d['obstacle'])} obstacles ([[obstacle]]): say which",
-                f"obstacle[i].{parts[1]} for i = 0 .. {len(d['obstacle']) - 1}, or the whole list: "
-                "obstacle = [{...}, ...]",
-            )
         if len(parts) == 1 and key in TABLES:
             raise ConfigError(
                 key,
@@ -521,26 +460,3 @@ def with_overrides(s: Scenario, /, **kw: Any) -> Scenario:
             continue
         raise ConfigError(key, f"unknown override key {key!r}{_suggest(key, DOTTED_KEYS)}", ", ".join(DOTTED_KEYS))
     return scenario_from_dict(d, source="overrides")
-
-
-_OBSTACLE_KEY = re.compile(r"obstacle\[(\d+)\]\.(\w+)")
-
-
-def _override_obstacle(d: dict, key: str, indexed: re.Match | None, value: Any) -> None:
-    """`obstacle` replaced whole (a table, or an array of tables), or field k of obstacle[i] set."""
-    if indexed is None:
-        d["obstacle"] = value
-        return
-    obs = d["obstacle"] if isinstance(d["obstacle"], list) else [d["obstacle"]]
-    i, k = int(indexed.group(1)), indexed.group(2)
-    specs = TABLES["obstacle"][1]
-    if i >= len(obs) or (not isinstance(d["obstacle"], list) and obs[0].get("kind") == "none"):
-        raise ConfigError(
-            key, f"the scenario has {len(obs)} obstacle(s)", f"obstacle[i] for i < {len(obs)}, or the whole list"
-        )
-    if k not in specs:
-        raise ConfigError(key, f"unknown key {k!r} in [[obstacle]]{_suggest(k, tuple(specs))}", ", ".join(specs))
-    if value is None and specs[k].optional:
-        obs[i].pop(k, None)
-    else:
-        obs[i][k] = value

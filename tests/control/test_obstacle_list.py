@@ -179,7 +179,7 @@ def _rows_per_pair(c, st, distmax):
     P, n = len(c.pairs), c.chain.n
     d, A_, w, u = np.full(P, distmax), np.zeros((P, n)), np.zeros((P, 6)), np.zeros(P)
     m = c.m
-    for i in np.flatnonzero(c._within(distmax)):
+    for i in np.flatnonzero(c.within(distmax)):
         pr = c.pairs[i]
         di, ft = c.distance(pr.g1, pr.g2, distmax)
         d[i], w[i] = di, ft
