@@ -43,6 +43,7 @@ from ..scenario.settings import ControllerSettings
 
 if TYPE_CHECKING:
     from ..model.compiled_evaluator import CompiledChainEvaluator
+    from .pieces.servo_lag import ServoLag
 
 __all__ = ["TaskModel", "TaskTerms", "Command", "joint_range"]
 
@@ -117,6 +118,7 @@ class TaskModel:
         self.eval: ChainEvaluator = self.fast or ChainEvaluator(chain, self.momentum, self.rate_limit)
         self.joint_range = joint_range(chain)  # (lower, upper) (n,) [rad]
         self.clearance: Any = None  # the controller's geometry model (control.clearance), set by the factory
+        self.servo: ServoLag | None = None  # the plant servos' model (pieces.servo_lag), set by the factory
         self._u: np.ndarray | None = None  # the last task direction
         self._G_key: bytes | None = None  # the last goal attitude, and its G
         self.last_state: ChainState | None = None  # the ChainState of the last terms() call

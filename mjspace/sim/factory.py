@@ -6,9 +6,11 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
+import mujoco
 import numpy as np
 
 from ..control import TaskModel, clearance, make_controller
+from ..control.pieces.servo_lag import ServoLag
 from ..errors import ConfigError
 from ..model.ik import grasp_configuration
 from ..model.kinematics import ChainModel
@@ -18,11 +20,12 @@ from ..scenario.settings import Scenario, TargetSettings
 from ..scenario.trajectories import make_reference
 from .kinematic_plant import KinematicPlant
 from .loop import Simulation
+from .mjcf import PlantSettings
 from .mjcf_reader import load_robot
 from .modelcheck import check_plant
 from .plant import Plant, PlantInterface
 
-__all__ = ["build_simulation", "build_plant", "scenario_robot", "with_target"]
+__all__ = ["build_simulation", "build_plant", "scenario_robot", "servo_model", "with_target"]
 
 
 def build_plant(
@@ -82,10 +85,26 @@ def build_simulation(
     # pairs are the ones that do not touch at the start grasp (base at the origin, as the loop starts)
     start = task.eval.state(np.zeros(3), np.eye(3), theta0)
     task.clearance, left_out = clearance.for_run(chain, plant.model_path, sc.obstacle, start, theta0)
+    task.servo = servo_model(sc, plant, chain.n)
     controller = make_controller(task)
     sim = Simulation(sc, robot, plant, task, controller, reference, theta0, residual)
     sim.pairs_left_out = left_out
     return sim
+
+
+def servo_model(scenario: Scenario, plant: PlantInterface, n: int) -> ServoLag:
+    """The controller's model of the plant's joint-rate servos (the limit pieces' dampers): the
+    scenario's servo time constant (plant.servo_time_constant; None: the generated MJCF's, as the
+    plant scales its gains) and each actuator's command filter from the MJCF (dyntype filter);
+    none for the kinematic plant, which integrates the commands exactly. n: the joints."""
+    T = scenario.controller.control_period
+    if plant.kind == "kinematic":
+        return ServoLag(T, 0.0, np.zeros(n))
+    assert isinstance(plant, Plant)
+    m = plant.model
+    filt = m.actuator_dyntype[plant.actuators] == mujoco.mjtDyn.mjDYN_FILTER
+    tau = scenario.plant.servo_time_constant or PlantSettings().servo_time_constant
+    return ServoLag(T, tau, np.where(filt, m.actuator_dynprm[plant.actuators, 0], 0.0))
 
 
 def scenario_robot(scenario: Scenario) -> tuple[RobotDescription, Path]:

@@ -240,6 +240,8 @@ class Simulation:
         t0 = _time.perf_counter()
         if self.task.clearance is not None and self.task.clearance.floating:  # measured, copied in
             self.task.clearance.set_obstacles(*plant.obstacle_state())
+        if self.task.servo is not None:  # the joint rates measured: the limit dampers' servo model
+            self.task.servo.measure(st.thetadot)
         need_gradient = self.controller.needs_gradient and not last
         terms = self.task.terms(st.base_pos, st.base_R, st.theta, pos, R, twist, need_gradient=need_gradient)
         cmd = self.controller(terms) if not last else None
@@ -264,6 +266,8 @@ class Simulation:
                 f"t={st.time:.2f} s  err={rec.track_err_pos * 1e3:.3g} mm  {rec.solver_status}", refresh=False
             )
         plant.command(thetadot_cmd)
+        if self.task.servo is not None:
+            self.task.servo.commanded(thetadot_cmd)
         diverged = plant.step(self.substeps)
         if diverged:
             raise SimulationFault(k + 1, st.time + sc.controller.control_period, diverged)

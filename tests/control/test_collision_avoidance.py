@@ -15,6 +15,7 @@ import pytest
 from controller_states import assert_default_solver_solved_every_step
 from mjspace.control import TaskModel, make_controller
 from mjspace.control.clearance import Clearance, Obstacle
+from mjspace.control.pieces.servo_lag import ServoLag
 from mjspace.model.lie import so3_exp
 from mjspace.scenario.settings import ControllerSettings
 from mjspace.sim.plant import DEFAULT_MODEL
@@ -45,7 +46,12 @@ def _perturbed(theta0, seed, k=6):
     rng = np.random.default_rng(seed)
     for _ in range(k):
         R = so3_exp(rng.normal(size=3) * 0.3)
-        yield rng.normal(size=3) * 0.1, R, theta0 + rng.normal(size=theta0.size) * 0.2, rng.uniform(-0.5, 0.5, theta0.size)
+        yield (
+            rng.normal(size=3) * 0.1,
+            R,
+            theta0 + rng.normal(size=theta0.size) * 0.2,
+            rng.uniform(-0.5, 0.5, theta0.size),
+        )
 
 
 def test_distance_rows_against_finite_differences(chain, theta0, clearance):
@@ -83,8 +89,8 @@ def test_pairs_leave_out_only_what_touches_at_the_start(clearance):
     assert len(set(names)) == len(names)  # unique: the summary keys its per-pair figures by name
 
 
-def test_damper_bounds(chain, theta0):
-    """A pair nearer than the detection distance gets -g max(d - margin, 0) / T; a far one no bound."""
+def _avoiding_task(chain, theta0):
+    """(settings, task with the piece's geometry model, that model, the start state) at the start grasp."""
     s = ControllerSettings(index="ms", pieces=PIECES)
     task = TaskModel(chain, s)
     c = Clearance(chain, DEFAULT_MODEL)
@@ -92,6 +98,13 @@ def test_damper_bounds(chain, theta0):
     c.set_state(st, theta0)
     c.choose_pairs()
     task.clearance = c
+    return s, task, c, st
+
+
+def test_damper_bounds(chain, theta0):
+    """A pair nearer than the detection distance gets -g (d - margin) / T (without a servo model; inside
+    the margin a return); a far one no bound."""
+    s, task, c, st = _avoiding_task(chain, theta0)
     ctrl = make_controller(task)
     t = task.terms(np.zeros(3), np.eye(3), theta0, [2.0, 0, 0], np.eye(3), np.zeros(6))
     qp = ctrl.problem(t)
@@ -100,22 +113,44 @@ def test_damper_bounds(chain, theta0):
     d = c.distances(10.0)
     near = d < s.collision_detection_distance
     assert near.any() and (~near).any()
-    want = -s.collision_gain * np.maximum(d[near] - s.collision_margin, 0.0) / s.control_period
+    assert (d[near] < s.collision_margin).any()  # some inside the default 0.05 m: asked back out
+    want = -s.collision_gain * (d[near] - s.collision_margin) / s.control_period
     assert np.allclose(qp.l_in[rows][near], want, rtol=1e-12)
     assert np.all(np.isneginf(qp.l_in[rows][~near])) and np.all(np.isposinf(qp.u_in[rows]))
     assert np.all(qp.A_in[rows][~near] == 0.0)
 
 
+def test_damper_bounds_the_heading(chain, theta0):
+    """With the servos' state (pieces.servo_lag) the bound is -g (y - margin) / T on the distance the
+    pair heads for, y = d + row . L (L the joints' coast), asking for room back where y is inside."""
+    s, task, c, st = _avoiding_task(chain, theta0)
+    task.servo = ServoLag(s.control_period, 0.01, np.full(chain.n, 0.005))
+    task.servo.measure(np.random.default_rng(7).uniform(-0.5, 0.5, chain.n))
+    ctrl = make_controller(task)
+    qp = ctrl.problem(task.terms(np.zeros(3), np.eye(3), theta0, [2.0, 0, 0], np.eye(3), np.zeros(6)))
+    rows = ctrl.builder.layout.ineq["collision_avoidance"]
+    c.set_state(st, theta0)
+    d, A, _, _ = c.rows(st, s.collision_detection_distance)
+    near = d < s.collision_detection_distance
+    y = d + A @ task.servo.coast()
+    assert np.abs(y - d)[near].max() > 1e-3  # the coast matters here [m]
+    want = -s.collision_gain * (y[near] - s.collision_margin) / s.control_period
+    assert np.allclose(qp.l_in[rows][near], want, rtol=1e-12, atol=1e-15)
+
+
 @pytest.mark.slow
 def test_closed_loop_keeps_every_pair_apart(run_cached):
     """circle_clearance on the MuJoCo plant: no checked pair comes closer than the 0.02 m margin
-    less the servos' lag (measured 7.7 mm), none penetrates, OSQP solves every step, PASS; the same
-    circle without the piece drives a link into the base (measured 0.32 m deep)."""
+    less FEATURE_SWITCH, none penetrates, OSQP solves every step, PASS; every pair but the two boxes
+    within SERVO_MODEL of the margin; the same circle without the piece drives a link into the base
+    (measured 0.32 m deep)."""
     out = run_cached("circle_clearance")
     s = out.summary
     assert s["verdict"] == "PASS", s["failed"]
     assert_default_solver_solved_every_step(s)
-    assert 0.0 < s["clearance"]["min_m"] and s["clearance"]["min_m"] >= 0.02 - SERVO_LAG, s["clearance"]
+    assert 0.0 < s["clearance"]["min_m"] and s["clearance"]["min_m"] >= 0.02 - FEATURE_SWITCH, s["clearance"]
+    others = {k: v for k, v in s["clearance"]["pairs_min_m"].items() if k != "base[0] - target"}
+    assert min(others.values()) >= 0.02 - SERVO_MODEL, min(others.items(), key=lambda kv: kv[1])
     closest = out.result.trace.array("clearance_min")  # per step; the summary's per pair over the run
     assert closest.min() == s["clearance"]["min_m"] == min(s["clearance"]["pairs_min_m"].values())
     assert [c for c in s["validation"]["checks"] if c["key"] == "penetration"][0]["passed"] is True
@@ -123,4 +158,10 @@ def test_closed_loop_keeps_every_pair_apart(run_cached):
     assert free["min_m"] < -0.2, free
 
 
-SERVO_LAG = 0.015  # [m] how far past the margin the plant may carry a pair: measured 7.7 mm (gain 0.1; DAQP 8.9 mm)
+# [m] how far past the margin the plant carried a pair, measured with the lag-aware damper: the base's
+# box and the target's box 6.0 mm (before it: 7.7 mm), where the closest feature switches between the
+# target box's corners as it turns (the row follows one witness pair; the next one comes in unseen,
+# up to 100 mm/s); every other pair at most 1.12 mm (left/link2 - target, against the same box; before:
+# 1.48 mm), the rest of it the per-joint servo model's error in the closed chain.
+FEATURE_SWITCH = 0.008
+SERVO_MODEL = 0.0015

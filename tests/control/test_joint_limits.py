@@ -13,6 +13,7 @@ import pytest
 from controller_states import assert_default_solver_solved_every_step
 from mjspace.control import TaskModel, make_controller
 from mjspace.control.pieces.joint_limits import JointPositionLimit, range_margin
+from mjspace.control.pieces.servo_lag import ServoLag
 from mjspace.scenario.settings import ControllerSettings
 
 TARGET = np.array([2.0, 0.0, 0.0])
@@ -54,6 +55,21 @@ def test_damper_bounds(chain, theta0):
     assert hi[0] < 0  # outside: back towards the range
 
 
+def test_damper_bounds_the_heading(chain, theta0):
+    """With the servos' state (pieces.servo_lag) the bounds are on the angle each joint heads for,
+    y = theta + L (L its coast): g (lo + m - y) / T <= thetadot <= g (hi - m - y) / T, so one period at
+    the upper bound closes the fraction g of y's room (y' = thetadot_cmd)."""
+    task = _task(chain, theta0, room=np.full(chain.n, 0.05))
+    task.servo = ServoLag(task.settings.control_period, 0.01, np.full(chain.n, 0.005))
+    task.servo.measure(np.linspace(-0.5, 0.5, chain.n))
+    L = task.servo.coast()
+    assert np.abs(L).max() > 1e-3  # [rad] the coast matters against 0.05 rad of room
+    lo, hi = JointPositionLimit(task).rate_bounds(_terms(task, theta0))
+    k = task.settings.joint_limit_gain / task.settings.control_period
+    assert np.allclose(hi, k * (0.05 - L), rtol=1e-12, atol=1e-15)
+    assert np.allclose(lo, k * (-1.0 - L), rtol=1e-12, atol=1e-15)
+
+
 @pytest.mark.parametrize("method, pieces", [("qp", QP), ("pi", ("closed_chain", "joint_limits")),
                                             ("gp", ("closed_chain", "null_space_gradient", "joint_limits"))])
 def test_command_keeps_the_bounds(chain, theta0, method, pieces):
@@ -84,7 +100,7 @@ def test_range_margin():
 @pytest.mark.slow
 def test_closed_loop_stays_inside(run_cached):
     """self_motion_limits on the MuJoCo plant: every joint stays within +-2.5 rad (less than the
-    servos' overshoot past the damper's bound), m^w still rises, 0 fallback steps, PASS; the same
+    servo model's error, RANGE_OVERSHOOT), m^w still rises, 0 fallback steps, PASS; the same
     self-motion without the piece leaves the range (measured: right/joint7 to -2.90 rad)."""
     out = run_cached("self_motion_limits")
     s = out.summary
@@ -96,5 +112,8 @@ def test_closed_loop_stays_inside(run_cached):
     assert free["min_margin_rad"] < -0.3, free
 
 
-RANGE_OVERSHOOT = 1e-3  # [rad] the servos' lag past the bound: measured 4.2e-6 rad (right/joint7)
+# [rad] past the bound: measured 2.0e-6 rad (right/joint7) with the lag-aware damper, 4.2e-6 rad
+# before it; the rest is the per-joint servo model's error in the closed chain (the welds couple the
+# joints: 1.6e-4 rad rms per period per joint on circle_clearance)
+RANGE_OVERSHOOT = 1e-5
 MW_RISE = 1.10  # final / initial m^w: measured 1.134 (1.159 without the limit)

@@ -1,16 +1,20 @@
 """Joint position limits: the velocity damper of mink's ConfigurationLimit, as joint-rate bounds.
 
 Each joint j stays inside its range [lo_j + m, hi_j - m] (the robot's range, shrunk by the
-margin m = `joint_limit_margin` [rad]) when over the next control period T it closes at most
-the fraction g = `joint_limit_gain` in (0, 1] of its remaining room:
+margin m = `joint_limit_margin` [rad]) when over the next control period T the angle it is
+heading for, y_j = theta_j + L_j, closes at most the fraction g = `joint_limit_gain` in (0, 1]
+of its remaining room:
 
-    g (lo_j + m - theta_j) / T  <=  thetadot_j  <=  g (hi_j - m - theta_j) / T
+    g (lo_j + m - y_j) / T  <=  thetadot_j  <=  g (hi_j - m - y_j) / T
 
-in the QP both clipped into the rate limit [-r, r], so the bounds never cross each other or
-the rate limit's and the QP stays feasible (a joint found outside its range is driven back at
-most at r). mink's default g = 0.95 suits a kinematic integrator; the servos here lag the
-command, and g = 0.1 (a 100 ms approach, ten servo time constants) is the default, as for the
-base's rotation (pieces/base_attitude.py, where it was measured).
+L_j is the joint's coast, the angle its lagging servo still turns if the command dropped to
+zero (:mod:`.servo_lag`; 0 without servos). y' = thetadot_cmd exactly and theta is a weighted
+mean of y's past, so keeping y inside keeps the plant's joint inside (the damper on theta
+alone let the servo carry self_motion_limits' right/joint7 4.2e-6 rad past -2.5 rad). In the
+QP the bounds are clipped into the rate limit [-r, r], so they never cross each other or the
+rate limit's and the QP stays feasible (a joint found outside its range is driven back at
+most at r). g = 0.1 is the default (a 100 ms approach), as for the base's rotation
+(pieces/base_attitude.py).
 
 For the closed-form baselines (pseudoinverse, gradient projection) the same bounds are met by
 joint clamping (:meth:`rate_bounds`; :mod:`mjspace.control.closed_form`): a joint whose rate
@@ -55,7 +59,8 @@ class JointPositionLimit(Piece):
         """(lower, upper) (n,) [rad/s]: the damper's joint-rate bounds at the state of `terms` (the
         closed-form baselines know no rate limit, so nothing is clipped here)."""
         assert terms.theta is not None
-        return self.k * (self.lower - terms.theta), self.k * (self.upper - terms.theta)
+        y = terms.theta if self.task.servo is None else terms.theta + self.task.servo.coast()
+        return self.k * (self.lower - y), self.k * (self.upper - y)
 
     def contribute(self, terms: TaskTerms, qp: QPProblem) -> None:
         r = self.task.rate_limit
