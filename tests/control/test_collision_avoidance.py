@@ -15,6 +15,7 @@ import pytest
 from controller_states import assert_default_solver_solved_every_step
 from mjspace.control import TaskModel, make_controller
 from mjspace.control.clearance import Clearance, Obstacle
+from mjspace.control.pieces.collision_avoidance import CollisionAvoidance
 from mjspace.control.pieces.servo_lag import ServoLag
 from mjspace.model.lie import so3_exp
 from mjspace.scenario.settings import ControllerSettings
@@ -77,6 +78,40 @@ def test_distance_rows_against_finite_differences(chain, theta0, clearance):
     assert worst <= FD_ATOL, worst
 
 
+def test_remembered_feature_rows_against_finite_differences(chain, theta0):
+    """A remembered feature (pieces.collision_avoidance.Feature: a pair's witness plane and point fixed in
+    their bodies at another state) at today's state: its plane distance's row against central
+    differences of that distance along the predicted motion (joints along thetadot, the base by Eq. 4)."""
+    s, task, c, _ = _avoiding_task(chain, theta0)
+    piece = CollisionAvoidance(task)
+    states = list(_perturbed(theta0, seed=9, k=4))
+    worst, count = 0.0, 0
+    for (pa, Ra, tha, _), (p, R, th, thd) in zip(states, states[1:]):
+        sa = task.eval.state(pa, Ra, tha)
+        c.set_state(sa, tha)
+        d, _, _, w = c.rows(sa, RANGE)
+        feats = [piece._feature(i, d[i], w[i]) for i in np.flatnonzero(d < RANGE)]
+        st = task.eval.state(p, R, th)
+        Hb, Hm = task.eval.momentum_matrices(st)
+        xb = -np.linalg.solve(Hb, Hm @ thd)
+
+        def plane(h, f, p=p, R=R, th=th, thd=thd, xb=xb):
+            sh = task.eval.state(p + h * xb[:3], so3_exp(h * xb[3:]) @ R, th + h * thd)
+            c.set_state(sh, th + h * thd)
+            return piece._plane_row(sh, f)[0]
+
+        for f in feats:
+            if f is None:
+                continue
+            fd = (plane(FD_STEP, f) - plane(-FD_STEP, f)) / (2 * FD_STEP)
+            c.set_state(st, th)
+            g, row, u = piece._plane_row(st, f)
+            assert u == 0.0  # no floating obstacle
+            worst, count = max(worst, abs(fd - row @ thd)), count + 1
+    assert count > 50, count  # measured 97 features
+    assert worst <= FD_ATOL, worst  # measured 5.8e-11 m/s (the distance rows' FD_STEP and budget)
+
+
 def test_pairs_leave_out_only_what_touches_at_the_start(clearance):
     """Every pair on two bodies is checked unless closer than ADJACENT at the start grasp; the
     obstacles take part; no pair joins two geoms of one body."""
@@ -101,6 +136,14 @@ def _avoiding_task(chain, theta0):
     return s, task, c, st
 
 
+def _row_blocks(ctrl, c):
+    """The piece's inequality rows: each pair's witness row, then its remembered feature's."""
+    rows = ctrl.builder.layout.ineq["collision_avoidance"]
+    P = len(c.pairs)
+    assert rows.stop - rows.start == 2 * P
+    return slice(rows.start, rows.start + P), slice(rows.start + P, rows.stop)
+
+
 def test_damper_bounds(chain, theta0):
     """A pair nearer than the detection distance gets -g (d - margin) / T (without a servo model; inside
     the margin a return); a far one no bound."""
@@ -108,7 +151,8 @@ def test_damper_bounds(chain, theta0):
     ctrl = make_controller(task)
     t = task.terms(np.zeros(3), np.eye(3), theta0, [2.0, 0, 0], np.eye(3), np.zeros(6))
     qp = ctrl.problem(t)
-    rows = ctrl.builder.layout.ineq["collision_avoidance"]
+    rows, before = _row_blocks(ctrl, c)
+    assert np.all(np.isneginf(qp.l_in[before]))  # nothing remembered at the first step
     c.set_state(st, theta0)
     d = c.distances(10.0)
     near = d < s.collision_detection_distance
@@ -128,7 +172,7 @@ def test_damper_bounds_the_heading(chain, theta0):
     task.servo.measure(np.random.default_rng(7).uniform(-0.5, 0.5, chain.n))
     ctrl = make_controller(task)
     qp = ctrl.problem(task.terms(np.zeros(3), np.eye(3), theta0, [2.0, 0, 0], np.eye(3), np.zeros(6)))
-    rows = ctrl.builder.layout.ineq["collision_avoidance"]
+    rows, _ = _row_blocks(ctrl, c)
     c.set_state(st, theta0)
     d, A, _, _ = c.rows(st, s.collision_detection_distance)
     near = d < s.collision_detection_distance
@@ -140,17 +184,14 @@ def test_damper_bounds_the_heading(chain, theta0):
 
 @pytest.mark.slow
 def test_closed_loop_keeps_every_pair_apart(run_cached):
-    """circle_clearance on the MuJoCo plant: no checked pair comes closer than the 0.02 m margin
-    less FEATURE_SWITCH, none penetrates, OSQP solves every step, PASS; every pair but the two boxes
-    within SERVO_MODEL of the margin; the same circle without the piece drives a link into the base
-    (measured 0.32 m deep)."""
+    """circle_clearance on the MuJoCo plant: no checked pair comes closer than the 0.02 m margin less
+    SERVO_MODEL, none penetrates, OSQP solves every step, PASS; the same circle without the piece
+    drives a link into the base (measured 0.32 m deep)."""
     out = run_cached("circle_clearance")
     s = out.summary
     assert s["verdict"] == "PASS", s["failed"]
     assert_default_solver_solved_every_step(s)
-    assert 0.0 < s["clearance"]["min_m"] and s["clearance"]["min_m"] >= 0.02 - FEATURE_SWITCH, s["clearance"]
-    others = {k: v for k, v in s["clearance"]["pairs_min_m"].items() if k != "base[0] - target"}
-    assert min(others.values()) >= 0.02 - SERVO_MODEL, min(others.items(), key=lambda kv: kv[1])
+    assert 0.0 < s["clearance"]["min_m"] and s["clearance"]["min_m"] >= 0.02 - SERVO_MODEL, s["clearance"]
     closest = out.result.trace.array("clearance_min")  # per step; the summary's per pair over the run
     assert closest.min() == s["clearance"]["min_m"] == min(s["clearance"]["pairs_min_m"].values())
     assert [c for c in s["validation"]["checks"] if c["key"] == "penetration"][0]["passed"] is True
@@ -158,10 +199,8 @@ def test_closed_loop_keeps_every_pair_apart(run_cached):
     assert free["min_m"] < -0.2, free
 
 
-# [m] how far past the margin the plant carried a pair, measured with the lag-aware damper: the base's
-# box and the target's box 6.0 mm (before it: 7.7 mm), where the closest feature switches between the
-# target box's corners as it turns (the row follows one witness pair; the next one comes in unseen,
-# up to 100 mm/s); every other pair at most 1.12 mm (left/link2 - target, against the same box; before:
-# 1.48 mm), the rest of it the per-joint servo model's error in the closed chain.
-FEATURE_SWITCH = 0.008
-SERVO_MODEL = 0.0015
+# [m] how far inside the margin the plant carried a pair, measured with the lag-aware damper and the
+# jumping features' rows: 1.58 mm (the base's box and the target's box; left/link2 - target 1.12 mm),
+# the per-joint servo model's error while the commands swing fast (README "Beyond the paper"). Before
+# the damper knew the servos: 7.7 mm; knowing them, without the jumping features' rows: 6.0 mm.
+SERVO_MODEL = 0.002

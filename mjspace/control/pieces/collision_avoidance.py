@@ -20,21 +20,54 @@ must make room for what drifts towards it. The rows need not be met at rest (y i
 margin, a floating obstacle), where the task gives way through the relaxed problem. A pair
 beyond the detection distance keeps an empty row with no bound. The rows come from the
 controller's own geometry model at the measured state, never the plant's.
+
+Features that jump. mj_geomDistance gives one witness pair; where two features of a pair are
+nearly as close (a box turning face to face with another: the target, its attitude free,
+against the base's box), the closest point jumps between them (measured 0.8 m apart on
+circle_clearance) and the row of one lets the other come in unseen (up to 100 mm/s; with the
+lag-aware rows alone that pair ended 6.0 mm inside the margin, 1.6 mm with these rows). So each
+pair within LOOK_AHEAD of its margin keeps its witness fixed in its bodies (:class:`Feature`):
+the plane through p_1 with normal n on body 1, the point p_2 on body 2. Where the witness jumps
+(JUMP), the old feature keeps a second row, on the distance g of its point from its plane, for
+MEMORY steps since it was last the closest (g is a lower bound on that point's distance to the
+convex geom 1, so the row is never optimistic); and the same pairs are asked again at the state
+the plant reaches if it keeps its measured rates for the damper's approach time T / g, so a
+feature about to become the closest has its row from now.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ...model.lie import so3_exp
 from .base import THETADOT, Piece, register
 
 if TYPE_CHECKING:
+    from ...model.evaluator import ChainState
     from ..problem import QPProblem
     from ..task import TaskModel, TaskTerms
 
-__all__ = ["CollisionAvoidance"]
+__all__ = ["CollisionAvoidance", "Feature", "JUMP", "MEMORY"]
+
+JUMP = 0.02  # [m] a witness point that moved farther than this in its body since the last step jumped
+MEMORY = 50  # [control steps] a remembered feature not active again within this many steps is dropped
+LOOK_AHEAD = 0.03  # [m] pairs this close to their margin are looked ahead for a new closest feature
+
+
+@dataclass(frozen=True)
+class Feature:
+    """A pair's witness, fixed in its bodies: the plane through p1 with normal n (body 1's frame) and
+    the point p2 (body 2's frame), and the step it was last the closest feature."""
+
+    b1: int
+    b2: int
+    p1: np.ndarray  # (3,) [m] in body 1's frame
+    n: np.ndarray  # (3,) unit, body 1's frame
+    p2: np.ndarray  # (3,) [m] in body 2's frame
+    step: int
 
 
 @register
@@ -51,18 +84,104 @@ class CollisionAvoidance(Piece):
         self.detect = float(s.collision_detection_distance)  # [m]
         self.k = float(s.collision_gain) / float(s.control_period)  # [1/s]
 
+        self._active: dict[int, Feature] = {}  # pair index -> its witness at the last step
+        self._before: dict[int, Feature] = {}  # pair index -> the feature closest before its witness jumped
+        self._step, self._key = -1, b""
+
     def rows(self) -> tuple[int, int]:
-        return 0, len(self.clearance.pairs)
+        return 0, 2 * len(self.clearance.pairs)  # each pair's witness, then its remembered feature
 
     def contribute(self, terms: TaskTerms, qp: QPProblem) -> None:
         st = self.task.last_state
         assert st is not None and terms.theta is not None
         c = self.clearance
         c.set_state(st, terms.theta)
-        d, A, drift, _ = c.rows(st, self.detect)
+        d, A, drift, w = c.rows(st, self.detect)
+        key = terms.theta.tobytes() + st.base_p.tobytes()
+        if key != self._key:  # a new step (both problems of one step see the same state)
+            self._key, self._step = key, self._step + 1
+            self._remember(d, w)
+            self._look_ahead(terms, st, d)
+        coast = self.task.servo.coast() if self.task.servo is not None else np.zeros(A.shape[1])
+        P = len(c.pairs)
         rows = self.layout.ineq[self.name]
-        qp.A_in[rows, self.layout.var[THETADOT]] = A
+        now, before = slice(rows.start, rows.start + P), slice(rows.start + P, rows.stop)
+        cols = self.layout.var[THETADOT]
         near = d < self.detect
-        y = d if self.task.servo is None else d + A @ self.task.servo.coast()
-        lo = np.where(near, -self.k * (y - self.margin) - drift, -np.inf)
-        qp.l_in[rows] = lo
+        qp.A_in[now, cols] = A
+        qp.l_in[now] = np.where(near, -self.k * (d + A @ coast - self.margin) - drift, -np.inf)
+        qp.A_in[before, cols] = 0.0
+        qp.l_in[before] = -np.inf
+        for i, f in self._before.items():
+            if near[i]:
+                g, row, u = self._plane_row(st, f)
+                qp.A_in[before.start + i, cols] = row
+                qp.l_in[before.start + i] = -self.k * (g + row @ coast - self.margin) - u
+
+    def _remember(self, d: np.ndarray, w: np.ndarray) -> None:
+        """Keep the witness of each pair within LOOK_AHEAD of its margin in its bodies' frames; where it
+        jumped (another feature of the pair is now the closest, as a box turning face to face with
+        another), remember the old one."""
+        for i in map(int, np.flatnonzero(d < self.margin + LOOK_AHEAD)):
+            f = self._feature(i, d[i], w[i])
+            if f is None:
+                continue
+            old = self._active.get(i)
+            if old is not None and self._jumped(f, old):
+                self._before[i] = old
+            self._active[i] = f
+        for k in [k for k, f in self._before.items() if self._step - f.step > MEMORY]:
+            del self._before[k]
+
+    def _feature(self, i: int, d: float, w: np.ndarray) -> Feature | None:
+        """Pair i's witness (distance d, fromto w) fixed in its bodies at the state set last."""
+        c, m = self.clearance, self.clearance.m
+        pr = c.pairs[i]
+        b1, b2 = int(m.geom_bodyid[pr.g1]), int(m.geom_bodyid[pr.g2])
+        n = w[3:] - w[:3]
+        ln = float(np.linalg.norm(n))
+        if ln < 1e-12:
+            return None
+        n = (n if d >= 0 else -n) / ln
+        R1, R2 = c.d.xmat[b1].reshape(3, 3), c.d.xmat[b2].reshape(3, 3)
+        return Feature(b1, b2, R1.T @ (w[:3] - c.d.xpos[b1]), R1.T @ n, R2.T @ (w[3:] - c.d.xpos[b2]), self._step)
+
+    def _jumped(self, new: Feature, old: Feature) -> bool:
+        R2 = self.clearance.d.xmat[new.b2].reshape(3, 3)
+        return bool(np.linalg.norm(R2 @ (new.p2 - old.p2)) > JUMP)
+
+    def _look_ahead(self, terms: TaskTerms, st: ChainState, d: np.ndarray) -> None:
+        """Find the features that become the closest if the plant keeps its measured rates for one
+        approach time of the damper, H = T / g (a box turning towards another brings a new corner in
+        faster than the row of the old one can see): pairs within LOOK_AHEAD of the margin are asked
+        again at that state; a witness other than today's is remembered, so its row holds from now."""
+        servo = self.task.servo
+        near = np.flatnonzero(d < self.margin + LOOK_AHEAD)
+        if servo is None or servo.rates is None or not near.size or terms.Hb is None or terms.Hm is None:
+            return
+        assert terms.theta is not None
+        q, H = servo.rates, 1.0 / self.k
+        xb = -np.linalg.solve(terms.Hb, terms.Hm @ q)  # Eq. 4: the base twist of these rates
+        ahead = self.task.eval.state(st.base_p + H * xb[:3], so3_exp(H * xb[3:]) @ st.base_R, terms.theta + H * q)
+        c = self.clearance
+        c.set_state(ahead, terms.theta + H * q)
+        for i in map(int, near):
+            di, ft = c.distance(c.pairs[i].g1, c.pairs[i].g2, self.detect)
+            f = self._feature(i, di, ft) if di < self.detect else None
+            now = self._active.get(i)
+            if f is not None and now is not None and self._jumped(f, now):
+                self._before[i] = f
+        c.set_state(st, terms.theta)  # back to the measured state, for this step's rows
+
+    def _plane_row(self, st: ChainState, f: Feature) -> tuple[float, np.ndarray, float]:
+        """A remembered feature at today's state: the distance g [m] of its point p2 from its plane (a lower
+        bound on that point's distance to geom 1, convex, on the plane's far side), g's row per joint
+        rate (n . (J_2(p2) - J_1(p1')), p1' = p2 - g n: the plane's point under p2, so that the plane's
+        own turn adds nothing) and the floating obstacles' drift in it [m/s]."""
+        c = self.clearance
+        R1, R2 = c.d.xmat[f.b1].reshape(3, 3), c.d.xmat[f.b2].reshape(3, 3)
+        n, p2 = R1 @ f.n, c.d.xpos[f.b2] + R2 @ f.p2
+        g = float(n @ (p2 - (c.d.xpos[f.b1] + R1 @ f.p1)))
+        p1 = p2 - g * n
+        row = n @ (c.point_jacobian(st, f.b2, p2) - c.point_jacobian(st, f.b1, p1))
+        return g, row, float(n @ (c.drift(f.b2, p2) - c.drift(f.b1, p1)))
