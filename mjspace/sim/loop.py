@@ -113,6 +113,8 @@ class Simulation:
 
     def reset(self) -> None:
         self._m0 = None
+        if self.task.servo is not None:  # a new run: its servos start settled (ServoLag.measure)
+            self.task.servo.reset()
         self.clearance_low: np.ndarray | None = None  # each checked pair's smallest distance so far [m]
         self._reset_state()
 

@@ -55,6 +55,10 @@ class ServoLag:
         self.rates: np.ndarray | None = None  # (n,) the measured joint rates [rad/s] at this step
         self.filtered: np.ndarray | None = None  # (n,) the filter outputs a [rad/s] at this step
 
+    def reset(self) -> None:
+        """Forget the state: the next measurement is a run's first."""
+        self.rates = self.filtered = None
+
     def measure(self, thetadot: np.ndarray) -> None:
         """The joint rates [rad/s] measured at this control step. At the first, the filters are taken
         as settled on them (the plant starts so: mjspace.sim.plant.Plant.reset)."""
