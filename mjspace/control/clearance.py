@@ -312,6 +312,12 @@ class Clearance:
         self._obs_qpos = np.array(qpos, dtype=float).reshape(-1, 7)
         self._obs_twist = np.array(twist, dtype=float).reshape(-1, 6)
 
+    def drift(self, body: int, p: np.ndarray) -> np.ndarray:
+        """(3,) velocity [m/s] of the point p [m] of a floating obstacle's body at its measured twist;
+        zero for any other body (the robot's points move with the joint rates only, a static
+        obstacle not at all)."""
+        return self._drifts(np.array([body]), np.asarray(p, float)[None])[0]
+
     def set_qpos(self, qpos: np.ndarray) -> None:
         """Put a plant state (MuJoCo qpos of the same MJCF; the obstacles add none) into this
         model's own MjData: the figures of the logs and of `validate`."""
