@@ -371,7 +371,13 @@ class Clearance:
     def point_jacobian(self, st: ChainState, body: int, p: np.ndarray) -> np.ndarray:
         """(3, n): velocity [m/s] of the point p [m] fixed to MuJoCo body `body` per joint rate,
         the base moving as Eq. 4 says (zero momentum); zero rows for a world (obstacle) body."""
-        Js = self._twist_jacobians(st)[self._row[body]]
+        row, n = self._row[body], self.chain.n
+        if row == 0:
+            Js = np.zeros((6, n))
+        elif row == 1:
+            Js = -st.K
+        else:  # bit for bit row `row` of _twist_jacobians, without building the others
+            Js = -st.K + np.where(self._moves[row - 2][None, :], st.Xi.T, 0.0)
         return Js[:3] - _skew(p) @ Js[3:]
 
     def _twist_jacobians(self, st: ChainState) -> np.ndarray:

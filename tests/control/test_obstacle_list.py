@@ -212,6 +212,10 @@ def _per_body_jacobian(c, st, body):
     return Js
 
 
+def _skew(v):
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
 def test_batched_rows_equal_the_per_pair_rows_bit_for_bit(chain, theta0):
     """Perturbed states (some pairs penetrating), two drifting obstacles: d, rows, drifts and witness
     points identical to the per-pair construction; the twist table identical to the per-body one."""
@@ -228,8 +232,11 @@ def test_batched_rows_equal_the_per_pair_rows_bit_for_bit(chain, theta0):
             assert np.array_equal(x, y)
         near += int((got[0] < 0.3).sum())
         T = c._twist_jacobians(st)
+        p = rng.normal(size=3)
         for body in range(c.m.nbody):
-            assert np.array_equal(T[c._row[body]], _per_body_jacobian(c, st, body))
+            Js = _per_body_jacobian(c, st, body)
+            assert np.array_equal(T[c._row[body]], Js)
+            assert np.array_equal(c.point_jacobian(st, body, p), Js[:3] - _skew(p) @ Js[3:])
     assert near > 100, near  # measured 174 pair-states with a row
 
 
