@@ -10,7 +10,6 @@ controller can meet Eq. 22b at that step; the QP then relaxes. Behind the scenar
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import linprog
 
 __all__ = ["min_max_rate", "LP_RTOL"]
 
@@ -21,6 +20,8 @@ LP_RTOL = 1e-6
 
 def min_max_rate(J: np.ndarray, rhs: np.ndarray) -> float:
     """r* [rad/s] for task Jacobian J (m, n) and right-hand side rhs (m,); nan if the LP fails."""
+    from scipy.optimize import linprog  # only with controller.feasibility_lp: scipy.optimize is ~20 MB resident
+
     m, n = J.shape
     # variables [thetadot (n), t]; minimise t
     c = np.zeros(n + 1)

@@ -16,14 +16,13 @@ from __future__ import annotations
 
 import numpy as np
 import numpy.typing as npt
-from scipy.stats import qmc
 
 from ..errors import UnreachableError
 from .grasp import desired_ee_poses, ee_pose_error
 from .kinematics import ChainModel
 from .lie import check_unit_quat, quat_to_mat
 
-__all__ = ["grasp_configuration", "RESIDUAL_TOL"]
+__all__ = ["grasp_configuration", "halton_points", "RESIDUAL_TOL"]
 
 _CACHE: dict = {}
 RESIDUAL_TOL = 1e-10  # pose residual required of a grasp: |dp| [m] + |drot| [rad]
@@ -52,12 +51,40 @@ def _residual(e: np.ndarray) -> np.ndarray:
     return np.linalg.norm(e[:, :3], axis=1) + np.linalg.norm(e[:, 3:], axis=1)
 
 
+def halton_points(d: int, n: int) -> np.ndarray:
+    """The first `n` points (n, d) of the unscrambled Halton sequence in [0, 1)^d: point i, axis j
+    is the radical inverse of i in the j-th prime base. The same arithmetic, in the same order, as
+    scipy.stats.qmc.Halton(d, scramble=False).random(n) (bit for bit, tests/model/test_ik.py), kept
+    here because importing scipy.stats costs a run about 45 MB of resident memory."""
+    out = np.zeros((n, d))
+    for j, base in enumerate(_primes(d)):
+        for i in range(n):
+            q, b2r, acc = i, 1.0 / base, 0.0
+            while q > 0:
+                acc += (q % base) * b2r
+                b2r /= base
+                q //= base
+            out[i, j] = acc
+    return out
+
+
+def _primes(k: int) -> list[int]:
+    """The first k primes."""
+    out: list[int] = []
+    c = 2
+    while len(out) < k:
+        if all(c % p for p in out if p * p <= c):
+            out.append(c)
+        c += 1
+    return out
+
+
 def _solve_arm(chain, p_des, R_des, arm, rng, n_seeds, iters):
     nj = chain.arm_joints[arm]
     # Starts: theta = 0, a fixed low-discrepancy (Halton) cover of [-pi, pi]^nj, and as many
     # seeded random starts again: the self-motion manifold has several local minima of the
     # norm and a dense, deterministic cover finds the global one reliably.
-    halton = qmc.Halton(d=nj, scramble=False).random(n_seeds + 1)[1:]
+    halton = halton_points(nj, n_seeds + 1)[1:]
     theta = np.vstack([np.zeros((1, nj)), (2 * halton - 1) * np.pi, rng.uniform(-np.pi, np.pi, size=(n_seeds, nj))])
     n_seeds = theta.shape[0]
     # Phase 1: reach the pose (damped least squares, step-limited).

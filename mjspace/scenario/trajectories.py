@@ -31,7 +31,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from ..model.lie import mat_to_quat, quat_to_mat, skew, so3_exp, so3_log
 from .settings import Trajectory
@@ -104,6 +103,8 @@ def _transport_angular_velocity(tr: Trajectory, t: np.ndarray, out: np.ndarray) 
 @functools.lru_cache(maxsize=16)
 def _splines(waypoints: tuple) -> tuple:
     """(position spline, R_0, rotation-vector spline, last time) of ((t, pos, quat), ...) waypoints."""
+    from scipy.interpolate import CubicSpline  # only for waypoints: scipy.interpolate is ~20 MB resident
+
     times = np.array([w[0] for w in waypoints], dtype=float)
     P = np.array([w[1] for w in waypoints], dtype=float)
     Rs = quat_to_mat(np.array([w[2] for w in waypoints], dtype=float))

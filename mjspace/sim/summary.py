@@ -12,6 +12,7 @@ import numpy as np
 from ..control.clearance import CLEARANCE_RANGE
 from ..control.pieces.joint_limits import range_margin
 from ..control.pieces.rate_limit import beyond_limit
+from .trace import row_blocks
 from .validation import checks_passed, validate_trace, verdict
 
 if TYPE_CHECKING:
@@ -28,7 +29,6 @@ KINEMATIC_MOMENTUM = "MuJoCo's mj_subtreeVel at the kinematic state"
 # The plant's joint rates follow the commands through the servos (lag, overshoot): an actual
 # rate counts as beyond the limit 1 % past it, a figure apart from the commanded count.
 ACTUAL_MARGIN = 0.01
-_BLOCK_ROWS = 65536  # rows reduced at a time by the summary's joint-rate and status figures
 
 PACKAGES = ("mjspace", "mujoco", "numpy", "scipy", "osqp", "mcap", "rerun-sdk", "daqp")
 
@@ -137,11 +137,11 @@ def build_summary(result: RunResult, sim: Simulation, scenario_dict: dict, wall_
             "torn": torn,
         },
         "momentum": {
-            **_momentum_peaks(a("momentum_plant").reshape(-1, 6) if len(active) else np.zeros((0, 6))),
+            **_momentum_peaks(tr if len(active) else {}),
             "L_about": "system centre of mass",
             **({"zero_by_construction": True, "source": KINEMATIC_MOMENTUM} if kinematic else {}),
         },
-        **_limits(sim, a),
+        **_limits(sim, tr, a),
         "validation": {
             "passed": checks_passed(checks),
             "checks": [c.to_dict() for c in checks],
@@ -156,20 +156,19 @@ def _joint_rates(tr, active: np.ndarray, n: int, limit: float) -> dict:
     commands, then the rates (40 MB each for an hour at 100 Hz), are reduced in row blocks,
     so no full-size temporary is made."""
     out: dict = {"limit": limit, "max_commanded": None, "max_actual": None}
-    for key, rows, beyond, name in (
-        ("command", active, lambda x: beyond_limit(x, limit), "commanded"),
-        ("thetadot", None, lambda x: np.abs(x) > limit * (1 + ACTUAL_MARGIN), "actual"),
+    for key, only_active, beyond, name in (
+        ("command", True, lambda x: beyond_limit(x, limit), "commanded"),
+        ("thetadot", False, lambda x: np.abs(x) > limit * (1 + ACTUAL_MARGIN), "actual"),
     ):
-        x = np.asarray(tr[key], dtype=float).reshape(-1, n) if len(active) else np.zeros((0, n))
-        peaks, count = [], 0  # block maxima: np.max of them keeps a NaN, as np.max of the whole would
-        for i in range(0, len(x), _BLOCK_ROWS):
-            b = x[i : i + _BLOCK_ROWS]
-            if rows is not None:
-                b = b[rows[i : i + _BLOCK_ROWS]]
+        peaks, count, i = [], 0, 0  # block maxima: np.max of them keeps a NaN, as np.max of the whole would
+        for blk in row_blocks(tr, [key]) if len(active) else ():
+            b = np.asarray(blk[key], dtype=float).reshape(-1, n)
+            if only_active:
+                b = b[active[i : i + len(b)]]
+            i += len(blk[key])
             if len(b):
                 peaks.append(np.abs(b).max())
                 count += int(beyond(b).any(axis=1).sum())
-        del x
         out[f"max_{name}"] = _f(np.max(peaks)) if peaks else None
         out[f"{name}_limit_violations"] = count
     return out
@@ -179,12 +178,10 @@ def _solver(tr, active: np.ndarray, limit: float) -> dict:
     """Solver status counts, relaxed, fallback and damped steps, solves and iterations, the equality
     miss, sigma_min, feasibility."""
     a = lambda k: np.asarray(tr.get(k, []), dtype=float)  # noqa: E731
-    status = np.asarray(tr.get("status", []), dtype=str)  # 46 MB for an hour: counted in blocks
-    counts: dict[str, int] = {}
-    for i in range(0, len(status), _BLOCK_ROWS):
-        for s, c in zip(*np.unique(status[i : i + _BLOCK_ROWS], return_counts=True)):
+    counts: dict[str, int] = {}  # the status column is 46 MB for an hour: counted in blocks
+    for b in row_blocks(tr, ["status"]) if "status" in tr else ():
+        for s, c in zip(*np.unique(np.asarray(b["status"], dtype=str), return_counts=True)):
             counts[str(s)] = counts.get(str(s), 0) + int(c)
-    del status
     return {
         "status_counts": dict(sorted(counts.items())),
         "relaxed_steps": int(np.asarray(tr.get("relaxed", []), dtype=bool).sum()),
@@ -200,30 +197,41 @@ def _solver(tr, active: np.ndarray, limit: float) -> dict:
     }
 
 
-def _momentum_peaks(hp: np.ndarray) -> dict:
-    """Largest |P| [kg m/s] and |L| [N m s] of the plant over the run."""
-    return {
-        "max_abs_P": _f(np.linalg.norm(hp[:, :3], axis=1).max()) if len(hp) else None,
-        "max_abs_L": _f(np.linalg.norm(hp[:, 3:], axis=1).max()) if len(hp) else None,
-    }
+def _block_peaks(tr, key: str, width: int, figure) -> list:
+    """figure(block) (a per-row array) reduced to its maximum in each block of rows of `key`,
+    reshaped to (rows, width): the blocks' maxima, whose np.max is the whole column's."""
+    out = []
+    for b in row_blocks(tr, [key]) if key in tr else ():
+        x = figure(np.asarray(b[key], dtype=float).reshape(-1, width))
+        if len(x):
+            out.append(x.max())
+    return out
 
 
-def _limits(sim: Simulation, a) -> dict:
+def _momentum_peaks(tr) -> dict:
+    """Largest |P| [kg m/s] and |L| [N m s] of the plant over the run (its momentum_plant rows)."""
+    P = _block_peaks(tr, "momentum_plant", 6, lambda h: np.linalg.norm(h[:, :3], axis=1))
+    L = _block_peaks(tr, "momentum_plant", 6, lambda h: np.linalg.norm(h[:, 3:], axis=1))
+    return {"max_abs_P": _f(np.max(P)) if P else None, "max_abs_L": _f(np.max(L)) if L else None}
+
+
+def _limits(sim: Simulation, tr, a) -> dict:
     """Issue 15's figures: the base's rotation, the geometry pairs' clearance, the joint-range margins."""
     return {
-        "base_attitude": _base_attitude(a("base_rotation"), a("base_twist").reshape(-1, 6)),
+        "base_attitude": _base_attitude(a("base_rotation"), tr),
         "clearance": _clearance(sim),
-        "joint_ranges": _joint_ranges(sim, a("theta").reshape(-1, sim.chain.n)),
+        "joint_ranges": _joint_ranges(sim, tr),
     }
 
 
-def _base_attitude(rotation: np.ndarray, base_twist: np.ndarray) -> dict:
-    """The base's rotation since the start [rad] (largest, final) and its largest angular rate [rad/s]."""
-    rate = np.linalg.norm(base_twist[:, 3:], axis=1)
+def _base_attitude(rotation: np.ndarray, tr) -> dict:
+    """The base's rotation since the start [rad] (largest, final) and its largest angular rate [rad/s]
+    (from the base_twist rows)."""
+    rate = _block_peaks(tr, "base_twist", 6, lambda bt: np.linalg.norm(bt[:, 3:], axis=1))
     return {
         "rotation_max_rad": _f(rotation.max()) if len(rotation) else None,
         "rotation_final_rad": _f(rotation[-1]) if len(rotation) else None,
-        "rate_max_rad_s": _f(rate.max()) if len(rate) else None,
+        "rate_max_rad_s": _f(np.max(rate)) if rate else None,
     }
 
 
@@ -243,13 +251,17 @@ def _clearance(sim: Simulation) -> dict:
     }
 
 
-def _joint_ranges(sim: Simulation, theta: np.ndarray) -> dict:
+def _joint_ranges(sim: Simulation, tr) -> dict:
     """The smallest distance of any joint to the nearer end of its range over the run [rad]
-    (negative: outside it), which joint, and the ranges."""
+    (negative: outside it), which joint, and the ranges (from the theta rows, a block at a time)."""
     lo, hi = sim.task.joint_range
-    margin = range_margin(theta, lo, hi) if len(theta) else np.zeros((0, len(lo)))
-    per_joint = margin.min(axis=0) if len(margin) else np.full(len(lo), np.nan)
-    j = int(np.argmin(per_joint)) if len(margin) else -1
+    lows = [
+        range_margin(np.asarray(b["theta"], dtype=float).reshape(-1, sim.chain.n), lo, hi).min(axis=0)
+        for b in (row_blocks(tr, ["theta"]) if "theta" in tr else ())
+        if len(b["theta"])
+    ]
+    per_joint = np.min(lows, axis=0) if lows else np.full(len(lo), np.nan)
+    j = int(np.argmin(per_joint)) if lows else -1
     names = sim.robot.joint_names()
     return {
         "min_margin_rad": _f(per_joint[j]) if j >= 0 else None,

@@ -18,10 +18,13 @@ from typing import IO
 
 import numpy as np
 
-__all__ = ["Trace"]
+__all__ = ["Trace", "row_blocks", "BLOCK_ROWS"]
 
 _STR = np.dtype("U32")  # the solver status: short names ("solved", "relaxed", ...)
 _BLOCK = 1 << 20  # [bytes] copied at a time from the spool into timeseries.npz
+# rows the end of a run (validation, summary) reduces at a time: a block of a 14-joint column is
+# 7 MB, so its temporaries stay small beside the hour's 40 MB column
+BLOCK_ROWS = 65536
 
 
 class _Rows(Mapping):
@@ -34,6 +37,9 @@ class _Rows(Mapping):
         if key not in self._trace.columns():
             raise KeyError(key)
         return self._trace.array(key)
+
+    def __contains__(self, key: object) -> bool:  # Mapping's own would assemble the column
+        return key in self._trace.columns()
 
     def __iter__(self) -> Iterator[str]:
         return iter(self._trace.columns())
@@ -102,6 +108,23 @@ class Trace:
         out[self._n_spooled :] = self._buf[key][: self._n_buf]
         return out
 
+    def read(self, key: str, start: int, stop: int) -> np.ndarray:
+        """Rows [start, stop) of column `key` (clipped to the trace), read from the spool and the
+        current chunk: what the end of a run reduces one block of rows at a time."""
+        dt, shape = self._dtype[key], self._shape[key]
+        start, stop = max(0, start), min(stop, len(self))
+        out = np.empty((max(0, stop - start), *shape), dt)
+        on_disk = min(stop, self._n_spooled) - start
+        if on_disk > 0 and self._spool is not None:
+            row_bytes = out[:1].nbytes if len(out) else 0
+            with open(self._spool / key, "rb") as f:
+                f.seek(start * row_bytes)
+                _fill(f, out[:on_disk].reshape(-1).view(np.uint8), self._spool / key)
+        first = max(start, self._n_spooled)  # rows still in the current chunk
+        if stop > first:
+            out[first - start :] = self._buf[key][first - self._n_spooled : stop - self._n_spooled]
+        return out
+
     def save(self, path: Path, mjcf_xml: str | None = None) -> None:
         """timeseries.npz: every column (compressed, streamed from the spool a block at a time, so
         an hour's qpos column need not be in memory), and the robot MJCF text (`mjcf_xml`) the
@@ -128,9 +151,33 @@ class Trace:
 def _read_into(path: Path, out: np.ndarray) -> None:
     """Fill the byte array `out` from the start of file `path`."""
     with open(path, "rb") as f:
-        n = 0
-        while n < out.size:
-            got = f.readinto(out[n:].data)
-            if not got:
-                raise EOFError(f"{path}: {n} of {out.size} bytes")
-            n += got
+        _fill(f, out, path)
+
+
+def _fill(f: IO[bytes], out: np.ndarray, path: Path) -> None:
+    """Fill the byte array `out` from the open file `f`'s current position."""
+    n = 0
+    while n < out.size:
+        got = f.readinto(out[n:].data)  # type: ignore[attr-defined]
+        if not got:
+            raise EOFError(f"{path}: {n} of {out.size} bytes")
+        n += got
+
+
+def row_blocks(
+    rows: Mapping[str, np.ndarray] | Mapping[str, list], keys: tuple[str, ...] | list[str], block: int | None = None
+) -> Iterator[dict[str, np.ndarray]]:
+    """Consecutive blocks of `block` rows (default BLOCK_ROWS) of the columns `keys`, in row order.
+    From a Trace (``trace.rows``) each block is read from the spool, so no whole column is held;
+    from any other mapping (an npz, a replayed log, a dict) each column is read once and sliced.
+    No rows: no blocks."""
+    block = BLOCK_ROWS if block is None else int(block)
+    if isinstance(rows, _Rows):
+        tr = rows._trace
+        for i in range(0, len(tr), block):
+            yield {k: tr.read(k, i, i + block) for k in keys}
+        return
+    cols = {k: np.asarray(rows[k]) for k in keys}
+    n = min((len(c) for c in cols.values()), default=0)
+    for i in range(0, n, block):
+        yield {k: c[i : i + block] for k, c in cols.items()}

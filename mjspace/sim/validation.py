@@ -30,6 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .trace import row_blocks
+
 __all__ = [
     "Budgets",
     "Check",
@@ -132,14 +134,22 @@ def _relative_momentum(r: Mapping[str, np.ndarray]) -> np.ndarray:
 
 def _relative_twist(pred_key: str) -> Callable[[Mapping[str, np.ndarray]], np.ndarray]:
     def f(r: Mapping[str, np.ndarray]) -> np.ndarray:
-        bt = r["base_twist"]
-        peak = float(np.max(np.linalg.norm(bt, axis=1))) if len(bt) else 0.0
-        return np.linalg.norm(bt - r[pred_key], axis=1) / max(peak, TWIST_AT_REST)
+        return np.linalg.norm(r["base_twist"] - r[pred_key], axis=1) / max(float(r[TWIST_PEAK]), TWIST_AT_REST)
 
     return f
 
 
-# (key, name, unit, per-step figure from the trace rows, rows it needs)
+TWIST_PEAK = "base_twist_peak"  # beside each block of rows: the whole run's peak |base twist| [m/s, rad/s mixed]
+
+
+def _twist_peak(rows: Mapping[str, np.ndarray | list]) -> float:
+    """The run's peak |base twist|, over blocks of rows (0 with no rows)."""
+    blocks = row_blocks(rows, ["base_twist"])
+    peaks = [np.max(np.linalg.norm(np.asarray(b["base_twist"], float), axis=1)) for b in blocks]
+    return float(np.max(peaks)) if peaks else 0.0  # np.max keeps a NaN, as on the whole column
+
+
+# (key, name, unit, per-step figure of one block of trace rows (and TWIST_PEAK), rows it needs)
 CHECKS: tuple[tuple[str, str, str, Callable[[Mapping[str, np.ndarray]], np.ndarray], tuple[str, ...]], ...] = (
     (
         "P",
@@ -282,24 +292,46 @@ def validate_trace(
         kin = _kinematic_checks({"time": t, "integration_error": col("integration_error")}, budgets)
         return kin + limit_checks(rows, judged)
     checks = []
+    peak = _twist_peak(rows) if "base_twist" in rows else 0.0
     for key, name, unit, figure, needs in CHECKS:
         if not all(n in rows for n in needs):
             continue
-        v, i = _worst(np.asarray(figure({n: col(n) for n in needs}), dtype=float))
+        v, i = _worst(_per_step(rows, figure, needs, peak))
         b = float(getattr(budgets, key))
         passed = bool(v <= b)
-        note = _drift_hint(col("command") if "command" in rows else None) if key in ("P", "L") and not passed else ""
+        note = _drift_hint(rows) if key in ("P", "L") and not passed else ""
         checks.append(Check(key, name, v, b, unit, passed, i, float(t[i]) if 0 <= i < len(t) else math.nan, note))
     return checks + limit_checks(rows, judged)
 
 
-def _drift_hint(cmd: np.ndarray | None) -> str:
+def _per_step(
+    rows: Mapping[str, np.ndarray | list], figure: Callable, needs: tuple[str, ...], peak: float
+) -> np.ndarray:
+    """A check's per-step figure, computed one block of rows at a time (row by row the same
+    arithmetic as on whole columns: tests/sim/test_trace.py), so only the figure (8 bytes a step)
+    is whole."""
+    parts = [
+        np.asarray(figure({**{n: np.asarray(b[n], dtype=float) for n in needs}, TWIST_PEAK: peak}), dtype=float)
+        for b in row_blocks(rows, needs)
+    ]
+    return np.concatenate(parts) if parts else np.zeros(0)
+
+
+def _drift_hint(rows: Mapping[str, np.ndarray | list]) -> str:
     """Why a drift check may fail without any external force: the budgets are measured at the
     packaged runs' rates (at most 0.5 rad/s), and RK4's drift grows with the joint rates."""
-    if cmd is None or not cmd.size or not np.all(np.isfinite(cmd)):
+    if "command" not in rows:
+        return ""
+    peaks = []
+    for b in row_blocks(rows, ["command"]):
+        cmd = np.asarray(b["command"], dtype=float)
+        if cmd.size and not np.all(np.isfinite(cmd)):
+            return ""
+        peaks.append(np.max(np.abs(cmd)) if cmd.size else 0.0)
+    if not peaks:
         return ""
     return (
-        f"largest commanded joint rate {float(np.max(np.abs(cmd))):.2g} rad/s; without an external force the "
+        f"largest commanded joint rate {float(np.max(peaks)):.2g} rad/s; without an external force the "
         "drift is the integrator's, which falls at order 4 with a smaller plant.timestep"
     )
 

@@ -82,7 +82,7 @@ def test_summary_joint_rates_in_blocks_equal_the_whole_array_figures(monkeypatch
     """The summary reduces commands and rates in row blocks (memory); the figures must be those of
     the whole arrays, NaN included (a faulted run's last rates)."""
     from mjspace.control.pieces.rate_limit import beyond_limit
-    from mjspace.sim import summary
+    from mjspace.sim import summary, trace
 
     rng = np.random.default_rng(3)
     n, rows, limit = 4, 23, 0.5
@@ -99,16 +99,16 @@ def test_summary_joint_rates_in_blocks_equal_the_whole_array_figures(monkeypatch
         "actual_limit_violations": int((np.abs(act) > limit * (1 + summary.ACTUAL_MARGIN)).any(axis=1).sum()),
     }
     for block in (4, 7, 1000):
-        monkeypatch.setattr(summary, "_BLOCK_ROWS", block)
+        monkeypatch.setattr(trace, "BLOCK_ROWS", block)
         assert summary._joint_rates(tr.rows, tr.array("active"), n, limit) == want
     assert want["commanded_limit_violations"] > 0 and want["actual_limit_violations"] > 0
     tr.add(command=cmd[0], thetadot=np.full(n, np.nan), active=True)
-    monkeypatch.setattr(summary, "_BLOCK_ROWS", 4)
+    monkeypatch.setattr(trace, "BLOCK_ROWS", 4)
     assert summary._joint_rates(tr.rows, tr.array("active"), n, limit)["max_actual"] is None  # NaN, as before
 
 
 def test_summary_status_counts_in_blocks(monkeypatch):
-    from mjspace.sim import summary
+    from mjspace.sim import summary, trace
 
     tr = Trace(chunk=5)
     names = [("solved", "relaxed", "solved", "pinv")[i % 4] for i in range(23)]
@@ -116,6 +116,19 @@ def test_summary_status_counts_in_blocks(monkeypatch):
         tr.add(status=s, relaxed=s == "relaxed", active=True, equality_miss=0.0, sigma_min=1.0, damping=0.0, solves=1,
                capped=0, failed=0, iterations=3,
                min_max_rate=float("nan"))
-    monkeypatch.setattr(summary, "_BLOCK_ROWS", 6)
+    monkeypatch.setattr(trace, "BLOCK_ROWS", 6)
     got = summary._solver(tr.rows, tr.array("active"), 0.5)["status_counts"]
     assert got == {s: names.count(s) for s in sorted(set(names))} and list(got) == sorted(set(names))
+
+
+def test_read_returns_any_row_range_across_spool_and_chunk():
+    """Trace.read (the end of a run's block reader) gives rows [start, stop) wherever they live:
+    on disk, in the current chunk, or both."""
+    rows = _rows(23)
+    tr = Trace(chunk=5)  # rows 0..19 spooled, 20..22 in memory
+    for r in rows:
+        tr.add(**r)
+    whole = tr.array("v")
+    for start, stop in ((0, 23), (0, 5), (3, 17), (18, 22), (20, 23), (21, 40), (22, 22)):
+        assert np.array_equal(tr.read("v", start, stop), whole[start:stop]), (start, stop)
+    assert tr.read("status", 19, 21).tolist() == [rows[19]["status"], rows[20]["status"]]  # disk, chunk
