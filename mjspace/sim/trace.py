@@ -165,7 +165,7 @@ def _fill(f: IO[bytes], out: np.ndarray, path: Path) -> None:
 
 
 def row_blocks(
-    rows: Mapping[str, np.ndarray] | Mapping[str, list], keys: tuple[str, ...] | list[str], block: int | None = None
+    rows: Mapping[str, np.ndarray | list], keys: tuple[str, ...] | list[str], block: int | None = None
 ) -> Iterator[dict[str, np.ndarray]]:
     """Consecutive blocks of `block` rows (default BLOCK_ROWS) of the columns `keys`, in row order.
     From a Trace (``trace.rows``) each block is read from the spool, so no whole column is held;

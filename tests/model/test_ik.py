@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from helpers_model import chain, layout, load_model
-from mjspace.model.ik import RESIDUAL_TOL, grasp_configuration
+from mjspace.model.ik import RESIDUAL_TOL, grasp_configuration, halton_points
 from mjspace.model.lie import so3_log
 
 TARGETS = [(2.5, 0.0, 0.0), (2.0, 0.0, 0.0), (1.5, 0.0, 0.0)]
@@ -149,3 +149,14 @@ def test_keyframe_is_the_min_norm_grasp():
     key = m.key_qpos[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, "grasp")]
     theta, _ = _solve(TARGETS[0], 0)
     assert np.abs(key[lay.joint_qpos] - theta).max() <= 1e-12  # measured 4.0e-15
+
+
+@pytest.mark.parametrize("d", [1, 3, 6, 7, 11])
+def test_halton_points_are_scipys_bit_for_bit(d):
+    """The IK's starting cover is computed here instead of by scipy.stats (45 MB of resident memory
+    for every run); the grasps stay bit-identical only if the points are scipy's to the last bit."""
+    from scipy.stats import qmc
+
+    for n in (1, 2, 33, 257):
+        want = qmc.Halton(d=d, scramble=False).random(n)
+        assert halton_points(d, n).tobytes() == want.tobytes(), (d, n)
