@@ -33,6 +33,11 @@ class _Rows(Mapping):
     def __init__(self, trace: Trace):
         self._trace = trace
 
+    @property
+    def trace(self) -> Trace:
+        """The Trace these rows are read from."""
+        return self._trace
+
     def __getitem__(self, key: str) -> np.ndarray:
         if key not in self._trace.columns():
             raise KeyError(key)
@@ -173,7 +178,7 @@ def row_blocks(
     No rows: no blocks."""
     block = BLOCK_ROWS if block is None else int(block)
     if isinstance(rows, _Rows):
-        tr = rows._trace
+        tr = rows.trace
         for i in range(0, len(tr), block):
             yield {k: tr.read(k, i, i + block) for k in keys}
         return
