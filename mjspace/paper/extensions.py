@@ -7,6 +7,7 @@ as it ships, with its piece, and again with the QP's own pieces only (``controll
     circle_base_attitude   base_attitude          the base within 0.1 rad and 0.05 rad/s
     circle_clearance       collision_avoidance    every checked geometry pair 0.02 m apart
     circle_drifting_obstacle  collision_avoidance the same, a free-floating sphere drifting through
+    circle_obstacles       collision_avoidance    the same, a static box and a drifting sphere
     self_motion_limits     joint_limits           every joint within +-2.5 rad
 
 Every number in the table is read from the runs' summaries.
@@ -27,6 +28,7 @@ EXTENSIONS = {
     "circle_base_attitude": ("base_attitude", "base within 0.1 rad, 0.05 rad/s"),
     "circle_clearance": ("collision_avoidance", "pairs >= 0.02 m apart"),
     "circle_drifting_obstacle": ("collision_avoidance", "pairs >= 0.02 m apart, a sphere drifting"),
+    "circle_obstacles": ("collision_avoidance", "pairs >= 0.02 m apart, a static box and a drifting sphere"),
     "self_motion_limits": ("joint_limits", "joints within +-2.5 rad"),
 }
 FULL, QUICK = 10.0, 2.0  # [s] run durations (each scenario's one period; quick: 2 s as the paper's quick runs)

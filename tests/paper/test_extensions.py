@@ -26,7 +26,7 @@ def summaries(tmp_path_factory):
 
 def test_table_reads_the_summaries(summaries):
     rows = {(r["scenario"], r["piece"]): r for r in extensions_table(summaries)}
-    assert len(rows) == 2 * len(EXTENSIONS) == 8
+    assert len(rows) == 2 * len(EXTENSIONS) == 10
     for name, (piece, _keeps) in EXTENSIONS.items():
         s = summaries[f"ext-{name}-with"]
         r = rows[(name, piece)]
