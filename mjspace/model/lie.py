@@ -6,9 +6,17 @@ Conventions (stated once for the whole package):
 - A rotation matrix R maps body-frame coordinates to inertial-frame coordinates.
 - Angular velocities are inertial-frame vectors unless a name says otherwise.
 - Homogeneous transforms are 4x4, T = [[R, p], [0, 1]].
+
+One quaternion, one matrix or one rotation vector takes a path on Python floats (the loop calls
+these on single states every step, where numpy's per-call overhead is most of the cost): the
+same operations in the same order, so bit for bit the batched result (numpy's float64 +, -,
+*, / and sqrt are correctly rounded like Python's, its 3- and 4-term sums and norms add left
+to right; sin, cos, arctan2 and matrix products stay numpy's; tests/model/test_lie_single.py).
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -16,12 +24,14 @@ from ..errors import QuaternionError
 
 __all__ = [
     "skew",
+    "cross3",
     "rot_x",
     "rot_z",
     "quat_to_mat",
     "mat_to_quat",
     "check_unit_quat",
     "so3_exp",
+    "so3_exp_one",
     "so3_log",
     "rotation_error",
     "quat_rate_matrix",
@@ -43,6 +53,14 @@ def skew(v: np.ndarray) -> np.ndarray:
     out[..., 2, 0] = -v[..., 1]
     out[..., 2, 1] = v[..., 0]
     return out
+
+
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """np.cross of two 3-vectors on Python floats: its products and differences in its order,
+    so bit for bit its result, without its per-call overhead (about 20 us)."""
+    a0, a1, a2 = np.asarray(a, dtype=float).tolist()
+    b0, b1, b2 = np.asarray(b, dtype=float).tolist()
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 
 
 def rot_x(a: float) -> np.ndarray:
@@ -75,6 +93,15 @@ def check_unit_quat(q: np.ndarray, name: str = "quaternion") -> np.ndarray:
 def quat_to_mat(q: np.ndarray) -> np.ndarray:
     """Rotation matrix of a unit quaternion [w, x, y, z], batched over leading axes."""
     q = np.asarray(q, dtype=float)
+    if q.shape == (4,):  # one quaternion: the same operations on Python floats (module docstring)
+        w, x, y, z = q.tolist()
+        return np.array(
+            [
+                [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+            ]
+        )
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     R = np.empty(q.shape[:-1] + (3, 3))
     R[..., 0, 0] = 1 - 2 * (y * y + z * z)
@@ -92,12 +119,27 @@ def quat_to_mat(q: np.ndarray) -> np.ndarray:
 def so3_exp(w: np.ndarray) -> np.ndarray:
     """exp([w]x): rotation by |w| [rad] about w/|w|, batched (Rodrigues)."""
     w = np.asarray(w, dtype=float)
+    if w.shape == (3,):
+        return so3_exp_one(*w.tolist())
     th = np.linalg.norm(w, axis=-1)[..., None, None]
     K = skew(w)
     small = th < 1e-8
     th_safe = np.where(small, 1.0, th)
     a = np.where(small, 1.0 - th**2 / 6.0, np.sin(th_safe) / th_safe)
     b = np.where(small, 0.5 - th**2 / 24.0, (1.0 - np.cos(th_safe)) / th_safe**2)
+    return np.eye(3) + a * K + b * (K @ K)
+
+
+def so3_exp_one(w0: float, w1: float, w2: float) -> np.ndarray:
+    """so3_exp of one rotation vector [rad] given as three floats, bit for bit the batched result:
+    its norm, branch and coefficients on Python floats (module docstring), sin, cos and the
+    matrix products by numpy as there."""
+    th = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+    K = np.array([[0.0, -w2, w1], [w2, 0.0, -w0], [-w1, w0, 0.0]])
+    if th < 1e-8:
+        a, b = 1.0 - th * th / 6.0, 0.5 - th * th / 24.0
+    else:
+        a, b = np.sin(th) / th, (1.0 - np.cos(th)) / (th * th)
     return np.eye(3) + a * K + b * (K @ K)
 
 
@@ -109,6 +151,12 @@ def so3_log(R: np.ndarray) -> np.ndarray:
     near 0 and pi).
     """
     R = np.asarray(R, dtype=float)
+    one = _mat_to_quat_one(R) if R.shape == (3, 3) else None
+    if one is not None:  # one matrix: the same operations on Python floats (module docstring)
+        eta, x, y, z = one
+        s1 = math.sqrt(x * x + y * y + z * z)
+        k1 = 2.0 / max(eta, 1e-300) if s1 < 1e-12 else float(2.0 * np.arctan2(s1, eta)) / s1
+        return np.array([k1 * x, k1 * y, k1 * z])
     q = mat_to_quat(R)
     v = q[..., 1:]
     s = np.linalg.norm(v, axis=-1)
@@ -121,6 +169,9 @@ def so3_log(R: np.ndarray) -> np.ndarray:
 def mat_to_quat(R: np.ndarray) -> np.ndarray:
     """Unit quaternions [w, x, y, z] (w >= 0) of rotation matrices (..., 3, 3), vectorised Shepperd."""
     R = np.asarray(R, dtype=float)
+    one = _mat_to_quat_one(R) if R.shape == (3, 3) else None
+    if one is not None:
+        return np.array(one)
     shape = R.shape[:-2]
     R = R.reshape(-1, 3, 3)
     m = R.shape[0]
@@ -143,6 +194,30 @@ def mat_to_quat(R: np.ndarray) -> np.ndarray:
     q = np.where(q[:, :1] < 0, -q, q)
     q /= np.linalg.norm(q, axis=1, keepdims=True)
     return q.reshape(shape + (4,))
+
+
+def _mat_to_quat_one(R: np.ndarray) -> tuple[float, float, float, float] | None:
+    """mat_to_quat of one (3, 3) matrix on Python floats, bit for bit the batched result (module
+    docstring); None if an entry is not finite (the batched path then says what numpy says)."""
+    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = R.tolist()
+    tr = a00 + a11 + a22
+    if not math.isfinite(tr + a01 + a02 + a10 + a12 + a20 + a21):
+        return None
+    cand = (1 + tr, 1 + 2 * a00 - tr, 1 + 2 * a11 - tr, 1 + 2 * a22 - tr)
+    i = max(range(4), key=cand.__getitem__)  # the first largest, as np.argmax
+    r = math.sqrt(max(cand[i], 1e-300))
+    r2 = 2 * r
+    if i == 0:
+        q = (0.5 * r, (a21 - a12) / r2, (a02 - a20) / r2, (a10 - a01) / r2)
+    elif i == 1:
+        q = ((a21 - a12) / r2, 0.5 * r, (a01 + a10) / r2, (a02 + a20) / r2)
+    elif i == 2:
+        q = ((a02 - a20) / r2, (a01 + a10) / r2, 0.5 * r, (a12 + a21) / r2)
+    else:
+        q = ((a10 - a01) / r2, (a02 + a20) / r2, (a12 + a21) / r2, 0.5 * r)
+    w, x, y, z = (-c for c in q) if q[0] < 0 else q
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    return w / n, x / n, y / n, z / n
 
 
 def rotation_error(R_des: np.ndarray, R: np.ndarray) -> np.ndarray:

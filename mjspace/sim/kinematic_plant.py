@@ -32,6 +32,7 @@ written into its MjData (qpos, qvel, body poses by mj_kinematics), so the record
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from pathlib import Path
 
 import mujoco
@@ -39,7 +40,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ..model.kinematics import ChainModel
-from ..model.lie import mat_to_quat, quat_to_mat, rotation_error, so3_exp, so3_log
+from ..model.lie import cross3, mat_to_quat, quat_to_mat, rotation_error, so3_exp_one, so3_log
 from ..model.momentum import MomentumModel
 from ..robot.schema import RobotDescription
 from .plant import DEFAULT_MODEL, Plant, PlantState
@@ -51,10 +52,20 @@ _C1, _C2 = 0.5 - math.sqrt(3.0) / 6.0, 0.5 + math.sqrt(3.0) / 6.0  # Gauss-Legen
 _K = math.sqrt(3.0) / 12.0  # Magnus commutator weight
 
 
-def magnus4(R: np.ndarray, h: float, w1: np.ndarray, w2: np.ndarray) -> np.ndarray:
+def magnus4(R: np.ndarray, h: float, w1: Sequence[float], w2: Sequence[float]) -> np.ndarray:
     """One fourth-order Magnus step of R' = R [w(t)]x (w in the body frame [rad/s]) over h [s],
-    from w at the Gauss nodes t + c1 h and t + c2 h: R exp([h (w1 + w2)/2 + sqrt(3)/12 h^2 w1 x w2]x)."""
-    return R @ so3_exp(0.5 * h * (w1 + w2) + _K * h * h * np.cross(w1, w2))
+    from w at the Gauss nodes t + c1 h and t + c2 h: R exp([h (w1 + w2)/2 + sqrt(3)/12 h^2 w1 x w2]x).
+
+    The exponent on Python floats: numpy's elementwise operations and np.cross's products and
+    differences in their order, so bit for bit what numpy gives, at a tenth of its overhead."""
+    a0, a1, a2 = w1
+    b0, b1, b2 = w2
+    half, k = 0.5 * h, _K * h * h
+    return R @ so3_exp_one(
+        half * (a0 + b0) + k * (a1 * b2 - a2 * b1),
+        half * (a1 + b1) + k * (a2 * b0 - a0 * b2),
+        half * (a2 + b2) + k * (a0 * b1 - a1 * b0),
+    )
 
 
 class KinematicPlant:
@@ -139,13 +150,13 @@ class KinematicPlant:
             [(np.arange(n)[:, None] + nodes).ravel(), ((np.arange(2 * n)[:, None] + nodes) / 2.0).ravel(), [float(n)]]
         )
         xb, com = self._base_frame(th[None] + (frac * h)[:, None] * u[None], u)
-        w = xb[:, 3:]
+        w = xb[:, 3:].tolist()
         R = self.R
-        for w1, w2 in w[: 2 * n].reshape(n, 2, 3):
-            R = magnus4(R, h, w1, w2)
+        for i in range(n):
+            R = magnus4(R, h, w[2 * i], w[2 * i + 1])
         R_half = self.R
-        for w1, w2 in w[2 * n : 6 * n].reshape(2 * n, 2, 3):
-            R_half = magnus4(R_half, 0.5 * h, w1, w2)
+        for i in range(n, 3 * n):
+            R_half = magnus4(R_half, 0.5 * h, w[2 * i], w[2 * i + 1])
         self.error_estimate = float(np.linalg.norm(so3_log(R @ R_half.T)))
         self.R = R
         self.theta = th + (n * h) * u
@@ -168,7 +179,7 @@ class KinematicPlant:
         e0 = Jb[0, :6] @ self.base_twist + Jm[0, :6] @ self.u  # end effector 0's twist
         tp, tR = kin.target_p[0], kin.target_R[0]
         self.target_pos, self.target_R = tp, tR
-        self.target_twist = np.concatenate([e0[:3] + np.cross(e0[3:], tp - kin.ee_p[0, 0]), e0[3:]])
+        self.target_twist = np.concatenate([e0[:3] + cross3(e0[3:], tp - kin.ee_p[0, 0]), e0[3:]])
         self.base_quat, self.target_quat = mat_to_quat(R), mat_to_quat(tR)
         p, d = self.mujoco, self.data
         d.time = self.time
