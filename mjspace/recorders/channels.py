@@ -169,8 +169,9 @@ def _schema_of(value: Any, desc: str) -> dict | None:
 _Putter = Callable[[dict, Any, list], None]
 
 
-def _putter(key: str, schema: dict) -> _Putter:
-    """A function writing one value into a message dict, or naming it in ``nonfinite``."""
+def _putter(key: str, schema: dict, checked: bool = True) -> _Putter:
+    """A function writing one value into a message dict, or naming it in ``nonfinite``; not
+    `checked`: arrays of numbers written as they are (orjson writes a non-finite number as null)."""
     kind = schema["type"]
     if kind == "number":
 
@@ -180,6 +181,10 @@ def _putter(key: str, schema: dict) -> _Putter:
                 msg[key] = v
             else:
                 bad.append(key)
+    elif kind == "array" and schema["items"]["type"] == "number" and not checked:
+
+        def put(msg: dict, v: Any, bad: list, key: str = key) -> None:
+            msg[key] = np.ascontiguousarray(v, dtype=np.float64).ravel()
     elif kind == "array" and schema["items"]["type"] == "number":
 
         def put(msg: dict, v: Any, bad: list, key: str = key) -> None:
@@ -205,7 +210,7 @@ def _putter(key: str, schema: dict) -> _Putter:
         def put(msg: dict, v: Any, bad: list, key: str = key) -> None:
             msg[key] = str(v)
     else:  # object: its own putters, nonfinite paths prefixed with the key
-        subs = {k: _putter(k, s) for k, s in schema["properties"].items()}
+        subs = {k: _putter(k, s, checked) for k, s in schema["properties"].items()}
 
         def put(msg: dict, v: Any, bad: list, key: str = key) -> None:
             inner: dict = {}
@@ -230,24 +235,41 @@ class JsonChannel:
     schema: dict
     fields: list[tuple[str, _Putter]]
     derived: list[tuple[str, _Putter, Callable[[StepRecord], Any]]]
+    # the same putters with the arrays unchecked: encode's first try (their message is message()'s
+    # when every array is finite)
+    fast_fields: list[tuple[str, _Putter]] = dataclasses.field(default_factory=list)
+    fast_derived: list[tuple[str, _Putter, Callable[[StepRecord], Any]]] = dataclasses.field(default_factory=list)
 
     @property
     def schema_name(self) -> str:
         return self.schema["title"]
 
     def message(self, rec: StepRecord) -> dict:
+        return self._message(rec, self.fields, self.derived)
+
+    @staticmethod
+    def _message(rec: StepRecord, fields: list, derived: list) -> dict:
         msg: dict[str, Any] = {"step": int(rec.step), "time": float(rec.time)}
         bad: list[str] = []
-        for name, put in self.fields:
+        for name, put in fields:
             put(msg, getattr(rec, name), bad)
-        for _key, put, fn in self.derived:
+        for _key, put, fn in derived:
             put(msg, fn(rec), bad)
         msg[NONFINITE_KEY] = bad
         return msg
 
     def encode(self, rec: StepRecord) -> bytes:
-        """The message as JSON bytes. orjson: floats in shortest round-trip form, like json's repr,
-        at about 2 us instead of 50 us for a 110-number message (measured)."""
+        """message(rec) as JSON bytes. orjson: floats in shortest round-trip form, like json's repr,
+        at about 2 us instead of 50 us for a 110-number message (measured).
+
+        First without the arrays' finiteness checks (a third of the cost of a message: one numpy
+        call per array; scalars are checked either way): orjson writes a non-finite number as
+        null, and with no null in the bytes every array was finite, so the message is
+        message(rec)'s, byte for byte; a null anywhere (a non-finite element, or the text in a
+        string) and the checked message is encoded instead."""
+        data = orjson.dumps(self._message(rec, self.fast_fields, self.fast_derived), option=orjson.OPT_SERIALIZE_NUMPY)
+        if b"null" not in data:
+            return data
         return orjson.dumps(self.message(rec), option=orjson.OPT_SERIALIZE_NUMPY)
 
 
@@ -309,6 +331,8 @@ def json_channels(first: StepRecord, derived: dict[str, list[Derived]] | None = 
                 schema,
                 [(name, _putter(name, s)) for name, s in entries],
                 [(key, _putter(key, sch), fn) for key, sch, fn in derived.get(topic, [])],
+                [(name, _putter(name, s, checked=False)) for name, s in entries],
+                [(key, _putter(key, sch, checked=False), fn) for key, sch, fn in derived.get(topic, [])],
             )
         )
     return out

@@ -106,6 +106,7 @@ class McapRecorder(Recorder):
 
     def open(self, ctx: RunContext) -> None:
         import foxglove
+        import foxglove.layouts  # noqa: F401 - used at the first record; its import (~40 ms) is not the loop's
         from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
         out_dir = Path(ctx.out_dir)
@@ -181,12 +182,12 @@ class McapRecorder(Recorder):
                 (
                     "thetadot_max_abs",
                     {**num, "description": "max_j |thetadot_j| [rad/s] (plant)"},
-                    lambda r: np.max(np.abs(r.thetadot), initial=0.0),
+                    lambda r: _max_abs(r.thetadot),
                 ),
                 (
                     "command_max_abs",
                     {**num, "description": "max_j |command_j| [rad/s]"},
-                    lambda r: np.max(np.abs(r.command), initial=0.0),
+                    lambda r: _max_abs(r.command),
                 ),
                 ("rate_limit", {**num, "description": "largest joint-rate limit [rad/s]"}, lambda r: lim),
             ]
@@ -242,6 +243,15 @@ class McapRecorder(Recorder):
                     self._server.stop()
                     self._server = None
                 self._writer = None
+
+
+def _max_abs(a: np.ndarray) -> float:
+    """np.max(np.abs(a), initial=0.0) on Python floats (exact either way: a maximum rounds
+    nothing), NaN if an element is NaN, as numpy says; a fifth of numpy's per-call cost."""
+    vals = np.asarray(a, dtype=float).ravel().tolist()
+    if any(map(math.isnan, vals)):
+        return math.nan
+    return max([0.0, *map(abs, vals)])
 
 
 def _scene(model, tree: TfTree):

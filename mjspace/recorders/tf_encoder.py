@@ -55,6 +55,10 @@ _POSE_DTYPE = np.dtype(
     ]
 )
 _POSE_BYTES = _POSE_DTYPE.itemsize  # 67
+_OFFSET = {name: _POSE_DTYPE.fields[name][1] for name in _POSE_DTYPE.names}  # type: ignore[index, union-attr]
+_GAPS = [("tx", "ty"), ("ty", "tz"), ("rx", "ry"), ("ry", "rz"), ("rz", "rw")]
+assert all(_OFFSET[b] - _OFFSET[a] == 9 for a, b in _GAPS)  # the strided views of TfEncoder
+_XYZW = [1, 2, 3, 0]  # the rotation's field order in the bytes, from a [w, x, y, z] quaternion
 
 
 class TfEncoder:
@@ -95,19 +99,19 @@ class TfEncoder:
         p["r_tag"], p["r_len"] = 0x2A, 36
         p["rx_tag"], p["ry_tag"], p["rz_tag"], p["rw_tag"] = 0x09, 0x11, 0x19, 0x21
         p["rw"] = 1.0
+        # The poses' doubles as two strided (n, 3) and (n, 4) views (x, y, z and x, y, z, w are 9
+        # bytes apart, a tag byte between): a step writes them in two assignments, not seven.
+        buf, stride = p.view(np.uint8), _POSE_DTYPE.itemsize
+        self._translation = np.ndarray((n, 3), "<f8", buf, _OFFSET["tx"], (stride, 9))
+        self._rotation = np.ndarray((n, 4), "<f8", buf, _OFFSET["rx"], (stride, 9))
         self.names = [_len_field(0x12, par.encode()) + _len_field(0x1A, ch.encode()) for par, ch in frames]
         self.fixed_len = [len(nm) + _POSE_BYTES for nm in self.names]
         self._heads: dict[int, list[bytes]] = {}
 
     def set(self, rows: slice | np.ndarray, pos: np.ndarray, quat_wxyz: np.ndarray) -> None:
-        p = self.poses
-        p["tx"][rows], p["ty"][rows], p["tz"][rows] = pos[:, 0], pos[:, 1], pos[:, 2]
-        p["rw"][rows], p["rx"][rows], p["ry"][rows], p["rz"][rows] = (
-            quat_wxyz[:, 0],
-            quat_wxyz[:, 1],
-            quat_wxyz[:, 2],
-            quat_wxyz[:, 3],
-        )
+        """Poses of frames `rows`: positions (k, 3) [m] and quaternions (k, 4) [w, x, y, z]."""
+        self._translation[rows] = pos
+        self._rotation[rows] = np.asarray(quat_wxyz)[:, _XYZW]
 
     def encode(self, ns: int) -> bytes:
         sec, nsec = divmod(int(ns), 1_000_000_000)
