@@ -11,6 +11,7 @@ summary, in a ``finally``.
 
 from __future__ import annotations
 
+import math
 import time as _time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -422,13 +423,15 @@ class Simulation:
             "command": thetadot_cmd,
             "target pose": st.target_pos,
         }
-        for name, v in vecs.items():
-            if not np.all(np.isfinite(v)):
-                return f"non-finite {name}"
-        if not (np.isfinite(rec.mw) and np.isfinite(rec.ms)):
+        if not np.isfinite(np.concatenate(list(vecs.values()))).all():  # one check; then which
+            for name, v in vecs.items():
+                if not np.all(np.isfinite(v)):
+                    return f"non-finite {name}"
+        if not (math.isfinite(rec.mw) and math.isfinite(rec.ms)):
             return "non-finite manipulability"
-        if np.max(np.abs(st.thetadot)) > DIVERGENCE_RATE:
-            return f"simulation diverging: |thetadot| = {np.max(np.abs(st.thetadot)):.3g} rad/s > {DIVERGENCE_RATE}"
+        peak = max(map(abs, st.thetadot.tolist()))  # finite here: exactly numpy's max |thetadot|
+        if peak > DIVERGENCE_RATE:
+            return f"simulation diverging: |thetadot| = {peak:.3g} rad/s > {DIVERGENCE_RATE}"
         if rec.weld_err_pos > tear_p or rec.weld_err_rot > tear_r:
             what = (
                 "closure lost: end effectors disagree on the target by"
