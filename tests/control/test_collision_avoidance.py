@@ -15,6 +15,8 @@ import pytest
 from controller_states import assert_default_solver_solved_every_step
 from mjspace.control import TaskModel, make_controller
 from mjspace.control.clearance import Clearance, Obstacle
+from mjspace.control.pieces.collision_avoidance import CollisionAvoidance
+from mjspace.control.pieces.servo_lag import ServoLag
 from mjspace.model.lie import so3_exp
 from mjspace.scenario.settings import ControllerSettings
 from mjspace.sim.plant import DEFAULT_MODEL
@@ -45,7 +47,12 @@ def _perturbed(theta0, seed, k=6):
     rng = np.random.default_rng(seed)
     for _ in range(k):
         R = so3_exp(rng.normal(size=3) * 0.3)
-        yield rng.normal(size=3) * 0.1, R, theta0 + rng.normal(size=theta0.size) * 0.2, rng.uniform(-0.5, 0.5, theta0.size)
+        yield (
+            rng.normal(size=3) * 0.1,
+            R,
+            theta0 + rng.normal(size=theta0.size) * 0.2,
+            rng.uniform(-0.5, 0.5, theta0.size),
+        )
 
 
 def test_distance_rows_against_finite_differences(chain, theta0, clearance):
@@ -71,6 +78,40 @@ def test_distance_rows_against_finite_differences(chain, theta0, clearance):
     assert worst <= FD_ATOL, worst
 
 
+def test_remembered_feature_rows_against_finite_differences(chain, theta0):
+    """A remembered feature (pieces.collision_avoidance.Feature: a pair's witness plane and point fixed in
+    their bodies at another state) at today's state: its plane distance's row against central
+    differences of that distance along the predicted motion (joints along thetadot, the base by Eq. 4)."""
+    s, task, c, _ = _avoiding_task(chain, theta0)
+    piece = CollisionAvoidance(task)
+    states = list(_perturbed(theta0, seed=9, k=4))
+    worst, count = 0.0, 0
+    for (pa, Ra, tha, _), (p, R, th, thd) in zip(states, states[1:]):
+        sa = task.eval.state(pa, Ra, tha)
+        c.set_state(sa, tha)
+        d, _, _, w = c.rows(sa, RANGE)
+        feats = [piece._feature(i, d[i], w[i]) for i in np.flatnonzero(d < RANGE)]
+        st = task.eval.state(p, R, th)
+        Hb, Hm = task.eval.momentum_matrices(st)
+        xb = -np.linalg.solve(Hb, Hm @ thd)
+
+        def plane(h, f, p=p, R=R, th=th, thd=thd, xb=xb):
+            sh = task.eval.state(p + h * xb[:3], so3_exp(h * xb[3:]) @ R, th + h * thd)
+            c.set_state(sh, th + h * thd)
+            return piece._plane_row(sh, f)[0]
+
+        for f in feats:
+            if f is None:
+                continue
+            fd = (plane(FD_STEP, f) - plane(-FD_STEP, f)) / (2 * FD_STEP)
+            c.set_state(st, th)
+            g, row, u = piece._plane_row(st, f)
+            assert u == 0.0  # no floating obstacle
+            worst, count = max(worst, abs(fd - row @ thd)), count + 1
+    assert count > 50, count  # measured 97 features
+    assert worst <= FD_ATOL, worst  # measured 5.8e-11 m/s (the distance rows' FD_STEP and budget)
+
+
 def test_pairs_leave_out_only_what_touches_at_the_start(clearance):
     """Every pair on two bodies is checked unless closer than ADJACENT at the start grasp; the
     obstacles take part; no pair joins two geoms of one body."""
@@ -83,8 +124,8 @@ def test_pairs_leave_out_only_what_touches_at_the_start(clearance):
     assert len(set(names)) == len(names)  # unique: the summary keys its per-pair figures by name
 
 
-def test_damper_bounds(chain, theta0):
-    """A pair nearer than the detection distance gets -g max(d - margin, 0) / T; a far one no bound."""
+def _avoiding_task(chain, theta0):
+    """(settings, task with the piece's geometry model, that model, the start state) at the start grasp."""
     s = ControllerSettings(index="ms", pieces=PIECES)
     task = TaskModel(chain, s)
     c = Clearance(chain, DEFAULT_MODEL)
@@ -92,30 +133,65 @@ def test_damper_bounds(chain, theta0):
     c.set_state(st, theta0)
     c.choose_pairs()
     task.clearance = c
+    return s, task, c, st
+
+
+def _row_blocks(ctrl, c):
+    """The piece's inequality rows: each pair's witness row, then its remembered feature's."""
+    rows = ctrl.builder.layout.ineq["collision_avoidance"]
+    P = len(c.pairs)
+    assert rows.stop - rows.start == 2 * P
+    return slice(rows.start, rows.start + P), slice(rows.start + P, rows.stop)
+
+
+def test_damper_bounds(chain, theta0):
+    """A pair nearer than the detection distance gets -g (d - margin) / T (without a servo model; inside
+    the margin a return); a far one no bound."""
+    s, task, c, st = _avoiding_task(chain, theta0)
     ctrl = make_controller(task)
     t = task.terms(np.zeros(3), np.eye(3), theta0, [2.0, 0, 0], np.eye(3), np.zeros(6))
     qp = ctrl.problem(t)
-    rows = ctrl.builder.layout.ineq["collision_avoidance"]
+    rows, before = _row_blocks(ctrl, c)
+    assert np.all(np.isneginf(qp.l_in[before]))  # nothing remembered at the first step
     c.set_state(st, theta0)
     d = c.distances(10.0)
     near = d < s.collision_detection_distance
     assert near.any() and (~near).any()
-    want = -s.collision_gain * np.maximum(d[near] - s.collision_margin, 0.0) / s.control_period
+    assert (d[near] < s.collision_margin).any()  # some inside the default 0.05 m: asked back out
+    want = -s.collision_gain * (d[near] - s.collision_margin) / s.control_period
     assert np.allclose(qp.l_in[rows][near], want, rtol=1e-12)
     assert np.all(np.isneginf(qp.l_in[rows][~near])) and np.all(np.isposinf(qp.u_in[rows]))
     assert np.all(qp.A_in[rows][~near] == 0.0)
 
 
+def test_damper_bounds_the_heading(chain, theta0):
+    """With the servos' state (pieces.servo_lag) the bound is -g (y - margin) / T on the distance the
+    pair heads for, y = d + row . L (L the joints' coast), asking for room back where y is inside."""
+    s, task, c, st = _avoiding_task(chain, theta0)
+    task.servo = ServoLag(s.control_period, 0.01, np.full(chain.n, 0.005))
+    task.servo.measure(np.random.default_rng(7).uniform(-0.5, 0.5, chain.n))
+    ctrl = make_controller(task)
+    qp = ctrl.problem(task.terms(np.zeros(3), np.eye(3), theta0, [2.0, 0, 0], np.eye(3), np.zeros(6)))
+    rows, _ = _row_blocks(ctrl, c)
+    c.set_state(st, theta0)
+    d, A, _, _ = c.rows(st, s.collision_detection_distance)
+    near = d < s.collision_detection_distance
+    y = d + A @ task.servo.coast()
+    assert np.abs(y - d)[near].max() > 1e-3  # the coast matters here [m]
+    want = -s.collision_gain * (y[near] - s.collision_margin) / s.control_period
+    assert np.allclose(qp.l_in[rows][near], want, rtol=1e-12, atol=1e-15)
+
+
 @pytest.mark.slow
 def test_closed_loop_keeps_every_pair_apart(run_cached):
-    """circle_clearance on the MuJoCo plant: no checked pair comes closer than the 0.02 m margin
-    less the servos' lag (measured 7.7 mm), none penetrates, OSQP solves every step, PASS; the same
-    circle without the piece drives a link into the base (measured 0.32 m deep)."""
+    """circle_clearance on the MuJoCo plant: no checked pair comes closer than the 0.02 m margin less
+    SERVO_MODEL, none penetrates, OSQP solves every step, PASS; the same circle without the piece
+    drives a link into the base (measured 0.32 m deep)."""
     out = run_cached("circle_clearance")
     s = out.summary
     assert s["verdict"] == "PASS", s["failed"]
     assert_default_solver_solved_every_step(s)
-    assert 0.0 < s["clearance"]["min_m"] and s["clearance"]["min_m"] >= 0.02 - SERVO_LAG, s["clearance"]
+    assert 0.0 < s["clearance"]["min_m"] and s["clearance"]["min_m"] >= 0.02 - SERVO_MODEL, s["clearance"]
     closest = out.result.trace.array("clearance_min")  # per step; the summary's per pair over the run
     assert closest.min() == s["clearance"]["min_m"] == min(s["clearance"]["pairs_min_m"].values())
     assert [c for c in s["validation"]["checks"] if c["key"] == "penetration"][0]["passed"] is True
@@ -123,4 +199,8 @@ def test_closed_loop_keeps_every_pair_apart(run_cached):
     assert free["min_m"] < -0.2, free
 
 
-SERVO_LAG = 0.015  # [m] how far past the margin the plant may carry a pair: measured 7.7 mm (gain 0.1; DAQP 8.9 mm)
+# [m] how far inside the margin the plant carried a pair, measured with the lag-aware damper and the
+# jumping features' rows: 1.58 mm (the base's box and the target's box; left/link2 - target 1.12 mm),
+# the per-joint servo model's error while the commands swing fast (README "Beyond the paper"). Before
+# the damper knew the servos: 7.7 mm; knowing them, without the jumping features' rows: 6.0 mm.
+SERVO_MODEL = 0.002
