@@ -88,8 +88,9 @@ def build_simulation(
     # pairs are the ones that do not touch at the start grasp (base at the origin, as the loop starts)
     start = task.eval.state(np.zeros(3), np.eye(3), theta0)
     task.clearance, left_out = clearance.for_run(chain, plant.model_path, sc.obstacle, start, theta0)
-    task.servo = servo_model(sc, plant, chain.n)
     controller = make_controller(task)
+    if any(p.reads_servo_model for p in controller.pieces):  # else the loop need not track the servos
+        task.servo = servo_model(sc, plant, chain.n)
     sim = Simulation(sc, robot, plant, task, controller, reference, theta0, residual)
     sim.pairs_left_out = left_out
     return sim

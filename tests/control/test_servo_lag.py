@@ -13,6 +13,8 @@ import mujoco
 import numpy as np
 
 from mjspace.control.pieces.servo_lag import ServoLag
+from mjspace.scenario import load_scenario, with_overrides
+from mjspace.sim.factory import build_simulation
 from mjspace.sim.mjcf import PlantSettings
 from mjspace.sim.plant import Plant
 
@@ -96,3 +98,19 @@ def test_no_servos_no_coast():
     servo.measure(np.array([0.1, -0.2, 0.3]))
     assert np.all(servo.coast() == 0.0)
     assert np.all(ServoLag(T, TS, np.full(3, TF)).coast() == 0.0)  # nothing measured yet
+
+
+def test_servo_model_only_for_the_pieces_that_read_it():
+    """The factory gives the controller a servo model when a limit piece reads it (the MJCF's
+    filter time constants and the plant's servo), and none otherwise: the paper's runs never
+    track the servos."""
+    assert build_simulation(load_scenario("circle")).task.servo is None
+    for name in ("self_motion_limits", "circle_clearance"):
+        servo = build_simulation(load_scenario(name)).task.servo
+        assert servo is not None and servo.servo == PlantSettings().servo_time_constant
+        assert np.all(servo.command_filter > 0)
+    kinematic = build_simulation(with_overrides(load_scenario("self_motion_limits"), **{"plant.kind": "kinematic"}))
+    servo = kinematic.task.servo
+    assert servo is not None
+    servo.measure(np.full(servo.command_filter.shape, 0.3))
+    assert np.all(servo.coast() == 0.0)  # commands integrated exactly: nothing coasts

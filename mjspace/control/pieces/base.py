@@ -49,6 +49,7 @@ class Piece:
     name: ClassVar[str] = ""
     needs_gradient: ClassVar[bool] = False  # the task terms must carry the index's rate gradient
     regularises: ClassVar[bool] = False  # adds a positive definite cost on every joint rate
+    reads_servo_model: ClassVar[bool] = False  # its bounds read task.servo (pieces.servo_lag)
 
     def __init__(self, task: TaskModel):
         self.task = task

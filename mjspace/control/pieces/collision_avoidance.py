@@ -73,6 +73,7 @@ class Feature:
 @register
 class CollisionAvoidance(Piece):
     name = "collision_avoidance"
+    reads_servo_model = True
 
     def __init__(self, task: TaskModel):
         super().__init__(task)

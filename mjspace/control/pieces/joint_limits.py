@@ -44,6 +44,7 @@ def range_margin(theta: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.
 @register
 class JointPositionLimit(Piece):
     name = "joint_limits"
+    reads_servo_model = True
 
     def __init__(self, task: TaskModel):
         super().__init__(task)
