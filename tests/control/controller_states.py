@@ -42,3 +42,24 @@ def assert_default_solver_solved_every_step(summary: dict) -> None:
     assert solver == ControllerSettings().solver == "osqp", solver
     sv = summary["solver"]
     assert (sv["capped_solves"], sv["failed_solves"], sv["fallback_steps"]) == (0, 0, 0), sv
+
+
+# The robot with and without obstacles in the plant (extra dofs change MuJoCo's factorisation
+# order): measured 2.2e-15 rad on the joints after 0.2 s and 6.8e-14 on the momentum.
+STATE_DIFF = 1e-12  # [rad, m]
+MOM_DIFF = 1e-12  # [kg m/s, N m s]
+
+
+def assert_obstacles_leave_the_robot_alone(plain, other, theta0, target=(2.0, 0.0, 0.0)) -> None:
+    """Drive both plants (Plant, without and with obstacles) from rest at theta0 for 0.2 s at
+    0.1 rad/s per joint; the robot's state, momentum and mass must agree to round-off."""
+    for p in (plain, other):
+        p.reset(theta0, np.asarray(target, dtype=float))  # at rest: zero momentum, then the servos start
+        for _ in range(20):
+            p.command(np.full(14, 0.1))
+            p.step(20)
+    a, b = plain.state(), other.state()
+    np.testing.assert_allclose(b.theta, a.theta, rtol=0, atol=STATE_DIFF)
+    np.testing.assert_allclose(b.base_pos, a.base_pos, rtol=0, atol=STATE_DIFF)
+    np.testing.assert_allclose(other.momentum()[0], plain.momentum()[0], rtol=0, atol=MOM_DIFF)
+    assert other.total_mass == plain.total_mass

@@ -10,8 +10,8 @@ import dataclasses
 
 import numpy as np
 import pytest
+from controller_states import assert_default_solver_solved_every_step, assert_obstacles_leave_the_robot_alone
 
-from controller_states import assert_default_solver_solved_every_step
 from mjspace.control import TaskModel
 from mjspace.control.clearance import CLEARANCE_RANGE, Clearance, Obstacle, floating_inertia, obstacles_of
 from mjspace.errors import ConfigError
@@ -23,13 +23,18 @@ from mjspace.sim.factory import build_plant
 from mjspace.sim.plant import DEFAULT_MODEL, Plant
 
 # a box (its three principal moments differ: it tumbles) near the left arm, moving and turning
-BOX = Obstacle("box", (0.1, 0.15, 0.2), (1.5, 0.9, 0.3), floating=True, velocity=(0.05, -0.1, 0.02),
-               angular_velocity=(0.4, -0.2, 0.3), mass=3.0)
+BOX = Obstacle(
+    "box",
+    (0.1, 0.15, 0.2),
+    (1.5, 0.9, 0.3),
+    floating=True,
+    velocity=(0.05, -0.1, 0.02),
+    angular_velocity=(0.4, -0.2, 0.3),
+    mass=3.0,
+)
 # Central differences of the distances along the obstacle's own motion only (joints and base held):
 # max |fd - drift| [m/s] over the 6 pairs within range at h = 1e-4: 1.5e-10, 1e-5: 2.0e-11, 1e-6: 1.5e-10
 FD_STEP, FD_ATOL = 1e-5, 1e-9
-STATE_DIFF = 1e-12  # [rad, m] the robot with and without the obstacle: measured 2.2e-15
-MOM_DIFF = 1e-12  # [kg m/s, N m s] their momenta: measured 6.8e-14 (the obstacle's own: 0.34 kg m/s)
 
 
 def test_box_inertia_is_the_uniform_box():
@@ -77,19 +82,8 @@ def test_plant_drifts_the_obstacle_and_judges_the_robot_alone(theta0):
     change MuJoCo's factorisation order: measured 2.2e-15 rad on the joints after 0.2 s, 6.8e-14
     on the momentum); the world's total has the obstacle's m v besides."""
     robot = paper_robot()
-    target = np.array([2.0, 0.0, 0.0])
     plain, with_obs = Plant(robot), Plant(robot, obstacles=(BOX,))
-    for p in (plain, with_obs):
-        p.reset(theta0, target)  # at rest: zero momentum, the servos then start the joints
-        for _ in range(20):
-            p.command(np.full(14, 0.1))
-            p.step(20)
-    a, b = plain.state(), with_obs.state()
-    np.testing.assert_allclose(b.theta, a.theta, rtol=0, atol=STATE_DIFF)
-    np.testing.assert_allclose(b.base_pos, a.base_pos, rtol=0, atol=STATE_DIFF)
-    Pa, Pb = plain.momentum()[0], with_obs.momentum()[0]
-    np.testing.assert_allclose(Pb, Pa, rtol=0, atol=MOM_DIFF)
-    assert with_obs.total_mass == plain.total_mass
+    assert_obstacles_leave_the_robot_alone(plain, with_obs, theta0)
     qpos, twist = with_obs.obstacle_state()
     t = with_obs.data.time
     np.testing.assert_allclose(qpos[0, :3], np.array(BOX.pos) + t * np.array(BOX.velocity), atol=1e-12)
@@ -101,7 +95,7 @@ def test_plant_drifts_the_obstacle_and_judges_the_robot_alone(theta0):
 
     mujoco.mj_subtreeVel(with_obs.model, with_obs.data)
     world_P = with_obs.model.body_subtreemass[0] * with_obs.data.subtree_linvel[0]
-    np.testing.assert_allclose(world_P - Pb[:3], BOX.mass * np.array(BOX.velocity), atol=1e-12)
+    np.testing.assert_allclose(world_P - with_obs.momentum()[0][:3], BOX.mass * np.array(BOX.velocity), atol=1e-12)
 
 
 def test_bad_obstacle_settings():

@@ -9,8 +9,8 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 import pytest
+from controller_states import assert_default_solver_solved_every_step, assert_obstacles_leave_the_robot_alone
 
-from controller_states import assert_default_solver_solved_every_step
 from mjspace.cli import main
 from mjspace.control import TaskModel
 from mjspace.control.clearance import CLEARANCE_RANGE, Clearance, Obstacle, obstacles_of
@@ -41,17 +41,31 @@ size = [0.05, 0.4]
 position = [1.5, -1.0, 0.0]
 """
 # Two floating obstacles near the left arm (a tumbling box, a drifting sphere) and a static capsule
-A = Obstacle("box", (0.1, 0.15, 0.2), (1.5, 0.9, 0.3), floating=True, velocity=(0.05, -0.1, 0.02),
-             angular_velocity=(0.4, -0.2, 0.3), mass=3.0, name="a")
-B = Obstacle("sphere", (0.15,), (1.3, 1.3, -0.2), floating=True, velocity=(-0.03, 0.04, 0.08),
-             angular_velocity=(0.0, 0.5, -0.2), mass=2.0, name="b")
+A = Obstacle(
+    "box",
+    (0.1, 0.15, 0.2),
+    (1.5, 0.9, 0.3),
+    floating=True,
+    velocity=(0.05, -0.1, 0.02),
+    angular_velocity=(0.4, -0.2, 0.3),
+    mass=3.0,
+    name="a",
+)
+B = Obstacle(
+    "sphere",
+    (0.15,),
+    (1.3, 1.3, -0.2),
+    floating=True,
+    velocity=(-0.03, 0.04, 0.08),
+    angular_velocity=(0.0, 0.5, -0.2),
+    mass=2.0,
+    name="b",
+)
 ROD = Obstacle("capsule", (0.05, 0.3), (1.6, -0.9, 0.2), name="rod")
 # Central differences along the obstacles' own motion (robot held): max |fd - drift| [m/s] over the 7
 # pairs of a / 4 of b within range, measured at h = 1e-4: 1.5e-10 / 3.4e-11, 1e-5: 2.0e-11 / 5.0e-12,
 # 1e-6: 1.5e-10 / 9.5e-11 (the drifts themselves up to 0.17 / 0.056 m/s)
 FD_STEP, FD_ATOL = 1e-5, 1e-9
-STATE_DIFF = 1e-12  # [rad, m] robot with and without the obstacles (test_floating_obstacle: 2.2e-15)
-MOM_DIFF = 1e-12  # [kg m/s, N m s] (test_floating_obstacle: 6.8e-14)
 SERVO_LAG = 0.015  # [m] as test_collision_avoidance.py: the plant's pairs may end this far inside the margin
 PIECES = ("closed_chain", "manipulability", "rate_limit", "regularisation")
 
@@ -80,12 +94,21 @@ def test_the_list_loads_with_names_and_round_trips(tmp_path):
     "text, needle",
     [
         ('[[obstacle]]\nkind = "cube"', "obstacle[0].kind: unknown value 'cube'"),
-        ('[[obstacle]]\nsize = [0.1]', "obstacle[0].kind: missing"),
+        ("[[obstacle]]\nsize = [0.1]", "obstacle[0].kind: missing"),
         ('[[obstacle]]\nkind = "none"', "obstacle[0].kind"),
-        ('[[obstacle]]\nkind = "sphere"\n[[obstacle]]\nkind = "box"\nsize = [0.1, 0.2]', "obstacle[1].size: a box takes 3"),
+        (
+            '[[obstacle]]\nkind = "sphere"\n[[obstacle]]\nkind = "box"\nsize = [0.1, 0.2]',
+            "obstacle[1].size: a box takes 3",
+        ),
         ('[[obstacle]]\nkind = "capsule"\nsize = [0.0, 0.2]', "must be > 0"),
-        ('[[obstacle]]\nkind = "sphere"\nvelocity = [0.1, 0.0, 0.0]', "obstacle[0].velocity: a static obstacle cannot move"),
-        ('[[obstacle]]\nkind = "sphere"\nname = "x"\n[[obstacle]]\nkind = "box"\nname = "x"', "obstacle[1].name: 'x' is also"),
+        (
+            '[[obstacle]]\nkind = "sphere"\nvelocity = [0.1, 0.0, 0.0]',
+            "obstacle[0].velocity: a static obstacle cannot move",
+        ),
+        (
+            '[[obstacle]]\nkind = "sphere"\nname = "x"\n[[obstacle]]\nkind = "box"\nname = "x"',
+            "obstacle[1].name: 'x' is also",
+        ),
         ('[[obstacle]]\nkind = "sphere"\n[[obstacle]]\nkind = "box"\nname = "obstacle0"', "obstacle[1].name"),
         ('[[obstacle]]\nkind = "sphere"\nname = "Big Rock"', "obstacle[0].name: 'Big Rock' is not a name"),
         ('[[obstacle]]\nkind = "sphere"\nfloating = true\n[plant]\nkind = "kinematic"', "obstacle[0].floating"),
@@ -114,16 +137,7 @@ def test_plant_with_several_obstacles_judges_the_robot_alone(theta0):
     robot = paper_robot()
     plain, many = Plant(robot), Plant(robot, obstacles=(A, ROD, B))
     assert many.model.nq == plain.model.nq + 14 and many.model.ngeom == plain.model.ngeom + 3
-    for p in (plain, many):
-        p.reset(theta0, [2.0, 0.0, 0.0])
-        for _ in range(20):
-            p.command(np.full(14, 0.1))
-            p.step(20)
-    a, b = plain.state(), many.state()
-    np.testing.assert_allclose(b.theta, a.theta, rtol=0, atol=STATE_DIFF)
-    np.testing.assert_allclose(b.base_pos, a.base_pos, rtol=0, atol=STATE_DIFF)
-    np.testing.assert_allclose(many.momentum()[0], plain.momentum()[0], rtol=0, atol=MOM_DIFF)
-    assert many.total_mass == plain.total_mass
+    assert_obstacles_leave_the_robot_alone(plain, many, theta0)
     qpos, twist = many.obstacle_state()
     t = many.data.time
     for k, ob in enumerate((A, B)):
@@ -137,7 +151,9 @@ def test_plant_with_several_obstacles_judges_the_robot_alone(theta0):
 
 def test_an_obstacle_named_after_a_robot_body_is_refused():
     with pytest.raises(ConfigError, match=r"obstacle\[1\]\.name"):
-        Plant(paper_robot(), obstacles=(A, Obstacle("sphere", (0.1,), (1.0, 1.0, 1.0), name="base", field="obstacle[1]")))
+        Plant(
+            paper_robot(), obstacles=(A, Obstacle("sphere", (0.1,), (1.0, 1.0, 1.0), name="base", field="obstacle[1]"))
+        )
 
 
 def _geometry(chain, theta0, obstacles):
