@@ -38,7 +38,7 @@ import numpy as np
 from ..errors import ConfigError
 from ..model.evaluator import ChainState
 from ..model.kinematics import ChainModel
-from ..model.lie import mat_to_quat
+from ..model.lie import mat_to_quat, skew
 from ..robot.schema import RobotDescription
 from ..scenario.checks import SIZES, obstacle_names
 from ..scenario.checks import obstacle as check_obstacle
@@ -378,7 +378,7 @@ class Clearance:
             Js = -st.K
         else:  # bit for bit row `row` of _twist_jacobians, without building the others
             Js = -st.K + np.where(self._moves[row - 2][None, :], st.Xi.T, 0.0)
-        return Js[:3] - _skew(p) @ Js[3:]
+        return Js[:3] - skew(p) @ Js[3:]
 
     def _twist_jacobians(self, st: ChainState) -> np.ndarray:
         """(n + 3, 6, n): each body's spatial twist [m/s at the origin; rad/s] per joint rate, by
@@ -413,8 +413,8 @@ class Clearance:
         b1, b2 = self.m.geom_bodyid[g1], self.m.geom_bodyid[g2]
         T = self._twist_jacobians(st)
         J1, J2 = T[self._row[b1]], T[self._row[b2]]  # (near, 6, n)
-        V1 = J1[:, :3] - _skews(p1) @ J1[:, 3:]  # each point's velocity per joint rate
-        V2 = J2[:, :3] - _skews(p2) @ J2[:, 3:]
+        V1 = J1[:, :3] - skew(p1) @ J1[:, 3:]  # each point's velocity per joint rate
+        V2 = J2[:, :3] - skew(p2) @ J2[:, 3:]
         A[near] = (nrm[:, None, :] @ (V2 - V1))[:, 0]
         if self._obs_body:
             du = self._drifts(b2, p2) - self._drifts(b1, p1)
@@ -445,15 +445,3 @@ def _use_declared_shapes(spec: mujoco.MjSpec, robot: RobotDescription) -> None:
                 geom.fromto = np.asarray(sh.fromto, float)
             else:
                 geom.pos, geom.quat = np.asarray(sh.pos, float), np.asarray(sh.quat, float)
-
-
-def _skew(v: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-
-
-def _skews(v: np.ndarray) -> np.ndarray:
-    """(k, 3, 3): _skew of each row of v (k, 3)."""
-    S = np.zeros((len(v), 3, 3))
-    S[:, 0, 1], S[:, 0, 2], S[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
-    S[:, 1, 0], S[:, 2, 0], S[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
-    return S
