@@ -38,7 +38,7 @@ import numpy as np
 from ..errors import ConfigError
 from ..model.evaluator import ChainState
 from ..model.kinematics import ChainModel
-from ..model.lie import mat_to_quat, skew
+from ..model.lie import mat_to_quat, quat_to_mat, skew, so3_exp
 from ..robot.schema import RobotDescription
 from ..scenario.checks import SIZES, obstacle_names
 from ..scenario.checks import obstacle as check_obstacle
@@ -288,8 +288,9 @@ class Clearance:
         name = m.body(body).name
         return name if len(mine) == 1 else f"{name}[{mine.index(g)}]"
 
-    def set_state(self, st: ChainState, theta: np.ndarray) -> None:
-        """Put the measured state into the controller's own MjData and run mj_kinematics."""
+    def set_state(self, st: ChainState, theta: np.ndarray, ahead: float = 0.0) -> None:
+        """Put the measured state into the controller's own MjData and run mj_kinematics; with `ahead`
+        [s], the floating obstacles where their measured twists take them in that time."""
         q = self.d.qpos
         quats = mat_to_quat(np.stack([st.base_R, st.target_R]))  # one call: each as mat_to_quat of it alone
         q[self._base_adr : self._base_adr + 3] = st.base_p
@@ -297,8 +298,11 @@ class Clearance:
         q[self._qadr] = theta
         q[self._target_adr : self._target_adr + 3] = st.target_p
         q[self._target_adr + 3 : self._target_adr + 7] = quats[1]
-        for adr, pose in zip(self._obs_qadr, self._obs_qpos):
+        for adr, pose, twist in zip(self._obs_qadr, self._obs_qpos, self._obs_twist):
             q[adr : adr + 7] = pose
+            if ahead:
+                q[adr : adr + 3] += ahead * twist[:3]
+                q[adr + 3 : adr + 7] = mat_to_quat(so3_exp(ahead * twist[3:]) @ quat_to_mat(pose[3:]))
         mujoco.mj_kinematics(self.m, self.d)
 
     @property
@@ -388,15 +392,21 @@ class Clearance:
         links = -st.K[None] + np.where(self._moves[:, None, :], st.Xi.T[None], 0.0)
         return np.concatenate([np.zeros((1, 6, n)), -st.K[None], links])
 
-    def rows(self, st: ChainState, distmax: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def rows(
+        self, st: ChainState, distmax: float, only: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Per pair: distance d (P,) [m], the row dd/dt per joint rate (P, n) [m/rad], the part of dd/dt
         the floating obstacles' own motion adds (P,) [m/s], witness points (P, 6); a pair farther than
         distmax has d = distmax, a zero row and no drift. The distances one mj_geomDistance per pair
-        within its bounding spheres' reach; the rows at once for every pair nearer than distmax."""
+        within its bounding spheres' reach; the rows at once for every pair nearer than distmax.
+        only: the pair indices to measure (None: all); the others are left as if farther."""
         P, n = len(self.pairs), self.chain.n
         d, A, w, u = np.full(P, distmax), np.zeros((P, n)), np.zeros((P, 6)), np.zeros(P)
         m, data, gg = self.m, self.d, self._gg
-        for i in np.flatnonzero(self.within(distmax)).tolist():
+        reach = self.within(distmax)
+        if only is not None:
+            reach = reach & np.isin(np.arange(P), only)
+        for i in np.flatnonzero(reach).tolist():
             d[i] = mujoco.mj_geomDistance(m, data, gg[i][0], gg[i][1], distmax, w[i])  # witness points into w[i]
         near = np.flatnonzero(d < distmax)
         if not near.size:

@@ -10,17 +10,18 @@ import mujoco
 import numpy as np
 
 from ..control import TaskModel, clearance, make_controller
-from ..control.pieces.servo_lag import ServoLag
+from ..control.pieces.servo_lag import ClosedChainInertia, ServoLag
 from ..errors import ConfigError
+from ..model.evaluator import ChainEvaluator
 from ..model.ik import grasp_configuration
 from ..model.kinematics import ChainModel
 from ..model.lie import make_transform, quat_to_mat
+from ..model.momentum import MomentumModel
 from ..robot.schema import RobotDescription
 from ..scenario.settings import Scenario, TargetSettings
 from ..scenario.trajectories import make_reference
 from .kinematic_plant import KinematicPlant
 from .loop import Simulation
-from .mjcf import PlantSettings
 from .mjcf_reader import load_robot
 from .modelcheck import check_plant
 from .plant import Plant, PlantInterface
@@ -90,25 +91,30 @@ def build_simulation(
     task.clearance, left_out = clearance.for_run(chain, plant.model_path, sc.obstacle, start, theta0)
     controller = make_controller(task)
     if any(p.reads_servo_model for p in controller.pieces):  # else the loop need not track the servos
-        task.servo = servo_model(sc, plant, chain.n)
+        task.servo = servo_model(sc, plant, task)
     sim = Simulation(sc, robot, plant, task, controller, reference, theta0, residual)
     sim.pairs_left_out = left_out
     return sim
 
 
-def servo_model(scenario: Scenario, plant: PlantInterface, n: int) -> ServoLag:
-    """The controller's model of the plant's joint-rate servos (the limit pieces' dampers): the
-    scenario's servo time constant (plant.servo_time_constant; None: the generated MJCF's, as the
-    plant scales its gains) and each actuator's command filter from the MJCF (dyntype filter);
-    none for the kinematic plant, which integrates the commands exactly. n: the joints."""
+def servo_model(scenario: Scenario, plant: PlantInterface, task: TaskModel) -> ServoLag:
+    """The controller's model of the plant's joint-rate servos (the limit pieces' dampers): each
+    actuator's gain (as the plant scaled it to the scenario's servo time constant) and command
+    filter (dyntype filter) and each joint's armature from the plant's MJCF, and the closed chain's
+    inertia from the task's analytical model (with the target: its own evaluator if the task's
+    model leaves it out); no servos for the kinematic plant, which integrates the commands exactly."""
     T = scenario.controller.control_period
     if plant.kind == "kinematic":
-        return ServoLag(T, 0.0, np.zeros(n))
+        return ServoLag(T, np.zeros(task.chain.n))
     assert isinstance(plant, Plant)
     m = plant.model
     filt = m.actuator_dyntype[plant.actuators] == mujoco.mjtDyn.mjDYN_FILTER
-    tau = scenario.plant.servo_time_constant or PlantSettings().servo_time_constant
-    return ServoLag(T, tau, np.where(filt, m.actuator_dynprm[plant.actuators, 0], 0.0))
+    own = None
+    if not task.momentum.include_target:
+        own = ChainEvaluator(task.chain, MomentumModel(task.chain, include_target=True), task.rate_limit)
+    chain = ClosedChainInertia(task.chain, m.dof_armature[plant.joint_dof], own)
+    filters = np.where(filt, m.actuator_dynprm[plant.actuators, 0], 0.0)
+    return ServoLag(T, filters, m.actuator_gainprm[plant.actuators, 0].copy(), chain)
 
 
 def scenario_robot(scenario: Scenario) -> tuple[RobotDescription, Path]:

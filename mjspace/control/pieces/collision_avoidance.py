@@ -50,11 +50,13 @@ if TYPE_CHECKING:
     from ..problem import QPProblem
     from ..task import TaskModel, TaskTerms
 
-__all__ = ["CollisionAvoidance", "Feature", "JUMP", "MEMORY"]
+__all__ = ["CollisionAvoidance", "Feature", "JUMP", "MEMORY", "PATH"]
 
 JUMP = 0.02  # [m] a witness point that moved farther than this in its body since the last step jumped
 MEMORY = 50  # [control steps] a remembered feature not active again within this many steps is dropped
 LOOK_AHEAD = 0.03  # [m] pairs this close to their margin are looked ahead for a new closest feature
+PATH = (1, 2, 3, 4, 6, 9, 13)  # [control periods] the times the plant's predicted path is checked at
+POOL = 48  # rows for the path, given to the pairs, times and features with the least room
 
 
 @dataclass(frozen=True)
@@ -87,10 +89,13 @@ class CollisionAvoidance(Piece):
 
         self._active: dict[int, Feature] = {}  # pair index -> its witness at the last step
         self._before: dict[int, Feature] = {}  # pair index -> the feature closest before its witness jumped
+        self._path: list[tuple[float, np.ndarray]] = []  # the path rows (_path_rows): room, row
+        self._heading: tuple[np.ndarray, np.ndarray, np.ndarray] = (np.zeros(0), np.zeros((0, 0)), np.zeros(0))
         self._step, self._key = -1, b""
 
     def rows(self) -> tuple[int, int]:
-        return 0, 2 * len(self.clearance.pairs)  # each pair's witness, then its remembered feature
+        # each pair's witness and its remembered feature, then the POOL rows of the path
+        return 0, 2 * len(self.clearance.pairs) + POOL
 
     def contribute(self, terms: TaskTerms, qp: QPProblem) -> None:
         st = self.task.last_state
@@ -103,14 +108,19 @@ class CollisionAvoidance(Piece):
             self._key, self._step = key, self._step + 1
             self._remember(d, w)
             self._look_ahead(terms, st, d)
-        coast = self.task.servo.coast() if self.task.servo is not None else np.zeros(A.shape[1])
+            self._path = self._path_rows(terms, st, d)
+            self._heading = self._heading_rows(terms, st, (d, A, drift))
+        servo = self.task.servo
+        coast = servo.coast(st, terms.theta) if servo is not None else np.zeros(A.shape[1])
+        dh, Ah, drift_h = self._heading
         P = len(c.pairs)
         rows = self.layout.ineq[self.name]
-        now, before = slice(rows.start, rows.start + P), slice(rows.start + P, rows.stop)
+        now, before = slice(rows.start, rows.start + P), slice(rows.start + P, rows.start + 2 * P)
+        path = slice(rows.start + 2 * P, rows.stop)
         cols = self.layout.var[THETADOT]
         near = d < self.detect
-        qp.A_in[now, cols] = A
-        qp.l_in[now] = np.where(near, -self.k * (d + A @ coast - self.margin) - drift, -np.inf)
+        qp.A_in[now, cols] = Ah
+        qp.l_in[now] = np.where(dh < self.detect, -self.k * (dh - self.margin) - drift_h, -np.inf)
         qp.A_in[before, cols] = 0.0
         qp.l_in[before] = -np.inf
         for i, f in self._before.items():
@@ -118,6 +128,72 @@ class CollisionAvoidance(Piece):
                 g, row, u = self._plane_row(st, f)
                 qp.A_in[before.start + i, cols] = row
                 qp.l_in[before.start + i] = -self.k * (g + row @ coast - self.margin) - u
+        qp.A_in[path, cols] = 0.0
+        qp.l_in[path] = -np.inf
+        for slot, (dp, row) in enumerate(self._path):
+            qp.A_in[path.start + slot, cols] = row
+            qp.l_in[path.start + slot] = -self.k * max(dp - self.margin, 0.0)
+
+    def _heading_rows(
+        self, terms: TaskTerms, st: ChainState, now: tuple[np.ndarray, np.ndarray, np.ndarray]
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every pair's distance, row and drift (Clearance.rows) where the plant is heading: the joints
+        turned by their coast L, the base moved as zero momentum has it. That distance moves at the
+        row times the command exactly (its joints' heading moves at c); the distance d + A L
+        linearised at today's state moves at A c + A' L, the row turning under the coast (measured
+        on circle_clearance: 2.5e-5 m a period, the heading held 0.26 mm inside the margin). `now`:
+        the rows at the measured state, the heading's without servos."""
+        servo = self.task.servo
+        if servo is None or servo.gains is None or servo.rates is None:
+            return now
+        assert terms.theta is not None
+        L = servo.coast(st, terms.theta)
+        c = self.clearance
+        ahead = self._state_at(terms, st, L)
+        c.set_state(ahead, terms.theta + L)
+        d, A, drift, _ = c.rows(ahead, self.detect)
+        c.set_state(st, terms.theta)  # back to the measured state, for this step's rows
+        return d, A, drift
+
+    def _path_rows(self, terms: TaskTerms, st: ChainState, d: np.ndarray) -> list[tuple[float, np.ndarray]]:
+        """The plant on its way to the heading. For each pair within LOOK_AHEAD of its margin and each
+        time on the path the servo model predicts (this step's command c held one period, then zero;
+        PATH periods on, the floating obstacles drifting at their measured twists): the distance d_p
+        [m] there with c = 0 and its row per joint rate, n . (J_2 - J_1) R / T (R [s]: the joints'
+        displacement there per unit command), so that d_p + row c T closes at most the fraction g of
+        its room (none where d_p is already inside: c = 0 keeps every row met); the same for the
+        pair's features kept in its bodies (today's witness, the one before it jumped: their plane
+        distances), which the witness at the path's state may not be. The POOL rows with the
+        least room, least first."""
+        servo = self.task.servo
+        near = np.flatnonzero(d < self.margin + LOOK_AHEAD)
+        if servo is None or servo.gains is None or servo.rates is None or not near.size:
+            return []
+        assert terms.theta is not None
+        free, response = servo.path(st, terms.theta, PATH)
+        c, T = self.clearance, servo.period
+        out: list[tuple[float, np.ndarray]] = []
+        for j, dtheta, R in zip(PATH, free, response):
+            ahead = self._state_at(terms, st, dtheta)
+            c.set_state(ahead, terms.theta + dtheta, ahead=j * T)
+            dj, Aj, _, _ = c.rows(ahead, self.detect, near)
+            for i in map(int, near):
+                if dj[i] < self.detect:
+                    out.append((float(dj[i]), Aj[i] @ R / T))
+                for f in (self._active.get(i), self._before.get(i)):
+                    if f is not None:
+                        g, row, _ = self._plane_row(ahead, f)
+                        out.append((g, row @ R / T))
+        c.set_state(st, terms.theta)  # back to the measured state, for this step's rows
+        out.sort(key=lambda r: r[0])
+        return out[:POOL]
+
+    def _state_at(self, terms: TaskTerms, st: ChainState, dtheta: np.ndarray) -> ChainState:
+        """The analytical model's state with the joints turned by dtheta [rad] from the measured state
+        and the base moved as zero momentum has it (Eq. 4, its matrices held at the measured state)."""
+        assert terms.theta is not None and terms.Hb is not None and terms.Hm is not None
+        xb = -np.linalg.solve(terms.Hb, terms.Hm @ dtheta)
+        return self.task.eval.state(st.base_p + xb[:3], so3_exp(xb[3:]) @ st.base_R, terms.theta + dtheta)
 
     def _remember(self, d: np.ndarray, w: np.ndarray) -> None:
         """Keep the witness of each pair within LOOK_AHEAD of its margin in its bodies' frames; where it
@@ -162,8 +238,7 @@ class CollisionAvoidance(Piece):
             return
         assert terms.theta is not None
         q, H = servo.rates, 1.0 / self.k
-        xb = -np.linalg.solve(terms.Hb, terms.Hm @ q)  # Eq. 4: the base twist of these rates
-        ahead = self.task.eval.state(st.base_p + H * xb[:3], so3_exp(H * xb[3:]) @ st.base_R, terms.theta + H * q)
+        ahead = self._state_at(terms, st, H * q)
         c = self.clearance
         c.set_state(ahead, terms.theta + H * q)
         for i in map(int, near):

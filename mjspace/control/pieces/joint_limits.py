@@ -60,7 +60,8 @@ class JointPositionLimit(Piece):
         """(lower, upper) (n,) [rad/s]: the damper's joint-rate bounds at the state of `terms` (the
         closed-form baselines know no rate limit, so nothing is clipped here)."""
         assert terms.theta is not None
-        y = terms.theta if self.task.servo is None else terms.theta + self.task.servo.coast()
+        servo, st = self.task.servo, self.task.last_state
+        y = terms.theta if servo is None or st is None else terms.theta + servo.coast(st, terms.theta)
         return self.k * (self.lower - y), self.k * (self.upper - y)
 
     def contribute(self, terms: TaskTerms, qp: QPProblem) -> None:

@@ -1,68 +1,142 @@
 """The controller's model of the plant's joint-rate servos, for the dampers of the limit pieces.
 
-The MuJoCo plant drives each joint through a first-order command filter (time constant t_f,
-the MJCF's ``dynprm``) and a first-order rate servo (time constant t_s = kv / apparent inertia,
-`plant.servo_time_constant`, mjspace.sim.mjcf): a' = (c - a) / t_f, thetadot' = (a - thetadot) / t_s
-per joint, c the commanded rate held over the control period T, a the filter's output. The
-servo lags the command (a step's response reaches 40 % of it after one 10 ms period), so a
-damper that bounds c T lets the joint coast past the bound. Measured on circle_clearance: a
-pair held at its margin kept closing at 4-5 mm/s for 0.5 s with every command exactly on its
-row (issue 15).
+The MuJoCo plant drives each joint j through a first-order command filter (time constant t_f,
+the MJCF's ``dynprm``) and a rate servo, torque tau_j = kv_j (a_j - thetadot_j) (the MJCF's
+``gainprm``; kv_j = I_j / t_s, mjspace.sim.mjcf.servo_gains): a' = (c - a) / t_f, c the
+commanded rate held over the control period T, a the filter's output. The servo lags the
+command (a step's response reaches 40 % of it after one 10 ms period), so a damper that bounds
+c T lets the joint coast past the bound (issue 15).
 
-What this model gives the dampers: the **coast** L = t_s thetadot + t_f a [rad] per joint, the
-angle each joint still turns if its command dropped to zero now (the integral of the decaying
-response), and with it y = theta + L, the angle the joint is heading for. Differentiating,
-y' = thetadot + (a - thetadot) + (c - a) = c exactly, and theta is y through the unit-gain
-low-pass 1 / ((1 + t_s s)(1 + t_f s)), whose impulse response is positive: theta is a weighted
-mean of y's past values. A damper that keeps y within a bound (y_{k+1} = y_k + c T) therefore
-keeps theta within it, and so for any quantity x(theta) with rate A thetadot through its
-linearisation y_x = x + A L.
+**The closed chain's servos.** The joints do not answer their torques one by one: the base is
+free (zero momentum) and the target is welded to every end effector. With H (n, n) the free-base
+joint-space inertia (the target rigid with arm 0, the drives' armature on its diagonal) and
+C (6 (N - 1), n) the welds' Jacobian, the spatial twist of each other arm's last link less arm
+0's (C thetadot = 0 in the welded plant), and leaving out the velocity-product terms,
+
+    H thetadot' = K (a - thetadot) + C^T lambda,    C thetadot = 0,    K = diag(kv).
+
+The **coast** L [rad], the angle the joints still turn if the command dropped to zero now, is the
+integral of thetadot with c = 0: integrating the dynamics from now to rest (thetadot, a -> 0,
+integral of a = t_f a) gives -H thetadot = K (t_f a - L) + C^T Lambda with C L = 0, so
+
+    [K  C^T] [L     ]   [H thetadot + t_f K a]
+    [C   0 ] [Lambda] = [         0          ]
+
+(the K-weighted projection onto the welds' null space of what the joints carry). Differentiating
+(H, C, K held), K L' + C^T Lambda' = K (c - thetadot) with C L' = 0: L' = P_K c - thetadot,
+P_K = N (N^T K N)^-1 N^T K the K-oblique projector onto that null space (N its basis). The angle
+the joints head for, y = theta + L, therefore moves at y' = P_K c, which is c itself for a
+command the welds allow (C c = 0; measured on circle_clearance: equal to 1e-8 rad per period),
+and theta is y through a stable, unit-gain low-pass (the joints' response to a step in y settles
+on it). A damper that keeps y within a bound (y_{k+1} = y_k + c T) so keeps theta within it, and
+for any quantity x(theta) with rate A thetadot through its linearisation, y_x = x + A L.
+
+Without the chain (one joint alone: H = I_j, no welds) L = t_s thetadot + t_f a, the per-joint
+model this replaces (t_s = I_j / kv_j). Measured on circle_clearance (the plant's recorded states,
+each period predicted from the measured rates, the filter state and the command): the per-joint
+model's one-period joint rates err by 8.5e-3 rad/s rms, 0.21 rad/s at worst, its heading y by
+1.4e-4 rad rms (3.4e-3 at worst) per joint and period; the coupled model's by 1.2e-3 rad/s rms
+(5.6e-3 at worst) and 1.7e-5 rad rms (7.9e-5 at worst); c T is 2.7e-3 rad rms (README, issue 15).
 
 The joint rates are measured (the plant's joint velocity sensors, fed in by the loop with
 :meth:`ServoLag.measure`); the filter's state a is the controller's own: it knows every command
 it issued (:meth:`ServoLag.commanded`), and the filter is linear (measured: the model's a
-equals the plant's MuJoCo ``act`` to 2.6e-8 rad/s over circle_clearance). The closed chain
-couples the joints (the welds), which this per-joint model leaves out: over circle_clearance
-y_{k+1} - y_k - c T is 1.6e-4 rad rms per joint (c T: 2.9e-3 rad rms).
+equals the plant's MuJoCo ``act`` to 2.6e-8 rad/s over circle_clearance). H and C come from the
+analytical model's ChainState of the step (its composite inertias and joint twists, which the
+controller computed anyway).
 
-A plant without servos (the kinematic plant: commands integrated exactly) has t_s = t_f = 0:
-L = 0 and the dampers are the plain ones.
+A plant without servos (the kinematic plant: commands integrated exactly) has no gains and
+zero filters: L = 0 and the dampers are the plain ones.
 """
 
 from __future__ import annotations
 
-import numpy as np
+from typing import TYPE_CHECKING
 
-__all__ = ["ServoLag"]
+import numpy as np
+import scipy.linalg
+
+if TYPE_CHECKING:
+    from ...model.evaluator import ChainEvaluator, ChainState
+    from ...model.kinematics import ChainModel
+
+__all__ = ["ServoLag", "ClosedChainInertia"]
+
+
+class ClosedChainInertia:
+    """The closed chain's free-base joint-space inertia H (n, n) [kg m^2] and its welds' Jacobian
+    C (6 (N - 1), n) at a ChainState of the analytical model.
+
+    H_jk = xi_j . S_k xi_k for joint j proximal of (or equal to) k on one arm, 0 across arms, less
+    the base's share H S_tot^-1 H^T (the Schur complement of the free base), plus the drives'
+    armature (n,) [kg m^2]: momentum.MomentumModel.joint_inertia_free_base, from the state's
+    composite inertias. The target must be in them (rigid with arm 0): `evaluator` (a
+    ChainEvaluator whose momentum model has the target) re-evaluates the state when the
+    controller's model leaves the target out; None: the states given have it.
+    """
+
+    def __init__(self, chain: ChainModel, armature: np.ndarray, evaluator: ChainEvaluator | None = None):
+        n = chain.n
+        self.n, self.arms = n, chain.n_arms
+        self.armature = np.asarray(armature, dtype=float)
+        self.evaluator = evaluator
+        arm_of = np.repeat(np.arange(chain.n_arms), chain.arm_joints)
+        idx = np.arange(n)
+        self._proximal = (arm_of[:, None] == arm_of[None, :]) & (idx[:, None] <= idx[None, :])  # [j, k]: j <= k
+        chi = (arm_of[None, :] == np.arange(chain.n_arms)[:, None]).astype(float)  # (N, n) joints of each arm
+        self._weld = chi[1:] - chi[:1]  # (N - 1, n): arm e's joints less arm 0's
+
+    def of(self, st: ChainState, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(H, C) at the state `st` (joint angles `theta` [rad], used only to re-evaluate it)."""
+        if self.evaluator is not None:
+            st = self.evaluator.state(st.base_p, st.base_R, np.asarray(theta, dtype=float))
+        upper = np.where(self._proximal, st.Xi @ st.H.T, 0.0)  # xi_j . S_k xi_k, j <= k
+        H = upper + upper.T - np.diag(np.diagonal(upper)) - st.H @ st.K
+        H[np.diag_indices(self.n)] += self.armature
+        C = (self._weld[:, None, :] * st.Xi.T[None]).reshape(6 * (self.arms - 1), self.n)
+        return H, C
 
 
 class ServoLag:
-    """Per-joint command filter and rate servo: the state the dampers predict the plant from.
+    """Command filters and rate servos of the plant's joints: the state the dampers predict it from.
 
-    period T [s] (the control period); servo t_s [s] (every joint's servo time constant);
-    command_filter t_f (n,) [s] (each joint's filter, 0: none).
+    period T [s] (the control period); command_filter t_f (n,) [s] (each joint's filter, 0: none);
+    gains kv (n,) [N m s/rad] (each servo's); chain: the closed chain's inertia and welds
+    (:class:`ClosedChainInertia`). Without gains the plant has no servos (the coast is zero).
     """
 
-    def __init__(self, period: float, servo: float, command_filter: np.ndarray):
+    def __init__(
+        self,
+        period: float,
+        command_filter: np.ndarray,
+        gains: np.ndarray | None = None,
+        chain: ClosedChainInertia | None = None,
+    ):
         self.period = float(period)
-        self.servo = float(servo)
         self.command_filter = np.asarray(command_filter, dtype=float)
-        if self.servo < 0 or np.any(self.command_filter < 0) or self.period <= 0:
-            raise ValueError("servo time constants must be >= 0 s and the period > 0 s")
+        self.gains = None if gains is None else np.asarray(gains, dtype=float)
+        if np.any(self.command_filter < 0) or self.period <= 0 or (self.gains is not None and np.any(self.gains <= 0)):
+            raise ValueError("filter time constants must be >= 0 s, servo gains > 0 and the period > 0 s")
+        if (self.gains is None) != (chain is None):
+            raise ValueError("a servo model needs both the servo gains and the chain's inertia")
+        self.chain = chain
         # each joint's filter output decays by this factor over one period (0: no filter)
         with np.errstate(divide="ignore"):
             self._filter_decay = np.where(self.command_filter > 0, np.exp(-self.period / self.command_filter), 0.0)
         self.rates: np.ndarray | None = None  # (n,) the measured joint rates [rad/s] at this step
         self.filtered: np.ndarray | None = None  # (n,) the filter outputs a [rad/s] at this step
+        self._coast: tuple[ChainState, np.ndarray] | None = None  # this step's coast, and its state
+        self._map: tuple[ChainState, np.ndarray, np.ndarray] | None = None  # this step's period map
 
     def reset(self) -> None:
         """Forget the state: the next measurement is a run's first."""
-        self.rates = self.filtered = None
+        self.rates = self.filtered = self._coast = self._map = None
 
     def measure(self, thetadot: np.ndarray) -> None:
         """The joint rates [rad/s] measured at this control step. At the first, the filters are taken
         as settled on them (the plant starts so: mjspace.sim.plant.Plant.reset)."""
         self.rates = np.array(thetadot, dtype=float)
+        self._coast = self._map = None
         if self.filtered is None:
             self.filtered = self.rates.copy()
 
@@ -72,10 +146,71 @@ class ServoLag:
             return
         c = np.asarray(thetadot_cmd, dtype=float)
         self.filtered = c + (self.filtered - c) * self._filter_decay
+        self._coast = self._map = None
 
-    def coast(self) -> np.ndarray:
-        """L (n,) [rad]: the angle each joint still turns if its command dropped to zero now
-        (t_s thetadot + t_f a); zero before the first measurement."""
-        if self.rates is None or self.filtered is None:
-            return np.zeros(self.command_filter.shape)
-        return self.servo * self.rates + self.command_filter * self.filtered
+    def coast(self, st: ChainState, theta: np.ndarray) -> np.ndarray:
+        """L (n,) [rad]: the angle each joint still turns if its command dropped to zero now, at the
+        measured state `st` (the analytical model's, joint angles `theta` [rad]); zero before the
+        first measurement and without servos. Solved once per measurement."""
+        n = self.command_filter.shape[0]
+        if self.rates is None or self.filtered is None or self.chain is None or self.gains is None:
+            return np.zeros(n)
+        if self._coast is not None and self._coast[0] is st:
+            return self._coast[1]
+        H, C = self.chain.of(st, theta)
+        m = C.shape[0]
+        kkt = np.zeros((n + m, n + m))
+        kkt[:n, :n][np.diag_indices(n)] = self.gains
+        kkt[:n, n:], kkt[n:, :n] = C.T, C
+        rhs = np.concatenate([H @ self.rates + self.command_filter * self.gains * self.filtered, np.zeros(m)])
+        L = np.linalg.solve(kkt, rhs)[:n]
+        self._coast = (st, L)
+        return L
+
+    def rates_after(self, st: ChainState, theta: np.ndarray, thetadot_cmd: np.ndarray) -> np.ndarray:
+        """(n,) [rad/s] the joint rates one period on if the command `thetadot_cmd` [rad/s] is held
+        over it, from the measured state: the model's one-period prediction, to measure it by."""
+        n = self.command_filter.shape[0]
+        E, G = self._period_map(st, theta)
+        return (E @ self._x0() + G @ np.asarray(thetadot_cmd, dtype=float))[n : 2 * n]
+
+    def path(self, st: ChainState, theta: np.ndarray, steps: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+        """Where the joints are j periods on (j in `steps`, increasing, >= 1) if this step's command c is
+        held over one period and zero after it: theta(j T) - theta = free_j + response_j c, free (m, n)
+        [rad] (c = 0: the coast so far), response (m, n, n) [s]. As j grows they tend to the coast L
+        and P_K T (the heading's move, module docstring)."""
+        n = self.command_filter.shape[0]
+        E, G = self._period_map(st, theta)
+        x, g = E @ self._x0(), G.copy()  # the state after one period: free part, and per unit command
+        free, resp, j = np.empty((len(steps), n)), np.empty((len(steps), n, n)), 1
+        for i, target in enumerate(steps):
+            while j < target:
+                x, g, j = E @ x, E @ g, j + 1
+            free[i], resp[i] = x[2 * n :], g[2 * n :]
+        return free, resp
+
+    def _x0(self) -> np.ndarray:
+        """[a; thetadot; theta - theta_now] now (3n,)."""
+        assert self.rates is not None and self.filtered is not None
+        return np.concatenate([self.filtered, self.rates, np.zeros_like(self.rates)])
+
+    def _period_map(self, st: ChainState, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(E (3n, 3n), G (3n, n)): the state [a; thetadot; theta - theta_now] one period on is
+        E x + G c, c held (the linear model of the module docstring integrated exactly with the
+        matrix exponential; the welded chain's compliance W = N (N^T H N)^-1 N^T, N the welds'
+        null space, so that thetadot' = W K (a - thetadot)). Computed once per state."""
+        if self._map is not None and self._map[0] is st:
+            return self._map[1], self._map[2]
+        assert self.chain is not None and self.gains is not None and np.all(self.command_filter > 0)
+        n = self.command_filter.shape[0]
+        H, C = self.chain.of(st, theta)
+        N = scipy.linalg.null_space(C) if C.size else np.eye(n)
+        WK = N @ np.linalg.solve(N.T @ H @ N, N.T) * self.gains
+        F = np.zeros((4 * n, 4 * n))  # [a; thetadot; theta; c]' = F [a; thetadot; theta; c], c held
+        F[:n, :n] = np.diag(-1.0 / self.command_filter)
+        F[:n, 3 * n :] = np.diag(1.0 / self.command_filter)
+        F[n : 2 * n, :n], F[n : 2 * n, n : 2 * n] = WK, -WK
+        F[2 * n : 3 * n, n : 2 * n] = np.eye(n)
+        M = scipy.linalg.expm(F * self.period)
+        self._map = (st, M[: 3 * n, : 3 * n], M[: 3 * n, 3 * n :])
+        return self._map[1], self._map[2]
