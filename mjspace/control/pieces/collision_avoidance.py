@@ -55,7 +55,7 @@ __all__ = ["CollisionAvoidance", "Feature", "JUMP", "MEMORY", "PATH"]
 JUMP = 0.02  # [m] a witness point that moved farther than this in its body since the last step jumped
 MEMORY = 50  # [control steps] a remembered feature not active again within this many steps is dropped
 LOOK_AHEAD = 0.03  # [m] pairs this close to their margin are looked ahead for a new closest feature
-PATH = (1, 2, 3, 4, 6, 9, 13)  # [control periods] the times the plant's predicted path is checked at
+PATH = (1, 2, 3, 5, 8, 13)  # [control periods] the times the plant's predicted path is checked at
 POOL = 48  # rows for the path, given to the pairs, times and features with the least room
 
 

@@ -126,7 +126,8 @@ class ServoLag:
         self.rates: np.ndarray | None = None  # (n,) the measured joint rates [rad/s] at this step
         self.filtered: np.ndarray | None = None  # (n,) the filter outputs a [rad/s] at this step
         self._coast: tuple[ChainState, np.ndarray] | None = None  # this step's coast, and its state
-        self._map: tuple[ChainState, np.ndarray, np.ndarray] | None = None  # this step's period map
+        self._map: tuple[ChainState, np.ndarray, np.ndarray, np.ndarray] | None = None  # this step's period map
+        self._modal: np.ndarray | None = None  # (r, n): the modal rates per joint rate (_period_map)
 
     def reset(self) -> None:
         """Forget the state: the next measurement is a run's first."""
@@ -171,8 +172,9 @@ class ServoLag:
         """(n,) [rad/s] the joint rates one period on if the command `thetadot_cmd` [rad/s] is held
         over it, from the measured state: the model's one-period prediction, to measure it by."""
         n = self.command_filter.shape[0]
-        E, G = self._period_map(st, theta)
-        return (E @ self._x0() + G @ np.asarray(thetadot_cmd, dtype=float))[n : 2 * n]
+        E, G, NV = self._period_map(st, theta)
+        r = NV.shape[1]
+        return NV @ (E @ self._x0(st, theta) + G @ np.asarray(thetadot_cmd, dtype=float))[n : n + r]
 
     def path(self, st: ChainState, theta: np.ndarray, steps: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
         """Where the joints are j periods on (j in `steps`, increasing, >= 1) if this step's command c is
@@ -180,37 +182,68 @@ class ServoLag:
         [rad] (c = 0: the coast so far), response (m, n, n) [s]. As j grows they tend to the coast L
         and P_K T (the heading's move, module docstring)."""
         n = self.command_filter.shape[0]
-        E, G = self._period_map(st, theta)
-        x, g = E @ self._x0(), G.copy()  # the state after one period: free part, and per unit command
+        E, G, NV = self._period_map(st, theta)
+        r = NV.shape[1]
+        x, g = E @ self._x0(st, theta), G.copy()  # the state after one period: free part, and per unit command
         free, resp, j = np.empty((len(steps), n)), np.empty((len(steps), n, n)), 1
         for i, target in enumerate(steps):
             while j < target:
                 x, g, j = E @ x, E @ g, j + 1
-            free[i], resp[i] = x[2 * n :], g[2 * n :]
+            free[i], resp[i] = NV @ x[n + r :], NV @ g[n + r :]
         return free, resp
 
-    def _x0(self) -> np.ndarray:
-        """[a; thetadot; theta - theta_now] now (3n,)."""
+    def _x0(self, st: ChainState, theta: np.ndarray) -> np.ndarray:
+        """[a; w; zeta] now: the filter outputs, the modal rates of the measured joint rates (their
+        part the welds allow), no displacement yet."""
         assert self.rates is not None and self.filtered is not None
-        return np.concatenate([self.filtered, self.rates, np.zeros_like(self.rates)])
+        _, _, NV = self._period_map(st, theta)
+        assert self._modal is not None
+        return np.concatenate([self.filtered, self._modal @ self.rates, np.zeros(NV.shape[1])])
 
-    def _period_map(self, st: ChainState, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(E (3n, 3n), G (3n, n)): the state [a; thetadot; theta - theta_now] one period on is
-        E x + G c, c held (the linear model of the module docstring integrated exactly with the
-        matrix exponential; the welded chain's compliance W = N (N^T H N)^-1 N^T, N the welds'
-        null space, so that thetadot' = W K (a - thetadot)). Computed once per state."""
+    def _period_map(self, st: ChainState, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(E, G, NV): the state x = [a (n); w (r); zeta (r)] one period on is E x + G c, c held, and
+        the joint rates and displacement are NV w and NV zeta. The linear model of the module docstring
+        in the welded chain's modes: with N the welds' null space (r = n - rank C) and V the
+        generalised eigenvectors of (N^T K N, N^T H N) (V^T N^T H N V = I, V^T N^T K N V = diag(lam)),
+        thetadot = N V w and each mode w_m' = b_m - lam_m w_m, b = V^T N^T K a, while each filter
+        a_j = c_j + (a_j(0) - c_j) exp(-mu_j t), mu_j = 1 / t_f,j: integrated exactly over one period.
+        Computed once per state."""
         if self._map is not None and self._map[0] is st:
-            return self._map[1], self._map[2]
-        assert self.chain is not None and self.gains is not None and np.all(self.command_filter > 0)
-        n = self.command_filter.shape[0]
+            return self._map[1], self._map[2], self._map[3]
+        assert self.chain is not None and self.gains is not None
+        n, T = self.command_filter.shape[0], self.period
         H, C = self.chain.of(st, theta)
         N = scipy.linalg.null_space(C) if C.size else np.eye(n)
-        WK = N @ np.linalg.solve(N.T @ H @ N, N.T) * self.gains
-        F = np.zeros((4 * n, 4 * n))  # [a; thetadot; theta; c]' = F [a; thetadot; theta; c], c held
-        F[:n, :n] = np.diag(-1.0 / self.command_filter)
-        F[:n, 3 * n :] = np.diag(1.0 / self.command_filter)
-        F[n : 2 * n, :n], F[n : 2 * n, n : 2 * n] = WK, -WK
-        F[2 * n : 3 * n, n : 2 * n] = np.eye(n)
-        M = scipy.linalg.expm(F * self.period)
-        self._map = (st, M[: 3 * n, : 3 * n], M[: 3 * n, 3 * n :])
-        return self._map[1], self._map[2]
+        lam, V = scipy.linalg.eigh((N.T * self.gains) @ N, N.T @ H @ N)
+        NV = N @ V
+        r = lam.size
+        self._modal = NV.T @ H  # w = V^T N^T H thetadot
+        B = NV.T * self.gains  # (r, n): b = B a
+        with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
+            mu = np.where(self.command_filter > 0, 1.0 / self.command_filter, np.inf)
+        el, em = np.exp(-lam * T), np.exp(-mu * T)  # (r,), (n,)
+        phi0 = (1.0 - el) / lam  # w(T) per unit constant input
+        chi0 = (T - phi0) / lam  # zeta(T) per unit constant input
+        L, M = lam[:, None], mu[None, :]
+        with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
+            same = np.abs(L - M) < 1e-9 * L
+            # w(T), zeta(T) per unit decaying input exp(-mu t): 0 without a filter, the limits where mu = lam
+            phi1 = np.where(same, T * el[:, None], (em[None, :] - el[:, None]) / (L - M))
+            chi1 = np.where(
+                same, (1.0 - el[:, None] * (1.0 + L * T)) / L**2, ((1.0 - em[None, :]) / M - phi0[:, None]) / (L - M)
+            )
+        phi1 = np.where(np.isinf(M), 0.0, phi1)
+        chi1 = np.where(np.isinf(M), 0.0, chi1)
+        E = np.zeros((n + 2 * r, n + 2 * r))
+        G = np.zeros((n + 2 * r, n))
+        E[:n, :n] = np.diag(em)
+        G[:n] = np.diag(1.0 - em)
+        E[n : n + r, :n] = B * phi1
+        E[n : n + r, n : n + r] = np.diag(el)
+        G[n : n + r] = B * (phi0[:, None] - phi1)
+        E[n + r :, :n] = B * chi1
+        E[n + r :, n : n + r] = np.diag(phi0)
+        E[n + r :, n + r :] = np.eye(r)
+        G[n + r :] = B * (chi0[:, None] - chi1)
+        self._map = (st, E, G, NV)
+        return E, G, NV
