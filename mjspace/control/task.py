@@ -6,6 +6,8 @@ reference, :class:`TaskModel` builds the pieces of the paper's Eqs. 17-22:
     J        task Jacobian (12 x n): the generalized Jacobian (inertial reference), or J_m
              (reference in the base frame: only the motion relative to the base is asked for)
     G        grasp matrix at the desired target attitude
+    G_meas   grasp matrix at the measured target attitude (the pose end effector 0 implies):
+             range(G_meas^T) holds the end-effector twists a welded (rigid) grasp can make
     rhs      G^T xdot_t^d + Lambda e, with e the end-effector pose error (position [m],
              rotation vector [rad]) towards the desired end-effector poses T_t^d tTe_i
     grad     the index's total rate gradient dm/dtheta - dm/dx_b H_bc^-1 H_mc (Eq. 21)
@@ -53,7 +55,8 @@ _dpotrf, _dpotrs = lapack.dpotrf, lapack.dpotrs
 @dataclass
 class TaskTerms:
     J: np.ndarray  # (6N, n) task Jacobian
-    G: np.ndarray  # (6, 6N)
+    G: np.ndarray  # (6, 6N) at the goal attitude
+    G_meas: np.ndarray  # (6, 6N) at the measured target attitude (G itself when the rotation is free)
     rhs: np.ndarray  # (6N,) G^T xdot_d + Lambda e
     e: np.ndarray  # (6N,) end-effector pose error
     twist_des: np.ndarray  # (6,) desired target twist (inertial frame)
@@ -68,6 +71,7 @@ class TaskTerms:
     Hb: np.ndarray | None = field(repr=False, default=None)
     Hm: np.ndarray | None = field(repr=False, default=None)
     theta: np.ndarray | None = field(repr=False, default=None)  # (n,) the measured joint angles [rad]
+    state: ChainState | None = field(repr=False, default=None)  # the analytical model's state they were taken at
 
 
 @dataclass
@@ -176,6 +180,7 @@ class TaskModel:
             Hb, Hm = ev.momentum_matrices(st)
             grad = ev.rate_gradient(st, s.index, u)[1] if exact else None
         self.last_state = st
+        G_meas = G if self.free_rotation else self._measured_grasp(st.target_R)
         J = ev.joint_jacobian(st) if self.frame == "base" else st.J
         M = st.M
         m = mw if s.index == "mw" else ms
@@ -193,6 +198,7 @@ class TaskModel:
         return TaskTerms(
             J=J,
             G=G,
+            G_meas=G_meas,
             rhs=rhs,
             e=e,
             twist_des=ref_twist,
@@ -207,6 +213,7 @@ class TaskModel:
             Hb=Hb,
             Hm=Hm,
             theta=theta,
+            state=st,
         )
 
     def _goal_grasp(self, R_goal: np.ndarray) -> np.ndarray:
@@ -217,6 +224,21 @@ class TaskModel:
             self._G.flags.writeable = False
             self._G_key = key
         return self._G
+
+    def _measured_grasp(self, target_R: np.ndarray) -> np.ndarray:
+        """G (6, 6N) at the measured target attitude (new every step: the target turns)."""
+        G = np.ascontiguousarray(self.eval.grasp_transpose(target_R).T)
+        G.flags.writeable = False
+        return G
+
+    def closure_error(self, terms: TaskTerms) -> np.ndarray:
+        """e_c (6N,): each end effector's pose error [m, rad] (pose_error's convention) against the pose the
+        grasp puts it at on the target pose its state implies (end effector 0's): the closed chain's own
+        error, which a welded grasp keeps near 0 (0 for end effector 0 by construction)."""
+        st, ev = terms.state, self.eval
+        assert st is not None, "terms() sets the state"
+        p, R = ev.desired_ee(st.target_p, st.target_R)
+        return ev.pose_error(st, p, R)
 
     def reference_rate_gradient(
         self, base_pos: np.ndarray, base_R: np.ndarray, theta: np.ndarray, Hb: np.ndarray, Hm: np.ndarray, u: np.ndarray

@@ -27,12 +27,18 @@ MODEL_RTOL = 1e-12
 # step study (max relative error, the rotation row / J_l^-1): h = 1e-4: 6.3e-10 / 3.9e-9,
 # 1e-5: 2.5e-10 / 5.1e-11, 1e-6: 3.7e-9 / 6.2e-11 (round-off) -> h = 1e-5, 40x above.
 FD_STEP, FD_RTOL = 1e-5, 1e-8
-ROT_OVERSHOOT = 1e-3  # [rad] the servos' lag past the damper's bound: measured 0.40 mrad at gain 0.1 (OSQP)
+ROT_OVERSHOOT = 1e-3  # [rad] the servos' lag past the damper's bound: measured 0.37 mrad at gain 0.1 (OSQP)
 # The plant's base rate over its 0.05 rad/s bound while the commands keep it exactly: the servos'
 # lag, as the joint rates overshoot their own limit. Measured on circle_base_attitude: base 1.07,
 # joints 1.18 (the exact-L1 QP before issue 14); base 1.16, joints 1.15 (issue 14's least-squares
-# relaxation, whose commands jump between active sets on the relaxed steps: every step here).
+# relaxation, whose commands jump between active sets on the relaxed steps: every step here);
+# base 1.15, joints 1.13 with the relaxed rows at the measured grasp (the commands rigid, below).
 RATE_OVERSHOOT = 1.25
+# The commanded end-effector twist's part outside range(G_meas^T) (the welded grasp's twists, at the
+# measured target attitude) [m/s, rad/s]: the relaxed problem asks only the closure feedback Lambda e_c
+# there (pieces/closed_chain.py). Measured over the run: 6.3e-6 at worst (2.3e-7 median); with the rows
+# at the goal attitude 2.7e-2 (3.6e-3 median), which the welds did not allow.
+NONRIGID_TOL = 1e-4
 SETTLE = 5  # control steps: the run starts with the reference's rates (0.145 rad/s at the base)
 
 
@@ -133,7 +139,8 @@ def test_closed_loop_keeps_the_base(run_cached):
     servos' overshoot; the commanded joint rates keep each component of its rate within 0.05 rad/s
     exactly, and the plant's base rate, followed through the servos, overshoots that bound as the
     joint rates overshoot their own (RATE_OVERSHOOT), once the start's rates (set before the
-    controller acts) have settled; 0 fallback steps, the run PASSes; the unbounded circle turns the
+    controller acts) have settled; every command moves the end effectors as one rigid target at the
+    measured grasp (every step is relaxed here); 0 fallback steps, the run PASSes; the unbounded circle turns the
     base more than three times as far."""
     out = run_cached("circle_base_attitude")
     s = out.summary
@@ -144,15 +151,20 @@ def test_closed_loop_keeps_the_base(run_cached):
     w = tr.array("base_twist")[:, 3:]
     assert rot.max() <= 0.1 + ROT_OVERSHOOT, rot.max()
     assert np.abs(w[SETTLE:]).max() / 0.05 <= RATE_OVERSHOOT, np.abs(w[SETTLE:]).max()  # measured 1.16
-    assert np.abs(tr.array("thetadot")[SETTLE:]).max() / 0.5 <= RATE_OVERSHOOT  # measured 1.15
+    assert np.abs(tr.array("thetadot")[SETTLE:]).max() / 0.5 <= RATE_OVERSHOOT  # measured 1.13
     # the commands: the controller's model of the base rate (Eq. 4) at the commanded joint rates,
     # at every 7th recorded state
     ev, cmd = out.sim.task.eval, tr.array("command")
     pos, quat, theta = tr.array("base_pos"), tr.array("base_quat"), tr.array("theta")
-    worst = 0.0
+    worst = nonrigid = 0.0
     for k in range(0, len(cmd) - 1, 7):  # the last row commands nothing
-        Hb, Hm = ev.momentum_matrices(ev.state(pos[k], quat_to_mat(quat[k]), theta[k]))
+        st = ev.state(pos[k], quat_to_mat(quat[k]), theta[k])
+        Hb, Hm = ev.momentum_matrices(st)
         worst = max(worst, float(np.abs(np.linalg.solve(Hb, Hm)[3:] @ cmd[k]).max()))
+        GT = ev.grasp_transpose(st.target_R)  # at the measured target attitude
+        v = st.J @ cmd[k]
+        nonrigid = max(nonrigid, float(np.abs(v - GT @ np.linalg.lstsq(GT, v, rcond=None)[0]).max()))
     assert worst <= 0.05 * (1 + 1e-9), worst
+    assert nonrigid <= NONRIGID_TOL, nonrigid  # one rigid target: the commands do not fight the welds
     free = run_cached("circle").summary["base_attitude"]["rotation_max_rad"]
     assert free > 2 * 0.1, free  # measured 0.323 rad (0.357 before the relaxed problem of issue 14)

@@ -13,13 +13,15 @@ import dataclasses
 import numpy as np
 import pytest
 
-from controller_states import make_task, path
+from controller_states import TARGET, TWIST, make_task, path
 from mjspace.control import QPProblem, farkas_margin, make_controller
 from mjspace.control.pieces.base import Layout
 from mjspace.control.pieces.base_attitude import base_rate_rows
 from mjspace.control.pieces.closed_chain import MISS, ClosedChainRows
 from mjspace.control.qp import EQ22, RELAXED
 from mjspace.model.feasibility import min_max_rate
+from mjspace.model.grasp import desired_ee_poses, ee_pose_error, grasp_matrix, grasp_points
+from mjspace.model.lie import so3_exp
 from mjspace.scenario.toml_io import load_scenario, with_overrides
 from mjspace.sim.factory import build_simulation
 
@@ -64,14 +66,18 @@ def _direct_eq22(task, t, thetadot):
 
 
 def test_the_rows_are_the_closed_chain_equality(chain, theta0):
-    """M thetadot = c is J thetadot = rhs in other rows: T is invertible, and its internal rows see no target twist."""
+    """M thetadot = c is J thetadot = rhs in other rows: T is invertible, and its internal rows see no target twist.
+    Eq. 22 takes them at the goal attitude, the relaxed problem at the measured one, with the miss block (s, then
+    the variable held at 1 that carries delta): with that block at zero its constraints are Eq. 22's."""
     task = make_task(chain)
     t = path(task, theta0, 1)[0]
     ctrl = make_controller(task)
-    rows = ctrl.task_piece.closed_chain_rows(t)
-    assert rows.T.shape == (12, 12) and np.linalg.cond(rows.T) < 1e3
-    assert np.abs(rows.U_n.T @ t.G.T).max() <= 1e-14 and np.abs(rows.U_n.T @ rows.U_n - np.eye(6)).max() <= 1e-14
-    assert np.abs(rows.G_left @ t.G.T - np.eye(6)).max() <= 1e-12  # target rows read the target twist back
+    rows, meas = ctrl.task_piece.closed_chain_rows(t), ctrl.task_piece.measured_rows(t)
+    assert rows.G is t.G and meas.G is t.G_meas
+    for r in (rows, meas):
+        assert r.T.shape == (12, 12) and np.linalg.cond(r.T) < 1e3
+        assert np.abs(r.U_n.T @ r.G.T).max() <= 1e-14 and np.abs(r.U_n.T @ r.U_n - np.eye(6)).max() <= 1e-14
+        assert np.abs(r.G_left @ r.G.T - np.eye(6)).max() <= 1e-12  # target rows read the target twist back
     eq22, relaxed = ctrl.problem(t), ctrl.relaxed_problem(t)
     n = chain.n
     assert eq22.nv == n and eq22.A_in.shape == (0, n)
@@ -80,17 +86,30 @@ def test_the_rows_are_the_closed_chain_equality(chain, theta0):
     np.testing.assert_array_equal(eq22.P_diag, task.w_diag)
     np.testing.assert_array_equal(eq22.q, -task.settings.alpha * t.grad)
     np.testing.assert_array_equal(eq22.ub, task.rate_limit)
-    np.testing.assert_array_equal(relaxed.A_eq[:, :n], eq22.A_eq)
-    np.testing.assert_array_equal(relaxed.A_eq[:, n:], np.vstack([-np.eye(6), np.zeros((6, 6))]))
-    np.testing.assert_array_equal(relaxed.b_eq, eq22.b_eq)
+    np.testing.assert_array_equal(relaxed.A_eq[:, :n], meas.T @ t.J)
+    np.testing.assert_array_equal(relaxed.b_eq, meas.T @ t.rhs)
+    # the same equality: T_meas^-1 takes the relaxed rows back to J thetadot = rhs
+    Ti = np.linalg.inv(meas.T)
+    np.testing.assert_allclose(Ti @ relaxed.A_eq[:, :n], t.J, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(Ti @ relaxed.b_eq, t.rhs, rtol=0, atol=1e-12)
+    miss = relaxed.layout.var[MISS]
+    assert miss == slice(n, n + 7)
+    np.testing.assert_array_equal(relaxed.A_eq[:6, n : n + 6], -np.eye(6))
+    np.testing.assert_array_equal(relaxed.A_eq[6:, n : n + 6], 0.0)
+    np.testing.assert_array_equal(relaxed.A_eq[:6, n + 6], 0.0)
     mu = task.settings.relax_damping
-    np.testing.assert_array_equal(relaxed.P_diag, np.r_[mu * task.w_diag, np.ones(6)])
-    assert np.all(relaxed.q == 0) and np.all(np.isinf(relaxed.lb[n:])) and np.all(relaxed.ub[:n] == task.rate_limit)
+    np.testing.assert_array_equal(relaxed.P_diag, np.r_[mu * task.w_diag, np.ones(7)])
+    assert np.all(relaxed.q == 0) and np.all(relaxed.ub[:n] == task.rate_limit)
+    assert np.all(np.isinf(relaxed.lb[n : n + 6])) and relaxed.lb[n + 6] == relaxed.ub[n + 6] == 1.0
     free = ClosedChainRows(t.G, free_rotation=True)
     assert free.T.shape == (9, 12)  # the target's rotation is not asked for
     pos_task = make_task(chain, pose="position")
     pos, tp = make_controller(pos_task), path(pos_task, theta0, 1)[0]
-    assert pos.problem(tp).A_eq.shape == (9, n) and pos.relaxed_problem(tp).layout.var[MISS] == slice(n, n + 3)
+    assert tp.G_meas is tp.G  # the goal attitude is the measured one
+    pq, rq = pos.problem(tp), pos.relaxed_problem(tp)
+    assert pq.A_eq.shape == (9, n) and rq.layout.var[MISS] == slice(n, n + 3)  # no delta column
+    np.testing.assert_array_equal(rq.A_eq[:, :n], pq.A_eq)
+    np.testing.assert_array_equal(rq.b_eq, pq.b_eq)
 
 
 def _tight_limit(task, t) -> float:
@@ -142,12 +161,68 @@ def test_infeasible_states_relax_with_a_proof(chain, theta0, solver):
         rqp = ctrl.relaxed_problem(t)
         assert farkas_margin(rqp, sol.y_eq, sol.y_in, drop=rqp.layout.var[MISS]) > 0
         assert np.all(np.abs(cmd.thetadot) <= task.rate_limit)
-        rows = ctrl.task_piece.closed_chain_rows(t)
+        U = ctrl.task_piece.measured_rows(t).U_n
         res = t.J @ cmd.thetadot - t.rhs
-        assert np.abs(rows.U_n.T @ res).max() <= INTERNAL_TOL  # one rigid target
+        closure = task.gain * task.closure_error(t)
+        assert np.abs(U.T @ (t.J @ cmd.thetadot - closure)).max() <= INTERNAL_TOL  # one rigid target
         assert np.linalg.norm(cmd.slack) > 1e-3  # the target twist falls short (the state needs 0.01-0.47 rad/s)
-        np.testing.assert_allclose(res, t.G.T @ cmd.slack, rtol=0, atol=INTERNAL_TOL)
+        internal = U @ (U.T @ (t.rhs - closure))  # what Eq. 22 asks beyond the closure feedback: not asked
+        np.testing.assert_allclose(res, t.G_meas.T @ cmd.slack - internal, rtol=0, atol=INTERNAL_TOL)
         assert cmd.calls.startswith(EQ22 if i == 0 else RELAXED)
+
+
+# A state whose target lags its goal attitude by 0.15 rad (as on circle_base_attitude's relaxed steps, up to
+# 0.05 rad, and circle_clearance's with the full pose, 0.19 rad), with a goal angular velocity, so that Eq. 22's
+# rhs holds both parts of delta (the chords of the pose error, the goal attitude's feed-forward).
+LAG_ROTATION = np.array([0.05, -0.1, 0.1])  # [rad], |.| = 0.15
+LAG_TWIST = np.r_[TWIST[:3], 0.0, 0.0, 0.05]  # [m/s, rad/s]
+
+
+def _lagging(task, theta):
+    return task.terms(np.zeros(3), np.eye(3), theta, TARGET, so3_exp(LAG_ROTATION), LAG_TWIST, need_gradient=True)
+
+
+def test_relaxed_commands_are_rigid_at_the_measured_grasp(chain, theta0):
+    """Where the target lags its goal attitude, the relaxed command's end-effector twist is one rigid target's at
+    the measured grasp (plus the closure feedback, ~0 here), though Eq. 22's rhs asks an internal motion there:
+    delta against its definition built from model/grasp.py, independently of the evaluator's rows. (With the
+    rows at the goal attitude the relaxed problem kept that ask, and at this limit it was infeasible: fallback.)"""
+    task = make_task(chain, rate_limit=0.01)
+    t = _lagging(task, theta0)
+    st = t.state
+    G = grasp_matrix(grasp_points(st.target_R[None], chain.grasp))[0]  # at the measured target attitude
+    np.testing.assert_allclose(t.G_meas, G, rtol=0, atol=1e-15)
+    rigid = G.T @ np.linalg.solve(G @ G.T, G)  # projector onto range(G^T): the welded grasp's twists
+    p_des, R_des = desired_ee_poses(st.target_p, st.target_R, chain.grasp)
+    closure = task.gain * ee_pose_error(p_des, R_des, st.ee_p, st.ee_R).ravel()
+    assert np.abs(closure).max() <= 1e-12  # the IK grasp is closed: e_c is round-off
+    asked = (np.eye(12) - rigid) @ t.rhs  # Eq. 22's internal ask (the goal-attitude rows' relaxed steps kept it)
+    assert np.linalg.norm(asked) > 1e-2, np.linalg.norm(asked)  # measured 0.19 m/s, rad/s
+    ctrl = make_controller(task)
+    cmd = ctrl(t)
+    assert cmd.status == "relaxed" and cmd.capped == cmd.failed == 0
+    assert min_max_rate(t.J, t.rhs) > task.rate_limit[0]  # Eq. 22 is infeasible indeed (HiGHS LP)
+    U = ctrl.task_piece.measured_rows(t).U_n
+    np.testing.assert_allclose(ctrl.relaxed_problem(t).A_eq[6:, -1], U.T @ (t.rhs - closure), rtol=0, atol=1e-12)
+    v = t.J @ cmd.thetadot
+    assert np.abs((np.eye(12) - rigid) @ (v - closure)).max() <= INTERNAL_TOL, np.abs(v - rigid @ v).max()
+
+
+def test_delta_fakes_no_proof_of_infeasibility(chain, theta0):
+    """At 2 % above the smallest rate limit that meets Eq. 22 at a lagging state, after a relaxed step (so the
+    relaxed problem is solved first): its certificate, taken with the miss block (delta's variable too) at zero,
+    must fail, and Eq. 22 is solved."""
+    probe = make_task(chain)
+    t = _lagging(probe, theta0)
+    limit = 1.02 * min_max_rate(t.J, t.rhs)
+    task = make_task(chain, rate_limit=limit)
+    ctrl = make_controller(task)
+    far = _lagging(task, theta0)
+    far.rhs = 10.0 * far.rhs  # ten times the motion: infeasible at this limit
+    assert ctrl(far).status == "relaxed"
+    cmd = ctrl(_lagging(task, theta0))
+    assert [name for name, _ in ctrl.last_solves] == [RELAXED, EQ22]
+    assert cmd.status == "solved" and cmd.equality_miss <= 1e-7
 
 
 def _box_problem(A: np.ndarray, b: np.ndarray, lim: np.ndarray, A_in=None, l_in=None, u_in=None) -> QPProblem:

@@ -9,6 +9,9 @@ first 50 steps are feasible, and DAQP's commands there differ from the exact-L1 
 by 7.8e-14 and 2.9e-13 rad/s (the same optimum, other rows); the sine starts infeasible (0.77
 rad/s: another relaxation), and the old OSQP recording (0.19 rad/s) was of a formulation OSQP
 could not solve. The scenario TOMLs' slack_weight became relax_damping = 1e-4.
+sine-qp (DAQP; its 50 steps all relaxed) re-recorded when the relaxed problem's rows moved to the
+measured grasp (issue 15, pieces/closed_chain.py): its commands moved by up to 1.6e-3 rad/s; the
+other runs' 50 steps are Eq. 22's (or pi, gp) and equal their recording as before.
 
 Bit for bit, not to a tolerance: the pieces stack the same numbers into the same QP and
 the solvers see the same data, so any difference is a change of behaviour. The runs use the
@@ -45,7 +48,7 @@ RUNS = sorted({k.split("/")[0] for k in DATA.files})
 STEPS = 50
 # The libraries under the plant, the controllers and the solvers when the commands were recorded.
 RECORDED_WITH = {"mujoco": "4.0.1", "numpy": "2.4.6", "scipy": "1.17.1", "osqp": "1.1.3", "daqp": "0.11.0"}
-SAME_LIBRARIES = all(version(name) == v for name, v in RECORDED_WITH.items())
+RERECORDED_WITH = {"sine-qp": {**RECORDED_WITH, "mujoco": "4.2.0"}}  # runs recorded again since (docstring)
 ROUND_OFF_BUDGET = 1e-10  # [rad/s] with other library versions (module docstring)
 
 
@@ -61,7 +64,7 @@ def test_commands_equal_the_recorded_run(run):
     want = DATA[f"{run}/command"][:STEPS]
     assert got.shape == want.shape
     diff = np.abs(got - want).max()
-    if SAME_LIBRARIES:
+    if all(version(name) == v for name, v in RERECORDED_WITH.get(run, RECORDED_WITH).items()):
         assert np.array_equal(got, want), f"max difference {diff:.3g} rad/s with the recording's libraries"
     else:
         assert diff <= ROUND_OFF_BUDGET, f"max difference {diff:.3g} rad/s > {ROUND_OFF_BUDGET} (libraries {_installed()})"

@@ -1,19 +1,39 @@
 """The closed-chain task (Eq. 22b) as hard equality rows, and its relaxed variant.
 
-Rows. With G the grasp matrix at the goal attitude and U_n (6N x 6N-6) an orthonormal basis
-of the end-effector twists no target twist explains (internal motions), T = [(G G^T)^-1 G;
-U_n^T] is invertible, so the closed-chain equality J thetadot = rhs (rhs = G^T xdot_t^d +
-Lambda e) is the same as M thetadot = c with M = T J, c = T rhs: six target-twist rows (the
-twist the end-effector motion gives the target) over 6N - 6 internal rows. Position-only
-tracking (``free_rotation``) keeps the three linear target rows only: the target's rotation
-is free. In these rows every weight of the problem is of order 1 (well scaled for ADMM).
+Rows. For a grasp matrix G and U_n (6N x 6N-6) an orthonormal basis of the end-effector
+twists no target twist explains (internal motions), T = [(G G^T)^-1 G; U_n^T] is invertible,
+so the closed-chain equality J thetadot = rhs (rhs = G^T xdot_t^d + Lambda e, G at the goal
+attitude) is the same as M thetadot = c with M = T J, c = T rhs, for any such G: six
+target-twist rows (the twist the end-effector motion gives the target) over 6N - 6 internal
+rows. Position-only tracking (``free_rotation``) keeps the three linear target rows only: the
+target's rotation is free. In these rows every weight of the problem is of order 1 (well
+scaled for ADMM).
 
-- ``closed_chain``: M thetadot = c, no slack: the paper's Eq. 22 exactly.
+- ``closed_chain``: M thetadot = c, no slack: the paper's Eq. 22 exactly, in the rows of G at
+  the goal attitude (terms.G; any invertible T gives the same solution set).
 - its :meth:`~ClosedChainTask.relaxed` variant, for states where the rate limits cannot meet
-  the equality: M_t thetadot - s = c_t, M_n thetadot = c_n, cost 1/2 |s|^2. The target's twist
-  misses the commanded one by s (least squares: the achievable target twist nearest to the
-  commanded feed-forward plus feedback twist) while the internal motion stays exact, so both
-  end effectors agree on one rigid target and the command never fights the welds.
+  the equality, in the rows of G_meas, the grasp matrix at the MEASURED target attitude
+  (terms.G_meas): M_t thetadot - s = c_t, M_n thetadot = c_n - delta, cost 1/2 |s|^2, so that
+  J thetadot = rhs + G_meas^T s - U_n delta. The target's twist misses the commanded one by s
+  (least squares: the achievable target twist nearest to the commanded feed-forward plus
+  feedback twist), and the internal motion is U_n^T J thetadot = U_n^T Lambda e_c, the feedback
+  on the closed chain's own error e_c (each end effector against the measured target's grasp,
+  ~1e-7 m in the welded plant) and nothing else: a welded grasp's end-effector twists lie in
+  range(G_meas^T), so the command never asks the plant to stretch its welds. delta = U_n^T (rhs -
+  Lambda e_c) is what Eq. 22's rhs asks beyond that: the pose feedback is linear in each end
+  effector's error, and when the target lags its goal attitude by phi the grasp points must move
+  along arcs, not the chords e measures (internal, ~ |phi|^2 |r_i| / 2 times Lambda), and the
+  feed-forward G^T xdot_t^d, at the goal attitude, holds w_d x (r_goal - r_meas). Both pieces'
+  rows were once G's at the goal attitude, and the relaxed commands asked for an internal motion
+  (measured on circle_base_attitude: |U_n^T J thetadot| at the measured grasp 3.6e-3 median, up
+  to 2.7e-2, in m/s and rad/s, nearly all of it delta; now 2.3e-7, up to 6.3e-6, the closure
+  feedback) that the welded plant cannot make: its servos fought the welds. delta enters as
+  its column times a variable held at 1 (the miss block's last column), so that with the miss
+  block at zero the relaxed constraints are Eq. 22's (T_meas is invertible): the relaxed
+  problem's multipliers still prove Eq. 22 infeasible (control/farkas.py, which fixes the block
+  at zero). With the target's rotation free the goal attitude is the
+  measured one: G_meas is G, delta is 0 to round-off, and the relaxed rows are Eq. 22's plus s,
+  without the column.
 
 For the closed-form solver the equality is met exactly (damped near singularities).
 """
@@ -33,7 +53,9 @@ if TYPE_CHECKING:
 
 __all__ = ["ClosedChainTask", "RelaxedClosedChain", "ClosedChainRows", "internal_basis", "MISS"]
 
-MISS = "s"  # the relaxed variant's variable block: the target twist's miss (nt,) [m/s, rad/s]
+# The relaxed variant's variable block: the target twist's miss s (nt,) [m/s, rad/s], then (full pose only)
+# the variable held at 1 that carries delta (module docstring). Fixed at zero, the block leaves Eq. 22.
+MISS = "s"
 
 
 def internal_basis(G: np.ndarray) -> np.ndarray:
@@ -77,17 +99,28 @@ class ClosedChainTask(Piece):
         self.free_rotation = task.free_rotation  # fixed for the run, like the row count
         self.nt = 3 if self.free_rotation else 6  # target-twist rows
         self.m = self.nt + 6 * N - 6  # equality rows
-        self._rows: ClosedChainRows | None = None
+        self._rows: ClosedChainRows | None = None  # at the goal attitude (Eq. 22)
+        self._measured: ClosedChainRows | None = None  # at the measured attitude (the relaxed problem)
 
     def rows(self) -> tuple[int, int]:
         return self.m, 0
 
     def closed_chain_rows(self, terms: TaskTerms) -> ClosedChainRows:
-        """T for this step's grasp matrix, remade only when the goal attitude changes (the free rotation is
-        the task model's, as terms.free_rotation)."""
+        """Eq. 22's T, of the goal attitude's grasp matrix: remade only when the goal attitude changes (the
+        free rotation is the task model's, as terms.free_rotation)."""
         r, G = self._rows, terms.G
         if r is None or not (G is r.G or np.array_equal(G, r.G)):
             r = self._rows = ClosedChainRows(G, self.free_rotation)
+        return r
+
+    def measured_rows(self, terms: TaskTerms) -> ClosedChainRows:
+        """The relaxed problem's T, of the measured attitude's grasp matrix (Eq. 22's rows when the target's
+        rotation is free: the goal attitude is then the measured one, the same G)."""
+        if terms.G_meas is terms.G:
+            return self.closed_chain_rows(terms)
+        r, G = self._measured, terms.G_meas
+        if r is None or not (G is r.G or np.array_equal(G, r.G)):
+            r = self._measured = ClosedChainRows(G, self.free_rotation)
         return r
 
     def contribute(self, terms: TaskTerms, qp: QPProblem) -> None:
@@ -100,36 +133,54 @@ class ClosedChainTask(Piece):
         return RelaxedClosedChain(self)
 
     def residual(self, terms: TaskTerms, thetadot: np.ndarray) -> tuple[np.ndarray, float]:
-        """(target-twist miss s (6,), equality miss |J thetadot - rhs| outside a free rotation) of a command."""
-        r = self.closed_chain_rows(terms)
+        """(target-twist miss s (6,) with J thetadot - rhs = G_meas^T s + U_n s_n, equality miss |J thetadot -
+        rhs| outside a free rotation) of a command."""
+        r = self.measured_rows(terms)
         res = terms.J @ thetadot - terms.rhs
         return r.target_slack(res), r.miss(res)
 
 
 class RelaxedClosedChain(Piece):
-    """The task's rows with the target twist's miss s as variables: M_t thetadot - s = c_t, M_n thetadot = c_n,
-    cost 1/2 |s|^2. Shares the rows (and their cache) of the exact piece it relaxes."""
+    """The task's rows at the measured grasp with the target twist's miss s as variables: M_t thetadot - s = c_t,
+    M_n thetadot = c_n - delta, cost 1/2 |s|^2 (module docstring). delta enters as its column times a variable
+    held at 1 (the block's last column, full-pose tracking only), so that with the block at zero the constraints
+    are Eq. 22's. Shares the rows (and their cache) of the exact piece it relaxes."""
 
     name = "closed_chain"
 
     def __init__(self, exact: ClosedChainTask):
         super().__init__(exact.task)
         self.exact = exact
+        # With the rotation free the goal attitude is the measured one: delta is 0 (to round-off), no column.
+        self.holds_delta = not exact.free_rotation
 
     def variables(self) -> dict[str, int]:
-        return {MISS: self.exact.nt}
+        return {MISS: self.exact.nt + int(self.holds_delta)}
 
     def rows(self) -> tuple[int, int]:
         return self.exact.rows()
 
     def contribute(self, terms: TaskTerms, qp: QPProblem) -> None:
-        T = self.exact.closed_chain_rows(terms).T
+        r = self.exact.measured_rows(terms)
         rows, var, nt = qp.layout.eq[self.name], qp.layout.var, self.exact.nt
-        qp.A_eq[rows, var[THETADOT]] = T @ terms.J
-        qp.b_eq[rows] = T @ terms.rhs
+        qp.A_eq[rows, var[THETADOT]] = r.T @ terms.J
+        qp.b_eq[rows] = r.T @ terms.rhs
         s = var[MISS]
-        qp.A_eq[rows.start : rows.start + nt, s] = -np.eye(nt)
-        qp.add_cost(MISS, P_diag=np.ones(nt))
+        qp.A_eq[rows.start : rows.start + nt, s.start : s.start + nt] = -np.eye(nt)
+        qp.add_cost(MISS, P_diag=np.ones(s.stop - s.start))  # (the held variable's share is a constant)
+        if self.holds_delta:
+            qp.A_eq[rows.start + nt : rows.stop, s.stop - 1] = self.forbidden_internal(terms, r)
+            lo, hi = np.full(nt + 1, -np.inf), np.full(nt + 1, np.inf)
+            lo[nt] = hi[nt] = 1.0
+            qp.bound(MISS, lo, hi)
+
+    def forbidden_internal(self, terms: TaskTerms, r: ClosedChainRows) -> np.ndarray:
+        """delta = U_n^T (rhs - Lambda e_c) (6N - 6,) [m/s, rad/s], U_n at the measured grasp: the internal
+        motion Eq. 22 asks beyond the closure feedback Lambda e_c (TaskModel.closure_error), which no rigid
+        motion of the grasp gives (module docstring: the chords of the pose error, the goal attitude's
+        feed-forward)."""
+        e_c = self.task.closure_error(terms)
+        return r.U_n.T @ (terms.rhs - self.task.gain * e_c)
 
     def relaxed(self) -> RelaxedClosedChain:
         return self
