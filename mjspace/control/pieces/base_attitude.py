@@ -18,7 +18,7 @@ mink's default g = 0.95 suits a kinematic integrator; here the servos lag the co
 circle_base_attitude (bound 0.1 rad) the base overshot the bound by 0.94 mrad at g = 0.3 and
 0.28 mrad at g = 0.1 (with the return clipped to zero: 3.1, 2.8, 2.2 and 0.69 mrad at g =
 0.95, 0.5, 0.25, 0.1; DAQP, before issue 14's relaxed problem; with it and OSQP 0.40 mrad at
-0.1), hence the default 0.1: a 100 ms approach, ten servo time constants.
+0.1, 0.37 mrad with its rows at the measured grasp), hence the default 0.1: a 100 ms approach, ten servo time constants.
 The rate bound holds for the commanded rates; the plant's follow them through the servos,
 which overshoot (as the joint rates overshoot the rate limit). With `base_attitude_weight`
 w > 0 the piece also adds the cost
