@@ -292,7 +292,7 @@ class Clearance:
         """Put the measured state into the controller's own MjData and run mj_kinematics; with `ahead`
         [s], the floating obstacles where their measured twists take them in that time."""
         q = self.d.qpos
-        quats = mat_to_quat(np.stack([st.base_R, st.target_R]))  # one call: each as mat_to_quat of it alone
+        quats = mat_to_quat(st.base_R), mat_to_quat(st.target_R)  # one matrix each: its fast path
         q[self._base_adr : self._base_adr + 3] = st.base_p
         q[self._base_adr + 3 : self._base_adr + 7] = quats[0]
         q[self._qadr] = theta

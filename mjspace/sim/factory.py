@@ -109,10 +109,13 @@ def servo_model(scenario: Scenario, plant: PlantInterface, task: TaskModel) -> S
     assert isinstance(plant, Plant)
     m = plant.model
     filt = m.actuator_dyntype[plant.actuators] == mujoco.mjtDyn.mjDYN_FILTER
-    own = None
-    if not task.momentum.include_target:
-        own = ChainEvaluator(task.chain, MomentumModel(task.chain, include_target=True), task.rate_limit)
-    chain = ClosedChainInertia(task.chain, m.dof_armature[plant.joint_dof], own)
+    own = not task.momentum.include_target  # the servo model needs the target in the inertia
+    ev = (
+        ChainEvaluator(task.chain, MomentumModel(task.chain, include_target=True), task.rate_limit)
+        if own
+        else task.eval
+    )
+    chain = ClosedChainInertia(task.chain, m.dof_armature[plant.joint_dof], ev, reevaluate=own)
     filters = np.where(filt, m.actuator_dynprm[plant.actuators, 0], 0.0)
     return ServoLag(T, filters, m.actuator_gainprm[plant.actuators, 0].copy(), chain)
 

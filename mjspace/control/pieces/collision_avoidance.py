@@ -56,7 +56,7 @@ JUMP = 0.02  # [m] a witness point that moved farther than this in its body sinc
 MEMORY = 50  # [control steps] a remembered feature not active again within this many steps is dropped
 LOOK_AHEAD = 0.03  # [m] pairs this close to their margin are looked ahead for a new closest feature
 PATH = (1, 2, 3, 5, 8, 13)  # [control periods] the times the plant's predicted path is checked at
-POOL = 48  # rows for the path, given to the pairs, times and features with the least room
+POOL = 24  # rows for the path, given to the pairs, times and features with the least room
 
 
 @dataclass(frozen=True)
@@ -120,14 +120,16 @@ class CollisionAvoidance(Piece):
         cols = self.layout.var[THETADOT]
         near = d < self.detect
         qp.A_in[now, cols] = Ah
-        qp.l_in[now] = np.where(dh < self.detect, -self.k * (dh - self.margin) - drift_h, -np.inf)
+        drift = servo.drift(st, terms.theta) if servo is not None else np.zeros(A.shape[1])  # the heading's own
+        drift_servo = Ah @ drift
+        qp.l_in[now] = np.where(dh < self.detect, -self.k * (dh - self.margin) - drift_h - drift_servo, -np.inf)
         qp.A_in[before, cols] = 0.0
         qp.l_in[before] = -np.inf
         for i, f in self._before.items():
             if near[i]:
                 g, row, u = self._plane_row(st, f)
                 qp.A_in[before.start + i, cols] = row
-                qp.l_in[before.start + i] = -self.k * (g + row @ coast - self.margin) - u
+                qp.l_in[before.start + i] = -self.k * (g + row @ coast - self.margin) - u - row @ drift
         qp.A_in[path, cols] = 0.0
         qp.l_in[path] = -np.inf
         for slot, (dp, row) in enumerate(self._path):
@@ -176,12 +178,14 @@ class CollisionAvoidance(Piece):
         for j, dtheta, R in zip(PATH, free, response):
             ahead = self._state_at(terms, st, dtheta)
             c.set_state(ahead, terms.theta + dtheta, ahead=j * T)
-            dj, Aj, _, _ = c.rows(ahead, self.detect, near)
+            dj, Aj, _, wj = c.rows(ahead, self.detect, near)
             for i in map(int, near):
-                if dj[i] < self.detect:
-                    out.append((float(dj[i]), Aj[i] @ R / T))
+                if dj[i] >= self.detect:
+                    continue
+                out.append((float(dj[i]), Aj[i] @ R / T))
+                witness = self._feature(i, dj[i], wj[i])
                 for f in (self._active.get(i), self._before.get(i)):
-                    if f is not None:
+                    if f is not None and (witness is None or self._jumped(witness, f)):  # not the witness's row again
                         g, row, _ = self._plane_row(ahead, f)
                         out.append((g, row @ R / T))
         c.set_state(st, terms.theta)  # back to the measured state, for this step's rows

@@ -61,8 +61,10 @@ class JointPositionLimit(Piece):
         closed-form baselines know no rate limit, so nothing is clipped here)."""
         assert terms.theta is not None
         servo, st = self.task.servo, self.task.last_state
-        y = terms.theta if servo is None or st is None else terms.theta + servo.coast(st, terms.theta)
-        return self.k * (self.lower - y), self.k * (self.upper - y)
+        if servo is None or st is None:
+            return self.k * (self.lower - terms.theta), self.k * (self.upper - terms.theta)
+        y, drift = terms.theta + servo.coast(st, terms.theta), servo.drift(st, terms.theta)
+        return self.k * (self.lower - y) - drift, self.k * (self.upper - y) - drift
 
     def contribute(self, terms: TaskTerms, qp: QPProblem) -> None:
         r = self.task.rate_limit

@@ -60,7 +60,9 @@ if TYPE_CHECKING:
     from ...model.evaluator import ChainEvaluator, ChainState
     from ...model.kinematics import ChainModel
 
-__all__ = ["ServoLag", "ClosedChainInertia"]
+__all__ = ["ServoLag", "ClosedChainInertia", "DIFF_STEP"]
+
+DIFF_STEP = 1e-6  # [rad] the joint-angle step of the velocity products' forward differences
 
 
 class ClosedChainInertia:
@@ -70,16 +72,17 @@ class ClosedChainInertia:
     H_jk = xi_j . S_k xi_k for joint j proximal of (or equal to) k on one arm, 0 across arms, less
     the base's share H S_tot^-1 H^T (the Schur complement of the free base), plus the drives'
     armature (n,) [kg m^2]: momentum.MomentumModel.joint_inertia_free_base, from the state's
-    composite inertias. The target must be in them (rigid with arm 0): `evaluator` (a
-    ChainEvaluator whose momentum model has the target) re-evaluates the state when the
-    controller's model leaves the target out; None: the states given have it.
+    composite inertias. The target must be in them (rigid with arm 0): `evaluator`, a
+    ChainEvaluator whose momentum model has the target, evaluates the states at other joint angles
+    (the velocity products' differences) and, with `reevaluate`, re-evaluates the given ones (the
+    controller's model leaves the target out).
     """
 
-    def __init__(self, chain: ChainModel, armature: np.ndarray, evaluator: ChainEvaluator | None = None):
+    def __init__(self, chain: ChainModel, armature: np.ndarray, evaluator: ChainEvaluator, reevaluate: bool = False):
         n = chain.n
         self.n, self.arms = n, chain.n_arms
         self.armature = np.asarray(armature, dtype=float)
-        self.evaluator = evaluator
+        self.evaluator, self.reevaluate = evaluator, reevaluate
         arm_of = np.repeat(np.arange(chain.n_arms), chain.arm_joints)
         idx = np.arange(n)
         self._proximal = (arm_of[:, None] == arm_of[None, :]) & (idx[:, None] <= idx[None, :])  # [j, k]: j <= k
@@ -88,7 +91,7 @@ class ClosedChainInertia:
 
     def of(self, st: ChainState, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(H, C) at the state `st` (joint angles `theta` [rad], used only to re-evaluate it)."""
-        if self.evaluator is not None:
+        if self.reevaluate:
             st = self.evaluator.state(st.base_p, st.base_R, np.asarray(theta, dtype=float))
         upper = np.where(self._proximal, st.Xi @ st.H.T, 0.0)  # xi_j . S_k xi_k, j <= k
         H = upper + upper.T - np.diag(np.diagonal(upper)) - st.H @ st.K
@@ -127,17 +130,18 @@ class ServoLag:
         self.filtered: np.ndarray | None = None  # (n,) the filter outputs a [rad/s] at this step
         self._coast: tuple[ChainState, np.ndarray] | None = None  # this step's coast, and its state
         self._map: tuple[ChainState, np.ndarray, np.ndarray, np.ndarray] | None = None  # this step's period map
+        self._drift: tuple[ChainState, np.ndarray] | None = None  # this step's heading drift, and its state
         self._modal: np.ndarray | None = None  # (r, n): the modal rates per joint rate (_period_map)
 
     def reset(self) -> None:
         """Forget the state: the next measurement is a run's first."""
-        self.rates = self.filtered = self._coast = self._map = None
+        self.rates = self.filtered = self._coast = self._map = self._drift = None
 
     def measure(self, thetadot: np.ndarray) -> None:
         """The joint rates [rad/s] measured at this control step. At the first, the filters are taken
         as settled on them (the plant starts so: mjspace.sim.plant.Plant.reset)."""
         self.rates = np.array(thetadot, dtype=float)
-        self._coast = self._map = None
+        self._coast = self._map = self._drift = None
         if self.filtered is None:
             self.filtered = self.rates.copy()
 
@@ -147,7 +151,7 @@ class ServoLag:
             return
         c = np.asarray(thetadot_cmd, dtype=float)
         self.filtered = c + (self.filtered - c) * self._filter_decay
-        self._coast = self._map = None
+        self._coast = self._map = self._drift = None
 
     def coast(self, st: ChainState, theta: np.ndarray) -> np.ndarray:
         """L (n,) [rad]: the angle each joint still turns if its command dropped to zero now, at the
@@ -159,14 +163,52 @@ class ServoLag:
         if self._coast is not None and self._coast[0] is st:
             return self._coast[1]
         H, C = self.chain.of(st, theta)
-        m = C.shape[0]
+        L = self._project(C, H @ self.rates + self.command_filter * self.gains * self.filtered)
+        self._coast = (st, L)
+        return L
+
+    def _project(self, C: np.ndarray, r: np.ndarray) -> np.ndarray:
+        """N (N^T K N)^-1 N^T r (n,) for r (n,), N the null space of the welds' C: the KKT system of
+        the module docstring."""
+        assert self.gains is not None
+        n, m = self.gains.shape[0], C.shape[0]
         kkt = np.zeros((n + m, n + m))
         kkt[:n, :n][np.diag_indices(n)] = self.gains
         kkt[:n, n:], kkt[n:, :n] = C.T, C
-        rhs = np.concatenate([H @ self.rates + self.command_filter * self.gains * self.filtered, np.zeros(m)])
-        L = np.linalg.solve(kkt, rhs)[:n]
-        self._coast = (st, L)
-        return L
+        return np.linalg.solve(kkt, np.concatenate([r, np.zeros(m)]))[:n]
+
+    def drift(self, st: ChainState, theta: np.ndarray) -> np.ndarray:
+        """(n,) [rad/s]: the rate at which the heading theta + L moves beyond the command's P_K c, from
+        what the linear model leaves out: the velocity products (Coriolis and centrifugal) and the
+        inertia and welds changing as the joints move. With H thetadot' + b = tau + C^T lambda,
+        b = H' thetadot - 1/2 d(thetadot^T H thetadot)/dtheta, the heading y = theta + Pi r (Pi =
+        N (N^T K N)^-1 N^T, r = H thetadot + t_f K a) moves at y' = P_K c - Pi b + D, D the change of
+        Pi r along thetadot with thetadot and a held: all from H and C at the measured angles and
+        moved along thetadot and along each joint (forward differences, n + 1 more states; their
+        step error is measured in the tests). Zero without servos or before a measurement."""
+        n = self.command_filter.shape[0]
+        if self.rates is None or self.filtered is None or self.chain is None or self.gains is None:
+            return np.zeros(n)
+        if self._drift is not None and self._drift[0] is st:
+            return self._drift[1]
+        q, a, theta = self.rates, self.filtered, np.asarray(theta, dtype=float)
+        H, C = self.chain.of(st, theta)
+        h = DIFF_STEP / max(float(np.abs(q).max()), 1.0)  # [s] a step of at most DIFF_STEP rad along thetadot
+        st_q = self.chain.evaluator.state(st.base_p, st.base_R, theta + h * q)
+        H_q, C_q = self.chain.of(st_q, theta + h * q)
+        r, r_q = H @ q + self.command_filter * self.gains * a, H_q @ q + self.command_filter * self.gains * a
+        D = (self._project(C_q, r_q) - self._project(C, r)) / h
+        grad = np.empty(n)  # d(thetadot^T H thetadot) / dtheta_j
+        qHq = q @ H @ q
+        for j in range(n):
+            th = theta.copy()
+            th[j] += DIFF_STEP
+            H_j, _ = self.chain.of(self.chain.evaluator.state(st.base_p, st.base_R, th), th)
+            grad[j] = (q @ H_j @ q - qHq) / DIFF_STEP
+        b = (H_q - H) @ q / h - 0.5 * grad
+        out = D - self._project(C, b)
+        self._drift = (st, out)
+        return out
 
     def rates_after(self, st: ChainState, theta: np.ndarray, thetadot_cmd: np.ndarray) -> np.ndarray:
         """(n,) [rad/s] the joint rates one period on if the command `thetadot_cmd` [rad/s] is held
