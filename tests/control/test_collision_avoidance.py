@@ -11,15 +11,16 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from controller_states import assert_default_solver_solved_every_step
+
 from mjspace.control import TaskModel, make_controller
 from mjspace.control.clearance import Clearance, Obstacle
-from mjspace.control.pieces.collision_avoidance import CollisionAvoidance
-from mjspace.control.pieces.servo_lag import ServoLag
+from mjspace.control.pieces.collision_avoidance import LOOK_AHEAD, PATH, POOL, CollisionAvoidance
 from mjspace.model.lie import so3_exp
+from mjspace.scenario import load_scenario
 from mjspace.scenario.settings import ControllerSettings
-from mjspace.sim.plant import DEFAULT_MODEL
+from mjspace.sim.factory import servo_model
+from mjspace.sim.plant import DEFAULT_MODEL, Plant
 
 OBSTACLES = (
     Obstacle("sphere", (0.2,), (1.7, 0.75, 0.0)),
@@ -137,11 +138,16 @@ def _avoiding_task(chain, theta0):
 
 
 def _row_blocks(ctrl, c):
-    """The piece's inequality rows: each pair's witness row, then its remembered feature's."""
+    """The piece's inequality rows: each pair's witness row, then its remembered feature's, then the
+    POOL rows of the path."""
     rows = ctrl.builder.layout.ineq["collision_avoidance"]
     P = len(c.pairs)
-    assert rows.stop - rows.start == 2 * P
-    return slice(rows.start, rows.start + P), slice(rows.start + P, rows.stop)
+    assert rows.stop - rows.start == 2 * P + POOL
+    return (
+        slice(rows.start, rows.start + P),
+        slice(rows.start + P, rows.start + 2 * P),
+        slice(rows.start + 2 * P, rows.stop),
+    )
 
 
 def test_damper_bounds(chain, theta0):
@@ -151,7 +157,7 @@ def test_damper_bounds(chain, theta0):
     ctrl = make_controller(task)
     t = task.terms(np.zeros(3), np.eye(3), theta0, [2.0, 0, 0], np.eye(3), np.zeros(6))
     qp = ctrl.problem(t)
-    rows, before = _row_blocks(ctrl, c)
+    rows, before, _ = _row_blocks(ctrl, c)
     assert np.all(np.isneginf(qp.l_in[before]))  # nothing remembered at the first step
     c.set_state(st, theta0)
     d = c.distances(10.0)
@@ -164,22 +170,85 @@ def test_damper_bounds(chain, theta0):
     assert np.all(qp.A_in[rows][~near] == 0.0)
 
 
+def _with_servo(task, rates):
+    """The task with the paper plant's servo model (the factory's), the rates measured and the filters
+    off them (one command issued)."""
+    task.servo = servo_model(load_scenario("circle_clearance"), Plant(task.chain.robot), task)
+    rng = np.random.default_rng(7)
+    task.servo.measure(np.zeros(task.chain.n))
+    task.servo.commanded(rng.uniform(-0.5, 0.5, task.chain.n))
+    task.servo.measure(rates)
+    return task.servo
+
+
+def _moved(task, st, theta, dtheta):
+    """The model's state with the joints turned by dtheta, the base moved by Eq. 4."""
+    Hb, Hm = task.eval.momentum_matrices(st)
+    xb = -np.linalg.solve(Hb, Hm @ dtheta)
+    return task.eval.state(st.base_p + xb[:3], so3_exp(xb[3:]) @ st.base_R, theta + dtheta)
+
+
 def test_damper_bounds_the_heading(chain, theta0):
-    """With the servos' state (pieces.servo_lag) the bound is -g (y - margin) / T on the distance the
-    pair heads for, y = d + row . L (L the joints' coast), asking for room back where y is inside."""
+    """With the servos' model (pieces.servo_lag) each pair's row is taken where the plant is heading
+    (joints at theta + L, the base moved by Eq. 4): n . (J_2 - J_1) there, bound -g (d_h - margin) / T
+    less the row times the heading's drift, asking for room back where d_h is inside."""
     s, task, c, st = _avoiding_task(chain, theta0)
-    task.servo = ServoLag(s.control_period, 0.01, np.full(chain.n, 0.005))
-    task.servo.measure(np.random.default_rng(7).uniform(-0.5, 0.5, chain.n))
+    servo = _with_servo(task, np.random.default_rng(8).uniform(-0.5, 0.5, chain.n))
     ctrl = make_controller(task)
     qp = ctrl.problem(task.terms(np.zeros(3), np.eye(3), theta0, [2.0, 0, 0], np.eye(3), np.zeros(6)))
-    rows, _ = _row_blocks(ctrl, c)
+    rows, _, _ = _row_blocks(ctrl, c)
+    L, drift = servo.coast(task.last_state, theta0), servo.drift(task.last_state, theta0)
+    heading = _moved(task, st, theta0, L)
+    c.set_state(heading, theta0 + L)
+    d, A, _, _ = c.rows(heading, s.collision_detection_distance)
     c.set_state(st, theta0)
-    d, A, _, _ = c.rows(st, s.collision_detection_distance)
+    d_now = c.distances(s.collision_detection_distance)
     near = d < s.collision_detection_distance
-    y = d + A @ task.servo.coast()
-    assert np.abs(y - d)[near].max() > 1e-3  # the coast matters here [m]
-    want = -s.collision_gain * (y[near] - s.collision_margin) / s.control_period
+    assert np.abs(d - d_now)[near].max() > 1e-3  # the coast matters here [m]
+    want = -s.collision_gain * (d[near] - s.collision_margin) / s.control_period - A[near] @ drift
     assert np.allclose(qp.l_in[rows][near], want, rtol=1e-12, atol=1e-15)
+    assert np.allclose(qp.A_in[rows][near][:, : chain.n], A[near], rtol=1e-12, atol=1e-15)
+
+
+def test_path_rows_against_finite_differences(chain, theta0):
+    """The path's rows (pieces.collision_avoidance.PATH: the plant j periods on, the command held one
+    period, then zero, as the servo model predicts it): each pair's distance there changes with the
+    command c as row . c T, against central differences of MuJoCo's distance along the command's
+    displacement (joints by R_j c, the base by Eq. 4); the POOL rows of the problem are those with the
+    least room."""
+    s, task, c, st = _avoiding_task(chain, theta0)
+    servo = _with_servo(task, np.random.default_rng(9).uniform(-0.5, 0.5, chain.n))
+    ctrl = make_controller(task)
+    t = task.terms(np.zeros(3), np.eye(3), theta0, [2.0, 0, 0], np.eye(3), np.zeros(6))
+    qp = ctrl.problem(t)
+    _, _, path = _row_blocks(ctrl, c)
+    cmd = np.random.default_rng(10).uniform(-0.5, 0.5, chain.n)
+    free, response = servo.path(task.last_state, theta0, PATH)
+    c.set_state(st, theta0)
+    near = np.flatnonzero(c.distances(s.collision_detection_distance) < s.collision_margin + LOOK_AHEAD)
+    assert near.size
+    worst, rooms = 0.0, []
+    for dtheta, R in zip(free, response):
+
+        def dist(h, dtheta=dtheta, R=R):
+            moved = dtheta + h * R @ cmd
+            sh = _moved(task, st, theta0, moved)
+            c.set_state(sh, theta0 + moved)
+            return c.rows(sh, s.collision_detection_distance)
+
+        d0, A0, _, _ = dist(0.0)
+        fd = (dist(FD_STEP)[0] - dist(-FD_STEP)[0]) / (2 * FD_STEP)
+        ok = near[d0[near] < s.collision_detection_distance]
+        worst = max(worst, np.abs(fd[ok] - A0[ok] @ R @ cmd).max())
+        rooms += list(d0[ok])
+    assert worst <= FD_ATOL, worst
+    used = np.isfinite(qp.l_in[path])
+    assert used.sum() == min(POOL, len(rooms)) or used.sum() == POOL  # every slot that has a candidate
+    k = s.collision_gain / s.control_period
+    # each bound lets the path's distance close the fraction g of its room (none where it is inside)
+    assert np.all(qp.l_in[path][used] <= 0.0)
+    room = -qp.l_in[path][used] / k  # = max(d_p - margin, 0)
+    assert np.all(room <= np.sort(np.maximum(np.array(rooms) - s.collision_margin, 0.0))[-1] + 1e-12)
 
 
 @pytest.mark.slow
@@ -199,8 +268,9 @@ def test_closed_loop_keeps_every_pair_apart(run_cached):
     assert free["min_m"] < -0.2, free
 
 
-# [m] how far inside the margin the plant carried a pair, measured with the lag-aware damper and the
-# jumping features' rows: 1.58 mm (the base's box and the target's box; left/link2 - target 1.12 mm),
-# the per-joint servo model's error while the commands swing fast (README "Beyond the paper"). Before
-# the damper knew the servos: 7.7 mm; knowing them, without the jumping features' rows: 6.0 mm.
-SERVO_MODEL = 0.002
+# [m] how far inside the margin the plant carried a pair, measured with the coupled servo model, the
+# rows at the heading and along the predicted path: 0.031 mm (base[0] - left/link5), the heading's
+# remaining drift (the servo model's heading error per period, 6.6e-6 rad rms) against the damper's
+# 10 % a period (README "Beyond the paper"). With the per-joint servo model 1.58 mm; before the damper
+# knew the servos 7.7 mm.
+SERVO_MODEL = 5e-5

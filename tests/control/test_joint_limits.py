@@ -13,8 +13,10 @@ import pytest
 from controller_states import assert_default_solver_solved_every_step
 from mjspace.control import TaskModel, make_controller
 from mjspace.control.pieces.joint_limits import JointPositionLimit, range_margin
-from mjspace.control.pieces.servo_lag import ServoLag
+from mjspace.scenario import load_scenario
 from mjspace.scenario.settings import ControllerSettings
+from mjspace.sim.factory import servo_model
+from mjspace.sim.plant import Plant
 
 TARGET = np.array([2.0, 0.0, 0.0])
 TWIST = np.array([0.0, 0.3 * np.pi / 5, 0.0, 0.0, 0.0, 0.0])
@@ -56,18 +58,22 @@ def test_damper_bounds(chain, theta0):
 
 
 def test_damper_bounds_the_heading(chain, theta0):
-    """With the servos' state (pieces.servo_lag) the bounds are on the angle each joint heads for,
-    y = theta + L (L its coast): g (lo + m - y) / T <= thetadot <= g (hi - m - y) / T, so one period at
-    the upper bound closes the fraction g of y's room (y' = thetadot_cmd)."""
+    """With the servos' model (pieces.servo_lag) the bounds are on the angle each joint heads for,
+    y = theta + L (L the coupled chain's coast), less the heading's drift delta:
+    g (lo + m - y) / T - delta <= thetadot <= g (hi - m - y) / T - delta, so one period at the upper
+    bound closes the fraction g of y's room (y' = thetadot_cmd + delta)."""
     task = _task(chain, theta0, room=np.full(chain.n, 0.05))
-    task.servo = ServoLag(task.settings.control_period, 0.01, np.full(chain.n, 0.005))
+    task.servo = servo_model(load_scenario("self_motion_limits"), Plant(chain.robot), task)
+    task.servo.measure(np.zeros(chain.n))
+    task.servo.commanded(np.linspace(0.3, -0.3, chain.n))
     task.servo.measure(np.linspace(-0.5, 0.5, chain.n))
-    L = task.servo.coast()
+    terms = _terms(task, theta0)
+    L, drift = task.servo.coast(task.last_state, theta0), task.servo.drift(task.last_state, theta0)
     assert np.abs(L).max() > 1e-3  # [rad] the coast matters against 0.05 rad of room
-    lo, hi = JointPositionLimit(task).rate_bounds(_terms(task, theta0))
+    lo, hi = JointPositionLimit(task).rate_bounds(terms)
     k = task.settings.joint_limit_gain / task.settings.control_period
-    assert np.allclose(hi, k * (0.05 - L), rtol=1e-12, atol=1e-15)
-    assert np.allclose(lo, k * (-1.0 - L), rtol=1e-12, atol=1e-15)
+    assert np.allclose(hi, k * (0.05 - L) - drift, rtol=1e-12, atol=1e-15)
+    assert np.allclose(lo, k * (-1.0 - L) - drift, rtol=1e-12, atol=1e-15)
 
 
 @pytest.mark.parametrize("method, pieces", [("qp", QP), ("pi", ("closed_chain", "joint_limits")),
@@ -99,21 +105,19 @@ def test_range_margin():
 
 @pytest.mark.slow
 def test_closed_loop_stays_inside(run_cached):
-    """self_motion_limits on the MuJoCo plant: every joint stays within +-2.5 rad (less than the
-    servo model's error, RANGE_OVERSHOOT), m^w still rises, 0 fallback steps, PASS; the same
-    self-motion without the piece leaves the range (measured: right/joint7 to -2.90 rad)."""
+    """self_motion_limits on the MuJoCo plant: every joint stays within +-2.5 rad (measured: right/joint7
+    3.5e-8 rad inside), m^w still rises, 0 fallback steps, PASS; the same self-motion without the piece
+    leaves the range (measured: right/joint7 to -2.90 rad)."""
     out = run_cached("self_motion_limits")
     s = out.summary
     assert s["verdict"] == "PASS", s["failed"]
     assert_default_solver_solved_every_step(s)
-    assert s["joint_ranges"]["min_margin_rad"] >= -RANGE_OVERSHOOT, s["joint_ranges"]
+    assert s["joint_ranges"]["min_margin_rad"] >= 0.0, s["joint_ranges"]
     assert s["manipulability"]["mw"]["final_over_initial"] > MW_RISE, s["manipulability"]["mw"]
     free = run_cached("self_motion_limits", **{"controller.pieces": ()}).summary["joint_ranges"]
     assert free["min_margin_rad"] < -0.3, free
 
 
-# [rad] past the bound: measured 2.0e-6 rad (right/joint7) with the lag-aware damper, 4.2e-6 rad
-# before it; the rest is the per-joint servo model's error in the closed chain (the welds couple the
-# joints: 1.6e-4 rad rms per period per joint on circle_clearance)
-RANGE_OVERSHOOT = 1e-5
+# Inside the range, none past it: measured 3.5e-8 rad inside with the coupled servo model (issue 15;
+# the per-joint model left right/joint7 2.0e-6 rad past -2.5 rad, the plain damper 4.2e-6 rad)
 MW_RISE = 1.10  # final / initial m^w: measured 1.134 (1.159 without the limit)
