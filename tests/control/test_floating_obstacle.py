@@ -132,7 +132,7 @@ def test_closed_loop_makes_room_for_the_drifting_obstacle(run_cached):
     assert closest < -0.05, closest  # measured -0.103 m (left/link2, t = 6.76 s)
 
 
-# [m] measured here 1.89 mm inside the margin (left/link4 - obstacle0; 1.19 mm with the per-joint
+# [m] measured here 1.89 mm inside the margin (left/link4 - obstacle0; 0.6 mm with the per-joint
 # servo model): the welded chain's slow modes (up to 35 ms) keep the plant behind its heading while the
 # sphere comes on at 0.08 m/s, which the heading row, taken against the sphere where it is now, does
 # not see (README "What the lag-aware dampers do not reach")

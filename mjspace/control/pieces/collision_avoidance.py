@@ -4,17 +4,30 @@ For each pair (:mod:`mjspace.control.clearance`: the base, every link, the targe
 scenario's obstacles, less the pairs that touch by construction) with distance d [m] below
 the detection distance `collision_detection_distance`, the row
 
-    n . (J_2 - J_1) thetadot  >=  -g (y - d_min) / T  -  n . (u_2 - u_1),   y = d + n . (J_2 - J_1) L
+    n . (J_2 - J_1) (thetadot + delta)  >=  -g (y - d_min) / T  -  n . (u_2 - u_1)
 
 lets the distance the pair is heading for, y, close at most the fraction g = `collision_gain`
 of its room above the margin d_min = `collision_margin` per control period T (the form of
 mink's CollisionAvoidanceLimit), and asks for that fraction back once y is inside the margin.
-L (n,) [rad] is the joints' coast, the angle each lagging servo still turns if its command
-dropped to zero (:mod:`.servo_lag`; 0 without servos): y' is the row at the commanded rates
-exactly and the plant's d follows y as a weighted mean of its past, so a y kept above the
-margin keeps the plant's pair above it. The damper on d alone bounded the commanded rates
-only: on circle_clearance the plant's base box and target box, held at the margin with every
-command exactly on its row, kept closing at 4-5 mm/s for 0.5 s and ended 7.7 mm inside it.
+y, the normal n and the Jacobians J_i are taken where the plant is heading: the joints turned by
+their coast L (the angle the lagging servos still turn if the command dropped to zero), the base
+moved as zero momentum has it (:mod:`.servo_lag`; L = 0 without servos). The joints' heading
+moves at thetadot + delta (delta the servo model's drift: velocity products, the inertia
+changing), so y' is the row at the commanded rates; linearised at today's state instead, y = d +
+A L moves at A c + A' L, which held a heading 0.26 mm inside the margin on circle_clearance. The
+damper on d alone let the plant's base box and target box, held at the margin with every command
+exactly on its row, close at 4-5 mm/s for 0.5 s and end 7.7 mm inside it.
+
+The path. The closed chain's servos have modes from 0.85 ms to 35 ms (every joint alone 10 ms), so
+the plant is not a weighted mean of its past headings: measured with the heading rows alone, the
+heading held at 19.78 mm while the plant cut 2.4 mm inside it around the base box's edge. So the
+servo model predicts where the joints are PATH periods on if this step's command is held one period
+and zero after it (theta + free_j + R_j c), and each pair within LOOK_AHEAD of its margin gets, at
+each of those states (the floating obstacles drifted there), the row on its distance d_j there,
+n . (J_2 - J_1) R_j c >= -g max(d_j - d_min, 0): it closes at most the fraction g of its room, and
+where the free path is already inside, it is not made worse (c = 0 always meets these rows). The
+POOL rows with the least room are kept.
+
 u_i is a floating obstacle's own velocity at the witness point (zero otherwise): the robot
 must make room for what drifts towards it. The rows need not be met at rest (y inside the
 margin, a floating obstacle), where the task gives way through the relaxed problem. A pair

@@ -5,12 +5,13 @@ margin m = `joint_limit_margin` [rad]) when over the next control period T the a
 heading for, y_j = theta_j + L_j, closes at most the fraction g = `joint_limit_gain` in (0, 1]
 of its remaining room:
 
-    g (lo_j + m - y_j) / T  <=  thetadot_j  <=  g (hi_j - m - y_j) / T
+    g (lo_j + m - y_j) / T - delta_j  <=  thetadot_j  <=  g (hi_j - m - y_j) / T - delta_j
 
-L_j is the joint's coast, the angle its lagging servo still turns if the command dropped to
-zero (:mod:`.servo_lag`; 0 without servos). y' = thetadot_cmd exactly and theta is a weighted
-mean of y's past, so keeping y inside keeps the plant's joint inside (the damper on theta
-alone let the servo carry self_motion_limits' right/joint7 4.2e-6 rad past -2.5 rad). In the
+L is the joints' coast, the angle the lagging servos of the closed chain still turn if the
+command dropped to zero, and delta the heading's drift (:mod:`.servo_lag`; both 0 without
+servos): y' = thetadot_cmd + delta, so keeping y inside keeps the plant's joint inside (measured
+on self_motion_limits: 3.5e-8 rad inside; the damper on theta alone let the servo carry
+right/joint7 4.2e-6 rad past -2.5 rad, the per-joint servo model 2.0e-6 rad). In the
 QP the bounds are clipped into the rate limit [-r, r], so they never cross each other or the
 rate limit's and the QP stays feasible (a joint found outside its range is driven back at
 most at r). g = 0.1 is the default (a 100 ms approach), as for the base's rotation

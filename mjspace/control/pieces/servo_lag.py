@@ -36,7 +36,8 @@ model this replaces (t_s = I_j / kv_j). Measured on circle_clearance (the plant'
 each period predicted from the measured rates, the filter state and the command): the per-joint
 model's one-period joint rates err by 8.5e-3 rad/s rms, 0.21 rad/s at worst, its heading y by
 1.4e-4 rad rms (3.4e-3 at worst) per joint and period; the coupled model's by 1.2e-3 rad/s rms
-(5.6e-3 at worst) and 1.7e-5 rad rms (7.9e-5 at worst); c T is 2.7e-3 rad rms (README, issue 15).
+(5.6e-3 at worst) and 1.9e-5 rad rms (7.4e-5 at worst), 6.6e-6 rad rms (2.5e-5) with its drift
+(:meth:`ServoLag.drift`); c T is 2.7e-3 rad rms (README, issue 15).
 
 The joint rates are measured (the plant's joint velocity sensors, fed in by the loop with
 :meth:`ServoLag.measure`); the filter's state a is the controller's own: it knows every command
