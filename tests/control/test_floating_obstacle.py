@@ -112,7 +112,7 @@ def test_bad_obstacle_settings():
 @pytest.mark.slow
 def test_closed_loop_makes_room_for_the_drifting_obstacle(run_cached):
     """circle_drifting_obstacle: every pair with the sphere stays >= the 0.02 m margin less the servos'
-    lag (measured 0.0181 m), the run PASSes (momentum, welds, penetration) with OSQP solving every
+    lag (measured 0.0192 m), the run PASSes (momentum, welds, penetration) with OSQP solving every
     step; circle_clearance's own motion, with the sphere where it drifts, takes a link 0.10 m into it."""
     out = run_cached("circle_drifting_obstacle")
     s = out.summary
@@ -132,8 +132,9 @@ def test_closed_loop_makes_room_for_the_drifting_obstacle(run_cached):
     assert closest < -0.05, closest  # measured -0.103 m (left/link2, t = 6.76 s)
 
 
-# [m] measured here 1.89 mm inside the margin (left/link4 - obstacle0; 0.6 mm with the per-joint
-# servo model): the welded chain's slow modes (up to 35 ms) keep the plant behind its heading while the
-# sphere comes on at 0.08 m/s, which the heading row, taken against the sphere where it is now, does
-# not see (README "What the lag-aware dampers do not reach")
-SERVO_LAG = 0.0025
+# [m] measured here 0.80 mm inside the margin (left/link4 - obstacle0; the per-joint servo model
+# 0.6 mm, its closest pair overall 1.2 mm): the heading row takes the sphere where it is when the
+# plant gets there (ServoLag.lag, measured against the plant to 0.8 %), the path rows where the free
+# path is already inside only hold it from getting worse (README "What the lag-aware dampers do not
+# reach")
+SERVO_LAG = 0.001

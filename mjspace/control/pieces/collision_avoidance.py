@@ -29,7 +29,10 @@ where the free path is already inside, it is not made worse (c = 0 always meets 
 POOL rows with the least room are kept.
 
 u_i is a floating obstacle's own velocity at the witness point (zero otherwise): the robot
-must make room for what drifts towards it. The rows need not be met at rest (y inside the
+must make room for what drifts towards it; and its heading is taken against the obstacle where it
+is when the plant gets there, y + n . (u_2 - u_1) tau, tau the time the plant trails its heading
+along the row (ServoLag.lag; on circle_drifting_obstacle without it the plant ended 1.9 mm inside
+the margin, with it 0.8 mm). The rows need not be met at rest (y inside the
 margin, a floating obstacle), where the task gives way through the relaxed problem. A pair
 beyond the detection distance keeps an empty row with no bound. The rows come from the
 controller's own geometry model at the measured state, never the plant's.
@@ -135,6 +138,10 @@ class CollisionAvoidance(Piece):
         qp.A_in[now, cols] = Ah
         drift = servo.drift(st, terms.theta) if servo is not None else np.zeros(A.shape[1])  # the heading's own
         drift_servo = Ah @ drift
+        moving = np.flatnonzero((drift_h != 0.0) & (dh < self.detect))  # pairs with a floating obstacle
+        if servo is not None and moving.size:  # against the obstacle where it is when the plant gets there
+            dh = dh.copy()
+            dh[moving] += drift_h[moving] * servo.lag(st, terms.theta, Ah[moving])
         qp.l_in[now] = np.where(dh < self.detect, -self.k * (dh - self.margin) - drift_h - drift_servo, -np.inf)
         qp.A_in[before, cols] = 0.0
         qp.l_in[before] = -np.inf
