@@ -295,7 +295,7 @@ def test_obstacles_in_the_rerun_and_mcap_scenes(tmp_path):
 @pytest.mark.slow
 def test_closed_loop_makes_room_for_both_obstacles(run_cached):
     """circle_obstacles PASSes with OSQP solving every step; every pair with an obstacle stays >= the
-    0.02 m margin less SERVO_LAG (measured: panel 20.29 mm, debris 20.39 mm); without the piece a
+    0.02 m margin less SERVO_LAG (measured: panel 20.29 mm, debris 20.44 mm); without the piece a
     link passes into each (measured: panel 98 mm by right/link2, debris 95 mm by left/link2)."""
     out = run_cached("circle_obstacles")
     s = out.summary
