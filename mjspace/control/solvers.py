@@ -28,6 +28,7 @@ CHECK_EVERY = 5  # OSQP's termination check interval [iterations]; its default 2
 RHO_EVERY = 25  # OSQP's rho adaptation interval [iterations]; its default (0) times the setup: not reproducible
 POLISH_REFINE = 10  # iterative refinement steps of OSQP's polish; at its default 3 polish failed on thin feasible sets
 TIGHTEN = 1e-4  # where OSQP's polish fails, ADMM goes on at eps * TIGHTEN
+_OSQP_INFTY = float(osqp.constant("OSQP_INFTY"))  # OSQP's infinity (1e30): l and u are clipped to it
 
 
 @dataclass
@@ -111,12 +112,11 @@ class OsqpSolver:
             l[:m], u[:m] = lo, hi
             l[m:], u[m:] = qp.lb, qp.ub
             self._data[:, :m] = A_rows.T
-            # (osqp.OSQP.update clips l and u into new arrays, and keeps q and Ax: copies of ours)
-            upd = dict(q=qp.q.copy(), l=l, u=u, Ax=self._data.ravel().copy())
+            Px = None
             if not np.array_equal(qp.P_diag, self._P):
                 self._P = qp.P_diag.copy()
-                upd["Px"] = self._P.copy()
-            self.solver.update(**upd)
+                Px = self._P.copy()
+            self._update(qp.q, l, u, self._data.ravel(), Px)
         info, sol = self._run()
         S = osqp.SolverStatus
         st, it = info.status_val, int(info.iter)
@@ -136,6 +136,21 @@ class OsqpSolver:
         else:
             status = "failed"
         return Solution(None, None, None, status, it, info.status)
+
+    def _update(self, q: np.ndarray, l: np.ndarray, u: np.ndarray, Ax: np.ndarray, Px: np.ndarray | None) -> None:
+        """osqp.OSQP.update(q=, l=, u=, Ax=, Px=): l and u clipped to OSQP's infinity as it does, then
+        the extension's two update calls (which copy the values into the workspace). The wrapper also
+        keeps copies for its derivatives (unused here) and looks its infinity up in the extension
+        module on every call: half the update's cost (osqp 1.1, measured)."""
+        inner = getattr(self.solver, "_solver", None)
+        if inner is None:
+            upd = dict(q=q.copy(), l=l, u=u, Ax=Ax.copy())
+            if Px is not None:
+                upd["Px"] = Px
+            self.solver.update(**upd)
+            return
+        inner.update_data_vec(q=q, l=np.maximum(l, -_OSQP_INFTY), u=np.minimum(u, _OSQP_INFTY))
+        inner.update_data_mat(P_x=Px, P_i=None, A_x=Ax, A_i=None)
 
     def _run(self) -> tuple[Any, Any]:
         """One OSQP solve: (info, solution), each with OSQP's own fields (status_val, iter, status_polish,

@@ -106,7 +106,7 @@ class TfEncoder:
         self._rotation = np.ndarray((n, 4), "<f8", buf, _OFFSET["rx"], (stride, 9))
         self.names = [_len_field(0x12, par.encode()) + _len_field(0x1A, ch.encode()) for par, ch in frames]
         self.fixed_len = [len(nm) + _POSE_BYTES for nm in self.names]
-        self._heads: dict[int, list[bytes]] = {}
+        self._layouts: dict[int, _Layout] = {}
 
     def set(self, rows: slice | np.ndarray, pos: np.ndarray, quat_wxyz: np.ndarray) -> None:
         """Poses of frames `rows`: positions (k, 3) [m] and quaternions (k, 4) [w, x, y, z]."""
@@ -117,11 +117,31 @@ class TfEncoder:
         sec, nsec = divmod(int(ns), 1_000_000_000)
         ts = (b"\x08" + _varint(sec) if sec else b"") + (b"\x10" + _varint(nsec) if nsec else b"")
         ts = b"\x0a" + _varint(len(ts)) + ts
-        heads = self._heads.get(len(ts))
-        if heads is None:  # one list per timestamp length (a handful of values per run)
-            heads = self._heads[len(ts)] = [b"\x0a" + _varint(len(ts) + k) for k in self.fixed_len]
-        raw = self.poses.tobytes()
-        B = _POSE_BYTES
-        return b"".join(
-            [b"".join((h, ts, nm, raw[i * B : i * B + B])) for i, (h, nm) in enumerate(zip(heads, self.names))]
-        )
+        lay = self._layouts.get(len(ts))
+        if lay is None:  # one layout per timestamp length (a handful of values per run)
+            lay = self._layouts[len(ts)] = _Layout(self.names, len(ts))
+        # the message's bytes but the timestamps and poses are fixed: two scattered writes fill those
+        msg = lay.template.copy()
+        msg[lay.ts_at] = np.frombuffer(ts, np.uint8)
+        msg[lay.pose_at] = self.poses.view(np.uint8)
+        return msg.tobytes()
+
+
+class _Layout:
+    """One FrameTransforms message's bytes for timestamps of one encoded length: every frame's
+    [length-delimited header, timestamp, names, pose], with the positions of the timestamps'
+    bytes (n, len_ts) and of the poses' bytes (n * 67,) in it."""
+
+    def __init__(self, names: list[bytes], len_ts: int):
+        parts, ts_at, pose_at, at = [], [], [], 0
+        for nm in names:
+            head = b"\x0a" + _varint(len_ts + len(nm) + _POSE_BYTES)
+            at += len(head)
+            ts_at.append(np.arange(at, at + len_ts))
+            at += len_ts + len(nm)
+            pose_at.append(np.arange(at, at + _POSE_BYTES))
+            at += _POSE_BYTES
+            parts.append(head + bytes(len_ts) + nm + bytes(_POSE_BYTES))
+        self.template = np.frombuffer(b"".join(parts), np.uint8).copy()
+        self.ts_at = np.array(ts_at, dtype=np.intp).reshape(len(names), len_ts)
+        self.pose_at = np.concatenate(pose_at) if pose_at else np.zeros(0, np.intp)

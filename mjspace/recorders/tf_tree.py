@@ -73,6 +73,10 @@ class TfTree:
         parent = np.asarray(model.body_parentid, dtype=int)
         self.nbody = int(model.nbody)
         self.parent = parent
+        self._par = parent[1:]  # each body's parent, bodies 1..
+        # bodies under MuJoCo's world body, which sits at the origin unrotated: their world poses as they are
+        self._world = np.flatnonzero(self._par == 0)
+        self._world_body = self._world + 1
         self.frames = [(names[int(parent[i])] if parent[i] != 0 else "world", names[i]) for i in range(1, model.nbody)]
         sites = site_frames(model) if include_sites else []
         self.frames += [(names[bid], name) for name, bid, _p, _q in sites]
@@ -82,10 +86,9 @@ class TfTree:
     def body_poses(self, xpos: np.ndarray, xquat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Poses of bodies 1.. in their parents: (nbody-1, 3) and (nbody-1, 4) [w, x, y, z]."""
         xpos, xquat = np.asarray(xpos), np.asarray(xquat)
-        par = self.parent[1:]
+        par, world, wb = self._par, self._world, self._world_body
         qp = xquat[par]
         pos = np.einsum("nba,nb->na", quat_to_mat_batch(qp), xpos[1:] - xpos[par])  # R_parent^T d
         quat = quat_conj_mul(qp, xquat[1:])
-        world = par == 0  # MuJoCo's world body sits at the origin, unrotated: keep the exact values
-        pos[world], quat[world] = xpos[1:][world], xquat[1:][world]
+        pos[world], quat[world] = xpos[wb], xquat[wb]
         return pos, quat

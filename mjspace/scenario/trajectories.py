@@ -207,7 +207,7 @@ class Reference:
         kind = self._kind()
         fixed = self._fixed_attitude()
         if kind.rotation is None:
-            return np.broadcast_to(fixed, t.shape + (3, 3)).copy()
+            return fixed.copy() if t.ndim == 0 else np.broadcast_to(fixed, t.shape + (3, 3)).copy()
         turn = kind.rotation(self.traj, t)
         return turn if fixed is _IDENTITY else turn @ fixed
 
@@ -225,14 +225,26 @@ class Reference:
         return out
 
     def twist(self, t: float | np.ndarray) -> np.ndarray:
-        """Desired target twist [v; w] (6,) or (K, 6) [m/s, rad/s]."""
-        return np.concatenate([self.velocity(t), self.angular_velocity(t)], axis=-1)
+        """Desired target twist [v; w] (6,) or (K, 6) [m/s, rad/s]: velocity() and
+        angular_velocity() filled into one array (the loop asks for one every step)."""
+        t = np.asarray(t, dtype=float)
+        out = np.zeros(t.shape + (6,))
+        kind = self._kind()
+        kind.velocity(self.traj, t, out[..., :3])
+        if kind.angular_velocity is not None:
+            kind.angular_velocity(self.traj, t, out[..., 3:])
+        return out
 
     def quat_at(self, t: float | np.ndarray) -> np.ndarray:
         """Desired target attitude as a unit quaternion [w, x, y, z] (w >= 0)."""
+        return self.quat_of(self.rotation(t), np.shape(t))
+
+    def quat_of(self, R: np.ndarray, shape: tuple[int, ...] = ()) -> np.ndarray:
+        """quat_at(t) from R = rotation(t) already computed (the loop has it): the same bits
+        without a second rotation(); `shape` is t's (for the references that never turn)."""
         if self._kind().rotation is None and not any(self.traj.attitude):
-            return np.broadcast_to(np.array([1.0, 0.0, 0.0, 0.0]), np.shape(t) + (4,)).copy()
-        return mat_to_quat(self.rotation(t))
+            return np.broadcast_to(np.array([1.0, 0.0, 0.0, 0.0]), shape + (4,)).copy()
+        return mat_to_quat(R)
 
 
 def make_reference(traj: Trajectory) -> Reference:

@@ -303,10 +303,10 @@ class Simulation:
             Rb = st.base_R
             rel_p = Rb.T @ (st.target_pos - st.base_pos)
             rel_R = Rb.T @ st.target_R
-            track_p = float(np.linalg.norm(rel_p - pos))
+            track_p = _norm(rel_p - pos)
             track_r = _angle(R @ rel_R.T)
         else:
-            track_p = float(np.linalg.norm(st.target_pos - pos))
+            track_p = _norm(st.target_pos - pos)
             track_r = _angle(R @ st.target_R.T)
         if self.scenario.trajectory.pose == "position":
             track_r = float("nan")  # attitude is free by choice
@@ -326,7 +326,7 @@ class Simulation:
             target_quat=st.target_quat,
             target_twist=st.target_twist,
             target_pos_des=np.asarray(pos, float),
-            target_quat_des=self.reference.quat_at(k * self.scenario.controller.control_period),
+            target_quat_des=self.reference.quat_of(R),
             target_twist_des=np.asarray(twist, float),
             command=thetadot_cmd,
             controller=self.scenario.controller.method,
@@ -462,6 +462,12 @@ class Simulation:
         return None
 
 
+def _norm(v: np.ndarray) -> float:
+    """float(np.linalg.norm(v)) of a 1-D float array, bit for bit: numpy computes sqrt(v.dot(v))
+    (and a square root rounds correctly either way), without its dispatch (a third of a call)."""
+    return math.sqrt(v.dot(v))
+
+
 def _angle(R: np.ndarray) -> float:
     """Rotation angle of R [rad] (|lie.so3_log(R)|, by the short-stack route)."""
-    return float(np.linalg.norm(rotation_vectors(R[None])[0]))
+    return _norm(rotation_vectors(R[None])[0])
