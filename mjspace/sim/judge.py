@@ -11,6 +11,7 @@ recomputation can only differ if the log was changed.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -110,8 +111,9 @@ class Judge:
         h[:, 3:] -= np.cross(com, h[:, :3])  # L about the centre of mass: L_c = L_0 - c x P
         # Closed-chain prediction of the base twist (Eq. 4, zero momentum), the target rigid with arm 0.
         pred = base_twist_from_joint_rates(mmc, thetadot)
-        # momentum the base twist carries (a norm per state: the batched norm sums in another order)
-        scale = np.array([np.linalg.norm(x) for x in _matvec(mmc.H_b, xb)])
+        # momentum the base twist carries (a norm per state: the batched norm sums in another order;
+        # np.linalg.norm of a vector is sqrt(x.dot(x)), here without its dispatch)
+        scale = np.array([math.sqrt(x.dot(x)) for x in _matvec(mmc.H_b, xb)])
         if self.controller_has_target:
             pred_ctl = pred
         else:  # the controller's own reading of Eq. 4 (target left out): what it believes the base does

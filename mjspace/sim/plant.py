@@ -235,6 +235,7 @@ class Plant:
         self.ee_sites = [self._id(J.mjOBJ_SITE, f"{a.name}/ee", "site") for a in self.robot.arms]
         self.grasp_sites = [self._id(J.mjOBJ_SITE, f"target/grasp_{a.name}", "site") for a in self.robot.arms]
         self.welds = [self._weld(a.name, e, g) for a, e, g in zip(self.robot.arms, self.ee_sites, self.grasp_sites)]
+        self._ee_rows, self._grasp_rows = np.array(self.ee_sites), np.array(self.grasp_sites)  # (a list indexes slower)
         # the floating obstacles' bodies and free-joint addresses; the robot's root bodies (children
         # of the world) without them, whose subtrees the momentum sums (with none: the world's subtree)
         self.obstacle_bodies = np.array([m.body(name).id for name in self._floating_names], dtype=int)
@@ -398,8 +399,9 @@ class Plant:
     def weld_violation(self) -> tuple[float, float]:
         """Largest end-effector-to-grasp-site error over the welds: position [m], rotation [rad]."""
         d = self.data
-        dp = d.site_xpos[self.ee_sites] - d.site_xpos[self.grasp_sites]
-        R1 = d.site_xmat[self.ee_sites].reshape(-1, 3, 3)
-        R2 = d.site_xmat[self.grasp_sites].reshape(-1, 3, 3)
+        ee, grasp = self._ee_rows, self._grasp_rows
+        dp = d.site_xpos[ee] - d.site_xpos[grasp]
+        R1 = d.site_xmat[ee].reshape(-1, 3, 3)
+        R2 = d.site_xmat[grasp].reshape(-1, 3, 3)
         w = rotation_vectors(R2 @ np.swapaxes(R1, 1, 2))  # rotation carrying each ee onto its grasp site
         return float(np.linalg.norm(dp, axis=1).max()), float(np.linalg.norm(w, axis=1).max())
