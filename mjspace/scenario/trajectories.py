@@ -172,6 +172,8 @@ KINDS: dict[str, Kind] = {
 
 _IDENTITY = np.eye(3)
 _IDENTITY.setflags(write=False)
+_UNIT_QUAT = np.array([1.0, 0.0, 0.0, 0.0])  # the identity's quaternion [w, x, y, z]
+_UNIT_QUAT.setflags(write=False)
 
 
 @dataclass(frozen=True)
@@ -243,7 +245,7 @@ class Reference:
         """quat_at(t) from R = rotation(t) already computed (the loop has it): the same bits
         without a second rotation(); `shape` is t's (for the references that never turn)."""
         if self._kind().rotation is None and not any(self.traj.attitude):
-            return np.broadcast_to(np.array([1.0, 0.0, 0.0, 0.0]), shape + (4,)).copy()
+            return _UNIT_QUAT.copy() if shape == () else np.broadcast_to(_UNIT_QUAT, shape + (4,)).copy()
         return mat_to_quat(R)
 
 

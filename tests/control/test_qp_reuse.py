@@ -2,9 +2,10 @@
 
 - a builder's problem starts as a copy of its empty problem (fewer calls than allocating it):
   the same arrays as the pieces writing into a newly allocated QPProblem;
-- OSQP is called through its extension's solver object (osqp.OSQP.solve() also copies every
-  info field into a namespace): the same points, multipliers, verdicts and iterations as the
-  public solve() along a warm-started sequence, including the relaxed problem's.
+- OSQP is updated and solved through its extension's solver object (osqp.OSQP.solve() also copies
+  every info field into a namespace, its update() keeps copies for derivatives and looks its
+  infinity up on every call): the same points, multipliers, verdicts and iterations as the
+  public update() and solve() along a warm-started sequence, including the relaxed problem's.
 """
 
 from __future__ import annotations

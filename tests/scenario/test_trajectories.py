@@ -152,3 +152,30 @@ def test_waypoints_with_an_attitude_is_a_config_error():
 def test_numbers_inside_the_new_fields_are_bounded(field, value, needle):
     with pytest.raises(ConfigError, match=needle):
         with_overrides(load_scenario("circle"), **{field: value})
+
+
+@pytest.mark.parametrize("kind", ["circle", "sine", "hold", "transport", "waypoints"])
+def test_the_loops_reads_of_one_instant(kind):
+    """The loop asks one instant at a time (a scalar t): the twist is [velocity; angular_velocity] of
+    that instant bit for bit (scalar and batched), the quaternion from the attitude already computed
+    (quat_of) is quat_at's to the bit (-0.0 included), and each attitude is the caller's own array."""
+    if kind == "waypoints":
+        ref = _waypoints()[0]
+    elif kind == "transport":
+        ref = _transport()
+    else:
+        sc = load_scenario("sine" if kind == "sine" else "circle")
+        ref = make_reference(with_overrides(sc, **({"trajectory.kind": "hold"} if kind == "hold" else {})).trajectory)
+    ts = np.linspace(0.0, 7.9, 17)
+    if kind != "waypoints":  # (the waypoints' angular velocity takes one instant at a time)
+        W = np.concatenate([ref.velocity(ts), ref.angular_velocity(ts)], axis=-1)
+        np.testing.assert_array_equal(ref.twist(ts), W)
+    assert ref.quat_of(ref.rotation(ts), ts.shape).tobytes() == ref.quat_at(ts).tobytes()
+    for t in ts.tolist():
+        R, w = ref.rotation(t), ref.twist(t)
+        assert R.shape == (3, 3) and w.shape == (6,)
+        assert w.tobytes() == np.concatenate([ref.velocity(t), ref.angular_velocity(t)]).tobytes()
+        assert ref.quat_of(R).tobytes() == ref.quat_at(t).tobytes()
+        np.testing.assert_allclose(quat_to_mat(ref.quat_of(R)), R, atol=1e-15)
+    R[0, 0] = 7.0  # not the reference's own attitude
+    assert ref.rotation(0.0)[0, 0] != 7.0 and ref.rotation(ts[-1])[0, 0] != 7.0
