@@ -113,7 +113,7 @@ class OsqpSolver:
             l[m:], u[m:] = qp.lb, qp.ub
             self._data[:, :m] = A_rows.T
             Px = None
-            if not np.array_equal(qp.P_diag, self._P):
+            if not _same(qp.P_diag, self._P):
                 self._P = qp.P_diag.copy()
                 Px = self._P.copy()
             self._update(qp.q, l, u, self._data.ravel(), Px)
@@ -190,7 +190,7 @@ class DaqpSolver:
         me, mi, nv = qp.A_eq.shape[0], qp.A_in.shape[0], qp.nv
         A = np.ascontiguousarray(np.vstack([qp.A_eq, qp.A_in]) if mi else qp.A_eq)  # (A_eq: C-ordered already)
         big = self.BIG
-        if self.model is None or A.shape != self._shape or not np.array_equal(qp.P_diag, self._P):
+        if self.model is None or A.shape != self._shape or not _same(qp.P_diag, self._P):
             self._shape, self._P = A.shape, qp.P_diag.copy()
             self._bu = np.concatenate([np.minimum(qp.ub, big), qp.b_eq, np.minimum(qp.u_in, big)])
             self._bl = np.concatenate([np.maximum(qp.lb, -big), qp.b_eq, np.maximum(qp.l_in, -big)])
@@ -219,6 +219,13 @@ class DaqpSolver:
             return Solution(np.asarray(x).copy(), lam[nv : nv + me].copy(), lam[nv + me :].copy(), "solved", it, detail)
         self.model = None  # start the next step from a fresh workspace
         return Solution(None, None, None, self.VERDICTS.get(int(flag), "failed"), it, detail)
+
+
+def _same(a: np.ndarray, b: np.ndarray) -> bool:
+    """np.array_equal(a, b) for two float arrays of one shape (the callers compare a problem's
+    Hessian with the workspace's, of the same variables): its elementwise test, without the
+    conversions and the shape check around it (a third of its cost)."""
+    return bool((a == b).all())
 
 
 SOLVERS = {"osqp": OsqpSolver, "daqp": DaqpSolver}
