@@ -105,7 +105,6 @@ class TfEncoder:
         self._translation = np.ndarray((n, 3), "<f8", buf, _OFFSET["tx"], (stride, 9))
         self._rotation = np.ndarray((n, 4), "<f8", buf, _OFFSET["rx"], (stride, 9))
         self.names = [_len_field(0x12, par.encode()) + _len_field(0x1A, ch.encode()) for par, ch in frames]
-        self.fixed_len = [len(nm) + _POSE_BYTES for nm in self.names]
         self._layouts: dict[int, _Layout] = {}
 
     def set(self, rows: slice | np.ndarray, pos: np.ndarray, quat_wxyz: np.ndarray) -> None:
