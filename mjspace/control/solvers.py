@@ -28,6 +28,7 @@ CHECK_EVERY = 5  # OSQP's termination check interval [iterations]; its default 2
 RHO_EVERY = 25  # OSQP's rho adaptation interval [iterations]; its default (0) times the setup: not reproducible
 POLISH_REFINE = 10  # iterative refinement steps of OSQP's polish; at its default 3 polish failed on thin feasible sets
 TIGHTEN = 1e-4  # where OSQP's polish fails, ADMM goes on at eps * TIGHTEN
+_OSQP_INFTY = float(osqp.constant("OSQP_INFTY"))  # OSQP's infinity (1e30): l and u are clipped to it
 
 
 @dataclass
@@ -111,12 +112,11 @@ class OsqpSolver:
             l[:m], u[:m] = lo, hi
             l[m:], u[m:] = qp.lb, qp.ub
             self._data[:, :m] = A_rows.T
-            # (osqp.OSQP.update clips l and u into new arrays, and keeps q and Ax: copies of ours)
-            upd = dict(q=qp.q.copy(), l=l, u=u, Ax=self._data.ravel().copy())
-            if not np.array_equal(qp.P_diag, self._P):
+            Px = None
+            if not _same(qp.P_diag, self._P):
                 self._P = qp.P_diag.copy()
-                upd["Px"] = self._P.copy()
-            self.solver.update(**upd)
+                Px = self._P.copy()
+            self._update(qp.q, l, u, self._data.ravel(), Px)
         info, sol = self._run()
         S = osqp.SolverStatus
         st, it = info.status_val, int(info.iter)
@@ -136,6 +136,21 @@ class OsqpSolver:
         else:
             status = "failed"
         return Solution(None, None, None, status, it, info.status)
+
+    def _update(self, q: np.ndarray, l: np.ndarray, u: np.ndarray, Ax: np.ndarray, Px: np.ndarray | None) -> None:
+        """osqp.OSQP.update(q=, l=, u=, Ax=, Px=): l and u clipped to OSQP's infinity as it does, then
+        the extension's two update calls (which copy the values into the workspace). The wrapper also
+        keeps copies for its derivatives (unused here) and looks its infinity up in the extension
+        module on every call: half the update's cost (osqp 1.1, measured)."""
+        inner = getattr(self.solver, "_solver", None)
+        if inner is None:
+            upd = dict(q=q.copy(), l=l, u=u, Ax=Ax.copy())
+            if Px is not None:
+                upd["Px"] = Px
+            self.solver.update(**upd)
+            return
+        inner.update_data_vec(q=q, l=np.maximum(l, -_OSQP_INFTY), u=np.minimum(u, _OSQP_INFTY))
+        inner.update_data_mat(P_x=Px, P_i=None, A_x=Ax, A_i=None)
 
     def _run(self) -> tuple[Any, Any]:
         """One OSQP solve: (info, solution), each with OSQP's own fields (status_val, iter, status_polish,
@@ -175,7 +190,7 @@ class DaqpSolver:
         me, mi, nv = qp.A_eq.shape[0], qp.A_in.shape[0], qp.nv
         A = np.ascontiguousarray(np.vstack([qp.A_eq, qp.A_in]) if mi else qp.A_eq)  # (A_eq: C-ordered already)
         big = self.BIG
-        if self.model is None or A.shape != self._shape or not np.array_equal(qp.P_diag, self._P):
+        if self.model is None or A.shape != self._shape or not _same(qp.P_diag, self._P):
             self._shape, self._P = A.shape, qp.P_diag.copy()
             self._bu = np.concatenate([np.minimum(qp.ub, big), qp.b_eq, np.minimum(qp.u_in, big)])
             self._bl = np.concatenate([np.maximum(qp.lb, -big), qp.b_eq, np.maximum(qp.l_in, -big)])
@@ -204,6 +219,13 @@ class DaqpSolver:
             return Solution(np.asarray(x).copy(), lam[nv : nv + me].copy(), lam[nv + me :].copy(), "solved", it, detail)
         self.model = None  # start the next step from a fresh workspace
         return Solution(None, None, None, self.VERDICTS.get(int(flag), "failed"), it, detail)
+
+
+def _same(a: np.ndarray, b: np.ndarray) -> bool:
+    """np.array_equal(a, b) for two float arrays of one shape (the callers compare a problem's
+    Hessian with the workspace's, of the same variables): its elementwise test, without the
+    conversions and the shape check around it (a third of its cost)."""
+    return bool((a == b).all())
 
 
 SOLVERS = {"osqp": OsqpSolver, "daqp": DaqpSolver}
