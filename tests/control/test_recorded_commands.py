@@ -11,7 +11,9 @@ rad/s: another relaxation), and the old OSQP recording (0.19 rad/s) was of a for
 could not solve. The scenario TOMLs' slack_weight became relax_damping = 1e-4.
 sine-qp (DAQP; its 50 steps all relaxed) re-recorded when the relaxed problem's rows moved to the
 measured grasp (issue 15, pieces/closed_chain.py): its commands moved by up to 1.6e-3 rad/s; the
-other runs' 50 steps are Eq. 22's (or pi, gp) and equal their recording as before.
+other runs' 50 steps are Eq. 22's (or pi, gp) and equal their recording as before. Re-recorded again
+when those rows came to be turned from the identity attitude's (ClosedChainRows.turned: the same rows,
+other round-off, tests/control/test_closed_chain_rows.py): moved by 1.67e-12 rad/s.
 
 Bit for bit, not to a tolerance: the pieces stack the same numbers into the same QP and
 the solvers see the same data, so any difference is a change of behaviour. The runs use the
