@@ -17,6 +17,7 @@ import numpy.typing as npt
 
 from . import compiled_kernels as ck
 from . import compiled_terms as ct
+from .compiled_pages import release_llvm_pages
 from .evaluator import ChainEvaluator, ChainState
 from .kinematics import ChainModel
 from .momentum import MomentumModel
@@ -47,7 +48,8 @@ class CompiledChainEvaluator(ChainEvaluator):
 
     def warm_up(self) -> None:
         """Compile, or load from numba's cache, every kernel with the argument types of a run, so
-        that no compile lands inside a timed closed loop (about 1 s per process from the cache)."""
+        that no compile or cache load lands inside a timed closed loop (about 1 s per process from
+        the cache); then LLVM's pages are released (``compiled_pages``: about 60-85 MB resident)."""
         th = np.full(self.n, 0.1)
         st = self.state(np.zeros(3), np.eye(3), th)
         self.manipulability(st)
@@ -56,6 +58,7 @@ class CompiledChainEvaluator(ChainEvaluator):
         self.terms_state(
             np.zeros(3), np.eye(3), th, st.target_p, st.target_R, False, np.zeros(6), 1.0, np.eye(6)[0], "ms", True
         )
+        release_llvm_pages()
 
     def _gradient_args(self, st: ChainState) -> tuple:
         L = st.L if st.L is not None else np.eye(6 * self.N)  # (a numpy-path state: never solved with)
@@ -119,9 +122,11 @@ class CompiledChainEvaluator(ChainEvaluator):
         bR = np.ascontiguousarray(base_R, dtype=float)
         th = np.ascontiguousarray(theta, dtype=float)
         R_ref = np.ascontiguousarray(ref_R if not free_rotation else np.eye(3), dtype=float)
+        # every array contiguous: a strided one (st.target_p in warm_up) is another signature, a
+        # second kernel loaded from the cache (memory, and a load inside the loop's first step)
         out = chain_terms(
             bp, bR, th, self.consts(), self._grasp_R, self.w_diag, self._w2, self._arm_of, self.ns,
-            np.asarray(ref_p, dtype=float), R_ref, free_rotation, twist, gain, u, index == "ms", need_gradient,
+            np.ascontiguousarray(ref_p, dtype=float), R_ref, free_rotation, twist, gain, u, index == "ms", need_gradient,
         )  # fmt: skip
         if not out[18]:  # a degenerate state: the numpy path's own handling
             st = ChainEvaluator.state(self, base_p, base_R, theta)

@@ -23,17 +23,20 @@ The default blueprint (``rerun_blueprint``) is sent with the first step, the 3D 
 where base, arms and target start. ``spawn`` / ``connect`` stream the same data to a live
 viewer while the .rrd is written.
 
-Cost: a per-step ``log`` call costs tens of microseconds and there are about 40 entities,
-so each step is only copied into numpy buffers; every ``batch_steps`` steps the buffers
-go out with one ``send_columns`` per entity (arrow arrays built straight from numpy) and
-the stream is flushed. A killed process loses at most the last batch; the file stays
-readable (``rerun.chunk.RrdReader``), only its footer is missing.
+Cost: a per-step ``log`` call costs tens of microseconds and there are about 45 entities,
+so each step is only copied into numpy buffers; every ``batch_steps`` steps (or once
+``flush_seconds`` of wall time have passed since the last batch) the buffers go out with one
+``send_columns`` per entity (arrow arrays built straight from numpy: one chunk each) and the
+stream is flushed. A killed process loses at most the last batch; the file stays readable
+(``rerun.chunk.RrdReader``), only its footer is missing.
 
-Batch size: the SDK keeps an index entry per chunk written (about 2 KB each) until the file
-is closed, so resident memory grows with the number of chunks, not with their rows
-(measured: 0.094 MB per simulated second at 100 steps per batch, 0.017 MB/s at 1000).
-Writing only the file, a batch is 1000 steps (10 s at 100 Hz; the RRD is also half the size
-and the recorder 3x cheaper per step); streaming to a viewer, 100 steps, so it lags by 1 s.
+Batch size: the SDK keeps an index entry per chunk written (about 3 KB each) until the file
+is closed, and writes them all into the footer at close, so resident memory grows with the
+number of chunks, not with their rows. Fed an hour of real step records (360,000), the
+recorder alone peaked 117 MB above its start at 1000 steps per batch (index +48 MB, writing
+the footer +53 MB), 47 MB at 3000, 49 MB at 6000 (larger buffers). Writing only the file, a
+batch is 3000 steps (30 s at 100 Hz) or 30 s of wall time, whichever comes first; streaming to
+a viewer, 100 steps, so it lags by 1 s.
 
 Quaternions: mjspace uses [w, x, y, z]; Rerun wants [x, y, z, w]; converted here only.
 """
@@ -42,6 +45,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 from pathlib import Path
 
 import numpy as np
@@ -73,7 +77,9 @@ _PALETTE = [
 
 ELLIPSOID_ENTITY = "world/manipulability/linear_velocity"
 ACTUAL_PATH = "world/target_path/actual"  # the trail's segments are its children
-FILE_BATCH_STEPS, LIVE_BATCH_STEPS = 1000, 100  # steps per batch: file only / streaming to a viewer
+FILE_BATCH_STEPS, LIVE_BATCH_STEPS = 3000, 100  # steps per batch: file only / streaming to a viewer
+FLUSH_SECONDS = 30.0  # [s] of wall time: a batch goes out at the latest this long after the last
+_CLOCK_EVERY = 100  # steps between two looks at the wall clock
 ELLIPSOID_TARGET_SIZE = 1.5  # [m] the auto scale draws the largest half axis at most this long
 #   (0.6 to 1.5 m after 1-2-5 rounding: outside the 1 m target box, so it stays visible)
 ELLIPSOID_MAX_DRAWN = 20.0  # [m] half axes beyond this (near-singular directions) are clipped
@@ -127,9 +133,12 @@ class RerunRecorder(Recorder):
         File to write; ``None`` (default) means ``<ctx.out_dir>/run.rrd``; a relative path is
         taken relative to ``ctx.out_dir``.
     batch_steps:
-        Steps buffered before they are sent and the file flushed (> 0). A killed process
-        loses at most this many steps. ``None`` (default): ``FILE_BATCH_STEPS`` (1000), or
-        ``LIVE_BATCH_STEPS`` (100) with ``spawn`` or ``connect``.
+        Steps buffered before they are sent and the file flushed (> 0). ``None`` (default):
+        ``FILE_BATCH_STEPS`` (3000), or ``LIVE_BATCH_STEPS`` (100) with ``spawn`` or ``connect``.
+    flush_seconds:
+        Wall time [s] after which the buffered steps are sent even if the batch is not full
+        (looked at every 100 steps; > 0). A killed process loses at most the steps of this
+        long or of one batch, whichever is fewer.
     recording_id:
         Rerun recording id. ``None``: ``ctx.metadata["run_name"]`` (or ``"run"``,
         ``"name"``), else the output folder's name: the same run gets the same id.
@@ -154,6 +163,7 @@ class RerunRecorder(Recorder):
         self,
         path: str | Path | None = None,
         batch_steps: int | None = None,
+        flush_seconds: float = FLUSH_SECONDS,
         recording_id: str | None = None,
         ellipsoid_scale: float | None = None,
         application_id: str = "mjspace",
@@ -166,12 +176,15 @@ class RerunRecorder(Recorder):
             batch_steps = LIVE_BATCH_STEPS if (spawn or connect is not None) else FILE_BATCH_STEPS
         if int(batch_steps) < 1:
             raise MjspaceError(f"RerunRecorder: batch_steps must be >= 1 step, got {batch_steps}")
+        if not (flush_seconds > 0):
+            raise MjspaceError(f"RerunRecorder: flush_seconds must be > 0 [s], got {flush_seconds}")
         if ellipsoid_scale is not None and not (ellipsoid_scale > 0 and math.isfinite(ellipsoid_scale)):
             raise MjspaceError(
                 f"RerunRecorder: ellipsoid_scale must be a finite number > 0 [m per m/s], got {ellipsoid_scale}"
             )
         self.path_arg = None if path is None else Path(path)
         self.batch_steps = int(batch_steps)
+        self.flush_seconds = float(flush_seconds)
         self.recording_id = recording_id
         self.ellipsoid_scale = ellipsoid_scale
         self.application_id = application_id
@@ -272,6 +285,7 @@ class RerunRecorder(Recorder):
         self._cols = FastColumns()
         self._blueprint_sent = False
         self._i = 0
+        self._sent_at = time.monotonic()  # wall clock of the last batch [s]
         self._t = np.zeros(B)
         self._stepbuf = np.zeros(B, dtype=np.int64)
         self._pos = np.zeros((B, len(self._moving), 3))
@@ -355,7 +369,9 @@ class RerunRecorder(Recorder):
         self.n_records += 1
         if self.n_records % self.trail_every == 0:
             self._trail.snapshot(rec.step, rec.time)
-        if self._i == self.batch_steps:
+        if self._i == self.batch_steps or (
+            self._i % _CLOCK_EVERY == 0 and time.monotonic() - self._sent_at >= self.flush_seconds
+        ):
             self._send()
 
     def _auto_scale(self, M) -> float:
@@ -459,6 +475,7 @@ class RerunRecorder(Recorder):
         self._trail.send(rec, ACTUAL_COLOR)
         self._i = 0
         rec.flush()
+        self._sent_at = time.monotonic()
 
     def _ellipsoids(self, M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Drawn half sizes [m] and rotations for a batch of M; bad M gives a zero ellipsoid."""

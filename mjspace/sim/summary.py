@@ -98,12 +98,13 @@ def build_summary(result: RunResult, sim: Simulation, scenario_dict: dict, wall_
     tr = result.trace.rows
     a = lambda k: np.asarray(tr.get(k, []), dtype=float)  # noqa: E731
     active = np.asarray(tr.get("active", []), dtype=bool)
+    # the validation first, before this function's own columns are read: its peak and theirs do not add
+    checks = validate_trace(tr, judged=tuple(sc.controller.pieces)) if len(active) else []  # reads its columns only
     limit = float(sc.controller.rate_limit)
     relaxed = np.asarray(tr.get("relaxed", []), dtype=bool)
     tp, trot = a("track_err_pos"), a("track_err_rot")
     weld_p, weld_r = a("weld_err_pos"), a("weld_err_rot")
     torn = bool(len(weld_p) and (weld_p.max() > sc.plant.weld_tear_pos or weld_r.max() > sc.plant.weld_tear_rot))
-    checks = validate_trace(tr, judged=tuple(sc.controller.pieces)) if len(active) else []  # reads its columns only
     ctl = a("control_time")[active] if len(active) else np.zeros(0)
     index = sc.controller.index
     m_key = "mw" if index == "mw" else "ms"
