@@ -122,11 +122,12 @@ class CompiledChainEvaluator(ChainEvaluator):
         bR = np.ascontiguousarray(base_R, dtype=float)
         th = np.ascontiguousarray(theta, dtype=float)
         R_ref = np.ascontiguousarray(ref_R if not free_rotation else np.eye(3), dtype=float)
+        rp = np.ascontiguousarray(ref_p, dtype=float)
         # every array contiguous: a strided one (st.target_p in warm_up) is another signature, a
         # second kernel loaded from the cache (memory, and a load inside the loop's first step)
         out = chain_terms(
             bp, bR, th, self.consts(), self._grasp_R, self.w_diag, self._w2, self._arm_of, self.ns,
-            np.ascontiguousarray(ref_p, dtype=float), R_ref, free_rotation, twist, gain, u, index == "ms", need_gradient,
+            rp, R_ref, free_rotation, twist, gain, u, index == "ms", need_gradient,
         )  # fmt: skip
         if not out[18]:  # a degenerate state: the numpy path's own handling
             st = ChainEvaluator.state(self, base_p, base_R, theta)
