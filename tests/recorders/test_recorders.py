@@ -432,6 +432,24 @@ class _Pipe(io.RawIOBase):
         return self._f.readinto(b)
 
 
+@pytest.mark.filterwarnings("ignore:RRD file has no footer")  # read while the writer still has it open
+@pytest.mark.parametrize("flush_seconds, sent", [(1e-9, 200), (3600.0, 0)])
+def test_rerun_batch_goes_out_on_the_wall_clock(tmp_path, flush_seconds, sent):
+    """A batch far longer than the run still reaches the file once flush_seconds of wall time have
+    passed, at the next look at the clock (every 100 steps): 250 steps give 200 rows; with an hour
+    to wait, none before close."""
+    r = RerunRecorder(batch_steps=10**6, flush_seconds=flush_seconds)
+    r.open(make_context(tmp_path))
+    for rec in make_records(250):
+        r.record(rec)
+    name = body_names(model())[1]
+    rows = _rows(RrdReader(tmp_path / "run.rrd").stream().collect())
+    assert rows.get((f"/{body_entity(name)}", False), 0) == sent
+    r.close(None)
+    rows = _rows(RrdReader(tmp_path / "run.rrd").stream().collect())
+    assert rows[(f"/{body_entity(name)}", False)] == 250
+
+
 @pytest.mark.filterwarnings("ignore:RRD file has no footer")  # expected: the writer never closed it
 def test_killed_writer_leaves_readable_files(tmp_path):
     n, every = 35, 10
@@ -556,8 +574,11 @@ def test_recorder_misuse(tmp_path, records):
         RerunRecorder(batch_steps=0)
     with pytest.raises(MjspaceError):
         RerunRecorder(ellipsoid_scale=-1.0)
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(MjspaceError, match="flush_seconds"):
+            RerunRecorder(flush_seconds=bad)
     # the batch: long for a file (the SDK's memory grows per chunk), short when a viewer watches
-    assert RerunRecorder().batch_steps == 1000 and RerunRecorder(connect="127.0.0.1:9876").batch_steps == 100
+    assert RerunRecorder().batch_steps == 3000 and RerunRecorder(connect="127.0.0.1:9876").batch_steps == 100
     r = McapRecorder()
     with pytest.raises(MjspaceError, match="before open"):
         r.record(records[0])
