@@ -16,6 +16,7 @@ from .scene import GeomShape
 
 __all__ = [
     "linear_velocity_ellipsoid",
+    "drawn_ellipsoids",
     "nice_scale",
     "FastColumns",
     "Batch",
@@ -63,6 +64,23 @@ def linear_velocity_ellipsoid(M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     V = V.copy()
     V[..., :, 2] *= sign[..., None]
     return half, V
+
+
+def drawn_ellipsoids(M: np.ndarray, scale: float, max_drawn: float) -> tuple[np.ndarray, np.ndarray]:
+    """Drawn half sizes [m] (scale [m per m/s] times the half axes [m/s], at most max_drawn [m]) and
+    rotations of the linear-velocity ellipsoids of a batch of M (n, 6, 6); a non-finite or
+    unfactorable M gives a zero ellipsoid."""
+    ok = np.all(np.isfinite(M), axis=(1, 2))
+    Ms = np.where(ok[:, None, None], M, np.eye(6))
+    try:
+        half, R = linear_velocity_ellipsoid(Ms)
+    except np.linalg.LinAlgError:
+        half, R = np.ones((len(M), 3)), np.broadcast_to(np.eye(3), (len(M), 3, 3)).copy()
+        ok[:] = False
+    drawn = np.minimum(np.nan_to_num(half * scale, nan=0.0, posinf=max_drawn), max_drawn)
+    drawn[~ok] = 0.0
+    R[~ok] = np.eye(3)
+    return drawn, R
 
 
 def nice_scale(x: float) -> float:

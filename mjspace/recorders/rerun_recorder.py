@@ -20,23 +20,17 @@ Entities (timelines ``sim_time`` (duration) and ``step`` (sequence); no wall-clo
   ``docs/manipulability`` the ellipsoid's scale; ``docs/summary`` at close. One text view each.
 
 The default blueprint (``rerun_blueprint``) is sent with the first step, the 3D view framed on
-where base, arms and target start. ``spawn`` / ``connect`` stream the same data to a live
-viewer while the .rrd is written.
+where base, arms and target start. ``spawn`` / ``connect`` also stream to a live viewer.
 
-Cost: a per-step ``log`` call costs tens of microseconds and there are about 45 entities,
-so each step is only copied into numpy buffers; every ``batch_steps`` steps (or once
-``flush_seconds`` of wall time have passed since the last batch) the buffers go out with one
-``send_columns`` per entity (arrow arrays built straight from numpy: one chunk each) and the
-stream is flushed. A killed process loses at most the last batch; the file stays readable
-(``rerun.chunk.RrdReader``), only its footer is missing.
-
-Batch size: the SDK keeps an index entry per chunk written (about 3 KB each) until the file
-is closed, and writes them all into the footer at close, so resident memory grows with the
-number of chunks, not with their rows. Fed an hour of real step records (360,000), the
-recorder alone peaked 117 MB above its start at 1000 steps per batch (index +48 MB, writing
-the footer +53 MB), 47 MB at 3000, 49 MB at 6000 (larger buffers). Writing only the file, a
-batch is 3000 steps (30 s at 100 Hz) or 30 s of wall time, whichever comes first; streaming to
-a viewer, 100 steps, so it lags by 1 s.
+Cost: a ``log`` call costs tens of microseconds and there are about 45 entities, so a step
+is only copied into numpy buffers, sent with one ``send_columns`` per entity (one chunk each)
+every ``batch_steps`` steps or ``flush_seconds`` of wall time, then the stream is flushed. A
+killed process loses at most the last batch; the file stays readable, without its footer.
+The SDK keeps an index entry per chunk (about 3 KB) until the file closes and writes them
+into the footer then, so memory grows with the number of chunks (README "Long runs": an
+hour's records fed to this recorder alone peak 117 MB above its start at 1000 steps per
+batch, 47 MB at 3000). Writing only the file, a batch is 3000 steps or 30 s of wall time,
+whichever comes first; streaming to a viewer, 100 steps, so it lags by 1 s.
 
 Quaternions: mjspace uses [w, x, y, z]; Rerun wants [x, y, z, w]; converted here only.
 """
@@ -55,7 +49,15 @@ from ..model.lie import mat_to_quat
 from .jsonsafe import json_safe
 from .record import Recorder, RunContext, StepRecord
 from .rerun_blueprint import default_blueprint, group_limits
-from .rerun_columns import LIMIT_PLOTS, FastColumns, linear_velocity_ellipsoid, nice_scale, rerun_shape, wxyz_to_xyzw
+from .rerun_columns import (
+    LIMIT_PLOTS,
+    FastColumns,
+    drawn_ellipsoids,
+    linear_velocity_ellipsoid,
+    nice_scale,
+    rerun_shape,
+    wxyz_to_xyzw,
+)
 from .rerun_sinks import grpc_url, sinks_for
 from .rerun_trail import TRAIL_SEGMENT_POINTS, SegmentedTrail
 from .run_folder import RRD
@@ -78,8 +80,7 @@ _PALETTE = [
 ELLIPSOID_ENTITY = "world/manipulability/linear_velocity"
 ACTUAL_PATH = "world/target_path/actual"  # the trail's segments are its children
 FILE_BATCH_STEPS, LIVE_BATCH_STEPS = 3000, 100  # steps per batch: file only / streaming to a viewer
-FLUSH_SECONDS = 30.0  # [s] of wall time: a batch goes out at the latest this long after the last
-_CLOCK_EVERY = 100  # steps between two looks at the wall clock
+FLUSH_SECONDS, _CLOCK_EVERY = 30.0, 100  # [s] of wall time between batches at most; steps between looks
 ELLIPSOID_TARGET_SIZE = 1.5  # [m] the auto scale draws the largest half axis at most this long
 #   (0.6 to 1.5 m after 1-2-5 rounding: outside the 1 m target box, so it stays visible)
 ELLIPSOID_MAX_DRAWN = 20.0  # [m] half axes beyond this (near-singular directions) are clipped
@@ -133,12 +134,11 @@ class RerunRecorder(Recorder):
         File to write; ``None`` (default) means ``<ctx.out_dir>/run.rrd``; a relative path is
         taken relative to ``ctx.out_dir``.
     batch_steps:
-        Steps buffered before they are sent and the file flushed (> 0). ``None`` (default):
-        ``FILE_BATCH_STEPS`` (3000), or ``LIVE_BATCH_STEPS`` (100) with ``spawn`` or ``connect``.
+        Steps buffered before they are sent and the file flushed (> 0). ``None``: 3000, or 100
+        with ``spawn`` or ``connect`` (FILE_BATCH_STEPS, LIVE_BATCH_STEPS).
     flush_seconds:
-        Wall time [s] after which the buffered steps are sent even if the batch is not full
-        (looked at every 100 steps; > 0). A killed process loses at most the steps of this
-        long or of one batch, whichever is fewer.
+        Wall time [s] after which the buffered steps go out in a batch not yet full (looked at
+        every 100 steps; > 0): a killed process loses at most this long or one batch.
     recording_id:
         Rerun recording id. ``None``: ``ctx.metadata["run_name"]`` (or ``"run"``,
         ``"name"``), else the output folder's name: the same run gets the same id.
@@ -460,7 +460,7 @@ class RerunRecorder(Recorder):
             vals = np.repeat(np.ravel([[v, -v] for v in values])[None], n, axis=0)
             rec.send_columns(limit_entity(group), indexes=idx, columns=[cols.column(S, "scalars", vals)])
 
-        half, R = self._ellipsoids(self._M[:n])
+        half, R = drawn_ellipsoids(self._M[:n], self.scale_used, ELLIPSOID_MAX_DRAWN)
         rec.send_columns(
             ELLIPSOID_ENTITY,
             indexes=idx,
@@ -476,22 +476,6 @@ class RerunRecorder(Recorder):
         self._i = 0
         rec.flush()
         self._sent_at = time.monotonic()
-
-    def _ellipsoids(self, M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Drawn half sizes [m] and rotations for a batch of M; bad M gives a zero ellipsoid."""
-        ok = np.all(np.isfinite(M), axis=(1, 2))
-        Ms = np.where(ok[:, None, None], M, np.eye(6))
-        try:
-            half, R = linear_velocity_ellipsoid(Ms)
-        except np.linalg.LinAlgError:
-            half, R = np.ones((len(M), 3)), np.broadcast_to(np.eye(3), (len(M), 3, 3)).copy()
-            ok[:] = False
-        drawn = np.minimum(
-            np.nan_to_num(half * self.scale_used, nan=0.0, posinf=ELLIPSOID_MAX_DRAWN), ELLIPSOID_MAX_DRAWN
-        )
-        drawn[~ok] = 0.0
-        R[~ok] = np.eye(3)
-        return drawn, R
 
     # -- close -----------------------------------------------------------------------------
 
