@@ -93,8 +93,10 @@ def extensions_section(summaries: Mapping[str, Mapping]) -> list[str]:
             "verdict": r["verdict"],
             "index mean / initial": f"{r['index']} {fmt(r['index_mean_over_initial'], '.3f')}",
             "base rotation max [rad]": fmt(r["base_rotation_max_rad"], ".4f"),
-            "closest pair [m]": f"{fmt(r['min_clearance_m'], '.4f')} ({r['min_clearance_pair']})",
-            "joint margin [rad]": f"{fmt(r['min_joint_margin_rad'], '.4f')} ({r['min_joint_margin_joint']})",
+            # to 1 um and 3 digits: a pair 0.03 mm inside a 20 mm margin or a joint 1e-8 rad outside must not
+            # round to the bound
+            "closest pair [mm]": f"{fmt(_mm(r['min_clearance_m']), '.3f')} ({r['min_clearance_pair']})",
+            "joint margin [rad]": f"{fmt(r['min_joint_margin_rad'], '.3g')} ({r['min_joint_margin_joint']})",
             "max tracking error [mm]": fmt(_mm(r["max_tracking_error_m"]), ".1f"),
             "relaxed / fallback steps": f"{r['relaxed_steps']} / {r['fallback_steps']}",
         }
