@@ -9,7 +9,7 @@ from controller_states import make_task
 from mjspace.control.pieces.closed_chain import ClosedChainRows
 from mjspace.model.lie import so3_exp
 
-# Round-off of a few 3 x 3 products on entries of order 1 (|r_i| ~ 1 m): measured 4e-16 on G_left and
+# Round-off of a few 3 x 3 products on entries of order 1 (|r_i| <= 0.5 m): measured 3.3e-16 on G_left, 5.6e-16 on
 # the projectors; 1e-14 is ~50 ulps.
 TURN_TOL = 1e-14
 
