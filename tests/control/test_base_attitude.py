@@ -27,12 +27,17 @@ MODEL_RTOL = 1e-12
 # step study (max relative error, the rotation row / J_l^-1): h = 1e-4: 6.3e-10 / 3.9e-9,
 # 1e-5: 2.5e-10 / 5.1e-11, 1e-6: 3.7e-9 / 6.2e-11 (round-off) -> h = 1e-5, 40x above.
 FD_STEP, FD_RTOL = 1e-5, 1e-8
-ROT_OVERSHOOT = 1e-3  # [rad] the servos' lag past the damper's bound: measured 0.37 mrad at gain 0.1 (OSQP)
+# [rad] the servos' lag past the damper's bound: measured 0.37 mrad at gain 0.1 (OSQP) on the angle, 0.22 mrad
+# since the damper bounds the angle the servos carry the base to (the coupled servo model's coast)
+ROT_OVERSHOOT = 5e-4
 # The plant's base rate over its 0.05 rad/s bound while the commands keep it exactly: the servos'
 # lag, as the joint rates overshoot their own limit. Measured on circle_base_attitude: base 1.07,
 # joints 1.18 (the exact-L1 QP before issue 14); base 1.16, joints 1.15 (issue 14's least-squares
 # relaxation, whose commands jump between active sets on the relaxed steps: every step here);
-# base 1.15, joints 1.13 with the relaxed rows at the measured grasp (the commands rigid, below).
+# base 1.15, joints 1.13 with the relaxed rows at the measured grasp (the commands rigid, below);
+# base 1.008, joints 1.18 since the piece also bounds the base rate the coupled servo model predicts 1, 2, 3
+# and 5 periods on (the model's one-period rates err by up to 3e-3 rad/s: tests/control/test_servo_lag.py).
+BASE_RATE_OVERSHOOT = 1.02
 RATE_OVERSHOOT = 1.25
 # The commanded end-effector twist's part outside range(G_meas^T) (the welded grasp's twists, at the
 # measured target attitude) [m/s, rad/s]: the relaxed problem asks only the closure feedback Lambda e_c
@@ -150,8 +155,8 @@ def test_closed_loop_keeps_the_base(run_cached):
     rot = tr.array("base_rotation")
     w = tr.array("base_twist")[:, 3:]
     assert rot.max() <= 0.1 + ROT_OVERSHOOT, rot.max()
-    assert np.abs(w[SETTLE:]).max() / 0.05 <= RATE_OVERSHOOT, np.abs(w[SETTLE:]).max()  # measured 1.16
-    assert np.abs(tr.array("thetadot")[SETTLE:]).max() / 0.5 <= RATE_OVERSHOOT  # measured 1.13
+    assert np.abs(w[SETTLE:]).max() / 0.05 <= BASE_RATE_OVERSHOOT, np.abs(w[SETTLE:]).max()  # measured 1.008
+    assert np.abs(tr.array("thetadot")[SETTLE:]).max() / 0.5 <= RATE_OVERSHOOT  # measured 1.18
     # the commands: the controller's model of the base rate (Eq. 4) at the commanded joint rates,
     # at every 7th recorded state
     ev, cmd = out.sim.task.eval, tr.array("command")

@@ -256,3 +256,38 @@ def test_servo_model_only_for_the_pieces_that_read_it():
     servo.measure(np.full(servo.command_filter.shape, 0.3))
     st = kinematic.task.eval.state(np.zeros(3), np.eye(3), kinematic.theta0)
     assert np.all(servo.coast(st, kinematic.theta0) == 0.0)  # commands integrated exactly: nothing coasts
+
+
+def test_rate_path_against_the_plant(chain, theta0, plant_model):
+    """The joint rates 1, 2, 3 and 5 periods on when a command the welds allow is held one period and then
+    dropped to zero (ServoLag.rate_path, what base_attitude bounds the plant's base rate by), against the
+    plant driven so, from states along a random drive."""
+    plant, task, servo = plant_model
+    _reset(plant, theta0)
+    servo.reset()
+    rng = np.random.default_rng(11)
+    steps, worst, scale = (1, 2, 3, 5), 0.0, 0.0
+    for k in range(12):
+        s, st = _state(plant, task)
+        servo.measure(s.thetadot)
+        _, C = servo.chain.of(st, s.theta)
+        N = scipy.linalg.null_space(C)
+        c = N @ (N.T @ rng.uniform(-0.4, 0.4, chain.n))
+        free, resp = servo.rate_path(st, s.theta, steps)
+        got, j = [], 0
+        for cmd in [c] + [np.zeros(chain.n)] * (steps[-1] - 1):
+            plant.command(cmd)
+            servo.commanded(cmd)
+            plant.step(int(round(T / plant.timestep)))
+            j += 1
+            if j in steps:
+                got.append(plant.state().thetadot)
+        if k >= 2:  # after the start's settled filters
+            pred = free + resp @ c
+            worst = max(worst, float(np.abs(pred - np.array(got)).max()))
+            scale = max(scale, float(np.abs(np.array(got)).max()))
+        plant.command(c)  # on with the drive: the next state moving
+        servo.commanded(c)
+        plant.step(int(round(T / plant.timestep)))
+    assert scale > 0.05, scale  # the rates were not negligible
+    assert worst < RATES_ATOL, (worst, scale)  # measured 5.5e-4 rad/s (rates up to 0.32 rad/s)

@@ -20,7 +20,13 @@ circle_base_attitude (bound 0.1 rad) the base overshot the bound by 0.94 mrad at
 0.95, 0.5, 0.25, 0.1; DAQP, before issue 14's relaxed problem; with it and OSQP 0.40 mrad at
 0.1, 0.37 mrad with its rows at the measured grasp), hence the default 0.1: a 100 ms approach, ten servo time constants.
 The rate bound holds for the commanded rates; the plant's follow them through the servos,
-which overshoot (as the joint rates overshoot the rate limit). With `base_attitude_weight`
+which lag and overshoot (as the joint rates overshoot the rate limit): with the controller's
+servo model (pieces/servo_lag.py, the MuJoCo plant) the piece also bounds the base rate A_w
+thetadot(j T) at the joint rates the model predicts j = 1, 2, 3 and 5 periods on if this
+command is held one period and then dropped (where that free response already leaves the bound:
+no further), and the rotation damper bounds the angle the servos still carry the base to, |phi|
++ d|phi|/dthetadot L (L the joints' coast). On circle_base_attitude the plant's base rate went
+from 1.15x its bound to 1.008x and the angle from 0.37 to 0.22 mrad past its bound. With `base_attitude_weight`
 w > 0 the piece also adds the cost
 1/2 w |omega_b|^2 through three auxiliary variables omega (rows A_w thetadot - omega = 0),
 since the problem's Hessian is diagonal. A bound set to its largest value
@@ -45,11 +51,12 @@ if TYPE_CHECKING:
     from ..problem import QPProblem
     from ..task import TaskModel, TaskTerms
 
-__all__ = ["BaseAttitude", "base_rate_rows", "left_jacobian_inverse", "RATE_OFF", "ROTATION_OFF"]
+__all__ = ["BaseAttitude", "base_rate_rows", "left_jacobian_inverse", "RATE_OFF", "ROTATION_OFF", "RATE_PATH"]
 
 RATE_OFF = 10.0  # [rad/s] base_rate_limit at (or above) which the rate rows are unbounded
 ROTATION_OFF = math.pi  # [rad] base_rotation_limit at which the rotation row is unbounded
 ANGLE_TINY = 1e-9  # [rad] below this angle the rotation row is left empty
+RATE_PATH = (1, 2, 3, 5)  # periods on at which the plant's predicted base rate is bounded too
 
 
 def base_rate_rows(terms: TaskTerms) -> np.ndarray:
@@ -72,6 +79,7 @@ def left_jacobian_inverse(phi: np.ndarray) -> np.ndarray:
 @register
 class BaseAttitude(Piece):
     name = "base_attitude"
+    reads_servo_model = True
 
     def __init__(self, task: TaskModel):
         super().__init__(task)
@@ -87,7 +95,7 @@ class BaseAttitude(Piece):
         return {"omega_b": 3} if self.weight > 0 else {}
 
     def rows(self) -> tuple[int, int]:
-        return (3 if self.weight > 0 else 0), 4
+        return (3 if self.weight > 0 else 0), 4 + 3 * len(RATE_PATH)
 
     def rotation(self, base_R: np.ndarray) -> np.ndarray:
         """phi (3,) [rad]: the base's rotation vector since the first step, inertial frame."""
@@ -107,9 +115,27 @@ class BaseAttitude(Piece):
         phi = self.rotation(st.base_R)
         angle = float(np.linalg.norm(phi))
         if angle > ANGLE_TINY:  # at the start d|phi|/dt has no direction, and the bound is far
-            qp.A_in[r_rot, cols] = (phi / angle) @ left_jacobian_inverse(phi) @ A
+            row = (phi / angle) @ left_jacobian_inverse(phi) @ A
+            qp.A_in[r_rot, cols] = row
             if self.rot_max < ROTATION_OFF:
-                qp.u_in[r_rot] = self.gain * (self.rot_max - angle) / self.period
+                servo = self.task.servo
+                heading = angle
+                if servo is not None and servo.gains is not None and servo.rates is not None:
+                    assert terms.theta is not None, "terms() sets the measured joint angles"
+                    heading += float(row @ servo.coast(st, terms.theta))  # where the servos carry the angle
+                qp.u_in[r_rot] = self.gain * (self.rot_max - heading) / self.period
+        servo = self.task.servo
+        if self.rate_max < RATE_OFF and servo is not None and servo.gains is not None and servo.rates is not None:
+            # the plant's base rate where the servos carry the joints (command held one period, then zero);
+            # where the free response already leaves the bound, only no worse (c = 0 stays feasible)
+            assert terms.theta is not None, "terms() sets the measured joint angles"
+            free, resp = servo.rate_path(st, terms.theta, RATE_PATH)
+            for i in range(len(RATE_PATH)):
+                r = slice(rows.start + 4 + 3 * i, rows.start + 7 + 3 * i)
+                w0 = A @ free[i]
+                qp.A_in[r, cols] = A @ resp[i]
+                qp.l_in[r] = np.minimum(-self.rate_max - w0, 0.0)
+                qp.u_in[r] = np.maximum(self.rate_max - w0, 0.0)
         if self.weight > 0:
             eq = qp.layout.eq[self.name]
             qp.A_eq[eq, cols] = A

@@ -251,6 +251,22 @@ class ServoLag:
             free[i], resp[i] = NV @ x[n + r :], NV @ g[n + r :]
         return free, resp
 
+    def rate_path(self, st: ChainState, theta: np.ndarray, steps: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+        """The joint rates j periods on (j in `steps`, increasing, >= 1) if this step's command c is held
+        over one period and zero after it: thetadot(j T) = free_j + response_j c, free (m, n) [rad/s],
+        response (m, n, n) [-]."""
+        n = self.command_filter.shape[0]
+        E, G, NV = self._period_map(st, theta)
+        r = NV.shape[1]
+        x, g = E @ self._x0(st, theta), G.copy()
+        # after the first period the command is zero: the filter and the modes decay through E alone
+        free, resp, j = np.empty((len(steps), n)), np.empty((len(steps), n, n)), 1
+        for i, target in enumerate(steps):
+            while j < target:
+                x, g, j = E @ x, E @ g, j + 1
+            free[i], resp[i] = NV @ x[n : n + r], NV @ g[n : n + r]
+        return free, resp
+
     def _x0(self, st: ChainState, theta: np.ndarray) -> np.ndarray:
         """[a; w; zeta] now: the filter outputs, the modal rates of the measured joint rates (their
         part the welds allow), no displacement yet."""
