@@ -443,6 +443,10 @@ def test_rerun_batch_goes_out_on_the_wall_clock(tmp_path, flush_seconds, sent):
     for rec in make_records(250):
         r.record(rec)
     name = body_names(model())[1]
+    # What the recorder handed the SDK, written out before the file is read while open: without this the
+    # SDK's writer thread can be mid-frame (seen once in CI: "payload exceeds file size"). The recorder's
+    # own batch is not the SDK's to flush, so this cannot make rows appear that the recorder held back.
+    r._rec.flush()
     rows = _rows(RrdReader(tmp_path / "run.rrd").stream().collect())
     assert rows.get((f"/{body_entity(name)}", False), 0) == sent
     r.close(None)
