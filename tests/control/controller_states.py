@@ -7,10 +7,21 @@ from __future__ import annotations
 import numpy as np
 
 from mjspace.control import TaskModel
+from mjspace.control.clearance import Obstacle
 from mjspace.scenario.settings import ControllerSettings
 
 TARGET = np.array([2.0, 0.0, 0.0])  # the circle's start [m]
 TWIST = np.array([0.0, 0.3 * np.pi / 5, 0.0, 0.0, 0.0, 0.0])  # its initial target twist [m/s, rad/s]
+# a floating box near the left arm, moving and turning (its three principal moments differ: it tumbles)
+TUMBLING_BOX = Obstacle(
+    "box",
+    (0.1, 0.15, 0.2),
+    (1.5, 0.9, 0.3),
+    floating=True,
+    velocity=(0.05, -0.1, 0.02),
+    angular_velocity=(0.4, -0.2, 0.3),
+    mass=3.0,
+)
 
 
 def make_task(chain, pose="full", **kw):

@@ -10,10 +10,14 @@ import dataclasses
 
 import numpy as np
 import pytest
-from controller_states import assert_default_solver_solved_every_step, assert_obstacles_leave_the_robot_alone
+from controller_states import (
+    TUMBLING_BOX,
+    assert_default_solver_solved_every_step,
+    assert_obstacles_leave_the_robot_alone,
+)
 
 from mjspace.control import TaskModel
-from mjspace.control.clearance import CLEARANCE_RANGE, Clearance, Obstacle, floating_inertia, obstacles_of
+from mjspace.control.clearance import CLEARANCE_RANGE, Clearance, floating_inertia, obstacles_of
 from mjspace.errors import ConfigError
 from mjspace.model.lie import quat_to_mat, so3_exp
 from mjspace.robot.description import paper_robot
@@ -22,16 +26,7 @@ from mjspace.scenario.toml_io import load_scenario, with_overrides
 from mjspace.sim.factory import build_plant
 from mjspace.sim.plant import DEFAULT_MODEL, Plant
 
-# a box (its three principal moments differ: it tumbles) near the left arm, moving and turning
-BOX = Obstacle(
-    "box",
-    (0.1, 0.15, 0.2),
-    (1.5, 0.9, 0.3),
-    floating=True,
-    velocity=(0.05, -0.1, 0.02),
-    angular_velocity=(0.4, -0.2, 0.3),
-    mass=3.0,
-)
+BOX = TUMBLING_BOX  # a box near the left arm, moving and tumbling (controller_states)
 # Central differences of the distances along the obstacle's own motion only (joints and base held):
 # max |fd - drift| [m/s] over the 6 pairs within range at h = 1e-4: 1.5e-10, 1e-5: 2.0e-11, 1e-6: 1.5e-10
 FD_STEP, FD_ATOL = 1e-5, 1e-9

@@ -6,10 +6,16 @@ packaged circle_obstacles closed loop (slow)."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import mujoco
 import numpy as np
 import pytest
-from controller_states import assert_default_solver_solved_every_step, assert_obstacles_leave_the_robot_alone
+from controller_states import (
+    TUMBLING_BOX,
+    assert_default_solver_solved_every_step,
+    assert_obstacles_leave_the_robot_alone,
+)
 
 from mjspace.cli import main
 from mjspace.control import TaskModel
@@ -41,16 +47,7 @@ size = [0.05, 0.4]
 position = [1.5, -1.0, 0.0]
 """
 # Two floating obstacles near the left arm (a tumbling box, a drifting sphere) and a static capsule
-A = Obstacle(
-    "box",
-    (0.1, 0.15, 0.2),
-    (1.5, 0.9, 0.3),
-    floating=True,
-    velocity=(0.05, -0.1, 0.02),
-    angular_velocity=(0.4, -0.2, 0.3),
-    mass=3.0,
-    name="a",
-)
+A = dataclasses.replace(TUMBLING_BOX, name="a")
 B = Obstacle(
     "sphere",
     (0.15,),
@@ -307,7 +304,7 @@ def test_closed_loop_makes_room_for_both_obstacles(run_cached):
         assert mine and min(mine.values()) >= 0.02 - SERVO_LAG, mine
     without = run_cached("circle_obstacles", **{"controller.pieces": PIECES})
     c, floating = without.sim.task.clearance, without.sim.plant.obstacles
-    q, t = without.result.trace.array("qpos"), without.result.trace.array("time")
+    q = without.result.trace.array("qpos")
     closest = dict.fromkeys(("panel", "debris"), np.inf)
     index = {n: [i for i, p in enumerate(c.pairs) if n in p.name.split(" - ")] for n in closest}
     for k in range(len(q)):
