@@ -240,31 +240,29 @@ class ServoLag:
         held over one period and zero after it: theta(j T) - theta = free_j + response_j c, free (m, n)
         [rad] (c = 0: the coast so far), response (m, n, n) [s]. As j grows they tend to the coast L
         and P_K T (the heading's move, module docstring)."""
-        n = self.command_filter.shape[0]
-        E, G, NV = self._period_map(st, theta)
-        r = NV.shape[1]
-        x, g = E @ self._x0(st, theta), G.copy()  # the state after one period: free part, and per unit command
-        free, resp, j = np.empty((len(steps), n)), np.empty((len(steps), n, n)), 1
-        for i, target in enumerate(steps):
-            while j < target:
-                x, g, j = E @ x, E @ g, j + 1
-            free[i], resp[i] = NV @ x[n + r :], NV @ g[n + r :]
-        return free, resp
+        return self._ahead(st, theta, steps, displacement=True)
 
     def rate_path(self, st: ChainState, theta: np.ndarray, steps: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
         """The joint rates j periods on (j in `steps`, increasing, >= 1) if this step's command c is held
         over one period and zero after it: thetadot(j T) = free_j + response_j c, free (m, n) [rad/s],
         response (m, n, n) [-]."""
+        return self._ahead(st, theta, steps, displacement=False)
+
+    def _ahead(
+        self, st: ChainState, theta: np.ndarray, steps: tuple[int, ...], displacement: bool
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """path (displacement) or rate_path: the period map taken to each of `steps`, the command zero
+        after the first period (the filters and the modes decay through E alone)."""
         n = self.command_filter.shape[0]
         E, G, NV = self._period_map(st, theta)
         r = NV.shape[1]
-        x, g = E @ self._x0(st, theta), G.copy()
-        # after the first period the command is zero: the filter and the modes decay through E alone
+        part = slice(n + r, None) if displacement else slice(n, n + r)  # zeta or w of x = [a; w; zeta]
+        x, g = E @ self._x0(st, theta), G.copy()  # the state after one period: free part, and per unit command
         free, resp, j = np.empty((len(steps), n)), np.empty((len(steps), n, n)), 1
         for i, target in enumerate(steps):
             while j < target:
                 x, g, j = E @ x, E @ g, j + 1
-            free[i], resp[i] = NV @ x[n : n + r], NV @ g[n : n + r]
+            free[i], resp[i] = NV @ x[part], NV @ g[part]
         return free, resp
 
     def _x0(self, st: ChainState, theta: np.ndarray) -> np.ndarray:
