@@ -164,11 +164,11 @@ class TaskModel:
         u = self.direction(ref_twist)
         exact = need_gradient and s.gradient == "fast"
         if fast is not None:
-            st, R_goal, e, rhs, ms, Hb, grad = fast.terms_state(
+            st, R_goal, e, rhs, ms, Hb, Hm, grad = fast.terms_state(
                 base_pos, base_R, theta, ref_pos, ref_R, self.free_rotation, ref_twist, self.gain, u, s.index, exact
             )  # fmt: skip
             G = self._goal_grasp(R_goal)
-            mw, Hm = fast.index_w_of(st), st.H.T.copy()
+            mw = fast.index_w_of(st)
         else:
             st = ev.state(base_pos, base_R, theta)
             R_goal = st.target_R if self.free_rotation else np.asarray(ref_R, dtype=float)

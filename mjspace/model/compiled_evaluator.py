@@ -1,10 +1,12 @@
 """ChainEvaluator with its per-step arithmetic compiled (numba, :mod:`.compiled_kernels`).
 
 The same constants, the same ChainState, the same public methods; only :meth:`state`
-(kinematics, composite inertias, J, G^T, and M with its factors, all in one compiled call)
-and :meth:`gradient` run compiled. Where a factorisation fails (a singular J J^T, an
-indefinite M for m^w) the numpy path of :class:`~.evaluator.ChainEvaluator` answers, so
-the two never differ in how they treat degenerate states. Agreement with the numpy path
+(kinematics, composite inertias, J, G^T, and M with its factors, all in one compiled call),
+:meth:`terms_state` and :meth:`gradient` run compiled. The state's arrays come back in one
+buffer (:mod:`.compiled_packing`), each made a view when it is first read. Where a
+factorisation fails (a singular J J^T, an indefinite M for m^w) the numpy path of
+:class:`~.evaluator.ChainEvaluator` answers, so the two never differ in how they treat
+degenerate states. Agreement with the numpy path
 and with the batched reference model: tests/model/test_compiled_evaluator.py.
 """
 
@@ -16,7 +18,8 @@ import numpy as np
 import numpy.typing as npt
 
 from . import compiled_kernels as ck
-from . import compiled_terms as ct
+from . import compiled_packing as cp
+from .compiled_packing import Packing
 from .compiled_pages import release_llvm_pages
 from .evaluator import ChainEvaluator, ChainState
 from .kinematics import ChainModel
@@ -25,18 +28,48 @@ from .momentum import MomentumModel
 __all__ = ["CompiledChainEvaluator", "CompiledChainState"]
 
 # numba's Dispatcher is typed as taking no arguments; the kernels' own signatures are in compiled_kernels
-chain_state: Any = ck.chain_state
-chain_terms: Any = ct.chain_terms
+chain_state_packed: Any = cp.chain_state_packed
+chain_terms_packed: Any = cp.chain_terms_packed
 chain_gradient: Any = ck.chain_gradient
+
+# Views of the frames (and of T6) that ChainState names too: name -> how to take it from them
+_DERIVED = {
+    "ee_p": lambda st: st.frames[:, st._packing.ns - 2, :3, 3],
+    "ee_R": lambda st: st.frames[:, st._packing.ns - 2, :3, :3],
+    "target_p": lambda st: st.frames[0, st._packing.ns - 1, :3, 3],
+    "target_R": lambda st: st.frames[0, st._packing.ns - 1, :3, :3],
+    "Te": lambda st: st.T6[: st._packing.N],
+}
 
 
 class CompiledChainState(ChainState):
-    """ChainState with m^w and the smallest eigenvalue of J J^T, computed with the rest."""
+    """ChainState with m^w and the smallest eigenvalue of J J^T, computed with the rest.
 
-    __slots__ = ("mw", "lam_min")
+    Its arrays are views of the kernel's one buffer (compiled_packing), each made when it is first
+    read and kept in its slot from then on (__getattr__ is only called for a slot not yet filled)."""
+
+    __slots__ = ("mw", "lam_min", "_buf", "_packing")
 
     mw: float
     lam_min: float
+
+    def __init__(
+        self, buf: np.ndarray, packing: Packing, base_p: np.ndarray, base_R: np.ndarray, mw: float, lam: float
+    ):
+        self._buf, self._packing = buf, packing
+        self.base_p, self.base_R = base_p, base_R
+        self.mw, self.lam_min = mw, lam
+        self.Jm = None  # the numpy path's, on demand (ChainEvaluator.joint_jacobian)
+
+    def __getattr__(self, name: str) -> Any:
+        if name in _DERIVED:
+            value = _DERIVED[name](self)
+        elif not name.startswith("_") and name in self._packing.fields:
+            value = self._packing.view(self._buf, name)
+        else:
+            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+        setattr(self, name, value)
+        return value
 
 
 class CompiledChainEvaluator(ChainEvaluator):
@@ -44,6 +77,11 @@ class CompiledChainEvaluator(ChainEvaluator):
 
     def __init__(self, chain: ChainModel, momentum: MomentumModel, rate_limit: np.ndarray):
         super().__init__(chain, momentum, rate_limit)
+        self.packing = Packing(self.N, self.n, self.ns)
+        self._consts = (
+            self._Kmat, self._jslot, self._offset, self._body_slot, self._E, self._DL, self._link_slot,
+            self._chi, self._grasp_p,
+        )  # fmt: skip
         self.warm_up()
 
     def warm_up(self) -> None:
@@ -69,36 +107,17 @@ class CompiledChainEvaluator(ChainEvaluator):
 
     def consts(self) -> tuple:
         """The constant maps the kernels take (compiled_kernels.chain_state)."""
-        return (
-            self._Kmat, self._jslot, self._offset, self._body_slot, self._E, self._DL, self._link_slot,
-            self._chi, self._grasp_p,
-        )  # fmt: skip
-
-    def _compiled_state(self, base_p: np.ndarray, base_R: np.ndarray, out: tuple) -> CompiledChainState:
-        X, S, Xi, H, LI, K, Js, T6, J, r, GT, JJt, L, Z, Y, M, mw, lam_min = out[:18]
-        N, ns = self.N, self.ns
-        st = CompiledChainState()
-        st.mw, st.lam_min = mw, lam_min
-        st.base_p, st.base_R = base_p, base_R
-        st.frames = X
-        Te, Tt = X[:, ns - 2], X[0, ns - 1]
-        st.ee_p, st.ee_R = Te[:, :3, 3], Te[:, :3, :3]
-        st.target_p, st.target_R = Tt[:3, 3], Tt[:3, :3]
-        st.S, st.Xi, st.H, st.LI, st.K, st.Js, st.r = S, Xi, H, LI, K, Js, r
-        st.T6, st.Te = T6, T6[:N]
-        st.J, st.GT = J, GT
-        st.JJt, st.L, st.Z, st.Y, st.M = JJt, L, Z, Y, M
-        return st
+        return self._consts
 
     def state(self, base_p: np.ndarray, base_R: np.ndarray, theta: np.ndarray) -> ChainState:
         """Kinematics, composite inertias, J, G^T and the manipulability factors (JJt, L, Z, Y, M)."""
         bp = np.ascontiguousarray(base_p, dtype=float)
         bR = np.ascontiguousarray(base_R, dtype=float)
         th = np.ascontiguousarray(theta, dtype=float)
-        out = chain_state(bp, bR, th, self.consts(), self.w_diag, self.ns)
-        if not out[18]:  # a degenerate state: the numpy path's own handling
+        buf, mw, lam, ok = chain_state_packed(bp, bR, th, self._consts, self.w_diag, self.ns)
+        if not ok:  # a degenerate state: the numpy path's own handling
             return super().state(base_p, base_R, theta)
-        return self._compiled_state(base_p, base_R, out)
+        return CompiledChainState(buf, self.packing, base_p, base_R, mw, lam)
 
     def terms_state(
         self,
@@ -113,11 +132,11 @@ class CompiledChainEvaluator(ChainEvaluator):
         u: np.ndarray,
         index: str,
         need_gradient: bool,
-    ) -> tuple[ChainState, np.ndarray, np.ndarray, np.ndarray, float, np.ndarray, np.ndarray | None]:
+    ) -> tuple[ChainState, np.ndarray, np.ndarray, np.ndarray, float, np.ndarray, np.ndarray, np.ndarray | None]:
         """What TaskModel.terms computes at a state, in one compiled call: (state, R_goal, e, rhs,
-        m^s along u, H_bc, total rate gradient of `index` or None). R_goal is the reference
+        m^s along u, H_bc, H_mc, total rate gradient of `index` or None). R_goal is the reference
         attitude, or the state's own target attitude when `free_rotation`; e the end-effector
-        pose error towards T_goal tTe_i; rhs = G^T twist + gain e at R_goal (6N,)."""
+        pose error towards T_goal tTe_i; rhs = G^T twist + gain e at R_goal (6N,); H_mc (6, n) = H^T."""
         bp = np.ascontiguousarray(base_p, dtype=float)
         bR = np.ascontiguousarray(base_R, dtype=float)
         th = np.ascontiguousarray(theta, dtype=float)
@@ -125,11 +144,11 @@ class CompiledChainEvaluator(ChainEvaluator):
         rp = np.ascontiguousarray(ref_p, dtype=float)
         # every array contiguous: a strided one (st.target_p in warm_up) is another signature, a
         # second kernel loaded from the cache (memory, and a load inside the loop's first step)
-        out = chain_terms(
-            bp, bR, th, self.consts(), self._grasp_R, self.w_diag, self._w2, self._arm_of, self.ns,
+        buf, mw, lam, ok, ms, ok_grad = chain_terms_packed(
+            bp, bR, th, self._consts, self._grasp_R, self.w_diag, self._w2, self._arm_of, self.ns,
             rp, R_ref, free_rotation, twist, gain, u, index == "ms", need_gradient,
         )  # fmt: skip
-        if not out[18]:  # a degenerate state: the numpy path's own handling
+        if not ok:  # a degenerate state: the numpy path's own handling
             st = ChainEvaluator.state(self, base_p, base_R, theta)
             R_goal = st.target_R if free_rotation else np.asarray(ref_R, dtype=float)
             p_des, R_des = self.desired_ee(ref_p, R_goal)
@@ -137,12 +156,24 @@ class CompiledChainEvaluator(ChainEvaluator):
             rhs = self.grasp_transpose(R_goal) @ twist + gain * e
             ms = self.index_s(self.manipulability(st), u)
             grad = self.rate_gradient(st, index, u)[1] if need_gradient else None
-            return st, R_goal, e, rhs, ms, self.momentum_matrices(st)[0], grad
-        st = self._compiled_state(base_p, base_R, out)
-        R_goal, e, rhs, ms, Hb, grad, ok_grad = out[19:]
-        if need_gradient and not ok_grad:  # M not positive definite for m^w: the numpy path answers
-            grad = self.rate_gradient(st, index, u)[1]
-        return st, R_goal, e, rhs, ms, Hb, grad if need_gradient else None
+            return st, R_goal, e, rhs, ms, *self.momentum_matrices(st), grad
+        st = CompiledChainState(buf, self.packing, base_p, base_R, mw, lam)
+        # what every step reads, made here (fewer calls than through __getattr__); the rest on demand
+        f = self.packing.fields
+        st.J, st.M = buf[f["J"][0]].reshape(f["J"][1]), buf[f["M"][0]].reshape(6, 6)
+        st.frames = frames = buf[f["frames"][0]].reshape(f["frames"][1])
+        st.target_R = frames[0, self.ns - 1, :3, :3]
+        e, rhs, Hb, Hm = (
+            buf[f["e"][0]],
+            buf[f["rhs"][0]],
+            buf[f["Hb"][0]].reshape(6, 6),
+            buf[f["Hm"][0]].reshape(f["Hm"][1]),
+        )
+        grad = None
+        if need_gradient:  # (not ok_grad: M not positive definite for m^w, the numpy path answers)
+            grad = buf[f["grad"][0]] if ok_grad else self.rate_gradient(st, index, u)[1]
+        R_goal = st.target_R.copy() if free_rotation else R_ref  # (contiguous, as the kernel's own copy was)
+        return st, R_goal, e, rhs, ms, Hb, Hm, grad
 
     def gradient(
         self, st: ChainState, index: str = "mw", u: np.ndarray | None = None
