@@ -78,8 +78,9 @@ class QPProblem:
     def bound(self, block: str, lb: np.ndarray | float, ub: np.ndarray | float) -> None:
         """Intersect the bounds of variable block `block` with [lb, ub]."""
         sl = self.layout.var[block]
-        self.lb[sl] = np.maximum(self.lb[sl], lb)
-        self.ub[sl] = np.minimum(self.ub[sl], ub)
+        lo, hi = self.lb[sl], self.ub[sl]  # views: the intersection is written in place
+        np.maximum(lo, lb, out=lo)
+        np.minimum(hi, ub, out=hi)
 
     def block(self, x: np.ndarray, name: str) -> np.ndarray:
         """The part of a solution vector that is variable block `name`."""

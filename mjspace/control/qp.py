@@ -123,16 +123,27 @@ class QPController:
             thetadot = np.minimum(np.maximum(x[:n], qp.lb[:n]), qp.ub[:n])
         slack, miss = self.task_piece.residual(terms, thetadot)
         calls = self.last_solves
-        verdicts = [s.status for _, s in calls]
+        if len(calls) == 1:  # the usual step: one solve (the general lines below, unrolled)
+            ((which, sol),) = calls
+            st, it = sol.status, sol.iterations
+            capped, failed, described = int(st == "capped"), int(st == "failed"), f"{which} {st} {it}"
+        else:
+            verdicts = [s.status for _, s in calls]
+            it, capped, failed = (
+                sum([s.iterations for _, s in calls]),
+                verdicts.count("capped"),
+                verdicts.count("failed"),
+            )
+            described = ", ".join([f"{w} {s.status} {s.iterations}" for w, s in calls])
         return Command(
             thetadot=thetadot,
             status=status,
-            iterations=sum([s.iterations for _, s in calls]),
+            iterations=it,
             equality_miss=miss,
             relaxed=status != "solved",
             slack=slack,
             solves=len(calls),
-            capped=verdicts.count("capped"),
-            failed=verdicts.count("failed"),
-            calls=", ".join([f"{w} {s.status} {s.iterations}" for w, s in calls]),
+            capped=capped,
+            failed=failed,
+            calls=described,
         )

@@ -185,40 +185,50 @@ class DaqpSolver:
         self.model: Any = None  # daqp.Model once set up
         self._shape: tuple[int, ...] = ()
         self._P = np.zeros(0)
+        self._P_bytes = b""
 
     def solve(self, qp: QPProblem) -> Solution:
         me, mi, nv = qp.A_eq.shape[0], qp.A_in.shape[0], qp.nv
         A = np.ascontiguousarray(np.vstack([qp.A_eq, qp.A_in]) if mi else qp.A_eq)  # (A_eq: C-ordered already)
-        big = self.BIG
-        if self.model is None or A.shape != self._shape or not _same(qp.P_diag, self._P):
-            self._shape, self._P = A.shape, qp.P_diag.copy()
+        big, P = self.BIG, qp.P_diag
+        if self.model is None or A.shape != self._shape or not self._same_hessian(P):
+            self._shape, self._P, self._P_bytes = A.shape, P.copy(), P.tobytes()
             self._bu = np.concatenate([np.minimum(qp.ub, big), qp.b_eq, np.minimum(qp.u_in, big)])
             self._bl = np.concatenate([np.maximum(qp.lb, -big), qp.b_eq, np.maximum(qp.l_in, -big)])
+            e = nv + me  # the bound vectors' parts, as views written in place each step
+            self._parts = (self._bu[:nv], self._bl[:nv], self._bu[nv:e], self._bl[nv:e], self._bu[e:], self._bl[e:])
             sense = np.zeros(nv + me + mi, dtype=np.int32)
             sense[nv : nv + me] = 5  # equality (active + immutable)
             self.model = self.daqp.Model()
-            flag = self.model.setup(np.diag(qp.P_diag), qp.q.copy(), A, self._bu.copy(), self._bl.copy(), sense)
+            flag = self.model.setup(np.diag(P), qp.q.copy(), A, self._bu.copy(), self._bl.copy(), sense)
             flag = flag[0] if isinstance(flag, tuple) else flag
             if flag < 0:
                 self.model = None
                 return Solution(None, None, None, self.VERDICTS.get(int(flag), "failed"), 0, f"daqp setup {flag}")
-        else:  # the bound vectors' parts written in place (out=): fewer calls than a new stack
-            bu, bl, e = self._bu, self._bl, nv + me
-            np.minimum(qp.ub, big, out=bu[:nv])
-            np.maximum(qp.lb, -big, out=bl[:nv])
-            bu[nv:e] = bl[nv:e] = qp.b_eq
+        else:
+            bu_x, bl_x, bu_eq, bl_eq, bu_in, bl_in = self._parts
+            np.minimum(qp.ub, big, out=bu_x)
+            np.maximum(qp.lb, -big, out=bl_x)
+            bu_eq[:] = bl_eq[:] = qp.b_eq
             if mi:
-                np.minimum(qp.u_in, big, out=bu[e:])
-                np.maximum(qp.l_in, -big, out=bl[e:])
-            # No sense given: the workspace keeps the previous step's active set (warm start).
-            self.model.update(f=qp.q.copy(), A=A, bupper=bu.copy(), blower=bl.copy())
+                np.minimum(qp.u_in, big, out=bu_in)
+                np.maximum(qp.l_in, -big, out=bl_in)
+            # No sense given: the workspace keeps the previous step's active set (warm start). The
+            # arrays are passed as they are: DAQP reads them here and writes none of them, and every
+            # update passes all four, so its reference to the bound vectors is never stale.
+            self.model.update(f=qp.q, A=A, bupper=self._bu, blower=self._bl)
         x, _, flag, info = self.model.solve()
         it, detail = int(info.get("iterations", 0)), f"daqp exitflag {flag}"
-        if flag >= 1:
-            lam = np.asarray(info["lam"])  # bounds, then the equality rows, then the inequality rows
-            return Solution(np.asarray(x).copy(), lam[nv : nv + me].copy(), lam[nv + me :].copy(), "solved", it, detail)
+        if flag >= 1:  # x and lam are new arrays every solve (not DAQP's workspace): kept as they are
+            lam = info["lam"]  # bounds, then the equality rows, then the inequality rows
+            return Solution(x, lam[nv : nv + me], lam[nv + me :], "solved", it, detail)
         self.model = None  # start the next step from a fresh workspace
         return Solution(None, None, None, self.VERDICTS.get(int(flag), "failed"), it, detail)
+
+    def _same_hessian(self, P: np.ndarray) -> bool:
+        """Whether P is the workspace's Hessian diagonal: its bytes first (a fifth of the elementwise
+        test's cost, and the usual answer), the elementwise test only where they differ (0.0 and -0.0)."""
+        return P.tobytes() == self._P_bytes or _same(P, self._P)
 
 
 def _same(a: np.ndarray, b: np.ndarray) -> bool:

@@ -5,7 +5,10 @@
 - OSQP is updated and solved through its extension's solver object (osqp.OSQP.solve() also copies
   every info field into a namespace, its update() keeps copies for derivatives and looks its
   infinity up on every call): the same points, multipliers, verdicts and iterations as the
-  public update() and solve() along a warm-started sequence, including the relaxed problem's.
+  public update() and solve() along a warm-started sequence, including the relaxed problem's;
+- DAQP is updated with the problem's arrays and its own bound vectors as they are (it reads them
+  in update() and writes none of them): the same points, multipliers, verdicts and iterations as
+  a workspace handed copies of every array, along the same sequences.
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ import numpy as np
 from controller_states import make_task, path
 
 from mjspace.control import QPProblem, make_controller
-from mjspace.control.solvers import OsqpSolver
+from mjspace.control.solvers import DaqpSolver, OsqpSolver
 
 ARRAYS = ("P_diag", "q", "A_eq", "b_eq", "A_in", "l_in", "u_in", "lb", "ub")
 
@@ -70,3 +73,36 @@ def test_osqp_through_its_extension_equals_its_public_solve(chain, theta0):
                 assert (a.status, a.iterations, a.detail) == (b.status, b.iterations, b.detail)
                 for u, v in ((a.x, b.x), (a.y_eq, b.y_eq), (a.y_in, b.y_in)):
                     assert (u is None and v is None) or np.array_equal(u, v)
+
+
+class _CopiedInputs:
+    """A daqp.Model whose update() is handed copies of every array (what DaqpSolver did before)."""
+
+    def __init__(self, model):
+        self._wrapped = model
+
+    def update(self, **arrays):
+        return self._wrapped.update(**{k: np.array(v, copy=True) for k, v in arrays.items()})
+
+    def solve(self):
+        return self._wrapped.solve()
+
+
+def test_daqp_on_the_arrays_as_they_are_equals_daqp_on_copies(chain, theta0):
+    for limit in (0.5, 0.05):
+        task = make_task(chain, rate_limit=limit, solver="daqp")
+        ctrl = make_controller(task)
+        states = path(task, theta0, 5)
+        for builder in (ctrl.builder, ctrl.relaxed_builder):
+            direct, copied = DaqpSolver(), DaqpSolver()
+            for t in states:
+                qp = builder(t)
+                kept = {name: getattr(qp, name).copy() for name in ARRAYS}
+                a, b = direct.solve(qp), copied.solve(qp)
+                if copied.model is not None and not isinstance(copied.model, _CopiedInputs):  # set up anew
+                    copied.model = _CopiedInputs(copied.model)  # its next updates are handed copies
+                assert (a.status, a.iterations, a.detail) == (b.status, b.iterations, b.detail)
+                for u, v in ((a.x, b.x), (a.y_eq, b.y_eq), (a.y_in, b.y_in)):
+                    assert (u is None and v is None) or np.array_equal(u, v)
+                for name in ARRAYS:  # DAQP wrote into none of the problem's arrays
+                    assert np.array_equal(getattr(qp, name), kept[name]), name
