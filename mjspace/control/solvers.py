@@ -63,7 +63,7 @@ class OsqpSolver:
         self.eps = eps  # eps_abs = eps_rel
         self.solver: Any = None  # osqp.OSQP once set up
         self._shape: tuple[int, ...] = ()  # the constraint matrix's shape at setup
-        self._P = np.zeros(0)
+        self._P = _Hessian(np.zeros(0))
 
     def settings(self) -> dict:
         """OSQP's settings for this workspace (the keywords of osqp.OSQP.setup)."""
@@ -97,7 +97,7 @@ class OsqpSolver:
         self.solver = osqp.OSQP()
         # Copies: OSQP 1.1 was seen writing into the arrays passed to setup (ECOSYSTEM.md).
         self.solver.setup(P, qp.q.copy(), A, self._l.copy(), self._u.copy(), **self.settings())
-        self._P = qp.P_diag.copy()
+        self._P = _Hessian(qp.P_diag)
 
     def solve(self, qp: QPProblem) -> Solution:
         me, mi = qp.A_eq.shape[0], qp.A_in.shape[0]
@@ -113,9 +113,9 @@ class OsqpSolver:
             l[m:], u[m:] = qp.lb, qp.ub
             self._data[:, :m] = A_rows.T
             Px = None
-            if not _same(qp.P_diag, self._P):
-                self._P = qp.P_diag.copy()
-                Px = self._P.copy()
+            if not self._P.same(qp.P_diag):
+                self._P = _Hessian(qp.P_diag)
+                Px = self._P.P.copy()
             self._update(qp.q, l, u, self._data.ravel(), Px)
         info, sol = self._run()
         S = osqp.SolverStatus
@@ -184,15 +184,14 @@ class DaqpSolver:
         self.daqp = daqp
         self.model: Any = None  # daqp.Model once set up
         self._shape: tuple[int, ...] = ()
-        self._P = np.zeros(0)
-        self._P_bytes = b""
+        self._P = _Hessian(np.zeros(0))
 
     def solve(self, qp: QPProblem) -> Solution:
         me, mi, nv = qp.A_eq.shape[0], qp.A_in.shape[0], qp.nv
         A = np.ascontiguousarray(np.vstack([qp.A_eq, qp.A_in]) if mi else qp.A_eq)  # (A_eq: C-ordered already)
         big, P = self.BIG, qp.P_diag
-        if self.model is None or A.shape != self._shape or not self._same_hessian(P):
-            self._shape, self._P, self._P_bytes = A.shape, P.copy(), P.tobytes()
+        if self.model is None or A.shape != self._shape or not self._P.same(P):
+            self._shape, self._P = A.shape, _Hessian(P)
             self._bu = np.concatenate([np.minimum(qp.ub, big), qp.b_eq, np.minimum(qp.u_in, big)])
             self._bl = np.concatenate([np.maximum(qp.lb, -big), qp.b_eq, np.maximum(qp.l_in, -big)])
             e = nv + me  # the bound vectors' parts, as views written in place each step
@@ -225,10 +224,17 @@ class DaqpSolver:
         self.model = None  # start the next step from a fresh workspace
         return Solution(None, None, None, self.VERDICTS.get(int(flag), "failed"), it, detail)
 
-    def _same_hessian(self, P: np.ndarray) -> bool:
-        """Whether P is the workspace's Hessian diagonal: its bytes first (a fifth of the elementwise
-        test's cost, and the usual answer), the elementwise test only where they differ (0.0 and -0.0)."""
-        return P.tobytes() == self._P_bytes or _same(P, self._P)
+
+class _Hessian:
+    """The Hessian diagonal a workspace was set up or last updated with, and a cheap test of a new one."""
+
+    def __init__(self, P: np.ndarray):
+        self.P, self.bytes = P.copy(), P.tobytes()
+
+    def same(self, P: np.ndarray) -> bool:
+        """Whether P is this diagonal: its bytes first (a fifth of the elementwise test's cost, and the
+        usual answer), the elementwise test only where they differ (0.0 against -0.0 is the same)."""
+        return P.tobytes() == self.bytes or _same(P, self.P)
 
 
 def _same(a: np.ndarray, b: np.ndarray) -> bool:
