@@ -1,14 +1,14 @@
 """The compiled kernels' arrays handed to Python in one buffer, and where each one sits in it.
 
-numba boxes every array a kernel returns into a new numpy object, about half a microsecond
-each: for chain_terms' 21 arrays that was a quarter of the call (measured on the paper robot:
-46 us a call returning them, 37 us returning one number, of which the arithmetic is 33 us).
-The packed kernels here copy those arrays into one float buffer (one object to box), each at
-an offset that is a multiple of 4 entries, so that every array keeps the 32-byte alignment
-numba's own allocations gave it; :class:`Packing` says where each one is, and the compiled
-state makes a view of an array only when it is first read (a control step reads 5 of 21).
-The values are the kernels' own, copied: bit for bit what the unpacked kernels return
-(tests/model/test_compiled_packing.py).
+numba boxes every array a kernel returns into a new numpy object, about a microsecond each
+(measured: 9.9 us for eight small arrays, 7.1 us for one buffer and eight views of it), and
+chain_terms returned 21 of them. The packed kernels here copy those arrays into one float
+buffer (one object to box), each at an offset that is a multiple of 4 entries, so that every
+array keeps the 32-byte alignment numba's own allocations gave it; :class:`Packing` says where
+each one is, and the compiled state makes a view of an array only when it is first read (a
+control step reads 8 of the 21). Measured side by side in one process, the compiled call with
+its Python: 61.7 -> 53.3 us. The values are the kernels' own, copied: bit for bit what the
+unpacked kernels return (tests/model/test_compiled_packing.py).
 """
 
 from __future__ import annotations
