@@ -32,13 +32,13 @@ chain_state_packed: Any = cp.chain_state_packed
 chain_terms_packed: Any = cp.chain_terms_packed
 chain_gradient: Any = ck.chain_gradient
 
-# Views of the frames (and of T6) that ChainState names too: name -> how to take it from them
+# Views of the frames (and of T6) that ChainState names too: name -> (the array, its index for (N, ns))
 _DERIVED = {
-    "ee_p": lambda st: st.frames[:, st._packing.ns - 2, :3, 3],
-    "ee_R": lambda st: st.frames[:, st._packing.ns - 2, :3, :3],
-    "target_p": lambda st: st.frames[0, st._packing.ns - 1, :3, 3],
-    "target_R": lambda st: st.frames[0, st._packing.ns - 1, :3, :3],
-    "Te": lambda st: st.T6[: st._packing.N],
+    "ee_p": ("frames", lambda N, ns: (slice(None), ns - 2, slice(None, 3), 3)),
+    "ee_R": ("frames", lambda N, ns: (slice(None), ns - 2, slice(None, 3), slice(None, 3))),
+    "target_p": ("frames", lambda N, ns: (0, ns - 1, slice(None, 3), 3)),
+    "target_R": ("frames", lambda N, ns: (0, ns - 1, slice(None, 3), slice(None, 3))),
+    "Te": ("T6", lambda N, ns: slice(None, N)),
 }
 
 
@@ -63,7 +63,8 @@ class CompiledChainState(ChainState):
 
     def __getattr__(self, name: str) -> Any:
         if name in _DERIVED:
-            value = _DERIVED[name](self)
+            base, index = _DERIVED[name]
+            value = getattr(self, base)[index(self._packing.N, self._packing.ns)]
         elif not name.startswith("_") and name in self._packing.fields:
             value = self._packing.view(self._buf, name)
         else:
