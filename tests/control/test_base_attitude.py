@@ -7,15 +7,25 @@ attitudes (seeded), so the rows are taken away from the identity attitude too.
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 
 from controller_states import assert_default_solver_solved_every_step
 from mjspace.control import DaqpSolver, TaskModel, make_controller
-from mjspace.control.pieces.base_attitude import BaseAttitude, base_rate_rows, left_jacobian_inverse
+from mjspace.control.pieces.base_attitude import (
+    ANGLE_PATH,
+    RATE_PATH,
+    BaseAttitude,
+    base_rate_rows,
+    left_jacobian_inverse,
+)
 from mjspace.model.lie import quat_to_mat, so3_exp, so3_log
 from mjspace.model.momentum import MomentumModel, base_twist_from_joint_rates
+from mjspace.scenario import load_scenario, with_overrides
 from mjspace.scenario.settings import ControllerSettings
+from mjspace.sim.runner import execute
 
 TARGET = np.array([2.0, 0.0, 0.0])  # the circle's start [m]
 TWIST = np.array([0.0, 0.3 * np.pi / 5, 0.0, 0.0, 0.0, 0.0])
@@ -27,17 +37,9 @@ MODEL_RTOL = 1e-12
 # step study (max relative error, the rotation row / J_l^-1): h = 1e-4: 6.3e-10 / 3.9e-9,
 # 1e-5: 2.5e-10 / 5.1e-11, 1e-6: 3.7e-9 / 6.2e-11 (round-off) -> h = 1e-5, 40x above.
 FD_STEP, FD_RTOL = 1e-5, 1e-8
-# [rad] the servos' lag past the damper's bound: measured 0.37 mrad at gain 0.1 (OSQP) on the angle, 0.22 mrad
-# since the damper bounds the angle the servos carry the base to (the coupled servo model's coast)
-ROT_OVERSHOOT = 5e-4
-# The plant's base rate over its 0.05 rad/s bound while the commands keep it exactly: the servos'
-# lag, as the joint rates overshoot their own limit. Measured on circle_base_attitude: base 1.07,
-# joints 1.18 (the exact-L1 QP before issue 14); base 1.16, joints 1.15 (issue 14's least-squares
-# relaxation, whose commands jump between active sets on the relaxed steps: every step here);
-# base 1.15, joints 1.13 with the relaxed rows at the measured grasp (the commands rigid, below);
-# base 1.008, joints 1.18 since the piece also bounds the base rate the coupled servo model predicts 1, 2, 3
-# and 5 periods on (the model's one-period rates err by up to 3e-3 rad/s: tests/control/test_servo_lag.py).
-BASE_RATE_OVERSHOOT = 1.02
+# The plant's joint rates over their 0.5 rad/s limit while the commands keep it: the servos' lag (the
+# rate-limit piece bounds the commands only). Measured on circle_base_attitude after SETTLE: 1.17 (main
+# before the offset-free rows), 1.10 with them.
 RATE_OVERSHOOT = 1.25
 # The commanded end-effector twist's part outside range(G_meas^T) (the welded grasp's twists, at the
 # measured target attitude) [m/s, rad/s]: the relaxed problem asks only the closure feedback Lambda e_c
@@ -45,6 +47,12 @@ RATE_OVERSHOOT = 1.25
 # at the goal attitude 2.7e-2 (3.6e-3 median), which the welds did not allow.
 NONRIGID_TOL = 1e-4
 SETTLE = 5  # control steps: the run starts with the reference's rates (0.145 rad/s at the base)
+# The base rate the piece measures (Eq. 4, the controller's momentum model, at the measured joint rates)
+# against the plant's (MuJoCo's base velocity): measured 1.3e-6 rad/s at worst over circle_base_attitude.
+EQ4_TOL = 5e-6  # [rad/s]
+# The servo model's angle one period on (the angle path's first row) against the plant: measured 1.8e-6
+# rad rms, 4.2e-6 at worst over circle_base_attitude (c T moves it by up to 5e-4 rad).
+ANGLE_ONE_PERIOD_TOL = 1e-5  # [rad]
 
 
 def _states(theta0, k=6, seed=151):
@@ -139,14 +147,71 @@ def test_off_by_default(chain):
 
 
 @pytest.mark.slow
+def test_offset_free_rows_measure_the_plant(tmp_path):
+    """The piece's bias is what the plant did beyond last step's prediction at the command it was given:
+    at j = 1 the plant's own base rate (MuJoCo's) less the rate the rows predicted, the angle likewise
+    (the servo model's angle one period on against the plant); it only tightens the bounds (the same
+    rows without it are never tighter, and somewhere looser); and the corrected prediction is closer to
+    the plant's base rate than the model's alone (the first 1.5 s of circle_base_attitude: a base-rate
+    component within 2 % of its bound at every step)."""
+    sc = with_overrides(load_scenario("circle_base_attitude"), **{"trajectory.duration": 1.5})
+    steps: list[dict] = []
+
+    def hook(sim):
+        piece = next(p for p in sim.controller.pieces if isinstance(p, BaseAttitude))
+        contribute = piece.contribute
+
+        def recorded(terms, qp):
+            fresh = not steps or steps[-1]["state"] is not piece.task.last_state
+            before = piece.predicted if fresh else steps[-1]["before"]
+            contribute(terms, qp)
+            rows = qp.layout.ineq[piece.name]
+            bias, plain = piece.bias, copy.deepcopy(qp)
+            piece.bias = (np.zeros_like(bias[0]), np.zeros_like(bias[1]), 0.0)
+            contribute(terms, plain)  # the same state's rows without the bias
+            piece.bias = bias
+            rec = dict(state=piece.task.last_state, before=before, bias=bias, command=piece.task.servo.command)
+            rec.update(l=qp.l_in[rows].copy(), u=qp.u_in[rows].copy(), l0=plain.l_in[rows], u0=plain.u_in[rows])
+            if fresh:
+                steps.append(rec)
+            else:
+                steps[-1] = rec
+
+        piece.contribute = recorded
+
+    out = execute(sc, tmp_path / "run", mcap=False, rerun=False, setup=hook)
+    assert out.summary["verdict"] == "PASS", out.summary["failed"]
+    w, cmd = out.result.trace.array("base_twist")[:, 3:], out.result.trace.array("command")
+    raw, corrected, tighter = [], [], 0
+    for k in range(2, len(steps)):
+        s, prev = steps[k], steps[k - 1]
+        assert np.array_equal(s["command"], cmd[k - 1])  # the servo model knows the command the plant got
+        (w0, W), angle = s["before"]
+        rate = w[k] - (w0[0] + W[0] @ cmd[k - 1])  # the plant's base rate less the rows' prediction
+        assert np.abs(s["bias"][0][0] - rate).max() <= EQ4_TOL, (k, s["bias"][0][0], rate)
+        if angle is not None:
+            assert abs(s["bias"][1][0]) <= ANGLE_ONE_PERIOD_TOL, (k, s["bias"][1])
+        raw.append(rate)
+        corrected.append(rate - prev["bias"][0][0])
+        assert np.all(s["u"] <= s["u0"]) and np.all(s["l"] >= s["l0"]), k
+        tighter += int(np.any(s["u"] < s["u0"]) or np.any(s["l"] > s["l0"]))
+    assert tighter > len(steps) // 2, tighter
+    rms = lambda e: float(np.sqrt(np.mean(np.square(e))))  # noqa: E731
+    # measured on these 1.5 s: 4.0e-5 rad/s rms, 3.0e-6 corrected (0.076x); over the full run 1.8e-4 and
+    # 1.6e-5 (0.09x; the bias's lag-1 autocorrelation 0.996)
+    assert rms(corrected) <= 0.25 * rms(raw), (rms(corrected), rms(raw))
+    assert len(steps[-1]["bias"][0]) == len(RATE_PATH) and len(steps[-1]["bias"][1]) == len(ANGLE_PATH)
+
+
+@pytest.mark.slow
 def test_closed_loop_keeps_the_base(run_cached):
-    """circle_base_attitude on the MuJoCo plant: the base turns at most the 0.1 rad bound plus the
-    servos' overshoot; the commanded joint rates keep each component of its rate within 0.05 rad/s
-    exactly, and the plant's base rate, followed through the servos, overshoots that bound as the
-    joint rates overshoot their own (RATE_OVERSHOOT), once the start's rates (set before the
-    controller acts) have settled; every command moves the end effectors as one rigid target at the
-    measured grasp (every step is relaxed here); 0 fallback steps, the run PASSes; the unbounded circle turns the
-    base more than three times as far."""
+    """circle_base_attitude on the MuJoCo plant: the base turns at most the 0.1 rad bound, and once the
+    start's rates (set before the controller acts) have settled, no component of the plant's base rate
+    leaves its 0.05 rad/s bound, though its joints follow the commands through the servos, which lag and
+    overshoot (RATE_OVERSHOOT); the commanded joint rates keep each component within the bound in the
+    controller's model too; every command moves the end effectors as one rigid target at the measured
+    grasp (every step is relaxed here); 0 fallback steps, the run PASSes; the unbounded circle turns the
+    base more than twice as far."""
     out = run_cached("circle_base_attitude")
     s = out.summary
     assert s["verdict"] == "PASS", s["failed"]
@@ -154,9 +219,12 @@ def test_closed_loop_keeps_the_base(run_cached):
     tr = out.result.trace
     rot = tr.array("base_rotation")
     w = tr.array("base_twist")[:, 3:]
-    assert rot.max() <= 0.1 + ROT_OVERSHOOT, rot.max()
-    assert np.abs(w[SETTLE:]).max() / 0.05 <= BASE_RATE_OVERSHOOT, np.abs(w[SETTLE:]).max()  # measured 1.008
-    assert np.abs(tr.array("thetadot")[SETTLE:]).max() / 0.5 <= RATE_OVERSHOOT  # measured 1.18
+    # measured 0.099985 rad (main before the offset-free rows: 0.10022, the closed chain's slow modes
+    # carrying the angle past its heading; 0.10037 before the heading row took the servos' coast)
+    assert rot.max() <= 0.1, rot.max()
+    # measured 0.99849x (main before: 1.0084x, the servo model's one-period error 2e-4 rad/s rms)
+    assert np.abs(w[SETTLE:]).max() <= 0.05, np.abs(w[SETTLE:]).max() / 0.05
+    assert np.abs(tr.array("thetadot")[SETTLE:]).max() / 0.5 <= RATE_OVERSHOOT
     # the commands: the controller's model of the base rate (Eq. 4) at the commanded joint rates,
     # at every 7th recorded state
     ev, cmd = out.sim.task.eval, tr.array("command")

@@ -129,6 +129,7 @@ class ServoLag:
             self._filter_decay = np.where(self.command_filter > 0, np.exp(-self.period / self.command_filter), 0.0)
         self.rates: np.ndarray | None = None  # (n,) the measured joint rates [rad/s] at this step
         self.filtered: np.ndarray | None = None  # (n,) the filter outputs a [rad/s] at this step
+        self.command: np.ndarray | None = None  # (n,) the command [rad/s] issued at the step before (commanded)
         self._coast: tuple[ChainState, np.ndarray] | None = None  # this step's coast, and its state
         self._map: tuple[ChainState, np.ndarray, np.ndarray, np.ndarray] | None = None  # this step's period map
         self._drift: tuple[ChainState, np.ndarray] | None = None  # this step's heading drift, and its state
@@ -136,7 +137,7 @@ class ServoLag:
 
     def reset(self) -> None:
         """Forget the state: the next measurement is a run's first."""
-        self.rates = self.filtered = self._coast = self._map = self._drift = None
+        self.rates = self.filtered = self.command = self._coast = self._map = self._drift = None
 
     def measure(self, thetadot: np.ndarray) -> None:
         """The joint rates [rad/s] measured at this control step. At the first, the filters are taken
@@ -152,6 +153,7 @@ class ServoLag:
             return
         c = np.asarray(thetadot_cmd, dtype=float)
         self.filtered = c + (self.filtered - c) * self._filter_decay
+        self.command = c.copy()
         self._coast = self._map = self._drift = None
 
     def coast(self, st: ChainState, theta: np.ndarray) -> np.ndarray:
