@@ -193,7 +193,7 @@ class BaseAttitude(Piece):
         w_free = np.concatenate([(A @ servo.rates)[None], free @ A.T])  # (1 + m, 3) [rad/s]
         w_resp = A @ resp  # (m, 3, n) [-]
         angle_path = None
-        if row is not None:
+        if row is not None and self.rot_max < ROTATION_OFF:
             moved, per_cmd = servo.path(st, terms.theta, ANGLE_STEPS)
             a_free = angle + np.concatenate([[0.0], moved @ row])  # (1 + m,) [rad]
             a_resp = per_cmd.transpose(0, 2, 1) @ row  # (m, n) [s]
@@ -218,7 +218,7 @@ class BaseAttitude(Piece):
         if row is None:
             return
         qp.A_in[r_rot, cols] = row
-        if self.rot_max < ROTATION_OFF:
+        if angle_path is not None:
             # the heading (y' = c): y + c T, and its bias, close at most the fraction g of the room
             qp.u_in[r_rot] = (self.gain * (self.rot_max - heading) - max(heading_bias, 0.0)) / T
             # the angle on the servos' way there, at each time of ANGLE_PATH likewise (where the bias
@@ -227,7 +227,7 @@ class BaseAttitude(Piece):
                 room = self.rot_max - a_free[1 + s]
                 qp.A_in[r_angle + i, cols] = a_resp[s] / T
                 qp.u_in[r_angle + i] = max(self.gain * room - max(angle_bias[i], 0.0), 0.0) / T
-        self.predicted = (self.predicted[0], ((a_free[1 + at_angle], a_resp[at_angle]), (heading, row * T)))
+            self.predicted = (self.predicted[0], ((a_free[1 + at_angle], a_resp[at_angle]), (heading, row * T)))
 
     def _bias(
         self, w_free: np.ndarray, angle_path: tuple[np.ndarray, float] | None
