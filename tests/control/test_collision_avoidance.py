@@ -205,9 +205,62 @@ def test_damper_bounds_the_heading(chain, theta0):
     d_now = c.distances(s.collision_detection_distance)
     near = d < s.collision_detection_distance
     assert np.abs(d - d_now)[near].max() > 1e-3  # the coast matters here [m]
-    want = -s.collision_gain * (d[near] - s.collision_margin) / s.control_period - A[near] @ drift
+    room = np.minimum(d, d_now)[near] - s.collision_margin  # the heading's or, nearer, the plant's now
+    assert (d < d_now)[near].any() and (d > d_now)[near].any()  # both kinds here
+    want = -s.collision_gain * room / s.control_period - A[near] @ drift
     assert np.allclose(qp.l_in[rows][near], want, rtol=1e-12, atol=1e-15)
     assert np.allclose(qp.A_in[rows][near][:, : chain.n], A[near], rtol=1e-12, atol=1e-15)
+
+
+def _heading(task, c, servo, st, theta, detect):
+    """Every pair's distance, row and witness (p2 in body 2's frame) at the heading, and the servo model's
+    drift: what the piece's heading rows are made of, computed here from their definition."""
+    L, drift = servo.coast(st, theta), servo.drift(st, theta)
+    h = _moved(task, st, theta, L)
+    c.set_state(h, theta + L)
+    d, A, _, w = c.rows(h, detect)
+    m = c.m
+    b2 = m.geom_bodyid[[p.g2 for p in c.pairs]]
+    p2 = np.einsum("kji,kj->ki", c.d.xmat[b2].reshape(-1, 3, 3), w[:, 3:] - c.d.xpos[b2])
+    c.set_state(st, theta)
+    return d, A, drift, p2
+
+
+def test_heading_rows_take_in_their_measured_shortfall(chain, theta0):
+    """Offset-free heading rows: at the next step each pair's bound gains what its distance fell short of
+    the last step's row's prediction at the command then issued, y + (row . c + row . drift) T, over T;
+    nothing where it did better. Two steps of the piece, the plant moved between them off the model's
+    prediction (the joints by +-delta, seeded: some pairs short, some better), against the rows
+    computed here."""
+    misses = [_two_steps(chain, theta0, sign) for sign in (1.0, -1.0)]
+    assert any((m > 1e-6).any() for m in misses) and any((m < -1e-6).any() for m in misses), misses
+
+
+def _two_steps(chain, theta0, sign):
+    from mjspace.control.pieces.collision_avoidance import JUMP
+
+    s, task, c, _ = _avoiding_task(chain, theta0)
+    rng = np.random.default_rng(11)
+    servo = _with_servo(task, rng.uniform(-0.3, 0.3, chain.n))
+    ctrl = make_controller(task)
+    ctrl.problem(task.terms(np.zeros(3), np.eye(3), theta0, [2.0, 0, 0], np.eye(3), np.zeros(6)))
+    detect, T, k = s.collision_detection_distance, s.control_period, s.collision_gain / s.control_period
+    y1, A1, drift1, w1 = _heading(task, c, servo, task.last_state, theta0, detect)
+    cmd = rng.uniform(-0.3, 0.3, chain.n)
+    servo.commanded(cmd)
+    theta1 = theta0 + servo.rates * T + sign * rng.normal(size=theta0.size) * 1e-2  # [rad] off the model
+    servo.measure(servo.rates)
+    qp = ctrl.problem(task.terms(np.zeros(3), np.eye(3), theta1, [2.0, 0, 0], np.eye(3), np.zeros(6)))
+    rows, _, _ = _row_blocks(ctrl, c)
+    y2, A2, drift2, w2 = _heading(task, c, servo, task.last_state, theta1, detect)
+    d_now = c.distances(detect)
+    both = (y1 < detect) & (y2 < detect) & (np.linalg.norm(w2 - w1, axis=1) <= JUMP)
+    miss = y1 + (A1 @ cmd + A1 @ drift1) * T - y2  # [m] > 0: fell short of the prediction
+    short = np.where(both, np.maximum(miss, 0.0), 0.0)
+    near = y2 < detect
+    want = -k * (np.minimum(y2, d_now) - s.collision_margin) - A2 @ drift2 + short / T
+    assert np.allclose(qp.l_in[rows][near], want[near], rtol=1e-12, atol=1e-12)
+    return miss[both]
 
 
 def test_path_rows_against_finite_differences(chain, theta0):
@@ -253,24 +306,17 @@ def test_path_rows_against_finite_differences(chain, theta0):
 
 @pytest.mark.slow
 def test_closed_loop_keeps_every_pair_apart(run_cached):
-    """circle_clearance on the MuJoCo plant: no checked pair comes closer than the 0.02 m margin less
-    SERVO_MODEL, none penetrates, OSQP solves every step, PASS; the same circle without the piece
-    drives a link into the base (measured 0.32 m deep)."""
+    """circle_clearance on the MuJoCo plant: no checked pair comes closer than the 0.02 m margin (measured:
+    20.048 mm, base[0] - left/link6; before the rows took in their measured shortfall 19.969 mm, 0.031 mm
+    inside), none penetrates, OSQP solves every step, PASS; the same circle without the piece drives a
+    link into the base (measured 0.32 m deep)."""
     out = run_cached("circle_clearance")
     s = out.summary
     assert s["verdict"] == "PASS", s["failed"]
     assert_default_solver_solved_every_step(s)
-    assert 0.0 < s["clearance"]["min_m"] and s["clearance"]["min_m"] >= 0.02 - SERVO_MODEL, s["clearance"]
+    assert s["clearance"]["min_m"] >= 0.02, s["clearance"]
     closest = out.result.trace.array("clearance_min")  # per step; the summary's per pair over the run
     assert closest.min() == s["clearance"]["min_m"] == min(s["clearance"]["pairs_min_m"].values())
     assert [c for c in s["validation"]["checks"] if c["key"] == "penetration"][0]["passed"] is True
     free = run_cached("circle_clearance", **{"controller.pieces": ()}).summary["clearance"]
     assert free["min_m"] < -0.2, free
-
-
-# [m] how far inside the margin the plant carried a pair, measured with the coupled servo model, the
-# rows at the heading and along the predicted path: 0.031 mm (base[0] - left/link5), the heading's
-# remaining drift (the servo model's heading error per period, 6.6e-6 rad rms) against the damper's
-# 10 % a period (README "Beyond the paper"). With the per-joint servo model 1.58 mm; before the damper
-# knew the servos 7.7 mm.
-SERVO_MODEL = 5e-5

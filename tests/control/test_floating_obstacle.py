@@ -106,15 +106,18 @@ def test_bad_obstacle_settings():
 
 @pytest.mark.slow
 def test_closed_loop_makes_room_for_the_drifting_obstacle(run_cached):
-    """circle_drifting_obstacle: every pair with the sphere stays >= the 0.02 m margin less the servos'
-    lag (measured 0.0192 m), the run PASSes (momentum, welds, penetration) with OSQP solving every
+    """circle_drifting_obstacle: every pair with the sphere stays >= the 0.02 m margin, and so does every
+    other pair (measured: left/link4 - obstacle0 20.044 mm, all pairs 20.033 mm, base[0] - left/link6;
+    before the rows took in their measured shortfall and the heading the servos' settling time 19.20 mm,
+    0.80 mm inside), the run PASSes (momentum, welds, penetration) with OSQP solving every
     step; circle_clearance's own motion, with the sphere where it drifts, takes a link 0.10 m into it."""
     out = run_cached("circle_drifting_obstacle")
     s = out.summary
     assert s["verdict"] == "PASS", s["failed"]
     assert_default_solver_solved_every_step(s)
     with_obs = {k: v for k, v in s["clearance"]["pairs_min_m"].items() if "obstacle0" in k}
-    assert min(with_obs.values()) >= 0.02 - SERVO_LAG, with_obs
+    assert min(with_obs.values()) >= 0.02, with_obs
+    assert s["clearance"]["min_m"] >= 0.02, s["clearance"]
     # the same circle without the obstacle in the controller's view, the sphere placed where it drifts
     base = run_cached("circle_clearance")
     c, ob = out.sim.task.clearance, out.sim.plant.obstacles[0]
@@ -125,11 +128,3 @@ def test_closed_loop_makes_room_for_the_drifting_obstacle(run_cached):
         c.set_qpos(np.r_[q[k], np.array(ob.pos) + t[k] * np.array(ob.velocity), 1.0, 0.0, 0.0, 0.0])
         closest = min(closest, c.distances(CLEARANCE_RANGE)[mine].min())  # a sphere: its attitude does not matter
     assert closest < -0.05, closest  # measured -0.103 m (left/link2, t = 6.76 s)
-
-
-# [m] measured here 0.80 mm inside the margin (left/link4 - obstacle0; the per-joint servo model
-# 0.6 mm, its closest pair overall 1.2 mm): the heading row takes the sphere where it is when the
-# plant gets there (ServoLag.lag, measured against the plant to 0.8 %), the path rows where the free
-# path is already inside only hold it from getting worse (README "What the lag-aware dampers do not
-# reach")
-SERVO_LAG = 0.001

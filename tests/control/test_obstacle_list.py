@@ -63,7 +63,6 @@ ROD = Obstacle("capsule", (0.05, 0.3), (1.6, -0.9, 0.2), name="rod")
 # pairs of a / 4 of b within range, measured at h = 1e-4: 1.5e-10 / 3.4e-11, 1e-5: 2.0e-11 / 5.0e-12,
 # 1e-6: 1.5e-10 / 9.5e-11 (the drifts themselves up to 0.17 / 0.056 m/s)
 FD_STEP, FD_ATOL = 1e-5, 1e-9
-SERVO_LAG = 5e-5  # [m] as test_collision_avoidance.py (measured here: every pair >= 19.985 mm)
 PIECES = ("closed_chain", "manipulability", "rate_limit", "regularisation")
 
 
@@ -292,8 +291,10 @@ def test_obstacles_in_the_rerun_and_mcap_scenes(tmp_path):
 @pytest.mark.slow
 def test_closed_loop_makes_room_for_both_obstacles(run_cached):
     """circle_obstacles PASSes with OSQP solving every step; every pair with an obstacle stays >= the
-    0.02 m margin less SERVO_LAG (measured: panel 20.29 mm, debris 20.44 mm); without the piece a
-    link passes into each (measured: panel 98 mm by right/link2, debris 95 mm by left/link2)."""
+    0.02 m margin, and so does every other pair (measured: panel 20.31 mm, debris 20.55 mm, all pairs
+    20.016 mm, base[0] - right/link4; 19.985 mm before the rows took in their measured shortfall);
+    without the piece a link passes into each (measured: panel 98 mm by right/link2, debris 95 mm by
+    left/link2)."""
     out = run_cached("circle_obstacles")
     s = out.summary
     assert s["verdict"] == "PASS", s["failed"]
@@ -301,7 +302,8 @@ def test_closed_loop_makes_room_for_both_obstacles(run_cached):
     pairs = s["clearance"]["pairs_min_m"]
     for name in ("panel", "debris"):
         mine = {k: v for k, v in pairs.items() if name in k.split(" - ")}
-        assert mine and min(mine.values()) >= 0.02 - SERVO_LAG, mine
+        assert mine and min(mine.values()) >= 0.02, mine
+    assert s["clearance"]["min_m"] >= 0.02, s["clearance"]
     without = run_cached("circle_obstacles", **{"controller.pieces": PIECES})
     c, floating = without.sim.task.clearance, without.sim.plant.obstacles
     q = without.result.trace.array("qpos")

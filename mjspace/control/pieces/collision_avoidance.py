@@ -4,11 +4,13 @@ For each pair (:mod:`mjspace.control.clearance`: the base, every link, the targe
 scenario's obstacles, less the pairs that touch by construction) with distance d [m] below
 the detection distance `collision_detection_distance`, the row
 
-    n . (J_2 - J_1) (thetadot + delta)  >=  -g (y - d_min) / T  -  n . (u_2 - u_1)
+    n . (J_2 - J_1) (thetadot + delta)  >=  -g (min(y, d) - d_min) / T  -  n . (u_2 - u_1)  +  s / T
 
 lets the distance the pair is heading for, y, close at most the fraction g = `collision_gain`
 of its room above the margin d_min = `collision_margin` per control period T (the form of
-mink's CollisionAvoidanceLimit), and asks for that fraction back once y is inside the margin.
+mink's CollisionAvoidanceLimit), and asks for that fraction back once y is inside the margin;
+the room is the plant's measured distance d's where that is the smaller (the plant behind its
+heading: a floating obstacle coming on, the plant cutting inside its headings' path).
 y, the normal n and the Jacobians J_i are taken where the plant is heading: the joints turned by
 their coast L (the angle the lagging servos still turn if the command dropped to zero), the base
 moved as zero momentum has it (:mod:`.servo_lag`; L = 0 without servos). The joints' heading
@@ -17,6 +19,21 @@ changing), so y' is the row at the commanded rates; linearised at today's state 
 A L moves at A c + A' L, which held a heading 0.26 mm inside the margin on circle_clearance. The
 damper on d alone let the plant's base box and target box, held at the margin with every command
 exactly on its row, close at 4-5 mm/s for 0.5 s and end 7.7 mm inside it.
+
+Offset-free. The row is first order in the command: the distance's curvature along the motion (a
+wrist sliding along the base box's face turns towards it) and the servo model's remaining error
+make the heading one period on fall short of y + y' T by a persistent e, and a damper that closes
+the fraction g of its room a period settles e / g inside the margin: measured on circle_clearance,
+e = 10 um a period (of which 0.5 um the servo model's, the rest the curvature), the heading held
+0.094 mm and the plant 0.031 mm inside. So each step measures, per pair, how far its heading
+distance fell short of what the last step's row predicted for it at the command then issued
+(the same witness: reset where it jumped or the pair had no row), s >= 0 (zero where it did
+better), and asks for it back: the disturbance estimate of offset-free MPC, one-sided so that it
+only makes the row more conservative. The path rows (below) take in the same way the shortfall of
+the plant's measured distance against their prediction one period on, times the periods the plant
+still moves on the path (j, at most the servos' settling time, ServoLag.settling_time / T): on
+circle_drifting_obstacle the plant's one-period prediction for right/link4 - target fell short by
+up to 25 um a period, and the plant went 0.05 mm inside the margin without this.
 
 The path. The closed chain's servos have modes from 0.85 ms to 35 ms (every joint alone 10 ms), so
 the plant is not a weighted mean of its past headings: measured with the heading rows alone, the
@@ -30,9 +47,12 @@ POOL rows with the least room are kept.
 
 u_i is a floating obstacle's own velocity at the witness point (zero otherwise): the robot
 must make room for what drifts towards it; and its heading is taken against the obstacle where it
-is when the plant gets there, y + n . (u_2 - u_1) tau, tau the time the plant trails its heading
-along the row (ServoLag.lag; on circle_drifting_obstacle without it the plant ended 1.9 mm inside
-the margin, with it 0.8 mm). The rows need not be met at rest (y inside the
+is when the plant gets there, y + n . (u_2 - u_1) tau, tau the servos' settling time (the welded
+chain's slowest mode's time constant plus the command filter's: ServoLag.settling_time, 62 ms at
+the circle's start grasp). The steady lag along the least motion along the row (ServoLag.lag, 22 ms)
+left the plant 0.8 mm inside the margin on circle_drifting_obstacle: the QP's motion there runs on
+the slow modes, and the plant met its heading's distance against the advancing obstacle 37 ms on
+(measured), so the bound taken is the slowest mode's. The rows need not be met at rest (y inside the
 margin, a floating obstacle), where the task gives way through the relaxed problem. A pair
 beyond the detection distance keeps an empty row with no bound. The rows come from the
 controller's own geometry model at the measured state, never the plant's.
@@ -88,6 +108,19 @@ class Feature:
     step: int
 
 
+@dataclass(frozen=True)
+class _Predicted:
+    """What one step's rows predicted for the next step's distances, to measure them against: at step
+    `step`, per pair i (`features`: its witness, the row's feature), the distance `d[i]` [m] and its
+    rate `row[i] @ c + rate[i]` [m/s] at the command c then issued (c held over the period)."""
+
+    step: int
+    d: np.ndarray  # (P,) [m]
+    row: np.ndarray  # (P, n) [m/rad]
+    rate: np.ndarray  # (P,) [m/s]
+    features: dict[int, Feature]
+
+
 @register
 class CollisionAvoidance(Piece):
     name = "collision_avoidance"
@@ -102,11 +135,15 @@ class CollisionAvoidance(Piece):
         self.margin = float(s.collision_margin)  # [m]
         self.detect = float(s.collision_detection_distance)  # [m]
         self.k = float(s.collision_gain) / float(s.control_period)  # [1/s]
-
+        self.period = float(s.control_period)  # [s]
         self._active: dict[int, Feature] = {}  # pair index -> its witness at the last step
         self._before: dict[int, Feature] = {}  # pair index -> the feature closest before its witness jumped
-        self._path: list[tuple[float, np.ndarray]] = []  # the path rows (_path_rows): room, row
+        self._path: list[tuple[float, np.ndarray, float]] = []  # the path rows (_path_rows): room, row, extra
         self._heading: tuple[np.ndarray, np.ndarray, np.ndarray] = (np.zeros(0), np.zeros((0, 0)), np.zeros(0))
+        self._heading_features: dict[int, Feature] = {}  # pair index -> its witness at the heading
+        self._bound = np.zeros(0)  # (P,) [m/s] this step's heading rows' bounds (-inf: no row)
+        self._heading_sent: _Predicted | None = None  # the last step's heading rows (_heading_bounds)
+        self._path_sent: _Predicted | None = None  # the last step's path rows one period on (_path_rows)
         self._step, self._key = -1, b""
 
     def rows(self) -> tuple[int, int]:
@@ -120,29 +157,26 @@ class CollisionAvoidance(Piece):
         c.set_state(st, terms.theta)
         d, A, drift, w = c.rows(st, self.detect)
         key = terms.theta.tobytes() + st.base_p.tobytes()
-        if key != self._key:  # a new step (both problems of one step see the same state)
+        new_step = key != self._key  # (both problems of one step see the same state)
+        if new_step:
             self._key, self._step = key, self._step + 1
             self._remember(d, w)
             self._look_ahead(terms, st, d)
-            self._path = self._path_rows(terms, st, d)
-            self._heading = self._heading_rows(terms, st, (d, A, drift))
+            self._path = self._path_rows(terms, st, d, self._shortfall(self._path_sent, d, self._features(d, w)))
+            self._heading = self._heading_rows(terms, st, (d, A, drift, w))
         servo = self.task.servo
         coast = servo.coast(st, terms.theta) if servo is not None else np.zeros(A.shape[1])
-        dh, Ah, drift_h = self._heading
+        drift = servo.drift(st, terms.theta) if servo is not None else np.zeros(A.shape[1])  # the heading's own
+        if new_step:
+            self._bound = self._heading_bounds(terms, st, d, drift)
         P = len(c.pairs)
         rows = self.layout.ineq[self.name]
         now, before = slice(rows.start, rows.start + P), slice(rows.start + P, rows.start + 2 * P)
         path = slice(rows.start + 2 * P, rows.stop)
         cols = self.layout.var[THETADOT]
         near = d < self.detect
-        qp.A_in[now, cols] = Ah
-        drift = servo.drift(st, terms.theta) if servo is not None else np.zeros(A.shape[1])  # the heading's own
-        drift_servo = Ah @ drift
-        moving = np.flatnonzero((drift_h != 0.0) & (dh < self.detect))  # pairs with a floating obstacle
-        if servo is not None and moving.size:  # against the obstacle where it is when the plant gets there
-            dh = dh.copy()
-            dh[moving] += drift_h[moving] * servo.lag(st, terms.theta, Ah[moving])
-        qp.l_in[now] = np.where(dh < self.detect, -self.k * (dh - self.margin) - drift_h - drift_servo, -np.inf)
+        qp.A_in[now, cols] = self._heading[1]
+        qp.l_in[now] = self._bound
         qp.A_in[before, cols] = 0.0
         qp.l_in[before] = -np.inf
         for i, f in self._before.items():
@@ -152,12 +186,12 @@ class CollisionAvoidance(Piece):
                 qp.l_in[before.start + i] = -self.k * (g + row @ coast - self.margin) - u - row @ drift
         qp.A_in[path, cols] = 0.0
         qp.l_in[path] = -np.inf
-        for slot, (dp, row) in enumerate(self._path):
+        for slot, (dp, row, extra) in enumerate(self._path):
             qp.A_in[path.start + slot, cols] = row
-            qp.l_in[path.start + slot] = -self.k * max(dp - self.margin, 0.0)
+            qp.l_in[path.start + slot] = -self.k * max(dp - self.margin, 0.0) + extra
 
     def _heading_rows(
-        self, terms: TaskTerms, st: ChainState, now: tuple[np.ndarray, np.ndarray, np.ndarray]
+        self, terms: TaskTerms, st: ChainState, now: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Every pair's distance, row and drift (Clearance.rows) where the plant is heading: the joints
         turned by their coast L, the base moved as zero momentum has it. That distance moves at the
@@ -167,17 +201,64 @@ class CollisionAvoidance(Piece):
         the rows at the measured state, the heading's without servos."""
         servo = self.task.servo
         if servo is None or servo.gains is None or servo.rates is None:
-            return now
+            self._heading_features = self._features(now[0], now[3])
+            return now[:3]
         assert terms.theta is not None
         L = servo.coast(st, terms.theta)
         c = self.clearance
         ahead = self._state_at(terms, st, L)
         c.set_state(ahead, terms.theta + L)
-        d, A, drift, _ = c.rows(ahead, self.detect)
+        d, A, drift, w = c.rows(ahead, self.detect)
+        self._heading_features = self._features(d, w)
         c.set_state(st, terms.theta)  # back to the measured state, for this step's rows
         return d, A, drift
 
-    def _path_rows(self, terms: TaskTerms, st: ChainState, d: np.ndarray) -> list[tuple[float, np.ndarray]]:
+    def _heading_bounds(self, terms: TaskTerms, st: ChainState, d: np.ndarray, drift: np.ndarray) -> np.ndarray:
+        """(P,) [m/s] the bounds of the heading rows: -k (room) - (the heading's own rate) + its shortfall
+        / T, -inf beyond the detection distance. y, the heading's distance (a floating obstacle's pair:
+        against the obstacle where it is when the plant gets there, the settling time on); room the
+        smaller of y and the measured d, less the margin; the heading's own rate the obstacles' drift
+        and the row times the servo model's drift `drift` (n,) [rad/s]."""
+        assert terms.theta is not None
+        dh, Ah, drift_h = self._heading
+        servo = self.task.servo
+        y = dh.copy()
+        moving = np.flatnonzero((drift_h != 0.0) & (dh < self.detect))  # pairs with a floating obstacle
+        if servo is not None and moving.size:
+            y[moving] += drift_h[moving] * servo.settling_time(st, terms.theta)
+        rate = drift_h + Ah @ drift
+        short = self._shortfall(self._heading_sent, y, self._heading_features)
+        self._heading_sent = _Predicted(self._step, y, Ah, rate, self._heading_features)
+        room = np.minimum(y, d) - self.margin
+        return np.where(dh < self.detect, -self.k * room - rate + short / self.period, -np.inf)
+
+    def _shortfall(self, sent: _Predicted | None, d: np.ndarray, features: dict[int, Feature]) -> np.ndarray:
+        """(P,) [m] >= 0: how far each distance measured now, d (P,) [m] at the witnesses `features`,
+        fell short of what the last step's rows predicted for it at the command then issued (zero where
+        it did better, where the pair had no prediction or its witness jumped since)."""
+        out = np.zeros_like(d)
+        servo = self.task.servo
+        if sent is None or sent.step != self._step - 1 or servo is None or servo.command is None:
+            return out
+        predicted = sent.d + (sent.row @ servo.command + sent.rate) * self.period
+        for i, f in features.items():
+            old = sent.features.get(i)
+            if old is not None and not self._jumped(f, old):
+                out[i] = max(predicted[i] - d[i], 0.0)
+        return out
+
+    def _features(self, d: np.ndarray, w: np.ndarray) -> dict[int, Feature]:
+        """The witnesses of the pairs nearer than the detection distance, at the state set last."""
+        out = {}
+        for i in map(int, np.flatnonzero(d < self.detect)):
+            f = self._feature(i, d[i], w[i])
+            if f is not None:
+                out[i] = f
+        return out
+
+    def _path_rows(
+        self, terms: TaskTerms, st: ChainState, d: np.ndarray, short: np.ndarray
+    ) -> list[tuple[float, np.ndarray, float]]:
         """The plant on its way to the heading. For each pair within LOOK_AHEAD of its margin and each
         time on the path the servo model predicts (this step's command c held one period, then zero;
         PATH periods on, the floating obstacles drifting at their measured twists): the distance d_p
@@ -194,7 +275,10 @@ class CollisionAvoidance(Piece):
         assert terms.theta is not None
         free, response = servo.path(st, terms.theta, PATH)
         c, T = self.clearance, servo.period
-        out: list[tuple[float, np.ndarray]] = []
+        moving = servo.settling_time(st, terms.theta) / T  # [periods] the plant moves on the free path
+        P, n = len(c.pairs), len(terms.theta)
+        sent = _Predicted(self._step, np.zeros(P), np.zeros((P, n)), np.zeros(P), {})
+        out: list[tuple[float, np.ndarray, float]] = []
         for j, dtheta, R in zip(PATH, free, response):
             ahead = self._state_at(terms, st, dtheta)
             c.set_state(ahead, terms.theta + dtheta, ahead=j * T)
@@ -202,14 +286,18 @@ class CollisionAvoidance(Piece):
             for i in map(int, near):
                 if dj[i] >= self.detect:
                     continue
-                out.append((float(dj[i]), Aj[i] @ R / T))
                 witness = self._feature(i, dj[i], wj[i])
+                if j == 1 and witness is not None:  # the plant one period on: measured at the next step
+                    sent.d[i], sent.row[i], sent.features[i] = dj[i], Aj[i] @ R / T, witness
+                extra = short[i] * min(j, moving) / T  # the shortfall of each period the plant moves
+                out.append((float(dj[i]), Aj[i] @ R / T, extra))
                 for f in (self._active.get(i), self._before.get(i)):
                     if f is not None and (witness is None or self._jumped(witness, f)):  # not the witness's row again
                         g, row, _ = self._plane_row(ahead, f)
-                        out.append((g, row @ R / T))
+                        out.append((g, row @ R / T, extra))
         c.set_state(st, terms.theta)  # back to the measured state, for this step's rows
-        out.sort(key=lambda r: r[0])
+        self._path_sent = sent
+        out.sort(key=lambda r: r[0] - r[2] * T)
         return out[:POOL]
 
     def _state_at(self, terms: TaskTerms, st: ChainState, dtheta: np.ndarray) -> ChainState:

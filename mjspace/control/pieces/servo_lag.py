@@ -129,14 +129,16 @@ class ServoLag:
             self._filter_decay = np.where(self.command_filter > 0, np.exp(-self.period / self.command_filter), 0.0)
         self.rates: np.ndarray | None = None  # (n,) the measured joint rates [rad/s] at this step
         self.filtered: np.ndarray | None = None  # (n,) the filter outputs a [rad/s] at this step
+        self.command: np.ndarray | None = None  # (n,) the command [rad/s] issued at the last step
         self._coast: tuple[ChainState, np.ndarray] | None = None  # this step's coast, and its state
         self._map: tuple[ChainState, np.ndarray, np.ndarray, np.ndarray] | None = None  # this step's period map
         self._drift: tuple[ChainState, np.ndarray] | None = None  # this step's heading drift, and its state
         self._modal: np.ndarray | None = None  # (r, n): the modal rates per joint rate (_period_map)
+        self._slowest: float | None = None  # [s] the slowest mode's time constant (_period_map)
 
     def reset(self) -> None:
         """Forget the state: the next measurement is a run's first."""
-        self.rates = self.filtered = self._coast = self._map = self._drift = None
+        self.rates = self.filtered = self.command = self._coast = self._map = self._drift = None
 
     def measure(self, thetadot: np.ndarray) -> None:
         """The joint rates [rad/s] measured at this control step. At the first, the filters are taken
@@ -150,7 +152,8 @@ class ServoLag:
         """The command [rad/s] issued at this step, held over the period: the filters' state at the next."""
         if self.filtered is None:
             return
-        c = np.asarray(thetadot_cmd, dtype=float)
+        c = np.array(thetadot_cmd, dtype=float)
+        self.command = c
         self.filtered = c + (self.filtered - c) * self._filter_decay
         self._coast = self._map = self._drift = None
 
@@ -227,6 +230,16 @@ class ServoLag:
         self._drift = (st, out)
         return out
 
+    def settling_time(self, st: ChainState, theta: np.ndarray) -> float:
+        """[s] the welded chain's slowest mode's time constant plus the slowest command filter's: how
+        long the plant trails its heading along a motion of that mode at a steady rate (module
+        docstring; 0 without servos)."""
+        if self.chain is None or self.gains is None:
+            return 0.0
+        self._period_map(st, theta)
+        assert self._slowest is not None
+        return self._slowest + float(self.command_filter.max(initial=0.0))
+
     def rates_after(self, st: ChainState, theta: np.ndarray, thetadot_cmd: np.ndarray) -> np.ndarray:
         """(n,) [rad/s] the joint rates one period on if the command `thetadot_cmd` [rad/s] is held
         over it, from the measured state: the model's one-period prediction, to measure it by."""
@@ -290,6 +303,7 @@ class ServoLag:
         lam, V = scipy.linalg.eigh((N.T * self.gains) @ N, N.T @ H @ N)
         NV = N @ V
         r = lam.size
+        self._slowest = float(1.0 / lam.min())
         self._modal = NV.T @ H  # w = V^T N^T H thetadot
         B = NV.T * self.gains  # (r, n): b = B a
         with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
