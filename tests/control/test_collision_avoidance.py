@@ -263,6 +263,35 @@ def _two_steps(chain, theta0, sign):
     return miss[both]
 
 
+def test_shortfall_is_the_prediction_missed_at_the_same_witness(chain, theta0):
+    """The estimator both row kinds use (CollisionAvoidance._shortfall): per pair, what the last step's
+    prediction d + (row . c + rate) T at the command then issued exceeds the distance measured now; zero
+    where the distance did better, where the witness jumped (a point JUMP away in its body) or the pair
+    had no prediction, and for a prediction not made at the last step."""
+    from mjspace.control.pieces.collision_avoidance import JUMP, Feature, _Predicted
+
+    s, task, _, _ = _avoiding_task(chain, theta0)
+    _with_servo(task, np.zeros(chain.n))
+    piece = CollisionAvoidance(task)
+    task.servo.commanded(np.linspace(-0.2, 0.3, chain.n))
+    c, T = task.servo.command, s.control_period
+    rng = np.random.default_rng(12)
+    P = 6
+    row, rate, d0 = rng.normal(size=(P, chain.n)) * 0.1, rng.normal(size=P) * 1e-3, rng.uniform(0.02, 0.05, P)
+    f = {i: Feature(1, 2, np.zeros(3), np.array([0.0, 0.0, 1.0]), np.array([0.1 * i, 0.0, 0.0]), 0) for i in range(P)}
+    predicted = d0 + (row @ c + rate) * T
+    now = predicted + np.array([-3e-5, 2e-5, -1e-6, -4e-5, 5e-5, -2e-5])  # [m] short, better, short, ...
+    moved = dict(f)
+    moved[3] = Feature(1, 2, np.zeros(3), f[3].n, f[3].p2 + [0.0, 1.5 * JUMP, 0.0], 0)  # pair 3's witness jumped
+    del moved[5]  # pair 5 has no witness now
+    piece._step = 8
+    sent = _Predicted(7, d0, row, rate, {i: f[i] for i in range(5)})  # pair 5 had no prediction either
+    got = piece._shortfall(sent, now, moved)
+    assert np.allclose(got, [3e-5, 0.0, 1e-6, 0.0, 0.0, 0.0], rtol=1e-9, atol=1e-15), got
+    stale = _Predicted(6, d0, row, rate, sent.features)
+    assert not piece._shortfall(stale, now, moved).any()
+
+
 def test_path_rows_against_finite_differences(chain, theta0):
     """The path's rows (pieces.collision_avoidance.PATH: the plant j periods on, the command held one
     period, then zero, as the servo model predicts it): each pair's distance there changes with the

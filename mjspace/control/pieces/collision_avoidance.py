@@ -266,8 +266,9 @@ class CollisionAvoidance(Piece):
         displacement there per unit command), so that d_p + row c T closes at most the fraction g of
         its room (none where d_p is already inside: c = 0 keeps every row met); the same for the
         pair's features kept in its bodies (today's witness, the one before it jumped: their plane
-        distances), which the witness at the path's state may not be. The POOL rows with the
-        least room, least first."""
+        distances), which the witness at the path's state may not be; each bound asks besides for the
+        pair's measured shortfall `short` (P,) [m] (_shortfall) for each period the plant moves there
+        (min(j, settling time / T)). The POOL rows with the least room (less that), least first."""
         servo = self.task.servo
         near = np.flatnonzero(d < self.margin + LOOK_AHEAD)
         if servo is None or servo.gains is None or servo.rates is None or not near.size:
