@@ -129,7 +129,7 @@ class ServoLag:
             self._filter_decay = np.where(self.command_filter > 0, np.exp(-self.period / self.command_filter), 0.0)
         self.rates: np.ndarray | None = None  # (n,) the measured joint rates [rad/s] at this step
         self.filtered: np.ndarray | None = None  # (n,) the filter outputs a [rad/s] at this step
-        self.command: np.ndarray | None = None  # (n,) the command [rad/s] issued at the last step
+        self.command: np.ndarray | None = None  # (n,) the command [rad/s] issued at the step before (commanded)
         self._coast: tuple[ChainState, np.ndarray] | None = None  # this step's coast, and its state
         self._map: tuple[ChainState, np.ndarray, np.ndarray, np.ndarray] | None = None  # this step's period map
         self._drift: tuple[ChainState, np.ndarray] | None = None  # this step's heading drift, and its state
@@ -152,9 +152,9 @@ class ServoLag:
         """The command [rad/s] issued at this step, held over the period: the filters' state at the next."""
         if self.filtered is None:
             return
-        c = np.array(thetadot_cmd, dtype=float)
-        self.command = c
+        c = np.asarray(thetadot_cmd, dtype=float)
         self.filtered = c + (self.filtered - c) * self._filter_decay
+        self.command = c.copy()
         self._coast = self._map = self._drift = None
 
     def coast(self, st: ChainState, theta: np.ndarray) -> np.ndarray:
