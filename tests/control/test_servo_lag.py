@@ -41,9 +41,6 @@ RATES_ATOL, HEADING_ATOL, STOP_ATOL = 3e-3, 1.7e-5, 1e-5  # [rad/s], [rad], [rad
 # filter outputs up to 0.5 rad/s: measured 2.7e-3 of the largest (the welds' softness, solref 1 ms);
 # the per-joint a / t_s misses by 0.94 of it.
 ACCEL_RTOL = 1e-2
-# The lag along a random row against the plant's: measured 23.38 ms against 23.56 ms (7.7e-3; the
-# velocity products at 0.1 rad/s and the welds' compliance); each joint alone would say 15 ms.
-LAG_RTOL = 0.02
 
 
 @pytest.fixture(scope="module")
@@ -154,33 +151,6 @@ def _per_joint_rates(q, a, c, tf):
         F = np.array([[-1 / tf[j], 0.0, 1 / tf[j]], [1 / TS, -1 / TS, 0.0], [0.0, 0.0, 0.0]])
         out[j] = (scipy.linalg.expm(F * T) @ np.array([a[j], q[j], c[j]]))[1]
     return out
-
-
-def test_lag_is_the_plants(chain, theta0, plant_model):
-    """Held at a steady command v (the K-weighted least motion of unit rate along a row A the welds
-    allow), the plant trails its heading along A by the model's lag times A v: the plant stops that far
-    on once the command drops to zero. Each joint alone would say t_s + t_f = 15 ms."""
-    plant, task, servo = plant_model
-    _reset(plant, theta0)
-    servo.reset()
-    s, st = _state(plant, task)
-    A = np.random.default_rng(6).normal(size=(1, chain.n))
-    lag = servo.lag(st, s.theta, A)[0]
-    _, C = servo.chain.of(st, s.theta)
-    N = scipy.linalg.null_space(C)
-    K = np.diag(servo.gains)
-    v = N @ np.linalg.solve(N.T @ K @ N, N.T @ A[0])  # Pi A^T
-    v *= 0.1 / np.abs(v).max()  # [rad/s]
-    for _ in range(30):  # 0.3 s at the command: the slowest mode (35 ms) settled
-        plant.command(v)
-        plant.step(int(round(T / plant.timestep)))
-    before = plant.state().theta
-    for _ in range(50):
-        plant.command(np.zeros(chain.n))
-        plant.step(int(round(T / plant.timestep)))
-    trailed = float(A[0] @ (plant.state().theta - before) / (A[0] @ v))  # [s]
-    assert abs(trailed - lag) < LAG_RTOL * lag, (trailed, lag)
-    assert abs(lag - (TS + PlantSettings().command_filter)) > 10 * LAG_RTOL * lag  # not the joints alone
 
 
 def test_path_tends_to_the_heading(chain, theta0, plant_model):

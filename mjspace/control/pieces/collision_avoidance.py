@@ -49,8 +49,8 @@ u_i is a floating obstacle's own velocity at the witness point (zero otherwise):
 must make room for what drifts towards it; and its heading is taken against the obstacle where it
 is when the plant gets there, y + n . (u_2 - u_1) tau, tau the servos' settling time (the welded
 chain's slowest mode's time constant plus the command filter's: ServoLag.settling_time, 62 ms at
-the circle's start grasp). The steady lag along the least motion along the row (ServoLag.lag, 22 ms)
-left the plant 0.8 mm inside the margin on circle_drifting_obstacle: the QP's motion there runs on
+the circle's start grasp). The steady lag along the row's K-weighted least motion (22 ms, the tau of
+this piece before) left the plant 0.8 mm inside the margin on circle_drifting_obstacle: the QP's motion there runs on
 the slow modes, and the plant met its heading's distance against the advancing obstacle 37 ms on
 (measured), so the bound taken is the slowest mode's. The rows need not be met at rest (y inside the
 margin, a floating obstacle), where the task gives way through the relaxed problem. A pair

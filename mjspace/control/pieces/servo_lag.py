@@ -181,22 +181,6 @@ class ServoLag:
         kkt[:n, n:], kkt[n:, :n] = C.T, C
         return np.linalg.solve(kkt, np.concatenate([r, np.zeros(m)]))[:n]
 
-    def lag(self, st: ChainState, theta: np.ndarray, rows: np.ndarray) -> np.ndarray:
-        """(m,) [s]: how long the plant trails its heading along each row A (m, n) of a quantity moving
-        at a steady rate: a joint motion v at the steady rate keeps the coast at Pi (H + t_f K) v,
-        so the quantity trails its heading by A Pi (H + t_f K) v, over A v; v the K-weighted least
-        motion of unit rate along A the welds allow (v = Pi A^T / (A Pi A^T)). Each joint alone:
-        t_s + t_f."""
-        rows = np.atleast_2d(rows)
-        if self.chain is None or self.gains is None or not rows.size:
-            return np.zeros(rows.shape[0])
-        H, C = self.chain.of(st, theta)
-        V = np.stack([self._project(C, a) for a in rows], axis=1)  # Pi A^T (n, m)
-        HF = H + np.diag(self.command_filter * self.gains)
-        along = np.einsum("ij,ij->j", rows.T, V)  # A Pi A^T
-        lag = np.einsum("ij,ij->j", rows.T, np.stack([self._project(C, HF @ v) for v in V.T], axis=1))
-        return np.where(along > 0, lag / np.where(along > 0, along, 1.0), 0.0)
-
     def drift(self, st: ChainState, theta: np.ndarray) -> np.ndarray:
         """(n,) [rad/s]: the rate at which the heading theta + L moves beyond the command's P_K c, from
         what the linear model leaves out: the velocity products (Coriolis and centrifugal) and the
