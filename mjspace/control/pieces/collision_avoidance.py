@@ -160,9 +160,11 @@ class CollisionAvoidance(Piece):
         new_step = key != self._key  # (both problems of one step see the same state)
         if new_step:
             self._key, self._step = key, self._step + 1
-            self._remember(d, w)
+            # the witnesses at the measured state, for the features kept in their bodies and the path's shortfall
+            measured = self._features(d, w, max(self.detect, self.margin + LOOK_AHEAD))
+            self._remember(d, measured)
             self._look_ahead(terms, st, d)
-            self._path = self._path_rows(terms, st, d, self._shortfall(self._path_sent, d, self._features(d, w)))
+            self._path = self._path_rows(terms, st, d, self._shortfall(self._path_sent, d, measured))
             self._heading = self._heading_rows(terms, st, (d, A, drift, w))
         servo = self.task.servo
         coast = servo.coast(st, terms.theta) if servo is not None else np.zeros(A.shape[1])
@@ -201,7 +203,7 @@ class CollisionAvoidance(Piece):
         the rows at the measured state, the heading's without servos."""
         servo = self.task.servo
         if servo is None or servo.gains is None or servo.rates is None:
-            self._heading_features = self._features(now[0], now[3])
+            self._heading_features = self._features(now[0], now[3], self.detect)
             return now[:3]
         assert terms.theta is not None
         L = servo.coast(st, terms.theta)
@@ -209,7 +211,7 @@ class CollisionAvoidance(Piece):
         ahead = self._state_at(terms, st, L)
         c.set_state(ahead, terms.theta + L)
         d, A, drift, w = c.rows(ahead, self.detect)
-        self._heading_features = self._features(d, w)
+        self._heading_features = self._features(d, w, self.detect)
         c.set_state(st, terms.theta)  # back to the measured state, for this step's rows
         return d, A, drift
 
@@ -247,10 +249,10 @@ class CollisionAvoidance(Piece):
                 out[i] = max(predicted[i] - d[i], 0.0)
         return out
 
-    def _features(self, d: np.ndarray, w: np.ndarray) -> dict[int, Feature]:
-        """The witnesses of the pairs nearer than the detection distance, at the state set last."""
+    def _features(self, d: np.ndarray, w: np.ndarray, reach: float) -> dict[int, Feature]:
+        """The witnesses of the pairs nearer than `reach` [m] (distances d, fromtos w), at the state set last."""
         out = {}
-        for i in map(int, np.flatnonzero(d < self.detect)):
+        for i in map(int, np.flatnonzero(d < reach)):
             f = self._feature(i, d[i], w[i])
             if f is not None:
                 out[i] = f
@@ -308,12 +310,12 @@ class CollisionAvoidance(Piece):
         xb = -np.linalg.solve(terms.Hb, terms.Hm @ dtheta)
         return self.task.eval.state(st.base_p + xb[:3], so3_exp(xb[3:]) @ st.base_R, terms.theta + dtheta)
 
-    def _remember(self, d: np.ndarray, w: np.ndarray) -> None:
-        """Keep the witness of each pair within LOOK_AHEAD of its margin in its bodies' frames; where it
-        jumped (another feature of the pair is now the closest, as a box turning face to face with
-        another), remember the old one."""
+    def _remember(self, d: np.ndarray, measured: dict[int, Feature]) -> None:
+        """Keep the witness (`measured`: _features at the measured state) of each pair within LOOK_AHEAD
+        of its margin in its bodies' frames; where it jumped (another feature of the pair is now the
+        closest, as a box turning face to face with another), remember the old one."""
         for i in map(int, np.flatnonzero(d < self.margin + LOOK_AHEAD)):
-            f = self._feature(i, d[i], w[i])
+            f = measured.get(i)
             if f is None:
                 continue
             old = self._active.get(i)
