@@ -20,13 +20,18 @@ __all__ = ["farkas_margin", "ROUND_OFF"]
 ROUND_OFF = 1e-9  # relative margin for the round-off in the sums below
 
 
-def _supports(V: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """max of v^T x over lo <= x <= hi for each row v of V (2, m), in one pass: inf where an
-    unbounded side has v != 0. Each term is max(v hi, v lo); 0 * inf (v = 0 on an unbounded side) is
-    nan there and contributes nothing. (A row's sum is numpy's 1-D sum of that row, bit for bit.)"""
-    t = np.maximum(V * hi, V * lo)
+def _supports(v: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[float, float]:
+    """(max of v^T x, max of -v^T x) over lo <= x <= hi, in one pass over the rows V = (v, -v): inf where an
+    unbounded side has v != 0. Each term is max(v hi, v lo); 0 * inf (v = 0 on an unbounded side) is nan
+    there and contributes nothing. (A row's sum is numpy's 1-D sum of that row, bit for bit.)"""
+    V = np.empty((2, v.shape[0]))  # (np.stack's own result, without its checks: a fifth of its cost)
+    V[0] = v
+    np.negative(v, out=V[1])
+    t = V * hi
+    np.maximum(t, np.multiply(V, lo, out=V), out=t)
     t[np.isnan(t)] = 0.0
-    return t.sum(axis=1)
+    a, b = t.sum(axis=1).tolist()
+    return a, b
 
 
 def farkas_margin(qp: QPProblem, y_eq: np.ndarray, y_in: np.ndarray, drop: slice | None = None) -> float:
@@ -40,9 +45,10 @@ def farkas_margin(qp: QPProblem, y_eq: np.ndarray, y_in: np.ndarray, drop: slice
         w[drop] = 0.0  # a variable fixed at zero adds nothing to w^T x
     beta = float(y_eq @ qp.b_eq)
     with np.errstate(invalid="ignore"):
-        box_w, box_minus_w = _supports(np.stack((w, -w)), qp.lb, qp.ub)  # over the bounds, for w and -w
-        in_minus_y, in_y = _supports(np.stack((-y_in, y_in)), qp.l_in, qp.u_in) if y_in.size else (0.0, 0.0)
-    upper = float(box_w) + float(in_minus_y)  # bounds beta from above if feasible
-    lower = float(box_minus_w) + float(in_y)  # and -beta
-    sides = [b - h - ROUND_OFF * (abs(b) + abs(h)) for b, h in ((beta, upper), (-beta, lower))]
-    return max(sides)  # -inf if both sides are unbounded
+        box_w, box_minus_w = _supports(w, qp.lb, qp.ub)  # over the bounds, for w and -w
+        in_minus_y, in_y = _supports(-y_in, qp.l_in, qp.u_in) if y_in.size else (0.0, 0.0)
+    upper = box_w + in_minus_y  # bounds beta from above if feasible
+    lower = box_minus_w + in_y  # and -beta
+    above = beta - upper - ROUND_OFF * (abs(beta) + abs(upper))
+    below = -beta - lower - ROUND_OFF * (abs(beta) + abs(lower))
+    return max(above, below)  # -inf if both sides are unbounded

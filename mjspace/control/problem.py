@@ -45,7 +45,10 @@ class QPProblem:
         if template is not None:  # the same empty problem, from copies (fewer calls than allocating)
             t = template
             self.P_diag, self.q, self.A_eq, self.b_eq = t.P_diag.copy(), t.q.copy(), t.A_eq.copy(), t.b_eq.copy()
-            self.A_in, self.l_in, self.u_in = t.A_in.copy(), t.l_in.copy(), t.u_in.copy()
+            if t.l_in.size:
+                self.A_in, self.l_in, self.u_in = t.A_in.copy(), t.l_in.copy(), t.u_in.copy()
+            else:  # no inequality rows: the template's empty arrays, which hold nothing to write
+                self.A_in, self.l_in, self.u_in = t.A_in, t.l_in, t.u_in
             self.lb, self.ub = t.lb.copy(), t.ub.copy()
             return
         nv, me, mi = layout.nv, layout.n_eq, layout.n_in

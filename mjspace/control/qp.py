@@ -111,16 +111,16 @@ class QPController:
                 if relaxed.status == "solved":
                     x, status = relaxed.x, "relaxed"
         self._last = status
-        lim = self.task.rate_limit
         if x is None or qp is None:
             # Never crash: fall back to the minimum-norm rates scaled into the limits.
             thetadot = self.task.pinv(terms) @ terms.rhs
-            peak = np.max(np.abs(thetadot) / lim)
+            peak = np.max(np.abs(thetadot) / self.task.rate_limit)
             if peak > 1.0:
                 thetadot = thetadot / peak
         else:  # solver tolerance may overshoot a bound by ~eps
             n = qp.n
-            thetadot = np.minimum(np.maximum(x[:n], qp.lb[:n]), qp.ub[:n])
+            thetadot = np.maximum(x[:n], qp.lb[:n])
+            np.minimum(thetadot, qp.ub[:n], out=thetadot)
         slack, miss = self.task_piece.residual(terms, thetadot)
         calls = self.last_solves
         if len(calls) == 1:  # the usual step: one solve (the general lines below, unrolled)

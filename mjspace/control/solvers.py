@@ -31,7 +31,7 @@ TIGHTEN = 1e-4  # where OSQP's polish fails, ADMM goes on at eps * TIGHTEN
 _OSQP_INFTY = float(osqp.constant("OSQP_INFTY"))  # OSQP's infinity (1e30): l and u are clipped to it
 
 
-@dataclass
+@dataclass(slots=True)
 class Solution:
     """One solver call. x, y_eq and y_in are None unless status is "solved"."""
 
@@ -183,6 +183,7 @@ class DaqpSolver:
             raise ConfigError("controller.solver", "daqp is not installed", "osqp, or pip install daqp") from None
         self.daqp = daqp
         self.model: Any = None  # daqp.Model once set up
+        self._details: dict[int, str] = {}  # exit flag -> Solution.detail (one string per flag, not one per solve)
         self._shape: tuple[int, ...] = ()
         self._P = _Hessian(np.zeros(0))
 
@@ -217,7 +218,8 @@ class DaqpSolver:
             # update passes all four, so its reference to the bound vectors is never stale.
             self.model.update(f=qp.q, A=A, bupper=self._bu, blower=self._bl)
         x, _, flag, info = self.model.solve()
-        it, detail = int(info.get("iterations", 0)), f"daqp exitflag {flag}"
+        it = int(info.get("iterations", 0))
+        detail = self._details.get(flag) or self._details.setdefault(flag, f"daqp exitflag {flag}")
         if flag >= 1:  # x and lam are new arrays every solve (not DAQP's workspace): kept as they are
             lam = info["lam"]  # bounds, then the equality rows, then the inequality rows
             return Solution(x, lam[nv : nv + me], lam[nv + me :], "solved", it, detail)

@@ -47,16 +47,42 @@ if TYPE_CHECKING:
     from ..model.compiled_evaluator import CompiledChainEvaluator
     from .pieces.servo_lag import ServoLag
 
-__all__ = ["TaskModel", "TaskTerms", "Command", "joint_range"]
+__all__ = ["TaskModel", "TaskTerms", "MeasuredGrasp", "Command", "joint_range"]
 
 _dpotrf, _dpotrs = lapack.dpotrf, lapack.dpotrs
 
 
-@dataclass
+class MeasuredGrasp:
+    """The grasp at the measured target attitude R (3, 3): its grasp points r (N, 3) [m] at once, G (6, 6N)
+    when first read (a control step reads the points only: the relaxed rows are turned by R, and kept
+    while the points are the same, pieces/closed_chain.py)."""
+
+    __slots__ = ("R", "r", "_eval", "_G")
+
+    def __init__(self, ev: ChainEvaluator, R: np.ndarray):
+        self.R, self.r = R, ev.grasp_points(R)
+        self._eval = ev
+        self._G: np.ndarray | None = None
+
+    @property
+    def G(self) -> np.ndarray:
+        """G (6, 6N) at R, read-only: the same operations as ChainEvaluator.grasp_transpose(R), transposed."""
+        if self._G is None:
+            G = np.ascontiguousarray(self._eval.grasp_transpose_at(self.r).T)
+            G.flags.writeable = False
+            self._G = G
+        return self._G
+
+    def same_grasp(self, other: MeasuredGrasp) -> bool:
+        """Whether other's G equals this one's elementwise: G's entries are 0, 1 and the points' components,
+        so that is the points' elementwise test (for finite points), without making either G."""
+        return other is self or bool((self.r == other.r).all())
+
+
+@dataclass(slots=True)
 class TaskTerms:
     J: np.ndarray  # (6N, n) task Jacobian
     G: np.ndarray  # (6, 6N) at the goal attitude
-    G_meas: np.ndarray  # (6, 6N) at the measured target attitude (G itself when the rotation is free)
     rhs: np.ndarray  # (6N,) G^T xdot_d + Lambda e
     e: np.ndarray  # (6N,) end-effector pose error
     twist_des: np.ndarray  # (6,) desired target twist (inertial frame)
@@ -72,9 +98,15 @@ class TaskTerms:
     Hm: np.ndarray | None = field(repr=False, default=None)
     theta: np.ndarray | None = field(repr=False, default=None)  # (n,) the measured joint angles [rad]
     state: ChainState | None = field(repr=False, default=None)  # the analytical model's state they were taken at
+    measured: MeasuredGrasp | None = field(repr=False, default=None)  # at the measured attitude (None: free rotation)
+
+    @property
+    def G_meas(self) -> np.ndarray:
+        """G (6, 6N) at the measured target attitude (G itself when the rotation is free)."""
+        return self.G if self.measured is None else self.measured.G
 
 
-@dataclass
+@dataclass(slots=True)
 class Command:
     thetadot: np.ndarray  # (n,) [rad/s]
     status: str  # "solved" | "relaxed" | "fallback" | "pinv"
@@ -180,7 +212,7 @@ class TaskModel:
             Hb, Hm = ev.momentum_matrices(st)
             grad = ev.rate_gradient(st, s.index, u)[1] if exact else None
         self.last_state = st
-        G_meas = G if self.free_rotation else self._measured_grasp(st.target_R)
+        measured = None if self.free_rotation else MeasuredGrasp(ev, st.target_R)
         J = ev.joint_jacobian(st) if self.frame == "base" else st.J
         M = st.M
         m = mw if s.index == "mw" else ms
@@ -198,7 +230,6 @@ class TaskModel:
         return TaskTerms(
             J=J,
             G=G,
-            G_meas=G_meas,
             rhs=rhs,
             e=e,
             twist_des=ref_twist,
@@ -214,6 +245,7 @@ class TaskModel:
             Hm=Hm,
             theta=theta,
             state=st,
+            measured=measured,
         )
 
     def _goal_grasp(self, R_goal: np.ndarray) -> np.ndarray:
@@ -225,19 +257,16 @@ class TaskModel:
             self._G_key = key
         return self._G
 
-    def _measured_grasp(self, target_R: np.ndarray) -> np.ndarray:
-        """G (6, 6N) at the measured target attitude (new every step: the target turns)."""
-        G = np.ascontiguousarray(self.eval.grasp_transpose(target_R).T)
-        G.flags.writeable = False
-        return G
-
     def closure_error(self, terms: TaskTerms) -> np.ndarray:
         """e_c (6N,): each end effector's pose error [m, rad] (pose_error's convention) against the pose the
         grasp puts it at on the target pose its state implies (end effector 0's): the closed chain's own
         error, which a welded grasp keeps near 0 (0 for end effector 0 by construction)."""
-        st, ev = terms.state, self.eval
+        st, ev, grasp = terms.state, self.eval, terms.measured
         assert st is not None, "terms() sets the state"
-        p, R = ev.desired_ee(st.target_p, st.target_R)
+        if grasp is None:
+            p, R = ev.desired_ee(st.target_p, st.target_R)
+        else:  # its grasp points are the measured grasp's (the same product of the same R)
+            p, R = ev.desired_ee_at(st.target_p, grasp.R, grasp.r)
         return ev.pose_error(st, p, R)
 
     def reference_rate_gradient(

@@ -79,6 +79,8 @@ class CompiledChainEvaluator(ChainEvaluator):
     def __init__(self, chain: ChainModel, momentum: MomentumModel, rate_limit: np.ndarray):
         super().__init__(chain, momentum, rate_limit)
         self.packing = Packing(self.N, self.n, self.ns)
+        f = self.packing.fields  # where terms_state reads what every step reads: (entries, shape), or entries
+        self._read = (f["J"], f["M"], f["frames"], f["e"][0], f["rhs"][0], f["Hb"], f["Hm"], f["grad"][0])
         self._consts = (
             self._Kmat, self._jslot, self._offset, self._body_slot, self._E, self._DL, self._link_slot,
             self._chi, self._grasp_p,
@@ -160,19 +162,14 @@ class CompiledChainEvaluator(ChainEvaluator):
             return st, R_goal, e, rhs, ms, *self.momentum_matrices(st), grad
         st = CompiledChainState(buf, self.packing, base_p, base_R, mw, lam)
         # what every step reads, made here (fewer calls than through __getattr__); the rest on demand
-        f = self.packing.fields
-        st.J, st.M = buf[f["J"][0]].reshape(f["J"][1]), buf[f["M"][0]].reshape(6, 6)
-        st.frames = frames = buf[f["frames"][0]].reshape(f["frames"][1])
+        at_J, at_M, at_frames, at_e, at_rhs, at_Hb, at_Hm, at_grad = self._read
+        st.J, st.M = buf[at_J[0]].reshape(at_J[1]), buf[at_M[0]].reshape(at_M[1])
+        st.frames = frames = buf[at_frames[0]].reshape(at_frames[1])
         st.target_R = frames[0, self.ns - 1, :3, :3]
-        e, rhs, Hb, Hm = (
-            buf[f["e"][0]],
-            buf[f["rhs"][0]],
-            buf[f["Hb"][0]].reshape(6, 6),
-            buf[f["Hm"][0]].reshape(f["Hm"][1]),
-        )
+        e, rhs, Hb, Hm = buf[at_e], buf[at_rhs], buf[at_Hb[0]].reshape(at_Hb[1]), buf[at_Hm[0]].reshape(at_Hm[1])
         grad = None
         if need_gradient:  # (not ok_grad: M not positive definite for m^w, the numpy path answers)
-            grad = buf[f["grad"][0]] if ok_grad else self.rate_gradient(st, index, u)[1]
+            grad = buf[at_grad] if ok_grad else self.rate_gradient(st, index, u)[1]
         R_goal = st.target_R.copy() if free_rotation else R_ref  # (contiguous, as the kernel's own copy was)
         return st, R_goal, e, rhs, ms, Hb, Hm, grad
 

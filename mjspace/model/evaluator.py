@@ -117,6 +117,11 @@ def rotation_vectors(R: np.ndarray) -> np.ndarray:
     The same route (Shepperd's quaternion, largest component first, w >= 0, then
     2 atan2(|v|, w) v / |v|), without the numpy overhead that dominates for N = 2.
     """
+    return np.array(_rotation_vector_rows(R))
+
+
+def _rotation_vector_rows(R: np.ndarray) -> list[tuple[float, float, float]]:
+    """rotation_vectors(R) as a list of (x, y, z) rows [rad] (for a caller that writes them into an array)."""
     out = []
     for (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) in np.asarray(R, dtype=float).reshape(-1, 3, 3).tolist():
         tr = a00 + a11 + a22
@@ -142,7 +147,7 @@ def rotation_vectors(R: np.ndarray) -> np.ndarray:
         sv = math.sqrt(x * x + y * y + z * z)
         k = 2.0 / max(w, 1e-300) if sv < 1e-12 else 2.0 * math.atan2(sv, w) / sv
         out.append((k * x, k * y, k * z))
-    return np.array(out)
+    return out
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -358,20 +363,34 @@ class ChainEvaluator:
 
     def grasp_transpose(self, target_R: np.ndarray) -> np.ndarray:
         """G^T (6N, 6) for a target attitude (grasp.grasp_matrix, transposed)."""
-        r = self._grasp_p @ np.asarray(target_R).T
+        return self.grasp_transpose_at(self.grasp_points(target_R))
+
+    def grasp_points(self, target_R: np.ndarray) -> np.ndarray:
+        """r_i (N, 3) [m]: the grasp points relative to the target centre at a target attitude (inertial frame)."""
+        return self._grasp_p @ np.asarray(target_R).T
+
+    def grasp_transpose_at(self, r: np.ndarray) -> np.ndarray:
+        """G^T (6N, 6) for grasp points r (N, 3) [m]. Its entries are 0, 1 and r's components (each of them,
+        some negated) exactly: two G^T are equal elementwise where (and only where) their finite r are."""
         return (_T6_0 + r @ _T6_P).reshape(6 * self.N, 6)
 
     def desired_ee(self, target_p: npt.ArrayLike, target_R: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """End-effector poses T_t tTe_i for a target pose: p (N, 3), R (N, 3, 3) (grasp.desired_ee_poses)."""
         target_R = np.asarray(target_R, float)
-        return target_p + self._grasp_p @ target_R.T, target_R @ self._grasp_R
+        return self.desired_ee_at(target_p, target_R, self.grasp_points(target_R))
+
+    def desired_ee_at(
+        self, target_p: npt.ArrayLike, target_R: np.ndarray, r: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """desired_ee with the grasp points r = grasp_points(target_R) (N, 3) [m] already at hand."""
+        return target_p + r, target_R @ self._grasp_R
 
     def pose_error(self, st: ChainState, p_des: np.ndarray, R_des: np.ndarray) -> np.ndarray:
         """Stacked end-effector pose error (6N,): grasp.ee_pose_error's formula for the state's end
         effectors, with the small-stack rotation log (agrees with it to round-off, tests)."""
         e = np.empty((self.N, 6))
         e[:, :3] = p_des - st.ee_p
-        e[:, 3:] = rotation_vectors(R_des @ np.swapaxes(st.ee_R, 1, 2))
+        e[:, 3:] = _rotation_vector_rows(R_des @ np.swapaxes(st.ee_R, 1, 2))
         return e.reshape(-1)
 
     # ------------------------------------------------------------------ manipulability

@@ -7,6 +7,7 @@ import numpy as np
 from controller_states import make_task
 
 from mjspace.control.pieces.closed_chain import ClosedChainRows
+from mjspace.control.task import MeasuredGrasp
 from mjspace.model.lie import so3_exp
 
 # Round-off of a few 3 x 3 products on entries of order 1 (|r_i| <= 0.5 m): measured 3.3e-16 on G_left, 5.6e-16 on
@@ -20,8 +21,9 @@ def test_turned_rows_are_the_rows_of_the_turned_grasp(chain):
     rng = np.random.default_rng(7)
     for _ in range(20):
         R = so3_exp(rng.normal(size=3) * 1.5)  # attitudes up to a few rad from the identity
-        G = np.ascontiguousarray(ev.grasp_transpose(R).T)
-        direct, turned = ClosedChainRows(G, free_rotation=False), upright.turned(R, G)
+        grasp = MeasuredGrasp(ev, R)
+        G = grasp.G
+        direct, turned = ClosedChainRows(G, free_rotation=False), upright.turned(grasp)
         assert turned.G is G and turned.T.shape == direct.T.shape == (12, 12)
         # the target rows are unique (G's left inverse of least norm): equal
         np.testing.assert_allclose(turned.G_left, direct.G_left, rtol=0, atol=TURN_TOL)
@@ -33,5 +35,5 @@ def test_turned_rows_are_the_rows_of_the_turned_grasp(chain):
         np.testing.assert_array_equal(turned.T, np.vstack([turned.G_left, U.T]))
     # a wrong attitude is caught: the rows turned by another R are not these
     R2 = so3_exp(np.array([0.0, 0.0, 0.3]))
-    G = np.ascontiguousarray(ev.grasp_transpose(R).T)
-    assert np.abs(upright.turned(R2, G).U_n.T @ G.T).max() > 1e-3
+    G = MeasuredGrasp(ev, R).G
+    assert np.abs(upright.turned(MeasuredGrasp(ev, R2)).U_n.T @ G.T).max() > 1e-3

@@ -41,6 +41,7 @@ For the closed-form solver the equality is met exactly (damped near singularitie
 from __future__ import annotations
 
 import math
+from functools import cached_property
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -49,9 +50,9 @@ from .base import THETADOT, Piece, register
 
 if TYPE_CHECKING:
     from ..problem import QPProblem
-    from ..task import TaskModel, TaskTerms
+    from ..task import MeasuredGrasp, TaskModel, TaskTerms
 
-__all__ = ["ClosedChainTask", "RelaxedClosedChain", "ClosedChainRows", "internal_basis", "MISS"]
+__all__ = ["ClosedChainTask", "RelaxedClosedChain", "ClosedChainRows", "TurnedRows", "internal_basis", "MISS"]
 
 # The relaxed variant's variable block: the target twist's miss s (nt,) [m/s, rad/s], then (full pose only)
 # the variable held at 1 that carries delta (module docstring). Fixed at zero, the block leaves Eq. 22.
@@ -74,25 +75,16 @@ class ClosedChainRows:
         self.T = np.vstack([self.G_left[: self.nt], self.U_n.T])
         self.G, self.free_rotation = G, free_rotation
 
-    def turned(self, R: np.ndarray, G: np.ndarray) -> ClosedChainRows:
-        """These rows for the same grasp turned by the target attitude R (3, 3); G (6, 6N) the grasp matrix at R.
+    def turned(self, grasp: MeasuredGrasp) -> TurnedRows:
+        """These rows for the same grasp turned by the target attitude grasp.R (3, 3) (TurnedRows)."""
+        return TurnedRows(self, grasp)
 
-        A grasp's offsets turn with the target, r_i = R r_i^0 and [R r]x = R [r]x R^T, so G = D G_0 D_N^T
-        (D = diag(R, R), D_N = diag(R, ..., R) over the 2N three-vectors): then G_left = D G_left_0 D_N^T
-        exactly, and D_N U_n^0 is an orthonormal basis of the same internal motions. For rows made at
-        R = I this replaces a QR and a solve per step by a few 3 x 3 products (measured 37-56 us -> 9-14 us
-        at a load average of 3; tests/control/test_closed_chain_rows.py checks them against the direct rows)."""
-        n6 = self.G.shape[1]
-        k, m = n6 // 3, self.U_n.shape[1]
-        out = object.__new__(ClosedChainRows)
-        out.nt, out.free_rotation, out.G = self.nt, self.free_rotation, G
-        out.T = T = np.empty((self.nt + m, n6))
-        T[self.nt :] = (self.U_n.T.reshape(m, k, 3) @ R.T).reshape(m, n6)  # (D_N U_n^0)^T = U_n^0T D_N^T
-        out.U_n = T[self.nt :].T
-        G_left = (self.G_left.reshape(6, k, 3) @ R.T).reshape(2, 3, n6)  # G_left_0 D_N^T, by 3-row blocks
-        out.G_left = (R @ G_left).reshape(6, n6)  # D (G_left_0 D_N^T)
-        T[: self.nt] = out.G_left[: self.nt]
-        return out
+    @cached_property
+    def internal_blocks(self) -> np.ndarray:
+        """U_n^T (6N - 6, 2N, 3) by three-vectors: what TurnedRows turns (made once; the same C-ordered
+        array the reshape makes from U_n^T each time)."""
+        m, n6 = self.U_n.shape[1], self.U_n.shape[0]
+        return self.U_n.T.reshape(m, n6 // 3, 3)
 
     def target_slack(self, residual: np.ndarray) -> np.ndarray:
         """s (6,) with residual = G^T s + U_n s_n, residual = J thetadot - rhs (angular part 0 when free)."""
@@ -108,6 +100,43 @@ class ClosedChainRows:
         return math.sqrt(float(residual @ residual))
 
 
+class TurnedRows(ClosedChainRows):
+    """ClosedChainRows of a grasp turned by the target attitude R from the rows `upright` made at R = I.
+
+    A grasp's offsets turn with the target, r_i = R r_i^0 and [R r]x = R [r]x R^T, so G = D G_0 D_N^T
+    (D = diag(R, R), D_N = diag(R, ..., R) over the 2N three-vectors): then G_left = D G_left_0 D_N^T
+    exactly, and D_N U_n^0 is an orthonormal basis of the same internal motions. This replaces a QR and a
+    solve per step by a few 3 x 3 products (measured 37-56 us -> 9-14 us at a load average of 3;
+    tests/control/test_closed_chain_rows.py checks them against the direct rows). G_left is made at once;
+    T and U_n (the relaxed problem's rows) and G when first read: a step that solved Eq. 22 reads G_left
+    only (the command's target slack)."""
+
+    def __init__(self, upright: ClosedChainRows, grasp: MeasuredGrasp):
+        self.nt, self.free_rotation, self.grasp = upright.nt, upright.free_rotation, grasp
+        self._upright = upright
+        R, n6 = grasp.R, upright.G.shape[1]
+        k = n6 // 3
+        G_left = (upright.G_left.reshape(6, k, 3) @ R.T).reshape(2, 3, n6)  # G_left_0 D_N^T, by 3-row blocks
+        self.G_left = (R @ G_left).reshape(6, n6)  # D (G_left_0 D_N^T)
+
+    @cached_property
+    def T(self) -> np.ndarray:  # type: ignore[override]
+        up, R, nt = self._upright, self.grasp.R, self.nt
+        n6, m = up.G.shape[1], up.U_n.shape[1]
+        T = np.empty((nt + m, n6))
+        T[nt:] = (up.internal_blocks @ R.T).reshape(m, n6)  # (D_N U_n^0)^T = U_n^0T D_N^T
+        T[:nt] = self.G_left[:nt]
+        return T
+
+    @cached_property
+    def U_n(self) -> np.ndarray:  # type: ignore[override]
+        return self.T[self.nt :].T
+
+    @property
+    def G(self) -> np.ndarray:  # type: ignore[override]
+        return self.grasp.G
+
+
 @register
 class ClosedChainTask(Piece):
     name = "closed_chain"
@@ -120,7 +149,7 @@ class ClosedChainTask(Piece):
         self.nt = 3 if self.free_rotation else 6  # target-twist rows
         self.m = self.nt + 6 * N - 6  # equality rows
         self._rows: ClosedChainRows | None = None  # at the goal attitude (Eq. 22)
-        self._measured: ClosedChainRows | None = None  # at the measured attitude (the relaxed problem)
+        self._measured: TurnedRows | None = None  # at the measured attitude (the relaxed problem)
         self._upright: ClosedChainRows | None = None  # at the identity attitude: turned into the measured rows
 
     def rows(self) -> tuple[int, int]:
@@ -137,14 +166,14 @@ class ClosedChainTask(Piece):
     def measured_rows(self, terms: TaskTerms) -> ClosedChainRows:
         """The relaxed problem's T, of the measured attitude's grasp matrix (Eq. 22's rows when the target's
         rotation is free: the goal attitude is then the measured one, the same G)."""
-        if terms.G_meas is terms.G:
+        grasp, r = terms.measured, self._measured
+        if grasp is None:
             return self.closed_chain_rows(terms)
-        r, G = self._measured, terms.G_meas
-        if r is None or not (G is r.G or np.array_equal(G, r.G)):
+        # remade where G_meas changes (MeasuredGrasp.same_grasp: its points' elementwise test, G itself not made)
+        if r is None or not grasp.same_grasp(r.grasp):
             if self._upright is None:  # the rows at the identity attitude, turned to the measured one each step
                 self._upright = ClosedChainRows(self.task.eval.grasp_transpose(np.eye(3)).T, self.free_rotation)
-            assert terms.state is not None, "TaskModel.terms sets the state"
-            r = self._measured = self._upright.turned(terms.state.target_R, G)
+            r = self._measured = self._upright.turned(grasp)
         return r
 
     def contribute(self, terms: TaskTerms, qp: QPProblem) -> None:
@@ -177,6 +206,12 @@ class RelaxedClosedChain(Piece):
         self.exact = exact
         # With the rotation free the goal attitude is the measured one: delta is 0 (to round-off), no column.
         self.holds_delta = not exact.free_rotation
+        nt, k = exact.nt, exact.nt + int(self.holds_delta)
+        # the miss block's constant entries, made once: -I against the target rows, unit costs, the held variable at 1
+        self._minus_eye, self._ones = -np.eye(nt), np.ones(k)
+        lo, hi = np.full(k, -np.inf), np.full(k, np.inf)
+        lo[nt:] = hi[nt:] = 1.0
+        self._held = (lo, hi)
 
     def variables(self) -> dict[str, int]:
         return {MISS: self.exact.nt + int(self.holds_delta)}
@@ -187,16 +222,15 @@ class RelaxedClosedChain(Piece):
     def contribute(self, terms: TaskTerms, qp: QPProblem) -> None:
         r = self.exact.measured_rows(terms)
         rows, var, nt = qp.layout.eq[self.name], qp.layout.var, self.exact.nt
-        qp.A_eq[rows, var[THETADOT]] = r.T @ terms.J
-        qp.b_eq[rows] = r.T @ terms.rhs
+        T = r.T
+        qp.A_eq[rows, var[THETADOT]] = T @ terms.J
+        qp.b_eq[rows] = T @ terms.rhs
         s = var[MISS]
-        qp.A_eq[rows.start : rows.start + nt, s.start : s.start + nt] = -np.eye(nt)
-        qp.add_cost(MISS, P_diag=np.ones(s.stop - s.start))  # (the held variable's share is a constant)
+        qp.A_eq[rows.start : rows.start + nt, s.start : s.start + nt] = self._minus_eye
+        qp.add_cost(MISS, P_diag=self._ones)  # (the held variable's share is a constant)
         if self.holds_delta:
             qp.A_eq[rows.start + nt : rows.stop, s.stop - 1] = self.forbidden_internal(terms, r)
-            lo, hi = np.full(nt + 1, -np.inf), np.full(nt + 1, np.inf)
-            lo[nt] = hi[nt] = 1.0
-            qp.bound(MISS, lo, hi)
+            qp.bound(MISS, *self._held)
 
     def forbidden_internal(self, terms: TaskTerms, r: ClosedChainRows) -> np.ndarray:
         """delta = U_n^T (rhs - Lambda e_c) (6N - 6,) [m/s, rad/s], U_n at the measured grasp: the internal

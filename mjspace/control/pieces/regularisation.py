@@ -10,6 +10,8 @@ from __future__ import annotations
 import copy
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from .base import THETADOT, Piece, register
 
 if TYPE_CHECKING:
@@ -27,9 +29,15 @@ class Regularisation(Piece):
     def __init__(self, task: TaskModel):
         super().__init__(task)
         self.scale = 1.0  # [-]: 1 in Eq. 22, relax_damping in the relaxed problem
+        self._damped: tuple[np.ndarray, np.ndarray] | None = None  # (w_diag, scale * w_diag)
 
     def contribute(self, terms: TaskTerms, qp: QPProblem) -> None:
-        qp.add_cost(THETADOT, P_diag=self.task.w_diag if self.scale == 1.0 else self.scale * self.task.w_diag)
+        w = self.task.w_diag
+        if self.scale != 1.0:  # the damped weights, made once for the task's weights (the same product each step)
+            if self._damped is None or self._damped[0] is not w:
+                self._damped = (w, self.scale * w)
+            w = self._damped[1]
+        qp.add_cost(THETADOT, P_diag=w)
 
     def relaxed(self) -> Regularisation:
         damped = copy.copy(self)
