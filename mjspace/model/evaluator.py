@@ -117,13 +117,14 @@ def rotation_vectors(R: np.ndarray) -> np.ndarray:
     The same route (Shepperd's quaternion, largest component first, w >= 0, then
     2 atan2(|v|, w) v / |v|), without the numpy overhead that dominates for N = 2.
     """
-    return np.array(_rotation_vector_rows(R))
+    return np.array(_rotation_vector_rows(np.asarray(R, dtype=float).reshape(-1, 3, 3).tolist()))
 
 
-def _rotation_vector_rows(R: np.ndarray) -> list[tuple[float, float, float]]:
-    """rotation_vectors(R) as a list of (x, y, z) rows [rad] (for a caller that writes them into an array)."""
+def _rotation_vector_rows(R: list) -> list[tuple[float, float, float]]:
+    """rotation_vectors of the rotations R (a list of 3 x 3 nested lists, ndarray.tolist()'s) as a list of
+    (x, y, z) rows [rad] (for a caller that writes them into an array)."""
     out = []
-    for (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) in np.asarray(R, dtype=float).reshape(-1, 3, 3).tolist():
+    for (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) in R:
         tr = a00 + a11 + a22
         if tr >= a00 and tr >= a11 and tr >= a22:  # the scalar part is the largest (small rotations)
             r = math.sqrt(max(1.0 + tr, 1e-300))
@@ -389,8 +390,8 @@ class ChainEvaluator:
         """Stacked end-effector pose error (6N,): grasp.ee_pose_error's formula for the state's end
         effectors, with the small-stack rotation log (agrees with it to round-off, tests)."""
         e = np.empty((self.N, 6))
-        e[:, :3] = p_des - st.ee_p
-        e[:, 3:] = _rotation_vector_rows(R_des @ np.swapaxes(st.ee_R, 1, 2))
+        np.subtract(p_des, st.ee_p, out=e[:, :3])
+        e[:, 3:] = _rotation_vector_rows((R_des @ np.swapaxes(st.ee_R, 1, 2)).tolist())
         return e.reshape(-1)
 
     # ------------------------------------------------------------------ manipulability

@@ -41,7 +41,6 @@ For the closed-form solver the equality is met exactly (damped near singularitie
 from __future__ import annotations
 
 import math
-from functools import cached_property
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -74,17 +73,25 @@ class ClosedChainRows:
         self.nt = 3 if free_rotation else 6
         self.T = np.vstack([self.G_left[: self.nt], self.U_n.T])
         self.G, self.free_rotation = G, free_rotation
+        self._internal_blocks: np.ndarray | None = None
 
     def turned(self, grasp: MeasuredGrasp) -> TurnedRows:
         """These rows for the same grasp turned by the target attitude grasp.R (3, 3) (TurnedRows)."""
         return TurnedRows(self, grasp)
 
-    @cached_property
+    @property
+    def target_blocks(self) -> np.ndarray:
+        """G_left (6, 2N, 3) by three-vectors: what TurnedRows turns (a view)."""
+        return self.G_left.reshape(6, self.G_left.shape[1] // 3, 3)
+
+    @property
     def internal_blocks(self) -> np.ndarray:
-        """U_n^T (6N - 6, 2N, 3) by three-vectors: what TurnedRows turns (made once; the same C-ordered
-        array the reshape makes from U_n^T each time)."""
-        m, n6 = self.U_n.shape[1], self.U_n.shape[0]
-        return self.U_n.T.reshape(m, n6 // 3, 3)
+        """U_n^T (6N - 6, 2N, 3) by three-vectors: what TurnedRows turns (made once: the same C-ordered array the
+        reshape makes from U_n^T each time)."""
+        if self._internal_blocks is None:
+            m, n6 = self.U_n.shape[1], self.U_n.shape[0]
+            self._internal_blocks = self.U_n.T.reshape(m, n6 // 3, 3)
+        return self._internal_blocks
 
     def target_slack(self, residual: np.ndarray) -> np.ndarray:
         """s (6,) with residual = G^T s + U_n s_n, residual = J thetadot - rhs (angular part 0 when free)."""
@@ -114,23 +121,30 @@ class TurnedRows(ClosedChainRows):
     def __init__(self, upright: ClosedChainRows, grasp: MeasuredGrasp):
         self.nt, self.free_rotation, self.grasp = upright.nt, upright.free_rotation, grasp
         self._upright = upright
+        self._T: np.ndarray | None = None  # T and U_n, when first read
+        self._U_n: np.ndarray | None = None
         R, n6 = grasp.R, upright.G.shape[1]
-        k = n6 // 3
-        G_left = (upright.G_left.reshape(6, k, 3) @ R.T).reshape(2, 3, n6)  # G_left_0 D_N^T, by 3-row blocks
+        G_left = (upright.target_blocks @ R.T).reshape(2, 3, n6)  # G_left_0 D_N^T, by 3-row blocks
         self.G_left = (R @ G_left).reshape(6, n6)  # D (G_left_0 D_N^T)
 
-    @cached_property
+    # (plain properties: functools.cached_property takes a lock on every read in Python 3.11)
+    @property
     def T(self) -> np.ndarray:  # type: ignore[override]
-        up, R, nt = self._upright, self.grasp.R, self.nt
-        n6, m = up.G.shape[1], up.U_n.shape[1]
-        T = np.empty((nt + m, n6))
-        T[nt:] = (up.internal_blocks @ R.T).reshape(m, n6)  # (D_N U_n^0)^T = U_n^0T D_N^T
-        T[:nt] = self.G_left[:nt]
-        return T
+        if self._T is None:
+            up, nt = self._upright, self.nt
+            blocks = up.internal_blocks
+            m, n6 = blocks.shape[0], up.G.shape[1]
+            T = np.empty((nt + m, n6))
+            T[nt:] = (blocks @ self.grasp.R.T).reshape(m, n6)  # (D_N U_n^0)^T = U_n^0T D_N^T
+            T[:nt] = self.G_left[:nt]
+            self._T = T
+        return self._T
 
-    @cached_property
+    @property
     def U_n(self) -> np.ndarray:  # type: ignore[override]
-        return self.T[self.nt :].T
+        if self._U_n is None:
+            self._U_n = self.T[self.nt :].T
+        return self._U_n
 
     @property
     def G(self) -> np.ndarray:  # type: ignore[override]
