@@ -1,21 +1,18 @@
 """The control step timed as the closed loop runs it: right after the plant's substeps of one
 control period (the bench's other figures repeat a call with warm caches). Both steps, ours and
-mink's, are timed this way, so that the in-loop comparison has the same cache conditions on
-both sides (``*_after_plant_*`` keys)."""
+mink's, are timed this way, taking turns (bench._side_by_side), so that the in-loop comparison
+has the same cache conditions on both sides (``*_after_plant_*`` keys)."""
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
-from typing import Any
+from collections.abc import Callable
 
 import numpy as np
 
-from .timing import ns, stats
-
-__all__ = ["after_plant", "after_plant_rows"]
+__all__ = ["plant_between", "after_plant_rows"]
 
 
-def _plant_between() -> Callable[[], None]:
+def plant_between() -> Callable[[], None]:
     """A callable that advances a private copy of the circle's plant by one control period (its
     RK4 substeps), as the closed loop does between two control steps."""
     import mujoco
@@ -36,22 +33,6 @@ def _plant_between() -> Callable[[], None]:
             d.qpos[:], d.qvel[:] = q0, v0
 
     return between
-
-
-def after_plant(fn: Callable[[Any], Any], items: Sequence[Any], repeats: int) -> dict:
-    """fn(item) timed [ns] with the plant's substeps of one control period run (untimed) before
-    each call, `repeats` passes over `items`; stats (median_us, p95_us, n)."""
-    between = _plant_between()
-    for it in items[:20]:
-        fn(it)
-    t = []
-    for _ in range(repeats):
-        for it in items:
-            between()
-            t0 = ns()
-            fn(it)
-            t.append(ns() - t0)
-    return stats(t)
 
 
 def after_plant_rows(r: dict, f: Callable[..., str]) -> list[tuple[str, str, str]]:

@@ -30,7 +30,12 @@ the machine is shared and noisy; compare ratios, not absolute numbers, across ma
   collision_avoidance piece on the same states, the piece's geometry alone, and every run's
   clearance figures for the logs (``collision_*``, ``clearance_figures_median_us``).
 - a peer: one mink differential-IK step (two FrameTasks, a PostureTask, a 0.5 rad/s
-  VelocityLimit, daqp through qpsolvers) on the same model, if mink is installed.
+  VelocityLimit, daqp through qpsolvers) on the same model, if mink is installed (:mod:`.peer`).
+  Every whole step and mink's are timed taking turns in blocks of 10 calls
+  (:mod:`.side_by_side`), warm and after the plant's substeps, and mink's step is timed just
+  before and after each closed loop whose in-loop step is compared with it: on this shared VM
+  a step's median drifts by up to 2x between runs minutes apart, and a ratio of two steps
+  timed one after the other carried that drift.
 
 ``mjspace bench --throughput`` measures instead the sweep's runs per minute on 1 and 2
 workers, process pool and Ray, side by side (:mod:`mjspace.sweep.throughput`).
@@ -48,9 +53,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .after_plant import after_plant, after_plant_rows
+from .after_plant import after_plant_rows
 from .arms import arms_keys, arms_scaling
 from .collision import collision_costs, collision_keys, collision_rows
+from .peer import mink_step as make_mink_step
+from .side_by_side import repeated, steps_side_by_side
 from .solver_compare import BACKENDS, COUNTS, backend_rows, compare_backends, qp_parts
 from .speed_keys import PACKAGED, packaged_logs_on, speed_keys
 from .timing import ns, stats, time_sequence
@@ -123,7 +130,9 @@ def _logs_on(duration: float):
 
 
 def _steps(states, repeats, **controller):  # noqa: C901
-    """Per-part timings of the control step over the recorded states, for one controller config."""
+    """Per-part timings of the control step over the recorded states, for one controller config,
+    and the whole step as a callable ("full": state -> command, with its own warm-started
+    solvers), which :func:`_side_by_side` times beside the others."""
     from ..control import make_controller
     from ..sim.factory import build_simulation
 
@@ -138,11 +147,7 @@ def _steps(states, repeats, **controller):  # noqa: C901
     def model(s):
         task.terms(*s, False)
 
-    out = {
-        "step": stats(time_sequence(full, states, repeats)),
-        "model": stats(time_sequence(model, states, repeats)),
-        "step_after_plant": after_plant(full, states, 1),
-    }
+    out: dict = {"full": full, "model": stats(time_sequence(model, states, repeats))}
 
     grads = []
     for _ in range(repeats):
@@ -224,50 +229,41 @@ def _mj_step(n: int):
     return {**stats(t), "integrator": integ, "timestep_s": float(m.opt.timestep), "substeps": sim.substeps}
 
 
-def _mink(n: int):
-    """One mink differential-IK step on the same model; (stats, None) or (None, reason)."""
-    try:
-        import mink
-    except Exception as exc:
-        return None, f"mink not installed ({type(exc).__name__}: {exc}); pip install 'mjspace[peer]'"
-    try:
-        import mujoco
-
-        from ..sim.factory import build_simulation
-        from ..sim.plant import DEFAULT_MODEL
-
-        m = mujoco.MjModel.from_xml_path(str(DEFAULT_MODEL))
-        sim = build_simulation(_scenario(1.0))
-        sim.reset()
-        q = sim.plant.data.qpos.copy()
-        cfg = mink.Configuration(m)
-        cfg.update(q)
-        tasks = [mink.FrameTask(f"{a}/ee", "site", position_cost=1.0, orientation_cost=1.0) for a in ("left", "right")]
-        for tk, a in zip(tasks, ("left", "right")):
-            tk.set_target(cfg.get_transform_frame_to_world(f"{a}/ee", "site"))
-        posture = mink.PostureTask(m, cost=1e-2)
-        posture.set_target_from_configuration(cfg)
-        limit = mink.VelocityLimit(m, {name: 0.5 for name in sim.robot.joint_names()})
-        import qpsolvers
-
-        solver = "daqp" if "daqp" in qpsolvers.available_solvers else qpsolvers.available_solvers[0]
-
-        def step():
-            cfg.update(q)  # measured state in, like our step
-            return mink.solve_ik(cfg, [*tasks, posture], 0.01, solver, limits=[limit])
-
-        for _ in range(30):
-            step()
-        t = []
-        for _ in range(n):
-            t0 = ns()
-            step()
-            t.append(ns() - t0)
-        after = after_plant(lambda _: step(), range(n // 5), 1)
-        info = {"solver": solver, "version": getattr(mink, "__version__", None), "after_plant": after}
-        return {**stats(t), **info}, None
-    except Exception as exc:
-        return None, f"mink step failed: {type(exc).__name__}: {exc}"
+def _steps_and_loops(solver: str, other: str, dur: float, repeats: int, block: int, say: Callable[[str], None]):
+    """The closed loops with both solvers (logs off, `dur` [s] each; the first records the states)
+    with `block` mink steps timed just before and after each, the step's parts with both solvers
+    and on the numpy evaluator, and the whole steps with mink's taking turns (warm, and after the
+    plant's substeps). Returns (rtf_off, states, loop_info, loop_other, default, alt, numpy_ev,
+    mink figures or None, mink's reason or None); each step dict's "step" / "step_after_plant"
+    are the side-by-side figures."""
+    say("mink")
+    mink_step, mink_info, mink_reason = make_mink_step()
+    say(f"closed loops with {solver} and {other}, logs off ({dur} s of sim each), mink's step beside them")
+    mink_around = [repeated(mink_step, block)]
+    rtf_off, states, loop_info = _closed_loop(dur, record_states=True)
+    mink_around.append(repeated(mink_step, block))
+    _, _, loop_other = _closed_loop(dur, record_states=False, solver=other)
+    mink_around.append(repeated(mink_step, block))
+    say(f"control step's parts ({solver}, the default; {other}; {solver} on the numpy evaluator)")
+    default = _steps(states, repeats)
+    alt = _steps(states, repeats, solver=other)
+    numpy_ev = _steps(states, 1, evaluator="numpy")
+    say("whole steps side by side: both solvers, the numpy evaluator, mink")
+    side = steps_side_by_side(
+        {solver: default["full"], other: alt["full"], "numpy": numpy_ev["full"]}, states, repeats, mink_step
+    )
+    for name, d in ((solver, default), (other, alt), ("numpy", numpy_ev)):
+        d["step"], d["step_after_plant"] = side[name]["warm"], side[name]["after_plant"]
+    mk = None
+    if mink_step is not None:  # its warm step (taking turns with ours), after the plant, beside each loop
+        beside = {solver: mink_around[0] + mink_around[1], other: mink_around[1] + mink_around[2]}
+        mk = {
+            **side["mink"]["warm"],
+            **(mink_info or {}),
+            "after_plant": side["mink"]["after_plant"],
+            "beside_loop": {k: stats(v)["median_us"] for k, v in beside.items()},
+        }
+    return rtf_off, states, loop_info, loop_other, default, alt, numpy_ev, mk, mink_reason
 
 
 def run_bench(repeats: int | None = None, quick: bool = False, progress: Callable[[str], None] | None = None) -> dict:
@@ -279,15 +275,9 @@ def run_bench(repeats: int | None = None, quick: bool = False, progress: Callabl
     dur = 1.0 if quick else 2.0
     s0 = load_scenario("circle").controller
     other = "osqp" if s0.solver == "daqp" else "daqp"
-    say(f"closed loop, logs off ({dur} s of sim)")
-    rtf_off, states, loop_info = _closed_loop(dur, record_states=True)
-    say(f"control step ({s0.solver}, the default)")
-    default = _steps(states, repeats)
-    say(f"control step ({other}; then {s0.solver} on the numpy evaluator)")
-    alt = _steps(states, repeats, solver=other)
-    numpy_ev = _steps(states, 1, evaluator="numpy")
-    say(f"closed loop with {other}, logs off ({dur} s of sim)")
-    _, _, loop_other = _closed_loop(dur, record_states=False, solver=other)
+    rtf_off, states, loop_info, loop_other, default, alt, numpy_ev, mk, mink_reason = _steps_and_loops(
+        s0.solver, other, dur, repeats, 200 if quick else 500, say
+    )
     say("reference step")
     ref = _reference(states, 3 if quick else 10)
     say("osqp vs daqp")
@@ -296,8 +286,6 @@ def run_bench(repeats: int | None = None, quick: bool = False, progress: Callabl
     mj = _mj_step(2000 if quick else 10000)
     say(f"closed loop through the runner, logs on and off ({10.0 if not quick else dur} s of sim each)")
     rtf_on, rtf_runner_off, logs_reason = _logs_on(10.0 if not quick else dur)
-    say("mink")
-    mk, mink_reason = _mink(200 if quick else 1000)
     say(f"collision avoidance: circle_clearance's step with and without the piece ({dur} s of states)")
     collision = collision_costs(dur, repeats)
     say("packaged scenarios, full length, logs on")

@@ -36,7 +36,10 @@ def packaged_logs_on() -> dict:
 def speed_keys(by: dict, in_loop_us: dict, mink: dict | None, packaged: dict, evaluators: tuple[dict, dict]) -> dict:
     """by: the bench's step timings by solver ("daqp", "osqp"; their ["step"]["median_us"]);
     in_loop_us: the median control step inside the closed loop [us] by solver; mink: the mink
-    step's timings (None: not measured); packaged: packaged_logs_on()'s result; evaluators: the
+    step's timings (None: not measured): its warm step timed taking turns with ours
+    ("median_us"), after the plant's substeps ("after_plant"), and beside each solver's closed
+    loop ("beside_loop": solver -> median [us] of the steps timed just before and after it);
+    packaged: packaged_logs_on()'s result; evaluators: the
     default solver's step timings on the scenario's evaluator and on the numpy one (evaluator_keys)."""
     mink_us = mink["median_us"] if mink else None
 
@@ -44,13 +47,16 @@ def speed_keys(by: dict, in_loop_us: dict, mink: dict | None, packaged: dict, ev
         return (us / mink_us) if mink_us and us is not None else None
 
     # The loop's cache conditions on both sides: each step timed right after the plant's substeps
-    # of one control period (bench._after_plant), ours and mink's.
+    # of one control period, ours and mink's taking turns (bench._side_by_side).
     mink_after = mink["after_plant"]["median_us"] if mink else None
     out: dict = {"mink_step_after_plant_median_us": mink_after}
+    # The closed loop's step against mink's timed just before and after that loop ran.
+    beside = mink["beside_loop"] if mink else {}
+    out["mink_step_beside_loop_median_us"] = beside or None
     for s in ("daqp", "osqp"):
         out[f"ratio_to_mink_{s}"] = ratio(by[s]["step"]["median_us"])
         out[f"closed_loop_control_step_{s}_median_us"] = in_loop_us[s]
-        out[f"closed_loop_ratio_to_mink_{s}"] = ratio(in_loop_us[s])
+        out[f"closed_loop_ratio_to_mink_{s}"] = (in_loop_us[s] / beside[s]) if beside.get(s) else None
         after = by[s]["step_after_plant"]["median_us"]
         out[f"control_step_after_plant_{s}_median_us"] = after
         out[f"ratio_to_mink_after_plant_{s}"] = (after / mink_after) if mink_after else None
