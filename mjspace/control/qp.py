@@ -118,9 +118,11 @@ class QPController:
             if peak > 1.0:
                 thetadot = thetadot / peak
         else:  # solver tolerance may overshoot a bound by ~eps
-            n = qp.n
-            thetadot = np.maximum(x[:n], qp.lb[:n])
-            np.minimum(thetadot, qp.ub[:n], out=thetadot)
+            n, lb, ub = qp.n, qp.lb, qp.ub
+            if qp.nv != n or x.shape[0] != n:  # (Eq. 22's x of today's pieces is the joint rates: no slices)
+                x, lb, ub = x[:n], lb[:n], ub[:n]
+            thetadot = np.maximum(x, lb)
+            np.minimum(thetadot, ub, out=thetadot)
         slack, miss = self.task_piece.residual(terms, thetadot)
         calls = self.last_solves
         if len(calls) == 1:  # the usual step: one solve (the general lines below, unrolled)

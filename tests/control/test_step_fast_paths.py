@@ -7,9 +7,11 @@ the same floating-point operations on the same numbers, so any difference is a b
   first read, in any order: equal to the rows turned all at once;
 - the relaxed rows are kept while G_meas is equal and remade when the attitude changes;
 - the closure error takes the measured grasp's points: equal to desired_ee's own;
-- the damped regularisation's weights are made once per weight vector: equal to the product;
+- the damped regularisation's weights and the rate limit's lower bound are made once per weight
+  vector and limit: equal to the product and the negation;
 - the Farkas margin without np.stack: equal to the formula with it;
-- a built problem shares only its empty inequality arrays with the builder's template.
+- a built problem shares only its empty inequality arrays with the builder's template;
+- the task rows' products written into the problem in place: equal to the products made as new arrays.
 """
 
 from __future__ import annotations
@@ -135,6 +137,18 @@ def test_the_damped_regularisation_is_the_product_and_follows_its_weights(chain,
     assert _bits(ctrl.relaxed_problem(terms[0]).P_diag[:n]) == _bits(mu * task.w_diag)
 
 
+def test_the_rate_limits_lower_bound_is_made_once_per_limit(chain, theta0):
+    task = make_task(chain, solver="daqp")
+    ctrl = make_controller(task)
+    terms = path(task, theta0, 2)
+    n = chain.n
+    for t in terms:
+        qp = ctrl.problem(t)
+        assert _bits(qp.lb[:n]) == _bits(-task.rate_limit) and _bits(qp.ub[:n]) == _bits(task.rate_limit)
+    task.rate_limit = 0.5 * task.rate_limit  # a new limit: a new lower bound
+    assert _bits(ctrl.problem(terms[0]).lb[:n]) == _bits(-task.rate_limit)
+
+
 def _margin_with_stack(qp: QPProblem, y_eq, y_in, drop=None) -> float:
     """farkas_margin as it was written with np.stack."""
 
@@ -191,3 +205,17 @@ def test_built_problems_share_only_their_empty_inequality_arrays(chain, theta0):
             x, y = getattr(a, name), getattr(b, name)
             assert x.size == 0 or not np.shares_memory(x, y), name
         assert a.A_in.size == 0  # the paper's composition has no inequality rows: its empty arrays are shared
+
+
+def test_the_task_rows_are_written_in_place_as_the_products_were(chain, theta0):
+    """The closed-chain rows' products are written into the problem (np.matmul's out): the same numbers as the
+    products made as new arrays, bit for bit, in Eq. 22 and in the relaxed problem, feasible and not."""
+    for limit in (0.5, 0.05):
+        task = make_task(chain, solver="daqp", rate_limit=limit)
+        ctrl = make_controller(task)
+        piece, n = ctrl.task_piece, chain.n
+        for t in path(task, theta0, 4):
+            eq22, relaxed = ctrl.problem(t), ctrl.relaxed_problem(t)
+            T, T_meas = piece.closed_chain_rows(t).T, piece.measured_rows(t).T
+            assert _bits(eq22.A_eq) == _bits(T @ t.J) and _bits(eq22.b_eq) == _bits(T @ t.rhs)
+            assert _bits(relaxed.A_eq[:, :n]) == _bits(T_meas @ t.J) and _bits(relaxed.b_eq) == _bits(T_meas @ t.rhs)

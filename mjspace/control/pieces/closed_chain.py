@@ -74,6 +74,7 @@ class ClosedChainRows:
         self.T = np.vstack([self.G_left[: self.nt], self.U_n.T])
         self.G, self.free_rotation = G, free_rotation
         self._internal_blocks: np.ndarray | None = None
+        self._target_blocks: np.ndarray | None = None
 
     def turned(self, grasp: MeasuredGrasp) -> TurnedRows:
         """These rows for the same grasp turned by the target attitude grasp.R (3, 3) (TurnedRows)."""
@@ -81,8 +82,10 @@ class ClosedChainRows:
 
     @property
     def target_blocks(self) -> np.ndarray:
-        """G_left (6, 2N, 3) by three-vectors: what TurnedRows turns (a view)."""
-        return self.G_left.reshape(6, self.G_left.shape[1] // 3, 3)
+        """G_left (6, 2N, 3) by three-vectors: what TurnedRows turns (a view, made once)."""
+        if self._target_blocks is None:
+            self._target_blocks = self.G_left.reshape(6, self.G_left.shape[1] // 3, 3)
+        return self._target_blocks
 
     @property
     def internal_blocks(self) -> np.ndarray:
@@ -123,6 +126,7 @@ class TurnedRows(ClosedChainRows):
         self._upright = upright
         self._T: np.ndarray | None = None  # T and U_n, when first read
         self._U_n: np.ndarray | None = None
+        self._internal_blocks = self._target_blocks = None  # (for turning these rows in turn)
         R, n6 = grasp.R, upright.G.shape[1]
         G_left = (upright.target_blocks @ R.T).reshape(2, 3, n6)  # G_left_0 D_N^T, by 3-row blocks
         self.G_left = (R @ G_left).reshape(6, n6)  # D (G_left_0 D_N^T)
@@ -193,8 +197,9 @@ class ClosedChainTask(Piece):
     def contribute(self, terms: TaskTerms, qp: QPProblem) -> None:
         T = self.closed_chain_rows(terms).T
         rows = qp.layout.eq[self.name]
-        qp.A_eq[rows, qp.layout.var[THETADOT]] = T @ terms.J
-        qp.b_eq[rows] = T @ terms.rhs
+        # products written in place (BLAS's own call either way: the rows have unit stride)
+        np.matmul(T, terms.J, out=qp.A_eq[rows, qp.layout.var[THETADOT]])
+        np.matmul(T, terms.rhs, out=qp.b_eq[rows])
 
     def relaxed(self) -> RelaxedClosedChain:
         return RelaxedClosedChain(self)
@@ -237,8 +242,8 @@ class RelaxedClosedChain(Piece):
         r = self.exact.measured_rows(terms)
         rows, var, nt = qp.layout.eq[self.name], qp.layout.var, self.exact.nt
         T = r.T
-        qp.A_eq[rows, var[THETADOT]] = T @ terms.J
-        qp.b_eq[rows] = T @ terms.rhs
+        np.matmul(T, terms.J, out=qp.A_eq[rows, var[THETADOT]])  # (in place, as in ClosedChainTask.contribute)
+        np.matmul(T, terms.rhs, out=qp.b_eq[rows])
         s = var[MISS]
         qp.A_eq[rows.start : rows.start + nt, s.start : s.start + nt] = self._minus_eye
         qp.add_cost(MISS, P_diag=self._ones)  # (the held variable's share is a constant)

@@ -10,7 +10,7 @@ from .base import THETADOT, Piece, register
 
 if TYPE_CHECKING:
     from ..problem import QPProblem
-    from ..task import TaskTerms
+    from ..task import TaskModel, TaskTerms
 
 __all__ = ["JointRateLimit", "LIMIT_RTOL", "beyond_limit"]
 
@@ -29,6 +29,12 @@ def beyond_limit(rates: np.ndarray, limit: float | np.ndarray) -> np.ndarray:
 class JointRateLimit(Piece):
     name = "rate_limit"
 
+    def __init__(self, task: TaskModel):
+        super().__init__(task)
+        self._lower: tuple[np.ndarray, np.ndarray] | None = None  # (rate_limit, -rate_limit)
+
     def contribute(self, terms: TaskTerms, qp: QPProblem) -> None:
         limit = self.task.rate_limit  # (n,) [rad/s]
-        qp.bound(THETADOT, -limit, limit)
+        if self._lower is None or self._lower[0] is not limit:  # -limit made once for the task's limit
+            self._lower = (limit, -limit)
+        qp.bound(THETADOT, self._lower[1], limit)
