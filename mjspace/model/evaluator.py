@@ -371,8 +371,8 @@ class ChainEvaluator:
         return self._grasp_p @ np.asarray(target_R).T
 
     def grasp_transpose_at(self, r: np.ndarray) -> np.ndarray:
-        """G^T (6N, 6) for grasp points r (N, 3) [m]. Its entries are 0, 1 and r's components (each of them,
-        some negated) exactly: two G^T are equal elementwise where (and only where) their finite r are."""
+        """G^T (6N, 6) for grasp points r (N, 3) [m]: its entries are 0, 1 and each of r's components (some
+        negated) exactly, so two G^T are equal elementwise where, and only where, their finite r are."""
         return (_T6_0 + r @ _T6_P).reshape(6 * self.N, 6)
 
     def desired_ee(self, target_p: npt.ArrayLike, target_R: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
@@ -380,11 +380,9 @@ class ChainEvaluator:
         target_R = np.asarray(target_R, float)
         return self.desired_ee_at(target_p, target_R, self.grasp_points(target_R))
 
-    def desired_ee_at(
-        self, target_p: npt.ArrayLike, target_R: np.ndarray, r: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """desired_ee with the grasp points r = grasp_points(target_R) (N, 3) [m] already at hand."""
-        return target_p + r, target_R @ self._grasp_R
+    def desired_ee_at(self, target_p: npt.ArrayLike, R: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """desired_ee at the target attitude R, its grasp points r = grasp_points(R) (N, 3) [m] at hand."""
+        return target_p + r, R @ self._grasp_R
 
     def pose_error(self, st: ChainState, p_des: np.ndarray, R_des: np.ndarray) -> np.ndarray:
         """Stacked end-effector pose error (6N,): grasp.ee_pose_error's formula for the state's end
