@@ -28,6 +28,7 @@ neighbours, the wrists and the target they hold).
 
 from __future__ import annotations
 
+import copy
 import itertools
 from dataclasses import dataclass
 from pathlib import Path
@@ -321,6 +322,13 @@ class Clearance:
         zero for any other body (the robot's points move with the joint rates only, a static
         obstacle not at all)."""
         return self._drifts(np.array([body]), np.asarray(p, float)[None])[0]
+
+    def replica(self) -> Clearance:
+        """The same geometry and checked pairs with an MjData of its own (for the logs' figures on
+        another thread: set_qpos, distances), this one's data left alone."""
+        twin = copy.copy(self)
+        twin.d = mujoco.MjData(self.m)
+        return twin
 
     def set_qpos(self, qpos: np.ndarray) -> None:
         """Put a plant state (MuJoCo qpos of the same MJCF; the obstacles add none) into this

@@ -7,10 +7,15 @@ summary and the validation are computed. Whatever ends the run (the end of the r
 ``run`` returns a RunResult saying how and where it stopped. The loop only feeds the
 recorders: the runner (runner.execute) opens them before and closes them after, with the
 summary, in a ``finally``.
+
+The bookkeeping that the next command does not depend on (the clearance figures, the analytical
+model's judgement, the trace rows, the recorders) runs on a :class:`~mjspace.sim.log_worker.LogWorker`
+while MuJoCo steps the plant, in step order; ``run`` returns once all of it is done.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 import time as _time
 from collections.abc import Callable, Sequence
@@ -33,6 +38,7 @@ from ..scenario.trajectories import Reference
 from .interrupts import Terminated, interrupts_between_steps, sigterm_interrupts
 from .judge import Judge
 from .kinematic_plant import KinematicPlant
+from .log_worker import LogWorker
 from .plant import PlantInterface, PlantState
 from .progress import progress_bar
 from .trace import Trace
@@ -40,8 +46,8 @@ from .trace import Trace
 __all__ = ["Simulation", "Trace", "RunResult", "sigterm_interrupts", "interrupts_between_steps", "Terminated"]
 
 DIVERGENCE_RATE = 50.0  # |thetadot| [rad/s] beyond which the plant is declared diverging
-# Steps judged by the analytical model in one batched call: the recorders see each step up to
-# this many control periods late (0.2 s of simulated time at 10 ms). Per state a batch of 20
+# Steps judged by the analytical model in one batched call: the recorders see each step this many
+# control periods late or more (0.2 s of simulated time at 10 ms, plus the log worker's backlog). Per state a batch of 20
 # costs a sixth of a single call (the Python and numpy overhead of B = 1 is shared); larger
 # batches gain little more, their temporaries leave the cache.
 JUDGE_BATCH = 20
@@ -117,6 +123,8 @@ class Simulation:
         if self.task.servo is not None:  # a new run: its servos start settled (ServoLag.measure)
             self.task.servo.reset()
         self.clearance_low: np.ndarray | None = None  # each checked pair's smallest distance so far [m]
+        c = self.task.clearance  # the logs' figures on its replica: the controller's own data untouched
+        self._figures_geometry = c.replica() if c is not None and c.pairs else None
         self._reset_state()
 
     def _reset_state(self) -> None:
@@ -180,6 +188,7 @@ class Simulation:
         plant, trace = self.plant, Trace()
         self.reset()
         self._unjudged: list[_Unjudged] = []
+        self._worker = LogWorker()
         ended, fault = "completed", None
         wall0 = _time.perf_counter()
         k = 0
@@ -192,6 +201,7 @@ class Simulation:
                         self._step(k, trace, recorders, k % log_every == 0, bar, on_step)
                 finally:  # whatever ended the run, the steps taken are judged, traced and logged
                     self._judge_steps(trace, recorders)
+                    self._worker.drain()
                 interrupted()
         except SimulationFault as exc:
             ended, fault = "fault", exc
@@ -252,6 +262,7 @@ class Simulation:
         r_star = self.feasibility(terms) if sc.controller.feasibility_lp else float("nan")
         thetadot_cmd = cmd.thetadot if cmd is not None else np.zeros(self.chain.n)
         rec = self._record(k, st, pos, R, twist, terms, cmd, thetadot_cmd, ctrl_time)
+        self._worker.submit(functools.partial(self._clearance, rec))  # before the step's trace row and records
         rec.extra["min_max_rate"] = r_star
         if isinstance(plant, KinematicPlant):  # the error estimate of the step that led here
             rec.extra["integration_error"] = plant.error_estimate
@@ -271,30 +282,39 @@ class Simulation:
         plant.command(thetadot_cmd)
         if self.task.servo is not None:
             self.task.servo.commanded(thetadot_cmd)
-        diverged = plant.step(self.substeps)
+        with self._worker.window():  # the bookkeeping queued so far runs while MuJoCo steps
+            diverged = plant.step(self.substeps)
         if diverged:
             raise SimulationFault(k + 1, st.time + sc.controller.control_period, diverged)
 
     def _judge_steps(self, trace: Trace, recorders: Sequence[Recorder]) -> None:
-        """The analytical model's figures of the steps not yet judged, in one batched call (bit
-        for bit those of one state at a time, sim.judge); then each step goes into the trace and,
-        if it is logged, to the recorders, in step order."""
+        """Queue (LogWorker) the analytical model's figures of the steps not yet judged, in one
+        batched call (bit for bit those of one state at a time, sim.judge); then each step's
+        trace row and, if it is logged, its record to the recorders, in step order."""
         steps, self._unjudged = self._unjudged, []
         if not steps:
             return
+        self._worker.submit(functools.partial(self._judge, steps))
+        for s in steps:
+            self._worker.submit(functools.partial(self._log, s, trace, recorders))
+
+    def _judge(self, steps: list[_Unjudged]) -> None:
         h, pred, scale, pred_ctl = self.judge.model_momenta([s.state for s in steps])
         for i, s in enumerate(steps):
             rec = s.record
             rec.momentum_model, rec.base_twist_pred = h[i], pred[i]
             rec.extra["momentum_scale"], rec.extra["base_twist_pred_controller"] = float(scale[i]), pred_ctl[i]
-            self._trace(trace, rec, s.cmd)
-            if s.log:
-                for r in recorders:
-                    r.record(rec)
+
+    def _log(self, s: _Unjudged, trace: Trace, recorders: Sequence[Recorder]) -> None:
+        self._trace(trace, s.record, s.cmd)
+        if s.log:
+            for r in recorders:
+                r.record(s.record)
 
     def _record(self, k, st, pos, R, twist, terms, cmd, thetadot_cmd, ctrl_time) -> StepRecord:
         """The step's record; the analytical model's figures (momentum_model, base_twist_pred and
-        the extras momentum_scale, base_twist_pred_controller) are NaN until _judge_steps."""
+        the extras momentum_scale, base_twist_pred_controller) are NaN until _judge, the clearance
+        figures until _clearance (both queued on the log worker)."""
         d = self.plant.data
         fig = self.judge.plant_figures(self.plant)
         unjudged = np.full(6, np.nan)
@@ -347,7 +367,6 @@ class Simulation:
             momentum_model=unjudged,
             base_twist_pred=unjudged,
             base_rotation=_angle(st.base_R @ self._R0.T),
-            **self._clearance(d.qpos),
             joint_range_margin=float(np.min(range_margin(st.theta, *self.task.joint_range))),
             extra={
                 "sigma_min": terms.sigma_min,
@@ -362,19 +381,20 @@ class Simulation:
             },
         )
 
-    def _clearance(self, qpos: np.ndarray) -> dict:
-        """The closest checked pair's distance [m] and name at the plant's state (up to CLEARANCE_RANGE),
-        from the controller's geometry model set to that state (the plant's MjData is only read);
-        each pair's smallest distance so far is kept in `clearance_low` (P,) for the summary (a
-        trace column of every pair would hold 360 MB per hour)."""
-        c = self.task.clearance
-        if c is None or not c.pairs:
-            return {"clearance_min": CLEARANCE_RANGE, "clearance_pair": ""}
-        c.set_qpos(qpos)
+    def _clearance(self, rec: StepRecord) -> None:
+        """The record's closest checked pair, its distance [m] (up to CLEARANCE_RANGE) and name, at
+        the plant's state (rec.qpos), from a replica of the controller's geometry model (its own
+        MjData: this runs on the log worker); each pair's smallest distance so far is kept in
+        `clearance_low` (P,) for the summary (a trace column of every pair would hold 360 MB per hour)."""
+        c = self._figures_geometry
+        if c is None:
+            rec.clearance_min, rec.clearance_pair = CLEARANCE_RANGE, ""
+            return
+        c.set_qpos(rec.qpos)
         d = c.distances(CLEARANCE_RANGE)
         self.clearance_low = d if self.clearance_low is None else np.minimum(self.clearance_low, d)
         i = int(np.argmin(d))
-        return {"clearance_min": float(d[i]), "clearance_pair": c.pairs[i].name}
+        rec.clearance_min, rec.clearance_pair = float(d[i]), c.pairs[i].name
 
     @staticmethod
     def _trace(trace: Trace, rec: StepRecord, cmd) -> None:

@@ -1,0 +1,132 @@
+"""The log worker runs the loop's bookkeeping in order, only inside the windows the loop opens
+around its plant steps, hands its first error to the loop, and changes none of a run's figures."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from mjspace.scenario.toml_io import load_scenario, with_overrides
+from mjspace.sim import loop as loop_module
+from mjspace.sim.factory import build_simulation
+from mjspace.sim.log_worker import MAX_BACKLOG, LogWorker
+
+STEP = 0.01  # [s] a stand-in for mj_step: time.sleep releases the GIL as MuJoCo does
+
+
+def _calibrated() -> LogWorker:
+    """A worker that has seen two plant steps of STEP (its windows' deadlines come from them)."""
+    w = LogWorker()
+    for _ in range(2):
+        with w.window():
+            time.sleep(STEP)
+    return w
+
+
+def test_items_run_in_order_on_the_worker_inside_windows_only():
+    w = _calibrated()
+    ran: list[tuple[int, str]] = []
+    for i in range(5):
+        w.submit(lambda i=i: ran.append((i, threading.current_thread().name)))
+    time.sleep(3 * STEP)
+    assert ran == []  # no window open: nothing runs beside the loop's own code
+    with w.window():
+        time.sleep(STEP)
+    assert [i for i, _ in ran] == list(range(5))
+    assert {name for _, name in ran} == {"mjspace-log-worker"}
+    w.submit(lambda: ran.append((5, threading.current_thread().name)))
+    w.drain()  # what is left runs here, in order
+    assert ran[-1] == (5, threading.current_thread().name)
+
+
+def test_a_window_starts_no_item_after_its_deadline():
+    """Items of 40 % of a step each: at most two start in a window (deadline at 75 %), and the
+    loop waits for the one under way when the step ends."""
+    w = _calibrated()
+    ran: list[int] = []
+    for i in range(6):
+        w.submit(lambda i=i: (time.sleep(0.4 * STEP), ran.append(i)))
+    with w.window():
+        time.sleep(STEP)
+    assert 1 <= len(ran) <= 2
+    w.drain()
+    assert ran == list(range(6))
+
+
+def test_the_first_error_comes_out_of_the_next_window_and_ends_the_logging():
+    w = _calibrated()
+    ran: list[int] = []
+
+    def fail() -> None:
+        raise OSError("disk full")
+
+    w.submit(lambda: ran.append(0))
+    w.submit(fail)
+    w.submit(lambda: ran.append(2))
+    with pytest.raises(OSError, match="disk full"):
+        with w.window():
+            time.sleep(STEP)
+    w.submit(lambda: ran.append(3))  # after an error nothing more is logged
+    w.drain()
+    assert ran == [0]
+
+
+def test_a_backlog_beyond_the_bound_runs_on_the_loop():
+    w = LogWorker()  # never given a window
+    ran: list[int] = []
+    for i in range(MAX_BACKLOG + 10):
+        w.submit(lambda i=i: ran.append(i))
+    assert ran == list(range(10))
+    w.drain()
+    assert ran == list(range(MAX_BACKLOG + 10))
+
+
+class _Inline:
+    """The loop's bookkeeping run at once, in the loop's thread (the order a worker keeps)."""
+
+    def submit(self, item):
+        item()
+
+    def window(self):
+        import contextlib
+
+        return contextlib.nullcontext()
+
+    def drain(self):
+        pass
+
+
+@pytest.mark.parametrize("name", ["circle", "circle_drifting_obstacle"])
+def test_a_run_with_the_worker_is_bit_for_bit_the_run_without(name, monkeypatch):
+    """Every trace column (the control step's wall time aside), the clearance figures kept for the
+    summary and the records' figures the worker fills (judge, clearance) equal a run whose
+    bookkeeping runs inline; circle_drifting_obstacle: a floating obstacle, its clearance pairs."""
+    sc = with_overrides(load_scenario(name), **{"trajectory.duration": 0.6})
+
+    def run(inline: bool):
+        if inline:
+            monkeypatch.setattr(loop_module, "LogWorker", _Inline)
+        else:
+            monkeypatch.setattr(loop_module, "LogWorker", LogWorker)
+        sim = build_simulation(sc)
+        records = []
+
+        class Keep:
+            def record(self, rec):
+                records.append((rec.step, rec.clearance_min, rec.clearance_pair, rec.momentum_model.tobytes()))
+
+        res = sim.run([Keep()])
+        return res, sim.clearance_low, records
+
+    (a, low_a, rec_a), (b, low_b, rec_b) = run(inline=True), run(inline=False)
+    assert a.ended == b.ended == "completed"
+    assert a.trace.columns() == b.trace.columns()
+    for key in a.trace.columns():
+        if key != "control_time":
+            assert a.trace.array(key).tobytes() == b.trace.array(key).tobytes(), key
+    assert low_a is not None and low_a.tobytes() == low_b.tobytes()
+    assert rec_a == rec_b and len(rec_a) == len(a.trace)
+    assert np.all(np.isfinite(a.trace.array("clearance_min")))
