@@ -47,10 +47,10 @@ __all__ = ["Simulation", "Trace", "RunResult", "sigterm_interrupts", "interrupts
 
 DIVERGENCE_RATE = 50.0  # |thetadot| [rad/s] beyond which the plant is declared diverging
 # Steps judged by the analytical model in one batched call: the recorders see each step this many
-# control periods late or more (0.2 s of simulated time at 10 ms, plus the log worker's backlog). Per state a batch of 20
-# costs a sixth of a single call (the Python and numpy overhead of B = 1 is shared); larger
-# batches gain little more, their temporaries leave the cache.
-JUDGE_BATCH = 20
+# control periods late or more (plus the log worker's backlog). Per state a batch of 5 costs 0.28 of
+# a single call and one of 20 0.26 (measured; the Python and numpy overhead of B = 1 is shared), and
+# a batch of 5 (about 0.4 ms) fits in the log worker's window beside one plant step (1 ms).
+JUDGE_BATCH = 5
 
 
 @dataclass
@@ -262,7 +262,7 @@ class Simulation:
         r_star = self.feasibility(terms) if sc.controller.feasibility_lp else float("nan")
         thetadot_cmd = cmd.thetadot if cmd is not None else np.zeros(self.chain.n)
         rec = self._record(k, st, pos, R, twist, terms, cmd, thetadot_cmd, ctrl_time)
-        self._worker.submit(functools.partial(self._clearance, rec))  # before the step's trace row and records
+        self._worker.submit(functools.partial(self._figures, rec, st, R))  # before the step's trace row and records
         rec.extra["min_max_rate"] = r_star
         if isinstance(plant, KinematicPlant):  # the error estimate of the step that led here
             rec.extra["integration_error"] = plant.error_estimate
@@ -314,7 +314,8 @@ class Simulation:
     def _record(self, k, st, pos, R, twist, terms, cmd, thetadot_cmd, ctrl_time) -> StepRecord:
         """The step's record; the analytical model's figures (momentum_model, base_twist_pred and
         the extras momentum_scale, base_twist_pred_controller) are NaN until _judge, the clearance
-        figures until _clearance (both queued on the log worker)."""
+        figures, the base's rotation, the joint-range margin and the reference's quaternion until
+        _figures (both queued on the log worker: the fault checks and the next command need none)."""
         d = self.plant.data
         fig = self.judge.plant_figures(self.plant)
         unjudged = np.full(6, np.nan)
@@ -346,7 +347,7 @@ class Simulation:
             target_quat=st.target_quat,
             target_twist=st.target_twist,
             target_pos_des=np.asarray(pos, float),
-            target_quat_des=self.reference.quat_of(R),
+            target_quat_des=unjudged[:4],
             target_twist_des=np.asarray(twist, float),
             command=thetadot_cmd,
             controller=self.scenario.controller.method,
@@ -366,8 +367,6 @@ class Simulation:
             momentum_plant=fig.momentum_plant,
             momentum_model=unjudged,
             base_twist_pred=unjudged,
-            base_rotation=_angle(st.base_R @ self._R0.T),
-            joint_range_margin=float(np.min(range_margin(st.theta, *self.task.joint_range))),
             extra={
                 "sigma_min": terms.sigma_min,
                 "momentum_scale": float("nan"),
@@ -381,11 +380,16 @@ class Simulation:
             },
         )
 
-    def _clearance(self, rec: StepRecord) -> None:
-        """The record's closest checked pair, its distance [m] (up to CLEARANCE_RANGE) and name, at
-        the plant's state (rec.qpos), from a replica of the controller's geometry model (its own
-        MjData: this runs on the log worker); each pair's smallest distance so far is kept in
-        `clearance_low` (P,) for the summary (a trace column of every pair would hold 360 MB per hour)."""
+    def _figures(self, rec: StepRecord, st: PlantState, R: np.ndarray) -> None:
+        """The record's figures that neither the fault checks nor the next command need (on the log
+        worker): the reference's quaternion (R its attitude), the base's rotation since the start,
+        the joint-range margin [rad], and the closest checked pair, its distance [m] (up to
+        CLEARANCE_RANGE) and name, at the plant's state (rec.qpos), from a replica of the
+        controller's geometry model (its own MjData); each pair's smallest distance so far is kept
+        in `clearance_low` (P,) for the summary (a trace column of every pair would hold 360 MB per hour)."""
+        rec.target_quat_des = self.reference.quat_of(R)
+        rec.base_rotation = _angle(st.base_R @ self._R0.T)
+        rec.joint_range_margin = float(np.min(range_margin(st.theta, *self.task.joint_range)))
         c = self._figures_geometry
         if c is None:
             rec.clearance_min, rec.clearance_pair = CLEARANCE_RANGE, ""

@@ -102,7 +102,8 @@ class _Inline:
 @pytest.mark.parametrize("name", ["circle", "circle_drifting_obstacle"])
 def test_a_run_with_the_worker_is_bit_for_bit_the_run_without(name, monkeypatch):
     """Every trace column (the control step's wall time aside), the clearance figures kept for the
-    summary and the records' figures the worker fills (judge, clearance) equal a run whose
+    summary and the records' figures the worker fills (judge, clearance, the reference's quaternion,
+    the base's rotation, the joint-range margin) equal a run whose
     bookkeeping runs inline; circle_drifting_obstacle: a floating obstacle, its clearance pairs."""
     sc = with_overrides(load_scenario(name), **{"trajectory.duration": 0.6})
 
@@ -116,7 +117,10 @@ def test_a_run_with_the_worker_is_bit_for_bit_the_run_without(name, monkeypatch)
 
         class Keep:
             def record(self, rec):
-                records.append((rec.step, rec.clearance_min, rec.clearance_pair, rec.momentum_model.tobytes()))
+                records.append(
+                    (rec.step, rec.clearance_min, rec.clearance_pair, rec.momentum_model.tobytes())
+                    + (rec.target_quat_des.tobytes(), rec.base_rotation, rec.joint_range_margin)
+                )
 
         res = sim.run([Keep()])
         return res, sim.clearance_low, records
