@@ -12,6 +12,12 @@ Items never run beside the loop's Python code but for the plant step's few lines
 an item raises comes out of the loop at the next window's end or at :meth:`LogWorker.drain`.
 The same code runs in the same order as it would inline: the results are bit for bit those
 of a run without the worker.
+
+The thread pays off where a core is free for it: a logged run (the recorders are most of the
+bookkeeping) on a machine with a core to spare. On a machine whose cores are all taken it gains
+nothing (measured on these 2 cores at a load of 4 to 5: as often faster as slower, and 15 to 25 %
+more CPU for the thread's handoffs), so runs without recorders (the paper's and a sweep's, run
+two processes to two cores) keep the bookkeeping in the loop's thread (``threaded=False``).
 """
 
 from __future__ import annotations
@@ -33,9 +39,11 @@ MAX_BACKLOG = 200
 
 
 class LogWorker:
-    """Runs submitted items in order on its own thread, inside the windows the loop opens."""
+    """Runs submitted items in order on its own thread, inside the windows the loop opens;
+    `threaded` False: each item at once, in the loop's thread (no thread, no windows)."""
 
-    def __init__(self) -> None:
+    def __init__(self, threaded: bool = True) -> None:
+        self.threaded = threaded
         self._items: collections.deque[Callable[[], None]] = collections.deque()
         self._cv = threading.Condition()
         self._window = 0  # windows opened so far; the thread waits for the next one
@@ -47,13 +55,18 @@ class LogWorker:
         self._stop = False
         self._durations = collections.deque([0.0, 0.0], maxlen=2)  # the last plant steps [s]
         self._thread = threading.Thread(target=self._serve, name="mjspace-log-worker", daemon=True)
-        self._thread.start()
+        if threaded:
+            self._thread.start()
 
     def submit(self, item: Callable[[], None]) -> None:
         """Queue `item` (after every item queued before it); past MAX_BACKLOG, run the oldest now."""
         if self._failed:
             return
         self._items.append(item)
+        if not self.threaded:
+            self._run_one()
+            self._raise()
+            return
         while len(self._items) > MAX_BACKLOG:
             with self._running:
                 self._run_one()
@@ -62,6 +75,9 @@ class LogWorker:
     @contextmanager
     def window(self) -> Iterator[None]:
         """Around one plant step: the worker runs items while it lasts (until the estimated end)."""
+        if not self.threaded:
+            yield
+            return
         t0 = time.perf_counter()
         with self._cv:
             self._deadline = t0 + WINDOW_SHARE * min(self._durations)
@@ -83,7 +99,8 @@ class LogWorker:
         with self._cv:
             self._stop = True
             self._cv.notify()
-        self._thread.join()
+        if self.threaded:
+            self._thread.join()
         if not self._failed:
             while self._items:
                 self._run_one()

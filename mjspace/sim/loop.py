@@ -9,8 +9,9 @@ recorders: the runner (runner.execute) opens them before and closes them after, 
 summary, in a ``finally``.
 
 The bookkeeping that the next command does not depend on (the clearance figures, the analytical
-model's judgement, the trace rows, the recorders) runs on a :class:`~mjspace.sim.log_worker.LogWorker`
-while MuJoCo steps the plant, in step order; ``run`` returns once all of it is done.
+model's judgement, the trace rows, the recorders) runs on a :class:`~mjspace.sim.log_worker.LogWorker`,
+in step order: on a thread of its own while MuJoCo steps the plant when the run has recorders,
+else in the loop's thread; ``run`` returns once all of it is done.
 """
 
 from __future__ import annotations
@@ -178,7 +179,8 @@ class Simulation:
         """Run from the start to the end of the reference (or a fault, Ctrl-C, SIGTERM).
 
         recorders: open sinks, fed the StepRecord of every `log_every`-th step, and of the first,
-        the last and a faulting one (whoever opened them closes them; the trace keeps every step);
+        the last and a faulting one (whoever opened them closes them; the trace keeps every step),
+        from the log worker's thread (module docstring);
         on_step: called each step with the controller's inputs (base_pos, base_R, theta,
         ref_pos, ref_R, ref_twist), e.g. to record the states for a benchmark.
         """
@@ -188,7 +190,7 @@ class Simulation:
         plant, trace = self.plant, Trace()
         self.reset()
         self._unjudged: list[_Unjudged] = []
-        self._worker = LogWorker()
+        self._worker = LogWorker(threaded=bool(recorders))  # log_worker: a thread where logs are written
         ended, fault = "completed", None
         wall0 = _time.perf_counter()
         k = 0

@@ -74,6 +74,36 @@ def test_the_first_error_comes_out_of_the_next_window_and_ends_the_logging():
     assert ran == [0]
 
 
+def test_unthreaded_items_run_at_once_in_the_loops_thread():
+    w = LogWorker(threaded=False)
+    ran: list[str] = []
+    w.submit(lambda: ran.append(threading.current_thread().name))
+    assert ran == [threading.current_thread().name]
+    with w.window():
+        pass
+    w.drain()
+
+
+def test_a_run_without_recorders_keeps_its_bookkeeping_in_the_loops_thread(monkeypatch):
+    """Logs off (the paper's runs, a sweep's): no thread; logs on: the worker thread."""
+    made: list[bool] = []
+
+    def worker(threaded: bool) -> LogWorker:
+        made.append(threaded)
+        return LogWorker(threaded=threaded)
+
+    monkeypatch.setattr(loop_module, "LogWorker", worker)
+    sim = build_simulation(with_overrides(load_scenario("circle"), **{"trajectory.duration": 0.05}))
+    sim.run()
+
+    class Keep:
+        def record(self, rec):
+            pass
+
+    sim.run([Keep()])
+    assert made == [False, True]
+
+
 def test_a_backlog_beyond_the_bound_runs_on_the_loop():
     w = LogWorker()  # never given a window
     ran: list[int] = []
@@ -82,21 +112,6 @@ def test_a_backlog_beyond_the_bound_runs_on_the_loop():
     assert ran == list(range(10))
     w.drain()
     assert ran == list(range(MAX_BACKLOG + 10))
-
-
-class _Inline:
-    """The loop's bookkeeping run at once, in the loop's thread (the order a worker keeps)."""
-
-    def submit(self, item):
-        item()
-
-    def window(self):
-        import contextlib
-
-        return contextlib.nullcontext()
-
-    def drain(self):
-        pass
 
 
 @pytest.mark.parametrize("name", ["circle", "circle_drifting_obstacle"])
@@ -108,10 +123,7 @@ def test_a_run_with_the_worker_is_bit_for_bit_the_run_without(name, monkeypatch)
     sc = with_overrides(load_scenario(name), **{"trajectory.duration": 0.6})
 
     def run(inline: bool):
-        if inline:
-            monkeypatch.setattr(loop_module, "LogWorker", _Inline)
-        else:
-            monkeypatch.setattr(loop_module, "LogWorker", LogWorker)
+        monkeypatch.setattr(loop_module, "LogWorker", lambda threaded: LogWorker(threaded=threaded and not inline))
         sim = build_simulation(sc)
         records = []
 
