@@ -12,7 +12,9 @@ PACKAGED = ("circle", "sine", "self_motion")
 
 def packaged_logs_on() -> dict:
     """Each packaged scenario, full length, through the runner with both logs on: its
-    real-time factor and the median control step inside that loop [us] (None if unavailable)."""
+    real-time factor and the median control step inside that loop [us] (None if unavailable);
+    and the circle again with the loop's bookkeeping in its own thread ("circle_one_thread",
+    sim.log_worker: the same results, side by side)."""
     try:
         from ..scenario.toml_io import load_scenario
         from ..sim.runner import execute
@@ -20,13 +22,14 @@ def packaged_logs_on() -> dict:
         return {}
     out: dict[str, dict | None] = {}
     with tempfile.TemporaryDirectory(prefix="mjspace-bench-") as tmp:
-        for name in PACKAGED:
+        for name, thread in [*((n, None) for n in PACKAGED), ("circle", False)]:
+            key = name if thread is None else f"{name}_one_thread"
             try:
-                o = execute(load_scenario(name), Path(tmp) / name, mcap=True, rerun=True)
+                o = execute(load_scenario(name), Path(tmp) / key, mcap=True, rerun=True, log_thread=thread)
             except Exception:  # noqa: BLE001
-                out[name] = None
+                out[key] = None
                 continue
-            out[name] = {
+            out[key] = {
                 "rtf": o.result.sim_time / o.result.wall_time,
                 "control_step_median_us": o.summary["timing"]["control_step_median_us"],
             }
@@ -59,6 +62,8 @@ def speed_keys(by: dict, in_loop_us: dict, mink: dict | None, packaged: dict, ev
         p = packaged.get(n)
         out[f"rtf_logs_on_{n}"] = p["rtf"] if p else None
         out[f"closed_loop_control_step_{n}_median_us"] = p["control_step_median_us"] if p else None
+    one = packaged.get("circle_one_thread")  # the circle with no log thread, the same run otherwise
+    out["rtf_logs_on_circle_one_thread"] = one["rtf"] if one else None
     return {**out, **evaluator_keys(*evaluators)}
 
 

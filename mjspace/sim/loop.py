@@ -175,6 +175,7 @@ class Simulation:
         progress: bool = False,
         on_step: Callable[[tuple], None] | None = None,
         log_every: int = 1,
+        log_thread: bool | None = None,
     ) -> RunResult:
         """Run from the start to the end of the reference (or a fault, Ctrl-C, SIGTERM).
 
@@ -182,7 +183,9 @@ class Simulation:
         the last and a faulting one (whoever opened them closes them; the trace keeps every step),
         from the log worker's thread (module docstring);
         on_step: called each step with the controller's inputs (base_pos, base_R, theta,
-        ref_pos, ref_R, ref_twist), e.g. to record the states for a benchmark.
+        ref_pos, ref_R, ref_twist), e.g. to record the states for a benchmark; log_thread: the
+        bookkeeping on the log worker's thread (None: when there are recorders), bit for bit the
+        same results either way.
         """
         sc = self.scenario
         if log_every < 1:
@@ -190,7 +193,7 @@ class Simulation:
         plant, trace = self.plant, Trace()
         self.reset()
         self._unjudged: list[_Unjudged] = []
-        self._worker = LogWorker(threaded=bool(recorders))  # log_worker: a thread where logs are written
+        self._worker = LogWorker(threaded=bool(recorders) if log_thread is None else log_thread)
         ended, fault = "completed", None
         wall0 = _time.perf_counter()
         k = 0

@@ -147,6 +147,7 @@ def execute(
     live: Any = None,
     spawn: bool = False,
     connect: str | None = None,
+    log_thread: bool | None = None,
 ) -> RunOutcome:
     """Run a scenario into `out_dir` (default: runs/<scenario>-<controller>-<UTC time>/).
 
@@ -155,7 +156,8 @@ def execute(
     the first, last and a faulting one); timeseries.npz and the summary keep every step.
     `live` (a recorders.LiveServer) serves the MCAP's channels to Foxglove while the run goes
     on; `spawn` / `connect` (an address) stream the Rerun log to a viewer. Both files are
-    written either way.
+    written either way. `log_thread`: Simulation.run's (None: the log worker's thread when
+    there are recorders).
     """
     t0 = time.perf_counter()
     sim = build_simulation(scenario, model_path)
@@ -175,7 +177,7 @@ def execute(
             for r in recorders:
                 r.open(ctx)
                 opened.append(r)
-            result = sim.run(opened, progress=progress, log_every=log_every)
+            result = sim.run(opened, progress=progress, log_every=log_every, log_thread=log_thread)
         result.trace.save(out_dir / run_folder.TIMESERIES, mjcf_xml=ctx.mjcf_xml)
         summary = build_summary(result, sim, sdict, setup_time)
     except BaseException as exc:

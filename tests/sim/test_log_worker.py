@@ -85,7 +85,8 @@ def test_unthreaded_items_run_at_once_in_the_loops_thread():
 
 
 def test_a_run_without_recorders_keeps_its_bookkeeping_in_the_loops_thread(monkeypatch):
-    """Logs off (the paper's runs, a sweep's): no thread; logs on: the worker thread."""
+    """Logs off (the paper's runs, a sweep's): no thread; logs on: the worker thread, unless
+    the run is told otherwise."""
     made: list[bool] = []
 
     def worker(threaded: bool) -> LogWorker:
@@ -101,7 +102,8 @@ def test_a_run_without_recorders_keeps_its_bookkeeping_in_the_loops_thread(monke
             pass
 
     sim.run([Keep()])
-    assert made == [False, True]
+    sim.run([Keep()], log_thread=False)  # the bench's one-thread circle
+    assert made == [False, True, False]
 
 
 def test_a_backlog_beyond_the_bound_runs_on_the_loop():
