@@ -19,9 +19,10 @@ the machine is shared and noisy; compare ratios, not absolute numbers, across ma
 - ``mj_step`` of the plant (the scenario's RK4 on the packaged scene.xml): the floor.
 - closed-loop real-time factor (sim time / wall time) with the logs off and on (MCAP + Rerun),
   and with the logs on for each packaged scenario at full length (``rtf_logs_on_<name>``,
-  with the median control step inside that loop; ``rtf_logs_on_circle_one_thread``: the circle
-  again without the log worker's thread, :mod:`mjspace.sim.log_worker`); the control step inside the closed loop
-  with each solver, and every step's ratio to mink's (``ratio_to_mink_daqp`` / ``_osqp``,
+  with the median control step inside that loop; ``rtf_logs_on_circle_one_thread`` /
+  ``_log_thread``: the circle again without and with the log worker's thread,
+  :mod:`mjspace.sim.log_worker`); the control step inside the closed loop with each solver,
+  and every step's ratio to mink's (``ratio_to_mink_daqp`` / ``_osqp``,
   ``closed_loop_ratio_to_mink_daqp`` / ``_osqp``); and both steps, ours and mink's, timed right
   after the plant's substeps of one control period, as the loop runs them (``*_after_plant_*``):
   the in-loop comparison with the same cache conditions on both sides.
@@ -437,7 +438,11 @@ def _table(r: dict) -> str:
             )
             for n in PACKAGED
         ),
-        ("  circle with the loop's bookkeeping in its thread", f(r["rtf_logs_on_circle_one_thread"], "x"), ""),
+        (
+            "  circle without / with the log thread",
+            f(r["rtf_logs_on_circle_one_thread"], "x"),
+            f(r["rtf_logs_on_circle_log_thread"], "x"),
+        ),
     ]
     w = max(len(a) for a, _, _ in rows)
     lines = [f"{'':{w}}  {'median':>13}  {'p95':>13}"]

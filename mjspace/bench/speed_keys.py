@@ -13,8 +13,9 @@ PACKAGED = ("circle", "sine", "self_motion")
 def packaged_logs_on() -> dict:
     """Each packaged scenario, full length, through the runner with both logs on: its
     real-time factor and the median control step inside that loop [us] (None if unavailable);
-    and the circle again with the loop's bookkeeping in its own thread ("circle_one_thread",
-    sim.log_worker: the same results, side by side)."""
+    and the circle again with the loop's bookkeeping in its own thread ("circle_one_thread") and
+    with the log worker's thread whatever the load ("circle_log_thread"; sim.log_worker: the same
+    results, side by side)."""
     try:
         from ..scenario.toml_io import load_scenario
         from ..sim.runner import execute
@@ -22,8 +23,8 @@ def packaged_logs_on() -> dict:
         return {}
     out: dict[str, dict | None] = {}
     with tempfile.TemporaryDirectory(prefix="mjspace-bench-") as tmp:
-        for name, thread in [*((n, None) for n in PACKAGED), ("circle", False)]:
-            key = name if thread is None else f"{name}_one_thread"
+        for name, thread in [*((n, None) for n in PACKAGED), ("circle", False), ("circle", True)]:
+            key = name if thread is None else f"{name}_{'log' if thread else 'one'}_thread"
             try:
                 o = execute(load_scenario(name), Path(tmp) / key, mcap=True, rerun=True, log_thread=thread)
             except Exception:  # noqa: BLE001
@@ -62,8 +63,9 @@ def speed_keys(by: dict, in_loop_us: dict, mink: dict | None, packaged: dict, ev
         p = packaged.get(n)
         out[f"rtf_logs_on_{n}"] = p["rtf"] if p else None
         out[f"closed_loop_control_step_{n}_median_us"] = p["control_step_median_us"] if p else None
-    one = packaged.get("circle_one_thread")  # the circle with no log thread, the same run otherwise
-    out["rtf_logs_on_circle_one_thread"] = one["rtf"] if one else None
+    for way in ("one", "log"):  # the circle with no log thread / with it, the same run otherwise
+        p = packaged.get(f"circle_{way}_thread")
+        out[f"rtf_logs_on_circle_{way}_thread"] = p["rtf"] if p else None
     return {**out, **evaluator_keys(*evaluators)}
 
 

@@ -13,22 +13,25 @@ an item raises comes out of the loop at the next window's end or at :meth:`LogWo
 The same code runs in the same order as it would inline: the results are bit for bit those
 of a run without the worker.
 
-The thread pays off where a core is free for it: a logged run (the recorders are most of the
-bookkeeping) on a machine with a core to spare. On a machine whose cores are all taken it gains
-nothing (measured on these 2 cores at a load of 4 to 5: as often faster as slower, and 15 to 25 %
-more CPU for the thread's handoffs), so runs without recorders (the paper's and a sweep's, run
-two processes to two cores) keep the bookkeeping in the loop's thread (``threaded=False``).
+The thread pays off only where a core is free for it (:func:`core_free`), for a logged run (the
+recorders are most of the bookkeeping). On a machine whose cores are all taken it loses: measured
+on these 2 cores at a load of 2.6 to 3, the circle with both logs ran at a real-time factor of 4.32
+with the thread and 4.56 without, side by side (and at a load of 4 to 5 as often faster as slower,
+with 15 to 25 % more CPU for the thread's handoffs); so the loop uses it for runs with recorders
+when a core is free, and runs without recorders (the paper's and a sweep's, two processes to two
+cores) keep the bookkeeping in the loop's thread (``threaded=False``).
 """
 
 from __future__ import annotations
 
 import collections
+import os
 import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
-__all__ = ["LogWorker", "WINDOW_SHARE", "MAX_BACKLOG"]
+__all__ = ["LogWorker", "WINDOW_SHARE", "MAX_BACKLOG", "core_free"]
 
 # A window closes for new items after this share of the shortest of the last two plant steps: an
 # item started near its end (up to ~0.2 ms) still ends before the plant step does.
@@ -36,6 +39,16 @@ WINDOW_SHARE = 0.75
 # Items waiting beyond this many (a machine too busy to give the worker its core): the loop runs
 # the oldest itself, so a run's memory and its logs' lag stay bounded (~40 control steps).
 MAX_BACKLOG = 200
+
+
+def core_free() -> bool:
+    """Whether the machine has a core to spare for the log worker's thread: the 1-minute load
+    average at least one below the number of cores (False where the OS gives no load average)."""
+    try:
+        load = os.getloadavg()[0]
+    except OSError:
+        return False
+    return load <= (os.cpu_count() or 1) - 1
 
 
 class LogWorker:

@@ -10,8 +10,8 @@ summary, in a ``finally``.
 
 The bookkeeping that the next command does not depend on (the clearance figures, the analytical
 model's judgement, the trace rows, the recorders) runs on a :class:`~mjspace.sim.log_worker.LogWorker`,
-in step order: on a thread of its own while MuJoCo steps the plant when the run has recorders,
-else in the loop's thread; ``run`` returns once all of it is done.
+in step order: on a thread of its own while MuJoCo steps the plant when the run has recorders
+and the machine a core free for it, else in the loop's thread; ``run`` returns once all of it is done.
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ from ..scenario.trajectories import Reference
 from .interrupts import Terminated, interrupts_between_steps, sigterm_interrupts
 from .judge import Judge
 from .kinematic_plant import KinematicPlant
-from .log_worker import LogWorker
+from .log_worker import LogWorker, core_free
 from .plant import PlantInterface, PlantState
 from .progress import progress_bar
 from .trace import Trace
@@ -184,8 +184,8 @@ class Simulation:
         from the log worker's thread (module docstring);
         on_step: called each step with the controller's inputs (base_pos, base_R, theta,
         ref_pos, ref_R, ref_twist), e.g. to record the states for a benchmark; log_thread: the
-        bookkeeping on the log worker's thread (None: when there are recorders), bit for bit the
-        same results either way.
+        bookkeeping on the log worker's thread (None: when there are recorders and a core is free
+        for it, log_worker.core_free), bit for bit the same results either way.
         """
         sc = self.scenario
         if log_every < 1:
@@ -193,7 +193,9 @@ class Simulation:
         plant, trace = self.plant, Trace()
         self.reset()
         self._unjudged: list[_Unjudged] = []
-        self._worker = LogWorker(threaded=bool(recorders) if log_thread is None else log_thread)
+        if log_thread is None:  # the thread pays off for the recorders, with a core free for it
+            log_thread = bool(recorders) and core_free()
+        self._worker = LogWorker(threaded=log_thread)
         ended, fault = "completed", None
         wall0 = _time.perf_counter()
         k = 0

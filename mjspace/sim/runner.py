@@ -157,7 +157,7 @@ def execute(
     `live` (a recorders.LiveServer) serves the MCAP's channels to Foxglove while the run goes
     on; `spawn` / `connect` (an address) stream the Rerun log to a viewer. Both files are
     written either way. `log_thread`: Simulation.run's (None: the log worker's thread when
-    there are recorders).
+    there are recorders and a core is free for it).
     """
     t0 = time.perf_counter()
     sim = build_simulation(scenario, model_path)

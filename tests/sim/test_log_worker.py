@@ -85,8 +85,8 @@ def test_unthreaded_items_run_at_once_in_the_loops_thread():
 
 
 def test_a_run_without_recorders_keeps_its_bookkeeping_in_the_loops_thread(monkeypatch):
-    """Logs off (the paper's runs, a sweep's): no thread; logs on: the worker thread, unless
-    the run is told otherwise."""
+    """Logs off (the paper's runs, a sweep's): no thread; logs on: the worker thread if a core is
+    free for it, unless the run is told otherwise."""
     made: list[bool] = []
 
     def worker(threaded: bool) -> LogWorker:
@@ -94,6 +94,7 @@ def test_a_run_without_recorders_keeps_its_bookkeeping_in_the_loops_thread(monke
         return LogWorker(threaded=threaded)
 
     monkeypatch.setattr(loop_module, "LogWorker", worker)
+    monkeypatch.setattr(loop_module, "core_free", lambda: True)
     sim = build_simulation(with_overrides(load_scenario("circle"), **{"trajectory.duration": 0.05}))
     sim.run()
 
@@ -103,7 +104,18 @@ def test_a_run_without_recorders_keeps_its_bookkeeping_in_the_loops_thread(monke
 
     sim.run([Keep()])
     sim.run([Keep()], log_thread=False)  # the bench's one-thread circle
-    assert made == [False, True, False]
+    monkeypatch.setattr(loop_module, "core_free", lambda: False)
+    sim.run([Keep()])  # no core free for it: the loop's thread
+    assert made == [False, True, False, False]
+
+
+def test_a_core_is_free_below_one_load_unit_under_the_core_count(monkeypatch):
+    from mjspace.sim import log_worker
+
+    monkeypatch.setattr(log_worker.os, "cpu_count", lambda: 2)
+    for load, free in ((0.4, True), (1.0, True), (1.3, False), (4.0, False)):
+        monkeypatch.setattr(log_worker.os, "getloadavg", lambda load=load: (load, load, load))
+        assert log_worker.core_free() is free, load
 
 
 def test_a_backlog_beyond_the_bound_runs_on_the_loop():
