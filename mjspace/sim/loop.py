@@ -49,9 +49,11 @@ __all__ = ["Simulation", "Trace", "RunResult", "sigterm_interrupts", "interrupts
 DIVERGENCE_RATE = 50.0  # |thetadot| [rad/s] beyond which the plant is declared diverging
 # Steps judged by the analytical model in one batched call: the recorders see each step this many
 # control periods late or more (plus the log worker's backlog). Per state a batch of 5 costs 0.28 of
-# a single call and one of 20 0.26 (measured; the Python and numpy overhead of B = 1 is shared), and
-# a batch of 5 (about 0.4 ms) fits in the log worker's window beside one plant step (1 ms).
-JUDGE_BATCH = 5
+# a single call and one of 20 0.26 (measured; the Python and numpy overhead of B = 1 is shared): 20
+# in the loop's thread, 5 (about 0.4 ms) on the log worker's, to fit in its window beside one plant
+# step (1 ms).
+JUDGE_BATCH = 20
+JUDGE_BATCH_THREADED = 5
 
 
 @dataclass
@@ -275,7 +277,7 @@ class Simulation:
             rec.extra["integration_error"] = plant.error_estimate
         cause = self._fault(st, thetadot_cmd, rec, sc.plant.weld_tear_pos, sc.plant.weld_tear_rot)
         self._unjudged.append(_Unjudged(rec, st, cmd, bool(log or last or cause)))
-        if len(self._unjudged) >= JUDGE_BATCH:
+        if len(self._unjudged) >= (JUDGE_BATCH_THREADED if self._worker.threaded else JUDGE_BATCH):
             self._judge_steps(trace, recorders)
         if cause:  # run() judges, traces and logs this step on the way out
             raise SimulationFault(k, st.time, cause)
