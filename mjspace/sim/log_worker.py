@@ -17,7 +17,7 @@ The thread pays off only where a core is free for it (:func:`core_free`), for a 
 recorders are most of the bookkeeping). On a machine whose cores are all taken it loses: measured
 on these 2 cores at a load of 2.6 to 3, the circle with both logs ran at a real-time factor of 4.32
 with the thread and 4.56 without, side by side (and at a load of 4 to 5 as often faster as slower,
-with 15 to 25 % more CPU for the thread's handoffs); so the loop uses it for runs with recorders
+with 10 % more process CPU for the thread's handoffs, medians of 8 pairs); so the loop uses it for runs with recorders
 when a core is free, and runs without recorders (the paper's and a sweep's, two processes to two
 cores) keep the bookkeeping in the loop's thread (``threaded=False``).
 """
