@@ -54,7 +54,7 @@ from .after_plant import after_plant, after_plant_rows
 from .arms import arms_keys, arms_scaling
 from .collision import collision_costs, collision_keys, collision_rows
 from .solver_compare import BACKENDS, COUNTS, backend_rows, compare_backends, qp_parts
-from .speed_keys import PACKAGED, packaged_logs_on, speed_keys
+from .speed_keys import packaged_logs_on, packaged_rows, speed_keys
 from .timing import ns, stats, time_sequence
 
 __all__ = ["main", "run_bench"]
@@ -430,19 +430,7 @@ def _table(r: dict) -> str:
         ),
         *after_plant_rows(r, f),
         *collision_rows(r, f),
-        *(
-            (
-                f"RTF logs on, {n} (full length)",
-                f(r[f"rtf_logs_on_{n}"], "x"),
-                f(r[f"closed_loop_control_step_{n}_median_us"]),
-            )
-            for n in PACKAGED
-        ),
-        (
-            "  circle without / with the log thread",
-            f(r["rtf_logs_on_circle_one_thread"], "x"),
-            f(r["rtf_logs_on_circle_log_thread"], "x"),
-        ),
+        *packaged_rows(r, f),
     ]
     w = max(len(a) for a, _, _ in rows)
     lines = [f"{'':{w}}  {'median':>13}  {'p95':>13}"]

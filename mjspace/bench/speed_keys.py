@@ -5,6 +5,7 @@ numpy evaluator beside the compiled one."""
 from __future__ import annotations
 
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 PACKAGED = ("circle", "sine", "self_motion")
@@ -67,6 +68,17 @@ def speed_keys(by: dict, in_loop_us: dict, mink: dict | None, packaged: dict, ev
         p = packaged.get(f"circle_{way}_thread")
         out[f"rtf_logs_on_circle_{way}_thread"] = p["rtf"] if p else None
     return {**out, **evaluator_keys(*evaluators)}
+
+
+def packaged_rows(r: dict, f: Callable[[float | None, str], str]) -> list[tuple[str, str, str]]:
+    """The bench table's rows of the packaged runs' keys (f formats a figure with its unit)."""
+    step = "closed_loop_control_step_{}_median_us"
+    rows = [
+        (f"RTF logs on, {n} (full length)", f(r[f"rtf_logs_on_{n}"], "x"), f(r[step.format(n)], " us"))
+        for n in PACKAGED
+    ]
+    one, log = (f(r[f"rtf_logs_on_circle_{w}_thread"], "x") for w in ("one", "log"))
+    return [*rows, ("  circle without / with the log thread", one, log)]
 
 
 def evaluator_keys(default: dict, numpy_steps: dict) -> dict:

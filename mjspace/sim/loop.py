@@ -8,10 +8,9 @@ summary and the validation are computed. Whatever ends the run (the end of the r
 recorders: the runner (runner.execute) opens them before and closes them after, with the
 summary, in a ``finally``.
 
-The bookkeeping that the next command does not depend on (the clearance figures, the analytical
-model's judgement, the trace rows, the recorders) runs on a :class:`~mjspace.sim.log_worker.LogWorker`,
-in step order: on a thread of its own while MuJoCo steps the plant when the run has recorders
-and the machine a core free for it, else in the loop's thread; ``run`` returns once all of it is done.
+The bookkeeping no command needs (clearance figures, judge, trace rows, recorders) runs in step
+order on a :class:`~mjspace.sim.log_worker.LogWorker`: a thread of its own while MuJoCo steps, for a
+run with recorders and a core free, else the loop's thread; ``run`` returns once it is all done.
 """
 
 from __future__ import annotations
@@ -47,11 +46,9 @@ from .trace import Trace
 __all__ = ["Simulation", "Trace", "RunResult", "sigterm_interrupts", "interrupts_between_steps", "Terminated"]
 
 DIVERGENCE_RATE = 50.0  # |thetadot| [rad/s] beyond which the plant is declared diverging
-# Steps judged by the analytical model in one batched call: the recorders see each step this many
-# control periods late or more (plus the log worker's backlog). Per state a batch of 5 costs 0.28 of
-# a single call and one of 20 0.26 (measured; the Python and numpy overhead of B = 1 is shared): 20
-# in the loop's thread, 5 (about 0.4 ms) on the log worker's, to fit in its window beside one plant
-# step (1 ms).
+# Steps judged by the analytical model in one batched call (the recorders see each step this late
+# or later): per state a batch of 5 costs 0.28 of a single call, one of 20 0.26 (measured); 5 (0.4 ms)
+# on the log worker's thread fits its window beside one plant step (1 ms).
 JUDGE_BATCH = 20
 JUDGE_BATCH_THREADED = 5
 
@@ -126,7 +123,7 @@ class Simulation:
         if self.task.servo is not None:  # a new run: its servos start settled (ServoLag.measure)
             self.task.servo.reset()
         self.clearance_low: np.ndarray | None = None  # each checked pair's smallest distance so far [m]
-        c = self.task.clearance  # the logs' figures on its replica: the controller's own data untouched
+        c = self.task.clearance  # the logs' figures on a replica (own MjData): the controller's data untouched
         self._figures_geometry = c.replica() if c is not None and c.pairs else None
         self._reset_state()
 
@@ -297,9 +294,8 @@ class Simulation:
             raise SimulationFault(k + 1, st.time + sc.controller.control_period, diverged)
 
     def _judge_steps(self, trace: Trace, recorders: Sequence[Recorder]) -> None:
-        """Queue (LogWorker) the analytical model's figures of the steps not yet judged, in one
-        batched call (bit for bit those of one state at a time, sim.judge); then each step's
-        trace row and, if it is logged, its record to the recorders, in step order."""
+        """Queue the analytical model's figures of the steps not yet judged (one batched call, bit for
+        bit one state at a time, sim.judge), then each step's trace row and, if logged, its record."""
         steps, self._unjudged = self._unjudged, []
         if not steps:
             return
@@ -316,9 +312,8 @@ class Simulation:
 
     def _log(self, s: _Unjudged, trace: Trace, recorders: Sequence[Recorder]) -> None:
         self._trace(trace, s.record, s.cmd)
-        if s.log:
-            for r in recorders:
-                r.record(s.record)
+        for r in recorders if s.log else ():
+            r.record(s.record)
 
     def _record(self, k, st, pos, R, twist, terms, cmd, thetadot_cmd, ctrl_time) -> StepRecord:
         """The step's record; the analytical model's figures (momentum_model, base_twist_pred and
@@ -390,12 +385,11 @@ class Simulation:
         )
 
     def _figures(self, rec: StepRecord, st: PlantState, R: np.ndarray) -> None:
-        """The record's figures that neither the fault checks nor the next command need (on the log
-        worker): the reference's quaternion (R its attitude), the base's rotation since the start,
-        the joint-range margin [rad], and the closest checked pair, its distance [m] (up to
-        CLEARANCE_RANGE) and name, at the plant's state (rec.qpos), from a replica of the
-        controller's geometry model (its own MjData); each pair's smallest distance so far is kept
-        in `clearance_low` (P,) for the summary (a trace column of every pair would hold 360 MB per hour)."""
+        """The record's figures no fault check or command needs (on the log worker): the reference's
+        quaternion (R its attitude), the base's rotation, the joint-range margin [rad], and the closest
+        checked pair's distance [m] (up to CLEARANCE_RANGE) and name at rec.qpos, on a replica of the
+        controller's geometry model (its own MjData); each pair's smallest distance so far is kept in
+        `clearance_low` (P,) for the summary (a trace column of every pair would hold 360 MB per hour)."""
         rec.target_quat_des = self.reference.quat_of(R)
         rec.base_rotation = _angle(st.base_R @ self._R0.T)
         rec.joint_range_margin = float(np.min(range_margin(st.theta, *self.task.joint_range)))
