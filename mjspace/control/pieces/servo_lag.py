@@ -134,6 +134,7 @@ class ServoLag:
         self._map: tuple[ChainState, np.ndarray, np.ndarray, np.ndarray] | None = None  # this step's period map
         self._drift: tuple[ChainState, np.ndarray] | None = None  # this step's heading drift, and its state
         self._modal: np.ndarray | None = None  # (r, n): the modal rates per joint rate (_period_map)
+        self._slowest: float | None = None  # [s] the slowest mode's time constant (_period_map)
 
     def reset(self) -> None:
         """Forget the state: the next measurement is a run's first."""
@@ -180,22 +181,6 @@ class ServoLag:
         kkt[:n, n:], kkt[n:, :n] = C.T, C
         return np.linalg.solve(kkt, np.concatenate([r, np.zeros(m)]))[:n]
 
-    def lag(self, st: ChainState, theta: np.ndarray, rows: np.ndarray) -> np.ndarray:
-        """(m,) [s]: how long the plant trails its heading along each row A (m, n) of a quantity moving
-        at a steady rate: a joint motion v at the steady rate keeps the coast at Pi (H + t_f K) v,
-        so the quantity trails its heading by A Pi (H + t_f K) v, over A v; v the K-weighted least
-        motion of unit rate along A the welds allow (v = Pi A^T / (A Pi A^T)). Each joint alone:
-        t_s + t_f."""
-        rows = np.atleast_2d(rows)
-        if self.chain is None or self.gains is None or not rows.size:
-            return np.zeros(rows.shape[0])
-        H, C = self.chain.of(st, theta)
-        V = np.stack([self._project(C, a) for a in rows], axis=1)  # Pi A^T (n, m)
-        HF = H + np.diag(self.command_filter * self.gains)
-        along = np.einsum("ij,ij->j", rows.T, V)  # A Pi A^T
-        lag = np.einsum("ij,ij->j", rows.T, np.stack([self._project(C, HF @ v) for v in V.T], axis=1))
-        return np.where(along > 0, lag / np.where(along > 0, along, 1.0), 0.0)
-
     def drift(self, st: ChainState, theta: np.ndarray) -> np.ndarray:
         """(n,) [rad/s]: the rate at which the heading theta + L moves beyond the command's P_K c, from
         what the linear model leaves out: the velocity products (Coriolis and centrifugal) and the
@@ -228,6 +213,16 @@ class ServoLag:
         out = D - self._project(C, b)
         self._drift = (st, out)
         return out
+
+    def settling_time(self, st: ChainState, theta: np.ndarray) -> float:
+        """[s] the welded chain's slowest mode's time constant plus the slowest command filter's: how
+        long the plant trails its heading along a motion of that mode at a steady rate (module
+        docstring; 0 without servos)."""
+        if self.chain is None or self.gains is None:
+            return 0.0
+        self._period_map(st, theta)
+        assert self._slowest is not None
+        return self._slowest + float(self.command_filter.max(initial=0.0))
 
     def rates_after(self, st: ChainState, theta: np.ndarray, thetadot_cmd: np.ndarray) -> np.ndarray:
         """(n,) [rad/s] the joint rates one period on if the command `thetadot_cmd` [rad/s] is held
@@ -292,6 +287,7 @@ class ServoLag:
         lam, V = scipy.linalg.eigh((N.T * self.gains) @ N, N.T @ H @ N)
         NV = N @ V
         r = lam.size
+        self._slowest = float(1.0 / lam.min())
         self._modal = NV.T @ H  # w = V^T N^T H thetadot
         B = NV.T * self.gains  # (r, n): b = B a
         with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
