@@ -14,9 +14,9 @@ PACKAGED = ("circle", "sine", "self_motion")
 def packaged_logs_on() -> dict:
     """Each packaged scenario, full length, through the runner with both logs on: its
     real-time factor and the median control step inside that loop [us] (None if unavailable);
-    and the circle again with the loop's bookkeeping in its own thread ("circle_one_thread") and
-    with the log worker's thread whatever the load ("circle_log_thread"; sim.log_worker: the same
-    results, side by side)."""
+    and the circle again with the loop's bookkeeping always in the loop's thread ("circle_one_thread")
+    and always on the log worker's thread ("circle_log_thread"), where the packaged runs let
+    sim.log_worker.ThreadGate choose as they go (the same results each way)."""
     try:
         from ..scenario.toml_io import load_scenario
         from ..sim.runner import execute

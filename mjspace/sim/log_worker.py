@@ -1,84 +1,113 @@
-"""The loop's bookkeeping on a second thread, while the plant steps in C.
+"""The loop's bookkeeping on a second thread, while the plant steps in C, where that pays.
 
 MuJoCo releases the GIL inside ``mj_step``, so for the ~1 ms of a control period's physics the
 interpreter is free. The loop hands its bookkeeping (the work that only reads copies: the
 clearance figures, the analytical model's judgement, the trace rows, the recorders) to a
-:class:`LogWorker` as items, callables run one at a time in the order they came; the worker
-runs them only inside a *window* the loop opens around each plant step, and starts none
-after the window's deadline (an estimate of when ``mj_step`` returns, from the last plant
-steps), so the loop's own Python code never waits for it by more than the item under way.
-Items never run beside the loop's Python code but for the plant step's few lines around
-``mj_step`` (they touch neither the plant nor anything the items read), and the first error
-an item raises comes out of the loop at the next window's end or at :meth:`LogWorker.drain`.
-The same code runs in the same order as it would inline: the results are bit for bit those
-of a run without the worker.
+:class:`LogWorker` as items, callables run one at a time in the order they came. On its thread
+the worker runs them only inside a *window* the loop opens around each plant step, and starts
+none after the window's deadline (a share of the plant step's CPU time, measured in the loop's
+thread: a wait for the GIL does not lengthen it), so the loop's own Python code never runs
+beside an item. The same code runs in the same order as it would inline: the results are bit
+for bit those of a run without the thread. The first error an item raises comes out of the loop
+at the next window's end or at :meth:`LogWorker.drain`.
 
-The thread pays off only where a core is free for it (:func:`core_free`), for a logged run (the
-recorders are most of the bookkeeping). On a machine whose cores are all taken it loses: measured
-on these 2 cores at a load of 2.6 to 3, the circle with both logs ran at a real-time factor of 4.32
-with the thread and 4.56 without, side by side (and at a load of 4 to 5 as often faster as slower,
-with 10 % more process CPU for the thread's handoffs, medians of 8 pairs); so the loop uses it for runs with recorders
-when a core is free, and runs without recorders (the paper's and a sweep's, two processes to two
-cores) keep the bookkeeping in the loop's thread (``threaded=False``).
+The thread pays only while the OS runs it beside the loop's thread, on a core of its own. Where
+none is free the two threads take turns on one core, and each turn costs the loop a wake-up
+(measured on 2 cores with a CPU-bound process beside: the loop's windows grew from 1.05 to 1.8 ms,
+the loop waited 0.46 ms a window for the worker, and the process took 10 % more CPU). So the
+worker weighs it as it goes (:class:`ThreadGate`): a block of control periods with the thread
+against the next block without, by their mean wall time; the faster way runs on, for longer each
+time it wins again, until the next such trial.
 """
 
 from __future__ import annotations
 
 import collections
-import os
 import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
-__all__ = ["LogWorker", "WINDOW_SHARE", "MAX_BACKLOG", "core_free"]
+__all__ = ["LogWorker", "ThreadGate", "WINDOW_SHARE", "MAX_BACKLOG", "BLOCK", "RUNS"]
 
-# A window closes for new items after this share of the shortest of the last two plant steps: an
-# item started near its end (up to ~0.2 ms) still ends before the plant step does.
+# A window closes for new items after this share of the plant step's CPU time (the shorter of the
+# last two): an item started near its end (up to ~0.4 ms, the judge) still ends about when it does.
 WINDOW_SHARE = 0.75
-# Items waiting beyond this many (a machine too busy to give the worker its core): the loop runs
-# the oldest itself, so a run's memory and its logs' lag stay bounded (~40 control steps).
+# Items waiting beyond this many (the worker not given a core): the loop runs the oldest itself,
+# so a run's memory and its logs' lag stay bounded (~40 control steps).
 MAX_BACKLOG = 200
+BLOCK = 25  # control periods of a trial block (0.25 s at 10 ms)
+RUNS = (4, 64)  # [blocks] the winner's run after a trial: first, and at most (doubling while it wins)
 
 
-def core_free() -> bool:
-    """Whether the machine has a core to spare for the log worker's thread: the 1-minute load
-    average at least one below the number of cores (False where the OS gives no load average)."""
-    try:
-        load = os.getloadavg()[0]
-    except OSError:
-        return False
-    return load <= (os.cpu_count() or 1) - 1
+class ThreadGate:
+    """Whether the worker's thread pays, tried: a block of BLOCK control periods on the thread,
+    the next block in the loop's thread; the one with the smaller mean wall time per period runs
+    on for RUNS[0] blocks (twice as long each time the same way wins again, up to RUNS[1]), then
+    the next trial. Fed the wall time of each period (window to window)."""
+
+    def __init__(self) -> None:
+        self.on = True  # the next period on the thread
+        self._phase = "trial_on"  # "trial_on", "trial_off", "run"
+        self._left = BLOCK  # periods left in this phase
+        self._sum = 0.0  # [s] this trial block's wall time
+        self._mean_on = 0.0  # [s] the trial's thread block, per period
+        self._run = RUNS[0]  # [blocks] the next run's length
+        self._won: bool | None = None  # the last trial's winner (on: the thread)
+
+    def period(self, wall: float) -> None:
+        """One control period passed, in `wall` seconds, in the way `on` said."""
+        self._sum += wall
+        self._left -= 1
+        if self._left > 0:
+            return
+        if self._phase == "trial_on":
+            self._mean_on, self._phase, self.on = self._sum / BLOCK, "trial_off", False
+            self._left = BLOCK
+        elif self._phase == "trial_off":
+            won = self._mean_on < self._sum / BLOCK
+            self._run = min(2 * self._run, RUNS[1]) if won == self._won else RUNS[0]
+            self._won, self.on, self._phase, self._left = won, won, "run", BLOCK * self._run
+        else:
+            self._phase, self.on, self._left = "trial_on", True, BLOCK
+        self._sum = 0.0
 
 
 class LogWorker:
-    """Runs submitted items in order on its own thread, inside the windows the loop opens;
-    `threaded` False: each item at once, in the loop's thread (no thread, no windows)."""
+    """Runs submitted items in order, on its own thread inside the windows the loop opens, or at
+    once in the loop's thread. `thread`: True always the thread, False never, None the thread while
+    it pays (ThreadGate)."""
 
-    def __init__(self, threaded: bool = True) -> None:
-        self.threaded = threaded
+    def __init__(self, thread: bool | None = None) -> None:
+        self._mode = thread
+        self._gate = ThreadGate()
         self._items: collections.deque[Callable[[], None]] = collections.deque()
         self._cv = threading.Condition()
         self._window = 0  # windows opened so far; the thread waits for the next one
         self._open = False
         self._deadline = 0.0  # [s] perf_counter after which the window starts no item
-        self._running = threading.Lock()  # held while an item runs
+        self._running = threading.Lock()  # held while an item runs on the thread
         self._error: BaseException | None = None
         self._failed = False  # an item raised: nothing more runs (the run ends with that error)
         self._stop = False
-        self._durations = collections.deque([0.0, 0.0], maxlen=2)  # the last plant steps [s]
-        self._thread = threading.Thread(target=self._serve, name="mjspace-log-worker", daemon=True)
-        if threaded:
-            self._thread.start()
+        self._plant_cpu = collections.deque([0.0, 0.0], maxlen=2)  # the last plant steps' CPU time [s]
+        self._last_open: float | None = None  # [s] perf_counter at the last window's opening
+        self.items_on_thread = 0  # items the thread ran (for the tests: it did run some)
+        self._thread: threading.Thread | None = None
+
+    @property
+    def threaded(self) -> bool:
+        """Whether the items go to the thread now (the loop batches its judge smaller then)."""
+        return self._mode is True or (self._mode is None and self._gate.on)
 
     def submit(self, item: Callable[[], None]) -> None:
-        """Queue `item` (after every item queued before it); past MAX_BACKLOG, run the oldest now."""
+        """Queue `item` (after every item queued before it); in the loop's thread, or past
+        MAX_BACKLOG, run what waits now."""
         if self._failed:
             return
         self._items.append(item)
         if not self.threaded:
-            self._run_one()
-            self._raise()
+            self._run_queued()
             return
         while len(self._items) > MAX_BACKLOG:
             with self._running:
@@ -87,37 +116,46 @@ class LogWorker:
 
     @contextmanager
     def window(self) -> Iterator[None]:
-        """Around one plant step: the worker runs items while it lasts (until the estimated end)."""
+        """Around one plant step: on the thread, the items queued run while it lasts."""
+        t0 = time.perf_counter()
+        if self._mode is None and self._last_open is not None:
+            self._gate.period(t0 - self._last_open)  # the period before, in the way it ran
+        self._last_open = t0
         if not self.threaded:
+            self._run_queued()  # what the thread left when the gate turned it off
             yield
             return
-        t0 = time.perf_counter()
+        c0 = time.thread_time()
         with self._cv:
-            self._deadline = t0 + WINDOW_SHARE * min(self._durations)
+            self._deadline = t0 + WINDOW_SHARE * min(self._plant_cpu)
             self._open = True
             self._window += 1
             self._cv.notify()
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._serve, name="mjspace-log-worker", daemon=True)
+                self._thread.start()
         try:
             yield
         finally:
-            if not self._running.locked():  # else the step's end may have waited for the item's GIL
-                self._durations.append(time.perf_counter() - t0)
+            self._plant_cpu.append(time.thread_time() - c0)
             self._open = False
             with self._running:  # the item under way ends before the loop goes on
                 pass
         self._raise()
 
     def drain(self) -> None:
-        """Stop the thread and run what is left here, in order; re-raise the first item's error."""
+        """Stop the thread and run what is left here, in order; re-raise the first item's error.
+        A second interrupt while this runs still waits for the thread's item under way (at most
+        one window's), so that the recorders are closed only after it."""
         with self._cv:
             self._stop = True
             self._cv.notify()
-        if self.threaded:
-            self._thread.join()
-        if not self._failed:
-            while self._items:
-                self._run_one()
-                self._raise()
+        if self._thread is not None:
+            try:
+                self._thread.join()
+            finally:
+                self._thread.join()
+        self._run_queued()
         self._items.clear()
         self._raise()
 
@@ -125,6 +163,11 @@ class LogWorker:
         if self._error is not None:
             exc, self._error = self._error, None
             raise exc
+
+    def _run_queued(self) -> None:
+        while self._items and not self._failed:
+            self._run_one()
+            self._raise()
 
     def _run_one(self) -> None:
         item = self._items.popleft()
@@ -148,3 +191,4 @@ class LogWorker:
                     if not self._open or not self._items:  # the window closed while this thread waited
                         break
                     self._run_one()
+                    self.items_on_thread += 1

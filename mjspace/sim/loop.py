@@ -9,8 +9,9 @@ recorders: the runner (runner.execute) opens them before and closes them after, 
 summary, in a ``finally``.
 
 The bookkeeping no command needs (clearance figures, judge, trace rows, recorders) runs in step
-order on a :class:`~mjspace.sim.log_worker.LogWorker`: a thread of its own while MuJoCo steps, for a
-run with recorders and a core free, else the loop's thread; ``run`` returns once it is all done.
+order on a :class:`~mjspace.sim.log_worker.LogWorker`: for a run with recorders, a thread of its own
+while MuJoCo steps, in the stretches where that is measured to be faster; else the loop's thread.
+``run`` returns once it is all done.
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ from ..scenario.trajectories import Reference
 from .interrupts import Terminated, interrupts_between_steps, sigterm_interrupts
 from .judge import Judge
 from .kinematic_plant import KinematicPlant
-from .log_worker import LogWorker, core_free
+from .log_worker import LogWorker
 from .plant import PlantInterface, PlantState
 from .progress import progress_bar
 from .trace import Trace
@@ -183,8 +184,8 @@ class Simulation:
         from the log worker's thread (module docstring);
         on_step: called each step with the controller's inputs (base_pos, base_R, theta,
         ref_pos, ref_R, ref_twist), e.g. to record the states for a benchmark; log_thread: the
-        bookkeeping on the log worker's thread (None: when there are recorders and a core is free
-        for it, log_worker.core_free), bit for bit the same results either way.
+        bookkeeping on the log worker's thread always (True), never (False), or, None, for a run with
+        recorders while it is faster (log_worker.ThreadGate); bit for bit the same results each way.
         """
         sc = self.scenario
         if log_every < 1:
@@ -192,9 +193,8 @@ class Simulation:
         plant, trace = self.plant, Trace()
         self.reset()
         self._unjudged: list[_Unjudged] = []
-        if log_thread is None:  # the thread pays off for the recorders, with a core free for it
-            log_thread = bool(recorders) and core_free()
-        self._worker = LogWorker(threaded=log_thread)
+        # the recorders are most of the bookkeeping: without them (the paper's runs, a sweep's) no thread
+        self._worker = LogWorker(log_thread if recorders or log_thread is not None else False)
         ended, fault = "completed", None
         wall0 = _time.perf_counter()
         k = 0

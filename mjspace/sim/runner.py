@@ -156,8 +156,8 @@ def execute(
     the first, last and a faulting one); timeseries.npz and the summary keep every step.
     `live` (a recorders.LiveServer) serves the MCAP's channels to Foxglove while the run goes
     on; `spawn` / `connect` (an address) stream the Rerun log to a viewer. Both files are
-    written either way. `log_thread`: Simulation.run's (None: the log worker's thread when
-    there are recorders and a core is free for it).
+    written either way. `log_thread`: Simulation.run's (None: the log worker's thread where
+    it is measured to be faster, log_worker.ThreadGate).
     """
     t0 = time.perf_counter()
     sim = build_simulation(scenario, model_path)

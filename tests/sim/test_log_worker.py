@@ -1,28 +1,56 @@
 """The log worker runs the loop's bookkeeping in order, only inside the windows the loop opens
-around its plant steps, hands its first error to the loop, and changes none of a run's figures."""
+around its plant steps, hands its first error to the loop, turns its thread off where that is
+slower, and changes none of a run's figures or logs, whatever ends the run."""
 
 from __future__ import annotations
 
+import json
+import os
+import signal
 import threading
 import time
+from pathlib import Path
 
+import mujoco
 import numpy as np
 import pytest
+from mcap.reader import make_reader
+from rerun.chunk import RrdReader
 
+from mjspace.control import Command
 from mjspace.scenario.toml_io import load_scenario, with_overrides
 from mjspace.sim import loop as loop_module
 from mjspace.sim.factory import build_simulation
-from mjspace.sim.log_worker import MAX_BACKLOG, LogWorker
+from mjspace.sim.log_worker import BLOCK, MAX_BACKLOG, RUNS, LogWorker, ThreadGate
+from mjspace.sim.loop import Simulation
+from mjspace.sim.runner import execute
 
-STEP = 0.01  # [s] a stand-in for mj_step: time.sleep releases the GIL as MuJoCo does
+# A plant step as the loop's: MuJoCo stepping a free body (it releases the GIL and takes CPU time,
+# which the window's deadline is a share of), about 10 ms of it.
+_XML = '<mujoco><worldbody><body><freejoint/><geom size=".1"/></body></worldbody></mujoco>'
+_M = mujoco.MjModel.from_xml_string(_XML)
+_D = mujoco.MjData(_M)
+
+
+def _substeps_for(seconds: float) -> int:
+    t0 = time.perf_counter()
+    mujoco.mj_step(_M, _D, 2000)
+    return max(1, int(2000 * seconds / (time.perf_counter() - t0)))
+
+
+SUBSTEPS = _substeps_for(0.01)
+
+
+def _plant_step() -> None:
+    mujoco.mj_step(_M, _D, SUBSTEPS)
 
 
 def _calibrated() -> LogWorker:
-    """A worker that has seen two plant steps of STEP (its windows' deadlines come from them)."""
-    w = LogWorker()
+    """A worker always on its thread that has seen two plant steps (its deadlines come from them)."""
+    w = LogWorker(thread=True)
     for _ in range(2):
         with w.window():
-            time.sleep(STEP)
+            _plant_step()
     return w
 
 
@@ -31,26 +59,26 @@ def test_items_run_in_order_on_the_worker_inside_windows_only():
     ran: list[tuple[int, str]] = []
     for i in range(5):
         w.submit(lambda i=i: ran.append((i, threading.current_thread().name)))
-    time.sleep(3 * STEP)
+    time.sleep(0.03)
     assert ran == []  # no window open: nothing runs beside the loop's own code
     with w.window():
-        time.sleep(STEP)
+        _plant_step()
     assert [i for i, _ in ran] == list(range(5))
-    assert {name for _, name in ran} == {"mjspace-log-worker"}
+    assert {name for _, name in ran} == {"mjspace-log-worker"} and w.items_on_thread == 5
     w.submit(lambda: ran.append((5, threading.current_thread().name)))
     w.drain()  # what is left runs here, in order
     assert ran[-1] == (5, threading.current_thread().name)
 
 
 def test_a_window_starts_no_item_after_its_deadline():
-    """Items of 40 % of a step each: at most two start in a window (deadline at 75 %), and the
-    loop waits for the one under way when the step ends."""
+    """Items of 40 % of a plant step each: at most two start in a window (its deadline at 75 % of
+    the step's CPU time), and the loop waits for the one under way when the step ends."""
     w = _calibrated()
     ran: list[int] = []
     for i in range(6):
-        w.submit(lambda i=i: (time.sleep(0.4 * STEP), ran.append(i)))
+        w.submit(lambda i=i: (time.sleep(0.004), ran.append(i)))
     with w.window():
-        time.sleep(STEP)
+        _plant_step()
     assert 1 <= len(ran) <= 2
     w.drain()
     assert ran == list(range(6))
@@ -68,58 +96,25 @@ def test_the_first_error_comes_out_of_the_next_window_and_ends_the_logging():
     w.submit(lambda: ran.append(2))
     with pytest.raises(OSError, match="disk full"):
         with w.window():
-            time.sleep(STEP)
+            _plant_step()
     w.submit(lambda: ran.append(3))  # after an error nothing more is logged
     w.drain()
     assert ran == [0]
 
 
-def test_unthreaded_items_run_at_once_in_the_loops_thread():
-    w = LogWorker(threaded=False)
+def test_without_the_thread_items_run_at_once_in_the_loops_thread():
+    w = LogWorker(thread=False)
     ran: list[str] = []
     w.submit(lambda: ran.append(threading.current_thread().name))
     assert ran == [threading.current_thread().name]
     with w.window():
         pass
     w.drain()
-
-
-def test_a_run_without_recorders_keeps_its_bookkeeping_in_the_loops_thread(monkeypatch):
-    """Logs off (the paper's runs, a sweep's): no thread; logs on: the worker thread if a core is
-    free for it, unless the run is told otherwise."""
-    made: list[bool] = []
-
-    def worker(threaded: bool) -> LogWorker:
-        made.append(threaded)
-        return LogWorker(threaded=threaded)
-
-    monkeypatch.setattr(loop_module, "LogWorker", worker)
-    monkeypatch.setattr(loop_module, "core_free", lambda: True)
-    sim = build_simulation(with_overrides(load_scenario("circle"), **{"trajectory.duration": 0.05}))
-    sim.run()
-
-    class Keep:
-        def record(self, rec):
-            pass
-
-    sim.run([Keep()])
-    sim.run([Keep()], log_thread=False)  # the bench's one-thread circle
-    monkeypatch.setattr(loop_module, "core_free", lambda: False)
-    sim.run([Keep()])  # no core free for it: the loop's thread
-    assert made == [False, True, False, False]
-
-
-def test_a_core_is_free_below_one_load_unit_under_the_core_count(monkeypatch):
-    from mjspace.sim import log_worker
-
-    monkeypatch.setattr(log_worker.os, "cpu_count", lambda: 2)
-    for load, free in ((0.4, True), (1.0, True), (1.3, False), (4.0, False)):
-        monkeypatch.setattr(log_worker.os, "getloadavg", lambda load=load: (load, load, load))
-        assert log_worker.core_free() is free, load
+    assert w.items_on_thread == 0
 
 
 def test_a_backlog_beyond_the_bound_runs_on_the_loop():
-    w = LogWorker()  # never given a window
+    w = LogWorker(thread=True)  # never given a window
     ran: list[int] = []
     for i in range(MAX_BACKLOG + 10):
         w.submit(lambda i=i: ran.append(i))
@@ -128,16 +123,74 @@ def test_a_backlog_beyond_the_bound_runs_on_the_loop():
     assert ran == list(range(MAX_BACKLOG + 10))
 
 
+def _gate_ways(wall_on: float, wall_off: float, periods: int) -> list[bool]:
+    """The way the gate runs each of `periods` periods when a period takes wall_on [s] on the
+    thread and wall_off without."""
+    g, ways = ThreadGate(), []
+    for _ in range(periods):
+        ways.append(g.on)
+        g.period(wall_on if g.on else wall_off)
+    return ways
+
+
+def test_the_gate_keeps_the_thread_where_it_is_faster_and_tries_again_later():
+    ways = _gate_ways(1.5e-3, 2.0e-3, 40 * BLOCK)
+    trial = [True] * BLOCK + [False] * BLOCK
+    run = RUNS[0] * BLOCK
+    assert ways[: 2 * BLOCK] == trial  # a trial: a block each way
+    assert ways[2 * BLOCK : 2 * BLOCK + run] == [True] * run  # the thread won: it runs on
+    assert ways[2 * BLOCK + run : 4 * BLOCK + run] == trial  # the next trial
+    assert ways[4 * BLOCK + run : 4 * BLOCK + 3 * run] == [True] * (2 * run)  # won again: twice as long
+    assert sum(ways) / len(ways) > 0.85
+
+
+def test_the_gate_turns_the_thread_off_where_it_is_slower():
+    ways = _gate_ways(3.0e-3, 2.0e-3, 40 * BLOCK)
+    run = RUNS[0] * BLOCK
+    assert ways[: 2 * BLOCK] == [True] * BLOCK + [False] * BLOCK
+    assert ways[2 * BLOCK : 2 * BLOCK + run] == [False] * run
+    assert sum(ways) / len(ways) < 0.15  # only the trials' thread blocks, ever rarer
+
+
+def test_the_thread_only_for_runs_with_recorders(monkeypatch):
+    """Logs off (the paper's runs, a sweep's): no thread; logs on: the gated thread, unless the
+    run is told otherwise."""
+    made: list[bool | None] = []
+
+    def worker(thread: bool | None) -> LogWorker:
+        made.append(thread)
+        return LogWorker(thread)
+
+    monkeypatch.setattr(loop_module, "LogWorker", worker)
+    sim = build_simulation(with_overrides(load_scenario("circle"), **{"trajectory.duration": 0.05}))
+
+    class Keep:
+        def record(self, rec):
+            pass
+
+    sim.run()
+    sim.run([Keep()])
+    sim.run([Keep()], log_thread=False)  # the bench's one-thread circle
+    sim.run([Keep()], log_thread=True)  # and its log-thread circle
+    assert made == [False, None, False, True]
+
+
 @pytest.mark.parametrize("name", ["circle", "circle_drifting_obstacle"])
 def test_a_run_with_the_worker_is_bit_for_bit_the_run_without(name, monkeypatch):
     """Every trace column (the control step's wall time aside), the clearance figures kept for the
     summary and the records' figures the worker fills (judge, clearance, the reference's quaternion,
-    the base's rotation, the joint-range margin) equal a run whose
-    bookkeeping runs inline; circle_drifting_obstacle: a floating obstacle, its clearance pairs."""
+    the base's rotation, the joint-range margin) equal a run whose bookkeeping runs inline;
+    circle_drifting_obstacle: a floating obstacle, its clearance pairs."""
     sc = with_overrides(load_scenario(name), **{"trajectory.duration": 0.6})
+    workers: list[LogWorker] = []
 
-    def run(inline: bool):
-        monkeypatch.setattr(loop_module, "LogWorker", lambda threaded: LogWorker(threaded=threaded and not inline))
+    def worker(thread: bool | None) -> LogWorker:
+        workers.append(LogWorker(thread))
+        return workers[-1]
+
+    monkeypatch.setattr(loop_module, "LogWorker", worker)
+
+    def run(thread: bool):
         sim = build_simulation(sc)
         records = []
 
@@ -148,10 +201,11 @@ def test_a_run_with_the_worker_is_bit_for_bit_the_run_without(name, monkeypatch)
                     + (rec.target_quat_des.tobytes(), rec.base_rotation, rec.joint_range_margin)
                 )
 
-        res = sim.run([Keep()])
+        res = sim.run([Keep()], log_thread=thread)
         return res, sim.clearance_low, records
 
-    (a, low_a, rec_a), (b, low_b, rec_b) = run(inline=True), run(inline=False)
+    (a, low_a, rec_a), (b, low_b, rec_b) = run(False), run(True)
+    assert workers[0].items_on_thread == 0 and workers[1].items_on_thread > len(b.trace)  # it did run there
     assert a.ended == b.ended == "completed"
     assert a.trace.columns() == b.trace.columns()
     for key in a.trace.columns():
@@ -160,3 +214,105 @@ def test_a_run_with_the_worker_is_bit_for_bit_the_run_without(name, monkeypatch)
     assert low_a is not None and low_a.tobytes() == low_b.tobytes()
     assert rec_a == rec_b and len(rec_a) == len(a.trace)
     assert np.all(np.isfinite(a.trace.array("clearance_min")))
+
+
+# ---------------------------------------------------------------------------------------
+# The run folder, read back by the real readers
+# ---------------------------------------------------------------------------------------
+
+
+def _logs(run_dir: Path) -> dict:
+    """A run folder's contents less its wall-clock figures: summary.json less "timing",
+    timeseries.npz less control_time, the MCAP's messages (the command's control_time left out)
+    and the RRD's chunks (row ids and the docs, which carry the timing, left out)."""
+    summary = json.loads((run_dir / "summary.json").read_text())
+    summary.pop("timing")
+    with np.load(run_dir / "timeseries.npz", allow_pickle=False) as z:
+        npz = {k: z[k].tobytes() for k in z.files if k != "control_time"}
+    messages = []
+    with open(run_dir / "run.mcap", "rb") as f:
+        for _s, ch, m in make_reader(f).iter_messages(log_time_order=True):
+            data = m.data
+            if ch.topic == "/mjspace/command":
+                d = json.loads(data)
+                d.pop("control_time")
+                data = json.dumps(d).encode()
+            messages.append((ch.topic, m.log_time, m.publish_time, m.sequence, data))
+    chunks = []
+    for c in RrdReader(run_dir / "run.rrd").stream().collect().stream():
+        if c.entity_path.startswith("/docs/"):
+            continue
+        rb = c.to_record_batch()
+        cols = {n: rb.column(n).to_pylist() for n in rb.schema.names if "RowId" not in n}
+        chunks.append((c.entity_path, c.is_static, repr(sorted(cols.items()))))
+    return {"summary": summary, "npz": npz, "mcap": messages, "rrd": sorted(chunks)}
+
+
+def _counts(run_dir: Path) -> dict[str, int]:
+    with open(run_dir / "run.mcap", "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and summary.statistics is not None
+    return {summary.channels[k].topic: v for k, v in summary.statistics.channel_message_counts.items()}
+
+
+def test_the_run_folder_with_the_thread_is_the_one_without(tmp_path):
+    """Circle 2 s with both logs, always on the thread and never: the same summary, timeseries,
+    MCAP messages and RRD chunks (the wall-clock figures aside)."""
+    sc = with_overrides(load_scenario("circle"), **{"trajectory.duration": 2.0})
+    logs = {}
+    for thread in (True, False):
+        out = execute(sc, tmp_path / str(thread) / "run", mcap=True, rerun=True, log_thread=thread)
+        assert out.summary["ended"] == "completed"
+        logs[thread] = _logs(tmp_path / str(thread) / "run")
+    for part in logs[False]:
+        assert logs[True][part] == logs[False][part], part
+
+
+def _at_step(k: int, act):
+    """A `setup` for execute: the controller calls act(command) on its k-th call, returns what it gives."""
+
+    def setup(sim: Simulation) -> None:
+        real = sim.controller
+
+        class At:
+            needs_gradient = real.needs_gradient
+            calls = 0
+
+            def __call__(self, terms):
+                cmd = real(terms)
+                if self.calls == k:
+                    cmd = act(cmd)
+                self.calls += 1
+                return cmd
+
+        sim.controller = At()
+
+    return setup
+
+
+def _poison(cmd: Command) -> Command:
+    return Command(thetadot=np.full_like(cmd.thetadot, np.nan), status="solved")
+
+
+def _sigterm(cmd: Command) -> Command:
+    os.kill(os.getpid(), signal.SIGTERM)
+    return cmd
+
+
+@pytest.mark.parametrize(("act", "ended"), [(_poison, "fault"), (_sigterm, "interrupted")])
+def test_a_run_ending_midway_on_the_thread_leaves_its_logs_readable(tmp_path, act, ended):
+    """A fault (a NaN command) or SIGTERM at step 60, the bookkeeping on the thread: the worker
+    drains, and the summary, the timeseries, the MCAP and the RRD all end at the same step."""
+    sc = with_overrides(load_scenario("circle"), **{"trajectory.duration": 1.0})
+    out = execute(sc, tmp_path / "run", mcap=True, rerun=True, setup=_at_step(60, act), log_thread=True)
+    s = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert out.result.ended == s["ended"] == ended and s["verdict"] == "FAIL"
+    assert s["steps"] == 61  # steps 0..60
+    with np.load(tmp_path / "run" / "timeseries.npz", allow_pickle=False) as z:
+        assert len(z["time"]) == 61 and np.all(np.isfinite(z["momentum_model"]))
+    assert _counts(tmp_path / "run")["/mjspace/state"] == 61
+    steps = set()
+    for c in RrdReader(tmp_path / "run" / "run.rrd").stream().collect().stream():
+        if not c.is_static and "step" in c.timeline_names:
+            steps.update(c.to_record_batch().column("step").to_pylist())
+    assert steps == set(range(61))
