@@ -5,9 +5,10 @@ interpreter is free. The loop hands its bookkeeping (the work that only reads co
 clearance figures, the analytical model's judgement, the trace rows, the recorders) to a
 :class:`LogWorker` as items, callables run one at a time in the order they came. On its thread
 the worker runs them only inside a *window* the loop opens around each plant step, and starts
-none after the window's deadline (a share of the plant step's CPU time, measured in the loop's
-thread: a wait for the GIL does not lengthen it), so the loop's own Python code never runs
-beside an item. The same code runs in the same order as it would inline: the results are bit
+none that would not end before the plant step does by its kind's last duration (the plant step's
+end estimated from its CPU time, measured in the loop's thread: a wait for the GIL does not
+lengthen it, as a wall time would, and so the next window); the loop's own Python code never
+runs beside an item. The same code runs in the same order as it would inline: the results are bit
 for bit those of a run without the thread. The first error an item raises comes out of the loop
 at the next window's end or at :meth:`LogWorker.drain`.
 
@@ -28,11 +29,8 @@ import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
-__all__ = ["LogWorker", "ThreadGate", "WINDOW_SHARE", "MAX_BACKLOG", "BLOCK", "RUNS"]
+__all__ = ["LogWorker", "ThreadGate", "MAX_BACKLOG", "BLOCK", "RUNS"]
 
-# A window closes for new items after this share of the plant step's CPU time (the shorter of the
-# last two): an item started near its end (up to ~0.4 ms, the judge) still ends about when it does.
-WINDOW_SHARE = 0.75
 # Items waiting beyond this many (the worker not given a core): the loop runs the oldest itself,
 # so a run's memory and its logs' lag stay bounded (~40 control steps).
 MAX_BACKLOG = 200
@@ -85,7 +83,8 @@ class LogWorker:
         self._cv = threading.Condition()
         self._window = 0  # windows opened so far; the thread waits for the next one
         self._open = False
-        self._deadline = 0.0  # [s] perf_counter after which the window starts no item
+        self._end = 0.0  # [s] perf_counter at which the plant step is expected to end
+        self._took: dict[object, float] = {}  # [s] each kind of item's last duration on the thread
         self._running = threading.Lock()  # held while an item runs on the thread
         self._error: BaseException | None = None
         self._failed = False  # an item raised: nothing more runs (the run ends with that error)
@@ -127,7 +126,7 @@ class LogWorker:
             return
         c0 = time.thread_time()
         with self._cv:
-            self._deadline = t0 + WINDOW_SHARE * min(self._plant_cpu)
+            self._end = t0 + min(self._plant_cpu)
             self._open = True
             self._window += 1
             self._cv.notify()
@@ -186,9 +185,23 @@ class LogWorker:
                 if self._stop:
                     return
                 seen = self._window
-            while self._items and not self._failed and time.perf_counter() < self._deadline:
+            first = True  # a window's first item starts before the step's end whatever its length
+            while self._items and not self._failed:
                 with self._running:
                     if not self._open or not self._items:  # the window closed while this thread waited
                         break
+                    kind = _kind(self._items[0])
+                    t0 = time.perf_counter()
+                    if t0 + (0.0 if first else self._took.get(kind, 0.0)) >= self._end:
+                        break
                     self._run_one()
+                    self._took[kind] = time.perf_counter() - t0
                     self.items_on_thread += 1
+                    first = False
+
+
+def _kind(item: Callable[[], None]) -> object:
+    """The function an item calls (a functools.partial's, a bound method's): items of one kind
+    take about as long."""
+    func = getattr(item, "func", item)
+    return getattr(func, "__func__", func)

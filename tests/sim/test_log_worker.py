@@ -4,6 +4,7 @@ slower, and changes none of a run's figures or logs, whatever ends the run."""
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import signal
@@ -70,13 +71,18 @@ def test_items_run_in_order_on_the_worker_inside_windows_only():
     assert ran[-1] == (5, threading.current_thread().name)
 
 
-def test_a_window_starts_no_item_after_its_deadline():
-    """Items of 40 % of a plant step each: at most two start in a window (its deadline at 75 % of
-    the step's CPU time), and the loop waits for the one under way when the step ends."""
+def test_a_window_starts_no_item_that_would_end_after_the_plant_step():
+    """Items of 40 % of a plant step each, of one kind: the first starts at once, the second
+    (0.4 + 0.4 of the step) still does, the third (0.8 + 0.4) waits for the next window."""
     w = _calibrated()
     ran: list[int] = []
+
+    def nap(i: int) -> None:
+        time.sleep(0.004)
+        ran.append(i)
+
     for i in range(6):
-        w.submit(lambda i=i: (time.sleep(0.004), ran.append(i)))
+        w.submit(functools.partial(nap, i))
     with w.window():
         _plant_step()
     assert 1 <= len(ran) <= 2
