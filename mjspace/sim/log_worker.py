@@ -35,7 +35,7 @@ __all__ = ["LogWorker", "ThreadGate", "MAX_BACKLOG", "BLOCK", "RUNS"]
 # so a run's memory and its logs' lag stay bounded (~40 control steps).
 MAX_BACKLOG = 200
 BLOCK = 25  # control periods of a trial block (0.25 s at 10 ms)
-RUNS = (4, 64)  # [blocks] the winner's run after a trial: first, and at most (doubling while it wins)
+RUNS = (8, 64)  # [blocks] the winner's run after a trial: first, and at most (doubling while it wins)
 
 
 class ThreadGate:
