@@ -18,7 +18,7 @@ none is free the two threads take turns on one core, and each turn costs the loo
 the loop waited 0.46 ms a window for the worker, and the process took 10 % more CPU). So the
 worker weighs it as it goes (:class:`ThreadGate`): a block of control periods with the thread
 against the next block without, by their mean wall time; the faster way runs on, for longer each
-time it wins again, until the next such trial.
+time it wins again, until the next such trial (a change of the faster way tried twice).
 """
 
 from __future__ import annotations
@@ -40,9 +40,13 @@ RUNS = (8, 64)  # [blocks] the winner's run after a trial: first, and at most (d
 
 class ThreadGate:
     """Whether the worker's thread pays, tried: a block of BLOCK control periods on the thread,
-    the next block in the loop's thread; the one with the smaller mean wall time per period runs
-    on for RUNS[0] blocks (twice as long each time the same way wins again, up to RUNS[1]), then
-    the next trial. Fed the wall time of each period (window to window)."""
+    the next block in the loop's thread, the smaller mean wall time per period wins. The winner
+    runs on for RUNS[0] blocks, twice as long each time it wins again (up to RUNS[1]), then the
+    next trial. A trial that changes the winner is tried again at once, and the change holds only
+    if that one agrees: one block slowed by a neighbour's burst does not make a run (measured on
+    these 2 cores beside a CPU-bound process, 1 trial in 13 picked the slower way). Before its
+    first change the winner is the loop's thread. Fed the wall time of each period (window to
+    window)."""
 
     def __init__(self) -> None:
         self.on = True  # the next period on the thread
@@ -50,8 +54,9 @@ class ThreadGate:
         self._left = BLOCK  # periods left in this phase
         self._sum = 0.0  # [s] this trial block's wall time
         self._mean_on = 0.0  # [s] the trial's thread block, per period
-        self._run = RUNS[0]  # [blocks] the next run's length
-        self._won: bool | None = None  # the last trial's winner (on: the thread)
+        self._won = False  # the winner so far (True: the thread)
+        self._doubt = False  # the last trial wanted a change of winner
+        self._run = RUNS[0] // 2  # [blocks] the last run's length
 
     def period(self, wall: float) -> None:
         """One control period passed, in `wall` seconds, in the way `on` said."""
@@ -60,12 +65,17 @@ class ThreadGate:
         if self._left > 0:
             return
         if self._phase == "trial_on":
-            self._mean_on, self._phase, self.on = self._sum / BLOCK, "trial_off", False
-            self._left = BLOCK
+            self._mean_on, self._phase, self.on, self._left = self._sum / BLOCK, "trial_off", False, BLOCK
         elif self._phase == "trial_off":
             won = self._mean_on < self._sum / BLOCK
-            self._run = min(2 * self._run, RUNS[1]) if won == self._won else RUNS[0]
-            self._won, self.on, self._phase, self._left = won, won, "run", BLOCK * self._run
+            if won != self._won and not self._doubt:  # a change: tried again before it holds
+                self._doubt, self._phase, self.on, self._left = True, "trial_on", True, BLOCK
+            else:
+                if won != self._won:
+                    self._won, self._run = won, RUNS[0]
+                elif not self._doubt:
+                    self._run = min(2 * self._run, RUNS[1])
+                self._doubt, self._phase, self.on, self._left = False, "run", self._won, BLOCK * self._run
         else:
             self._phase, self.on, self._left = "trial_on", True, BLOCK
         self._sum = 0.0

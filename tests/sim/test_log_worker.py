@@ -10,6 +10,7 @@ import os
 import signal
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import mujoco
@@ -76,9 +77,12 @@ def test_a_window_starts_no_item_that_would_end_after_the_plant_step():
     (0.4 + 0.4 of the step) still does, the third (0.8 + 0.4) waits for the next window."""
     w = _calibrated()
     ran: list[int] = []
+    c0 = time.thread_time()
+    _plant_step()
+    step_cpu = time.thread_time() - c0  # [s] what the window's end is estimated from
 
     def nap(i: int) -> None:
-        time.sleep(0.004)
+        time.sleep(0.4 * step_cpu)
         ran.append(i)
 
     for i in range(6):
@@ -129,33 +133,44 @@ def test_a_backlog_beyond_the_bound_runs_on_the_loop():
     assert ran == list(range(MAX_BACKLOG + 10))
 
 
-def _gate_ways(wall_on: float, wall_off: float, periods: int) -> list[bool]:
-    """The way the gate runs each of `periods` periods when a period takes wall_on [s] on the
-    thread and wall_off without."""
+def _gate_ways(wall: Callable[[bool, int], float], periods: int) -> list[bool]:
+    """The way the gate runs each of `periods` periods when period k takes wall(on, k) [s]."""
     g, ways = ThreadGate(), []
-    for _ in range(periods):
+    for k in range(periods):
         ways.append(g.on)
-        g.period(wall_on if g.on else wall_off)
+        g.period(wall(g.on, k))
     return ways
 
 
+TRIAL = [True] * BLOCK + [False] * BLOCK
+
+
 def test_the_gate_keeps_the_thread_where_it_is_faster_and_tries_again_later():
-    ways = _gate_ways(1.5e-3, 2.0e-3, 40 * BLOCK)
-    trial = [True] * BLOCK + [False] * BLOCK
+    ways = _gate_ways(lambda on, k: 1.5e-3 if on else 2.0e-3, 60 * BLOCK)
     run = RUNS[0] * BLOCK
-    assert ways[: 2 * BLOCK] == trial  # a trial: a block each way
-    assert ways[2 * BLOCK : 2 * BLOCK + run] == [True] * run  # the thread won: it runs on
-    assert ways[2 * BLOCK + run : 4 * BLOCK + run] == trial  # the next trial
-    assert ways[4 * BLOCK + run : 4 * BLOCK + 3 * run] == [True] * (2 * run)  # won again: twice as long
+    assert ways[: 4 * BLOCK] == 2 * TRIAL  # a trial, and again: the change holds only if both agree
+    assert ways[4 * BLOCK : 4 * BLOCK + run] == [True] * run  # the thread won: it runs on
+    assert ways[4 * BLOCK + run : 6 * BLOCK + run] == TRIAL  # the next trial
+    assert ways[6 * BLOCK + run : 6 * BLOCK + 3 * run] == [True] * (2 * run)  # won again: twice as long
     assert sum(ways) / len(ways) > 0.85
 
 
-def test_the_gate_turns_the_thread_off_where_it_is_slower():
-    ways = _gate_ways(3.0e-3, 2.0e-3, 40 * BLOCK)
+def test_the_gate_keeps_the_loops_thread_where_the_thread_is_slower():
+    ways = _gate_ways(lambda on, k: 3.0e-3 if on else 2.0e-3, 40 * BLOCK)
     run = RUNS[0] * BLOCK
-    assert ways[: 2 * BLOCK] == [True] * BLOCK + [False] * BLOCK
+    assert ways[: 2 * BLOCK] == TRIAL
     assert ways[2 * BLOCK : 2 * BLOCK + run] == [False] * run
     assert sum(ways) / len(ways) < 0.15  # only the trials' thread blocks, ever rarer
+
+
+def test_one_trial_slowed_by_a_burst_makes_no_run_on_the_slower_thread():
+    """The thread slower throughout, but the loop's thread's block of the second trial hit by a
+    burst (5 ms periods): the trial is tried again, and the loop's thread runs on."""
+    second_off = range(2 * BLOCK + RUNS[0] * BLOCK + BLOCK, 2 * BLOCK + RUNS[0] * BLOCK + 2 * BLOCK)
+    ways = _gate_ways(lambda on, k: 3.0e-3 if on else (5.0e-3 if k in second_off else 2.0e-3), 40 * BLOCK)
+    start = 2 * BLOCK + RUNS[0] * BLOCK
+    assert ways[start : start + 4 * BLOCK] == 2 * TRIAL  # the burst's trial, tried again at once
+    assert not any(ways[start + 4 * BLOCK : start + 4 * BLOCK + RUNS[0] * BLOCK])
 
 
 def test_the_thread_only_for_runs_with_recorders(monkeypatch):
