@@ -181,7 +181,7 @@ class Simulation:
 
         recorders: open sinks, fed the StepRecord of every `log_every`-th step, and of the first,
         the last and a faulting one (whoever opened them closes them; the trace keeps every step),
-        from the log worker's thread (module docstring);
+        through the log worker (module docstring);
         on_step: called each step with the controller's inputs (base_pos, base_R, theta,
         ref_pos, ref_R, ref_twist), e.g. to record the states for a benchmark; log_thread: the
         bookkeeping on the log worker's thread always (True), never (False), or, None, for a run with
