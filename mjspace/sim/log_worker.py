@@ -18,24 +18,40 @@ none is free the two threads take turns on one core, and each turn costs the loo
 the loop waited 0.46 ms a window for the worker, and the process took 10 % more CPU). So the
 worker weighs it as it goes (:class:`ThreadGate`): a block of control periods with the thread
 against the next block without, by their mean wall time; the faster way runs on, for longer each
-time it wins again, until the next such trial (a change of the faster way tried twice).
+time it wins again, until the next such trial (a change of the faster way tried twice), and a
+trial starts only when a core is idle for the thread at that moment (:func:`core_free`).
 """
 
 from __future__ import annotations
 
 import collections
+import os
 import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
-__all__ = ["LogWorker", "ThreadGate", "MAX_BACKLOG", "BLOCK", "RUNS"]
+__all__ = ["LogWorker", "ThreadGate", "core_free", "MAX_BACKLOG", "BLOCK", "RUNS"]
 
 # Items waiting beyond this many (the worker not given a core): the loop runs the oldest itself,
 # so a run's memory and its logs' lag stay bounded (~40 control steps).
 MAX_BACKLOG = 200
 BLOCK = 25  # control periods of a trial block (0.25 s at 10 ms)
 RUNS = (8, 64)  # [blocks] the winner's run after a trial: first, and at most (doubling while it wins)
+
+
+def core_free() -> bool:
+    """Whether a core is idle now for the worker's thread: fewer tasks running or waiting to run
+    than cores this process may use, the loop's own thread among them (the 4th field of Linux's
+    /proc/loadavg, "running/total"); True where the OS gives no such count (the trials alone
+    decide)."""
+    try:
+        with open("/proc/loadavg") as f:
+            running = int(f.read().split()[3].split("/")[0])
+    except (OSError, ValueError, IndexError):
+        return True
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    return running < cores
 
 
 class ThreadGate:
@@ -45,10 +61,13 @@ class ThreadGate:
     next trial. A trial that changes the winner is tried again at once, and the change holds only
     if that one agrees: one block slowed by a neighbour's burst does not make a run (measured on
     these 2 cores beside a CPU-bound process, 1 trial in 13 picked the slower way). Before its
-    first change the winner is the loop's thread. Fed the wall time of each period (window to
-    window)."""
+    first change the winner is the loop's thread. A trial starts only when `core_free` says a core
+    is idle for the thread; else the loop's thread runs RUNS[0] blocks and asks again (each trial's
+    thread block cost 20 % of its time beside a CPU-bound process). Fed the wall time of each
+    period (window to window)."""
 
-    def __init__(self) -> None:
+    def __init__(self, core_free: Callable[[], bool] = core_free) -> None:
+        self._core_free = core_free
         self.on = True  # the next period on the thread
         self._phase = "trial_on"  # "trial_on", "trial_off", "run"
         self._left = BLOCK  # periods left in this phase
@@ -57,6 +76,7 @@ class ThreadGate:
         self._won = False  # the winner so far (True: the thread)
         self._doubt = False  # the last trial wanted a change of winner
         self._run = RUNS[0] // 2  # [blocks] the last run's length
+        self._trial()
 
     def period(self, wall: float) -> None:
         """One control period passed, in `wall` seconds, in the way `on` said."""
@@ -67,18 +87,30 @@ class ThreadGate:
         if self._phase == "trial_on":
             self._mean_on, self._phase, self.on, self._left = self._sum / BLOCK, "trial_off", False, BLOCK
         elif self._phase == "trial_off":
-            won = self._mean_on < self._sum / BLOCK
-            if won != self._won and not self._doubt:  # a change: tried again before it holds
-                self._doubt, self._phase, self.on, self._left = True, "trial_on", True, BLOCK
-            else:
-                if won != self._won:
-                    self._won, self._run = won, RUNS[0]
-                elif not self._doubt:
-                    self._run = min(2 * self._run, RUNS[1])
-                self._doubt, self._phase, self.on, self._left = False, "run", self._won, BLOCK * self._run
+            self._decide(self._mean_on < self._sum / BLOCK)
         else:
-            self._phase, self.on, self._left = "trial_on", True, BLOCK
+            self._trial()
         self._sum = 0.0
+
+    def _trial(self) -> None:
+        """A trial's thread block next, or, with no core idle for it, a run in the loop's thread."""
+        if self._core_free():
+            self.on, self._phase, self._left = True, "trial_on", BLOCK
+        else:
+            self._won = self._doubt = False
+            self.on, self._phase, self._left = False, "run", BLOCK * RUNS[0]
+
+    def _decide(self, won: bool) -> None:
+        """A trial's outcome (won: the thread was faster)."""
+        if won != self._won and not self._doubt:  # a change: tried again before it holds
+            self._doubt = True
+            self._trial()
+            return
+        if won != self._won:
+            self._won, self._run = won, RUNS[0]
+        elif not self._doubt:
+            self._run = min(2 * self._run, RUNS[1])
+        self._doubt, self.on, self._phase, self._left = False, self._won, "run", BLOCK * self._run
 
 
 class LogWorker:

@@ -21,6 +21,7 @@ from rerun.chunk import RrdReader
 
 from mjspace.control import Command
 from mjspace.scenario.toml_io import load_scenario, with_overrides
+from mjspace.sim import log_worker
 from mjspace.sim import loop as loop_module
 from mjspace.sim.factory import build_simulation
 from mjspace.sim.log_worker import BLOCK, MAX_BACKLOG, RUNS, LogWorker, ThreadGate
@@ -135,7 +136,7 @@ def test_a_backlog_beyond_the_bound_runs_on_the_loop():
 
 def _gate_ways(wall: Callable[[bool, int], float], periods: int) -> list[bool]:
     """The way the gate runs each of `periods` periods when period k takes wall(on, k) [s]."""
-    g, ways = ThreadGate(), []
+    g, ways = ThreadGate(core_free=lambda: True), []
     for k in range(periods):
         ways.append(g.on)
         g.period(wall(g.on, k))
@@ -171,6 +172,34 @@ def test_one_trial_slowed_by_a_burst_makes_no_run_on_the_slower_thread():
     start = 2 * BLOCK + RUNS[0] * BLOCK
     assert ways[start : start + 4 * BLOCK] == 2 * TRIAL  # the burst's trial, tried again at once
     assert not any(ways[start + 4 * BLOCK : start + 4 * BLOCK + RUNS[0] * BLOCK])
+
+
+def test_no_trial_without_an_idle_core():
+    """No core idle for the thread at any trial's start: every period in the loop's thread, the
+    count asked at the start and after each run of RUNS[0] blocks; a core idle again: a trial."""
+    free = [False]
+    asked: list[int] = []
+    g = ThreadGate(core_free=lambda: asked.append(1) or free[0])
+    ways = []
+    for _ in range(3 * RUNS[0] * BLOCK):
+        ways.append(g.on)
+        g.period(2.0e-3)
+    assert not any(ways) and len(asked) == 4
+    free[0] = True  # the run the last count began ends first: then a trial
+    for _ in range(2 * RUNS[0] * BLOCK):
+        ways.append(g.on)
+        g.period(2.0e-3)
+    assert not any(ways[: 4 * RUNS[0] * BLOCK]) and ways[4 * RUNS[0] * BLOCK :][:BLOCK] == [True] * BLOCK
+
+
+def test_a_core_is_free_when_fewer_tasks_run_than_cores(monkeypatch):
+    """Linux's count of running tasks (this test's own thread among them) against the cores."""
+    if not os.path.exists("/proc/loadavg"):
+        pytest.skip("no /proc/loadavg")
+    monkeypatch.setattr(log_worker.os, "sched_getaffinity", lambda pid: set(range(1_000_000)))
+    assert log_worker.core_free()
+    monkeypatch.setattr(log_worker.os, "sched_getaffinity", lambda pid: {0})
+    assert not log_worker.core_free()  # this thread runs: no core beside it
 
 
 def test_the_thread_only_for_runs_with_recorders(monkeypatch):
