@@ -19,8 +19,10 @@ the machine is shared and noisy; compare ratios, not absolute numbers, across ma
 - ``mj_step`` of the plant (the scenario's RK4 on the packaged scene.xml): the floor.
 - closed-loop real-time factor (sim time / wall time) with the logs off and on (MCAP + Rerun),
   and with the logs on for each packaged scenario at full length (``rtf_logs_on_<name>``,
-  with the median control step inside that loop); the control step inside the closed loop
-  with each solver, and every step's ratio to mink's (``ratio_to_mink_daqp`` / ``_osqp``,
+  with the median control step inside that loop; ``rtf_logs_on_circle_one_thread`` /
+  ``_log_thread``: the circle again without and with the log worker's thread,
+  :mod:`mjspace.sim.log_worker`); the control step inside the closed loop with each solver,
+  and every step's ratio to mink's (``ratio_to_mink_daqp`` / ``_osqp``,
   ``closed_loop_ratio_to_mink_daqp`` / ``_osqp``); and both steps, ours and mink's, timed right
   after the plant's substeps of one control period, as the loop runs them (``*_after_plant_*``):
   the in-loop comparison with the same cache conditions on both sides.
@@ -59,7 +61,7 @@ from .collision import collision_costs, collision_keys, collision_rows
 from .peer import mink_step as make_mink_step
 from .side_by_side import repeated, steps_side_by_side
 from .solver_compare import BACKENDS, COUNTS, backend_rows, compare_backends, qp_parts
-from .speed_keys import PACKAGED, packaged_logs_on, speed_keys
+from .speed_keys import packaged_logs_on, packaged_rows, speed_keys
 from .timing import ns, stats, time_sequence
 
 __all__ = ["main", "run_bench"]
@@ -416,14 +418,7 @@ def _table(r: dict) -> str:
         ),
         *after_plant_rows(r, f),
         *collision_rows(r, f),
-        *(
-            (
-                f"RTF logs on, {n} (full length)",
-                f(r[f"rtf_logs_on_{n}"], "x"),
-                f(r[f"closed_loop_control_step_{n}_median_us"]),
-            )
-            for n in PACKAGED
-        ),
+        *packaged_rows(r, f),
     ]
     w = max(len(a) for a, _, _ in rows)
     lines = [f"{'':{w}}  {'median':>13}  {'p95':>13}"]

@@ -5,6 +5,7 @@ numpy evaluator beside the compiled one."""
 from __future__ import annotations
 
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 PACKAGED = ("circle", "sine", "self_motion")
@@ -12,7 +13,10 @@ PACKAGED = ("circle", "sine", "self_motion")
 
 def packaged_logs_on() -> dict:
     """Each packaged scenario, full length, through the runner with both logs on: its
-    real-time factor and the median control step inside that loop [us] (None if unavailable)."""
+    real-time factor and the median control step inside that loop [us] (None if unavailable);
+    and the circle again with the loop's bookkeeping always in the loop's thread ("circle_one_thread")
+    and always on the log worker's thread ("circle_log_thread"), where the packaged runs let
+    sim.log_worker.ThreadGate choose as they go (the same results each way)."""
     try:
         from ..scenario.toml_io import load_scenario
         from ..sim.runner import execute
@@ -20,13 +24,14 @@ def packaged_logs_on() -> dict:
         return {}
     out: dict[str, dict | None] = {}
     with tempfile.TemporaryDirectory(prefix="mjspace-bench-") as tmp:
-        for name in PACKAGED:
+        for name, thread in [*((n, None) for n in PACKAGED), ("circle", False), ("circle", True)]:
+            key = name if thread is None else f"{name}_{'log' if thread else 'one'}_thread"
             try:
-                o = execute(load_scenario(name), Path(tmp) / name, mcap=True, rerun=True)
+                o = execute(load_scenario(name), Path(tmp) / key, mcap=True, rerun=True, log_thread=thread)
             except Exception:  # noqa: BLE001
-                out[name] = None
+                out[key] = None
                 continue
-            out[name] = {
+            out[key] = {
                 "rtf": o.result.sim_time / o.result.wall_time,
                 "control_step_median_us": o.summary["timing"]["control_step_median_us"],
             }
@@ -65,7 +70,21 @@ def speed_keys(by: dict, in_loop_us: dict, mink: dict | None, packaged: dict, ev
         p = packaged.get(n)
         out[f"rtf_logs_on_{n}"] = p["rtf"] if p else None
         out[f"closed_loop_control_step_{n}_median_us"] = p["control_step_median_us"] if p else None
+    for way in ("one", "log"):  # the circle with no log thread / with it, the same run otherwise
+        p = packaged.get(f"circle_{way}_thread")
+        out[f"rtf_logs_on_circle_{way}_thread"] = p["rtf"] if p else None
     return {**out, **evaluator_keys(*evaluators)}
+
+
+def packaged_rows(r: dict, f: Callable[[float | None, str], str]) -> list[tuple[str, str, str]]:
+    """The bench table's rows of the packaged runs' keys (f formats a figure with its unit)."""
+    step = "closed_loop_control_step_{}_median_us"
+    rows = [
+        (f"RTF logs on, {n} (full length)", f(r[f"rtf_logs_on_{n}"], "x"), f(r[step.format(n)], " us"))
+        for n in PACKAGED
+    ]
+    one, log = (f(r[f"rtf_logs_on_circle_{w}_thread"], "x") for w in ("one", "log"))
+    return [*rows, ("  circle without / with the log thread", one, log)]
 
 
 def evaluator_keys(default: dict, numpy_steps: dict) -> dict:
