@@ -44,6 +44,7 @@ from ..robot.schema import RobotDescription
 from ..scenario.checks import SIZES, obstacle_names
 from ..scenario.checks import obstacle as check_obstacle
 from ..scenario.settings import ObstacleSettings, obstacle_list
+from .broad_phase import MARGIN, bounding_capsules, pair_bounds, unsettled
 
 __all__ = [
     "Clearance",
@@ -250,6 +251,7 @@ class Clearance:
         self._obs_twist = np.array([[*ob.velocity, *ob.angular_velocity] for ob in obstacles if ob.floating])
         self._obs_twist = self._obs_twist.reshape(-1, 6)
         self.geoms = self._checked_geoms()
+        self._capsules = bounding_capsules(m)  # each geom's bounding capsule (broad_phase)
         self.pairs: list[Pair] = []
         self._g1 = self._g2 = np.zeros(0, dtype=int)  # the pairs' geom ids
         self._gg: list[tuple[int, int]] = []  # the same as python ints
@@ -343,16 +345,35 @@ class Clearance:
             d[i] = mujoco.mj_geomDistance(m, data, gg[i][0], gg[i][1], distmax, None)
         return d
 
-    def within(self, distmax: float) -> np.ndarray:
-        """(P,) bool: the pairs whose bounding spheres are closer than distmax (the others are
-        farther, and mj_geomDistance would return distmax for them)."""
-        return self._gaps() < distmax
+    def closest(self, distmax: float, low: np.ndarray | None) -> tuple[np.ndarray, int, float]:
+        """The logs' figures at the state set last, from each pair's smallest distance so far `low`
+        (P,) [m] (None: none yet): that smallest distance with this state's, the closest pair's index
+        and its distance [m] (distmax if farther); bit for bit np.minimum(low, d), np.argmin(d) and
+        d[argmin] of d = distances(distmax). Measured: the pair of smallest bound, then those whose
+        bound could put them below it or below their own minimum so far (broad_phase.unsettled);
+        the others change neither figure and keep distmax in the returned minimum's input."""
+        if low is None:
+            d = self.distances(distmax)
+            i = int(np.argmin(d))
+            return d, i, float(d[i])
+        d, m, data, gg = np.full(len(self.pairs), distmax), self.m, self.d, self._gg
+        b = self.bounds()
+        first = int(np.argmin(b))
+        d[first] = near = mujoco.mj_geomDistance(m, data, gg[first][0], gg[first][1], distmax, None)
+        for i in unsettled(b, low, distmax, near, first).tolist():
+            d[i] = mujoco.mj_geomDistance(m, data, gg[i][0], gg[i][1], distmax, None)
+        i = int(np.argmin(d))
+        return np.minimum(low, d), i, float(d[i])
 
-    def _gaps(self) -> np.ndarray:
-        """(P,) [m] each pair's bounding spheres' distance (negative: they overlap): a lower bound of
-        the geoms' distance."""
-        x, r = self.d.geom_xpos, self.m.geom_rbound
-        return np.linalg.norm(x[self._g1] - x[self._g2], axis=1) - r[self._g1] - r[self._g2]
+    def within(self, distmax: float) -> np.ndarray:
+        """(P,) bool: the pairs whose bounding capsules are closer than distmax + broad_phase.MARGIN (the
+        others are farther than distmax, and mj_geomDistance would return distmax for them)."""
+        return self.bounds() < distmax + MARGIN
+
+    def bounds(self) -> np.ndarray:
+        """(P,) [m] a lower bound of each pair's distance at the state set last (negative: they may
+        overlap): their bounding capsules' distance (broad_phase)."""
+        return pair_bounds(self.d.geom_xpos, self.d.geom_xmat, *self._capsules, self._g1, self._g2)
 
     def choose_pairs(self) -> list[str]:
         """Check every two geoms on different bodies but those that touch at the state set last (the
@@ -372,6 +393,7 @@ class Clearance:
         self._g1 = np.array([p.g1 for p in self.pairs], dtype=int)
         self._g2 = np.array([p.g2 for p in self.pairs], dtype=int)
         self._gg = [(p.g1, p.g2) for p in self.pairs]
+        self.bounds()  # loads the compiled broad phase now (0.1-0.2 s a process), not in a run's first step
         return left_out
 
     def distance(self, g1: int, g2: int, distmax: float) -> tuple[float, np.ndarray]:

@@ -60,6 +60,18 @@ class PlantFigures:
         return JudgeFigures(self.momentum_plant, h_model, scale, pred, pred_ctl, self.weld_err_pos, self.weld_err_rot)
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of (B, 3) arrays, bit for bit np.cross(a, b) (the same products and
+    differences: a1 b2 - a2 b1, ...) without its axis handling (most of its cost at these sizes)."""
+    a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
+    b0, b1, b2 = b[:, 0], b[:, 1], b[:, 2]
+    out = np.empty(a.shape)
+    out[:, 0] = a1 * b2 - a2 * b1
+    out[:, 1] = a2 * b0 - a0 * b2
+    out[:, 2] = a0 * b1 - a1 * b0
+    return out
+
+
 def _matvec(A: np.ndarray, x: np.ndarray) -> np.ndarray:
     """(B, m, k) @ (B, k) -> (B, m), each row bit for bit A[b] @ x[b] (np.einsum is not)."""
     return (A @ x[..., None])[..., 0]
@@ -89,8 +101,8 @@ class Judge:
         matmul and LAPACK solve work slice by slice, tests/sim/test_judge.py), so the loop can
         judge its steps in batches and ``validate`` one state at a time."""
 
-        def stack(name: str) -> np.ndarray:
-            return np.stack([getattr(s, name) for s in states])
+        def stack(name: str) -> np.ndarray:  # np.array of equal-shaped arrays: np.stack's values, faster
+            return np.array([getattr(s, name) for s in states])
 
         base_pos, base_R, theta = stack("base_pos"), stack("base_R"), stack("theta")
         xb, thetadot = stack("base_twist"), stack("thetadot")
@@ -106,9 +118,9 @@ class Judge:
         com = (m_r * mm.com + m_t * c_t) / (m_r + m_t)
         h = _matvec(mm.H_b, xb) + _matvec(mm.H_m, thetadot)
         w = t_twist[:, 3:]
-        v = t_twist[:, :3] + np.cross(w, c_t - t_p)  # velocity of the target's centre of mass
-        h = h + np.concatenate([m_t * v, _matvec(I_t, w) + m_t * np.cross(c_t, v)], axis=1)
-        h[:, 3:] -= np.cross(com, h[:, :3])  # L about the centre of mass: L_c = L_0 - c x P
+        v = t_twist[:, :3] + _cross(w, c_t - t_p)  # velocity of the target's centre of mass
+        h = h + np.concatenate([m_t * v, _matvec(I_t, w) + m_t * _cross(c_t, v)], axis=1)
+        h[:, 3:] -= _cross(com, h[:, :3])  # L about the centre of mass: L_c = L_0 - c x P
         # Closed-chain prediction of the base twist (Eq. 4, zero momentum), the target rigid with arm 0.
         pred = base_twist_from_joint_rates(mmc, thetadot)
         # momentum the base twist carries (a norm per state: the batched norm sums in another order;

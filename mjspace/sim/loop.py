@@ -48,9 +48,10 @@ __all__ = ["Simulation", "Trace", "RunResult", "sigterm_interrupts", "interrupts
 
 DIVERGENCE_RATE = 50.0  # |thetadot| [rad/s] beyond which the plant is declared diverging
 # Steps judged by the analytical model in one batched call (the recorders see each step this late
-# or later): per state a batch of 5 costs 0.28 of a single call, one of 20 0.26 (measured); 5 (0.4 ms)
-# on the log worker's thread fits its window beside one plant step (1 ms).
-JUDGE_BATCH = 20
+# or later): per state a batch of 5 costs 0.28 of a single call, one of 20 0.26 (measured), and a
+# batch of 40 costs 0.8 of one of 20 (40 against 50 us a state, circle, sim.judge's own numpy trimmed);
+# 5 (0.4 ms) on the log worker's thread fits its window beside one plant step (1 ms).
+JUDGE_BATCH = 40
 JUDGE_BATCH_THREADED = 5
 
 
@@ -398,10 +399,8 @@ class Simulation:
             rec.clearance_min, rec.clearance_pair = CLEARANCE_RANGE, ""
             return
         c.set_qpos(rec.qpos)
-        d = c.distances(CLEARANCE_RANGE)
-        self.clearance_low = d if self.clearance_low is None else np.minimum(self.clearance_low, d)
-        i = int(np.argmin(d))
-        rec.clearance_min, rec.clearance_pair = float(d[i]), c.pairs[i].name
+        self.clearance_low, i, rec.clearance_min = c.closest(CLEARANCE_RANGE, self.clearance_low)
+        rec.clearance_pair = c.pairs[i].name
 
     @staticmethod
     def _trace(trace: Trace, rec: StepRecord, cmd) -> None:
@@ -449,14 +448,15 @@ class Simulation:
         )
 
     def _fault(self, st, thetadot_cmd, rec, tear_p, tear_r) -> str | None:
-        vecs = {
-            "joint angles": st.theta,
-            "joint rates": st.thetadot,
-            "base twist": st.base_twist,
-            "command": thetadot_cmd,
-            "target pose": st.target_pos,
-        }
-        if not np.isfinite(np.concatenate(list(vecs.values()))).all():  # one check; then which
+        if not np.isfinite(np.concatenate((st.theta, st.thetadot, st.base_twist, thetadot_cmd, st.target_pos))).all():
+            # one check; then which (the names only here)
+            vecs = {
+                "joint angles": st.theta,
+                "joint rates": st.thetadot,
+                "base twist": st.base_twist,
+                "command": thetadot_cmd,
+                "target pose": st.target_pos,
+            }
             for name, v in vecs.items():
                 if not np.all(np.isfinite(v)):
                     return f"non-finite {name}"

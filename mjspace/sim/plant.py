@@ -36,6 +36,7 @@ __all__ = ["Plant", "PlantInterface", "PlantState", "DEFAULT_MODEL"]
 DEFAULT_MODEL = MJCF_DIR / SCENE_FILE
 # MuJoCo's integrator names (one list, in scenario_io) -> enum values
 INTEGRATORS = {name: getattr(mujoco.mjtIntegrator, f"mjINT_{name.upper()}") for name in INTEGRATOR_NAMES}
+_BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)  # the warning MuJoCo raises on a diverging state
 COMMAND_JUMP_REF = 0.05  # [rad/s] a set-point change the model's step integrates without refinement
 
 
@@ -236,6 +237,13 @@ class Plant:
         self.grasp_sites = [self._id(J.mjOBJ_SITE, f"target/grasp_{a.name}", "site") for a in self.robot.arms]
         self.welds = [self._weld(a.name, e, g) for a, e, g in zip(self.robot.arms, self.ee_sites, self.grasp_sites)]
         self._ee_rows, self._grasp_rows = np.array(self.ee_sites), np.array(self.grasp_sites)  # (a list indexes slower)
+        self._weld_rows = np.concatenate([self._ee_rows, self._grasp_rows])  # both in one gather
+        b, t, bd, td = (int(a) for a in (self.base_qpos, self.target_qpos, self.base_dof, self.target_dof))
+        # state(): base position, quaternion, target position, quaternion in qpos; base, target twist in qvel
+        self._state_slices = (
+            *(slice(b, b + 3), slice(b + 3, b + 7), slice(t, t + 3), slice(t + 3, t + 7)),
+            *(slice(bd, bd + 6), slice(td, td + 6)),
+        )
         # the floating obstacles' bodies and free-joint addresses; the robot's root bodies (children
         # of the world) without them, whose subtrees the momentum sums (with none: the world's subtree)
         self.obstacle_bodies = np.array([m.body(name).id for name in self._floating_names], dtype=int)
@@ -312,14 +320,17 @@ class Plant:
     def command(self, thetadot_cmd: np.ndarray) -> None:
         """Set the joint-rate servo set-points [rad/s] (the change sizes the next step's refinement)."""
         ctrl = self.data.ctrl
-        jump = float(np.max(np.abs(np.asarray(thetadot_cmd, float) - ctrl[self.actuators])))
+        jump = float(np.abs(np.asarray(thetadot_cmd, float) - ctrl[self.actuators]).max())
         self._jump = max(self._jump, jump)
         ctrl[self.actuators] = thetadot_cmd
 
     def step(self, n: int = 1, refine: bool | None = None) -> str | None:
         """Advance n steps of the model's timestep (each split after a command jump unless
-        `refine`, default refine_after_jumps, is False: module docstring), then refresh
-        derived quantities.
+        `refine`, default refine_after_jumps, is False: module docstring), then refresh the
+        derived quantities that are read (state(), momentum(), weld_violation(), the records' body
+        poses): positions, centre-of-mass frames and velocities, bit for bit what mj_forward gives
+        them; the accelerations and constraint forces stay those mj_step left (of the state before
+        its last step; nothing reads them, and the next mj_step recomputes them: tests/sim/test_plant.py).
 
         Returns None, or the cause when MuJoCo found the state unstable (it then resets the
         data on its own, which must not pass for a valid state).
@@ -327,8 +338,8 @@ class Plant:
         m, d = self.model, self.data
         k = refinement(self._jump) if (self.refine_after_jumps if refine is None else refine) else 1
         self._jump = 0.0
-        bad = int(mujoco.mjtWarning.mjWARN_BADQACC)
-        before = int(d.warning[bad].number)
+        bad = d.warning[_BADQACC]
+        before = bad.number
         t0 = float(d.time)
         m.opt.timestep = self.timestep / k
         try:
@@ -339,30 +350,30 @@ class Plant:
         if k > 1:
             self.refined_periods += 1
             self.max_refinement = max(self.max_refinement, k)
-        if d.warning[bad].number != before:
+        if bad.number != before:
             return f"MuJoCo found the accelerations non-finite or huge after t = {t0:.4f} s (simulation diverged)"
-        mujoco.mj_forward(m, d)
+        mujoco.mj_kinematics(m, d)  # a fifth of mj_forward's cost (10 us on the paper robot)
+        mujoco.mj_comPos(m, d)
+        mujoco.mj_comVel(m, d)
         return None
 
     def state(self) -> PlantState:
         d = self.data
         qp, qv = d.qpos, d.qvel
-        bq = qp[self.base_qpos + 3 : self.base_qpos + 7].copy()
-        tq = qp[self.target_qpos + 3 : self.target_qpos + 7].copy()
-        bv = qv[self.base_dof : self.base_dof + 6].copy()
-        tv = qv[self.target_dof : self.target_dof + 6].copy()
-        Rb, Rt = quat_to_mat(bq), quat_to_mat(tq)
+        bp, bq, tp, tq, bv, tv = self._state_slices
+        bv, tv = qv[bv].copy(), qv[tv].copy()  # their angular parts turned in place below
+        Rb, Rt = quat_to_mat(qp[bq]), quat_to_mat(qp[tq])
         bv[3:] = Rb @ bv[3:]  # body -> inertial angular velocity
         tv[3:] = Rt @ tv[3:]
         return PlantState(
             time=float(d.time),
-            base_pos=qp[self.base_qpos : self.base_qpos + 3].copy(),
-            base_quat=bq,
+            base_pos=qp[bp].copy(),
+            base_quat=qp[bq].copy(),
             base_twist=bv,
-            theta=qp[self.joint_qpos].copy(),
-            thetadot=qv[self.joint_dof].copy(),
-            target_pos=qp[self.target_qpos : self.target_qpos + 3].copy(),
-            target_quat=tq,
+            theta=qp[self.joint_qpos],  # an index array: a copy already
+            thetadot=qv[self.joint_dof],
+            target_pos=qp[tp].copy(),
+            target_quat=qp[tq].copy(),
             target_twist=tv,
             base_R=Rb,
             target_R=Rt,
@@ -399,9 +410,11 @@ class Plant:
     def weld_violation(self) -> tuple[float, float]:
         """Largest end-effector-to-grasp-site error over the welds: position [m], rotation [rad]."""
         d = self.data
-        ee, grasp = self._ee_rows, self._grasp_rows
-        dp = d.site_xpos[ee] - d.site_xpos[grasp]
-        R1 = d.site_xmat[ee].reshape(-1, 3, 3)
-        R2 = d.site_xmat[grasp].reshape(-1, 3, 3)
-        w = rotation_vectors(R2 @ np.swapaxes(R1, 1, 2))  # rotation carrying each ee onto its grasp site
-        return float(np.linalg.norm(dp, axis=1).max()), float(np.linalg.norm(w, axis=1).max())
+        a = len(self._ee_rows)
+        p, R = d.site_xpos[self._weld_rows], d.site_xmat[self._weld_rows].reshape(2, a, 3, 3)
+        w = rotation_vectors(R[1] @ np.swapaxes(R[0], 1, 2))  # rotation carrying each ee onto its grasp site
+        # every row's length at once, as np.linalg.norm(axis=1) computes it (sqrt of the row sums of
+        # squares), then the largest position error and the largest rotation
+        errs = np.concatenate([p[:a] - p[a:], w])
+        pos, rot = np.sqrt(np.add.reduce(errs * errs, axis=1)).reshape(2, a).max(axis=1).tolist()
+        return pos, rot

@@ -112,3 +112,33 @@ def test_a_tilted_target_attitude_is_grasped_and_held(tmp_path):
     assert s["ended"] == "completed" and s["validation"]["passed"]
     assert s["tracking"]["orientation_rad"]["max"] <= TRACK["pi"][1]
     assert s["tracking"]["position_m"]["max"] <= TRACK["pi"][0]
+
+
+def test_fault_checks_find_what_an_entry_by_entry_check_finds():
+    """Simulation._fault's one finiteness check over the checked vectors at once, then which one:
+    the cause names the vector with a NaN or an infinity, and a huge finite entry (1e200) is none."""
+    import types
+
+    from mjspace.scenario.toml_io import load_scenario
+    from mjspace.sim.factory import build_simulation
+
+    sim = build_simulation(load_scenario("circle"))
+    sim.reset()
+    sim._m0 = None
+    rec = types.SimpleNamespace(mw=1.0, ms=1.0, weld_err_pos=0.0, weld_err_rot=0.0, track_err_pos=0.0)
+    names = {
+        "theta": "joint angles",
+        "thetadot": "joint rates",
+        "base_twist": "base twist",
+        "target_pos": "target pose",
+    }
+    for field in [*names, "command"]:
+        for bad in (np.nan, np.inf, -np.inf, 1e200):
+            st = sim.plant.state()
+            cmd = np.zeros(sim.chain.n)
+            (cmd if field == "command" else getattr(st, field))[1] = bad
+            cause = sim._fault(st, cmd, rec, 1.0, 1.0)
+            if np.isfinite(bad):
+                assert cause is None or "non-finite" not in cause, (field, cause)
+            else:
+                assert cause == f"non-finite {names.get(field, 'command')}", (field, bad, cause)

@@ -46,14 +46,14 @@ def test_a_batch_is_bit_for_bit_one_state_at_a_time(over):
 
 
 def test_every_step_is_judged_when_the_run_ends_mid_batch(tmp_path):
-    """A run whose step count is no multiple of the batch (0.33 s: 34 steps), and one that faults
+    """A run whose step count is no multiple of the batch (0.5 s: 51 steps), and one that faults
     at its first step: every step in the trace has the analytical model's figures."""
     from mjspace.sim.runner import execute
 
-    sc = with_overrides(load_scenario("circle"), **{"trajectory.duration": 0.33})
+    sc = with_overrides(load_scenario("circle"), **{"trajectory.duration": 0.5})
     out = execute(sc, tmp_path / "short", mcap=False, rerun=False)
     rows = out.result.trace.rows
-    assert len(out.result.trace) == 34 and 34 % JUDGE_BATCH != 0
+    assert len(out.result.trace) == 51 and 51 % JUDGE_BATCH != 0 and 51 > JUDGE_BATCH
     for key in ("momentum_model", "base_twist_pred", "base_twist_pred_controller", "momentum_scale"):
         assert np.all(np.isfinite(rows[key])), key
     faulting = with_overrides(sc, **{"plant.abort_tracking_error": 1e-12, "trajectory.duration": 1.0})
@@ -62,3 +62,20 @@ def test_every_step_is_judged_when_the_run_ends_mid_batch(tmp_path):
     rows = out.result.trace.rows
     assert 1 <= len(out.result.trace) < JUDGE_BATCH
     assert np.all(np.isfinite(rows["momentum_model"])) and np.all(np.isfinite(rows["base_twist_pred"]))
+
+
+def test_row_cross_product_is_numpys_bit_for_bit():
+    """judge._cross (the batch's cross products without np.cross's axis handling) against np.cross on
+    rows of mixed magnitudes and signs, zeros and non-finite entries included."""
+    from mjspace.sim.judge import _cross
+
+    rng = np.random.default_rng(4)
+    a = rng.normal(size=(500, 3)) * 10.0 ** rng.integers(-12, 12, (500, 3))
+    b = rng.normal(size=(500, 3)) * 10.0 ** rng.integers(-12, 12, (500, 3))
+    a[:20] = 0.0
+    a[20:30, 1] = -0.0
+    b[30:40, 2] = np.inf
+    a[40:50, 0] = np.nan
+    with np.errstate(invalid="ignore"):
+        assert _cross(a, b).tobytes() == np.cross(a, b).tobytes()
+        assert _cross(a[:, :3], b[::-1]).tobytes() == np.cross(a, b[::-1]).tobytes()  # a strided input
