@@ -44,7 +44,8 @@ from ..robot.schema import RobotDescription
 from ..scenario.checks import SIZES, obstacle_names
 from ..scenario.checks import obstacle as check_obstacle
 from ..scenario.settings import ObstacleSettings, obstacle_list
-from .broad_phase import MARGIN, bounding_capsules, pair_bounds, unsettled
+from . import broad_phase
+from .broad_phase import MARGIN
 
 __all__ = [
     "Clearance",
@@ -165,10 +166,11 @@ def for_run(
     settings: ObstacleSettings | tuple[ObstacleSettings, ...],
     st: ChainState,
     theta0: np.ndarray,
+    compiled: bool = False,
 ) -> tuple[Clearance, list[str]]:
     """The run's geometry model, its pairs chosen at the start state `st`, theta0 [rad]; and the
-    names of the pairs left out (touching at the start)."""
-    c = Clearance(chain, model_path, obstacles_of(settings))
+    names of the pairs left out (touching at the start); `compiled`: Clearance's."""
+    c = Clearance(chain, model_path, obstacles_of(settings), compiled=compiled)
     c.set_state(st, theta0)
     return c, c.choose_pairs()
 
@@ -209,9 +211,15 @@ class Clearance:
     """The controller's geometry: distances and their joint-rate rows at a measured state."""
 
     def __init__(
-        self, chain: ChainModel, model_path: str | Path, obstacles: tuple[Obstacle, ...] = (), xml: str | None = None
+        self,
+        chain: ChainModel,
+        model_path: str | Path,
+        obstacles: tuple[Obstacle, ...] = (),
+        xml: str | None = None,
+        compiled: bool = False,
     ):
-        """The geometry of the MJCF at `model_path` (or its text `xml`) plus `obstacles`."""
+        """The geometry of the MJCF at `model_path` (or its text `xml`) plus `obstacles`; `compiled`:
+        the pairs pruned by their bounding capsules (compiled, broad_phase), else by their spheres."""
         spec = mujoco.MjSpec.from_string(xml) if xml is not None else mujoco.MjSpec.from_file(str(model_path))
         self.declared = bool(chain.robot.collision_shapes())
         if self.declared:
@@ -251,7 +259,9 @@ class Clearance:
         self._obs_twist = np.array([[*ob.velocity, *ob.angular_velocity] for ob in obstacles if ob.floating])
         self._obs_twist = self._obs_twist.reshape(-1, 6)
         self.geoms = self._checked_geoms()
-        self._capsules = bounding_capsules(m)  # each geom's bounding capsule (broad_phase)
+        # each geom's bounding capsule and the compiled bounds, or None: the bounding spheres (broad_phase)
+        self._capsules = broad_phase.bounding_capsules(m)
+        self._kernels = broad_phase.kernels() if compiled else None
         self.pairs: list[Pair] = []
         self._g1 = self._g2 = np.zeros(0, dtype=int)  # the pairs' geom ids
         self._gg: list[tuple[int, int]] = []  # the same as python ints
@@ -352,28 +362,30 @@ class Clearance:
         d[argmin] of d = distances(distmax). Measured: the pair of smallest bound, then those whose
         bound could put them below it or below their own minimum so far (broad_phase.unsettled);
         the others change neither figure and keep distmax in the returned minimum's input."""
-        if low is None:
+        if low is None or self._kernels is None:  # the first state, or the spheres' bounds: every pair in reach
             d = self.distances(distmax)
             i = int(np.argmin(d))
-            return d, i, float(d[i])
+            return (d if low is None else np.minimum(low, d)), i, float(d[i])
         d, m, data, gg = np.full(len(self.pairs), distmax), self.m, self.d, self._gg
         b = self.bounds()
         first = int(np.argmin(b))
         d[first] = near = mujoco.mj_geomDistance(m, data, gg[first][0], gg[first][1], distmax, None)
-        for i in unsettled(b, low, distmax, near, first).tolist():
+        for i in self._kernels.unsettled(b, low, distmax, near, first).tolist():
             d[i] = mujoco.mj_geomDistance(m, data, gg[i][0], gg[i][1], distmax, None)
         i = int(np.argmin(d))
         return np.minimum(low, d), i, float(d[i])
 
     def within(self, distmax: float) -> np.ndarray:
-        """(P,) bool: the pairs whose bounding capsules are closer than distmax + broad_phase.MARGIN (the
-        others are farther than distmax, and mj_geomDistance would return distmax for them)."""
+        """(P,) bool: the pairs whose bounds are closer than distmax + broad_phase.MARGIN (the others
+        are farther than distmax, and mj_geomDistance would return distmax for them)."""
         return self.bounds() < distmax + MARGIN
 
     def bounds(self) -> np.ndarray:
         """(P,) [m] a lower bound of each pair's distance at the state set last (negative: they may
-        overlap): their bounding capsules' distance (broad_phase)."""
-        return pair_bounds(self.d.geom_xpos, self.d.geom_xmat, *self._capsules, self._g1, self._g2)
+        overlap): their bounding capsules' distance, or their bounding spheres' (broad_phase)."""
+        if self._kernels is None:
+            return broad_phase.sphere_gaps(self.d.geom_xpos, self.m.geom_rbound, self._g1, self._g2)
+        return self._kernels.pair_bounds(self.d.geom_xpos, self.d.geom_xmat, *self._capsules, self._g1, self._g2)
 
     def choose_pairs(self) -> list[str]:
         """Check every two geoms on different bodies but those that touch at the state set last (the
@@ -393,7 +405,8 @@ class Clearance:
         self._g1 = np.array([p.g1 for p in self.pairs], dtype=int)
         self._g2 = np.array([p.g2 for p in self.pairs], dtype=int)
         self._gg = [(p.g1, p.g2) for p in self.pairs]
-        self.bounds()  # loads the compiled broad phase now (0.1-0.2 s a process), not in a run's first step
+        if self._kernels is not None:  # loads the compiled bounds now (0.1-0.2 s a process), not in a run's step
+            self.bounds()
         return left_out
 
     def distance(self, g1: int, g2: int, distmax: float) -> tuple[float, np.ndarray]:

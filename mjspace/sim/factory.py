@@ -88,7 +88,8 @@ def build_simulation(
     # The controller's own geometry (collision_avoidance, and every run's clearance figures): its
     # pairs are the ones that do not touch at the start grasp (base at the origin, as the loop starts)
     start = task.eval.state(np.zeros(3), np.eye(3), theta0)
-    task.clearance, left_out = clearance.for_run(chain, plant.model_path, sc.obstacle, start, theta0)
+    compiled = sc.controller.evaluator == "compiled"  # numba loaded anyway: the compiled broad phase too
+    task.clearance, left_out = clearance.for_run(chain, plant.model_path, sc.obstacle, start, theta0, compiled)
     controller = make_controller(task)
     if any(p.reads_servo_model for p in controller.pieces):  # else the loop need not track the servos
         task.servo = servo_model(sc, plant, task)

@@ -1,5 +1,6 @@
-"""The clearance figures' broad phase (control/broad_phase.py) against MuJoCo's own answer for every
-pair: each bound is below the pair's mj_geomDistance, a pair it skips is one whose call returns
+"""The clearance figures' broad phase (control/broad_phase.py: the compiled bounding capsules of a run
+with the compiled evaluator, the bounding spheres of one with the numpy evaluator) against MuJoCo's
+own answer for every pair: each bound is below the pair's mj_geomDistance, a pair it skips is one whose call returns
 distmax (pairs just inside and outside the cut-off included), and the logs' figures computed with it
 (Clearance.closest) are bit for bit those of every pair's distance over a sequence of states."""
 
@@ -12,7 +13,7 @@ import pytest
 from mjspace.control.broad_phase import MARGIN
 from mjspace.control.clearance import CLEARANCE_RANGE
 from mjspace.model.lie import mat_to_quat, so3_exp
-from mjspace.scenario.toml_io import load_scenario
+from mjspace.scenario.toml_io import load_scenario, with_overrides
 from mjspace.sim.factory import build_simulation
 
 # MuJoCo's distances come from its convex solver, accurate to opt.ccd_tolerance (1e-6 m): a true lower
@@ -20,12 +21,19 @@ from mjspace.sim.factory import build_simulation
 CCD_TOL = 1e-6  # [m]
 
 
-@pytest.fixture(scope="module", params=["circle", "circle_obstacles", "three_arm_circle"])
+@pytest.fixture(
+    scope="module",
+    params=[(s, e) for s in ("circle", "circle_obstacles", "three_arm_circle") for e in ("compiled", "numpy")],
+    ids=lambda p: "-".join(p),
+)
 def geometry(request):
     """The run's geometry model for the logs' figures, and the plant's qpos at the run's start."""
-    sim = build_simulation(load_scenario(request.param))
+    name, evaluator = request.param
+    sim = build_simulation(with_overrides(load_scenario(name), **{"controller.evaluator": evaluator}))
     sim.reset()
-    return sim._figures_geometry, sim.plant.data.qpos.copy()
+    c = sim._figures_geometry
+    assert (c._kernels is not None) == (evaluator == "compiled")  # capsules with numba, else spheres
+    return c, sim.plant.data.qpos.copy()
 
 
 def _random_qpos(c, q0, rng, spread: float) -> np.ndarray:
