@@ -11,13 +11,19 @@ wherever Eq. 22 is infeasible.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from .problem import QPProblem
 
-__all__ = ["farkas_margin", "ROUND_OFF"]
+__all__ = ["farkas_margin", "ROUND_OFF", "Supports"]
 
 ROUND_OFF = 1e-9  # relative margin for the round-off in the sums below
+
+# (v, lo, hi) -> (max of v^T x, max of -v^T x) over lo <= x <= hi: _supports, or its compiled twin
+# (compiled_supports.supports, bit for bit the same, with the compiled evaluator)
+Supports = Callable[[np.ndarray, np.ndarray, np.ndarray], tuple[float, float]]
 
 
 def _supports(v: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[float, float]:
@@ -34,19 +40,26 @@ def _supports(v: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[float, flo
     return a, b
 
 
-def farkas_margin(qp: QPProblem, y_eq: np.ndarray, y_in: np.ndarray, drop: slice | None = None) -> float:
+def farkas_margin(
+    qp: QPProblem, y_eq: np.ndarray, y_in: np.ndarray, drop: slice | None = None, supports: Supports | None = None
+) -> float:
     """How far (y_eq, y_in) proves qp's constraints infeasible, with the columns `drop` fixed at zero
     (the relaxed problem's miss variables: what is left is Eq. 22's constraints). Positive: proven,
-    after a margin of ROUND_OFF of the terms; -inf when an unbounded variable or row defeats it."""
+    after a margin of ROUND_OFF of the terms; -inf when an unbounded variable or row defeats it.
+    `supports`: the support sums' implementation (None: _supports, under np.errstate)."""
     w = y_eq @ qp.A_eq
     if y_in.size:
         w = w + y_in @ qp.A_in
     if drop is not None:
         w[drop] = 0.0  # a variable fixed at zero adds nothing to w^T x
     beta = float(y_eq @ qp.b_eq)
-    with np.errstate(invalid="ignore"):
-        box_w, box_minus_w = _supports(w, qp.lb, qp.ub)  # over the bounds, for w and -w
-        in_minus_y, in_y = _supports(-y_in, qp.l_in, qp.u_in) if y_in.size else (0.0, 0.0)
+    if supports is None:
+        with np.errstate(invalid="ignore"):
+            box_w, box_minus_w = _supports(w, qp.lb, qp.ub)  # over the bounds, for w and -w
+            in_minus_y, in_y = _supports(-y_in, qp.l_in, qp.u_in) if y_in.size else (0.0, 0.0)
+    else:  # (a compiled twin raises no floating-point warnings)
+        box_w, box_minus_w = supports(w, qp.lb, qp.ub)
+        in_minus_y, in_y = supports(-y_in, qp.l_in, qp.u_in) if y_in.size else (0.0, 0.0)
     upper = box_w + in_minus_y  # bounds beta from above if feasible
     lower = box_minus_w + in_y  # and -beta
     above = beta - upper - ROUND_OFF * (abs(beta) + abs(upper))

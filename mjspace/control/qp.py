@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError
-from .farkas import farkas_margin
+from .farkas import Supports, farkas_margin
 from .pieces import Piece
 from .pieces.closed_chain import MISS
 from .problem import QPBuilder, QPProblem
@@ -67,6 +67,12 @@ class QPController:
         relaxed = [r for r in (p.relaxed() for p in self.pieces) if r is not None]
         self.relaxed_builder = QPBuilder(relaxed, n)
         self._miss = self.relaxed_builder.layout.var[MISS]  # the relaxed problem's miss columns
+        self._supports: Supports | None = None  # the Farkas check's support sums: numpy's (farkas._supports) ...
+        if task.fast is not None:  # ... or, with the compiled evaluator (numba imported already), compiled
+            from . import compiled_supports
+
+            compiled_supports.warm_up()
+            self._supports = compiled_supports.supports
         self._last = "solved"  # the last step's status
         self.last_qp: QPProblem | None = None  # the last Eq. 22 problem built, for inspection
         self.last_solves: list[tuple[str, Solution]] = []  # the last step's solver calls, in order
@@ -82,7 +88,7 @@ class QPController:
     def proves_infeasible(self, relaxed: QPProblem, sol: Solution) -> bool:
         """Whether the relaxed solution's multipliers prove Eq. 22 infeasible (its miss columns fixed at 0)."""
         assert sol.y_eq is not None and sol.y_in is not None
-        return farkas_margin(relaxed, sol.y_eq, sol.y_in, drop=self._miss) > 0.0
+        return farkas_margin(relaxed, sol.y_eq, sol.y_in, drop=self._miss, supports=self._supports) > 0.0
 
     def _solve(self, which: str, terms: TaskTerms) -> tuple[QPProblem, Solution]:
         if which == EQ22:

@@ -12,10 +12,12 @@ and with the batched reference model: tests/model/test_compiled_evaluator.py.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+from numba import njit
 
 from . import compiled_kernels as ck
 from . import compiled_packing as cp
@@ -40,6 +42,50 @@ _DERIVED = {
     "target_R": ("frames", lambda N, ns: (0, ns - 1, slice(None, 3), slice(None, 3))),
     "Te": ("T6", lambda N, ns: slice(None, N)),
 }
+
+
+@njit(cache=True, error_model="numpy")
+def rotation_vectors_into(R: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover - compiled
+    """out[i, 3:] = evaluator._rotation_vector_rows's row i for the rotations R (N, 3, 3), out (N, 6): the same
+    scalar operations in the same order (Python's float arithmetic is IEEE double, as numba's without fastmath;
+    max(a, b) is Python's, b only if b > a), without the lists around them (measured: 6.0 -> 1.3 us for N = 2).
+    Bit for bit: tests/model/test_compiled_evaluator.py."""
+    for n in range(R.shape[0]):
+        a00, a01, a02 = R[n, 0, 0], R[n, 0, 1], R[n, 0, 2]
+        a10, a11, a12 = R[n, 1, 0], R[n, 1, 1], R[n, 1, 2]
+        a20, a21, a22 = R[n, 2, 0], R[n, 2, 1], R[n, 2, 2]
+        tr = a00 + a11 + a22
+        if tr >= a00 and tr >= a11 and tr >= a22:  # the scalar part is the largest (small rotations)
+            c = 1.0 + tr
+            r = math.sqrt(1e-300 if 1e-300 > c else c)
+            t = 2.0 * r
+            w, x, y, z = 0.5 * r, (a21 - a12) / t, (a02 - a20) / t, (a10 - a01) / t
+        else:  # the first largest candidate, as max(range(4), key=...) picks it
+            c0, c1, c2, c3 = 1.0 + tr, 1.0 + 2.0 * a00 - tr, 1.0 + 2.0 * a11 - tr, 1.0 + 2.0 * a22 - tr
+            i, c = 0, c0
+            if c1 > c:
+                i, c = 1, c1
+            if c2 > c:
+                i, c = 2, c2
+            if c3 > c:
+                i, c = 3, c3
+            r = math.sqrt(1e-300 if 1e-300 > c else c)
+            h, t = 0.5 * r, 2.0 * r
+            if i == 1:
+                w, x, y, z = (a21 - a12) / t, h, (a01 + a10) / t, (a02 + a20) / t
+            elif i == 2:
+                w, x, y, z = (a02 - a20) / t, (a01 + a10) / t, h, (a12 + a21) / t
+            else:
+                w, x, y, z = (a10 - a01) / t, (a02 + a20) / t, (a12 + a21) / t, h
+            if w < 0:
+                w, x, y, z = -w, -x, -y, -z
+        nq = math.sqrt(w * w + x * x + y * y + z * z)
+        w, x, y, z = w / nq, x / nq, y / nq, z / nq
+        sv = math.sqrt(x * x + y * y + z * z)
+        k = 2.0 / (1e-300 if 1e-300 > w else w) if sv < 1e-12 else 2.0 * math.atan2(sv, w) / sv
+        out[n, 3] = k * x
+        out[n, 4] = k * y
+        out[n, 5] = k * z
 
 
 class CompiledChainState(ChainState):
@@ -99,6 +145,7 @@ class CompiledChainEvaluator(ChainEvaluator):
         self.terms_state(
             np.zeros(3), np.eye(3), th, st.target_p, st.target_R, False, np.zeros(6), 1.0, np.eye(6)[0], "ms", True
         )
+        self.pose_error(st, st.ee_p, st.ee_R)
         release_llvm_pages()
 
     def _gradient_args(self, st: ChainState) -> tuple:
@@ -189,6 +236,13 @@ class CompiledChainEvaluator(ChainEvaluator):
         if not ok:
             return super().gradient(st, index, u)
         return m, g_xb, g_th
+
+    def pose_error(self, st: ChainState, p_des: np.ndarray, R_des: np.ndarray) -> np.ndarray:
+        """ChainEvaluator.pose_error, its rotation vectors written by rotation_vectors_into (bit for bit)."""
+        e = np.empty((self.N, 6))
+        np.subtract(p_des, st.ee_p, out=e[:, :3])
+        rotation_vectors_into(R_des @ np.swapaxes(st.ee_R, 1, 2), e)
+        return e.reshape(-1)
 
     def index_w_of(self, st: ChainState) -> float:
         """m^w = det(M)^-1/2 at the state."""

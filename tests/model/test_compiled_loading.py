@@ -3,7 +3,9 @@ pages released afterwards without changing a result.
 
 The loop of every packaged paper-robot run calls the kernels with the argument types warm_up
 loaded (a strided array is another numba signature: before, chain_terms was loaded twice, once
-for warm_up's strided target position and again in the loop's first step). Releasing LLVM's
+for warm_up's strided target position and again in the loop's first step); circle_base_attitude
+relaxes from its first steps, so its loop calls the relaxed step's kernels too (the closure error's
+rotation vectors, the Farkas check's sums). Releasing LLVM's
 pages (compiled_pages) only drops clean file pages: the kernels give bit for bit the same
 results afterwards, and a new compile still works (LLVM's pages are read back from the file).
 """
@@ -17,7 +19,8 @@ import pytest
 from numba import njit
 from numba.core.registry import CPUDispatcher
 
-from mjspace.model import compiled_kernels, compiled_terms
+from mjspace.control import compiled_supports
+from mjspace.model import compiled_evaluator, compiled_kernels, compiled_packing, compiled_terms
 from mjspace.model.compiled_evaluator import CompiledChainEvaluator
 from mjspace.model.compiled_pages import LLVM_LIBRARY, release_llvm_pages
 from mjspace.model.kinematics import ChainModel
@@ -28,16 +31,16 @@ from mjspace.sim.factory import build_simulation
 
 
 def _signatures() -> dict[str, int]:
-    """Loaded signatures of every kernel the evaluator calls (module.name -> count)."""
+    """Loaded signatures of every kernel the evaluator and the controller call (module.name -> count)."""
     return {
         f"{mod.__name__}.{name}": len(f.signatures)
-        for mod in (compiled_kernels, compiled_terms)
+        for mod in (compiled_kernels, compiled_terms, compiled_packing, compiled_evaluator, compiled_supports)
         for name, f in vars(mod).items()
         if isinstance(f, CPUDispatcher)
     }
 
 
-@pytest.mark.parametrize("scenario", ["circle", "sine", "self_motion", "transport"])
+@pytest.mark.parametrize("scenario", ["circle", "sine", "self_motion", "transport", "circle_base_attitude"])
 def test_no_kernel_is_loaded_inside_the_loop(scenario):
     sim = build_simulation(with_overrides(load_scenario(scenario), **{"trajectory.duration": 0.1}))
     before = _signatures()
