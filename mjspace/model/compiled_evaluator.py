@@ -12,7 +12,6 @@ and with the batched reference model: tests/model/test_compiled_evaluator.py.
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -23,6 +22,7 @@ from . import compiled_kernels as ck
 from . import compiled_packing as cp
 from .compiled_packing import Packing
 from .compiled_pages import release_llvm_pages
+from .compiled_terms import _rotation_vector
 from .evaluator import ChainEvaluator, ChainState
 from .kinematics import ChainModel
 from .momentum import MomentumModel
@@ -46,46 +46,12 @@ _DERIVED = {
 
 @njit(cache=True, error_model="numpy")
 def rotation_vectors_into(R: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover - compiled
-    """out[i, 3:] = evaluator._rotation_vector_rows's row i for the rotations R (N, 3, 3), out (N, 6): the same
-    scalar operations in the same order (Python's float arithmetic is IEEE double, as numba's without fastmath;
-    max(a, b) is Python's, b only if b > a), without the lists around them (measured: 6.0 -> 1.3 us for N = 2).
-    Bit for bit: tests/model/test_compiled_evaluator.py."""
+    """out[i, 3:] = evaluator._rotation_vector_rows's row i for the rotations R (N, 3, 3), out (N, 6), by
+    compiled_terms' rotation vector (the same scalar operations in the same order: Python's float arithmetic
+    is IEEE double, as numba's without fastmath), without the lists around them (measured: 6.0 -> 1.3 us for
+    N = 2). Bit for bit: tests/model/test_compiled_pose_error.py."""
     for n in range(R.shape[0]):
-        a00, a01, a02 = R[n, 0, 0], R[n, 0, 1], R[n, 0, 2]
-        a10, a11, a12 = R[n, 1, 0], R[n, 1, 1], R[n, 1, 2]
-        a20, a21, a22 = R[n, 2, 0], R[n, 2, 1], R[n, 2, 2]
-        tr = a00 + a11 + a22
-        if tr >= a00 and tr >= a11 and tr >= a22:  # the scalar part is the largest (small rotations)
-            c = 1.0 + tr
-            r = math.sqrt(1e-300 if 1e-300 > c else c)
-            t = 2.0 * r
-            w, x, y, z = 0.5 * r, (a21 - a12) / t, (a02 - a20) / t, (a10 - a01) / t
-        else:  # the first largest candidate, as max(range(4), key=...) picks it
-            c0, c1, c2, c3 = 1.0 + tr, 1.0 + 2.0 * a00 - tr, 1.0 + 2.0 * a11 - tr, 1.0 + 2.0 * a22 - tr
-            i, c = 0, c0
-            if c1 > c:
-                i, c = 1, c1
-            if c2 > c:
-                i, c = 2, c2
-            if c3 > c:
-                i, c = 3, c3
-            r = math.sqrt(1e-300 if 1e-300 > c else c)
-            h, t = 0.5 * r, 2.0 * r
-            if i == 1:
-                w, x, y, z = (a21 - a12) / t, h, (a01 + a10) / t, (a02 + a20) / t
-            elif i == 2:
-                w, x, y, z = (a02 - a20) / t, (a01 + a10) / t, h, (a12 + a21) / t
-            else:
-                w, x, y, z = (a10 - a01) / t, (a02 + a20) / t, (a12 + a21) / t, h
-            if w < 0:
-                w, x, y, z = -w, -x, -y, -z
-        nq = math.sqrt(w * w + x * x + y * y + z * z)
-        w, x, y, z = w / nq, x / nq, y / nq, z / nq
-        sv = math.sqrt(x * x + y * y + z * z)
-        k = 2.0 / (1e-300 if 1e-300 > w else w) if sv < 1e-12 else 2.0 * math.atan2(sv, w) / sv
-        out[n, 3] = k * x
-        out[n, 4] = k * y
-        out[n, 5] = k * z
+        out[n, 3], out[n, 4], out[n, 5] = _rotation_vector(R[n])
 
 
 class CompiledChainState(ChainState):

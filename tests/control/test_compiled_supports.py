@@ -1,6 +1,7 @@
 """The Farkas check's compiled support sums (control/compiled_supports.py) are farkas._supports, bit for bit
 (not to a tolerance: the same products, the same maxima, numpy's own pairwise order of the row sums), and
-the QP controller takes them with the compiled evaluator only.
+the QP controller takes them with the compiled evaluator only. (The margin on random problems, with either
+sums: test_step_fast_paths.py.)
 """
 
 from __future__ import annotations
@@ -9,10 +10,9 @@ import numpy as np
 import pytest
 from controller_states import make_task, path
 
-from mjspace.control import QPProblem, farkas_margin, make_controller
+from mjspace.control import farkas_margin, make_controller
 from mjspace.control.compiled_supports import supports
 from mjspace.control.farkas import _supports
-from mjspace.control.pieces.base import Layout
 
 
 def _bits(*x: float) -> bytes:
@@ -48,31 +48,6 @@ def test_the_compiled_support_sums_are_numpys_bit_for_bit():
                 if k % 13 == 0:
                     v[:] = 0.0
             assert _bits(*supports(v, lo, hi)) == _bits(*_numpy_supports(v, lo, hi)), (n, k)
-
-
-@pytest.mark.parametrize("mi", [0, 3])
-def test_the_farkas_margin_with_the_compiled_sums_is_numpys(mi):
-    """Random problems with unbounded variables and rows, zero multipliers, dropped columns (as in
-    test_step_fast_paths's margin test)."""
-    rng = np.random.default_rng(12)
-    me, nv = 5, 12
-    layout = Layout(n=nv, var={"thetadot": slice(0, nv)}, eq={}, ineq={}, nv=nv, n_eq=me, n_in=mi)
-    for k in range(300):
-        qp = QPProblem(layout)
-        qp.A_eq[:] = rng.normal(size=(me, nv))
-        qp.b_eq[:] = rng.normal(size=me) * 3
-        qp.lb[:], qp.ub[:] = -rng.uniform(0.1, 1, nv), rng.uniform(0.1, 1, nv)
-        qp.lb[rng.random(nv) < 0.2] = -np.inf
-        qp.ub[rng.random(nv) < 0.2] = np.inf
-        if mi:
-            qp.A_in[:] = rng.normal(size=(mi, nv))
-            qp.l_in[:], qp.u_in[:] = -rng.uniform(0, 1, mi), rng.uniform(0, 1, mi)
-            qp.u_in[rng.random(mi) < 0.3] = np.inf
-        y_eq, y_in = rng.normal(size=me), rng.normal(size=mi)
-        y_in[rng.random(mi) < 0.3] = 0.0
-        drop = slice(nv - 3, nv) if k % 2 else None
-        got = farkas_margin(qp, y_eq, y_in, drop=drop, supports=supports)
-        assert _bits(got) == _bits(farkas_margin(qp, y_eq, y_in, drop=drop)), k
 
 
 @pytest.mark.parametrize("solver", ["daqp", "osqp"])

@@ -9,7 +9,8 @@ the same floating-point operations on the same numbers, so any difference is a b
 - the closure error takes the measured grasp's points: equal to desired_ee's own;
 - the damped regularisation's weights and the rate limit's lower bound are made once per weight
   vector and limit: equal to the product and the negation;
-- the Farkas margin without np.stack: equal to the formula with it;
+- the Farkas margin without np.stack: equal to the formula with it, with numpy's support sums and with the
+  compiled ones;
 - a built problem shares only its empty inequality arrays with the builder's template;
 - the task rows' products written into the problem in place: equal to the products made as new arrays.
 """
@@ -21,6 +22,7 @@ import pytest
 from controller_states import make_task, path, start_terms
 
 from mjspace.control import QPProblem, farkas_margin, make_controller
+from mjspace.control.compiled_supports import supports
 from mjspace.control.farkas import ROUND_OFF
 from mjspace.control.pieces.base import Layout
 from mjspace.control.pieces.closed_chain import ClosedChainRows
@@ -191,8 +193,10 @@ def test_the_farkas_margin_is_the_formula_with_stack(mi):
         y_eq, y_in = rng.normal(size=me), rng.normal(size=mi)
         y_in[rng.random(mi) < 0.3] = 0.0
         drop = slice(nv - 3, nv) if k % 2 else None
-        got, want = farkas_margin(qp, y_eq, y_in, drop=drop), _margin_with_stack(qp, y_eq, y_in, drop=drop)
-        assert np.float64(got).tobytes() == np.float64(want).tobytes(), (k, got, want)
+        want = _margin_with_stack(qp, y_eq, y_in, drop=drop)
+        for sums in (None, supports):  # numpy's support sums, and their compiled twin (test_compiled_supports.py)
+            got = farkas_margin(qp, y_eq, y_in, drop=drop, supports=sums)
+            assert np.float64(got).tobytes() == np.float64(want).tobytes(), (k, got, want, sums)
 
 
 def test_built_problems_share_only_their_empty_inequality_arrays(chain, theta0):
