@@ -4,7 +4,8 @@ the same floating-point operations on the same numbers, so any difference is a b
 - the measured grasp (MeasuredGrasp) makes G_meas only when it is read, as grasp_transpose made it,
   and tells an equal G_meas from its grasp points alone (same_grasp is np.array_equal of the two G);
 - the relaxed rows turned to the measured attitude (TurnedRows) make G_left at once and T, U_n when
-  first read, in any order: equal to the rows turned all at once;
+  first read, in any order, or T at once from the same batched product as G_left (the relaxed problem's):
+  equal to the rows turned all at once;
 - the relaxed rows are kept while G_meas is equal and remade when the attitude changes;
 - the closure error takes the measured grasp's points: equal to desired_ee's own;
 - the damped regularisation's weights and the rate limit's lower bound are made once per weight
@@ -58,8 +59,8 @@ def test_the_lazy_turned_rows_are_the_rows_made_at_once(chain):
     up = ClosedChainRows(ev.grasp_transpose(np.eye(3)).T, free_rotation=False)
     for R in _attitudes(10, 3):
         want = _turned_at_once(up, R)
-        for order in (ROWS, ROWS[::-1], ("U_n", "G_left", "T")):
-            got = up.turned(MeasuredGrasp(ev, R))
+        for order, with_T in ((ROWS, False), (ROWS[::-1], False), (("U_n", "G_left", "T"), False), (ROWS, True)):
+            got = up.turned(MeasuredGrasp(ev, R), with_T)  # with_T: T made at once, in one product with G_left
             for name in order:
                 a = getattr(got, name)
                 assert a.shape == want[name].shape and a.strides == want[name].strides, name
@@ -223,3 +224,19 @@ def test_the_task_rows_are_written_in_place_as_the_products_were(chain, theta0):
             T, T_meas = piece.closed_chain_rows(t).T, piece.measured_rows(t).T
             assert _bits(eq22.A_eq) == _bits(T @ t.J) and _bits(eq22.b_eq) == _bits(T @ t.rhs)
             assert _bits(relaxed.A_eq[:, :n]) == _bits(T_meas @ t.J) and _bits(relaxed.b_eq) == _bits(T_meas @ t.rhs)
+
+
+@pytest.mark.parametrize("robot", ["paper", "three_arm"])
+def test_the_relaxed_problems_rows_in_one_product_are_the_lazy_rows(robot):
+    """T made at once with G_left (one batched product over all the blocks: numpy makes one BLAS call per
+    block either way) against T made when first read, for two and three end effectors."""
+    from mjspace.model.kinematics import ChainModel
+    from mjspace.robot.description import packaged_robot
+
+    ev = make_task(ChainModel(packaged_robot(robot))).eval
+    up = ClosedChainRows(ev.grasp_transpose(np.eye(3)).T, free_rotation=False)
+    for R in _attitudes(20, 5):
+        at_once, lazy = up.turned(MeasuredGrasp(ev, R), with_T=True), up.turned(MeasuredGrasp(ev, R))
+        for name in ROWS:
+            a, b = getattr(at_once, name), getattr(lazy, name)
+            assert a.shape == b.shape and a.strides == b.strides and _bits(a) == _bits(b), name

@@ -75,10 +75,12 @@ class ClosedChainRows:
         self.G, self.free_rotation = G, free_rotation
         self._internal_blocks: np.ndarray | None = None
         self._target_blocks: np.ndarray | None = None
+        self._all_blocks: np.ndarray | None = None
 
-    def turned(self, grasp: MeasuredGrasp) -> TurnedRows:
-        """These rows for the same grasp turned by the target attitude grasp.R (3, 3) (TurnedRows)."""
-        return TurnedRows(self, grasp)
+    def turned(self, grasp: MeasuredGrasp, with_T: bool = False) -> TurnedRows:
+        """These rows for the same grasp turned by the target attitude grasp.R (3, 3) (TurnedRows); with_T: T
+        made at once too (the relaxed problem's rows), from the same batched product as G_left."""
+        return TurnedRows(self, grasp, with_T)
 
     @property
     def target_blocks(self) -> np.ndarray:
@@ -86,6 +88,14 @@ class ClosedChainRows:
         if self._target_blocks is None:
             self._target_blocks = self.G_left.reshape(6, self.G_left.shape[1] // 3, 3)
         return self._target_blocks
+
+    @property
+    def all_blocks(self) -> np.ndarray:
+        """target_blocks over internal_blocks (12N - 6, 2N, 3) (made once), turned by one batched product: numpy
+        makes one BLAS call per 2N x 3 block either way, so each block's product is the same bit for bit."""
+        if self._all_blocks is None:
+            self._all_blocks = np.concatenate([self.target_blocks, self.internal_blocks])
+        return self._all_blocks
 
     @property
     def internal_blocks(self) -> np.ndarray:
@@ -121,26 +131,38 @@ class TurnedRows(ClosedChainRows):
     T and U_n (the relaxed problem's rows) and G when first read: a step that solved Eq. 22 reads G_left
     only (the command's target slack)."""
 
-    def __init__(self, upright: ClosedChainRows, grasp: MeasuredGrasp):
+    def __init__(self, upright: ClosedChainRows, grasp: MeasuredGrasp, with_T: bool = False):
         self.nt, self.free_rotation, self.grasp = upright.nt, upright.free_rotation, grasp
         self._upright = upright
-        self._T: np.ndarray | None = None  # T and U_n, when first read
+        self._T: np.ndarray | None = None  # T and U_n, when first read (or at once, with_T)
         self._U_n: np.ndarray | None = None
-        self._internal_blocks = self._target_blocks = None  # (for turning these rows in turn)
+        self._internal_blocks = self._target_blocks = self._all_blocks = None  # (for turning these rows in turn)
         R, n6 = grasp.R, upright.G.shape[1]
-        G_left = (upright.target_blocks @ R.T).reshape(2, 3, n6)  # G_left_0 D_N^T, by 3-row blocks
+        if with_T:  # every block turned in one product: G_left's six, then T's internal rows
+            turned = upright.all_blocks @ R.T
+            G_left = turned[:6].reshape(2, 3, n6)
+            T = self._assemble_T(turned[6:])
+        else:
+            G_left = (upright.target_blocks @ R.T).reshape(2, 3, n6)  # G_left_0 D_N^T, by 3-row blocks
         self.G_left = (R @ G_left).reshape(6, n6)  # D (G_left_0 D_N^T)
+        if with_T:
+            T[: self.nt] = self.G_left[: self.nt]
+            self._T = T
+
+    def _assemble_T(self, internal: np.ndarray) -> np.ndarray:
+        """T with its internal rows from the turned internal blocks (6N - 6, 2N, 3); its target rows are left
+        to the caller (G_left's first nt)."""
+        m, n6 = internal.shape[0], self._upright.G.shape[1]
+        T = np.empty((self.nt + m, n6))
+        T[self.nt :] = internal.reshape(m, n6)  # (D_N U_n^0)^T = U_n^0T D_N^T
+        return T
 
     # (plain properties: functools.cached_property takes a lock on every read in Python 3.11)
     @property
     def T(self) -> np.ndarray:  # type: ignore[override]
         if self._T is None:
-            up, nt = self._upright, self.nt
-            blocks = up.internal_blocks
-            m, n6 = blocks.shape[0], up.G.shape[1]
-            T = np.empty((nt + m, n6))
-            T[nt:] = (blocks @ self.grasp.R.T).reshape(m, n6)  # (D_N U_n^0)^T = U_n^0T D_N^T
-            T[:nt] = self.G_left[:nt]
+            T = self._assemble_T(self._upright.internal_blocks @ self.grasp.R.T)
+            T[: self.nt] = self.G_left[: self.nt]
             self._T = T
         return self._T
 
@@ -181,9 +203,10 @@ class ClosedChainTask(Piece):
             r = self._rows = ClosedChainRows(G, self.free_rotation)
         return r
 
-    def measured_rows(self, terms: TaskTerms) -> ClosedChainRows:
+    def measured_rows(self, terms: TaskTerms, with_T: bool = False) -> ClosedChainRows:
         """The relaxed problem's T, of the measured attitude's grasp matrix (Eq. 22's rows when the target's
-        rotation is free: the goal attitude is then the measured one, the same G)."""
+        rotation is free: the goal attitude is then the measured one, the same G). with_T: where the rows are
+        remade, T is made at once with G_left (TurnedRows), for the relaxed problem that reads it."""
         grasp, r = terms.measured, self._measured
         if grasp is None:
             return self.closed_chain_rows(terms)
@@ -191,7 +214,7 @@ class ClosedChainTask(Piece):
         if r is None or not grasp.same_grasp(r.grasp):
             if self._upright is None:  # the rows at the identity attitude, turned to the measured one each step
                 self._upright = ClosedChainRows(self.task.eval.grasp_transpose(np.eye(3)).T, self.free_rotation)
-            r = self._measured = self._upright.turned(grasp)
+            r = self._measured = self._upright.turned(grasp, with_T)
         return r
 
     def contribute(self, terms: TaskTerms, qp: QPProblem) -> None:
@@ -239,7 +262,7 @@ class RelaxedClosedChain(Piece):
         return self.exact.rows()
 
     def contribute(self, terms: TaskTerms, qp: QPProblem) -> None:
-        r = self.exact.measured_rows(terms)
+        r = self.exact.measured_rows(terms, with_T=True)
         rows, var, nt = qp.layout.eq[self.name], qp.layout.var, self.exact.nt
         T = r.T
         np.matmul(T, terms.J, out=qp.A_eq[rows, var[THETADOT]])  # (in place, as in ClosedChainTask.contribute)
