@@ -44,6 +44,8 @@ class QPProblem:
         self._costed: set[tuple[str, str]] = set()  # (array, block) some piece has costed already
         if template is not None:  # the same empty problem, from copies (fewer calls than allocating)
             t = template
+            if t._costed:  # the template's constant costs (Piece.constant) count as costed
+                self._costed = set(t._costed)
             self.P_diag, self.q, self.A_eq, self.b_eq = t.P_diag.copy(), t.q.copy(), t.A_eq.copy(), t.b_eq.copy()
             if t.l_in.size:
                 self.A_in, self.l_in, self.u_in = t.A_in.copy(), t.l_in.copy(), t.u_in.copy()
@@ -99,6 +101,7 @@ class QPBuilder:
         self._empty = QPProblem(self.layout)  # every step's problem starts as a copy of it
         for p in self.pieces:
             p.setup(self.layout)
+            p.constant(self._empty)  # what no state changes, written once
         if not any(p.regularises for p in self.pieces):
             names = ", ".join(p.name for p in self.pieces)
             raise ConfigError(

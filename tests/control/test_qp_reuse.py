@@ -1,7 +1,8 @@
 """What the QP step re-uses across steps gives the same numbers as building it afresh, bit for bit.
 
-- a builder's problem starts as a copy of its empty problem (fewer calls than allocating it):
-  the same arrays as the pieces writing into a newly allocated QPProblem;
+- a builder's problem starts as a copy of its empty problem (fewer calls than allocating it), in
+  which the pieces' constant parts are written once: the same arrays, signed zeros included, as the
+  pieces writing all of their parts into a newly allocated QPProblem each step;
 - OSQP is updated and solved through its extension's solver object (osqp.OSQP.solve() also copies
   every info field into a namespace, its update() keeps copies for derivatives and looks its
   infinity up on every call): the same points, multipliers, verdicts and iterations as the
@@ -35,9 +36,12 @@ class _PublicOnly:
 
 
 def _fresh(builder, terms) -> QPProblem:
+    """Each piece writing all of its part for `terms` into a newly allocated problem, in piece order: its
+    constant part (Piece.constant, which the builder writes once into its empty problem), then the rest."""
     qp = QPProblem(builder.layout)
     for p in builder.pieces:
         p.layout = builder.layout
+        p.constant(qp)
         p.contribute(terms, qp)
     return qp
 

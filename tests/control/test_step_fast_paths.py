@@ -240,3 +240,22 @@ def test_the_relaxed_problems_rows_in_one_product_are_the_lazy_rows(robot):
         for name in ROWS:
             a, b = getattr(at_once, name), getattr(lazy, name)
             assert a.shape == b.shape and a.strides == b.strides and _bits(a) == _bits(b), name
+
+
+def test_the_relaxed_problems_constant_part_is_written_once_and_counts_as_costed(chain, theta0):
+    """The miss block's -I, unit costs and held bounds are in the builder's empty problem (Piece.constant), so
+    every built problem has them without the piece writing them; a later cost on the block adds to them."""
+    from mjspace.control.pieces.closed_chain import MISS
+
+    task = make_task(chain, solver="daqp")
+    builder = make_controller(task).relaxed_builder
+    empty, s = builder._empty, builder.layout.var[MISS]
+    rows, nt = builder.layout.eq["closed_chain"], 6
+    assert _bits(empty.A_eq[rows.start : rows.start + nt, s.start : s.start + nt]) == _bits(-np.eye(nt))
+    assert _bits(empty.P_diag[s]) == _bits(np.ones(nt + 1))
+    assert (empty.lb[s.stop - 1], empty.ub[s.stop - 1]) == (1.0, 1.0) and np.isinf(empty.lb[s.start : s.stop - 1]).all()
+    qp = builder(start_terms(task, theta0))
+    extra = np.arange(1.0, nt + 2)
+    qp.add_cost(MISS, P_diag=extra)
+    assert _bits(qp.P_diag[s]) == _bits(np.ones(nt + 1) + extra)
+    assert _bits(builder._empty.P_diag[s]) == _bits(np.ones(nt + 1))  # the template is not written by a step

@@ -70,6 +70,11 @@ class Piece:
         the layout of the problem being built (the builder sets it before each contribute)."""
         self.layout = layout
 
+    def constant(self, qp: QPProblem) -> None:
+        """Write the part of this piece's cost, rows and bounds that no state changes into `qp`, the empty
+        problem every step's problem is copied from (called once per builder, after setup); contribute()
+        then writes the rest. Default: nothing (contribute() writes it all)."""
+
     def contribute(self, terms: TaskTerms, qp: QPProblem) -> None:
         """Write this piece's cost, rows and bounds for the state `terms` describes."""
 

@@ -249,7 +249,8 @@ class RelaxedClosedChain(Piece):
         # With the rotation free the goal attitude is the measured one: delta is 0 (to round-off), no column.
         self.holds_delta = not exact.free_rotation
         nt, k = exact.nt, exact.nt + int(self.holds_delta)
-        # the miss block's constant entries, made once: -I against the target rows, unit costs, the held variable at 1
+        # the miss block's constant entries (written once into the builder's empty problem, constant()): -I against
+        # the target rows, unit costs, the held variable at 1
         self._minus_eye, self._ones = -np.eye(nt), np.ones(k)
         lo, hi = np.full(k, -np.inf), np.full(k, np.inf)
         lo[nt:] = hi[nt:] = 1.0
@@ -267,11 +268,17 @@ class RelaxedClosedChain(Piece):
         T = r.T
         np.matmul(T, terms.J, out=qp.A_eq[rows, var[THETADOT]])  # (in place, as in ClosedChainTask.contribute)
         np.matmul(T, terms.rhs, out=qp.b_eq[rows])
-        s = var[MISS]
+        if self.holds_delta:
+            s = var[MISS]
+            qp.A_eq[rows.start + nt : rows.stop, s.stop - 1] = self.forbidden_internal(terms, r)
+
+    def constant(self, qp: QPProblem) -> None:
+        """The miss block's entries no state changes: -I against the target rows, the unit costs, the held
+        variable at 1 (the same writes contribute() made each step, into entries no other piece writes)."""
+        rows, s, nt = qp.layout.eq[self.name], qp.layout.var[MISS], self.exact.nt
         qp.A_eq[rows.start : rows.start + nt, s.start : s.start + nt] = self._minus_eye
         qp.add_cost(MISS, P_diag=self._ones)  # (the held variable's share is a constant)
         if self.holds_delta:
-            qp.A_eq[rows.start + nt : rows.stop, s.stop - 1] = self.forbidden_internal(terms, r)
             qp.bound(MISS, *self._held)
 
     def forbidden_internal(self, terms: TaskTerms, r: ClosedChainRows) -> np.ndarray:
