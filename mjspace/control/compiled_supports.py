@@ -1,6 +1,6 @@
-"""The Farkas check's support sums (farkas._supports), compiled: the same floating-point operations, in one call.
+"""The Farkas check's support sums (farkas.support_sums), compiled: the same floating-point operations, in one call.
 
-farkas._supports takes ten numpy calls on arrays of about 20 entries, and the np.errstate around it
+farkas.support_sums takes ten numpy calls on arrays of about 20 entries, and the np.errstate around it
 another one: measured 10.1 us of the relaxed step's 13.5 us Farkas check, against about 1.5 us here.
 Each term is max(v hi, v lo) for the rows v and -v, 0 where a product is nan (0 * inf), as there;
 each row's sum is numpy's own for a 1-D float array: 0.0 + its pairwise sum (numpy's pairwise_sum:
@@ -17,9 +17,9 @@ import numpy as np
 from numba import njit
 
 from ..model.compiled_pages import release_llvm_pages
-from .farkas import _supports
+from . import farkas
 
-__all__ = ["supports", "warm_up"]
+__all__ = ["support_sums", "warm_up"]
 
 _BLOCK = 128  # numpy's PW_BLOCKSIZE: below it, eight partial sums
 
@@ -53,12 +53,12 @@ def _pairwise(a: np.ndarray, n: int) -> float:  # pragma: no cover - compiled
     return res
 
 
-def supports(v: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[float, float]:
-    """farkas._supports(v, lo, hi): (max of v^T x, max of -v^T x) over lo <= x <= hi, bit for bit (more than
-    _BLOCK entries: _supports itself)."""
+def support_sums(v: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[float, float]:
+    """farkas.support_sums(v, lo, hi): (max of v^T x, max of -v^T x) over lo <= x <= hi, bit for bit (more than
+    _BLOCK entries: farkas.support_sums itself)."""
     if v.shape[0] > _BLOCK:
         with np.errstate(invalid="ignore"):
-            return _supports(v, lo, hi)
+            return farkas.support_sums(v, lo, hi)
     return _supports_kernel(v, lo, hi)
 
 
@@ -83,6 +83,6 @@ def warm_up() -> None:
     (compiled_pages: loading touched them); once per process."""
     global _loaded
     if not _loaded:
-        supports(np.zeros(2), np.full(2, -1.0), np.ones(2))
+        support_sums(np.zeros(2), np.full(2, -1.0), np.ones(2))
         release_llvm_pages()
         _loaded = True

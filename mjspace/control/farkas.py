@@ -17,16 +17,16 @@ import numpy as np
 
 from .problem import QPProblem
 
-__all__ = ["farkas_margin", "ROUND_OFF", "Supports"]
+__all__ = ["farkas_margin", "support_sums", "ROUND_OFF", "Supports"]
 
 ROUND_OFF = 1e-9  # relative margin for the round-off in the sums below
 
-# (v, lo, hi) -> (max of v^T x, max of -v^T x) over lo <= x <= hi: _supports, or its compiled twin
-# (compiled_supports.supports, bit for bit the same, with the compiled evaluator)
+# (v, lo, hi) -> (max of v^T x, max of -v^T x) over lo <= x <= hi: support_sums, or its compiled twin
+# (compiled_supports.support_sums, bit for bit the same, with the compiled evaluator)
 Supports = Callable[[np.ndarray, np.ndarray, np.ndarray], tuple[float, float]]
 
 
-def _supports(v: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[float, float]:
+def support_sums(v: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[float, float]:
     """(max of v^T x, max of -v^T x) over lo <= x <= hi, in one pass over the rows V = (v, -v): inf where an
     unbounded side has v != 0. Each term is max(v hi, v lo); 0 * inf (v = 0 on an unbounded side) is nan
     there and contributes nothing. (A row's sum is numpy's 1-D sum of that row, bit for bit.)"""
@@ -46,7 +46,7 @@ def farkas_margin(
     """How far (y_eq, y_in) proves qp's constraints infeasible, with the columns `drop` fixed at zero
     (the relaxed problem's miss variables: what is left is Eq. 22's constraints). Positive: proven,
     after a margin of ROUND_OFF of the terms; -inf when an unbounded variable or row defeats it.
-    `supports`: the support sums' implementation (None: _supports, under np.errstate)."""
+    `supports`: the support sums' implementation (None: support_sums, under np.errstate)."""
     w = y_eq @ qp.A_eq
     if y_in.size:
         w = w + y_in @ qp.A_in
@@ -55,8 +55,8 @@ def farkas_margin(
     beta = float(y_eq @ qp.b_eq)
     if supports is None:
         with np.errstate(invalid="ignore"):
-            box_w, box_minus_w = _supports(w, qp.lb, qp.ub)  # over the bounds, for w and -w
-            in_minus_y, in_y = _supports(-y_in, qp.l_in, qp.u_in) if y_in.size else (0.0, 0.0)
+            box_w, box_minus_w = support_sums(w, qp.lb, qp.ub)  # over the bounds, for w and -w
+            in_minus_y, in_y = support_sums(-y_in, qp.l_in, qp.u_in) if y_in.size else (0.0, 0.0)
     else:  # (a compiled twin raises no floating-point warnings)
         box_w, box_minus_w = supports(w, qp.lb, qp.ub)
         in_minus_y, in_y = supports(-y_in, qp.l_in, qp.u_in) if y_in.size else (0.0, 0.0)

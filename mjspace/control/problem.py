@@ -41,11 +41,11 @@ class QPProblem:
     def __init__(self, layout: Layout, template: QPProblem | None = None):
         self.layout = layout
         self.n = layout.n  # joint rates are x[:n]
-        self._costed: set[tuple[str, str]] = set()  # (array, block) some piece has costed already
+        self.costed: set[tuple[str, str]] = set()  # (array, block) some piece has costed already
         if template is not None:  # the same empty problem, from copies (fewer calls than allocating)
             t = template
-            if t._costed:  # the template's constant costs (Piece.constant) count as costed
-                self._costed = set(t._costed)
+            if t.costed:  # the template's constant costs (Piece.constant) count as costed
+                self.costed = set(t.costed)
             self.P_diag, self.q, self.A_eq, self.b_eq = t.P_diag.copy(), t.q.copy(), t.A_eq.copy(), t.b_eq.copy()
             if t.l_in.size:
                 self.A_in, self.l_in, self.u_in = t.A_in.copy(), t.l_in.copy(), t.u_in.copy()
@@ -71,7 +71,7 @@ class QPProblem:
     def add_cost(self, block: str, P_diag: np.ndarray | None = None, q: np.ndarray | None = None) -> None:
         """Add 1/2 x_b^T diag(P_diag) x_b + q^T x_b for variable block `block`."""
         sl = self.layout.var[block]
-        costed = self._costed
+        costed = self.costed
         if P_diag is not None:
             self.P_diag[sl] = self.P_diag[sl] + P_diag if ("P", block) in costed else P_diag
             costed.add(("P", block))

@@ -67,12 +67,12 @@ class QPController:
         relaxed = [r for r in (p.relaxed() for p in self.pieces) if r is not None]
         self.relaxed_builder = QPBuilder(relaxed, n)
         self._miss = self.relaxed_builder.layout.var[MISS]  # the relaxed problem's miss columns
-        self._supports: Supports | None = None  # the Farkas check's support sums: numpy's (farkas._supports) ...
+        self._supports: Supports | None = None  # the Farkas check's support sums: numpy's (farkas.support_sums) ...
         if task.fast is not None:  # ... or, with the compiled evaluator (numba imported already), compiled
             from . import compiled_supports
 
             compiled_supports.warm_up()
-            self._supports = compiled_supports.supports
+            self._supports = compiled_supports.support_sums
         self._last = "solved"  # the last step's status
         self.last_qp: QPProblem | None = None  # the last Eq. 22 problem built, for inspection
         self.last_solves: list[tuple[str, Solution]] = []  # the last step's solver calls, in order

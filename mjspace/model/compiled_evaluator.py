@@ -22,7 +22,7 @@ from . import compiled_kernels as ck
 from . import compiled_packing as cp
 from .compiled_packing import Packing
 from .compiled_pages import release_llvm_pages
-from .compiled_terms import _rotation_vector
+from .compiled_terms import rotation_vector
 from .evaluator import ChainEvaluator, ChainState
 from .kinematics import ChainModel
 from .momentum import MomentumModel
@@ -51,7 +51,7 @@ def rotation_vectors_into(R: np.ndarray, out: np.ndarray) -> None:  # pragma: no
     is IEEE double, as numba's without fastmath), without the lists around them (measured: 6.0 -> 1.3 us for
     N = 2). Bit for bit: tests/model/test_compiled_pose_error.py."""
     for n in range(R.shape[0]):
-        out[n, 3], out[n, 4], out[n, 5] = _rotation_vector(R[n])
+        out[n, 3], out[n, 4], out[n, 5] = rotation_vector(R[n])
 
 
 class CompiledChainState(ChainState):

@@ -12,11 +12,11 @@ from numba import njit
 
 from .compiled_kernels import chain_gradient, chain_state, cross3, mm, mm_t, point_form
 
-__all__ = ["chain_terms", "pose_terms"]
+__all__ = ["chain_terms", "pose_terms", "rotation_vector"]
 
 
 @njit(cache=True, error_model="numpy")
-def _rotation_vector(R):  # pragma: no cover - compiled
+def rotation_vector(R: np.ndarray) -> tuple[float, float, float]:  # pragma: no cover - compiled
     """lie.so3_log of one rotation by evaluator.rotation_vectors' route (Shepperd, w >= 0)."""
     a00, a01, a02, a10, a11, a12, a20, a21, a22 = (
         R[0, 0], R[0, 1], R[0, 2], R[1, 0], R[1, 1], R[1, 2], R[2, 0], R[2, 1], R[2, 2]
@@ -29,9 +29,9 @@ def _rotation_vector(R):  # pragma: no cover - compiled
     else:
         cand = (1.0 + tr, 1.0 + 2.0 * a00 - tr, 1.0 + 2.0 * a11 - tr, 1.0 + 2.0 * a22 - tr)
         i = 0
-        for k in range(1, 4):
-            if cand[k] > cand[i]:
-                i = k
+        for j in range(1, 4):
+            if cand[j] > cand[i]:
+                i = j
         r = math.sqrt(max(cand[i], 1e-300))
         h, t = 0.5 * r, 2.0 * r
         if i == 1:
@@ -75,7 +75,7 @@ def pose_terms(
         for a in range(3):
             e[6 * i + a] = ref_p[a] + r[a] - ee_p[i, a]
         E = mm_t(Rd, ee_R[i])
-        ex, ey, ez = _rotation_vector(E)
+        ex, ey, ez = rotation_vector(E)
         e[6 * i + 3], e[6 * i + 4], e[6 * i + 5] = ex, ey, ez
         wxr = cross3(w, r)  # T(r) [v; w] = [v + w x r; w]
         for a in range(3):

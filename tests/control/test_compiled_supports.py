@@ -1,4 +1,4 @@
-"""The Farkas check's compiled support sums (control/compiled_supports.py) are farkas._supports, bit for bit
+"""The Farkas check's compiled support sums (control/compiled_supports.py) are farkas.support_sums, bit for bit
 (not to a tolerance: the same products, the same maxima, numpy's own pairwise order of the row sums), and
 the QP controller takes them with the compiled evaluator only. (The margin on random problems, with either
 sums: test_step_fast_paths.py.)
@@ -11,8 +11,8 @@ import pytest
 from controller_states import make_task, path
 
 from mjspace.control import farkas_margin, make_controller
-from mjspace.control.compiled_supports import supports
-from mjspace.control.farkas import _supports
+from mjspace.control.compiled_supports import support_sums as supports
+from mjspace.control.farkas import support_sums
 
 
 def _bits(*x: float) -> bytes:
@@ -21,7 +21,7 @@ def _bits(*x: float) -> bytes:
 
 def _numpy_supports(v, lo, hi):
     with np.errstate(invalid="ignore"):
-        return _supports(v, lo, hi)
+        return support_sums(v, lo, hi)
 
 
 def test_the_compiled_support_sums_are_numpys_bit_for_bit():

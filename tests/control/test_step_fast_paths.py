@@ -23,7 +23,7 @@ import pytest
 from controller_states import make_task, path, start_terms
 
 from mjspace.control import QPProblem, farkas_margin, make_controller
-from mjspace.control.compiled_supports import supports
+from mjspace.control.compiled_supports import support_sums as supports
 from mjspace.control.farkas import ROUND_OFF
 from mjspace.control.pieces.base import Layout
 from mjspace.control.pieces.closed_chain import ClosedChainRows
