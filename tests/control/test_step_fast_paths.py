@@ -4,12 +4,14 @@ the same floating-point operations on the same numbers, so any difference is a b
 - the measured grasp (MeasuredGrasp) makes G_meas only when it is read, as grasp_transpose made it,
   and tells an equal G_meas from its grasp points alone (same_grasp is np.array_equal of the two G);
 - the relaxed rows turned to the measured attitude (TurnedRows) make G_left at once and T, U_n when
-  first read, in any order: equal to the rows turned all at once;
+  first read, in any order, or T at once from the same batched product as G_left (the relaxed problem's):
+  equal to the rows turned all at once;
 - the relaxed rows are kept while G_meas is equal and remade when the attitude changes;
 - the closure error takes the measured grasp's points: equal to desired_ee's own;
 - the damped regularisation's weights and the rate limit's lower bound are made once per weight
   vector and limit: equal to the product and the negation;
-- the Farkas margin without np.stack: equal to the formula with it;
+- the Farkas margin without np.stack: equal to the formula with it, with numpy's support sums and with the
+  compiled ones;
 - a built problem shares only its empty inequality arrays with the builder's template;
 - the task rows' products written into the problem in place: equal to the products made as new arrays.
 """
@@ -21,6 +23,7 @@ import pytest
 from controller_states import make_task, path, start_terms
 
 from mjspace.control import QPProblem, farkas_margin, make_controller
+from mjspace.control.compiled_supports import support_sums as supports
 from mjspace.control.farkas import ROUND_OFF
 from mjspace.control.pieces.base import Layout
 from mjspace.control.pieces.closed_chain import ClosedChainRows
@@ -56,8 +59,8 @@ def test_the_lazy_turned_rows_are_the_rows_made_at_once(chain):
     up = ClosedChainRows(ev.grasp_transpose(np.eye(3)).T, free_rotation=False)
     for R in _attitudes(10, 3):
         want = _turned_at_once(up, R)
-        for order in (ROWS, ROWS[::-1], ("U_n", "G_left", "T")):
-            got = up.turned(MeasuredGrasp(ev, R))
+        for order, with_T in ((ROWS, False), (ROWS[::-1], False), (("U_n", "G_left", "T"), False), (ROWS, True)):
+            got = up.turned(MeasuredGrasp(ev, R), with_T)  # with_T: T made at once, in one product with G_left
             for name in order:
                 a = getattr(got, name)
                 assert a.shape == want[name].shape and a.strides == want[name].strides, name
@@ -191,8 +194,10 @@ def test_the_farkas_margin_is_the_formula_with_stack(mi):
         y_eq, y_in = rng.normal(size=me), rng.normal(size=mi)
         y_in[rng.random(mi) < 0.3] = 0.0
         drop = slice(nv - 3, nv) if k % 2 else None
-        got, want = farkas_margin(qp, y_eq, y_in, drop=drop), _margin_with_stack(qp, y_eq, y_in, drop=drop)
-        assert np.float64(got).tobytes() == np.float64(want).tobytes(), (k, got, want)
+        want = _margin_with_stack(qp, y_eq, y_in, drop=drop)
+        for sums in (None, supports):  # numpy's support sums, and their compiled twin (test_compiled_supports.py)
+            got = farkas_margin(qp, y_eq, y_in, drop=drop, supports=sums)
+            assert np.float64(got).tobytes() == np.float64(want).tobytes(), (k, got, want, sums)
 
 
 def test_built_problems_share_only_their_empty_inequality_arrays(chain, theta0):
@@ -219,3 +224,38 @@ def test_the_task_rows_are_written_in_place_as_the_products_were(chain, theta0):
             T, T_meas = piece.closed_chain_rows(t).T, piece.measured_rows(t).T
             assert _bits(eq22.A_eq) == _bits(T @ t.J) and _bits(eq22.b_eq) == _bits(T @ t.rhs)
             assert _bits(relaxed.A_eq[:, :n]) == _bits(T_meas @ t.J) and _bits(relaxed.b_eq) == _bits(T_meas @ t.rhs)
+
+
+@pytest.mark.parametrize("robot", ["paper", "three_arm"])
+def test_the_relaxed_problems_rows_in_one_product_are_the_lazy_rows(robot):
+    """T made at once with G_left (one batched product over all the blocks: numpy makes one BLAS call per
+    block either way) against T made when first read, for two and three end effectors."""
+    from mjspace.model.kinematics import ChainModel
+    from mjspace.robot.description import packaged_robot
+
+    ev = make_task(ChainModel(packaged_robot(robot))).eval
+    up = ClosedChainRows(ev.grasp_transpose(np.eye(3)).T, free_rotation=False)
+    for R in _attitudes(20, 5):
+        at_once, lazy = up.turned(MeasuredGrasp(ev, R), with_T=True), up.turned(MeasuredGrasp(ev, R))
+        for name in ROWS:
+            a, b = getattr(at_once, name), getattr(lazy, name)
+            assert a.shape == b.shape and a.strides == b.strides and _bits(a) == _bits(b), name
+
+
+def test_the_relaxed_problems_constant_part_is_written_once_and_counts_as_costed(chain, theta0):
+    """The miss block's -I, unit costs and held bounds are in the builder's empty problem (Piece.constant), so
+    every built problem has them without the piece writing them; a later cost on the block adds to them."""
+    from mjspace.control.pieces.closed_chain import MISS
+
+    task = make_task(chain, solver="daqp")
+    builder = make_controller(task).relaxed_builder
+    empty, s = builder._empty, builder.layout.var[MISS]
+    rows, nt = builder.layout.eq["closed_chain"], 6
+    assert _bits(empty.A_eq[rows.start : rows.start + nt, s.start : s.start + nt]) == _bits(-np.eye(nt))
+    assert _bits(empty.P_diag[s]) == _bits(np.ones(nt + 1))
+    assert (empty.lb[s.stop - 1], empty.ub[s.stop - 1]) == (1.0, 1.0) and np.isinf(empty.lb[s.start : s.stop - 1]).all()
+    qp = builder(start_terms(task, theta0))
+    extra = np.arange(1.0, nt + 2)
+    qp.add_cost(MISS, P_diag=extra)
+    assert _bits(qp.P_diag[s]) == _bits(np.ones(nt + 1) + extra)
+    assert _bits(builder._empty.P_diag[s]) == _bits(np.ones(nt + 1))  # the template is not written by a step
