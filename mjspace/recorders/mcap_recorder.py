@@ -36,6 +36,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from ..errors import MjspaceError
 from ..model.lie import quat_to_mat
@@ -117,13 +118,18 @@ class McapRecorder(Recorder):
         self._fg = fg = foxglove.Context()
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            # chunk_size None: chunks close on flush_every, not on size
-            self._writer = w = foxglove.open_mcap(
-                self.path,
-                allow_overwrite=True,
-                context=fg,
-                writer_options=(MCAPWriteOptions(compression=MCAPCompression.Zstd, profile="", chunk_size=None)),
+            # chunk_size None: chunks close on flush_every, not on size. zstd at level 1: the
+            # SDK's default level (3) takes about twice the CPU (35 against 17 us a step for the
+            # circle, measured) for a file 0.03 % smaller. compression_threads=0: no helper
+            # threads (as fast here), and the chunks' bytes do not depend on the core count.
+            options = MCAPWriteOptions(
+                compression=MCAPCompression.Zstd,
+                compression_level=1,
+                compression_threads=0,
+                profile="",
+                chunk_size=None,
             )
+            self._writer = w = foxglove.open_mcap(self.path, allow_overwrite=True, context=fg, writer_options=options)
         except (OSError, RuntimeError) as exc:  # the SDK reports I/O problems as its own errors
             raise MjspaceError(f"cannot create {self.path}: {exc}") from exc
         self._finished = False
@@ -156,7 +162,11 @@ class McapRecorder(Recorder):
         self._tree = TfTree(model, self.include_sites)
         self._tf = TfEncoder(self._tree.frames)
         nb = model.nbody - 1
-        self._tf_bodies = slice(0, nb)
+        self._tf_bodies = (self._tf.pos[:nb], self._tf.quat[:nb])  # the tree's kernel writes the encoder's poses
+        # the compiled kernels loaded from numba's cache (or compiled) now, not at the run's first step
+        self._tree.body_poses(np.zeros((nb + 1, 3)), np.zeros((nb + 1, 4)), out=self._tf_bodies)
+        self._tf.encode(0)
+        _max_abs(np.zeros(1))
         if len(self._tree.frames) > nb:  # sites: constant poses in their bodies
             self._tf.set(slice(nb, None), self._tree.site_pos, self._tree.site_quat)
         from foxglove.channels import SceneUpdateChannel
@@ -165,6 +175,9 @@ class McapRecorder(Recorder):
         self._tf_ch = foxglove.Channel(
             "/tf", schema=FrameTransforms.get_schema(), message_encoding="protobuf", context=fg
         )
+        # foxglove.Channel.log only picks the bytes branch before calling its BaseChannel's log
+        # (the SDK's Rust side): called directly, 1.5 us less per message
+        self._tf_log = self._tf_ch.base.log
         self._scene_ch = SceneUpdateChannel("/scene", context=fg)
         self._scene_ch.log(_scene(model, self._tree), log_time=0)
         self._rate_limit = float(np.max(ctx.rate_limit)) if np.size(ctx.rate_limit) else math.nan
@@ -197,6 +210,7 @@ class McapRecorder(Recorder):
             schema = foxglove.Schema(name=jc.schema_name, encoding="jsonschema", data=json.dumps(jc.schema).encode())
             ch = foxglove.Channel(jc.topic, schema=schema, message_encoding="json", context=self._fg)
             self._json.append((jc, ch))
+        self._json_log = [(jc.encode, ch.base.log) for jc, ch in self._json]
         write_layout(self.path.parent / LAYOUT, list(self._ctx.joint_names), np.asarray(first.body_pos)[1:])
 
     # -- record ----------------------------------------------------------------------------
@@ -207,11 +221,10 @@ class McapRecorder(Recorder):
         if self._json is None:
             self._open_json(rec)
         ns = int(round(rec.time * 1e9))
-        pos, quat = self._tree.body_poses(rec.body_pos, rec.body_quat)
-        self._tf.set(self._tf_bodies, pos, quat)
-        self._tf_ch.log(self._tf.encode(ns), log_time=ns)
-        for jc, ch in self._json:
-            ch.log(jc.encode(rec), log_time=ns)
+        self._tree.body_poses(rec.body_pos, rec.body_quat, out=self._tf_bodies)
+        self._tf_log(self._tf.encode(ns), ns)
+        for encode, log in self._json_log:
+            log(encode(rec), ns)
         self.n_records += 1
         self._since_flush += 1
         if self._since_flush >= self.flush_every:
@@ -246,12 +259,19 @@ class McapRecorder(Recorder):
 
 
 def _max_abs(a: np.ndarray) -> float:
-    """np.max(np.abs(a), initial=0.0) on Python floats (exact either way: a maximum rounds
-    nothing), NaN if an element is NaN, as numpy says; a fifth of numpy's per-call cost."""
-    vals = np.asarray(a, dtype=float).ravel().tolist()
-    if any(map(math.isnan, vals)):
-        return math.nan
-    return max([0.0, *map(abs, vals)])
+    """np.max(np.abs(a), initial=0.0) (exact either way: a maximum rounds nothing), NaN if an
+    element is NaN, as numpy says; compiled, a seventh of numpy's per-call cost."""
+    return _max_abs_of(np.asarray(a, dtype=np.float64).ravel())
+
+
+@njit(cache=True)
+def _max_abs_of(a: np.ndarray) -> float:  # pragma: no cover - compiled
+    m = 0.0
+    for x in a:
+        if math.isnan(x):
+            return math.nan
+        m = max(m, abs(x))
+    return m
 
 
 def _scene(model, tree: TfTree):

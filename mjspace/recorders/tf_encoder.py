@@ -1,12 +1,16 @@
 """foxglove.FrameTransforms messages written straight to Protobuf bytes, for the /tf topic.
 
-Every pose has a fixed byte layout, so a step fills a preallocated buffer instead of
-building protobuf objects (tests check the bytes decode to the same message as the
-official classes build)."""
+Every pose has a fixed byte layout, so a step copies a template of the message and writes
+the timestamps' and the poses' bytes into it (one compiled kernel) instead of building
+protobuf objects (tests check the bytes decode to the same message as the official classes
+build)."""
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
+from numba import njit
 
 from ..errors import MjspaceError
 
@@ -16,14 +20,11 @@ __all__ = ["TfEncoder"]
 def _varint(n: int) -> bytes:
     n &= 0xFFFFFFFFFFFFFFFF  # int64 two's complement, as protobuf encodes negatives
     out = bytearray()
-    while True:
-        b = n & 0x7F
+    while n > 0x7F:
+        out.append((n & 0x7F) | 0x80)
         n >>= 7
-        if n:
-            out.append(b | 0x80)
-        else:
-            out.append(b)
-            return bytes(out)
+    out.append(n)
+    return bytes(out)
 
 
 def _len_field(tag: int, payload: bytes) -> bytes:
@@ -56,18 +57,64 @@ _POSE_DTYPE = np.dtype(
 )
 _POSE_BYTES = _POSE_DTYPE.itemsize  # 67
 _OFFSET = {name: _POSE_DTYPE.fields[name][1] for name in _POSE_DTYPE.names}  # type: ignore[index, union-attr]
-_GAPS = [("tx", "ty"), ("ty", "tz"), ("rx", "ry"), ("ry", "rz"), ("rz", "rw")]
-assert all(_OFFSET[b] - _OFFSET[a] == 9 for a, b in _GAPS)  # the strided views of TfEncoder
-_XYZW = [1, 2, 3, 0]  # the rotation's field order in the bytes, from a [w, x, y, z] quaternion
+# where each double sits in a pose's bytes: translation x, y, z; rotation x, y, z, w from a
+# [w, x, y, z] quaternion's elements 1, 2, 3, 0
+_TRANSLATION_AT = np.array([_OFFSET[k] for k in ("tx", "ty", "tz")], dtype=np.int64)
+_ROTATION_AT = np.array([_OFFSET[k] for k in ("rx", "ry", "rz", "rw")], dtype=np.int64)
+_XYZW = np.array([1, 2, 3, 0], dtype=np.int64)
+
+
+def _pose_template() -> bytes:
+    """One pose's bytes with its tags and lengths, every double 0 (a default the steps overwrite)."""
+    p = np.zeros(1, dtype=_POSE_DTYPE)
+    p["t_tag"], p["t_len"] = 0x22, 27
+    p["tx_tag"], p["ty_tag"], p["tz_tag"] = 0x09, 0x11, 0x19
+    p["r_tag"], p["r_len"] = 0x2A, 36
+    p["rx_tag"], p["ry_tag"], p["rz_tag"], p["rw_tag"] = 0x09, 0x11, 0x19, 0x21
+    return p.tobytes()
+
+
+@njit(cache=True)
+def _fill(
+    msg: np.ndarray,
+    ts_at: np.ndarray,
+    ts: np.ndarray,
+    pose_at: np.ndarray,
+    pos: np.ndarray,
+    quat: np.ndarray,
+    translation_at: np.ndarray,
+    rotation_at: np.ndarray,
+    xyzw: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """Write into msg (uint8) each frame i's timestamp bytes at ts_at[i] and its pose's doubles
+    (little-endian, the host's order: TfEncoder checks) into the pose at pose_at[i]."""
+    one = np.empty(1, dtype=np.float64)
+    one_bytes = one.view(np.uint8)
+    for i in range(pose_at.shape[0]):
+        for b in range(ts.shape[0]):
+            msg[ts_at[i] + b] = ts[b]
+        for a in range(3):
+            one[0] = pos[i, a]
+            at = pose_at[i] + translation_at[a]
+            for b in range(8):
+                msg[at + b] = one_bytes[b]
+        for a in range(4):
+            one[0] = quat[i, xyzw[a]]
+            at = pose_at[i] + rotation_at[a]
+            for b in range(8):
+                msg[at + b] = one_bytes[b]
 
 
 class TfEncoder:
     """Wire-format encoder of one foxglove.FrameTransforms message per step.
 
     Filling protobuf objects field by field costs about 35 us per step for 20 frames; this
-    writes the same bytes layout from a numpy record array (about a third of that). The
-    field numbers are checked against the installed schema at construction, and the
-    tests decode the bytes with the schema's own classes.
+    copies the message's fixed bytes and writes the timestamps and the doubles into them
+    (about 2 us). The field numbers are checked against the installed schema at
+    construction, and the tests decode the bytes with the schema's own classes.
+
+    pos (n, 3) [m] and quat (n, 4) [w, x, y, z]: the frames' poses in their parents, which
+    encode() writes; fill them in place (``set`` or a kernel's output arrays).
     """
 
     def __init__(self, frames: list[tuple[str, str]]):
@@ -91,56 +138,60 @@ class TfEncoder:
                 "foxglove.FrameTransform's field numbers differ from the ones this encoder writes; "
                 "update mjspace/recorders/tf_encoder.py:TfEncoder"
             )
+        if sys.byteorder != "little":  # protobuf's doubles are little-endian; _fill copies the host's bytes
+            raise MjspaceError("the /tf encoder writes doubles in the host's byte order and needs a little-endian host")
         n = len(frames)
         self.n = n
-        self.poses = p = np.zeros(n, dtype=_POSE_DTYPE)
-        p["t_tag"], p["t_len"] = 0x22, 27
-        p["tx_tag"], p["ty_tag"], p["tz_tag"] = 0x09, 0x11, 0x19
-        p["r_tag"], p["r_len"] = 0x2A, 36
-        p["rx_tag"], p["ry_tag"], p["rz_tag"], p["rw_tag"] = 0x09, 0x11, 0x19, 0x21
-        p["rw"] = 1.0
-        # The poses' doubles as two strided (n, 3) and (n, 4) views (x, y, z and x, y, z, w are 9
-        # bytes apart, a tag byte between): a step writes them in two assignments, not seven.
-        buf, stride = p.view(np.uint8), _POSE_DTYPE.itemsize
-        self._translation = np.ndarray((n, 3), "<f8", buf, _OFFSET["tx"], (stride, 9))
-        self._rotation = np.ndarray((n, 4), "<f8", buf, _OFFSET["rx"], (stride, 9))
+        self.pos = np.zeros((n, 3))
+        self.quat = np.zeros((n, 4))
+        self.quat[:, 0] = 1.0
         self.names = [_len_field(0x12, par.encode()) + _len_field(0x1A, ch.encode()) for par, ch in frames]
         self._layouts: dict[int, _Layout] = {}
 
     def set(self, rows: slice | np.ndarray, pos: np.ndarray, quat_wxyz: np.ndarray) -> None:
         """Poses of frames `rows`: positions (k, 3) [m] and quaternions (k, 4) [w, x, y, z]."""
-        self._translation[rows] = pos
-        self._rotation[rows] = np.asarray(quat_wxyz)[:, _XYZW]
+        self.pos[rows] = pos
+        self.quat[rows] = quat_wxyz
 
     def encode(self, ns: int) -> bytes:
+        """The message of the current poses, every frame stamped `ns` [ns]."""
         sec, nsec = divmod(int(ns), 1_000_000_000)
         ts = (b"\x08" + _varint(sec) if sec else b"") + (b"\x10" + _varint(nsec) if nsec else b"")
         ts = b"\x0a" + _varint(len(ts)) + ts
         lay = self._layouts.get(len(ts))
         if lay is None:  # one layout per timestamp length (a handful of values per run)
             lay = self._layouts[len(ts)] = _Layout(self.names, len(ts))
-        # the message's bytes but the timestamps and poses are fixed: two scattered writes fill those
         msg = lay.template.copy()
-        msg[lay.ts_at] = np.frombuffer(ts, np.uint8)
-        msg[lay.pose_at] = self.poses.view(np.uint8)
+        _fill(
+            msg,
+            lay.ts_at,
+            np.frombuffer(ts, np.uint8),
+            lay.pose_at,
+            self.pos,
+            self.quat,
+            _TRANSLATION_AT,
+            _ROTATION_AT,
+            _XYZW,
+        )
         return msg.tobytes()
 
 
 class _Layout:
     """One FrameTransforms message's bytes for timestamps of one encoded length: every frame's
-    [length-delimited header, timestamp, names, pose], with the positions of the timestamps'
-    bytes (n, len_ts) and of the poses' bytes (n * 67,) in it."""
+    [length-delimited header, timestamp, names, pose] (the poses' tags in place, doubles 0),
+    with where each frame's timestamp (n,) and pose (n,) start in it."""
 
     def __init__(self, names: list[bytes], len_ts: int):
+        pose = _pose_template()
         parts, ts_at, pose_at, at = [], [], [], 0
         for nm in names:
             head = b"\x0a" + _varint(len_ts + len(nm) + _POSE_BYTES)
             at += len(head)
-            ts_at.append(np.arange(at, at + len_ts))
+            ts_at.append(at)
             at += len_ts + len(nm)
-            pose_at.append(np.arange(at, at + _POSE_BYTES))
+            pose_at.append(at)
             at += _POSE_BYTES
-            parts.append(head + bytes(len_ts) + nm + bytes(_POSE_BYTES))
+            parts.append(head + bytes(len_ts) + nm + pose)
         self.template = np.frombuffer(b"".join(parts), np.uint8).copy()
-        self.ts_at = np.array(ts_at, dtype=np.intp).reshape(len(names), len_ts)
-        self.pose_at = np.concatenate(pose_at) if pose_at else np.zeros(0, np.intp)
+        self.ts_at = np.array(ts_at, dtype=np.int64)
+        self.pose_at = np.array(pose_at, dtype=np.int64)
