@@ -36,7 +36,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numba import njit
 
 from ..errors import MjspaceError
 from ..model.lie import quat_to_mat
@@ -163,10 +162,14 @@ class McapRecorder(Recorder):
         self._tf = TfEncoder(self._tree.frames)
         nb = model.nbody - 1
         self._tf_bodies = (self._tf.pos[:nb], self._tf.quat[:nb])  # the tree's kernel writes the encoder's poses
-        # the compiled kernels loaded from numba's cache (or compiled) now, not at the run's first step
-        self._tree.body_poses(np.zeros((nb + 1, 3)), np.zeros((nb + 1, 4)), out=self._tf_bodies)
-        self._tf.encode(0)
-        _max_abs(np.zeros(1))
+        if self._tree.compiled or self._tf.compiled:
+            # the kernels loaded from numba's cache (or compiled) now, not at the run's first step;
+            # then LLVM's pages dropped again, as the compiled evaluator's warm_up does (about 60 MB)
+            from ..model.compiled_pages import release_llvm_pages
+
+            self._tree.body_poses(np.zeros((nb + 1, 3)), np.zeros((nb + 1, 4)), out=self._tf_bodies)
+            self._tf.encode(0)
+            release_llvm_pages()
         if len(self._tree.frames) > nb:  # sites: constant poses in their bodies
             self._tf.set(slice(nb, None), self._tree.site_pos, self._tree.site_quat)
         from foxglove.channels import SceneUpdateChannel
@@ -259,19 +262,12 @@ class McapRecorder(Recorder):
 
 
 def _max_abs(a: np.ndarray) -> float:
-    """np.max(np.abs(a), initial=0.0) (exact either way: a maximum rounds nothing), NaN if an
-    element is NaN, as numpy says; compiled, a seventh of numpy's per-call cost."""
-    return _max_abs_of(np.asarray(a, dtype=np.float64).ravel())
-
-
-@njit(cache=True)
-def _max_abs_of(a: np.ndarray) -> float:  # pragma: no cover - compiled
-    m = 0.0
-    for x in a:
-        if math.isnan(x):
-            return math.nan
-        m = max(m, abs(x))
-    return m
+    """np.max(np.abs(a), initial=0.0) on Python floats (exact either way: a maximum rounds
+    nothing), NaN if an element is NaN, as numpy says; a fifth of numpy's per-call cost."""
+    vals = np.asarray(a, dtype=float).ravel().tolist()
+    if any(map(math.isnan, vals)):
+        return math.nan
+    return max([0.0, *map(abs, vals)])
 
 
 def _scene(model, tree: TfTree):

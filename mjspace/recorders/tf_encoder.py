@@ -1,16 +1,16 @@
 """foxglove.FrameTransforms messages written straight to Protobuf bytes, for the /tf topic.
 
 Every pose has a fixed byte layout, so a step copies a template of the message and writes
-the timestamps' and the poses' bytes into it (one compiled kernel) instead of building
-protobuf objects (tests check the bytes decode to the same message as the official classes
-build)."""
+the timestamps' and the poses' bytes into it (two numpy scatters, or one compiled kernel,
+``tf_kernels.fill``, in a run that has numba loaded) instead of building protobuf objects
+(tests check the bytes against a reference written field by field, and decode them with the
+official classes)."""
 
 from __future__ import annotations
 
 import sys
 
 import numpy as np
-from numba import njit
 
 from ..errors import MjspaceError
 
@@ -62,6 +62,7 @@ _OFFSET = {name: _POSE_DTYPE.fields[name][1] for name in _POSE_DTYPE.names}  # t
 _TRANSLATION_AT = np.array([_OFFSET[k] for k in ("tx", "ty", "tz")], dtype=np.int64)
 _ROTATION_AT = np.array([_OFFSET[k] for k in ("rx", "ry", "rz", "rw")], dtype=np.int64)
 _XYZW = np.array([1, 2, 3, 0], dtype=np.int64)
+_DOUBLES_AT = (_TRANSLATION_AT, _ROTATION_AT, _XYZW)  # the kernel's last three arguments
 
 
 def _pose_template() -> bytes:
@@ -74,50 +75,20 @@ def _pose_template() -> bytes:
     return p.tobytes()
 
 
-@njit(cache=True)
-def _fill(
-    msg: np.ndarray,
-    ts_at: np.ndarray,
-    ts: np.ndarray,
-    pose_at: np.ndarray,
-    pos: np.ndarray,
-    quat: np.ndarray,
-    translation_at: np.ndarray,
-    rotation_at: np.ndarray,
-    xyzw: np.ndarray,
-) -> None:  # pragma: no cover - compiled
-    """Write into msg (uint8) each frame i's timestamp bytes at ts_at[i] and its pose's doubles
-    (little-endian, the host's order: TfEncoder checks) into the pose at pose_at[i]."""
-    one = np.empty(1, dtype=np.float64)
-    one_bytes = one.view(np.uint8)
-    for i in range(pose_at.shape[0]):
-        for b in range(ts.shape[0]):
-            msg[ts_at[i] + b] = ts[b]
-        for a in range(3):
-            one[0] = pos[i, a]
-            at = pose_at[i] + translation_at[a]
-            for b in range(8):
-                msg[at + b] = one_bytes[b]
-        for a in range(4):
-            one[0] = quat[i, xyzw[a]]
-            at = pose_at[i] + rotation_at[a]
-            for b in range(8):
-                msg[at + b] = one_bytes[b]
-
-
 class TfEncoder:
     """Wire-format encoder of one foxglove.FrameTransforms message per step.
 
     Filling protobuf objects field by field costs about 35 us per step for 20 frames; this
     copies the message's fixed bytes and writes the timestamps and the doubles into them
-    (about 2 us). The field numbers are checked against the installed schema at
+    (about 8 us, 20 us without numba). The field numbers are checked against the installed schema at
     construction, and the tests decode the bytes with the schema's own classes.
 
     pos (n, 3) [m] and quat (n, 4) [w, x, y, z]: the frames' poses in their parents, which
     encode() writes; fill them in place (``set`` or a kernel's output arrays).
     """
 
-    def __init__(self, frames: list[tuple[str, str]]):
+    def __init__(self, frames: list[tuple[str, str]], compiled: bool | None = None):
+        """compiled: the numba kernel (None: if numba is loaded already, as TfTree)."""
         from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
         from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 
@@ -138,10 +109,11 @@ class TfEncoder:
                 "foxglove.FrameTransform's field numbers differ from the ones this encoder writes; "
                 "update mjspace/recorders/tf_encoder.py:TfEncoder"
             )
-        if sys.byteorder != "little":  # protobuf's doubles are little-endian; _fill copies the host's bytes
+        if sys.byteorder != "little":  # protobuf's doubles are little-endian; the kernel copies the host's bytes
             raise MjspaceError("the /tf encoder writes doubles in the host's byte order and needs a little-endian host")
         n = len(frames)
         self.n = n
+        self.compiled = "numba" in sys.modules if compiled is None else bool(compiled)
         self.pos = np.zeros((n, 3))
         self.quat = np.zeros((n, 4))
         self.quat[:, 0] = 1.0
@@ -162,17 +134,14 @@ class TfEncoder:
         if lay is None:  # one layout per timestamp length (a handful of values per run)
             lay = self._layouts[len(ts)] = _Layout(self.names, len(ts))
         msg = lay.template.copy()
-        _fill(
-            msg,
-            lay.ts_at,
-            np.frombuffer(ts, np.uint8),
-            lay.pose_at,
-            self.pos,
-            self.quat,
-            _TRANSLATION_AT,
-            _ROTATION_AT,
-            _XYZW,
-        )
+        if self.compiled:
+            from .tf_kernels import fill
+
+            fill(msg, lay.ts_at, np.frombuffer(ts, np.uint8), lay.pose_at, self.pos, self.quat, *_DOUBLES_AT)
+        else:
+            msg[lay.ts_at[:, None] + np.arange(len(ts))] = np.frombuffer(ts, np.uint8)
+            doubles = np.concatenate([self.pos, self.quat[:, _XYZW]], axis=1)  # (n, 7): x y z, x y z w
+            msg[lay.doubles_at] = doubles.astype("<f8").view(np.uint8).reshape(self.n, 7, 8)
         return msg.tobytes()
 
 
@@ -195,3 +164,6 @@ class _Layout:
         self.template = np.frombuffer(b"".join(parts), np.uint8).copy()
         self.ts_at = np.array(ts_at, dtype=np.int64)
         self.pose_at = np.array(pose_at, dtype=np.int64)
+        # (n, 7, 8): where each pose's doubles' bytes go, for the numpy path
+        at7 = np.concatenate([_TRANSLATION_AT, _ROTATION_AT])
+        self.doubles_at = self.pose_at[:, None, None] + at7[None, :, None] + np.arange(8)[None, None, :]

@@ -5,12 +5,12 @@ MuJoCo gives world poses (xpos, xquat); a frame's pose in its parent is
 is MuJoCo's world body (the free base, the free target) hang under ``world``. Sites have
 constant poses in their bodies (site_pos, site_quat).
 
-The arithmetic is one compiled kernel (numba, about 3 us per step for 16 bodies instead of
-about 25 us for the dozen numpy calls of the same sums). It keeps the operations and their
-order of the numpy form it replaced, ``(q_a q_b^T).ravel() @ S.T`` with the structure matrices
-below (BLAS sums each output over k = 0..15 in order, zero terms included) and
-``einsum('nba,nb->na', R, d)``, so the /tf bytes did not change; the tests hold the kernel
-to that numpy form bit for bit.
+The arithmetic is a dozen numpy calls (``(q_a q_b^T).ravel() @ S.T`` with the structure
+matrices below, and ``einsum('nba,nb->na', R, d)``; about 35 us per step for 16 bodies), or,
+in a run that has numba loaded already (the compiled evaluator), one compiled kernel
+(``tf_kernels.relative_poses``, about 4 us) with the same operations in the same order (BLAS
+sums each output over k = 0..15 in order, zero terms included): the tests hold the two to the
+same bits, so /tf's bytes do not depend on the path.
 
 The message is written by ``tf_encoder.TfEncoder`` straight to the Protobuf wire format:
 filling the SDK's typed ``foxglove.FrameTransforms`` costs about 185 us per step for this
@@ -19,8 +19,9 @@ model's 22 frames (measured), the encoder about a hundredth of that.
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
-from numba import njit
 
 from .scene import body_names, site_frames
 
@@ -60,56 +61,23 @@ def _structure() -> tuple[np.ndarray, np.ndarray]:
 CONJ_MUL, ROT = _structure()
 
 
-@njit(cache=True, error_model="numpy")
-def _relative_poses(
-    xpos: np.ndarray,
-    xquat: np.ndarray,
-    parent: np.ndarray,
-    rot: np.ndarray,
-    conj_mul: np.ndarray,
-    pos: np.ndarray,
-    quat: np.ndarray,
-) -> None:  # pragma: no cover - compiled
-    """Fill pos (n, 3) and quat (n, 4) with bodies 1..n's poses in their parents (parent[i] of
-    body i + 1; 0: MuJoCo's world body, the world pose as it is)."""
-    rmat = np.empty(9)
-    for i in range(parent.shape[0]):
-        p, c = parent[i], i + 1
-        if p == 0:
-            for a in range(3):
-                pos[i, a] = xpos[c, a]
-            for a in range(4):
-                quat[i, a] = xquat[c, a]
-            continue
-        for r in range(9):  # R(q_p), row-major
-            acc = 0.0
-            for k in range(16):
-                acc += (xquat[p, k // 4] * xquat[p, k % 4]) * rot[r, k]
-            rmat[r] = acc
-        for a in range(3):  # R^T (x_c - x_p): sum over b of R[b, a] d[b], b in order
-            acc = 0.0
-            for b in range(3):
-                acc += rmat[3 * b + a] * (xpos[c, b] - xpos[p, b])
-            pos[i, a] = acc
-        for r in range(4):  # conj(q_p) q_c
-            acc = 0.0
-            for k in range(16):
-                acc += (xquat[p, k // 4] * xquat[c, k % 4]) * conj_mul[r, k]
-            quat[i, r] = acc
-
-
 class TfTree:
     """Frames of ``/tf`` for a MuJoCo model and their parent-relative poses at a state.
 
     frames: (parent, child) names, bodies 1..nbody-1 in model order, then named sites.
     """
 
-    def __init__(self, model, include_sites: bool = True):
+    def __init__(self, model, include_sites: bool = True, compiled: bool | None = None):
+        """compiled: the numba kernel (None: if numba is loaded already; numba costs about 50 MB
+        resident, which a numpy-evaluator run does not pay for its log)."""
+        self.compiled = "numba" in sys.modules if compiled is None else bool(compiled)
         names = body_names(model)
         parent = np.asarray(model.body_parentid, dtype=np.int64)
         self.nbody = int(model.nbody)
         self.parent = parent
         self._par = np.ascontiguousarray(parent[1:])  # each body's parent, bodies 1..
+        # bodies under MuJoCo's world body, which sits at the origin unrotated: their world poses as they are
+        self._world = np.flatnonzero(self._par == 0)
         self.frames = [(names[int(parent[i])] if parent[i] != 0 else "world", names[i]) for i in range(1, model.nbody)]
         sites = site_frames(model) if include_sites else []
         self.frames += [(names[bid], name) for name, bid, _p, _q in sites]
@@ -134,5 +102,15 @@ class TfTree:
                 f"body poses: world poses {xpos.shape}, {xquat.shape}, out {pos.shape}, {quat.shape}; "
                 f"want ({n + 1}, 3), ({n + 1}, 4), out ({n}, 3), ({n}, 4)"
             )
-        _relative_poses(xpos, xquat, self._par, ROT, CONJ_MUL, pos, quat)
+        if self.compiled:
+            from .tf_kernels import relative_poses
+
+            relative_poses(xpos, xquat, self._par, ROT, CONJ_MUL, pos, quat)
+            return pos, quat
+        par, world = self._par, self._world
+        qp = xquat[par]
+        rot = ((qp[:, :, None] * qp[:, None, :]).reshape(-1, 16) @ ROT.T).reshape(-1, 3, 3)
+        pos[:] = np.einsum("nba,nb->na", rot, xpos[1:] - xpos[par])  # R_parent^T d
+        quat[:] = (qp[:, :, None] * xquat[1:][:, None, :]).reshape(-1, 16) @ CONJ_MUL.T  # conj(q_p) q_c
+        pos[world], quat[world] = xpos[world + 1], xquat[world + 1]
         return pos, quat

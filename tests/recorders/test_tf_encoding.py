@@ -1,6 +1,6 @@
-"""The /tf fast path (issue 18): the compiled relative-pose kernel gives the numpy form it
-replaced bit for bit, the encoder's bytes equal a reference written field by field with
-``struct``, and the MCAP file holds exactly those bytes, in zstd chunks.
+"""The /tf paths (issue 18): the compiled relative-pose kernel and TfTree's numpy path give
+the numpy form bit for bit, the encoder's bytes (either path) equal a reference written field
+by field with ``struct``, and the MCAP file holds exactly those bytes, in zstd chunks.
 
 The numpy form below is main's TfTree.body_poses before the kernel: the bytes every earlier
 run.mcap holds. BLAS sums each output of ``(q_a q_b^T).ravel() @ S.T`` over k = 0..15 in order
@@ -54,8 +54,9 @@ def _states(n_random: int = 300):
         yield xpos, xquat
 
 
-def test_kernel_equals_the_numpy_form_bit_for_bit():
-    tree = TfTree(model())
+@pytest.mark.parametrize("compiled", [True, False])
+def test_poses_equal_the_numpy_form_bit_for_bit(compiled):
+    tree = TfTree(model(), compiled=compiled)
     n = 0
     for xpos, xquat in _states():
         pos, quat = tree.body_poses(xpos, xquat)
@@ -67,7 +68,7 @@ def test_kernel_equals_the_numpy_form_bit_for_bit():
 
 def test_body_poses_refuses_wrong_shapes():
     """The kernel checks no bounds: body_poses does, before calling it."""
-    tree = TfTree(model())
+    tree = TfTree(model(), compiled=True)
     nb = tree.nbody
     with pytest.raises(ValueError, match="want"):
         tree.body_poses(np.zeros((nb - 1, 3)), np.zeros((nb - 1, 4)))
@@ -105,12 +106,13 @@ def _reference_message(frames, pos, quat, ns: int) -> bytes:
     return out
 
 
-def test_encoder_bytes_equal_the_reference():
+@pytest.mark.parametrize("compiled", [True, False])
+def test_encoder_bytes_equal_the_reference(compiled):
     from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 
     rng = np.random.default_rng(5)
     frames = [("world", "base"), ("base", "left/link1"), ("base", "ünïcode/ee"), ("world", "x" * 200)]
-    enc = TfEncoder(frames)
+    enc = TfEncoder(frames, compiled=compiled)
     for ns in (0, 1, 999, 10**9, 12_345_678_901, 2**40 + 7):
         pos, quat = rng.normal(size=(4, 3)), rng.normal(size=(4, 4))
         pos[0], quat[1, 2], quat[2] = 0.0, -0.0, [np.inf, np.nan, -np.inf, 1e-300]
