@@ -158,20 +158,7 @@ class McapRecorder(Recorder):
             if self.live.announce is not None:
                 self.live.announce(f"ws://{self.live.host}:{self.live.port_bound}")
 
-        self._tree = TfTree(model, self.include_sites)
-        self._tf = TfEncoder(self._tree.frames)
-        nb = model.nbody - 1
-        self._tf_bodies = (self._tf.pos[:nb], self._tf.quat[:nb])  # the tree's kernel writes the encoder's poses
-        if self._tree.compiled or self._tf.compiled:
-            # the kernels loaded from numba's cache (or compiled) now, not at the run's first step;
-            # then LLVM's pages dropped again, as the compiled evaluator's warm_up does (about 60 MB)
-            from ..model.compiled_pages import release_llvm_pages
-
-            self._tree.body_poses(np.zeros((nb + 1, 3)), np.zeros((nb + 1, 4)), out=self._tf_bodies)
-            self._tf.encode(0)
-            release_llvm_pages()
-        if len(self._tree.frames) > nb:  # sites: constant poses in their bodies
-            self._tf.set(slice(nb, None), self._tree.site_pos, self._tree.site_quat)
+        self._open_tf(model)
         from foxglove.channels import SceneUpdateChannel
         from foxglove.messages import FrameTransforms
 
@@ -187,6 +174,23 @@ class McapRecorder(Recorder):
         self._json: list[tuple[JsonChannel, Any]] | None = None  # at the first record: schemas follow its values
         self._ctx = ctx
         w.flush()  # the scene reaches the disk before the first step
+
+    def _open_tf(self, model) -> None:
+        """The /tf tree and encoder; the body poses are written straight into the encoder's."""
+        self._tree = TfTree(model, self.include_sites)
+        self._tf = TfEncoder(self._tree.frames)
+        nb = model.nbody - 1
+        self._tf_bodies = (self._tf.pos[:nb], self._tf.quat[:nb])
+        if self._tree.compiled or self._tf.compiled:
+            # the kernels loaded from numba's cache (or compiled) now, not at the run's first step;
+            # then LLVM's pages dropped again, as the compiled evaluator's warm_up does (about 60 MB)
+            from ..model.compiled_pages import release_llvm_pages
+
+            self._tree.body_poses(np.zeros((nb + 1, 3)), np.zeros((nb + 1, 4)), out=self._tf_bodies)
+            self._tf.encode(0)
+            release_llvm_pages()
+        if len(self._tree.frames) > nb:  # sites: constant poses in their bodies
+            self._tf.set(slice(nb, None), self._tree.site_pos, self._tree.site_quat)
 
     def _open_json(self, first: StepRecord) -> None:
         import foxglove
