@@ -16,11 +16,13 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+from numba import njit
 
 from . import compiled_kernels as ck
 from . import compiled_packing as cp
 from .compiled_packing import Packing
 from .compiled_pages import release_llvm_pages
+from .compiled_terms import rotation_vector
 from .evaluator import ChainEvaluator, ChainState
 from .kinematics import ChainModel
 from .momentum import MomentumModel
@@ -40,6 +42,16 @@ _DERIVED = {
     "target_R": ("frames", lambda N, ns: (0, ns - 1, slice(None, 3), slice(None, 3))),
     "Te": ("T6", lambda N, ns: slice(None, N)),
 }
+
+
+@njit(cache=True, error_model="numpy")
+def rotation_vectors_into(R: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover - compiled
+    """out[i, 3:] = evaluator._rotation_vector_rows's row i for the rotations R (N, 3, 3), out (N, 6), by
+    compiled_terms' rotation vector (the same scalar operations in the same order: Python's float arithmetic
+    is IEEE double, as numba's without fastmath), without the lists around them (measured: 6.0 -> 1.3 us for
+    N = 2). Bit for bit: tests/model/test_compiled_pose_error.py."""
+    for n in range(R.shape[0]):
+        out[n, 3], out[n, 4], out[n, 5] = rotation_vector(R[n])
 
 
 class CompiledChainState(ChainState):
@@ -99,6 +111,7 @@ class CompiledChainEvaluator(ChainEvaluator):
         self.terms_state(
             np.zeros(3), np.eye(3), th, st.target_p, st.target_R, False, np.zeros(6), 1.0, np.eye(6)[0], "ms", True
         )
+        self.pose_error(st, st.ee_p, st.ee_R)
         release_llvm_pages()
 
     def _gradient_args(self, st: ChainState) -> tuple:
@@ -189,6 +202,13 @@ class CompiledChainEvaluator(ChainEvaluator):
         if not ok:
             return super().gradient(st, index, u)
         return m, g_xb, g_th
+
+    def pose_error(self, st: ChainState, p_des: np.ndarray, R_des: np.ndarray) -> np.ndarray:
+        """ChainEvaluator.pose_error, its rotation vectors written by rotation_vectors_into (bit for bit)."""
+        e = np.empty((self.N, 6))
+        np.subtract(p_des, st.ee_p, out=e[:, :3])
+        rotation_vectors_into(R_des @ np.swapaxes(st.ee_R, 1, 2), e)
+        return e.reshape(-1)
 
     def index_w_of(self, st: ChainState) -> float:
         """m^w = det(M)^-1/2 at the state."""
