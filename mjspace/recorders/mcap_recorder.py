@@ -117,13 +117,18 @@ class McapRecorder(Recorder):
         self._fg = fg = foxglove.Context()
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            # chunk_size None: chunks close on flush_every, not on size
-            self._writer = w = foxglove.open_mcap(
-                self.path,
-                allow_overwrite=True,
-                context=fg,
-                writer_options=(MCAPWriteOptions(compression=MCAPCompression.Zstd, profile="", chunk_size=None)),
+            # chunk_size None: chunks close on flush_every, not on size. zstd at level 1: the
+            # SDK's default level (3) takes about twice the CPU (35 against 17 us a step for the
+            # circle, measured) for a file 0.03 % smaller. compression_threads=0: no helper
+            # threads (as fast here), and the chunks' bytes do not depend on the core count.
+            options = MCAPWriteOptions(
+                compression=MCAPCompression.Zstd,
+                compression_level=1,
+                compression_threads=0,
+                profile="",
+                chunk_size=None,
             )
+            self._writer = w = foxglove.open_mcap(self.path, allow_overwrite=True, context=fg, writer_options=options)
         except (OSError, RuntimeError) as exc:  # the SDK reports I/O problems as its own errors
             raise MjspaceError(f"cannot create {self.path}: {exc}") from exc
         self._finished = False
@@ -153,24 +158,39 @@ class McapRecorder(Recorder):
             if self.live.announce is not None:
                 self.live.announce(f"ws://{self.live.host}:{self.live.port_bound}")
 
-        self._tree = TfTree(model, self.include_sites)
-        self._tf = TfEncoder(self._tree.frames)
-        nb = model.nbody - 1
-        self._tf_bodies = slice(0, nb)
-        if len(self._tree.frames) > nb:  # sites: constant poses in their bodies
-            self._tf.set(slice(nb, None), self._tree.site_pos, self._tree.site_quat)
+        self._open_tf(model)
         from foxglove.channels import SceneUpdateChannel
         from foxglove.messages import FrameTransforms
 
         self._tf_ch = foxglove.Channel(
             "/tf", schema=FrameTransforms.get_schema(), message_encoding="protobuf", context=fg
         )
+        # foxglove.Channel.log only picks the bytes branch before calling its BaseChannel's log
+        # (the SDK's Rust side): called directly, 1.5 us less per message
+        self._tf_log = self._tf_ch.base.log
         self._scene_ch = SceneUpdateChannel("/scene", context=fg)
         self._scene_ch.log(_scene(model, self._tree), log_time=0)
         self._rate_limit = float(np.max(ctx.rate_limit)) if np.size(ctx.rate_limit) else math.nan
         self._json: list[tuple[JsonChannel, Any]] | None = None  # at the first record: schemas follow its values
         self._ctx = ctx
         w.flush()  # the scene reaches the disk before the first step
+
+    def _open_tf(self, model) -> None:
+        """The /tf tree and encoder; the body poses are written straight into the encoder's."""
+        self._tree = TfTree(model, self.include_sites)
+        self._tf = TfEncoder(self._tree.frames)
+        nb = model.nbody - 1
+        self._tf_bodies = (self._tf.pos[:nb], self._tf.quat[:nb])
+        if self._tree.compiled or self._tf.compiled:
+            # the kernels loaded from numba's cache (or compiled) now, not at the run's first step;
+            # then LLVM's pages dropped again, as the compiled evaluator's warm_up does (about 60 MB)
+            from ..model.compiled_pages import release_llvm_pages
+
+            self._tree.body_poses(np.zeros((nb + 1, 3)), np.zeros((nb + 1, 4)), out=self._tf_bodies)
+            self._tf.encode(0)
+            release_llvm_pages()
+        if len(self._tree.frames) > nb:  # sites: constant poses in their bodies
+            self._tf.set(slice(nb, None), self._tree.site_pos, self._tree.site_quat)
 
     def _open_json(self, first: StepRecord) -> None:
         import foxglove
@@ -197,6 +217,7 @@ class McapRecorder(Recorder):
             schema = foxglove.Schema(name=jc.schema_name, encoding="jsonschema", data=json.dumps(jc.schema).encode())
             ch = foxglove.Channel(jc.topic, schema=schema, message_encoding="json", context=self._fg)
             self._json.append((jc, ch))
+        self._json_log = [(jc.encode, ch.base.log) for jc, ch in self._json]
         write_layout(self.path.parent / LAYOUT, list(self._ctx.joint_names), np.asarray(first.body_pos)[1:])
 
     # -- record ----------------------------------------------------------------------------
@@ -207,11 +228,10 @@ class McapRecorder(Recorder):
         if self._json is None:
             self._open_json(rec)
         ns = int(round(rec.time * 1e9))
-        pos, quat = self._tree.body_poses(rec.body_pos, rec.body_quat)
-        self._tf.set(self._tf_bodies, pos, quat)
-        self._tf_ch.log(self._tf.encode(ns), log_time=ns)
-        for jc, ch in self._json:
-            ch.log(jc.encode(rec), log_time=ns)
+        self._tree.body_poses(rec.body_pos, rec.body_quat, out=self._tf_bodies)
+        self._tf_log(self._tf.encode(ns), ns)
+        for encode, log in self._json_log:
+            log(encode(rec), ns)
         self.n_records += 1
         self._since_flush += 1
         if self._since_flush >= self.flush_every:
