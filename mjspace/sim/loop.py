@@ -53,6 +53,8 @@ DIVERGENCE_RATE = 50.0  # |thetadot| [rad/s] beyond which the plant is declared 
 # 5 (0.4 ms) on the log worker's thread fits its window beside one plant step (1 ms).
 JUDGE_BATCH = 40
 JUDGE_BATCH_THREADED = 5
+# what _fault checks for finiteness, in its order
+_CHECKED_VECTORS = ("joint angles", "joint rates", "base twist", "command", "target pose")
 
 
 @dataclass
@@ -448,16 +450,9 @@ class Simulation:
         )
 
     def _fault(self, st, thetadot_cmd, rec, tear_p, tear_r) -> str | None:
-        if not np.isfinite(np.concatenate((st.theta, st.thetadot, st.base_twist, thetadot_cmd, st.target_pos))).all():
-            # one check; then which (the names only here)
-            vecs = {
-                "joint angles": st.theta,
-                "joint rates": st.thetadot,
-                "base twist": st.base_twist,
-                "command": thetadot_cmd,
-                "target pose": st.target_pos,
-            }
-            for name, v in vecs.items():
+        vecs = (st.theta, st.thetadot, st.base_twist, thetadot_cmd, st.target_pos)
+        if not np.isfinite(np.concatenate(vecs)).all():  # one check; then which
+            for name, v in zip(_CHECKED_VECTORS, vecs):
                 if not np.all(np.isfinite(v)):
                     return f"non-finite {name}"
         if not (math.isfinite(rec.mw) and math.isfinite(rec.ms)):

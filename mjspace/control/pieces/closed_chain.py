@@ -141,29 +141,25 @@ class TurnedRows(ClosedChainRows):
         if with_T:  # every block turned in one product: G_left's six, then T's internal rows
             turned = upright.all_blocks @ R.T
             G_left = turned[:6].reshape(2, 3, n6)
-            T = self._assemble_T(turned[6:])
         else:
             G_left = (upright.target_blocks @ R.T).reshape(2, 3, n6)  # G_left_0 D_N^T, by 3-row blocks
         self.G_left = (R @ G_left).reshape(6, n6)  # D (G_left_0 D_N^T)
         if with_T:
-            T[: self.nt] = self.G_left[: self.nt]
-            self._T = T
+            self._T = self._assemble_T(turned[6:])
 
     def _assemble_T(self, internal: np.ndarray) -> np.ndarray:
-        """T with its internal rows from the turned internal blocks (6N - 6, 2N, 3); its target rows are left
-        to the caller (G_left's first nt)."""
+        """T from the turned internal blocks (6N - 6, 2N, 3) and G_left's first nt rows (its target rows)."""
         m, n6 = internal.shape[0], self._upright.G.shape[1]
         T = np.empty((self.nt + m, n6))
         T[self.nt :] = internal.reshape(m, n6)  # (D_N U_n^0)^T = U_n^0T D_N^T
+        T[: self.nt] = self.G_left[: self.nt]
         return T
 
     # (plain properties: functools.cached_property takes a lock on every read in Python 3.11)
     @property
     def T(self) -> np.ndarray:  # type: ignore[override]
         if self._T is None:
-            T = self._assemble_T(self._upright.internal_blocks @ self.grasp.R.T)
-            T[: self.nt] = self.G_left[: self.nt]
-            self._T = T
+            self._T = self._assemble_T(self._upright.internal_blocks @ self.grasp.R.T)
         return self._T
 
     @property
