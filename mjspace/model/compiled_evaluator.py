@@ -203,9 +203,12 @@ class CompiledChainEvaluator(ChainEvaluator):
             return super().gradient(st, index, u)
         return m, g_xb, g_th
 
-    def _rotation_vectors_into(self, R: np.ndarray, out: np.ndarray) -> None:
-        """ChainEvaluator's, compiled: rotation_vectors_into (bit for bit)."""
-        rotation_vectors_into(R, out)
+    def pose_error(self, st: ChainState, p_des: np.ndarray, R_des: np.ndarray) -> np.ndarray:
+        """ChainEvaluator.pose_error, its rotation vectors written by rotation_vectors_into (bit for bit)."""
+        e = np.empty((self.N, 6))
+        np.subtract(p_des, st.ee_p, out=e[:, :3])
+        rotation_vectors_into(R_des @ np.swapaxes(st.ee_R, 1, 2), e)
+        return e.reshape(-1)
 
     def index_w_of(self, st: ChainState) -> float:
         """m^w = det(M)^-1/2 at the state."""

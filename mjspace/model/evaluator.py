@@ -389,12 +389,8 @@ class ChainEvaluator:
         effectors, with the small-stack rotation log (agrees with it to round-off, tests)."""
         e = np.empty((self.N, 6))
         np.subtract(p_des, st.ee_p, out=e[:, :3])
-        self._rotation_vectors_into(R_des @ np.swapaxes(st.ee_R, 1, 2), e)
+        e[:, 3:] = _rotation_vector_rows((R_des @ np.swapaxes(st.ee_R, 1, 2)).tolist())
         return e.reshape(-1)
-
-    def _rotation_vectors_into(self, R: np.ndarray, out: np.ndarray) -> None:
-        """out[i, 3:] = the rotation vector [rad] of R[i] (N, 3, 3), by the small-stack route."""
-        out[:, 3:] = _rotation_vector_rows(R.tolist())
 
     # ------------------------------------------------------------------ manipulability
     def manipulability(self, st: ChainState) -> np.ndarray:
