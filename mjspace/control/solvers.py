@@ -52,10 +52,11 @@ class OsqpSolver:
     default 3 steps polish failed on the barely feasible states where the equality leaves the
     rates little room, and ADMM alone needed up to 20,675 iterations there); termination checked
     every CHECK_EVERY iterations, rho adapted every RHO_EVERY, MAX_ITER; rho and scaling otherwise
-    OSQP's defaults. Where polishing fails the ADMM point is only eps-accurate in the residuals,
-    which a weakly curved problem (the relaxed one: mu = 1e-4) turns into ~eps / mu in x: ADMM
-    then goes on from it at eps * TIGHTEN. "Solved inaccurate" is not a solution to command: it
-    counts as failed."""
+    OSQP's defaults. A solve that reaches MAX_ITER warm-started runs once more from a fresh workspace
+    (its iterations added up); "capped" means both ran out. Where polishing fails the ADMM point is
+    only eps-accurate in the residuals, which a weakly curved problem (the relaxed one: mu = 1e-4)
+    turns into ~eps / mu in x: ADMM then goes on from it at eps * TIGHTEN. "Solved inaccurate" is
+    not a solution to command: it counts as failed."""
 
     name = "osqp"
 
@@ -120,6 +121,13 @@ class OsqpSolver:
         info, sol = self._run()
         S = osqp.SolverStatus
         st, it = info.status_val, int(info.iter)
+        if st == S.OSQP_MAX_ITER_REACHED:
+            # ADMM from the last step's point and rho can stall on a degenerate vertex (circle_obstacles:
+            # capped at MAX_ITER warm, solved in 430 iterations from a fresh workspace, DAQP's point to
+            # 4e-14): once more from a new one.
+            self._setup(qp, A_rows, lo, hi)
+            info, sol = self._run()
+            st, it = info.status_val, it + int(info.iter)
         if st == S.OSQP_SOLVED and info.status_polish != 1:
             tight = self.eps * TIGHTEN
             self.solver.update_settings(eps_abs=tight, eps_rel=tight)

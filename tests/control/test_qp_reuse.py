@@ -110,3 +110,26 @@ def test_daqp_on_the_arrays_as_they_are_equals_daqp_on_copies(chain, theta0):
                     assert (u is None and v is None) or np.array_equal(u, v)
                 for name in ARRAYS:  # DAQP wrote into none of the problem's arrays
                     assert np.array_equal(getattr(qp, name), kept[name]), name
+
+
+def test_osqp_capped_warm_runs_again_from_a_fresh_workspace(chain, theta0, monkeypatch):
+    """A warm start that runs out of iterations (on circle_obstacles: MAX_ITER warm, 430 from a fresh
+    workspace) is solved once more from a new workspace: here a warm start poisoned far from the
+    solution, with MAX_ITER a few checks above the fresh workspace's count, must give the fresh
+    workspace's point bit for bit, both runs' iterations added up."""
+    from mjspace.control import solvers
+
+    task = make_task(chain, rate_limit=0.5, solver="osqp")
+    qp = make_controller(task).builder(path(task, theta0, 1)[0])
+    eps = float(task.settings.eps)
+    fresh = OsqpSolver(eps).solve(qp)
+    assert fresh.status == "solved"
+    monkeypatch.setattr(solvers, "MAX_ITER", fresh.iterations + 5 * solvers.CHECK_EVERY)
+    s = OsqpSolver(eps)
+    assert s.solve(qp).iterations == fresh.iterations  # a workspace set up under the new cap
+    m = qp.A_eq.shape[0] + qp.A_in.shape[0] + qp.nv
+    s.solver.warm_start(x=np.full(qp.nv, 1e6), y=np.full(m, 1e6))
+    again = s.solve(qp)
+    assert again.status == "solved", again.detail
+    assert again.iterations == solvers.MAX_ITER + fresh.iterations  # the capped warm run, then the fresh one
+    assert np.array_equal(again.x, fresh.x) and np.array_equal(again.y_in, fresh.y_in)

@@ -22,8 +22,14 @@ armature, no step refinement), so that the plant of issue 18 does not enter the 
 and the numpy evaluator of that commit (``controller.evaluator = "numpy"``): the compiled one
 agrees with it to round-off, not bit for bit (tests/control/test_compiled_commands.py).
 
-Bit for bit holds with the libraries the recording was made with (RECORDED_WITH). Another
-release of one of them changes the floating-point operations under the same code: MuJoCo
+Bit for bit holds with the libraries the recording was made with (RECORDED_WITH), on a machine
+whose SIMD level is the recording's (RECORDED_ON): numpy's dispatch and OpenBLAS's kernels follow
+it. On an AVX2 machine without AVX-512 (OpenBLAS's Haswell kernel, 2026-12-23; the recordings had
+held bit for bit on the machines before it) the commands stood 7.5e-14 (circle-pi) to 1.94e-12
+rad/s (sine-qp, its recording's libraries and all) from the recordings: recorded again there (code a7333c0, the libraries
+of AVX2_WITH; data/recorded_commands_avx2.npz), held bit for bit on such machines and to the
+budget against the first recordings. Another
+release of one of the libraries changes the floating-point operations under the same code: MuJoCo
 4.2.0 against 4.0.1 moved the commands by 7.7e-14 to 1.74e-12 rad/s (sine-qp the most) over
 the 50 steps. With other versions the test holds the commands to ROUND_OFF_BUDGET = 1e-10
 rad/s: 57x that drift, and 8.5x below the smallest effect of a change of behaviour measured on
@@ -51,7 +57,19 @@ STEPS = 50
 # The libraries under the plant, the controllers and the solvers when the commands were recorded.
 RECORDED_WITH = {"mujoco": "4.0.1", "numpy": "2.4.6", "scipy": "1.17.1", "osqp": "1.1.3", "daqp": "0.11.0"}
 RERECORDED_WITH = {"sine-qp": {**RECORDED_WITH, "mujoco": "4.2.0"}}  # runs recorded again since (docstring)
-ROUND_OFF_BUDGET = 1e-10  # [rad/s] with other library versions (module docstring)
+RECORDED_ON = "avx512"  # the SIMD level of the machines the recordings held bit for bit on (docstring)
+AVX2 = np.load(HERE / "data" / "recorded_commands_avx2.npz")  # every run, recorded again on AVX2
+AVX2_WITH = {**RECORDED_WITH, "mujoco": "4.2.0"}
+ROUND_OFF_BUDGET = 1e-10  # [rad/s] with other library versions or SIMD level (module docstring)
+
+
+def _simd_level() -> str:
+    """"avx512", "avx2" or "other": the widest x86 vector extension numpy dispatches to here."""
+    try:
+        from numpy._core._multiarray_umath import __cpu_features__ as has
+    except ImportError:  # (a private module of numpy's: no level, so no bit-for-bit claim)
+        return "other"
+    return "avx512" if has.get("AVX512F") else "avx2" if has.get("AVX2") else "other"
 
 
 @pytest.mark.parametrize("run", RUNS)
@@ -66,10 +84,17 @@ def test_commands_equal_the_recorded_run(run):
     want = DATA[f"{run}/command"][:STEPS]
     assert got.shape == want.shape
     diff = np.abs(got - want).max()
-    if all(version(name) == v for name, v in RERECORDED_WITH.get(run, RECORDED_WITH).items()):
+    same = all(version(name) == v for name, v in RERECORDED_WITH.get(run, RECORDED_WITH).items())
+    if _simd_level() == "avx2" and all(version(name) == v for name, v in AVX2_WITH.items()):
+        d = np.abs(got - AVX2[f"{run}/command"]).max()
+        assert np.array_equal(got, AVX2[f"{run}/command"]), f"max difference {d:.3g} rad/s from the AVX2 recording"
+        assert diff <= ROUND_OFF_BUDGET, f"the AVX2 recording {diff:.3g} rad/s from the first"
+    elif same and _simd_level() == RECORDED_ON:
         assert np.array_equal(got, want), f"max difference {diff:.3g} rad/s with the recording's libraries"
     else:
-        assert diff <= ROUND_OFF_BUDGET, f"max difference {diff:.3g} rad/s > {ROUND_OFF_BUDGET} (libraries {_installed()})"
+        assert diff <= ROUND_OFF_BUDGET, (
+            f"max difference {diff:.3g} rad/s > {ROUND_OFF_BUDGET} (libraries {_installed()}, SIMD {_simd_level()})"
+        )
 
 
 def _installed() -> dict[str, str]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import xml.etree.ElementTree as ET
 
 import mujoco
@@ -14,12 +15,31 @@ from mjspace.sim.mjcf import MJCF_DIR, ROBOT_FILE, SCENE_FILE, PlantSettings, ro
 from mjspace.sim.plant import Plant
 
 
+# The grasp keyframe is the minimum-norm IK solution (model/ik.py: LAPACK solves and SVDs), whose
+# last digits follow the machine's BLAS kernels: regenerated on an AVX2 machine (OpenBLAS's Haswell
+# kernel) the committed files' keyframes moved by up to 1.0e-15 rad, every robot. Held to 100x
+# that; any change of the robot's data moves them far more (a link 1 nm longer: ~1e-9 rad).
+KEYFRAME_ROUND_OFF = 1e-13  # [rad, m]
+_KEY_QPOS = re.compile(r'(<key name="[^"]*" qpos=")([^"]*)(")')
+
+
+def _with_keyframes_apart(text: str) -> tuple[str, list[np.ndarray]]:
+    """The file's text with every keyframe's qpos taken out, and those qpos vectors."""
+    qpos = [np.array(m.group(2).split(), dtype=float) for m in _KEY_QPOS.finditer(text)]
+    return _KEY_QPOS.sub(r"\1...\3", text), qpos
+
+
 @pytest.mark.parametrize("robot_name", ROBOT_NAMES)
 def test_regenerating_changes_nothing(tmp_path, robot_name):
+    """Every character the same, but the keyframes' last digits (KEYFRAME_ROUND_OFF)."""
     write_mjcf(tmp_path, robot=packaged_robot(robot_name))
     for name in (ROBOT_FILE, SCENE_FILE):
-        assert (tmp_path / name).read_text() == (robot_dir(robot_name) / name).read_text(), \
-            f"{robot_name} {name}: run `mjspace model --write`"
+        new, new_keys = _with_keyframes_apart((tmp_path / name).read_text())
+        old, old_keys = _with_keyframes_apart((robot_dir(robot_name) / name).read_text())
+        assert new == old, f"{robot_name} {name}: run `mjspace model --write`"
+        assert [k.shape for k in new_keys] == [k.shape for k in old_keys]
+        for a, b in zip(new_keys, old_keys):
+            assert np.abs(a - b).max() <= KEYFRAME_ROUND_OFF, f"{robot_name} {name}: run `mjspace model --write`"
 
 
 def _bodies():
