@@ -44,3 +44,18 @@ def test_a_wheel_install_runs_from_another_directory(tmp_path):
     assert "verdict: PASS" in r.stdout
     (run_dir,) = (elsewhere / "runs").iterdir()
     assert run("validate", str(run_dir)).returncode == 0
+
+
+def test_the_repository_keeps_its_top_level_layout():
+    """The layout the users fixed: pyproject.toml, mjcf/, mjspace/, runs/, tests/, README.md, .ci/.
+    mjcf/ is the packaged robots' MJCF (a link to mjspace/robot/mjcf/, which ships in the wheel),
+    so `mjcf/scene.xml` is the file every run loads, not a copy that could drift from it."""
+    for name in ("pyproject.toml", "README.md", ".ci/run"):
+        assert (ROOT / name).is_file(), name
+    for name in ("mjcf", "mjspace", "runs", "tests"):
+        assert (ROOT / name).is_dir(), name
+    from mjspace.sim.mjcf import MJCF_DIR, SCENE_FILE
+    from mjspace.sim.plant import DEFAULT_MODEL
+
+    assert (ROOT / "mjcf").resolve() == MJCF_DIR.resolve()
+    assert (ROOT / "mjcf" / SCENE_FILE).resolve() == DEFAULT_MODEL.resolve()
