@@ -58,6 +58,7 @@ import numpy as np
 from .after_plant import after_plant_rows
 from .arms import arms_keys, arms_scaling
 from .collision import collision_costs, collision_keys, collision_rows
+from .machine import machine
 from .peer import mink_step as make_mink_step
 from .side_by_side import repeated, steps_side_by_side
 from .solver_compare import BACKENDS, COUNTS, backend_rows, compare_backends, qp_parts
@@ -273,6 +274,7 @@ def run_bench(repeats: int | None = None, quick: bool = False, progress: Callabl
     from ..scenario.toml_io import load_scenario
 
     say = progress or (lambda msg: None)
+    ran_on = machine()  # (its load average before the bench's own load)
     repeats = repeats or (2 if quick else 5)
     dur = 1.0 if quick else 2.0
     s0 = load_scenario("circle").controller
@@ -339,6 +341,7 @@ def run_bench(repeats: int | None = None, quick: bool = False, progress: Callabl
         "closed_loop": {k: v for k, v in loop_info.items() if k != "control_time"},
         "profile_us": _profile(default),
         f"profile_us_{other}": _profile(alt),
+        "machine": ran_on,
     }
 
 
@@ -437,6 +440,8 @@ def _table(r: dict) -> str:
         f"{cl['steps_fallback']} fallback, {cl['solves_capped']} capped and {cl['solves_failed']} failed solves, "
         f"ended {cl['ended']}"
     )
+    m = r["machine"]
+    lines.append(f"machine: {m['cpu']}, {m['cores']} cores, {m['simd']}, load average {m['load_average_1min']}")
     return "\n".join(lines)
 
 

@@ -46,6 +46,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mjspace.bench.machine import simd_level
 from mjspace.scenario.toml_io import scenario_from_dict, with_overrides
 from mjspace.sim.factory import build_simulation
 
@@ -63,15 +64,6 @@ AVX2_WITH = {**RECORDED_WITH, "mujoco": "4.2.0"}
 ROUND_OFF_BUDGET = 1e-10  # [rad/s] with other library versions or SIMD level (module docstring)
 
 
-def _simd_level() -> str:
-    """"avx512", "avx2" or "other": the widest x86 vector extension numpy dispatches to here."""
-    try:
-        from numpy._core._multiarray_umath import __cpu_features__ as has
-    except ImportError:  # (a private module of numpy's: no level, so no bit-for-bit claim)
-        return "other"
-    return "avx512" if has.get("AVX512F") else "avx2" if has.get("AVX2") else "other"
-
-
 @pytest.mark.parametrize("run", RUNS)
 def test_commands_equal_the_recorded_run(run):
     sc = scenario_from_dict(tomllib.loads(str(DATA[f"{run}/scenario_toml"])), source=run)
@@ -85,15 +77,15 @@ def test_commands_equal_the_recorded_run(run):
     assert got.shape == want.shape
     diff = np.abs(got - want).max()
     same = all(version(name) == v for name, v in RERECORDED_WITH.get(run, RECORDED_WITH).items())
-    if _simd_level() == "avx2" and all(version(name) == v for name, v in AVX2_WITH.items()):
+    if simd_level() == "avx2" and all(version(name) == v for name, v in AVX2_WITH.items()):
         d = np.abs(got - AVX2[f"{run}/command"]).max()
         assert np.array_equal(got, AVX2[f"{run}/command"]), f"max difference {d:.3g} rad/s from the AVX2 recording"
         assert diff <= ROUND_OFF_BUDGET, f"the AVX2 recording {diff:.3g} rad/s from the first"
-    elif same and _simd_level() == RECORDED_ON:
+    elif same and simd_level() == RECORDED_ON:
         assert np.array_equal(got, want), f"max difference {diff:.3g} rad/s with the recording's libraries"
     else:
         assert diff <= ROUND_OFF_BUDGET, (
-            f"max difference {diff:.3g} rad/s > {ROUND_OFF_BUDGET} (libraries {_installed()}, SIMD {_simd_level()})"
+            f"max difference {diff:.3g} rad/s > {ROUND_OFF_BUDGET} (libraries {_installed()}, SIMD {simd_level()})"
         )
 
 
