@@ -441,7 +441,8 @@ def _table(r: dict) -> str:
         f"ended {cl['ended']}"
     )
     m = r["machine"]
-    lines.append(f"machine: {m['cpu']}, {m['cores']} cores, {m['simd']}, load average {m['load_average_1min']}")
+    load = "n/a" if m["load_average_1min"] is None else f"{m['load_average_1min']:.2f}"
+    lines.append(f"machine: {m['cpu']}, {m['cores']} cores, {m['simd']}, load average {load} at the start")
     return "\n".join(lines)
 
 
