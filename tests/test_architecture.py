@@ -39,8 +39,8 @@ def _imports(path: Path) -> set[str]:
 def test_imports_point_down_the_layers():
     bad = []
     for path in sorted(PKG.rglob("*.py")):
-        if path.parent == PKG and path.name == "__init__.py":
-            continue  # the top-level re-exports sit above every layer
+        if path.parent == PKG and path.name in ("__init__.py", "__main__.py"):
+            continue  # the top-level re-exports and `python -m mjspace` sit above every layer
         layer = path.relative_to(PKG).parts[0].removesuffix(".py")
         assert layer in LAYERS, f"{path}: not in a known layer; add it to LAYERS"
         for dep in _imports(path):

@@ -323,3 +323,13 @@ def test_the_progress_line_clears_what_it_overwrites(monkeypatch):
 def test_version(capsys):
     proc = subprocess.run([*MJSPACE, "--version"], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0 and proc.stdout.startswith("mjspace ")
+
+
+def test_python_dash_m_mjspace_is_the_command():
+    """`python -m mjspace` runs the same command, exit codes included (2 for a bad argument)."""
+    ok = subprocess.run([sys.executable, "-m", "mjspace", "--version"], capture_output=True, text=True, timeout=60)
+    assert ok.returncode == 0 and ok.stdout == subprocess.run([*MJSPACE, "--version"], capture_output=True,
+                                                              text=True, timeout=60).stdout
+    bad = subprocess.run([sys.executable, "-m", "mjspace", "run", "no_such_scenario"], capture_output=True,
+                         text=True, timeout=60)
+    assert bad.returncode == 2 and "Traceback" not in bad.stderr, bad.stderr
