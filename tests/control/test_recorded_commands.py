@@ -26,10 +26,10 @@ Bit for bit holds with the libraries the recording was made with (RECORDED_WITH)
 whose SIMD level is the recording's (RECORDED_ON): numpy's dispatch and OpenBLAS's kernels follow
 it. On an AVX2 machine without AVX-512 (OpenBLAS's Haswell kernel, 2026-12-23; the recordings had
 held bit for bit on the machines before it) the commands stood 7.5e-14 (circle-pi) to 1.94e-12
-rad/s (sine-qp, its recording's libraries and all) from the recordings: recorded again there (code a7333c0, the libraries
-of AVX2_WITH; data/recorded_commands_avx2.npz), held bit for bit on such machines and to the
-budget against the first recordings. Another
-release of one of the libraries changes the floating-point operations under the same code: MuJoCo
+rad/s (sine-qp, its recording's libraries and all) from the recordings: recorded again there
+(code 2527bf9, the libraries of AVX2_WITH; data/recorded_commands_avx2.npz), held bit for bit on
+such machines and to the budget against the first recordings. Another release of one of the
+libraries changes the floating-point operations under the same code: MuJoCo
 4.2.0 against 4.0.1 moved the commands by 7.7e-14 to 1.74e-12 rad/s (sine-qp the most) over
 the 50 steps. With other versions the test holds the commands to ROUND_OFF_BUDGET = 1e-10
 rad/s: 57x that drift, and 8.5x below the smallest effect of a change of behaviour measured on
@@ -76,16 +76,16 @@ def test_commands_equal_the_recorded_run(run):
     want = DATA[f"{run}/command"][:STEPS]
     assert got.shape == want.shape
     diff = np.abs(got - want).max()
-    same = all(version(name) == v for name, v in RERECORDED_WITH.get(run, RECORDED_WITH).items())
-    if simd_level() == "avx2" and all(version(name) == v for name, v in AVX2_WITH.items()):
+    level, installed = simd_level(), _installed()
+    if level == "avx2" and installed == AVX2_WITH:
         d = np.abs(got - AVX2[f"{run}/command"]).max()
         assert np.array_equal(got, AVX2[f"{run}/command"]), f"max difference {d:.3g} rad/s from the AVX2 recording"
         assert diff <= ROUND_OFF_BUDGET, f"the AVX2 recording {diff:.3g} rad/s from the first"
-    elif same and simd_level() == RECORDED_ON:
+    elif level == RECORDED_ON and installed == RERECORDED_WITH.get(run, RECORDED_WITH):
         assert np.array_equal(got, want), f"max difference {diff:.3g} rad/s with the recording's libraries"
     else:
         assert diff <= ROUND_OFF_BUDGET, (
-            f"max difference {diff:.3g} rad/s > {ROUND_OFF_BUDGET} (libraries {_installed()}, SIMD {simd_level()})"
+            f"max difference {diff:.3g} rad/s > {ROUND_OFF_BUDGET} (libraries {installed}, SIMD {level})"
         )
 
 
