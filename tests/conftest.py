@@ -2,12 +2,27 @@
 
 from __future__ import annotations
 
+import os
+import shutil
+import tempfile
+
 import pytest
 
 from mjspace.scenario.toml_io import load_scenario, with_overrides
 from mjspace.sim.runner import execute
 
 _RUNS: dict = {}
+
+# The grasp solver's disk cache (mjspace.model.grasp_cache) in a folder of this session's own, for
+# this process and the CLI's subprocesses alike: each pose is solved once in the session, and
+# nothing is read from, or left in, the user's cache.
+_GRASP_CACHE = tempfile.mkdtemp(prefix="mjspace-tests-cache-")
+os.environ["MJSPACE_CACHE_DIR"] = _GRASP_CACHE
+os.environ.pop("MJSPACE_NO_CACHE", None)
+
+
+def pytest_unconfigure(config):
+    shutil.rmtree(_GRASP_CACHE, ignore_errors=True)
 
 
 @pytest.fixture(scope="session")

@@ -5,7 +5,8 @@ angles". We solve, for a target pose and the base at rest at the origin,
 
     min ||theta||^2  s.t.  T_ei(theta) = T_t tTe_i  for every arm i.
 
-With the base fixed the arms decouple, so each arm is solved alone: a 7-DOF arm on a 6-D
+With the base fixed the arms decouple, so each arm is solved on its own (the arms' seeds side by
+side, one FK pass a step evaluating every arm): a 7-DOF arm on a 6-D
 pose has a one-dimensional self-motion manifold, and the minimum-norm point on it is found
 from many seeds at once (batched), each iterated with the linearised min-norm update
 theta <- J^+ (J theta + e(theta)) (the exact minimiser of ||theta||^2 on the linearised
@@ -18,6 +19,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ..errors import UnreachableError
+from . import grasp_cache
 from .grasp import desired_ee_poses, ee_pose_error
 from .kinematics import ChainModel
 from .lie import check_unit_quat, quat_to_mat
@@ -36,15 +38,21 @@ def _robot_key(robot) -> str:
     return robot.fingerprint()
 
 
-def _arm_errors(chain: ChainModel, theta: np.ndarray, p_des: np.ndarray, R_des: np.ndarray, arm: int):
-    """Pose errors e (S, 6) and the arm's Jacobians (S, 6, n_arm) for S seeds of one arm."""
+def _arm_errors(chain: ChainModel, theta: np.ndarray, p_des: np.ndarray, R_des: np.ndarray):
+    """Per arm k, for S seeds of every arm at once (theta (S, n): row i holds seed i of each arm):
+    its pose errors e (S, 6) and its Jacobians (S, 6, n_k). The arms are independent with the base
+    fixed, and each one's rows are the same numbers, bit for bit, as with the other arms at zero
+    (one FK pass evaluates every arm, each arm's arithmetic on its own entries)."""
     S = theta.shape[0]
-    full = np.zeros((S, chain.n))
-    full[:, chain.slices[arm]] = theta
-    kin = chain.fk(np.zeros((S, 3)), np.broadcast_to(np.eye(3), (S, 3, 3)), full)
+    kin = chain.fk(np.zeros((S, 3)), np.broadcast_to(np.eye(3), (S, 3, 3)), theta)
     _, Jm = chain.jacobians(kin)
-    J = Jm[:, 6 * arm : 6 * arm + 6, chain.slices[arm]]
-    return ee_pose_error(p_des, R_des[None], kin.ee_p[:, arm], kin.ee_R[:, arm]), J
+    return [
+        (
+            ee_pose_error(p_des[k], R_des[k][None], kin.ee_p[:, k], kin.ee_R[:, k]),
+            Jm[:, 6 * k : 6 * k + 6, chain.slices[k]],
+        )
+        for k in range(chain.n_arms)
+    ]
 
 
 def _residual(e: np.ndarray) -> np.ndarray:
@@ -79,40 +87,62 @@ def _primes(k: int) -> list[int]:
     return out
 
 
-def _solve_arm(chain, p_des, R_des, arm, rng, n_seeds, iters):
-    nj = chain.arm_joints[arm]
-    # Starts: theta = 0, a fixed low-discrepancy (Halton) cover of [-pi, pi]^nj, and as many
-    # seeded random starts again: the self-motion manifold has several local minima of the
-    # norm and a dense, deterministic cover finds the global one reliably.
-    halton = halton_points(nj, n_seeds + 1)[1:]
-    theta = np.vstack([np.zeros((1, nj)), (2 * halton - 1) * np.pi, rng.uniform(-np.pi, np.pi, size=(n_seeds, nj))])
-    n_seeds = theta.shape[0]
+def _solve_arms(chain, p_des, R_des, rng, n_seeds, iters):
+    """Every arm's seeds (S, n_k) after the iterations, with their pose errors and Jacobians, the
+    arms iterated side by side (one FK pass a step for all arms: _arm_errors)."""
+    # Starts per arm: theta = 0, a fixed low-discrepancy (Halton) cover of [-pi, pi]^nj, and as
+    # many seeded random starts again: the self-motion manifold has several local minima of the
+    # norm and a dense, deterministic cover finds the global one reliably. The random starts are
+    # drawn arm after arm.
+    starts = []
+    for nj in chain.arm_joints:
+        halton = halton_points(nj, n_seeds + 1)[1:]
+        starts.append(
+            np.vstack([np.zeros((1, nj)), (2 * halton - 1) * np.pi, rng.uniform(-np.pi, np.pi, size=(n_seeds, nj))])
+        )
+    S = starts[0].shape[0]
+    thetas = starts  # per arm (S, nj)
+
+    def errors():
+        full = np.zeros((S, chain.n))
+        for k, th in enumerate(thetas):
+            full[:, chain.slices[k]] = th
+        return _arm_errors(chain, full, p_des, R_des)
+
     # Phase 1: reach the pose (damped least squares, step-limited).
     for _ in range(iters):
-        e, J = _arm_errors(chain, theta, p_des, R_des, arm)
-        lam = 1e-4 + 1e-2 * np.minimum(_residual(e), 1.0)[:, None, None]
-        JJt = J @ np.swapaxes(J, -1, -2) + lam * np.eye(6)
-        dq = np.swapaxes(J, -1, -2) @ np.linalg.solve(JJt, e[..., None])
-        dq = dq[..., 0]
-        scale = np.minimum(1.0, 0.5 / np.maximum(np.abs(dq).max(axis=1), 1e-12))[:, None]
-        theta = theta + scale * dq
+        for k, (e, J) in enumerate(errors()):
+            lam = 1e-4 + 1e-2 * np.minimum(_residual(e), 1.0)[:, None, None]
+            JJt = J @ np.swapaxes(J, -1, -2) + lam * np.eye(6)
+            dq = np.swapaxes(J, -1, -2) @ np.linalg.solve(JJt, e[..., None])
+            dq = dq[..., 0]
+            scale = np.minimum(1.0, 0.5 / np.maximum(np.abs(dq).max(axis=1), 1e-12))[:, None]
+            thetas[k] = thetas[k] + scale * dq
     # Phase 2: slide along the self-motion manifold to the minimum norm. The linearised
     # update ignores curvature and can oscillate: a seed whose step grows has its gain halved.
-    gain = np.ones(n_seeds)
-    prev = np.full(n_seeds, np.inf)
+    gain = [np.ones(S) for _ in thetas]
+    prev = [np.full(S, np.inf) for _ in thetas]
     for _ in range(2 * iters):
-        e, J = _arm_errors(chain, theta, p_des, R_des, arm)
-        Jp = np.linalg.pinv(J)
-        step = (Jp @ (J @ theta[..., None] + e[..., None]))[..., 0] - theta
-        nrm = np.abs(step).max(axis=1)
-        gain = np.where(nrm > 1.01 * prev, 0.5 * gain, np.minimum(1.2 * gain, 1.0))
-        prev = nrm
-        theta = theta + (gain * np.minimum(1.0, 0.2 / np.maximum(nrm, 1e-12)))[:, None] * step
+        for k, (e, J) in enumerate(errors()):
+            theta = thetas[k]
+            Jp = np.linalg.pinv(J)
+            step = (Jp @ (J @ theta[..., None] + e[..., None]))[..., 0] - theta
+            nrm = np.abs(step).max(axis=1)
+            gain[k] = np.where(nrm > 1.01 * prev[k], 0.5 * gain[k], np.minimum(1.2 * gain[k], 1.0))
+            prev[k] = nrm
+            thetas[k] = theta + (gain[k] * np.minimum(1.0, 0.2 / np.maximum(nrm, 1e-12)))[:, None] * step
     # Phase 3: Newton polish of the pose.
     for _ in range(5):
-        e, J = _arm_errors(chain, theta, p_des, R_des, arm)
-        theta = theta + (np.linalg.pinv(J) @ e[..., None])[..., 0]
-    e, J = _arm_errors(chain, theta, p_des, R_des, arm)
+        for k, (e, J) in enumerate(errors()):
+            thetas[k] = thetas[k] + (np.linalg.pinv(J) @ e[..., None])[..., 0]
+    return [(thetas[k], e, J) for k, (e, J) in enumerate(errors())]
+
+
+def _minima(chain, arm, p_des, theta, e, J):
+    """Arm `arm`'s accepted seeds (theta (S, nj), their pose errors e and Jacobians J; its grasp
+    frame at p_des [m]) as its distinct local minima of the norm, smallest first (UnreachableError
+    if none)."""
+    n_seeds = theta.shape[0]
     res = _residual(e)
     # Accept only true minimum-norm points: on the grasp AND stationary on the manifold (KKT).
     Jp = np.linalg.pinv(J)
@@ -158,13 +188,13 @@ def grasp_configuration(
     branch: which local minimum of the norm each arm takes (0: the global minimum; k: the
     k-th next larger). The self-motion manifold has several, and the closed-loop behaviour
     depends on the choice (README: the starting grasp).
-    Deterministic for a given seed; results are cached per (robot, pose, settings).
+    Deterministic for a given seed; every arm's minima are cached per (robot, pose, settings), for
+    any branch.
     """
     branches = (branch,) * chain.n_arms if isinstance(branch, int) else tuple(branch)
     if len(branches) != chain.n_arms or any(b < 0 for b in branches):
         raise ValueError(f"branch must be a non-negative int or one per arm ({chain.n_arms}), got {branch!r}")
     key = (
-        branches,
         _robot_key(chain.robot),
         tuple(np.asarray(target_pos, float).round(15)),
         tuple(np.asarray(target_quat, float)),
@@ -172,20 +202,13 @@ def grasp_configuration(
         iters,
         seed,
     )
-    if key in _CACHE:
-        theta, worst = _CACHE[key]
-        return theta.copy(), worst
-    q = check_unit_quat(np.asarray(target_quat, dtype=float), "target_quat")
-    target_pos = np.asarray(target_pos, dtype=float)
-    if target_pos.shape != (3,) or not np.all(np.isfinite(target_pos)):
-        raise ValueError(f"target_pos must be 3 finite numbers [m], got {target_pos}")
-    p_des, R_des = desired_ee_poses(target_pos, quat_to_mat(q), chain.grasp)
-    rng = np.random.default_rng(seed)
+    if key not in _CACHE:  # every arm's minima: a run on another branch of the same grasp reuses them
+        _CACHE[key] = _cached_minima(chain, target_pos, target_quat, n_seeds, iters, seed)
     theta = np.zeros(chain.n)
     worst = 0.0
-    for arm in range(chain.n_arms):
-        minima = _solve_arm(chain, p_des[arm], R_des[arm], arm, rng, n_seeds, iters)
-        b = branches[arm]
+    for arm, (minima, b) in enumerate(zip(_CACHE[key], branches)):
+        if isinstance(minima, UnreachableError):
+            raise UnreachableError(str(minima))
         if b >= len(minima):
             raise UnreachableError(
                 f"arm {chain.robot.arms[arm].name!r}: grasp branch {b} requested, but only {len(minima)} "
@@ -194,5 +217,35 @@ def grasp_configuration(
         th, res = minima[b]
         theta[chain.slices[arm]] = th
         worst = max(worst, res)
-    _CACHE[key] = (theta.copy(), worst)
     return theta, worst
+
+
+def _cached_minima(chain, target_pos, target_quat, n_seeds, iters, seed) -> list:
+    """_arm_minima, from the disk cache (grasp_cache: bit for bit the solver's result here) or solved
+    and stored there."""
+    q = check_unit_quat(np.asarray(target_quat, dtype=float), "target_quat")
+    target_pos = np.asarray(target_pos, dtype=float)
+    if target_pos.shape != (3,) or not np.all(np.isfinite(target_pos)):
+        raise ValueError(f"target_pos must be 3 finite numbers [m], got {target_pos}")
+    key = grasp_cache.entry_key(_robot_key(chain.robot), target_pos, target_quat, n_seeds, iters, seed)
+    kept = grasp_cache.load(key, chain.arm_joints)
+    if kept is not None:
+        return [UnreachableError(m) if isinstance(m, str) else m for m in kept]
+    arms = _arm_minima(chain, target_pos, q, n_seeds, iters, seed)
+    grasp_cache.store(key, [str(m) if isinstance(m, UnreachableError) else m for m in arms])
+    return arms
+
+
+def _arm_minima(chain, target_pos, q, n_seeds, iters, seed) -> list:
+    """At target position (3,) [m] and unit quaternion q, per arm: its distinct minimum-norm grasps
+    (theta (n_k,) [rad], pose residual), smallest norm first, or the UnreachableError that says why
+    it has none (raised only when a run asks for that arm's grasp)."""
+    p_des, R_des = desired_ee_poses(target_pos, quat_to_mat(q), chain.grasp)
+    rng = np.random.default_rng(seed)
+    out: list = []
+    for arm, (seeds, e, J) in enumerate(_solve_arms(chain, p_des, R_des, rng, n_seeds, iters)):
+        try:
+            out.append(_minima(chain, arm, p_des[arm], seeds, e, J))
+        except UnreachableError as exc:
+            out.append(exc)
+    return out

@@ -160,3 +160,36 @@ def test_halton_points_are_scipys_bit_for_bit(d):
     for n in (1, 2, 33, 257):
         want = qmc.Halton(d=d, scramble=False).random(n)
         assert halton_points(d, n).tobytes() == want.tobytes(), (d, n)
+
+
+def test_the_arms_side_by_side_are_each_arm_alone():
+    """The solver iterates every arm's seeds in one FK pass (ik._arm_errors); each arm's pose
+    errors and Jacobian must be bit for bit those of a pass with the other arms at zero (the
+    solver's per-arm arithmetic, as before the arms shared a pass)."""
+    from mjspace.model.grasp import desired_ee_poses
+    from mjspace.model.ik import _arm_errors
+
+    ch = chain()
+    p_des, R_des = desired_ee_poses(np.array(TARGETS[0]), np.eye(3), ch.grasp)
+    theta = np.random.default_rng(3).uniform(-np.pi, np.pi, size=(129, ch.n))
+    together = _arm_errors(ch, theta, p_des, R_des)
+    for k, sl in enumerate(ch.slices):
+        alone = np.zeros_like(theta)
+        alone[:, sl] = theta[:, sl]
+        e, J = _arm_errors(ch, alone, p_des, R_des)[k]
+        assert np.array_equal(together[k][0], e) and np.array_equal(together[k][1], J), k
+
+
+def test_another_branch_of_a_cached_grasp_is_the_fresh_solution():
+    """The cache keeps every arm's minima: branch 1 asked after branch 0 equals branch 1 solved from
+    an empty cache, bit for bit, and differs from branch 0."""
+    from mjspace.model import ik
+
+    target = (2.0, 0.1, 0.0)
+    ik._CACHE.clear()
+    zero, _ = grasp_configuration(chain(), target)
+    after, r_after = grasp_configuration(chain(), target, branch=1)
+    ik._CACHE.clear()
+    fresh, r_fresh = grasp_configuration(chain(), target, branch=1)
+    assert np.array_equal(after, fresh) and r_after == r_fresh
+    assert np.abs(after - zero).max() > 1e-3
