@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import literal_unroll, njit
+from numba import njit
 
 from .compiled_kernels import chain_state
 from .compiled_terms import chain_terms
@@ -82,17 +82,25 @@ class Packing:
 
 
 @njit(cache=True, error_model="numpy")
-def _pack(arrays: tuple) -> np.ndarray:  # pragma: no cover - compiled
-    """The arrays' entries, each in C order from a multiple of ALIGN entries, in one new buffer."""
+def _flat(a: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+    """a's entries in C order, 1-D (a view where a is C-contiguous, else a copy)."""
+    return np.ascontiguousarray(a).ravel()
+
+
+@njit(cache=True, error_model="numpy")
+def _pack(flats: tuple) -> np.ndarray:  # pragma: no cover - compiled
+    """The 1-D arrays' entries, each from a multiple of ALIGN entries, in one new buffer. The arrays
+    come flat (_flat), all of one type, so that this is a plain loop over a homogeneous tuple: with
+    numba's literal_unroll over the arrays as they are (1 to 4 dimensions) it took 7.3 s of the
+    first run's compile, measured, against well under a second."""
     size = 0
-    for a in literal_unroll(arrays):
+    for a in flats:
         size += -(-a.size // ALIGN) * ALIGN
     buf = np.empty(size)
     o = 0
-    for a in literal_unroll(arrays):
-        flat = np.ascontiguousarray(a).ravel()
-        buf[o : o + flat.size] = flat
-        o += -(-flat.size // ALIGN) * ALIGN
+    for a in flats:
+        buf[o : o + a.size] = a
+        o += -(-a.size // ALIGN) * ALIGN
     return buf
 
 
@@ -104,7 +112,11 @@ def chain_state_packed(
     X, S, Xi, H, LI, K, Js, T6, J, r, GT, JJt, L, Z, Y, M, mw, lam, ok = chain_state(
         base_p, base_R, theta, consts, w_diag, ns
     )
-    return _pack((X, S, Xi, H, LI, K, Js, T6, J, r, GT, JJt, L, Z, Y, M)), mw, lam, ok
+    flats = (
+        _flat(X), _flat(S), _flat(Xi), _flat(H), _flat(LI), _flat(K), _flat(Js), _flat(T6), _flat(J), _flat(r),
+        _flat(GT), _flat(JJt), _flat(L), _flat(Z), _flat(Y), _flat(M),
+    )  # fmt: skip
+    return _pack(flats), mw, lam, ok
 
 
 @njit(cache=True, error_model="numpy")
@@ -134,5 +146,10 @@ def chain_terms_packed(
         base_p, base_R, theta, consts, grasp_R, w_diag, w2, arm_of, ns,
         ref_p, R_ref, free_rotation, twist, gain, u, index_s, need_gradient,
     )  # fmt: skip
-    buf = _pack((X, S, Xi, H, LI, K, Js, T6, J, r, GT, JJt, L, Z, Y, M, e, rhs, Hb, grad, H.T))
+    flats = (
+        _flat(X), _flat(S), _flat(Xi), _flat(H), _flat(LI), _flat(K), _flat(Js), _flat(T6), _flat(J), _flat(r),
+        _flat(GT), _flat(JJt), _flat(L), _flat(Z), _flat(Y), _flat(M), _flat(e), _flat(rhs), _flat(Hb), _flat(grad),
+        _flat(H.T),
+    )  # fmt: skip
+    buf = _pack(flats)
     return buf, mw, lam, ok, ms, ok_grad
