@@ -39,6 +39,9 @@ the machine is shared and noisy; compare ratios, not absolute numbers, across ma
   a step's median drifts by up to 2x between runs minutes apart, and a ratio of two steps
   timed one after the other carried that drift.
 
+- start-up (:mod:`.startup`): ``mjspace run circle`` for one control step in a new process, with
+  the grasp kept on disk and solved (``startup_s``, ``startup_grasp_solved_s``).
+
 ``mjspace bench --throughput`` measures instead the sweep's runs per minute on 1 and 2
 workers, process pool and Ray, side by side (:mod:`mjspace.sweep.throughput`).
 """
@@ -63,6 +66,7 @@ from .peer import mink_step as make_mink_step
 from .side_by_side import repeated, steps_side_by_side
 from .solver_compare import BACKENDS, COUNTS, backend_rows, compare_backends, qp_parts
 from .speed_keys import packaged_logs_on, packaged_rows, speed_keys
+from .startup import startup_times
 from .timing import ns, stats, time_sequence
 
 __all__ = ["main", "run_bench"]
@@ -294,6 +298,8 @@ def run_bench(repeats: int | None = None, quick: bool = False, progress: Callabl
     collision = collision_costs(dur, repeats)
     say("packaged scenarios, full length, logs on")
     packaged = {} if quick else packaged_logs_on()
+    say("start-up: mjspace run circle for one step, the grasp kept and solved")
+    startup = startup_times(1 if quick else 3)
     step_med = default["step"]["median_us"]
     by = {s0.solver: default, other: alt}
     in_loop = {s0.solver: loop_info["control_time"]["median_us"], other: loop_other["control_time"]["median_us"]}
@@ -341,6 +347,7 @@ def run_bench(repeats: int | None = None, quick: bool = False, progress: Callabl
         "closed_loop": {k: v for k, v in loop_info.items() if k != "control_time"},
         "profile_us": _profile(default),
         f"profile_us_{other}": _profile(alt),
+        **startup,
         "machine": ran_on,
     }
 
@@ -422,6 +429,11 @@ def _table(r: dict) -> str:
         *after_plant_rows(r, f),
         *collision_rows(r, f),
         *packaged_rows(r, f),
+        (
+            "start-up, mjspace run circle for 1 step [s]: grasp kept / solved",
+            f"{r['startup_s']:13.2f}",
+            f"{r['startup_grasp_solved_s']:.2f} ({r['startup_grasp_kept_ratio']:.2f}x)",
+        ),
     ]
     w = max(len(a) for a, _, _ in rows)
     lines = [f"{'':{w}}  {'median':>13}  {'p95':>13}"]
