@@ -94,14 +94,13 @@ def _solve_arms(chain, p_des, R_des, rng, n_seeds, iters):
     # many seeded random starts again: the self-motion manifold has several local minima of the
     # norm and a dense, deterministic cover finds the global one reliably. The random starts are
     # drawn arm after arm.
-    starts = []
+    thetas = []  # per arm (S, nj)
     for nj in chain.arm_joints:
         halton = halton_points(nj, n_seeds + 1)[1:]
-        starts.append(
+        thetas.append(
             np.vstack([np.zeros((1, nj)), (2 * halton - 1) * np.pi, rng.uniform(-np.pi, np.pi, size=(n_seeds, nj))])
         )
-    S = starts[0].shape[0]
-    thetas = starts  # per arm (S, nj)
+    S = thetas[0].shape[0]
 
     def errors():
         full = np.zeros((S, chain.n))
