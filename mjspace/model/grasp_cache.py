@@ -37,13 +37,19 @@ Minima = list
 
 
 def cache_dir() -> Path | None:
-    """The folder entries go to, or None when ``MJSPACE_NO_CACHE`` is set (to anything but "" or "0")."""
+    """The folder entries go to, or None when ``MJSPACE_NO_CACHE`` is set (to anything but "" or "0")
+    or no folder can be named (no cache variable set and no home directory)."""
     if os.environ.get("MJSPACE_NO_CACHE", "") not in ("", "0"):
         return None
     root = os.environ.get("MJSPACE_CACHE_DIR")
     if root:
         return Path(root) / "grasps"
-    xdg = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    if not xdg:
+        try:
+            xdg = str(Path.home() / ".cache")
+        except (RuntimeError, KeyError):  # no home directory to be found: no cache
+            return None
     return Path(xdg) / "mjspace" / "grasps"
 
 

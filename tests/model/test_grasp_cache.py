@@ -121,3 +121,19 @@ def test_an_unreachable_arm_is_kept_with_its_reason(cache, monkeypatch):
     with pytest.raises(UnreachableError) as kept:
         ik.grasp_configuration(chain(), (2.0, 2.5, 0.0), **FAST)
     assert str(kept.value) == str(solved.value) and "'right'" in str(kept.value)
+
+
+def test_without_a_home_there_is_no_cache_and_the_run_goes_on(monkeypatch):
+    """No MJSPACE_CACHE_DIR, no XDG_CACHE_HOME and no home directory (a bare container): no cache."""
+    for var in ("MJSPACE_CACHE_DIR", "XDG_CACHE_HOME", "MJSPACE_NO_CACHE"):
+        monkeypatch.delenv(var, raising=False)
+
+    def no_home():
+        raise RuntimeError("Could not determine home directory.")
+
+    monkeypatch.setattr(Path, "home", staticmethod(no_home))
+    assert grasp_cache.cache_dir() is None
+    ik._CACHE.clear()
+    theta, res = ik.grasp_configuration(chain(), TARGET, **FAST)
+    assert res <= ik.RESIDUAL_TOL and theta.shape == (14,)
+    ik._CACHE.clear()
