@@ -20,6 +20,7 @@ from numba import njit
 
 from . import compiled_kernels as ck
 from . import compiled_packing as cp
+from . import compiled_warmup
 from .compiled_packing import Packing
 from .compiled_pages import release_llvm_pages
 from .compiled_terms import rotation_vector
@@ -88,7 +89,8 @@ class CompiledChainState(ChainState):
 class CompiledChainEvaluator(ChainEvaluator):
     """The closed-chain model at one configuration, compiled: J, G, M, m^w, m^s, exact gradient."""
 
-    def __init__(self, chain: ChainModel, momentum: MomentumModel, rate_limit: np.ndarray):
+    def __init__(self, chain: ChainModel, momentum: MomentumModel, rate_limit: np.ndarray, warm: bool = True):
+        """warm: compile, or load, every kernel now (warm_up); False leaves it to the first calls."""
         super().__init__(chain, momentum, rate_limit)
         self.packing = Packing(self.N, self.n, self.ns)
         f = self.packing.fields  # where terms_state reads what every step reads: (entries, shape), or entries
@@ -97,22 +99,35 @@ class CompiledChainEvaluator(ChainEvaluator):
             self._Kmat, self._jslot, self._offset, self._body_slot, self._E, self._DL, self._link_slot,
             self._chi, self._grasp_p,
         )  # fmt: skip
-        self.warm_up()
+        if warm:
+            self.warm_up()
 
     def warm_up(self) -> None:
         """Compile, or load from numba's cache, every kernel with the argument types of a run, so
         that no compile or cache load lands inside a timed closed loop (about 1 s per process from
-        the cache); then LLVM's pages are released (``compiled_pages``: about 60-85 MB resident)."""
+        the cache); then LLVM's pages are released (``compiled_pages``: about 60-85 MB resident).
+        Where no warm-up has finished here yet, the terms kernel compiles meanwhile in a helper
+        process (``compiled_warmup``)."""
+        helper = compiled_warmup.start_helper()
         th = np.full(self.n, 0.1)
         st = self.state(np.zeros(3), np.eye(3), th)
         self.manipulability(st)
         for index in ("mw", "ms"):
             chain_gradient(*self._gradient_args(st), index == "ms", np.eye(6)[0])
+        self.pose_error(st, st.ee_p, st.ee_R)
+        compiled_warmup.join_helper(helper)
+        self.warm_terms()
+        release_llvm_pages()
+        compiled_warmup.mark_warm()
+
+    def warm_terms(self) -> None:
+        """Compile, or load, the terms kernel (chain_terms_packed) with a run's argument types; its
+        inputs made contiguous by terms_state, their values do not matter (the numpy path's state)."""
+        th = np.full(self.n, 0.1)
+        st = ChainEvaluator.state(self, np.zeros(3), np.eye(3), th)
         self.terms_state(
             np.zeros(3), np.eye(3), th, st.target_p, st.target_R, False, np.zeros(6), 1.0, np.eye(6)[0], "ms", True
         )
-        self.pose_error(st, st.ee_p, st.ee_R)
-        release_llvm_pages()
 
     def _gradient_args(self, st: ChainState) -> tuple:
         L = st.L if st.L is not None else np.eye(6 * self.N)  # (a numpy-path state: never solved with)

@@ -12,8 +12,9 @@ compiled code (tests/model/test_grasp_cache.py).
 
 Where: ``$MJSPACE_CACHE_DIR/grasps`` if that is set, else ``$XDG_CACHE_HOME/mjspace/grasps``
 (default ``~/.cache/mjspace/grasps``), one small ``.npz`` file an entry. ``MJSPACE_NO_CACHE=1``
-turns it off (the test suite does). An entry that cannot be read is solved again and rewritten;
-a folder that cannot be written is skipped, and the run goes on.
+turns it off, with mjspace's other use of that folder (:mod:`.compiled_warmup`). An entry that
+cannot be read is solved again and rewritten; a folder that cannot be written is skipped, and the
+run goes on.
 """
 
 from __future__ import annotations
@@ -30,27 +31,34 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["cache_dir", "load", "store", "entry_key"]
+__all__ = ["cache_root", "cache_dir", "load", "store", "entry_key"]
 
 # each arm's minima: a list of (theta (n_k,) [rad], pose residual), or the reason it has none
 Minima = list
 
 
-def cache_dir() -> Path | None:
-    """The folder entries go to, or None when ``MJSPACE_NO_CACHE`` is set (to anything but "" or "0")
-    or no folder can be named (no cache variable set and no home directory)."""
+def cache_root() -> Path | None:
+    """mjspace's own cache folder (this module's entries in ``grasps/``, compiled_warmup's record in
+    ``kernels/``), or None when ``MJSPACE_NO_CACHE`` is set (to anything but "" or "0") or no folder
+    can be named (no cache variable set and no home directory)."""
     if os.environ.get("MJSPACE_NO_CACHE", "") not in ("", "0"):
         return None
     root = os.environ.get("MJSPACE_CACHE_DIR")
     if root:
-        return Path(root) / "grasps"
+        return Path(root)
     xdg = os.environ.get("XDG_CACHE_HOME")
     if not xdg:
         try:
             xdg = str(Path.home() / ".cache")
         except (RuntimeError, KeyError):  # no home directory to be found: no cache
             return None
-    return Path(xdg) / "mjspace" / "grasps"
+    return Path(xdg) / "mjspace"
+
+
+def cache_dir() -> Path | None:
+    """The folder the grasp entries go to (cache_root()/grasps), or None: no cache."""
+    root = cache_root()
+    return None if root is None else root / "grasps"
 
 
 @functools.cache

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from helpers_model import chain
+
 from mjspace.errors import UnreachableError
 from mjspace.model import grasp_cache, ik
 from mjspace.model import kinematics as kinematics_module
