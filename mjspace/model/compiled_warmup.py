@@ -7,7 +7,10 @@ kernels it calls. Where no warm-up has finished yet for this code, this numba an
 :class:`~.compiled_evaluator.CompiledChainEvaluator` starts a helper process that compiles
 ``chain_terms_packed`` into numba's cache while it compiles the other kernels itself, waits for
 the helper, then loads that kernel from the cache. Measured: the two halves took 20.8 s and
-28.4 s side by side, 29.3 s of wall against about 45 s one after the other.
+28.4 s side by side, 29.3 s of wall against about 45 s one after the other; a first
+``mjspace run circle --duration 1`` on an emptied cache, 4 pairs taking turns, median 33.5 s
+against 38.8 s without the helper (the rest of a first run: imports, the grasp, the control
+layer's kernels).
 
 Both processes compile ``chain_state`` (the terms call it). numba writes each cache file to a
 temporary file and renames it into place, so the last writer leaves a whole entry of the same
