@@ -10,17 +10,16 @@ from __future__ import annotations
 import os
 import platform
 
+from ..model.disk_cache import cpu_features
+
 __all__ = ["machine", "simd_level"]
 
 
 def simd_level() -> str:
     """ "avx512", "avx2" or "other": the widest x86 vector extension numpy dispatches to here, which
     OpenBLAS's kernels and numba's code follow too (so the last digits of a run follow it)."""
-    try:
-        from numpy._core._multiarray_umath import __cpu_features__ as has
-    except ImportError:  # (numpy's private module; without it no level is claimed)
-        return "other"
-    return "avx512" if has.get("AVX512F") else "avx2" if has.get("AVX2") else "other"
+    has = cpu_features()  # (empty without numpy's private list: no level claimed)
+    return "avx512" if "AVX512F" in has else "avx2" if "AVX2" in has else "other"
 
 
 def machine() -> dict:

@@ -3,7 +3,7 @@
 numba compiles each kernel once and keeps it in its on-disk cache (:mod:`.compiled_kernels`). The
 first warm-up took about 45 s on the AVX2 machine, 28 s of it ``chain_terms_packed`` with the
 kernels it calls. Where no warm-up has finished yet for this code, this numba and this environment
-(a record in mjspace's cache folder, ``kernels/``, next to :mod:`.grasp_cache`'s), the warm-up of
+(a record in mjspace's cache folder, ``kernels/``: :mod:`.disk_cache`), the warm-up of
 :class:`~.compiled_evaluator.CompiledChainEvaluator` starts a helper process that compiles
 ``chain_terms_packed`` into numba's cache while it compiles the other kernels itself, waits for
 the helper, then loads that kernel from the cache. Measured: the two halves took 20.8 s and
@@ -31,7 +31,7 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from . import grasp_cache
+from .disk_cache import cache_root, cpu_features
 
 __all__ = ["start_helper", "join_helper", "mark_warm", "record_path", "HELPER_TIMEOUT"]
 
@@ -51,19 +51,14 @@ def _key() -> str:
     for mod in (compiled_kernels, compiled_packing, compiled_terms, compiled_evaluator):
         path = Path(mod.__file__ or "")
         h.update(str(path.resolve()).encode() + path.read_bytes())
-    try:
-        from numpy._core._multiarray_umath import __cpu_features__ as has
-    except ImportError:  # numpy's private module: without it, no features in the key
-        has = {}
-    features = sorted(k for k, on in has.items() if on)
-    env = [numba.__version__, sys.version, sys.prefix, os.environ.get("NUMBA_CACHE_DIR"), features]
+    env = [numba.__version__, sys.version, sys.prefix, os.environ.get("NUMBA_CACHE_DIR"), cpu_features()]
     h.update(json.dumps(env).encode())
     return h.hexdigest()
 
 
 def record_path() -> Path | None:
     """The file that says a warm-up finished for this code and environment (None: no cache folder)."""
-    root = grasp_cache.cache_root()
+    root = cache_root()
     return None if root is None else root / "kernels" / f"{_key()}.done"
 
 
@@ -92,9 +87,9 @@ def join_helper(helper: subprocess.Popen | None) -> None:
 
 
 def mark_warm() -> None:
-    """Record that a warm-up finished here (skipped where the folder cannot be written)."""
+    """Record that a warm-up finished here (once; skipped where the folder cannot be written)."""
     path = record_path()
-    if path is None:
+    if path is None or path.exists():
         return
     try:
         path.parent.mkdir(parents=True, exist_ok=True)

@@ -10,9 +10,8 @@ chosen for the CPU), ``OPENBLAS_CORETYPE`` and the CPU features numpy dispatches
 read back is therefore the solver's result here bit for bit, as numba's kernel cache is its
 compiled code (tests/model/test_grasp_cache.py).
 
-Where: ``$MJSPACE_CACHE_DIR/grasps`` if that is set, else ``$XDG_CACHE_HOME/mjspace/grasps``
-(default ``~/.cache/mjspace/grasps``), one small ``.npz`` file an entry. ``MJSPACE_NO_CACHE=1``
-turns it off, with mjspace's other use of that folder (:mod:`.compiled_warmup`). An entry that
+Where: ``grasps/`` in mjspace's cache folder (:mod:`.disk_cache`: default ``~/.cache/mjspace``), one
+small ``.npz`` file an entry; ``MJSPACE_NO_CACHE=1`` turns it off. An entry that
 cannot be read is solved again and rewritten; a folder that cannot be written is skipped, and the
 run goes on.
 """
@@ -31,32 +30,16 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["cache_root", "cache_dir", "load", "store", "entry_key"]
+from .disk_cache import cache_root, cpu_features
+
+__all__ = ["cache_dir", "load", "store", "entry_key"]
 
 # each arm's minima: a list of (theta (n_k,) [rad], pose residual), or the reason it has none
 Minima = list
 
 
-def cache_root() -> Path | None:
-    """mjspace's own cache folder (this module's entries in ``grasps/``, compiled_warmup's record in
-    ``kernels/``), or None when ``MJSPACE_NO_CACHE`` is set (to anything but "" or "0") or no folder
-    can be named (no cache variable set and no home directory)."""
-    if os.environ.get("MJSPACE_NO_CACHE", "") not in ("", "0"):
-        return None
-    root = os.environ.get("MJSPACE_CACHE_DIR")
-    if root:
-        return Path(root)
-    xdg = os.environ.get("XDG_CACHE_HOME")
-    if not xdg:
-        try:
-            xdg = str(Path.home() / ".cache")
-        except (RuntimeError, KeyError):  # no home directory to be found: no cache
-            return None
-    return Path(xdg) / "mjspace"
-
-
 def cache_dir() -> Path | None:
-    """The folder the grasp entries go to (cache_root()/grasps), or None: no cache."""
+    """The folder the grasp entries go to (disk_cache.cache_root()/grasps), or None: no cache."""
     root = cache_root()
     return None if root is None else root / "grasps"
 
@@ -73,12 +56,7 @@ def _environment() -> str:
     deps = config.get("Build Dependencies", {})
     fields = ("name", "version", "openblas configuration")
     libs = {k: {f: deps.get(k, {}).get(f) for f in fields} for k in ("blas", "lapack")}
-    try:
-        from numpy._core._multiarray_umath import __cpu_features__ as has
-    except ImportError:  # numpy's private module: without it, no features in the key
-        has = {}
-    features = sorted(k for k, on in has.items() if on)
-    h.update(json.dumps([np.__version__, libs, os.environ.get("OPENBLAS_CORETYPE"), features]).encode())
+    h.update(json.dumps([np.__version__, libs, os.environ.get("OPENBLAS_CORETYPE"), cpu_features()]).encode())
     return h.hexdigest()
 
 
