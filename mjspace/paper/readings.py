@@ -68,11 +68,14 @@ class Sensitivity:
 
 
 SENSITIVITY = (
-    # 5 ms servos double every gain: RK4 needs half the step to stay stable (README, "The plant")
+    # 5 ms servos double every gain, so half the default 0.5 ms RK4 step keeps h x (fastest mode)
+    # where the default plant has it. Measured on the six full-length runs against 0.025 ms: the
+    # same verdicts, time-mean m^s equal to 3e-9, the largest P drift 1.0e-8 kg m/s (budget
+    # 5.5e-8); at 0.5 ms the circle with pi fails on P, 6.7e-8 (README, "Throughput").
     Sensitivity(
         "servo-5ms",
-        "5 ms servos (RK4 step 0.025 ms)",
-        (("plant.servo_time_constant", 0.005), ("plant.timestep", 2.5e-5)),
+        "5 ms servos (RK4 step 0.25 ms)",
+        (("plant.servo_time_constant", 0.005), ("plant.timestep", 2.5e-4)),
     ),
     Sensitivity("servo-20ms", "20 ms servos", (("plant.servo_time_constant", 0.02),)),
     # pi uses J^+ only; the rate limit enters m^s through W = I/limit, a uniform scale that the

@@ -318,7 +318,7 @@ def sensitivity_section(sens: list[dict]) -> list:
     return [
         "## Sensitivity: the ranking at other servo bandwidths and rate limits\n",
         "Time-mean m^s/m^s(0) of each method on the circle and the sine (durations as above), at the default "
-        "plant, at two more servo time constants (5 ms at a 0.025 ms RK4 step, 20 ms), at two more rate limits "
+        "plant, at two more servo time constants (5 ms at a 0.25 ms RK4 step, 20 ms), at two more rate limits "
         "(pi does not see the limit: its default run stands in), and on the kinematic plant. 'ranking' orders "
         "the methods by that mean.\n",
         markdown_table(sens),

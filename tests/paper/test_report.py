@@ -158,7 +158,7 @@ def test_plan_covers_the_paper_and_the_ablation():
     assert d["kinematic-circle-pi"]["plant.kind"] == "kinematic" and "kinematic-circle-qp-alpha=0" in d
     assert d["kinematic-sine-qp"]["controller.control_period"] == 0.002
     assert d["sens-servo-5ms-sine-qp"]["plant.servo_time_constant"] == 0.005
-    assert d["sens-servo-5ms-sine-qp"]["plant.timestep"] == 2.5e-5
+    assert d["sens-servo-5ms-sine-qp"]["plant.timestep"] == 2.5e-4
     assert "sens-rate-1-circle-pi" not in d and d["sens-rate-1-circle-gp"]["controller.rate_limit"] == 1.0
     search = [k for k in keys if k.startswith("search-")]
     assert len(search) == 16 + 5 * 3  # every combination of the 4 readings; 3 more gradients on the singles
@@ -218,7 +218,7 @@ def test_sensitivity_table_ranks_each_setting():
     rows = sensitivity_table(s)
     circle = {r["setting"]: r for r in rows if r["scenario"] == "circle"}
     assert circle["10 ms servos, 0.5 rad/s (the default)"]["ranking"] == "qp > gp > pi"
-    assert circle["5 ms servos (RK4 step 0.025 ms)"]["ranking"] == "pi > qp > gp (differs)"
+    assert circle["5 ms servos (RK4 step 0.25 ms)"]["ranking"] == "pi > qp > gp (differs)"
     assert circle["kinematic plant (ideal servos, 2 ms control period)"]["ranking"] == "qp > gp > pi (as default)"
     assert circle["20 ms servos"]["QP - pi"] == "-0.1000"
     assert "rate limit 1.0 rad/s" not in circle  # not run: no row
