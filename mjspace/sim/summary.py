@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 import platform
 from importlib import metadata
@@ -34,6 +35,14 @@ PACKAGES = ("mjspace", "mujoco", "numpy", "scipy", "osqp", "mcap", "rerun-sdk", 
 
 
 def package_versions() -> dict[str, str]:
+    """The versions of Python and of PACKAGES, as installed when this process first asked."""
+    return dict(_package_versions())
+
+
+@functools.cache
+def _package_versions() -> dict[str, str]:
+    # Once a process: the metadata lookups cost about 60 ms (each reads and parses a METADATA
+    # file), 12 % of a 2 s paper run, and the modules a process has imported cannot change.
     out = {"python": platform.python_version()}
     for p in PACKAGES:
         try:

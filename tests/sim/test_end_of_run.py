@@ -103,3 +103,21 @@ def test_heavy_libraries_load_only_when_used():
     assert "mujoco" in mods and "mjspace.recorders.mcap_recorder" in mods  # it ran and wrote its MCAP
     heavy = {"scipy.stats", "scipy.optimize", "scipy.interpolate", "rerun", "pyarrow", "numba"}
     assert not heavy & mods, heavy & mods
+
+
+def test_package_versions_are_the_installed_ones_and_each_call_gets_its_own_dict():
+    """Looked up once a process (the lookups cost about 60 ms a run); the figures are importlib's."""
+    from importlib import metadata
+    import platform
+
+    from mjspace.sim.summary import PACKAGES, package_versions
+
+    first = package_versions()
+    assert first["python"] == platform.python_version()
+    for p in PACKAGES:
+        try:
+            assert first[p] == metadata.version(p), p
+        except metadata.PackageNotFoundError:
+            assert first[p] == "not installed", p
+    first["numpy"] = "edited by a caller"
+    assert package_versions()["numpy"] == metadata.version("numpy")  # a caller's edit stays its own
