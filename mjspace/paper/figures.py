@@ -11,6 +11,7 @@ import numpy as np
 
 from .claims import METHODS, PAPER_SELF_MOTION_GAIN, RATE_LIMIT
 from .experiments import READINGS, Reading
+from .figure_pool import draw_all
 from .summaries import alpha_runs, get, run_key, tag, why_not
 
 __all__ = ["FIGURES", "draw_figures"]
@@ -387,9 +388,11 @@ def draw_figures(
     extras: Mapping,
     sweep: Mapping | None,
     readings: tuple[Reading, ...] = READINGS,
+    processes: int = 1,
 ) -> tuple[dict, dict]:
+    """Every figure into fig_dir: ({name: path}, {name: why it could not be drawn}).
+    processes: 2 draws them in two processes where it can (mjspace.paper.figure_pool)."""
     fig_dir.mkdir(parents=True, exist_ok=True)
-    made, errors = {}, {}
     jobs = {
         "fig3": lambda p: fig3(sweep, p),
         "fig4": lambda p: fig4(
@@ -408,11 +411,5 @@ def draw_figures(
         "base_twist": lambda p: fig_base_twist(summaries, traces, extras, p),
         "settings": lambda p: fig_settings(summaries, traces, p),
     }
-    for name, fn in jobs.items():
-        p = fig_dir / FIGURES[name][0]
-        try:
-            fn(p)
-            made[name] = str(p)
-        except Exception as exc:  # noqa: BLE001 - a figure that cannot be drawn is reported, not fatal
-            errors[name] = f"{type(exc).__name__}: {exc}"
-    return made, errors
+    _plt()  # matplotlib imported and on Agg before any fork: a child starts from this state
+    return draw_all(jobs, {name: fig_dir / FIGURES[name][0] for name in jobs}, processes)

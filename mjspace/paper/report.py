@@ -38,6 +38,7 @@ from ..sim.validation import PASS
 from .claims import claims_table, rules_preamble
 from .experiments import READINGS, Reading, RunSpec, load_record, load_trace, plan, run_all
 from .extensions import extensions_section, extensions_table
+from .figure_pool import processes_for_figures
 from .figures import FIGURES, draw_figures
 from .settings_tables import (
     both_settings_section,
@@ -204,7 +205,9 @@ def write_report(out_dir: Path, records: Mapping[str, Mapping], sweep: Mapping |
     names = settings.get("readings") or [r.name for r in READINGS]
     readings = tuple(r for r in READINGS if r.name in names) or READINGS
     t0 = time.perf_counter()
-    made, fig_errors = draw_figures(out_dir / "figures", summaries, traces, extras, sweep, readings)
+    made, fig_errors = draw_figures(
+        out_dir / "figures", summaries, traces, extras, sweep, readings, processes_for_figures()
+    )
     fig_time = time.perf_counter() - t0
     claims = claims_table(summaries, extras, sweep, traces=traces)
     has_kin = any(k.startswith("kinematic-") for k in summaries)

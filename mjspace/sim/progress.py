@@ -16,7 +16,12 @@ def progress_bar(total: int | None, desc: str, unit: str = "it", enabled: bool =
     """A tqdm bar on stderr, disabled unless ``enabled`` and stderr is a terminal."""
     from tqdm import tqdm
 
-    return tqdm(
+    class Bar(tqdm):
+        # No monitor thread (tqdm's, for bars that stall): a process with a bar stays single-threaded,
+        # so `mjspace paper` may fork to draw its figures (mjspace/paper/figure_pool.py).
+        monitor_interval = 0
+
+    return Bar(
         total=total,
         desc=desc,
         unit=unit,

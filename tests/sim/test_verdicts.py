@@ -14,6 +14,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -317,6 +318,8 @@ def test_the_progress_line_clears_what_it_overwrites(monkeypatch):
         col += 1
     line = "".join(screen).rstrip()
     assert line.endswith("solved]")  # tqdm puts the postfix in brackets; nothing of "relaxed]" after it
+    # a bar starts no thread (tqdm's monitor): `mjspace paper` forks to draw its figures
+    assert not [t.name for t in threading.enumerate() if "monitor" in t.name.lower()]
     bar.close()
 
 

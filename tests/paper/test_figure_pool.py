@@ -1,0 +1,88 @@
+"""The report's figures drawn in two processes: the same files and the same answers as one
+process, and nothing lost when the child dies or cannot be forked."""
+
+from __future__ import annotations
+
+import os
+import threading
+
+import claim_cases
+import pytest
+
+from mjspace.paper import figure_pool
+from mjspace.paper.figures import FIGURES, draw_figures
+
+
+@pytest.fixture(autouse=True)
+def _forkable():
+    if not figure_pool.can_fork():  # at run time: a thread an earlier test left would forbid the fork
+        names = [t.name for t in threading.enumerate()]
+        pytest.skip(f"needs fork and no other thread running (running: {names})")
+
+
+def _draw(path, processes):
+    summaries = claim_cases.paper_like()  # synthetic summaries, no traces: every figure drawn, some with notes
+    return draw_figures(path, summaries, {}, {}, None, processes=processes)
+
+
+def test_two_processes_draw_the_same_bytes_as_one(tmp_path):
+    one = _draw(tmp_path / "one", 1)
+    two = _draw(tmp_path / "two", 2)
+    assert list(one[0]) == list(two[0]) and one[1] == two[1]  # the same figures, in FIGURES' order
+    assert set(one[0]) | set(one[1]) == set(FIGURES)
+    for name in one[0]:
+        fname = FIGURES[name][0]
+        a = (tmp_path / "one" / fname).read_bytes()
+        b = (tmp_path / "two" / fname).read_bytes()
+        assert len(a) > 1000 and a == b, name
+
+
+def _jobs(tmp_path, parent: int, kill_child_at: str | None = None):
+    """Jobs that write which process drew them; one raises; `kill_child_at` ends the child there."""
+
+    def job(name):
+        def run(path):
+            if name == kill_child_at and os.getpid() != parent:
+                os._exit(3)  # the child dies without a word, its pipe closes
+            if name == "bad":
+                raise ValueError("no data")
+            path.write_text(str(os.getpid()))
+
+        return run
+
+    names = ["a", "b", "bad", "c", "d"]
+    return {n: job(n) for n in names}, {n: tmp_path / f"{n}.txt" for n in names}
+
+
+def test_the_child_draws_every_other_figure_and_errors_are_reported(tmp_path):
+    parent = os.getpid()
+    jobs, paths = _jobs(tmp_path, parent)
+    made, errors = figure_pool.draw_all(jobs, paths, 2)
+    assert list(made) == ["a", "b", "c", "d"] and errors == {"bad": "ValueError: no data"}
+    drew = {n: int(paths[n].read_text()) for n in made}
+    assert drew["b"] == drew["c"] == parent  # this process: every other job from the second
+    assert drew["a"] == drew["d"] != parent  # the child: the others ("bad" among them)
+
+
+def test_a_child_that_dies_leaves_its_figures_to_this_process(tmp_path):
+    parent = os.getpid()
+    jobs, paths = _jobs(tmp_path, parent, kill_child_at="d")
+    made, errors = figure_pool.draw_all(jobs, paths, 2)
+    assert list(made) == ["a", "b", "c", "d"] and errors == {"bad": "ValueError: no data"}
+    # the child drew "a" and died at "d" without reporting: its whole share is drawn here again
+    assert int(paths["a"].read_text()) == int(paths["d"].read_text()) == parent
+
+
+def test_with_another_thread_running_this_process_draws_alone(tmp_path):
+    parent = os.getpid()
+    jobs, paths = _jobs(tmp_path, parent)
+    stop = threading.Event()
+    t = threading.Thread(target=stop.wait)
+    t.start()
+    try:
+        assert not figure_pool.can_fork()
+        made, _ = figure_pool.draw_all(jobs, paths, 2)
+    finally:
+        stop.set()
+        t.join()
+    assert all(int(paths[n].read_text()) == parent for n in made)
