@@ -45,6 +45,7 @@ from .readings import (
     Reading,
     Sensitivity,
 )
+from .schedule import expected_wall_s
 from .stretch import stretch_sweep
 
 __all__ = [
@@ -380,7 +381,8 @@ def _run_points(
         post=f"{paper_post.__module__}:{paper_post.__name__}",
         meta=lambda p: {"spec": asdict(by_index[p.index])},
     )
-    order = sorted(tasks, key=lambda t: -_cost(by_index[t.index]))  # longest first: the pool drains evenly
+    scenario_of = {p.index: p.scenario for p in points}
+    order = sorted(tasks, key=lambda t: -expected_wall_s(scenario_of[t.index]))  # longest first (schedule.py)
     ex = executor or (InlineExecutor() if jobs <= 1 else LocalPool(jobs))
     res = run_points(
         order,
@@ -450,12 +452,6 @@ def load_record(run_dir: str | Path) -> dict | None:
         }
     )
     return rec
-
-
-def _cost(s: RunSpec) -> float:
-    over = s.override_dict()
-    d = float(over.get("trajectory.duration", 10.0))
-    return d * (3.0 if over.get("controller.method") in ("qp", "gp") else 1.0)
 
 
 def _dead(s: RunSpec, root: Path, why: str) -> dict:
