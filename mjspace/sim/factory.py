@@ -44,7 +44,10 @@ def build_plant(
                     f"{ob.field}.floating", "the kinematic plant has no free bodies", "plant.kind = 'mujoco'"
                 )
         step = p.timestep or scenario.controller.control_period
-        kin = KinematicPlant(robot, model_path, timestep=step, set_target=set_target)
+        # the model pass in the implementation the run's controller uses (no numba on the numpy one)
+        kin = KinematicPlant(
+            robot, model_path, timestep=step, set_target=set_target, model=scenario.controller.evaluator
+        )
         check_plant(kin.mujoco, robot)  # one robot per run: the MJCF its logs draw is the model's robot
         return kin
     plant = Plant(

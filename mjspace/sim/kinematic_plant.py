@@ -27,6 +27,13 @@ target (the closure error the commanded rates leave, which only the pose feedbac
 A MuJoCo model of the same robot is kept for names, logs and the scene: every state is
 written into its MjData (qpos, qvel, body poses by mj_kinematics), so the recorders and
 `momentum()` (MuJoCo's mj_subtreeVel at the kinematic state) work unchanged.
+
+The model pass (`model`): "compiled" evaluates each state with the compiled chain evaluator
+(mjspace.model.compiled_evaluator: xdot_b = -K u with K = S_tot^-1 H^T, the centre of mass from
+the whole system's spatial inertia, the end effectors' twists from the generalized Jacobian),
+"numpy" with the batched numpy model (ChainModel, MomentumModel). The two agree to round-off
+(tests/sim/test_kinematic_plant.py); the factory passes the run's controller.evaluator, so a run
+with the numpy evaluator computes nothing compiled.
 """
 
 from __future__ import annotations
@@ -80,8 +87,12 @@ class KinematicPlant:
         model_path: str | Path = DEFAULT_MODEL,
         timestep: float = 0.01,
         set_target: bool = False,
+        model: str = "compiled",
     ):
-        """set_target: the MuJoCo model's target gets `robot`'s (mjspace.sim.plant.Plant)."""
+        """set_target: the MuJoCo model's target gets `robot`'s (mjspace.sim.plant.Plant).
+        model: "compiled" or "numpy", the implementation of the model pass (module docstring)."""
+        if model not in ("compiled", "numpy"):
+            raise ValueError(f"model: {model!r}; valid: 'compiled', 'numpy'")
         # the MuJoCo model of the same robot: names, logs and the scene only; never stepped
         self.mujoco = Plant(robot, model_path, set_target=set_target)
         self.model, self.data = self.mujoco.model, self.mujoco.data
@@ -89,6 +100,12 @@ class KinematicPlant:
         self.robot = robot
         self.chain = ChainModel(robot)
         self.momentum_model = MomentumModel(self.chain, include_target=True)
+        self.evaluator = None
+        if model == "compiled":
+            from ..model.compiled_evaluator import CompiledChainEvaluator
+
+            # warm=False: the first call loads the state kernel (the run's controller warms it up anyway)
+            self.evaluator = CompiledChainEvaluator(self.chain, self.momentum_model, np.ones(self.chain.n), warm=False)
         self._h = float(timestep)
         self.time = 0.0
         self.error_estimate = 0.0  # attitude error estimate of the last step() [rad]
@@ -107,10 +124,32 @@ class KinematicPlant:
         """Base twist [v; w] (B, 6) and centre-of-mass offset (B, 3), both in the base frame, at joint
         vectors theta (B, n) with joint rates u (n,) and zero momentum (Eq. 4)."""
         B = theta.shape[0]
+        if self.evaluator is not None:
+            xb, com = np.empty((B, 6)), np.empty((B, 3))
+            zero, eye = np.zeros(3), np.eye(3)
+            for i in range(B):
+                # the base at the origin: its twist [v_b; w_b] is the spatial one, -K u
+                st = self.evaluator.state(zero, eye, theta[i])
+                xb[i] = -(st.K @ u)
+                com[i] = _centre_of_mass(st.S[-1])
+            return xb, com
         kin = self.chain.fk(np.zeros((B, 3)), np.broadcast_to(np.eye(3), (B, 3, 3)), theta)
         mm = self.momentum_model.matrices(kin)
         xb = -np.linalg.solve(mm.H_b, (mm.H_m @ u)[..., None])[..., 0]
         return xb, mm.com
+
+    def _world(self):
+        """At the state (r, R, theta, u, base_twist): the target pose, the end effectors' poses (N, 3),
+        (N, 3, 3) and end effector 0's twist [v; w] (inertial)."""
+        r, R, u = self.r, self.R, self.u
+        if self.evaluator is not None:
+            st = self.evaluator.state(r, R, self.theta)
+            # J: the end effectors' twists per joint rate with the base moving by Eq. 4, as here
+            return st.target_p, st.target_R, st.ee_p, st.ee_R, st.J[:6] @ u
+        kin = self.chain.fk1(r, R, self.theta)
+        Jb, Jm = self.chain.jacobians(kin)
+        e0 = Jb[0, :6] @ self.base_twist + Jm[0, :6] @ u
+        return kin.target_p[0], kin.target_R[0], kin.ee_p[0], kin.ee_R[0], e0
 
     # ------------------------------------------------------------------ the plant interface
     def reset(
@@ -173,13 +212,10 @@ class KinematicPlant:
             xb, _ = self._base_frame(self.theta[None], self.u)
         R, r = self.R, self.r
         self.base_twist = np.concatenate([R @ xb[0, :3], R @ xb[0, 3:]])
-        kin = self.chain.fk1(r, R, self.theta)
-        self._kin = kin
-        Jb, Jm = self.chain.jacobians(kin)
-        e0 = Jb[0, :6] @ self.base_twist + Jm[0, :6] @ self.u  # end effector 0's twist
-        tp, tR = kin.target_p[0], kin.target_R[0]
+        tp, tR, ee_p, ee_R, e0 = self._world()
+        self._ee = ee_p, ee_R
         self.target_pos, self.target_R = tp, tR
-        self.target_twist = np.concatenate([e0[:3] + cross3(e0[3:], tp - kin.ee_p[0, 0]), e0[3:]])
+        self.target_twist = np.concatenate([e0[:3] + cross3(e0[3:], tp - ee_p[0]), e0[3:]])
         self.base_quat, self.target_quat = mat_to_quat(R), mat_to_quat(tR)
         p, d = self.mujoco, self.data
         d.time = self.time
@@ -224,11 +260,19 @@ class KinematicPlant:
     def weld_violation(self) -> tuple[float, float]:
         """Closure error: end effector k >= 1 against its grasp frame on the target carried by end
         effector 0, the largest over k: position [m], rotation [rad]."""
-        kin, T = self._kin, self.chain.grasp
+        (ee_p, ee_R), T = self._ee, self.chain.grasp
+        tp, tR = self.target_pos, self.target_R
         ep, er = 0.0, 0.0
         for k in range(1, self.chain.n_arms):
-            p_des = kin.target_p[0] + kin.target_R[0] @ T[k][:3, 3]
-            R_des = kin.target_R[0] @ T[k][:3, :3]
-            ep = max(ep, float(np.linalg.norm(kin.ee_p[0, k] - p_des)))
-            er = max(er, float(np.linalg.norm(rotation_error(R_des, kin.ee_R[0, k]))))
+            p_des = tp + tR @ T[k][:3, 3]
+            R_des = tR @ T[k][:3, :3]
+            ep = max(ep, float(np.linalg.norm(ee_p[k] - p_des)))
+            er = max(er, float(np.linalg.norm(rotation_error(R_des, ee_R[k]))))
         return ep, er
+
+
+def _centre_of_mass(S: np.ndarray) -> np.ndarray:
+    """The centre of mass [m] of a spatial inertia about the origin, S = [[m I, -[h]x], [[h]x, .]]
+    with h = m c (mjspace.model.evaluator._inertia_map)."""
+    hx = S[3:, :3]
+    return np.array([hx[2, 1], hx[0, 2], hx[1, 0]]) / S[0, 0]

@@ -69,6 +69,34 @@ def test_state_carries_eq4_base_twist_and_zero_momentum(theta0):
     assert worst_mj < 1e-11
 
 
+# The compiled model pass against the numpy one: the same states to round-off. Measured over the
+# 200 random held commands below: 2.2e-16 m (target position), 1.4e-16 m/s, rad/s (twists), theta
+# equal bit for bit (integrated from the same commands); 1e-12 leaves 4000x for other machines.
+TWIN_TOL = 1e-12
+
+
+def test_the_compiled_and_numpy_model_passes_give_the_same_states(theta0):
+    plants = {m: KinematicPlant(ROBOT, timestep=0.01, model=m) for m in ("numpy", "compiled")}
+    rng = np.random.default_rng(3)
+    start = theta0 + rng.normal(scale=0.3, size=CHAIN.n)
+    u0 = rng.normal(scale=0.3, size=CHAIN.n)
+    for p in plants.values():
+        p.reset(start, np.zeros(3), thetadot=u0)
+    a, b = plants["numpy"], plants["compiled"]
+    for u in rng.normal(scale=0.3, size=(200, CHAIN.n)):
+        for p in (a, b):
+            p.command(u)
+            p.step(1)
+        sa, sb = a.state(), b.state()
+        for f in ("base_pos", "base_quat", "base_twist", "target_pos", "target_quat", "target_twist"):
+            np.testing.assert_allclose(getattr(sb, f), getattr(sa, f), rtol=0, atol=TWIN_TOL, err_msg=f)
+        np.testing.assert_allclose(b.weld_violation(), a.weld_violation(), rtol=0, atol=TWIN_TOL)
+        assert abs(b.error_estimate - a.error_estimate) <= TWIN_TOL
+    assert np.linalg.norm(sa.base_pos) > 1e-3  # the base moved: the comparison means something
+    with pytest.raises(ValueError, match="valid: 'compiled', 'numpy'"):
+        KinematicPlant(ROBOT, model="fast")
+
+
 def test_base_pose_matches_an_independent_eq4_integration(theta0):
     """The plant's base pose after 1 s of held commands against a tight DOP853 integration of
     the quaternion ODE qdot = 1/2 Q(q) w_b and r_b' = v_b, with (v_b, w_b) from Eq. 4 in the
