@@ -16,7 +16,7 @@ from ..sim.mjcf import PlantSettings
 __all__ = ["expected_wall_s"]
 
 PHYSICS_STEP_MS = 0.05  # one RK4 step of the MuJoCo plant (20 per default 10 ms control period)
-KINEMATIC_STEP_MS = 1.1  # one step of the kinematic plant: its batched model pass and SO(3) updates
+KINEMATIC_STEP_MS = 0.55  # one step of the kinematic plant: its model pass (compiled) and SO(3) updates
 CONTROL_STEP_MS = 0.7  # the controller and the loop's bookkeeping (judge, trace)
 PIECE_STEP_MS = {"collision_avoidance": 13.0, "joint_limits": 1.8, "base_attitude": 1.3}  # on top
 RUN_S = 0.3  # set-up (grasp kept, model built) and the summary, the extras, the files
