@@ -5,7 +5,8 @@ A run's expected wall time comes from its scenario: control steps x (plant + con
 per step, plus set-up. The per-step figures were measured on the 2-core machine (profiles and
 wall times of `mjspace paper` runs, 2026-12-24); they set the order only, never a result, so a
 faster or slower machine changes nothing but how evenly the pool drains. Checked against the
-full mode's wall times: within 20 % for every group but the collision runs (13 to 18 ms a step).
+full mode's wall times (code b0fee0f): measured / expected 0.80 to 1.18 in every group of runs but
+the collision runs' (1.15 to 1.36: their piece took 15 to 18 ms a step there, 13 ms in --quick).
 """
 
 from __future__ import annotations
