@@ -113,7 +113,7 @@ def test_the_rows_are_the_closed_chain_equality(chain, theta0):
 
 
 def _tight_limit(task, t) -> float:
-    """2 % above the smallest rate limit that meets the equality at `t` (HiGHS LP): feasible, rates on their bounds."""
+    """2 % above the smallest rate limit that meets the equality at `t` (the feasibility LP): feasible, rates on their bounds."""
     J, rhs = t.J, t.rhs
     if t.free_rotation:
         P = task.free_rotation_projector(t)
@@ -201,7 +201,7 @@ def test_relaxed_commands_are_rigid_at_the_measured_grasp(chain, theta0):
     ctrl = make_controller(task)
     cmd = ctrl(t)
     assert cmd.status == "relaxed" and cmd.capped == cmd.failed == 0
-    assert min_max_rate(t.J, t.rhs) > task.rate_limit[0]  # Eq. 22 is infeasible indeed (HiGHS LP)
+    assert min_max_rate(t.J, t.rhs) > task.rate_limit[0]  # Eq. 22 is infeasible indeed (the feasibility LP)
     U = ctrl.task_piece.measured_rows(t).U_n
     np.testing.assert_allclose(ctrl.relaxed_problem(t).A_eq[6:, -1], U.T @ (t.rhs - closure), rtol=0, atol=1e-12)
     v = t.J @ cmd.thetadot
