@@ -6,7 +6,8 @@ traces), and a forked child starts from this process's memory, matplotlib's stat
 figure's PNG is the same bytes whichever process drew it (tests/paper/test_figure_pool.py). Fork
 copies the traces for free where another start method would pickle them. This process draws
 them all itself where fork is not there (not POSIX), where other threads run (a lock one of them
-holds would stay locked in the child), and whatever the child did not report back (it died).
+holds would stay locked in the child), and whatever the child did not report back (it died, or
+was stopped after CHILD_TIMEOUT).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
-__all__ = ["draw_all", "can_fork", "processes_for_figures"]
+__all__ = ["draw_all", "can_fork", "processes_for_figures", "CHILD_TIMEOUT"]
 
 Job = Callable[[Path], Any]
 
@@ -44,9 +45,17 @@ def _child(conn: Any, names: list[str], jobs: Mapping[str, Job], paths: Mapping[
     conn.close()
 
 
-def draw_all(jobs: Mapping[str, Job], paths: Mapping[str, Path], processes: int = 2) -> tuple[dict, dict]:
+# [s] how long the child may take beyond this process's share: the report's figures take about
+# 3 s in all; a child this late is stuck (a lock held at the fork), and is stopped.
+CHILD_TIMEOUT = 120.0
+
+
+def draw_all(
+    jobs: Mapping[str, Job], paths: Mapping[str, Path], processes: int = 2, timeout: float = CHILD_TIMEOUT
+) -> tuple[dict, dict]:
     """Run every job on its path; returns ({name: path drawn}, {name: why not}) in the jobs' order.
-    processes: 1 draws here alone; 2 (or more) forks one child for every other job if it can."""
+    processes: 1 draws here alone; 2 (or more) forks one child for every other job if it can.
+    timeout [s]: the child's share is drawn here if it has not reported that long after ours."""
     names = list(jobs)
     if processes < 2 or len(names) < 2 or not can_fork():
         return _draw(names, jobs, paths)
@@ -58,8 +67,11 @@ def draw_all(jobs: Mapping[str, Job], paths: Mapping[str, Path], processes: int 
     send.close()  # ours is the child's copy now: EOF on recv once the child has gone
     made, errors = _draw(ours, jobs, paths)
     try:
+        if not recv.poll(timeout):
+            child.kill()  # stuck: its share is drawn here (SIGKILL: a handler cannot keep it)
+            raise EOFError
         their_made, their_errors = recv.recv()
-    except (EOFError, OSError):  # the child died before it reported: draw its share here
+    except (EOFError, OSError):  # the child died or stuck before it reported: draw its share here
         their_made, their_errors = _draw(theirs, jobs, paths)
     finally:
         recv.close()

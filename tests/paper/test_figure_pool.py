@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import threading
+import time
 
 import claim_cases
 import pytest
@@ -71,6 +72,24 @@ def test_a_child_that_dies_leaves_its_figures_to_this_process(tmp_path):
     assert list(made) == ["a", "b", "c", "d"] and errors == {"bad": "ValueError: no data"}
     # the child drew "a" and died at "d" without reporting: its whole share is drawn here again
     assert int(paths["a"].read_text()) == int(paths["d"].read_text()) == parent
+
+
+def test_a_child_that_hangs_is_stopped_and_its_figures_drawn_here(tmp_path):
+    parent = os.getpid()
+    jobs, paths = _jobs(tmp_path, parent)
+    slow = jobs["a"]
+
+    def hang(path):
+        if os.getpid() != parent:
+            time.sleep(60)  # a child stuck (as on a lock held at the fork)
+        slow(path)
+
+    jobs["a"] = hang
+    t0 = time.perf_counter()
+    made, errors = figure_pool.draw_all(jobs, paths, 2, timeout=0.5)
+    assert time.perf_counter() - t0 < 30  # stopped, not waited for
+    assert list(made) == ["a", "b", "c", "d"] and errors == {"bad": "ValueError: no data"}
+    assert all(int(paths[n].read_text()) == parent for n in made)
 
 
 def test_with_another_thread_running_this_process_draws_alone(tmp_path):
