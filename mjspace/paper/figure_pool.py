@@ -78,10 +78,7 @@ def draw_all(
         child.join()
     made.update(their_made)
     errors.update(their_errors)
-    order = {n: i for i, n in enumerate(names)}
-    return dict(sorted(made.items(), key=lambda kv: order[kv[0]])), dict(
-        sorted(errors.items(), key=lambda kv: order[kv[0]])
-    )
+    return {n: made[n] for n in names if n in made}, {n: errors[n] for n in names if n in errors}  # jobs' order
 
 
 def processes_for_figures() -> int:
