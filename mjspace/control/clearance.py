@@ -44,7 +44,7 @@ from ..robot.schema import RobotDescription
 from ..scenario.checks import SIZES, obstacle_names
 from ..scenario.checks import obstacle as check_obstacle
 from ..scenario.settings import ObstacleSettings, obstacle_list
-from . import broad_phase
+from . import broad_phase, model_cache
 from .broad_phase import MARGIN
 
 __all__ = [
@@ -62,11 +62,7 @@ __all__ = [
 
 ADJACENT = 0.02  # [m] pairs closer than this at the start grasp touch by construction: not checked
 CLEARANCE_RANGE = 0.5  # [m] every run's clearance figures resolve distances up to this (farther: this)
-SHAPES = {
-    "sphere": mujoco.mjtGeom.mjGEOM_SPHERE,
-    "capsule": mujoco.mjtGeom.mjGEOM_CAPSULE,
-    "box": mujoco.mjtGeom.mjGEOM_BOX,
-}
+SHAPES = {k: getattr(mujoco.mjtGeom, f"mjGEOM_{k.upper()}") for k in ("sphere", "capsule", "box")}  # kind -> type
 SIZE_COUNT = {kind: k for kind, (k, _) in SIZES.items()}  # MuJoCo size numbers each kind uses
 OBSTACLE_RGBA = {False: [0.45, 0.5, 0.6, 1.0], True: [0.8, 0.3, 0.2, 1.0]}  # static grey-blue, floating red
 
@@ -134,15 +130,8 @@ def add_obstacles(spec: mujoco.MjSpec, obstacles: tuple[Obstacle, ...]) -> None:
                 f"{ob.field}.name", f"{name!r} already names a body or geom of the robot's model", "another name"
             )
         taken.add(name)
-        geom = dict(
-            name=name,
-            type=SHAPES[ob.kind],
-            size=_size3(ob.size),
-            contype=0,
-            conaffinity=0,
-            group=2,
-            rgba=OBSTACLE_RGBA[ob.floating],
-        )
+        geom = dict(name=name, type=SHAPES[ob.kind], size=_size3(ob.size), contype=0, conaffinity=0, group=2)
+        geom["rgba"] = OBSTACLE_RGBA[ob.floating]
         if not ob.floating:
             spec.worldbody.add_geom(pos=ob.pos, quat=ob.quat, **geom)
             continue
@@ -220,12 +209,17 @@ class Clearance:
     ):
         """The geometry of the MJCF at `model_path` (or its text `xml`) plus `obstacles`; `compiled`:
         the pairs pruned by their bounding capsules (compiled, broad_phase), else by their spheres."""
-        spec = mujoco.MjSpec.from_string(xml) if xml is not None else mujoco.MjSpec.from_file(str(model_path))
-        self.declared = bool(chain.robot.collision_shapes())
-        if self.declared:
+        shapes = chain.robot.collision_shapes()  # none: the MJCF's own geoms stay
+        self.declared = bool(shapes)
+
+        def build() -> mujoco.MjModel:
+            spec = mujoco.MjSpec.from_string(xml) if xml is not None else mujoco.MjSpec.from_file(str(model_path))
             _use_declared_shapes(spec, chain.robot)
-        add_obstacles(spec, obstacles)
-        self.m = spec.compile()
+            add_obstacles(spec, obstacles)
+            return spec.compile()
+
+        key = model_cache.key(Path(model_path) if xml is None else xml, ("clearance", shapes, tuple(obstacles)))
+        self.m = model_cache.compiled(key, build)
         self.d = mujoco.MjData(self.m)
         self.chain = chain
         m = self.m

@@ -171,8 +171,18 @@ def compare_plant(
     return list(out.values())
 
 
+# (the plant's model key, the robot's fingerprint) of every plant check_plant found equal: the check
+# reads only the compiled model and the description, so an equal pair passes again (13 ms a run)
+_PASSED: set[tuple[bytes, str]] = set()
+
+
 def check_plant(plant: Plant, robot: RobotDescription | None = None) -> None:
-    """ModelError naming every disagreement between the plant's MJCF and the analytical model."""
+    """ModelError naming every disagreement between the plant's MJCF and the analytical model
+    (a model and robot that passed before in this process pass again unchecked; the check's
+    states are left in the plant's data only when it runs)."""
+    seen = (plant.model_key, (plant.robot if robot is None else robot).fingerprint())
+    if seen in _PASSED:
+        return
     bad = compare_plant(plant, robot)
     if bad:
         lines = "; ".join(str(x) for x in bad[:6]) + (f"; and {len(bad) - 6} more" if len(bad) > 6 else "")
@@ -182,6 +192,7 @@ def check_plant(plant: Plant, robot: RobotDescription | None = None) -> None:
             "`mjspace model --write`, or fix the MJCF, or name the file as the scenario's robot ([robot] mjcf); "
             "`mjspace model --model FILE` lists every difference."
         )
+    _PASSED.add(seen)
 
 
 def model_report(

@@ -23,6 +23,7 @@ import mujoco
 import numpy as np
 import numpy.typing as npt
 
+from ..control import model_cache
 from ..control.clearance import Obstacle, add_obstacles
 from ..errors import ConfigError, ModelError
 from ..model.evaluator import rotation_vectors
@@ -158,14 +159,21 @@ class Plant:
         model_path = Path(model_path)
         if not model_path.exists():
             raise ModelError(f"model file {model_path} does not exist (the default is {DEFAULT_MODEL})")
+
+        def build() -> mujoco.MjModel:
+            if not (set_target or obstacles):
+                return mujoco.MjModel.from_xml_path(str(model_path))
+            spec = mujoco.MjSpec.from_file(str(model_path))
+            spec = _with_target(spec, robot) if set_target else spec
+            add_obstacles(spec, obstacles)
+            return spec.compile()
+
+        # what build() reads beyond the file: the description's target and grasps, the obstacles
+        target = (robot.target.inertial, [(a.name, a.grasp) for a in robot.arms]) if set_target else None
         try:
-            if set_target or obstacles:
-                spec = mujoco.MjSpec.from_file(str(model_path))
-                spec = _with_target(spec, robot) if set_target else spec
-                add_obstacles(spec, obstacles)
-                self.model = spec.compile()
-            else:
-                self.model = mujoco.MjModel.from_xml_path(str(model_path))
+            # the compiled file and edits (modelcheck.check_plant's memo; the changes below are the plant's own)
+            self.model_key = model_cache.key(model_path, ("plant", target, tuple(obstacles)))
+            self.model = model_cache.compiled(self.model_key, build)
         except ConfigError:  # an obstacle's name (a ValueError too): the scenario's fault, not the file's
             raise
         except ValueError as exc:
