@@ -34,6 +34,7 @@ __all__ = ["CompiledChainEvaluator", "CompiledChainState"]
 chain_state_packed: Any = cp.chain_state_packed
 chain_terms_packed: Any = cp.chain_terms_packed
 chain_gradient: Any = ck.chain_gradient
+base_maps_kernel: Any = ck.base_maps
 
 # Views of the frames (and of T6) that ChainState names too: name -> (the array, its index for (N, ns))
 _DERIVED = {
@@ -149,6 +150,14 @@ class CompiledChainEvaluator(ChainEvaluator):
         if not ok:  # a degenerate state: the numpy path's own handling
             return super().state(base_p, base_R, theta)
         return CompiledChainState(buf, self.packing, base_p, base_R, mw, lam)
+
+    def base_maps(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """K = S_tot^-1 H^T (B, 6, n) and S_tot (B, 6, 6) at the joint vectors theta (B, n), the base at
+        the origin of its own frame: with zero momentum the base twist there is -K u (Eq. 4) and
+        S_tot holds the centre of mass. Bit for bit state(0, I, theta[i]).K and .S[-1], without the
+        rest of the state (the kinematic plant's model pass); None where a factorisation failed."""
+        K, S_tot, ok = base_maps_kernel(np.ascontiguousarray(theta, dtype=float), self._consts, self.ns)
+        return (K, S_tot) if ok else None
 
     def terms_state(
         self,

@@ -18,7 +18,7 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["chain_state", "chain_gradient", "cross3", "mm", "mm_t", "point_form"]
+__all__ = ["base_maps", "chain_state", "chain_gradient", "cross3", "mm", "mm_t", "point_form"]
 
 
 @njit(cache=True, error_model="numpy")
@@ -271,6 +271,28 @@ def chain_state(
     ok = ok_s and ok_j
     lam_min = np.linalg.eigvalsh(JJt)[0] if ok else 0.0
     return X, S, Xi, H, LI, K, Js, T6, J, r, GT, JJt, L, Z, Y, M, mw, lam_min, ok
+
+
+@njit(cache=True, error_model="numpy")
+def base_maps(theta: np.ndarray, consts: tuple, ns: int) -> tuple:  # pragma: no cover - compiled
+    """chain_state's K = S_tot^-1 H^T (B, 6, n) and S_tot (B, 6, 6) at the joint vectors theta (B, n),
+    the base at the origin of its own frame, by chain_state's own steps (so bit for bit its K and
+    S[-1]) and nothing after them; ok False if a factorisation failed."""
+    Kmat, jslot, offset, body_slot, E, DL, link_slot, chi, grasp_p = consts
+    N = chi.shape[0]
+    B, n = theta.shape
+    K_out, S_out = np.empty((B, 6, n)), np.empty((B, 6, 6))
+    zero, eye = np.zeros(3), np.eye(3)
+    ok = True
+    for i in range(B):
+        Xf = _frames(zero, eye, theta[i], Kmat, jslot, offset, N, ns).reshape(N * ns, 4, 4)
+        S = _composites(Xf, body_slot, E, DL)
+        _, H = _twists(Xf, link_slot, S)
+        LI, ok_s = _cholesky(S[S.shape[0] - 1])
+        K_out[i] = _cho_solve(LI, H.T.copy())
+        S_out[i] = S[S.shape[0] - 1]
+        ok = ok and ok_s
+    return K_out, S_out, ok
 
 
 @njit(cache=True, error_model="numpy")

@@ -28,9 +28,10 @@ A MuJoCo model of the same robot is kept for names, logs and the scene: every st
 written into its MjData (qpos, qvel, body poses by mj_kinematics), so the recorders and
 `momentum()` (MuJoCo's mj_subtreeVel at the kinematic state) work unchanged.
 
-The model pass (`model`): "compiled" evaluates each state with the compiled chain evaluator
-(mjspace.model.compiled_evaluator: xdot_b = -K u with K = S_tot^-1 H^T, the centre of mass from
-the whole system's spatial inertia, the end effectors' twists from the generalized Jacobian),
+The model pass (`model`): "compiled" evaluates the step's joint vectors with the compiled chain
+evaluator (mjspace.model.compiled_evaluator: xdot_b = -K u with K = S_tot^-1 H^T and the centre of
+mass from the whole system's spatial inertia, all of a step's vectors in one call of its base_maps;
+the end effectors' twists from the generalized Jacobian at the new state),
 "numpy" with the batched numpy model (ChainModel, MomentumModel). The two agree to round-off
 (tests/sim/test_kinematic_plant.py); the factory passes the run's controller.evaluator, so a run
 with the numpy evaluator computes nothing compiled.
@@ -104,8 +105,10 @@ class KinematicPlant:
         if model == "compiled":
             from ..model.compiled_evaluator import CompiledChainEvaluator
 
-            # warm=False: the first call loads the state kernel (the run's controller warms it up anyway)
+            # warm=False: the first call loads the state kernel (the run's controller warms it up anyway);
+            # the batched pass's kernel is this plant's alone: loaded (or compiled, once) here, not in a step
             self.evaluator = CompiledChainEvaluator(self.chain, self.momentum_model, np.ones(self.chain.n), warm=False)
+            self.evaluator.base_maps(np.zeros((1, self.chain.n)))
         self._h = float(timestep)
         self.time = 0.0
         self.error_estimate = 0.0  # attitude error estimate of the last step() [rad]
@@ -126,12 +129,13 @@ class KinematicPlant:
         B = theta.shape[0]
         if self.evaluator is not None:
             xb, com = np.empty((B, 6)), np.empty((B, 3))
-            zero, eye = np.zeros(3), np.eye(3)
+            maps = self.evaluator.base_maps(theta)  # the base at the origin: its twist is -K u
+            if maps is None:  # a factorisation failed: each state's own (the numpy path's there)
+                sts = [self.evaluator.state(np.zeros(3), np.eye(3), th) for th in theta]
+                maps = (np.array([st.K for st in sts]), np.array([st.S[-1] for st in sts]))
             for i in range(B):
-                # the base at the origin: its twist [v_b; w_b] is the spatial one, -K u
-                st = self.evaluator.state(zero, eye, theta[i])
-                xb[i] = -(st.K @ u)
-                com[i] = _centre_of_mass(st.S[-1])
+                xb[i] = -(maps[0][i] @ u)
+                com[i] = _centre_of_mass(maps[1][i])
             return xb, com
         kin = self.chain.fk(np.zeros((B, 3)), np.broadcast_to(np.eye(3), (B, 3, 3)), theta)
         mm = self.momentum_model.matrices(kin)

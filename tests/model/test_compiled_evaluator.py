@@ -132,6 +132,19 @@ def test_compiled_task_terms_equal_the_numpy_task_terms(pose, frame):
             assert abs(b.sigma_min - a.sigma_min) <= 2e-13 and b.damping == a.damping == 0.0
 
 
+@pytest.mark.parametrize("robot", ROBOT_NAMES)
+def test_base_maps_are_the_states_K_and_system_inertia_bit_for_bit(robot):
+    """The kinematic plant's model pass: K and S_tot at a batch of joint vectors, the base at the
+    origin, are the full state's own, to the last bit (the plant's runs stay those of state())."""
+    _, fast = _pair(True, robot)
+    thetas = np.array([th for _, _, th, _ in _states(fast, 5, 6)])
+    maps = fast.base_maps(thetas)
+    assert maps is not None
+    for K, S_tot, th in zip(*maps, thetas):
+        st = fast.state(np.zeros(3), np.eye(3), th)
+        assert np.array_equal(K, st.K) and np.array_equal(S_tot, st.S[-1])
+
+
 def test_a_degenerate_state_is_the_numpy_paths_to_answer():
     """A base rotation of zeros puts every body at one point: the system inertia is singular, the
     compiled factorisation fails and the numpy path answers, with its own error."""

@@ -97,6 +97,24 @@ def test_the_compiled_and_numpy_model_passes_give_the_same_states(theta0):
         KinematicPlant(ROBOT, model="fast")
 
 
+def test_a_failed_batched_model_pass_falls_back_to_the_state_bit_for_bit(theta0, monkeypatch):
+    """Where base_maps reports a failed factorisation the plant takes each state's K and S_tot from
+    the evaluator's state() (the numpy path's at a degenerate state): the same steps here."""
+    plants = [KinematicPlant(ROBOT, timestep=0.01, model="compiled") for _ in range(2)]
+    monkeypatch.setattr(plants[1].evaluator, "base_maps", lambda theta: None)
+    rng = np.random.default_rng(5)
+    for p in plants:
+        p.reset(theta0, np.zeros(3))
+    for u in rng.normal(scale=0.3, size=(20, CHAIN.n)):
+        for p in plants:
+            p.command(u)
+            p.step(1)
+    a, b = (p.state() for p in plants)
+    assert np.linalg.norm(a.base_pos) > 1e-4
+    for f in ("base_pos", "base_quat", "base_twist", "theta", "target_pos", "target_twist"):
+        assert np.array_equal(getattr(a, f), getattr(b, f)), f
+
+
 def test_base_pose_matches_an_independent_eq4_integration(theta0):
     """The plant's base pose after 1 s of held commands against a tight DOP853 integration of
     the quaternion ODE qdot = 1/2 Q(q) w_b and r_b' = v_b, with (v_b, w_b) from Eq. 4 in the
