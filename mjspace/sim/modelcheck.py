@@ -14,7 +14,8 @@ the controller on a plant without it (tests/control/test_recorded_commands.py).
 
 Every run calls :func:`check_plant` before its first step (a mismatch is a ModelError:
 exit 2, naming the quantity, both values and the body; a model and robot that passed in this
-process pass again unchecked); ``mjspace model`` prints the same list. The full agreement study lives in tests/model/test_model_vs_mujoco.py.
+process pass again unchecked); ``mjspace model`` prints the same list. The full agreement
+study lives in tests/model/test_model_vs_mujoco.py.
 """
 
 from __future__ import annotations
