@@ -1,11 +1,12 @@
 """MuJoCo models compiled once a process, handed out as copies.
 
 Every run compiles two models from its MJCF: the plant's (mjspace.sim.plant) and the
-controller's geometry (:mod:`.clearance`). On the paper robot each compile takes about 28 ms,
-a tenth of a 2 s run; a study or the paper's reproduction compiles the same few models again
-in every run of a worker process. :func:`compiled` keeps each model it compiled and returns a
-copy (about 2 ms): an MjModel is plain arrays, so the copy is the model MuJoCo would compile
-again, bit for bit, and the caller may change it (timestep, gains) without touching the kept one.
+controller's geometry (:mod:`.clearance`). On the paper robot each compile takes about 28 ms:
+the two are a tenth of the 0.6 s a 2 s pseudoinverse circle takes, and a study or the paper's
+reproduction compiles the same few models again in every run of a worker process.
+:func:`compiled` keeps each model it compiled and returns a copy (about 2 ms): an MjModel is
+plain arrays, so the copy is the model MuJoCo would compile again, bit for bit, and the caller
+may change it (timestep, gains) without touching the kept one.
 
 The key (:func:`key`) is what the build reads: the file's path and bytes and those of every file
 it names (its includes, read as well, and its meshes and textures: a file edited between two runs
@@ -28,7 +29,9 @@ import mujoco
 
 __all__ = ["key", "compiled", "clear", "KEPT"]
 
-KEPT = 16  # models kept (least recently used dropped first); a run needs two, a study a few
+# models kept, least recently used dropped first: a run needs two, the paper's 103 runs six; each is
+# about 4.8 MB on the paper robot (most of it the scene's texture), so at most about 40 MB
+KEPT = 8
 _models: OrderedDict[bytes, mujoco.MjModel] = OrderedDict()
 
 
