@@ -20,6 +20,7 @@ import copy
 import hashlib
 import pickle
 import re
+import threading
 from collections import OrderedDict
 from collections.abc import Callable
 from pathlib import Path
@@ -33,6 +34,7 @@ __all__ = ["key", "compiled", "clear", "KEPT"]
 # about 4.8 MB on the paper robot (most of it the scene's texture), so at most about 40 MB
 KEPT = 8
 _models: OrderedDict[bytes, mujoco.MjModel] = OrderedDict()
+_lock = threading.Lock()
 
 
 def key(source: str | Path, edits: Any) -> bytes:
@@ -75,16 +77,18 @@ def _files(main: Path) -> list[tuple[str, bytes]]:
 def compiled(model_key: bytes, build: Callable[[], mujoco.MjModel]) -> mujoco.MjModel:
     """A copy of the model `build()` compiles, `model_key` its key(); build's errors pass
     through, and nothing is kept."""
-    m = _models.get(model_key)
-    if m is None:
-        m = _models[model_key] = build()
-        while len(_models) > KEPT:
-            _models.popitem(last=False)
-    else:
-        _models.move_to_end(model_key)
-    return copy.copy(m)
+    with _lock:  # runs built on several threads at once share it too
+        m = _models.get(model_key)
+        if m is None:
+            m = _models[model_key] = build()
+            while len(_models) > KEPT:
+                _models.popitem(last=False)
+        else:
+            _models.move_to_end(model_key)
+        return copy.copy(m)
 
 
 def clear() -> None:
     """Forget every kept model (the next compiled() of each compiles again)."""
-    _models.clear()
+    with _lock:
+        _models.clear()

@@ -4,6 +4,9 @@ plant's model check is skipped only for a model and robot that passed it."""
 
 from __future__ import annotations
 
+import concurrent.futures
+import time
+
 import mujoco
 import numpy as np
 import pytest
@@ -90,3 +93,19 @@ def test_the_model_check_is_skipped_only_for_what_passed(monkeypatch):
         with pytest.raises(ModelError, match="mass"):
             modelcheck.check_plant(plant, heavy)
     assert len(calls) == 3
+
+
+def test_threads_asking_at_once_share_one_compile():
+    """Four threads ask for one key while its build is under way (the build sleeps, so each thread
+    could start its own): one build, four copies of it."""
+    model_cache.clear()
+    key, builds = model_cache.key(DEFAULT_MODEL, "threads"), []
+
+    def build() -> mujoco.MjModel:
+        builds.append(1)
+        time.sleep(0.05)
+        return mujoco.MjModel.from_xml_path(str(DEFAULT_MODEL))
+
+    with concurrent.futures.ThreadPoolExecutor(4) as pool:
+        models = list(pool.map(lambda _: model_cache.compiled(key, build), range(4)))
+    assert len(builds) == 1 and len({id(m) for m in models}) == 4
