@@ -48,7 +48,8 @@ def key(source: str | Path, edits: Any) -> bytes:
     return hashlib.sha256(pickle.dumps((what, edits), protocol=5)).digest()
 
 
-_FILE = re.compile(rb"""\bfile\s*=\s*["']([^"']+)["']""")  # include, mesh, texture, hfield, skin
+# include, mesh, texture (a cube's six faces too: fileright, ...), hfield, skin
+_FILE = re.compile(rb"""\bfile(?:right|left|up|down|front|back)?\s*=\s*["']([^"']+)["']""")
 _DIRS = re.compile(rb"""\b(?:meshdir|texturedir|assetdir)\s*=\s*["']([^"']+)["']""")
 
 

@@ -109,3 +109,21 @@ def test_threads_asking_at_once_share_one_compile():
     with concurrent.futures.ThreadPoolExecutor(4) as pool:
         models = list(pool.map(lambda _: model_cache.compiled(key, build), range(4)))
     assert len(builds) == 1 and len({id(m) for m in models}) == 4
+
+
+def test_every_file_the_mjcf_names_is_in_the_key(tmp_path):
+    """A mesh and a cube texture's faces (fileright, ...) are read for the key: editing one changes
+    it (the key reads bytes only; nothing is compiled here)."""
+    for name in ("part.stl", "right.png", "up.png"):
+        (tmp_path / name).write_bytes(b"one")
+    mjcf = tmp_path / "m.xml"
+    mjcf.write_text(
+        '<mujoco><asset><mesh file="part.stl"/><texture type="skybox" fileright="right.png" fileup="up.png"/>'
+        "</asset></mujoco>"
+    )
+    before = model_cache.key(mjcf, None)
+    for name in ("part.stl", "right.png", "up.png"):
+        (tmp_path / name).write_bytes(b"two")
+        after = model_cache.key(mjcf, None)
+        assert after != before, name
+        before = after
