@@ -259,6 +259,8 @@ class Clearance:
         self.pairs: list[Pair] = []
         self._g1 = self._g2 = np.zeros(0, dtype=int)  # the pairs' geom ids
         self._gg: list[tuple[int, int]] = []  # the same as python ints
+        self.body1 = self.body2 = np.zeros(0, dtype=int)  # the pairs' MuJoCo body ids
+        self._floating_bodies = set(self._obs_body)
 
     def _moved_by(self, k: int) -> np.ndarray:
         """(n,) bool: the joints whose rates move body k (link k; k = n: the target, rigid with arm
@@ -327,6 +329,8 @@ class Clearance:
         """(3,) velocity [m/s] of the point p [m] of a floating obstacle's body at its measured twist;
         zero for any other body (the robot's points move with the joint rates only, a static
         obstacle not at all)."""
+        if body not in self._floating_bodies:
+            return np.zeros(3)
         return self._drifts(np.array([body]), np.asarray(p, float)[None])[0]
 
     def replica(self) -> Clearance:
@@ -399,6 +403,7 @@ class Clearance:
         self._g1 = np.array([p.g1 for p in self.pairs], dtype=int)
         self._g2 = np.array([p.g2 for p in self.pairs], dtype=int)
         self._gg = [(p.g1, p.g2) for p in self.pairs]
+        self.body1, self.body2 = m.geom_bodyid[self._g1].astype(int), m.geom_bodyid[self._g2].astype(int)
         if self._kernels is not None:  # loads the compiled bounds now (0.1-0.2 s a process), not in a run's step
             self.bounds()
         return left_out
@@ -442,7 +447,9 @@ class Clearance:
         m, data, gg = self.m, self.d, self._gg
         reach = self.within(distmax)
         if only is not None:
-            reach = reach & np.isin(np.arange(P), only)
+            asked = np.zeros(P, dtype=bool)
+            asked[only] = True
+            reach = reach & asked
         for i in np.flatnonzero(reach).tolist():
             d[i] = mujoco.mj_geomDistance(m, data, gg[i][0], gg[i][1], distmax, w[i])  # witness points into w[i]
         near = np.flatnonzero(d < distmax)

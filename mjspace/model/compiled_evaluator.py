@@ -34,7 +34,7 @@ __all__ = ["CompiledChainEvaluator", "CompiledChainState"]
 chain_state_packed: Any = cp.chain_state_packed
 chain_terms_packed: Any = cp.chain_terms_packed
 chain_gradient: Any = ck.chain_gradient
-base_maps_kernel: Any = ck.base_maps
+chain_maps_kernel: Any = ck.chain_maps
 
 # Views of the frames (and of T6) that ChainState names too: name -> (the array, its index for (N, ns))
 _DERIVED = {
@@ -151,13 +151,26 @@ class CompiledChainEvaluator(ChainEvaluator):
             return super().state(base_p, base_R, theta)
         return CompiledChainState(buf, self.packing, base_p, base_R, mw, lam)
 
+    def maps(
+        self, base_p: np.ndarray, base_R: np.ndarray, theta: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+        """(Xi, H, K, S_tot): the joint twists (B, n, 6), composite terms (B, n, 6), K = S_tot^-1 H^T
+        (B, 6, n) and system inertia (B, 6, 6) at the joint vectors theta (B, n) [rad], the base at
+        (base_p [m], base_R): bit for bit state(base_p, base_R, theta[i]).Xi, .H, .K and .S[-1],
+        without the rest of the state, in one call; None where a factorisation failed."""
+        bp = np.ascontiguousarray(base_p, dtype=float)
+        bR = np.ascontiguousarray(base_R, dtype=float)
+        th = np.ascontiguousarray(theta, dtype=float)
+        Xi, H, K, S_tot, ok = chain_maps_kernel(bp, bR, th, self._consts, self.ns)
+        return (Xi, H, K, S_tot) if ok else None
+
     def base_maps(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
         """K = S_tot^-1 H^T (B, 6, n) and S_tot (B, 6, 6) at the joint vectors theta (B, n), the base at
         the origin of its own frame: with zero momentum the base twist there is -K u (Eq. 4) and
         S_tot holds the centre of mass. Bit for bit state(0, I, theta[i]).K and .S[-1], without the
         rest of the state (the kinematic plant's model pass); None where a factorisation failed."""
-        K, S_tot, ok = base_maps_kernel(np.ascontiguousarray(theta, dtype=float), self._consts, self.ns)
-        return (K, S_tot) if ok else None
+        out = self.maps(np.zeros(3), np.eye(3), theta)
+        return None if out is None else (out[2], out[3])
 
     def terms_state(
         self,

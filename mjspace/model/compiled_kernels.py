@@ -18,7 +18,7 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["base_maps", "chain_state", "chain_gradient", "cross3", "mm", "mm_t", "point_form"]
+__all__ = ["chain_maps", "chain_state", "chain_gradient", "cross3", "mm", "mm_t", "point_form"]
 
 
 @njit(cache=True, error_model="numpy")
@@ -274,25 +274,30 @@ def chain_state(
 
 
 @njit(cache=True, error_model="numpy")
-def base_maps(theta: np.ndarray, consts: tuple, ns: int) -> tuple:  # pragma: no cover - compiled
-    """chain_state's K = S_tot^-1 H^T (B, 6, n) and S_tot (B, 6, 6) at the joint vectors theta (B, n),
-    the base at the origin of its own frame, by chain_state's own steps (so bit for bit its K and
-    S[-1]) and nothing after them; ok False if a factorisation failed."""
+def chain_maps(
+    base_p: np.ndarray, base_R: np.ndarray, theta: np.ndarray, consts: tuple, ns: int
+) -> tuple:  # pragma: no cover - compiled
+    """chain_state's joint twists Xi (B, n, 6), composite terms H (B, n, 6), K = S_tot^-1 H^T (B, 6, n)
+    and system inertia S_tot (B, 6, 6) at the joint vectors theta (B, n), the base at (base_p,
+    base_R), by chain_state's own steps (so bit for bit its Xi, H, K and S[-1]) and nothing after
+    them: the kinematic plant's model pass and the servo model's differences, each in one call; ok
+    False if a factorisation failed."""
     Kmat, jslot, offset, body_slot, E, DL, link_slot, chi, grasp_p = consts
     N = chi.shape[0]
     B, n = theta.shape
+    Xi_out, H_out = np.empty((B, n, 6)), np.empty((B, n, 6))
     K_out, S_out = np.empty((B, 6, n)), np.empty((B, 6, 6))
-    zero, eye = np.zeros(3), np.eye(3)
     ok = True
     for i in range(B):
-        Xf = _frames(zero, eye, theta[i], Kmat, jslot, offset, N, ns).reshape(N * ns, 4, 4)
+        Xf = _frames(base_p, base_R, theta[i], Kmat, jslot, offset, N, ns).reshape(N * ns, 4, 4)
         S = _composites(Xf, body_slot, E, DL)
-        _, H = _twists(Xf, link_slot, S)
+        Xi, H = _twists(Xf, link_slot, S)
         LI, ok_s = _cholesky(S[S.shape[0] - 1])
+        Xi_out[i], H_out[i] = Xi, H
         K_out[i] = _cho_solve(LI, H.T.copy())
         S_out[i] = S[S.shape[0] - 1]
         ok = ok and ok_s
-    return K_out, S_out, ok
+    return Xi_out, H_out, K_out, S_out, ok
 
 
 @njit(cache=True, error_model="numpy")

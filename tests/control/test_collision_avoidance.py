@@ -91,7 +91,7 @@ def test_remembered_feature_rows_against_finite_differences(chain, theta0):
         sa = task.eval.state(pa, Ra, tha)
         c.set_state(sa, tha)
         d, _, _, w = c.rows(sa, RANGE)
-        feats = [piece._feature(i, d[i], w[i]) for i in np.flatnonzero(d < RANGE)]
+        feats = list(piece._witnesses(np.flatnonzero(d < RANGE), d, w).values())
         st = task.eval.state(p, R, th)
         Hb, Hm = task.eval.momentum_matrices(st)
         xb = -np.linalg.solve(Hb, Hm @ thd)
@@ -102,8 +102,6 @@ def test_remembered_feature_rows_against_finite_differences(chain, theta0):
             return piece._plane_row(sh, f)[0]
 
         for f in feats:
-            if f is None:
-                continue
             fd = (plane(FD_STEP, f) - plane(-FD_STEP, f)) / (2 * FD_STEP)
             c.set_state(st, th)
             g, row, u = piece._plane_row(st, f)
@@ -111,6 +109,33 @@ def test_remembered_feature_rows_against_finite_differences(chain, theta0):
             worst, count = max(worst, abs(fd - row @ thd)), count + 1
     assert count > 50, count  # measured 97 features
     assert worst <= FD_ATOL, worst  # measured 5.8e-11 m/s (the distance rows' FD_STEP and budget)
+
+
+def test_witnesses_are_each_pairs_own_arithmetic_bit_for_bit(chain, theta0):
+    """The stacked pass that fixes every near pair's witness in its bodies (_witnesses) gives, to the
+    last bit, what that pair's arithmetic alone gives (numpy's norm, R^T (p - x) and R^T n of one
+    pair: the per-pair code it replaced), penetrating pairs included, so the runs stay the same."""
+    _, task, c, _ = _avoiding_task(chain, theta0)
+    piece = CollisionAvoidance(task)
+    count = penetrating = 0
+    for p, R, th, _ in _perturbed(theta0, seed=11):
+        st = task.eval.state(p, R, th)
+        c.set_state(st, th)
+        d, _, _, w = c.rows(st, RANGE)
+        near = np.flatnonzero(d < RANGE)
+        got = piece._witnesses(near, d, w)
+        for i in near.tolist():
+            b1, b2 = int(c.m.geom_bodyid[c.pairs[i].g1]), int(c.m.geom_bodyid[c.pairs[i].g2])
+            n = w[i, 3:] - w[i, :3]
+            n = (n if d[i] >= 0 else -n) / float(np.linalg.norm(n))
+            R1, R2 = c.d.xmat[b1].reshape(3, 3), c.d.xmat[b2].reshape(3, 3)
+            f = got[i]
+            assert (f.b1, f.b2) == (b1, b2)
+            assert np.array_equal(f.p1, R1.T @ (w[i, :3] - c.d.xpos[b1]))
+            assert np.array_equal(f.n, R1.T @ n)
+            assert np.array_equal(f.p2, R2.T @ (w[i, 3:] - c.d.xpos[b2]))
+            count, penetrating = count + 1, penetrating + (d[i] < 0)
+    assert count > 100 and penetrating > 0, (count, penetrating)
 
 
 def test_pairs_leave_out_only_what_touches_at_the_start(clearance):

@@ -79,6 +79,34 @@ def test_inertia_is_the_reference_models(chain, plant_model):
         assert C.shape == (6 * (chain.n_arms - 1), chain.n)
 
 
+def test_batched_inertia_is_each_states_own_bit_for_bit(chain, theta0, plant_model):
+    """ClosedChainInertia.at (the compiled evaluator's one pass over many joint vectors, the servo
+    model's differences) gives each vector's (H, C) to the last bit as of() of its own state; and the
+    drift it feeds equals, to the last bit, the drift of the per-state path it replaced."""
+    plant, task, servo = plant_model
+    assert servo.chain._maps is not None  # the compiled evaluator's pass, not the fallback
+    rng = np.random.default_rng(4)
+    base_p, base_R = rng.normal(size=3), np.linalg.qr(rng.normal(size=(3, 3)))[0]
+    base_R *= np.linalg.det(base_R)  # a rotation
+    st = task.eval.state(base_p, base_R, theta0)
+    thetas = theta0 + rng.normal(size=(5, chain.n)) * 0.3
+    for (H, C), th in zip(servo.chain.at(st, thetas), thetas):
+        H_own, C_own = servo.chain.of(task.eval.state(base_p, base_R, th), th)
+        assert np.array_equal(H, H_own) and np.array_equal(C, C_own)
+    servo.reset()
+    servo.measure(rng.uniform(-0.3, 0.3, chain.n))
+    servo.commanded(rng.uniform(-0.3, 0.3, chain.n))
+    servo.measure(rng.uniform(-0.3, 0.3, chain.n))
+    batched = servo.drift(st, theta0).copy()
+    maps, servo.chain._maps = servo.chain._maps, None  # the per-state path
+    try:
+        servo.measure(servo.rates)
+        assert np.array_equal(servo.drift(st, theta0), batched)
+    finally:
+        servo.chain._maps = maps
+    assert np.abs(batched).max() > 0
+
+
 def test_accelerations_are_mujocos(chain, theta0, plant_model):
     """At rest with the filters at a: MuJoCo's joint accelerations equal the welded chain's
     W K a, W = N (N^T H N)^-1 N^T (N: the welds' null space), not the per-joint a / t_s."""

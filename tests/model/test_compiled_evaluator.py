@@ -133,15 +133,24 @@ def test_compiled_task_terms_equal_the_numpy_task_terms(pose, frame):
 
 
 @pytest.mark.parametrize("robot", ROBOT_NAMES)
-def test_base_maps_are_the_states_K_and_system_inertia_bit_for_bit(robot):
+def test_chain_maps_are_the_states_own_bit_for_bit(robot):
     """The kinematic plant's model pass: K and S_tot at a batch of joint vectors, the base at the
-    origin, are the full state's own, to the last bit (the plant's runs stay those of state())."""
+    origin, are the full state's own, to the last bit (the plant's runs stay those of state()); and
+    the same pass with the base moved (the servo model's) gives the state's Xi, H, K and S_tot."""
     _, fast = _pair(True, robot)
     thetas = np.array([th for _, _, th, _ in _states(fast, 5, 6)])
     maps = fast.base_maps(thetas)
     assert maps is not None
     for K, S_tot, th in zip(*maps, thetas):
         st = fast.state(np.zeros(3), np.eye(3), th)
+        assert np.array_equal(K, st.K) and np.array_equal(S_tot, st.S[-1])
+    # the same pass anywhere (the servo model's differences): Xi and H too, the base moved and turned
+    base_p, base_R = np.array([0.3, -1.2, 0.7]), so3_exp(np.array([0.4, -0.9, 1.3]))
+    full = fast.maps(base_p, base_R, thetas)
+    assert full is not None
+    for Xi, H, K, S_tot, th in zip(*full, thetas):
+        st = fast.state(base_p, base_R, th)
+        assert np.array_equal(Xi, st.Xi) and np.array_equal(H, st.H)
         assert np.array_equal(K, st.K) and np.array_equal(S_tot, st.S[-1])
 
 

@@ -73,6 +73,7 @@ feature about to become the closest has its row from now.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -251,12 +252,7 @@ class CollisionAvoidance(Piece):
 
     def _features(self, d: np.ndarray, w: np.ndarray, reach: float) -> dict[int, Feature]:
         """The witnesses of the pairs nearer than `reach` [m] (distances d, fromtos w), at the state set last."""
-        out = {}
-        for i in map(int, np.flatnonzero(d < reach)):
-            f = self._feature(i, d[i], w[i])
-            if f is not None:
-                out[i] = f
-        return out
+        return self._witnesses(np.flatnonzero(d < reach), d, w)
 
     def _path_rows(
         self, terms: TaskTerms, st: ChainState, d: np.ndarray, short: np.ndarray
@@ -286,10 +282,11 @@ class CollisionAvoidance(Piece):
             ahead = self._state_at(terms, st, dtheta)
             c.set_state(ahead, terms.theta + dtheta, ahead=j * T)
             dj, Aj, _, wj = c.rows(ahead, self.detect, near)
+            witnesses = self._witnesses(near[dj[near] < self.detect], dj, wj)
             for i in map(int, near):
                 if dj[i] >= self.detect:
                     continue
-                witness = self._feature(i, dj[i], wj[i])
+                witness = witnesses.get(i)
                 if j == 1 and witness is not None:  # the plant one period on: measured at the next step
                     sent.d[i], sent.row[i], sent.features[i] = dj[i], Aj[i] @ R / T, witness
                 extra = short[i] * min(j, moving) / T  # the shortfall of each period the plant moves
@@ -325,22 +322,35 @@ class CollisionAvoidance(Piece):
         for k in [k for k, f in self._before.items() if self._step - f.step > MEMORY]:
             del self._before[k]
 
-    def _feature(self, i: int, d: float, w: np.ndarray) -> Feature | None:
-        """Pair i's witness (distance d, fromto w) fixed in its bodies at the state set last."""
-        c, m = self.clearance, self.clearance.m
-        pr = c.pairs[i]
-        b1, b2 = int(m.geom_bodyid[pr.g1]), int(m.geom_bodyid[pr.g2])
-        n = w[3:] - w[:3]
-        ln = float(np.linalg.norm(n))
-        if ln < 1e-12:
-            return None
-        n = (n if d >= 0 else -n) / ln
-        R1, R2 = c.d.xmat[b1].reshape(3, 3), c.d.xmat[b2].reshape(3, 3)
-        return Feature(b1, b2, R1.T @ (w[:3] - c.d.xpos[b1]), R1.T @ n, R2.T @ (w[3:] - c.d.xpos[b2]), self._step)
+    def _witnesses(self, pairs: np.ndarray, d: np.ndarray, w: np.ndarray) -> dict[int, Feature]:
+        """Each of the pairs' witness (index -> Feature; distances d (P,) [m], fromtos w (P, 6)) fixed in
+        its bodies at the state set last; none for a pair whose witness points coincide. All pairs in
+        one stacked pass: numpy runs each item of a stack through the same BLAS call as the item alone
+        (dot, gemv), so every feature is bit for bit the one pair's own arithmetic
+        (tests/control/test_collision_avoidance.py); measured on circle_obstacles, about 70 pairs a
+        step at nine states: 1.3 -> 0.7 ms a step."""
+        if not pairs.size:
+            return {}
+        c = self.clearance
+        b1, b2 = c.body1[pairs], c.body2[pairs]
+        p1, p2 = w[pairs, :3], w[pairs, 3:]
+        n = p2 - p1
+        ln = np.sqrt((n[:, None, :] @ n[:, :, None])[:, 0, 0])  # each bit for bit np.linalg.norm of its row
+        n = np.where((d[pairs] >= 0)[:, None], n, -n) / ln[:, None]
+        xmat, xpos = c.d.xmat.reshape(-1, 3, 3), c.d.xpos
+        R1t, R2t = xmat[b1].transpose(0, 2, 1), xmat[b2].transpose(0, 2, 1)  # each R^T, as R.T of one body
+        q1 = (R1t @ (p1 - xpos[b1])[:, :, None])[:, :, 0]
+        n1 = (R1t @ n[:, :, None])[:, :, 0]
+        q2 = (R2t @ (p2 - xpos[b2])[:, :, None])[:, :, 0]
+        out = {}
+        for k, (i, j1, j2) in enumerate(zip(pairs.tolist(), b1.tolist(), b2.tolist())):
+            if ln[k] >= 1e-12:
+                out[i] = Feature(j1, j2, q1[k], n1[k], q2[k], self._step)
+        return out
 
     def _jumped(self, new: Feature, old: Feature) -> bool:
-        R2 = self.clearance.d.xmat[new.b2].reshape(3, 3)
-        return bool(np.linalg.norm(R2 @ (new.p2 - old.p2)) > JUMP)
+        moved = self.clearance.d.xmat[new.b2].reshape(3, 3) @ (new.p2 - old.p2)
+        return math.sqrt(moved.dot(moved)) > JUMP
 
     def _look_ahead(self, terms: TaskTerms, st: ChainState, d: np.ndarray) -> None:
         """Find the features that become the closest if the plant keeps its measured rates for one
@@ -356,11 +366,12 @@ class CollisionAvoidance(Piece):
         ahead = self._state_at(terms, st, H * q)
         c = self.clearance
         c.set_state(ahead, terms.theta + H * q)
+        d_ahead, w_ahead = np.full(len(c.pairs), self.detect), np.zeros((len(c.pairs), 6))
         for i in map(int, near):
-            di, ft = c.distance(c.pairs[i].g1, c.pairs[i].g2, self.detect)
-            f = self._feature(i, di, ft) if di < self.detect else None
+            d_ahead[i], w_ahead[i] = c.distance(c.pairs[i].g1, c.pairs[i].g2, self.detect)
+        for i, f in self._witnesses(near[d_ahead[near] < self.detect], d_ahead, w_ahead).items():
             now = self._active.get(i)
-            if f is not None and now is not None and self._jumped(f, now):
+            if now is not None and self._jumped(f, now):
                 self._before[i] = f
         c.set_state(st, terms.theta)  # back to the measured state, for this step's rows
 

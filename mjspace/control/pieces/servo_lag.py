@@ -89,15 +89,33 @@ class ClosedChainInertia:
         self._proximal = (arm_of[:, None] == arm_of[None, :]) & (idx[:, None] <= idx[None, :])  # [j, k]: j <= k
         chi = (arm_of[None, :] == np.arange(chain.n_arms)[:, None]).astype(float)  # (N, n) joints of each arm
         self._weld = chi[1:] - chi[:1]  # (N - 1, n): arm e's joints less arm 0's
+        # the compiled evaluator's batched pass (CompiledChainEvaluator.maps), loaded now, not in a step
+        self._maps = None if reevaluate else getattr(evaluator, "maps", None)
+        if self._maps is not None:
+            self._maps(np.zeros(3), np.eye(3), np.zeros((1, n)))
 
     def of(self, st: ChainState, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(H, C) at the state `st` (joint angles `theta` [rad], used only to re-evaluate it)."""
         if self.reevaluate:
             st = self.evaluator.state(st.base_p, st.base_R, np.asarray(theta, dtype=float))
-        upper = np.where(self._proximal, st.Xi @ st.H.T, 0.0)  # xi_j . S_k xi_k, j <= k
-        H = upper + upper.T - np.diag(np.diagonal(upper)) - st.H @ st.K
+        return self._of(st.Xi, st.H, st.K)
+
+    def at(self, st: ChainState, thetas: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+        """(H, C) at each of the joint vectors thetas (B, n) [rad], the base at the state `st`'s pose:
+        bit for bit of(evaluator.state(st's base, thetas[i])), in one compiled pass where the
+        evaluator has one (the drift's 15 states a step on circle_obstacles: 1.9 -> 0.9 ms a step)."""
+        maps = self._maps(st.base_p, st.base_R, thetas) if self._maps is not None else None
+        if maps is None:  # the numpy evaluator, or a failed factorisation: each state's own
+            return [self.of(self.evaluator.state(st.base_p, st.base_R, th), th) for th in thetas]
+        Xi, H, K, _ = maps
+        return [self._of(Xi[i], H[i], K[i]) for i in range(len(thetas))]
+
+    def _of(self, Xi: np.ndarray, Hc: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(H, C) from a state's joint twists Xi (n, 6), composite terms Hc (n, 6) and K (6, n)."""
+        upper = np.where(self._proximal, Xi @ Hc.T, 0.0)  # xi_j . S_k xi_k, j <= k
+        H = upper + upper.T - np.diag(np.diagonal(upper)) - Hc @ K
         H[np.diag_indices(self.n)] += self.armature
-        C = (self._weld[:, None, :] * st.Xi.T[None]).reshape(6 * (self.arms - 1), self.n)
+        C = (self._weld[:, None, :] * Xi.T[None]).reshape(6 * (self.arms - 1), self.n)
         return H, C
 
 
@@ -198,16 +216,15 @@ class ServoLag:
         q, a, theta = self.rates, self.filtered, np.asarray(theta, dtype=float)
         H, C = self.chain.of(st, theta)
         h = DIFF_STEP / max(float(np.abs(q).max()), 1.0)  # [s] a step of at most DIFF_STEP rad along thetadot
-        st_q = self.chain.evaluator.state(st.base_p, st.base_R, theta + h * q)
-        H_q, C_q = self.chain.of(st_q, theta + h * q)
+        moved = np.repeat(theta[None], n + 1, axis=0)  # along thetadot, then along each joint
+        moved[0] = theta + h * q
+        moved[np.arange(1, n + 1), np.arange(n)] += DIFF_STEP
+        (H_q, C_q), *along = self.chain.at(st, moved)
         r, r_q = H @ q + self.command_filter * self.gains * a, H_q @ q + self.command_filter * self.gains * a
         D = (self._project(C_q, r_q) - self._project(C, r)) / h
         grad = np.empty(n)  # d(thetadot^T H thetadot) / dtheta_j
         qHq = q @ H @ q
-        for j in range(n):
-            th = theta.copy()
-            th[j] += DIFF_STEP
-            H_j, _ = self.chain.of(self.chain.evaluator.state(st.base_p, st.base_R, th), th)
+        for j, (H_j, _) in enumerate(along):
             grad[j] = (q @ H_j @ q - qHq) / DIFF_STEP
         b = (H_q - H) @ q / h - 0.5 * grad
         out = D - self._project(C, b)
