@@ -39,7 +39,7 @@ import numpy as np
 from ..errors import ConfigError
 from ..model.evaluator import ChainState
 from ..model.kinematics import ChainModel
-from ..model.lie import mat_to_quat, quat_to_mat, skew, so3_exp
+from ..model.lie import cross_rows, mat_to_quat, quat_to_mat, skew, so3_exp
 from ..robot.schema import RobotDescription
 from ..scenario.checks import SIZES, obstacle_names
 from ..scenario.checks import obstacle as check_obstacle
@@ -482,7 +482,7 @@ class Clearance:
             on = bodies == body
             if on.any():
                 v, w = self._obs_twist[k, :3], self._obs_twist[k, 3:]
-                out[on] = v + np.cross(w, p[on] - self.d.xpos[body])
+                out[on] = v + cross_rows(w, p[on] - self.d.xpos[body])
         return out
 
 

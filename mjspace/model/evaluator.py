@@ -151,13 +151,6 @@ def _rotation_vector_rows(R: list) -> list[tuple[float, float, float]]:
     return out
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a x b over the last axis (np.cross costs ~10x more on arrays this small)."""
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
-
-
 class ChainState:
     """Everything the online path computes at one configuration (inertial frame).
 

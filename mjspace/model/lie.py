@@ -25,6 +25,7 @@ from ..errors import QuaternionError
 __all__ = [
     "skew",
     "cross3",
+    "cross_rows",
     "rot_x",
     "rot_z",
     "quat_to_mat",
@@ -61,6 +62,19 @@ def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     a0, a1, a2 = np.asarray(a, dtype=float).tolist()
     b0, b1, b2 = np.asarray(b, dtype=float).tolist()
     return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
+def cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b over the last axis, broadcast (rows (B, 3) with rows, or one vector with rows), bit for
+    bit np.cross(a, b): its products and differences (a1 b2 - a2 b1, ...) without its axis handling,
+    most of its cost at these sizes (measured: 56 -> 4 us for one vector with 30 rows)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a1 * b2 - a2 * b1
+    out[..., 1] = a2 * b0 - a0 * b2
+    out[..., 2] = a0 * b1 - a1 * b0
+    return out
 
 
 def rot_x(a: float) -> np.ndarray:

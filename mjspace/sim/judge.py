@@ -19,6 +19,7 @@ import mujoco
 import numpy as np
 
 from ..model.kinematics import ChainModel
+from ..model.lie import cross_rows
 from ..model.momentum import MomentumModel, base_twist_from_joint_rates
 from .plant import Plant, PlantInterface, PlantState
 
@@ -58,18 +59,6 @@ class PlantFigures:
     def judged(self, h_model: np.ndarray, pred: np.ndarray, scale: float, pred_ctl: np.ndarray) -> JudgeFigures:
         """All the figures, with the analytical model's at the same state."""
         return JudgeFigures(self.momentum_plant, h_model, scale, pred, pred_ctl, self.weld_err_pos, self.weld_err_rot)
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise cross product of (B, 3) arrays, bit for bit np.cross(a, b) (the same products and
-    differences: a1 b2 - a2 b1, ...) without its axis handling (most of its cost at these sizes)."""
-    a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
-    b0, b1, b2 = b[:, 0], b[:, 1], b[:, 2]
-    out = np.empty(a.shape)
-    out[:, 0] = a1 * b2 - a2 * b1
-    out[:, 1] = a2 * b0 - a0 * b2
-    out[:, 2] = a0 * b1 - a1 * b0
-    return out
 
 
 def _matvec(A: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -118,9 +107,9 @@ class Judge:
         com = (m_r * mm.com + m_t * c_t) / (m_r + m_t)
         h = _matvec(mm.H_b, xb) + _matvec(mm.H_m, thetadot)
         w = t_twist[:, 3:]
-        v = t_twist[:, :3] + _cross(w, c_t - t_p)  # velocity of the target's centre of mass
-        h = h + np.concatenate([m_t * v, _matvec(I_t, w) + m_t * _cross(c_t, v)], axis=1)
-        h[:, 3:] -= _cross(com, h[:, :3])  # L about the centre of mass: L_c = L_0 - c x P
+        v = t_twist[:, :3] + cross_rows(w, c_t - t_p)  # velocity of the target's centre of mass
+        h = h + np.concatenate([m_t * v, _matvec(I_t, w) + m_t * cross_rows(c_t, v)], axis=1)
+        h[:, 3:] -= cross_rows(com, h[:, :3])  # L about the centre of mass: L_c = L_0 - c x P
         # Closed-chain prediction of the base twist (Eq. 4, zero momentum), the target rigid with arm 0.
         pred = base_twist_from_joint_rates(mmc, thetadot)
         # momentum the base twist carries (a norm per state: the batched norm sums in another order;

@@ -65,3 +65,21 @@ def test_a_non_finite_matrix_gets_the_batched_answer(bad):
     with np.errstate(invalid="ignore"):
         for f in (lie.mat_to_quat, lie.so3_log):
             assert _same(f(R), f(R[None])[0])
+
+
+def test_row_cross_product_is_numpys_bit_for_bit():
+    """lie.cross_rows (the judge's batches, the geometry's drifts: np.cross's products without its axis
+    handling) against np.cross on rows of mixed magnitudes and signs, zeros and non-finite entries
+    included, a strided input, and one vector against rows."""
+    rng = np.random.default_rng(4)
+    a = rng.normal(size=(500, 3)) * 10.0 ** rng.integers(-12, 12, (500, 3))
+    b = rng.normal(size=(500, 3)) * 10.0 ** rng.integers(-12, 12, (500, 3))
+    a[:20] = 0.0
+    a[20:30, 1] = -0.0
+    b[30:40, 2] = np.inf
+    a[40:50, 0] = np.nan
+    with np.errstate(invalid="ignore"):
+        assert _same(lie.cross_rows(a, b), np.cross(a, b))
+        assert _same(lie.cross_rows(a[:, :3], b[::-1]), np.cross(a, b[::-1]))  # a strided input
+        for w in a[50:60]:
+            assert _same(lie.cross_rows(w, b), np.cross(w, b))

@@ -62,20 +62,3 @@ def test_every_step_is_judged_when_the_run_ends_mid_batch(tmp_path):
     rows = out.result.trace.rows
     assert 1 <= len(out.result.trace) < JUDGE_BATCH
     assert np.all(np.isfinite(rows["momentum_model"])) and np.all(np.isfinite(rows["base_twist_pred"]))
-
-
-def test_row_cross_product_is_numpys_bit_for_bit():
-    """judge._cross (the batch's cross products without np.cross's axis handling) against np.cross on
-    rows of mixed magnitudes and signs, zeros and non-finite entries included."""
-    from mjspace.sim.judge import _cross
-
-    rng = np.random.default_rng(4)
-    a = rng.normal(size=(500, 3)) * 10.0 ** rng.integers(-12, 12, (500, 3))
-    b = rng.normal(size=(500, 3)) * 10.0 ** rng.integers(-12, 12, (500, 3))
-    a[:20] = 0.0
-    a[20:30, 1] = -0.0
-    b[30:40, 2] = np.inf
-    a[40:50, 0] = np.nan
-    with np.errstate(invalid="ignore"):
-        assert _cross(a, b).tobytes() == np.cross(a, b).tobytes()
-        assert _cross(a[:, :3], b[::-1]).tobytes() == np.cross(a, b[::-1]).tobytes()  # a strided input
