@@ -33,6 +33,7 @@ def _plt():
 def _save(plt: Any, fig: Any, path: Path) -> Path:
     """Lay out, write `path` as a 110-dpi PNG, close the figure; returns `path`."""
     fig.tight_layout()
+    fig.set_layout_engine(None)  # laid out: savefig need not draw it once more for a layout engine
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path

@@ -105,3 +105,26 @@ def test_with_another_thread_running_this_process_draws_alone(tmp_path):
         stop.set()
         t.join()
     assert all(int(paths[n].read_text()) == parent for n in made)
+
+
+def test_a_figure_is_the_bytes_savefig_wrote_after_a_layout_only_draw(tmp_path, monkeypatch):
+    """figures._save drops the layout engine tight_layout leaves behind, so savefig skips its
+    layout-only draw (about 15 % of the figures' time): the PNG files are byte for byte what they
+    were with that draw."""
+    from mjspace.paper import figures
+
+    new = _draw(tmp_path / "new", 1)
+    monkeypatch.setattr(figures, "_save", _save_with_layout_draw)
+    old = _draw(tmp_path / "old", 1)
+    assert list(new[0]) == list(old[0]) and len(new[0]) >= 8
+    for name in new[0]:
+        fname = FIGURES[name][0]
+        assert (tmp_path / "new" / fname).read_bytes() == (tmp_path / "old" / fname).read_bytes(), name
+
+
+def _save_with_layout_draw(plt, fig, path):
+    """figures._save as it was: savefig with tight_layout's placeholder engine still set."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
