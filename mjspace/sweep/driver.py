@@ -176,40 +176,46 @@ def run_points(
         old_term = signal.signal(signal.SIGTERM, _raise_stop)
     except ValueError:  # not the main thread
         pass
+    pending: deque[dict] = deque()  # rows received, not yet written
+
+    def write(row: dict) -> None:
+        table.append(row)
+        res.rows.append(row)
+        res.ran += 1
+        if row.get("verdict") == PASS:
+            res.passed += 1
+        else:
+            res.failed += 1
+        progress.update(res.ran, res.failed, executor.in_flight)
+        if on_row is not None:
+            on_row(row)
+
     started = False
     try:
         executor.start()
         started = True
         res.start_s = time.perf_counter() - t0
         while todo or side or executor.in_flight:
-            while (todo or side) and executor.in_flight < executor.capacity:
-                if side:
-                    executor.submit(*side.popleft())
-                else:
-                    t = todo.popleft()
-                    executor.submit(t, run_point, t)
+            _fill(executor, todo, side)
             for c in executor.poll(timeout=0.5):
                 if isinstance(c.tag, tuple) and c.tag[0] == "side":
                     res.side[c.tag[1]] = c.value if c.ok else {"ok": False, "error": c.error}
                     continue
                 row = _final_row(c, executor, attempts, todo, log)
-                if row is None:  # to be tried again
-                    continue
-                table.append(row)
-                res.rows.append(row)
-                res.ran += 1
-                if row.get("verdict") == PASS:
-                    res.passed += 1
-                else:
-                    res.failed += 1
-                progress.update(res.ran, res.failed, executor.in_flight)
-                if on_row is not None:
-                    on_row(row)
+                if row is not None:  # (None: to be tried again, back in todo)
+                    pending.append(row)
+            # the freed workers start their next calls before the rows are written: a worker waited
+            # for its table part (13 ms) and the log line (measured: 40 ms between runs in all)
+            _fill(executor, todo, side)
+            while pending:
+                write(pending.popleft())
     except (KeyboardInterrupt, _Stop):
         res.interrupted = True
     finally:
         if old_term is not None:
             signal.signal(signal.SIGTERM, old_term)
+        while pending:  # rows received before an interruption are kept
+            write(pending.popleft())
         if started:
             executor.close(kill=res.interrupted)
         progress.close()
@@ -217,6 +223,16 @@ def run_points(
         res.wall_s = time.perf_counter() - t0
         _log_session(out, executor, res)
     return res
+
+
+def _fill(executor: Executor, todo: deque, side: deque) -> None:
+    """Submit calls while the executor has room: the side jobs first, then the tasks in their order."""
+    while (todo or side) and executor.in_flight < executor.capacity:
+        if side:
+            executor.submit(*side.popleft())
+        else:
+            t = todo.popleft()
+            executor.submit(t, run_point, t)
 
 
 def _final_row(c: Completion, executor: Executor, attempts: dict[str, int], todo: deque, log) -> dict | None:

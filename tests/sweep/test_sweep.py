@@ -16,8 +16,8 @@ import pytest
 
 from mjspace.cli import main as cli_main
 from mjspace.errors import ConfigError
-from mjspace.sweep import (InlineExecutor, LocalPool, RayExecutor, load_sweep, read_table, run_sweep,
-                           sweep_from_dict)
+from mjspace.sweep import (InlineExecutor, LocalPool, RayExecutor, load_sweep, read_table, run_points, run_sweep,
+                           sweep_from_dict, tasks_for)
 from mjspace.sweep.executors import Completion
 from mjspace.sweep.point import VOLATILE_PREFIXES
 from mjspace.sweep.report import write_sweep_report
@@ -148,6 +148,59 @@ def test_a_faulting_point_and_a_raising_point_are_rows(tmp_path):
     # a rerun skips both: a fault is a result, not a lost point
     again = run_sweep(spec, tmp_path, InlineExecutor(), logs=False)
     assert again.skipped == 2 and again.ran == 0
+
+
+THREE_SHORT = {"base": "circle", "mode": "zip", "set": {"trajectory.duration": 0.05},
+               "axes": {"controller.method": ["pi", "gp", "qp"]}}
+
+
+class _Recording(InlineExecutor):
+    """This process's executor with room for two calls, one run per poll, its submissions logged."""
+
+    capacity = 2
+
+    def __init__(self, events: list):
+        super().__init__()
+        self.events = events
+
+    def submit(self, tag, fn, arg):
+        self.events.append("submit")
+        super().submit(tag, fn, arg)
+
+
+def test_a_freed_worker_gets_its_next_call_before_the_row_is_written(tmp_path):
+    """The driver hands the next call out before it writes the finished one's row (a table part
+    and a log line, 40 ms a run that the worker waited idle for), and the table is the same."""
+    events: list[str] = []
+    spec = sweep_from_dict(THREE_SHORT)
+    res = run_points(tasks_for(spec.points, tmp_path, logs=False), tmp_path, _Recording(events),
+                     on_row=lambda row: events.append("row"))
+    assert events == ["submit", "submit", "submit", "row", "row", "row"]
+    assert res.ran == 3 and [r["point"] for r in read_table(tmp_path).to_pylist()] == [0, 1, 2]
+
+
+class _InterruptedWhileRefilling(_Recording):
+    """Runs every queued call in one poll; then a Ctrl-C arrives as the next calls are handed out."""
+
+    def poll(self, timeout):
+        done = []
+        while self._queue:
+            done += super().poll(timeout)
+        return done
+
+    def submit(self, tag, fn, arg):
+        if len(self.events) >= 2:
+            raise KeyboardInterrupt
+        super().submit(tag, fn, arg)
+
+
+def test_rows_received_before_an_interruption_are_written(tmp_path):
+    """Two calls finished, their rows not yet written, when the interruption comes: both rows are in
+    the table (the third point is left for a resume), nothing finished is lost."""
+    spec = sweep_from_dict(THREE_SHORT)
+    res = run_points(tasks_for(spec.points, tmp_path, logs=False), tmp_path, _InterruptedWhileRefilling([]))
+    assert res.interrupted and res.ran == 2
+    assert [r["point"] for r in read_table(tmp_path).to_pylist()] == [0, 1]
 
 
 def _die(arg):
