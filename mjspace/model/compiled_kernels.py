@@ -277,19 +277,22 @@ def chain_state(
 def chain_maps(
     base_p: np.ndarray, base_R: np.ndarray, theta: np.ndarray, consts: tuple, ns: int
 ) -> tuple:  # pragma: no cover - compiled
-    """chain_state's joint twists Xi (B, n, 6), composite terms H (B, n, 6), K = S_tot^-1 H^T (B, 6, n)
-    and system inertia S_tot (B, 6, 6) at the joint vectors theta (B, n), the base at (base_p,
-    base_R), by chain_state's own steps (so bit for bit its Xi, H, K and S[-1]) and nothing after
-    them: the kinematic plant's model pass and the servo model's differences, each in one call; ok
-    False if a factorisation failed."""
+    """chain_state's frames X (B, N, ns, 4, 4), joint twists Xi (B, n, 6), composite terms H (B, n, 6),
+    K = S_tot^-1 H^T (B, 6, n) and system inertia S_tot (B, 6, 6) at the joint vectors theta (B, n),
+    the base at (base_p, base_R), by chain_state's own steps (so bit for bit its frames, Xi, H, K and
+    S[-1]) and nothing after them: the kinematic plant's model pass, the servo model's differences
+    and the geometry's look-ahead states; ok False if a factorisation failed."""
     Kmat, jslot, offset, body_slot, E, DL, link_slot, chi, grasp_p = consts
     N = chi.shape[0]
     B, n = theta.shape
+    X_out = np.empty((B, N, ns, 4, 4))
     Xi_out, H_out = np.empty((B, n, 6)), np.empty((B, n, 6))
     K_out, S_out = np.empty((B, 6, n)), np.empty((B, 6, 6))
     ok = True
     for i in range(B):
-        Xf = _frames(base_p, base_R, theta[i], Kmat, jslot, offset, N, ns).reshape(N * ns, 4, 4)
+        X = _frames(base_p, base_R, theta[i], Kmat, jslot, offset, N, ns)
+        X_out[i] = X
+        Xf = X.reshape(N * ns, 4, 4)
         S = _composites(Xf, body_slot, E, DL)
         Xi, H = _twists(Xf, link_slot, S)
         LI, ok_s = _cholesky(S[S.shape[0] - 1])
@@ -297,7 +300,7 @@ def chain_maps(
         K_out[i] = _cho_solve(LI, H.T.copy())
         S_out[i] = S[S.shape[0] - 1]
         ok = ok and ok_s
-    return Xi_out, H_out, K_out, S_out, ok
+    return X_out, Xi_out, H_out, K_out, S_out, ok
 
 
 @njit(cache=True, error_model="numpy")

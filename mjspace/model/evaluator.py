@@ -297,6 +297,11 @@ class ChainEvaluator:
         self._w2 = self.w_diag**2
 
     # ------------------------------------------------------------------ nominal
+    def kinematic_state(self, base_p: np.ndarray, base_R: np.ndarray, theta: np.ndarray) -> ChainState:
+        """A state for what reads only its pose, frames, Xi, H and K (the controller's geometry at the
+        states it looks ahead to): here the full state; the compiled evaluator computes those alone."""
+        return self.state(base_p, base_R, theta)
+
     def state(self, base_p: np.ndarray, base_R: np.ndarray, theta: np.ndarray) -> ChainState:
         """Kinematics, composite inertias, the generalized Jacobian J and G^T at one configuration."""
         N, n, ns = self.N, self.n, self.ns

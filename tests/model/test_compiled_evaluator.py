@@ -148,10 +148,14 @@ def test_chain_maps_are_the_states_own_bit_for_bit(robot):
     base_p, base_R = np.array([0.3, -1.2, 0.7]), so3_exp(np.array([0.4, -0.9, 1.3]))
     full = fast.maps(base_p, base_R, thetas)
     assert full is not None
-    for Xi, H, K, S_tot, th in zip(*full, thetas):
+    for X, Xi, H, K, S_tot, th in zip(*full, thetas):
         st = fast.state(base_p, base_R, th)
-        assert np.array_equal(Xi, st.Xi) and np.array_equal(H, st.H)
+        assert np.array_equal(X, st.frames) and np.array_equal(Xi, st.Xi) and np.array_equal(H, st.H)
         assert np.array_equal(K, st.K) and np.array_equal(S_tot, st.S[-1])
+        # the state the geometry looks ahead with: those, and the end effectors and target they place
+        ks = fast.kinematic_state(base_p, base_R, th)
+        for name in ("frames", "ee_p", "ee_R", "target_p", "target_R", "Xi", "H", "K"):
+            assert np.array_equal(getattr(ks, name), getattr(st, name)), name
 
 
 def test_a_degenerate_state_is_the_numpy_paths_to_answer():
@@ -164,6 +168,10 @@ def test_a_degenerate_state_is_the_numpy_paths_to_answer():
     with pytest.raises(np.linalg.LinAlgError) as e_fast:
         fast.state(*args)
     assert str(e_fast.value) == str(e_ref.value)
+    assert fast.maps(args[0], args[1], args[2][None]) is None  # the batched pass reports it
+    with pytest.raises(np.linalg.LinAlgError) as e_kin:
+        fast.kinematic_state(*args)  # and hands it to the full state, which the numpy path answers
+    assert str(e_kin.value) == str(e_ref.value)
     u = np.eye(6)[0]
     with pytest.raises(np.linalg.LinAlgError) as e_terms:
         fast.terms_state(*args, np.zeros(3), np.eye(3), False, np.zeros(6), 1.0, u, "ms", True)

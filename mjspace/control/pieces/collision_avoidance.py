@@ -302,10 +302,11 @@ class CollisionAvoidance(Piece):
 
     def _state_at(self, terms: TaskTerms, st: ChainState, dtheta: np.ndarray) -> ChainState:
         """The analytical model's state with the joints turned by dtheta [rad] from the measured state
-        and the base moved as zero momentum has it (Eq. 4, its matrices held at the measured state)."""
+        and the base moved as zero momentum has it (Eq. 4, its matrices held at the measured state):
+        its kinematics and K, what the geometry reads (ChainEvaluator.kinematic_state)."""
         assert terms.theta is not None and terms.Hb is not None and terms.Hm is not None
         xb = -np.linalg.solve(terms.Hb, terms.Hm @ dtheta)
-        return self.task.eval.state(st.base_p + xb[:3], so3_exp(xb[3:]) @ st.base_R, terms.theta + dtheta)
+        return self.task.eval.kinematic_state(st.base_p + xb[:3], so3_exp(xb[3:]) @ st.base_R, terms.theta + dtheta)
 
     def _remember(self, d: np.ndarray, measured: dict[int, Feature]) -> None:
         """Keep the witness (`measured`: _features at the measured state) of each pair within LOOK_AHEAD

@@ -107,7 +107,7 @@ class ClosedChainInertia:
         maps = self._maps(st.base_p, st.base_R, thetas) if self._maps is not None else None
         if maps is None:  # the numpy evaluator, or a failed factorisation: each state's own
             return [self.of(self.evaluator.state(st.base_p, st.base_R, th), th) for th in thetas]
-        Xi, H, K, _ = maps
+        _, Xi, H, K, _ = maps
         return [self._of(Xi[i], H[i], K[i]) for i in range(len(thetas))]
 
     def _of(self, Xi: np.ndarray, Hc: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
