@@ -98,7 +98,8 @@ class ClosedChainInertia:
         """(H, C) at the state `st` (joint angles `theta` [rad], used only to re-evaluate it)."""
         if self.reevaluate:
             st = self.evaluator.state(st.base_p, st.base_R, np.asarray(theta, dtype=float))
-        return self._of(st.Xi, st.H, st.K)
+        H, C = self._of(st.Xi[None], st.H[None], st.K[None])
+        return H[0], C[0]
 
     def at(self, st: ChainState, thetas: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
         """(H, C) at each of the joint vectors thetas (B, n) [rad], the base at the state `st`'s pose:
@@ -107,15 +108,21 @@ class ClosedChainInertia:
         maps = self._maps(st.base_p, st.base_R, thetas) if self._maps is not None else None
         if maps is None:  # the numpy evaluator, or a failed factorisation: each state's own
             return [self.of(self.evaluator.state(st.base_p, st.base_R, th), th) for th in thetas]
-        _, Xi, H, K, _ = maps
-        return [self._of(Xi[i], H[i], K[i]) for i in range(len(thetas))]
+        _, Xi, Hc, K, _ = maps
+        return list(zip(*self._of(Xi, Hc, K)))
 
     def _of(self, Xi: np.ndarray, Hc: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(H, C) from a state's joint twists Xi (n, 6), composite terms Hc (n, 6) and K (6, n)."""
-        upper = np.where(self._proximal, Xi @ Hc.T, 0.0)  # xi_j . S_k xi_k, j <= k
-        H = upper + upper.T - np.diag(np.diagonal(upper)) - Hc @ K
-        H[np.diag_indices(self.n)] += self.armature
-        C = (self._weld[:, None, :] * Xi.T[None]).reshape(6 * (self.arms - 1), self.n)
+        """(H (B, n, n), C (B, 6 (N - 1), n)) from B states' joint twists Xi (B, n, 6), composite terms
+        Hc (B, n, 6) and K (B, 6, n); each item bit for bit its own (numpy's stacked products run each
+        item through the same BLAS call as one matrix alone)."""
+        B, n = Xi.shape[0], self.n
+        d = np.arange(n)
+        upper = np.where(self._proximal, Xi @ np.swapaxes(Hc, 1, 2), 0.0)  # xi_j . S_k xi_k, j <= k
+        diag = np.zeros_like(upper)
+        diag[:, d, d] = upper[:, d, d]
+        H = upper + np.swapaxes(upper, 1, 2) - diag - Hc @ K
+        H[:, d, d] += self.armature
+        C = (self._weld[None, :, None, :] * np.swapaxes(Xi, 1, 2)[:, None]).reshape(B, 6 * (self.arms - 1), n)
         return H, C
 
 
