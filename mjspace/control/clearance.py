@@ -447,9 +447,7 @@ class Clearance:
         m, data, gg = self.m, self.d, self._gg
         reach = self.within(distmax)
         if only is not None:
-            asked = np.zeros(P, dtype=bool)
-            asked[only] = True
-            reach = reach & asked
+            reach = reach & (np.bincount(only, minlength=P) > 0)  # (np.isin: 35 us more a call)
         for i in np.flatnonzero(reach).tolist():
             d[i] = mujoco.mj_geomDistance(m, data, gg[i][0], gg[i][1], distmax, w[i])  # witness points into w[i]
         near = np.flatnonzero(d < distmax)
