@@ -106,7 +106,7 @@ class KinematicPlant:
             from ..model.compiled_evaluator import CompiledChainEvaluator
 
             # warm=False: the first call loads the state kernel (the run's controller warms it up anyway);
-            # the batched pass's kernel is this plant's alone: loaded (or compiled, once) here, not in a step
+            # the batched pass's kernel (chain_maps, the servo model's too): loaded (or compiled, once) here
             self.evaluator = CompiledChainEvaluator(self.chain, self.momentum_model, np.ones(self.chain.n), warm=False)
             self.evaluator.base_maps(np.zeros((1, self.chain.n)))
         self._h = float(timestep)
