@@ -175,7 +175,7 @@ class CompiledChainEvaluator(ChainEvaluator):
 
     def kinematic_state(self, base_p: np.ndarray, base_R: np.ndarray, theta: np.ndarray) -> ChainState:
         """A ChainState with only its pose, frames (ee_p, ee_R, target_p, target_R), Xi, H and K, bit
-        for bit state()'s (from maps: no Jacobians, no manipulability; measured: 29 -> 12 us); the
+        for bit state()'s (from maps: no Jacobians, no manipulability; measured: 31 -> 18 us); the
         full state where a factorisation fails."""
         out = self.maps(base_p, base_R, np.asarray(theta, dtype=float)[None])
         if out is None:

@@ -9,6 +9,8 @@ a sphere, a box and a capsule obstacle near the arms.
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 from controller_states import assert_default_solver_solved_every_step
@@ -136,6 +138,12 @@ def test_witnesses_are_each_pairs_own_arithmetic_bit_for_bit(chain, theta0):
             assert np.array_equal(f.p2, R2.T @ (w[i, 3:] - c.d.xpos[b2]))
             count, penetrating = count + 1, penetrating + (d[i] < 0)
     assert count > 100 and penetrating > 0, (count, penetrating)
+    # a pair whose witness points coincide (touching) has no feature, and no warning is raised for it
+    w[near[0], 3:] = w[near[0], :3]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        got = piece._witnesses(near, d, w)
+    assert int(near[0]) not in got and len(got) == len(near) - 1
 
 
 def test_pairs_leave_out_only_what_touches_at_the_start(clearance):

@@ -337,7 +337,8 @@ class CollisionAvoidance(Piece):
         p1, p2 = w[pairs, :3], w[pairs, 3:]
         n = p2 - p1
         ln = np.sqrt((n[:, None, :] @ n[:, :, None])[:, 0, 0])  # each bit for bit np.linalg.norm of its row
-        n = np.where((d[pairs] >= 0)[:, None], n, -n) / ln[:, None]
+        with np.errstate(divide="ignore", invalid="ignore"):  # coincident points: no feature, below
+            n = np.where((d[pairs] >= 0)[:, None], n, -n) / ln[:, None]
         xmat, xpos = c.d.xmat.reshape(-1, 3, 3), c.d.xpos
         R1t, R2t = xmat[b1].transpose(0, 2, 1), xmat[b2].transpose(0, 2, 1)  # each R^T, as R.T of one body
         q1 = (R1t @ (p1 - xpos[b1])[:, :, None])[:, :, 0]
