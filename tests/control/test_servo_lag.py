@@ -107,6 +107,28 @@ def test_batched_inertia_is_each_states_own_bit_for_bit(chain, theta0, plant_mod
     assert np.abs(batched).max() > 0
 
 
+def test_a_reevaluating_inertia_evaluates_each_state_once(chain, theta0, plant_model):
+    """Where the controller's model leaves the target out, the servo model re-evaluates states on its
+    own evaluator (numpy, with the target): at() gives each vector's (H, C) as of() of that state,
+    evaluating each vector once, not once for at() and again in of()."""
+    from mjspace.model.evaluator import ChainEvaluator
+
+    plant, task, _ = plant_model
+    ev = ChainEvaluator(chain, MomentumModel(chain, include_target=True), np.full(chain.n, 0.5))
+    calls = []
+    state = ev.state
+    ev.state = lambda *a: calls.append(1) or state(*a)  # the real evaluator, its calls counted
+    own = ClosedChainInertia(chain, plant.model.dof_armature[plant.joint_dof], ev, reevaluate=True)
+    st = task.eval.state(np.array([0.1, -0.2, 0.3]), np.eye(3), theta0)
+    thetas = theta0 + np.random.default_rng(6).normal(size=(4, chain.n)) * 0.3
+    got = own.at(st, thetas)
+    assert len(calls) == len(thetas)
+    for (H, C), th in zip(got, thetas):
+        s = state(st.base_p, st.base_R, th)  # (not counted)
+        H_ref, C_ref = own._of(s.Xi[None], s.H[None], s.K[None])
+        assert np.array_equal(H, H_ref[0]) and np.array_equal(C, C_ref[0])
+
+
 def test_accelerations_are_mujocos(chain, theta0, plant_model):
     """At rest with the filters at a: MuJoCo's joint accelerations equal the welded chain's
     W K a, W = N (N^T H N)^-1 N^T (N: the welds' null space), not the per-joint a / t_s."""

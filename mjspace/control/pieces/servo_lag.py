@@ -106,7 +106,9 @@ class ClosedChainInertia:
         bit for bit of(evaluator.state(st's base, thetas[i])), in one compiled pass where the
         evaluator has one (the drift's 15 states a step on circle_obstacles: 1.9 -> 0.9 ms a step)."""
         maps = self._maps(st.base_p, st.base_R, thetas) if self._maps is not None else None
-        if maps is None:  # the numpy evaluator, or a failed factorisation: each state's own
+        if maps is None:  # the numpy evaluator, or a failed factorisation: each state's own, evaluated once
+            if self.reevaluate:  # (of() evaluates it from st's base and th)
+                return [self.of(st, th) for th in thetas]
             return [self.of(self.evaluator.state(st.base_p, st.base_R, th), th) for th in thetas]
         _, Xi, Hc, K, _ = maps
         return list(zip(*self._of(Xi, Hc, K)))
