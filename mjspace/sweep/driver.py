@@ -195,8 +195,8 @@ def run_points(
         executor.start()
         started = True
         res.start_s = time.perf_counter() - t0
+        _fill(executor, todo, side)
         while todo or side or executor.in_flight:
-            _fill(executor, todo, side)
             for c in executor.poll(timeout=0.5):
                 if isinstance(c.tag, tuple) and c.tag[0] == "side":
                     res.side[c.tag[1]] = c.value if c.ok else {"ok": False, "error": c.error}
@@ -214,10 +214,10 @@ def run_points(
     finally:
         if old_term is not None:
             signal.signal(signal.SIGTERM, old_term)
-        while pending:  # rows received before an interruption are kept
-            write(pending.popleft())
         if started:
             executor.close(kill=res.interrupted)
+        while pending:  # rows received before an interruption are kept
+            write(pending.popleft())
         progress.close()
         table.consolidate()
         res.wall_s = time.perf_counter() - t0
