@@ -288,7 +288,6 @@ class ChainEvaluator:
         self._Sge_T = (same & (idx[None, :] >= idx[:, None])).astype(float).T.copy()  # [j, k]: j >= k, same arm
         self._Slt_T = (same & (idx[None, :] < idx[:, None])).astype(float).T.copy()
         self._chi = (arm_of[None, :] == np.arange(N)[:, None]).astype(float)  # (N, n)
-        self._arm0 = (arm_of == 0).astype(float)
         self.set_rate_limit(rate_limit)
 
     def set_rate_limit(self, rate_limit: npt.ArrayLike) -> None:

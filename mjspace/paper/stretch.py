@@ -36,12 +36,11 @@ def _continuation(
     dx: float,
     u: np.ndarray,
     min_dx: float = 1e-5,
-    record_every: float = 0.01,
 ):
     """Follow one branch of grasps from theta0 at x0 along +x with min-norm Newton steps,
     halving the step where Newton fails, until the step falls below min_dx (the reach limit
-    of this branch). Returns x, theta, mw, ms, sigma_min arrays (recorded every `record_every`
-    m, and densely over the last stretch)."""
+    of this branch). Returns x [m], theta, mw, ms and sigma_min at every accepted step (so
+    densely where the steps were halved, near the limit), and the first x not reached [m]."""
     from ..model.grasp import desired_ee_poses, ee_pose_error
 
     I3 = np.eye(3)[None]
