@@ -1,6 +1,7 @@
 """What the report needs beyond a run's summary, computed from its trace (report_extra.json):
-the base twist the controller's own momentum model predicts, the per-state feasibility of the
-rate limit (linear program), the index's trend at the end, and the hash of the code that ran."""
+how far the base twist the controller's own momentum model predicts is from the plant's, the
+per-state feasibility of the rate limit (linear program), the index's trend at the end, and the
+hash of the code that ran."""
 
 from __future__ import annotations
 
@@ -13,27 +14,7 @@ from ..sweep.point import code_version
 
 SEARCH_TIMES = (2.0, 5.0, 10.0, 20.0)  # [s] where the 76.76 % search reads m^w/m^w(0) along a run
 
-__all__ = ["SEARCH_TIMES", "controller_base_twist", "min_max_rate", "run_extras"]
-
-
-def controller_base_twist(sim: Simulation, rows: dict) -> np.ndarray:
-    """The base twist (K, 6) that the CONTROLLER's momentum model predicts from the recorded
-    joint rates, -H_bc^-1 H_mc thetadot at each recorded (base pose, theta), zero momentum.
-
-    The summary's "predicted base twist" check uses the plant's judge, which always has
-    the target; this is the controller's own model (without the target when
-    model.include_target = false), so comparing it with the recorded base twist shows
-    what that model gets wrong.
-    """
-    from ..model.lie import quat_to_mat
-    from ..model.momentum import base_twist_from_joint_rates
-
-    theta = np.asarray(rows["theta"], float)
-    if len(theta) == 0:
-        return np.zeros((0, 6))
-    kin = sim.chain.fk(np.asarray(rows["base_pos"], float), quat_to_mat(np.asarray(rows["base_quat"], float)), theta)
-    mm = sim.task.momentum.matrices(kin)
-    return base_twist_from_joint_rates(mm, np.asarray(rows["thetadot"], float))
+__all__ = ["SEARCH_TIMES", "min_max_rate", "run_extras"]
 
 
 def _rel_err(actual: np.ndarray, pred: np.ndarray) -> float | None:
@@ -87,7 +68,10 @@ def min_max_rate(sim: Simulation, rows: dict, every: int = 10) -> tuple[np.ndarr
 def run_extras(sim: Simulation, rows: dict, summary: dict | None) -> dict:
     a = lambda k: np.asarray(rows.get(k, []), dtype=float)  # noqa: E731
     bt = a("base_twist").reshape(-1, 6)
-    pred_ctrl = controller_base_twist(sim, rows)
+    # Eq. 4 with the controller's own momentum model (without the target where model.include_target
+    # is false) at each recorded state: the judge's, every step (sim.judge; `mjspace validate`
+    # recomputes it), where the summary's check uses the judge's closed chain, which has the target
+    pred_ctrl = a("base_twist_pred_controller").reshape(-1, 6)
     pred_judge = a("base_twist_pred").reshape(-1, 6)
     active = np.asarray(rows.get("active", []), dtype=bool)
     relaxed = np.asarray(rows.get("relaxed", []), dtype=bool)

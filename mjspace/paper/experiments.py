@@ -35,7 +35,7 @@ from ..sim.validation import FAIL, PASS
 from ..sweep.executors import Executor
 from ..sweep.point import PointTask
 from ..sweep.spec import SweepPoint
-from .diagnostics import SEARCH_TIMES, controller_base_twist, min_max_rate, run_extras
+from .diagnostics import SEARCH_TIMES, min_max_rate, run_extras
 from .readings import (
     KINEMATIC,
     READINGS,
@@ -64,7 +64,6 @@ __all__ = [
     "SEARCH_TIMES",
     "search_specs",
     "stretch_sweep",
-    "controller_base_twist",
     "min_max_rate",
     "load_trace",
     "load_record",

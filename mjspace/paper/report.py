@@ -173,9 +173,10 @@ def _ablation_section(abl: list[dict], readings) -> list:
         "(durations as above). Readings: " + "; ".join(f"**{r.name}**: {r.label}" for r in readings) + ".\n",
         "The summary's momentum check 'predicted base twist' is computed with the plant's judge, which always "
         "has the target, so it cannot see a controller whose model leaves the target out. The last row "
-        "therefore recomputes the prediction with the controller's own momentum model "
+        "therefore takes the prediction of the controller's own momentum model "
         "(-H_bc^-1 H_mc thetadot at each recorded base pose, joint angles and rates, zero momentum; "
-        "`experiments.controller_base_twist`) and compares it with the plant's base twist, relative to its "
+        "the judge computes it every step, the trace's `base_twist_pred_controller`) and compares it with "
+        "the plant's base twist, relative to its "
         "peak, as the summary's check does. See the predicted-base-twist figure. In the base-frame reading "
         "the controller uses J_m and does not use its momentum model for the task, so the row shows what "
         "the unused model would predict.\n",

@@ -1,5 +1,6 @@
-"""The judge's batched figures are those of one state at a time, bit for bit, and the loop
-judges every step it takes (in batches of JUDGE_BATCH), whatever ends the run."""
+"""The judge's batched figures are those of one state at a time, bit for bit, its prediction with
+the controller's model is that model's own, and the loop judges every step it takes (in batches of
+JUDGE_BATCH), whatever ends the run."""
 
 from __future__ import annotations
 
@@ -43,6 +44,32 @@ def test_a_batch_is_bit_for_bit_one_state_at_a_time(over):
                 assert pred_ctl[i].tobytes() == pred_ctl1.tobytes()
     if over:  # the controller's model without the target predicts another base twist
         assert not np.array_equal(single[5][1], single[5][3])
+
+
+# The judge's prediction with the controller's model (one pass with the closed chain's) against that
+# model's own matrices, made apart: measured over the 103 runs of the full `mjspace paper`
+# (2026-12-24), at most 5.6e-15 of a run's peak base twist; the budget leaves 18x that.
+CONTROLLER_MODEL_TOL = 1e-13
+
+
+@pytest.mark.parametrize("over", [{}, {"model.include_target": False}], ids=["target", "controller-without-target"])
+def test_the_controllers_prediction_is_its_own_momentum_models(over):
+    """The trace's base_twist_pred_controller (the paper's report compares it with the plant's base
+    twist) is Eq. 4 with the CONTROLLER's momentum model, -H_bc^-1 H_mc thetadot from
+    sim.task.momentum (the target left out where the scenario says so) at each state, to round-off."""
+    from mjspace.model.momentum import base_twist_from_joint_rates
+
+    sim = build_simulation(with_overrides(load_scenario("circle"), **over))
+    judge, states = _states("circle", 23, **over)
+    _, pred, _, pred_ctl = judge.model_momenta(states)
+    stack = lambda name: np.array([getattr(s, name) for s in states])  # noqa: E731
+    kin = sim.chain.fk(stack("base_pos"), stack("base_R"), stack("theta"))
+    expected = base_twist_from_joint_rates(sim.task.momentum.matrices(kin), stack("thetadot"))
+    peak = float(np.max(np.linalg.norm(expected, axis=1)))
+    assert peak > 1e-3  # the random rates move the base
+    assert float(np.max(np.abs(pred_ctl - expected))) <= CONTROLLER_MODEL_TOL * peak
+    if over:  # the model without the target is not the closed chain's: the comparison can tell them apart
+        assert float(np.max(np.abs(pred - expected))) > 1e3 * CONTROLLER_MODEL_TOL * peak
 
 
 def test_every_step_is_judged_when_the_run_ends_mid_batch(tmp_path):
