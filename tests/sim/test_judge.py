@@ -9,14 +9,13 @@ import pytest
 
 from mjspace.scenario.toml_io import load_scenario, with_overrides
 from mjspace.sim.factory import build_simulation
-from mjspace.sim.judge import Judge
-from mjspace.sim.loop import JUDGE_BATCH
+from mjspace.sim.loop import JUDGE_BATCH, Simulation
 from mjspace.sim.plant import PlantState
 
 
-def _states(name: str, n: int, **over) -> tuple[Judge, list[PlantState]]:
+def _states(name: str, n: int, **over) -> tuple[Simulation, list[PlantState]]:
     """n plant states of a real MuJoCo run (the reset grasp, then 10 ms periods under random
-    joint-rate commands up to 0.3 rad/s), and the run's judge."""
+    joint-rate commands up to 0.3 rad/s), and the run's simulation (its judge, its task model)."""
     sim = build_simulation(with_overrides(load_scenario(name), **over))
     sim.reset()
     rng = np.random.default_rng(3)
@@ -25,14 +24,15 @@ def _states(name: str, n: int, **over) -> tuple[Judge, list[PlantState]]:
         sim.plant.command(rng.uniform(-0.3, 0.3, sim.chain.n))
         sim.plant.step(sim.substeps)
         states.append(sim.plant.state())
-    return sim.judge, states
+    return sim, states
 
 
 @pytest.mark.parametrize("over", [{}, {"model.include_target": False}], ids=["target", "controller-without-target"])
 def test_a_batch_is_bit_for_bit_one_state_at_a_time(over):
     """The loop stores batched figures and ``validate`` recomputes them one state at a time: they
     must be equal exactly (validate calls any difference tampering). Batches of 1, 7 and 23."""
-    judge, states = _states("circle", 23, **over)
+    sim, states = _states("circle", 23, **over)
+    judge = sim.judge
     single = [judge.model_momentum(s) for s in states]
     for size in (1, 7, 23):
         for start in range(0, len(states), size):
@@ -59,9 +59,8 @@ def test_the_controllers_prediction_is_its_own_momentum_models(over):
     sim.task.momentum (the target left out where the scenario says so) at each state, to round-off."""
     from mjspace.model.momentum import base_twist_from_joint_rates
 
-    sim = build_simulation(with_overrides(load_scenario("circle"), **over))
-    judge, states = _states("circle", 23, **over)
-    _, pred, _, pred_ctl = judge.model_momenta(states)
+    sim, states = _states("circle", 23, **over)
+    _, pred, _, pred_ctl = sim.judge.model_momenta(states)
     stack = lambda name: np.array([getattr(s, name) for s in states])  # noqa: E731
     kin = sim.chain.fk(stack("base_pos"), stack("base_R"), stack("theta"))
     expected = base_twist_from_joint_rates(sim.task.momentum.matrices(kin), stack("thetadot"))
