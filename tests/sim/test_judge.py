@@ -48,7 +48,7 @@ def test_a_batch_is_bit_for_bit_one_state_at_a_time(over):
 
 # The judge's prediction with the controller's model (one pass with the closed chain's) against that
 # model's own matrices, made apart: measured over the 103 runs of the full `mjspace paper`
-# (2026-12-24), at most 5.6e-15 of a run's peak base twist; the budget leaves 18x that.
+# (2026-12-24), at most 5.6e-15 of a run's peak predicted base twist; the budget leaves 18x that.
 CONTROLLER_MODEL_TOL = 1e-13
 
 
