@@ -21,13 +21,14 @@ import scipy.sparse as sp
 from ..errors import ConfigError
 from .problem import QPProblem
 
-__all__ = ["SOLVERS", "DaqpSolver", "OsqpSolver", "make_solver", "Solution", "MAX_ITER", "CHECK_EVERY"]
+__all__ = ["SOLVERS", "DaqpSolver", "OsqpSolver", "make_solver", "Solution", "MAX_ITER", "CHECK_EVERY", "ROW_BLOCK"]
 
 MAX_ITER = 20000  # OSQP iterations per solve: about the 10 ms control period at ~0.45 us per iteration
 CHECK_EVERY = 5  # OSQP's termination check interval [iterations]; its default 25 rounds every solve up
 RHO_EVERY = 25  # OSQP's rho adaptation interval [iterations]; its default (0) times the setup: not reproducible
 POLISH_REFINE = 10  # iterative refinement steps of OSQP's polish; at its default 3 polish failed on thin feasible sets
 TIGHTEN = 1e-4  # where OSQP's polish fails, ADMM goes on at eps * TIGHTEN
+ROW_BLOCK = 32  # OSQP's compacted rows (OsqpSolver) come in multiples of this many
 _OSQP_INFTY = float(osqp.constant("OSQP_INFTY"))  # OSQP's infinity (1e30): l and u are clipped to it
 
 
@@ -56,7 +57,16 @@ class OsqpSolver:
     (its iterations added up); "capped" means both ran out. Where polishing fails the ADMM point is
     only eps-accurate in the residuals, which a weakly curved problem (the relaxed one: mu = 1e-4)
     turns into ~eps / mu in x: ADMM then goes on from it at eps * TIGHTEN. "Solved inaccurate" is
-    not a solution to command: it counts as failed."""
+    not a solution to command: it counts as failed.
+
+    Rows that bind nothing (l = -inf and u = inf: a collision pair beyond the detection distance,
+    an unused path row) still cost every ADMM iteration and every factorisation their entries in
+    the fixed dense pattern. So a problem of more than ROW_BLOCK rows is given to OSQP as its binding
+    rows, in their order, padded with loose zero rows to a multiple of ROW_BLOCK that only grows
+    within a run (a new size is a new workspace); where that is not fewer rows than the problem's,
+    the problem goes as it is. A loose row's multiplier is zero (OSQP's own ADMM keeps it at zero);
+    where the binding rows changed since the last solve, the workspace is warm-started with the last
+    x and each row's own last multiplier (_Rows.warm), as the whole problem's workspace would have it."""
 
     name = "osqp"
 
@@ -65,6 +75,7 @@ class OsqpSolver:
         self.solver: Any = None  # osqp.OSQP once set up
         self._shape: tuple[int, ...] = ()  # the constraint matrix's shape at setup
         self._P = _Hessian(np.zeros(0))
+        self._rows = _Rows()
 
     def settings(self) -> dict:
         """OSQP's settings for this workspace (the keywords of osqp.OSQP.setup)."""
@@ -106,8 +117,15 @@ class OsqpSolver:
         m = me + mi
         lo = np.concatenate([qp.b_eq, qp.l_in]) if mi else qp.b_eq
         hi = np.concatenate([qp.b_eq, qp.u_in]) if mi else qp.b_eq
+        rows = self._rows
+        kept = rows.choose(lo, hi)  # None: every row, as it is
+        if kept is not None:
+            A_rows, lo, hi = rows.compact(A_rows, lo, hi, kept)
+            m = len(lo)
         if self.solver is None or A_rows.shape != self._shape:
             self._setup(qp, A_rows, lo, hi)
+            if kept is not None:
+                rows.warm(self.solver, kept, fresh=True)
         else:
             l, u = self._l, self._u
             l[:m], u[:m] = lo, hi
@@ -118,6 +136,8 @@ class OsqpSolver:
                 self._P = _Hessian(qp.P_diag)
                 Px = self._P.P.copy()
             self._update(qp.q, l, u, self._data.ravel(), Px)
+            if kept is not None:
+                rows.warm(self.solver, kept, fresh=False)
         info, sol = self._run()
         S = osqp.SolverStatus
         st, it = info.status_val, int(info.iter)
@@ -135,8 +155,8 @@ class OsqpSolver:
             self.solver.update_settings(eps_abs=self.eps, eps_rel=self.eps)
             st, it = info.status_val, it + int(info.iter)
         if st == S.OSQP_SOLVED:
-            y = np.asarray(sol.y)
-            return Solution(np.asarray(sol.x).copy(), y[:me].copy(), y[me:m].copy(), "solved", it, info.status)
+            y = rows.solved(sol, kept, me + mi) if kept is not None else np.asarray(sol.y)[:m].copy()
+            return Solution(np.asarray(sol.x).copy(), y[:me], y[me:], "solved", it, info.status)
         if st in (S.OSQP_PRIMAL_INFEASIBLE, S.OSQP_PRIMAL_INFEASIBLE_INACCURATE):
             status = "infeasible"
         elif st == S.OSQP_MAX_ITER_REACHED:
@@ -233,6 +253,67 @@ class DaqpSolver:
             return Solution(x, lam[nv : nv + me], lam[nv + me :], "solved", it, detail)
         self.model = None  # start the next step from a fresh workspace
         return Solution(None, None, None, self.VERDICTS.get(int(flag), "failed"), it, detail)
+
+
+class _Rows:
+    """Which of a problem's rows an OSQP workspace holds (OsqpSolver): the binding ones, in their order,
+    padded with loose rows to `size`; and the last solution's point and multipliers, for the warm start."""
+
+    def __init__(self) -> None:
+        self.size = 0  # the compacted workspace's rows; grows only
+        self.held = np.zeros(0, dtype=np.intp)  # the problem's rows the workspace holds (its last data)
+        self.x: np.ndarray | None = None  # the last solution's point
+        self.y = np.zeros(0)  # (m,) the last solution's multiplier of each of the problem's rows (0: loose)
+        self.y_bounds = np.zeros(0)  # (nv,) and of each variable's bound row
+
+    def choose(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray | None:
+        """The rows to give OSQP (indices into the problem's), or None for all of them as they are: a
+        problem of at most ROW_BLOCK rows, or one whose binding rows pad to no fewer than it has. A row
+        binds unless l <= -OSQP_INFTY and u >= OSQP_INFTY (OSQP's own test of a loose row)."""
+        m = len(lo)
+        if m <= ROW_BLOCK or self.size >= m:
+            return None
+        kept = np.flatnonzero((lo > -_OSQP_INFTY) | (hi < _OSQP_INFTY))
+        size = max(self.size, -(-len(kept) // ROW_BLOCK) * ROW_BLOCK)
+        if size >= m:
+            self.size = m  # from now on the whole problem (its size: choose returns None above)
+            return None
+        self.size = size
+        return kept
+
+    def compact(
+        self, A: np.ndarray, lo: np.ndarray, hi: np.ndarray, kept: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The rows `kept` of (A, lo, hi), then loose zero rows up to `size`."""
+        k, size = len(kept), self.size
+        Ac = np.zeros((size, A.shape[1]))
+        Ac[:k] = A[kept]
+        lc, hc = np.full(size, -np.inf), np.full(size, np.inf)
+        lc[:k], hc[:k] = lo[kept], hi[kept]
+        return Ac, lc, hc
+
+    def warm(self, solver: Any, kept: np.ndarray, fresh: bool) -> None:
+        """The workspace now holds the rows `kept` (in its slots 0..k-1). Where they are not the rows it
+        held at the last solve (a new workspace, or other rows binding), start it at the last solution's
+        x and each kept row's own multiplier there (zero for a row loose then); before any solution, as
+        it is."""
+        same = not fresh and np.array_equal(kept, self.held)
+        self.held = kept
+        if self.x is None or same:
+            return
+        y = np.zeros(self.size + len(self.x))  # the rows, then the variables' bound rows
+        y[: len(kept)] = self.y[kept]
+        y[self.size :] = self.y_bounds
+        solver.warm_start(x=self.x, y=y)
+
+    def solved(self, sol: Any, kept: np.ndarray, m: int) -> np.ndarray:
+        """Keep a solution's point and its multipliers by the problem's `m` rows (zero for a row not
+        kept: loose); returns a copy of those multipliers."""
+        self.x = np.asarray(sol.x).copy()
+        y = np.asarray(sol.y)
+        self.y, self.y_bounds = np.zeros(m), y[len(y) - len(self.x) :].copy()
+        self.y[kept] = y[: len(kept)]
+        return self.y.copy()
 
 
 class _Hessian:
