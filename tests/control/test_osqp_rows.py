@@ -10,7 +10,9 @@ problems, Eq. 22's and the relaxed one's, as the loop built them), replayed thro
   row's multiplier zero;
 - both against DAQP's exact answer, to OSQP's polished accuracy;
 - the warm start across a change of the binding rows keeps the iterations: the compacted sequence
-  needs no more in total than the whole one, to 10 %.
+  needs no more in total than the whole one, to 10 %; and it puts each row's multiplier in the
+  row's new slot (the totals alone cannot tell: 21,890 with the multipliers left in their old
+  slots, 23,650 with no warm start, against 21,715).
 
 A problem of at most ROW_BLOCK rows, or one with no loose row, goes to OSQP as it is.
 """
@@ -72,8 +74,14 @@ def problems(tmp_path_factory):
 
 
 def _replay(problems, make):
+    """Each problem solved in order, by one workspace per problem kind (its variable count)."""
     workspaces: dict[int, object] = {}
-    return [workspaces.setdefault(p.nv, make()).solve(p) for p in problems], workspaces
+    out = []
+    for p in problems:
+        if p.nv not in workspaces:
+            workspaces[p.nv] = make()
+        out.append(workspaces[p.nv].solve(p))
+    return out, workspaces
 
 
 def _loose(p: QPProblem) -> np.ndarray:
